@@ -1,0 +1,36 @@
+# Quick start: `make demo` runs the main job, `make test` runs the suite.
+# Both create .venv on first use and install the project (and its ROS interfaces) into it.
+
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+# DDS stays on this machine (shared/notes/ros2-jazzy-from-pypi.md).
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+
+.PHONY: venv test lint demo bench clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml $(wildcard lbl_msgs_py/pyproject.toml lbl_msgs_py/CMakeLists.txt lbl_msgs_py/msg/*.msg)
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	if [ -f lbl_msgs_py/pyproject.toml ]; then $(BIN)/python -m pip install --quiet ./lbl_msgs_py; fi
+	touch $(STAMP)
+
+lint: venv
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+test: lint
+	$(BIN)/python -m pytest
+
+demo: venv
+	$(BIN)/lbl estimate --demo --out out/demo
+
+bench: venv
+	for script in bench/*.py; do $(BIN)/python $$script || exit 1; done
+
+clean:
+	rm -rf $(VENV) build out .pytest_cache .ruff_cache .mypy_cache

@@ -1,0 +1,33 @@
+"""The project's exceptions: one root, a few subclasses with structured fields."""
+
+from __future__ import annotations
+
+__all__ = ["ConfigError", "EstimationError", "InputError", "LblError"]
+
+
+class LblError(Exception):
+    """Root of every error this project raises on purpose."""
+
+
+class InputError(LblError):
+    """Malformed input file: names the file, the 1-based line and the column."""
+
+    def __init__(self, path: str, line: int, column: str, reason: str) -> None:
+        self.path = path
+        self.line = line
+        self.column = column
+        self.reason = reason
+        super().__init__(f"{path}, line {line}, column {column!r}: {reason}")
+
+
+class ConfigError(LblError):
+    """Invalid configuration value: names the key and what is wrong with it."""
+
+    def __init__(self, key: str, reason: str) -> None:
+        self.key = key
+        self.reason = reason
+        super().__init__(f"configuration key {key!r}: {reason}")
+
+
+class EstimationError(LblError):
+    """An estimator cannot produce a result (e.g. too few beacons for a fix)."""

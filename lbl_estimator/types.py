@@ -1,0 +1,107 @@
+"""Domain records shared by the estimator, the offline tools and the ROS nodes.
+
+Units: seconds, metres, radians; north/east/depth with depth positive down.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+__all__ = [
+    "STATE_NAMES",
+    "AttitudeSample",
+    "Ping",
+    "RangeMeasurement",
+    "Rejection",
+    "StateIndex",
+]
+
+
+class StateIndex(enum.IntEnum):
+    """Index of each component of the filter state x = (N, E, ψ, Va, Vx, Vy)."""
+
+    NORTH = 0
+    EAST = 1
+    HEADING = 2
+    SPEED = 3
+    CURRENT_NORTH = 4
+    CURRENT_EAST = 5
+
+
+STATE_NAMES = tuple(member.name.lower() for member in StateIndex)
+
+
+class Rejection(enum.Enum):
+    """Why a ping did not become a range update. Values are stable strings for logs and CSV."""
+
+    NO_RESPONSE = "no_response"
+    NON_FINITE = "non_finite"
+    LOCKOUT = "lockout"
+    BEYOND_WINDOW = "beyond_window"
+    BELOW_BEACON = "slant_shorter_than_depth_difference"
+    NO_DEPTH = "no_glider_depth"
+    DIFFERENCE_FILTER = "difference_filter"
+    INNOVATION_GATE = "innovation_gate"
+
+
+@dataclass(frozen=True, slots=True)
+class Ping:
+    """One interrogation by one surface node, as logged: the raw round-trip time or None.
+
+    Attributes:
+        time_s: GPS time of the interrogation, s.
+        beacon_id: Node / transponder identifier.
+        beacon_north_m, beacon_east_m: Transponder position in the local frame at ping time, m.
+        beacon_depth_m: Transponder depth, m, positive down.
+        rtt_s: Round-trip time reported by the deck box, s; None means no response.
+    """
+
+    time_s: float
+    beacon_id: int
+    beacon_north_m: float
+    beacon_east_m: float
+    beacon_depth_m: float
+    rtt_s: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class RangeMeasurement:
+    """An accepted in-plane range, ready for a fix or a filter update.
+
+    Attributes:
+        time_s: Time the range refers to, s (the ping time plus half the travel time).
+        beacon_id: Node identifier.
+        beacon_north_m, beacon_east_m: Transponder position, m.
+        range_m: In-plane (horizontal) range, m.
+        variance_m2: Variance of the in-plane range, m².
+        slant_range_m: Slant range the in-plane range was projected from, m.
+    """
+
+    time_s: float
+    beacon_id: int
+    beacon_north_m: float
+    beacon_east_m: float
+    range_m: float
+    variance_m2: float
+    slant_range_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeSample:
+    """One glider attitude record (the glider's .eng / log line).
+
+    Attributes:
+        time_s: Time, s.
+        depth_m: Depth, m, positive down.
+        heading_rad: True heading from north, clockwise, rad.
+        roll_rad, pitch_rad: Roll and pitch, rad, or None when not logged.
+        turn_rate_rps: Turn rate, rad/s, or None when not known.
+    """
+
+    time_s: float
+    depth_m: float
+    heading_rad: float
+    roll_rad: float | None = None
+    pitch_rad: float | None = None
+    turn_rate_rps: float | None = None

@@ -1,0 +1,1 @@
+"""Simulation: glider kinematics, acoustic channel and scenarios."""

@@ -1,0 +1,8 @@
+"""Test-wide settings: DDS discovery stays on loopback, one ROS domain per test process."""
+
+import os
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+# Parallel test runs on one machine must not see each other's nodes: pick a domain per process
+# (valid Fast DDS domains on Linux are 0-101; 1-99 here).
+os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 99))
