@@ -43,6 +43,7 @@ class Rejection(enum.Enum):
     NO_DEPTH = "no_glider_depth"
     DIFFERENCE_FILTER = "difference_filter"
     INNOVATION_GATE = "innovation_gate"
+    OUT_OF_ORDER = "out_of_order"
 
 
 @dataclass(frozen=True, slots=True)
