@@ -1,0 +1,194 @@
+"""Seaglider file readers against the real sg561 (.eng/.log) and sg236 (.nc) dives."""
+
+from datetime import UTC, datetime
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from lbl_estimator.errors import InputError
+from sim.seaglider_files import load_dive, read_eng, read_log, read_nc, true_heading_deg
+
+ROWS = {2: 54, 3: 54, 4: 151, 5: 155}
+
+
+def _log_line(path: Path, name: str) -> list[str]:
+    """The fields of the `$name,...` line, read straight from the file text."""
+    for line in path.read_text().splitlines():
+        if line.startswith(f"${name},"):
+            return line.split(",")[1:]
+    raise AssertionError(f"no ${name} in {path}")
+
+
+@pytest.mark.parametrize("dive", sorted(ROWS))
+def test_eng_parses_real_dives(seaglider_dir: Path, dive: int) -> None:
+    eng = read_eng(seaglider_dir / f"p561000{dive}.eng")
+    assert eng.data.shape == (ROWS[dive], 18)
+    assert (eng.glider_id, eng.dive_number) == (561, dive)
+    assert eng.columns[:4] == ("elaps_t_0000", "elaps_t", "depth", "head")
+    assert 0.0 <= eng.depth_m.min() < 1.0
+    assert 90.0 < eng.depth_m.max() < 1000.0
+    assert np.all(np.diff(eng.time_s) > 0.0)
+    assert eng.gc_phase is not None and set(np.unique(eng.gc_phase)) <= {1.0, 2.0, 3.0, 4.0, 6.0}
+    # elaps_t_0000 is seconds since midnight of the start day: consistent with %start.
+    start = eng.start_utc
+    midnight_s = start.hour * 3600 + start.minute * 60 + start.second
+    np.testing.assert_allclose(eng.column("elaps_t_0000") - eng.time_s, midnight_s, atol=1e-3)
+
+
+def test_eng_first_row_and_units(seaglider_dir: Path) -> None:
+    eng = read_eng(seaglider_dir / "p5610002.eng")
+    # First data row: 62255.629 42.629 115.000 203.800 -56.800 -12.300 ...
+    assert eng.time_s[0] == pytest.approx(42.629)
+    assert eng.depth_m[0] == pytest.approx(1.15)  # 115 cm
+    assert eng.heading_magnetic_deg[0] == pytest.approx(203.8)
+    assert eng.pitch_deg[0] == pytest.approx(-56.8)
+    assert eng.roll_deg[0] == pytest.approx(-12.3)
+    assert eng.depth_m.max() == pytest.approx(99.12)  # 9912 cm at apogee
+    assert eng.header["basestation_version"] == "2.8"
+
+
+def test_eng_nan_tokens_are_kept_as_nan(seaglider_dir: Path) -> None:
+    eng = read_eng(seaglider_dir / "p5610004.eng")
+    assert np.count_nonzero(np.isnan(eng.column("aa4330.O2"))) > 0
+    assert np.all(np.isfinite(eng.depth_m)) and np.all(np.isfinite(eng.heading_magnetic_deg))
+
+
+def test_start_time_is_month_day_and_matches_log(seaglider_dir: Path) -> None:
+    eng = read_eng(seaglider_dir / "p5610002.eng")
+    log = read_log(seaglider_dir / "p5610002.log")
+    assert eng.start_utc == datetime(2016, 5, 4, 17, 16, 53, tzinfo=UTC)
+    assert log.header["start"].split() == ["5", "4", "116", "17", "16", "53"]
+    # The dive starts between the last fix before it and the first after it.
+    assert log.gps["GPS2"].time_utc < eng.start_utc < log.gps["GPS"].time_utc
+    assert (eng.start_utc - log.gps["GPS2"].time_utc).total_seconds() == 23.0
+
+
+@pytest.mark.parametrize("dive", sorted(ROWS))
+def test_gps_fixes_match_file_text(seaglider_dir: Path, dive: int) -> None:
+    path = seaglider_dir / f"p561000{dive}.log"
+    log = read_log(path)
+    assert sorted(log.gps) == ["GPS", "GPS1", "GPS2"]
+    for name, fix in log.gps.items():
+        date, clock, lat, lon, first, hdop, final, magvar = _log_line(path, name)[:8]
+        assert fix.time_utc == datetime.strptime(date + clock, "%d%m%y%H%M%S").replace(tzinfo=UTC)
+        assert fix.lat_deg == pytest.approx(int(lat[:2]) + float(lat[2:]) / 60.0)
+        assert fix.lon_deg == pytest.approx(int(lon[:-6]) + float(lon[-6:]) / 60.0)
+        assert 70.0 < fix.lat_deg < 70.5 and 8.0 < fix.lon_deg < 9.0  # off Lofoten
+        assert (fix.first_fix_s, fix.hdop, fix.final_fix_s, fix.magvar_deg) == (
+            float(first),
+            float(hdop),
+            float(final),
+            float(magvar),
+        )
+
+
+def test_log_parameters(seaglider_dir: Path) -> None:
+    log = read_log(seaglider_dir / "p5610003.log")
+    assert (log.glider_id, log.dive_number) == (561, 3)
+    xpdr = log.transponder
+    assert xpdr.valid_window_s == pytest.approx(2 * 0.5e-3)
+    assert xpdr.inhibit_s == pytest.approx(9.0)
+    assert xpdr.interrogate_khz is None and xpdr.reply_khz is None
+    assert xpdr.pings == (1.0,)
+    model = log.flight_model
+    assert (model.hd_a, model.hd_b, model.hd_c) == (0.0038360001, 0.010078, 9.8500004e-06)
+    assert model.mass_kg == pytest.approx(53.425)
+    assert model.rho_kg_m3 == pytest.approx(1028.0)
+    assert log.params["TGT_NAME"] == "HEADING"
+    assert log.params["SPEED_LIMITS"] == (0.173, 0.260)
+    states = log.all_values("STATE")
+    assert states[0] == (13, "end surface", "CONTROL_FINISHED_OK")
+    assert len(states) >= 8
+
+
+def test_dive_true_heading_is_magnetic_plus_variation(seaglider_dir: Path) -> None:
+    dive = load_dive(seaglider_dir / "p5610002.eng")
+    assert dive.magnetic_variation_deg == pytest.approx(1.1)
+    assert dive.heading_true_deg[0] == pytest.approx(203.8 + 1.1)
+    assert dive.rows_dropped == 0 and dive.time_s.size == 54
+    assert dive.gps_start is not None and dive.gps_start.name == "GPS2"
+    assert dive.gps_end is not None and dive.gps_end.name == "GPS"
+    assert dive.depth_avg_current_ne_mps is None and dive.ctd is None
+    np.testing.assert_allclose(true_heading_deg(np.array([359.5, 0.5]), 1.1), [0.6, 1.6])
+
+
+def test_load_dive_rejects_log_of_another_dive(seaglider_dir: Path) -> None:
+    with pytest.raises(InputError, match="dive 3"):
+        load_dive(seaglider_dir / "p5610002.eng", seaglider_dir / "p5610003.log")
+
+
+def test_nc_agrees_with_its_eng_variables(seaglider_dir: Path) -> None:
+    path = seaglider_dir / "p2360003.nc"
+    dive = read_nc(path)
+    with h5py.File(path, "r") as nc:
+        np.testing.assert_array_equal(dive.time_s, nc["eng_elaps_t"][()])
+        np.testing.assert_allclose(dive.depth_m, nc["eng_depth"][()] / 100.0)
+        np.testing.assert_array_equal(dive.pitch_deg, nc["eng_pitchAng"][()])
+        np.testing.assert_array_equal(dive.roll_deg, nc["eng_rollAng"][()])
+        variation = float(nc["magnetic_variation"][()])
+        expected = np.mod(nc["eng_head"][()] + variation, 360.0)
+        np.testing.assert_allclose(dive.heading_true_deg, expected)
+        start_epoch = nc["time"][0] - nc["eng_elaps_t"][0]
+        gps_lat, gps_lon = nc["log_gps_lat"][()], nc["log_gps_lon"][()]
+        gps_time = nc["log_gps_time"][()]
+        assert dive.depth_avg_current_ne_mps == (
+            float(nc["depth_avg_curr_north"][()]),
+            float(nc["depth_avg_curr_east"][()]),
+        )
+    assert (dive.glider_id, dive.dive_number) == (236, 3)
+    assert variation == 15.5 and dive.magnetic_variation_deg == 15.5
+    assert dive.start_utc.timestamp() == pytest.approx(start_epoch)
+    assert 150.0 < dive.depth_m.max() < 200.0
+    # A heading that wraps: magnetic 358.5 + 15.5 → 14.0.
+    assert np.any(dive.heading_magnetic_deg + variation >= 360.0)
+    assert np.all((dive.heading_true_deg >= 0.0) & (dive.heading_true_deg < 360.0))
+    # Our GPS string decoding (western longitudes negative in DDDMM) agrees with the basestation's.
+    fixes = [dive.gps_start, dive.gps_end]
+    assert all(fix is not None for fix in fixes)
+    for fix, lat, lon, epoch in zip(fixes, gps_lat[1:], gps_lon[1:], gps_time[1:], strict=True):
+        assert fix is not None
+        assert fix.lat_deg == pytest.approx(lat, abs=1e-6)
+        assert fix.lon_deg == pytest.approx(lon, abs=1e-6)
+        assert lon < 0.0
+        assert fix.time_utc.timestamp() == pytest.approx(epoch, abs=1.0)
+    assert dive.ctd is not None and dive.ctd.rows_dropped == 2
+    assert np.all(np.isfinite(dive.ctd.sound_speed_mps))
+    assert 1470.0 < dive.ctd.sound_speed_mps.min() < dive.ctd.sound_speed_mps.max() < 1510.0
+
+
+def _corrupt(source: Path, target: Path, old: str, new: str) -> Path:
+    text = source.read_text()
+    assert old in text
+    target.write_text(text.replace(old, new, 1))
+    return target
+
+
+def test_eng_bad_number_names_line_and_column(seaglider_dir: Path, tmp_path: Path) -> None:
+    bad = _corrupt(seaglider_dir / "p5610002.eng", tmp_path / "bad.eng", "203.800", "2o3.800")
+    with pytest.raises(InputError) as info:
+        read_eng(bad)
+    assert (info.value.line, info.value.column) == (10, "head")
+    assert str(bad) in str(info.value)
+
+
+def test_eng_short_row_is_rejected(seaglider_dir: Path, tmp_path: Path) -> None:
+    bad = _corrupt(seaglider_dir / "p5610002.eng", tmp_path / "bad.eng", " 32.476 \n", "\n")
+    with pytest.raises(InputError, match="17 values for 18 columns") as info:
+        read_eng(bad)
+    assert info.value.line == 10
+
+
+def test_log_bad_gps_field_names_it(seaglider_dir: Path, tmp_path: Path) -> None:
+    bad = _corrupt(seaglider_dir / "p5610002.log", tmp_path / "bad.log", "7018.438", "70x8.438")
+    with pytest.raises(InputError) as info:
+        read_log(bad)
+    assert info.value.column == "GPS2.lat"
+    assert bad.read_text().splitlines()[info.value.line - 1].startswith("$GPS2,")
+
+
+def test_log_line_without_dollar_is_rejected(seaglider_dir: Path, tmp_path: Path) -> None:
+    bad = _corrupt(seaglider_dir / "p5610002.log", tmp_path / "bad.log", "$RHO,", "RHO,")
+    with pytest.raises(InputError, match="NAME,value"):
+        read_log(bad)
