@@ -1,0 +1,168 @@
+"""From a round-trip time to a slant range and an in-plane range with its variance.
+
+Report eq. (1): t_RTT = t_TAT + 2 R3D / c + ε, so R3D = c (t_RTT − t_TAT) / 2.
+Report Sec. 3.1: with the depth difference δz known, the in-plane range is
+R = sqrt(R3D² − δz²). Appendix A: σ²_R3D = (c/2)² σ²_RTT.
+
+In-plane variance. Appendix A writes R = R3D cos γ with sin γ = δz / R3D and concludes
+σ²_R = cos²γ σ²_R3D, which vanishes under the node. That treats γ as known; but γ is computed
+from the same noisy R3D. Propagating the error through R = sqrt(R3D² − δz²) gives
+dR/dR3D = R3D / R = 1 / cos γ, hence σ²_R = σ²_R3D / cos²γ, which *grows* under the node where
+the range carries little horizontal information. Both agree when cos γ ≈ 1 (the report's
+case: σ²_R ≈ σ²_R3D = 1.023 m²). The first-order form is the default; the report's form is
+kept as ``InPlaneVariance.REPORT_APPENDIX_A`` so results can be compared with scripts that
+follow the report.
+
+Units: s, m, m/s, s², m². Depth positive down.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+
+from lbl_estimator.errors import ConfigError, EstimationError
+from lbl_estimator.sound_speed import SoundSpeedModel
+from lbl_estimator.types import Ping, RangeMeasurement, Rejection
+
+__all__ = [
+    "DEFAULT_TAT_S",
+    "InPlaneVariance",
+    "in_plane_range",
+    "ping_to_range",
+    "rtt_from_slant_range_s",
+    "slant_range_m",
+    "slant_variance_m2",
+]
+
+#: Glider turn-around time, s (report Sec. 2.3: 20 ms).
+DEFAULT_TAT_S = 0.020
+
+
+class InPlaneVariance(enum.Enum):
+    """How the slant-range variance is carried to the in-plane range."""
+
+    FIRST_ORDER = "first_order"  # σ²_R = σ²_R3D / cos²γ (linearised R = sqrt(R3D² − δz²))
+    REPORT_APPENDIX_A = "report_appendix_a"  # σ²_R = cos²γ σ²_R3D (report, Appendix A)
+
+
+def slant_range_m(rtt_s: float, sound_speed_mps: float, tat_s: float = DEFAULT_TAT_S) -> float:
+    """Slant range R3D = c (t_RTT − t_TAT) / 2, m (report eq. 1 without the error term)."""
+    return sound_speed_mps * (rtt_s - tat_s) / 2.0
+
+
+def rtt_from_slant_range_s(
+    slant_range_m: float, sound_speed_mps: float, tat_s: float = DEFAULT_TAT_S
+) -> float:
+    """Round-trip time t_RTT = t_TAT + 2 R3D / c, s (report eq. 1); inverse of slant_range_m."""
+    return tat_s + 2.0 * slant_range_m / sound_speed_mps
+
+
+def slant_variance_m2(rtt_variance_s2: float, sound_speed_mps: float) -> float:
+    """Slant-range variance σ²_R3D = (c/2)² σ²_RTT, m² (report Appendix A)."""
+    return (sound_speed_mps / 2.0) ** 2 * rtt_variance_s2
+
+
+def in_plane_range(
+    slant_range_m: float,
+    glider_depth_m: float,
+    beacon_depth_m: float,
+    slant_variance_m2: float,
+    variance_model: InPlaneVariance = InPlaneVariance.FIRST_ORDER,
+) -> tuple[float, float]:
+    """Project a slant range onto the horizontal plane (report Sec. 3.1, Appendix A).
+
+    R = sqrt(R3D² − δz²) with δz = glider depth − beacon depth; the variance follows
+    ``variance_model`` (see the module docstring; sin γ = δz / R3D).
+
+    Returns:
+        (in-plane range m, its variance m²).
+
+    Raises:
+        EstimationError: R3D ≤ |δz| (no horizontal solution: glider under the node, or a bad
+            reply); ping_to_range turns this case into Rejection.BELOW_BEACON.
+    """
+    depth_difference = glider_depth_m - beacon_depth_m
+    if not slant_range_m > abs(depth_difference):
+        raise EstimationError(
+            f"slant range {slant_range_m} m is not longer than the depth difference "
+            f"{abs(depth_difference)} m"
+        )
+    range_m = math.sqrt((slant_range_m - depth_difference) * (slant_range_m + depth_difference))
+    cos_gamma_sq = (range_m / slant_range_m) ** 2
+    if variance_model is InPlaneVariance.FIRST_ORDER:
+        return range_m, slant_variance_m2 / cos_gamma_sq
+    return range_m, slant_variance_m2 * cos_gamma_sq
+
+
+def ping_to_range(
+    ping: Ping,
+    glider_depth_m: float | None,
+    sound_speed: SoundSpeedModel,
+    rtt_variance_s2: float,
+    tat_s: float = DEFAULT_TAT_S,
+    *,
+    variance_model: InPlaneVariance = InPlaneVariance.FIRST_ORDER,
+) -> RangeMeasurement | Rejection:
+    """Turn one ping into an in-plane range measurement, or say why it cannot be used.
+
+    The sound speed is the effective (harmonic-mean) speed between the beacon depth and the
+    glider depth. The measurement time is the instant the glider heard the interrogation:
+    ping time + (t_RTT − t_TAT) / 2.
+
+    Args:
+        ping: The interrogation and its reply.
+        glider_depth_m: Glider depth at the ping, m, or None if unknown.
+        sound_speed: ConstantSoundSpeed or SoundSpeedProfile.
+        rtt_variance_s2: Variance of the round-trip time, s² (report Appendix A: 1.868e-6 s²).
+        tat_s: Turn-around time, s.
+        variance_model: How σ²_R3D maps to σ²_R (see in_plane_range).
+
+    Returns:
+        A RangeMeasurement, or the Rejection (in this order of checks): NO_RESPONSE (rtt is
+        None), NON_FINITE (a non-finite number in the ping or the depth), NO_DEPTH (depth is
+        None), BELOW_BEACON (R3D ≤ |δz|). Never a NaN.
+
+    Raises:
+        ConfigError: negative or non-finite rtt_variance_s2 or tat_s.
+    """
+    if not (math.isfinite(rtt_variance_s2) and rtt_variance_s2 >= 0.0):
+        raise ConfigError("rtt_variance_s2", f"must be finite and >= 0, got {rtt_variance_s2}")
+    if not math.isfinite(tat_s):
+        raise ConfigError("tat_s", f"must be finite, got {tat_s}")
+    if ping.rtt_s is None:
+        return Rejection.NO_RESPONSE
+    numbers = (
+        ping.rtt_s,
+        ping.time_s,
+        ping.beacon_north_m,
+        ping.beacon_east_m,
+        ping.beacon_depth_m,
+        0.0 if glider_depth_m is None else glider_depth_m,
+    )
+    if not all(math.isfinite(value) for value in numbers):
+        return Rejection.NON_FINITE
+    if glider_depth_m is None:
+        return Rejection.NO_DEPTH
+    speed = sound_speed.effective_speed_mps(ping.beacon_depth_m, glider_depth_m)
+    slant = slant_range_m(ping.rtt_s, speed, tat_s)
+    if not slant > abs(glider_depth_m - ping.beacon_depth_m):
+        return Rejection.BELOW_BEACON
+    range_m, variance = in_plane_range(
+        slant,
+        glider_depth_m,
+        ping.beacon_depth_m,
+        slant_variance_m2(rtt_variance_s2, speed),
+        variance_model,
+    )
+    if not (math.isfinite(range_m) and math.isfinite(variance)):
+        return Rejection.NON_FINITE
+    return RangeMeasurement(
+        time_s=ping.time_s + (ping.rtt_s - tat_s) / 2.0,
+        beacon_id=ping.beacon_id,
+        beacon_north_m=ping.beacon_north_m,
+        beacon_east_m=ping.beacon_east_m,
+        range_m=range_m,
+        variance_m2=variance,
+        slant_range_m=slant,
+    )

@@ -1,0 +1,378 @@
+"""Speed of sound in seawater and the effective (travel-time) speed between two depths.
+
+Report Sec. 2.1 (Fig. 3): the slant range follows from the round-trip time through the speed of
+sound, which depends on temperature, salinity and pressure. Two equations are offered:
+
+* Mackenzie (1981) nine-term equation (the report's reference [18]);
+* TEOS-10 via the ``gsw`` package (practical salinity and in-situ temperature are converted to
+  Absolute Salinity and Conservative Temperature, depth to sea pressure).
+
+The travel time along a straight acoustic path through a depth-dependent profile c(z) is
+∫ ds / c, so the speed that turns path length into travel time is the *harmonic* mean of c(z)
+along the path. Because c depends on depth only and depth is linear in arc length on a straight
+path, that harmonic mean equals (z_b − z_a) / ∫ dz / c(z) whatever the horizontal distance.
+
+Units: m/s, °C, psu (PSS-78), m (depth positive down), degrees of latitude/longitude.
+"""
+
+from __future__ import annotations
+
+import csv
+import enum
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import gsw
+import numpy as np
+import numpy.typing as npt
+
+from lbl_estimator.errors import ConfigError, InputError, LblError
+
+__all__ = [
+    "CTD_COLUMNS",
+    "MACKENZIE_VALIDITY",
+    "ConstantSoundSpeed",
+    "SoundSpeedDomainError",
+    "SoundSpeedEquation",
+    "SoundSpeedModel",
+    "SoundSpeedProfile",
+    "SoundSpeedRangeWarning",
+    "mackenzie_mps",
+    "teos10_mps",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Validity of the Mackenzie (1981) equation: (low, high) for T °C, S psu, D m.
+MACKENZIE_VALIDITY = {
+    "temperature_c": (2.0, 30.0),
+    "salinity_psu": (25.0, 40.0),
+    "depth_m": (0.0, 8000.0),
+}
+
+#: Columns a CTD table must have (header line of the CSV file).
+CTD_COLUMNS = ("depth_m", "temperature_c", "salinity_psu")
+
+
+class SoundSpeedDomainError(LblError, ValueError):
+    """A sound-speed input is non-finite, or outside the equation's validity in strict mode."""
+
+
+class SoundSpeedRangeWarning(UserWarning):
+    """A sound-speed input lies outside the validity range of the equation (non-strict mode)."""
+
+
+class SoundSpeedEquation(enum.Enum):
+    """Equation used to turn a CTD cast into a sound-speed profile."""
+
+    MACKENZIE = "mackenzie"
+    TEOS10 = "teos10"
+
+
+def _require_finite(name: str, values: FloatArray) -> None:
+    if not np.all(np.isfinite(values)):
+        raise SoundSpeedDomainError(f"{name} contains non-finite values")
+
+
+def mackenzie_mps(
+    temperature_c: npt.ArrayLike,
+    salinity_psu: npt.ArrayLike,
+    depth_m: npt.ArrayLike,
+    *,
+    strict: bool = False,
+) -> FloatArray:
+    """Speed of sound by Mackenzie (1981), m/s, element-wise over broadcast inputs.
+
+    c = 1448.96 + 4.591 T − 5.304e-2 T² + 2.374e-4 T³ + 1.340 (S − 35) + 1.630e-2 D
+        + 1.675e-7 D² − 1.025e-2 T (S − 35) − 7.139e-13 T D³
+    Check value: c(10 °C, 35 psu, 1000 m) = 1506.264 m/s.
+
+    Args:
+        temperature_c: In-situ temperature, °C.
+        salinity_psu: Practical salinity, psu.
+        depth_m: Depth, m, positive down.
+        strict: If True, inputs outside the validity range (2–30 °C, 25–40 psu, 0–8000 m)
+            raise SoundSpeedDomainError; otherwise they give a SoundSpeedRangeWarning.
+
+    Returns:
+        Sound speed, m/s, as an array of the broadcast shape (0-d for scalar inputs).
+
+    Raises:
+        SoundSpeedDomainError: Non-finite input (always), out-of-range input (strict only).
+    """
+    inputs = {
+        "temperature_c": np.asarray(temperature_c, dtype=float),
+        "salinity_psu": np.asarray(salinity_psu, dtype=float),
+        "depth_m": np.asarray(depth_m, dtype=float),
+    }
+    for name, values in inputs.items():
+        _require_finite(name, values)
+        low, high = MACKENZIE_VALIDITY[name]
+        if np.any((values < low) | (values > high)):
+            message = f"Mackenzie (1981): {name} outside its validity range [{low}, {high}]"
+            if strict:
+                raise SoundSpeedDomainError(message)
+            warnings.warn(message, SoundSpeedRangeWarning, stacklevel=2)
+    t, s, d = inputs["temperature_c"], inputs["salinity_psu"] - 35.0, inputs["depth_m"]
+    return np.asarray(
+        1448.96
+        + 4.591 * t
+        - 5.304e-2 * t**2
+        + 2.374e-4 * t**3
+        + 1.340 * s
+        + 1.630e-2 * d
+        + 1.675e-7 * d**2
+        - 1.025e-2 * t * s
+        - 7.139e-13 * t * d**3,
+        dtype=float,
+    )
+
+
+def teos10_mps(
+    practical_salinity: npt.ArrayLike,
+    temperature_c: npt.ArrayLike,
+    depth_m: npt.ArrayLike,
+    latitude_deg: float = 47.0,
+    longitude_deg: float = -122.4,
+) -> FloatArray:
+    """Speed of sound by TEOS-10 (``gsw.sound_speed``), m/s, element-wise.
+
+    Depth is converted to sea pressure with ``gsw.p_from_z`` at the given latitude, practical
+    salinity to Absolute Salinity (``gsw.SA_from_SP``, which needs the position) and in-situ
+    temperature to Conservative Temperature (``gsw.CT_from_t``). The defaults are near Puget
+    Sound, where the report's field tests took place.
+
+    Args:
+        practical_salinity: Practical salinity SP (PSS-78).
+        temperature_c: In-situ temperature, °C (ITS-90).
+        depth_m: Depth, m, positive down.
+        latitude_deg, longitude_deg: Position of the cast, degrees.
+
+    Raises:
+        SoundSpeedDomainError: Non-finite input.
+    """
+    sp = np.asarray(practical_salinity, dtype=float)
+    t = np.asarray(temperature_c, dtype=float)
+    depth = np.asarray(depth_m, dtype=float)
+    for name, values in (("practical_salinity", sp), ("temperature_c", t), ("depth_m", depth)):
+        _require_finite(name, values)
+    pressure_dbar = gsw.p_from_z(-depth, latitude_deg)
+    absolute_salinity = gsw.SA_from_SP(sp, pressure_dbar, longitude_deg, latitude_deg)
+    conservative_temperature = gsw.CT_from_t(absolute_salinity, t, pressure_dbar)
+    speed = np.asarray(
+        gsw.sound_speed(absolute_salinity, conservative_temperature, pressure_dbar), dtype=float
+    )
+    _require_finite("TEOS-10 sound speed (inputs outside the gsw domain)", speed)
+    return speed
+
+
+class SoundSpeedModel(Protocol):
+    """Anything that gives the speed of sound at a depth and the travel-time speed of a path."""
+
+    def speed_at(self, depth_m: float) -> float:
+        """Speed of sound at a depth, m/s."""
+        ...
+
+    def effective_speed_mps(self, depth_a_m: float, depth_b_m: float) -> float:
+        """Harmonic-mean speed along a straight path between two depths, m/s."""
+        ...
+
+
+@dataclass(frozen=True, slots=True)
+class ConstantSoundSpeed:
+    """A depth-independent speed of sound (the report's depth-averaged profile, Sec. 2.1).
+
+    Attributes:
+        speed_mps: Speed of sound, m/s (finite, positive).
+    """
+
+    speed_mps: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.speed_mps) and self.speed_mps > 0.0):
+            raise ConfigError("speed_mps", f"must be finite and positive, got {self.speed_mps}")
+
+    def speed_at(self, depth_m: float) -> float:
+        """Speed of sound, m/s, at any depth."""
+        return self.speed_mps
+
+    def effective_speed_mps(self, depth_a_m: float, depth_b_m: float) -> float:
+        """Speed of sound, m/s, for any path."""
+        return self.speed_mps
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class SoundSpeedProfile:
+    """A piecewise-linear sound-speed profile c(z), constant beyond its first and last depth.
+
+    Attributes:
+        depths_m: Strictly increasing depths, m, positive down (read-only array).
+        speeds_mps: Sound speed at each depth, m/s (read-only array).
+    """
+
+    depths_m: FloatArray
+    speeds_mps: FloatArray
+    _slowness_integral: FloatArray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        depths = np.array(self.depths_m, dtype=float).reshape(-1)
+        speeds = np.array(self.speeds_mps, dtype=float).reshape(-1)
+        if depths.size == 0 or depths.shape != speeds.shape:
+            raise ConfigError(
+                "depths_m/speeds_mps",
+                f"need equally long non-empty arrays, got {depths.size} and {speeds.size}",
+            )
+        if not (np.all(np.isfinite(depths)) and np.all(np.isfinite(speeds))):
+            raise ConfigError("depths_m/speeds_mps", "contain non-finite values")
+        if np.any(np.diff(depths) <= 0.0):
+            raise ConfigError("depths_m", "must be strictly increasing")
+        if np.any(speeds <= 0.0):
+            raise ConfigError("speeds_mps", "must be positive")
+        # Cumulative ∫ dz / c from the first depth to each node, s/m · m = s per metre of depth.
+        segment = _segment_slowness_integral(
+            speeds[:-1], (speeds[1:] - speeds[:-1]) / np.diff(depths), np.diff(depths)
+        )
+        cumulative = np.concatenate(([0.0], np.cumsum(segment)))
+        for name, values in (
+            ("depths_m", depths),
+            ("speeds_mps", speeds),
+            ("_slowness_integral", cumulative),
+        ):
+            values.setflags(write=False)
+            object.__setattr__(self, name, values)
+
+    @classmethod
+    def from_ctd(
+        cls,
+        depth_m: npt.ArrayLike,
+        temperature_c: npt.ArrayLike,
+        salinity_psu: npt.ArrayLike,
+        equation: SoundSpeedEquation | str = SoundSpeedEquation.MACKENZIE,
+        *,
+        latitude_deg: float = 47.0,
+        longitude_deg: float = -122.4,
+    ) -> SoundSpeedProfile:
+        """Build a profile from a CTD cast (depth m, in-situ temperature °C, salinity psu).
+
+        ``equation`` is ``"mackenzie"`` (Mackenzie 1981) or ``"teos10"`` (gsw); latitude and
+        longitude are used by TEOS-10 only.
+        """
+        try:
+            chosen = SoundSpeedEquation(equation)
+        except ValueError as err:
+            names = [member.value for member in SoundSpeedEquation]
+            raise ConfigError("equation", f"{equation!r} is not one of {names}") from err
+        if chosen is SoundSpeedEquation.MACKENZIE:
+            speeds = mackenzie_mps(temperature_c, salinity_psu, depth_m)
+        else:
+            speeds = teos10_mps(salinity_psu, temperature_c, depth_m, latitude_deg, longitude_deg)
+        return cls(np.asarray(depth_m, dtype=float), speeds)
+
+    @classmethod
+    def from_csv(
+        cls,
+        path: str | Path,
+        equation: SoundSpeedEquation | str = SoundSpeedEquation.MACKENZIE,
+        *,
+        latitude_deg: float = 47.0,
+        longitude_deg: float = -122.4,
+    ) -> SoundSpeedProfile:
+        """Read a CTD table (CSV with header ``depth_m,temperature_c,salinity_psu``).
+
+        Blank lines and lines starting with ``#`` are skipped; other columns are ignored.
+        Depths must be strictly increasing (bin a raw cast first).
+
+        Raises:
+            InputError: Missing column, unparsable or non-finite value, non-increasing depth;
+                names the file, the 1-based line and the column.
+        """
+        name = str(path)
+        with open(path, newline="", encoding="utf-8") as stream:
+            lines = [
+                (number, text)
+                for number, text in enumerate(stream, start=1)
+                if text.strip() and not text.lstrip().startswith("#")
+            ]
+        if not lines:
+            raise InputError(name, 1, CTD_COLUMNS[0], "no header line")
+        header_line, header_text = lines[0]
+        header = [cell.strip() for cell in next(csv.reader([header_text]))]
+        for column in CTD_COLUMNS:
+            if column not in header:
+                raise InputError(name, header_line, column, f"missing column (header {header})")
+        indices = [header.index(column) for column in CTD_COLUMNS]
+        table: list[list[float]] = []
+        for number, text in lines[1:]:
+            cells = next(csv.reader([text]))
+            row = []
+            for column, index in zip(CTD_COLUMNS, indices, strict=True):
+                if index >= len(cells):
+                    raise InputError(name, number, column, "missing value")
+                try:
+                    value = float(cells[index])
+                except ValueError as err:
+                    raise InputError(
+                        name, number, column, f"not a number: {cells[index]!r}"
+                    ) from err
+                if not math.isfinite(value):
+                    raise InputError(name, number, column, f"non-finite value {cells[index]!r}")
+                row.append(value)
+            if table and row[0] <= table[-1][0]:
+                raise InputError(name, number, CTD_COLUMNS[0], "depth must increase strictly")
+            table.append(row)
+        if not table:
+            raise InputError(name, header_line, CTD_COLUMNS[0], "no data rows")
+        depth, temperature, salinity = np.array(table).T
+        return cls.from_ctd(
+            depth,
+            temperature,
+            salinity,
+            equation,
+            latitude_deg=latitude_deg,
+            longitude_deg=longitude_deg,
+        )
+
+    def speed_at(self, depth_m: float) -> float:
+        """Speed of sound at a depth, m/s (linear interpolation, constant outside the table)."""
+        return float(np.interp(depth_m, self.depths_m, self.speeds_mps))
+
+    def _slowness_integral_to(self, depth_m: float) -> float:
+        """∫ dz / c(z) from the first table depth to ``depth_m`` (negative above it), s."""
+        depths, speeds = self.depths_m, self.speeds_mps
+        if depth_m <= depths[0]:
+            return (depth_m - depths[0]) / speeds[0]
+        if depth_m >= depths[-1]:
+            return float(self._slowness_integral[-1] + (depth_m - depths[-1]) / speeds[-1])
+        k = int(np.searchsorted(depths, depth_m, side="right")) - 1
+        gradient = (speeds[k + 1] - speeds[k]) / (depths[k + 1] - depths[k])
+        partial = _segment_slowness_integral(
+            np.array([speeds[k]]), np.array([gradient]), np.array([depth_m - depths[k]])
+        )
+        return float(self._slowness_integral[k] + partial[0])
+
+    def effective_speed_mps(self, depth_a_m: float, depth_b_m: float) -> float:
+        """Harmonic mean of c(z) along a straight path between two depths, m/s.
+
+        Exact: (z_b − z_a) / ∫ dz / c(z) over the piecewise-linear profile, with constant speed
+        outside the table; equal depths give c at that depth (the horizontal-path limit).
+        """
+        if not (math.isfinite(depth_a_m) and math.isfinite(depth_b_m)):
+            raise SoundSpeedDomainError("depths must be finite")
+        low, high = sorted((depth_a_m, depth_b_m))
+        if high - low <= 1e-9 * max(1.0, abs(high)):
+            return self.speed_at(0.5 * (low + high))
+        travel = self._slowness_integral_to(high) - self._slowness_integral_to(low)
+        return (high - low) / travel
+
+
+def _segment_slowness_integral(
+    start_speed: FloatArray, gradient: FloatArray, length: FloatArray
+) -> FloatArray:
+    """∫₀ᴸ dz / (c₀ + g z) = ln(1 + gL/c₀) / g, written stably for g → 0."""
+    u = gradient * length / start_speed
+    safe_u = np.where(u == 0.0, 1.0, u)
+    ratio = np.where(u == 0.0, 1.0, np.log1p(safe_u) / safe_u)
+    return np.asarray(length / start_speed * ratio, dtype=float)
