@@ -1,0 +1,234 @@
+"""Readers for the logged CSV files that ``lbl estimate`` takes.
+
+Formats (header line first, one record a line, blank lines skipped):
+
+* pings: ``time_s,beacon_id,beacon_north_m,beacon_east_m,beacon_depth_m,rtt_s``; an empty
+  ``rtt_s`` means the node got no response. Time non-decreasing.
+* attitude: ``time_s,depth_m,heading_deg`` and optionally ``roll_deg,pitch_deg,turn_rate_dps``
+  (heading true, from north, clockwise; depth positive down). Time strictly increasing.
+* truth: ``time_s,north_m,east_m`` and optionally ``speed_mps,current_north_mps,current_east_mps``.
+  Time strictly increasing.
+
+Every malformed value raises :class:`~lbl_estimator.errors.InputError` naming the file, the
+1-based line and the column. Units: s, m, degrees in the files; radians in the records.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import NamedTuple, TypeVar
+
+import numpy as np
+
+from lbl_estimator.errors import InputError
+from lbl_estimator.types import AttitudeSample, Ping
+
+__all__ = [
+    "ATTITUDE_COLUMNS",
+    "ATTITUDE_OPTIONAL_COLUMNS",
+    "PING_COLUMNS",
+    "TRUTH_COLUMNS",
+    "TRUTH_OPTIONAL_COLUMNS",
+    "Truth",
+    "read_attitude",
+    "read_pings",
+    "read_truth",
+]
+
+PING_COLUMNS = ("time_s", "beacon_id", "beacon_north_m", "beacon_east_m", "beacon_depth_m", "rtt_s")
+ATTITUDE_COLUMNS = ("time_s", "depth_m", "heading_deg")
+ATTITUDE_OPTIONAL_COLUMNS = ("roll_deg", "pitch_deg", "turn_rate_dps")
+TRUTH_COLUMNS = ("time_s", "north_m", "east_m")
+TRUTH_OPTIONAL_COLUMNS = ("speed_mps", "current_north_mps", "current_east_mps")
+
+
+class Truth(NamedTuple):
+    """A reference track: arrays of shape (n,); optional columns are None when absent.
+
+    Attributes:
+        time_s: Strictly increasing times, s.
+        north_m, east_m: Position, m.
+        speed_mps: Flow-relative speed, m/s, or None.
+        current_north_mps, current_east_mps: Current, m/s, or None.
+    """
+
+    time_s: np.ndarray
+    north_m: np.ndarray
+    east_m: np.ndarray
+    speed_mps: np.ndarray | None = None
+    current_north_mps: np.ndarray | None = None
+    current_east_mps: np.ndarray | None = None
+
+
+_Record = TypeVar("_Record")
+
+
+class _Row(NamedTuple):
+    line: int
+    cells: dict[str, str]
+
+
+def _rows(path: Path, required: Sequence[str], optional: Sequence[str]) -> Iterator[_Row]:
+    """Check the header and yield each non-blank data row as column -> stripped text."""
+    name = str(path)
+    try:
+        stream = path.open(newline="", encoding="utf-8")
+    except OSError as err:
+        raise InputError(name, 0, "", f"cannot open: {err.strerror}") from err
+    with stream:
+        reader = csv.reader(stream)
+        header = next(reader, None)
+        while header is not None and not any(cell.strip() for cell in header):
+            header = next(reader, None)
+        if header is None:
+            raise InputError(name, 1, "", f"empty file; expected the header {','.join(required)}")
+        header_line = reader.line_num
+        columns = [cell.strip() for cell in header]
+        for column in columns:
+            if column not in required and column not in optional:
+                allowed = ",".join((*required, *optional))
+                raise InputError(name, header_line, column, f"unknown column; allowed: {allowed}")
+            if columns.count(column) > 1:
+                raise InputError(name, header_line, column, "column appears twice")
+        for column in required:
+            if column not in columns:
+                raise InputError(name, header_line, column, f"missing column (header: {header})")
+        count = 0
+        for cells in reader:
+            if not any(cell.strip() for cell in cells):
+                continue
+            line = reader.line_num
+            if len(cells) != len(columns):
+                column = columns[len(cells)] if len(cells) < len(columns) else ""
+                raise InputError(
+                    name, line, column, f"{len(cells)} fields, the header has {len(columns)}"
+                )
+            count += 1
+            yield _Row(line, {c: v.strip() for c, v in zip(columns, cells, strict=True)})
+        if count == 0:
+            raise InputError(name, header_line + 1, "", "no data rows after the header")
+
+
+def _number(path: Path, row: _Row, column: str) -> float:
+    text = row.cells[column]
+    try:
+        value = float(text)
+    except ValueError as err:
+        raise InputError(str(path), row.line, column, f"not a number: {text!r}") from err
+    if not math.isfinite(value):
+        raise InputError(str(path), row.line, column, f"not a finite number: {text!r}")
+    return value
+
+
+def _optional_number(path: Path, row: _Row, column: str) -> float | None:
+    if not row.cells.get(column, ""):
+        return None
+    return _number(path, row, column)
+
+
+def _integer(path: Path, row: _Row, column: str) -> int:
+    text = row.cells[column]
+    try:
+        return int(text)
+    except ValueError as err:
+        raise InputError(str(path), row.line, column, f"not an integer: {text!r}") from err
+
+
+def _check_time(path: Path, row: _Row, previous: float | None, time_s: float, strict: bool) -> None:
+    if previous is None:
+        return
+    if time_s < previous or (strict and time_s == previous):
+        order = "increase strictly" if strict else "not decrease"
+        raise InputError(
+            str(path), row.line, "time_s", f"time must {order} ({time_s} after {previous})"
+        )
+
+
+def _read(
+    path: Path,
+    required: Sequence[str],
+    optional: Sequence[str],
+    parse: Callable[[Path, _Row], tuple[float, _Record]],
+    strict_time: bool,
+) -> list[tuple[int, _Record]]:
+    """Parse every row; returns (line, record) pairs."""
+    records: list[tuple[int, _Record]] = []
+    previous: float | None = None
+    for row in _rows(path, required, optional):
+        time_s, record = parse(path, row)
+        _check_time(path, row, previous, time_s, strict_time)
+        previous = time_s
+        records.append((row.line, record))
+    return records
+
+
+def _parse_ping(path: Path, row: _Row) -> tuple[float, Ping]:
+    rtt = _optional_number(path, row, "rtt_s")
+    if rtt is not None and rtt <= 0.0:
+        raise InputError(str(path), row.line, "rtt_s", f"round-trip time must be positive: {rtt}")
+    ping = Ping(
+        time_s=_number(path, row, "time_s"),
+        beacon_id=_integer(path, row, "beacon_id"),
+        beacon_north_m=_number(path, row, "beacon_north_m"),
+        beacon_east_m=_number(path, row, "beacon_east_m"),
+        beacon_depth_m=_number(path, row, "beacon_depth_m"),
+        rtt_s=rtt,
+    )
+    return ping.time_s, ping
+
+
+def _radians(value: float | None) -> float | None:
+    return None if value is None else math.radians(value)
+
+
+def _parse_attitude(path: Path, row: _Row) -> tuple[float, AttitudeSample]:
+    sample = AttitudeSample(
+        time_s=_number(path, row, "time_s"),
+        depth_m=_number(path, row, "depth_m"),
+        heading_rad=math.radians(_number(path, row, "heading_deg")),
+        roll_rad=_radians(_optional_number(path, row, "roll_deg")),
+        pitch_rad=_radians(_optional_number(path, row, "pitch_deg")),
+        turn_rate_rps=_radians(_optional_number(path, row, "turn_rate_dps")),
+    )
+    return sample.time_s, sample
+
+
+def _parse_truth(path: Path, row: _Row) -> tuple[float, tuple[float | None, ...]]:
+    values = [_number(path, row, column) for column in TRUTH_COLUMNS]
+    values += [_optional_number(path, row, column) for column in TRUTH_OPTIONAL_COLUMNS]
+    return values[0], tuple(values)
+
+
+def read_pings(path: str | Path) -> tuple[Ping, ...]:
+    """Read a pings CSV (one row per interrogation) into Ping records."""
+    rows = _read(Path(path), PING_COLUMNS, (), _parse_ping, strict_time=False)
+    return tuple(ping for _, ping in rows)
+
+
+def read_attitude(path: str | Path) -> tuple[AttitudeSample, ...]:
+    """Read an attitude CSV (degrees) into AttitudeSample records (radians)."""
+    rows = _read(
+        Path(path), ATTITUDE_COLUMNS, ATTITUDE_OPTIONAL_COLUMNS, _parse_attitude, strict_time=True
+    )
+    return tuple(sample for _, sample in rows)
+
+
+def read_truth(path: str | Path) -> Truth:
+    """Read a truth CSV; an optional column must be filled on every row or on none."""
+    rows = _read(Path(path), TRUTH_COLUMNS, TRUTH_OPTIONAL_COLUMNS, _parse_truth, strict_time=True)
+    lines = [line for line, _ in rows]
+    table = list(zip(*(values for _, values in rows), strict=True))
+    optional: list[np.ndarray | None] = []
+    for column, values in zip(TRUTH_OPTIONAL_COLUMNS, table[len(TRUTH_COLUMNS) :], strict=True):
+        missing = [line for line, value in zip(lines, values, strict=True) if value is None]
+        if len(missing) == len(values):
+            optional.append(None)
+        elif missing:
+            raise InputError(str(path), missing[0], column, "empty here but filled on other rows")
+        else:
+            optional.append(np.asarray(values, dtype=float))
+    time_s, north, east = (np.asarray(values, dtype=float) for values in table[:3])
+    return Truth(time_s, north, east, *optional)
