@@ -388,13 +388,13 @@ def _parse_log_lines(path: str, lines: list[str]) -> LogRecord:
         if not line:
             continue
         if not in_data and not line.startswith("$"):
-            key, sep, value = line.partition(":")
+            key, sep, text = line.partition(":")
             if not sep:
                 raise InputError(path, line_no, "header", f"expected 'key: value': {line!r}")
             if key.strip() == "data":
                 in_data = True
             else:
-                header[key.strip()] = value.strip()
+                header[key.strip()] = text.strip()
             continue
         in_data = True
         name, sep, rest = line[1:].partition(",")
@@ -588,16 +588,17 @@ def read_nc(path: str | Path) -> DiveRecord:
         }
         gps_lines = [_nc_string(nc, f"log_{name}") for name in _GPS_NAMES]
         gps = _parse_log_lines(source, [line for line in gps_lines if line is not None]).gps
-        ctd_columns = [
-            _nc_array(source, nc, "ctd_time", "seconds since 1970-1-1 00:00:00") - start_epoch_s,
-            _nc_array(source, nc, "ctd_depth", "meters"),
-            _nc_array(source, nc, "temperature", "degrees_Celsius"),
-            _nc_array(source, nc, "salinity"),
-            _nc_array(source, nc, "sound_velocity", "m/s"),
-        ]
-        finite = np.all(np.isfinite(np.vstack(ctd_columns)), axis=0)
+        ctd_columns = {
+            "time_s": _nc_array(source, nc, "ctd_time", "seconds since 1970-1-1 00:00:00")
+            - start_epoch_s,
+            "depth_m": _nc_array(source, nc, "ctd_depth", "meters"),
+            "temperature_c": _nc_array(source, nc, "temperature", "degrees_Celsius"),
+            "salinity_psu": _nc_array(source, nc, "salinity"),
+            "sound_speed_mps": _nc_array(source, nc, "sound_velocity", "m/s"),
+        }
+        finite = np.all(np.isfinite(np.vstack(list(ctd_columns.values()))), axis=0)
         ctd = CtdProfile(
-            *(_readonly(column[finite]) for column in ctd_columns),
+            **{key: _readonly(column[finite]) for key, column in ctd_columns.items()},
             rows_dropped=int(np.count_nonzero(~finite)),
         )
         current = (
