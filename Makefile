@@ -12,7 +12,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml $(wildcard lbl_msgs_py/pyproject.toml lbl_msgs_py/CMakeLists.txt lbl_msgs_py/msg/*.msg)
+$(STAMP): pyproject.toml $(wildcard lbl_msgs_py/pyproject.toml lbl_msgs_py/CMakeLists.txt lbl_msgs_py/package.xml lbl_msgs_py/msg/*.msg lbl_msgs_py/src/*.py)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'

@@ -6,3 +6,5 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 # Parallel test runs on one machine must not see each other's nodes: pick a domain per process
 # (valid Fast DDS domains on Linux are 0-101; 1-99 here).
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 99))
+# Jazzy skips field type checks unless asked; unchecked wrong types serialize as garbage.
+os.environ.setdefault("ROS_PYTHON_CHECK_FIELDS", "1")
