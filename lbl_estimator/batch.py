@@ -1,0 +1,551 @@
+"""Batch maximum-a-posteriori smoother over a whole record (constant-turn model, ω as a state).
+
+The unknowns are the 7-state x = (N, E, ψ, Va, Vx, Vy, ω) at every measurement epoch (m, m, rad,
+m/s, m/s, m/s, rad/s). Between epochs the state follows the exact constant-turn solution of the
+report's unicycle (eqs. 8-13 with ψ̇ = ω) plus white noise of power spectral density ``psd`` on ψ,
+Va, Vx, Vy and ω (random walks; N and E are noise-free kinematics, as in the report). The cost is
+
+    |L0⁻¹ (x_0 − x̄_0)|² + Σ_k |Q_k^{-1/2} (x_{k+1} − f(x_k, Δt_k))|² + Σ ranges + Σ headings,
+
+each measurement residual divided by its standard deviation, Q_k the discretised process noise
+(fixed at the initial guess). It is minimised by Levenberg-Marquardt whose normal equations are
+block tridiagonal and solved exactly by a banded Cholesky factorisation, O(n) per step.
+``scipy.optimize.least_squares`` was tried first: with a sparse Jacobian it only offers the
+iterative 'lsmr' trust-region solver, which does not converge on this stiff chain (noise-free
+positions give whitening weights ~1e5) — 50 evaluations and 13 s for a 20-minute record without
+reaching the minimum — and its exact solvers need a dense Jacobian. The covariance returned is
+the inverse of the Gauss-Newton information at the solution (its diagonal 7×7 blocks, by a
+block-tridiagonal recursion).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.linalg import cho_solve_banded, cholesky_banded
+
+from lbl_estimator.errors import ConfigError, EstimationError
+from lbl_estimator.types import AttitudeSample, RangeMeasurement
+
+__all__ = [
+    "STATE_DIM",
+    "BatchConfig",
+    "BatchResult",
+    "MeasurementRecord",
+    "batch_map_smooth",
+    "build_record",
+    "initial_from_fixes",
+    "initial_from_track",
+    "turn_process_noise",
+    "turn_transition",
+    "validate_batch_config",
+    "wrap_angle",
+]
+
+STATE_DIM = 7
+"""Size of the constant-turn state (N, E, ψ, Va, Vx, Vy, ω)."""
+
+_COST_TOLERANCE = 1e-9  # relative cost decrease at which Levenberg-Marquardt stops
+_GAUSS_NODES = 8  # Gauss-Legendre nodes for the process-noise integral over one interval
+
+
+def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
+    """Angle wrapped to [-π, π), rad."""
+    return np.remainder(np.asarray(angle_rad, dtype=float) + math.pi, 2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class BatchConfig:
+    """Noise model of the batch smoother.
+
+    Attributes:
+        psd: White-noise power spectral densities of (ψ, Va, Vx, Vy, ω) per second: rad²/s,
+            m²/s³ (three times), rad²/s³. N and E carry no noise of their own.
+        range_variance_m2: Range variance, m²; None uses each measurement's own variance.
+        heading_variance_rad2: Compass variance, rad².
+        prior_std: Standard deviations of the prior on the first state (N, E, ψ, Va, Vx, Vy, ω).
+        merge_tolerance_s: Measurements closer than this in time share one epoch, s.
+        max_nfev: Cap on the solver's function evaluations.
+    """
+
+    psd: tuple[float, float, float, float, float] = (1e-8, 1e-8, 1e-8, 1e-8, 1e-10)
+    range_variance_m2: float | None = 10.0
+    heading_variance_rad2: float = 7.6e-5
+    prior_std: tuple[float, ...] = (30.0, 30.0, 0.2, 0.2, 0.3, 0.3, 0.02)
+    merge_tolerance_s: float = 1e-3
+    max_nfev: int = 50
+
+
+def validate_batch_config(config: BatchConfig) -> BatchConfig:
+    """Return ``config`` unchanged or raise ConfigError naming the bad key."""
+    if len(config.psd) != 5 or not all(math.isfinite(q) and q > 0.0 for q in config.psd):
+        raise ConfigError("psd", "needs five finite positive densities (ψ, Va, Vx, Vy, ω)")
+    if config.range_variance_m2 is not None and not config.range_variance_m2 > 0.0:
+        raise ConfigError("range_variance_m2", "must be positive or None")
+    if not config.heading_variance_rad2 > 0.0:
+        raise ConfigError("heading_variance_rad2", "must be positive")
+    if len(config.prior_std) != STATE_DIM or not all(s > 0.0 for s in config.prior_std):
+        raise ConfigError("prior_std", f"needs {STATE_DIM} positive standard deviations")
+    if not config.merge_tolerance_s >= 0.0:
+        raise ConfigError("merge_tolerance_s", "must be non-negative")
+    if config.max_nfev < 1:
+        raise ConfigError("max_nfev", "must be at least 1")
+    return config
+
+
+class MeasurementRecord(NamedTuple):
+    """Ranges and compass readings sorted onto epochs (strictly increasing times).
+
+    Attributes:
+        time_s: Epoch times, s, shape (n,).
+        range_epoch: Epoch index of each range, shape (r,).
+        range_m: In-plane ranges, m, shape (r,).
+        range_variance_m2: Their variances, m², shape (r,).
+        beacon_ne: Transponder (north, east) of each range, m, shape (r, 2).
+        heading_epoch: Epoch index of each compass reading, shape (h,).
+        heading_rad: Compass headings, rad, shape (h,).
+        heading_variance_rad2: Their variances, rad², shape (h,).
+    """
+
+    time_s: np.ndarray
+    range_epoch: np.ndarray
+    range_m: np.ndarray
+    range_variance_m2: np.ndarray
+    beacon_ne: np.ndarray
+    heading_epoch: np.ndarray
+    heading_rad: np.ndarray
+    heading_variance_rad2: np.ndarray
+
+
+def build_record(
+    ranges: Sequence[RangeMeasurement],
+    attitude: Sequence[AttitudeSample],
+    config: BatchConfig = BatchConfig(),
+) -> MeasurementRecord:
+    """Put ranges and compass readings on common epochs (one epoch per distinct time)."""
+    config = validate_batch_config(config)
+    range_t = np.array([m.time_s for m in ranges], dtype=float)
+    range_m = np.array([m.range_m for m in ranges], dtype=float)
+    beacon_ne = np.array([(m.beacon_north_m, m.beacon_east_m) for m in ranges], dtype=float)
+    beacon_ne = beacon_ne.reshape(-1, 2)
+    if config.range_variance_m2 is None:
+        range_var = np.array([m.variance_m2 for m in ranges], dtype=float)
+    else:
+        range_var = np.full(len(ranges), config.range_variance_m2)
+    heading_t = np.array([a.time_s for a in attitude], dtype=float)
+    heading = np.array([a.heading_rad for a in attitude], dtype=float)
+    for name, values in (
+        ("range time", range_t),
+        ("range", range_m),
+        ("beacon position", beacon_ne),
+        ("range variance", range_var),
+        ("compass time", heading_t),
+        ("heading", heading),
+    ):
+        if not np.all(np.isfinite(values)):
+            raise EstimationError(f"non-finite {name} in the record")
+    if not np.all(range_var > 0.0):
+        raise EstimationError("a range variance is not positive")
+    if len(ranges) == 0:
+        raise EstimationError("the record holds no ranges")
+
+    all_t = np.concatenate([range_t, heading_t])
+    order = np.argsort(all_t, kind="stable")
+    sorted_t = all_t[order]
+    new_epoch = np.concatenate([[True], np.diff(sorted_t) > config.merge_tolerance_s])
+    epoch_of_sorted = np.cumsum(new_epoch) - 1
+    epoch = np.empty_like(epoch_of_sorted)
+    epoch[order] = epoch_of_sorted
+    n_r = len(range_t)
+    return MeasurementRecord(
+        time_s=sorted_t[new_epoch],
+        range_epoch=epoch[:n_r],
+        range_m=range_m,
+        range_variance_m2=range_var,
+        beacon_ne=beacon_ne,
+        heading_epoch=epoch[n_r:],
+        heading_rad=heading,
+        heading_variance_rad2=np.full(len(heading_t), config.heading_variance_rad2),
+    )
+
+
+def _sinc_and_slope(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """sin(a)/a and its derivative d/da, accurate near a = 0."""
+    s = np.sinc(a / math.pi)
+    small = np.abs(a) < 1e-4
+    safe = np.where(small, 1.0, a)
+    slope = np.where(small, -a / 3.0, (safe * np.cos(safe) - np.sin(safe)) / safe**2)
+    return s, slope
+
+
+def turn_transition(x: np.ndarray, dt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact constant-turn propagation of states ``x`` (..., 7) over ``dt`` (...,) seconds.
+
+    Returns the propagated states (..., 7) and the Jacobians ∂x(t+dt)/∂x(t), shape (..., 7, 7).
+    """
+    x = np.asarray(x, dtype=float)
+    dt = np.asarray(dt, dtype=float)
+    psi, va, omega = x[..., 2], x[..., 3], x[..., 6]
+    a = 0.5 * omega * dt
+    s, ds = _sinc_and_slope(a)
+    psi_mid = psi + a
+    cos_m, sin_m = np.cos(psi_mid), np.sin(psi_mid)
+    out = x.copy()
+    out[..., 0] += va * dt * s * cos_m + x[..., 4] * dt
+    out[..., 1] += va * dt * s * sin_m + x[..., 5] * dt
+    out[..., 2] += omega * dt
+    phi = np.broadcast_to(np.eye(STATE_DIM), (*x.shape[:-1], STATE_DIM, STATE_DIM)).copy()
+    phi[..., 0, 2] = -va * dt * s * sin_m
+    phi[..., 1, 2] = va * dt * s * cos_m
+    phi[..., 0, 3] = dt * s * cos_m
+    phi[..., 1, 3] = dt * s * sin_m
+    phi[..., 0, 4] = dt
+    phi[..., 1, 5] = dt
+    phi[..., 0, 6] = va * dt * 0.5 * dt * (ds * cos_m - s * sin_m)
+    phi[..., 1, 6] = va * dt * 0.5 * dt * (ds * sin_m + s * cos_m)
+    phi[..., 2, 6] = dt
+    return out, phi
+
+
+def turn_process_noise(x: np.ndarray, dt: np.ndarray, psd: Sequence[float]) -> np.ndarray:
+    """Discretised process noise ∫₀^Δt Φ(Δt−τ) W Φ(Δt−τ)ᵀ dτ along the constant-turn path.
+
+    ``x`` (n, 7) are the states at the start of each interval, ``dt`` (n,) the intervals, s;
+    ``psd`` the densities of (ψ, Va, Vx, Vy, ω). Gauss-Legendre quadrature; shape (n, 7, 7).
+    """
+    x = np.asarray(x, dtype=float)
+    dt = np.asarray(dt, dtype=float)
+    w = np.diag([0.0, 0.0, *psd])
+    nodes, weights = np.polynomial.legendre.leggauss(_GAUSS_NODES)
+    tau = 0.5 * dt[:, None] * (nodes[None, :] + 1.0)  # (n, m)
+    x_tau, _ = turn_transition(np.repeat(x[:, None, :], _GAUSS_NODES, axis=1), tau)
+    _, phi = turn_transition(x_tau, dt[:, None] - tau)  # (n, m, 7, 7)
+    integrand = phi @ w @ np.swapaxes(phi, -1, -2)
+    return 0.5 * dt[:, None, None] * np.einsum("m,nmij->nij", weights, integrand)
+
+
+def initial_from_track(
+    record: MeasurementRecord, time_s: np.ndarray, states: np.ndarray
+) -> np.ndarray:
+    """Initial guess (n, 7) at the record's epochs from an estimated track (e.g. EKF+RTS).
+
+    ``states`` has 6 columns (N, E, ψ, Va, Vx, Vy) or 7 (ω appended); with 6, ω is the slope of
+    the unwrapped heading over ±30 s. Components are interpolated linearly (heading unwrapped).
+    """
+    time_s = np.asarray(time_s, dtype=float)
+    states = np.asarray(states, dtype=float)
+    if states.ndim != 2 or states.shape[1] not in (6, 7) or len(time_s) != len(states):
+        raise EstimationError("the initial track needs (m, 6) or (m, 7) states at m times")
+    track = states.copy()
+    track[:, 2] = np.unwrap(track[:, 2])
+    guess = np.column_stack(
+        [np.interp(record.time_s, time_s, track[:, i]) for i in range(track.shape[1])]
+    )
+    if guess.shape[1] == 6:
+        guess = np.column_stack([guess, _heading_slope(record.time_s, time_s, track[:, 2])])
+    return guess
+
+
+def _heading_slope(
+    at_s: np.ndarray, time_s: np.ndarray, heading_unwrapped: np.ndarray, half_window_s: float = 30.0
+) -> np.ndarray:
+    """Slope of an unwrapped heading by a centred difference over ±``half_window_s``, rad/s."""
+    lo = np.clip(at_s - half_window_s, time_s[0], time_s[-1])
+    hi = np.clip(at_s + half_window_s, time_s[0], time_s[-1])
+    span = np.maximum(hi - lo, 1e-9)
+    rise = np.interp(hi, time_s, heading_unwrapped) - np.interp(lo, time_s, heading_unwrapped)
+    return rise / span
+
+
+def initial_from_fixes(
+    record: MeasurementRecord,
+    fix_time_s: np.ndarray,
+    fix_ne: np.ndarray,
+    half_window_s: float = 30.0,
+) -> np.ndarray:
+    """Initial guess (n, 7) from static fixes and the compass alone (no filter needed).
+
+    Positions are the fixes interpolated; ground velocity a centred difference of them over
+    ±``half_window_s``; heading and turn rate from the unwrapped compass; Va and the current the
+    least-squares solution of v_ground = Va (cos ψ, sin ψ) + (Vx, Vy) over the record.
+    """
+    fix_time_s = np.asarray(fix_time_s, dtype=float)
+    fix_ne = np.asarray(fix_ne, dtype=float)
+    if len(fix_time_s) < 2 or fix_ne.shape != (len(fix_time_s), 2):
+        raise EstimationError("need at least two static fixes to start the batch smoother")
+    if len(record.heading_rad) < 2:
+        raise EstimationError("need at least two compass readings to start the batch smoother")
+    t = record.time_s
+    north = np.interp(t, fix_time_s, fix_ne[:, 0])
+    east = np.interp(t, fix_time_s, fix_ne[:, 1])
+    lo = np.clip(t - half_window_s, fix_time_s[0], fix_time_s[-1])
+    hi = np.clip(t + half_window_s, fix_time_s[0], fix_time_s[-1])
+    span = np.maximum(hi - lo, 1e-9)
+    v_north = np.interp(hi, fix_time_s, fix_ne[:, 0]) - np.interp(lo, fix_time_s, fix_ne[:, 0])
+    v_east = np.interp(hi, fix_time_s, fix_ne[:, 1]) - np.interp(lo, fix_time_s, fix_ne[:, 1])
+    compass_t = t[record.heading_epoch]
+    order = np.argsort(compass_t, kind="stable")
+    compass_t, compass = compass_t[order], np.unwrap(record.heading_rad[order])
+    heading = np.interp(t, compass_t, compass)
+    omega = _heading_slope(t, compass_t, compass, half_window_s)
+    design = np.zeros((2 * len(t), 3))
+    design[0::2, 0], design[1::2, 0] = np.cos(heading), np.sin(heading)
+    design[0::2, 1], design[1::2, 2] = 1.0, 1.0
+    ground = np.column_stack([v_north / span, v_east / span]).reshape(-1)
+    (speed, current_n, current_e), *_ = np.linalg.lstsq(design, ground, rcond=None)
+    ones = np.ones_like(t)
+    return np.column_stack(
+        [north, east, heading, speed * ones, current_n * ones, current_e * ones, omega]
+    )
+
+
+class BatchResult(NamedTuple):
+    """Output of the batch smoother.
+
+    Attributes:
+        time_s: Epoch times, s, shape (n,).
+        x: Smoothed states (N, E, ψ, Va, Vx, Vy, ω), shape (n, 7); ψ unwrapped.
+        P: Marginal covariances from the Gauss-Newton information, shape (n, 7, 7).
+        cost: Sum of squared whitened residuals at the solution (χ²-like).
+        n_residuals: Number of residuals (prior + process + measurements).
+        n_measurements: Number of ranges plus compass readings.
+        nfev: Residual evaluations used.
+        solve_time_s: Wall time of the optimisation, s.
+        message: Solver's termination message.
+    """
+
+    time_s: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+    cost: float
+    n_residuals: int
+    n_measurements: int
+    nfev: int
+    solve_time_s: float
+    message: str
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """Fixed pieces of the least-squares problem: whitening factors and sparsity pattern."""
+
+    record: MeasurementRecord
+    dt: np.ndarray  # (n-1,)
+    process_whitening: np.ndarray  # (n-1, 7, 7): Q_k^{-1/2}
+    prior_mean: np.ndarray  # (7,)
+    prior_whitening: np.ndarray  # (7, 7)
+    range_sigma: np.ndarray
+    heading_sigma: np.ndarray
+    rows: np.ndarray
+    cols: np.ndarray
+    shape: tuple[int, int]
+
+    def residuals(self, z: np.ndarray) -> np.ndarray:
+        x = z.reshape(-1, STATE_DIM)
+        rec = self.record
+        predicted, _ = turn_transition(x[:-1], self.dt)
+        process = np.einsum("kij,kj->ki", self.process_whitening, x[1:] - predicted)
+        delta = x[rec.range_epoch, :2] - rec.beacon_ne
+        ranges = (np.hypot(delta[:, 0], delta[:, 1]) - rec.range_m) / self.range_sigma
+        headings = wrap_angle(x[rec.heading_epoch, 2] - rec.heading_rad) / self.heading_sigma
+        prior = self.prior_whitening @ (x[0] - self.prior_mean)
+        return np.concatenate([prior, process.reshape(-1), ranges, headings])
+
+    def jacobian(self, z: np.ndarray) -> sp.csr_matrix:
+        x = z.reshape(-1, STATE_DIM)
+        rec = self.record
+        _, phi = turn_transition(x[:-1], self.dt)
+        left = -self.process_whitening @ phi  # ∂r_k/∂x_k
+        right = self.process_whitening  # ∂r_k/∂x_{k+1}
+        delta = x[rec.range_epoch, :2] - rec.beacon_ne
+        unit = delta / np.hypot(delta[:, 0], delta[:, 1])[:, None]
+        values = np.concatenate(
+            [
+                self.prior_whitening.reshape(-1),
+                np.concatenate([left, right], axis=2).reshape(-1),
+                (unit / self.range_sigma[:, None]).reshape(-1),
+                1.0 / self.heading_sigma,
+            ]
+        )
+        return sp.csr_matrix((values, (self.rows, self.cols)), shape=self.shape)
+
+
+def _make_problem(
+    record: MeasurementRecord,
+    guess: np.ndarray,
+    config: BatchConfig,
+    prior_mean: np.ndarray,
+) -> _Problem:
+    n = len(record.time_s)
+    d = STATE_DIM
+    dt = np.diff(record.time_s)
+    q = turn_process_noise(guess[:-1], dt, config.psd)
+    # Q_k^{-1/2} as the inverse of its Cholesky factor (residual L⁻¹ e has unit covariance).
+    chol = np.linalg.cholesky(q)
+    whitening = np.linalg.inv(chol)
+    prior_whitening = np.diag(1.0 / np.asarray(config.prior_std, dtype=float))
+    n_r, n_h = len(record.range_m), len(record.heading_rad)
+
+    prior_rows, prior_cols = np.divmod(np.arange(d * d), d)
+    k = np.arange(n - 1)
+    # Process block k: rows 7 + 7k + i, columns 7k + j for j in 0..13 (x_k then x_{k+1}).
+    i_idx = np.arange(d)[:, None]
+    j_idx = np.arange(2 * d)[None, :]
+    proc_rows = (d + d * k[:, None, None] + i_idx[None]) + 0 * j_idx[None]
+    proc_cols = (d * k[:, None, None] + j_idx[None]) + 0 * i_idx[None]
+    base = d + d * (n - 1)
+    range_rows = np.repeat(base + np.arange(n_r), 2)
+    range_cols = (d * record.range_epoch[:, None] + np.arange(2)[None, :]).reshape(-1)
+    heading_rows = base + n_r + np.arange(n_h)
+    heading_cols = d * record.heading_epoch + 2
+    rows = np.concatenate([prior_rows, proc_rows.reshape(-1), range_rows, heading_rows])
+    cols = np.concatenate([prior_cols, proc_cols.reshape(-1), range_cols, heading_cols])
+    return _Problem(
+        record=record,
+        dt=dt,
+        process_whitening=whitening,
+        prior_mean=prior_mean,
+        prior_whitening=prior_whitening,
+        range_sigma=np.sqrt(record.range_variance_m2),
+        heading_sigma=np.sqrt(record.heading_variance_rad2),
+        rows=rows,
+        cols=cols,
+        shape=(base + n_r + n_h, d * n),
+    )
+
+
+def _information_blocks(problem: _Problem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Diagonal (n, 7, 7) and upper off-diagonal (n-1, 7, 7) blocks of JᵀJ at ``x``."""
+    rec = problem.record
+    n, d = x.shape
+    _, phi = turn_transition(x[:-1], problem.dt)
+    left = -problem.process_whitening @ phi
+    right = problem.process_whitening
+    diag = np.zeros((n, d, d))
+    diag[0] += problem.prior_whitening.T @ problem.prior_whitening
+    diag[:-1] += np.swapaxes(left, 1, 2) @ left
+    diag[1:] += np.swapaxes(right, 1, 2) @ right
+    upper = np.swapaxes(left, 1, 2) @ right
+    delta = x[rec.range_epoch, :2] - rec.beacon_ne
+    unit = delta / np.hypot(delta[:, 0], delta[:, 1])[:, None]
+    outer = unit[:, :, None] * unit[:, None, :] / rec.range_variance_m2[:, None, None]
+    np.add.at(diag[:, :2, :2], rec.range_epoch, outer)  # views: adds into diag
+    np.add.at(diag[:, 2, 2], rec.heading_epoch, 1.0 / rec.heading_variance_rad2)
+    return diag, upper
+
+
+def block_tridiagonal_marginals(diag: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Diagonal blocks of the inverse of a symmetric positive block-tridiagonal matrix.
+
+    ``diag`` (n, d, d) are the diagonal blocks, ``upper`` (n-1, d, d) the blocks (k, k+1).
+    Forward elimination, then the backward covariance recursion (an RTS pass in information form).
+    """
+    n = len(diag)
+    schur = np.empty_like(diag)
+    schur[0] = diag[0]
+    for k in range(1, n):
+        schur[k] = diag[k] - upper[k - 1].T @ np.linalg.solve(schur[k - 1], upper[k - 1])
+    cov = np.empty_like(diag)
+    cov[-1] = np.linalg.inv(schur[-1])
+    for k in range(n - 2, -1, -1):
+        gain = np.linalg.solve(schur[k], upper[k])  # S_k⁻¹ B_k
+        cov[k] = np.linalg.inv(schur[k]) + gain @ cov[k + 1] @ gain.T
+    return 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+
+def _banded_upper(diag: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Upper banded storage (LAPACK 'U', 2d−1 superdiagonals) of a block-tridiagonal matrix."""
+    n, d, _ = diag.shape
+    bandwidth = 2 * d - 1
+    banded = np.zeros((bandwidth + 1, n * d))
+    i, j = np.triu_indices(d)
+    block_start = d * np.arange(n)[:, None]
+    banded[bandwidth + i - j, block_start + j] = diag[:, i, j]
+    i, j = np.indices((d, d)).reshape(2, -1)
+    block_start = d * np.arange(n - 1)[:, None]
+    banded[bandwidth + i - (j + d), block_start + d + j] = upper[:, i, j]
+    return banded
+
+
+def _levenberg_marquardt(
+    problem: _Problem, initial: np.ndarray, max_evaluations: int
+) -> tuple[np.ndarray, float, int, str]:
+    """Minimise the whitened cost by Levenberg-Marquardt with exact banded normal equations.
+
+    Returns the solution (n, 7), its cost, the number of residual evaluations and a message.
+    The normal matrix JᵀJ + λ diag(JᵀJ) is block tridiagonal, so each step is one banded
+    Cholesky solve: O(n) and exact, however stiff the process model makes the problem.
+    """
+    x = initial.copy()
+    cost = float(np.sum(problem.residuals(x.reshape(-1)) ** 2))
+    damping, evaluations = 1e-6, 1
+    while evaluations < max_evaluations:
+        jac = problem.jacobian(x.reshape(-1))
+        gradient = jac.T @ problem.residuals(x.reshape(-1))
+        diag, upper = _information_blocks(problem, x)
+        scale = np.einsum("kii->ki", diag).copy()
+        while evaluations < max_evaluations:
+            damped = diag.copy()
+            damped[:, np.arange(STATE_DIM), np.arange(STATE_DIM)] += damping * scale
+            try:
+                factor = cholesky_banded(_banded_upper(damped, upper))
+            except np.linalg.LinAlgError as error:
+                raise EstimationError(f"batch normal equations not positive: {error}") from error
+            step = -cho_solve_banded((factor, False), gradient).reshape(x.shape)
+            trial = x + step
+            trial_cost = float(np.sum(problem.residuals(trial.reshape(-1)) ** 2))
+            evaluations += 1
+            if np.isfinite(trial_cost) and trial_cost <= cost:
+                break
+            damping *= 10.0
+        else:
+            return x, cost, evaluations, "stopped at the evaluation limit"
+        decrease = cost - trial_cost
+        x, cost = trial, trial_cost
+        damping = max(damping / 10.0, 1e-12)
+        if decrease <= _COST_TOLERANCE * max(cost, 1.0):
+            return x, cost, evaluations, "converged: relative cost decrease below tolerance"
+    return x, cost, evaluations, "stopped at the evaluation limit"
+
+
+def batch_map_smooth(
+    record: MeasurementRecord,
+    initial: np.ndarray,
+    config: BatchConfig = BatchConfig(),
+    prior_mean: np.ndarray | None = None,
+) -> BatchResult:
+    """MAP estimate of the states at all epochs of ``record``, started from ``initial`` (n, 7).
+
+    ``prior_mean`` is the mean of the prior on the first state (default: ``initial[0]``), with
+    covariance diag(prior_std²). Raises EstimationError on a malformed guess or a failed solve.
+    """
+    config = validate_batch_config(config)
+    n = len(record.time_s)
+    initial = np.asarray(initial, dtype=float)
+    if initial.shape != (n, STATE_DIM) or not np.all(np.isfinite(initial)):
+        raise EstimationError(f"the initial guess must be finite with shape ({n}, {STATE_DIM})")
+    if n < 2:
+        raise EstimationError("the batch smoother needs at least two epochs")
+    mean = initial[0] if prior_mean is None else np.asarray(prior_mean, dtype=float)
+    problem = _make_problem(record, initial, config, mean)
+    start = time.perf_counter()
+    x, cost, n_evaluations, message = _levenberg_marquardt(problem, initial, config.max_nfev)
+    elapsed = time.perf_counter() - start
+    covariance = block_tridiagonal_marginals(*_information_blocks(problem, x))
+    return BatchResult(
+        time_s=record.time_s.copy(),
+        x=x,
+        P=covariance,
+        cost=cost,
+        n_residuals=problem.shape[0],
+        n_measurements=len(record.range_m) + len(record.heading_rad),
+        nfev=n_evaluations,
+        solve_time_s=elapsed,
+        message=message,
+    )
