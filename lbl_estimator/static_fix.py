@@ -1,0 +1,425 @@
+"""Static position fixes from simultaneous ranges (report Sec. 3) and the geometry figure of merit.
+
+* least_squares_fix: weighted Gauss–Newton on in-plane ranges (Sec. 3.1, eqs. 3–4).
+* bancroft_fix: direct algebraic solution from slant ranges (Sec. 3.2, eqs. 5–7), adapted to
+  beacons lying in one plane (the report's surface nodes), returning the mirror pair.
+* geometry_figure_of_merit / figure_of_merit_grid: |Cθ| (Sec. 3.1, Fig. 4a).
+* group_into_cycles: one range per node per ranging cycle (Sec. 2.3, Fig. 5b; Sec. 5 makes a
+  static fix after every third range).
+
+Frames: north/east (and depth, positive down) in metres.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from lbl_estimator.errors import EstimationError
+from lbl_estimator.types import RangeMeasurement
+
+__all__ = [
+    "FixMethod",
+    "StaticFix",
+    "bancroft_fix",
+    "choose_physical_root",
+    "figure_of_merit_grid",
+    "fix_from_ranges",
+    "geometry_figure_of_merit",
+    "group_into_cycles",
+    "least_squares_covariance",
+    "least_squares_fix",
+    "slant_fix_covariance",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+# Information matrices whose reciprocal condition number falls below this are singular.
+_RCOND_LIMIT = 1e-10
+
+
+class FixMethod(enum.Enum):
+    """Algorithm that produced a static fix."""
+
+    LEAST_SQUARES = "least_squares"
+    BANCROFT = "bancroft"
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class StaticFix:
+    """A static horizontal position fix.
+
+    Attributes:
+        time_s: Time the fix refers to, s (NaN if the caller gave none).
+        north_m, east_m: Position, m.
+        covariance: 2×2 covariance of (north, east), m² (report eq. 4).
+        iterations: Gauss–Newton iterations used (0 for a direct method).
+        residuals_m: Measured minus predicted range per beacon at the fix, m.
+        method: Algorithm used.
+    """
+
+    time_s: float
+    north_m: float
+    east_m: float
+    covariance: FloatArray
+    iterations: int
+    residuals_m: FloatArray
+    method: FixMethod
+
+
+def _as_points(name: str, points: npt.ArrayLike, dim: int) -> FloatArray:
+    array = np.asarray(points, dtype=float)
+    if array.ndim != 2 or array.shape[1] != dim:
+        raise EstimationError(f"{name} must have shape (n, {dim}), got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise EstimationError(f"{name} contains non-finite values")
+    return array
+
+
+def _as_vector(name: str, values: npt.ArrayLike, n: int, *, positive: bool) -> FloatArray:
+    array = np.asarray(values, dtype=float).reshape(-1)
+    if array.shape != (n,):
+        raise EstimationError(f"{name} must have {n} values, got {array.size}")
+    if not np.all(np.isfinite(array)):
+        raise EstimationError(f"{name} contains non-finite values")
+    if np.any(array <= 0.0) if positive else np.any(array < 0.0):
+        raise EstimationError(f"{name} must be {'positive' if positive else 'non-negative'}")
+    return array
+
+
+def _solve_information(information: FloatArray, rhs: FloatArray, what: str) -> FloatArray:
+    """Solve a symmetric information system, refusing a (numerically) singular geometry."""
+    if 1.0 / np.linalg.cond(information) < _RCOND_LIMIT:
+        raise EstimationError(f"singular geometry: {what}")
+    return np.asarray(np.linalg.solve(information, rhs), dtype=float)
+
+
+def _range_jacobian(beacons: FloatArray, position: FloatArray) -> FloatArray:
+    """Rows (x − sᵢ)ᵀ / ‖x − sᵢ‖ (report eq. 3 for in-plane ranges; also 3-D)."""
+    offsets = position - beacons
+    distances = np.linalg.norm(offsets, axis=1)
+    if np.any(distances == 0.0):
+        raise EstimationError("position coincides with a beacon: range direction undefined")
+    return np.asarray(offsets / distances[:, None], dtype=float)
+
+
+def least_squares_covariance(
+    beacons_ne: npt.ArrayLike, position_ne: npt.ArrayLike, variances_m2: npt.ArrayLike
+) -> FloatArray:
+    """Cθ = (Hᵀ V⁻¹ H)⁻¹ for in-plane ranges at a position, m² (report eqs. 3–4)."""
+    beacons = _as_points("beacons_ne", beacons_ne, 2)
+    variances = _as_vector("variances_m2", variances_m2, len(beacons), positive=True)
+    H = _range_jacobian(beacons, np.asarray(position_ne, dtype=float).reshape(2))
+    information = H.T @ (H / variances[:, None])
+    return _solve_information(information, np.eye(2), "ranges give no 2-D information")
+
+
+def slant_fix_covariance(
+    beacons_ned: npt.ArrayLike, position_ned: npt.ArrayLike, slant_variances_m2: npt.ArrayLike
+) -> FloatArray:
+    """First-order 3×3 covariance of a 3-D fix from slant ranges, m².
+
+    Report eq. (4) with 3-D rows Hᵢ = (x − sᵢ)ᵀ / ‖x − sᵢ‖: the covariance a Bancroft fix
+    (which does not use the glider depth) should be judged by.
+    """
+    beacons = _as_points("beacons_ned", beacons_ned, 3)
+    variances = _as_vector("slant_variances_m2", slant_variances_m2, len(beacons), positive=True)
+    H = _range_jacobian(beacons, np.asarray(position_ned, dtype=float).reshape(3))
+    information = H.T @ (H / variances[:, None])
+    return _solve_information(information, np.eye(3), "slant ranges give no 3-D information")
+
+
+def _planar_linear_solution(
+    in_plane: FloatArray, out_of_plane: FloatArray, ranges: FloatArray, weights: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Linear part of the Bancroft equations in a beacon-plane frame (report eqs. 5–6).
+
+    With beacon i at (pᵢ, wᵢ) and the unknown at (q, h), ‖x − sᵢ‖² = dᵢ² reads
+    pᵢ·q + wᵢ h − λ = rᵢ with λ = ½‖x‖², rᵢ = ½(‖pᵢ‖² + wᵢ² − dᵢ²). For a given h the weighted
+    least-squares solution of z = (q, λ) is linear in h: z = a − b h. Returns (a, b).
+    """
+    M = np.column_stack((in_plane, -np.ones(len(in_plane))))
+    information = M.T @ (M * weights[:, None])
+    r = 0.5 * (np.sum(in_plane**2, axis=1) + out_of_plane**2 - ranges**2)
+    solution = _solve_information(
+        information,
+        np.column_stack((M.T @ (weights * r), M.T @ (weights * out_of_plane))),
+        "beacons are collinear (need three non-collinear beacons)",
+    )
+    return solution[:, 0], solution[:, 1]
+
+
+def _closed_form_ne(beacons: FloatArray, ranges: FloatArray, weights: FloatArray) -> FloatArray:
+    """Direct 2-D fix from in-plane ranges (the planar Bancroft equations, λ left free)."""
+    centroid = beacons.mean(axis=0)
+    a, _ = _planar_linear_solution(beacons - centroid, np.zeros(len(beacons)), ranges, weights)
+    return np.asarray(centroid + a[:2], dtype=float)
+
+
+def _gauss_newton(
+    beacons: FloatArray,
+    ranges: FloatArray,
+    weights: FloatArray,
+    start: FloatArray,
+    *,
+    rel_tol: float,
+    max_iter: int,
+    length_scale: float,
+) -> tuple[FloatArray, int]:
+    position = start.copy()
+    for iteration in range(1, max_iter + 1):
+        H = _range_jacobian(beacons, position)
+        predicted = np.linalg.norm(position - beacons, axis=1)
+        information = H.T @ (H * weights[:, None])
+        step = _solve_information(
+            information, H.T @ (weights * (ranges - predicted)), "ranges give no 2-D information"
+        )
+        position = position + step
+        if np.linalg.norm(step) <= rel_tol * max(float(np.linalg.norm(position)), length_scale):
+            return position, iteration
+    raise EstimationError(f"Gauss–Newton did not converge in {max_iter} iterations")
+
+
+def least_squares_fix(
+    beacons_ne: npt.ArrayLike,
+    ranges_m: npt.ArrayLike,
+    variances_m2: npt.ArrayLike,
+    initial_ne: npt.ArrayLike | None = None,
+    *,
+    rel_tol: float = 1e-6,
+    max_iter: int = 20,
+    time_s: float = math.nan,
+) -> StaticFix:
+    """Weighted nonlinear least-squares fix from in-plane ranges (report Sec. 3.1).
+
+    Gauss–Newton: linearise the ranges about the current estimate (eq. 3), solve
+    θ = (HᵀV⁻¹H)⁻¹HᵀV⁻¹r with V = diag(σ²ᵢ), update, repeat. Stopping rule (the report's
+    ‖θᵢ − θᵢ₋₁‖/‖θᵢ₋₁‖ < ε_LS, made robust near the origin): stop when the update is at most
+    rel_tol · max(‖position‖, L), L = RMS distance of the beacons from their centroid.
+    Covariance Cθ = (HᵀV⁻¹H)⁻¹ at the solution (eq. 4).
+
+    Start: ``initial_ne`` if given, else the beacon centroid; if that start fails (singular
+    geometry on the way, no convergence), the closed-form planar solution (≥ 3 beacons).
+
+    Args:
+        beacons_ne: (n, 2) beacon north/east, m.
+        ranges_m: (n,) in-plane ranges, m.
+        variances_m2: (n,) in-plane range variances, m².
+        initial_ne: (2,) start, m, or None.
+        rel_tol: ε_LS.
+        max_iter: Iteration limit per start.
+        time_s: Time stamped on the fix, s.
+
+    Raises:
+        EstimationError: fewer than 2 beacons, bad shapes/values, singular geometry or no
+            convergence from every start (the message gives each reason).
+    """
+    beacons = _as_points("beacons_ne", beacons_ne, 2)
+    if len(beacons) < 2:
+        raise EstimationError(f"a fix needs at least 2 beacons, got {len(beacons)}")
+    ranges = _as_vector("ranges_m", ranges_m, len(beacons), positive=False)
+    variances = _as_vector("variances_m2", variances_m2, len(beacons), positive=True)
+    weights = 1.0 / variances
+    centroid = beacons.mean(axis=0)
+    length_scale = max(float(np.sqrt(np.mean(np.sum((beacons - centroid) ** 2, axis=1)))), 1.0)
+    first_start = centroid if initial_ne is None else np.asarray(initial_ne, dtype=float)
+    if first_start.shape != (2,) or not np.all(np.isfinite(first_start)):
+        raise EstimationError(f"initial_ne must be 2 finite numbers, got {initial_ne!r}")
+    failures: list[str] = []
+    for label in ("initial guess" if initial_ne is not None else "centroid", "closed form"):
+        try:
+            if label == "closed form":
+                if len(beacons) < 3:
+                    failures.append("closed form: needs 3 beacons (2 give a mirror pair)")
+                    break
+                start = _closed_form_ne(beacons, ranges, weights)
+            else:
+                start = first_start
+            position, iterations = _gauss_newton(
+                beacons,
+                ranges,
+                weights,
+                start,
+                rel_tol=rel_tol,
+                max_iter=max_iter,
+                length_scale=length_scale,
+            )
+            covariance = least_squares_covariance(beacons, position, variances)
+        except EstimationError as err:
+            failures.append(f"{label}: {err}")
+            continue
+        return StaticFix(
+            time_s=time_s,
+            north_m=float(position[0]),
+            east_m=float(position[1]),
+            covariance=covariance,
+            iterations=iterations,
+            residuals_m=ranges - np.linalg.norm(position - beacons, axis=1),
+            method=FixMethod.LEAST_SQUARES,
+        )
+    raise EstimationError("least-squares fix failed; " + "; ".join(failures))
+
+
+def bancroft_fix(
+    beacons_ned: npt.ArrayLike,
+    slant_ranges_m: npt.ArrayLike,
+    weights: npt.ArrayLike | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Direct 3-D fix from slant ranges: the modified Bancroft algorithm (report Sec. 3.2).
+
+    Eqs. (5)–(6): ⟨sᵢ, x⟩ = λ + rᵢ with λ = ½xᵀx, rᵢ = ½(sᵢᵀsᵢ − dᵢ²). With the beacons
+    (nearly) in one plane, as the report's surface nodes are, AᵀWA is singular in 3-D, so the
+    problem is solved in the beacons' own frame: origin at their centroid, axes e₁, e₂ along
+    their best-fit plane, e₃ its normal (pointing down). The in-plane part q and λ come from the
+    weighted linear system, as a linear function of the out-of-plane coordinate h (exact also
+    when the beacons are off the plane); the constraint 2λ = ‖q‖² + h² (the role of eq. 7) is
+    then a quadratic in h whose two roots are the true position and its mirror image about the
+    beacon plane.
+
+    Noise can make the discriminant negative (complex roots: the spheres miss each other near
+    the plane); it is then clipped to zero and both roots are the same point.
+
+    Args:
+        beacons_ned: (n, 3) beacon north/east/depth, m; n ≥ 3, not collinear.
+        slant_ranges_m: (n,) slant ranges, m.
+        weights: (n,) weights of the equations (default equal). The error of rᵢ is about
+            dᵢ·δdᵢ, so 1 / (dᵢ² σ²ᵢ) is the natural choice for unequal noise.
+
+    Returns:
+        (deeper root, shallower root), each (3,) north, east, depth in m; the first lies on
+        the far side of the beacon plane in the depth direction.
+
+    Raises:
+        EstimationError: fewer than 3 beacons, collinear beacons, bad values.
+    """
+    beacons = _as_points("beacons_ned", beacons_ned, 3)
+    if len(beacons) < 3:
+        raise EstimationError(f"Bancroft needs at least 3 beacons, got {len(beacons)}")
+    ranges = _as_vector("slant_ranges_m", slant_ranges_m, len(beacons), positive=False)
+    weight = (
+        np.ones(len(beacons))
+        if weights is None
+        else _as_vector("weights", weights, len(beacons), positive=True)
+    )
+    centroid = beacons.mean(axis=0)
+    _, _, axes = np.linalg.svd(beacons - centroid)
+    if axes[2, 2] < 0.0:
+        axes[2] = -axes[2]
+    local = (beacons - centroid) @ axes.T
+    a, b = _planar_linear_solution(local[:, :2], local[:, 2], ranges, weight)
+    # 2(a₃ − b₃h) = ‖a₁₂ − b₁₂h‖² + h²  →  A h² + B h + C = 0, with A ≥ 1.
+    quad_a = 1.0 + float(b[:2] @ b[:2])
+    quad_b = 2.0 * (float(b[2]) - float(a[:2] @ b[:2]))
+    quad_c = float(a[:2] @ a[:2]) - 2.0 * float(a[2])
+    root_term = math.sqrt(max(quad_b**2 - 4.0 * quad_a * quad_c, 0.0))
+    roots = []
+    for h in ((-quad_b + root_term) / (2.0 * quad_a), (-quad_b - root_term) / (2.0 * quad_a)):
+        q = a[:2] - b[:2] * h
+        roots.append(np.asarray(centroid + axes.T @ np.array([q[0], q[1], h]), dtype=float))
+    return roots[0], roots[1]
+
+
+def choose_physical_root(
+    roots: tuple[FloatArray, FloatArray], glider_depth_m: float | None = None
+) -> FloatArray:
+    """Pick the physical Bancroft root: nearest the known glider depth, else the deeper one."""
+    first, second = roots
+    if glider_depth_m is None:
+        return first if first[2] >= second[2] else second
+    if abs(first[2] - glider_depth_m) <= abs(second[2] - glider_depth_m):
+        return first
+    return second
+
+
+def geometry_figure_of_merit(
+    beacons_ne: npt.ArrayLike, position_ne: npt.ArrayLike, variances_m2: npt.ArrayLike
+) -> float:
+    """|Cθ| = det((HᵀV⁻¹H)⁻¹), m⁴ (report Sec. 3.1, Fig. 4a); inf for a singular geometry."""
+    position = np.asarray(position_ne, dtype=float).reshape(2)
+    return float(figure_of_merit_grid(beacons_ne, position[0], position[1], variances_m2))
+
+
+def figure_of_merit_grid(
+    beacons_ne: npt.ArrayLike,
+    north_m: npt.ArrayLike,
+    east_m: npt.ArrayLike,
+    range_variance_m2: npt.ArrayLike,
+) -> FloatArray:
+    """|Cθ| over a grid of positions, m⁴ (report Fig. 4a).
+
+    Args:
+        beacons_ne: (n, 2) beacon north/east, m.
+        north_m, east_m: Broadcastable position arrays, m (e.g. from np.meshgrid).
+        range_variance_m2: In-plane range variance, m²: one value or one per beacon.
+
+    Returns:
+        Array of the broadcast shape; inf where the geometry gives no 2-D information
+        (collinear directions, or a grid point on a beacon).
+    """
+    beacons = _as_points("beacons_ne", beacons_ne, 2)
+    variances = np.broadcast_to(np.asarray(range_variance_m2, dtype=float), (len(beacons),))
+    _as_vector("range_variance_m2", variances, len(beacons), positive=True)
+    north, east = np.broadcast_arrays(
+        np.asarray(north_m, dtype=float), np.asarray(east_m, dtype=float)
+    )
+    dn = north[..., None] - beacons[:, 0]
+    de = east[..., None] - beacons[:, 1]
+    distance_sq = dn**2 + de**2
+    on_beacon = np.any(distance_sq == 0.0, axis=-1)
+    weight = np.divide(
+        1.0 / variances, distance_sq, out=np.zeros_like(distance_sq), where=distance_sq > 0.0
+    )
+    info_nn = np.sum(weight * dn**2, axis=-1)
+    info_ne = np.sum(weight * dn * de, axis=-1)
+    info_ee = np.sum(weight * de**2, axis=-1)
+    determinant = info_nn * info_ee - info_ne**2
+    singular = on_beacon | (determinant <= _RCOND_LIMIT * (info_nn + info_ee) ** 2)
+    safe = np.where(singular, 1.0, determinant)
+    return np.asarray(np.where(singular, np.inf, 1.0 / safe), dtype=float)
+
+
+def group_into_cycles(
+    ranges: Sequence[RangeMeasurement], cycle_s: float = 12.0
+) -> list[list[RangeMeasurement]]:
+    """Split time-ordered ranges into ranging cycles with one range per distinct beacon.
+
+    A cycle starts at a range and collects the following ones until a beacon repeats or
+    ``cycle_s`` (report Sec. 2.3: 3 windows of 4 s) has elapsed since its start. Every group is
+    returned, whatever its size; a caller making fixes keeps those with enough beacons.
+    """
+    cycles: list[list[RangeMeasurement]] = []
+    current: list[RangeMeasurement] = []
+    for measurement in sorted(ranges, key=lambda m: m.time_s):
+        if current and (
+            measurement.time_s - current[0].time_s >= cycle_s
+            or any(m.beacon_id == measurement.beacon_id for m in current)
+        ):
+            cycles.append(current)
+            current = []
+        current.append(measurement)
+    if current:
+        cycles.append(current)
+    return cycles
+
+
+def fix_from_ranges(
+    ranges: Sequence[RangeMeasurement],
+    initial_ne: npt.ArrayLike | None = None,
+    rel_tol: float = 1e-6,
+    max_iter: int = 20,
+) -> StaticFix:
+    """least_squares_fix on one cycle of ranges, stamped with their mean time."""
+    return least_squares_fix(
+        [(m.beacon_north_m, m.beacon_east_m) for m in ranges],
+        [m.range_m for m in ranges],
+        [m.variance_m2 for m in ranges],
+        initial_ne=initial_ne,
+        rel_tol=rel_tol,
+        max_iter=max_iter,
+        time_s=float(np.mean([m.time_s for m in ranges])) if ranges else math.nan,
+    )
