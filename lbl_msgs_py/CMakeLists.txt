@@ -25,6 +25,7 @@ set(PYTHON_INSTALL_DIR "${SKBUILD_PLATLIB_DIR}")
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
+find_package(service_msgs REQUIRED)  # srv/Interrogate.srv; found here so the fix below covers it
 
 # The wheels' exported *__rosidl_generator_py targets carry the include dirs of the machine
 # that built them (/opt/python/cp311-cp311/...); CMake refuses to generate with missing
@@ -43,7 +44,14 @@ set(MSG_FILES
   msg/Interrogation.msg
   msg/TransponderReply.msg
   msg/GliderTruth.msg)
-rosidl_generate_interfaces(${PROJECT_NAME} ${MSG_FILES} DEPENDENCIES std_msgs)
+# Step-master handshake of the simulated graph (lbl_nodes.sim_clock, lbl_nodes nodes): built,
+# but not installed as .msg text, so message_definitions() lists only recorded messages.
+set(SIM_SYNC_FILES
+  msg/SimStep.msg
+  msg/SimAck.msg
+  srv/Interrogate.srv)
+rosidl_generate_interfaces(${PROJECT_NAME} ${MSG_FILES} ${SIM_SYNC_FILES}
+  DEPENDENCIES std_msgs)
 
 # Pure-Python helpers, and a copy of the .msg text next to them for message_definitions().
 install(FILES src/definitions.py DESTINATION "${PYTHON_INSTALL_DIR}/${PROJECT_NAME}")
