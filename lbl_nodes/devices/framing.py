@@ -1,0 +1,173 @@
+"""Line framing shared by the serial device drivers: bytes in, complete lines out.
+
+Also the port plumbing both drivers share (:class:`PortLineReader`) and their error type.
+
+Framing lives here and only here; parsing is the job of each device's own module.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Protocol
+
+import serial
+
+from lbl_estimator.errors import LblError
+
+__all__ = [
+    "DEFAULT_MAX_LINE_BYTES",
+    "DeviceError",
+    "LineFramer",
+    "PortLineReader",
+    "SerialPortLike",
+]
+
+#: Longest line accepted by default, bytes (terminator excluded). NMEA caps a sentence at 82
+#: characters and the deck box lines are ~20-60, so 256 leaves room without letting a stuck
+#: port grow the buffer without bound.
+DEFAULT_MAX_LINE_BYTES = 256
+
+_TERMINATORS = b"\r\n"
+
+
+class LineFramer:
+    """Split a byte stream into lines ended by CR or LF (CRLF counts once; blank lines dropped).
+
+    A line longer than ``max_line_bytes`` is discarded up to its next terminator and counted in
+    ``overlong_lines``; the bytes after that terminator are framed normally again.
+    """
+
+    def __init__(self, max_line_bytes: int = DEFAULT_MAX_LINE_BYTES) -> None:
+        if max_line_bytes < 1:
+            raise ValueError(f"max_line_bytes must be >= 1, got {max_line_bytes}")
+        self.max_line_bytes = max_line_bytes
+        self.overlong_lines = 0
+        self._buffer = bytearray()
+        self._discarding = False
+
+    def feed(self, data: bytes) -> list[bytes]:
+        """Add received bytes; return the complete, non-empty lines they finish, in order."""
+        lines: list[bytes] = []
+        for byte in data:
+            if byte in _TERMINATORS:
+                if self._discarding:
+                    self._discarding = False
+                elif self._buffer:
+                    lines.append(bytes(self._buffer))
+                self._buffer.clear()
+            elif not self._discarding:
+                self._buffer.append(byte)
+                if len(self._buffer) > self.max_line_bytes:
+                    self.overlong_lines += 1
+                    self._discarding = True
+                    self._buffer.clear()
+        return lines
+
+    @property
+    def pending(self) -> bytes:
+        """Bytes of the line not yet terminated."""
+        return bytes(self._buffer)
+
+    def reset(self) -> None:
+        """Forget the unterminated line (the overlong count is kept)."""
+        self._buffer.clear()
+        self._discarding = False
+
+
+class DeviceError(LblError):
+    """A device did not answer as expected: names the device, what was sent and what came back."""
+
+    def __init__(self, device: str, reason: str, sent: bytes = b"", received: bytes = b"") -> None:
+        self.device = device
+        self.reason = reason
+        self.sent = sent
+        self.received = received
+        message = f"{device}: {reason}"
+        if sent:
+            message += f" (sent {sent!r})"
+        if received:
+            message += f" (received {received!r})"
+        super().__init__(message)
+
+
+class SerialPortLike(Protocol):
+    """The part of ``serial.Serial`` the drivers use."""
+
+    timeout: float | None
+
+    @property
+    def in_waiting(self) -> int: ...
+
+    def read(self, size: int = 1) -> bytes: ...
+
+    def write(self, data: bytes) -> int | None: ...
+
+    def flush(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class PortLineReader:
+    """Complete lines from a serial port, waiting at most until a monotonic deadline.
+
+    Port errors become :class:`DeviceError` naming ``device``. Overlong lines are discarded by
+    the framer and counted in :attr:`overlong_lines` (cumulative).
+    """
+
+    def __init__(
+        self, port: SerialPortLike, device: str, max_line_bytes: int = DEFAULT_MAX_LINE_BYTES
+    ) -> None:
+        self.port = port
+        self.device = device
+        self._framer = LineFramer(max_line_bytes)
+        self._lines: deque[bytes] = deque()
+
+    @property
+    def overlong_lines(self) -> int:
+        """Lines discarded for being longer than ``max_line_bytes`` so far."""
+        return self._framer.overlong_lines
+
+    @property
+    def max_line_bytes(self) -> int:
+        """Longest line accepted, bytes."""
+        return self._framer.max_line_bytes
+
+    @property
+    def pending(self) -> bytes:
+        """Bytes received of a line not yet terminated."""
+        return self._framer.pending
+
+    def read_line(self, deadline_s: float) -> bytes | None:
+        """The next complete line, or None once ``time.monotonic()`` reaches ``deadline_s``."""
+        while not self._lines:
+            remaining = deadline_s - time.monotonic()
+            if remaining <= 0:
+                return None
+            try:
+                self.port.timeout = remaining
+                chunk = self.port.read(max(1, self.port.in_waiting))
+            except serial.SerialException as err:
+                raise DeviceError(self.device, f"read failed: {err}") from err
+            self._lines.extend(self._framer.feed(chunk))
+        return self._lines.popleft()
+
+    def discard_pending(self) -> int:
+        """Drop everything received and not yet returned; returns the number of bytes dropped."""
+        try:
+            waiting = self.port.in_waiting
+            stale = self.port.read(waiting) if waiting else b""
+        except serial.SerialException as err:
+            raise DeviceError(self.device, f"read failed: {err}") from err
+        dropped = len(stale) + len(self._framer.pending) + sum(map(len, self._lines))
+        self._lines.clear()
+        self._framer.reset()
+        return dropped
+
+    def write(self, data: bytes) -> None:
+        """Write and flush ``data``."""
+        try:
+            self.port.write(data)
+            self.port.flush()
+        except serial.SerialException as err:
+            raise DeviceError(self.device, f"write failed: {err}", data) from err

@@ -1,0 +1,314 @@
+"""GPS input: NMEA 0183 sentences from a Garmin GPS 17x (or any receiver) on a serial port.
+
+``parse_nmea_line`` turns one line into a :class:`GpsFix` (from ``$--RMC`` or ``$--GGA``),
+an :class:`NmeaIgnored` (any other well-formed sentence: GSA, GSV, PGRMT, ...) or an
+:class:`NmeaRejection` (bad checksum, garbage, impossible field). It never raises.
+:class:`NmeaReader` frames lines from a port and keeps the counts. pynmea2 checks the
+checksum and identifies the sentence; the fields are converted and range-checked here because
+pynmea2 returns unconvertible fields unchanged instead of failing.
+
+Times are UTC as NMEA reports them (GPS time minus the leap seconds), to the resolution the
+receiver sends (whole seconds on the 17x).
+
+Also :class:`LocalTangentPlane`: latitude/longitude to local north/east metres.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import enum
+import logging
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+import pynmea2
+
+from lbl_nodes.devices.framing import DEFAULT_MAX_LINE_BYTES, PortLineReader, SerialPortLike
+
+__all__ = [
+    "WGS84_A_M",
+    "WGS84_F",
+    "GpsFix",
+    "LocalTangentPlane",
+    "NmeaFault",
+    "NmeaIgnored",
+    "NmeaReader",
+    "NmeaRejection",
+    "parse_nmea_line",
+]
+
+_log = logging.getLogger(__name__)
+
+WGS84_A_M = 6378137.0  #: WGS-84 semi-major axis, m
+WGS84_F = 1.0 / 298.257223563  #: WGS-84 flattening
+_E2 = WGS84_F * (2.0 - WGS84_F)  # first eccentricity squared
+
+
+@dataclass(frozen=True, slots=True)
+class GpsFix:
+    """One position/time report.
+
+    Attributes:
+        gps_time: Time of the fix, timezone-aware UTC.
+        latitude_deg, longitude_deg: WGS-84 position, degrees (north, east positive); None
+            when the receiver sent no position (no fix).
+        fix_valid: RMC status ``A`` / GGA quality > 0.
+        num_satellites: Satellites used (GGA only), else None.
+        hdop: Horizontal dilution of precision (GGA only), else None.
+        sentence_type: ``"RMC"`` or ``"GGA"``.
+    """
+
+    gps_time: dt.datetime
+    latitude_deg: float | None
+    longitude_deg: float | None
+    fix_valid: bool
+    num_satellites: int | None
+    hdop: float | None
+    sentence_type: str
+
+    @property
+    def gps_time_s(self) -> float:
+        """``gps_time`` as seconds since the Unix epoch (UTC), s."""
+        return self.gps_time.timestamp()
+
+
+class NmeaFault(enum.Enum):
+    """Why a line is not usable. Values are stable strings for logs."""
+
+    NOT_ASCII = "not_ascii"
+    CHECKSUM = "checksum"
+    GARBAGE = "garbage"  # pynmea2 ParseError: not a sentence at all
+    BAD_FIELD = "bad_field"  # a sentence we use, with a missing or impossible field
+    NO_DATE = "no_date"  # GGA before any RMC supplied the date
+    OVERLONG = "overlong_line"
+
+
+@dataclass(frozen=True, slots=True)
+class NmeaRejection:
+    """A line that is an error: reason, bytes, short detail."""
+
+    reason: NmeaFault
+    raw: bytes
+    detail: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class NmeaIgnored:
+    """A well-formed sentence we do not use (not an error), e.g. ``GPGSA``, ``PGRMT``."""
+
+    sentence: str
+    raw: bytes
+
+
+def _degrees(value: str, hemisphere: str, degree_digits: int, limit: float) -> float | None:
+    """``(d)ddmm.mmmm`` + hemisphere letter -> signed degrees; None if malformed."""
+    negative = {"N": False, "E": False, "S": True, "W": True}.get(hemisphere)
+    if negative is None or len(value) < degree_digits + 2 or not value[:degree_digits].isdigit():
+        return None
+    try:
+        minutes = float(value[degree_digits:])
+    except ValueError:
+        return None
+    degrees = int(value[:degree_digits]) + minutes / 60.0
+    if not (math.isfinite(minutes) and 0.0 <= minutes < 60.0 and degrees <= limit):
+        return None
+    return -degrees if negative else degrees
+
+
+def _position(
+    message: pynmea2.NMEASentence, fix_valid: bool
+) -> tuple[float | None, float | None] | str:
+    if not message.lat and not message.lon and not fix_valid:
+        return None, None
+    latitude = _degrees(message.lat, message.lat_dir, 2, 90.0)
+    longitude = _degrees(message.lon, message.lon_dir, 3, 180.0)
+    if latitude is None or longitude is None:
+        return f"position {message.lat!r} {message.lat_dir!r} {message.lon!r} {message.lon_dir!r}"
+    return latitude, longitude
+
+
+def _optional_number(text: str, kind: type[int] | type[float]) -> int | float | str | None:
+    if text == "":
+        return None
+    try:
+        value = kind(text)
+    except ValueError:
+        return f"{text!r} is not {kind.__name__}"
+    return value if math.isfinite(value) and value >= 0 else f"{text!r} out of range"
+
+
+def parse_nmea_line(
+    line: bytes, *, date: dt.date | None = None
+) -> GpsFix | NmeaIgnored | NmeaRejection:
+    """Parse one NMEA line (terminator optional); never raises.
+
+    Args:
+        line: Raw bytes of one sentence; the checksum is required.
+        date: UTC date for GGA, which carries only the time of day (the reader passes the
+            date of the latest RMC).
+    """
+    raw = line.strip()
+    try:
+        text = raw.decode("ascii")
+    except UnicodeDecodeError:
+        return NmeaRejection(NmeaFault.NOT_ASCII, raw, "bytes outside ASCII")
+    try:
+        message = pynmea2.parse(text, check=True)
+    except pynmea2.ChecksumError as err:
+        return NmeaRejection(NmeaFault.CHECKSUM, raw, str(err.args[0]))
+    except pynmea2.SentenceTypeError:
+        return NmeaIgnored(text.split(",", 1)[0].lstrip("$"), raw)
+    except pynmea2.ParseError as err:
+        return NmeaRejection(NmeaFault.GARBAGE, raw, str(err.args[0]))
+    sentence_type = getattr(message, "sentence_type", "")
+    if sentence_type not in ("RMC", "GGA"):
+        return NmeaIgnored(text.split(",", 1)[0].lstrip("$"), raw)
+    return _fix_from(message, sentence_type, raw, date)
+
+
+def _fix_from(  # noqa: PLR0911 (one return per rejected field)
+    message: pynmea2.NMEASentence, sentence_type: str, raw: bytes, date: dt.date | None
+) -> GpsFix | NmeaRejection:
+    def bad(detail: str) -> NmeaRejection:
+        return NmeaRejection(NmeaFault.BAD_FIELD, raw, f"{sentence_type}: {detail}")
+
+    time_of_day = message.timestamp
+    if not isinstance(time_of_day, dt.time):
+        return bad(f"time {time_of_day!r}")
+    num_satellites: int | None = None
+    hdop: float | None = None
+    if sentence_type == "RMC":
+        if message.status not in ("A", "V"):
+            return bad(f"status {message.status!r}")
+        fix_valid = message.status == "A"
+        date = message.datestamp
+        if not isinstance(date, dt.date):
+            return bad(f"date {date!r}")
+    else:
+        if date is None:
+            return NmeaRejection(NmeaFault.NO_DATE, raw, "GGA before any RMC")
+        quality = _optional_number(message.gps_qual, int)
+        if not isinstance(quality, int):
+            return bad(f"quality {message.gps_qual!r}")
+        fix_valid = quality > 0
+        satellites = _optional_number(message.num_sats, int)
+        dilution = _optional_number(message.horizontal_dil, float)
+        if isinstance(satellites, str) or isinstance(dilution, str):
+            return bad(f"satellites {message.num_sats!r} / hdop {message.horizontal_dil!r}")
+        num_satellites = None if satellites is None else int(satellites)
+        hdop = None if dilution is None else float(dilution)
+    position = _position(message, fix_valid)
+    if isinstance(position, str):
+        return bad(position)
+    gps_time = dt.datetime.combine(date, time_of_day.replace(tzinfo=None), tzinfo=dt.UTC)
+    return GpsFix(
+        gps_time=gps_time,
+        latitude_deg=position[0],
+        longitude_deg=position[1],
+        fix_valid=fix_valid,
+        num_satellites=num_satellites,
+        hdop=hdop,
+        sentence_type=sentence_type,
+    )
+
+
+class NmeaReader:
+    """Read fixes from a port, counting rejected and ignored lines.
+
+    Attributes:
+        rejection_counts: Errors by :class:`NmeaFault`.
+        ignored_counts: Well-formed sentences not used, by sentence name (``GPGSA``...).
+        fixes_read: RMC/GGA fixes returned.
+    """
+
+    device_name = "GPS"
+
+    def __init__(self, port: SerialPortLike, *, max_line_bytes: int = DEFAULT_MAX_LINE_BYTES):
+        self._reader = PortLineReader(port, self.device_name, max_line_bytes)
+        self.port = port
+        self.rejection_counts: Counter[NmeaFault] = Counter()
+        self.ignored_counts: Counter[str] = Counter()
+        self.fixes_read = 0
+        self._date: dt.date | None = None
+
+    def read_fix(self, timeout_s: float) -> GpsFix | None:
+        """The next RMC or GGA fix within ``timeout_s``, else None."""
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while True:
+            overlong_before = self._reader.overlong_lines
+            line = self._reader.read_line(deadline)
+            for _ in range(self._reader.overlong_lines - overlong_before):
+                self._reject(NmeaRejection(NmeaFault.OVERLONG, b"", "line too long"))
+            if line is None:
+                return None
+            result = parse_nmea_line(line, date=self._date)
+            if isinstance(result, NmeaRejection):
+                self._reject(result)
+            elif isinstance(result, NmeaIgnored):
+                self.ignored_counts[result.sentence] += 1
+            else:
+                if result.sentence_type == "RMC":
+                    self._date = result.gps_time.date()
+                self.fixes_read += 1
+                return result
+
+    def _reject(self, rejection: NmeaRejection) -> None:
+        self.rejection_counts[rejection.reason] += 1
+        count = self.rejection_counts[rejection.reason]
+        _log.log(
+            logging.WARNING if count == 1 else logging.DEBUG,
+            "%s: rejected line (%s, %s; %d so far): %r",
+            self.device_name,
+            rejection.reason.value,
+            rejection.detail,
+            count,
+            rejection.raw,
+        )
+
+    def close(self) -> None:
+        """Close the port."""
+        self.port.close()
+
+
+class LocalTangentPlane:
+    """Flat-earth north/east coordinates around an origin, with WGS-84 radii of curvature.
+
+    ``north = Δφ·M(φ0)`` and ``east = Δλ·N(φ)·cos φ``, with M the meridional radius at the
+    origin latitude φ0 and N the prime-vertical radius at the point's own latitude φ (so the
+    meridians converge as they should); the inverse is exact. The error grows with the square
+    of the distance. Measured at 48.1° N against the true tangent plane (geodetic → ECEF → ENU)
+    and the true straight-line distance (tests/lbl_nodes/devices/test_nmea.py): within 1 km of
+    the origin, positions within 0.09 m and distances between two points within 0.07 m;
+    within 3 km, 0.8 m and 0.6 m. Fine for GPS-grade buoy positions a few km apart.
+    """
+
+    def __init__(self, origin_lat_deg: float, origin_lon_deg: float) -> None:
+        if not (math.isfinite(origin_lat_deg) and abs(origin_lat_deg) < 89.0):
+            raise ValueError(f"origin latitude must be within ±89°, got {origin_lat_deg}")
+        if not (math.isfinite(origin_lon_deg) and abs(origin_lon_deg) <= 180.0):
+            raise ValueError(f"origin longitude must be within ±180°, got {origin_lon_deg}")
+        self.origin_lat_deg = origin_lat_deg
+        self.origin_lon_deg = origin_lon_deg
+        sin_lat = math.sin(math.radians(origin_lat_deg))
+        self.meridian_radius_m = WGS84_A_M * (1.0 - _E2) / (1.0 - _E2 * sin_lat * sin_lat) ** 1.5
+
+    @staticmethod
+    def _east_m_per_rad(lat_deg: float) -> float:
+        sin_lat = math.sin(math.radians(lat_deg))
+        prime_vertical_radius_m = WGS84_A_M / math.sqrt(1.0 - _E2 * sin_lat * sin_lat)
+        return prime_vertical_radius_m * math.cos(math.radians(lat_deg))
+
+    def to_north_east(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """(north, east) in m of a WGS-84 latitude/longitude in degrees."""
+        d_lon = (lon_deg - self.origin_lon_deg + 180.0) % 360.0 - 180.0  # across the antimeridian
+        north = math.radians(lat_deg - self.origin_lat_deg) * self.meridian_radius_m
+        east = math.radians(d_lon) * self._east_m_per_rad(lat_deg)
+        return north, east
+
+    def to_lat_lon(self, north_m: float, east_m: float) -> tuple[float, float]:
+        """(latitude, longitude) in degrees of a local (north, east) in m."""
+        lat = self.origin_lat_deg + math.degrees(north_m / self.meridian_radius_m)
+        lon = self.origin_lon_deg + math.degrees(east_m / self._east_m_per_rad(lat))
+        return lat, (lon + 180.0) % 360.0 - 180.0
