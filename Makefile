@@ -27,7 +27,8 @@ test: lint
 	$(BIN)/python -m pytest
 
 demo: venv
-	$(BIN)/lbl estimate --demo --out out/demo
+	$(BIN)/python -m sim.section5 --out out/demo/input
+	$(BIN)/lbl estimate --ranges out/demo/input/ranges.csv --attitude out/demo/input/attitude.csv --truth out/demo/input/truth.csv --plot --force --out out/demo/result
 
 bench: venv
 	for script in bench/*.py; do $(BIN)/python $$script || exit 1; done

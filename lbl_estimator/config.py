@@ -92,12 +92,12 @@ class GateConfig:
 
 @dataclass(frozen=True)
 class InitialStateConfig:
-    """Initial speed and current (m/s) and optional standard deviations per state."""
+    """Initial speed and current (m/s) and standard deviations of (N, E, ψ, Va, Vx, Vy, ω)."""
 
     speed_mps: float
     current_north_mps: float
     current_east_mps: float
-    std: tuple[float, ...] | None
+    std: tuple[float, ...]
 
 
 @dataclass(frozen=True)
@@ -240,15 +240,10 @@ def _gates(data: Mapping[str, Any]) -> GateConfig:
     )
 
 
-def _initial_state(data: Mapping[str, Any], motion_model: str) -> InitialStateConfig:
-    std = data["std"]
-    if std is not None:
-        std = _floats("initial_state.std", std)
-        expected = 7 if motion_model == "turn_rate_state" else 6
-        if len(std) != expected or any(value <= 0.0 for value in std):
-            raise ConfigError(
-                "initial_state.std", f"needs {expected} positive values for {motion_model}"
-            )
+def _initial_state(data: Mapping[str, Any]) -> InitialStateConfig:
+    std = _floats("initial_state.std", data["std"])
+    if len(std) != 7 or any(value <= 0.0 for value in std):
+        raise ConfigError("initial_state.std", "needs 7 positive values (N, E, ψ, Va, Vx, Vy, ω)")
     return InitialStateConfig(
         speed_mps=_float("initial_state.speed_mps", data["speed_mps"], non_negative=True),
         current_north_mps=_float("initial_state.current_north_mps", data["current_north_mps"]),
@@ -279,7 +274,7 @@ def config_from_mapping(
         noise=_noise(data["noise"]),
         gates=_gates(data["gates"]),
         motion_model=motion_model,
-        initial_state=_initial_state(data["initial_state"], motion_model),
+        initial_state=_initial_state(data["initial_state"]),
         cycle_s=_float("cycle_s", data["cycle_s"], positive=True),
         attitude_max_gap_s=_float("attitude_max_gap_s", data["attitude_max_gap_s"], positive=True),
     )

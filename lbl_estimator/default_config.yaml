@@ -39,7 +39,7 @@ noise:
   # m²/s, m²/s, rad²/s, m²/s³, m²/s³, m²/s³ (Sec. 5: 1e-5 × (0, 0, 7.6, 0.1, 0.1, 0.1)).
   process_noise_psd: [0.0, 0.0, 7.6e-5, 1.0e-6, 1.0e-6, 1.0e-6]
   # Spectral density of the turn-rate random walk, rad²/s³ (motion_model turn_rate_state only).
-  turn_rate_psd: 1.0e-8
+  turn_rate_psd: 1.0e-9
 
 gates:
   # A reply earlier than this after the ping is rejected (lockout / inhibit time), s
@@ -70,10 +70,10 @@ initial_state:
   # Initial current, north and east, m/s (Sec. 5: 0 and 0).
   current_north_mps: 0.0
   current_east_mps: 0.0
-  # Initial standard deviations of (N, E, ψ, Va, Vx, Vy[, ω]) in m, m, rad, m/s, m/s, m/s
-  # [, rad/s]; null: the static fix's covariance for N, E and the filter's defaults for the
-  # rest. The position and heading come from the first static fix and the compass.
-  std: null
+  # Initial standard deviations of (N, E, ψ, Va, Vx, Vy, ω) in m, m, rad, m/s, m/s, m/s, rad/s
+  # (ω used by turn_rate_state only). The position and heading come from the first static fix
+  # and the compass: the fix's covariance replaces N, E and the compass variance replaces ψ.
+  std: [10.0, 10.0, 0.1, 0.1, 0.2, 0.2, 0.02]
 
 # Period of a full ranging cycle, s: static fixes use the ranges of one cycle (Sec. 2.3:
 # three 4 s windows = 12 s).

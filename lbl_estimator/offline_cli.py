@@ -1,0 +1,127 @@
+"""``lbl estimate``: filter and smooth logged ranges offline (CSV in, CSV/JSON/PNG out).
+
+    lbl estimate --ranges R.csv --attitude A.csv [--config C.yaml] --out DIR [--plot]
+                 [--truth T.csv] [--tat S] [--sound-speed M_S] [--force]
+    lbl estimate --print-config
+
+Input formats: :mod:`lbl_estimator.logs`; configuration: ``default_config.yaml``; outputs:
+:mod:`lbl_estimator.outputs`. DIR is written atomically: an existing DIR is refused unless
+``--force``, and then replaced only when the new result is complete. Any error (malformed
+input, bad configuration, existing DIR, missing matplotlib, no fix to start the filter) prints
+one line to stderr and exits with status 2, leaving DIR untouched.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from lbl_estimator.config import default_config_text, load_config, with_overrides
+from lbl_estimator.errors import LblError
+from lbl_estimator.logs import read_attitude, read_pings, read_truth
+from lbl_estimator.outputs import write_result
+from lbl_estimator.pipeline import estimate
+from lbl_estimator.plots import require_matplotlib
+
+__all__ = ["main", "summary_text"]
+
+_PROG = "lbl estimate"
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=_PROG,
+        description="Static LS fixes, hybrid EKF and RTS smoother from logged LBL pings "
+        "(Techy, Morgansen, Woolsey 2010).",
+    )
+    parser.add_argument("--ranges", type=Path, help="pings CSV: " + "time_s,beacon_id,"
+                        "beacon_north_m,beacon_east_m,beacon_depth_m,rtt_s (empty rtt_s: "
+                        "no response)")  # fmt: skip
+    parser.add_argument("--attitude", type=Path, help="attitude CSV: time_s,depth_m,heading_deg"
+                        "[,roll_deg,pitch_deg,turn_rate_dps]")  # fmt: skip
+    parser.add_argument("--config", type=Path, help="YAML configuration (see --print-config)")
+    parser.add_argument("--out", type=Path, help="output folder (written atomically)")
+    parser.add_argument("--truth", type=Path, help="reference CSV: time_s,north_m,east_m")
+    parser.add_argument("--plot", action="store_true", help="also write PNG figures")
+    parser.add_argument("--tat", type=float, metavar="S", help="turn-around time, s")
+    parser.add_argument(
+        "--sound-speed", type=float, metavar="M_S", help="constant sound speed, m/s"
+    )
+    parser.add_argument("--force", action="store_true", help="replace an existing --out folder")
+    parser.add_argument(
+        "--print-config", action="store_true", help="print the documented defaults and exit"
+    )
+    return parser
+
+
+def _format(value: float | None, unit: str) -> str:
+    return "n/a" if value is None else f"{value:.2f} {unit}"
+
+
+def summary_text(summary: dict[str, Any]) -> str:
+    """A few human-readable lines from ``summary.json``'s content."""
+    rejected = {k: v for k, v in summary["ranges_rejected"].items() if v}
+    reasons = ", ".join(f"{k} {v}" for k, v in rejected.items()) or "none"
+    final = summary["final_smoothed"]
+    lines = [
+        f"pings {summary['pings_total']} (no response {summary['no_response']}): "
+        f"ranges used {summary['ranges_used']}, rejected {summary['ranges_rejected_total']} "
+        f"({reasons})",
+        f"static fixes {summary['fixes']}, filter epochs {summary['epochs']}, "
+        f"runtime {summary['runtime_s']:.2f} s",
+        f"final smoothed: speed {final['speed_mps']:.3f} m/s, current north "
+        f"{final['current_north_mps']:.3f} m/s, east {final['current_east_mps']:.3f} m/s",
+    ]
+    truth = summary.get("truth")
+    if truth is not None:
+        lines.append(
+            f"RMSE vs truth: fixes {_format(truth['rmse_fixes_m'], 'm')}, "
+            f"EKF {_format(truth['rmse_filter_m'], 'm')}, "
+            f"EKF+RTS {_format(truth['rmse_smoother_m'], 'm')}"
+        )
+    return "\n".join(lines)
+
+
+def _run(args: argparse.Namespace) -> None:
+    if args.out.exists() and not args.force:
+        raise FileExistsError(f"{args.out} exists; use --force to replace it")
+    if args.plot:
+        require_matplotlib()
+    config = with_overrides(
+        load_config(args.config), tat_s=args.tat, sound_speed_mps=args.sound_speed
+    )
+    pings = read_pings(args.ranges)
+    attitude = read_attitude(args.attitude)
+    truth = None if args.truth is None else read_truth(args.truth)
+    result = estimate(pings, attitude, config, truth)
+    write_result(result, args.out, plot=args.plot, force=args.force)
+    print(summary_text(result.summary))
+    print(f"wrote {args.out}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``lbl estimate``; returns the exit status (0 ok, 2 on any error)."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.print_config:
+        print(default_config_text(), end="")
+        return 0
+    missing = [f"--{name}" for name in ("ranges", "attitude", "out") if getattr(args, name) is None]
+    if missing:
+        parser.error(f"the following arguments are required: {', '.join(missing)}")
+    logging.basicConfig(level=logging.WARNING, format=f"{_PROG}: %(levelname)s: %(message)s")
+    try:
+        _run(args)
+    except (LblError, OSError) as err:
+        message = str(err).replace("\n", " ")
+        print(f"{_PROG}: error: {message}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

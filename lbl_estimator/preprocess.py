@@ -1,0 +1,158 @@
+"""Streaming ping → range stage, shared by the offline pipeline and the estimator node.
+
+For each ping, in this order (the first failing check gives the Rejection):
+no response → lockout / window on the RTT (report Sec. 2.3) → per-node difference filter on the
+RTT series (Sec. 2.1, Fig. 2) → glider depth known → ``ranging.ping_to_range`` (eq. 1, Sec. 3.1).
+The glider depth at the reply comes from :class:`AttitudeTrack`, which interpolates the attitude
+log without extrapolating across gaps.
+
+Units: s, m, rad.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from lbl_estimator.config import EstimatorConfig, nominal_sound_speed_mps, sound_speed_model
+from lbl_estimator.errors import EstimationError
+from lbl_estimator.outliers import (
+    DifferenceFilter,
+    DifferenceFilterState,
+    RejectionCounter,
+    difference_filter_step,
+    lockout_reject,
+)
+from lbl_estimator.ranging import ping_to_range, slant_variance_m2
+from lbl_estimator.types import AttitudeSample, Ping, RangeMeasurement, Rejection
+
+__all__ = ["AttitudeTrack", "RangePreprocessor", "reply_time_s"]
+
+
+def reply_time_s(ping: Ping, tat_s: float) -> float:
+    """Instant the glider heard (and answered) a ping with a reply, s: time + (RTT − TAT) / 2."""
+    assert ping.rtt_s is not None
+    return ping.time_s + (ping.rtt_s - tat_s) / 2.0
+
+
+class AttitudeTrack:
+    """Depth and heading interpolated from time-ordered attitude samples.
+
+    Linear interpolation between the two samples around the query time; the heading is
+    unwrapped first so that it interpolates across north. No value (None) when the samples
+    around the time are more than ``max_gap_s`` apart, or the time lies more than ``max_gap_s``
+    before the first or after the last sample (within that margin the end value is held).
+    """
+
+    def __init__(self, samples: Sequence[AttitudeSample], max_gap_s: float) -> None:
+        if not samples:
+            raise EstimationError("no attitude samples")
+        self.time_s = np.array([s.time_s for s in samples], dtype=float)
+        if np.any(np.diff(self.time_s) <= 0.0):
+            raise EstimationError("attitude sample times must increase strictly")
+        self.depth_m = np.array([s.depth_m for s in samples], dtype=float)
+        self.heading_rad = np.unwrap(np.array([s.heading_rad for s in samples], dtype=float))
+        self.max_gap_s = max_gap_s
+        for array in (self.time_s, self.depth_m, self.heading_rad):
+            array.setflags(write=False)
+
+    def _covered(self, time_s: float) -> bool:
+        if not math.isfinite(time_s):
+            return False
+        times = self.time_s
+        if time_s <= times[0]:
+            return times[0] - time_s <= self.max_gap_s
+        if time_s >= times[-1]:
+            return time_s - times[-1] <= self.max_gap_s
+        k = int(np.searchsorted(times, time_s))
+        return bool(times[k] - times[k - 1] <= self.max_gap_s)
+
+    def depth_at(self, time_s: float) -> float | None:
+        """Depth, m, at ``time_s``, or None if no sample is close enough."""
+        if not self._covered(time_s):
+            return None
+        return float(np.interp(time_s, self.time_s, self.depth_m))
+
+    def heading_at(self, time_s: float) -> float | None:
+        """Heading, rad in (−π, π], at ``time_s``, or None if no sample is close enough."""
+        if not self._covered(time_s):
+            return None
+        unwrapped = float(np.interp(time_s, self.time_s, self.heading_rad))
+        return math.atan2(math.sin(unwrapped), math.cos(unwrapped))
+
+
+class RangePreprocessor:
+    """Turns pings into in-plane ranges one at a time, counting every rejection by reason.
+
+    The variance of an accepted range is the configured ``range_variance_m2`` if given, else
+    the RTT variance carried through ``ranging.ping_to_range``. Pings of one node must come in
+    time order (the difference filter compares consecutive replies).
+    """
+
+    def __init__(self, config: EstimatorConfig) -> None:
+        self.config = config
+        self.sound_speed = sound_speed_model(config.sound_speed)
+        nominal_speed = nominal_sound_speed_mps(self.sound_speed)
+        noise = config.noise
+        if noise.rtt_variance_s2 is not None:
+            self._rtt_variance_s2 = noise.rtt_variance_s2
+        else:
+            assert noise.range_variance_m2 is not None
+            self._rtt_variance_s2 = noise.range_variance_m2 / slant_variance_m2(1.0, nominal_speed)
+        gates = config.gates
+        self._difference = DifferenceFilterState(
+            config=DifferenceFilter(
+                max_speed_mps=gates.difference_max_speed_mps,
+                sound_speed_mps=nominal_speed,
+                slack_m=gates.difference_slack_m,
+                reanchor_after=gates.difference_reanchor_after,
+            )
+        )
+        self._rejections = RejectionCounter()
+        self._accepted = 0
+
+    @property
+    def rejections(self) -> RejectionCounter:
+        """Rejections so far, by reason."""
+        return self._rejections
+
+    @property
+    def accepted(self) -> int:
+        """Number of pings turned into ranges so far."""
+        return self._accepted
+
+    def _screen(self, ping: Ping, glider_depth_m: float | None) -> RangeMeasurement | Rejection:
+        if ping.rtt_s is None:
+            return Rejection.NO_RESPONSE
+        gates = self.config.gates
+        reason = lockout_reject(ping.rtt_s, gates.lockout_s, gates.window_s)
+        if reason is not None:
+            return reason
+        self._difference, outcome = difference_filter_step(self._difference, ping)
+        if isinstance(outcome, Rejection):
+            return outcome
+        measurement = ping_to_range(
+            ping, glider_depth_m, self.sound_speed, self._rtt_variance_s2, self.config.tat_s
+        )
+        if isinstance(measurement, Rejection) or self.config.noise.range_variance_m2 is None:
+            return measurement
+        return dataclasses.replace(measurement, variance_m2=self.config.noise.range_variance_m2)
+
+    def process(self, ping: Ping, glider_depth_m: float | None) -> RangeMeasurement | Rejection:
+        """One ping → a range, or the Rejection (counted). ``glider_depth_m`` None: unknown."""
+        outcome = self._screen(ping, glider_depth_m)
+        if isinstance(outcome, Rejection):
+            self._rejections = self._rejections.add(outcome)
+        else:
+            self._accepted += 1
+        return outcome
+
+    def process_with_track(self, ping: Ping, track: AttitudeTrack) -> RangeMeasurement | Rejection:
+        """Like :meth:`process`, with the depth looked up in ``track`` at the reply time."""
+        depth = (
+            None if ping.rtt_s is None else track.depth_at(reply_time_s(ping, self.config.tat_s))
+        )
+        return self.process(ping, depth)
