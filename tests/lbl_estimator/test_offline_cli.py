@@ -1,0 +1,239 @@
+"""``lbl estimate`` end to end on the Section 5 scenario's CSV files."""
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from lbl_estimator.config import config_to_mapping, load_config
+from lbl_estimator.offline_cli import main
+from lbl_estimator.outputs import FIX_COLUMNS
+from lbl_estimator.pipeline import TRACK_COLUMNS
+from lbl_nodes import cli
+from sim.section5 import simulate, write_csv
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    return write_csv(simulate(seed=4), tmp_path_factory.mktemp("section5"))
+
+
+def arguments(inputs: dict[str, Path], out: Path, *extra: str) -> list[str]:
+    return [
+        "--ranges", str(inputs["ranges"]), "--attitude", str(inputs["attitude"]),
+        "--out", str(out), *extra,
+    ]  # fmt: skip
+
+
+def read_rows(path: Path) -> list[list[str]]:
+    with path.open(newline="") as stream:
+        return list(csv.reader(stream))
+
+
+@pytest.fixture(scope="module")
+def result_dir(inputs: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("estimate") / "result"
+    assert main(arguments(inputs, out, "--truth", str(inputs["truth"]), "--plot")) == 0
+    return out
+
+
+def test_writes_the_documented_files(result_dir: Path) -> None:
+    for name in ("filter.csv", "smoothed.csv"):
+        rows = read_rows(result_dir / name)
+        assert tuple(rows[0]) == TRACK_COLUMNS
+        assert len(rows) > 500  # one row per measurement epoch (ranges and headings)
+        assert all(len(row) == len(TRACK_COLUMNS) for row in rows)
+    fixes = read_rows(result_dir / "fixes.csv")
+    assert tuple(fixes[0]) == FIX_COLUMNS
+    assert len(fixes) - 1 == 100
+    assert {row[-1] for row in fixes[1:]} == {"3"}
+
+
+def test_summary_counts_are_consistent_and_errors_small(result_dir: Path) -> None:
+    summary = json.loads((result_dir / "summary.json").read_text())
+    assert summary["pings_total"] == 300
+    assert summary["ranges_used"] + sum(summary["ranges_rejected"].values()) == 300
+    assert summary["no_response"] == summary["ranges_rejected"]["no_response"] == 0
+    assert summary["fixes"] == 100
+    assert summary["config"] == config_to_mapping(load_config())
+    truth = summary["truth"]
+    assert truth["rmse_fixes_m"] < 6.0
+    assert truth["rmse_filter_m"] < 3.0
+    assert truth["rmse_smoother_m"] < 2.0
+    assert summary["runtime_s"] > 0.0
+
+
+def test_plot_writes_the_figures(result_dir: Path) -> None:
+    for name in ("track.png", "covariance_trace.png", "velocities.png", "error.png"):
+        data = (result_dir / name).read_bytes()
+        assert data.startswith(b"\x89PNG") and len(data) > 10_000
+
+
+def test_dispatcher_runs_estimate_and_prints_the_summary(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "result"
+    assert cli.main(["estimate", *arguments(inputs, out, "--truth", str(inputs["truth"]))]) == 0
+    printed = capsys.readouterr().out
+    assert "ranges used" in printed and "RMSE vs truth" in printed
+    assert not (out / "track.png").exists()
+
+
+def test_overrides_reach_the_ranges(inputs: dict[str, Path], tmp_path: Path) -> None:
+    def fixes(out: Path, *extra: str) -> list[list[str]]:
+        assert main(arguments(inputs, out, *extra)) == 0
+        return read_rows(out / "fixes.csv")[1:]
+
+    base = fixes(tmp_path / "base")
+    tat = fixes(tmp_path / "tat", "--tat", "0.05")
+    speed = fixes(tmp_path / "speed", "--sound-speed", "1400")
+    summary = json.loads((tmp_path / "speed" / "summary.json").read_text())
+    assert summary["config"]["sound_speed"]["constant_mps"] == 1400.0
+    assert json.loads((tmp_path / "tat" / "summary.json").read_text())["config"]["tat_s"] == 0.05
+    assert tat[0][1:3] != base[0][1:3] and speed[0][1:3] != base[0][1:3]
+
+
+def test_config_file_is_used(inputs: dict[str, Path], tmp_path: Path) -> None:
+    config = tmp_path / "c.yaml"
+    config.write_text("gates:\n  innovation_gate_probability: 1.0\n")
+    out = tmp_path / "result"
+    assert main(arguments(inputs, out, "--config", str(config))) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ranges_rejected"]["innovation_gate"] == 0  # gate disabled
+    assert summary["config"]["gates"]["innovation_gate_probability"] == 1.0
+
+
+def corrupt(source: Path, target: Path, line: int, column: int, value: str) -> Path:
+    rows = read_rows(source)
+    rows[line - 1][column] = value
+    with target.open("w", newline="") as stream:
+        csv.writer(stream).writerows(rows)
+    return target
+
+
+@pytest.mark.parametrize(
+    ("case", "where"),
+    [
+        (("ranges", (5, 5, "1.3x")), (5, "rtt_s")),
+        (("ranges", (1, 3, "east")), (1, "east")),
+        (("ranges", (7, 0, "-100")), (7, "time_s")),
+        (("attitude", (9, 2, "")), (9, "heading_deg")),
+        (("attitude", (1, 1, "depth")), (1, "depth")),
+        (("attitude", None), (1, "")),
+    ],
+    ids=["bad-number", "wrong-header", "time-decreases", "empty-value", "unknown-column", "empty"],
+)
+def test_malformed_input_exits_2_naming_line_and_column(
+    inputs: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    case: tuple[str, tuple[int, int, str] | None],
+    where: tuple[int, str],
+) -> None:
+    which, edit = case  # file to spoil, and (line, field index, new text) or None: empty file
+    bad = dict(inputs)
+    bad[which] = tmp_path / f"bad_{which}.csv"
+    if edit is None:
+        bad[which].write_text("")
+    else:
+        corrupt(inputs[which], bad[which], *edit)
+    out = tmp_path / "out" / "result"
+    assert main(arguments(bad, out)) == 2
+    message = capsys.readouterr().err.strip()
+    assert len(message.splitlines()) == 1
+    line, column = where
+    assert f"{bad[which]}, line {line}, column {column!r}" in message
+    assert "Traceback" not in message
+    assert not out.exists()
+    assert not out.parent.exists() or not any(out.parent.iterdir())
+
+
+def test_existing_dir_is_refused_without_force_and_replaced_with_it(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "result"
+    out.mkdir()
+    (out / "keep.txt").write_text("old")
+    assert main(arguments(inputs, out)) == 2
+    assert "--force" in capsys.readouterr().err
+    assert (out / "keep.txt").read_text() == "old"
+    assert main(arguments(inputs, out, "--force")) == 0
+    assert not (out / "keep.txt").exists()
+    assert (out / "summary.json").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["result"]  # no staging leftovers
+
+
+def test_failure_after_reading_leaves_an_existing_dir_untouched(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    two_beacons = tmp_path / "two.csv"
+    rows = [row for row in read_rows(inputs["ranges"]) if row[1] != "3"]
+    with two_beacons.open("w", newline="") as stream:
+        csv.writer(stream).writerows(rows)
+    out = tmp_path / "result"
+    out.mkdir()
+    (out / "keep.txt").write_text("old")
+    bad = {**inputs, "ranges": two_beacons}
+    assert main(arguments(bad, out, "--force")) == 2
+    assert "no static fix" in capsys.readouterr().err
+    assert [p.name for p in out.iterdir()] == ["keep.txt"]
+
+
+def test_plot_without_matplotlib_is_a_clear_error(
+    inputs: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setitem(sys.modules, "matplotlib.figure", None)  # import now fails
+    out = tmp_path / "result"
+    assert main(arguments(inputs, out, "--plot")) == 2
+    assert "lbl-glider[plot]" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_print_config_prints_the_documented_defaults(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--print-config"]) == 0
+    text = capsys.readouterr().out
+    assert "# Turn-around time" in text
+    assert yaml.safe_load(text)["tat_s"] == 0.020
+
+
+def test_missing_arguments_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as caught:
+        main(["--ranges", "r.csv"])
+    assert caught.value.code == 2
+    assert "--attitude, --out" in capsys.readouterr().err
+
+
+def test_bad_config_exits_2(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "c.yaml"
+    config.write_text("noise:\n  heading_variance: 1\n")
+    assert main(arguments(inputs, tmp_path / "result", "--config", str(config))) == 2
+    assert "noise.heading_variance" in capsys.readouterr().err
+    assert not (tmp_path / "result").exists()
+
+
+def test_failure_while_writing_leaves_nothing_half_written(
+    inputs: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    def disk_full(result: object, folder: Path) -> None:
+        assert (folder / "filter.csv").exists()  # the CSV files were already written
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr("lbl_estimator.plots.write_plots", disk_full)
+    out = tmp_path / "result"
+    out.mkdir()
+    (out / "keep.txt").write_text("old")
+    assert main(arguments(inputs, out, "--plot", "--force")) == 2
+    assert "No space left" in capsys.readouterr().err
+    assert [p.name for p in out.iterdir()] == ["keep.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["result"]
