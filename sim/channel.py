@@ -169,8 +169,19 @@ class AcousticChannel:
 
         ``node_id`` names the node in error messages only; lockouts are the glider's (one
         interrogation frequency for all nodes) and the node's own (applied to this ping).
+        Pings come in time order (overlapping windows of different nodes are fine).
+
+        Raises:
+            ConfigError: when ping time goes backwards by more than a window, or the glider
+                track moves so fast (near c) that the outbound arrival does not converge.
         """
         cfg = self.config
+        if self._last_answered_s is not None and ping_time_s < self._last_answered_s - cfg.window_s:
+            raise ConfigError(
+                "ping_time_s",
+                f"node {node_id}: ping at {ping_time_s} s goes back before the glider's last"
+                f" answered interrogation at {self._last_answered_s} s",
+            )
         noise = self._rng.standard_normal()
         multipath_u, delay_u, surface_u, dropout_u = self._rng.random(4)
         # outbound: fixed point t_a = t_ping + |node - g(t_a)| / c (contraction, v << c)
