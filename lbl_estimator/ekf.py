@@ -452,24 +452,14 @@ class FilterHistory(NamedTuple):
 
 
 class _HistoryBuffer:
-    """Preallocated, geometrically grown arrays behind FilterHistory."""
+    """Preallocated arrays behind FilterHistory, doubled in size when full."""
 
     def __init__(self, dim: int, capacity: int = 1024) -> None:
-        self._dim = dim
         self._n = 0
-        self._allocate(capacity)
-
-    def _allocate(self, capacity: int) -> None:
-        d, n = self._dim, self._n
-        old = getattr(self, "_arrays", None)
-        shapes = ((), (d,), (d, d), (d,), (d, d), (d, d))
-        self._arrays = [np.empty((capacity, *shape)) for shape in shapes]
-        kinds = np.empty(capacity, dtype="<U7")
-        if old is not None:
-            for new_array, old_array in zip(self._arrays, old, strict=True):
-                new_array[:n] = old_array[:n]
-            kinds[:n] = self._kind[:n]
-        self._kind = kinds
+        # time, x_prior, P_prior, x_post, P_post, transition
+        shapes = ((), (dim,), (dim, dim), (dim,), (dim, dim), (dim, dim))
+        self._numeric = [np.empty((capacity, *shape)) for shape in shapes]
+        self._kind = np.empty(capacity, dtype="<U7")
 
     def append(
         self,
@@ -481,22 +471,18 @@ class _HistoryBuffer:
     ) -> None:
         n = self._n
         if n == len(self._kind):
-            self._allocate(2 * n)
-        t, xp, pp, xs, ps, tr = self._arrays
-        t[n], xp[n], pp[n], xs[n], ps[n], tr[n] = (
-            time_s,
-            prior.x,
-            prior.P,
-            post.x,
-            post.P,
-            transition,
-        )
+            self._numeric = [np.concatenate([a, np.empty_like(a)]) for a in self._numeric]
+            self._kind = np.concatenate([self._kind, np.empty_like(self._kind)])
+        t, x_prior, P_prior, x_post, P_post, phi = self._numeric
+        t[n], x_prior[n], P_prior[n] = time_s, prior.x, prior.P
+        x_post[n], P_post[n], phi[n] = post.x, post.P, transition
         self._kind[n] = kind
         self._n = n + 1
 
     def snapshot(self) -> FilterHistory:
         n = self._n
-        return FilterHistory(*(a[:n].copy() for a in self._arrays), self._kind[:n].copy())
+        t, x_prior, P_prior, x_post, P_post, phi = (a[:n].copy() for a in self._numeric)
+        return FilterHistory(t, x_prior, P_prior, x_post, P_post, phi, self._kind[:n].copy())
 
 
 class TrackFilter:
@@ -627,6 +613,7 @@ class TrackFilter:
             _LOG.warning("gap of %.1f s > max_gap_s: re-initialising", dt)
             self._state = None
             self._fix_candidates.clear()
+            self._last_heading_rad = None
         return None
 
     def _accept(

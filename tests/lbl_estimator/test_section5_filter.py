@@ -1,6 +1,7 @@
 """The report's Section 5 simulation: LS every third range > EKF > EKF + RTS in planar error.
 
-Seeds are fixed; the margins were calibrated on them (EKF/LS ≤ 0.52, RTS/EKF ≤ 0.68 observed).
+Seeds are fixed; the margins were calibrated on them (per seed EKF/LS ≤ 0.42 and
+RTS/EKF ≤ 0.68 observed; means LS 4.13 m, EKF 1.64 m, EKF + RTS 0.84 m).
 """
 
 from __future__ import annotations

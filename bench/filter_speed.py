@@ -1,0 +1,128 @@
+"""Speed of the EKF + RTS smoother on an 8-hour, three-beacon record (target: < 1 s, one core).
+
+The record is the report's Section 5 scenario stretched to 8 h: 7,200 ranges every 4 s and
+7,200 compass readings. Filter and smoother are timed together (best of ``--repeat`` runs).
+For comparison, a straightforward loop that Euler-integrates eqs. 17-18 (mean, covariance and
+transition) in 50 ms steps runs on a shorter record and is scaled to 8 h.
+
+Run: ``.venv/bin/python bench/filter_speed.py [--repeat 5] [--euler-minutes 20]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+from lbl_estimator import ekf
+from lbl_estimator.ekf import EkfConfig, FilterState, TrackFilter
+from lbl_estimator.smoother import rts_smooth
+from sim.section5 import Section5Config, simulate
+
+EIGHT_HOURS_S = 8 * 3600.0
+
+
+def _events(run) -> list[tuple[float, int, object]]:
+    items = [(r.time_s, 0, r) for r in run.ranges] + [(a.time_s, 1, a) for a in run.attitude]
+    return sorted(items, key=lambda item: item[:2])
+
+
+def _filter_and_smooth(events, config: EkfConfig) -> tuple[float, float, int]:
+    """Seconds for the filter, seconds for the smoother, number of epochs smoothed."""
+    start = time.perf_counter()
+    track = TrackFilter(config)
+    for _, kind, item in events:
+        if kind == 0:
+            track.add_range(item)
+        else:
+            track.add_heading(item.time_s, item.heading_rad)
+    history = track.history()
+    middle = time.perf_counter()
+    rts_smooth(history)
+    end = time.perf_counter()
+    return middle - start, end - middle, len(history.time_s)
+
+
+def _euler_predict(
+    state: FilterState, time_s: float, w: np.ndarray, step_s: float
+) -> tuple[FilterState, np.ndarray]:
+    """Eqs. 17-19 by forward Euler in steps of ``step_s`` (the approach being replaced)."""
+    x, P, phi = state.x.copy(), state.P, np.eye(len(state.x))
+    n = max(1, math.ceil((time_s - state.time_s) / step_s))
+    h = (time_s - state.time_s) / n
+    for _ in range(n):
+        s, c = math.sin(x[2]), math.cos(x[2])
+        a = np.zeros((6, 6))
+        a[0, 2], a[0, 3], a[0, 4] = -x[3] * s, c, 1.0
+        a[1, 2], a[1, 3], a[1, 5] = x[3] * c, s, 1.0
+        P = P + h * (a @ P + P @ a.T + w)
+        phi = phi + h * (a @ phi)
+        x[0] += h * (x[3] * c + x[4])
+        x[1] += h * (x[3] * s + x[5])
+    x[2] = ekf.wrap_angle(x[2])
+    return FilterState(time_s, x, P), phi
+
+
+def _euler_filter(events, config: EkfConfig, step_s: float) -> tuple[float, int]:
+    """Seconds and number of measurements for the Euler reference loop."""
+    w = np.diag(config.process_noise_psd)
+    track = TrackFilter(config)  # only to initialise exactly as the real filter does
+    index = 0
+    while not track.initialised:
+        _, kind, item = events[index]
+        if kind == 0:
+            track.add_range(item)
+        else:
+            track.add_heading(item.time_s, item.heading_rad)
+        index += 1
+    state = track.state
+    start = time.perf_counter()
+    for time_s, kind, item in events[index:]:
+        prior, _ = _euler_predict(state, time_s, w, step_s)
+        if kind == 0:
+            result = ekf.update_range(prior, item, config)
+        else:
+            result = ekf.update_heading(prior, item.heading_rad, config)
+        if result.accepted:
+            state = result.state
+    return time.perf_counter() - start, len(events) - index
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the timings."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5, help="timed runs (best is reported)")
+    parser.add_argument("--euler-minutes", type=float, default=20.0, help="Euler record length")
+    parser.add_argument("--euler-step", type=float, default=0.05, help="Euler step, s")
+    args = parser.parse_args(argv)
+    config = EkfConfig()
+
+    events = _events(simulate(Section5Config(duration_s=EIGHT_HOURS_S), seed=0))
+    n_measurements = len(events)
+    runs = [_filter_and_smooth(events, config) for _ in range(args.repeat)]
+    filter_s, smoother_s, n_epochs = min(runs, key=lambda r: r[0] + r[1])
+    total_s = filter_s + smoother_s
+    print(f"record: {EIGHT_HOURS_S / 3600:.0f} h, {n_measurements} measurements "
+          f"({n_epochs} accepted epochs)")  # fmt: skip
+    print(f"exact EKF + RTS: {total_s:.3f} s total (best of {args.repeat}), "
+          f"{EIGHT_HOURS_S / total_s:,.0f}x real time")  # fmt: skip
+    print(f"  filter   {filter_s:.3f} s, {1e6 * filter_s / n_measurements:.1f} us per update "
+          "(prediction + scalar update)")  # fmt: skip
+    print(f"  smoother {smoother_s:.3f} s, {1e6 * smoother_s / n_epochs:.1f} us per step")
+
+    short = _events(simulate(Section5Config(duration_s=60.0 * args.euler_minutes), seed=0))
+    euler_s, n_short = _euler_filter(short, config, args.euler_step)
+    per_update = euler_s / n_short
+    scaled_s = per_update * n_measurements
+    print(f"Euler {1e3 * args.euler_step:.0f} ms reference filter: {euler_s:.3f} s for "
+          f"{n_short} measurements ({args.euler_minutes:.0f} min), "
+          f"{1e6 * per_update:.0f} us per update")  # fmt: skip
+    print(f"  scaled to 8 h: {scaled_s:.1f} s, {EIGHT_HOURS_S / scaled_s:,.0f}x real time; "
+          f"exact filter alone is {scaled_s / filter_s:.0f}x faster")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
