@@ -158,7 +158,9 @@ class DeckBoxEmulator:
             self._thread = None
 
     def close(self) -> None:
-        """Stop and release the pty."""
+        """Stop and release the pty (idempotent)."""
+        if self.pty.closed:
+            return
         self.stop()
         os.close(self._wake_read)
         os.close(self._wake_write)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from lbl_estimator.errors import ConfigError
+from lbl_estimator.sound_speed import ConstantSoundSpeed
 from sim.channel import AcousticChannel, ChannelConfig, LossReason
 
 C = 1480.0
@@ -65,6 +66,12 @@ def test_sound_speed_model_is_used_by_duck_typing():
     config = dataclasses.replace(QUIET, sound_speed=Profile())
     reply = AcousticChannel(config, seed=0).interrogate(1, 0.0, NODE, static(0.0, 0.0, 100.0))
     assert reply.rtt_s == pytest.approx(0.020 + 2 * 99.0 / 1500.0)
+
+
+def test_the_estimators_sound_speed_objects_fit():
+    config = dataclasses.replace(QUIET, sound_speed=ConstantSoundSpeed(1450.0))
+    reply = AcousticChannel(config, seed=0).interrogate(1, 0.0, NODE, static(0.0, 0.0, 101.0))
+    assert reply.rtt_s == pytest.approx(0.020 + 2 * 100.0 / 1450.0)
 
 
 def test_glider_lockout_ignores_a_second_interrogation_within_3_5_s():

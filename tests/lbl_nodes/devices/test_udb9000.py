@@ -157,6 +157,13 @@ def test_refused_command_raises_device_error(emulator, dialect):
     assert info.value.received == b"ERROR"
 
 
+def test_emulator_close_is_idempotent(dialect):
+    emu = DeckBoxEmulator(dialect).start()
+    emu.close()
+    emu.close()
+    assert emu.pty.closed
+
+
 def test_unopenable_url_raises_device_error():
     with pytest.raises(DeviceError, match="cannot open"):
         open_deck_box("/dev/does-not-exist-lbl", SETTINGS)
