@@ -197,9 +197,9 @@ def _parse_attitude(path: Path, row: _Row) -> tuple[float, AttitudeSample]:
 
 
 def _parse_truth(path: Path, row: _Row) -> tuple[float, tuple[float | None, ...]]:
-    values = [_number(path, row, column) for column in TRUTH_COLUMNS]
-    values += [_optional_number(path, row, column) for column in TRUTH_OPTIONAL_COLUMNS]
-    return values[0], tuple(values)
+    required = tuple(_number(path, row, column) for column in TRUTH_COLUMNS)
+    optional = tuple(_optional_number(path, row, column) for column in TRUTH_OPTIONAL_COLUMNS)
+    return required[0], required + optional
 
 
 def read_pings(path: str | Path) -> tuple[Ping, ...]:

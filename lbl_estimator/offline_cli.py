@@ -22,7 +22,15 @@ from typing import Any
 
 from lbl_estimator.config import default_config_text, load_config, with_overrides
 from lbl_estimator.errors import LblError
-from lbl_estimator.logs import read_attitude, read_pings, read_truth
+from lbl_estimator.logs import (
+    ATTITUDE_COLUMNS,
+    ATTITUDE_OPTIONAL_COLUMNS,
+    PING_COLUMNS,
+    TRUTH_COLUMNS,
+    read_attitude,
+    read_pings,
+    read_truth,
+)
 from lbl_estimator.outputs import write_result
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.plots import require_matplotlib
@@ -37,15 +45,20 @@ def _parser() -> argparse.ArgumentParser:
         prog=_PROG,
         description="Static LS fixes, hybrid EKF and RTS smoother from logged LBL pings "
         "(Techy, Morgansen, Woolsey 2010).",
+        epilog="Writes DIR/filter.csv, smoothed.csv, fixes.csv, summary.json (and PNGs with "
+        "--plot) through a temporary sibling folder: an existing DIR is refused unless --force, "
+        "and replaced only on success. Errors: one line on stderr, exit status 2.",
     )
-    parser.add_argument("--ranges", type=Path, help="pings CSV: " + "time_s,beacon_id,"
-                        "beacon_north_m,beacon_east_m,beacon_depth_m,rtt_s (empty rtt_s: "
-                        "no response)")  # fmt: skip
-    parser.add_argument("--attitude", type=Path, help="attitude CSV: time_s,depth_m,heading_deg"
-                        "[,roll_deg,pitch_deg,turn_rate_dps]")  # fmt: skip
-    parser.add_argument("--config", type=Path, help="YAML configuration (see --print-config)")
-    parser.add_argument("--out", type=Path, help="output folder (written atomically)")
-    parser.add_argument("--truth", type=Path, help="reference CSV: time_s,north_m,east_m")
+    files = (
+        ("--ranges", "R.csv", "pings CSV: " + ",".join(PING_COLUMNS) + " (empty rtt_s: no reply)"),
+        ("--attitude", "A.csv", "attitude CSV: " + ",".join(ATTITUDE_COLUMNS) + " [,"
+         + ",".join(ATTITUDE_OPTIONAL_COLUMNS) + "]"),
+        ("--config", "C.yaml", "YAML configuration (see --print-config)"),
+        ("--out", "DIR", "output folder (written atomically)"),
+        ("--truth", "T.csv", "reference CSV: " + ",".join(TRUTH_COLUMNS)),
+    )  # fmt: skip
+    for flag, metavar, text in files:
+        parser.add_argument(flag, type=Path, metavar=metavar, help=text)
     parser.add_argument("--plot", action="store_true", help="also write PNG figures")
     parser.add_argument("--tat", type=float, metavar="S", help="turn-around time, s")
     parser.add_argument(

@@ -320,7 +320,7 @@ def estimate(
         "ranges_rejected": _counts(range_rejections),
         "ranges_rejected_total": range_rejections.total(),
         "headings_total": len(attitude),
-        "headings_rejected": _counts(heading_rejections),
+        "headings_rejected": {k: v for k, v in _counts(heading_rejections).items() if v},
         "fixes": len(fixes),
         "epochs": len(filtered.time_s),
         "final_smoothed": {
