@@ -1,0 +1,31 @@
+# Deck-box emulator node (simulation): a UDB-9000 on a pty, replies from the glider.
+# Every key with its unit and default; a file needs only the keys it changes.
+
+# surface node identifier
+node_id: 1
+# array origin latitude, WGS-84 degrees north
+origin_latitude_deg: 48.15
+# array origin longitude, WGS-84 degrees east
+origin_longitude_deg: -122.42
+# anchor position north of the array origin, m
+anchor_north_m: 1000.0
+# anchor position east of the array origin, m
+anchor_east_m: 0.0
+# watch circle radius of the buoy on its anchor line, m
+anchor_radius_m: 10.0
+# period of the buoy's swing about the anchor, s
+swing_period_s: 600.0
+# seed of the swing's bearing, amplitude and phases
+buoy_seed: 1
+# participant name ('' = <node kind>_<node_id>)
+sim_participant: ''
+# depth of the node's transducer, m, positive down
+transponder_depth_m: 2.0
+# reply format spoken: native | ds7000
+deck_box_dialect: native
+# frequency written in reply lines, kHz
+reply_khz: 12.0
+# how long the node listens after a ping, s
+listen_window_s: 4.0
+# simulated time at the start, s (UTC)
+sim_start_time_s: 1279216800.0

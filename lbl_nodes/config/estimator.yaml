@@ -1,0 +1,17 @@
+# Estimator node: RangePreprocessor + TrackFilter (the code of `lbl estimate`).
+# Every key with its unit and default; a file needs only the keys it changes.
+
+# lbl_estimator YAML (as for `lbl estimate`); '' = defaults
+estimator_config: ''
+# hold input this long (node clock) to sort it by stamp, s
+latency_s: 8.0
+# attitude records kept for depth lookup, s
+attitude_history_s: 600.0
+# how often the queue is checked, s (node clock)
+release_period_s: 0.5
+# period of /diagnostics, s (node clock)
+diagnostics_period_s: 1.0
+# frame of the outputs: REP 103 ENU, x east, y north
+frame_id: map
+# body frame of the odometry
+child_frame_id: base_link

@@ -1,0 +1,63 @@
+# Glider transponder node (simulation): trajectory, attitude log, acoustic channel.
+# Every key with its unit and default; a file needs only the keys it changes.
+
+# profile (sim.glider dive profile) | seaglider (.eng file)
+trajectory: profile
+# Seaglider .eng file (trajectory: seaglider), .log beside it
+eng_path: ''
+# trajectory time at the simulation start, s
+trajectory_offset_s: 600.0
+# length of trajectory simulated after the offset, s
+duration_s: 7200.0
+# glider position north of the origin at trajectory t=0, m
+start_north_m: 0.0
+# glider position east of the origin at trajectory t=0, m
+start_east_m: 0.0
+# heading at trajectory t=0, deg from north, clockwise
+initial_heading_deg: 30.0
+# constant turn rate (profile), deg/s, positive clockwise
+turn_rate_dps: 0.1
+# flow-relative horizontal speed (profile), m/s
+speed_mps: 0.3
+# dive depth (profile), m
+dive_depth_m: 100.0
+# time at the surface between dives (profile), s
+surface_s: 600.0
+# current, north component, m/s
+current_north_mps: 0.05
+# current, east component, m/s
+current_east_mps: -0.1
+# interval of GliderAttitude records, s
+attitude_interval_s: 5.0
+# interval of GliderTruth on /sim/glider/truth, s
+truth_interval_s: 1.0
+# std of the compass noise, rad (√7.6e-5)
+compass_noise_rad: 0.0087
+# transponder turn-around time, s (report: 20 ms)
+tat_s: 0.02
+# speed of sound, m/s (report App. A)
+sound_speed_mps: 1480.0
+# std of the RTT noise, s (√1.868e-6, App. A)
+timing_noise_s: 0.0013668
+# chance a detected reply is a reflected arrival
+multipath_probability: 0.03
+# mean extra delay of a reflected arrival, s
+multipath_mean_delay_s: 0.1
+# glider shallower than this loses replies, m
+surface_loss_depth_m: 20.0
+# chance of losing a reply while shallower
+surface_loss_probability: 0.9
+# chance of losing a reply at any depth
+dropout_probability: 0.0
+# node ignores detections earlier than this, s
+node_lockout_s: 0.4
+# glider ignores pings within this of the last, s
+glider_lockout_s: 3.5
+# replies later than this after the ping are lost, s
+window_s: 4.0
+# seed of the channel noise and the compass noise
+seed: 0
+# simulated time at the start, s (UTC)
+sim_start_time_s: 1279216800.0
+# participant name
+sim_participant: glider

@@ -1,0 +1,21 @@
+# GPS emulator node (simulation): a Garmin 17x on a pty, one burst per simulated second.
+# Every key with its unit and default; a file needs only the keys it changes.
+
+# surface node identifier
+node_id: 1
+# array origin latitude, WGS-84 degrees north
+origin_latitude_deg: 48.15
+# array origin longitude, WGS-84 degrees east
+origin_longitude_deg: -122.42
+# anchor position north of the array origin, m
+anchor_north_m: 1000.0
+# anchor position east of the array origin, m
+anchor_east_m: 0.0
+# watch circle radius of the buoy on its anchor line, m
+anchor_radius_m: 10.0
+# period of the buoy's swing about the anchor, s
+swing_period_s: 600.0
+# seed of the swing's bearing, amplitude and phases
+buoy_seed: 1
+# participant name ('' = <node kind>_<node_id>)
+sim_participant: ''

@@ -1,0 +1,55 @@
+# Ranging node (one per surface node): `lbl node ranging --config FILE`.
+# Every key with its unit and default; a file needs only the keys it changes.
+
+# surface node identifier (1..255), written into every measurement
+node_id: 1
+# this node's window in the ranging cycle, 0-based
+slot_index: 0
+# window length, s (report Sec. 2.3: 4 s)
+slot_length_s: 4.0
+# windows per ranging cycle, one per node (report: 3)
+slot_count: 3
+# no GPS sentence for this long = GPS time lost, s
+gps_timeout_s: 1.5
+# after GPS loss, keep the schedule on the system clock, s
+holdover_s: 30.0
+# latest a ping may follow its window start, s (< 1)
+ping_tolerance_s: 0.5
+# deck box serial port (pyserial URL or device path)
+deck_box_url: /dev/ttyUSB0
+# deck box baud rate, bit/s
+deck_box_baud: 9600
+# deck box reply format: native | ds7000
+deck_box_dialect: native
+# send the configuration commands at start
+configure_deck_box: true
+# global receive threshold (ats21), box units
+deck_box_threshold: 100
+# interrogation frequency (glider XPDR_INT), kHz
+interrogate_khz: 11.0
+# reply frequency (glider XPDR_REP), kHz
+reply_khz: 12.0
+# replies earlier than this after the ping dropped, s
+deck_box_lockout_s: 0.4
+# pause between the bare CR and the ping command, s
+pre_ping_pause_s: 0.3
+# GPS serial port (pyserial URL or device path)
+gps_url: /dev/ttyUSB1
+# GPS baud rate, bit/s (Garmin 17x default 4800)
+gps_baud: 4800
+# depth of the node's transducer, m, positive down
+transponder_depth_m: 2.0
+# array origin latitude, WGS-84 degrees north
+origin_latitude_deg: 48.15
+# array origin longitude, WGS-84 degrees east
+origin_longitude_deg: -122.42
+# period of /diagnostics, s
+diagnostics_period_s: 1.0
+# simulation: act only on /sim/step (see lbl_nodes.sim_clock)
+sim_sync: false
+# simulation: participant name ('' = ranging_<node_id>)
+sim_participant: ''
+# simulation: GPS emulator's name ('' = gps_emulator_<id>)
+sim_gps_peer: ''
+# simulation: deck box emulator ('' = deck_box_emulator_<id>)
+sim_deck_box_peer: ''

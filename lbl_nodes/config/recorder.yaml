@@ -1,0 +1,24 @@
+# Recorder node: rosbag2 MCAP folders, one per split.
+# Every key with its unit and default; a file needs only the keys it changes.
+
+# output directory; splits go to OUT/split_NNNN/
+out_dir: bags/record
+# start a new split every this many minutes of record time
+split_minutes: 5.0
+# 'TOPIC TYPE' entries to record
+topics:
+- /lbl/ranges lbl_msgs/msg/RangeMeasurement
+- /lbl/glider/attitude lbl_msgs/msg/GliderAttitude
+- /lbl/pose geometry_msgs/msg/PoseWithCovarianceStamped
+- /lbl/odometry nav_msgs/msg/Odometry
+- /lbl/current geometry_msgs/msg/TwistWithCovarianceStamped
+- /diagnostics diagnostic_msgs/msg/DiagnosticArray
+- /sim/glider/truth lbl_msgs/msg/GliderTruth
+- /sim/interrogations lbl_msgs/msg/Interrogation
+- /sim/glider/replies lbl_msgs/msg/TransponderReply
+# subscription queue depth (reliable), messages
+queue_depth: 1000
+# at shutdown, close once nothing arrived for this long, s
+drain_quiet_s: 0.5
+# at shutdown, close after this long at most, s
+drain_max_s: 5.0
