@@ -146,6 +146,7 @@ class AcousticChannel:
         self.config = config
         self._rng = np.random.default_rng(seed)
         self._last_answered_s: float | None = None  # arrival time of the last answered ping
+        self._last_ping_s: float | None = None  # latest ping time seen
 
     def _speed_mps(self, z_a_m: float, z_b_m: float) -> float:
         speed = self.config.sound_speed
@@ -176,12 +177,13 @@ class AcousticChannel:
                 track moves so fast (near c) that the outbound arrival does not converge.
         """
         cfg = self.config
-        if self._last_answered_s is not None and ping_time_s < self._last_answered_s - cfg.window_s:
+        if self._last_ping_s is not None and ping_time_s < self._last_ping_s - cfg.window_s:
             raise ConfigError(
                 "ping_time_s",
-                f"node {node_id}: ping at {ping_time_s} s goes back before the glider's last"
-                f" answered interrogation at {self._last_answered_s} s",
+                f"node {node_id}: ping at {ping_time_s} s goes back more than a window before"
+                f" the previous ping at {self._last_ping_s} s",
             )
+        self._last_ping_s = max(ping_time_s, self._last_ping_s or ping_time_s)
         noise = self._rng.standard_normal()
         multipath_u, delay_u, surface_u, dropout_u = self._rng.random(4)
         # outbound: fixed point t_a = t_ping + |node - g(t_a)| / c (contraction, v << c)

@@ -132,6 +132,13 @@ def test_ping_times_going_back_are_refused():
         channel.interrogate(1, 50.0, NODE, static(900.0, 0.0, 40.0))
 
 
+def test_far_glider_with_replies_beyond_the_window_does_not_trip_the_time_check():
+    channel = AcousticChannel(QUIET, seed=0)
+    far = static(12000.0, 0.0, 60.0)  # one way alone is over 8 s
+    replies = [channel.interrogate(1 + k % 3, 4.0 * k, NODE, far) for k in range(6)]
+    assert {r.lost_reason for r in replies} <= {LossReason.BEYOND_WINDOW, LossReason.GLIDER_LOCKOUT}
+
+
 def test_same_seed_same_replies_different_seed_different():
     config = ChannelConfig()  # defaults: noise, multipath, surface losses all on
 
