@@ -51,7 +51,7 @@ __all__ = [
 STATE_DIM = 7
 """Size of the constant-turn state (N, E, ψ, Va, Vx, Vy, ω)."""
 
-_COST_TOLERANCE = 1e-9  # relative cost decrease at which Levenberg-Marquardt stops
+_COST_TOLERANCE = 1e-2  # χ² decrease (absolute) below which Levenberg-Marquardt stops
 _GAUSS_NODES = 8  # Gauss-Legendre nodes for the process-noise integral over one interval
 
 
@@ -74,7 +74,7 @@ class BatchConfig:
         max_nfev: Cap on the solver's function evaluations.
     """
 
-    psd: tuple[float, float, float, float, float] = (1e-8, 1e-8, 1e-8, 1e-8, 1e-10)
+    psd: tuple[float, ...] = (1e-4, 1e-4, 1e-8, 1e-8, 1e-8, 1e-8, 1e-10)
     range_variance_m2: float | None = 10.0
     heading_variance_rad2: float = 7.6e-5
     prior_std: tuple[float, ...] = (30.0, 30.0, 0.2, 0.2, 0.3, 0.3, 0.02)
@@ -84,8 +84,8 @@ class BatchConfig:
 
 def validate_batch_config(config: BatchConfig) -> BatchConfig:
     """Return ``config`` unchanged or raise ConfigError naming the bad key."""
-    if len(config.psd) != 5 or not all(math.isfinite(q) and q > 0.0 for q in config.psd):
-        raise ConfigError("psd", "needs five finite positive densities (ψ, Va, Vx, Vy, ω)")
+    if len(config.psd) != STATE_DIM or not all(math.isfinite(q) and q > 0.0 for q in config.psd):
+        raise ConfigError("psd", f"needs {STATE_DIM} finite positive densities, one per state")
     if config.range_variance_m2 is not None and not config.range_variance_m2 > 0.0:
         raise ConfigError("range_variance_m2", "must be positive or None")
     if not config.heading_variance_rad2 > 0.0:
@@ -221,7 +221,7 @@ def turn_process_noise(x: np.ndarray, dt: np.ndarray, psd: Sequence[float]) -> n
     """
     x = np.asarray(x, dtype=float)
     dt = np.asarray(dt, dtype=float)
-    w = np.diag([0.0, 0.0, *psd])
+    w = np.diag(np.asarray(psd, dtype=float))
     nodes, weights = np.polynomial.legendre.leggauss(_GAUSS_NODES)
     tau = 0.5 * dt[:, None] * (nodes[None, :] + 1.0)  # (n, m)
     x_tau, _ = turn_transition(np.repeat(x[:, None, :], _GAUSS_NODES, axis=1), tau)
@@ -248,19 +248,34 @@ def initial_from_track(
         [np.interp(record.time_s, time_s, track[:, i]) for i in range(track.shape[1])]
     )
     if guess.shape[1] == 6:
-        guess = np.column_stack([guess, _heading_slope(record.time_s, time_s, track[:, 2])])
+        omega = _centred_slope(record.time_s, time_s, track[:, 2], 30.0)
+        guess = np.column_stack([guess, omega])
     return guess
 
 
-def _heading_slope(
-    at_s: np.ndarray, time_s: np.ndarray, heading_unwrapped: np.ndarray, half_window_s: float = 30.0
-) -> np.ndarray:
-    """Slope of an unwrapped heading by a centred difference over ±``half_window_s``, rad/s."""
+def _window(at_s: np.ndarray, time_s: np.ndarray, half_window_s: float) -> tuple[np.ndarray, ...]:
+    """Window [at − h, at + h] clipped to the samples, and its (non-zero) length."""
     lo = np.clip(at_s - half_window_s, time_s[0], time_s[-1])
     hi = np.clip(at_s + half_window_s, time_s[0], time_s[-1])
-    span = np.maximum(hi - lo, 1e-9)
-    rise = np.interp(hi, time_s, heading_unwrapped) - np.interp(lo, time_s, heading_unwrapped)
-    return rise / span
+    return lo, hi, np.maximum(hi - lo, 1e-9)
+
+
+def _centred_slope(
+    at_s: np.ndarray, time_s: np.ndarray, values: np.ndarray, half_window_s: float
+) -> np.ndarray:
+    """Slope of linearly interpolated samples by a centred difference over ±``half_window_s``."""
+    lo, hi, span = _window(at_s, time_s, half_window_s)
+    return (np.interp(hi, time_s, values) - np.interp(lo, time_s, values)) / span
+
+
+def _centred_mean(
+    at_s: np.ndarray, time_s: np.ndarray, values: np.ndarray, half_window_s: float
+) -> np.ndarray:
+    """Mean of linearly interpolated samples over ±``half_window_s`` (a moving average)."""
+    integral = np.concatenate(
+        [[0.0], np.cumsum(0.5 * (values[1:] + values[:-1]) * np.diff(time_s))]
+    )
+    return _centred_slope(at_s, time_s, integral, half_window_s)
 
 
 def initial_from_fixes(
@@ -271,9 +286,10 @@ def initial_from_fixes(
 ) -> np.ndarray:
     """Initial guess (n, 7) from static fixes and the compass alone (no filter needed).
 
-    Positions are the fixes interpolated; ground velocity a centred difference of them over
-    ±``half_window_s``; heading and turn rate from the unwrapped compass; Va and the current the
-    least-squares solution of v_ground = Va (cos ψ, sin ψ) + (Vx, Vy) over the record.
+    Position and unwrapped heading are moving averages over ±``half_window_s`` of the fixes and
+    of the compass; ground velocity and turn rate centred differences over the same window; Va
+    and the current the least-squares solution of v_ground = Va (cos ψ, sin ψ) + (Vx, Vy) over
+    the whole record (the turning glider makes them separable, as the report notes).
     """
     fix_time_s = np.asarray(fix_time_s, dtype=float)
     fix_ne = np.asarray(fix_ne, dtype=float)
@@ -282,26 +298,22 @@ def initial_from_fixes(
     if len(record.heading_rad) < 2:
         raise EstimationError("need at least two compass readings to start the batch smoother")
     t = record.time_s
-    north = np.interp(t, fix_time_s, fix_ne[:, 0])
-    east = np.interp(t, fix_time_s, fix_ne[:, 1])
-    lo = np.clip(t - half_window_s, fix_time_s[0], fix_time_s[-1])
-    hi = np.clip(t + half_window_s, fix_time_s[0], fix_time_s[-1])
-    span = np.maximum(hi - lo, 1e-9)
-    v_north = np.interp(hi, fix_time_s, fix_ne[:, 0]) - np.interp(lo, fix_time_s, fix_ne[:, 0])
-    v_east = np.interp(hi, fix_time_s, fix_ne[:, 1]) - np.interp(lo, fix_time_s, fix_ne[:, 1])
+    position = [_centred_mean(t, fix_time_s, fix_ne[:, i], half_window_s) for i in (0, 1)]
+    ground = [_centred_slope(t, fix_time_s, fix_ne[:, i], half_window_s) for i in (0, 1)]
     compass_t = t[record.heading_epoch]
     order = np.argsort(compass_t, kind="stable")
     compass_t, compass = compass_t[order], np.unwrap(record.heading_rad[order])
-    heading = np.interp(t, compass_t, compass)
-    omega = _heading_slope(t, compass_t, compass, half_window_s)
+    heading = _centred_mean(t, compass_t, compass, half_window_s)
+    omega = _centred_slope(t, compass_t, compass, half_window_s)
     design = np.zeros((2 * len(t), 3))
     design[0::2, 0], design[1::2, 0] = np.cos(heading), np.sin(heading)
     design[0::2, 1], design[1::2, 2] = 1.0, 1.0
-    ground = np.column_stack([v_north / span, v_east / span]).reshape(-1)
-    (speed, current_n, current_e), *_ = np.linalg.lstsq(design, ground, rcond=None)
+    (speed, current_n, current_e), *_ = np.linalg.lstsq(
+        design, np.column_stack(ground).reshape(-1), rcond=None
+    )
     ones = np.ones_like(t)
     return np.column_stack(
-        [north, east, heading, speed * ones, current_n * ones, current_e * ones, omega]
+        [*position, heading, speed * ones, current_n * ones, current_e * ones, omega]
     )
 
 
@@ -483,11 +495,11 @@ def _levenberg_marquardt(
     Cholesky solve: O(n) and exact, however stiff the process model makes the problem.
     """
     x = initial.copy()
-    cost = float(np.sum(problem.residuals(x.reshape(-1)) ** 2))
+    residuals = problem.residuals(x.reshape(-1))
+    cost = float(np.sum(residuals**2))
     damping, evaluations = 1e-6, 1
     while evaluations < max_evaluations:
-        jac = problem.jacobian(x.reshape(-1))
-        gradient = jac.T @ problem.residuals(x.reshape(-1))
+        gradient = problem.jacobian(x.reshape(-1)).T @ residuals
         diag, upper = _information_blocks(problem, x)
         scale = np.einsum("kii->ki", diag).copy()
         while evaluations < max_evaluations:
@@ -499,7 +511,8 @@ def _levenberg_marquardt(
                 raise EstimationError(f"batch normal equations not positive: {error}") from error
             step = -cho_solve_banded((factor, False), gradient).reshape(x.shape)
             trial = x + step
-            trial_cost = float(np.sum(problem.residuals(trial.reshape(-1)) ** 2))
+            trial_residuals = problem.residuals(trial.reshape(-1))
+            trial_cost = float(np.sum(trial_residuals**2))
             evaluations += 1
             if np.isfinite(trial_cost) and trial_cost <= cost:
                 break
@@ -507,10 +520,10 @@ def _levenberg_marquardt(
         else:
             return x, cost, evaluations, "stopped at the evaluation limit"
         decrease = cost - trial_cost
-        x, cost = trial, trial_cost
+        x, residuals, cost = trial, trial_residuals, trial_cost
         damping = max(damping / 10.0, 1e-12)
-        if decrease <= _COST_TOLERANCE * max(cost, 1.0):
-            return x, cost, evaluations, "converged: relative cost decrease below tolerance"
+        if decrease <= _COST_TOLERANCE:
+            return x, cost, evaluations, "converged: cost decrease below tolerance"
     return x, cost, evaluations, "stopped at the evaluation limit"
 
 

@@ -146,8 +146,8 @@ def random_walk_crb(
     truth = _check_truth(record, truth)
     dim = STATE_DIM if turn_rate_state else STATE_DIM - 1
     densities = tuple(psd) if turn_rate_state else (*psd, 0.0)
-    if len(densities) != 5 or prior_covariance.shape != (dim, dim):
-        raise EstimationError(f"need {dim - 2} densities and a {dim}×{dim} prior covariance")
+    if len(densities) != STATE_DIM or prior_covariance.shape != (dim, dim):
+        raise EstimationError(f"need {dim} densities and a {dim}×{dim} prior covariance")
     dt = np.diff(record.time_s)
     _, phi = turn_transition(truth[:-1], dt)
     q = turn_process_noise(truth[:-1], dt, densities)
