@@ -13,7 +13,7 @@ __all__ = ["COMMANDS", "main"]
 
 #: subcommand -> (module path, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "estimate": ("lbl_estimator.offline_cli", "filter and smooth logged ranges offline (CSV in, CSV out)"),
+    "estimate": ("lbl_estimator.offline_cli", "filter and smooth logged ranges (CSV in, CSV out)"),
 }
 
 
