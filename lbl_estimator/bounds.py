@@ -5,9 +5,9 @@ Two bounds, both evaluated along the TRUE trajectory (deterministic truth, Jacob
 * ``random_walk_crb`` — the posterior CRB of a random-walk motion model, i.e. the model a filter
   *assumes*: the report's 6-state model (ψ, Va, Vx, Vy random walks, turn rate unknown) or the
   7-state model with ω a random-walk state. It is the Tichavský et al. (1998) recursion for
-  additive Gaussian noise, written in covariance form because the process noise is singular
-  (N and E carry none): P⁻ = Φ P⁺ Φᵀ + Q, P⁺ = (P⁻⁻¹ + Hᵀ V⁻¹ H)⁻¹; the smoothed bound is the
-  RTS recursion of the same matrices. It bounds an estimator *if the world were that model*.
+  additive Gaussian noise, in covariance form because the process noise may be singular (N and
+  E carry none in the report): P⁻ = Φ P⁺ Φᵀ + Q, P⁺ = (P⁻⁻¹ + Hᵀ V⁻¹ H)⁻¹; the smoothed bound
+  is the RTS recursion of the same matrices. It bounds an estimator *if the world were that model*.
 * ``constant_turn_crb`` — the CRB of the TRUE Section 5 motion: a deterministic constant turn
   with seven unknown constants θ = (N0, E0, ψ0, Va, Vx, Vy, ω) at the first epoch. With F the
   Fisher information of all ranges and compass readings plus the prior, the bound on the state
@@ -77,9 +77,9 @@ def posterior_crb(
             covariance = transitions[k] @ filtered[k - 1] @ transitions[k].T + process_noise[k]
         predicted[k] = covariance
         h = np.atleast_2d(jacobians[k])
-        if h.shape[0] > 0:
-            gain_t = np.linalg.solve(h @ covariance @ h.T + np.diag(variances[k]), h @ covariance)
-            covariance = covariance - covariance @ h.T @ gain_t
+        if h.shape[0] > 0:  # information form: exact with a vague prior too
+            information = np.linalg.inv(covariance) + h.T @ (h / variances[k][:, None])
+            covariance = np.linalg.inv(information)
         filtered[k] = 0.5 * (covariance + covariance.T)
     smoothed = np.empty_like(filtered)
     smoothed[-1] = filtered[-1]

@@ -1,0 +1,199 @@
+"""Tests for the batch MAP smoother and its constant-turn kinematics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from lbl_estimator.batch import (
+    BatchConfig,
+    batch_map_smooth,
+    block_tridiagonal_marginals,
+    build_record,
+    initial_from_fixes,
+    turn_process_noise,
+    turn_transition,
+    validate_batch_config,
+)
+from lbl_estimator.bounds import constant_turn_crb, rmse_bound
+from lbl_estimator.errors import ConfigError, EstimationError
+from lbl_estimator.static_fix import fix_from_ranges, group_into_cycles
+from lbl_estimator.types import AttitudeSample, RangeMeasurement
+from sim.section5 import Section5Config, simulate, truth_state
+
+
+def _fixes(ranges):
+    fixes = [
+        fix_from_ranges(c) for c in group_into_cycles(ranges) if len({m.beacon_id for m in c}) >= 3
+    ]
+    return np.array([f.time_s for f in fixes]), np.array([(f.north_m, f.east_m) for f in fixes])
+
+
+def _with_turn_rate(config: Section5Config, time_s: np.ndarray) -> np.ndarray:
+    truth = truth_state(config, time_s)
+    return np.column_stack([truth, np.full(len(time_s), config.turn_rate_rps)])
+
+
+@pytest.mark.parametrize("turn_rate", [math.radians(0.9), 0.0, 1e-7])
+def test_turn_transition_reproduces_the_closed_form_truth(turn_rate: float) -> None:
+    config = Section5Config(turn_rate_rps=turn_rate, initial_heading_rad=0.4)
+    times = np.array([0.7, 4.0, 100.0, 1200.0])
+    start = np.tile(_with_turn_rate(config, np.array([0.0]))[0], (len(times), 1))
+    propagated, _ = turn_transition(start, times)
+    expected = _with_turn_rate(config, times)
+    np.testing.assert_allclose(propagated[:, :2], expected[:, :2], atol=1e-9)
+    np.testing.assert_allclose(np.cos(propagated[:, 2]), np.cos(expected[:, 2]), atol=1e-12)
+
+
+@pytest.mark.parametrize("turn_rate", [0.02, 0.0])
+def test_turn_transition_jacobian_matches_finite_differences(turn_rate: float) -> None:
+    x = np.array([10.0, -5.0, 2.5, 0.3, 0.1, -0.2, turn_rate])
+    dt = np.array(6.0)
+    _, phi = turn_transition(x, dt)
+    eps = 1e-6
+    numeric = np.empty((7, 7))
+    for j in range(7):
+        step = np.zeros(7)
+        step[j] = eps
+        numeric[:, j] = (turn_transition(x + step, dt)[0] - turn_transition(x - step, dt)[0]) / (
+            2 * eps
+        )
+    np.testing.assert_allclose(phi, numeric, atol=1e-7)
+
+
+def test_process_noise_of_a_straight_track_is_the_integrated_random_walk() -> None:
+    q_position, q_current, dt = 1e-4, 1e-6, 4.0
+    x = np.array([[0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0]])  # heading north, no turn
+    psd = (q_position, 0.0, 0.0, 0.0, q_current, 0.0, 0.0)
+    q = turn_process_noise(x, np.array([dt]), psd)[0]
+    assert q[0, 0] == pytest.approx(q_position * dt + q_current * dt**3 / 3.0, rel=1e-12)
+    assert q[0, 4] == pytest.approx(q_current * dt**2 / 2.0, rel=1e-12)
+    assert q[4, 4] == pytest.approx(q_current * dt, rel=1e-12)
+    assert np.count_nonzero(np.abs(q) > 1e-15) == 4  # (0,0), (0,4), (4,0), (4,4)
+
+
+def test_block_tridiagonal_marginals_match_the_dense_inverse() -> None:
+    rng = np.random.default_rng(3)
+    n, d = 5, 3
+    roots = rng.standard_normal((n * d, n * d))
+    band = np.abs(np.subtract.outer(np.arange(n * d) // d, np.arange(n * d) // d)) <= 1
+    dense = np.where(band, roots @ roots.T, 0.0) + 4.0 * n * d * np.eye(n * d)
+    diag = np.array([dense[d * k : d * k + d, d * k : d * k + d] for k in range(n)])
+    upper = np.array([dense[d * k : d * k + d, d * k + d : d * k + 2 * d] for k in range(n - 1)])
+    inverse = np.linalg.inv(dense)
+    expected = np.array([inverse[d * k : d * k + d, d * k : d * k + d] for k in range(n)])
+    np.testing.assert_allclose(block_tridiagonal_marginals(diag, upper), expected, atol=1e-12)
+
+
+def test_build_record_merges_equal_times_and_rejects_non_finite_values() -> None:
+    ranges = [
+        RangeMeasurement(8.0, 2, 0.0, 1000.0, 900.0, 10.0, 900.0),
+        RangeMeasurement(4.0, 1, 1000.0, 0.0, 950.0, 10.0, 950.0),
+    ]
+    attitude = [AttitudeSample(4.0, 20.0, 0.1), AttitudeSample(6.0, 20.0, 0.2)]
+    record = build_record(ranges, attitude, BatchConfig(range_variance_m2=None))
+    np.testing.assert_array_equal(record.time_s, [4.0, 6.0, 8.0])
+    np.testing.assert_array_equal(record.range_epoch, [2, 0])
+    np.testing.assert_array_equal(record.heading_epoch, [0, 1])
+    bad = [*ranges, RangeMeasurement(9.0, 3, 0.0, 0.0, math.nan, 10.0, math.nan)]
+    with pytest.raises(EstimationError, match="non-finite range"):
+        build_record(bad, attitude)
+
+
+def test_config_and_guess_are_validated() -> None:
+    with pytest.raises(ConfigError, match="psd"):
+        validate_batch_config(BatchConfig(psd=(1e-4,) * 6))
+    with pytest.raises(ConfigError, match="prior_std"):
+        validate_batch_config(BatchConfig(prior_std=(1.0,) * 6))
+    run = simulate(Section5Config(duration_s=60.0), seed=0)
+    record = build_record(run.ranges, run.attitude)
+    with pytest.raises(EstimationError, match="shape"):
+        batch_map_smooth(record, np.zeros((3, 7)))
+
+
+def test_batch_map_on_section5_is_whitened_and_inside_its_covariance() -> None:
+    config = Section5Config()
+    run = simulate(config, seed=11)
+    record = build_record(run.ranges, run.attitude)
+    result = batch_map_smooth(record, initial_from_fixes(record, *_fixes(run.ranges)))
+    truth = _with_turn_rate(config, result.time_s)
+    errors = result.x - truth
+    # Normalised cost ≈ number of measurements (whitened residuals; the truth uses no noise).
+    assert 0.85 < result.cost / result.n_measurements < 1.15
+    # Constants at the end within 3σ; planar NEES inside its 99.73 % gate at ≥ 99 % of epochs.
+    sigma = np.sqrt(np.diagonal(result.P[-1]))
+    assert np.all(np.abs(errors[-1, 3:]) < 3.0 * sigma[3:])
+    planar = np.einsum("ni,nij,nj->n", errors[:, :2], np.linalg.inv(result.P[:, :2, :2]),
+                       errors[:, :2])  # fmt: skip
+    assert np.mean(planar < chi2.ppf(0.9973, 2)) > 0.99
+    assert np.sqrt(np.mean(np.sum(errors[:, :2] ** 2, axis=1))) < 1.0
+
+
+def test_batch_map_rmse_within_1_3_of_the_true_model_crb() -> None:
+    config = Section5Config()
+    batch_config = BatchConfig()
+    squared, window = [], None
+    for seed in range(6):
+        run = simulate(config, seed)
+        record = build_record(run.ranges, run.attitude, batch_config)
+        guess = initial_from_fixes(record, *_fixes(run.ranges))
+        result = batch_map_smooth(record, guess, batch_config)
+        window = record.time_s >= 180.0
+        errors = result.x[window, :2] - truth_state(config, record.time_s[window])[:, :2]
+        squared.append(np.mean(np.sum(errors**2, axis=1)))
+    truth = _with_turn_rate(config, record.time_s)
+    bound = constant_turn_crb(record, truth, np.diag(np.square(batch_config.prior_std)))
+    ratio = math.sqrt(np.mean(squared)) / rmse_bound(bound.smoothed, window)
+    assert 1.0 < ratio < 1.3
+
+
+def _variable_turn_record(seed: int):
+    """A glider whose turn rate changes sign, through ±π, with a 3-minute gap and lost replies."""
+    rng = np.random.default_rng(seed)
+    step = 0.05
+    t = np.arange(0.0, 1800.0 + step, step)
+    omega = np.radians(1.2) * np.sin(2.0 * np.pi * t / 900.0)
+    psi = 3.0 + np.concatenate([[0.0], np.cumsum(0.5 * (omega[1:] + omega[:-1]) * step)])
+    speed, current = 0.3, np.array([0.1, -0.2])
+    velocity = speed * np.column_stack([np.cos(psi), np.sin(psi)]) + current
+    position = np.concatenate(
+        [[[0.0, 0.0]], np.cumsum(0.5 * (velocity[1:] + velocity[:-1]) * step, axis=0)]
+    )
+    beacons = np.array([[1000.0, 0.0], [-500.0, 866.0], [-500.0, -866.0]])
+    ranges, attitude = [], []
+    for k, ping_time in enumerate(np.arange(0.0, 1800.0, 4.0)):
+        if 600.0 <= ping_time < 780.0 or rng.uniform() < 0.2:
+            continue  # gap and missing replies
+        i = round((ping_time + 0.7) / step)
+        beacon = beacons[k % 3]
+        true_range = float(np.hypot(*(position[i] - beacon)))
+        measured = true_range + math.sqrt(10.0) * rng.standard_normal()
+        ranges.append(RangeMeasurement(t[i], k % 3 + 1, *beacon, measured, 10.0, measured))
+    for compass_time in np.arange(0.0, 1800.0, 4.0):
+        i = round(compass_time / step)
+        noisy = psi[i] + math.sqrt(7.6e-5) * rng.standard_normal()
+        attitude.append(AttitudeSample(t[i], 20.0, float(np.angle(np.exp(1j * noisy)))))
+    return ranges, attitude, (t, position, omega)
+
+
+def test_batch_map_follows_a_variable_turn_with_gaps() -> None:
+    ranges, attitude, (t, position, omega) = _variable_turn_record(seed=5)
+    # ω changes by up to 1.5e-4 rad/s²: its random walk needs a density near 1e-7 rad²/s³
+    # (the default 1e-10 suits steady turns; with it the cost would be ~3× the measurements).
+    config = BatchConfig(psd=(1e-4, 1e-4, 1e-7, 1e-8, 1e-8, 1e-8, 1e-7))
+    record = build_record(ranges, attitude, config)
+    fix_time, fix_ne = _fixes(ranges)
+    result = batch_map_smooth(record, initial_from_fixes(record, fix_time, fix_ne), config)
+    truth_ne = np.column_stack([np.interp(result.time_s, t, position[:, i]) for i in (0, 1)])
+    rmse = np.sqrt(np.mean(np.sum((result.x[:, :2] - truth_ne) ** 2, axis=1)))
+    fix_truth = np.column_stack([np.interp(fix_time, t, position[:, i]) for i in (0, 1)])
+    fix_rmse = np.sqrt(np.mean(np.sum((fix_ne - fix_truth) ** 2, axis=1)))
+    assert rmse < 0.4 * fix_rmse
+    assert rmse < 1.5
+    assert 0.8 < result.cost / result.n_measurements < 1.2
+    np.testing.assert_allclose(result.x[:, 3:6].mean(axis=0), [0.3, 0.1, -0.2], atol=0.01)
+    true_omega = np.interp(result.time_s, t, omega)
+    assert np.sqrt(np.mean((result.x[:, 6] - true_omega) ** 2)) < np.radians(0.15)
