@@ -14,6 +14,8 @@ __all__ = ["COMMANDS", "main"]
 #: subcommand -> (module path, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "estimate": ("lbl_estimator.offline_cli", "filter and smooth logged ranges (CSV in, CSV out)"),
+    "launch": ("lbl_nodes.launcher", "launch sim: the simulated node graph, one process per node"),
+    "node": ("lbl_nodes.launcher", "node NAME --config F: run one ROS 2 node (e.g. ranging)"),
 }
 
 

@@ -1,0 +1,179 @@
+"""Deck-box emulator node (simulation): a UDB-9000 on a pty, answered by the simulated glider.
+
+Owns a pty through :class:`~lbl_nodes.devices.udb9000_emulator.DeckBoxEmulator` and prints
+``PTY <slave path>`` (the launcher gives it to the ranging node as ``deck_box_url``). Before
+the simulation starts it answers configuration commands on the wall clock (a 5 ms poll);
+then it steps with :mod:`lbl_nodes.sim_clock`:
+
+- phase 1: writes the reply lines whose arrival time is the step time;
+- phase 3: reads the port; for each ping it publishes the ``lbl_msgs/Interrogation`` on
+  ``/sim/interrogations`` (stamp: the time the ping command was received, the test's check of
+  the ranging windows), asks the glider through the ``/sim/interrogate`` service, and
+  schedules the reply (if any) at ping time + RTT. The step is acknowledged once every
+  service call of the step has returned.
+
+The node's transducer position at the ping is the buoy's true position (the same
+:func:`~lbl_nodes.gps_emulator_node.buoy_track` as its GPS emulator) at the configured depth.
+Each reply written is traced as ``TRACE reply <node> <ping ns> <wall ns>`` on stdout.
+"""
+
+from __future__ import annotations
+
+import heapq
+import queue
+import sys
+import time
+from typing import Any
+
+from lbl_msgs.msg import Interrogation
+from lbl_msgs.srv import Interrogate
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+
+from lbl_nodes.devices.nmea import LocalTangentPlane
+from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
+from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
+from lbl_nodes.gps_emulator_node import buoy_track
+from lbl_nodes.launcher import declare_config, run_node
+from lbl_nodes.params import TOPICS, DeckBoxEmulatorConfig
+from lbl_nodes.ranging_node import stamp_of
+from lbl_nodes.sim_clock import (
+    DEFER,
+    STEADY_CLOCK,
+    CountingPty,
+    Phase,
+    SimParticipant,
+    StepRequest,
+    ns_to_s,
+    s_to_ns,
+    wait_until_received,
+)
+
+__all__ = ["DeckBoxEmulatorNode", "main"]
+
+_BYTES_TIMEOUT_S = 2.0
+
+
+class DeckBoxEmulatorNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, config: DeckBoxEmulatorConfig) -> None:
+        super().__init__(f"deck_box_emulator_{config.node_id}")
+        self.config = config = declare_config(self, config)
+        self.sim_time_s = config.sim_start_time_s
+        dialect = NATIVE_DIALECT if config.deck_box_dialect == "native" else DS7000_DIALECT
+        self.emulator = DeckBoxEmulator(
+            dialect, reply_khz=config.reply_khz, clock=lambda: self.sim_time_s
+        )
+        # Adapter: count the emulator's pty traffic for the step protocol's byte barrier.
+        self.pty = CountingPty(self.emulator.pty)
+        self.emulator.pty = self.pty  # type: ignore[assignment]
+        self.buoy = buoy_track(config)
+        self.plane = LocalTangentPlane(config.origin_latitude_deg, config.origin_longitude_deg)
+        self.due: list[tuple[int, int, float]] = []  # (arrival ns, ping sequence, rtt s)
+        self.sequence = 0
+        self.in_flight = 0
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.interrogation_pub = self.create_publisher(Interrogation, TOPICS["interrogations"], qos)
+        self.client = self.create_client(Interrogate, TOPICS["interrogate"])
+        name = config.sim_participant or f"deck_box_emulator_{config.node_id}"
+        self.participant = SimParticipant(
+            self,
+            name,
+            self._on_step,
+            bytes_written=lambda: self.pty.bytes_written,
+            ready=self._ready,
+        )
+        self.peer = f"ranging_{config.node_id}"
+        self.started = False
+        self.presim_timer = self.create_timer(0.02, self._presim_poll, clock=STEADY_CLOCK)
+        self.announced = False
+        self.create_timer(0.1, self._announce, clock=STEADY_CLOCK)
+        print(f"PTY {self.pty.slave_path}", flush=True)
+
+    def _ready(self) -> bool:
+        return (
+            self.interrogation_pub.get_subscription_count() > 0 and self.client.service_is_ready()
+        )
+
+    def _announce(self) -> None:
+        if not self.announced and self._ready():
+            self.announced = True
+            print("READY", flush=True)
+
+    def _presim_poll(self) -> None:
+        if not self.started:
+            self.emulator.poll()  # configuration commands, answered on the wall clock
+
+    def _next_event_ns(self) -> int | None:
+        return self.due[0][0] if self.due else None
+
+    def _on_step(self, request: StepRequest) -> object:
+        if request.phase != Phase.HELLO and not self.started:
+            self.started = True
+            self.presim_timer.cancel()
+        self.sim_time_s = request.time_s
+        if request.phase == Phase.DEVICES_WRITE:
+            while self.due and self.due[0][0] <= request.time_ns:
+                _, ping_ns, rtt_s = heapq.heappop(self.due)
+                self.emulator.write_reply(rtt_s)
+                print(f"TRACE reply {self.config.node_id} {ping_ns} {time.time_ns()}", flush=True)
+        elif request.phase == Phase.DECK_BOX_READ:
+            target = request.bytes_written.get(self.peer, 0)
+            if not wait_until_received(
+                self.pty.master_fd, self.pty.bytes_read, target, _BYTES_TIMEOUT_S
+            ):
+                self.get_logger().error(f"{self.peer}: {target} bytes announced, not received")
+            self.emulator.poll()
+            pings = []
+            while True:
+                try:
+                    pings.append(self.emulator.pings.get_nowait())
+                except queue.Empty:
+                    break
+            if pings:
+                for ping_time_s in pings:
+                    self._interrogate(s_to_ns(ping_time_s))
+                return DEFER
+        return self._next_event_ns()
+
+    def _interrogate(self, ping_ns: int) -> None:
+        self.sequence += 1
+        lat, lon = self.buoy(ns_to_s(ping_ns))
+        north, east = self.plane.to_north_east(lat, lon)
+        interrogation = Interrogation(
+            header=Header(stamp=stamp_of(ns_to_s(ping_ns)), frame_id="map"),
+            node_id=self.config.node_id,
+            ping_sequence=self.sequence,
+            north_m=north,
+            east_m=east,
+            transponder_depth_m=self.config.transponder_depth_m,
+            listen_window_s=self.config.listen_window_s,
+        )
+        self.interrogation_pub.publish(interrogation)
+        self.in_flight += 1
+        future = self.client.call_async(Interrogate.Request(interrogation=interrogation))
+        future.add_done_callback(lambda done: self._on_reply(ping_ns, done))
+
+    def _on_reply(self, ping_ns: int, future: Any) -> None:
+        response = future.result()
+        if response.replied:
+            rtt_s = float(response.reply.rtt_s)
+            heapq.heappush(self.due, (ping_ns + s_to_ns(rtt_s), ping_ns, rtt_s))
+        self.in_flight -= 1
+        if self.in_flight == 0:
+            self.participant.complete(self._next_event_ns())
+
+    def close(self, executor: Any) -> None:
+        """Release the pty."""
+        self.emulator.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``lbl-deck-box-emulator-node --config FILE``."""
+    return run_node("lbl-deck-box-emulator-node", DeckBoxEmulatorConfig, DeckBoxEmulatorNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

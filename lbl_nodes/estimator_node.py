@@ -1,0 +1,327 @@
+"""Estimator node: live LBL tracking with the code of ``lbl estimate``.
+
+Subscribes ``/lbl/ranges`` (lbl_msgs/RangeMeasurement, from every ranging node) and
+``/lbl/glider/attitude`` (lbl_msgs/GliderAttitude). Input is held in a time-ordered queue for
+``latency_s`` of the node clock (simulated time with ``use_sim_time``) so that what arrives out
+of order is processed by stamp (ties: attitude first, then node id); a range older than the
+filter state after that is rejected ``out_of_order`` and counted. Each released ping goes
+through :class:`~lbl_estimator.preprocess.RangePreprocessor` (the glider depth is interpolated
+from all attitude records known, including those still queued), each accepted range and each
+compass heading through :class:`~lbl_estimator.ekf.TrackFilter` (configured exactly as
+``lbl estimate`` configures it: :func:`lbl_estimator.pipeline.ekf_config`).
+
+Outputs after every filter update, stamped with the measurement time, frame ``map``. Frames:
+REP 103 ENU, **x = east, y = north, z = up** (z = −depth), while the filter works in
+north/east; the orientation is the yaw ``π/2 − heading`` (heading clockwise from north):
+
+- ``/lbl/pose`` geometry_msgs/PoseWithCovarianceStamped (covariance of x, y, yaw from the
+  filter; z from the attitude depth; roll/pitch unknown: variance 1e6);
+- ``/lbl/odometry`` nav_msgs/Odometry, twist in ``base_link`` (x forward, y left): the velocity
+  over ground (flow-relative speed along the heading plus the current);
+- ``/lbl/current`` geometry_msgs/TwistWithCovarianceStamped, the current in ``map`` (ENU);
+- ``/diagnostics``: ranges used, rejected by reason (node-side, preprocessing and filter),
+  headings, queue length; every ``diagnostics_period_s``.
+
+A ping a node already rejected (e.g. ``beyond_window``) is counted under ``node_<reason>`` and
+not processed; ``no_response`` pings go to the preprocessor, which counts them as
+``no_response`` as ``lbl estimate`` does. Each processed range is traced on stdout as
+``TRACE pose <node> <ping ns> <wall ns>``.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import sys
+import time
+from collections import Counter, deque
+from typing import Any, NamedTuple
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import (
+    PoseWithCovariance,
+    PoseWithCovarianceStamped,
+    Quaternion,
+    TwistWithCovariance,
+    TwistWithCovarianceStamped,
+)
+from lbl_msgs.msg import GliderAttitude, RangeMeasurement
+from nav_msgs.msg import Odometry
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+
+from lbl_estimator.config import EstimatorConfig, load_config
+from lbl_estimator.ekf import FilterState, TrackFilter
+from lbl_estimator.pipeline import ekf_config
+from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
+from lbl_estimator.types import AttitudeSample, Ping, Rejection, StateIndex
+from lbl_nodes.launcher import declare_config, run_node
+from lbl_nodes.params import TOPICS, EstimatorNodeConfig
+from lbl_nodes.ranging_node import stamp_of
+from lbl_nodes.sim_clock import STEADY_CLOCK
+
+__all__ = ["EstimatorNode", "enu_pose", "main", "yaw_quaternion"]
+
+_UNKNOWN_VARIANCE = 1.0e6
+_DEPTH_VARIANCE_M2 = 0.01
+
+
+class _Queued(NamedTuple):
+    time_s: float
+    order: int  # 0 attitude, 1 range: a compass reading first at equal times
+    source: int  # node id (0 for attitude)
+    serial: int  # arrival counter, so equal keys never compare the payload
+    item: Ping | AttitudeSample
+
+
+def yaw_quaternion(heading_rad: float) -> Quaternion:
+    """Orientation in ENU of a heading (rad from north, clockwise): yaw = π/2 − heading."""
+    yaw = math.pi / 2.0 - heading_rad
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
+
+
+def enu_pose(state: FilterState, depth_m: float | None) -> PoseWithCovariance:
+    """The filter state as an ENU pose with covariance (x east, y north, z −depth, yaw)."""
+    x, P = state.x, state.P
+    n, e, h = StateIndex.NORTH, StateIndex.EAST, StateIndex.HEADING
+    pose = PoseWithCovariance()
+    pose.pose.position.x = float(x[e])
+    pose.pose.position.y = float(x[n])
+    pose.pose.position.z = -depth_m if depth_m is not None else 0.0
+    pose.pose.orientation = yaw_quaternion(float(x[h]))
+    cov = np.zeros((6, 6))
+    index = (e, n)
+    for row in range(2):
+        for col in range(2):
+            cov[row, col] = P[index[row], index[col]]
+    cov[0, 5] = cov[5, 0] = -P[e, h]  # d(yaw) = −d(heading)
+    cov[1, 5] = cov[5, 1] = -P[n, h]
+    cov[2, 2] = _DEPTH_VARIANCE_M2 if depth_m is not None else _UNKNOWN_VARIANCE
+    cov[3, 3] = cov[4, 4] = _UNKNOWN_VARIANCE
+    cov[5, 5] = P[h, h]
+    pose.covariance = [float(v) for v in cov.ravel()]
+    return pose
+
+
+def _ground_velocity_body(state: FilterState) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity over ground in base_link (forward, left) and its 2x2 covariance."""
+    x, P = state.x, state.P
+    h, s = StateIndex.HEADING, StateIndex.SPEED
+    cn, ce = StateIndex.CURRENT_NORTH, StateIndex.CURRENT_EAST
+    psi, speed = float(x[h]), float(x[s])
+    c, si = math.cos(psi), math.sin(psi)
+    vn, ve = float(x[cn]), float(x[ce])
+    # forward = v_n cos ψ + v_e sin ψ = Va + Vx cos ψ + Vy sin ψ; left = v_n sin ψ − v_e cos ψ
+    forward = speed + vn * c + ve * si
+    left = vn * si - ve * c
+    J = np.zeros((2, P.shape[0]))  # d(forward, left) / d(state)
+    J[0, h], J[0, s], J[0, cn], J[0, ce] = -vn * si + ve * c, 1.0, c, si
+    J[1, h], J[1, cn], J[1, ce] = vn * c + ve * si, si, -c
+    return np.array([forward, left]), J @ P @ J.T
+
+
+def _twist_covariance(block: np.ndarray) -> list[float]:
+    cov = np.diag([_UNKNOWN_VARIANCE] * 6)
+    cov[:2, :2] = block
+    return [float(v) for v in cov.ravel()]
+
+
+class EstimatorNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, config: EstimatorNodeConfig) -> None:
+        super().__init__("estimator")
+        self.config = config = declare_config(self, config)
+        estimator: EstimatorConfig = load_config(config.estimator_config or None)
+        self.estimator_config = estimator
+        self.preprocessor = RangePreprocessor(estimator)
+        self.filter = TrackFilter(ekf_config(estimator))
+        self.queue: list[_Queued] = []
+        self.serial = itertools.count()
+        self.attitude: deque[AttitudeSample] = deque()
+        self.node_rejections: Counter[str] = Counter()
+        self.filter_rejections: Counter[str] = Counter()
+        self.ranges_used = 0
+        self.headings_used = 0
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(RangeMeasurement, TOPICS["ranges"], self._on_range, qos)
+        self.create_subscription(GliderAttitude, TOPICS["attitude"], self._on_attitude, qos)
+        self.pose_pub = self.create_publisher(PoseWithCovarianceStamped, TOPICS["pose"], qos)
+        self.odom_pub = self.create_publisher(Odometry, TOPICS["odometry"], qos)
+        self.current_pub = self.create_publisher(TwistWithCovarianceStamped, TOPICS["current"], qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], qos)
+        self.create_timer(config.release_period_s, self._release_due)
+        self.create_timer(config.diagnostics_period_s, self._publish_diagnostics)
+        self.announced = False
+        self.create_timer(0.1, self._announce, clock=STEADY_CLOCK)
+
+    def _outputs(self) -> tuple[Any, ...]:
+        return (self.pose_pub, self.odom_pub, self.current_pub, self.diag_pub)
+
+    def _announce(self) -> None:
+        if not self.announced and all(p.get_subscription_count() > 0 for p in self._outputs()):
+            self.announced = True
+            print("READY", flush=True)
+
+    # -- input ------------------------------------------------------------------------------------
+    def _push(self, time_s: float, order: int, source: int, item: Ping | AttitudeSample) -> None:
+        heapq.heappush(self.queue, _Queued(time_s, order, source, next(self.serial), item))
+        self._release_due()
+
+    def _on_range(self, msg: RangeMeasurement) -> None:
+        time_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if not msg.valid and msg.rejection_reason != Rejection.NO_RESPONSE.value:
+            self.node_rejections[f"node_{msg.rejection_reason}"] += 1
+            return
+        ping = Ping(
+            time_s=time_s,
+            beacon_id=int(msg.node_id),
+            beacon_north_m=float(msg.north_m),
+            beacon_east_m=float(msg.east_m),
+            beacon_depth_m=float(msg.transponder_depth_m),
+            rtt_s=float(msg.rtt_s) if msg.valid else None,
+        )
+        self._push(time_s, 1, int(msg.node_id), ping)
+
+    def _on_attitude(self, msg: GliderAttitude) -> None:
+        time_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+        def optional(value: float) -> float | None:
+            return float(value) if math.isfinite(value) else None
+
+        sample = AttitudeSample(
+            time_s=time_s,
+            depth_m=float(msg.depth_m),
+            heading_rad=float(msg.heading_rad),
+            roll_rad=optional(msg.roll_rad),
+            pitch_rad=optional(msg.pitch_rad),
+            turn_rate_rps=optional(msg.turn_rate_rps),
+        )
+        self._push(time_s, 0, 0, sample)
+
+    # -- processing -------------------------------------------------------------------------------
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _release_due(self) -> None:
+        self._release(self._now_s() - self.config.latency_s)
+
+    def _release(self, up_to_s: float) -> None:
+        while self.queue and self.queue[0].time_s <= up_to_s:
+            entry = heapq.heappop(self.queue)
+            if isinstance(entry.item, AttitudeSample):
+                self._process_attitude(entry.item)
+            else:
+                self._process_ping(entry.item)
+
+    def _process_attitude(self, sample: AttitudeSample) -> None:
+        if self.attitude and sample.time_s <= self.attitude[-1].time_s:
+            self.filter_rejections[Rejection.OUT_OF_ORDER.value] += 1
+            return
+        self.attitude.append(sample)
+        while sample.time_s - self.attitude[0].time_s > self.config.attitude_history_s:
+            self.attitude.popleft()
+        reason = self.filter.add_heading(sample.time_s, sample.heading_rad, sample.turn_rate_rps)
+        if reason is None:
+            self.headings_used += 1
+            self._publish_state()
+        else:
+            self.filter_rejections[f"heading_{reason.value}"] += 1
+
+    def _attitude_track(self) -> AttitudeTrack | None:
+        known = {s.time_s: s for s in self.attitude}
+        known.update(
+            (q.item.time_s, q.item) for q in self.queue if isinstance(q.item, AttitudeSample)
+        )
+        if not known:
+            return None
+        samples = [known[t] for t in sorted(known)]
+        return AttitudeTrack(samples, self.estimator_config.attitude_max_gap_s)
+
+    def _process_ping(self, ping: Ping) -> None:
+        track = self._attitude_track()
+        if track is None:
+            outcome = self.preprocessor.process(ping, None)
+        else:
+            outcome = self.preprocessor.process_with_track(ping, track)
+        if isinstance(outcome, Rejection):
+            return
+        reason = self.filter.add_range(outcome)
+        if reason is not None:
+            self.filter_rejections[reason.value] += 1
+            return
+        if self.filter.initialised:
+            self.ranges_used += 1
+            self._publish_state()
+            ping_ns = round(ping.time_s * 1e9)
+            print(f"TRACE pose {ping.beacon_id} {ping_ns} {time.time_ns()}", flush=True)
+
+    # -- output -----------------------------------------------------------------------------------
+    def _publish_state(self) -> None:
+        state = self.filter.state
+        if state is None:
+            return
+        track = self._attitude_track()
+        depth = track.depth_at(state.time_s) if track is not None else None
+        header = Header(stamp=stamp_of(state.time_s), frame_id=self.config.frame_id)
+        pose = enu_pose(state, depth)
+        self.pose_pub.publish(PoseWithCovarianceStamped(header=header, pose=pose))
+        velocity, velocity_cov = _ground_velocity_body(state)
+        twist = TwistWithCovariance(covariance=_twist_covariance(velocity_cov))
+        twist.twist.linear.x, twist.twist.linear.y = float(velocity[0]), float(velocity[1])
+        self.odom_pub.publish(
+            Odometry(
+                header=header, child_frame_id=self.config.child_frame_id, pose=pose, twist=twist
+            )
+        )
+        cn, ce = StateIndex.CURRENT_NORTH, StateIndex.CURRENT_EAST
+        current = TwistWithCovariance()
+        current.twist.linear.x = float(state.x[ce])
+        current.twist.linear.y = float(state.x[cn])
+        P = state.P
+        current.covariance = _twist_covariance(
+            np.array([[P[ce, ce], P[ce, cn]], [P[cn, ce], P[cn, cn]]])
+        )
+        self.current_pub.publish(TwistWithCovarianceStamped(header=header, twist=current))
+
+    def _publish_diagnostics(self) -> None:
+        rejected: Counter[str] = Counter(self.node_rejections)
+        rejected.update({r.value: c for r, c in self.preprocessor.rejections.counts().items() if c})
+        rejected.update(self.filter_rejections)
+        values = {
+            "ranges_used": self.ranges_used,
+            "headings_used": self.headings_used,
+            "ranges_accepted_by_preprocessor": self.preprocessor.accepted,
+            "queued": len(self.queue),
+            "initialised": self.filter.initialised,
+            **{f"rejected_{reason}": count for reason, count in sorted(rejected.items())},
+        }
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK if self.filter.initialised else DiagnosticStatus.WARN,
+            name="estimator: track filter",
+            message=f"{self.ranges_used} ranges used, {sum(rejected.values())} rejected",
+            hardware_id="lbl_estimator",
+            values=[KeyValue(key=k, value=f"{v}") for k, v in values.items()],
+        )
+        header = Header(stamp=self.get_clock().now().to_msg())
+        self.diag_pub.publish(DiagnosticArray(header=header, status=[status]))
+
+    def close(self, executor: Any) -> None:
+        """Process everything still queued, publish the last diagnostics, wait for acks."""
+        self._release(math.inf)
+        self._publish_diagnostics()
+        for publisher in self._outputs():
+            publisher.wait_for_all_acked(Duration(seconds=2))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``lbl-estimator-node --config FILE [--ros-args -p use_sim_time:=true]``."""
+    return run_node("lbl-estimator-node", EstimatorNodeConfig, EstimatorNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,198 @@
+"""Glider transponder node (simulation): the glider's motion, attitude log and transponder.
+
+The glider flies a :mod:`sim.glider` trajectory: a dive profile (``trajectory: profile``) or a
+real Seaglider dive (``trajectory: seaglider``, the ``.eng`` file with its ``.log``), in a
+constant current. Simulated time t maps to trajectory time ``t - sim_start_time_s +
+trajectory_offset_s``. It answers the ``/sim/interrogate`` service through
+:class:`sim.channel.AcousticChannel` (20 ms TAT, both lockouts, timing noise, multipath, losses
+near the surface and beyond the window), and publishes each delivered reply on
+``/sim/glider/replies`` (with its multipath flag, for tests). In phase 1 of the steps at its
+record times it publishes ``lbl_msgs/GliderAttitude`` on ``/lbl/glider/attitude`` (every
+``attitude_interval_s``, compass noise added, as the glider log would hold it) and the true
+state ``lbl_msgs/GliderTruth`` on ``/sim/glider/truth`` (every ``truth_interval_s``).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections import Counter
+from typing import Any
+
+import numpy as np
+from lbl_msgs.msg import GliderAttitude, GliderTruth, TransponderReply
+from lbl_msgs.srv import Interrogate
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+
+from lbl_nodes.launcher import declare_config, run_node
+from lbl_nodes.params import TOPICS, GliderNodeConfig
+from lbl_nodes.ranging_node import stamp_of
+from lbl_nodes.sim_clock import STEADY_CLOCK, Phase, SimParticipant, StepRequest, s_to_ns
+from sim.channel import AcousticChannel, ChannelConfig
+from sim.glider import (
+    GliderParams,
+    GliderTrajectory,
+    constant_current,
+    trajectory_from_dive,
+)
+from sim.seaglider_files import load_dive
+
+__all__ = ["GliderNode", "build_trajectory", "main"]
+
+
+def build_trajectory(config: GliderNodeConfig) -> GliderTrajectory:
+    """The glider's true trajectory from its config (trajectory time from 0)."""
+    current = constant_current(config.current_north_mps, config.current_east_mps)
+    start = (config.start_north_m, config.start_east_m)
+    if config.trajectory == "seaglider":
+        return trajectory_from_dive(load_dive(config.eng_path), current, start_ne_m=start)
+    params = GliderParams(
+        speed_mps=config.speed_mps,
+        dive_depth_m=config.dive_depth_m,
+        surface_s=config.surface_s,
+        turn_schedule=((0.0, math.radians(config.turn_rate_dps)),),
+    )
+    return GliderTrajectory.simulate(
+        params,
+        current,
+        config.trajectory_offset_s + config.duration_s,
+        start_ne_m=start,
+        initial_heading_rad=math.radians(config.initial_heading_deg),
+        seed=config.seed,
+    )
+
+
+class GliderNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, config: GliderNodeConfig) -> None:
+        super().__init__("glider")
+        self.config = config = declare_config(self, config)
+        self.trajectory = build_trajectory(config)
+        self.start_ns = s_to_ns(config.sim_start_time_s)
+        self.channel = AcousticChannel(
+            ChannelConfig(
+                tat_s=config.tat_s,
+                sound_speed=config.sound_speed_mps,
+                timing_noise_s=config.timing_noise_s,
+                multipath_probability=config.multipath_probability,
+                multipath_mean_delay_s=config.multipath_mean_delay_s,
+                surface_loss_depth_m=config.surface_loss_depth_m,
+                surface_loss_probability=config.surface_loss_probability,
+                dropout_probability=config.dropout_probability,
+                node_lockout_s=config.node_lockout_s,
+                glider_lockout_s=config.glider_lockout_s,
+                window_s=config.window_s,
+            ),
+            seed=config.seed,
+        )
+        self.compass_rng = np.random.default_rng(config.seed + 1)
+        self.losses: Counter[str] = Counter()
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.attitude_pub = self.create_publisher(GliderAttitude, TOPICS["attitude"], qos)
+        self.truth_pub = self.create_publisher(GliderTruth, TOPICS["truth"], qos)
+        self.reply_pub = self.create_publisher(TransponderReply, TOPICS["replies"], qos)
+        self.create_service(Interrogate, TOPICS["interrogate"], self._on_interrogate)
+        self.attitude_ns = s_to_ns(config.attitude_interval_s)
+        self.truth_ns = s_to_ns(config.truth_interval_s)
+        self.participant = SimParticipant(
+            self, config.sim_participant, self._on_step, ready=self._matched
+        )
+        self.announced = False
+        self.create_timer(0.1, self._announce, clock=STEADY_CLOCK)
+
+    def _matched(self) -> bool:
+        publishers = (self.attitude_pub, self.truth_pub, self.reply_pub)
+        return all(p.get_subscription_count() > 0 for p in publishers)
+
+    def _announce(self) -> None:
+        if not self.announced and self._matched():
+            self.announced = True
+            print("READY", flush=True)
+
+    def _relative_s(self, time_ns: int) -> float:
+        """Simulated time since the start, s."""
+        return (time_ns - self.start_ns) / 1e9
+
+    def _position(self, relative_s: float) -> tuple[float, float, float]:
+        state = self.trajectory.state_at(self.config.trajectory_offset_s + relative_s)
+        return state.north_m, state.east_m, state.depth_m
+
+    def _on_step(self, request: StepRequest) -> int:
+        elapsed = request.time_ns - self.start_ns
+        if request.phase == Phase.DEVICES_WRITE and elapsed >= 0:
+            state = self.trajectory.state_at(
+                self.config.trajectory_offset_s + self._relative_s(request.time_ns)
+            )
+            header = Header(stamp=stamp_of(request.time_s), frame_id="map")
+            if elapsed % self.truth_ns == 0:
+                self.truth_pub.publish(
+                    GliderTruth(
+                        header=header,
+                        north_m=state.north_m,
+                        east_m=state.east_m,
+                        depth_m=state.depth_m,
+                        heading_rad=state.heading_rad,
+                        speed_mps=state.speed_mps,
+                        current_north_mps=state.current_north_mps,
+                        current_east_mps=state.current_east_mps,
+                    )
+                )
+            if elapsed % self.attitude_ns == 0:
+                noise = self.compass_rng.normal(0.0, self.config.compass_noise_rad)
+                self.attitude_pub.publish(
+                    GliderAttitude(
+                        header=Header(stamp=header.stamp, frame_id="base_link"),
+                        depth_m=state.depth_m,
+                        heading_rad=(state.heading_rad + noise) % (2.0 * math.pi),
+                        pitch_rad=state.pitch_rad,
+                        roll_rad=state.roll_rad,
+                        turn_rate_rps=state.turn_rate_rps,
+                    )
+                )
+        following = [
+            self.start_ns + (max(elapsed, -1) // interval + 1) * interval
+            for interval in (self.truth_ns, self.attitude_ns)
+        ]
+        return min(following)
+
+    def _on_interrogate(self, request: Any, response: Any) -> Any:
+        ping = request.interrogation
+        ping_ns = ping.header.stamp.sec * 10**9 + ping.header.stamp.nanosec
+        ping_s = self._relative_s(ping_ns)
+        reply = self.channel.interrogate(
+            ping.node_id,
+            ping_s,
+            (ping.north_m, ping.east_m, float(ping.transponder_depth_m)),
+            self._position,
+        )
+        response.replied = reply.delivered
+        if not reply.delivered:
+            assert reply.lost_reason is not None
+            self.losses[reply.lost_reason.value] += 1
+            return response
+        arrival_s = self.config.sim_start_time_s + reply.arrival_time_s
+        response.reply = TransponderReply(
+            header=Header(stamp=stamp_of(arrival_s), frame_id="map"),
+            node_id=ping.node_id,
+            ping_sequence=ping.ping_sequence,
+            rtt_s=reply.rtt_s,
+            is_multipath=reply.is_multipath,
+        )
+        self.reply_pub.publish(response.reply)
+        return response
+
+    def close(self, executor: Any) -> None:
+        """Report the lost replies by reason."""
+        print(f"glider: lost replies by reason {dict(self.losses)}", flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``lbl-glider-node --config FILE``."""
+    return run_node("lbl-glider-node", GliderNodeConfig, GliderNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

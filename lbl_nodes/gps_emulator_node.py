@@ -1,0 +1,71 @@
+"""GPS emulator node (simulation): a Garmin 17x on a pty, one NMEA burst per simulated second.
+
+Owns a pty and prints ``PTY <slave path>`` (the launcher gives that path to the ranging node
+as its ``gps_url``). The buoy swings on its anchor line (:func:`~lbl_nodes.devices.
+gps_emulator.drifting_buoy`, anchored at ``anchor_north_m``/``anchor_east_m`` from the array
+origin). Steps with :mod:`lbl_nodes.sim_clock`: in phase 1 of a step at a whole second t it
+writes the burst for t; its next event is always the next whole second.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from rclpy.node import Node
+
+from lbl_nodes.devices.gps_emulator import GpsEmulator, PositionSource, drifting_buoy
+from lbl_nodes.devices.nmea import LocalTangentPlane
+from lbl_nodes.devices.pty import open_pty
+from lbl_nodes.launcher import declare_config, run_node
+from lbl_nodes.params import BuoyConfig, GpsEmulatorConfig
+from lbl_nodes.sim_clock import CountingPty, Phase, SimParticipant, StepRequest
+
+__all__ = ["GpsEmulatorNode", "buoy_track", "main"]
+
+_NS = 10**9
+
+
+def buoy_track(config: BuoyConfig) -> PositionSource:
+    """The buoy's (latitude, longitude) in degrees at time t (s), from its anchor config."""
+    plane = LocalTangentPlane(config.origin_latitude_deg, config.origin_longitude_deg)
+    anchor_lat, anchor_lon = plane.to_lat_lon(config.anchor_north_m, config.anchor_east_m)
+    return drifting_buoy(
+        anchor_lat, anchor_lon, config.anchor_radius_m, config.swing_period_s, config.buoy_seed
+    )
+
+
+class GpsEmulatorNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, config: GpsEmulatorConfig) -> None:
+        super().__init__(f"gps_emulator_{config.node_id}")
+        self.config = config = declare_config(self, config)
+        self.pty = CountingPty(open_pty())
+        self.emulator = GpsEmulator(self.pty, buoy_track(config))
+        self.participant = SimParticipant(
+            self,
+            config.sim_participant or f"gps_emulator_{config.node_id}",
+            self._on_step,
+            bytes_written=lambda: self.pty.bytes_written,
+        )
+        print(f"PTY {self.pty.slave_path}", flush=True)
+        print("READY", flush=True)
+
+    def _on_step(self, request: StepRequest) -> int:
+        if request.phase == Phase.DEVICES_WRITE and request.time_ns % _NS == 0:
+            self.emulator.emit(float(request.time_ns // _NS))
+        return (request.time_ns // _NS + 1) * _NS
+
+    def close(self, executor: Any) -> None:
+        """Release the pty."""
+        self.pty.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``lbl-gps-emulator-node --config FILE``."""
+    return run_node("lbl-gps-emulator-node", GpsEmulatorConfig, GpsEmulatorNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,314 @@
+"""Ranging node: one surface node's deck box and GPS, pinging in its GPS-timed window.
+
+The schedule is :mod:`lbl_nodes.ranging_schedule` (see its docstring for the GPS-loss policy:
+holdover on the system clock for ``holdover_s``, flagged ``gps_time_degraded``, then no pings
+until GPS time returns). This node only feeds it: GPS fixes from
+:class:`~lbl_nodes.devices.nmea.NmeaReader`, detections from
+:class:`~lbl_nodes.devices.udb9000.DeckBoxDriver`, and clock ticks at the schedule's
+deadlines; it writes the ping when told and publishes every ping's outcome as
+``lbl_msgs/RangeMeasurement`` on ``/lbl/ranges`` (stamp: GPS time of the ping, i.e. the window
+start; position: the GPS fix, also in local north/east of the array origin), and
+``/diagnostics`` after every measurement (and once a second in the field).
+
+Two ways to run: in the field (``sim_sync: false``) one I/O thread waits on both ports and the
+next deadline with the system clock ``time.monotonic()``; in simulation (``sim_sync: true``)
+the node acts in phase 2 of each ``/sim/step`` and the simulated time is the system clock.
+
+Field caveat: the ping is written when the window-start sentence arrives, so the NMEA latency
+of the receiver (and the driver's ``pre_ping_pause_s``) delays it after the PPS second; the
+published stamp is the window start.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import select
+import sys
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import serial
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from lbl_msgs.msg import RangeMeasurement
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+
+from lbl_nodes.devices.framing import DeviceError
+from lbl_nodes.devices.nmea import GpsFix, LocalTangentPlane, NmeaReader
+from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
+from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
+from lbl_nodes.launcher import declare_config, run_node
+from lbl_nodes.params import TOPICS, RangingNodeConfig, schedule_config
+from lbl_nodes.ranging_schedule import (
+    DeckBoxReply,
+    Event,
+    GpsTime,
+    NodePosition,
+    PingOutcome,
+    PublishMeasurement,
+    SendPing,
+    Tick,
+    initial_state,
+    next_deadline_s,
+    step,
+    time_source,
+)
+from lbl_nodes.sim_clock import (
+    STEADY_CLOCK,
+    CountingPort,
+    Phase,
+    SimParticipant,
+    StepRequest,
+    s_to_ns,
+    wait_until_received,
+)
+
+__all__ = ["RangingNode", "main", "stamp_of"]
+
+#: Read timeout used to drain a port whose bytes are known to be there, s.
+_DRAIN_TIMEOUT_S = 1e-4
+#: Wall time to wait for a peer's bytes to arrive on a pty, s.
+_BYTES_TIMEOUT_S = 2.0
+
+
+def stamp_of(time_s: float) -> Time:
+    """A builtin_interfaces/Time of seconds since the epoch (nanoseconds rounded)."""
+    ns = s_to_ns(time_s)
+    return Time(sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def _open(url: str, baudrate: int, what: str) -> CountingPort:
+    try:
+        return CountingPort(serial.serial_for_url(url, baudrate=baudrate, timeout=0))
+    except (serial.SerialException, ValueError) as err:
+        raise DeviceError(what, f"cannot open {url!r}: {err}") from err
+
+
+class RangingNode(Node):
+    """One node's ranging loop (see the module docstring)."""
+
+    def __init__(self, config: RangingNodeConfig) -> None:
+        super().__init__(f"ranging_{config.node_id}")
+        self.config = config = declare_config(self, config)
+        self.schedule = schedule_config(config)
+        self.state = initial_state()
+        self.plane = LocalTangentPlane(config.origin_latitude_deg, config.origin_longitude_deg)
+        dialect = NATIVE_DIALECT if config.deck_box_dialect == "native" else DS7000_DIALECT
+        dialect = dataclasses.replace(dialect, pre_ping_pause_s=config.pre_ping_pause_s)
+        self.deck_port = _open(config.deck_box_url, config.deck_box_baud, "UDB-9000")
+        self.gps_port = _open(config.gps_url, config.gps_baud, "GPS")
+        settings = DeckBoxSettings(
+            threshold=config.deck_box_threshold,
+            interrogate_khz=config.interrogate_khz,
+            reply_khz=config.reply_khz,
+            listen_timeout_s=config.slot_length_s,
+            lockout_s=config.deck_box_lockout_s,
+        )
+        self.deck_box = DeckBoxDriver(self.deck_port, settings, dialect)
+        self.gps = NmeaReader(self.gps_port)
+        if config.configure_deck_box:
+            self.deck_box.configure()
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.range_pub = self.create_publisher(RangeMeasurement, TOPICS["ranges"], qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], qos)
+        self.last_fix: GpsFix | None = None
+        self.last_timing_error_s = math.nan
+        self.lock = threading.Lock()
+        self.stop_event = threading.Event()
+        self.io_thread: threading.Thread | None = None
+        self.participant: SimParticipant | None = None
+        self.announced = False
+        if config.sim_sync:
+            node_id = config.node_id
+            self.participant = SimParticipant(
+                self,
+                config.sim_participant or f"ranging_{node_id}",
+                self._on_step,
+                bytes_written=lambda: self.deck_port.bytes_written,
+                ready=self._matched,
+            )
+            self.gps_peer = config.sim_gps_peer or f"gps_emulator_{node_id}"
+            self.deck_peer = config.sim_deck_box_peer or f"deck_box_emulator_{node_id}"
+        else:
+            self.io_thread = threading.Thread(target=self._io_loop, name="ranging-io", daemon=True)
+            self.io_thread.start()
+            self.create_timer(config.diagnostics_period_s, self._publish_diagnostics_now)
+        self.create_timer(0.1, self._announce, clock=STEADY_CLOCK)
+
+    # -- readiness --------------------------------------------------------------------------------
+    def _matched(self) -> bool:
+        return self.range_pub.get_subscription_count() > 0
+
+    def _announce(self) -> None:
+        if not self.announced and self._matched():
+            self.announced = True
+            print("READY", flush=True)
+
+    # -- the state machine ------------------------------------------------------------------------
+    def _feed(self, event: Event) -> None:
+        self.state, actions = step(self.schedule, self.state, event)
+        for action in actions:
+            if isinstance(action, SendPing):
+                self.deck_box.ping()
+            elif isinstance(action, PublishMeasurement):
+                self._publish(action.outcome, event.local_time_s)
+
+    def _gps_event(self, fix: GpsFix, local_time_s: float) -> GpsTime:
+        self.last_fix = fix
+        position = None
+        if fix.fix_valid and fix.latitude_deg is not None and fix.longitude_deg is not None:
+            north, east = self.plane.to_north_east(fix.latitude_deg, fix.longitude_deg)
+            position = NodePosition(fix.latitude_deg, fix.longitude_deg, north, east)
+        return GpsTime(local_time_s, fix.gps_time_s, position)
+
+    def _drain_ports(self, now: Callable[[], float]) -> None:
+        """Feed every complete deck-box line, then every GPS fix, available now."""
+        while (result := self.deck_box.read_reply(_DRAIN_TIMEOUT_S)).responded:
+            assert result.rtt_s is not None and result.raw is not None
+            raw = result.raw.decode("ascii", errors="replace")
+            self._feed(DeckBoxReply(now(), result.rtt_s, raw))
+        while (fix := self.gps.read_fix(_DRAIN_TIMEOUT_S)) is not None:
+            self._feed(self._gps_event(fix, now()))
+
+    # -- simulation -------------------------------------------------------------------------------
+    def _on_step(self, request: StepRequest) -> int | None:
+        now_s = request.time_s
+        if request.phase == Phase.RANGING_ACT:
+            for port, peer in ((self.deck_port, self.deck_peer), (self.gps_port, self.gps_peer)):
+                target = request.bytes_written.get(peer, 0)
+                if not wait_until_received(
+                    port.fileno(), port.bytes_read, target, _BYTES_TIMEOUT_S
+                ):
+                    self.get_logger().error(f"{peer}: {target} bytes announced, not received")
+            self._drain_ports(lambda: now_s)
+            if now_s >= next_deadline_s(self.schedule, self.state, now_s - 1e-9):
+                self._feed(Tick(now_s))
+        deadline = next_deadline_s(self.schedule, self.state, now_s)
+        return None if math.isinf(deadline) else s_to_ns(deadline)
+
+    # -- field ------------------------------------------------------------------------------------
+    def _io_loop(self) -> None:
+        fds = [self.deck_port.fileno(), self.gps_port.fileno()]
+        while not self.stop_event.is_set():
+            with self.lock:
+                deadline = next_deadline_s(self.schedule, self.state, time.monotonic())
+            wait_s = min(0.5, max(0.0, deadline - time.monotonic()))
+            select.select(fds, [], [], wait_s)
+            with self.lock:
+                try:
+                    self._drain_ports(time.monotonic)
+                    now = time.monotonic()
+                    if now >= deadline:
+                        self._feed(Tick(now))
+                except DeviceError as err:
+                    self.get_logger().error(f"serial port failed: {err}")
+                    self.stop_event.wait(1.0)
+
+    # -- outputs ----------------------------------------------------------------------------------
+    def _publish(self, outcome: PingOutcome, local_time_s: float) -> None:
+        position = outcome.position
+        nan = math.nan
+        msg = RangeMeasurement(
+            header=Header(stamp=stamp_of(outcome.ping_time_s), frame_id="map"),
+            node_id=outcome.node_id,
+            ping_sequence=outcome.sequence,
+            latitude_deg=position.latitude_deg if position else nan,
+            longitude_deg=position.longitude_deg if position else nan,
+            north_m=position.north_m if position else nan,
+            east_m=position.east_m if position else nan,
+            transponder_depth_m=self.config.transponder_depth_m,
+            rtt_s=outcome.rtt_s,
+            valid=outcome.valid,
+            rejection_reason=outcome.rejection_reason,
+            raw_line=outcome.raw_line,
+            gps_time_degraded=outcome.gps_time_degraded,
+        )
+        self.range_pub.publish(msg)
+        self.last_timing_error_s = outcome.timing_error_s
+        self._publish_diagnostics(local_time_s, outcome.ping_time_s)
+
+    def _publish_diagnostics_now(self) -> None:
+        with self.lock:
+            self._publish_diagnostics(time.monotonic(), None)
+
+    def _publish_diagnostics(self, local_time_s: float, stamp_s: float | None) -> None:
+        counts = self.state.counts
+        source = time_source(self.schedule, self.state, local_time_s)
+        prefix = f"ranging_{self.config.node_id}"
+        fix = self.last_fix
+        ok, warn, error = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+        failures = sum(self.deck_box.failure_counts.values())
+        rejected = dict(counts.rejected)
+        deck = DiagnosticStatus(
+            level=ok if counts.pings == 0 or counts.valid_replies > 0 else warn,
+            name=f"{prefix}: deck box link",
+            message="replies received" if counts.valid_replies else "no reply yet",
+            hardware_id=self.config.deck_box_url,
+            values=_values(
+                bad_lines=failures,
+                ignored_lines=self.deck_box.ignored_lines,
+                stale_bytes_discarded=self.deck_box.stale_bytes_discarded,
+            ),
+        )
+        gps_level = {"gps": ok, "holdover": warn}.get(source.value, error)
+        gps = DiagnosticStatus(
+            level=gps_level,
+            name=f"{prefix}: GPS fix",
+            message=f"time source {source.value}",
+            hardware_id=self.config.gps_url,
+            values=_values(
+                fix_valid=bool(fix and fix.fix_valid),
+                satellites=fix.num_satellites if fix and fix.num_satellites is not None else -1,
+                last_fix_time_s=fix.gps_time_s if fix else math.nan,
+                fixes_read=self.gps.fixes_read,
+                rejected_lines=sum(self.gps.rejection_counts.values()),
+            ),
+        )
+        schedule = DiagnosticStatus(
+            level=ok if source.value == "gps" else warn,
+            name=f"{prefix}: schedule",
+            message=f"{counts.pings} pings, response rate {counts.response_rate:.2f}",
+            hardware_id=f"node {self.config.node_id} slot {self.config.slot_index}",
+            values=_values(
+                pings=counts.pings,
+                valid_replies=counts.valid_replies,
+                degraded_pings=counts.degraded_pings,
+                stray_replies=counts.stray_replies,
+                response_rate=counts.response_rate,
+                slot_timing_error_s=self.last_timing_error_s,
+                **{f"rejected_{reason}": count for reason, count in rejected.items()},
+            ),
+        )
+        stamp = stamp_of(stamp_s) if stamp_s is not None else self.get_clock().now().to_msg()
+        self.diag_pub.publish(
+            DiagnosticArray(header=Header(stamp=stamp), status=[deck, gps, schedule])
+        )
+
+    def close(self, executor: Any) -> None:
+        """Stop the I/O thread, wait for the outputs to be acknowledged, close the ports."""
+        self.stop_event.set()
+        if self.io_thread is not None:
+            self.io_thread.join(2.0)
+        for publisher in (self.range_pub, self.diag_pub):
+            publisher.wait_for_all_acked(Duration(seconds=2))
+        self.deck_box.close()
+        self.gps.close()
+
+
+def _values(**items: Any) -> list[KeyValue]:
+    return [KeyValue(key=key, value=f"{value}") for key, value in items.items()]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``lbl-ranging-node --config FILE [--ros-args ...]``."""
+    return run_node("lbl-ranging-node", RangingNodeConfig, RangingNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,154 @@
+"""Recorder node: topics into rosbag2 MCAP folders with rosbags (no ``ros2 bag`` needed).
+
+Subscribes each configured topic with ``raw=True`` (reliable, ``queue_depth``) and writes the
+CDR bytes unchanged with ``rosbags.rosbag2.Writer(..., storage_plugin=StoragePlugin.MCAP)``;
+the lbl_msgs types are registered in the typestore from
+:func:`lbl_msgs.definitions.message_definitions`, so the bags carry full definitions.
+
+Log time: the message's ``header.stamp`` (every default topic starts with a Header; read from
+the CDR bytes), else the node clock (simulated time with ``use_sim_time``).
+
+Splits: the recording is cut into one complete rosbag2 folder per ``split_minutes`` of record
+time (log time), ``OUT/split_0000/``, ``OUT/split_0001/``, ... (split k holds log times from
+``first + k·split`` on; a late message goes to the open split). A split is closed (summary and
+metadata written) as soon as a message of a later split arrives, so a crash loses at most the
+open split (whose MCAP data mcap's ``StreamReader`` can still recover).
+
+On SIGINT/SIGTERM it keeps receiving until nothing arrived for ``drain_quiet_s`` (at most
+``drain_max_s``), then closes the open split. Prints ``READY`` once subscribed.
+"""
+
+from __future__ import annotations
+
+import importlib
+import struct
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from lbl_nodes.launcher import declare_config, run_node
+from lbl_nodes.params import RecorderConfig
+
+__all__ = ["RecorderNode", "header_stamp_ns", "main", "make_typestore"]
+
+_STAMPED_FIRST_FIELDS = ("std_msgs/msg/Header", "builtin_interfaces/msg/Time")
+
+
+def make_typestore() -> Any:
+    """A Jazzy typestore with the lbl_msgs types registered."""
+    from lbl_msgs.definitions import message_definitions  # noqa: PLC0415
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    for name, text in message_definitions().items():
+        typestore.register(get_types_from_msg(text, name))
+    return typestore
+
+
+def header_stamp_ns(raw: bytes) -> int:
+    """The leading Header's (or Time's) stamp of a CDR message, ns since the epoch."""
+    little_endian = raw[1] == 1  # encapsulation: 0x0001 CDR_LE, 0x0000 CDR_BE
+    sec, nanosec = struct.unpack("<iI" if little_endian else ">iI", raw[4:12])
+    return sec * 10**9 + nanosec
+
+
+def _first_field_type(typestore: Any, msgtype: str) -> str:
+    fields = typestore.fielddefs[msgtype][1]
+    _, (_, spec) = fields[0]
+    return spec[0] if isinstance(spec, tuple) else str(spec)
+
+
+class RecorderNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, config: RecorderConfig) -> None:
+        super().__init__("recorder")
+        self.config = config = declare_config(self, config)
+        self.typestore = make_typestore()
+        self.out = Path(config.out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.split_ns = round(config.split_minutes * 60e9)
+        self.first_ns: int | None = None
+        self.split_index = -1
+        self.writer: Writer | None = None
+        self.connections: dict[str, Any] = {}
+        self.counts: dict[str, int] = {}
+        self.last_arrival = time.monotonic()
+        self.stamped: dict[str, bool] = {}
+        self.types: dict[str, str] = {}
+        qos = QoSProfile(depth=config.queue_depth, reliability=ReliabilityPolicy.RELIABLE)
+        for entry in config.topics:
+            topic, msgtype = entry.split()
+            package, _, name = msgtype.split("/")
+            cls = getattr(importlib.import_module(f"{package}.msg"), name)
+            self.types[topic] = msgtype
+            self.stamped[topic] = _first_field_type(self.typestore, msgtype) in (
+                _STAMPED_FIRST_FIELDS
+            )
+            self.create_subscription(
+                cls, topic, lambda raw, topic=topic: self._on_message(topic, raw), qos, raw=True
+            )
+            self.counts[topic] = 0
+        print("READY", flush=True)
+
+    def _log_time_ns(self, topic: str, raw: bytes) -> int:
+        if self.stamped[topic]:
+            return header_stamp_ns(raw)
+        return int(self.get_clock().now().nanoseconds)
+
+    def _open_split(self, index: int) -> None:
+        self._close_split()
+        path = self.out / f"split_{index:04d}"
+        self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.split_index = index
+        self.connections = {}
+
+    def _close_split(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+
+    def _on_message(self, topic: str, raw: bytes) -> None:
+        self.last_arrival = time.monotonic()
+        log_ns = self._log_time_ns(topic, raw)
+        if self.first_ns is None:
+            self.first_ns = log_ns
+        index = max(0, (log_ns - self.first_ns) // self.split_ns)
+        if self.writer is None or index > self.split_index:
+            self._open_split(int(index))
+        assert self.writer is not None
+        connection = self.connections.get(topic)
+        if connection is None:
+            connection = self.writer.add_connection(
+                topic, self.types[topic], typestore=self.typestore
+            )
+            self.connections[topic] = connection
+        self.writer.write(connection, log_ns, bytes(raw))
+        self.counts[topic] += 1
+
+    def close(self, executor: Any) -> None:
+        """Drain what is still arriving, then close the open split."""
+        deadline = time.monotonic() + self.config.drain_max_s
+        self.last_arrival = time.monotonic()
+        while time.monotonic() < deadline:
+            quiet_until = self.last_arrival + self.config.drain_quiet_s
+            if time.monotonic() >= quiet_until:
+                break
+            executor.spin_once(timeout_sec=max(0.0, min(quiet_until, deadline) - time.monotonic()))
+        self._close_split()
+        print(f"recorder: {sum(self.counts.values())} messages {self.counts}", flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``lbl-recorder --config FILE [--ros-args -p use_sim_time:=true]``."""
+    return run_node("lbl-recorder", RecorderConfig, RecorderNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

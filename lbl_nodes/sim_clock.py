@@ -1,0 +1,421 @@
+"""Simulated time for the node graph: a step master, and the helper each participant uses.
+
+Design (deterministic, as fast as the machine allows; the wall clock never paces anything):
+the master advances simulated time from event to event. Each step at time t has three phases,
+published on ``/sim/step`` (``lbl_msgs/SimStep``, reliable) and answered by every participant
+on ``/sim/ack`` (``lbl_msgs/SimAck``) with the time of its next own event:
+
+1. devices write: GPS emulators write the NMEA burst if t is a whole second; deck-box
+   emulators write the replies due at t; the glider publishes attitude / truth due at t.
+2. ranging nodes read their ports and act (they may write the ping command).
+3. deck-box emulators read their ports; each ping goes to the glider through the
+   ``/sim/interrogate`` service and its reply is scheduled at its arrival time.
+
+The next step is at the earliest next event any participant reported. Before the first step a
+hello round (phase 0, repeated until everyone answered) waits for every participant to join.
+Bytes written to a pty reach the other side a little later (measured here: up to 4 ms), so
+each ack also carries the participant's total bytes written, every SimStep carries everyone's
+latest totals, and a reader first waits (:func:`wait_until_received`) until it has everything
+its peer wrote. The master publishes ``/clock`` (rosgraph_msgs/Clock) at every step, so nodes
+with ``use_sim_time`` follow simulated time. A phase whose acks do not all arrive within
+``ack_timeout_s`` (wall) ends the run with an error naming who is stuck.
+
+Run the master with ``lbl-sim-clock --config sim_clock.yaml`` (the launcher does).
+"""
+
+from __future__ import annotations
+
+import enum
+import fcntl
+import logging
+import select
+import struct
+import sys
+import termios
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+from rclpy.clock import Clock, ClockType
+
+from lbl_nodes.params import TOPICS, SimClockConfig
+
+__all__ = [
+    "DEFER",
+    "STEADY_CLOCK",
+    "CountingPort",
+    "CountingPty",
+    "Phase",
+    "SimParticipant",
+    "StepRequest",
+    "main",
+    "ns_to_s",
+    "run_master",
+    "s_to_ns",
+    "wait_until_received",
+]
+
+_log = logging.getLogger(__name__)
+
+#: Wall-clock timers (READY checks, pre-simulation polls) must not follow /clock.
+STEADY_CLOCK = Clock(clock_type=ClockType.STEADY_TIME)
+
+#: Returned by a step handler that will acknowledge later with SimParticipant.complete().
+DEFER = object()
+
+_HELLO_RESEND_S = 0.5
+
+
+class Phase(enum.IntEnum):
+    """Phases of one step."""
+
+    HELLO = 0
+    DEVICES_WRITE = 1
+    RANGING_ACT = 2
+    DECK_BOX_READ = 3
+
+
+STEP_PHASES = (Phase.DEVICES_WRITE, Phase.RANGING_ACT, Phase.DECK_BOX_READ)
+
+
+def s_to_ns(time_s: float) -> int:
+    """Seconds to integer nanoseconds (rounded)."""
+    return round(time_s * 1e9)
+
+
+def ns_to_s(time_ns: int) -> float:
+    """Integer nanoseconds to seconds."""
+    return time_ns / 1e9
+
+
+class StepRequest(NamedTuple):
+    """One (step, phase) as a participant's handler sees it."""
+
+    time_ns: int
+    step: int
+    phase: Phase
+    bytes_written: dict[str, int]  # participant -> total bytes written to its ports
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time, s since the Unix epoch."""
+        return ns_to_s(self.time_ns)
+
+
+def _inq(fd: int) -> int:
+    """Bytes waiting to be read on a tty file descriptor (FIONREAD)."""
+    return struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
+
+
+def wait_until_received(fd: int, already_read: int, target: int, timeout_s: float) -> bool:
+    """Wait until ``already_read`` + bytes waiting on ``fd`` >= ``target``; False on timeout."""
+    deadline = time.monotonic() + timeout_s
+    while already_read + _inq(fd) < target:
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return False
+        select.select([fd], [], [], min(remaining, 0.001))
+    return True
+
+
+class CountingPort:
+    """A pyserial port wrapper counting the bytes read and written (sim byte barrier)."""
+
+    def __init__(self, port: Any) -> None:
+        self._port = port
+        self.bytes_read = 0
+        self.bytes_written = 0
+
+    @property
+    def in_waiting(self) -> int:
+        """Bytes waiting in the receive buffer."""
+        return int(self._port.in_waiting)
+
+    @property
+    def timeout(self) -> float | None:
+        """Read timeout of the wrapped port, s."""
+        return self._port.timeout
+
+    @timeout.setter
+    def timeout(self, value: float | None) -> None:
+        self._port.timeout = value
+
+    def read(self, size: int = 1) -> bytes:
+        """Read like pyserial, counting."""
+        data = self._port.read(size)
+        self.bytes_read += len(data)
+        return bytes(data)
+
+    def write(self, data: bytes) -> int | None:
+        """Write like pyserial, counting."""
+        written = self._port.write(data)
+        self.bytes_written += len(data) if written is None else written
+        return written
+
+    def flush(self) -> None:
+        """Flush the wrapped port."""
+        self._port.flush()
+
+    def fileno(self) -> int:
+        """File descriptor of the wrapped port."""
+        return int(self._port.fileno())
+
+    def close(self) -> None:
+        """Close the wrapped port."""
+        self._port.close()
+
+
+class CountingPty:
+    """A :class:`~lbl_nodes.devices.pty.PtyPair` wrapper counting bytes read and written."""
+
+    def __init__(self, pty: Any) -> None:
+        self._pty = pty
+        self.bytes_read = 0
+        self.bytes_written = 0
+
+    @property
+    def master_fd(self) -> int:
+        """Master side file descriptor."""
+        return int(self._pty.master_fd)
+
+    @property
+    def slave_path(self) -> str:
+        """Device path a driver opens."""
+        return str(self._pty.slave_path)
+
+    @property
+    def closed(self) -> bool:
+        """Whether the pty is closed."""
+        return bool(self._pty.closed)
+
+    def read_available(self) -> bytes:
+        """Everything the slave side wrote so far, counting."""
+        data = self._pty.read_available()
+        self.bytes_read += len(data)
+        return bytes(data)
+
+    def wait_readable(self, timeout_s: float) -> bool:
+        """Block until readable or timeout."""
+        return bool(self._pty.wait_readable(timeout_s))
+
+    def write(self, data: bytes, timeout_s: float = 1.0) -> None:
+        """Write all of ``data``, counting."""
+        self._pty.write(data, timeout_s)
+        self.bytes_written += len(data)
+
+    def close(self) -> None:
+        """Close the pty."""
+        self._pty.close()
+
+
+#: (request) -> next event time in ns (None: none), or DEFER
+StepHandler = Callable[[StepRequest], object]
+
+
+class SimParticipant:
+    """Takes part in the step protocol on behalf of one node.
+
+    ``handler(request)`` is called once per (step, phase) and returns the participant's next
+    event time (ns) or None, or :data:`DEFER` and later calls :meth:`complete`. ``ready()``
+    gates the hello answer (e.g. until the node's publishers are matched).
+    ``bytes_written()`` returns the total bytes written to the node's serial ports.
+    """
+
+    def __init__(
+        self,
+        node: Any,
+        name: str,
+        handler: StepHandler,
+        *,
+        bytes_written: Callable[[], int] = lambda: 0,
+        ready: Callable[[], bool] = lambda: True,
+    ) -> None:
+        from lbl_msgs.msg import SimAck, SimStep  # noqa: PLC0415 (keep this module ROS-light)
+        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+
+        self.name = name
+        self._handler = handler
+        self._bytes_written = bytes_written
+        self._ready = ready
+        self._ack_type = SimAck
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self._publisher = node.create_publisher(SimAck, TOPICS["ack"], qos)
+        self._subscription = node.create_subscription(SimStep, TOPICS["step"], self._on_step, qos)
+        self._last_key: tuple[int, int] | None = None
+        self._last_ack: Any = None
+        self._pending: StepRequest | None = None
+        self.finished = False
+        self.last_time_ns: int | None = None
+
+    def _on_step(self, msg: Any) -> None:
+        if msg.finished:
+            self.finished = True
+            return
+        key = (int(msg.step), int(msg.phase))
+        if key == self._last_key:
+            if self._last_ack is not None:
+                self._publisher.publish(self._last_ack)  # a resent hello: answer again
+            return
+        if msg.phase == Phase.HELLO and not self._ready():
+            return  # the master resends the hello
+        self._last_key, self._last_ack = key, None
+        request = StepRequest(
+            int(msg.time_ns),
+            int(msg.step),
+            Phase(msg.phase),
+            dict(zip(msg.writers, (int(b) for b in msg.bytes_written), strict=True)),
+        )
+        self.last_time_ns = request.time_ns if request.phase != Phase.HELLO else None
+        result = self._handler(request)
+        if result is DEFER:
+            self._pending = request
+            return
+        self._send(request, result)  # type: ignore[arg-type]
+
+    def complete(self, next_event_ns: int | None) -> None:
+        """Acknowledge a deferred step."""
+        request, self._pending = self._pending, None
+        if request is None:
+            raise RuntimeError(f"{self.name}: complete() without a deferred step")
+        self._send(request, next_event_ns)
+
+    def _send(self, request: StepRequest, next_event_ns: int | None) -> None:
+        ack = self._ack_type(
+            participant=self.name,
+            step=request.step,
+            phase=int(request.phase),
+            next_event_ns=-1 if next_event_ns is None else max(next_event_ns, request.time_ns + 1),
+            bytes_written=self._bytes_written(),
+        )
+        self._last_ack = ack
+        self._publisher.publish(ack)
+
+
+class _Master:
+    """The step master's state; :func:`run_master` drives it."""
+
+    def __init__(self, node: Any, config: SimClockConfig) -> None:
+        from lbl_msgs.msg import SimAck, SimStep  # noqa: PLC0415
+        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+        from rosgraph_msgs.msg import Clock  # noqa: PLC0415
+
+        self.node = node
+        self.config = config
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.step_type, self.clock_type = SimStep, Clock
+        self.step_pub = node.create_publisher(SimStep, TOPICS["step"], qos)
+        self.clock_pub = node.create_publisher(Clock, TOPICS["clock"], 10)
+        node.create_subscription(SimAck, TOPICS["ack"], self._on_ack, qos)
+        self.key: tuple[int, int] = (-1, -1)
+        self.acks: dict[str, Any] = {}
+        self.latest: dict[str, Any] = {}
+        self.bytes_written: dict[str, int] = dict.fromkeys(config.participants, 0)
+
+    def _on_ack(self, msg: Any) -> None:
+        if msg.participant not in self.bytes_written:
+            _log.warning("ack from unknown participant %r ignored", msg.participant)
+            return
+        if (int(msg.step), int(msg.phase)) != self.key:
+            return
+        self.acks[msg.participant] = msg
+        self.latest[msg.participant] = msg
+        self.bytes_written[msg.participant] = int(msg.bytes_written)
+
+    def publish_step(self, time_ns: int, step: int, phase: Phase, finished: bool = False) -> None:
+        writers = sorted(self.bytes_written)
+        self.step_pub.publish(
+            self.step_type(
+                time_ns=time_ns,
+                step=step,
+                phase=int(phase),
+                writers=writers,
+                bytes_written=[self.bytes_written[w] for w in writers],
+                finished=finished,
+            )
+        )
+
+    def missing(self) -> list[str]:
+        return sorted(set(self.config.participants) - set(self.acks))
+
+
+def _spin_until(executor: Any, done: Callable[[], bool], timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not done():
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return False
+        executor.spin_once(timeout_sec=min(remaining, 0.1))
+    return True
+
+
+def run_master(config: SimClockConfig) -> int:
+    """Run the whole simulation; returns 0, or 1 when a participant got stuck."""
+    import rclpy  # noqa: PLC0415
+    from builtin_interfaces.msg import Time  # noqa: PLC0415
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
+
+    node = rclpy.create_node("sim_clock")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    master = _Master(node, config)
+    start_ns = s_to_ns(config.start_time_s)
+    end_ns = start_ns + s_to_ns(config.duration_s)
+    wall_start = time.monotonic()
+    try:
+        master.key, master.acks = (0, int(Phase.HELLO)), {}
+        hello_deadline = time.monotonic() + config.hello_timeout_s
+        while master.missing():
+            if time.monotonic() > hello_deadline:
+                _log.error("participants never joined: %s", ", ".join(master.missing()))
+                return 1
+            master.publish_step(start_ns, 0, Phase.HELLO)
+            _spin_until(executor, lambda: not master.missing(), _HELLO_RESEND_S)
+        print(f"sim_clock: all {len(config.participants)} participants joined", flush=True)
+        time_ns, step = start_ns, 1
+        while time_ns <= end_ns:
+            master.clock_pub.publish(
+                master.clock_type(clock=Time(sec=time_ns // 10**9, nanosec=time_ns % 10**9))
+            )
+            for phase in STEP_PHASES:
+                master.key, master.acks = (step, int(phase)), {}
+                master.publish_step(time_ns, step, phase)
+                if not _spin_until(executor, lambda: not master.missing(), config.ack_timeout_s):
+                    _log.error(
+                        "step %d phase %s at t=%d ns: no ack within %.1f s from %s",
+                        step,
+                        phase.name,
+                        time_ns,
+                        config.ack_timeout_s,
+                        ", ".join(master.missing()),
+                    )
+                    return 1
+            upcoming = [
+                int(a.next_event_ns) for a in master.latest.values() if a.next_event_ns > time_ns
+            ]
+            if not upcoming:
+                _log.error("no participant has a next event after t=%d ns", time_ns)
+                return 1
+            time_ns, step = min(upcoming), step + 1
+        master.key = (step, -1)
+        master.publish_step(time_ns, step, Phase.HELLO, finished=True)
+        wall_s = time.monotonic() - wall_start
+        print(
+            f"sim_clock: {config.duration_s:.0f} s simulated in {step - 1} steps, "
+            f"{wall_s:.1f} s wall ({config.duration_s / wall_s:.1f}x real time)",
+            flush=True,
+        )
+        return 0
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``lbl-sim-clock --config FILE``: run the step master."""
+    from lbl_nodes.launcher import run_plain  # noqa: PLC0415
+
+    return run_plain("sim_clock", SimClockConfig, run_master, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
