@@ -1,0 +1,17 @@
+"""Bag tools without ROS: read, smooth, merge, recover and check rosbag2 MCAP recordings.
+
+They use rosbags and mcap only (no rclpy, no DDS), so they run on any laptop with the
+project installed. Modules: :mod:`.typestore` (Jazzy types + lbl_msgs), :mod:`.read`,
+:mod:`.write`, :mod:`.smooth` (``lbl smooth``), :mod:`.merge` (``lbl merge``),
+:mod:`.recover` (``lbl bag recover|check``) and :mod:`.simulated` (a bag of a simulated day).
+"""
+
+from __future__ import annotations
+
+from lbl_estimator.errors import LblError
+
+__all__ = ["BagError"]
+
+
+class BagError(LblError):
+    """A bag cannot be used: the message names the path and what is wrong with it."""

@@ -1,0 +1,103 @@
+"""Write a new rosbag2 MCAP bag (rosbags Writer, raw CDR) all at once, and build messages.
+
+The bag is written into a hidden staging folder beside the target and renamed into place when
+complete, so the target never holds a partial bag; an existing target is refused.
+"""
+
+from __future__ import annotations
+
+import shutil
+import uuid
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from rosbags.interfaces import Qos
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+
+from lbl_nodes.bagfiles import BagError
+from lbl_nodes.bagfiles.typestore import lbl_typestore
+
+__all__ = ["TopicSpec", "header", "serialize", "time_ns", "write_bag"]
+
+
+class TopicSpec(NamedTuple):
+    """A topic of a bag to write: its type, and the definition and RIHS01 hash to record.
+
+    ``msgdef``/``digest`` None: take them from the lbl typestore (for messages built here);
+    a copy of another bag's messages passes that bag's own definition and hash.
+    """
+
+    msgtype: str
+    msgdef: str | None = None
+    digest: str | None = None
+    qos: Sequence[Qos] = ()
+
+
+def time_ns(time_s: float) -> int:
+    """Seconds (float) to integer nanoseconds, rounded."""
+    return round(time_s * 1e9)
+
+
+def header(time_s: float, frame_id: str) -> Any:
+    """A std_msgs/Header with the stamp ``time_s`` (s since the epoch)."""
+    store = lbl_typestore()
+    sec, nanosec = divmod(time_ns(time_s), 1_000_000_000)
+    stamp = store.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
+    return store.types["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id)
+
+
+def serialize(message: Any) -> bytes:
+    """CDR bytes of a typestore message."""
+    return bytes(lbl_typestore().serialize_cdr(message, message.__msgtype__))
+
+
+def _staging(target: Path) -> Path:
+    folder = target.parent / f".{target.name}.{uuid.uuid4().hex[:12]}.tmp"
+    folder.mkdir()
+    return folder
+
+
+def write_bag(
+    path: str | Path,
+    topics: Mapping[str, TopicSpec],
+    messages: Iterable[tuple[str, int, bytes]],
+) -> dict[str, int]:
+    """Write ``messages`` (topic, log time ns, CDR bytes) into a new bag; returns counts per topic.
+
+    Every message's topic must be in ``topics``; topics without messages are still declared.
+
+    Raises:
+        BagError: ``path`` exists, a message names an undeclared topic, or writing fails.
+    """
+    target = Path(path)
+    if target.exists():
+        raise BagError(f"{target} exists; choose a new output folder")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = _staging(target)
+    counts = dict.fromkeys(topics, 0)
+    try:
+        writer = Writer(staging / target.name, version=9, storage_plugin=StoragePlugin.MCAP)
+        with writer:
+            connections = {
+                topic: writer.add_connection(
+                    topic,
+                    spec.msgtype,
+                    typestore=lbl_typestore(),
+                    msgdef=spec.msgdef,
+                    rihs01=spec.digest,
+                    offered_qos_profiles=list(spec.qos),
+                )
+                for topic, spec in topics.items()
+            }
+            for topic, log_time_ns, data in messages:
+                if topic not in connections:
+                    raise BagError(f"{target}: message on undeclared topic {topic}")
+                writer.write(connections[topic], log_time_ns, data)
+                counts[topic] += 1
+        (staging / target.name).rename(target)
+    except WriterError as err:
+        raise BagError(f"{target}: cannot write the bag: {err}") from err
+    finally:
+        shutil.rmtree(staging)
+    return counts
