@@ -71,10 +71,10 @@ class PoseTrack(NamedTuple):
 
 
 class OdometryTrack(NamedTuple):
-    """The estimator's odometry: pose and the magnitude of its linear twist, shape (n,)."""
+    """The estimator's odometry: pose and speed over ground (|linear twist|, m/s), shape (n,)."""
 
     pose: PoseTrack
-    speed_mps: np.ndarray
+    ground_speed_mps: np.ndarray
 
 
 class CurrentTrack(NamedTuple):

@@ -1,0 +1,160 @@
+"""``lbl smooth``: filter and RTS-smooth a recorded day straight from its bag (no ROS graph).
+
+    lbl smooth BAG --out DIR [--config C.yaml] [--force]
+
+Reads the pings, attitude and (simulated day) truth of BAG (:mod:`~lbl_nodes.bagfiles.read`),
+runs :func:`lbl_estimator.pipeline.estimate` (static fixes, EKF, RTS smoother, dead
+reckoning) and writes what ``lbl estimate`` writes (:mod:`lbl_estimator.outputs`: DIR/filter.csv,
+smoothed.csv, fixes.csv, summary.json, atomically) plus a new bag ``DIR/smoothed_bag/``:
+
+- ``/lbl/smoothed/pose`` geometry_msgs/PoseWithCovarianceStamped, one per filter epoch;
+- ``/lbl/smoothed/path`` nav_msgs/Path, once, stamped at the last epoch, all the poses.
+
+Frames as the estimator node's: ``map`` is REP 103 ENU, x = east, y = north, z = −depth (the
+attitude depth at the epoch; variance 0.01 m², or z = 0 with variance 1e6 when unknown),
+orientation yaw = π/2 − heading; the covariance holds x, y, yaw from the smoother
+(roll/pitch unknown: 1e6). Pings a node rejected for a reason other than no response are
+left out (their RTT is unusable) and listed in summary.json under ``node_rejections``.
+Errors print one line to stderr and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lbl_estimator.config import load_config
+from lbl_estimator.errors import LblError
+from lbl_estimator.outputs import write_result
+from lbl_estimator.pipeline import EstimateResult, Track, estimate
+from lbl_estimator.preprocess import AttitudeTrack
+from lbl_estimator.types import AttitudeSample, StateIndex
+from lbl_nodes.bagfiles.read import read_day
+from lbl_nodes.bagfiles.typestore import SMOOTHED_TOPICS, lbl_typestore
+from lbl_nodes.bagfiles.write import TopicSpec, header, serialize, time_ns, write_bag
+
+__all__ = ["SMOOTHED_BAG", "enu_pose", "main", "smooth_bag", "smoothed_messages"]
+
+#: Name of the bag folder ``lbl smooth`` writes inside DIR.
+SMOOTHED_BAG = "smoothed_bag"
+
+_PROG = "lbl smooth"
+_UNKNOWN_VARIANCE = 1.0e6
+_DEPTH_VARIANCE_M2 = 0.01
+_POSE_TOPIC, _PATH_TOPIC = "/lbl/smoothed/pose", "/lbl/smoothed/path"
+
+
+def enu_pose(x: np.ndarray, P: np.ndarray, depth_m: float | None) -> Any:
+    """A geometry_msgs/PoseWithCovariance in ENU of a state (N, E, ψ, ...) and its covariance."""
+    types = lbl_typestore().types
+    n, e, h = StateIndex.NORTH, StateIndex.EAST, StateIndex.HEADING
+    yaw = math.pi / 2.0 - float(x[h])
+    position = types["geometry_msgs/msg/Point"](
+        x=float(x[e]), y=float(x[n]), z=-depth_m if depth_m is not None else 0.0
+    )
+    orientation = types["geometry_msgs/msg/Quaternion"](
+        x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0)
+    )
+    cov = np.zeros((6, 6))
+    cov[np.ix_([0, 1], [0, 1])] = P[np.ix_([e, n], [e, n])]
+    cov[0, 5] = cov[5, 0] = -P[e, h]  # d(yaw) = −d(heading)
+    cov[1, 5] = cov[5, 1] = -P[n, h]
+    cov[2, 2] = _DEPTH_VARIANCE_M2 if depth_m is not None else _UNKNOWN_VARIANCE
+    cov[3, 3] = cov[4, 4] = _UNKNOWN_VARIANCE
+    cov[5, 5] = P[h, h]
+    return types["geometry_msgs/msg/PoseWithCovariance"](
+        pose=types["geometry_msgs/msg/Pose"](position=position, orientation=orientation),
+        covariance=cov.ravel(),
+    )
+
+
+def smoothed_messages(
+    track: Track, attitude: Sequence[AttitudeSample], max_gap_s: float
+) -> list[tuple[str, int, bytes]]:
+    """(topic, log time ns, CDR) of the smoothed poses, then the path at the last epoch."""
+    types = lbl_typestore().types
+    depth = AttitudeTrack(attitude, max_gap_s)
+    messages, stamped = [], []
+    for time_s, x, P in zip(track.time_s, track.x, track.P, strict=True):
+        stamp = header(float(time_s), "map")
+        pose = enu_pose(x, P, depth.depth_at(float(time_s)))
+        message = types["geometry_msgs/msg/PoseWithCovarianceStamped"](header=stamp, pose=pose)
+        messages.append((_POSE_TOPIC, time_ns(float(time_s)), serialize(message)))
+        stamped.append(types["geometry_msgs/msg/PoseStamped"](header=stamp, pose=pose.pose))
+    last_s = float(track.time_s[-1])
+    path = types["nav_msgs/msg/Path"](header=header(last_s, "map"), poses=stamped)
+    messages.append((_PATH_TOPIC, time_ns(last_s), serialize(path)))
+    return messages
+
+
+def smooth_bag(
+    bag: str | Path, out_dir: str | Path, config_path: str | Path | None = None, force: bool = False
+) -> EstimateResult:
+    """Estimate from ``bag`` and write DIR (see the module docstring); returns the result.
+
+    Raises:
+        LblError: unreadable bag or configuration, no fix to start the filter, DIR exists
+            (without ``force``).
+    """
+    config = load_config(config_path)
+    day = read_day(bag)
+    result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
+    summary = {
+        **result.summary,
+        "bag": str(bag),
+        "node_rejections": day.node_rejections(),
+        "duplicates_dropped": day.duplicates_dropped,
+    }
+    result = dataclasses.replace(result, summary=summary)
+    try:
+        target = write_result(result, out_dir, force=force)
+    except FileExistsError as err:
+        raise LblError(str(err)) from err
+    topics = {topic: TopicSpec(msgtype) for topic, msgtype in SMOOTHED_TOPICS.items()}
+    messages = smoothed_messages(result.smoothed, day.attitude, config.attitude_max_gap_s)
+    write_bag(target / SMOOTHED_BAG, topics, messages)
+    return result
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=_PROG,
+        description="EKF + RTS smoother on a recorded bag; CSV and a bag of the smoothed track.",
+        epilog="Writes DIR/filter.csv, smoothed.csv, fixes.csv, summary.json and "
+        f"DIR/{SMOOTHED_BAG}/ (/lbl/smoothed/pose, /lbl/smoothed/path; REP 103 ENU, map). "
+        "Errors: one line on stderr, exit status 2.",
+    )
+    parser.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits or .mcap")
+    parser.add_argument("--out", metavar="DIR", required=True, help="output folder (new)")
+    parser.add_argument("--config", metavar="C.yaml", help="estimator YAML (as lbl estimate)")
+    parser.add_argument("--force", action="store_true", help="replace an existing DIR")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``lbl smooth``; returns the exit status."""
+    args = _parser().parse_args(argv)
+    started = time.perf_counter()
+    try:
+        result = smooth_bag(args.bag, args.out, args.config, args.force)
+    except LblError as err:
+        print(f"{_PROG}: {err}", file=sys.stderr)
+        return 2
+    summary = result.summary
+    line = (
+        f"{summary['pings_total']} pings, {summary['ranges_used']} ranges used, "
+        f"{summary['epochs']} epochs in {time.perf_counter() - started:.2f} s"
+    )
+    truth = summary.get("truth") or {}
+    if truth.get("rmse_filter_m") is not None and truth.get("rmse_smoother_m") is not None:
+        line += f"; RMSE EKF {truth['rmse_filter_m']:.2f} m, RTS {truth['rmse_smoother_m']:.2f} m"
+    print(f"{line}\nwrote {Path(args.out)}/ and {Path(args.out) / SMOOTHED_BAG}/")
+    return 0
