@@ -29,6 +29,7 @@ __all__ = [
     "MOTION_MODELS",
     "EstimatorConfig",
     "GateConfig",
+    "HealthConfig",
     "InitialStateConfig",
     "NoiseConfig",
     "SoundSpeedConfig",
@@ -80,7 +81,8 @@ class NoiseConfig:
 
 @dataclass(frozen=True)
 class GateConfig:
-    """Rejection gates: lockout / window (s), difference filter (m/s, m, count), EKF gate."""
+    """Rejection gates: lockout / window (s), difference filter (m/s, m, count), EKF gate,
+    node position jumps (m/s, m), compass spikes (degrees, None: off), turn rate (°/s)."""
 
     lockout_s: float
     window_s: float
@@ -88,6 +90,21 @@ class GateConfig:
     difference_slack_m: float
     difference_reanchor_after: int
     innovation_gate_probability: float
+    beacon_max_drift_mps: float
+    beacon_jump_slack_m: float
+    heading_spike_deg: float | None
+    max_turn_rate_dps: float
+
+
+@dataclass(frozen=True)
+class HealthConfig:
+    """Filter divergence bounds: position variance (m²), rejection run (count), NIS window
+    (count) and the limit of its mean (dimensionless)."""
+
+    max_position_variance_m2: float
+    max_consecutive_rejections: int
+    nis_window: int
+    nis_mean_limit: float
 
 
 @dataclass(frozen=True)
@@ -112,6 +129,7 @@ class EstimatorConfig:
     initial_state: InitialStateConfig
     cycle_s: float
     attitude_max_gap_s: float
+    health: HealthConfig
 
 
 def default_config_text() -> str:
@@ -213,14 +231,21 @@ def _noise(data: Mapping[str, Any]) -> NoiseConfig:
     )
 
 
+def _count(key: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(key, f"must be an integer >= 1: {value}")
+    return value
+
+
 def _gates(data: Mapping[str, Any]) -> GateConfig:
     lockout = _float("gates.lockout_s", data["lockout_s"], non_negative=True)
     window = _float("gates.window_s", data["window_s"], positive=True)
     if window <= lockout:
         raise ConfigError("gates.window_s", f"must exceed lockout_s ({lockout} s)")
-    reanchor = data["difference_reanchor_after"]
-    if isinstance(reanchor, bool) or not isinstance(reanchor, int) or reanchor < 1:
-        raise ConfigError("gates.difference_reanchor_after", f"must be an integer >= 1: {reanchor}")
+    reanchor = _count("gates.difference_reanchor_after", data["difference_reanchor_after"])
+    spike = _optional_float("gates.heading_spike_deg", data["heading_spike_deg"], positive=True)
+    if spike is not None and spike > 180.0:
+        raise ConfigError("gates.heading_spike_deg", f"must be <= 180 or null, got {spike}")
     probability = _float(
         "gates.innovation_gate_probability", data["innovation_gate_probability"], positive=True
     )
@@ -237,6 +262,29 @@ def _gates(data: Mapping[str, Any]) -> GateConfig:
         ),
         difference_reanchor_after=reanchor,
         innovation_gate_probability=probability,
+        beacon_max_drift_mps=_float(
+            "gates.beacon_max_drift_mps", data["beacon_max_drift_mps"], non_negative=True
+        ),
+        beacon_jump_slack_m=_float(
+            "gates.beacon_jump_slack_m", data["beacon_jump_slack_m"], non_negative=True
+        ),
+        heading_spike_deg=spike,
+        max_turn_rate_dps=_float(
+            "gates.max_turn_rate_dps", data["max_turn_rate_dps"], positive=True
+        ),
+    )
+
+
+def _health(data: Mapping[str, Any]) -> HealthConfig:
+    return HealthConfig(
+        max_position_variance_m2=_float(
+            "health.max_position_variance_m2", data["max_position_variance_m2"], positive=True
+        ),
+        max_consecutive_rejections=_count(
+            "health.max_consecutive_rejections", data["max_consecutive_rejections"]
+        ),
+        nis_window=_count("health.nis_window", data["nis_window"]),
+        nis_mean_limit=_float("health.nis_mean_limit", data["nis_mean_limit"], positive=True),
     )
 
 
@@ -277,6 +325,7 @@ def config_from_mapping(
         initial_state=_initial_state(data["initial_state"]),
         cycle_s=_float("cycle_s", data["cycle_s"], positive=True),
         attitude_max_gap_s=_float("attitude_max_gap_s", data["attitude_max_gap_s"], positive=True),
+        health=_health(data["health"]),
     )
 
 

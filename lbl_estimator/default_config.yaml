@@ -59,6 +59,18 @@ gates:
   # Chi-square gate on the normalised innovation of each EKF update, probability in (0, 1];
   # 1.0 disables the gate. 0.9973 is the 3-sigma probability.
   innovation_gate_probability: 0.9973
+  # A node's position may move between its consecutive answered pings by at most
+  # slack + drift × time between them; a larger move is rejected as beacon_jump (a GPS glitch).
+  # Largest drift speed of a surface node, m/s.
+  beacon_max_drift_mps: 1.0
+  # Position change always allowed (GPS noise of two fixes), m.
+  beacon_jump_slack_m: 20.0
+  # A compass reading more than this from the filter's predicted heading is rejected as
+  # heading_spike, degrees in (0, 180]; null: no spike check. (The chi-square gate above applies
+  # to ranges only: the report model lags the heading in a turn.)
+  heading_spike_deg: 45.0
+  # A turn-rate input (attitude file's turn_rate_dps) beyond ± this is rejected, °/s.
+  max_turn_rate_dps: 11.5
 
 # Motion model: report (6 states, eqs. 8-13, turn rate u an input: the attitude file's
 # turn_rate_dps, 0 when absent) | turn_rate_state (7 states, turn rate a random-walk state).
@@ -83,3 +95,17 @@ cycle_s: 12.0
 # longer than this (or this far beyond the first / last record) the ping is rejected as
 # no_glider_depth, s.
 attitude_max_gap_s: 30.0
+
+# Filter divergence: when one of these bounds is passed the filter counts a divergence, drops
+# its track and re-initialises from the next static fix (past half of a bound it reports
+# itself degraded).
+health:
+  # Position variance var_north + var_east, m² (1e6: a 1 km position error).
+  max_position_variance_m2: 1.0e+6
+  # Consecutive rejections of the ranges (innovation gate), of the compass readings (spike), or
+  # of everything as out of order (a wrong time stamp in the filter), count.
+  max_consecutive_rejections: 12
+  # Accepted range updates whose mean normalised innovation squared is watched, count.
+  nis_window: 30
+  # Limit of that mean (its expectation is 1), dimensionless.
+  nis_mean_limit: 6.0

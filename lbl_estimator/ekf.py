@@ -20,6 +20,7 @@ import enum
 import functools
 import logging
 import math
+from collections import deque
 from dataclasses import dataclass
 from statistics import NormalDist
 from typing import NamedTuple
@@ -31,9 +32,12 @@ from lbl_estimator.errors import ConfigError, EstimationError
 from lbl_estimator.types import RangeMeasurement, Rejection
 
 __all__ = [
+    "DivergenceCause",
     "EkfConfig",
+    "FilterHealth",
     "FilterHistory",
     "FilterState",
+    "FilterStatus",
     "MotionModel",
     "TrackFilter",
     "UpdateResult",
@@ -50,6 +54,9 @@ _LOG = logging.getLogger(__name__)
 
 NORTH, EAST, HEADING, SPEED, CURRENT_NORTH, CURRENT_EAST, TURN_RATE = range(7)
 _STATIC_FIX_CYCLE_S = 12.0
+#: A prediction that would turn by more than this (|ω|·dt, rad) is refused as a numerical
+#: failure: it is a wrong time stamp or a diverged turn rate, and would need |ω|·dt / 0.5 panels.
+_MAX_PROPAGATION_TURN_RAD = 2000.0
 
 
 class MotionModel(enum.Enum):
@@ -89,6 +96,21 @@ class EkfConfig:
             the compass variance replaces ψ).
         max_gap_s: When the time since the last epoch exceeds this, the filter drops its state
             and re-initialises from the next static fix (None: never).
+        heading_spike_rad: A compass reading whose innovation exceeds this (rad) is rejected
+            HEADING_SPIKE, gate or no gate (None: no spike check). 45°: far above the ≈ 0.08 rad
+            lag of the REPORT model in a steady turn, far below a random compass error.
+        max_turn_rate_rps: A turn-rate input beyond ±this (rad/s) is rejected OUT_OF_RANGE.
+        max_position_variance_m2: Divergence when the position variance P_NN + P_EE (m²)
+            exceeds this.
+        max_consecutive_rejections: Divergence after this many consecutive rejections of the
+            ranges (gate, numerical failure), of the headings (spike, gate, numerical failure) or
+            of everything for being older than the state (OUT_OF_ORDER: a wrong time stamp).
+        nis_window: Number of accepted range updates whose mean NIS is watched.
+        nis_mean_limit: Divergence when the mean NIS over a full window exceeds this
+            (dimensionless; its expectation is 1).
+
+    Health: the filter is DEGRADED when any of these three divergence indicators is past half
+    its limit; on divergence it drops its state and re-initialises from the next static fix.
     """
 
     model: MotionModel = MotionModel.REPORT
@@ -102,6 +124,12 @@ class EkfConfig:
     initial_current_mps: tuple[float, float] = (0.0, 0.0)
     initial_std: tuple[float, ...] = (10.0, 10.0, 0.1, 0.1, 0.2, 0.2, 0.02)
     max_gap_s: float | None = None
+    heading_spike_rad: float | None = math.pi / 4.0
+    max_turn_rate_rps: float = math.radians(11.5)
+    max_position_variance_m2: float = 1.0e6
+    max_consecutive_rejections: int = 12
+    nis_window: int = 30
+    nis_mean_limit: float = 6.0
 
 
 def validate_ekf_config(cfg: EkfConfig) -> EkfConfig:
@@ -130,6 +158,21 @@ def validate_ekf_config(cfg: EkfConfig) -> EkfConfig:
         raise ConfigError("initial_std", "needs 7 finite values > 0 (N, E, ψ, Va, Vx, Vy, ω)")
     if cfg.max_gap_s is not None and not (math.isfinite(cfg.max_gap_s) and cfg.max_gap_s > 0):
         raise ConfigError("max_gap_s", "must be finite and > 0, or None")
+    return _validate_robustness(cfg)
+
+
+def _validate_robustness(cfg: EkfConfig) -> EkfConfig:
+    """The spike, turn-rate and divergence settings of ``validate_ekf_config``."""
+    if cfg.heading_spike_rad is not None and not 0.0 < cfg.heading_spike_rad <= math.pi:
+        raise ConfigError("heading_spike_rad", "must be in (0, π], or None")
+    for key in ("max_turn_rate_rps", "max_position_variance_m2", "nis_mean_limit"):
+        value = getattr(cfg, key)
+        if not (math.isfinite(value) and value > 0.0):
+            raise ConfigError(key, f"must be finite and > 0, got {value}")
+    for key in ("max_consecutive_rejections", "nis_window"):
+        value = getattr(cfg, key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(key, f"must be an integer >= 1, got {value!r}")
     return cfg
 
 
@@ -380,7 +423,8 @@ def _scalar_update(
         return UpdateResult(state, innovation, nis, False)
     gain = ph / s
     x = state.x + gain * innovation
-    x[HEADING] = wrap_angle(float(x[HEADING]))
+    if math.isfinite(x[HEADING]):  # a non-finite result is the caller's to reject
+        x[HEADING] = wrap_angle(float(x[HEADING]))
     column = gain[:, None]
     a = _IDENTITY[len(x)] - column * h_row
     P_new = a @ P @ a.T + (variance * column) * gain
@@ -485,14 +529,66 @@ class _HistoryBuffer:
         return FilterHistory(t, x_prior, P_prior, x_post, P_post, phi, self._kind[:n].copy())
 
 
+class FilterHealth(enum.Enum):
+    """Condition of a :class:`TrackFilter`, for a node to publish. Values are stable strings."""
+
+    UNINITIALISED = "uninitialised"  # no state yet: before the first static fix, after a gap
+    OK = "ok"
+    DEGRADED = "degraded"  # a divergence indicator is past half its limit
+    DIVERGED = "diverged"  # divergence detected: state dropped, waiting for a static fix
+    REINITIALISED = "reinitialised"  # restarted, until nis_window ranges have been accepted
+
+
+class DivergenceCause(enum.Enum):
+    """Which indicator declared a divergence."""
+
+    POSITION_VARIANCE = "position_variance"
+    REJECTION_RUN = "consecutive_rejections"
+    NIS = "nis_window_mean"
+
+
+class FilterStatus(NamedTuple):
+    """Health of a TrackFilter and its counters.
+
+    Attributes:
+        health: Current condition.
+        divergences: Divergences detected so far.
+        reinitialisations: Initialisations after the first (after a divergence or a gap).
+        last_divergence: Cause of the latest divergence, or None.
+        rejection_run: Longest current run of consecutive rejections (see EkfConfig).
+        nis_mean: Mean NIS of the last nis_window accepted ranges, or None before the window
+            is full.
+        position_variance_m2: P_NN + P_EE of the state, m², or None without a state.
+    """
+
+    health: FilterHealth
+    divergences: int
+    reinitialisations: int
+    last_divergence: DivergenceCause | None
+    rejection_run: int
+    nis_mean: float | None
+    position_variance_m2: float | None
+
+
+# Runs of consecutive rejections are counted per stream; OUT_OF_ORDER counts in its own run.
+_RANGE_RUN, _HEADING_RUN, _TIME_RUN = "range", "heading", "time"
+
+
 class TrackFilter:
     """Streaming hybrid EKF over time-ordered ranges and compass headings.
 
     Without ``initial`` the filter initialises itself from the first static fix (one range from
     each of >= 3 distinct beacons within one 12 s cycle, via
     ``static_fix.least_squares_fix``) once a compass heading has been seen; ranges before that
-    only feed the fix. A measurement older than the state is rejected OUT_OF_ORDER, a non-finite
-    one NON_FINITE, one outside the innovation gate INNOVATION_GATE; all are counted.
+    only feed the fix. Every rejection is counted by reason: NON_FINITE (a NaN or inf input),
+    OUT_OF_RANGE (a negative range, an absurd turn rate), DUPLICATE (the same range of a beacon,
+    or the same compass reading, again), OUT_OF_ORDER (older than the state), INNOVATION_GATE,
+    HEADING_SPIKE, NUMERICAL_FAILURE (the step would give a non-finite state or covariance, or
+    is undefined; the previous state is kept). The state is therefore always finite.
+
+    Divergence (see EkfConfig: position variance, a run of rejections, the mean NIS) is
+    counted, reported by :attr:`status`, and makes the filter drop its state and re-initialise
+    from the next static fix.
     """
 
     def __init__(self, config: EkfConfig, initial: FilterState | None = None) -> None:
@@ -501,9 +597,18 @@ class TrackFilter:
         self._state: FilterState | None = None
         self._turn_rate_rps = 0.0
         self._last_heading_rad: float | None = None
+        self._last_compass: tuple[float, float] | None = None
+        self._last_ranges: dict[int, tuple[float, float]] = {}
         self._fix_candidates: dict[int, RangeMeasurement] = {}
         self._rejections: dict[Rejection, int] = {}
         self._history = _HistoryBuffer(self._dim)
+        self._runs = {_RANGE_RUN: 0, _HEADING_RUN: 0, _TIME_RUN: 0}
+        self._nis: deque[float] = deque(maxlen=config.nis_window)
+        self._initialisations = 0
+        self._ranges_since_init = 0
+        self._divergences = 0
+        self._last_divergence: DivergenceCause | None = None
+        self._diverged = False
         if initial is not None:
             x, P = np.asarray(initial.x, dtype=float), np.asarray(initial.P, dtype=float)
             if x.shape != (self._dim,) or P.shape != (self._dim, self._dim):
@@ -531,6 +636,33 @@ class TrackFilter:
         """Count of rejected inputs by reason (a copy)."""
         return dict(self._rejections)
 
+    @property
+    def health(self) -> FilterHealth:
+        """Current condition (see FilterHealth)."""
+        return self.status.health
+
+    @property
+    def status(self) -> FilterStatus:
+        """Health and its counters."""
+        state = self._state
+        if state is None:
+            health = FilterHealth.DIVERGED if self._diverged else FilterHealth.UNINITIALISED
+        elif max(self._indicators().values()) >= 0.5:
+            health = FilterHealth.DEGRADED
+        elif self._initialisations > 1 and self._ranges_since_init < self._config.nis_window:
+            health = FilterHealth.REINITIALISED
+        else:
+            health = FilterHealth.OK
+        return FilterStatus(
+            health=health,
+            divergences=self._divergences,
+            reinitialisations=max(0, self._initialisations - 1),
+            last_divergence=self._last_divergence,
+            rejection_run=max(self._runs.values()),
+            nis_mean=self._nis_mean(),
+            position_variance_m2=None if state is None else _position_variance(state),
+        )
+
     def history(self) -> FilterHistory:
         """Priors, posteriors and transitions of every epoch so far (copies)."""
         return self._history.snapshot()
@@ -539,18 +671,17 @@ class TrackFilter:
         """Hold the turn-rate input u (rad/s) from the current state time on (REPORT model)."""
         if not math.isfinite(rps):
             return self._reject(Rejection.NON_FINITE, f"turn rate {rps}")
+        if abs(rps) > self._config.max_turn_rate_rps:
+            return self._reject(Rejection.OUT_OF_RANGE, f"turn rate {rps} rad/s")
         self._turn_rate_rps = float(rps)
         return None
 
     def add_range(self, measurement: RangeMeasurement) -> Rejection | None:
         """Filter one in-plane range; return the rejection reason or None."""
         m = measurement
-        variance_ok = self._config.range_variance_m2 is not None or (
-            math.isfinite(m.variance_m2) and m.variance_m2 > 0.0
-        )
-        finite = math.isfinite(m.time_s + m.range_m + m.beacon_north_m + m.beacon_east_m)
-        if not (finite and variance_ok):
-            return self._reject(Rejection.NON_FINITE, f"range {m}")
+        rejection = self._screen_range(m)
+        if rejection is not None:
+            return rejection
         if self._state is None:
             self._try_initialise(m)
             return None
@@ -559,8 +690,14 @@ class TrackFilter:
             if self._state is None:
                 self._try_initialise(m)
             return rejection
-        prior, phi = predict(self._state, m.time_s, self._config, self._turn_rate_rps)
-        return self._accept(prior, phi, update_range(prior, m, self._config), "range")
+        prior = self._predict(m.time_s, _RANGE_RUN)
+        if isinstance(prior, Rejection):
+            return prior
+        try:
+            result = update_range(prior[0], m, self._config)
+        except EstimationError as err:
+            return self._reject_step(Rejection.NUMERICAL_FAILURE, str(err), _RANGE_RUN)
+        return self._accept(*prior, result, _RANGE_RUN)
 
     def add_heading(
         self, time_s: float, heading_rad: float, turn_rate_rps: float | None = None
@@ -570,10 +707,15 @@ class TrackFilter:
         ``turn_rate_rps`` (rad/s), when given, becomes the turn-rate input held from this
         reading on (REPORT model; ignored by TURN_RATE_STATE).
         """
-        if not math.isfinite(time_s + heading_rad) or (
+        if not (math.isfinite(time_s) and math.isfinite(heading_rad)) or (
             turn_rate_rps is not None and not math.isfinite(turn_rate_rps)
         ):
             return self._reject(Rejection.NON_FINITE, f"heading {heading_rad} at {time_s}")
+        if turn_rate_rps is not None and abs(turn_rate_rps) > self._config.max_turn_rate_rps:
+            return self._reject(Rejection.OUT_OF_RANGE, f"turn rate {turn_rate_rps} rad/s")
+        if self._last_compass == (time_s, heading_rad):
+            return self._reject(Rejection.DUPLICATE, f"heading {heading_rad} at {time_s}")
+        self._last_compass = (time_s, heading_rad)
         rejection = None
         if self._state is not None:
             rejection = self._check_time(time_s)
@@ -581,15 +723,41 @@ class TrackFilter:
             if rejection is None:
                 self._last_heading_rad = heading_rad
         elif rejection is None:
-            prior, phi = predict(self._state, time_s, self._config, self._turn_rate_rps)
-            rejection = self._accept(
-                prior, phi, update_heading(prior, heading_rad, self._config), "heading"
-            )
+            rejection = self._filter_heading(time_s, heading_rad)
         if turn_rate_rps is not None and rejection is not Rejection.OUT_OF_ORDER:
             self._turn_rate_rps = float(turn_rate_rps)
         return rejection
 
     # -- internals --
+
+    def _screen_range(self, m: RangeMeasurement) -> Rejection | None:
+        """NON_FINITE, OUT_OF_RANGE (negative) or DUPLICATE, else None (and remember it)."""
+        variance_ok = self._config.range_variance_m2 is not None or (
+            math.isfinite(m.variance_m2) and m.variance_m2 > 0.0
+        )
+        finite = all(map(math.isfinite, (m.time_s, m.range_m, m.beacon_north_m, m.beacon_east_m)))
+        if not (finite and variance_ok):
+            return self._reject(Rejection.NON_FINITE, f"range {m}")
+        if m.range_m < 0.0:
+            return self._reject(Rejection.OUT_OF_RANGE, f"negative range {m}")
+        if self._last_ranges.get(m.beacon_id) == (m.time_s, m.range_m):
+            return self._reject(Rejection.DUPLICATE, f"range {m}")
+        self._last_ranges[m.beacon_id] = (m.time_s, m.range_m)
+        return None
+
+    def _filter_heading(self, time_s: float, heading_rad: float) -> Rejection | None:
+        prior = self._predict(time_s, _HEADING_RUN)
+        if isinstance(prior, Rejection):
+            return prior
+        spike = self._config.heading_spike_rad
+        innovation = wrap_angle(heading_rad - float(prior[0].x[HEADING]))
+        if spike is not None and abs(innovation) > spike:
+            return self._reject_step(
+                Rejection.HEADING_SPIKE,
+                f"heading at {time_s} s, innovation {innovation:.3f} rad",
+                _HEADING_RUN,
+            )
+        return self._accept(*prior, update_heading(prior[0], heading_rad, self._config), "heading")
 
     def _reject(self, reason: Rejection, detail: str) -> Rejection:
         count = self._rejections.get(reason, 0) + 1
@@ -600,37 +768,120 @@ class TrackFilter:
             _LOG.debug("%s rejection #%d: %s", reason.value, count, detail)
         return reason
 
+    def _reject_step(self, reason: Rejection, detail: str, run: str) -> Rejection:
+        """Reject a measurement the filter tried to use; extends its run of rejections."""
+        self._reject(reason, detail)
+        self._runs[run] += 1
+        self._check_divergence()
+        return reason
+
     def _check_time(self, time_s: float) -> Rejection | None:
         """OUT_OF_ORDER for old input; drops the state after a gap longer than max_gap_s."""
         assert self._state is not None
         dt = time_s - self._state.time_s
         if dt < 0.0:
-            return self._reject(
-                Rejection.OUT_OF_ORDER, f"time {time_s} s before state {self._state.time_s} s"
+            return self._reject_step(
+                Rejection.OUT_OF_ORDER,
+                f"time {time_s} s before state {self._state.time_s} s",
+                _TIME_RUN,
             )
         max_gap = self._config.max_gap_s
         if max_gap is not None and dt > max_gap:
             _LOG.warning("gap of %.1f s > max_gap_s: re-initialising", dt)
-            self._state = None
-            self._fix_candidates.clear()
-            self._last_heading_rad = None
+            self._drop_state(diverged=False)
         return None
+
+    def _predict(self, time_s: float, run: str) -> tuple[FilterState, np.ndarray] | Rejection:
+        """Propagate to ``time_s``, or reject NUMERICAL_FAILURE if the prior is not finite."""
+        state = self._state
+        assert state is not None
+        omega = float(state.x[TURN_RATE]) if self._dim == 7 else self._turn_rate_rps
+        if abs(omega) * (time_s - state.time_s) > _MAX_PROPAGATION_TURN_RAD:
+            return self._reject_step(
+                Rejection.NUMERICAL_FAILURE,
+                f"turn of {omega} rad/s over {time_s - state.time_s} s",
+                run,
+            )
+        with np.errstate(all="ignore"):
+            prior, phi = predict(state, time_s, self._config, self._turn_rate_rps)
+        if not (_finite(prior) and np.isfinite(phi).all()):
+            return self._reject_step(
+                Rejection.NUMERICAL_FAILURE, f"prediction to {time_s} s is not finite", run
+            )
+        return prior, phi
 
     def _accept(
         self, prior: FilterState, phi: np.ndarray, result: UpdateResult, kind: str
     ) -> Rejection | None:
         if not result.accepted:
-            return self._reject(
+            return self._reject_step(
                 Rejection.INNOVATION_GATE,
                 f"{kind} at {prior.time_s} s, innovation {result.innovation:.4g}, "
                 f"NIS {result.nis:.4g}",
+                kind,
+            )
+        if not (_finite(result.state) and math.isfinite(result.nis)):
+            return self._reject_step(
+                Rejection.NUMERICAL_FAILURE, f"{kind} update at {prior.time_s} s", kind
             )
         self._history.append(prior.time_s, prior, result.state, phi, kind)
         self._state = result.state
+        self._runs[kind] = self._runs[_TIME_RUN] = 0
+        if kind == _RANGE_RUN:
+            self._nis.append(result.nis)
+            self._ranges_since_init += 1
+        self._check_divergence()
         return None
+
+    def _nis_mean(self) -> float | None:
+        if len(self._nis) < self._config.nis_window:
+            return None
+        return float(np.mean(self._nis))
+
+    def _indicators(self) -> dict[DivergenceCause, float]:
+        """Each divergence indicator as a fraction of its limit (>= 1: diverged)."""
+        assert self._state is not None
+        cfg = self._config
+        nis_mean = self._nis_mean()
+        return {
+            DivergenceCause.POSITION_VARIANCE: _position_variance(self._state)
+            / cfg.max_position_variance_m2,
+            DivergenceCause.REJECTION_RUN: max(self._runs.values())
+            / cfg.max_consecutive_rejections,
+            DivergenceCause.NIS: 0.0 if nis_mean is None else nis_mean / cfg.nis_mean_limit,
+        }
+
+    def _check_divergence(self) -> None:
+        if self._state is None:
+            return
+        indicators = self._indicators()
+        cause = max(indicators, key=indicators.__getitem__)
+        if indicators[cause] < 1.0:
+            return
+        self._divergences += 1
+        self._last_divergence = cause
+        _LOG.warning(
+            "divergence #%d at %.3f s (%s at %.3g × its limit): re-initialising from the next "
+            "static fix",
+            self._divergences,
+            self._state.time_s,
+            cause.value,
+            indicators[cause],
+        )
+        self._drop_state(diverged=True)
+
+    def _drop_state(self, *, diverged: bool) -> None:
+        self._state = None
+        self._diverged = diverged
+        self._fix_candidates.clear()
+        self._last_heading_rad = None
 
     def _start(self, state: FilterState) -> None:
         self._state = state
+        self._initialisations += 1
+        self._ranges_since_init = 0
+        self._nis.clear()
+        self._runs = dict.fromkeys(self._runs, 0)
         self._history.append(state.time_s, state, state, np.eye(self._dim), "init")
 
     def _try_initialise(self, m: RangeMeasurement) -> None:
@@ -650,12 +901,13 @@ class TrackFilter:
             for r in ranges
         ]
         try:
-            fix = static_fix.least_squares_fix(
-                np.array([(r.beacon_north_m, r.beacon_east_m) for r in ranges]),
-                np.array([r.range_m for r in ranges]),
-                np.array(variances),
-                time_s=m.time_s,
-            )
+            with np.errstate(all="ignore"):
+                fix = static_fix.least_squares_fix(
+                    np.array([(r.beacon_north_m, r.beacon_east_m) for r in ranges]),
+                    np.array([r.range_m for r in ranges]),
+                    np.array(variances),
+                    time_s=m.time_s,
+                )
         except EstimationError as err:
             _LOG.warning("static fix for initialisation failed at %.3f s: %s", m.time_s, err)
             return
@@ -669,5 +921,20 @@ class TrackFilter:
         x[NORTH], x[EAST], x[HEADING] = fix.north_m, fix.east_m, self._last_heading_rad
         x[SPEED] = cfg.initial_speed_mps
         x[CURRENT_NORTH], x[CURRENT_EAST] = cfg.initial_current_mps
+        state = FilterState(m.time_s, x, P)
+        if not _finite(state):
+            self._reject(Rejection.NUMERICAL_FAILURE, f"static fix at {m.time_s} s")
+            return
         candidates.clear()
-        self._start(FilterState(m.time_s, x, P))
+        self._start(state)
+
+
+def _finite(state: FilterState) -> bool:
+    """Mean and covariance finite, variances >= 0."""
+    return bool(
+        np.isfinite(state.x).all() and np.isfinite(state.P).all() and (np.diag(state.P) >= 0).all()
+    )
+
+
+def _position_variance(state: FilterState) -> float:
+    return float(state.P[NORTH, NORTH] + state.P[EAST, EAST])

@@ -13,6 +13,7 @@ Units: s, m, rad, m/s.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -143,6 +144,8 @@ def track_rows(track: Track) -> tuple[TrackRow, ...]:
 def ekf_config(config: EstimatorConfig) -> EkfConfig:
     """The filter settings of a configuration (each range carries its own variance)."""
     initial = config.initial_state
+    gates, health = config.gates, config.health
+    spike_deg = gates.heading_spike_deg
     return EkfConfig(
         model=MotionModel[config.motion_model.upper()],
         process_noise_psd=config.noise.process_noise_psd,
@@ -153,6 +156,12 @@ def ekf_config(config: EstimatorConfig) -> EkfConfig:
         initial_speed_mps=initial.speed_mps,
         initial_current_mps=(initial.current_north_mps, initial.current_east_mps),
         initial_std=initial.std,
+        heading_spike_rad=None if spike_deg is None else math.radians(spike_deg),
+        max_turn_rate_rps=math.radians(gates.max_turn_rate_dps),
+        max_position_variance_m2=health.max_position_variance_m2,
+        max_consecutive_rejections=health.max_consecutive_rejections,
+        nis_window=health.nis_window,
+        nis_mean_limit=health.nis_mean_limit,
     )
 
 
@@ -313,6 +322,7 @@ def estimate(
     smoothed = Track(smoothed_track.time_s, smoothed_track.x, smoothed_track.P)
     range_rejections = preprocessor.rejections.merged(filter_rejections)
     last = smoothed.x[-1]
+    status = filt.status
     summary: dict[str, Any] = {
         "pings_total": len(pings),
         "no_response": range_rejections.counts()[Rejection.NO_RESPONSE],
@@ -322,6 +332,11 @@ def estimate(
         "headings_total": len(attitude),
         "headings_rejected": {k: v for k, v in _counts(heading_rejections).items() if v},
         "fixes": len(fixes),
+        "filter_health": {
+            "final": status.health.value,
+            "divergences": status.divergences,
+            "reinitialisations": status.reinitialisations,
+        },
         "epochs": len(filtered.time_s),
         "final_smoothed": {
             "speed_mps": float(last[StateIndex.SPEED]),

@@ -1,8 +1,16 @@
 """Streaming ping → range stage, shared by the offline pipeline and the estimator node.
 
 For each ping, in this order (the first failing check gives the Rejection):
-no response → lockout / window on the RTT (report Sec. 2.3) → per-node difference filter on the
-RTT series (Sec. 2.1, Fig. 2) → glider depth known → ``ranging.ping_to_range`` (eq. 1, Sec. 3.1).
+no response → non-finite time or node position → the node's previous ping again (DUPLICATE) →
+older than the node's previous ping (OUT_OF_ORDER) → node moved farther than its drift bound
+since its previous ping (BEACON_JUMP) → lockout / window on the RTT (report Sec. 2.3) → per-node
+difference filter on the RTT series (Sec. 2.1, Fig. 2) → glider depth known →
+``ranging.ping_to_range`` (eq. 1, Sec. 3.1).
+
+"Previous ping" is the node's last answered ping that passed the first four checks, so a real
+move of a node costs one ping and a one-ping GPS glitch two. A node whose pings are OUT_OF_ORDER
+``difference_reanchor_after`` times in a row is forgotten (its previous ping and difference-filter
+reference): one wrongly future-stamped ping cannot block it for good.
 The glider depth at the reply comes from :class:`AttitudeTrack`, which interpolates the attitude
 log without extrapolating across gaps.
 
@@ -12,8 +20,10 @@ Units: s, m, rad.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Sequence
+from types import MappingProxyType
 
 import numpy as np
 
@@ -29,7 +39,12 @@ from lbl_estimator.outliers import (
 from lbl_estimator.ranging import ping_to_range, slant_variance_m2
 from lbl_estimator.types import AttitudeSample, Ping, RangeMeasurement, Rejection
 
+#: Ping fields that must be finite before a ping is compared with the node's previous one.
+_PING_NUMBERS = ("time_s", "beacon_north_m", "beacon_east_m", "beacon_depth_m")
+
 __all__ = ["AttitudeTrack", "RangePreprocessor", "reply_time_s"]
+
+_LOG = logging.getLogger(__name__)
 
 
 def reply_time_s(ping: Ping, tat_s: float) -> float:
@@ -113,6 +128,8 @@ class RangePreprocessor:
         )
         self._rejections = RejectionCounter()
         self._accepted = 0
+        self._previous: dict[int, Ping] = {}  # per node: its last ping that passed the checks
+        self._out_of_order_runs: dict[int, int] = {}
 
     @property
     def rejections(self) -> RejectionCounter:
@@ -124,9 +141,48 @@ class RangePreprocessor:
         """Number of pings turned into ranges so far."""
         return self._accepted
 
+    def _check_sequence(self, ping: Ping) -> Rejection | None:
+        """NON_FINITE, DUPLICATE, OUT_OF_ORDER or BEACON_JUMP against the node's previous ping."""
+        if not all(math.isfinite(getattr(ping, name)) for name in _PING_NUMBERS):
+            return Rejection.NON_FINITE
+        node = ping.beacon_id
+        previous = self._previous.get(node)
+        if previous == ping:
+            return Rejection.DUPLICATE
+        if previous is not None and ping.time_s < previous.time_s:
+            run = self._out_of_order_runs.get(node, 0) + 1
+            self._out_of_order_runs[node] = run
+            if run >= self.config.gates.difference_reanchor_after:
+                self._forget(node)
+            return Rejection.OUT_OF_ORDER
+        self._out_of_order_runs[node] = 0
+        self._previous[node] = ping
+        if previous is None:
+            return None
+        gates = self.config.gates
+        moved_m = math.hypot(
+            ping.beacon_north_m - previous.beacon_north_m,
+            ping.beacon_east_m - previous.beacon_east_m,
+        )
+        allowed_m = gates.beacon_jump_slack_m + gates.beacon_max_drift_mps * (
+            ping.time_s - previous.time_s
+        )
+        return Rejection.BEACON_JUMP if moved_m > allowed_m else None
+
+    def _forget(self, node: int) -> None:
+        """Drop a node's previous ping and its difference-filter reference."""
+        _LOG.warning("node %d: pings keep arriving out of order; starting it afresh", node)
+        del self._previous[node]
+        self._out_of_order_runs[node] = 0
+        tracks = {k: v for k, v in self._difference.tracks.items() if k != node}
+        self._difference = dataclasses.replace(self._difference, tracks=MappingProxyType(tracks))
+
     def _screen(self, ping: Ping, glider_depth_m: float | None) -> RangeMeasurement | Rejection:
         if ping.rtt_s is None:
             return Rejection.NO_RESPONSE
+        sequence = self._check_sequence(ping)
+        if sequence is not None:
+            return sequence
         gates = self.config.gates
         reason = lockout_reject(ping.rtt_s, gates.lockout_s, gates.window_s)
         if reason is not None:

@@ -44,6 +44,11 @@ class Rejection(enum.Enum):
     DIFFERENCE_FILTER = "difference_filter"
     INNOVATION_GATE = "innovation_gate"
     OUT_OF_ORDER = "out_of_order"
+    DUPLICATE = "duplicate"  # the same message again (same node or beacon, time and value)
+    BEACON_JUMP = "beacon_jump"  # node position moved farther than its drift bound allows
+    HEADING_SPIKE = "heading_spike"  # compass innovation beyond the spike bound
+    OUT_OF_RANGE = "out_of_range"  # a finite value outside its physical range
+    NUMERICAL_FAILURE = "numerical_failure"  # the filter step gave a non-finite state
 
 
 @dataclass(frozen=True, slots=True)
