@@ -13,9 +13,11 @@ __all__ = ["COMMANDS", "main"]
 
 #: subcommand -> (module path, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "calibrate": ("lbl_estimator.calibrate_cli", "rtt|compass: TAT, sound speed, noise variances"),
     "estimate": ("lbl_estimator.offline_cli", "filter and smooth logged ranges (CSV in, CSV out)"),
     "launch": ("lbl_nodes.launcher", "launch sim: the simulated node graph, one process per node"),
     "node": ("lbl_nodes.launcher", "node NAME --config F: run one ROS 2 node (e.g. ranging)"),
+    "plan": ("lbl_estimator.plan_cli", "beacon geometry: figure of merit, coverage, added buoy"),
 }
 
 
