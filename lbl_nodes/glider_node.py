@@ -168,7 +168,7 @@ class GliderNode(Node):
             (ping.north_m, ping.east_m, float(ping.transponder_depth_m)),
             self._position,
         )
-        response.replied = reply.delivered
+        response.replied = bool(reply.delivered)
         if not reply.delivered:
             assert reply.lost_reason is not None
             self.losses[reply.lost_reason.value] += 1
@@ -178,8 +178,8 @@ class GliderNode(Node):
             header=Header(stamp=stamp_of(arrival_s), frame_id="map"),
             node_id=ping.node_id,
             ping_sequence=ping.ping_sequence,
-            rtt_s=reply.rtt_s,
-            is_multipath=reply.is_multipath,
+            rtt_s=float(reply.rtt_s),
+            is_multipath=bool(reply.is_multipath),
         )
         self.reply_pub.publish(response.reply)
         return response

@@ -1,0 +1,197 @@
+"""The whole simulated graph: real nodes in separate processes, real DDS on loopback, real ptys.
+
+One run of ``lbl launch sim --minutes 10`` (module fixture), then checks on what the recorder
+wrote, decoded with an independent reader (mcap_ros2.reader.read_ros2_messages).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from collections import Counter, defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from mcap_ros2.reader import read_ros2_messages
+
+from lbl_nodes.params import DEFAULT_SIM_START_S, GliderNodeConfig
+
+pytestmark = pytest.mark.graph
+
+MINUTES = 10.0
+START_S = DEFAULT_SIM_START_S
+END_S = START_S + MINUTES * 60.0
+SLOT_S = 4.0
+CHANNEL = GliderNodeConfig()
+#: Plain-geometry RTT vs the recorded one: 5 σ of the timing noise plus 1 ms for GPS rounding
+#: of the node position, the reply's 0.1 ms quantisation and the truth's interpolation.
+RTT_TOLERANCE_S = 5.0 * CHANNEL.timing_noise_s + 1e-3
+#: 2-D Mahalanobis distance of 3 σ (chi-square, 2 dof, 99.73 %).
+MAHALANOBIS_3SIGMA = math.sqrt(11.829)
+CONVERGED_AFTER_S = 240.0
+
+
+def _stamp(message: Any) -> float:
+    return message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    out = tmp_path_factory.mktemp("sim")
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    completed = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lbl_nodes.cli",
+            "launch",
+            "sim",
+            "--minutes",
+            str(MINUTES),
+            "--out",
+            str(out),
+            "--seed",
+            "0",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+        check=False,
+    )
+    assert completed.returncode == 0, completed.stdout + completed.stderr
+    messages: dict[str, list[Any]] = defaultdict(list)
+    splits = sorted(out.glob("bag/split_*/*.mcap"))
+    for path in splits:
+        for record in read_ros2_messages(str(path)):
+            messages[record.channel.topic].append(record.ros_msg)
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    return {"out": out, "messages": messages, "summary": summary, "splits": splits}
+
+
+def test_every_process_exits_cleanly_and_fast(run: dict[str, Any]) -> None:
+    summary = run["summary"]
+    assert all(code == 0 for code in summary["exit_codes"].values()), summary["exit_codes"]
+    assert len(summary["exit_codes"]) == 13
+    assert summary["sim_wall_s"] < MINUTES * 60.0 / 3.0  # at least 3x faster than real time
+
+
+def test_bag_is_split_into_complete_rosbag2_folders(run: dict[str, Any]) -> None:
+    assert len(run["splits"]) >= 2
+    for path in run["splits"]:
+        assert (path.parent / "metadata.yaml").is_file()
+
+
+def test_recorded_counts_per_topic(run: dict[str, Any]) -> None:
+    messages = run["messages"]
+    interrogations = messages["/sim/interrogations"]
+    ranges = messages["/lbl/ranges"]
+    # One ping per 4 s window from the first step to the last, inclusive.
+    assert len(interrogations) == int(MINUTES * 60 / SLOT_S) + 1
+    # Every ping whose window ended within the run has exactly one measurement.
+    closed = [i for i in interrogations if _stamp(i) + SLOT_S <= END_S]
+    assert sorted((r.node_id, _stamp(r)) for r in ranges) == sorted(
+        (i.node_id, _stamp(i)) for i in closed
+    )
+    assert len(messages["/sim/glider/truth"]) == int(MINUTES * 60 / CHANNEL.truth_interval_s) + 1
+    attitude_count = int(MINUTES * 60 / CHANNEL.attitude_interval_s) + 1
+    assert len(messages["/lbl/glider/attitude"]) == attitude_count
+    valid = [r for r in ranges if r.valid]
+    assert len(messages["/sim/glider/replies"]) >= len(valid)
+    poses = len(messages["/lbl/pose"])
+    assert poses > len(valid) // 2
+    assert len(messages["/lbl/odometry"]) == poses == len(messages["/lbl/current"])
+    names = Counter(s.name for d in messages["/diagnostics"] for s in d.status)
+    for node_id in (1, 2, 3):
+        assert names[f"ranging_{node_id}: schedule"] == sum(r.node_id == node_id for r in ranges)
+    assert names["estimator: track filter"] >= 1
+
+
+def test_pings_at_window_starts_and_never_two_nodes_in_a_window(run: dict[str, Any]) -> None:
+    messages = run["messages"]
+    for topic in ("/lbl/ranges", "/sim/interrogations"):
+        windows: dict[int, set[int]] = defaultdict(set)
+        for message in messages[topic]:
+            since_start = _stamp(message) - START_S
+            window = round(since_start / SLOT_S)
+            assert abs(since_start - window * SLOT_S) <= 0.050, (topic, message)
+            assert window % 3 == message.node_id - 1, (topic, message)
+            windows[window].add(message.node_id)
+        assert all(len(nodes) == 1 for nodes in windows.values()), topic
+
+
+def test_rtts_match_the_true_geometry(run: dict[str, Any]) -> None:
+    messages = run["messages"]
+    truth = sorted(messages["/sim/glider/truth"], key=_stamp)
+    t = np.array([_stamp(m) for m in truth])
+    track = np.array([(m.north_m, m.east_m, m.depth_m) for m in truth])
+    replies = messages["/sim/glider/replies"]
+    speed = CHANNEL.sound_speed_mps
+    checked = multipath = 0
+    for r in (r for r in messages["/lbl/ranges"] if r.valid):
+        ping_s = _stamp(r)
+        (reply,) = [
+            x
+            for x in replies
+            if x.node_id == r.node_id and abs(_stamp(x) - ping_s - r.rtt_s) < 1e-3
+        ]
+        node = np.array([r.north_m, r.east_m, r.transponder_depth_m])
+        heard_s = ping_s + r.rtt_s / 2.0
+        for _ in range(5):  # the glider where it heard the ping
+            glider = np.array([np.interp(heard_s, t, track[:, k]) for k in range(3)])
+            heard_s = ping_s + float(np.linalg.norm(glider - node)) / speed
+        geometry_s = 2.0 * float(np.linalg.norm(glider - node)) / speed + CHANNEL.tat_s
+        if reply.is_multipath:
+            multipath += 1
+            assert r.rtt_s > geometry_s - RTT_TOLERANCE_S
+        else:
+            checked += 1
+            assert abs(r.rtt_s - geometry_s) < RTT_TOLERANCE_S, (r, geometry_s)
+    assert checked > 100
+    assert multipath == sum(x.is_multipath for x in replies)
+
+
+def test_estimator_within_three_sigma_of_truth_after_convergence(run: dict[str, Any]) -> None:
+    messages = run["messages"]
+    truth = sorted(messages["/sim/glider/truth"], key=_stamp)
+    t = np.array([_stamp(m) for m in truth])
+    north = np.array([m.north_m for m in truth])
+    east = np.array([m.east_m for m in truth])
+    poses = sorted(messages["/lbl/pose"], key=_stamp)
+    first = _stamp(poses[0])
+    distances = []
+    for pose in (p for p in poses if _stamp(p) >= first + CONVERGED_AFTER_S):
+        time_s = _stamp(pose)
+        # REP 103 ENU: x east, y north.
+        error = np.array(
+            [
+                pose.pose.pose.position.x - np.interp(time_s, t, east),
+                pose.pose.pose.position.y - np.interp(time_s, t, north),
+            ]
+        )
+        covariance = np.array(pose.pose.covariance).reshape(6, 6)[:2, :2]
+        distances.append(math.sqrt(error @ np.linalg.solve(covariance, error)))
+    assert len(distances) > 50
+    assert np.mean(np.array(distances) <= MAHALANOBIS_3SIGMA) >= 0.95, sorted(distances)[-10:]
+
+
+def test_latency_and_cpu_are_measured(run: dict[str, Any]) -> None:
+    summary = run["summary"]
+    assert all(cpu is not None and cpu > 0 for cpu in summary["cpu_s"].values())
+    out: Path = run["out"]
+    replies = [
+        line
+        for line in (out / "logs/deck_box_emulator_1.log").read_text().splitlines()
+        if line.startswith("TRACE reply")
+    ]
+    poses = [
+        line
+        for line in (out / "logs/estimator.log").read_text().splitlines()
+        if line.startswith("TRACE pose")
+    ]
+    assert replies and poses
