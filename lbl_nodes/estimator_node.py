@@ -24,7 +24,8 @@ north/east; the orientation is the yaw ``π/2 − heading`` (heading clockwise f
 
 A ping a node already rejected (e.g. ``beyond_window``) is counted under ``node_<reason>`` and
 not processed; ``no_response`` pings go to the preprocessor, which counts them as
-``no_response`` as ``lbl estimate`` does. Each processed range is traced on stdout as
+``no_response`` as ``lbl estimate`` does. Each range is traced on stdout on arrival as
+``TRACE range <node> <ping ns> <wall ns>`` and, once it updated the filter, as
 ``TRACE pose <node> <ping ns> <wall ns>``.
 """
 
@@ -177,6 +178,7 @@ class EstimatorNode(Node):
         if not msg.valid and msg.rejection_reason != Rejection.NO_RESPONSE.value:
             self.node_rejections[f"node_{msg.rejection_reason}"] += 1
             return
+        print(f"TRACE range {msg.node_id} {round(time_s * 1e9)} {time.time_ns()}", flush=True)
         ping = Ping(
             time_s=time_s,
             beacon_id=int(msg.node_id),
