@@ -58,14 +58,15 @@ def main() -> int:
     replies: dict[tuple[int, int], int] = {}
     for path in sorted((out / "logs").glob("deck_box_emulator_*.log")):
         replies.update(_traces(path, "reply"))
-    poses = _traces(out / "logs" / "estimator.log", "pose")
-    latency_ms = np.array([(poses[k] - replies[k]) / 1e6 for k in poses if k in replies])
-    if latency_ms.size:
-        print(
-            f"deck-box reply -> pose latency, wall ms, {latency_ms.size} ranges: median "
-            f"{np.median(latency_ms):.0f}, p95 {np.percentile(latency_ms, 95):.0f}, "
-            f"max {latency_ms.max():.0f}"
-        )
+    for kind, what in (("range", "range at the estimator"), ("pose", "pose published")):
+        ends = _traces(out / "logs" / "estimator.log", kind)
+        latency_ms = np.array([(ends[k] - replies[k]) / 1e6 for k in ends if k in replies])
+        if latency_ms.size:
+            print(
+                f"deck-box reply -> {what}, wall ms, {latency_ms.size} ranges: median "
+                f"{np.median(latency_ms):.1f}, p95 {np.percentile(latency_ms, 95):.1f}, "
+                f"max {latency_ms.max():.1f}"
+            )
     return 0
 
 
