@@ -84,7 +84,7 @@ def test_coverage_follows_the_slant_range_with_the_glider_depth() -> None:
     shallow = slot_coverage(beacon, north, 0.0, 100.0, window)
     assert shallow.tolist() == [False, False, True, True, True]
     two = (*beacon, Beacon(2, 3000.0, 0.0, 0.0))
-    assert slot_coverage(two, np.array([1500.0, 300.0]), 0.0, 0.0, window).tolist() == [
+    assert slot_coverage(two, np.array([1500.0, -200.0]), 0.0, 0.0, window).tolist() == [
         True, False,
     ]  # fmt: skip
 
