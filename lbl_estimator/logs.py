@@ -71,18 +71,37 @@ class _Row(NamedTuple):
     cells: dict[str, str]
 
 
+def _records(
+    name: str, reader: Iterator[list[str]], line_num: Callable[[], int]
+) -> Iterator[list[str]]:
+    """The reader's records; a CSV syntax error (e.g. an overlong field) becomes InputError."""
+    while True:
+        try:
+            cells = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as err:
+            raise InputError(name, line_num(), "", f"malformed CSV: {err}") from err
+        yield cells
+
+
 def _rows(path: Path, required: Sequence[str], optional: Sequence[str]) -> Iterator[_Row]:
-    """Check the header and yield each non-blank data row as column -> stripped text."""
+    """Check the header and yield each non-blank data row as column -> stripped text.
+
+    Bytes that are not UTF-8 are kept as lone surrogates, so they fail the number check of their
+    column (or the header check) with the exact line; a leading byte-order mark is skipped.
+    """
     name = str(path)
     try:
-        stream = path.open(newline="", encoding="utf-8")
+        stream = path.open(newline="", encoding="utf-8-sig", errors="surrogateescape")
     except OSError as err:
         raise InputError(name, 0, "", f"cannot open: {err.strerror}") from err
     with stream:
         reader = csv.reader(stream)
-        header = next(reader, None)
+        records = _records(name, reader, lambda: reader.line_num)
+        header = next(records, None)
         while header is not None and not any(cell.strip() for cell in header):
-            header = next(reader, None)
+            header = next(records, None)
         if header is None:
             raise InputError(name, 1, "", f"empty file; expected the header {','.join(required)}")
         header_line = reader.line_num
@@ -97,7 +116,7 @@ def _rows(path: Path, required: Sequence[str], optional: Sequence[str]) -> Itera
             if column not in columns:
                 raise InputError(name, header_line, column, f"missing column (header: {header})")
         count = 0
-        for cells in reader:
+        for cells in records:
             if not any(cell.strip() for cell in cells):
                 continue
             line = reader.line_num
