@@ -177,7 +177,7 @@ def _rtt_figure(samples: RttSamples, calibration: RttCalibration) -> Any:
         fit_axes.annotate(
             f"{cluster.size} samples; Std: {math.sqrt(cluster.variance_s2) * 1e3:.4f} ms",
             (cluster.distance_m, cluster.mean_rtt_s * 1e3),
-            textcoords="offset points", xytext=(-60, 12), fontsize=8,
+            textcoords="offset points", xytext=(-8, 10), ha="right", fontsize=8,
         )  # fmt: skip
     fit_axes.set(
         xlabel="distance (m)",

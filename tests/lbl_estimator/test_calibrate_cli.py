@@ -104,3 +104,11 @@ def test_compass_on_a_real_eng_file_through_lbl(capsys: pytest.CaptureFixture[st
     assert "heading_variance_rad2:" in printed
     variance = float(printed.split("heading_variance_rad2:")[1].split()[0])
     assert math.isfinite(variance) and variance > 0.0
+
+
+def test_compass_plot(tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    rng = np.random.default_rng(5)
+    path = heading_csv(tmp_path, rng.normal(90.0, 0.5, 500))
+    assert main(["compass", str(path), "--out", str(tmp_path / "c"), "--plot"]) == 0
+    assert (tmp_path / "c" / "compass_calibration.png").stat().st_size > 10_000
