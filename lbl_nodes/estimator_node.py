@@ -3,8 +3,10 @@
 Subscribes ``/lbl/ranges`` (lbl_msgs/RangeMeasurement, from every ranging node) and
 ``/lbl/glider/attitude`` (lbl_msgs/GliderAttitude). Input is held in a time-ordered queue for
 ``latency_s`` of the node clock (simulated time with ``use_sim_time``) so that what arrives out
-of order is processed by stamp (ties: attitude first, then node id); a range older than the
-filter state after that is rejected ``out_of_order`` and counted. Each released ping goes
+of order is processed in time order: attitude by its stamp, a ping by the instant the glider
+heard it (ping time + (RTT − TAT)/2, the time of its range, as ``lbl estimate`` orders them);
+ties: attitude first, then node id. Input older than the filter state after that is rejected
+``out_of_order`` and counted. Each released ping goes
 through :class:`~lbl_estimator.preprocess.RangePreprocessor` (the glider depth is interpolated
 from all attitude records known, including those still queued), each accepted range and each
 compass heading through :class:`~lbl_estimator.ekf.TrackFilter` (configured exactly as
@@ -58,7 +60,7 @@ from std_msgs.msg import Header
 from lbl_estimator.config import EstimatorConfig, load_config
 from lbl_estimator.ekf import FilterState, TrackFilter
 from lbl_estimator.pipeline import ekf_config
-from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
+from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor, reply_time_s
 from lbl_estimator.types import AttitudeSample, Ping, Rejection, StateIndex
 from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import TOPICS, EstimatorNodeConfig
@@ -148,6 +150,7 @@ class EstimatorNode(Node):
         self.filter_rejections: Counter[str] = Counter()
         self.ranges_used = 0
         self.headings_used = 0
+        self.poses_published = 0
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(RangeMeasurement, TOPICS["ranges"], self._on_range, qos)
         self.create_subscription(GliderAttitude, TOPICS["attitude"], self._on_attitude, qos)
@@ -187,7 +190,9 @@ class EstimatorNode(Node):
             beacon_depth_m=float(msg.transponder_depth_m),
             rtt_s=float(msg.rtt_s) if msg.valid else None,
         )
-        self._push(time_s, 1, int(msg.node_id), ping)
+        # Ordered by the instant the glider heard the ping, as lbl estimate orders the ranges.
+        heard_s = time_s if ping.rtt_s is None else reply_time_s(ping, self.estimator_config.tat_s)
+        self._push(heard_s, 1, int(msg.node_id), ping)
 
     def _on_attitude(self, msg: GliderAttitude) -> None:
         time_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
@@ -256,8 +261,8 @@ class EstimatorNode(Node):
         if reason is not None:
             self.filter_rejections[reason.value] += 1
             return
+        self.ranges_used += 1  # as lbl estimate counts: ranges of the first static fix too
         if self.filter.initialised:
-            self.ranges_used += 1
             self._publish_state()
             ping_ns = round(ping.time_s * 1e9)
             print(f"TRACE pose {ping.beacon_id} {ping_ns} {time.time_ns()}", flush=True)
@@ -272,6 +277,7 @@ class EstimatorNode(Node):
         header = Header(stamp=stamp_of(state.time_s), frame_id=self.config.frame_id)
         pose = enu_pose(state, depth)
         self.pose_pub.publish(PoseWithCovarianceStamped(header=header, pose=pose))
+        self.poses_published += 1
         velocity, velocity_cov = _ground_velocity_body(state)
         twist = TwistWithCovariance(covariance=_twist_covariance(velocity_cov))
         twist.twist.linear.x, twist.twist.linear.y = float(velocity[0]), float(velocity[1])

@@ -1,0 +1,125 @@
+"""The estimator node in one process: shuffled input over DDS gives the offline filter's track."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from lbl_msgs.msg import GliderAttitude, RangeMeasurement
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+
+from lbl_estimator.config import load_config
+from lbl_estimator.pipeline import estimate
+from lbl_estimator.types import StateIndex
+from lbl_nodes.estimator_node import EstimatorNode, enu_pose, yaw_quaternion
+from lbl_nodes.params import TOPICS, EstimatorNodeConfig
+from sim.section5 import Section5Config, simulate
+
+
+def _stamp(time_s: float) -> Header:
+    ns = round(time_s * 1e9)
+    return Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="map")
+
+
+def spin_until(executor: SingleThreadedExecutor, done, timeout_s: float = 10.0) -> None:
+    """Spin until ``done()`` or the timeout (wall)."""
+    deadline = time.monotonic() + timeout_s
+    while not done() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+
+
+@pytest.fixture
+def ros():
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()
+
+
+def test_yaw_quaternion_follows_rep103() -> None:
+    north = yaw_quaternion(0.0)  # heading north = ENU yaw +90°
+    assert (north.z, north.w) == pytest.approx((math.sin(math.pi / 4), math.cos(math.pi / 4)))
+    east = yaw_quaternion(math.pi / 2)  # heading east = ENU yaw 0
+    assert (east.z, east.w) == pytest.approx((0.0, 1.0))
+
+
+def test_shuffled_input_gives_the_offline_track(ros: None) -> None:
+    run = simulate(Section5Config(duration_s=300.0), seed=3)
+    offline = estimate(run.pings, run.attitude, load_config())
+    # Hold everything until close(): the node must sort the shuffled input itself.
+    node = EstimatorNode(EstimatorNodeConfig(latency_s=1e10))
+    feeder = rclpy.create_node("feeder")
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    range_pub = feeder.create_publisher(RangeMeasurement, TOPICS["ranges"], qos)
+    attitude_pub = feeder.create_publisher(GliderAttitude, TOPICS["attitude"], qos)
+    poses: list[PoseWithCovarianceStamped] = []
+    feeder.create_subscription(PoseWithCovarianceStamped, TOPICS["pose"], poses.append, qos)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    executor.add_node(feeder)
+    try:
+        spin_until(
+            executor,
+            lambda: min(p.get_subscription_count() for p in (range_pub, attitude_pub)) > 0,
+        )
+        messages = [
+            (
+                range_pub,
+                RangeMeasurement(
+                    header=_stamp(p.time_s),
+                    node_id=p.beacon_id,
+                    north_m=p.beacon_north_m,
+                    east_m=p.beacon_east_m,
+                    transponder_depth_m=p.beacon_depth_m,
+                    rtt_s=math.nan if p.rtt_s is None else p.rtt_s,
+                    valid=p.rtt_s is not None,
+                    rejection_reason="" if p.rtt_s is not None else "no_response",
+                ),
+            )
+            for p in run.pings
+        ]
+        messages += [
+            (
+                attitude_pub,
+                GliderAttitude(
+                    header=_stamp(a.time_s),
+                    depth_m=a.depth_m,
+                    heading_rad=a.heading_rad,
+                    pitch_rad=math.nan,
+                    roll_rad=math.nan,
+                    turn_rate_rps=math.nan if a.turn_rate_rps is None else a.turn_rate_rps,
+                ),
+            )
+            for a in run.attitude
+        ]
+        for index in np.random.default_rng(7).permutation(len(messages)):
+            publisher, message = messages[index]
+            publisher.publish(message)
+        spin_until(executor, lambda: len(node.queue) == len(messages))
+        assert len(node.queue) == len(messages)
+        node.close(executor)
+        spin_until(executor, lambda: len(poses) == node.poses_published)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        feeder.destroy_node()
+    assert node.filter_rejections.get("out_of_order", 0) == 0
+    assert node.ranges_used == offline.summary["ranges_used"]
+    state = node.filter.state
+    assert state is not None
+    # Stamps go through integer nanoseconds: equal up to that rounding.
+    np.testing.assert_allclose(state.x, offline.filter.x[-1], rtol=0.0, atol=1e-5)
+    assert len(poses) == node.poses_published
+    last = poses[-1].pose
+    depth_m = run.config.glider_depth_m  # constant in this scenario
+    expected = enu_pose(state, depth_m)
+    assert last.pose.position.z == pytest.approx(-depth_m)
+    assert last.pose.position.x == pytest.approx(state.x[StateIndex.EAST])
+    assert last.pose.position.y == pytest.approx(state.x[StateIndex.NORTH])
+    assert list(last.covariance) == pytest.approx(list(expected.covariance))

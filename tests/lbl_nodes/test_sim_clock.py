@@ -1,0 +1,58 @@
+"""Step-protocol helpers on real ptys: byte counting and the wait for a peer's bytes."""
+
+from __future__ import annotations
+
+import os
+import threading
+
+import serial
+
+from lbl_nodes.devices.pty import open_pty
+from lbl_nodes.sim_clock import (
+    CountingPort,
+    CountingPty,
+    ns_to_s,
+    s_to_ns,
+    wait_until_received,
+)
+
+
+def test_counting_wrappers_count_both_directions() -> None:
+    with open_pty() as raw:
+        pty = CountingPty(raw)
+        port = CountingPort(serial.serial_for_url(raw.slave_path, timeout=0))
+        try:
+            pty.write(b"$GPRMC,hello\r\n")
+            assert wait_until_received(port.fileno(), port.bytes_read, 14, timeout_s=2.0)
+            port.timeout = 0.5
+            assert port.read(14) == b"$GPRMC,hello\r\n"
+            assert (pty.bytes_written, port.bytes_read) == (14, 14)
+            port.write(b"pi\r")
+            assert wait_until_received(pty.master_fd, pty.bytes_read, 3, timeout_s=2.0)
+            assert pty.read_available() == b"pi\r"
+            assert (port.bytes_written, pty.bytes_read) == (3, 3)
+        finally:
+            port.close()
+
+
+def test_wait_returns_false_when_bytes_never_come() -> None:
+    with open_pty() as raw:
+        assert not wait_until_received(raw.master_fd, 0, 1, timeout_s=0.05)
+
+
+def test_wait_sees_bytes_written_later_by_another_thread() -> None:
+    with open_pty() as raw:
+        slave = os.open(raw.slave_path, os.O_RDWR | os.O_NOCTTY)
+        try:
+            writer = threading.Timer(0.02, os.write, (slave, b"x" * 100))
+            writer.start()
+            assert wait_until_received(raw.master_fd, 0, 100, timeout_s=5.0)
+            writer.join()
+        finally:
+            os.close(slave)
+
+
+def test_time_conversions_are_exact_for_whole_nanoseconds() -> None:
+    start_ns = 1_279_216_800 * 10**9
+    assert s_to_ns(ns_to_s(start_ns)) == start_ns
+    assert s_to_ns(1.25) == 1_250_000_000
