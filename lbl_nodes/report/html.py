@@ -1,0 +1,482 @@
+"""``lbl report BAG --out DIR``: the day at a glance, as one self-contained HTML page.
+
+Reads the bag (:mod:`lbl_nodes.bagfiles.read`), runs the offline estimator on it
+(:func:`lbl_estimator.pipeline.estimate`, as ``lbl smooth`` does) and writes ``DIR/report.html``
+with every figure embedded as a base64 PNG (one file that opens anywhere, no network), after
+the report's figures (Techy, Morgansen, Woolsey 2010):
+
+1. round-trip times per node, raw and after the screens (lockout, window, difference
+   filter) (Fig. 2);
+2. valid responses and no responses per node, all depths and below 20 m (Fig. 10);
+3. glider depth over time (Fig. 11b);
+4. planar track: static LS fixes, EKF, EKF + RTS, dead reckoning, the nodes, the live
+   estimator's ``/lbl/pose`` and the truth when recorded (Fig. 12a-c);
+5. tr(P) of the EKF and the smoother (Fig. 12d);
+6. flow-relative speed and current estimates (Fig. 12e);
+7. planar error against the truth, simulated days only (Fig. 8b);
+
+then a table of the figures: pings, valid, rejected by reason, ranges used, fixes, RMSE of the
+EKF and the smoother (truth only), duration, messages per topic. Times are UTC clock times.
+If the estimator cannot start (no static fix), the page still shows figures 1-3 and says why.
+
+A Foxglove layout is not part of this module (the bags open in Foxglove as they are).
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import html
+import io
+import os
+import sys
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lbl_estimator.config import EstimatorConfig, load_config
+from lbl_estimator.errors import EstimationError, LblError
+from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
+from lbl_estimator.plots import require_matplotlib
+from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
+from lbl_estimator.types import Ping, Rejection, StateIndex
+from lbl_nodes.bagfiles.read import RecordedDay, read_day
+
+__all__ = ["REPORT_FILE", "Report", "build_report", "main", "render_html", "write_report"]
+
+#: Name of the page written into DIR.
+REPORT_FILE = "report.html"
+#: Glider depth above which acoustic replies are poor (report Sec. 2.1), m.
+SHALLOW_DEPTH_M = 20.0
+
+_PROG = "lbl report"
+_EKF = {"color": "tab:blue", "linestyle": "-", "label": "EKF"}
+_RTS = {"color": "tab:red", "linestyle": "-.", "label": "EKF + RTS"}
+_TRUTH = {"color": "black", "linestyle": "--", "label": "truth"}
+_LIVE = {"color": "tab:purple", "linestyle": ":", "label": "live estimator (bag)"}
+_FIXES = {"color": "tab:green", "marker": "d", "linestyle": "none", "markersize": 3, "label": "LS"}
+
+
+@dataclass(frozen=True)
+class Report:
+    """A day's report: title, one-line verdict, figures (caption, PNG bytes), table rows."""
+
+    title: str
+    headline: str
+    figures: tuple[tuple[str, bytes], ...]
+    table: tuple[tuple[str, str], ...]
+
+
+def _utc(time_s: float) -> datetime:
+    return datetime.fromtimestamp(time_s, UTC)
+
+
+def _dates(time_s: Any) -> np.ndarray:
+    """Epoch seconds to matplotlib date numbers (days since 1970-01-01 UTC)."""
+    from matplotlib.dates import date2num  # noqa: PLC0415 (optional extra)
+
+    return np.asarray(time_s, dtype=float) / 86400.0 + date2num(datetime(1970, 1, 1, tzinfo=UTC))
+
+
+def _figure(rows: int = 1, columns: int = 1, height: float = 4.0, **kwargs: Any) -> Any:
+    figure_class, canvas_class = require_matplotlib()
+    figure = figure_class(figsize=(9.0, height), layout="constrained")
+    canvas_class(figure)
+    axes = figure.subplots(rows, columns, squeeze=False, **kwargs)
+    return figure, axes
+
+
+def _clock_axis(axes: Any) -> None:
+    from matplotlib.dates import AutoDateLocator, DateFormatter  # noqa: PLC0415
+
+    axes.xaxis.set_major_locator(AutoDateLocator(minticks=4, maxticks=9))
+    axes.xaxis.set_major_formatter(DateFormatter("%H:%M", tz=UTC))
+    axes.set_xlabel("time (UTC)")
+
+
+def _png(figure: Any) -> bytes:
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=100)
+    return buffer.getvalue()
+
+
+def _node_colors(nodes: Sequence[int]) -> dict[int, str]:
+    palette = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+    return {node: palette[k % len(palette)] for k, node in enumerate(sorted(nodes))}
+
+
+def _ping_outcomes(
+    pings: Sequence[Ping], day: RecordedDay, config: EstimatorConfig
+) -> list[bool] | None:
+    """Per estimator ping: did the preprocessing screens accept it (None: no attitude)."""
+    if not day.attitude:
+        return None
+    preprocessor = RangePreprocessor(config)
+    track = AttitudeTrack(day.attitude, config.attitude_max_gap_s)
+    return [
+        not isinstance(preprocessor.process_with_track(ping, track), Rejection) for ping in pings
+    ]
+
+
+def _rtt_figure(day: RecordedDay, config: EstimatorConfig) -> bytes:
+    pings = day.estimator_pings()
+    accepted = _ping_outcomes(pings, day, config)
+    figure, axes = _figure(1, 2, height=4.0, sharey=True)
+    colors = _node_colors({p.beacon_id for p in pings})
+    for node, color in colors.items():
+        answered = [(k, p) for k, p in enumerate(pings) if p.beacon_id == node and p.rtt_s]
+        raw_t = [p.time_s for _, p in answered]
+        axes[0, 0].plot(_dates(raw_t), [p.rtt_s for _, p in answered], ".", ms=2, color=color,
+                        label=f"node {node}")  # fmt: skip
+        if accepted is not None:
+            kept = [p for k, p in answered if accepted[k]]
+            axes[0, 1].plot(_dates([p.time_s for p in kept]), [p.rtt_s for p in kept], ".",
+                            ms=2, color=color, label=f"node {node}")  # fmt: skip
+    axes[0, 0].set(title="Raw round-trip times", ylabel="RTT (s)")
+    axes[0, 1].set(title="After lockout, window and difference filter")
+    for ax in axes[0]:
+        _clock_axis(ax)
+        ax.grid(True, alpha=0.3)
+    if colors:
+        axes[0, 0].legend(loc="best", markerscale=4)
+    return _png(figure)
+
+
+def _depth_at_pings(day: RecordedDay) -> np.ndarray | None:
+    if not day.attitude:
+        return None
+    times = np.array([a.time_s for a in day.attitude])
+    depths = np.array([a.depth_m for a in day.attitude])
+    return np.interp([p.ping.time_s for p in day.pings], times, depths)
+
+
+def _response_figure(day: RecordedDay) -> bytes:
+    depth = _depth_at_pings(day)
+    figure, axes = _figure(1, 2, height=3.6, sharey=True)
+    nodes = sorted({p.ping.beacon_id for p in day.pings})
+    panels = [("All depths", np.ones(len(day.pings), dtype=bool))]
+    if depth is not None:
+        panels.append((f"Glider below {SHALLOW_DEPTH_M:.0f} m", depth >= SHALLOW_DEPTH_M))
+    kinds = (
+        ("valid response", "tab:green", lambda p: p.valid),
+        ("no response", "tab:gray", lambda p: p.rejection_reason == Rejection.NO_RESPONSE.value),
+        ("rejected by node", "tab:orange", lambda p: not p.valid and p.rejection_reason
+         != Rejection.NO_RESPONSE.value),
+    )  # fmt: skip
+    kinds = tuple(kind for kind in kinds if any(kind[2](p) for p in day.pings))
+    x = np.arange(len(nodes))
+    width = 0.8 / max(len(kinds), 1)
+    for ax, (title, chosen) in zip(axes[0], panels, strict=False):
+        selected = [p for p, keep in zip(day.pings, chosen, strict=True) if keep]
+        for k, (label, color, test) in enumerate(kinds):
+            counts = Counter(p.ping.beacon_id for p in selected if test(p))
+            offset = (k - (len(kinds) - 1) / 2) * width
+            ax.bar(x + offset, [counts[n] for n in nodes], width, color=color, label=label)
+        ax.set(title=title, xticks=x, xticklabels=[f"node {n}" for n in nodes])
+        ax.grid(True, axis="y", alpha=0.3)
+    if depth is None:
+        axes[0, 1].text(0.5, 0.5, "no depth record", ha="center", transform=axes[0, 1].transAxes)
+    axes[0, 0].set_ylabel("pings")
+    figure.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center", ncols=3)
+    return _png(figure)
+
+
+def _depth_figure(day: RecordedDay) -> bytes:
+    figure, axes = _figure(height=3.2)
+    ax = axes[0, 0]
+    times = _dates([a.time_s for a in day.attitude])
+    ax.plot(times, [a.depth_m for a in day.attitude], color="tab:blue", label="glider depth")
+    ax.axhspan(0.0, SHALLOW_DEPTH_M, color="tab:gray", alpha=0.15,
+               label=f"< {SHALLOW_DEPTH_M:.0f} m: poor acoustic returns")  # fmt: skip
+    answered = [p.ping.time_s for p in day.pings if p.valid]
+    ax.plot(_dates(answered), np.zeros(len(answered)), "|", color="tab:green", ms=8,
+            label="valid responses")  # fmt: skip
+    ax.invert_yaxis()
+    ax.set(ylabel="depth (m)", title="Depth over time")
+    _clock_axis(ax)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower right", fontsize="small")
+    return _png(figure)
+
+
+def _track_figure(day: RecordedDay, result: EstimateResult) -> bytes:
+    """Left: the whole array with the nodes; right: the glider's track, zoomed (Fig. 12a, b)."""
+    figure, axes = _figure(1, 2, height=5.0)
+    overview, zoom = axes[0]
+    n, e = StateIndex.NORTH, StateIndex.EAST
+    fixes = result.fixes
+    for ax in (overview, zoom):
+        if day.truth is not None:
+            ax.plot(day.truth.east_m, day.truth.north_m, **_TRUTH)
+        ax.plot(result.smoothed.x[:, e], result.smoothed.x[:, n], **_RTS)
+    zoom.plot([f.fix.east_m for f in fixes], [f.fix.north_m for f in fixes], **_FIXES)
+    zoom.plot(result.filter.x[:, e], result.filter.x[:, n], **_EKF)
+    if len(result.dead_reckoning):
+        dr = result.dead_reckoning
+        zoom.plot(dr[:, 2], dr[:, 1], color="tab:orange", linestyle=":", label="dead reckoning")
+    if day.pose is not None:
+        zoom.plot(day.pose.east_m, day.pose.north_m, **_LIVE)
+    zoom.plot(*result.smoothed.x[0, [e, n]], "o", color="tab:red", ms=6, label="start")
+    nodes = {p.ping.beacon_id: p.ping for p in day.pings}
+    for node, ping in sorted(nodes.items()):
+        overview.plot(ping.beacon_east_m, ping.beacon_north_m, "k^", ms=8)
+        overview.annotate(f"node {node}", (ping.beacon_east_m, ping.beacon_north_m),
+                          textcoords="offset points", xytext=(6, 6))  # fmt: skip
+    overview.set_title("Nodes and the glider's track")
+    zoom.set_title("Glider track")
+    for ax in (overview, zoom):
+        ax.set(xlabel="east (m)", ylabel="north (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+    zoom.legend(loc="best", fontsize="small")
+    return _png(figure)
+
+
+def _covariance_figure(result: EstimateResult) -> bytes:
+    figure, axes = _figure(height=3.4)
+    ax = axes[0, 0]
+    for track, style in ((result.filter, _EKF), (result.smoothed, _RTS)):
+        ax.semilogy(_dates(track.time_s), np.trace(track.P, axis1=1, axis2=2), **style)
+    ax.set(ylabel="tr(P)", title="Trace of the state covariance")
+    _clock_axis(ax)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="best")
+    return _png(figure)
+
+
+def _velocity_figure(day: RecordedDay, result: EstimateResult) -> bytes:
+    figure, axes = _figure(3, 1, height=6.5, sharex=True)
+    truth = day.truth
+    panels = (
+        (StateIndex.SPEED, "speed_mps", "Va (m/s)", None),
+        (StateIndex.CURRENT_NORTH, "current_north_mps", "current north (m/s)", "north_mps"),
+        (StateIndex.CURRENT_EAST, "current_east_mps", "current east (m/s)", "east_mps"),
+    )
+    for ax, (index, truth_column, label, live_column) in zip(axes[:, 0], panels, strict=True):
+        if truth is not None and getattr(truth, truth_column) is not None:
+            ax.plot(_dates(truth.time_s), getattr(truth, truth_column), **_TRUTH)
+        if live_column is not None and day.current is not None:
+            ax.plot(_dates(day.current.time_s), getattr(day.current, live_column), **_LIVE)
+        ax.plot(_dates(result.filter.time_s), result.filter.x[:, index], **_EKF)
+        ax.plot(_dates(result.smoothed.time_s), result.smoothed.x[:, index], **_RTS)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].set_title("Glider speed through the water and current")
+    axes[0, 0].legend(loc="best", fontsize="small")
+    _clock_axis(axes[-1, 0])
+    return _png(figure)
+
+
+def _error_figure(day: RecordedDay, result: EstimateResult) -> bytes:
+    assert day.truth is not None
+    figure, axes = _figure(height=3.4)
+    ax = axes[0, 0]
+    n, e = StateIndex.NORTH, StateIndex.EAST
+    fixes = result.fixes
+    t, error = position_error_m(
+        day.truth,
+        np.array([f.fix.time_s for f in fixes]),
+        np.array([f.fix.north_m for f in fixes]),
+        np.array([f.fix.east_m for f in fixes]),
+    )
+    ax.plot(_dates(t), error, **_FIXES)
+    for track, style in ((result.filter, _EKF), (result.smoothed, _RTS)):
+        t, error = position_error_m(day.truth, track.time_s, track.x[:, n], track.x[:, e])
+        ax.plot(_dates(t), error, **style)
+    ax.set(ylabel="‖error‖ (m)", title="Planar position error against the truth")
+    ax.set_ylim(bottom=0.0)
+    _clock_axis(ax)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    return _png(figure)
+
+
+def _duration(seconds: float) -> str:
+    hours, rest = divmod(round(seconds), 3600)
+    return f"{hours} h {rest // 60:02d} min"
+
+
+def _metres(value: float | None) -> str:
+    return "—" if value is None else f"{value:.2f} m"
+
+
+def _table(day: RecordedDay, result: EstimateResult | None) -> list[tuple[str, str]]:
+    nodes = Counter(p.ping.beacon_id for p in day.pings)
+    valid = Counter(p.ping.beacon_id for p in day.pings if p.valid)
+    start, end = _utc(day.start_s), _utc(day.end_s)
+    rows = [
+        ("Recorded", f"{start:%Y-%m-%d %H:%M:%S} to {end:%H:%M:%S} UTC"),
+        ("Duration", _duration(day.end_s - day.start_s)),
+        ("Pings", f"{len(day.pings)} (" + ", ".join(
+            f"node {n}: {c}" for n, c in sorted(nodes.items())) + ")"),
+        ("Valid responses", f"{sum(valid.values())} (" + ", ".join(
+            f"node {n}: {valid[n]}" for n in sorted(nodes)) + ")"),
+    ]  # fmt: skip
+    rows += [(f"Rejected by the nodes: {reason}", str(count))
+             for reason, count in sorted(day.node_rejections().items())]  # fmt: skip
+    if result is not None:
+        summary = result.summary
+        rows += [
+            (f"Rejected by the estimator: {reason}", str(count))
+            for reason, count in summary["ranges_rejected"].items()
+            if count and reason != Rejection.NO_RESPONSE.value
+        ]
+        rows += [
+            ("Ranges used by the filter", str(summary["ranges_used"])),
+            ("Static fixes (LS)", str(summary["fixes"])),
+        ]
+        final = summary["final_smoothed"]
+        rows.append(("Final speed, current (smoother)",
+                     f"Va {final['speed_mps']:.3f} m/s, current north "
+                     f"{final['current_north_mps']:.3f} m/s, east "
+                     f"{final['current_east_mps']:.3f} m/s"))  # fmt: skip
+        truth = summary.get("truth")
+        if truth is not None:
+            rows += [
+                ("RMSE static fixes", _metres(truth["rmse_fixes_m"])),
+                ("RMSE EKF", _metres(truth["rmse_filter_m"])),
+                ("RMSE EKF + RTS smoother", _metres(truth["rmse_smoother_m"])),
+            ]
+    if day.duplicates_dropped:
+        rows.append(("Duplicate records ignored", str(day.duplicates_dropped)))
+    rows += [(f"Messages on {topic}", str(count))
+             for topic, count in sorted(day.message_counts.items())]  # fmt: skip
+    return rows
+
+
+def _headline(day: RecordedDay, result: EstimateResult | None, failure: str | None) -> str:
+    answered = sum(p.valid for p in day.pings)
+    share = answered / len(day.pings) if day.pings else 0.0
+    nodes = len({p.ping.beacon_id for p in day.pings})
+    text = (
+        f"{_duration(day.end_s - day.start_s)} recorded, {nodes} nodes, "
+        f"{share:.0%} of {len(day.pings)} pings answered"
+    )
+    if result is None:
+        return f"{text}. No estimate: {failure}"
+    truth = result.summary.get("truth")
+    if truth is not None and truth["rmse_smoother_m"] is not None:
+        text += f", smoother error {truth['rmse_smoother_m']:.1f} m RMS against the truth"
+    return text + "."
+
+
+def build_report(bag: str | Path, config_path: str | Path | None = None) -> Report:
+    """Read ``bag``, estimate, and draw the figures (see the module docstring).
+
+    Raises:
+        LblError: unreadable bag or configuration. PlottingUnavailableError: no matplotlib.
+    """
+    require_matplotlib()
+    config = load_config(config_path)
+    day = read_day(bag)
+    result: EstimateResult | None = None
+    failure: str | None = None
+    if not day.attitude:
+        failure = "the bag has no glider attitude (depth, compass) records"
+    else:
+        try:
+            result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
+        except EstimationError as err:
+            failure = str(err)
+    figures = [
+        (
+            "Round-trip times per node, raw and cleaned (cf. report Fig. 2)",
+            _rtt_figure(day, config),
+        ),
+        ("Valid responses and no responses per node (cf. Fig. 10)", _response_figure(day)),
+    ]
+    if day.attitude:
+        figures.append(("Glider depth; ticks: valid responses (cf. Fig. 11b)", _depth_figure(day)))
+    if result is not None:
+        figures += [
+            ("Planar track: LS fixes, EKF, smoother, dead reckoning (cf. Fig. 12a-c)",
+             _track_figure(day, result)),
+            ("Trace of the covariance (cf. Fig. 12d)", _covariance_figure(result)),
+            ("Speed through the water and current (cf. Fig. 12e)", _velocity_figure(day, result)),
+        ]  # fmt: skip
+        if day.truth is not None:
+            figures.append(("Error against the truth (cf. Fig. 8b)", _error_figure(day, result)))
+    start = _utc(day.start_s)
+    return Report(
+        title=f"LBL day {start:%Y-%m-%d} ({Path(bag).name})",
+        headline=_headline(day, result, failure),
+        figures=tuple(figures),
+        table=tuple(_table(day, result)),
+    )
+
+
+_STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 960px; color: #222; }
+h1 { font-size: 1.5em; } p.headline { font-size: 1.15em; background: #eef4fa;
+  padding: .6em 1em; border-left: 4px solid #1f77b4; }
+figure { margin: 1.5em 0; } figure img { max-width: 100%; }
+figcaption { color: #555; font-size: .95em; }
+table { border-collapse: collapse; } td { border-bottom: 1px solid #ddd; padding: .25em 1em; }
+td:first-child { color: #555; }
+"""
+
+
+def render_html(report: Report) -> str:
+    """The report as one HTML document with the PNGs inline (base64)."""
+    figures = "\n".join(
+        f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,'
+        f'{base64.b64encode(png).decode("ascii")}"><figcaption>{k}. {html.escape(caption)}'
+        "</figcaption></figure>"
+        for k, (caption, png) in enumerate(report.figures, start=1)
+    )
+    rows = "\n".join(
+        f"<tr><td>{html.escape(name)}</td><td>{html.escape(value)}</td></tr>"
+        for name, value in report.table
+    )
+    return (
+        f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f"<title>{html.escape(report.title)}</title><style>{_STYLE}</style></head><body>\n"
+        f"<h1>{html.escape(report.title)}</h1>\n"
+        f'<p class="headline">{html.escape(report.headline)}</p>\n{figures}\n'
+        f"<h2>The day in figures</h2>\n<table>\n{rows}\n</table>\n</body></html>\n"
+    )
+
+
+def write_report(
+    bag: str | Path, out_dir: str | Path, config_path: str | Path | None = None, force: bool = False
+) -> Path:
+    """Write ``out_dir/report.html`` (atomically: written beside, then renamed); its path.
+
+    Raises:
+        LblError: as :func:`build_report`, or the page exists and ``force`` is False.
+    """
+    target = Path(out_dir) / REPORT_FILE
+    if target.exists() and not force:
+        raise LblError(f"{target} exists; use --force to replace it")
+    page = render_html(build_report(bag, config_path))
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = target.with_name(f".{REPORT_FILE}.{os.getpid()}.tmp")
+    staging.write_text(page, encoding="utf-8")
+    staging.replace(target)
+    return target
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``lbl report``; returns the exit status."""
+    parser = argparse.ArgumentParser(
+        prog=_PROG,
+        description="One self-contained HTML page of a recorded day (figures after the report).",
+        epilog="Errors: one line on stderr, exit status 2.",
+    )
+    parser.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits or .mcap")
+    parser.add_argument("--out", metavar="DIR", required=True, help="folder for report.html")
+    parser.add_argument("--config", metavar="C.yaml", help="estimator YAML (as lbl estimate)")
+    parser.add_argument("--force", action="store_true", help="replace an existing report.html")
+    args = parser.parse_args(argv)
+    try:
+        path = write_report(args.bag, args.out, args.config, args.force)
+    except LblError as err:
+        print(f"{_PROG}: {err}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
