@@ -13,11 +13,15 @@ __all__ = ["COMMANDS", "main"]
 
 #: subcommand -> (module path, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "bag": ("lbl_nodes.bagfiles.recover", "recover|check: salvage a cut MCAP bag, diagnose one"),
     "calibrate": ("lbl_estimator.calibrate_cli", "rtt|compass: TAT, sound speed, noise variances"),
     "estimate": ("lbl_estimator.offline_cli", "filter and smooth logged ranges (CSV in, CSV out)"),
     "launch": ("lbl_nodes.launcher", "launch sim: the simulated node graph, one process per node"),
+    "merge": ("lbl_nodes.bagfiles.merge", "merge bags of several laptops into one bag"),
     "node": ("lbl_nodes.launcher", "node NAME --config F: run one ROS 2 node (e.g. ranging)"),
     "plan": ("lbl_estimator.plan_cli", "beacon geometry: figure of merit, coverage, added buoy"),
+    "report": ("lbl_nodes.report.html", "one HTML page of a recorded day (figures, table)"),
+    "smooth": ("lbl_nodes.bagfiles.smooth", "EKF + RTS smoother on a bag: CSV and a smoothed bag"),
 }
 
 
