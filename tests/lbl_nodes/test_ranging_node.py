@@ -1,0 +1,146 @@
+"""The ranging node in field mode: emulated deck box and GPS on real ptys, wall clock, DDS."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from lbl_msgs.msg import RangeMeasurement
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from lbl_nodes.devices.gps_emulator import GpsEmulator
+from lbl_nodes.devices.pty import open_pty
+from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
+from lbl_nodes.params import TOPICS, RangingNodeConfig
+from lbl_nodes.ranging_node import RangingNode
+
+RTT_S = 0.5
+POSITION = (48.1501, -122.4210)
+
+
+@pytest.fixture
+def ros():
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()
+
+
+def test_field_mode_pings_on_gps_seconds_and_publishes_replies(ros: None) -> None:
+    """Window of 2 s and one node, so a ping comes every 2 s of GPS (= UTC wall) time."""
+    with DeckBoxEmulator(reply_source=lambda _t: RTT_S) as deck_box, open_pty() as gps_pty:
+        deck_box.start()
+        gps = GpsEmulator(gps_pty, lambda _t: POSITION).start()
+        config = RangingNodeConfig(
+            node_id=1,
+            slot_index=0,
+            slot_count=1,
+            slot_length_s=2.0,
+            deck_box_url=deck_box.slave_path,
+            gps_url=gps_pty.slave_path,
+            pre_ping_pause_s=0.0,
+            origin_latitude_deg=POSITION[0],
+            origin_longitude_deg=POSITION[1],
+        )
+        node = RangingNode(config)
+        listener = rclpy.create_node("listener")
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        ranges: list[RangeMeasurement] = []
+        diagnostics: list[DiagnosticArray] = []
+        listener.create_subscription(RangeMeasurement, TOPICS["ranges"], ranges.append, qos)
+        listener.create_subscription(
+            DiagnosticArray, TOPICS["diagnostics"], diagnostics.append, qos
+        )
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.add_node(listener)
+        deadline = time.monotonic() + 15.0
+        try:
+            while len(ranges) < 2 and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.1)
+            node.close(executor)
+        finally:
+            gps.stop()
+            executor.shutdown()
+            node.destroy_node()
+            listener.destroy_node()
+    assert len(ranges) >= 2
+    assert deck_box.commands_received[:2] == ["+++", "ats15=6"]  # configured at start
+    for measurement in ranges:
+        stamp = measurement.header.stamp
+        assert stamp.nanosec == 0 and stamp.sec % 2 == 0  # window starts: even GPS seconds
+        assert measurement.valid, measurement
+        assert measurement.rtt_s == pytest.approx(RTT_S, abs=1e-4)
+        assert measurement.latitude_deg == pytest.approx(POSITION[0], abs=1e-5)
+        assert math.hypot(measurement.north_m, measurement.east_m) < 1.0
+        assert not measurement.gps_time_degraded
+    assert [m.ping_sequence for m in ranges[:2]] == [0, 1]
+    names = {status.name for array in diagnostics for status in array.status}
+    assert {"ranging_1: deck box link", "ranging_1: GPS fix", "ranging_1: schedule"} <= names
+
+
+def test_field_mode_holds_over_then_stops_when_gps_goes_quiet(ros: None) -> None:
+    with DeckBoxEmulator(reply_source=lambda _t: RTT_S) as deck_box, open_pty() as gps_pty:
+        deck_box.start()
+        gps = GpsEmulator(gps_pty, lambda _t: POSITION).start()
+        config = RangingNodeConfig(
+            node_id=2,
+            slot_index=0,
+            slot_count=1,
+            slot_length_s=2.0,
+            holdover_s=3.5,
+            deck_box_url=deck_box.slave_path,
+            gps_url=gps_pty.slave_path,
+            pre_ping_pause_s=0.0,
+            origin_latitude_deg=POSITION[0],
+            origin_longitude_deg=POSITION[1],
+        )
+        node = RangingNode(config)
+        listener = rclpy.create_node("listener")
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        ranges: list[RangeMeasurement] = []
+        sources: list[str] = []
+        listener.create_subscription(RangeMeasurement, TOPICS["ranges"], ranges.append, qos)
+        listener.create_subscription(
+            DiagnosticArray,
+            TOPICS["diagnostics"],
+            lambda array: sources.extend(
+                s.message for s in array.status if s.name == "ranging_2: GPS fix"
+            ),
+            qos,
+        )
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.add_node(listener)
+
+        def spin_until(done, timeout_s: float) -> bool:
+            deadline = time.monotonic() + timeout_s
+            while not done() and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.1)
+            return bool(done())
+
+        try:
+            assert spin_until(lambda: any(m.valid for m in ranges), 10.0)
+            gps.stop()
+            assert spin_until(lambda: any(m.gps_time_degraded for m in ranges), 10.0)
+            assert spin_until(lambda: "time source lost" in sources, 10.0)
+            pings_when_lost = node.state.counts.pings
+            # Once lost, no more pings: the next diagnostics still report the same count.
+            seen = len(sources)
+            assert spin_until(lambda: len(sources) > seen + 1, 5.0)
+            assert node.state.counts.pings == pings_when_lost
+            node.close(executor)
+        finally:
+            gps.stop()
+            executor.shutdown()
+            node.destroy_node()
+            listener.destroy_node()
+    degraded = [m for m in ranges if m.gps_time_degraded]
+    assert "time source holdover" in sources
+    assert degraded
+    for measurement in degraded:  # pinged on the system clock, stamped with its window start
+        assert measurement.header.stamp.nanosec == 0
+        assert measurement.header.stamp.sec % 2 == 0
