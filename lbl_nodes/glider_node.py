@@ -26,6 +26,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
+from lbl_estimator.errors import ConfigError
 from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import TOPICS, GliderNodeConfig
 from lbl_nodes.ranging_node import stamp_of
@@ -47,7 +48,16 @@ def build_trajectory(config: GliderNodeConfig) -> GliderTrajectory:
     current = constant_current(config.current_north_mps, config.current_east_mps)
     start = (config.start_north_m, config.start_east_m)
     if config.trajectory == "seaglider":
-        return trajectory_from_dive(load_dive(config.eng_path), current, start_ne_m=start)
+        trajectory = trajectory_from_dive(load_dive(config.eng_path), current, start_ne_m=start)
+        needed = (config.trajectory_offset_s, config.trajectory_offset_s + config.duration_s)
+        covered = (float(trajectory.time_s[0]), float(trajectory.time_s[-1]))
+        if needed[0] < covered[0] or needed[1] > covered[1]:
+            raise ConfigError(
+                "trajectory_offset_s",
+                f"{config.eng_path} covers {covered[0]:.0f}-{covered[1]:.0f} s of the dive; "
+                f"the run needs {needed[0]:.0f}-{needed[1]:.0f} s (offset + duration_s)",
+            )
+        return trajectory
     params = GliderParams(
         speed_mps=config.speed_mps,
         dive_depth_m=config.dive_depth_m,

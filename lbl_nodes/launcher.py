@@ -6,10 +6,11 @@ each key is declared as a ROS parameter with its description (``--ros-args -p ke
 overrides the file), SIGINT/SIGTERM end the spin loop, and the node's ``close()`` flushes its
 outputs before the context shuts down.
 
-``lbl launch sim [--minutes M] [--out DIR] [--seed S]`` starts, in this order, the recorder
-(waits until it is subscribed), the estimator, 3 GPS emulators and 3 deck-box emulators (each
-prints the path of its pty), the glider, the 3 ranging nodes (given the pty paths) and last the
-step master (lbl_nodes.sim_clock); each node prints ``READY`` once its publishers are matched.
+``lbl launch sim [--minutes M] [--out DIR] [--seed S] [--eng DIVE.eng]`` starts, in this
+order, the recorder (waits until it is subscribed), the estimator, 3 GPS emulators and 3
+deck-box emulators (each prints the path of its pty), the glider (a dive profile, or the real
+Seaglider dive of ``--eng``), the 3 ranging nodes (given the pty paths) and last the step
+master (lbl_nodes.sim_clock); each node prints ``READY`` once its publishers are matched.
 At the end it stops the simulation participants, then the estimator, then the recorder (SIGINT,
 in that order), and writes ``OUT/summary.json`` with the wall time and each process's CPU time.
 Outputs: ``OUT/bag/split_NNNN/`` (rosbag2 MCAP), ``OUT/logs/NAME.log``, ``OUT/config/NAME.yaml``.
@@ -269,7 +270,9 @@ class _Graph:
             self.reap(name, timeout_s)
 
 
-def _sim_configs(minutes: float, seed: int, out: Path) -> dict[str, tuple[str, Any, bool]]:
+def _sim_configs(
+    minutes: float, seed: int, out: Path, eng_path: str | None
+) -> dict[str, tuple[str, Any, bool]]:
     """name -> (node kind, config, use_sim_time) of every process of the simulated graph."""
     start_s = DEFAULT_SIM_START_S
     configs: dict[str, tuple[str, Any, bool]] = {}
@@ -295,7 +298,13 @@ def _sim_configs(minutes: float, seed: int, out: Path) -> dict[str, tuple[str, A
         )
     configs["glider"] = (
         "glider",
-        GliderNodeConfig(seed=seed, sim_start_time_s=start_s, duration_s=minutes * 60 + 60),
+        GliderNodeConfig(
+            seed=seed,
+            sim_start_time_s=start_s,
+            duration_s=minutes * 60 + 60,
+            trajectory="seaglider" if eng_path else "profile",
+            eng_path=eng_path or "",
+        ),
         False,
     )
     configs["estimator"] = ("estimator", EstimatorNodeConfig(), True)
@@ -313,12 +322,12 @@ def _cpu_s(process: _Process) -> float | None:
     return float(process.rusage.ru_utime + process.rusage.ru_stime)
 
 
-def launch_sim(minutes: float, out: Path, seed: int) -> int:
+def launch_sim(minutes: float, out: Path, seed: int, eng_path: str | None = None) -> int:
     """Run the simulated graph for ``minutes`` of simulated time; returns the exit status."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     out.mkdir(parents=True, exist_ok=True)
     graph = _Graph(out, env)
-    configs = _sim_configs(minutes, seed, out)
+    configs = _sim_configs(minutes, seed, out, eng_path)
     wall_start = time.monotonic()
 
     def start(name: str) -> _Process:
@@ -409,7 +418,8 @@ def main(argv: list[str] | None = None) -> int:
     sim.add_argument("--minutes", type=float, default=10.0, help="simulated minutes (10)")
     sim.add_argument("--out", type=Path, default=Path("out/sim"), help="output dir (out/sim)")
     sim.add_argument("--seed", type=int, default=0, help="seed of the simulation (0)")
+    sim.add_argument("--eng", default=None, help="fly a real Seaglider dive (.eng, .log beside it)")
     args = parser.parse_args(args)
     if not args.minutes > 0:
         parser.error("--minutes must be > 0")
-    return launch_sim(args.minutes, args.out, args.seed)
+    return launch_sim(args.minutes, args.out, args.seed, args.eng)
