@@ -1,0 +1,88 @@
+"""The recorder as its own process: raw CDR into split MCAP bags, closed cleanly on SIGTERM."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+import yaml
+from builtin_interfaces.msg import Time
+from lbl_msgs.msg import RangeMeasurement
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosbags.highlevel import AnyReader
+from std_msgs.msg import Header
+
+from lbl_nodes.recorder import header_stamp_ns
+
+START_S = 1_279_216_800
+
+
+def test_header_stamp_is_read_from_cdr() -> None:
+    from rclpy.serialization import serialize_message  # noqa: PLC0415
+
+    message = RangeMeasurement(header=Header(stamp=Time(sec=START_S, nanosec=123)))
+    assert header_stamp_ns(serialize_message(message)) == START_S * 10**9 + 123
+
+
+def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
+    out = tmp_path / "bag"
+    config = tmp_path / "recorder.yaml"
+    config.write_text(
+        yaml.safe_dump(
+            {
+                "out_dir": str(out),
+                "split_minutes": 1.0,
+                "topics": ["/lbl/ranges lbl_msgs/msg/RangeMeasurement"],
+            }
+        ),
+        encoding="utf-8",
+    )
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    recorder = subprocess.Popen(
+        [sys.executable, "-m", "lbl_nodes.recorder", "--config", str(config)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    assert recorder.stdout is not None
+    assert recorder.stdout.readline().strip() == "READY"
+    rclpy.init()
+    node = rclpy.create_node("publisher")
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    publisher = node.create_publisher(RangeMeasurement, "/lbl/ranges", qos)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + 20.0
+        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        # 150 s of pings every 4 s of record time: three one-minute splits.
+        stamps = [START_S + 4 * k for k in range(38)]
+        for k, sec in enumerate(stamps):
+            publisher.publish(
+                RangeMeasurement(header=Header(stamp=Time(sec=sec)), node_id=1, ping_sequence=k)
+            )
+        publisher.wait_for_all_acked()
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    recorder.send_signal(signal.SIGTERM)
+    output, _ = recorder.communicate(timeout=30)
+    assert recorder.returncode == 0, output
+    splits = sorted(out.glob("split_*"))
+    assert [s.name for s in splits] == ["split_0000", "split_0001", "split_0002"]
+    recorded = []
+    with AnyReader(splits) as reader:  # rosbags opens every split: each one is complete
+        for connection, timestamp, raw in reader.messages():
+            message = reader.deserialize(raw, connection.msgtype)
+            assert timestamp == message.header.stamp.sec * 10**9
+            recorded.append(message.ping_sequence)
+    assert recorded == list(range(len(stamps)))
