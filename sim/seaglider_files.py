@@ -141,7 +141,7 @@ def _parse_eng_start(path: str, line_no: int, text: str) -> datetime:
     try:
         month, day, year_since_1900, hour, minute, second = (int(f) for f in fields)
         return datetime(1900 + year_since_1900, month, day, hour, minute, second, tzinfo=UTC)
-    except ValueError as err:
+    except (ValueError, OverflowError) as err:  # OverflowError: a number beyond a C int
         raise InputError(path, line_no, "start", f"bad date {text!r}: {err}") from err
 
 
