@@ -8,7 +8,8 @@ rosbags cannot open it, but its records are intact up to the cut. :func:`scan_mc
 the file record by record with strict framing (every record and every record inside a chunk
 must lie wholly within the data read; mcap's own ``StreamReader`` would hand back the last
 message of a cut chunk shortened), parses the records with mcap's record classes,
-decompresses chunks (none, zstd, lz4; a cut chunk is decompressed as far as it goes), checks
+decompresses chunks (none, zstd, lz4; a cut chunk is decompressed as far as it goes:
+zstd in whole blocks of 128 KiB), checks
 chunk CRCs when written, and decodes every message's CDR with the file's own schemas. It stops
 cleanly at the first record that is cut or corrupt and says why and where (byte offset).
 

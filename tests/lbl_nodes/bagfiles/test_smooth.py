@@ -1,0 +1,62 @@
+"""lbl smooth: CSV outputs and a bag of the smoothed track that an independent decoder reads."""
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from lbl_nodes.bagfiles.smooth import SMOOTHED_BAG, main, smooth_bag
+from lbl_nodes.cli import main as lbl_main
+
+
+def test_smooth_writes_csv_and_a_bag_of_the_smoothed_track(tmp_path: Path, day_bag: Path) -> None:
+    out = tmp_path / "smoothed"
+    result = smooth_bag(day_bag, out)
+    epochs = len(result.smoothed.time_s)
+    with (out / "smoothed.csv").open() as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == epochs > 200
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["truth"]["rmse_smoother_m"] < summary["truth"]["rmse_filter_m"] < 5.0
+    assert summary["node_rejections"]["no_response"] == summary["no_response"]
+
+    (mcap_file,) = (out / SMOOTHED_BAG).glob("*.mcap")
+    with mcap_file.open("rb") as stream:  # mcap-ros2-support's decoder, not rosbags
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        decoded = [(c.topic, msg) for _, c, _, msg in reader.iter_decoded_messages()]
+    poses = [msg for topic, msg in decoded if topic == "/lbl/smoothed/pose"]
+    paths = [msg for topic, msg in decoded if topic == "/lbl/smoothed/path"]
+    assert len(poses) == epochs and len(paths) == 1 and len(paths[0].poses) == epochs
+    x = result.smoothed.x
+    for k in (0, epochs // 2, epochs - 1):
+        pose = poses[k]
+        assert pose.header.frame_id == "map"
+        stamp = pose.header.stamp.sec + pose.header.stamp.nanosec * 1e-9
+        assert stamp == pytest.approx(result.smoothed.time_s[k], abs=1e-6)
+        position, q = pose.pose.pose.position, pose.pose.pose.orientation
+        assert (position.x, position.y) == pytest.approx((x[k, 1], x[k, 0]))  # ENU: x east
+        assert position.z < 0.0  # z = −depth
+        yaw = 2.0 * math.atan2(q.z, q.w)
+        assert math.cos(yaw - (math.pi / 2 - x[k, 2])) == pytest.approx(1.0)
+        covariance = np.reshape(pose.pose.covariance, (6, 6))
+        assert covariance[0, 0] == pytest.approx(result.smoothed.P[k, 1, 1])
+        assert covariance[1, 1] == pytest.approx(result.smoothed.P[k, 0, 0])
+        assert float(rows[k]["north_m"]) == pytest.approx(x[k, 0], rel=1e-8)
+
+
+def test_cli_smooth_and_its_errors(
+    tmp_path: Path, day_bag: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    assert lbl_main(["smooth", str(day_bag), "--out", str(out)]) == 0
+    assert "RMSE EKF" in capsys.readouterr().out
+    assert main([str(day_bag), "--out", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert main([str(tmp_path / "no_bag"), "--out", str(tmp_path / "x")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
