@@ -115,7 +115,9 @@ def test_reply_source_schedules_the_reply_at_ping_plus_rtt(dialect):
             result = drv.read_reply(WAIT_S)
             waited_s = time.monotonic() - ping_s
     assert result.rtt_s == pytest.approx(0.45, abs=1e-4)
-    assert 0.45 <= waited_s < WAIT_S  # written when the emulator's clock reached ping + rtt
+    # Written when the emulator's clock reached ping + rtt. The emulator may read the ping a few
+    # microseconds before the driver takes its timestamp, hence the 10 ms allowance.
+    assert 0.44 <= waited_s < WAIT_S
     assert emu.replies_written == 1
 
 
