@@ -297,8 +297,8 @@ def _error_figure(day: RecordedDay, result: EstimateResult) -> bytes:
 
 
 def _duration(seconds: float) -> str:
-    hours, rest = divmod(round(seconds), 3600)
-    return f"{hours} h {rest // 60:02d} min"
+    hours, minutes = divmod(round(seconds / 60.0), 60)
+    return f"{hours} h {minutes:02d} min"
 
 
 def _metres(value: float | None) -> str:

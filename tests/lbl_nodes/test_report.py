@@ -1,0 +1,78 @@
+"""lbl report: one self-contained HTML page with the day's figures and table."""
+
+import base64
+import re
+from pathlib import Path
+
+import pytest
+
+from lbl_nodes.bagfiles.simulated import SimulatedDay, day_messages, write_simulated_day
+from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
+from lbl_nodes.bagfiles.write import TopicSpec, write_bag
+from lbl_nodes.cli import main as lbl_main
+from lbl_nodes.params import TOPICS
+from lbl_nodes.report.html import REPORT_FILE, Report, build_report, main, render_html
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def day_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("report") / "day"
+    write_simulated_day(path, SimulatedDay(duration_s=1200.0, seed=5))
+    return path
+
+
+@pytest.fixture(scope="module")
+def report(day_bag: Path) -> Report:
+    return build_report(day_bag)
+
+
+def test_report_page_holds_every_figure_inline(report: Report) -> None:
+    page = render_html(report)
+    images = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)
+    assert len(images) == 7  # Figs. 2, 10, 11b, 12a-c, 12d, 12e, 8b
+    assert all(base64.b64decode(image).startswith(PNG) for image in images)
+    assert not re.search(r'(src|href)="(?!data:)', page)  # nothing to fetch: self-contained
+    for caption in ("Fig. 2", "Fig. 10", "Fig. 11b", "Fig. 12a-c", "Fig. 12d", "Fig. 12e", "8b"):
+        assert caption in page
+    for row in ("Pings", "Valid responses", "Rejected by the nodes: no_response", "RMSE EKF"):
+        assert row in page
+
+
+def test_report_table_figures(report: Report) -> None:
+    table = dict(report.table)
+    assert table["Pings"].startswith("300 (node 1: 100")
+    assert table["Duration"] == "0 h 20 min"
+    smoother = float(table["RMSE EKF + RTS smoother"].removesuffix(" m"))
+    assert smoother < float(table["RMSE EKF"].removesuffix(" m")) < 5.0
+    assert "pings answered" in report.headline and "RMS" in report.headline
+
+
+@pytest.fixture(scope="module")
+def ranges_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Ten minutes of /lbl/ranges only (no attitude, so no estimate)."""
+    path = tmp_path_factory.mktemp("report") / "ranges"
+    messages = day_messages(SimulatedDay(duration_s=600.0))
+    ranges = [m for m in messages if m[0] == TOPICS["ranges"]]
+    write_bag(path, {TOPICS["ranges"]: TopicSpec(TOPIC_TYPES[TOPICS["ranges"]])}, ranges)
+    return path
+
+
+def test_a_day_without_attitude_still_shows_the_pings(ranges_bag: Path) -> None:
+    report = build_report(ranges_bag)
+    assert len(report.figures) == 2
+    assert "No estimate: the bag has no glider attitude" in report.headline
+
+
+def test_cli_report_refuses_to_overwrite(
+    tmp_path: Path, ranges_bag: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = str(tmp_path / "out")
+    assert lbl_main(["report", str(ranges_bag), "--out", out]) == 0
+    assert [p.name for p in (tmp_path / "out").iterdir()] == [REPORT_FILE]
+    assert main([str(ranges_bag), "--out", out]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert main([str(ranges_bag), "--out", out, "--force"]) == 0
+    assert main([str(tmp_path / "none"), "--out", str(tmp_path / "o2")]) == 2
+    assert "no such file" in capsys.readouterr().err
