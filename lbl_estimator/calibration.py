@@ -37,7 +37,7 @@ import yaml
 from scipy import stats
 
 from lbl_estimator.errors import EstimationError, InputError
-from lbl_estimator.logs import _number, _rows
+from lbl_estimator.logs import cell_number, csv_rows
 
 __all__ = [
     "HEADING_COLUMNS",
@@ -341,8 +341,8 @@ def read_rtt_calibration(path: str | Path) -> RttSamples:
     """Read a calibration CSV ``distance_m,rtt_s`` (distance >= 0, rtt > 0)."""
     path = Path(path)
     distances, rtts = [], []
-    for row in _rows(path, RTT_CALIBRATION_COLUMNS, ()):
-        distance, rtt = (_number(path, row, column) for column in RTT_CALIBRATION_COLUMNS)
+    for row in csv_rows(path, RTT_CALIBRATION_COLUMNS, ()):
+        distance, rtt = (cell_number(path, row, column) for column in RTT_CALIBRATION_COLUMNS)
         if distance < 0.0:
             raise InputError(str(path), row.line, "distance_m", f"negative distance: {distance}")
         if rtt <= 0.0:
@@ -356,8 +356,8 @@ def read_heading_csv(path: str | Path) -> HeadingRecord:
     """Read a heading CSV ``time_s,heading_deg`` (degrees) into radians."""
     path = Path(path)
     rows = [
-        tuple(_number(path, row, column) for column in HEADING_COLUMNS)
-        for row in _rows(path, HEADING_COLUMNS, ())
+        tuple(cell_number(path, row, column) for column in HEADING_COLUMNS)
+        for row in csv_rows(path, HEADING_COLUMNS, ())
     ]
     table = np.asarray(rows, dtype=float)
     return HeadingRecord(table[:, 0], np.radians(table[:, 1]), 0)

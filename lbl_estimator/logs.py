@@ -32,7 +32,11 @@ __all__ = [
     "PING_COLUMNS",
     "TRUTH_COLUMNS",
     "TRUTH_OPTIONAL_COLUMNS",
+    "CsvRow",
     "Truth",
+    "cell_integer",
+    "cell_number",
+    "csv_rows",
     "read_attitude",
     "read_pings",
     "read_truth",
@@ -66,7 +70,9 @@ class Truth(NamedTuple):
 _Record = TypeVar("_Record")
 
 
-class _Row(NamedTuple):
+class CsvRow(NamedTuple):
+    """One data row: its 1-based line number and column -> stripped text."""
+
     line: int
     cells: dict[str, str]
 
@@ -85,11 +91,39 @@ def _records(
         yield cells
 
 
-def _rows(path: Path, required: Sequence[str], optional: Sequence[str]) -> Iterator[_Row]:
+def _check_header(
+    name: str,
+    line: int,
+    columns: list[str],
+    required: Sequence[str],
+    optional: Sequence[str] | None,
+) -> None:
+    """Every required column present once; others only from ``optional`` (None: any)."""
+    for column in columns:
+        if optional is not None and column not in required and column not in optional:
+            allowed = ",".join((*required, *optional))
+            raise InputError(name, line, column, f"unknown column; allowed: {allowed}")
+        if columns.count(column) > 1:
+            raise InputError(name, line, column, "column appears twice")
+    for column in required:
+        if column not in columns:
+            raise InputError(name, line, column, f"missing column (header: {','.join(columns)})")
+
+
+def csv_rows(
+    path: Path,
+    required: Sequence[str],
+    optional: Sequence[str] = (),
+    *,
+    ignore_unknown: bool = False,
+    comment_prefix: str | None = None,
+) -> Iterator[CsvRow]:
     """Check the header and yield each non-blank data row as column -> stripped text.
 
-    Bytes that are not UTF-8 are kept as lone surrogates, so they fail the number check of their
-    column (or the header check) with the exact line; a leading byte-order mark is skipped.
+    Columns outside ``required`` and ``optional`` are an error unless ``ignore_unknown``; lines
+    starting with ``comment_prefix`` (when given) are skipped. Bytes that are not UTF-8 are kept
+    as lone surrogates, so they fail the number check of their column (or the header check) with
+    the exact line; a leading byte-order mark is skipped.
     """
     name = str(path)
     try:
@@ -98,7 +132,11 @@ def _rows(path: Path, required: Sequence[str], optional: Sequence[str]) -> Itera
         raise InputError(name, 0, "", f"cannot open: {err.strerror}") from err
     with stream:
         reader = csv.reader(stream)
-        records = _records(name, reader, lambda: reader.line_num)
+        records: Iterator[list[str]] = _records(name, reader, lambda: reader.line_num)
+        if comment_prefix is not None:
+            records = (
+                cells for cells in records if not (cells and cells[0].startswith(comment_prefix))
+            )
         header = next(records, None)
         while header is not None and not any(cell.strip() for cell in header):
             header = next(records, None)
@@ -106,15 +144,9 @@ def _rows(path: Path, required: Sequence[str], optional: Sequence[str]) -> Itera
             raise InputError(name, 1, "", f"empty file; expected the header {','.join(required)}")
         header_line = reader.line_num
         columns = [cell.strip() for cell in header]
-        for column in columns:
-            if column not in required and column not in optional:
-                allowed = ",".join((*required, *optional))
-                raise InputError(name, header_line, column, f"unknown column; allowed: {allowed}")
-            if columns.count(column) > 1:
-                raise InputError(name, header_line, column, "column appears twice")
-        for column in required:
-            if column not in columns:
-                raise InputError(name, header_line, column, f"missing column (header: {header})")
+        _check_header(
+            name, header_line, columns, required, (*optional,) if not ignore_unknown else None
+        )
         count = 0
         for cells in records:
             if not any(cell.strip() for cell in cells):
@@ -126,12 +158,13 @@ def _rows(path: Path, required: Sequence[str], optional: Sequence[str]) -> Itera
                     name, line, column, f"{len(cells)} fields, the header has {len(columns)}"
                 )
             count += 1
-            yield _Row(line, {c: v.strip() for c, v in zip(columns, cells, strict=True)})
+            yield CsvRow(line, {c: v.strip() for c, v in zip(columns, cells, strict=True)})
         if count == 0:
             raise InputError(name, header_line + 1, "", "no data rows after the header")
 
 
-def _number(path: Path, row: _Row, column: str) -> float:
+def cell_number(path: Path, row: CsvRow, column: str) -> float:
+    """The finite number in ``column`` of ``row``; InputError naming file, line and column."""
     text = row.cells[column]
     try:
         value = float(text)
@@ -142,13 +175,14 @@ def _number(path: Path, row: _Row, column: str) -> float:
     return value
 
 
-def _optional_number(path: Path, row: _Row, column: str) -> float | None:
+def _optional_number(path: Path, row: CsvRow, column: str) -> float | None:
     if not row.cells.get(column, ""):
         return None
-    return _number(path, row, column)
+    return cell_number(path, row, column)
 
 
-def _integer(path: Path, row: _Row, column: str) -> int:
+def cell_integer(path: Path, row: CsvRow, column: str) -> int:
+    """The integer in ``column`` of ``row``; InputError naming file, line and column."""
     text = row.cells[column]
     try:
         return int(text)
@@ -156,7 +190,9 @@ def _integer(path: Path, row: _Row, column: str) -> int:
         raise InputError(str(path), row.line, column, f"not an integer: {text!r}") from err
 
 
-def _check_time(path: Path, row: _Row, previous: float | None, time_s: float, strict: bool) -> None:
+def _check_time(
+    path: Path, row: CsvRow, previous: float | None, time_s: float, strict: bool
+) -> None:
     if previous is None:
         return
     if time_s < previous or (strict and time_s == previous):
@@ -170,13 +206,13 @@ def _read(
     path: Path,
     required: Sequence[str],
     optional: Sequence[str],
-    parse: Callable[[Path, _Row], tuple[float, _Record]],
+    parse: Callable[[Path, CsvRow], tuple[float, _Record]],
     strict_time: bool,
 ) -> list[tuple[int, _Record]]:
     """Parse every row; returns (line, record) pairs."""
     records: list[tuple[int, _Record]] = []
     previous: float | None = None
-    for row in _rows(path, required, optional):
+    for row in csv_rows(path, required, optional):
         time_s, record = parse(path, row)
         _check_time(path, row, previous, time_s, strict_time)
         previous = time_s
@@ -184,16 +220,16 @@ def _read(
     return records
 
 
-def _parse_ping(path: Path, row: _Row) -> tuple[float, Ping]:
+def _parse_ping(path: Path, row: CsvRow) -> tuple[float, Ping]:
     rtt = _optional_number(path, row, "rtt_s")
     if rtt is not None and rtt <= 0.0:
         raise InputError(str(path), row.line, "rtt_s", f"round-trip time must be positive: {rtt}")
     ping = Ping(
-        time_s=_number(path, row, "time_s"),
-        beacon_id=_integer(path, row, "beacon_id"),
-        beacon_north_m=_number(path, row, "beacon_north_m"),
-        beacon_east_m=_number(path, row, "beacon_east_m"),
-        beacon_depth_m=_number(path, row, "beacon_depth_m"),
+        time_s=cell_number(path, row, "time_s"),
+        beacon_id=cell_integer(path, row, "beacon_id"),
+        beacon_north_m=cell_number(path, row, "beacon_north_m"),
+        beacon_east_m=cell_number(path, row, "beacon_east_m"),
+        beacon_depth_m=cell_number(path, row, "beacon_depth_m"),
         rtt_s=rtt,
     )
     return ping.time_s, ping
@@ -203,11 +239,11 @@ def _radians(value: float | None) -> float | None:
     return None if value is None else math.radians(value)
 
 
-def _parse_attitude(path: Path, row: _Row) -> tuple[float, AttitudeSample]:
+def _parse_attitude(path: Path, row: CsvRow) -> tuple[float, AttitudeSample]:
     sample = AttitudeSample(
-        time_s=_number(path, row, "time_s"),
-        depth_m=_number(path, row, "depth_m"),
-        heading_rad=math.radians(_number(path, row, "heading_deg")),
+        time_s=cell_number(path, row, "time_s"),
+        depth_m=cell_number(path, row, "depth_m"),
+        heading_rad=math.radians(cell_number(path, row, "heading_deg")),
         roll_rad=_radians(_optional_number(path, row, "roll_deg")),
         pitch_rad=_radians(_optional_number(path, row, "pitch_deg")),
         turn_rate_rps=_radians(_optional_number(path, row, "turn_rate_dps")),
@@ -215,8 +251,8 @@ def _parse_attitude(path: Path, row: _Row) -> tuple[float, AttitudeSample]:
     return sample.time_s, sample
 
 
-def _parse_truth(path: Path, row: _Row) -> tuple[float, tuple[float | None, ...]]:
-    required = tuple(_number(path, row, column) for column in TRUTH_COLUMNS)
+def _parse_truth(path: Path, row: CsvRow) -> tuple[float, tuple[float | None, ...]]:
+    required = tuple(cell_number(path, row, column) for column in TRUTH_COLUMNS)
     optional = tuple(_optional_number(path, row, column) for column in TRUTH_OPTIONAL_COLUMNS)
     return required[0], required + optional
 

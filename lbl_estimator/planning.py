@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from lbl_estimator.errors import EstimationError, InputError
-from lbl_estimator.logs import _integer, _number, _rows
+from lbl_estimator.logs import cell_integer, cell_number, csv_rows
 from lbl_estimator.ranging import slant_range_m
 from lbl_estimator.static_fix import figure_of_merit_grid
 
@@ -287,10 +287,10 @@ def read_beacons(path: str | Path) -> tuple[Beacon, ...]:
     """Read a beacon CSV ``beacon_id,north_m,east_m,depth_m``; ids unique, at least 2 rows."""
     path = Path(path)
     beacons: list[Beacon] = []
-    for row in _rows(path, BEACON_COLUMNS, ()):
+    for row in csv_rows(path, BEACON_COLUMNS, ()):
         beacon = Beacon(
-            _integer(path, row, "beacon_id"),
-            *(_number(path, row, column) for column in BEACON_COLUMNS[1:]),
+            cell_integer(path, row, "beacon_id"),
+            *(cell_number(path, row, column) for column in BEACON_COLUMNS[1:]),
         )
         if any(b.beacon_id == beacon.beacon_id for b in beacons):
             raise InputError(str(path), row.line, "beacon_id", f"id {beacon.beacon_id} repeats")

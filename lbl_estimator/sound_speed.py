@@ -17,7 +17,6 @@ Units: m/s, °C, psu (PSS-78), m (depth positive down), degrees of latitude/long
 
 from __future__ import annotations
 
-import csv
 import enum
 import math
 import warnings
@@ -30,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from lbl_estimator.errors import ConfigError, InputError, LblError
+from lbl_estimator.logs import cell_number, csv_rows
 
 __all__ = [
     "CTD_COLUMNS",
@@ -289,42 +289,14 @@ class SoundSpeedProfile:
             InputError: Missing column, unparsable or non-finite value, non-increasing depth;
                 names the file, the 1-based line and the column.
         """
-        name = str(path)
-        with open(path, newline="", encoding="utf-8") as stream:
-            lines = [
-                (number, text)
-                for number, text in enumerate(stream, start=1)
-                if text.strip() and not text.lstrip().startswith("#")
-            ]
-        if not lines:
-            raise InputError(name, 1, CTD_COLUMNS[0], "no header line")
-        header_line, header_text = lines[0]
-        header = [cell.strip() for cell in next(csv.reader([header_text]))]
-        for column in CTD_COLUMNS:
-            if column not in header:
-                raise InputError(name, header_line, column, f"missing column (header {header})")
-        indices = [header.index(column) for column in CTD_COLUMNS]
-        table: list[list[float]] = []
-        for number, text in lines[1:]:
-            cells = next(csv.reader([text]))
-            row = []
-            for column, index in zip(CTD_COLUMNS, indices, strict=True):
-                if index >= len(cells):
-                    raise InputError(name, number, column, "missing value")
-                try:
-                    value = float(cells[index])
-                except ValueError as err:
-                    raise InputError(
-                        name, number, column, f"not a number: {cells[index]!r}"
-                    ) from err
-                if not math.isfinite(value):
-                    raise InputError(name, number, column, f"non-finite value {cells[index]!r}")
-                row.append(value)
-            if table and row[0] <= table[-1][0]:
-                raise InputError(name, number, CTD_COLUMNS[0], "depth must increase strictly")
-            table.append(row)
-        if not table:
-            raise InputError(name, header_line, CTD_COLUMNS[0], "no data rows")
+        path = Path(path)
+        table: list[tuple[float, ...]] = []
+        for row in csv_rows(path, CTD_COLUMNS, ignore_unknown=True, comment_prefix="#"):
+            values = tuple(cell_number(path, row, column) for column in CTD_COLUMNS)
+            if table and values[0] <= table[-1][0]:
+                reason = "depth must increase strictly"
+                raise InputError(str(path), row.line, CTD_COLUMNS[0], reason)
+            table.append(values)
         depth, temperature, salinity = np.array(table).T
         return cls.from_ctd(
             depth,
