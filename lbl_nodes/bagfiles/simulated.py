@@ -40,7 +40,11 @@ SHALLOW_DEPTH_M = 20.0
 
 @dataclass(frozen=True)
 class SimulatedDay:
-    """Settings of a simulated day (s, m, probabilities)."""
+    """Settings of a simulated day (s, m, m/s, probabilities).
+
+    The report's current (0.1, −0.2) m/s carries the glider ~6 km in 8 h, out of the array:
+    give a weaker current for long days.
+    """
 
     duration_s: float = 1200.0
     seed: int = 0
@@ -51,6 +55,8 @@ class SimulatedDay:
     shallow_loss_probability: float = 0.8
     loss_probability: float = 0.05
     multipath_probability: float = 0.03
+    current_north_mps: float = 0.1
+    current_east_mps: float = -0.2
 
 
 def dive_depth_m(day: SimulatedDay, time_s: np.ndarray | float) -> np.ndarray:
@@ -128,7 +134,13 @@ def _truth_messages(day: SimulatedDay, run: Section5Run) -> Iterator[tuple[float
 
 def day_messages(day: SimulatedDay) -> list[tuple[str, int, bytes]]:
     """(topic, log time ns, CDR bytes) of the day, in time order."""
-    config = dataclasses.replace(Section5Config(), duration_s=day.duration_s, beacon_depth_m=2.0)
+    config = dataclasses.replace(
+        Section5Config(),
+        duration_s=day.duration_s,
+        beacon_depth_m=2.0,
+        current_north_mps=day.current_north_mps,
+        current_east_mps=day.current_east_mps,
+    )
     run = simulate(config, seed=day.seed)
     streams = {
         TOPICS["ranges"]: _range_messages(day, run),

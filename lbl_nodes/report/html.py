@@ -31,7 +31,7 @@ import io
 import os
 import sys
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -105,7 +105,7 @@ def _png(figure: Any) -> bytes:
     return buffer.getvalue()
 
 
-def _node_colors(nodes: Sequence[int]) -> dict[int, str]:
+def _node_colors(nodes: Iterable[int]) -> dict[int, str]:
     palette = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
     return {node: palette[k % len(palette)] for k, node in enumerate(sorted(nodes))}
 
@@ -168,14 +168,14 @@ def _response_figure(day: RecordedDay) -> bytes:
         ("rejected by node", "tab:orange", lambda p: not p.valid and p.rejection_reason
          != Rejection.NO_RESPONSE.value),
     )  # fmt: skip
-    kinds = tuple(kind for kind in kinds if any(kind[2](p) for p in day.pings))
+    shown = [kind for kind in kinds if any(kind[2](p) for p in day.pings)]
     x = np.arange(len(nodes))
-    width = 0.8 / max(len(kinds), 1)
+    width = 0.8 / max(len(shown), 1)
     for ax, (title, chosen) in zip(axes[0], panels, strict=False):
         selected = [p for p, keep in zip(day.pings, chosen, strict=True) if keep]
-        for k, (label, color, test) in enumerate(kinds):
+        for k, (label, color, test) in enumerate(shown):
             counts = Counter(p.ping.beacon_id for p in selected if test(p))
-            offset = (k - (len(kinds) - 1) / 2) * width
+            offset = (k - (len(shown) - 1) / 2) * width
             ax.bar(x + offset, [counts[n] for n in nodes], width, color=color, label=label)
         ax.set(title=title, xticks=x, xticklabels=[f"node {n}" for n in nodes])
         ax.grid(True, axis="y", alpha=0.3)
@@ -200,7 +200,7 @@ def _depth_figure(day: RecordedDay) -> bytes:
     ax.set(ylabel="depth (m)", title="Depth over time")
     _clock_axis(ax)
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right", fontsize="small")
+    figure.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=3)
     return _png(figure)
 
 
