@@ -36,7 +36,8 @@ FIX_COLUMNS = (
 
 
 def _number(value: float | int) -> str:
-    return str(value) if isinstance(value, int) else format(value, ".10g")
+    """Shortest text that reads back as the same number (GPS epoch times need 13+ digits)."""
+    return repr(int(value)) if isinstance(value, int) else repr(float(value))
 
 
 def _write_csv(path: Path, columns: Sequence[str], rows: Iterable[Sequence[float | int]]) -> None:

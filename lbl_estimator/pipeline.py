@@ -311,14 +311,15 @@ def estimate(
     fixes = static_fixes(ranges, config.cycle_s)
     filt = TrackFilter(ekf_config(config))
     ranges_used, filter_rejections, heading_rejections = _run_filter(filt, ranges, attitude)
-    if not filt.initialised:
+    history = filt.history()
+    if len(history.time_s) == 0:
         raise EstimationError(
             f"no static fix to start the filter: {len(ranges)} usable ranges of "
             f"{len(pings)} pings; need one range from each of >= 3 beacons within "
             f"{config.cycle_s} s"
         )
-    filtered = _track(filt.history())
-    smoothed_track = rts_smooth(filt.history())
+    filtered = _track(history)
+    smoothed_track = rts_smooth(history)
     smoothed = Track(smoothed_track.time_s, smoothed_track.x, smoothed_track.P)
     range_rejections = preprocessor.rejections.merged(filter_rejections)
     last = smoothed.x[-1]
