@@ -30,24 +30,14 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from lbl_nodes.bagfiles.typestore import lbl_typestore
 from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import RecorderConfig
 
-__all__ = ["RecorderNode", "header_stamp_ns", "main", "make_typestore"]
+__all__ = ["RecorderNode", "header_stamp_ns", "main"]
 
 _STAMPED_FIRST_FIELDS = ("std_msgs/msg/Header", "builtin_interfaces/msg/Time")
-
-
-def make_typestore() -> Any:
-    """A Jazzy typestore with the lbl_msgs types registered."""
-    from lbl_msgs.definitions import message_definitions  # noqa: PLC0415
-
-    typestore = get_typestore(Stores.ROS2_JAZZY)
-    for name, text in message_definitions().items():
-        typestore.register(get_types_from_msg(text, name))
-    return typestore
 
 
 def header_stamp_ns(raw: bytes) -> int:
@@ -69,7 +59,7 @@ class RecorderNode(Node):
     def __init__(self, config: RecorderConfig) -> None:
         super().__init__("recorder")
         self.config = config = declare_config(self, config)
-        self.typestore = make_typestore()
+        self.typestore = lbl_typestore()
         self.out = Path(config.out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
         self.split_ns = round(config.split_minutes * 60e9)
