@@ -22,7 +22,12 @@ north/east; the orientation is the yaw ``π/2 − heading`` (heading clockwise f
   over ground (flow-relative speed along the heading plus the current);
 - ``/lbl/current`` geometry_msgs/TwistWithCovarianceStamped, the current in ``map`` (ENU);
 - ``/diagnostics``: ranges used, rejected by reason (node-side, preprocessing and filter),
-  headings, queue length; every ``diagnostics_period_s``.
+  headings, queue length; every ``diagnostics_period_s``;
+- ``/lbl/track`` nav_msgs/Path, a decimated track for viewers (Foxglove): every
+  ``track_every``-th pose joins it (the newest ``track_length`` kept), and it is published
+  each time one joins and once more at close with the last pose; ``/lbl/nodes``
+  geometry_msgs/PoseArray, published with it: the surface nodes' transducers (ENU, by node id)
+  as the latest processed ranges give them.
 
 A ping a node already rejected (e.g. ``beyond_window``) is counted under ``node_<reason>`` and
 not processed; ``no_response`` pings go to the preprocessor, which counts them as
@@ -44,6 +49,10 @@ from typing import Any, NamedTuple
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import (
+    Point,
+    Pose,
+    PoseArray,
+    PoseStamped,
     PoseWithCovariance,
     PoseWithCovarianceStamped,
     Quaternion,
@@ -51,7 +60,7 @@ from geometry_msgs.msg import (
     TwistWithCovarianceStamped,
 )
 from lbl_msgs.msg import GliderAttitude, RangeMeasurement
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import Odometry, Path
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -151,6 +160,10 @@ class EstimatorNode(Node):
         self.ranges_used = 0
         self.headings_used = 0
         self.poses_published = 0
+        self.inputs_received = 0  # ranges and attitude records taken from DDS
+        self.last_pose: PoseStamped | None = None
+        self.track: deque[PoseStamped] = deque(maxlen=config.track_length)
+        self.node_positions: dict[int, tuple[float, float, float]] = {}  # id -> n, e, depth m
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(RangeMeasurement, TOPICS["ranges"], self._on_range, qos)
         self.create_subscription(GliderAttitude, TOPICS["attitude"], self._on_attitude, qos)
@@ -158,6 +171,8 @@ class EstimatorNode(Node):
         self.odom_pub = self.create_publisher(Odometry, TOPICS["odometry"], qos)
         self.current_pub = self.create_publisher(TwistWithCovarianceStamped, TOPICS["current"], qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], qos)
+        self.track_pub = self.create_publisher(Path, TOPICS["track"], qos)
+        self.nodes_pub = self.create_publisher(PoseArray, TOPICS["nodes"], qos)
         self.create_timer(config.release_period_s, self._release_due)
         self.create_timer(config.diagnostics_period_s, self._publish_diagnostics)
         self.announced = False
@@ -177,6 +192,7 @@ class EstimatorNode(Node):
         self._release_due()
 
     def _on_range(self, msg: RangeMeasurement) -> None:
+        self.inputs_received += 1
         time_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         if not msg.valid and msg.rejection_reason != Rejection.NO_RESPONSE.value:
             self.node_rejections[f"node_{msg.rejection_reason}"] += 1
@@ -195,6 +211,7 @@ class EstimatorNode(Node):
         self._push(heard_s, 1, int(msg.node_id), ping)
 
     def _on_attitude(self, msg: GliderAttitude) -> None:
+        self.inputs_received += 1
         time_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
         def optional(value: float) -> float | None:
@@ -250,6 +267,8 @@ class EstimatorNode(Node):
         return AttitudeTrack(samples, self.estimator_config.attitude_max_gap_s)
 
     def _process_ping(self, ping: Ping) -> None:
+        position = (ping.beacon_north_m, ping.beacon_east_m, ping.beacon_depth_m)
+        self.node_positions[ping.beacon_id] = position
         track = self._attitude_track()
         if track is None:
             outcome = self.preprocessor.process(ping, None)
@@ -278,6 +297,9 @@ class EstimatorNode(Node):
         pose = enu_pose(state, depth)
         self.pose_pub.publish(PoseWithCovarianceStamped(header=header, pose=pose))
         self.poses_published += 1
+        self.last_pose = PoseStamped(header=header, pose=pose.pose)
+        if self.poses_published % self.config.track_every == 0:
+            self._publish_track()
         velocity, velocity_cov = _ground_velocity_body(state)
         twist = TwistWithCovariance(covariance=_twist_covariance(velocity_cov))
         twist.twist.linear.x, twist.twist.linear.y = float(velocity[0]), float(velocity[1])
@@ -295,6 +317,19 @@ class EstimatorNode(Node):
             np.array([[P[ce, ce], P[ce, cn]], [P[cn, ce], P[cn, cn]]])
         )
         self.current_pub.publish(TwistWithCovarianceStamped(header=header, twist=current))
+
+    def _publish_track(self) -> None:
+        """Add the last pose to the track (once) and publish the track and the node positions."""
+        if self.last_pose is None or (self.track and self.track[-1] is self.last_pose):
+            return
+        self.track.append(self.last_pose)
+        header = self.last_pose.header
+        self.track_pub.publish(Path(header=header, poses=list(self.track)))
+        nodes = [
+            Pose(position=Point(x=east, y=north, z=-depth))
+            for _, (north, east, depth) in sorted(self.node_positions.items())
+        ]
+        self.nodes_pub.publish(PoseArray(header=header, poses=nodes))
 
     def _publish_diagnostics(self) -> None:
         rejected: Counter[str] = Counter(self.node_rejections)
@@ -319,10 +354,11 @@ class EstimatorNode(Node):
         self.diag_pub.publish(DiagnosticArray(header=header, status=[status]))
 
     def close(self, executor: Any) -> None:
-        """Process everything still queued, publish the last diagnostics, wait for acks."""
+        """Process everything queued, publish the last track and diagnostics, wait for acks."""
         self._release(math.inf)
+        self._publish_track()
         self._publish_diagnostics()
-        for publisher in self._outputs():
+        for publisher in (*self._outputs(), self.track_pub, self.nodes_pub):
             publisher.wait_for_all_acked(Duration(seconds=2))
 
 

@@ -52,6 +52,8 @@ TOPICS = {
     "odometry": "/lbl/odometry",
     "current": "/lbl/current",
     "diagnostics": "/diagnostics",
+    "track": "/lbl/track",
+    "nodes": "/lbl/nodes",
     "truth": "/sim/glider/truth",
     "interrogations": "/sim/interrogations",
     "replies": "/sim/glider/replies",
@@ -179,6 +181,8 @@ class EstimatorNodeConfig:
     diagnostics_period_s: float = _f(1.0, "period of /diagnostics, s (node clock)")
     frame_id: str = _f("map", "frame of the outputs: REP 103 ENU, x east, y north")
     child_frame_id: str = _f("base_link", "body frame of the odometry")
+    track_every: int = _f(10, "every this many pose updates one pose joins /lbl/track, updates")
+    track_length: int = _f(1000, "poses kept in /lbl/track (the newest), poses")
 
 
 _DEFAULT_TOPICS = (
@@ -188,6 +192,8 @@ _DEFAULT_TOPICS = (
     "/lbl/odometry nav_msgs/msg/Odometry",
     "/lbl/current geometry_msgs/msg/TwistWithCovarianceStamped",
     "/diagnostics diagnostic_msgs/msg/DiagnosticArray",
+    "/lbl/track nav_msgs/msg/Path",
+    "/lbl/nodes geometry_msgs/msg/PoseArray",
     "/sim/glider/truth lbl_msgs/msg/GliderTruth",
     "/sim/interrogations lbl_msgs/msg/Interrogation",
     "/sim/glider/replies lbl_msgs/msg/TransponderReply",
@@ -332,6 +338,8 @@ def _validate_estimator(c: EstimatorNodeConfig) -> None:
     for key in ("latency_s", "attitude_history_s", "release_period_s", "diagnostics_period_s"):
         _require(getattr(c, key) > 0, key, "must be > 0 s")
     _require(bool(c.frame_id), "frame_id", "must not be empty")
+    for key in ("track_every", "track_length"):
+        _require(getattr(c, key) > 0, key, "must be > 0")
 
 
 def _validate_recorder(c: RecorderConfig) -> None:

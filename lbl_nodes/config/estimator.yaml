@@ -15,3 +15,7 @@ diagnostics_period_s: 1.0
 frame_id: map
 # body frame of the odometry
 child_frame_id: base_link
+# every this many pose updates one pose joins /lbl/track, updates
+track_every: 10
+# poses kept in /lbl/track (the newest), poses
+track_length: 1000

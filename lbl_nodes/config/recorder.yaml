@@ -13,6 +13,8 @@ topics:
 - /lbl/odometry nav_msgs/msg/Odometry
 - /lbl/current geometry_msgs/msg/TwistWithCovarianceStamped
 - /diagnostics diagnostic_msgs/msg/DiagnosticArray
+- /lbl/track nav_msgs/msg/Path
+- /lbl/nodes geometry_msgs/msg/PoseArray
 - /sim/glider/truth lbl_msgs/msg/GliderTruth
 - /sim/interrogations lbl_msgs/msg/Interrogation
 - /sim/glider/replies lbl_msgs/msg/TransponderReply
