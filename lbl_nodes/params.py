@@ -97,6 +97,8 @@ class RangingNodeConfig:
     origin_latitude_deg: float = _f(48.15, "array origin latitude, WGS-84 degrees north")
     origin_longitude_deg: float = _f(-122.42, "array origin longitude, WGS-84 degrees east")
     diagnostics_period_s: float = _f(1.0, "period of /diagnostics, s")
+    selfcheck_gps_s: float = _f(5.0, "start-up self-check (field): listen to the GPS at most, s")
+    clock_tolerance_s: float = _f(0.5, "start-up self-check: largest |laptop clock - GPS time|, s")
     sim_sync: bool = _f(False, "simulation: act only on /sim/step (see lbl_nodes.sim_clock)")
     sim_participant: str = _f("", "simulation: participant name ('' = ranging_<node_id>)")
     sim_gps_peer: str = _f("", "simulation: GPS emulator's name ('' = gps_emulator_<id>)")
@@ -307,6 +309,8 @@ def _validate_ranging(c: RangingNodeConfig) -> None:
     _require(abs(c.origin_longitude_deg) <= 180, "origin_longitude_deg", "must be within ±180°")
     _require(c.pre_ping_pause_s >= 0, "pre_ping_pause_s", "must be >= 0 s")
     _require(c.diagnostics_period_s > 0, "diagnostics_period_s", "must be > 0 s")
+    _require(c.selfcheck_gps_s > 1.0, "selfcheck_gps_s", "must exceed 1 s (two GPS seconds)")
+    _require(c.clock_tolerance_s > 0, "clock_tolerance_s", "must be > 0 s")
     _require(
         0 <= c.deck_box_lockout_s < c.slot_length_s,
         "deck_box_lockout_s",

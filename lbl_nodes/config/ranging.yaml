@@ -45,6 +45,10 @@ origin_latitude_deg: 48.15
 origin_longitude_deg: -122.42
 # period of /diagnostics, s
 diagnostics_period_s: 1.0
+# start-up self-check (field): listen to the GPS at most, s
+selfcheck_gps_s: 5.0
+# start-up self-check: largest |laptop clock - GPS time|, s
+clock_tolerance_s: 0.5
 # simulation: act only on /sim/step (see lbl_nodes.sim_clock)
 sim_sync: false
 # simulation: participant name ('' = ranging_<node_id>)
