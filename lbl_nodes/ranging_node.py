@@ -10,6 +10,9 @@ deadlines; it writes the ping when told and publishes every ping's outcome as
 start; position: the GPS fix, also in local north/east of the array origin), and
 ``/diagnostics`` after every measurement (and once a second in the field).
 
+In the field it first runs the start-up self-check (:mod:`lbl_nodes.selfcheck`: deck box,
+GPS fix and time, laptop clock) and, if anything is wrong, prints why and exits with its code.
+
 Two ways to run: in the field (``sim_sync: false``) one I/O thread waits on both ports and the
 next deadline with the system clock ``time.monotonic()``; in simulation (``sim_sync: true``)
 the node acts in phase 2 of each ``/sim/step`` and the simulated time is the system clock.
@@ -32,7 +35,7 @@ from typing import Any
 
 import serial
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lbl_msgs.msg import RangeMeasurement
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -43,6 +46,7 @@ from lbl_nodes.devices.framing import DeviceError
 from lbl_nodes.devices.nmea import GpsFix, LocalTangentPlane, NmeaReader
 from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
 from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
+from lbl_nodes.diagnostics import key_values
 from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import TOPICS, RangingNodeConfig, schedule_config
 from lbl_nodes.ranging_schedule import (
@@ -59,6 +63,7 @@ from lbl_nodes.ranging_schedule import (
     step,
     time_source,
 )
+from lbl_nodes.selfcheck import run_field_selfcheck
 from lbl_nodes.sim_clock import (
     STEADY_CLOCK,
     CountingPort,
@@ -112,8 +117,14 @@ class RangingNode(Node):
         )
         self.deck_box = DeckBoxDriver(self.deck_port, settings, dialect)
         self.gps = NmeaReader(self.gps_port)
-        if config.configure_deck_box:
-            self.deck_box.configure()
+        # Field: a failed start-up self-check sets exit_code and done (run_node then exits).
+        self.exit_code = 0
+        if config.sim_sync:
+            if config.configure_deck_box:
+                self.deck_box.configure()
+        else:
+            self.exit_code = run_field_selfcheck(self.deck_box, self.gps, config).exit_code
+        self.done = self.exit_code != 0
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.range_pub = self.create_publisher(RangeMeasurement, TOPICS["ranges"], qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], qos)
@@ -135,7 +146,7 @@ class RangingNode(Node):
             )
             self.gps_peer = config.sim_gps_peer or f"gps_emulator_{node_id}"
             self.deck_peer = config.sim_deck_box_peer or f"deck_box_emulator_{node_id}"
-        else:
+        elif not self.done:
             self.io_thread = threading.Thread(target=self._io_loop, name="ranging-io", daemon=True)
             self.io_thread.start()
             self.create_timer(config.diagnostics_period_s, self._publish_diagnostics_now)
@@ -250,7 +261,7 @@ class RangingNode(Node):
             name=f"{prefix}: deck box link",
             message="replies received" if counts.valid_replies else "no reply yet",
             hardware_id=self.config.deck_box_url,
-            values=_values(
+            values=key_values(
                 bad_lines=failures,
                 ignored_lines=self.deck_box.ignored_lines,
                 stale_bytes_discarded=self.deck_box.stale_bytes_discarded,
@@ -262,7 +273,7 @@ class RangingNode(Node):
             name=f"{prefix}: GPS fix",
             message=f"time source {source.value}",
             hardware_id=self.config.gps_url,
-            values=_values(
+            values=key_values(
                 fix_valid=bool(fix and fix.fix_valid),
                 satellites=fix.num_satellites if fix and fix.num_satellites is not None else -1,
                 last_fix_time_s=fix.gps_time_s if fix else math.nan,
@@ -275,7 +286,7 @@ class RangingNode(Node):
             name=f"{prefix}: schedule",
             message=f"{counts.pings} pings, response rate {counts.response_rate:.2f}",
             hardware_id=f"node {self.config.node_id} slot {self.config.slot_index}",
-            values=_values(
+            values=key_values(
                 pings=counts.pings,
                 valid_replies=counts.valid_replies,
                 degraded_pings=counts.degraded_pings,
@@ -299,10 +310,6 @@ class RangingNode(Node):
             publisher.wait_for_all_acked(Duration(seconds=2))
         self.deck_box.close()
         self.gps.close()
-
-
-def _values(**items: Any) -> list[KeyValue]:
-    return [KeyValue(key=key, value=f"{value}") for key, value in items.items()]
 
 
 def main(argv: list[str] | None = None) -> int:
