@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "node": ("lbl_nodes.launcher", "node NAME --config F: run one ROS 2 node (e.g. ranging)"),
     "plan": ("lbl_estimator.plan_cli", "beacon geometry: figure of merit, coverage, added buoy"),
     "report": ("lbl_nodes.report.html", "one HTML page of a recorded day (figures, table)"),
+    "replay": ("lbl_nodes.replay", "re-run a bag through a live estimator node into a new bag"),
     "smooth": ("lbl_nodes.bagfiles.smooth", "EKF + RTS smoother on a bag: CSV and a smoothed bag"),
 }
 
