@@ -2,14 +2,16 @@
 
 The glider flies a :mod:`sim.glider` trajectory: a dive profile (``trajectory: profile``) or a
 real Seaglider dive (``trajectory: seaglider``, the ``.eng`` file with its ``.log``), in a
-constant current. Simulated time t maps to trajectory time ``t - sim_start_time_s +
-trajectory_offset_s``. It answers the ``/sim/interrogate`` service through
-:class:`sim.channel.AcousticChannel` (20 ms TAT, both lockouts, timing noise, multipath, losses
-near the surface and beyond the window), and publishes each delivered reply on
-``/sim/glider/replies`` (with its multipath flag, for tests). In phase 1 of the steps at its
-record times it publishes ``lbl_msgs/GliderAttitude`` on ``/lbl/glider/attitude`` (every
-``attitude_interval_s``, compass noise added, as the glider log would hold it) and the true
-state ``lbl_msgs/GliderTruth`` on ``/sim/glider/truth`` (every ``truth_interval_s``).
+constant current (built in-process: any :data:`sim.glider.CurrentField`, and any sound-speed
+model for the channel instead of the constant ``sound_speed_mps``). Simulated time t maps to
+trajectory time ``t - sim_start_time_s + trajectory_offset_s``. It answers the
+``/sim/interrogate`` service through :class:`sim.channel.AcousticChannel` (20 ms TAT, both
+lockouts, timing noise, multipath, losses near the surface and beyond the window), and
+publishes each delivered reply on ``/sim/glider/replies`` (with its multipath flag, for
+tests). In phase 1 of the steps at its record times it publishes ``lbl_msgs/GliderAttitude``
+on ``/lbl/glider/attitude`` (every ``attitude_interval_s``, compass noise added, as the glider
+log would hold it) and the true state ``lbl_msgs/GliderTruth`` on ``/sim/glider/truth``
+(every ``truth_interval_s``).
 """
 
 from __future__ import annotations
@@ -31,8 +33,9 @@ from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import TOPICS, GliderNodeConfig
 from lbl_nodes.ranging_node import stamp_of
 from lbl_nodes.sim_clock import STEADY_CLOCK, Phase, SimParticipant, StepRequest, s_to_ns
-from sim.channel import AcousticChannel, ChannelConfig
+from sim.channel import AcousticChannel, ChannelConfig, SoundSpeedModel
 from sim.glider import (
+    CurrentField,
     GliderParams,
     GliderTrajectory,
     constant_current,
@@ -43,9 +46,13 @@ from sim.seaglider_files import load_dive
 __all__ = ["GliderNode", "build_trajectory", "main"]
 
 
-def build_trajectory(config: GliderNodeConfig) -> GliderTrajectory:
-    """The glider's true trajectory from its config (trajectory time from 0)."""
-    current = constant_current(config.current_north_mps, config.current_east_mps)
+def build_trajectory(
+    config: GliderNodeConfig, current: CurrentField | None = None
+) -> GliderTrajectory:
+    """The glider's true trajectory from its config (trajectory time from 0); ``current``
+    replaces the config's constant current."""
+    if current is None:
+        current = constant_current(config.current_north_mps, config.current_east_mps)
     start = (config.start_north_m, config.start_east_m)
     if config.trajectory == "seaglider":
         trajectory = trajectory_from_dive(load_dive(config.eng_path), current, start_ne_m=start)
@@ -77,15 +84,21 @@ def build_trajectory(config: GliderNodeConfig) -> GliderTrajectory:
 class GliderNode(Node):
     """See the module docstring."""
 
-    def __init__(self, config: GliderNodeConfig) -> None:
+    def __init__(
+        self,
+        config: GliderNodeConfig,
+        *,
+        current: CurrentField | None = None,
+        sound_speed: SoundSpeedModel | None = None,
+    ) -> None:
         super().__init__("glider")
         self.config = config = declare_config(self, config)
-        self.trajectory = build_trajectory(config)
+        self.trajectory = build_trajectory(config, current)
         self.start_ns = s_to_ns(config.sim_start_time_s)
         self.channel = AcousticChannel(
             ChannelConfig(
                 tat_s=config.tat_s,
-                sound_speed=config.sound_speed_mps,
+                sound_speed=config.sound_speed_mps if sound_speed is None else sound_speed,
                 timing_noise_s=config.timing_noise_s,
                 multipath_probability=config.multipath_probability,
                 multipath_mean_delay_s=config.multipath_mean_delay_s,

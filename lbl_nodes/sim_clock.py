@@ -20,11 +20,17 @@ its peer wrote. The master publishes ``/clock`` (rosgraph_msgs/Clock) at every s
 with ``use_sim_time`` follow simulated time. A phase whose acks do not all arrive within
 ``ack_timeout_s`` (wall) ends the run with an error naming who is stuck.
 
-Run the master with ``lbl-sim-clock --config sim_clock.yaml`` (the launcher does).
+Two masters share the stepping core :func:`run_steps` (time, steps, phases, the next event
+from the answers, everyone's byte totals): :func:`run_master` carries the phases over DDS
+(``lbl-sim-clock --config sim_clock.yaml``, started by ``lbl launch sim``), and
+:mod:`lbl_nodes.field_day` calls the handlers directly in one process: participants created
+inside :func:`collect_participants` join its list instead of subscribing to ``/sim/step``.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import enum
 import fcntl
 import logging
@@ -33,24 +39,30 @@ import struct
 import sys
 import termios
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, NamedTuple
 
 from rclpy.clock import Clock, ClockType
 
+from lbl_estimator.errors import LblError
 from lbl_nodes.params import TOPICS, SimClockConfig
 
 __all__ = [
     "DEFER",
     "STEADY_CLOCK",
+    "STEP_PHASES",
+    "Ack",
     "CountingPort",
     "CountingPty",
     "Phase",
     "SimParticipant",
+    "SimulationError",
     "StepRequest",
+    "collect_participants",
     "main",
     "ns_to_s",
     "run_master",
+    "run_steps",
     "s_to_ns",
     "wait_until_received",
 ]
@@ -86,6 +98,17 @@ def s_to_ns(time_s: float) -> int:
 def ns_to_s(time_ns: int) -> float:
     """Integer nanoseconds to seconds."""
     return time_ns / 1e9
+
+
+class SimulationError(LblError):
+    """The simulation cannot go on: a participant is stuck or nobody has a next event."""
+
+
+class Ack(NamedTuple):
+    """A participant's answer to one (step, phase)."""
+
+    next_event_ns: int | None  # its next own event (None: none), > the step time
+    bytes_written: int  # total bytes it wrote to its serial ports so far
 
 
 class StepRequest(NamedTuple):
@@ -211,6 +234,24 @@ class CountingPty:
 #: (request) -> next event time in ns (None: none), or DEFER
 StepHandler = Callable[[StepRequest], object]
 
+#: Set inside collect_participants(): participants created then are driven in-process.
+_COLLECTING: contextvars.ContextVar[list[SimParticipant] | None] = contextvars.ContextVar(
+    "lbl_sim_participants", default=None
+)
+
+
+@contextlib.contextmanager
+def collect_participants() -> Iterator[list[SimParticipant]]:
+    """Participants created inside this block (in this context) are appended to the list
+    yielded and create no DDS entities: an in-process master calls :meth:`SimParticipant.handle`.
+    """
+    collected: list[SimParticipant] = []
+    token = _COLLECTING.set(collected)
+    try:
+        yield collected
+    finally:
+        _COLLECTING.reset(token)
+
 
 class SimParticipant:
     """Takes part in the step protocol on behalf of one node.
@@ -219,6 +260,8 @@ class SimParticipant:
     event time (ns) or None, or :data:`DEFER` and later calls :meth:`complete`. ``ready()``
     gates the hello answer (e.g. until the node's publishers are matched).
     ``bytes_written()`` returns the total bytes written to the node's serial ports.
+    Over DDS it answers ``/sim/step`` on ``/sim/ack``; created inside
+    :func:`collect_participants` it is driven through :meth:`handle` instead.
     """
 
     def __init__(
@@ -230,23 +273,55 @@ class SimParticipant:
         bytes_written: Callable[[], int] = lambda: 0,
         ready: Callable[[], bool] = lambda: True,
     ) -> None:
+        self.name = name
+        self.node = node
+        self.ready = ready
+        self._handler = handler
+        self._bytes_written = bytes_written
+        self._pending: StepRequest | None = None
+        self.completed: Ack | None = None  # in-process: the answer to a deferred step
+        self.finished = False
+        self.last_time_ns: int | None = None
+        collecting = _COLLECTING.get()
+        self.in_process = collecting is not None
+        if collecting is not None:
+            collecting.append(self)
+            return
         from lbl_msgs.msg import SimAck, SimStep  # noqa: PLC0415 (keep this module ROS-light)
         from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
 
-        self.name = name
-        self._handler = handler
-        self._bytes_written = bytes_written
-        self._ready = ready
         self._ack_type = SimAck
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self._publisher = node.create_publisher(SimAck, TOPICS["ack"], qos)
         self._subscription = node.create_subscription(SimStep, TOPICS["step"], self._on_step, qos)
         self._last_key: tuple[int, int] | None = None
         self._last_ack: Any = None
-        self._pending: StepRequest | None = None
-        self.finished = False
-        self.last_time_ns: int | None = None
 
+    def handle(self, request: StepRequest) -> object:
+        """Run the handler for one (step, phase): its :class:`Ack`, or :data:`DEFER`."""
+        self.last_time_ns = request.time_ns if request.phase != Phase.HELLO else None
+        result = self._handler(request)
+        if result is DEFER:
+            self._pending = request
+            return DEFER
+        return self._ack(request, result)  # type: ignore[arg-type]
+
+    def complete(self, next_event_ns: int | None) -> None:
+        """Acknowledge a deferred step."""
+        request, self._pending = self._pending, None
+        if request is None:
+            raise RuntimeError(f"{self.name}: complete() without a deferred step")
+        ack = self._ack(request, next_event_ns)
+        if self.in_process:
+            self.completed = ack
+        else:
+            self._send(request, ack)
+
+    def _ack(self, request: StepRequest, next_event_ns: int | None) -> Ack:
+        following = None if next_event_ns is None else max(next_event_ns, request.time_ns + 1)
+        return Ack(following, self._bytes_written())
+
+    # -- over DDS ---------------------------------------------------------------------------------
     def _on_step(self, msg: Any) -> None:
         if msg.finished:
             self.finished = True
@@ -256,7 +331,7 @@ class SimParticipant:
             if self._last_ack is not None:
                 self._publisher.publish(self._last_ack)  # a resent hello: answer again
             return
-        if msg.phase == Phase.HELLO and not self._ready():
+        if msg.phase == Phase.HELLO and not self.ready():
             return  # the master resends the hello
         self._last_key, self._last_ack = key, None
         request = StepRequest(
@@ -265,41 +340,68 @@ class SimParticipant:
             Phase(msg.phase),
             dict(zip(msg.writers, (int(b) for b in msg.bytes_written), strict=True)),
         )
-        self.last_time_ns = request.time_ns if request.phase != Phase.HELLO else None
-        result = self._handler(request)
-        if result is DEFER:
-            self._pending = request
-            return
-        self._send(request, result)  # type: ignore[arg-type]
+        result = self.handle(request)
+        if result is not DEFER:
+            self._send(request, result)  # type: ignore[arg-type]
 
-    def complete(self, next_event_ns: int | None) -> None:
-        """Acknowledge a deferred step."""
-        request, self._pending = self._pending, None
-        if request is None:
-            raise RuntimeError(f"{self.name}: complete() without a deferred step")
-        self._send(request, next_event_ns)
-
-    def _send(self, request: StepRequest, next_event_ns: int | None) -> None:
-        ack = self._ack_type(
+    def _send(self, request: StepRequest, ack: Ack) -> None:
+        msg = self._ack_type(
             participant=self.name,
             step=request.step,
             phase=int(request.phase),
-            next_event_ns=-1 if next_event_ns is None else max(next_event_ns, request.time_ns + 1),
-            bytes_written=self._bytes_written(),
+            next_event_ns=-1 if ack.next_event_ns is None else ack.next_event_ns,
+            bytes_written=ack.bytes_written,
         )
-        self._last_ack = ack
-        self._publisher.publish(ack)
+        self._last_ack = msg
+        self._publisher.publish(msg)
+
+
+#: (request of one phase) -> every participant's answer to it
+PhaseRunner = Callable[[StepRequest], Mapping[str, Ack]]
+
+
+def run_steps(
+    participants: Sequence[str],
+    start_ns: int,
+    end_ns: int,
+    run_phase: PhaseRunner,
+    before_step: Callable[[int], None] = lambda _time_ns: None,
+) -> int:
+    """Step from ``start_ns`` to ``end_ns`` (inclusive), event to event; returns the steps run.
+
+    Each step calls ``before_step(time_ns)`` and then ``run_phase`` for the three phases in
+    order; every request carries everyone's latest byte totals. The next step is at the
+    earliest next event any participant reported (its latest answer counts).
+
+    Raises:
+        SimulationError: when no participant has an event after a step.
+    """
+    bytes_written = dict.fromkeys(participants, 0)
+    next_event: dict[str, int | None] = {}
+    time_ns, step = start_ns, 1
+    while time_ns <= end_ns:
+        before_step(time_ns)
+        for phase in STEP_PHASES:
+            acks = run_phase(StepRequest(time_ns, step, phase, dict(bytes_written)))
+            for name, ack in acks.items():
+                next_event[name] = ack.next_event_ns
+                bytes_written[name] = ack.bytes_written
+        upcoming = [t for t in next_event.values() if t is not None and t > time_ns]
+        if not upcoming:
+            raise SimulationError(f"no participant has a next event after t={time_ns} ns")
+        time_ns, step = min(upcoming), step + 1
+    return step - 1
 
 
 class _Master:
-    """The step master's state; :func:`run_master` drives it."""
+    """The DDS transport of the step master; :func:`run_master` drives it."""
 
-    def __init__(self, node: Any, config: SimClockConfig) -> None:
+    def __init__(self, node: Any, executor: Any, config: SimClockConfig) -> None:
         from lbl_msgs.msg import SimAck, SimStep  # noqa: PLC0415
         from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
         from rosgraph_msgs.msg import Clock  # noqa: PLC0415
 
-        self.node = node
+        self.executor = executor
         self.config = config
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.step_type, self.clock_type = SimStep, Clock
@@ -307,35 +409,62 @@ class _Master:
         self.clock_pub = node.create_publisher(Clock, TOPICS["clock"], 10)
         node.create_subscription(SimAck, TOPICS["ack"], self._on_ack, qos)
         self.key: tuple[int, int] = (-1, -1)
-        self.acks: dict[str, Any] = {}
-        self.latest: dict[str, Any] = {}
-        self.bytes_written: dict[str, int] = dict.fromkeys(config.participants, 0)
+        self.acks: dict[str, Ack] = {}
+        self.known = set(config.participants)
 
     def _on_ack(self, msg: Any) -> None:
-        if msg.participant not in self.bytes_written:
+        if msg.participant not in self.known:
             _log.warning("ack from unknown participant %r ignored", msg.participant)
             return
         if (int(msg.step), int(msg.phase)) != self.key:
             return
-        self.acks[msg.participant] = msg
-        self.latest[msg.participant] = msg
-        self.bytes_written[msg.participant] = int(msg.bytes_written)
+        next_event_ns = None if msg.next_event_ns < 0 else int(msg.next_event_ns)
+        self.acks[msg.participant] = Ack(next_event_ns, int(msg.bytes_written))
 
-    def publish_step(self, time_ns: int, step: int, phase: Phase, finished: bool = False) -> None:
-        writers = sorted(self.bytes_written)
+    def publish_step(self, request: StepRequest, finished: bool = False) -> None:
+        writers = sorted(request.bytes_written)
         self.step_pub.publish(
             self.step_type(
-                time_ns=time_ns,
-                step=step,
-                phase=int(phase),
+                time_ns=request.time_ns,
+                step=request.step,
+                phase=int(request.phase),
                 writers=writers,
-                bytes_written=[self.bytes_written[w] for w in writers],
+                bytes_written=[request.bytes_written[w] for w in writers],
                 finished=finished,
             )
         )
 
     def missing(self) -> list[str]:
-        return sorted(set(self.config.participants) - set(self.acks))
+        return sorted(self.known - set(self.acks))
+
+    def hello(self, start_ns: int) -> None:
+        """Resend the hello until every participant answered (SimulationError on timeout)."""
+        self.key, self.acks = (0, int(Phase.HELLO)), {}
+        request = StepRequest(start_ns, 0, Phase.HELLO, dict.fromkeys(self.known, 0))
+        deadline = time.monotonic() + self.config.hello_timeout_s
+        while self.missing():
+            if time.monotonic() > deadline:
+                raise SimulationError(f"participants never joined: {', '.join(self.missing())}")
+            self.publish_step(request)
+            _spin_until(self.executor, lambda: not self.missing(), _HELLO_RESEND_S)
+
+    def publish_clock(self, time_ns: int) -> None:
+        from builtin_interfaces.msg import Time  # noqa: PLC0415
+
+        self.clock_pub.publish(
+            self.clock_type(clock=Time(sec=time_ns // 10**9, nanosec=time_ns % 10**9))
+        )
+
+    def run_phase(self, request: StepRequest) -> dict[str, Ack]:
+        """Publish one phase and wait for every ack (SimulationError naming who is stuck)."""
+        self.key, self.acks = (request.step, int(request.phase)), {}
+        self.publish_step(request)
+        if not _spin_until(self.executor, lambda: not self.missing(), self.config.ack_timeout_s):
+            raise SimulationError(
+                f"step {request.step} phase {request.phase.name} at t={request.time_ns} ns: "
+                f"no ack within {self.config.ack_timeout_s:.1f} s from {', '.join(self.missing())}"
+            )
+        return self.acks
 
 
 def _spin_until(executor: Any, done: Callable[[], bool], timeout_s: float) -> bool:
@@ -349,62 +478,36 @@ def _spin_until(executor: Any, done: Callable[[], bool], timeout_s: float) -> bo
 
 
 def run_master(config: SimClockConfig) -> int:
-    """Run the whole simulation; returns 0, or 1 when a participant got stuck."""
+    """Run the whole simulation over DDS; returns 0, or 1 when a participant got stuck."""
     import rclpy  # noqa: PLC0415
-    from builtin_interfaces.msg import Time  # noqa: PLC0415
     from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
 
     node = rclpy.create_node("sim_clock")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    master = _Master(node, config)
+    master = _Master(node, executor, config)
     start_ns = s_to_ns(config.start_time_s)
     end_ns = start_ns + s_to_ns(config.duration_s)
     wall_start = time.monotonic()
     try:
-        master.key, master.acks = (0, int(Phase.HELLO)), {}
-        hello_deadline = time.monotonic() + config.hello_timeout_s
-        while master.missing():
-            if time.monotonic() > hello_deadline:
-                _log.error("participants never joined: %s", ", ".join(master.missing()))
-                return 1
-            master.publish_step(start_ns, 0, Phase.HELLO)
-            _spin_until(executor, lambda: not master.missing(), _HELLO_RESEND_S)
+        master.hello(start_ns)
         print(f"sim_clock: all {len(config.participants)} participants joined", flush=True)
-        time_ns, step = start_ns, 1
-        while time_ns <= end_ns:
-            master.clock_pub.publish(
-                master.clock_type(clock=Time(sec=time_ns // 10**9, nanosec=time_ns % 10**9))
-            )
-            for phase in STEP_PHASES:
-                master.key, master.acks = (step, int(phase)), {}
-                master.publish_step(time_ns, step, phase)
-                if not _spin_until(executor, lambda: not master.missing(), config.ack_timeout_s):
-                    _log.error(
-                        "step %d phase %s at t=%d ns: no ack within %.1f s from %s",
-                        step,
-                        phase.name,
-                        time_ns,
-                        config.ack_timeout_s,
-                        ", ".join(master.missing()),
-                    )
-                    return 1
-            upcoming = [
-                int(a.next_event_ns) for a in master.latest.values() if a.next_event_ns > time_ns
-            ]
-            if not upcoming:
-                _log.error("no participant has a next event after t=%d ns", time_ns)
-                return 1
-            time_ns, step = min(upcoming), step + 1
-        master.key = (step, -1)
-        master.publish_step(time_ns, step, Phase.HELLO, finished=True)
+        steps = run_steps(
+            config.participants, start_ns, end_ns, master.run_phase, master.publish_clock
+        )
+        master.key = (steps + 1, -1)
+        finish = StepRequest(end_ns, steps + 1, Phase.HELLO, dict.fromkeys(master.known, 0))
+        master.publish_step(finish, finished=True)
         wall_s = time.monotonic() - wall_start
         print(
-            f"sim_clock: {config.duration_s:.0f} s simulated in {step - 1} steps, "
+            f"sim_clock: {config.duration_s:.0f} s simulated in {steps} steps, "
             f"{wall_s:.1f} s wall ({config.duration_s / wall_s:.1f}x real time)",
             flush=True,
         )
         return 0
+    except SimulationError as err:
+        _log.error("%s", err)
+        return 1
     finally:
         executor.remove_node(node)
         node.destroy_node()
