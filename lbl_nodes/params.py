@@ -309,7 +309,7 @@ def _validate_ranging(c: RangingNodeConfig) -> None:
     _require(abs(c.origin_longitude_deg) <= 180, "origin_longitude_deg", "must be within ±180°")
     _require(c.pre_ping_pause_s >= 0, "pre_ping_pause_s", "must be >= 0 s")
     _require(c.diagnostics_period_s > 0, "diagnostics_period_s", "must be > 0 s")
-    _require(c.selfcheck_gps_s > 1.0, "selfcheck_gps_s", "must exceed 1 s (two GPS seconds)")
+    _require(c.selfcheck_gps_s >= 3.0, "selfcheck_gps_s", "must be >= 3 s (two GPS seconds)")
     _require(c.clock_tolerance_s > 0, "clock_tolerance_s", "must be > 0 s")
     _require(
         0 <= c.deck_box_lockout_s < c.slot_length_s,
