@@ -1,0 +1,181 @@
+"""lbl replay on real DDS (loopback): a simulated day through the live estimator into a new bag."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from lbl_estimator.config import load_config
+from lbl_estimator.pipeline import estimate
+from lbl_estimator.types import StateIndex
+from lbl_nodes.bagfiles import BagError
+from lbl_nodes.bagfiles.read import iter_messages, open_bag, read_day
+from lbl_nodes.bagfiles.simulated import SimulatedDay, write_simulated_day
+from lbl_nodes.params import TOPICS, EstimatorNodeConfig
+from lbl_nodes.replay import ReplayError, ReplayResult, main, replay_bag
+
+INPUTS = (TOPICS["ranges"], TOPICS["attitude"], TOPICS["truth"])
+
+
+def raw_messages(bag: Path, topic: str) -> list[tuple[int, bytes]]:
+    """(log time ns, CDR bytes) of one topic of a bag, in log-time order."""
+    with open_bag(bag) as readers:
+        return [(log_ns, bytes(data)) for _, log_ns, data in iter_messages(readers, [topic])]
+
+
+def decoded(bag: Path) -> dict[str, list[Any]]:
+    """Every message of a bag, decoded with mcap-ros2-support (not rosbags), by topic."""
+    by_topic: dict[str, list[Any]] = {}
+    for mcap_file in sorted(bag.glob("*/*.mcap")):
+        with mcap_file.open("rb") as stream:
+            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+            for _, channel, _, message in reader.iter_decoded_messages(log_time_order=True):
+                by_topic.setdefault(channel.topic, []).append(message)
+    return by_topic
+
+
+def pose_values(stamp: Any, pose: Any) -> tuple[float, ...]:
+    """Stamp, position and orientation of a decoded pose (mcap-ros2 objects have no ==)."""
+    p, q = pose.position, pose.orientation
+    return (stamp.sec, stamp.nanosec, p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+
+
+def assert_filter_equal(out: Path, offline: Any) -> None:
+    """The recorded poses and currents are the offline filter's, epoch for epoch."""
+    day = read_day(out)
+    assert day.pose is not None and day.current is not None
+    x = offline.filter.x
+    assert len(day.pose.time_s) == len(offline.filter.time_s)
+    # Stamps go through integer nanoseconds: equal up to that rounding.
+    np.testing.assert_allclose(day.pose.time_s, offline.filter.time_s, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(day.pose.north_m, x[:, StateIndex.NORTH], rtol=0, atol=1e-5)
+    np.testing.assert_allclose(day.pose.east_m, x[:, StateIndex.EAST], rtol=0, atol=1e-5)
+    heading_error = np.angle(np.exp(1j * (day.pose.heading_rad - x[:, StateIndex.HEADING])))
+    np.testing.assert_allclose(heading_error, 0.0, rtol=0, atol=1e-5)
+    north_current = x[:, StateIndex.CURRENT_NORTH]
+    np.testing.assert_allclose(day.current.north_mps, north_current, rtol=0, atol=1e-5)
+
+
+@pytest.fixture(scope="module")
+def day_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    bag = tmp_path_factory.mktemp("replay") / "day"
+    write_simulated_day(bag, SimulatedDay(duration_s=1200.0, seed=4))
+    return bag
+
+
+@pytest.fixture(scope="module")
+def fast_replay(day_bag: Path) -> tuple[Path, ReplayResult]:
+    out = day_bag.parent / "out"
+    return out, replay_bag(day_bag, out, rate=0.0)
+
+
+def test_every_input_replayed_byte_for_byte(
+    day_bag: Path, fast_replay: tuple[Path, ReplayResult]
+) -> None:
+    out, result = fast_replay
+    with open_bag(day_bag) as readers:
+        expected = {c.topic: c.msgcount for r in readers for c in r.connections}
+    assert result.published == expected
+    assert {topic: result.recorded[topic] for topic in INPUTS} == expected
+    for topic in INPUTS:
+        assert raw_messages(out, topic) == raw_messages(day_bag, topic), topic
+
+
+def test_fast_replay_gives_the_offline_filter(
+    day_bag: Path, fast_replay: tuple[Path, ReplayResult]
+) -> None:
+    out, _ = fast_replay
+    day = read_day(day_bag)
+    offline = estimate(day.estimator_pings(), day.attitude, load_config())
+    assert_filter_equal(out, offline)
+    last_diagnostics = decoded(out)[TOPICS["diagnostics"]][-1].status[0]
+    values = {kv.key: kv.value for kv in last_diagnostics.values}
+    assert int(values["ranges_used"]) == offline.summary["ranges_used"]
+    assert values["queued"] == "0"
+
+
+def test_track_and_nodes_decode_with_mcap_ros2(fast_replay: tuple[Path, ReplayResult]) -> None:
+    out, result = fast_replay
+    messages = decoded(out)
+    poses, tracks = messages[TOPICS["pose"]], messages[TOPICS["track"]]
+    config = EstimatorNodeConfig()
+    assert len(tracks) == result.recorded[TOPICS["track"]] > 1
+    assert len(tracks) == len(poses) // config.track_every + (len(poses) % config.track_every > 0)
+    last_track, last_pose = tracks[-1], poses[-1]
+    assert last_track.header.frame_id == last_pose.header.frame_id == "map"
+    assert len(last_track.poses) == len(tracks)  # fewer than track_length here
+    newest = last_track.poses[-1]
+    assert pose_values(newest.header.stamp, newest.pose) == pose_values(
+        last_pose.header.stamp, last_pose.pose.pose
+    )
+    first, joined = last_track.poses[0], poses[config.track_every - 1]
+    assert pose_values(first.header.stamp, first.pose) == pose_values(
+        joined.header.stamp, joined.pose.pose
+    )
+    ranges = messages[TOPICS["ranges"]]
+    latest = {r.node_id: r for r in ranges}  # positions of each node's last ping
+    nodes = messages[TOPICS["nodes"]][-1]
+    assert len(nodes.poses) == len(latest) == 3
+    for pose, node_id in zip(nodes.poses, sorted(latest), strict=True):
+        ping = latest[node_id]
+        position = (pose.position.x, pose.position.y, pose.position.z)
+        assert position == pytest.approx((ping.east_m, ping.north_m, -ping.transponder_depth_m))
+
+
+def test_paced_replay_keeps_the_rate(tmp_path: Path) -> None:
+    bag, out = tmp_path / "day", tmp_path / "out"
+    write_simulated_day(bag, SimulatedDay(duration_s=300.0, seed=5))
+    rate = 200.0
+    result = replay_bag(bag, out, rate=rate)
+    assert result.span_s > 250.0
+    assert result.wall_s >= result.span_s / rate
+    assert result.published == {t: result.recorded[t] for t in result.published}
+    assert raw_messages(out, TOPICS["ranges"]) == raw_messages(bag, TOPICS["ranges"])
+
+
+def test_cli_replays_with_new_estimator_settings(
+    day_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    estimator_yaml = tmp_path / "filter.yaml"
+    estimator_yaml.write_text(yaml.safe_dump({"noise": {"heading_variance_rad2": 1e-3}}))
+    node_yaml = tmp_path / "estimator.yaml"
+    node_yaml.write_text(yaml.safe_dump({"estimator_config": str(estimator_yaml)}))
+    out = tmp_path / "out"
+    assert main([str(day_bag), "--out", str(out), "--rate", "0", "--config", str(node_yaml)]) == 0
+    assert f"wrote {out}" in capsys.readouterr().out
+    day = read_day(day_bag)
+    changed = estimate(day.estimator_pings(), day.attitude, load_config(estimator_yaml))
+    default = estimate(day.estimator_pings(), day.attitude, load_config())
+    assert not np.allclose(changed.filter.x[-1], default.filter.x[-1], rtol=0, atol=1e-3)
+    assert_filter_equal(out, changed)
+
+
+def test_cli_refuses_bad_arguments(
+    day_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main([str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    for rate in ("-1", "nan"):
+        with pytest.raises(SystemExit) as info:
+            main([str(day_bag), "--out", str(tmp_path / "o"), "--rate", rate])
+        assert info.value.code == 2
+    with pytest.raises(SystemExit) as info:
+        main([str(day_bag), "--out", str(tmp_path)])
+    assert info.value.code == 2
+    assert "exists" in capsys.readouterr().err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(json.dumps({"latency_s": 0}))
+    assert main([str(day_bag), "--out", str(tmp_path / "o"), "--config", str(bad)]) == 2
+    assert "latency_s" in capsys.readouterr().err
+    with pytest.raises(BagError, match="exists"):
+        replay_bag(day_bag, tmp_path)
+    with pytest.raises(ReplayError, match="rate"):
+        replay_bag(day_bag, tmp_path / "o", rate=math.inf)
