@@ -17,8 +17,11 @@ Bytes written to a pty reach the other side a little later (measured here: up to
 each ack also carries the participant's total bytes written, every SimStep carries everyone's
 latest totals, and a reader first waits (:func:`wait_until_received`) until it has everything
 its peer wrote. The master publishes ``/clock`` (rosgraph_msgs/Clock) at every step, so nodes
-with ``use_sim_time`` follow simulated time. A phase whose acks do not all arrive within
-``ack_timeout_s`` (wall) ends the run with an error naming who is stuck.
+with ``use_sim_time`` follow simulated time. A participant whose ack of a phase does not
+arrive within ``ack_timeout_s`` (wall) is treated as gone (logged) and the run goes on without
+it; a participant (re)started mid-run says hello (an ack of phase HELLO) on the first step it
+sees and is admitted again from the first phase of the next step (it handles steps from that
+phase 1 on). The run fails only when every participant is gone.
 
 Two masters share the stepping core :func:`run_steps` (time, steps, phases, the next event
 from the answers, everyone's byte totals): :func:`run_master` carries the phases over DDS
@@ -296,6 +299,8 @@ class SimParticipant:
         self._subscription = node.create_subscription(SimStep, TOPICS["step"], self._on_step, qos)
         self._last_key: tuple[int, int] | None = None
         self._last_ack: Any = None
+        self._joined = False  # answered the hello round, or admitted again mid-run
+        self._hello_step: int | None = None  # the step a mid-run start said hello on
 
     def handle(self, request: StepRequest) -> object:
         """Run the handler for one (step, phase): its :class:`Ack`, or :data:`DEFER`."""
@@ -333,6 +338,9 @@ class SimParticipant:
             return
         if msg.phase == Phase.HELLO and not self.ready():
             return  # the master resends the hello
+        if msg.phase != Phase.HELLO and not self._joined and not self._rejoin(msg):
+            return
+        self._joined = True
         self._last_key, self._last_ack = key, None
         request = StepRequest(
             int(msg.time_ns),
@@ -343,6 +351,16 @@ class SimParticipant:
         result = self.handle(request)
         if result is not DEFER:
             self._send(request, result)  # type: ignore[arg-type]
+
+    def _rejoin(self, msg: Any) -> bool:
+        """Started mid-run: say hello once ready, then join at the next step's phase 1."""
+        if self._hello_step is None:
+            if self.ready():
+                self._hello_step = int(msg.step)
+                hello = StepRequest(int(msg.time_ns), int(msg.step), Phase.HELLO, {})
+                self._send(hello, Ack(None, self._bytes_written()))
+            return False
+        return msg.phase == Phase.DEVICES_WRITE and msg.step > self._hello_step
 
     def _send(self, request: StepRequest, ack: Ack) -> None:
         msg = self._ack_type(
@@ -411,10 +429,15 @@ class _Master:
         self.key: tuple[int, int] = (-1, -1)
         self.acks: dict[str, Ack] = {}
         self.known = set(config.participants)
+        self.gone: set[str] = set()  # no ack within ack_timeout_s; not waited for
+        self.rejoining: set[str] = set()  # said hello mid-run; admitted at the next phase 1
 
     def _on_ack(self, msg: Any) -> None:
         if msg.participant not in self.known:
             _log.warning("ack from unknown participant %r ignored", msg.participant)
+            return
+        if int(msg.phase) == Phase.HELLO and self.key[0] > 0:
+            self.rejoining.add(msg.participant)
             return
         if (int(msg.step), int(msg.phase)) != self.key:
             return
@@ -435,7 +458,7 @@ class _Master:
         )
 
     def missing(self) -> list[str]:
-        return sorted(self.known - set(self.acks))
+        return sorted(self.known - self.gone - set(self.acks))
 
     def hello(self, start_ns: int) -> None:
         """Resend the hello until every participant answered (SimulationError on timeout)."""
@@ -456,14 +479,27 @@ class _Master:
         )
 
     def run_phase(self, request: StepRequest) -> dict[str, Ack]:
-        """Publish one phase and wait for every ack (SimulationError naming who is stuck)."""
+        """Publish one phase and wait for every ack; who does not answer in time is gone."""
+        if request.phase == Phase.DEVICES_WRITE and self.rejoining:
+            for name in sorted(self.rejoining):
+                _log.warning("participant %s joined again at step %d", name, request.step)
+            self.gone -= self.rejoining
+            self.rejoining = set()
         self.key, self.acks = (request.step, int(request.phase)), {}
         self.publish_step(request)
         if not _spin_until(self.executor, lambda: not self.missing(), self.config.ack_timeout_s):
-            raise SimulationError(
-                f"step {request.step} phase {request.phase.name} at t={request.time_ns} ns: "
-                f"no ack within {self.config.ack_timeout_s:.1f} s from {', '.join(self.missing())}"
+            stuck = self.missing()
+            _log.error(
+                "step %d phase %s at t=%d ns: no ack within %.1f s from %s: treated as gone",
+                request.step,
+                request.phase.name,
+                request.time_ns,
+                self.config.ack_timeout_s,
+                ", ".join(stuck),
             )
+            self.gone.update(stuck)
+            if self.gone == self.known:
+                raise SimulationError("every participant is gone")
         return self.acks
 
 
