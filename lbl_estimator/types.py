@@ -49,6 +49,7 @@ class Rejection(enum.Enum):
     HEADING_SPIKE = "heading_spike"  # compass innovation beyond the spike bound
     OUT_OF_RANGE = "out_of_range"  # a finite value outside its physical range
     NUMERICAL_FAILURE = "numerical_failure"  # the filter step gave a non-finite state
+    DECK_BOX_LOST = "deck_box_lost"  # ping due while the node's deck box was disconnected
 
 
 @dataclass(frozen=True, slots=True)

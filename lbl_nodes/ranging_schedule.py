@@ -22,6 +22,13 @@ Behaviour:
   ``gps_time_degraded`` (its position is the last GPS fix). After ``holdover_s`` the node stops
   pinging (an open window is closed as ``no_response``) until a GPS sentence returns; the next
   ping is then at the node's next window start by GPS time.
+- **GPS time jumps**: a sentence whose time differs by more than ``time_jump_tolerance_s``
+  from the time held (last sentence + system time elapsed) is not trusted: it is counted
+  (``gps_time_jumps``) and ignored, so the schedule goes on in holdover on the time held (and
+  stops after ``holdover_s``). Once the held time is lost, the next sentence is trusted again
+  (a lasting jump is thereby adopted after ``holdover_s``). Pings are also at least
+  ``cycle - ping_tolerance_s`` apart by the system clock, so no jump, forward or backward,
+  can make the node ping a wrong window or twice in one cycle.
 - A GPS sentence with a time but no valid position still keeps time; the measurement then
   carries the last valid position, or is rejected as ``no_gps_position`` if there never was one.
 
@@ -82,6 +89,7 @@ class ScheduleConfig:
             clock before pinging stops, s.
         ping_tolerance_s: Latest a ping may follow its window start, s (< 1 s so a missed
             window-start sentence is never pinged late).
+        time_jump_tolerance_s: A sentence further than this from the time held is a jump, s.
     """
 
     node_id: int
@@ -91,6 +99,7 @@ class ScheduleConfig:
     gps_timeout_s: float = 1.5
     holdover_s: float = 30.0
     ping_tolerance_s: float = 0.5
+    time_jump_tolerance_s: float = 0.5
 
     @property
     def cycle_s(self) -> float:
@@ -118,6 +127,10 @@ def validate_schedule_config(config: ScheduleConfig) -> ScheduleConfig:
         )
     if not 0.0 < config.ping_tolerance_s < 1.0:
         raise ConfigError("ping_tolerance_s", f"must be in (0, 1) s, got {config.ping_tolerance_s}")
+    if not config.time_jump_tolerance_s > 0.0:
+        raise ConfigError(
+            "time_jump_tolerance_s", f"must be > 0 s, got {config.time_jump_tolerance_s}"
+        )
     if not config.gps_timeout_s > 1.0:
         raise ConfigError(
             "gps_timeout_s", f"must exceed the 1 s GPS interval, got {config.gps_timeout_s}"
@@ -220,6 +233,7 @@ class ScheduleCounts:
     rejected: tuple[tuple[str, int], ...] = ()  # (reason, count), sorted by reason
     stray_replies: int = 0  # replies with no open window
     degraded_pings: int = 0
+    gps_time_jumps: int = 0  # sentences ignored for disagreeing with the time held
 
     def with_rejection(self, reason: str) -> ScheduleCounts:
         """Counts with one more rejection of ``reason``."""
@@ -255,6 +269,7 @@ class ScheduleState:
     position: NodePosition | None = None  # last valid GPS position
     open_ping: _OpenPing | None = None
     last_window_start_s: float = -math.inf  # window start of the last ping
+    last_ping_local_s: float = -math.inf  # system time of the last ping
     next_sequence: int = 0
     counts: ScheduleCounts = field(default_factory=ScheduleCounts)
 
@@ -332,11 +347,17 @@ def _close(
 
 
 def _maybe_ping(
-    config: ScheduleConfig, state: ScheduleState, gps_time_s: float, degraded: bool
+    config: ScheduleConfig,
+    state: ScheduleState,
+    gps_time_s: float,
+    local_time_s: float,
+    degraded: bool,
 ) -> Transition:
     start = _window_start_at_or_before(config, gps_time_s)
     late_s = gps_time_s - start
     if state.open_ping is not None or start <= state.last_window_start_s:
+        return Transition(state, ())
+    if local_time_s - state.last_ping_local_s < config.cycle_s - config.ping_tolerance_s:
         return Transition(state, ())
     if late_s >= config.ping_tolerance_s:
         return Transition(state, ())
@@ -350,6 +371,7 @@ def _maybe_ping(
         state,
         open_ping=ping,
         last_window_start_s=start,
+        last_ping_local_s=local_time_s,
         next_sequence=state.next_sequence + 1,
         counts=counts,
     )
@@ -357,14 +379,18 @@ def _maybe_ping(
 
 
 def _on_time(
-    config: ScheduleConfig, state: ScheduleState, gps_time_s: float, degraded: bool
+    config: ScheduleConfig,
+    state: ScheduleState,
+    gps_time_s: float,
+    local_time_s: float,
+    degraded: bool,
 ) -> Transition:
     """Close an ended window, then ping if a window of ours starts now."""
     actions: tuple[Action, ...] = ()
     ping = state.open_ping
     if ping is not None and gps_time_s >= ping.window_start_s + config.slot_length_s:
         state, actions = _close(config, state, math.nan, "", degraded)
-    state, ping_actions = _maybe_ping(config, state, gps_time_s, degraded)
+    state, ping_actions = _maybe_ping(config, state, gps_time_s, local_time_s, degraded)
     return Transition(state, actions + ping_actions)
 
 
@@ -374,7 +400,11 @@ def _on_reply(config: ScheduleConfig, state: ScheduleState, event: DeckBoxReply)
     if state.open_ping is not None and source is TimeSource.HOLDOVER:
         # The window may have ended by the clock before this line arrived: close it first.
         state, actions = _on_time(
-            config, state, _estimated_gps_time(state, event.local_time_s), degraded=True
+            config,
+            state,
+            _estimated_gps_time(state, event.local_time_s),
+            event.local_time_s,
+            degraded=True,
         )
     if state.open_ping is None or source in (TimeSource.NONE, TimeSource.LOST):
         counts = replace(state.counts, stray_replies=state.counts.stray_replies + 1)
@@ -386,25 +416,42 @@ def _on_reply(config: ScheduleConfig, state: ScheduleState, event: DeckBoxReply)
 
 def step(config: ScheduleConfig, state: ScheduleState, event: Event) -> Transition:
     """Advance the machine by one event; pure (returns the new state and the actions)."""
+    if isinstance(event, GpsTime) and _is_time_jump(config, state, event):
+        counts = replace(state.counts, gps_time_jumps=state.counts.gps_time_jumps + 1)
+        return step(config, replace(state, counts=counts), Tick(event.local_time_s))
     if isinstance(event, GpsTime):
+        if time_source(config, state, event.local_time_s) is TimeSource.LOST:
+            state = replace(state, last_window_start_s=-math.inf)  # a new time base
         position = event.position if event.position is not None else state.position
         state = replace(
             state,
             reference=_TimeReference(event.gps_time_s, event.local_time_s),
             position=position,
         )
-        return _on_time(config, state, event.gps_time_s, degraded=False)
+        return _on_time(config, state, event.gps_time_s, event.local_time_s, degraded=False)
     if isinstance(event, DeckBoxReply):
         return _on_reply(config, state, event)
     # Tick: only the system clock acts, and only once GPS time is lost.
     source = time_source(config, state, event.local_time_s)
     if source is TimeSource.HOLDOVER:
         return _on_time(
-            config, state, _estimated_gps_time(state, event.local_time_s), degraded=True
+            config,
+            state,
+            _estimated_gps_time(state, event.local_time_s),
+            event.local_time_s,
+            degraded=True,
         )
     if source is TimeSource.LOST and state.open_ping is not None:
         return _close(config, state, math.nan, "", degraded=True)
     return Transition(state, ())
+
+
+def _is_time_jump(config: ScheduleConfig, state: ScheduleState, event: GpsTime) -> bool:
+    """Whether a sentence disagrees with the time still held (GPS or holdover)."""
+    if time_source(config, state, event.local_time_s) not in (TimeSource.GPS, TimeSource.HOLDOVER):
+        return False
+    held_s = _estimated_gps_time(state, event.local_time_s)
+    return abs(event.gps_time_s - held_s) > config.time_jump_tolerance_s
 
 
 def next_deadline_s(config: ScheduleConfig, state: ScheduleState, after_s: float) -> float:
