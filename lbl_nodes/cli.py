@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "field-day": ("lbl_nodes.field_day", "a simulated day through the node graph, in one process"),
     "launch": ("lbl_nodes.launcher", "launch sim: the simulated node graph, one process per node"),
     "merge": ("lbl_nodes.bagfiles.merge", "merge bags of several laptops into one bag"),
+    "monitor": ("lbl_nodes.monitor", "live terminal view of the nodes, ranges and position"),
     "node": ("lbl_nodes.launcher", "node NAME --config F: run one ROS 2 node (e.g. ranging)"),
     "plan": ("lbl_estimator.plan_cli", "beacon geometry: figure of merit, coverage, added buoy"),
     "report": ("lbl_nodes.report.html", "one HTML page of a recorded day (figures, table)"),
