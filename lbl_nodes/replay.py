@@ -98,7 +98,7 @@ class ReplayResult(NamedTuple):
     Attributes:
         published: Messages published per replayed topic.
         recorded: Messages written into OUT per topic.
-        wall_s: Wall time from the first message published to OUT closed, s.
+        wall_s: Wall time from the nodes made (matching included) to OUT closed, s.
         span_s: The bag's timeline replayed (first to last message), s.
     """
 
