@@ -31,6 +31,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from lbl_estimator.errors import ConfigError
 from lbl_nodes.bagfiles.typestore import lbl_typestore
 from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import RecorderConfig
@@ -61,6 +62,8 @@ class RecorderNode(Node):
         self.config = config = declare_config(self, config)
         self.typestore = lbl_typestore()
         self.out = Path(config.out_dir)
+        if any(self.out.glob("split_*")):  # a restart would crash on its first split
+            raise ConfigError("out_dir", f"{self.out} already holds a recording: use a new one")
         self.out.mkdir(parents=True, exist_ok=True)
         self.split_ns = round(config.split_minutes * 60e9)
         self.first_ns: int | None = None

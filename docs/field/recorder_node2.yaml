@@ -1,0 +1,13 @@
+# Recorder on the laptop of surface node 2: `lbl node recorder --config recorder_node2.yaml`.
+# Each laptop records its own bag; `lbl merge` joins them after the day (docs/field.md).
+# Keys not given keep the defaults of lbl_nodes/config/recorder.yaml.
+
+# output directory, one per laptop and run (the recorder refuses a folder that already holds
+# a recording); splits go to OUT/split_NNNN/
+out_dir: bags/field/node2
+# start a new split every this many minutes: a crash loses at most the open split
+split_minutes: 5.0
+# what a field laptop without radio links publishes: its ranges and the diagnostics
+topics:
+- /lbl/ranges lbl_msgs/msg/RangeMeasurement
+- /diagnostics diagnostic_msgs/msg/DiagnosticArray

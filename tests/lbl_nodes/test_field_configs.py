@@ -1,0 +1,37 @@
+"""The field example configs of docs/field/ load, and the recorder refuses a used out_dir."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import rclpy
+
+from lbl_estimator.errors import ConfigError
+from lbl_nodes.params import RangingNodeConfig, RecorderConfig, load_node_config
+from lbl_nodes.recorder import RecorderNode
+
+FIELD = Path(__file__).parents[2] / "docs" / "field"
+
+
+def test_field_ranging_config_is_node_2_on_by_id_ports() -> None:
+    config = load_node_config(RangingNodeConfig, FIELD / "ranging_node2.yaml")
+    assert (config.node_id, config.slot_index, config.sim_sync) == (2, 1, False)
+    assert config.deck_box_url.startswith("/dev/serial/by-id/")
+    assert config.gps_url.startswith("/dev/serial/by-id/")
+    assert (config.gps_baud, config.clock_tolerance_s) == (4800, 0.5)
+
+
+def test_field_recorder_config_records_ranges_and_diagnostics() -> None:
+    config = load_node_config(RecorderConfig, FIELD / "recorder_node2.yaml")
+    assert [entry.split()[0] for entry in config.topics] == ["/lbl/ranges", "/diagnostics"]
+
+
+def test_recorder_refuses_an_out_dir_that_holds_a_recording(tmp_path: Path) -> None:
+    (tmp_path / "split_0000").mkdir()
+    rclpy.init()
+    try:
+        with pytest.raises(ConfigError, match="already holds a recording"):
+            RecorderNode(RecorderConfig(out_dir=str(tmp_path)))
+    finally:
+        rclpy.try_shutdown()
