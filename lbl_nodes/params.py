@@ -118,6 +118,7 @@ class BuoyConfig:
     swing_period_s: float = _f(600.0, "period of the buoy's swing about the anchor, s")
     buoy_seed: int = _f(1, "seed of the swing's bearing, amplitude and phases")
     sim_participant: str = _f("", "participant name ('' = <node kind>_<node_id>)")
+    faults: tuple[str, ...] = _f((), "injected faults 'KIND START END JUMP', s (lbl_nodes.faults)")
 
 
 @dataclass(frozen=True)
@@ -133,6 +134,7 @@ class DeckBoxEmulatorConfig(BuoyConfig):
     deck_box_dialect: str = _f("native", "reply format spoken: native | ds7000")
     reply_khz: float = _f(12.0, "frequency written in reply lines, kHz")
     listen_window_s: float = _f(4.0, "how long the node listens after a ping, s")
+    pty_link: str = _f("", "stable path linked to the pty, re-pointed on replug ('' = none)")
     sim_start_time_s: float = _f(DEFAULT_SIM_START_S, "simulated time at the start, s (UTC)")
 
 
@@ -185,6 +187,9 @@ class EstimatorNodeConfig:
     child_frame_id: str = _f("base_link", "body frame of the odometry")
     track_every: int = _f(10, "every this many pose updates one pose joins /lbl/track, updates")
     track_length: int = _f(1000, "poses kept in /lbl/track (the newest), poses")
+    state_file: str = _f("", "save the filter state (time, x, P) here; loaded at start ('' = no)")
+    state_every: int = _f(10, "write the state file every this many filter updates")
+    state_max_age_s: float = _f(300.0, "use a saved state only this long before the first input, s")
 
 
 _DEFAULT_TOPICS = (
@@ -342,7 +347,8 @@ def _validate_estimator(c: EstimatorNodeConfig) -> None:
     for key in ("latency_s", "attitude_history_s", "release_period_s", "diagnostics_period_s"):
         _require(getattr(c, key) > 0, key, "must be > 0 s")
     _require(bool(c.frame_id), "frame_id", "must not be empty")
-    for key in ("track_every", "track_length"):
+    _require(c.state_max_age_s > 0, "state_max_age_s", "must be > 0 s")
+    for key in ("track_every", "track_length", "state_every"):
         _require(getattr(c, key) > 0, key, "must be > 0")
 
 
