@@ -47,7 +47,7 @@ from collections import Counter, deque
 from typing import Any, NamedTuple
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import (
     Point,
     Pose,
@@ -71,6 +71,7 @@ from lbl_estimator.ekf import FilterState, TrackFilter
 from lbl_estimator.pipeline import ekf_config
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor, reply_time_s
 from lbl_estimator.types import AttitudeSample, Ping, Rejection, StateIndex
+from lbl_nodes.diagnostics import key_values
 from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import TOPICS, EstimatorNodeConfig
 from lbl_nodes.ranging_node import stamp_of
@@ -348,7 +349,7 @@ class EstimatorNode(Node):
             name="estimator: track filter",
             message=f"{self.ranges_used} ranges used, {sum(rejected.values())} rejected",
             hardware_id="lbl_estimator",
-            values=[KeyValue(key=k, value=f"{v}") for k, v in values.items()],
+            values=key_values(**values),
         )
         header = Header(stamp=self.get_clock().now().to_msg())
         self.diag_pub.publish(DiagnosticArray(header=header, status=[status]))
