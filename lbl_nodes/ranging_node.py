@@ -178,26 +178,37 @@ class RangingNode(Node):
             position = NodePosition(fix.latitude_deg, fix.longitude_deg, north, east)
         return GpsTime(local_time_s, fix.gps_time_s, position)
 
-    def _drain_ports(self, now: Callable[[], float]) -> None:
-        """Feed every complete deck-box line, then every GPS fix, available now."""
-        while (result := self.deck_box.read_reply(_DRAIN_TIMEOUT_S)).responded:
+    def _drain_ports(
+        self, now: Callable[[], float], settled: Callable[[CountingPort], bool] = lambda _: False
+    ) -> None:
+        """Feed every complete deck-box line, then every GPS fix, available now.
+
+        ``settled(port)``: everything that can arrive on ``port`` has been read (simulation),
+        so only lines already received are taken, without waiting for more.
+        """
+
+        def timeout_s(port: CountingPort) -> float:
+            return 0.0 if settled(port) else _DRAIN_TIMEOUT_S
+
+        while (result := self.deck_box.read_reply(timeout_s(self.deck_port))).responded:
             assert result.rtt_s is not None and result.raw is not None
             raw = result.raw.decode("ascii", errors="replace")
             self._feed(DeckBoxReply(now(), result.rtt_s, raw))
-        while (fix := self.gps.read_fix(_DRAIN_TIMEOUT_S)) is not None:
+        while (fix := self.gps.read_fix(timeout_s(self.gps_port))) is not None:
             self._feed(self._gps_event(fix, now()))
 
     # -- simulation -------------------------------------------------------------------------------
     def _on_step(self, request: StepRequest) -> int | None:
         now_s = request.time_s
         if request.phase == Phase.RANGING_ACT:
+            targets = {}
             for port, peer in ((self.deck_port, self.deck_peer), (self.gps_port, self.gps_peer)):
-                target = request.bytes_written.get(peer, 0)
+                targets[port] = target = request.bytes_written.get(peer, 0)
                 if not wait_until_received(
                     port.fileno(), port.bytes_read, target, _BYTES_TIMEOUT_S
                 ):
                     self.get_logger().error(f"{peer}: {target} bytes announced, not received")
-            self._drain_ports(lambda: now_s)
+            self._drain_ports(lambda: now_s, lambda port: port.bytes_read >= targets[port])
             if now_s >= next_deadline_s(self.schedule, self.state, now_s - 1e-9):
                 self._feed(Tick(now_s))
         deadline = next_deadline_s(self.schedule, self.state, now_s)
