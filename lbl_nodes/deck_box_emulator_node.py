@@ -1,9 +1,11 @@
 """Deck-box emulator node (simulation): a UDB-9000 on a pty, answered by the simulated glider.
 
 Owns a pty through :class:`~lbl_nodes.devices.udb9000_emulator.DeckBoxEmulator` and prints
-``PTY <slave path>`` (the launcher gives it to the ranging node as ``deck_box_url``). Before
-the simulation starts it answers configuration commands on the wall clock (a 5 ms poll);
-then it steps with :mod:`lbl_nodes.sim_clock`:
+``PTY <path>`` (the launcher gives it to the ranging node as ``deck_box_url``): the slave
+path, or ``pty_link``, a symbolic link to it (a stable name like ``/dev/serial/by-id/...``).
+It answers configuration commands on the wall clock (a 20 ms poll, also while the simulation
+runs, so that a ranging node can configure the box again after a restart or a replug); it
+steps with :mod:`lbl_nodes.sim_clock`:
 
 - phase 1: writes the reply lines whose arrival time is the step time;
 - phase 3: reads the port; for each ping it publishes the ``lbl_msgs/Interrogation`` on
@@ -12,14 +14,22 @@ then it steps with :mod:`lbl_nodes.sim_clock`:
   schedules the reply (if any) at ping time + RTT. The step is acknowledged once every
   service call of the step has returned.
 
+Faults (``faults`` entries ``unplug_deck_box``, :mod:`lbl_nodes.faults`): in phase 1 of the
+first step inside the outage the pty is closed and the link removed; in phase 1 of the first
+step after it a new pty is opened, the link re-pointed (``FAULT unplug_deck_box begin|end
+<ns>`` on stdout). Replies due meanwhile are lost; the byte count of the new pty starts from
+the ranging node's announced total, as nothing of the old one can arrive any more.
+
 The node's transducer position at the ping is the buoy's true position (the same
 :func:`~lbl_nodes.gps_emulator_node.buoy_track` as its GPS emulator) at the configured depth.
-Each reply written is traced as ``TRACE reply <node> <ping ns> <wall ns>`` on stdout.
+Each ping received is traced as ``TRACE ping <node> <ping ns>``, each reply written as
+``TRACE reply <node> <ping ns> <wall ns>`` on stdout.
 """
 
 from __future__ import annotations
 
 import heapq
+import os
 import queue
 import sys
 import time
@@ -32,8 +42,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from lbl_nodes.devices.nmea import LocalTangentPlane
+from lbl_nodes.devices.pty import open_pty
 from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
 from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
+from lbl_nodes.faults import FaultKind, active_fault, parse_device_faults
 from lbl_nodes.gps_emulator_node import buoy_track
 from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import TOPICS, DeckBoxEmulatorConfig
@@ -86,11 +98,12 @@ class DeckBoxEmulatorNode(Node):
             ready=self._ready,
         )
         self.peer = f"ranging_{config.node_id}"
-        self.started = False
-        self.presim_timer = self.create_timer(0.02, self._presim_poll, clock=STEADY_CLOCK)
+        self.faults = parse_device_faults(config.faults)
+        self.create_timer(0.02, self.emulator.poll, clock=STEADY_CLOCK)
         self.announced = False
         self.create_timer(0.1, self._announce, clock=STEADY_CLOCK)
-        print(f"PTY {self.pty.slave_path}", flush=True)
+        self._link()
+        print(f"PTY {config.pty_link or self.pty.slave_path}", flush=True)
 
     def _ready(self) -> bool:
         return (
@@ -102,26 +115,48 @@ class DeckBoxEmulatorNode(Node):
             self.announced = True
             print("READY", flush=True)
 
-    def _presim_poll(self) -> None:
-        if not self.started:
-            self.emulator.poll()  # configuration commands, answered on the wall clock
+    def _link(self) -> None:
+        """Point ``pty_link`` at the current pty (atomically)."""
+        link = self.config.pty_link
+        if link:
+            os.makedirs(os.path.dirname(os.path.abspath(link)), exist_ok=True)
+            os.symlink(self.pty.slave_path, f"{link}.new")
+            os.replace(f"{link}.new", link)
+
+    def _plug_faults(self, request: StepRequest) -> None:
+        """Unplug or replug as the fault schedule says at this step."""
+        outage = active_fault(self.faults, FaultKind.UNPLUG_DECK_BOX, request.time_s)
+        if outage is not None and self.emulator.plugged:
+            self.emulator.unplug()
+            if self.config.pty_link:
+                os.unlink(self.config.pty_link)
+            print(f"FAULT unplug_deck_box begin {request.time_ns}", flush=True)
+        elif outage is None and not self.emulator.plugged:
+            pty = CountingPty(open_pty())
+            pty.bytes_written = self.pty.bytes_written
+            pty.bytes_read = request.bytes_written.get(self.peer, 0)
+            self.pty = pty
+            self.emulator.replug(pty)  # type: ignore[arg-type]
+            self._link()
+            print(f"FAULT unplug_deck_box end {request.time_ns}", flush=True)
 
     def _next_event_ns(self) -> int | None:
         return self.due[0][0] if self.due else None
 
     def _on_step(self, request: StepRequest) -> object:
-        if request.phase != Phase.HELLO and not self.started:
-            self.started = True
-            self.presim_timer.cancel()
         self.sim_time_s = request.time_s
         if request.phase == Phase.DEVICES_WRITE:
+            self._plug_faults(request)
             while self.due and self.due[0][0] <= request.time_ns:
                 _, ping_ns, rtt_s = heapq.heappop(self.due)
                 self.emulator.write_reply(rtt_s)
-                print(f"TRACE reply {self.config.node_id} {ping_ns} {time.time_ns()}", flush=True)
+                if self.emulator.plugged:
+                    print(
+                        f"TRACE reply {self.config.node_id} {ping_ns} {time.time_ns()}", flush=True
+                    )
         elif request.phase == Phase.DECK_BOX_READ:
             target = request.bytes_written.get(self.peer, 0)
-            if not wait_until_received(
+            if self.emulator.plugged and not wait_until_received(
                 self.pty.master_fd, self.pty.bytes_read, target, _BYTES_TIMEOUT_S
             ):
                 self.get_logger().error(f"{self.peer}: {target} bytes announced, not received")
@@ -139,6 +174,7 @@ class DeckBoxEmulatorNode(Node):
         return self._next_event_ns()
 
     def _interrogate(self, ping_ns: int) -> None:
+        print(f"TRACE ping {self.config.node_id} {ping_ns}", flush=True)
         self.sequence += 1
         lat, lon = self.buoy(ns_to_s(ping_ns))
         north, east = self.plane.to_north_east(lat, lon)
@@ -166,8 +202,10 @@ class DeckBoxEmulatorNode(Node):
             self.participant.complete(self._next_event_ns())
 
     def close(self, executor: Any) -> None:
-        """Release the pty."""
+        """Release the pty and the link."""
         self.emulator.close()
+        if self.config.pty_link and os.path.lexists(self.config.pty_link):
+            os.unlink(self.config.pty_link)
 
 
 def main(argv: list[str] | None = None) -> int:

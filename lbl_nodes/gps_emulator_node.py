@@ -5,6 +5,10 @@ as its ``gps_url``). The buoy swings on its anchor line (:func:`~lbl_nodes.devic
 gps_emulator.drifting_buoy`, anchored at ``anchor_north_m``/``anchor_east_m`` from the array
 origin). Steps with :mod:`lbl_nodes.sim_clock`: in phase 1 of a step at a whole second t it
 writes the burst for t; its next event is always the next whole second.
+
+Faults (``faults`` entries, :mod:`lbl_nodes.faults`), each printed as ``FAULT <kind>
+begin|end <ns>``: ``gps_fix_lost`` (bursts with time but no fix), ``gps_silent`` (no bursts),
+``gps_time_jump`` (the bursts' time is off by the entry's jump, s).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from rclpy.node import Node
 from lbl_nodes.devices.gps_emulator import GpsEmulator, PositionSource, drifting_buoy
 from lbl_nodes.devices.nmea import LocalTangentPlane
 from lbl_nodes.devices.pty import open_pty
+from lbl_nodes.faults import FaultKind, active_fault, parse_device_faults
 from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import BuoyConfig, GpsEmulatorConfig
 from lbl_nodes.sim_clock import CountingPty, Phase, SimParticipant, StepRequest
@@ -42,7 +47,13 @@ class GpsEmulatorNode(Node):
         super().__init__(f"gps_emulator_{config.node_id}")
         self.config = config = declare_config(self, config)
         self.pty = CountingPty(open_pty())
-        self.emulator = GpsEmulator(self.pty, buoy_track(config))
+        self.faults = parse_device_faults(config.faults)
+        self.emulator = GpsEmulator(
+            self.pty,
+            buoy_track(config),
+            fix_lost=lambda t: self._active(FaultKind.GPS_FIX_LOST, t) is not None,
+        )
+        self.in_force: set[FaultKind] = set()
         self.participant = SimParticipant(
             self,
             config.sim_participant or f"gps_emulator_{config.node_id}",
@@ -52,9 +63,24 @@ class GpsEmulatorNode(Node):
         print(f"PTY {self.pty.slave_path}", flush=True)
         print("READY", flush=True)
 
+    def _active(self, kind: FaultKind, time_s: float) -> object:
+        return active_fault(self.faults, kind, time_s)
+
+    def _trace_faults(self, request: StepRequest) -> set[FaultKind]:
+        now = {f.kind for f in self.faults if f.start_s <= request.time_s < f.end_s}
+        for kind in sorted(now ^ self.in_force, key=lambda k: k.value):
+            edge = "begin" if kind in now else "end"
+            print(f"FAULT {kind.value} {edge} {request.time_ns}", flush=True)
+        self.in_force = now
+        return now
+
     def _on_step(self, request: StepRequest) -> int:
         if request.phase == Phase.DEVICES_WRITE and request.time_ns % _NS == 0:
-            self.emulator.emit(float(request.time_ns // _NS))
+            now = self._trace_faults(request)
+            t = float(request.time_ns // _NS)
+            jump = active_fault(self.faults, FaultKind.GPS_TIME_JUMP, t)
+            if FaultKind.GPS_SILENT not in now:
+                self.emulator.emit(t + (jump.jump_s if jump is not None else 0.0))
         return (request.time_ns // _NS + 1) * _NS
 
     def close(self, executor: Any) -> None:

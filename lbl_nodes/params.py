@@ -217,6 +217,7 @@ class RecorderConfig:
     queue_depth: int = _f(1000, "subscription queue depth (reliable), messages")
     drain_quiet_s: float = _f(0.5, "at shutdown, close once nothing arrived for this long, s")
     drain_max_s: float = _f(5.0, "at shutdown, close after this long at most, s")
+    continue_splits: bool = _f(False, "restart after a crash: number on from out_dir's splits")
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,9 @@ time (log time), ``OUT/split_0000/``, ``OUT/split_0001/``, ... (split k holds lo
 ``first + k·split`` on; a late message goes to the open split). A split is closed (summary and
 metadata written) as soon as a message of a later split arrives, so a crash loses at most the
 open split (whose MCAP data mcap's ``StreamReader`` can still recover).
+An ``out_dir`` that already holds splits is refused, unless ``continue_splits`` (a restart
+after a crash): the new splits are then numbered on from the highest one there, so the
+recorder never writes into a split of its predecessor.
 
 On SIGINT/SIGTERM it keeps receiving until nothing arrived for ``drain_quiet_s`` (at most
 ``drain_max_s``), then closes the open split. Prints ``READY`` once subscribed.
@@ -62,12 +65,14 @@ class RecorderNode(Node):
         self.config = config = declare_config(self, config)
         self.typestore = lbl_typestore()
         self.out = Path(config.out_dir)
-        if any(self.out.glob("split_*")):  # a restart would crash on its first split
+        if not config.continue_splits and any(self.out.glob("split_*")):
             raise ConfigError("out_dir", f"{self.out} already holds a recording: use a new one")
         self.out.mkdir(parents=True, exist_ok=True)
         self.split_ns = round(config.split_minutes * 60e9)
         self.first_ns: int | None = None
         self.split_index = -1
+        existing = [int(p.name[len("split_") :]) for p in self.out.glob("split_[0-9]*")]
+        self.first_index = max(existing, default=-1) + 1
         self.writer: Writer | None = None
         self.connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
@@ -112,7 +117,7 @@ class RecorderNode(Node):
         log_ns = self._log_time_ns(topic, raw)
         if self.first_ns is None:
             self.first_ns = log_ns
-        index = max(0, (log_ns - self.first_ns) // self.split_ns)
+        index = self.first_index + max(0, (log_ns - self.first_ns) // self.split_ns)
         if self.writer is None or index > self.split_index:
             self._open_split(int(index))
         assert self.writer is not None

@@ -19,6 +19,8 @@ swing_period_s: 600.0
 buoy_seed: 1
 # participant name ('' = <node kind>_<node_id>)
 sim_participant: ''
+# injected faults 'KIND START END JUMP', s (lbl_nodes.faults)
+faults: []
 # depth of the node's transducer, m, positive down
 transponder_depth_m: 2.0
 # reply format spoken: native | ds7000
@@ -27,5 +29,7 @@ deck_box_dialect: native
 reply_khz: 12.0
 # how long the node listens after a ping, s
 listen_window_s: 4.0
+# stable path linked to the pty, re-pointed on replug ('' = none)
+pty_link: ''
 # simulated time at the start, s (UTC)
 sim_start_time_s: 1279216800.0

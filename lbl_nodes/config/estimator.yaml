@@ -19,3 +19,9 @@ child_frame_id: base_link
 track_every: 10
 # poses kept in /lbl/track (the newest), poses
 track_length: 1000
+# save the filter state (time, x, P) here; loaded at start ('' = no)
+state_file: ''
+# write the state file every this many filter updates
+state_every: 10
+# use a saved state only this long before the first input, s
+state_max_age_s: 300.0

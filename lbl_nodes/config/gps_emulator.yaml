@@ -19,3 +19,5 @@ swing_period_s: 600.0
 buoy_seed: 1
 # participant name ('' = <node kind>_<node_id>)
 sim_participant: ''
+# injected faults 'KIND START END JUMP', s (lbl_nodes.faults)
+faults: []

@@ -24,3 +24,5 @@ queue_depth: 1000
 drain_quiet_s: 0.5
 # at shutdown, close after this long at most, s
 drain_max_s: 5.0
+# restart after a crash: number on from out_dir's splits
+continue_splits: false

@@ -9,6 +9,9 @@ the ping time on :attr:`pings` for someone else to answer later with :meth:`writ
 
 Two ways to run it: :meth:`start` / :meth:`stop` (a thread on the wall clock), or :meth:`poll`
 called by a simulated-time loop with ``clock`` returning simulated time.
+
+Fault injection: :meth:`unplug` closes the pty as a pulled USB cable would (the driver's port
+then fails), :meth:`replug` opens a new one (a new device path, as a replugged adapter gets).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from collections.abc import Callable
 from types import TracebackType
 
 from lbl_nodes.devices.framing import LineFramer
-from lbl_nodes.devices.pty import open_pty
+from lbl_nodes.devices.pty import PtyPair, open_pty
 from lbl_nodes.devices.udb9000_dialect import NATIVE_DIALECT, DeckBoxDialect, format_reply
 
 __all__ = ["DeckBoxEmulator", "ReplySource"]
@@ -64,6 +67,8 @@ class DeckBoxEmulator:
         self.commands_received: list[str] = []
         self.ping_count = 0
         self.replies_written = 0
+        self.replies_lost = 0  # due while unplugged
+        self.plugged = True
         self._framer = LineFramer()
         self._prefixes = dialect.command_prefixes()
         self._ping_line = dialect.ping_command.encode("ascii")
@@ -81,6 +86,8 @@ class DeckBoxEmulator:
     # -- step-able API --------------------------------------------------------------------------
     def poll(self) -> int:
         """Handle all input available now, then write replies now due; returns lines handled."""
+        if not self.plugged:
+            return 0
         lines = self._framer.feed(self.pty.read_available())
         for line in lines:
             self._handle(line)
@@ -100,6 +107,18 @@ class DeckBoxEmulator:
         line = format_reply(self.dialect, frequency, rtt_s, sequence=self.ping_count)
         self._write(line)
         return line
+
+    def unplug(self) -> None:
+        """Close the pty (the driver side sees the device vanish); replies are lost until
+        :meth:`replug`."""
+        self.pty.close()
+        self.plugged = False
+
+    def replug(self, pty: PtyPair | None = None) -> None:
+        """Attach a new pty (default: open one); a half-received line is forgotten."""
+        self.pty = open_pty() if pty is None else pty
+        self._framer = LineFramer()
+        self.plugged = True
 
     def write_line(self, raw: bytes) -> None:
         """Write arbitrary bytes followed by the line ending (fault injection)."""
@@ -126,6 +145,9 @@ class DeckBoxEmulator:
 
     def _write(self, data: bytes, *, count_reply: bool = True) -> None:
         with self._write_lock:
+            if not self.plugged:
+                self.replies_lost += int(count_reply)
+                return
             self.pty.write(data)
             if count_reply:
                 self.replies_written += 1
@@ -137,7 +159,8 @@ class DeckBoxEmulator:
             self.poll()
             due = self.next_due_s()
             wait_s = _MAX_IDLE_WAIT_S if due is None else min(_MAX_IDLE_WAIT_S, due - self.clock())
-            select.select([self.pty.master_fd, self._wake_read], [], [], max(0.0, wait_s))
+            fds = [self.pty.master_fd, self._wake_read] if self.plugged else [self._wake_read]
+            select.select(fds, [], [], max(0.0, wait_s))
 
     def start(self) -> DeckBoxEmulator:
         """Run :meth:`serve_forever` in a daemon thread; returns self."""
@@ -159,11 +182,12 @@ class DeckBoxEmulator:
 
     def close(self) -> None:
         """Stop and release the pty (idempotent)."""
-        if self.pty.closed:
+        if self._wake_read < 0:
             return
         self.stop()
         os.close(self._wake_read)
         os.close(self._wake_write)
+        self._wake_read = self._wake_write = -1
         self.pty.close()
 
     def __enter__(self) -> DeckBoxEmulator:

@@ -1,0 +1,524 @@
+"""Fault injection in the simulated node graph: ``lbl launch sim --faults FAULTS.yaml``.
+
+FAULTS.yaml is a list of faults on the simulated clock (example: ``config/faults.yaml``)::
+
+    - {at_min: 2.0, fault: unplug_deck_box, node: 2, duration_s: 60}
+
+``at_min``: simulated minutes after the start; ``duration_s``: how long the fault lasts
+(simulated s; defaults below); ``node``: the surface node (1..3) for node faults; ``jump_s``:
+the offset of ``gps_time_jump`` (s, + or -). The faults:
+
+- ``unplug_deck_box`` (60 s): the deck-box emulator closes its pty and removes the stable link
+  the ranging node opens (``OUT/dev/deck_box_N``, like ``/dev/serial/by-id``); on replug it
+  opens a new pty and points the link at it.
+- ``gps_fix_lost`` (60 s): the GPS sends sentences with time but no fix (RMC ``V``).
+- ``gps_silent`` (60 s): no sentences at all (the schedule's holdover, then no pings).
+- ``gps_time_jump`` (30 s): the sentences' time is off by ``jump_s`` (default 3600 s).
+- ``kill_ranging_node`` (20 s): SIGKILL of ranging_N, restarted ``duration_s`` later.
+- ``kill_recorder`` (0 s): SIGKILL of the recorder, restarted ``duration_s`` later.
+- ``restart_estimator`` (0 s): SIGKILL of the estimator, restarted ``duration_s`` later.
+
+Device faults are handed to the emulators in their config (``faults`` entries, absolute
+simulated times); each emulator prints ``FAULT <kind> begin|end <ns>``. Process faults are
+done by :class:`FaultInjector`, a participant of the step protocol inside the launcher
+process: at the step of a fault it kills the process (SIGKILL), and at the step of its restart
+it starts it again and holds that step until the process is ``READY`` (so a restart takes no
+simulated time). A killed process's log is kept as ``logs/NAME.killedK.log``.
+
+:func:`analyse_run` checks a run afterwards: every ping a deck-box emulator received
+(``TRACE ping`` lines of its log) must have its measurement in the bag (all splits, the
+killed ones salvaged with :func:`~lbl_nodes.bagfiles.recover.recover_bag` into
+``OUT/recovered``) or be accounted for by a fault (the open window of a killed ranging node;
+the split a killed recorder had open); no ping outside its node's window or twice in one.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import math
+import os
+import signal
+import threading
+from collections import Counter, defaultdict
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import yaml
+
+from lbl_estimator.errors import ConfigError, LblError
+from lbl_estimator.types import Rejection
+
+__all__ = [
+    "DEVICE_FAULTS",
+    "DeviceFault",
+    "Fault",
+    "FaultInjector",
+    "FaultKind",
+    "FaultOutcome",
+    "FaultReport",
+    "active_fault",
+    "analyse_run",
+    "device_fault_entries",
+    "format_table",
+    "load_faults",
+    "parse_device_faults",
+    "parse_faults",
+]
+
+_NS = 10**9
+
+
+class FaultKind(enum.Enum):
+    """What goes wrong."""
+
+    UNPLUG_DECK_BOX = "unplug_deck_box"
+    GPS_FIX_LOST = "gps_fix_lost"
+    GPS_SILENT = "gps_silent"
+    GPS_TIME_JUMP = "gps_time_jump"
+    KILL_RANGING_NODE = "kill_ranging_node"
+    KILL_RECORDER = "kill_recorder"
+    RESTART_ESTIMATOR = "restart_estimator"
+
+
+#: Faults done inside the emulators (the rest are done to processes by FaultInjector).
+DEVICE_FAULTS = frozenset(
+    (
+        FaultKind.UNPLUG_DECK_BOX,
+        FaultKind.GPS_FIX_LOST,
+        FaultKind.GPS_SILENT,
+        FaultKind.GPS_TIME_JUMP,
+    )
+)
+_NODE_FAULTS = DEVICE_FAULTS | {FaultKind.KILL_RANGING_NODE}
+_DEFAULT_DURATION_S = {
+    FaultKind.UNPLUG_DECK_BOX: 60.0,
+    FaultKind.GPS_FIX_LOST: 60.0,
+    FaultKind.GPS_SILENT: 60.0,
+    FaultKind.GPS_TIME_JUMP: 30.0,
+    FaultKind.KILL_RANGING_NODE: 20.0,
+    FaultKind.KILL_RECORDER: 0.0,
+    FaultKind.RESTART_ESTIMATOR: 0.0,
+}
+_DEFAULT_JUMP_S = 3600.0
+#: A ping this far from its window start counts as outside its window (as test_graph), ns.
+_WINDOW_TOLERANCE_NS = 50_000_000
+_KEYS = ("at_min", "fault", "node", "duration_s", "jump_s")
+
+
+class Fault(NamedTuple):
+    """One scheduled fault: ``at_s`` simulated s after the start, lasting ``duration_s``."""
+
+    at_s: float
+    kind: FaultKind
+    node: int  # surface node 1..N for node faults, 0 otherwise
+    duration_s: float
+    jump_s: float  # gps_time_jump only, s
+
+    @property
+    def process(self) -> str:
+        """The process a process fault kills ('' for device faults)."""
+        if self.kind is FaultKind.KILL_RANGING_NODE:
+            return f"ranging_{self.node}"
+        if self.kind is FaultKind.KILL_RECORDER:
+            return "recorder"
+        if self.kind is FaultKind.RESTART_ESTIMATOR:
+            return "estimator"
+        return ""
+
+
+def _number(entry: dict[str, Any], key: str, where: str, default: float) -> float:
+    value = entry.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"{where}.{key}", f"must be a finite number, got {value!r}")
+    return float(value)
+
+
+def parse_faults(data: Any, nodes: int = 3, source: str = "faults") -> tuple[Fault, ...]:
+    """Faults from the YAML data (a list of mappings), sorted by time.
+
+    Raises:
+        ConfigError: naming the entry and key (``faults[2].node``) of anything wrong.
+    """
+    if data is None:
+        return ()
+    if not isinstance(data, list):
+        raise ConfigError(source, "must be a list of faults")
+    faults = []
+    for index, entry in enumerate(data):
+        where = f"{source}[{index}]"
+        if not isinstance(entry, dict):
+            raise ConfigError(where, f"must be a mapping, got {entry!r}")
+        unknown = sorted(set(entry) - set(_KEYS))
+        if unknown:
+            raise ConfigError(f"{where}.{unknown[0]}", f"unknown key (known: {list(_KEYS)})")
+        if "at_min" not in entry or "fault" not in entry:
+            raise ConfigError(where, "needs at_min and fault")
+        try:
+            kind = FaultKind(entry["fault"])
+        except ValueError:
+            known = [k.value for k in FaultKind]
+            raise ConfigError(f"{where}.fault", f"unknown fault (known: {known})") from None
+        at_s = 60.0 * _number(entry, "at_min", where, 0.0)
+        duration_s = _number(entry, "duration_s", where, _DEFAULT_DURATION_S[kind])
+        jump_s = _number(entry, "jump_s", where, _DEFAULT_JUMP_S)
+        node = entry.get("node", 0)
+        if at_s < 0 or duration_s < 0:
+            raise ConfigError(where, "at_min and duration_s must be >= 0")
+        if kind in _NODE_FAULTS and not (isinstance(node, int) and 1 <= node <= nodes):
+            raise ConfigError(f"{where}.node", f"must be a node 1..{nodes}, got {node!r}")
+        if kind is FaultKind.GPS_TIME_JUMP and jump_s == 0:
+            raise ConfigError(f"{where}.jump_s", "must not be 0")
+        node = node if kind in _NODE_FAULTS else 0
+        faults.append(Fault(at_s, kind, node, duration_s, jump_s))
+    return tuple(sorted(faults))
+
+
+def load_faults(path: str | Path, nodes: int = 3) -> tuple[Fault, ...]:
+    """Read FAULTS.yaml (see the module docstring). ConfigError names the bad entry."""
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as err:
+        raise ConfigError(str(path), f"cannot read: {err}") from err
+    return parse_faults(data, nodes, str(path))
+
+
+# -- device faults, inside the emulators -----------------------------------------------------------
+class DeviceFault(NamedTuple):
+    """A device fault as an emulator runs it: absolute simulated times, s."""
+
+    kind: FaultKind
+    start_s: float
+    end_s: float
+    jump_s: float
+
+
+def device_fault_entries(
+    faults: Iterable[Fault], node: int, kinds: Iterable[FaultKind], start_s: float
+) -> tuple[str, ...]:
+    """The ``faults`` config entries of one emulator: ``"KIND START_S END_S JUMP_S"``."""
+    wanted = frozenset(kinds)
+    return tuple(
+        f"{f.kind.value} {start_s + f.at_s!r} {start_s + f.at_s + f.duration_s!r} {f.jump_s!r}"
+        for f in faults
+        if f.kind in wanted and f.node == node
+    )
+
+
+def parse_device_faults(entries: Iterable[str]) -> tuple[DeviceFault, ...]:
+    """Inverse of :func:`device_fault_entries`; ConfigError on a malformed entry."""
+    parsed = []
+    for entry in entries:
+        parts = entry.split()
+        try:
+            kind = FaultKind(parts[0])
+            start_s, end_s, jump_s = (float(p) for p in parts[1:])
+        except (ValueError, IndexError):
+            raise ConfigError("faults", f"entry {entry!r} is not 'KIND START END JUMP'") from None
+        parsed.append(DeviceFault(kind, start_s, end_s, jump_s))
+    return tuple(parsed)
+
+
+def active_fault(
+    faults: Iterable[DeviceFault], kind: FaultKind, time_s: float
+) -> DeviceFault | None:
+    """The fault of ``kind`` in force at ``time_s`` (start inclusive, end exclusive)."""
+    return next((f for f in faults if f.kind is kind and f.start_s <= time_s < f.end_s), None)
+
+
+# -- process faults, from the launcher ------------------------------------------------------------
+class _Action(NamedTuple):
+    time_ns: int
+    restart: bool  # False: kill
+    index: int  # fault index
+
+
+class FaultInjector:
+    """Kills and restarts graph processes at their simulated times (see the module docstring).
+
+    ``graph`` is the launcher's ``_Graph``; ``start(name)`` starts a process of the graph
+    again with its config. Records what it did in ``records`` (one dict per process fault).
+    """
+
+    participant = "faults"
+
+    def __init__(
+        self,
+        faults: Iterable[Fault],
+        start_s: float,
+        graph: Any,
+        start: Callable[[str], Any],
+        ready_timeout_s: float = 30.0,
+    ) -> None:
+        self.faults = tuple(faults)
+        self.graph = graph
+        self.start = start
+        self.ready_timeout_s = ready_timeout_s
+        self.actions: list[_Action] = []
+        for index, fault in enumerate(self.faults):
+            if fault.process:
+                at_ns = round((start_s + fault.at_s) * _NS)
+                self.actions.append(_Action(at_ns, False, index))
+                self.actions.append(_Action(at_ns + round(fault.duration_s * _NS), True, index))
+        self.actions.sort()
+        self.records: list[dict[str, Any]] = []
+        self.killed: Counter[str] = Counter()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.joined = threading.Event()
+
+    def run_in_thread(self) -> None:
+        """Join the step protocol from a thread of this process (own rclpy context)."""
+        self._thread = threading.Thread(target=self._spin, name="fault-injector", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        import rclpy  # noqa: PLC0415
+        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
+        from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
+
+        from lbl_nodes.sim_clock import SimParticipant  # noqa: PLC0415
+
+        context = rclpy.Context()
+        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node("fault_injector", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        participant = SimParticipant(node, self.participant, self._on_step)
+        try:
+            while not self._stop.is_set() and not participant.finished:
+                executor.spin_once(timeout_sec=0.1)
+        finally:
+            executor.remove_node(node)
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+
+    def stop(self) -> None:
+        """Leave the protocol and end the thread."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+
+    def _on_step(self, request: Any) -> int | None:
+        from lbl_nodes.sim_clock import Phase  # noqa: PLC0415
+
+        if request.phase == Phase.DEVICES_WRITE:
+            while self.actions and self.actions[0].time_ns <= request.time_ns:
+                action = self.actions.pop(0)
+                self._act(action, request.time_ns)
+        return self.actions[0].time_ns if self.actions else None
+
+    def _act(self, action: _Action, time_ns: int) -> None:
+        fault = self.faults[action.index]
+        name = fault.process
+        if not action.restart:
+            self._kill(name)
+            self.records.append(
+                {"fault": action.index, "process": name, "killed_ns": time_ns, "restarted_ns": None}
+            )
+            return
+        record = next(r for r in self.records if r["fault"] == action.index)
+        try:
+            self.start(name)
+            self.graph.wait_ready([name], self.ready_timeout_s)
+        except LblError as err:
+            record["error"] = str(err)
+            print(f"faults: {name} did not restart: {err}", flush=True)
+            return
+        record["restarted_ns"] = time_ns
+        print(f"faults: {name} restarted at t={time_ns} ns", flush=True)
+
+    def _kill(self, name: str) -> None:
+        process = self.graph.processes.get(name)
+        if process is None or process.popen.poll() is not None:
+            print(f"faults: {name} is not running, nothing to kill", flush=True)
+            return
+        process.popen.send_signal(signal.SIGKILL)
+        self.graph.reap(name, 10.0)
+        self.killed[name] += 1
+        renamed = f"{name}.killed{self.killed[name]}"
+        self.graph.processes[renamed] = self.graph.processes.pop(name)
+        logs = self.graph.out / "logs"
+        os.replace(logs / f"{name}.log", logs / f"{renamed}.log")
+        print(f"faults: SIGKILL {name}", flush=True)
+
+    def write(self, path: Path) -> None:
+        """Save the schedule and what was done as JSON (read by :func:`analyse_run`)."""
+        faults = [{**f._asdict(), "kind": f.kind.value} for f in self.faults]
+        path.write_text(json.dumps({"faults": faults, "records": self.records}, indent=2))
+
+
+# -- checking a run --------------------------------------------------------------------------------
+class FaultOutcome(NamedTuple):
+    """One fault after the run: was it injected, did the graph survive it, pings it lost."""
+
+    fault: Fault
+    injected: bool
+    survived: bool
+    pings_lost: int
+    detail: str
+
+
+class FaultReport(NamedTuple):
+    """The whole run: every ping accounted for, windows kept."""
+
+    outcomes: tuple[FaultOutcome, ...]
+    pings_sent: int  # received by the deck-box emulators, plus those refused as deck_box_lost
+    pings_recorded: int  # with their measurement in the bag
+    unaccounted: tuple[tuple[int, int], ...]  # (node, ping ns) lost with no fault to blame
+    window_violations: tuple[tuple[int, int], ...]  # (node, ping ns) outside its window
+    double_pings: tuple[tuple[int, int], ...]  # (node, window index) pinged more than once
+    messages_recovered: int  # salvaged from killed splits
+    bag_messages: int
+
+
+def _log_lines(out: Path, prefix: str) -> list[tuple[str, list[str]]]:
+    lines = []
+    for path in sorted((out / "logs").glob("*.log")):
+        for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
+            if line.startswith(prefix):
+                lines.append((path.stem, line.split()))
+    return lines
+
+
+def _read_bag(parts: Iterable[Path]) -> tuple[dict[tuple[int, int], Any], int]:
+    """Measurements by (node, stamp ns) and the message count of the MCAP files in ``parts``."""
+    from mcap_ros2.reader import read_ros2_messages  # noqa: PLC0415
+
+    ranges: dict[tuple[int, int], Any] = {}
+    count = 0
+    for path in sorted(p for part in parts for p in part.glob("*.mcap")):
+        for record in read_ros2_messages(str(path)):
+            count += 1
+            if record.channel.topic == "/lbl/ranges":
+                msg = record.ros_msg
+                stamp = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
+                ranges[(int(msg.node_id), stamp)] = msg
+    return ranges, count
+
+
+def analyse_run(
+    out: Path, start_s: float, split_s: float, slot_length_s: float = 4.0, slot_count: int = 3
+) -> FaultReport:
+    """Check the run in ``out`` against ``out/faults.json`` (see the module docstring).
+
+    The bag is salvaged first (``lbl bag recover`` of all splits into ``out/recovered``).
+    A ping lost to a killed recorder must lie within ``split_s`` + a window of the kill.
+    """
+    from lbl_nodes.bagfiles.recover import recover_bag  # noqa: PLC0415
+
+    data = json.loads((out / "faults.json").read_text(encoding="utf-8"))
+    faults = [Fault(**{**f, "kind": FaultKind(f["kind"])}) for f in data["faults"]]
+    records = {r["fault"]: r for r in data["records"]}
+    recovered = out / "recovered"
+    if not recovered.exists():
+        recover_bag(out / "bag", recovered)
+    ranges, bag_messages = _read_bag([recovered])
+    killed_parts = [p for p in (out / "bag").glob("split_*") if not (p / "metadata.yaml").is_file()]
+    messages_recovered = (
+        bag_messages
+        - _read_bag(p for p in (out / "bag").glob("split_*") if p not in killed_parts)[1]
+    )
+    pings = sorted({(int(words[2]), int(words[3])) for _, words in _log_lines(out, "TRACE ping")})
+    lost_box = Rejection.DECK_BOX_LOST.value
+    refused = [key for key, msg in ranges.items() if msg.rejection_reason == lost_box]
+    slot_ns, start_ns = round(slot_length_s * _NS), round(start_s * _NS)
+    violations, per_window = [], Counter[tuple[int, int]]()
+    for node, ping_ns in pings:
+        window = round((ping_ns - start_ns) / slot_ns)
+        off_start_ns = abs(ping_ns - start_ns - window * slot_ns)
+        if off_start_ns > _WINDOW_TOLERANCE_NS or window % slot_count != node - 1:
+            violations.append((node, ping_ns))
+        per_window[(node, window)] += 1
+    doubles = tuple(k for k, n in per_window.items() if n > 1)
+    lost_by: dict[int, int] = defaultdict(int)
+    unaccounted = []
+    for node, ping_ns in pings:
+        if (node, ping_ns) in ranges:
+            continue
+        blame = _blame(faults, records, node, ping_ns, slot_ns, split_s)
+        if blame is None:
+            unaccounted.append((node, ping_ns))
+        else:
+            lost_by[blame] += 1
+    fault_lines = {(words[1], name) for name, words in _log_lines(out, "FAULT")}
+    outcomes = []
+    for index, fault in enumerate(faults):
+        end_ns = start_ns + round((fault.at_s + fault.duration_s) * _NS)
+        if fault.process:
+            record = records.get(index, {})
+            injected = "killed_ns" in record
+            survived = injected and record.get("restarted_ns") is not None
+            detail = record.get("error", "restarted" if survived else "not restarted")
+        else:
+            unplug = fault.kind is FaultKind.UNPLUG_DECK_BOX
+            emulator = "deck_box_emulator" if unplug else "gps_emulator"
+            injected = (fault.kind.value, f"{emulator}_{fault.node}") in fault_lines
+            later = _valid_after(ranges, fault.node, end_ns)
+            survived = injected and later > 0
+            detail = f"{later} valid ranges of node {fault.node} after it"
+        if fault.kind is FaultKind.KILL_RANGING_NODE and survived:
+            later = _valid_after(ranges, fault.node, end_ns)
+            survived = later > 0
+            detail = f"restarted; {later} valid ranges after it"
+        outcomes.append(FaultOutcome(fault, injected, survived, lost_by[index], detail))
+    return FaultReport(
+        tuple(outcomes),
+        len(pings) + len(refused),
+        sum(1 for key in pings if key in ranges) + len(refused),
+        tuple(unaccounted),
+        tuple(violations),
+        doubles,
+        messages_recovered,
+        bag_messages,
+    )
+
+
+def _valid_after(ranges: dict[tuple[int, int], Any], node: int, after_ns: int) -> int:
+    return sum(1 for (n, t), msg in ranges.items() if n == node and t > after_ns and msg.valid)
+
+
+def _blame(
+    faults: list[Fault],
+    records: dict[int, dict[str, Any]],
+    node: int,
+    ping_ns: int,
+    slot_ns: int,
+    split_s: float,
+) -> int | None:
+    """The fault that explains a ping with no measurement in the bag, or None."""
+    for index, fault in enumerate(faults):
+        record = records.get(index)
+        if record is None:
+            continue
+        killed = record["killed_ns"]
+        back = record["restarted_ns"] if record["restarted_ns"] is not None else math.inf
+        if fault.kind is FaultKind.KILL_RANGING_NODE and fault.node == node:
+            if ping_ns <= killed < ping_ns + slot_ns:  # its window was open at the kill
+                return index
+        if fault.kind is FaultKind.KILL_RECORDER:
+            if killed - round(split_s * _NS) - slot_ns <= ping_ns <= back + slot_ns:
+                return index
+    return None
+
+
+def format_table(report: FaultReport) -> str:
+    """The fault table: one row per fault, then the totals."""
+    rows = [
+        f"{'at s':>7}  {'fault':<18} {'node':>4}  {'injected':<8} {'survived':<8} "
+        f"{'pings lost':>10}  detail"
+    ]
+    for o in report.outcomes:
+        f = o.fault
+        rows.append(
+            f"{f.at_s:7.0f}  {f.kind.value:<18} {f.node or '-':>4}  {str(o.injected):<8} "
+            f"{str(o.survived):<8} {o.pings_lost:>10}  {o.detail}"
+        )
+    rows.append(
+        f"pings sent {report.pings_sent}, in the bag {report.pings_recorded}, unaccounted "
+        f"{len(report.unaccounted)}; window violations {len(report.window_violations)}, "
+        f"double pings {len(report.double_pings)}; {report.bag_messages} messages in the "
+        f"salvaged bag ({report.messages_recovered} from killed splits)"
+    )
+    return "\n".join(rows)
