@@ -17,6 +17,19 @@ Two ways to run: in the field (``sim_sync: false``) one I/O thread waits on both
 next deadline with the system clock ``time.monotonic()``; in simulation (``sim_sync: true``)
 the node acts in phase 2 of each ``/sim/step`` and the simulated time is the system clock.
 
+Deck box lost (unplugged, port error): the node logs it, reports it in ``/diagnostics``
+(deck box link ERROR, ``deck_box_losses``, ``reconnects``) and keeps its schedule: every ping
+whose window falls in the outage is published rejected ``deck_box_lost`` (nothing is written);
+it reopens ``deck_box_url`` (a stable name such as ``/dev/serial/by-id/...``) with exponential
+backoff (:mod:`lbl_nodes.devices.reconnect`: 1, 2, 4, ... at most 30 s, on the system clock),
+configures the box again (``configure_deck_box``) and pings from the next window start on.
+
+Restart (e.g. after ``kill -9``): the node discards every byte that was waiting on its ports
+when it opened them (in simulation: when it joined the running simulation), so the first GPS
+sentence it uses is fresh; since it pings only on the sentence of its window start (within
+``ping_tolerance_s``), it never pings a window it did not see start, hence never one its
+previous incarnation already pinged. No state file is needed.
+
 Field caveat: the ping is written when the window-start sentence arrives, so the NMEA latency
 of the receiver (and the driver's ``pre_ping_pause_s``) delays it after the PPS second; the
 published stamp is the window start.
@@ -42,8 +55,10 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
+from lbl_estimator.types import Rejection
 from lbl_nodes.devices.framing import DeviceError
 from lbl_nodes.devices.nmea import GpsFix, LocalTangentPlane, NmeaReader
+from lbl_nodes.devices.reconnect import Backoff, Outage, attempt_due, failed, lost
 from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
 from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
 from lbl_nodes.diagnostics import key_values
@@ -89,10 +104,19 @@ def stamp_of(time_s: float) -> Time:
 
 
 def _open(url: str, baudrate: int, what: str) -> CountingPort:
+    """Open a port and discard what was waiting on it (bytes from before this process)."""
     try:
-        return CountingPort(serial.serial_for_url(url, baudrate=baudrate, timeout=0))
-    except (serial.SerialException, ValueError) as err:
+        port = CountingPort(serial.serial_for_url(url, baudrate=baudrate, timeout=0))
+        _discard_waiting(port)
+    except (serial.SerialException, ValueError, OSError) as err:
         raise DeviceError(what, f"cannot open {url!r}: {err}") from err
+    return port
+
+
+def _discard_waiting(port: CountingPort) -> None:
+    waiting = port.in_waiting
+    if waiting:
+        port.read(waiting)
 
 
 class RangingNode(Node):
@@ -115,8 +139,15 @@ class RangingNode(Node):
             listen_timeout_s=config.slot_length_s,
             lockout_s=config.deck_box_lockout_s,
         )
+        self.settings, self.dialect = settings, dialect
         self.deck_box = DeckBoxDriver(self.deck_port, settings, dialect)
         self.gps = NmeaReader(self.gps_port)
+        self.backoff = Backoff()
+        self.outage: Outage | None = None  # the deck box is lost
+        self.lost_pings: set[int] = set()  # sequences whose window met an outage
+        self.deck_box_losses = 0
+        self.reconnects = 0
+        self.join_step: int | None = None  # simulation: the step this process joined at
         # Field: a failed start-up self-check sets exit_code and done (run_node then exits).
         self.exit_code = 0
         if config.sim_sync:
@@ -166,9 +197,75 @@ class RangingNode(Node):
         self.state, actions = step(self.schedule, self.state, event)
         for action in actions:
             if isinstance(action, SendPing):
-                self.deck_box.ping()
+                self._ping(action.sequence, event.local_time_s)
             elif isinstance(action, PublishMeasurement):
-                self._publish(action.outcome, event.local_time_s)
+                outcome = action.outcome
+                if outcome.sequence in self.lost_pings:
+                    self.lost_pings.discard(outcome.sequence)
+                    outcome = dataclasses.replace(
+                        outcome,
+                        valid=False,
+                        rtt_s=math.nan,
+                        rejection_reason=Rejection.DECK_BOX_LOST.value,
+                    )
+                self._publish(outcome, event.local_time_s)
+
+    # -- the deck box link ------------------------------------------------------------------------
+    def _ping(self, sequence: int, now_s: float) -> None:
+        if self.outage is None:
+            try:
+                self.deck_box.ping()
+                return
+            except DeviceError as err:
+                self._lose_deck_box(err, now_s)
+        self.lost_pings.add(sequence)
+
+    def _lose_deck_box(self, err: DeviceError, now_s: float) -> None:
+        self.outage = lost(self.backoff, now_s)
+        self.deck_box_losses += 1
+        if self.state.open_ping is not None:
+            self.lost_pings.add(self.state.open_ping.sequence)
+        self.get_logger().error(f"deck box lost ({err}); reopening with backoff")
+        try:
+            self.deck_box.close()
+        except (serial.SerialException, OSError) as close_err:
+            self.get_logger().warning(f"closing the lost deck box port: {close_err}")
+        self._publish_diagnostics(now_s, None)
+
+    def _reconnect(self, now_s: float, peer_total: int | None = None) -> None:
+        """Try reopening and reconfiguring the deck box if a try is due.
+
+        ``peer_total`` (simulation): the emulator's announced byte total, the new port's
+        read count once what is waiting is discarded.
+        """
+        if self.outage is None or not attempt_due(self.outage, now_s):
+            return
+        written = self.deck_port.bytes_written
+        try:
+            port = _open(self.config.deck_box_url, self.config.deck_box_baud, "UDB-9000")
+        except DeviceError as err:
+            self.outage = failed(self.backoff, self.outage, now_s)
+            self.get_logger().warning(f"deck box still lost: {err}")
+            return
+        port.bytes_written = written
+        if peer_total is not None:
+            port.bytes_read = peer_total - port.in_waiting
+        driver = DeckBoxDriver(port, self.settings, self.dialect)
+        try:
+            if self.config.configure_deck_box:
+                driver.configure()
+        except DeviceError as err:
+            port.close()
+            self.outage = failed(self.backoff, self.outage, now_s)
+            self.get_logger().warning(f"deck box reopened but not configured: {err}")
+            return
+        outage, self.outage = self.outage, None
+        self.deck_port, self.deck_box = port, driver
+        self.reconnects += 1
+        self.get_logger().info(
+            f"deck box back after {now_s - outage.since_s:.1f} s ({outage.failures + 1} tries), "
+            "configured; pinging from the next window"
+        )
 
     def _gps_event(self, fix: GpsFix, local_time_s: float) -> GpsTime:
         self.last_fix = fix
@@ -190,20 +287,45 @@ class RangingNode(Node):
         def timeout_s(port: CountingPort) -> float:
             return 0.0 if settled(port) else _DRAIN_TIMEOUT_S
 
-        while (result := self.deck_box.read_reply(timeout_s(self.deck_port))).responded:
-            assert result.rtt_s is not None and result.raw is not None
-            raw = result.raw.decode("ascii", errors="replace")
-            self._feed(DeckBoxReply(now(), result.rtt_s, raw))
+        try:
+            while (
+                self.outage is None
+                and (result := self.deck_box.read_reply(timeout_s(self.deck_port))).responded
+            ):
+                assert result.rtt_s is not None and result.raw is not None
+                raw = result.raw.decode("ascii", errors="replace")
+                self._feed(DeckBoxReply(now(), result.rtt_s, raw))
+        except DeviceError as err:
+            self._lose_deck_box(err, now())
         while (fix := self.gps.read_fix(timeout_s(self.gps_port))) is not None:
             self._feed(self._gps_event(fix, now()))
 
     # -- simulation -------------------------------------------------------------------------------
+    def _join_mid_run(self, request: StepRequest) -> None:
+        """First steps after joining a running simulation: take over the byte counts."""
+        assert self.participant is not None
+        if self.join_step is None:  # phase 1: continue from the announced total written
+            self.join_step = request.step
+            self.deck_port.bytes_written += request.bytes_written.get(self.participant.name, 0)
+        elif request.phase == Phase.RANGING_ACT:  # what waits is from before: discard it
+            for port, peer in ((self.deck_port, self.deck_peer), (self.gps_port, self.gps_peer)):
+                _discard_waiting(port)
+                port.bytes_read = request.bytes_written.get(peer, 0)
+            self.join_step = -1
+
     def _on_step(self, request: StepRequest) -> int | None:
         now_s = request.time_s
+        if request.phase == Phase.HELLO:
+            self.join_step = -1  # joined at the start: the counts are right
+        elif self.join_step != -1:
+            self._join_mid_run(request)
         if request.phase == Phase.RANGING_ACT:
+            self._reconnect(now_s, request.bytes_written.get(self.deck_peer, 0))
             targets = {}
             for port, peer in ((self.deck_port, self.deck_peer), (self.gps_port, self.gps_peer)):
                 targets[port] = target = request.bytes_written.get(peer, 0)
+                if port is self.deck_port and self.outage is not None:
+                    continue
                 if not wait_until_received(
                     port.fileno(), port.bytes_read, target, _BYTES_TIMEOUT_S
                 ):
@@ -216,10 +338,13 @@ class RangingNode(Node):
 
     # -- field ------------------------------------------------------------------------------------
     def _io_loop(self) -> None:
-        fds = [self.deck_port.fileno(), self.gps_port.fileno()]
         while not self.stop_event.is_set():
             with self.lock:
+                self._reconnect(time.monotonic())
                 deadline = next_deadline_s(self.schedule, self.state, time.monotonic())
+                fds = [self.gps_port.fileno()]
+                if self.outage is None:
+                    fds.append(self.deck_port.fileno())
             wait_s = min(0.5, max(0.0, deadline - time.monotonic()))
             select.select(fds, [], [], wait_s)
             with self.lock:
@@ -267,12 +392,22 @@ class RangingNode(Node):
         ok, warn, error = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
         failures = sum(self.deck_box.failure_counts.values())
         rejected = dict(counts.rejected)
+        if self.outage is not None:
+            deck_level, deck_message = error, "deck box lost: reconnecting"
+        elif counts.pings == 0 or counts.valid_replies > 0:
+            deck_level = ok
+            deck_message = "replies received" if counts.valid_replies else "no reply yet"
+        else:
+            deck_level, deck_message = warn, "no reply yet"
         deck = DiagnosticStatus(
-            level=ok if counts.pings == 0 or counts.valid_replies > 0 else warn,
+            level=deck_level,
             name=f"{prefix}: deck box link",
-            message="replies received" if counts.valid_replies else "no reply yet",
+            message=deck_message,
             hardware_id=self.config.deck_box_url,
             values=key_values(
+                connected=self.outage is None,
+                deck_box_losses=self.deck_box_losses,
+                reconnects=self.reconnects,
                 bad_lines=failures,
                 ignored_lines=self.deck_box.ignored_lines,
                 stale_bytes_discarded=self.deck_box.stale_bytes_discarded,
@@ -301,6 +436,7 @@ class RangingNode(Node):
                 pings=counts.pings,
                 valid_replies=counts.valid_replies,
                 degraded_pings=counts.degraded_pings,
+                gps_time_jumps=counts.gps_time_jumps,
                 stray_replies=counts.stray_replies,
                 response_rate=counts.response_rate,
                 slot_timing_error_s=self.last_timing_error_s,

@@ -89,7 +89,9 @@ class ScheduleConfig:
             clock before pinging stops, s.
         ping_tolerance_s: Latest a ping may follow its window start, s (< 1 s so a missed
             window-start sentence is never pinged late).
-        time_jump_tolerance_s: A sentence further than this from the time held is a jump, s.
+        time_jump_tolerance_s: A sentence further than this from the time held is a jump, s
+            (smaller differences are taken as the latency of reading the port; as long as
+            ``gps_timeout_s`` by default).
     """
 
     node_id: int
@@ -99,7 +101,7 @@ class ScheduleConfig:
     gps_timeout_s: float = 1.5
     holdover_s: float = 30.0
     ping_tolerance_s: float = 0.5
-    time_jump_tolerance_s: float = 0.5
+    time_jump_tolerance_s: float = 1.5
 
     @property
     def cycle_s(self) -> float:
