@@ -207,6 +207,10 @@ def listen_to_gps(
         fix = reader.read_fix(remaining)
         if fix is not None:
             samples.append(GpsSample(clock(), fix))
+    # Take the fixes already framed (e.g. the GGA after the RMC that ended the wait): left in
+    # the reader, they would wait for the caller's next select() on the port.
+    while (fix := reader.read_fix(0.0)) is not None:
+        samples.append(GpsSample(clock(), fix))
     rejected = sum(reader.rejection_counts.values()) - rejected_before
     return GpsObservation(tuple(samples), rejected, time.monotonic() - start)
 
