@@ -26,9 +26,10 @@ lint: venv
 test: lint
 	$(BIN)/python -m pytest
 
+# One simulated hour of the Port Susan day through the whole node graph (lbl field-day):
+# bags/demo/bag/ (MCAP), bags/demo/report/report.html, bags/demo/summary.json.
 demo: venv
-	$(BIN)/python -m sim.section5 --out out/demo/input
-	$(BIN)/lbl estimate --ranges out/demo/input/ranges.csv --attitude out/demo/input/attitude.csv --truth out/demo/input/truth.csv --plot --force --out out/demo/result
+	$(BIN)/lbl field-day --hours 1 --seed 0 --out bags/demo --force
 
 bench: venv
 	for script in bench/*.py; do $(BIN)/python $$script || exit 1; done

@@ -83,6 +83,7 @@ from sim.glider import GliderParams, TidalCurrent
 from sim.seaglider_files import load_dive
 
 __all__ = [
+    "DEEP_M",
     "PORT_SUSAN_CAST",
     "PORT_SUSAN_TIDE",
     "CtdCast",
@@ -98,6 +99,10 @@ __all__ = [
 ]
 
 _PROG = "lbl field-day"
+#: The report evaluates the dives below this depth (poor returns above it, Secs. 2.1 and 6), m.
+DEEP_M = 20.0
+#: Longest single wait for a deferred participant's callbacks, s (wall).
+_SPIN_TIMEOUT_S = 0.1
 _log = logging.getLogger(__name__)
 
 
@@ -141,9 +146,14 @@ class FieldDay:
         transponder_depth_m: Depth of the node transducers, m (report Sec. 6: 20 m).
         tide: The current (m/s) at time t since the start.
         cast: The CTD cast for the sound-speed profile (channel and estimator).
-        truth_interval_s: Interval of the true state on /sim/glider/truth, s.
+        truth_interval_s: Interval of the true state on /sim/glider/truth, s (5 s: linear
+            interpolation between records is then within millimetres of the true track).
+        estimator_release_period_s: How often the estimator checks its queue without new
+            input, s (simulated; every arrival checks it too).
         estimator_diagnostics_period_s: Period of the estimator's /diagnostics, s (simulated).
         split_minutes: Bag split length, minutes of record time.
+        delivery_interval_s: Published messages reach the estimator and the recorder at
+            most this long (simulated) after publication (see :class:`InProcessMaster`), s.
     """
 
     duration_s: float
@@ -159,9 +169,11 @@ class FieldDay:
     transponder_depth_m: float = 20.0
     tide: TidalCurrent = PORT_SUSAN_TIDE
     cast: CtdCast = PORT_SUSAN_CAST
-    truth_interval_s: float = 1.0
+    truth_interval_s: float = 5.0
+    estimator_release_period_s: float = 5.0
     estimator_diagnostics_period_s: float = 10.0
     split_minutes: float = 60.0
+    delivery_interval_s: float = 4.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration_s) and self.duration_s > 0):
@@ -270,8 +282,9 @@ def estimator_mapping(day: FieldDay) -> dict[str, Any]:
 
 
 # -- the in-process master ----------------------------------------------------------------------
-def drain_executor(executor: Any) -> int:
-    """Run ready callbacks until a whole round of waits finds none; the number run.
+def drain_executor(executor: Any, nodes: list[Any] | None = None) -> int:
+    """Run ready callbacks (of ``nodes``, default all) until a round of waits finds none;
+    returns the number run.
 
     One ``wait_for_ready_callbacks(0)`` round yields what a single wait found and then times
     out, so a round that ran something is followed by another one.
@@ -283,7 +296,7 @@ def drain_executor(executor: Any) -> int:
         ran = 0
         while True:
             try:
-                handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0)
+                handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0, nodes=nodes)
             except TimeoutException:
                 break
             handler()
@@ -299,9 +312,14 @@ class InProcessMaster:
     """Steps participants that live in this process (see the module docstring).
 
     ``run_phase`` is the phase runner of :func:`~lbl_nodes.sim_clock.run_steps`: it calls each
-    participant's handler in a fixed order (a deferred one is completed by spinning the
-    executor before the next is called), and after the last phase of a step drains the
-    executor if a participant published or a simulated-time timer is due.
+    participant's handler in a fixed order (a deferred one is completed before the next is
+    called, by spinning its node and the ``servers``, the nodes whose services it calls: the
+    glider), and after the last phase of a step drains the other nodes of the executor (the
+    estimator, the recorder) if a simulated-time timer is due, or if a participant published
+    and the last drain is ``delivery_interval_s`` (simulated) old. Each wait covers only the
+    nodes that can have work, which keeps it short. Delivery later than publication changes
+    nothing recorded (log time = stamp) or estimated (the estimator holds its input
+    ``latency_s``, 8 s, and sorts it), as long as the interval stays below that latency.
     """
 
     def __init__(
@@ -309,6 +327,9 @@ class InProcessMaster:
         executor: Any,
         nodes: list[Any],
         participants: list[SimParticipant],
+        *,
+        servers: list[Any] = (),  # type: ignore[assignment]
+        delivery_interval_s: float = 0.0,
         ack_timeout_s: float = 10.0,
     ) -> None:
         from rclpy.clock import ClockType  # noqa: PLC0415
@@ -316,6 +337,10 @@ class InProcessMaster:
         self.executor = executor
         self.participants = participants
         self.ack_timeout_s = ack_timeout_s
+        spun = executor.get_nodes()
+        stepped = {id(p.node) for p in participants}
+        self.servers = list(servers)
+        self.data_nodes = [node for node in spun if id(node) not in stepped]
         self.clocks = [node.get_clock() for node in nodes]
         self.sim_timers = [
             timer
@@ -324,6 +349,8 @@ class InProcessMaster:
             if timer.clock.clock_type == ClockType.ROS_TIME
         ]
         self.published = False
+        self.delivery_interval_ns = s_to_ns(delivery_interval_s)
+        self.last_drain_ns = -math.inf
         self.drains = 0
         for participant in participants:
             for publisher in participant.node.publishers:
@@ -349,16 +376,27 @@ class InProcessMaster:
     def drain(self) -> int:
         """Run callbacks until a round of the executor finds no work; the number run."""
         self.drains += 1
-        return drain_executor(self.executor)
+        return drain_executor(self.executor, self.data_nodes)
 
-    def spin_until(self, done: Any, what: str) -> None:
-        """Spin the executor until ``done()``; SimulationError after ``ack_timeout_s`` (wall)."""
+    def spin_until(self, nodes: list[Any], done: Any, what: str) -> None:
+        """Run the callbacks of ``nodes`` until ``done()``; SimulationError after
+        ``ack_timeout_s`` (wall)."""
+        from rclpy.executors import TimeoutException  # noqa: PLC0415
+
         deadline = time.monotonic() + self.ack_timeout_s
         while not done():
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 raise SimulationError(f"{what}: not done within {self.ack_timeout_s} s")
-            self.executor.spin_once(timeout_sec=min(remaining, 0.1))
+            try:  # the same arguments every time: the executor keeps yielding from one wait
+                handler, _, _ = self.executor.wait_for_ready_callbacks(
+                    timeout_sec=_SPIN_TIMEOUT_S, nodes=nodes
+                )
+            except TimeoutException:
+                continue
+            handler()
+            if handler.exception() is not None:
+                raise handler.exception()
 
     def hello(self, start_ns: int, timeout_s: float) -> None:
         """Wait (spinning) until every participant is ready, then run the hello phase."""
@@ -377,13 +415,17 @@ class InProcessMaster:
             answer = participant.handle(request)
             if answer is DEFER:
                 self.spin_until(
+                    [participant.node, *self.servers],
                     lambda p=participant: p.completed is not None,
                     f"{participant.name} at step {request.step} phase {request.phase.name}",
                 )
                 answer, participant.completed = participant.completed, None
             acks[participant.name] = answer
-        if request.phase == Phase.DECK_BOX_READ and (self.published or self._timer_due()):
-            self.published = False
+        if request.phase == Phase.DECK_BOX_READ and (
+            (self.published and request.time_ns - self.last_drain_ns >= self.delivery_interval_ns)
+            or self._timer_due()
+        ):
+            self.published, self.last_drain_ns = False, request.time_ns
             self.drain()
         return acks  # type: ignore[return-value]
 
@@ -454,6 +496,7 @@ def _build_graph(day: FieldDay, out: Path) -> _Graph:
     _write_config(out, "estimator_config", estimator_mapping(day))
     estimator = EstimatorNodeConfig(
         estimator_config=str(estimator_yaml),
+        release_period_s=day.estimator_release_period_s,
         diagnostics_period_s=day.estimator_diagnostics_period_s,
     )
     glider = glider_config(day)
@@ -518,6 +561,23 @@ def _hms(seconds: float) -> str:
 
 
 @contextlib.contextmanager
+def _qos_event_handlers_set_aside(nodes: list[Any]) -> Iterator[None]:
+    """Take the QoS event handlers (incompatible QoS / type warnings) out of ``nodes`` while
+    the simulation runs: every executor wait checks each of them, and in this fixed graph,
+    all matched before the first step, they have nothing to report. Put back afterwards."""
+    from rclpy.event_handler import EventHandler  # noqa: PLC0415
+
+    removed = [(n, w) for n in nodes for w in list(n.waitables) if isinstance(w, EventHandler)]
+    for node, handler in removed:
+        node.remove_waitable(handler)
+    try:
+        yield
+    finally:
+        for node, handler in removed:
+            node.add_waitable(handler)
+
+
+@contextlib.contextmanager
 def _node_output(out: Path) -> Iterator[None]:
     """What the nodes print (PTY, READY, TRACE) and log goes to OUT/logs/nodes.log."""
     (out / "logs").mkdir(parents=True, exist_ok=True)
@@ -547,6 +607,30 @@ def _close_graph(graph: _Graph) -> None:
         node.destroy_node()
 
 
+def _step_through(
+    master: InProcessMaster, graph: _Graph, day: FieldDay, progress: TextIO | None
+) -> tuple[int, float]:
+    """Run every step of the day; the steps run and their wall time, s."""
+    start_ns = s_to_ns(day.start_time_s)
+    end_ns = start_ns + s_to_ns(day.duration_s)
+    bar = _Progress(graph, day, progress) if progress is not None else None
+
+    def before_step(time_ns: int) -> None:
+        master.set_time(time_ns)
+        if bar is not None:
+            bar.update(time_ns)
+
+    started = time.monotonic()
+    names = [p.name for p in graph.participants]
+    steps = run_steps(names, start_ns, end_ns, master.run_phase, before_step)
+    master.drain()
+    wall_s = time.monotonic() - started
+    if bar is not None and progress is not None:
+        bar.update(end_ns, force=True)
+        progress.write("\n")
+    return steps, wall_s
+
+
 class GraphRun(NamedTuple):
     """What running the graph took: steps, executor drains, wall time (s) of the stepping."""
 
@@ -567,30 +651,16 @@ def run_graph(day: FieldDay, out: Path, progress: TextIO | None = None) -> Graph
             graph = _build_graph(day, out)
             try:
                 master = InProcessMaster(
-                    graph.executor, list(graph.nodes.values()), graph.participants
+                    graph.executor,
+                    list(graph.nodes.values()),
+                    graph.participants,
+                    servers=[graph.nodes["glider"]],
+                    delivery_interval_s=day.delivery_interval_s,
                 )
                 master.set_time(start_ns)
                 master.hello(start_ns, timeout_s=30.0)
-                bar = _Progress(graph, day, progress) if progress is not None else None
-
-                def before_step(time_ns: int) -> None:
-                    master.set_time(time_ns)
-                    if bar is not None:
-                        bar.update(time_ns)
-
-                started = time.monotonic()
-                steps = run_steps(
-                    [p.name for p in graph.participants],
-                    start_ns,
-                    start_ns + s_to_ns(day.duration_s),
-                    master.run_phase,
-                    before_step,
-                )
-                wall_s = time.monotonic() - started
-                master.drain()
-                if bar is not None:
-                    bar.update(start_ns + s_to_ns(day.duration_s), force=True)
-                    progress.write("\n")
+                with _qos_event_handlers_set_aside(graph.executor.get_nodes()):
+                    steps, wall_s = _step_through(master, graph, day, progress)
             finally:
                 _close_graph(graph)
         return GraphRun(steps, master.drains, wall_s)
@@ -617,18 +687,42 @@ def _estimator_rejections(bag: Path) -> dict[str, int]:
     return last
 
 
-def _live_rmse_m(recorded: Any) -> float | None:
-    """RMS horizontal distance of the live estimator's poses to the truth, m."""
-    pose, truth = recorded.pose, recorded.truth
-    if pose is None or truth is None:
+def _rmse_m(
+    recorded: Any, time_s: np.ndarray, north_m: np.ndarray, east_m: np.ndarray, deep: bool
+) -> float | None:
+    """RMS horizontal distance of a track to the truth, m; ``deep``: only while the glider is
+    below :data:`DEEP_M` (its attitude depth), as the report evaluates its dives (Sec. 6)."""
+    truth = recorded.truth
+    if truth is None or time_s.size == 0:
         return None
-    inside = (pose.time_s >= truth.time_s[0]) & (pose.time_s <= truth.time_s[-1])
-    if not inside.any():
+    keep = (time_s >= truth.time_s[0]) & (time_s <= truth.time_s[-1])
+    if deep and recorded.attitude:
+        record_t = np.array([a.time_s for a in recorded.attitude])
+        depth = np.interp(time_s, record_t, [a.depth_m for a in recorded.attitude])
+        keep &= depth > DEEP_M
+    if not keep.any():
         return None
-    t = pose.time_s[inside]
-    d_north = pose.north_m[inside] - np.interp(t, truth.time_s, truth.north_m)
-    d_east = pose.east_m[inside] - np.interp(t, truth.time_s, truth.east_m)
+    t = time_s[keep]
+    d_north = north_m[keep] - np.interp(t, truth.time_s, truth.north_m)
+    d_east = east_m[keep] - np.interp(t, truth.time_s, truth.east_m)
     return float(np.sqrt(np.mean(d_north**2 + d_east**2)))
+
+
+def _rmses(recorded: Any, smoothed: Any) -> dict[str, float | None]:
+    """RMSE of the live EKF (its poses) and of the RTS smoother, all day and below 20 m."""
+    from lbl_estimator.types import StateIndex  # noqa: PLC0415
+
+    north, east = smoothed.x[:, StateIndex.NORTH], smoothed.x[:, StateIndex.EAST]
+    tracks = {"smoother": (smoothed.time_s, north, east)}
+    if recorded.pose is not None:
+        pose = recorded.pose
+        tracks["ekf"] = (pose.time_s, pose.north_m, pose.east_m)
+    figures: dict[str, float | None] = {"ekf": None, "smoother": None}
+    figures |= {f"{name}_below_20m": None for name in figures}
+    for name, track in tracks.items():
+        figures[name] = _rmse_m(recorded, *track, deep=False)
+        figures[f"{name}_below_20m"] = _rmse_m(recorded, *track, deep=True)
+    return figures
 
 
 def summarize(day: FieldDay, out: Path, run: GraphRun, wall_s: float) -> dict[str, Any]:
@@ -637,8 +731,7 @@ def summarize(day: FieldDay, out: Path, run: GraphRun, wall_s: float) -> dict[st
 
     recorded = read_day(out / "bag")
     config = estimator_config_from_mapping(estimator_mapping(day))
-    smoothed = estimate(recorded.estimator_pings(), recorded.attitude, config, recorded.truth)
-    truth = smoothed.summary.get("truth") or {}
+    result = estimate(recorded.estimator_pings(), recorded.attitude, config, recorded.truth)
     interrogations = recorded.message_counts.get("/sim/interrogations", 0)
     return {
         "simulated_s": day.duration_s,
@@ -650,11 +743,7 @@ def summarize(day: FieldDay, out: Path, run: GraphRun, wall_s: float) -> dict[st
         "rejected_by_node": dict(sorted(recorded.node_rejections().items())),
         "rejected_by_estimator": dict(sorted(_estimator_rejections(out / "bag").items())),
         "poses": len(recorded.pose.time_s) if recorded.pose is not None else 0,
-        "rmse_m": {
-            "ekf_live": _live_rmse_m(recorded),
-            "ekf_offline": truth.get("rmse_filter_m"),
-            "smoother": truth.get("rmse_smoother_m"),
-        },
+        "rmse_m": _rmses(recorded, result.smoothed),
         "steps": run.steps,
         "executor_drains": run.drains,
         "graph_wall_s": run.wall_s,
@@ -680,8 +769,9 @@ def summary_text(summary: dict[str, Any]) -> str:
         "  rejected by node " + _reasons(summary["rejected_by_node"]),
         "  rejected by est. " + _reasons(summary["rejected_by_estimator"]),
         f"  poses            {summary['poses']}",
-        f"  RMSE to truth    EKF (live) {_metres(rmse['ekf_live'])}, "
-        f"EKF (offline) {_metres(rmse['ekf_offline'])}, smoother {_metres(rmse['smoother'])}",
+        f"  RMSE to truth    EKF (live) {_metres(rmse['ekf'])}, smoother "
+        f"{_metres(rmse['smoother'])}; below 20 m: EKF {_metres(rmse['ekf_below_20m'])}, "
+        f"smoother {_metres(rmse['smoother_below_20m'])}",
         f"  wall time        {summary['wall_s']:.1f} s ({summary['speedup']:.0f}x real time); "
         f"graph {summary['graph_wall_s']:.1f} s ({summary['speedup_graph']:.0f}x), "
         f"{summary['steps']} steps",

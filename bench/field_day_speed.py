@@ -1,0 +1,110 @@
+"""Speed of ``lbl field-day``: wall time and × real time of simulated days, and ``lbl smooth``.
+
+Targets (2-core machine): an 8-hour day through the real node graph in at most 60 s of wall
+time (≥ 480× real time), and ``lbl smooth`` on that day's bag in at most 5 s. Runs a 1-hour
+and an 8-hour default day (``lbl_nodes.field_day``, no HTML report), prints for each the wall
+time of the stepping and of the whole run (start-up, stepping, closing, reading the bag and
+smoothing for the summary), then times ``lbl smooth`` on the 8-hour bag. ``--profile`` also
+runs the 1-hour day under cProfile and prints where the stepping time goes.
+
+    python bench/field_day_speed.py [--hours 1 8] [--out out/bench_field_day] [--profile]
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import os
+import pstats
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from lbl_nodes.bagfiles.smooth import main as smooth_main
+from lbl_nodes.field_day import FieldDay, run_field_day, run_graph
+
+TARGET_8H_WALL_S = 60.0
+TARGET_SMOOTH_S = 5.0
+
+#: Where the stepping time goes: function-name fragments of cProfile rows, by concern.
+_CONCERNS = {
+    "ranging nodes (read + parse GPS and deck box)": ("ranging_node.py:", "_on_step"),
+    "GPS emulators (NMEA bursts)": ("gps_emulator_node.py:", "_on_step"),
+    "deck-box emulators": ("deck_box_emulator_node.py:", "_on_step"),
+    "glider (trajectory, publishing)": ("glider_node.py:", "_on_step"),
+    "executor: drains (estimator, recorder callbacks)": ("field_day.py:", "drain"),
+    "executor: deferred pings (glider service)": ("field_day.py:", "spin_until"),
+}
+
+
+def _day(hours: float) -> FieldDay:
+    return FieldDay(hours * 3600.0)
+
+
+def _run(hours: float, out: Path) -> Path:
+    shutil.rmtree(out, ignore_errors=True)
+    summary = run_field_day(_day(hours), out, report=False)
+    simulated, rmse = summary["simulated_s"], summary["rmse_m"]
+    print(
+        f"{hours:g} h day: stepping {summary['graph_wall_s']:.1f} s wall "
+        f"({summary['speedup_graph']:.0f}x real time, {summary['steps']} steps, "
+        f"{summary['executor_drains']} executor drains); whole run {summary['wall_s']:.1f} s "
+        f"({simulated / summary['wall_s']:.0f}x)\n  RMSE below 20 m: EKF "
+        f"{rmse['ekf_below_20m']:.2f} m, smoother {rmse['smoother_below_20m']:.2f} m; all day: "
+        f"EKF {rmse['ekf']:.2f} m, smoother {rmse['smoother']:.2f} m"
+    )
+    if hours == 8.0:
+        verdict = "meets" if summary["graph_wall_s"] <= TARGET_8H_WALL_S else "MISSES"
+        print(f"  {verdict} the 8 h target of {TARGET_8H_WALL_S:.0f} s wall")
+    return out / "bag"
+
+
+def _smooth(bag: Path, out: Path) -> None:
+    started = time.perf_counter()
+    status = smooth_main([str(bag), "--out", str(out), "--force"])
+    wall_s = time.perf_counter() - started
+    verdict = "meets" if wall_s <= TARGET_SMOOTH_S else "MISSES"
+    print(f"lbl smooth on {bag}: {wall_s:.2f} s (status {status}; {verdict} {TARGET_SMOOTH_S} s)")
+
+
+def _profile(out: Path) -> None:
+    shutil.rmtree(out, ignore_errors=True)
+    (out / "config").mkdir(parents=True)
+    profiler = cProfile.Profile()
+    profiler.enable()
+    run = run_graph(_day(1.0), out)
+    profiler.disable()
+    stats = pstats.Stats(profiler)
+    rows = stats.stats  # type: ignore[attr-defined]
+    total = run.wall_s
+    print(f"1 h day under cProfile: stepping {total:.1f} s; cumulative time by concern:")
+    for concern, (path, name) in _CONCERNS.items():
+        seconds = sum(
+            row[3]
+            for (file, _, function), row in rows.items()
+            if file.endswith(path[:-1]) and function == name
+        )
+        print(f"  {concern:<50} {seconds:6.2f} s  {100 * seconds / total:4.0f} %")
+    stats.sort_stats("tottime").print_stats(12)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--hours", type=float, nargs="+", default=[1.0, 8.0])
+    parser.add_argument("--out", type=Path, default=Path("out/bench_field_day"))
+    parser.add_argument("--profile", action="store_true", help="profile a 1 h day too")
+    args = parser.parse_args()
+    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 99))
+    bag = None
+    for hours in args.hours:
+        bag = _run(hours, args.out / f"{hours:g}h")
+    if bag is not None:
+        _smooth(bag, args.out / "smoothed")
+    if args.profile:
+        _profile(args.out / "profile")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
