@@ -9,6 +9,9 @@ writes the burst for t; its next event is always the next whole second.
 Faults (``faults`` entries, :mod:`lbl_nodes.faults`), each printed as ``FAULT <kind>
 begin|end <ns>``: ``gps_fix_lost`` (bursts with time but no fix), ``gps_silent`` (no bursts),
 ``gps_time_jump`` (the bursts' time is off by the entry's jump, s).
+
+While nobody reads the port (its ranging node killed) and the pty buffer is full, bursts are
+dropped (counted, logged once) as a serial line overruns; the emulator never blocks.
 """
 
 from __future__ import annotations
@@ -48,8 +51,9 @@ class GpsEmulatorNode(Node):
         self.config = config = declare_config(self, config)
         self.pty = CountingPty(open_pty())
         self.faults = parse_device_faults(config.faults)
+        self.dropped_bursts = 0
         self.emulator = GpsEmulator(
-            self.pty,
+            self,
             buoy_track(config),
             fix_lost=lambda t: self._active(FaultKind.GPS_FIX_LOST, t) is not None,
         )
@@ -62,6 +66,15 @@ class GpsEmulatorNode(Node):
         )
         print(f"PTY {self.pty.slave_path}", flush=True)
         print("READY", flush=True)
+
+    def write(self, data: bytes) -> None:
+        """The emulator's sink: the pty, or nothing when its buffer is full."""
+        try:
+            self.pty.write(data, timeout_s=0.0)
+        except TimeoutError:
+            self.dropped_bursts += 1
+            if self.dropped_bursts == 1:
+                self.get_logger().warning("GPS pty full (nobody reading): dropping bursts")
 
     def _active(self, kind: FaultKind, time_s: float) -> object:
         return active_fault(self.faults, kind, time_s)

@@ -230,7 +230,8 @@ class RangingNode(Node):
             self.deck_box.close()
         except (serial.SerialException, OSError) as close_err:
             self.get_logger().warning(f"closing the lost deck box port: {close_err}")
-        self._publish_diagnostics(now_s, None)
+        # Stamp: simulated time in simulation (the node's clock is the wall clock there).
+        self._publish_diagnostics(now_s, now_s if self.config.sim_sync else None)
 
     def _reconnect(self, now_s: float, peer_total: int | None = None) -> None:
         """Try reopening and reconfiguring the deck box if a try is due.
@@ -326,10 +327,16 @@ class RangingNode(Node):
                 targets[port] = target = request.bytes_written.get(peer, 0)
                 if port is self.deck_port and self.outage is not None:
                     continue
-                if not wait_until_received(
-                    port.fileno(), port.bytes_read, target, _BYTES_TIMEOUT_S
-                ):
+                try:
+                    arrived = wait_until_received(
+                        port.fileno(), port.bytes_read, target, _BYTES_TIMEOUT_S
+                    )
+                except OSError as err:  # the device is gone (EIO)
+                    self._lose_deck_box(DeviceError("UDB-9000", f"port failed: {err}"), now_s)
+                    continue
+                if not arrived:  # counts out of step (e.g. bytes dropped): take them over
                     self.get_logger().error(f"{peer}: {target} bytes announced, not received")
+                    port.bytes_read = target - port.in_waiting
             self._drain_ports(lambda: now_s, lambda port: port.bytes_read >= targets[port])
             if now_s >= next_deadline_s(self.schedule, self.state, now_s - 1e-9):
                 self._feed(Tick(now_s))

@@ -21,7 +21,8 @@ with ``use_sim_time`` follow simulated time. A participant whose ack of a phase 
 arrive within ``ack_timeout_s`` (wall) is treated as gone (logged) and the run goes on without
 it; a participant (re)started mid-run says hello (an ack of phase HELLO) on the first step it
 sees and is admitted again from the first phase of the next step (it handles steps from that
-phase 1 on). The run fails only when every participant is gone.
+phase 1 on); so is a participant declared gone whose late ack arrives after all. The run
+fails only when every participant is gone.
 
 Two masters share the stepping core :func:`run_steps` (time, steps, phases, the next event
 from the answers, everyone's byte totals): :func:`run_master` carries the phases over DDS
@@ -436,8 +437,8 @@ class _Master:
         if msg.participant not in self.known:
             _log.warning("ack from unknown participant %r ignored", msg.participant)
             return
-        if int(msg.phase) == Phase.HELLO and self.key[0] > 0:
-            self.rejoining.add(msg.participant)
+        if msg.participant in self.gone or (int(msg.phase) == Phase.HELLO and int(msg.step) > 0):
+            self.rejoining.add(msg.participant)  # a mid-run start, or alive after all
             return
         if (int(msg.step), int(msg.phase)) != self.key:
             return
