@@ -1,0 +1,189 @@
+"""``lbl field-day``: the whole node graph in one process, checked from its bag.
+
+A 20-minute day on a short dive profile (the glider below 20 m throughout) runs twice with one
+seed and once more with another; the bags are read with the independent decoder
+(mcap_ros2.reader) and with raw mcap records (byte-for-byte comparison of the measurements and
+poses). The CLI flies 10 minutes of a real sg561 dive when the files are there.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.reader import read_ros2_messages
+
+from lbl_nodes.field_day import FieldDay, main, run_field_day
+from lbl_nodes.params import DEFAULT_SIM_START_S
+
+pytestmark = pytest.mark.graph
+
+DURATION_S = 1200.0
+SLOT_S = 4.0
+#: 60 m dives (882 s down at 0.068 m/s, 60 s apogee, 882 s up), started 300 s into the dive:
+#: the glider is below 20 m from the first step to the last.
+SHORT_DIVES = {"dive_depth_m": 60.0, "glider_offset_s": 300.0}
+CONVERGED_AFTER_S = 120.0
+
+
+@pytest.fixture(scope="module")
+def seaglider_dir() -> Path:
+    """The real dive files: $LBL_SEAGLIDER_DATA or <repo>/../shared/data/seaglider (as sim/)."""
+    default = Path(__file__).resolve().parents[3] / "shared" / "data" / "seaglider"
+    directory = Path(os.environ.get("LBL_SEAGLIDER_DATA", default))
+    if not (directory / "p5610002.eng").is_file():
+        pytest.skip(f"real Seaglider files not found in {directory} (set LBL_SEAGLIDER_DATA)")
+    return directory
+
+
+def _day(seed: int, duration_s: float = DURATION_S) -> FieldDay:
+    return FieldDay(duration_s, seed, **SHORT_DIVES)  # type: ignore[arg-type]
+
+
+def _stamp(message: Any) -> float:
+    return message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+
+
+def _decoded(out: Path) -> dict[str, list[Any]]:
+    messages: dict[str, list[Any]] = defaultdict(list)
+    for path in sorted(out.glob("bag/split_*/*.mcap")):
+        for record in read_ros2_messages(str(path)):
+            messages[record.channel.topic].append(record.ros_msg)
+    return messages
+
+
+def _raw(out: Path, topics: set[str]) -> list[tuple[str, int, bytes]]:
+    """(topic, log time ns, CDR bytes) of ``topics``, sorted (arrival order may differ)."""
+    found = []
+    for path in sorted(out.glob("bag/split_*/*.mcap")):
+        with path.open("rb") as stream:
+            for _, channel, message in make_reader(stream).iter_messages(topics=list(topics)):
+                found.append((channel.topic, message.log_time, bytes(message.data)))
+    return sorted(found)
+
+
+@pytest.fixture(scope="module")
+def day_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    out = tmp_path_factory.mktemp("field_day") / "day"
+    summary = run_field_day(_day(seed=3), out)
+    return {"out": out, "summary": summary, "messages": _decoded(out)}
+
+
+def test_outputs_summary_and_report(day_run: dict[str, Any]) -> None:
+    out: Path = day_run["out"]
+    assert (out / "report" / "report.html").stat().st_size > 10_000
+    written = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert written == json.loads(json.dumps(day_run["summary"]))
+    summary = day_run["summary"]
+    assert summary["pings_sent"] == len(day_run["messages"]["/sim/interrogations"])
+    assert summary["valid"] + sum(summary["rejected_by_node"].values()) == summary["pings_measured"]
+    assert summary["speedup_graph"] > 20.0
+    assert all((out / "config" / f"{name}.yaml").is_file() for name in ("glider", "ranging_1"))
+
+
+def test_recorded_counts_per_topic(day_run: dict[str, Any]) -> None:
+    messages = day_run["messages"]
+    end_s = DEFAULT_SIM_START_S + DURATION_S
+    interrogations = messages["/sim/interrogations"]
+    assert len(interrogations) == int(DURATION_S / SLOT_S) + 1
+    closed = [i for i in interrogations if _stamp(i) + SLOT_S <= end_s]
+    assert sorted((r.node_id, _stamp(r)) for r in messages["/lbl/ranges"]) == sorted(
+        (i.node_id, _stamp(i)) for i in closed
+    )
+    day = _day(seed=3)
+    records = int(DURATION_S / day.truth_interval_s) + 1
+    assert len(messages["/sim/glider/truth"]) == records
+    assert len(messages["/lbl/glider/attitude"]) == int(DURATION_S / 5.0) + 1
+    valid = [r for r in messages["/lbl/ranges"] if r.valid]
+    assert len(valid) > 0.7 * len(messages["/lbl/ranges"])  # deep all day: few losses
+    assert len(messages["/sim/glider/replies"]) >= len(valid)
+    poses = len(messages["/lbl/pose"])
+    assert poses > len(valid) // 2
+    assert len(messages["/lbl/odometry"]) == poses == len(messages["/lbl/current"])
+    assert all(m.transponder_depth_m == 20.0 for m in messages["/lbl/ranges"])
+
+
+def test_pings_in_their_windows(day_run: dict[str, Any]) -> None:
+    for topic in ("/lbl/ranges", "/sim/interrogations"):
+        windows: dict[int, set[int]] = defaultdict(set)
+        for message in day_run["messages"][topic]:
+            since_start = _stamp(message) - DEFAULT_SIM_START_S
+            window = round(since_start / SLOT_S)
+            assert abs(since_start - window * SLOT_S) <= 0.050, (topic, message)
+            assert window % 3 == message.node_id - 1, (topic, message)
+            windows[window].add(message.node_id)
+        assert all(len(nodes) == 1 for nodes in windows.values()), topic
+
+
+def test_poses_finite_and_within_metres_of_the_truth(day_run: dict[str, Any]) -> None:
+    messages = day_run["messages"]
+    truth = sorted(messages["/sim/glider/truth"], key=_stamp)
+    t = np.array([_stamp(m) for m in truth])
+    poses = sorted(messages["/lbl/pose"], key=_stamp)
+    for pose in poses:
+        position = pose.pose.pose.position
+        values = [position.x, position.y, position.z, *pose.pose.covariance]
+        assert all(math.isfinite(v) for v in values), pose
+    converged = [p for p in poses if _stamp(p) >= _stamp(poses[0]) + CONVERGED_AFTER_S]
+    assert len(converged) > 100
+    times = np.array([_stamp(p) for p in converged])
+    east_error = np.array([p.pose.pose.position.x for p in converged]) - np.interp(
+        times, t, [m.east_m for m in truth]
+    )
+    north_error = np.array([p.pose.pose.position.y for p in converged]) - np.interp(
+        times, t, [m.north_m for m in truth]
+    )
+    rmse = math.sqrt(float(np.mean(east_error**2 + north_error**2)))
+    assert rmse < 5.0
+    smoother = day_run["summary"]["rmse_m"]["smoother"]
+    assert smoother is not None and smoother < 5.0
+
+
+def test_same_seed_same_measurements_and_estimates(day_run: dict[str, Any], tmp_path: Path) -> None:
+    topics = {"/lbl/ranges", "/lbl/pose"}
+    run_field_day(_day(seed=3), tmp_path / "again", report=False)
+    first, second = _raw(day_run["out"], topics), _raw(tmp_path / "again", topics)
+    assert len(first) > 500
+    assert first == second
+
+
+def test_another_seed_gives_other_measurements(day_run: dict[str, Any], tmp_path: Path) -> None:
+    duration_s = 300.0
+    run_field_day(_day(seed=4, duration_s=duration_s), tmp_path / "other", report=False)
+    end_ns = round((DEFAULT_SIM_START_S + duration_s) * 1e9)
+    first = [r for r in _raw(day_run["out"], {"/lbl/ranges"}) if r[1] < end_ns]
+    other = [r for r in _raw(tmp_path / "other", {"/lbl/ranges"}) if r[1] < end_ns]
+    assert len(first) == len(other) > 50
+    assert first != other
+
+
+def test_cli_flies_a_real_seaglider_dive(
+    seaglider_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    eng = seaglider_dir / "p5610002.eng"
+    out = tmp_path / "sg561"
+    status = main(["--glider-log", str(eng), "--hours", "0.1", "--out", str(out), "--no-report"])
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    assert "\r" in captured.err and "pings" in captured.err  # the progress line
+    assert "RMSE to truth" in captured.out
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["glider"] == str(eng)
+    assert summary["simulated_s"] == pytest.approx(360.0)
+    truth = _decoded(out)["/sim/glider/truth"]
+    depths = [m.depth_m for m in truth]
+    assert len(truth) == 360 // 5 + 1
+    assert 0.0 <= min(depths) < max(depths) <= 100.0  # sg561 dive 2 went to 99 m
+
+
+def test_cli_refuses_an_existing_output_without_force(tmp_path: Path) -> None:
+    (tmp_path / "keep.txt").write_text("precious", encoding="utf-8")
+    assert main(["--hours", "0.01", "--out", str(tmp_path)]) == 2
+    assert (tmp_path / "keep.txt").read_text(encoding="utf-8") == "precious"
