@@ -337,7 +337,13 @@ class RangingNode(Node):
                 if not arrived:  # counts out of step (e.g. bytes dropped): take them over
                     self.get_logger().error(f"{peer}: {target} bytes announced, not received")
                     port.bytes_read = target - port.in_waiting
-            self._drain_ports(lambda: now_s, lambda port: port.bytes_read >= targets[port])
+            # In one process (lbl field-day) every announced byte is readable once written, so
+            # a port whose announced bytes are all read has nothing more this step. Across
+            # processes the short read timeout stays (without it lines were taken a step late).
+            in_process = self.participant is not None and self.participant.in_process
+            self._drain_ports(
+                lambda: now_s, lambda port: in_process and port.bytes_read >= targets[port]
+            )
             if now_s >= next_deadline_s(self.schedule, self.state, now_s - 1e-9):
                 self._feed(Tick(now_s))
         deadline = next_deadline_s(self.schedule, self.state, now_s)
