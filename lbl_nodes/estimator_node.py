@@ -34,13 +34,21 @@ not processed; ``no_response`` pings go to the preprocessor, which counts them a
 ``no_response`` as ``lbl estimate`` does. Each range is traced on stdout on arrival as
 ``TRACE range <node> <ping ns> <wall ns>`` and, once it updated the filter, as
 ``TRACE pose <node> <ping ns> <wall ns>``.
+
+Restart: with ``state_file`` set, the filter state (time, x, P) is written there (atomically)
+every ``state_every`` filter updates, and read at start. The saved state is used if the first
+input processed after the start is no later than ``state_max_age_s`` after the state's time
+(and not before it); the filter then continues from it. Otherwise (or without a file) the
+filter initialises again from a static fix of the next ranges, as at the start of a day.
 """
 
 from __future__ import annotations
 
 import heapq
 import itertools
+import json
 import math
+import os
 import sys
 import time
 from collections import Counter, deque
@@ -153,6 +161,8 @@ class EstimatorNode(Node):
         self.estimator_config = estimator
         self.preprocessor = RangePreprocessor(estimator)
         self.filter = TrackFilter(ekf_config(estimator))
+        self.saved_state = _load_state(config.state_file) if config.state_file else None
+        self.updates_since_save = 0
         self.queue: list[_Queued] = []
         self.serial = itertools.count()
         self.attitude: deque[AttitudeSample] = deque()
@@ -238,6 +248,8 @@ class EstimatorNode(Node):
     def _release(self, up_to_s: float) -> None:
         while self.queue and self.queue[0].time_s <= up_to_s:
             entry = heapq.heappop(self.queue)
+            if self.saved_state is not None:
+                self._restore(entry.time_s)
             if isinstance(entry.item, AttitudeSample):
                 self._process_attitude(entry.item)
             else:
@@ -287,11 +299,26 @@ class EstimatorNode(Node):
             ping_ns = round(ping.time_s * 1e9)
             print(f"TRACE pose {ping.beacon_id} {ping_ns} {time.time_ns()}", flush=True)
 
+    def _restore(self, first_input_s: float) -> None:
+        """Continue from the saved state if it is fresh for the first input (module docstring)."""
+        saved, self.saved_state = self.saved_state, None
+        assert saved is not None
+        age_s = first_input_s - saved.time_s
+        if 0.0 <= age_s <= self.config.state_max_age_s and not self.filter.initialised:
+            self.filter = TrackFilter(ekf_config(self.estimator_config), initial=saved)
+            self.get_logger().info(f"continuing from the state saved {age_s:.1f} s earlier")
+        else:
+            self.get_logger().info(f"saved state not used (age {age_s:.1f} s): new static fix")
+
     # -- output -----------------------------------------------------------------------------------
     def _publish_state(self) -> None:
         state = self.filter.state
         if state is None:
             return
+        self.updates_since_save += 1
+        if self.config.state_file and self.updates_since_save >= self.config.state_every:
+            _save_state(self.config.state_file, state)
+            self.updates_since_save = 0
         track = self._attitude_track()
         depth = track.depth_at(state.time_s) if track is not None else None
         header = Header(stamp=stamp_of(state.time_s), frame_id=self.config.frame_id)
@@ -361,6 +388,29 @@ class EstimatorNode(Node):
         self._publish_diagnostics()
         for publisher in (*self._outputs(), self.track_pub, self.nodes_pub):
             publisher.wait_for_all_acked(Duration(seconds=2))
+
+
+def _save_state(path: str, state: FilterState) -> None:
+    """Write time (s), x and P as JSON, atomically (a crash leaves the previous file)."""
+    record = {"time_s": state.time_s, "x": state.x.tolist(), "P": state.P.tolist()}
+    with open(f"{path}.tmp", "w", encoding="utf-8") as file:
+        json.dump(record, file)
+    os.replace(f"{path}.tmp", path)
+
+
+def _load_state(path: str) -> FilterState | None:
+    """The state saved by :func:`_save_state`, or None if there is no usable file."""
+    try:
+        with open(path, encoding="utf-8") as file:
+            record = json.load(file)
+        return FilterState(
+            float(record["time_s"]), np.array(record["x"], float), np.array(record["P"], float)
+        )
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        print(f"estimator: state file {path} unusable ({err}): ignored", flush=True)
+        return None
 
 
 def main(argv: list[str] | None = None) -> int:

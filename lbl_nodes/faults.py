@@ -40,7 +40,8 @@ import math
 import os
 import signal
 import threading
-from collections import Counter, defaultdict
+import time
+from collections import Counter
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -60,6 +61,7 @@ __all__ = [
     "FaultReport",
     "active_fault",
     "analyse_run",
+    "apply_to_configs",
     "device_fault_entries",
     "format_table",
     "load_faults",
@@ -102,6 +104,11 @@ _DEFAULT_DURATION_S = {
     FaultKind.RESTART_ESTIMATOR: 0.0,
 }
 _DEFAULT_JUMP_S = 3600.0
+#: A restarted recorder's matched publishers count as complete once unchanged this long, s.
+_MATCH_SETTLE_S = 1.0
+#: Simulated time after a recorder restart in which a publisher may still be unmatched, s
+#: (DDS matching takes 0.1-1.6 s of wall time; the graph runs ~10x faster than real time).
+_REMATCH_S = 30.0
 #: A ping this far from its window start counts as outside its window (as test_graph), ns.
 _WINDOW_TOLERANCE_NS = 50_000_000
 _KEYS = ("at_min", "fault", "node", "duration_s", "jump_s")
@@ -252,6 +259,7 @@ class FaultInjector:
         ready_timeout_s: float = 30.0,
     ) -> None:
         self.faults = tuple(faults)
+        self.start_s = start_s
         self.graph = graph
         self.start = start
         self.ready_timeout_s = ready_timeout_s
@@ -313,15 +321,23 @@ class FaultInjector:
         fault = self.faults[action.index]
         name = fault.process
         if not action.restart:
-            self._kill(name)
+            matched = self._kill(name)
             self.records.append(
-                {"fault": action.index, "process": name, "killed_ns": time_ns, "restarted_ns": None}
+                {
+                    "fault": action.index,
+                    "process": name,
+                    "killed_ns": time_ns,
+                    "restarted_ns": None,
+                    "matched": matched,
+                }
             )
             return
         record = next(r for r in self.records if r["fault"] == action.index)
         try:
             self.start(name)
             self.graph.wait_ready([name], self.ready_timeout_s)
+            if name == "recorder":
+                self._wait_matched(record.get("matched", 0))
         except LblError as err:
             record["error"] = str(err)
             print(f"faults: {name} did not restart: {err}", flush=True)
@@ -329,11 +345,33 @@ class FaultInjector:
         record["restarted_ns"] = time_ns
         print(f"faults: {name} restarted at t={time_ns} ns", flush=True)
 
-    def _kill(self, name: str) -> None:
+    def _wait_matched(self, publishers: int) -> None:
+        """Hold the step until the restarted recorder hears as many publishers as before, or
+        (the old count may include endpoints of killed processes) until its count has not
+        grown for ``_MATCH_SETTLE_S``."""
+        process = self.graph.processes["recorder"]
+        deadline = time.monotonic() + self.ready_timeout_s
+        seen, since = -1, time.monotonic()
+        with process.changed:
+            while True:
+                matched = int(_last_value(process, "MATCHED ") or 0)
+                if matched != seen:
+                    seen, since = matched, time.monotonic()
+                if matched >= publishers or (
+                    matched > 0 and time.monotonic() - since > _MATCH_SETTLE_S
+                ):
+                    return
+                if time.monotonic() > deadline:
+                    raise LblError(f"the restarted recorder matched {matched} of {publishers}")
+                process.changed.wait(0.1)
+
+    def _kill(self, name: str) -> int:
+        """SIGKILL ``name``; returns the publishers it last reported matched (recorder)."""
         process = self.graph.processes.get(name)
         if process is None or process.popen.poll() is not None:
             print(f"faults: {name} is not running, nothing to kill", flush=True)
-            return
+            return 0
+        matched = int(_last_value(process, "MATCHED ") or 0)
         process.popen.send_signal(signal.SIGKILL)
         self.graph.reap(name, 10.0)
         self.killed[name] += 1
@@ -342,11 +380,28 @@ class FaultInjector:
         logs = self.graph.out / "logs"
         os.replace(logs / f"{name}.log", logs / f"{renamed}.log")
         print(f"faults: SIGKILL {name}", flush=True)
+        return matched
+
+    def report(self, out: Path, split_s: float) -> str:
+        """Save what was done (``OUT/faults.json``), check the run and return the table (also
+        saved as ``OUT/faults_table.txt``)."""
+        self.write(out / "faults.json")
+        table = format_table(analyse_run(out, self.start_s, split_s))
+        (out / "faults_table.txt").write_text(table + "\n", encoding="utf-8")
+        return table
 
     def write(self, path: Path) -> None:
         """Save the schedule and what was done as JSON (read by :func:`analyse_run`)."""
         faults = [{**f._asdict(), "kind": f.kind.value} for f in self.faults]
         path.write_text(json.dumps({"faults": faults, "records": self.records}, indent=2))
+
+
+def _last_value(process: Any, prefix: str) -> str | None:
+    """What the last line of ``process`` starting with ``prefix`` says after it."""
+    for line in reversed(process.lines):
+        if line.startswith(prefix):
+            return str(line[len(prefix) :].strip())
+    return None
 
 
 # -- checking a run --------------------------------------------------------------------------------
@@ -398,79 +453,123 @@ def _read_bag(parts: Iterable[Path]) -> tuple[dict[tuple[int, int], Any], int]:
     return ranges, count
 
 
+def _salvage(out: Path) -> tuple[list[Path], list[Path]]:
+    """Intact splits, and the open splits a killed recorder left, salvaged into ``recovered``."""
+    from lbl_nodes.bagfiles import BagError  # noqa: PLC0415
+    from lbl_nodes.bagfiles.recover import recover_bag  # noqa: PLC0415
+
+    intact, salvaged = [], []
+    for part in sorted((out / "bag").glob("split_*")):
+        if (part / "metadata.yaml").is_file():
+            intact.append(part)
+            continue
+        target = out / "recovered" / part.name
+        try:
+            if not target.exists():
+                recover_bag(part, target)
+            salvaged.append(target)
+        except BagError as err:  # e.g. an empty file: the whole split was still in memory
+            print(f"faults: nothing to salvage in {part}: {err}", flush=True)
+    return intact, salvaged
+
+
+class _Timing(NamedTuple):
+    start_ns: int
+    slot_ns: int
+    slot_count: int
+    split_ns: int
+
+
+def _window_faults(
+    pings: list[tuple[int, int]], timing: _Timing
+) -> tuple[tuple[tuple[int, int], ...], tuple[tuple[int, int], ...]]:
+    """Pings off their node's window start, and (node, window) pinged more than once."""
+    violations, per_window = [], Counter[tuple[int, int]]()
+    for node, ping_ns in pings:
+        window = round((ping_ns - timing.start_ns) / timing.slot_ns)
+        off_start_ns = abs(ping_ns - timing.start_ns - window * timing.slot_ns)
+        if off_start_ns > _WINDOW_TOLERANCE_NS or window % timing.slot_count != node - 1:
+            violations.append((node, ping_ns))
+        per_window[(node, window)] += 1
+    return tuple(violations), tuple(k for k, n in per_window.items() if n > 1)
+
+
+def _outcome(
+    index: int,
+    fault: Fault,
+    *,
+    records: dict[int, dict[str, Any]],
+    ranges: dict[tuple[int, int], Any],
+    fault_lines: set[tuple[str, str]],
+    timing: _Timing,
+) -> tuple[bool, bool, str]:
+    """(injected, survived, detail) of one fault."""
+    end_ns = timing.start_ns + round((fault.at_s + fault.duration_s) * _NS)
+    later = _valid_after(ranges, fault.node, end_ns)
+    if fault.process:
+        record = records.get(index, {})
+        injected = "killed_ns" in record
+        survived = injected and record.get("restarted_ns") is not None
+        detail = record.get("error", "restarted" if survived else "not restarted")
+        if fault.kind is FaultKind.KILL_RANGING_NODE:
+            survived = survived and later > 0
+            detail += f"; {later} valid ranges after it"
+        return injected, survived, detail
+    unplug = fault.kind is FaultKind.UNPLUG_DECK_BOX
+    emulator = "deck_box_emulator" if unplug else "gps_emulator"
+    injected = (fault.kind.value, f"{emulator}_{fault.node}") in fault_lines
+    return injected, injected and later > 0, f"{later} valid ranges of node {fault.node} after it"
+
+
 def analyse_run(
     out: Path, start_s: float, split_s: float, slot_length_s: float = 4.0, slot_count: int = 3
 ) -> FaultReport:
     """Check the run in ``out`` against ``out/faults.json`` (see the module docstring).
 
-    The bag is salvaged first (``lbl bag recover`` of all splits into ``out/recovered``).
-    A ping lost to a killed recorder must lie within ``split_s`` + a window of the kill.
+    The splits the recorder left open are salvaged first (``lbl bag recover`` of each into
+    ``out/recovered``). A ping lost to a killed recorder must lie between the start of the
+    split it had open (at most ``split_s`` and a window before the kill) and ``_REMATCH_S``
+    after its restart; a ping lost to a killed ranging node must have had its window open at
+    the kill. Pings whose window had not closed by the end of the run are left out.
     """
-    from lbl_nodes.bagfiles.recover import recover_bag  # noqa: PLC0415
-
     data = json.loads((out / "faults.json").read_text(encoding="utf-8"))
     faults = [Fault(**{**f, "kind": FaultKind(f["kind"])}) for f in data["faults"]]
     records = {r["fault"]: r for r in data["records"]}
-    recovered = out / "recovered"
-    if not recovered.exists():
-        recover_bag(out / "bag", recovered)
-    ranges, bag_messages = _read_bag([recovered])
-    killed_parts = [p for p in (out / "bag").glob("split_*") if not (p / "metadata.yaml").is_file()]
-    messages_recovered = (
-        bag_messages
-        - _read_bag(p for p in (out / "bag").glob("split_*") if p not in killed_parts)[1]
+    intact, salvaged = _salvage(out)
+    ranges, bag_messages = _read_bag([*intact, *salvaged])
+    timing = _Timing(
+        round(start_s * _NS), round(slot_length_s * _NS), slot_count, round(split_s * _NS)
     )
-    pings = sorted({(int(words[2]), int(words[3])) for _, words in _log_lines(out, "TRACE ping")})
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    closed_by_ns = timing.start_ns + round((summary["simulated_s"] - slot_length_s) * _NS)
+    traced = _log_lines(out, "TRACE ping")
+    pings = sorted({(int(w[2]), int(w[3])) for _, w in traced if int(w[3]) <= closed_by_ns})
     lost_box = Rejection.DECK_BOX_LOST.value
     refused = [key for key, msg in ranges.items() if msg.rejection_reason == lost_box]
-    slot_ns, start_ns = round(slot_length_s * _NS), round(start_s * _NS)
-    violations, per_window = [], Counter[tuple[int, int]]()
-    for node, ping_ns in pings:
-        window = round((ping_ns - start_ns) / slot_ns)
-        off_start_ns = abs(ping_ns - start_ns - window * slot_ns)
-        if off_start_ns > _WINDOW_TOLERANCE_NS or window % slot_count != node - 1:
-            violations.append((node, ping_ns))
-        per_window[(node, window)] += 1
-    doubles = tuple(k for k, n in per_window.items() if n > 1)
-    lost_by: dict[int, int] = defaultdict(int)
+    lost_by: Counter[int] = Counter()
     unaccounted = []
-    for node, ping_ns in pings:
-        if (node, ping_ns) in ranges:
-            continue
-        blame = _blame(faults, records, node, ping_ns, slot_ns, split_s)
+    for node, ping_ns in (key for key in pings if key not in ranges):
+        blame = _blame(faults, records, (node, ping_ns), timing)
         if blame is None:
             unaccounted.append((node, ping_ns))
         else:
             lost_by[blame] += 1
     fault_lines = {(words[1], name) for name, words in _log_lines(out, "FAULT")}
     outcomes = []
-    for index, fault in enumerate(faults):
-        end_ns = start_ns + round((fault.at_s + fault.duration_s) * _NS)
-        if fault.process:
-            record = records.get(index, {})
-            injected = "killed_ns" in record
-            survived = injected and record.get("restarted_ns") is not None
-            detail = record.get("error", "restarted" if survived else "not restarted")
-        else:
-            unplug = fault.kind is FaultKind.UNPLUG_DECK_BOX
-            emulator = "deck_box_emulator" if unplug else "gps_emulator"
-            injected = (fault.kind.value, f"{emulator}_{fault.node}") in fault_lines
-            later = _valid_after(ranges, fault.node, end_ns)
-            survived = injected and later > 0
-            detail = f"{later} valid ranges of node {fault.node} after it"
-        if fault.kind is FaultKind.KILL_RANGING_NODE and survived:
-            later = _valid_after(ranges, fault.node, end_ns)
-            survived = later > 0
-            detail = f"restarted; {later} valid ranges after it"
-        outcomes.append(FaultOutcome(fault, injected, survived, lost_by[index], detail))
+    for i, fault in enumerate(faults):
+        injected, survived, detail = _outcome(
+            i, fault, records=records, ranges=ranges, fault_lines=fault_lines, timing=timing
+        )
+        outcomes.append(FaultOutcome(fault, injected, survived, lost_by[i], detail))
+    violations, doubles = _window_faults(pings, timing)
     return FaultReport(
         tuple(outcomes),
         len(pings) + len(refused),
         sum(1 for key in pings if key in ranges) + len(refused),
         tuple(unaccounted),
-        tuple(violations),
+        violations,
         doubles,
-        messages_recovered,
+        _read_bag(salvaged)[1],
         bag_messages,
     )
 
@@ -482,24 +581,24 @@ def _valid_after(ranges: dict[tuple[int, int], Any], node: int, after_ns: int) -
 def _blame(
     faults: list[Fault],
     records: dict[int, dict[str, Any]],
-    node: int,
-    ping_ns: int,
-    slot_ns: int,
-    split_s: float,
+    ping: tuple[int, int],
+    timing: _Timing,
 ) -> int | None:
-    """The fault that explains a ping with no measurement in the bag, or None."""
+    """The fault that explains a (node, ping ns) with no measurement in the bag, or None."""
+    node, ping_ns = ping
     for index, fault in enumerate(faults):
         record = records.get(index)
         if record is None:
             continue
         killed = record["killed_ns"]
         back = record["restarted_ns"] if record["restarted_ns"] is not None else math.inf
-        if fault.kind is FaultKind.KILL_RANGING_NODE and fault.node == node:
-            if ping_ns <= killed < ping_ns + slot_ns:  # its window was open at the kill
-                return index
-        if fault.kind is FaultKind.KILL_RECORDER:
-            if killed - round(split_s * _NS) - slot_ns <= ping_ns <= back + slot_ns:
-                return index
+        window_open = ping_ns <= killed < ping_ns + timing.slot_ns
+        if fault.kind is FaultKind.KILL_RANGING_NODE and fault.node == node and window_open:
+            return index
+        split_start = killed - timing.split_ns - timing.slot_ns
+        rematched = back + round(_REMATCH_S * _NS)
+        if fault.kind is FaultKind.KILL_RECORDER and split_start <= ping_ns <= rematched:
+            return index
     return None
 
 
@@ -512,8 +611,8 @@ def format_table(report: FaultReport) -> str:
     for o in report.outcomes:
         f = o.fault
         rows.append(
-            f"{f.at_s:7.0f}  {f.kind.value:<18} {f.node or '-':>4}  {str(o.injected):<8} "
-            f"{str(o.survived):<8} {o.pings_lost:>10}  {o.detail}"
+            f"{f.at_s:7.0f}  {f.kind.value:<18} {f.node or '-':>4}  {o.injected!s:<8} "
+            f"{o.survived!s:<8} {o.pings_lost:>10}  {o.detail}"
         )
     rows.append(
         f"pings sent {report.pings_sent}, in the bag {report.pings_recorded}, unaccounted "
@@ -522,3 +621,32 @@ def format_table(report: FaultReport) -> str:
         f"salvaged bag ({report.messages_recovered} from killed splits)"
     )
     return "\n".join(rows)
+
+
+# -- the launcher's hooks --------------------------------------------------------------------------
+def apply_to_configs(
+    configs: dict[str, tuple[str, Any, bool]], faults: Iterable[Fault], out: Path, start_s: float
+) -> None:
+    """Give each emulator its device faults, each deck box a stable link (``OUT/dev``), and the
+    recorder ``continue_splits`` (it is restarted into the same folder) and one-minute splits,
+    the estimator a state file (``OUT/estimator_state.json``)."""
+    import dataclasses  # noqa: PLC0415
+
+    faults = tuple(faults)
+    for name, (kind, config, sim_time) in list(configs.items()):
+        changes: dict[str, Any] = {}
+        if kind == "deck_box_emulator":
+            changes["pty_link"] = str(out / "dev" / f"deck_box_{config.node_id}")
+            changes["faults"] = device_fault_entries(
+                faults, config.node_id, [FaultKind.UNPLUG_DECK_BOX], start_s
+            )
+        elif kind == "gps_emulator":
+            kinds = [FaultKind.GPS_FIX_LOST, FaultKind.GPS_SILENT, FaultKind.GPS_TIME_JUMP]
+            changes["faults"] = device_fault_entries(faults, config.node_id, kinds, start_s)
+        elif kind == "estimator":
+            changes["state_file"] = str(out / "estimator_state.json")
+        elif kind == "recorder":  # short splits: a killed recorder loses at most one
+            changes["continue_splits"] = True
+            changes["split_minutes"] = 1.0
+        if changes:
+            configs[name] = (kind, dataclasses.replace(config, **changes), sim_time)

@@ -15,6 +15,8 @@ At the end it stops the simulation participants, then the estimator, then the re
 in that order), and writes ``OUT/summary.json`` with the wall time and each process's CPU time.
 Outputs: ``OUT/bag/split_NNNN/`` (rosbag2 MCAP), ``OUT/logs/NAME.log``, ``OUT/config/NAME.yaml``.
 DDS: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` is set; the caller's ``ROS_DOMAIN_ID`` is kept.
+``--faults FAULTS.yaml`` injects faults on the simulated clock (:mod:`lbl_nodes.faults`) and
+writes ``OUT/faults.json`` and the table ``OUT/faults_table.txt`` (also printed).
 """
 
 from __future__ import annotations
@@ -322,7 +324,13 @@ def _cpu_s(process: _Process) -> float | None:
     return float(process.rusage.ru_utime + process.rusage.ru_stime)
 
 
-def launch_sim(minutes: float, out: Path, seed: int, eng_path: str | None = None) -> int:
+def launch_sim(
+    minutes: float,
+    out: Path,
+    seed: int,
+    eng_path: str | None = None,
+    faults_path: str | None = None,
+) -> int:
     """Run the simulated graph for ``minutes`` of simulated time; returns the exit status."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     out.mkdir(parents=True, exist_ok=True)
@@ -337,6 +345,7 @@ def launch_sim(minutes: float, out: Path, seed: int, eng_path: str | None = None
     emulators = [f"{kind}_{i}" for kind in ("gps_emulator", "deck_box_emulator") for i in (1, 2, 3)]
     ranging = [f"ranging_{i}" for i in (1, 2, 3)]
     participants = [*emulators, "glider", *ranging]
+    injector = _fault_injector(faults_path, configs, out, graph, start, participants=participants)
     status = 1
     try:
         start("recorder")
@@ -365,6 +374,7 @@ def launch_sim(minutes: float, out: Path, seed: int, eng_path: str | None = None
             participants=tuple(participants),
             start_time_s=DEFAULT_SIM_START_S,
             duration_s=minutes * 60.0,
+            ack_timeout_s=6.0 if injector else SimClockConfig.ack_timeout_s,
         )
         sim_started = time.monotonic()
         graph.start("sim_clock", "sim_clock", clock_config)
@@ -379,6 +389,8 @@ def launch_sim(minutes: float, out: Path, seed: int, eng_path: str | None = None
         graph.stop([n for n in running if n in participants or n == "sim_clock"])
         graph.stop([n for n in running if n == "estimator"])
         graph.stop([n for n in running if n == "recorder"], timeout_s=20.0)
+        if injector is not None:
+            injector.stop()
     summary = {
         "simulated_s": minutes * 60.0,
         "sim_wall_s": sim_wall_s,
@@ -388,12 +400,41 @@ def launch_sim(minutes: float, out: Path, seed: int, eng_path: str | None = None
         "ros_domain_id": env.get("ROS_DOMAIN_ID", "0"),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2), "utf-8")
-    failed = {n: c for n, c in summary["exit_codes"].items() if c not in (0, None)}
+    if injector is not None:
+        print(injector.report(out, configs["recorder"][1].split_minutes * 60.0))
+    failed = {
+        n: c
+        for n, c in summary["exit_codes"].items()
+        if c not in (0, None) and ".killed" not in n  # killed on purpose by the fault injector
+    }
     if failed:
         print(f"lbl launch sim: processes failed: {failed}", file=sys.stderr)
         status = status or 1
     print(json.dumps(summary, indent=2))
     return status
+
+
+def _fault_injector(
+    faults_path: str | None,
+    configs: dict[str, Any],
+    out: Path,
+    graph: _Graph,
+    start: Any,
+    *,
+    participants: list[str],
+) -> Any:
+    """The running fault injector of ``--faults`` (configs adapted, joined the participants),
+    or None without faults."""
+    if faults_path is None:
+        return None
+    from lbl_nodes import faults  # noqa: PLC0415
+
+    schedule = faults.load_faults(faults_path)
+    faults.apply_to_configs(configs, schedule, out, DEFAULT_SIM_START_S)
+    injector = faults.FaultInjector(schedule, DEFAULT_SIM_START_S, graph, start)
+    participants.append(injector.participant)
+    injector.run_in_thread()
+    return injector
 
 
 def _pty_of(graph: _Graph, name: str) -> str:
@@ -419,7 +460,8 @@ def main(argv: list[str] | None = None) -> int:
     sim.add_argument("--out", type=Path, default=Path("out/sim"), help="output dir (out/sim)")
     sim.add_argument("--seed", type=int, default=0, help="seed of the simulation (0)")
     sim.add_argument("--eng", default=None, help="fly a real Seaglider dive (.eng, .log beside it)")
+    sim.add_argument("--faults", default=None, help="inject the faults of FAULTS.yaml")
     args = parser.parse_args(args)
     if not args.minutes > 0:
         parser.error("--minutes must be > 0")
-    return launch_sim(args.minutes, args.out, args.seed, args.eng)
+    return launch_sim(args.minutes, args.out, args.seed, args.eng, args.faults)

@@ -18,7 +18,9 @@ after a crash): the new splits are then numbered on from the highest one there, 
 recorder never writes into a split of its predecessor.
 
 On SIGINT/SIGTERM it keeps receiving until nothing arrived for ``drain_quiet_s`` (at most
-``drain_max_s``), then closes the open split. Prints ``READY`` once subscribed.
+``drain_max_s``), then closes the open split. Prints ``READY`` once subscribed, and
+``MATCHED <n>`` whenever the number of publishers matched on all its subscriptions changes
+(so that whoever restarts it can wait until it hears everyone again).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -79,6 +82,9 @@ class RecorderNode(Node):
         self.last_arrival = time.monotonic()
         self.stamped: dict[str, bool] = {}
         self.types: dict[str, str] = {}
+        self.subscriptions_by_topic: dict[str, Any] = {}
+        self.matched = -1
+        self.create_timer(0.1, self._report_matched, clock=Clock(clock_type=ClockType.STEADY_TIME))
         qos = QoSProfile(depth=config.queue_depth, reliability=ReliabilityPolicy.RELIABLE)
         for entry in config.topics:
             topic, msgtype = entry.split()
@@ -88,11 +94,17 @@ class RecorderNode(Node):
             self.stamped[topic] = _first_field_type(self.typestore, msgtype) in (
                 _STAMPED_FIRST_FIELDS
             )
-            self.create_subscription(
+            self.subscriptions_by_topic[topic] = self.create_subscription(
                 cls, topic, lambda raw, topic=topic: self._on_message(topic, raw), qos, raw=True
             )
             self.counts[topic] = 0
         print("READY", flush=True)
+
+    def _report_matched(self) -> None:
+        matched = sum(s.get_publisher_count() for s in self.subscriptions_by_topic.values())
+        if matched != self.matched:
+            self.matched = matched
+            print(f"MATCHED {matched}", flush=True)
 
     def _log_time_ns(self, topic: str, raw: bytes) -> int:
         if self.stamped[topic]:
