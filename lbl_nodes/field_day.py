@@ -831,10 +831,17 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--force", action="store_true", help="replace an existing DIR")
     parser.add_argument("--no-report", action="store_true", help="skip the HTML report")
+    parser.add_argument(
+        "--faults",
+        metavar="FAULTS.yaml",
+        help="inject the faults of FAULTS.yaml: delegates to the multi-process graph of "
+        "'lbl launch sim --faults' (kill -9 needs separate processes), for --hours or "
+        "--dives x 60 min; writes its outputs and fault table to DIR (no HTML report)",
+    )
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> int:  # noqa: PLR0911 (one return per outcome)
     """``lbl field-day``; returns the exit status."""
     args = _parser().parse_args(argv)
     if args.hours is not None and not args.hours > 0:
@@ -849,6 +856,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{_PROG}: {out} exists and is not empty; use --force", file=sys.stderr)
             return 2
         shutil.rmtree(out)
+    if args.faults is not None:
+        from lbl_nodes.launcher import launch_sim  # noqa: PLC0415
+
+        minutes = args.hours * 60.0 if args.hours is not None else args.dives * 60.0
+        return launch_sim(minutes, out, args.seed, args.glider_log, args.faults)
     try:
         day = field_day_from_args(args.hours, args.dives, args.glider_log, args.seed)
         if args.hours is not None and args.glider_log is None and args.dives != 3:
