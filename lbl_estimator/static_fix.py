@@ -94,6 +94,8 @@ def _as_vector(name: str, values: npt.ArrayLike, n: int, *, positive: bool) -> F
 
 def _solve_information(information: FloatArray, rhs: FloatArray, what: str) -> FloatArray:
     """Solve a symmetric information system, refusing a (numerically) singular geometry."""
+    if not (np.all(np.isfinite(information)) and np.all(np.isfinite(rhs))):
+        raise EstimationError(f"non-finite normal equations: {what}")
     if 1.0 / np.linalg.cond(information) < _RCOND_LIMIT:
         raise EstimationError(f"singular geometry: {what}")
     return np.asarray(np.linalg.solve(information, rhs), dtype=float)
