@@ -99,12 +99,14 @@ class GateConfig:
 @dataclass(frozen=True)
 class HealthConfig:
     """Filter divergence bounds: position variance (m²), rejection run (count), NIS window
-    (count) and the limit of its mean (dimensionless)."""
+    (count) and the limit of its mean (dimensionless); the range gap after which the filter
+    starts again from a static fix (s, None: never)."""
 
     max_position_variance_m2: float
     max_consecutive_rejections: int
     nis_window: int
     nis_mean_limit: float
+    max_range_gap_s: float | None
 
 
 @dataclass(frozen=True)
@@ -285,6 +287,9 @@ def _health(data: Mapping[str, Any]) -> HealthConfig:
         ),
         nis_window=_count("health.nis_window", data["nis_window"]),
         nis_mean_limit=_float("health.nis_mean_limit", data["nis_mean_limit"], positive=True),
+        max_range_gap_s=_optional_float(
+            "health.max_range_gap_s", data["max_range_gap_s"], positive=True
+        ),
     )
 
 

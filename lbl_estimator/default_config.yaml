@@ -109,3 +109,7 @@ health:
   nis_window: 30
   # Limit of that mean (its expectation is 1), dimensionless.
   nis_mean_limit: 6.0
+  # When ranges come back after this long without one (the glider surfaced, Sec. 6: replies
+  # are lost above 20 m), the filter starts again from a static fix rather than gating the
+  # returning ranges against a prediction that drifted meanwhile, s. null: never.
+  max_range_gap_s: 300.0

@@ -94,6 +94,10 @@ class EkfConfig:
         initial_std: Initial standard deviations of (N, E, ψ, Va, Vx, Vy, ω) used when the filter
             initialises itself (the static fix's covariance replaces N, E when it is finite and
             the compass variance replaces ψ).
+        max_range_gap_s: When a range arrives this long after the last accepted range (the
+            glider was at the surface, or out of reach), the filter drops its state and starts
+            again from a static fix instead of gating the returning ranges against a stale
+            prediction, s (None: never).
         max_gap_s: When the time since the last epoch exceeds this, the filter drops its state
             and re-initialises from the next static fix (None: never).
         heading_spike_rad: A compass reading whose innovation exceeds this (rad) is rejected
@@ -123,6 +127,7 @@ class EkfConfig:
     initial_speed_mps: float = 0.2
     initial_current_mps: tuple[float, float] = (0.0, 0.0)
     initial_std: tuple[float, ...] = (10.0, 10.0, 0.1, 0.1, 0.2, 0.2, 0.02)
+    max_range_gap_s: float | None = None
     max_gap_s: float | None = None
     heading_spike_rad: float | None = math.pi / 4.0
     max_turn_rate_rps: float = math.radians(11.5)
@@ -156,8 +161,10 @@ def validate_ekf_config(cfg: EkfConfig) -> EkfConfig:
         raise ConfigError("initial_current_mps", "needs 2 finite values (Vx, Vy)")
     if len(cfg.initial_std) != 7 or not all(math.isfinite(s) and s > 0 for s in cfg.initial_std):
         raise ConfigError("initial_std", "needs 7 finite values > 0 (N, E, ψ, Va, Vx, Vy, ω)")
-    if cfg.max_gap_s is not None and not (math.isfinite(cfg.max_gap_s) and cfg.max_gap_s > 0):
-        raise ConfigError("max_gap_s", "must be finite and > 0, or None")
+    for key in ("max_gap_s", "max_range_gap_s"):
+        gap = getattr(cfg, key)
+        if gap is not None and not (math.isfinite(gap) and gap > 0):
+            raise ConfigError(key, "must be finite and > 0, or None")
     return _validate_robustness(cfg)
 
 
@@ -599,6 +606,7 @@ class TrackFilter:
         self._last_heading_rad: float | None = None
         self._last_compass: tuple[float, float] | None = None
         self._last_ranges: dict[int, tuple[float, float]] = {}
+        self._last_range_time_s = -math.inf
         self._fix_candidates: dict[int, RangeMeasurement] = {}
         self._rejections: dict[Rejection, int] = {}
         self._history = _HistoryBuffer(self._dim)
@@ -686,6 +694,8 @@ class TrackFilter:
             self._try_initialise(m)
             return None
         rejection = self._check_time(m.time_s)
+        if rejection is None:
+            self._check_range_gap(m.time_s)
         if rejection is not None or self._state is None:
             if self._state is None:
                 self._try_initialise(m)
@@ -791,6 +801,14 @@ class TrackFilter:
             self._drop_state(diverged=False)
         return None
 
+    def _check_range_gap(self, time_s: float) -> None:
+        """Drop the state when ranges resume after more than max_range_gap_s without one."""
+        max_gap = self._config.max_range_gap_s
+        gap = time_s - self._last_range_time_s
+        if max_gap is not None and gap > max_gap:
+            _LOG.info("no range for %.0f s > max_range_gap_s: re-initialising", gap)
+            self._drop_state(diverged=False)
+
     def _predict(self, time_s: float, run: str) -> tuple[FilterState, np.ndarray] | Rejection:
         """Propagate to ``time_s``, or reject NUMERICAL_FAILURE if the prior is not finite."""
         state = self._state
@@ -828,6 +846,7 @@ class TrackFilter:
         self._state = result.state
         self._runs[kind] = self._runs[_TIME_RUN] = 0
         if kind == _RANGE_RUN:
+            self._last_range_time_s = result.state.time_s
             self._nis.append(result.nis)
             self._ranges_since_init += 1
         self._check_divergence()
@@ -878,6 +897,7 @@ class TrackFilter:
 
     def _start(self, state: FilterState) -> None:
         self._state = state
+        self._last_range_time_s = state.time_s
         self._initialisations += 1
         self._ranges_since_init = 0
         self._nis.clear()

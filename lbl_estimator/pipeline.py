@@ -162,6 +162,7 @@ def ekf_config(config: EstimatorConfig) -> EkfConfig:
         max_consecutive_rejections=health.max_consecutive_rejections,
         nis_window=health.nis_window,
         nis_mean_limit=health.nis_mean_limit,
+        max_range_gap_s=health.max_range_gap_s,
     )
 
 

@@ -345,3 +345,18 @@ def test_explicit_initial_state_is_checked():
     track = TrackFilter(EkfConfig(), FilterState(0.0, np.zeros(6), np.eye(6)))
     assert track.initialised
     assert track.history().kind.tolist() == ["init"]
+
+
+@pytest.mark.parametrize(("max_range_gap_s", "restarts"), [(None, 0), (300.0, 1)])
+def test_ranges_resuming_after_a_long_gap_restart_the_filter(max_range_gap_s, restarts) -> None:
+    """Ten minutes without ranges (at the surface): with max_range_gap_s a fresh static fix."""
+    run = simulate(seed=4)
+    gap = (300.0, 900.0)
+    ranges = tuple(r for r in run.ranges if not gap[0] <= r.time_s < gap[1])
+    filt = _run_filter(
+        dataclasses.replace(run, ranges=ranges), EkfConfig(max_range_gap_s=max_range_gap_s)
+    )
+    assert filt.status.reinitialisations == restarts
+    assert filt.state is not None
+    error = filt.state.x[:2] - truth_state(run.config, filt.state.time_s)[:2]
+    assert np.hypot(*error) < 10.0
