@@ -218,6 +218,9 @@ class RecorderConfig:
     drain_quiet_s: float = _f(0.5, "at shutdown, close once nothing arrived for this long, s")
     drain_max_s: float = _f(5.0, "at shutdown, close after this long at most, s")
     continue_splits: bool = _f(False, "restart after a crash: number on from out_dir's splits")
+    flush_seconds: float = _f(
+        10.0, "write the open split's data to disk every this many seconds of record time, s"
+    )
 
 
 @dataclass(frozen=True)

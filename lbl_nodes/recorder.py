@@ -12,7 +12,11 @@ Splits: the recording is cut into one complete rosbag2 folder per ``split_minute
 time (log time), ``OUT/split_0000/``, ``OUT/split_0001/``, ... (split k holds log times from
 ``first + k·split`` on; a late message goes to the open split). A split is closed (summary and
 metadata written) as soon as a message of a later split arrives, so a crash loses at most the
-open split (whose MCAP data mcap's ``StreamReader`` can still recover).
+open split. Within a split the data is written to disk every ``flush_seconds`` of record
+time (a complete MCAP chunk with its message index), so a SIGKILL loses at most the last
+``flush_seconds`` and ``lbl bag recover`` salvages the rest of the open split. rosbags keeps a
+chunk in memory until it reaches 1 MiB; the flush closes the chunk early through the MCAP
+storage writer of rosbags 0.11 (pinned; the kill test guards this).
 An ``out_dir`` that already holds splits is refused, unless ``continue_splits`` (a restart
 after a crash): the new splits are then numbered on from the highest one there, so the
 recorder never writes into a split of its predecessor.
@@ -26,6 +30,7 @@ On SIGINT/SIGTERM it keeps receiving until nothing arrived for ``drain_quiet_s``
 from __future__ import annotations
 
 import importlib
+import os
 import struct
 import sys
 import time
@@ -72,6 +77,8 @@ class RecorderNode(Node):
             raise ConfigError("out_dir", f"{self.out} already holds a recording: use a new one")
         self.out.mkdir(parents=True, exist_ok=True)
         self.split_ns = round(config.split_minutes * 60e9)
+        self.flush_ns = round(config.flush_seconds * 1e9)
+        self.flushed_ns = 0
         self.first_ns: int | None = None
         self.split_index = -1
         existing = [int(p.name[len("split_") :]) for p in self.out.glob("split_[0-9]*")]
@@ -141,6 +148,17 @@ class RecorderNode(Node):
             self.connections[topic] = connection
         self.writer.write(connection, log_ns, bytes(raw))
         self.counts[topic] += 1
+        if log_ns - self.flushed_ns >= self.flush_ns:
+            self._flush(log_ns)
+
+    def _flush(self, log_ns: int) -> None:
+        """Put the pending chunk of the open split on disk (see the module docstring)."""
+        assert self.writer is not None
+        storage = self.writer.storage
+        storage.close_chunk()
+        storage.bio.flush()
+        os.fsync(storage.bio.fileno())
+        self.flushed_ns = log_ns
 
     def close(self, executor: Any) -> None:
         """Drain what is still arriving, then close the open split."""

@@ -5,7 +5,8 @@
 # output directory, one per laptop and run (the recorder refuses a folder that already holds
 # a recording); splits go to OUT/split_NNNN/
 out_dir: bags/field/node2
-# start a new split every this many minutes: a crash loses at most the open split
+# start a new split every this many minutes; within a split the data reaches the disk every
+# flush_seconds (default 10 s), so a crash loses at most that much
 split_minutes: 5.0
 # what a field laptop without radio links publishes: its ranges and the diagnostics
 topics:

@@ -26,3 +26,5 @@ drain_quiet_s: 0.5
 drain_max_s: 5.0
 # restart after a crash: number on from out_dir's splits
 continue_splits: false
+# write the open split's data to disk every this many seconds of record time, s
+flush_seconds: 10.0

@@ -86,3 +86,68 @@ def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
             assert timestamp == message.header.stamp.sec * 10**9
             recorded.append(message.ping_sequence)
     assert recorded == list(range(len(stamps)))
+
+
+def test_sigkill_loses_at_most_the_last_flush(tmp_path: Path) -> None:
+    """A SIGKILLed recorder's open split is on disk up to its last flush: recover salvages it."""
+    from lbl_nodes.bagfiles.recover import recover_bag, scan_mcap  # noqa: PLC0415
+
+    out = tmp_path / "bag"
+    config = tmp_path / "recorder.yaml"
+    config.write_text(
+        yaml.safe_dump(
+            {
+                "out_dir": str(out),
+                "split_minutes": 60.0,
+                "flush_seconds": 10.0,
+                "topics": ["/lbl/ranges lbl_msgs/msg/RangeMeasurement"],
+            }
+        ),
+        encoding="utf-8",
+    )
+    recorder = subprocess.Popen(
+        [sys.executable, "-m", "lbl_nodes.recorder", "--config", str(config)],
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    assert recorder.stdout is not None
+    assert recorder.stdout.readline().strip() == "READY"
+    rclpy.init()
+    node = rclpy.create_node("publisher")
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    publisher = node.create_publisher(RangeMeasurement, "/lbl/ranges", qos)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    mcap = out / "split_0000" / "split_0000.mcap"
+    try:
+        deadline = time.monotonic() + 20.0
+        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        # 148 s of pings every 4 s in one split; flushes at the first message, then at the first
+        # one 10 s or more after the previous flush: 0, 12, 24, ..., 144 s of record time.
+        for k in range(38):
+            stamp = Header(stamp=Time(sec=START_S + 4 * k))
+            publisher.publish(RangeMeasurement(header=stamp, node_id=1, ping_sequence=k))
+        publisher.wait_for_all_acked()
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:  # until the flush at 144 s is on disk
+            if mcap.exists() and len(scan_mcap(mcap).messages) >= 37:
+                break
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+        recorder.kill()
+        recorder.communicate(timeout=30)
+    scan = scan_mcap(mcap)
+    assert not scan.complete  # killed: no summary, no footer
+    report = recover_bag(out, tmp_path / "recovered")
+    assert report.counts == {"/lbl/ranges": 37}  # pings 0..36; the one at 148 s is lost
+    with AnyReader([tmp_path / "recovered"]) as reader:
+        sequences = [
+            reader.deserialize(raw, c.msgtype).ping_sequence for c, _, raw in reader.messages()
+        ]
+    assert sequences == list(range(37))
