@@ -28,8 +28,6 @@ __all__ = [
 #: port grow the buffer without bound.
 DEFAULT_MAX_LINE_BYTES = 256
 
-_TERMINATORS = b"\r\n"
-
 
 class LineFramer:
     """Split a byte stream into lines ended by CR or LF (CRLF counts once; blank lines dropped).
@@ -48,20 +46,22 @@ class LineFramer:
 
     def feed(self, data: bytes) -> list[bytes]:
         """Add received bytes; return the complete, non-empty lines they finish, in order."""
+        *finished, rest = data.replace(b"\r", b"\n").split(b"\n")
         lines: list[bytes] = []
-        for byte in data:
-            if byte in _TERMINATORS:
-                if self._discarding:
-                    self._discarding = False
-                elif self._buffer:
-                    lines.append(bytes(self._buffer))
+        for piece in finished:  # each ends at a terminator
+            if self._discarding:
+                self._discarding = False
+            elif len(self._buffer) + len(piece) > self.max_line_bytes:
+                self.overlong_lines += 1
+            elif self._buffer or piece:
+                lines.append(bytes(self._buffer + piece))
+            self._buffer.clear()
+        if not self._discarding:
+            self._buffer += rest
+            if len(self._buffer) > self.max_line_bytes:
+                self.overlong_lines += 1
+                self._discarding = True
                 self._buffer.clear()
-            elif not self._discarding:
-                self._buffer.append(byte)
-                if len(self._buffer) > self.max_line_bytes:
-                    self.overlong_lines += 1
-                    self._discarding = True
-                    self._buffer.clear()
         return lines
 
     @property
@@ -145,8 +145,12 @@ class PortLineReader:
             if remaining <= 0:
                 return None
             try:
-                self.port.timeout = remaining
-                chunk = self.port.read(max(1, self.port.in_waiting))
+                waiting = self.port.in_waiting
+                if waiting:  # already received: no wait, so no timeout to set
+                    chunk = self.port.read(waiting)
+                else:
+                    self.port.timeout = remaining
+                    chunk = self.port.read(1)
             except serial.SerialException as err:
                 raise DeviceError(self.device, f"read failed: {err}") from err
             self._lines.extend(self._framer.feed(chunk))

@@ -30,3 +30,33 @@ def test_lines_survive_any_split_of_the_stream(lines, cut):
     stream = b"".join(line + b"\r\n" for line in lines)
     framer = LineFramer()
     assert framer.feed(stream[:cut]) + framer.feed(stream[cut:]) == lines
+
+
+def _framed_byte_by_byte(chunks: list[bytes], max_line_bytes: int) -> tuple[list[bytes], int]:
+    """The framing rules applied one byte at a time: the reference for the chunked framer."""
+    lines, overlong, buffer, discarding = [], 0, bytearray(), False
+    for byte in b"".join(chunks):
+        if byte in b"\r\n":
+            if not discarding and buffer:
+                lines.append(bytes(buffer))
+            buffer.clear()
+            discarding = False
+        elif not discarding:
+            buffer.append(byte)
+            if len(buffer) > max_line_bytes:
+                overlong, discarding = overlong + 1, True
+                buffer.clear()
+    return lines, overlong
+
+
+@given(
+    chunks=st.lists(
+        st.binary(max_size=40).map(lambda b: b.replace(b"\x00", b"\r").replace(b"\x01", b"\n")),
+        max_size=8,
+    ),
+    max_line_bytes=st.integers(min_value=1, max_value=12),
+)
+def test_chunked_framing_matches_the_byte_by_byte_rules(chunks, max_line_bytes):
+    framer = LineFramer(max_line_bytes)
+    lines = [line for chunk in chunks for line in framer.feed(chunk)]
+    assert (lines, framer.overlong_lines) == _framed_byte_by_byte(chunks, max_line_bytes)
