@@ -166,6 +166,8 @@ class EstimatorNode(Node):
         self.queue: list[_Queued] = []
         self.serial = itertools.count()
         self.attitude: deque[AttitudeSample] = deque()
+        self.track_stale = True  # the attitude known changed since _attitude_track() built it
+        self.known_track: AttitudeTrack | None = None
         self.node_rejections: Counter[str] = Counter()
         self.filter_rejections: Counter[str] = Counter()
         self.ranges_used = 0
@@ -199,6 +201,8 @@ class EstimatorNode(Node):
 
     # -- input ------------------------------------------------------------------------------------
     def _push(self, time_s: float, order: int, source: int, item: Ping | AttitudeSample) -> None:
+        if isinstance(item, AttitudeSample):
+            self.track_stale = True
         heapq.heappush(self.queue, _Queued(time_s, order, source, next(self.serial), item))
         self._release_due()
 
@@ -256,6 +260,7 @@ class EstimatorNode(Node):
                 self._process_ping(entry.item)
 
     def _process_attitude(self, sample: AttitudeSample) -> None:
+        self.track_stale = True  # it leaves the queue, and maybe old records the history
         if self.attitude and sample.time_s <= self.attitude[-1].time_s:
             self.filter_rejections[Rejection.OUT_OF_ORDER.value] += 1
             return
@@ -270,6 +275,13 @@ class EstimatorNode(Node):
             self.filter_rejections[f"heading_{reason.value}"] += 1
 
     def _attitude_track(self) -> AttitudeTrack | None:
+        """All attitude records known (history and queue) as a track; None without any.
+        Rebuilt only when they changed (a range and the pose after it share one)."""
+        if self.track_stale:
+            self.known_track, self.track_stale = self._build_attitude_track(), False
+        return self.known_track
+
+    def _build_attitude_track(self) -> AttitudeTrack | None:
         known = {s.time_s: s for s in self.attitude}
         known.update(
             (q.item.time_s, q.item) for q in self.queue if isinstance(q.item, AttitudeSample)

@@ -41,10 +41,12 @@ import json
 import logging
 import math
 import os
+import re
 import shutil
 import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -103,6 +105,9 @@ _PROG = "lbl field-day"
 DEEP_M = 20.0
 #: Longest single wait for a deferred participant's callbacks, s (wall).
 _SPIN_TIMEOUT_S = 0.1
+#: Components of :attr:`InProcessMaster.wall_s` besides the participants (by kind).
+_DEFERRED = "deferred pings (glider service)"
+_DRAINS = "executor drains (estimator, recorder)"
 _log = logging.getLogger(__name__)
 
 
@@ -152,6 +157,8 @@ class FieldDay:
             input, s (simulated; every arrival checks it too).
         estimator_diagnostics_period_s: Period of the estimator's /diagnostics, s (simulated).
         split_minutes: Bag split length, minutes of record time.
+        recorder_flush_s: The recorder puts the open split on disk every this long of record
+            time, s (its default, 10 s, would mean an fsync every ~20 ms of wall time here).
         delivery_interval_s: Published messages reach the estimator and the recorder at
             most this long (simulated) after publication (see :class:`InProcessMaster`), s.
     """
@@ -173,6 +180,7 @@ class FieldDay:
     estimator_release_period_s: float = 5.0
     estimator_diagnostics_period_s: float = 10.0
     split_minutes: float = 60.0
+    recorder_flush_s: float = 600.0
     delivery_interval_s: float = 4.0
 
     def __post_init__(self) -> None:
@@ -282,6 +290,11 @@ def estimator_mapping(day: FieldDay) -> dict[str, Any]:
 
 
 # -- the in-process master ----------------------------------------------------------------------
+def _component(participant: str) -> str:
+    """A participant's kind: its name without the node number (``ranging_2`` -> ``ranging``)."""
+    return re.sub(r"_\d+$", "", participant)
+
+
 def drain_executor(executor: Any, nodes: list[Any] | None = None) -> int:
     """Run ready callbacks (of ``nodes``, default all) until a round of waits finds none;
     returns the number run.
@@ -352,6 +365,9 @@ class InProcessMaster:
         self.delivery_interval_ns = s_to_ns(delivery_interval_s)
         self.last_drain_ns = -math.inf
         self.drains = 0
+        #: Wall time (s) of each component: participants by kind, deferred pings, drains.
+        self.wall_s: Counter[str] = Counter()
+        self.components = [_component(p.name) for p in participants]
         for participant in participants:
             for publisher in participant.node.publishers:
                 self._watch(publisher)
@@ -375,8 +391,11 @@ class InProcessMaster:
 
     def drain(self) -> int:
         """Run callbacks until a round of the executor finds no work; the number run."""
+        started = time.perf_counter()
         self.drains += 1
-        return drain_executor(self.executor, self.data_nodes)
+        ran = drain_executor(self.executor, self.data_nodes)
+        self.wall_s[_DRAINS] += time.perf_counter() - started
+        return ran
 
     def spin_until(self, nodes: list[Any], done: Any, what: str) -> None:
         """Run the callbacks of ``nodes`` until ``done()``; SimulationError after
@@ -411,8 +430,11 @@ class InProcessMaster:
     def run_phase(self, request: StepRequest) -> dict[str, Ack]:
         """Every participant's answer to one phase (see the class docstring)."""
         acks = {}
-        for participant in self.participants:
+        for participant, component in zip(self.participants, self.components, strict=True):
+            started = time.perf_counter()
             answer = participant.handle(request)
+            handled = time.perf_counter()
+            self.wall_s[component] += handled - started
             if answer is DEFER:
                 self.spin_until(
                     [participant.node, *self.servers],
@@ -420,6 +442,7 @@ class InProcessMaster:
                     f"{participant.name} at step {request.step} phase {request.phase.name}",
                 )
                 answer, participant.completed = participant.completed, None
+                self.wall_s[_DEFERRED] += time.perf_counter() - handled
             acks[participant.name] = answer
         if request.phase == Phase.DECK_BOX_READ and (
             (self.published and request.time_ns - self.last_drain_ns >= self.delivery_interval_ns)
@@ -490,7 +513,10 @@ def _build_graph(day: FieldDay, out: Path) -> _Graph:
             executor.add_node(node)
 
     recorder = RecorderConfig(
-        out_dir=str(out / "bag"), split_minutes=day.split_minutes, drain_quiet_s=0.05
+        out_dir=str(out / "bag"),
+        split_minutes=day.split_minutes,
+        drain_quiet_s=0.05,
+        flush_seconds=day.recorder_flush_s,
     )
     estimator_yaml = out / "config" / "estimator_config.yaml"
     _write_config(out, "estimator_config", estimator_mapping(day))
@@ -632,11 +658,13 @@ def _step_through(
 
 
 class GraphRun(NamedTuple):
-    """What running the graph took: steps, executor drains, wall time (s) of the stepping."""
+    """What running the graph took: steps, executor drains, wall time (s) of the stepping and
+    of each component (:attr:`InProcessMaster.wall_s`; the rest is the stepping itself)."""
 
     steps: int
     drains: int
     wall_s: float
+    component_wall_s: dict[str, float]
 
 
 def run_graph(day: FieldDay, out: Path, progress: TextIO | None = None) -> GraphRun:
@@ -663,7 +691,7 @@ def run_graph(day: FieldDay, out: Path, progress: TextIO | None = None) -> Graph
                     steps, wall_s = _step_through(master, graph, day, progress)
             finally:
                 _close_graph(graph)
-        return GraphRun(steps, master.drains, wall_s)
+        return GraphRun(steps, master.drains, wall_s, dict(master.wall_s))
     finally:
         rclpy.try_shutdown()
 
@@ -747,6 +775,7 @@ def summarize(day: FieldDay, out: Path, run: GraphRun, wall_s: float) -> dict[st
         "steps": run.steps,
         "executor_drains": run.drains,
         "graph_wall_s": run.wall_s,
+        "component_wall_s": run.component_wall_s,
         "speedup_graph": day.duration_s / run.wall_s,
         "wall_s": wall_s,
         "speedup": day.duration_s / wall_s,
