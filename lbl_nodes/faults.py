@@ -106,9 +106,6 @@ _DEFAULT_DURATION_S = {
 _DEFAULT_JUMP_S = 3600.0
 #: A restarted recorder's matched publishers count as complete once unchanged this long, s.
 _MATCH_SETTLE_S = 1.0
-#: Simulated time after a recorder restart in which a publisher may still be unmatched, s
-#: (DDS matching takes 0.1-1.6 s of wall time; the graph runs ~10x faster than real time).
-_REMATCH_S = 30.0
 #: A ping this far from its window start counts as outside its window (as test_graph), ns.
 _WINDOW_TOLERANCE_NS = 50_000_000
 _KEYS = ("at_min", "fault", "node", "duration_s", "jump_s")
@@ -528,9 +525,11 @@ def analyse_run(
 
     The splits the recorder left open are salvaged first (``lbl bag recover`` of each into
     ``out/recovered``). A ping lost to a killed recorder must lie between the start of the
-    split it had open (at most ``split_s`` and a window before the kill) and ``_REMATCH_S``
-    after its restart; a ping lost to a killed ranging node must have had its window open at
-    the kill. Pings whose window had not closed by the end of the run are left out.
+    split it had open (at most ``split_s`` and a window before the kill) and ``split_s`` after
+    its restart (DDS matching of the new recorder takes 0.1-1.6 s of wall time, which is tens
+    of simulated seconds at the graph's speed; the loss is bounded by the split length); a ping
+    lost to a killed ranging node must have had its window open at the kill. Pings whose window
+    had not closed by the end of the run are left out.
     """
     data = json.loads((out / "faults.json").read_text(encoding="utf-8"))
     faults = [Fault(**{**f, "kind": FaultKind(f["kind"])}) for f in data["faults"]]
@@ -596,7 +595,7 @@ def _blame(
         if fault.kind is FaultKind.KILL_RANGING_NODE and fault.node == node and window_open:
             return index
         split_start = killed - timing.split_ns - timing.slot_ns
-        rematched = back + round(_REMATCH_S * _NS)
+        rematched = back + timing.split_ns
         if fault.kind is FaultKind.KILL_RECORDER and split_start <= ping_ns <= rematched:
             return index
     return None

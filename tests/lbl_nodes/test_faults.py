@@ -226,9 +226,10 @@ def _stamp(message: Any) -> float:
 def test_deck_box_outage_flagged_and_estimator_recovered(run: dict[str, Any]) -> None:
     out: Path = run["out"]
     messages: dict[str, list[Any]] = {}
-    for path in sorted(out.glob("bag/split_*/*.mcap")) + sorted(out.glob("recovered/*/*.mcap")):
-        if path.stat().st_size == 0:
-            continue
+    intact = [
+        p for p in sorted(out.glob("bag/split_*/*.mcap")) if (p.parent / "metadata.yaml").exists()
+    ]
+    for path in intact + sorted(out.glob("recovered/*/*.mcap")):  # killed splits: recovered/
         for record in read_ros2_messages(str(path)):
             messages.setdefault(record.channel.topic, []).append(record.ros_msg)
     lost = [r for r in messages["/lbl/ranges"] if r.rejection_reason == "deck_box_lost"]
