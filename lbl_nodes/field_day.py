@@ -25,7 +25,9 @@ record (or ``--hours``, if shorter).
 
 Outputs in DIR: ``bag/split_NNNN/`` (rosbag2 MCAP, log time = header stamps),
 ``report/report.html`` (:func:`lbl_nodes.report.html.write_report`), ``summary.json``,
-``config/`` (every node's YAML and the estimator's), ``logs/nodes.log`` (what the nodes print).
+``config/`` (every node's YAML and the estimator's), ``logs/nodes.log`` (what the nodes print
+and log), ``logs/summary.log`` (what the report and the summary's own estimate log, e.g. the
+EKF's first rejection of each kind; ``lbl estimate`` prints these on stderr).
 A previous DIR is replaced. A progress line on stderr shows simulated time, pings and the
 current estimate; the summary (pings, rejections by reason, RMSE of the EKF and the smoother
 against the truth, wall time, speed-up) is printed at the end.
@@ -604,19 +606,26 @@ def _qos_event_handlers_set_aside(nodes: list[Any]) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _node_output(out: Path) -> Iterator[None]:
-    """What the nodes print (PTY, READY, TRACE) and log goes to OUT/logs/nodes.log."""
-    (out / "logs").mkdir(parents=True, exist_ok=True)
-    with (out / "logs" / "nodes.log").open("w", encoding="utf-8") as log:
+def _logging_to(path: Path) -> Iterator[TextIO]:
+    """Python log records (of every logger that propagates to the root) go to ``path``, and
+    not to stderr, meanwhile; yields the open file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", encoding="utf-8") as log:
         handler = logging.StreamHandler(log)
         handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
         root = logging.getLogger()
         root.addHandler(handler)
         try:
-            with contextlib.redirect_stdout(log):
-                yield
+            yield log
         finally:
             root.removeHandler(handler)
+
+
+@contextlib.contextmanager
+def _node_output(out: Path) -> Iterator[None]:
+    """What the nodes print (PTY, READY, TRACE) and log goes to OUT/logs/nodes.log."""
+    with _logging_to(out / "logs" / "nodes.log") as log, contextlib.redirect_stdout(log):
+        yield
 
 
 def _close_graph(graph: _Graph) -> None:
@@ -826,11 +835,12 @@ def run_field_day(
     (out / "config").mkdir(parents=True, exist_ok=True)
     _write_config(out, "field_day", _day_mapping(day))
     run = run_graph(day, out, progress)
-    if report:
-        write_report(
-            out / "bag", out / "report", out / "config" / "estimator_config.yaml", force=True
-        )
-    summary = summarize(day, out, run, time.monotonic() - started)
+    with _logging_to(out / "logs" / "summary.log"):  # e.g. the EKF's first rejections
+        if report:
+            write_report(
+                out / "bag", out / "report", out / "config" / "estimator_config.yaml", force=True
+            )
+        summary = summarize(day, out, run, time.monotonic() - started)
     summary["wall_s"] = time.monotonic() - started
     summary["speedup"] = day.duration_s / summary["wall_s"]
     (out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")

@@ -9,6 +9,7 @@ poses). The CLI flies 10 minutes of a real sg561 dive when the files are there.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 from collections import defaultdict
@@ -20,7 +21,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 
-from lbl_nodes.field_day import FieldDay, main, run_field_day
+from lbl_nodes.field_day import FieldDay, _logging_to, main, run_field_day
 from lbl_nodes.params import DEFAULT_SIM_START_S
 
 pytestmark = pytest.mark.graph
@@ -86,6 +87,20 @@ def test_outputs_summary_and_report(day_run: dict[str, Any]) -> None:
     assert summary["valid"] + sum(summary["rejected_by_node"].values()) == summary["pings_measured"]
     assert summary["speedup_graph"] > 20.0
     assert all((out / "config" / f"{name}.yaml").is_file() for name in ("glider", "ranging_1"))
+    components = summary["component_wall_s"]
+    assert {"ranging", "gps_emulator", "deck_box_emulator", "glider"} <= set(components)
+    assert 0.0 < sum(components.values()) <= summary["graph_wall_s"]
+    assert (out / "logs" / "summary.log").is_file()
+
+
+def test_log_records_go_to_the_log_file_not_stderr(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with _logging_to(tmp_path / "logs" / "summary.log"):
+        logging.getLogger("lbl_estimator.ekf").warning("first innovation_gate rejection: x")
+    assert "innovation_gate" not in capsys.readouterr().err
+    text = (tmp_path / "logs" / "summary.log").read_text(encoding="utf-8")
+    assert "WARNING lbl_estimator.ekf: first innovation_gate rejection" in text
 
 
 def test_recorded_counts_per_topic(day_run: dict[str, Any]) -> None:
