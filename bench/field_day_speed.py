@@ -2,12 +2,15 @@
 
 Targets (2-core machine): an 8-hour day through the real node graph in at most 60 s of wall
 time (≥ 480× real time), and ``lbl smooth`` on that day's bag in at most 5 s. Runs a 1-hour
-and an 8-hour default day (``lbl_nodes.field_day``, no HTML report), prints for each the wall
+and an 8-hour default day (``lbl_nodes.field_day``, no HTML report), prints for each the load
+average before it (the machine is shared: a loaded machine gives a slower figure), the wall
 time of the stepping and of the whole run (start-up, stepping, closing, reading the bag and
-smoothing for the summary), then times ``lbl smooth`` on the 8-hour bag. ``--profile`` also
-runs the 1-hour day under cProfile and prints where the stepping time goes.
+smoothing for the summary), × real time, and where the stepping time went by component (the
+master's own wall-time counters: each kind of participant, deferred pings, executor drains,
+the rest is the stepping itself), then times ``lbl smooth`` on the last bag. ``--profile H``
+also runs an H-hour day under cProfile and prints its most expensive functions.
 
-    python bench/field_day_speed.py [--hours 1 8] [--out out/bench_field_day] [--profile]
+    python bench/field_day_speed.py [--hours 1 8] [--out out/bench_field_day] [--profile 2]
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import shutil
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from lbl_nodes.bagfiles.smooth import main as smooth_main
 from lbl_nodes.field_day import FieldDay, run_field_day, run_graph
@@ -27,14 +31,13 @@ from lbl_nodes.field_day import FieldDay, run_field_day, run_graph
 TARGET_8H_WALL_S = 60.0
 TARGET_SMOOTH_S = 5.0
 
-#: Where the stepping time goes: function-name fragments of cProfile rows, by concern.
-_CONCERNS = {
-    "ranging nodes (read + parse GPS and deck box)": ("ranging_node.py:", "_on_step"),
-    "GPS emulators (NMEA bursts)": ("gps_emulator_node.py:", "_on_step"),
-    "deck-box emulators": ("deck_box_emulator_node.py:", "_on_step"),
-    "glider (trajectory, publishing)": ("glider_node.py:", "_on_step"),
-    "executor: drains (estimator, recorder callbacks)": ("field_day.py:", "drain"),
-    "executor: deferred pings (glider service)": ("field_day.py:", "spin_until"),
+#: Labels of the components: what each participant kind does in its steps.
+_KINDS = {
+    "ranging": "ranging nodes (read + parse GPS and deck box)",
+    "gps_emulator": "GPS emulators (NMEA bursts)",
+    "deck_box_emulator": "deck-box emulators",
+    "glider": "glider (trajectory, publishing)",
+    "rest": "stepping itself (clocks, acks, the master)",
 }
 
 
@@ -42,12 +45,22 @@ def _day(hours: float) -> FieldDay:
     return FieldDay(hours * 3600.0)
 
 
+def _breakdown(summary: dict[str, Any]) -> None:
+    total = summary["graph_wall_s"]
+    components = summary["component_wall_s"]
+    rest = total - sum(components.values())
+    for name, seconds in [*sorted(components.items(), key=lambda c: -c[1]), ("rest", rest)]:
+        print(f"    {_KINDS.get(name, name):<50} {seconds:6.2f} s  {100 * seconds / total:4.0f} %")
+
+
 def _run(hours: float, out: Path) -> Path:
     shutil.rmtree(out, ignore_errors=True)
+    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
     summary = run_field_day(_day(hours), out, report=False)
     simulated, rmse = summary["simulated_s"], summary["rmse_m"]
     print(
-        f"{hours:g} h day: stepping {summary['graph_wall_s']:.1f} s wall "
+        f"{hours:g} h day (load average before: {load}): "
+        f"stepping {summary['graph_wall_s']:.1f} s wall "
         f"({summary['speedup_graph']:.0f}x real time, {summary['steps']} steps, "
         f"{summary['executor_drains']} executor drains); whole run {summary['wall_s']:.1f} s "
         f"({simulated / summary['wall_s']:.0f}x)\n  RMSE below 20 m: EKF "
@@ -57,6 +70,8 @@ def _run(hours: float, out: Path) -> Path:
     if hours == 8.0:
         verdict = "meets" if summary["graph_wall_s"] <= TARGET_8H_WALL_S else "MISSES"
         print(f"  {verdict} the 8 h target of {TARGET_8H_WALL_S:.0f} s wall")
+    print("  stepping wall time by component:")
+    _breakdown(summary)
     return out / "bag"
 
 
@@ -68,32 +83,22 @@ def _smooth(bag: Path, out: Path) -> None:
     print(f"lbl smooth on {bag}: {wall_s:.2f} s (status {status}; {verdict} {TARGET_SMOOTH_S} s)")
 
 
-def _profile(out: Path) -> None:
+def _profile(hours: float, out: Path) -> None:
     shutil.rmtree(out, ignore_errors=True)
     (out / "config").mkdir(parents=True)
     profiler = cProfile.Profile()
     profiler.enable()
-    run = run_graph(_day(1.0), out)
+    run = run_graph(_day(hours), out)
     profiler.disable()
-    stats = pstats.Stats(profiler)
-    rows = stats.stats  # type: ignore[attr-defined]
-    total = run.wall_s
-    print(f"1 h day under cProfile: stepping {total:.1f} s; cumulative time by concern:")
-    for concern, (path, name) in _CONCERNS.items():
-        seconds = sum(
-            row[3]
-            for (file, _, function), row in rows.items()
-            if file.endswith(path[:-1]) and function == name
-        )
-        print(f"  {concern:<50} {seconds:6.2f} s  {100 * seconds / total:4.0f} %")
-    stats.sort_stats("tottime").print_stats(12)
+    print(f"{hours:g} h day under cProfile: stepping {run.wall_s:.1f} s; most expensive functions:")
+    pstats.Stats(profiler).sort_stats("tottime").print_stats(20)
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--hours", type=float, nargs="+", default=[1.0, 8.0])
     parser.add_argument("--out", type=Path, default=Path("out/bench_field_day"))
-    parser.add_argument("--profile", action="store_true", help="profile a 1 h day too")
+    parser.add_argument("--profile", type=float, metavar="H", help="profile an H-hour day too")
     args = parser.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 99))
     bag = None
@@ -102,7 +107,7 @@ def main() -> int:
     if bag is not None:
         _smooth(bag, args.out / "smoothed")
     if args.profile:
-        _profile(args.out / "profile")
+        _profile(args.profile, args.out / "profile")
     return 0
 
 
