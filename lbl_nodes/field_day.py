@@ -10,7 +10,9 @@ each participant's step handler directly, in phase order (:func:`lbl_nodes.sim_c
 the stepping core ``lbl launch sim`` uses too), jumps from event to event and drains the
 executor (until a round finds no work) only after a step in which something was published or
 a simulated-time timer fell due. Time never waits for the wall clock; the same seed gives the
-same measurements and estimates.
+same measurements and estimates. The nodes have no parameter services here (``ros2 param``
+cannot reach them): each would lengthen every executor wait. The master counts the wall time
+of each component (``component_wall_s`` in ``summary.json``).
 
 The default day is the report's Port Susan setting (Techy, Morgansen & Woolsey 2010, Secs. 2.3
 and 6): three nodes 1 km apart with transponders at 20 m, a 12 s ranging cycle (three 4 s
