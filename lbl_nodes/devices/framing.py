@@ -139,16 +139,18 @@ class PortLineReader:
         return self._framer.pending
 
     def read_line(self, deadline_s: float) -> bytes | None:
-        """The next complete line, or None once ``time.monotonic()`` reaches ``deadline_s``."""
+        """The next complete line, or None once ``time.monotonic()`` reaches ``deadline_s``
+        with no complete line received. Bytes already received are always taken, however
+        late the call (a reader preempted past its deadline still gets them)."""
         while not self._lines:
-            remaining = deadline_s - time.monotonic()
-            if remaining <= 0:
-                return None
             try:
                 waiting = self.port.in_waiting
                 if waiting:  # already received: no wait, so no timeout to set
                     chunk = self.port.read(waiting)
                 else:
+                    remaining = deadline_s - time.monotonic()
+                    if remaining <= 0:
+                        return None
                     self.port.timeout = remaining
                     chunk = self.port.read(1)
             except serial.SerialException as err:

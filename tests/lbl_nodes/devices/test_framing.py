@@ -1,9 +1,12 @@
 """Line framing: CR, LF and CRLF terminators, split input, overlong lines."""
 
+import time
+
+import serial
 from hypothesis import given
 from hypothesis import strategies as st
 
-from lbl_nodes.devices.framing import LineFramer
+from lbl_nodes.devices.framing import LineFramer, PortLineReader
 
 
 def test_splits_on_cr_lf_and_crlf_and_drops_blank_lines():
@@ -60,3 +63,11 @@ def test_chunked_framing_matches_the_byte_by_byte_rules(chunks, max_line_bytes):
     framer = LineFramer(max_line_bytes)
     lines = [line for chunk in chunks for line in framer.feed(chunk)]
     assert (lines, framer.overlong_lines) == _framed_byte_by_byte(chunks, max_line_bytes)
+
+
+def test_reader_takes_lines_already_received_even_past_its_deadline():
+    port = serial.serial_for_url("loop://", timeout=0)
+    port.write(b"$GPRMC,late\r\n")
+    reader = PortLineReader(port, "GPS")
+    assert reader.read_line(time.monotonic() - 1.0) == b"$GPRMC,late"
+    assert reader.read_line(time.monotonic() - 1.0) is None
