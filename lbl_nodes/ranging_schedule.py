@@ -29,6 +29,11 @@ Behaviour:
   (a lasting jump is thereby adopted after ``holdover_s``). Pings are also at least
   ``cycle - ping_tolerance_s`` apart by the system clock, so no jump, forward or backward,
   can make the node ping a wrong window or twice in one cycle.
+- **Confirmed time only**: the node pings only once GPS time is confirmed, i.e. two sentences
+  of different seconds advanced exactly as the system clock did (within ``ping_tolerance_s``).
+  Sentences read late in one burst (a backlog on the port after a restart or a stall) never
+  confirm it, so a node never pings on a stale sentence; a fresh start costs at most the first
+  window. Jumps are judged against a confirmed time only.
 - A GPS sentence with a time but no valid position still keeps time; the measurement then
   carries the last valid position, or is rejected as ``no_gps_position`` if there never was one.
 
@@ -261,6 +266,7 @@ class _OpenPing(NamedTuple):
 class _TimeReference(NamedTuple):
     gps_time_s: float
     local_time_s: float
+    confirmed: bool  # the sentence before it (of another second) agreed with the system clock
 
 
 @dataclass(frozen=True)
@@ -357,6 +363,8 @@ def _maybe_ping(
 ) -> Transition:
     start = _window_start_at_or_before(config, gps_time_s)
     late_s = gps_time_s - start
+    if state.reference is None or not state.reference.confirmed:
+        return Transition(state, ())
     if state.open_ping is not None or start <= state.last_window_start_s:
         return Transition(state, ())
     if local_time_s - state.last_ping_local_s < config.cycle_s - config.ping_tolerance_s:
@@ -425,11 +433,7 @@ def step(config: ScheduleConfig, state: ScheduleState, event: Event) -> Transiti
         if time_source(config, state, event.local_time_s) is TimeSource.LOST:
             state = replace(state, last_window_start_s=-math.inf)  # a new time base
         position = event.position if event.position is not None else state.position
-        state = replace(
-            state,
-            reference=_TimeReference(event.gps_time_s, event.local_time_s),
-            position=position,
-        )
+        state = replace(state, reference=_new_reference(config, state, event), position=position)
         return _on_time(config, state, event.gps_time_s, event.local_time_s, degraded=False)
     if isinstance(event, DeckBoxReply):
         return _on_reply(config, state, event)
@@ -448,8 +452,31 @@ def step(config: ScheduleConfig, state: ScheduleState, event: Event) -> Transiti
     return Transition(state, ())
 
 
+def _new_reference(config: ScheduleConfig, state: ScheduleState, event: GpsTime) -> _TimeReference:
+    """The time reference a sentence gives: confirmed once two seconds agree with the clock.
+
+    A sentence of the same second as the reference (GGA after RMC) keeps its confirmation.
+    One of another second confirms the time when the GPS time and the system clock advanced
+    alike since the reference (within ``ping_tolerance_s``). Sentences read late in a burst
+    (a backlog on the port, e.g. after a restart or a stall) advance GPS time faster than the
+    clock, so they never confirm it, and a node never pings on a stale sentence.
+    """
+    ref = state.reference
+    if ref is not None and event.gps_time_s == ref.gps_time_s:
+        confirmed = ref.confirmed
+    else:
+        confirmed = (
+            ref is not None
+            and abs((event.gps_time_s - ref.gps_time_s) - (event.local_time_s - ref.local_time_s))
+            <= config.ping_tolerance_s
+        )
+    return _TimeReference(event.gps_time_s, event.local_time_s, confirmed)
+
+
 def _is_time_jump(config: ScheduleConfig, state: ScheduleState, event: GpsTime) -> bool:
-    """Whether a sentence disagrees with the time still held (GPS or holdover)."""
+    """Whether a sentence disagrees with the confirmed time still held (GPS or holdover)."""
+    if state.reference is None or not state.reference.confirmed:
+        return False
     if time_source(config, state, event.local_time_s) not in (TimeSource.GPS, TimeSource.HOLDOVER):
         return False
     held_s = _estimated_gps_time(state, event.local_time_s)

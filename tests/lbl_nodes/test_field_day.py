@@ -107,7 +107,8 @@ def test_recorded_counts_per_topic(day_run: dict[str, Any]) -> None:
     messages = day_run["messages"]
     end_s = DEFAULT_SIM_START_S + DURATION_S
     interrogations = messages["/sim/interrogations"]
-    assert len(interrogations) == int(DURATION_S / SLOT_S) + 1
+    # Every window but the one at the first step (GPS time is confirmed by the second sentence).
+    assert len(interrogations) == int(DURATION_S / SLOT_S)
     closed = [i for i in interrogations if _stamp(i) + SLOT_S <= end_s]
     assert sorted((r.node_id, _stamp(r)) for r in messages["/lbl/ranges"]) == sorted(
         (i.node_id, _stamp(i)) for i in closed

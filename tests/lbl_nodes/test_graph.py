@@ -91,8 +91,10 @@ def test_recorded_counts_per_topic(run: dict[str, Any]) -> None:
     messages = run["messages"]
     interrogations = messages["/sim/interrogations"]
     ranges = messages["/lbl/ranges"]
-    # One ping per 4 s window from the first step to the last, inclusive.
-    assert len(interrogations) == int(MINUTES * 60 / SLOT_S) + 1
+    # One ping per 4 s window from the first step to the last, inclusive, but for the window
+    # at the very first step: a node pings once a second sentence has confirmed GPS time.
+    assert len(interrogations) == int(MINUTES * 60 / SLOT_S)
+    assert min(_stamp(i) for i in interrogations) == START_S + SLOT_S
     # Every ping whose window ended within the run has exactly one measurement.
     closed = [i for i in interrogations if _stamp(i) + SLOT_S <= END_S]
     assert sorted((r.node_id, _stamp(r)) for r in ranges) == sorted(

@@ -71,13 +71,17 @@ def test_pings_at_own_window_start_only() -> None:
 
 def test_repeated_sentences_of_one_second_ping_once() -> None:
     config = node(slot_index=0)
-    _, actions = run(config, [gps(T0), gps(T0), gps(T0)])
+    _, actions = run(config, [gps(T0 - 1), gps(T0), gps(T0), gps(T0)])
     assert len(pings(actions)) == 1
 
 
 def test_reply_publishes_valid_measurement_with_fix() -> None:
     config = node(slot_index=0)
-    events = [gps(T0), DeckBoxReply(T0 + LOCAL_OFFSET + 1.3, 1.2875, "12.00 0 0 1287.5")]
+    events = [
+        gps(T0 - 1),
+        gps(T0),
+        DeckBoxReply(T0 + LOCAL_OFFSET + 1.3, 1.2875, "12.00 0 0 1287.5"),
+    ]
     _, actions = run(config, events)
     (outcome,) = outcomes(actions)
     assert outcome.valid
@@ -91,7 +95,7 @@ def test_reply_publishes_valid_measurement_with_fix() -> None:
 
 def test_window_end_sentence_closes_as_no_response() -> None:
     config = node(slot_index=0)
-    state, actions = run(config, [gps(T0 + k) for k in range(4)])
+    state, actions = run(config, [gps(T0 + k) for k in range(-1, 4)])
     assert outcomes(actions) == []
     state, actions = run(config, [gps(T0 + 4)], state)
     (outcome,) = outcomes(actions)
@@ -103,7 +107,10 @@ def test_window_end_sentence_closes_as_no_response() -> None:
 
 def test_reply_after_window_end_is_stray() -> None:
     config = node(slot_index=0)
-    events = [*(gps(T0 + k) for k in range(5)), DeckBoxReply(T0 + 4.2 + LOCAL_OFFSET, 4.2, "x")]
+    events = [
+        *(gps(T0 + k) for k in range(-1, 5)),
+        DeckBoxReply(T0 + 4.2 + LOCAL_OFFSET, 4.2, "x"),
+    ]
     state, actions = run(config, events)
     assert [o.rejection_reason for o in outcomes(actions)] == ["no_response"]
     assert state.counts.stray_replies == 1
@@ -115,14 +122,18 @@ def test_reply_after_window_end_is_stray() -> None:
 )
 def test_bad_rtt_is_rejected_with_reason(rtt_s: float, reason: str) -> None:
     config = node(slot_index=0)
-    _, actions = run(config, [gps(T0), DeckBoxReply(T0 + LOCAL_OFFSET + 1, rtt_s, "line")])
+    _, actions = run(
+        config, [gps(T0 - 1), gps(T0), DeckBoxReply(T0 + LOCAL_OFFSET + 1, rtt_s, "line")]
+    )
     (outcome,) = outcomes(actions)
     assert (outcome.valid, outcome.rejection_reason) == (False, reason)
 
 
 def test_no_position_yet_rejects_measurement() -> None:
     config = node(slot_index=0)
-    _, actions = run(config, [gps(T0, None), DeckBoxReply(T0 + LOCAL_OFFSET + 1, 1.0, "l")])
+    _, actions = run(
+        config, [gps(T0 - 1, None), gps(T0, None), DeckBoxReply(T0 + LOCAL_OFFSET + 1, 1.0, "l")]
+    )
     (outcome,) = outcomes(actions)
     assert outcome.rejection_reason == NO_GPS_POSITION
 
@@ -144,9 +155,29 @@ def test_late_first_sentence_does_not_ping_late() -> None:
     assert pings(actions) == []
 
 
+def test_a_single_sentence_does_not_confirm_the_time() -> None:
+    config = node(slot_index=0)
+    _, actions = run(config, [gps(T0)])
+    assert pings(actions) == []  # the next window (T0 + 12) is pinged once a second confirms it
+
+
+def test_a_backlog_of_sentences_never_pings() -> None:
+    """Sentences read late in one burst (a port backlog after a restart) are stale."""
+    config = node(slot_index=0)
+    now = T0 + 5 + LOCAL_OFFSET  # read 5 s after the window start
+    backlog = [GpsTime(now, T0 - 2 + k, POSITION) for k in range(3)]
+    state, actions = run(config, backlog)
+    assert pings(actions) == []
+    # Fresh sentences from then on: the first one still disagrees with the stale reference,
+    # the second confirms the time; the next window start is pinged on time.
+    state, actions = run(config, [gps(T0 + k) for k in range(6, 13)], state)
+    assert [p.ping_time_s for p in pings(actions)] == [T0 + 12]
+    assert state.counts.gps_time_jumps == 0
+
+
 def test_holdover_pings_on_clock_then_stops() -> None:
     config = node(slot_index=0, holdover_s=30.0)
-    state, _ = run(config, [gps(T0 - 1)])  # last GPS sentence at T0 - 1
+    state, _ = run(config, [gps(T0 - 2), gps(T0 - 1)])  # last GPS sentence at T0 - 1
     local = T0 - 1 + LOCAL_OFFSET
     assert time_source(config, state, local + 1.0) is TimeSource.GPS
     assert time_source(config, state, local + 2.0) is TimeSource.HOLDOVER
@@ -185,7 +216,7 @@ def test_gps_returns_after_loss_resumes_on_gps_time() -> None:
 
 def test_reply_in_holdover_is_degraded() -> None:
     config = node(slot_index=0)
-    state, _ = run(config, [gps(T0)])
+    state, _ = run(config, [gps(T0 - 1), gps(T0)])
     _, actions = run(config, [DeckBoxReply(T0 + LOCAL_OFFSET + 2.5, 2.5, "l")], state)
     (outcome,) = outcomes(actions)
     assert outcome.valid
