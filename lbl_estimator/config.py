@@ -107,6 +107,8 @@ class HealthConfig:
     nis_window: int
     nis_mean_limit: float
     max_range_gap_s: float | None
+    max_fix_disagreements: int | None
+    fix_gate_probability: float
 
 
 @dataclass(frozen=True)
@@ -233,6 +235,13 @@ def _noise(data: Mapping[str, Any]) -> NoiseConfig:
     )
 
 
+def _probability(key: str, value: Any) -> float:
+    probability = _float(key, value, positive=True)
+    if probability > 1.0:
+        raise ConfigError(key, f"must be <= 1, got {probability}")
+    return probability
+
+
 def _count(key: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ConfigError(key, f"must be an integer >= 1: {value}")
@@ -248,11 +257,9 @@ def _gates(data: Mapping[str, Any]) -> GateConfig:
     spike = _optional_float("gates.heading_spike_deg", data["heading_spike_deg"], positive=True)
     if spike is not None and spike > 180.0:
         raise ConfigError("gates.heading_spike_deg", f"must be <= 180 or null, got {spike}")
-    probability = _float(
-        "gates.innovation_gate_probability", data["innovation_gate_probability"], positive=True
+    probability = _probability(
+        "gates.innovation_gate_probability", data["innovation_gate_probability"]
     )
-    if probability > 1.0:
-        raise ConfigError("gates.innovation_gate_probability", f"must be <= 1, got {probability}")
     return GateConfig(
         lockout_s=lockout,
         window_s=window,
@@ -289,6 +296,12 @@ def _health(data: Mapping[str, Any]) -> HealthConfig:
         nis_mean_limit=_float("health.nis_mean_limit", data["nis_mean_limit"], positive=True),
         max_range_gap_s=_optional_float(
             "health.max_range_gap_s", data["max_range_gap_s"], positive=True
+        ),
+        max_fix_disagreements=None
+        if data["max_fix_disagreements"] is None
+        else _count("health.max_fix_disagreements", data["max_fix_disagreements"]),
+        fix_gate_probability=_probability(
+            "health.fix_gate_probability", data["fix_gate_probability"]
         ),
     )
 

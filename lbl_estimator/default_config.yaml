@@ -113,3 +113,10 @@ health:
   # are lost above 20 m), the filter starts again from a static fix rather than gating the
   # returning ranges against a prediction that drifted meanwhile, s. null: never.
   max_range_gap_s: 300.0
+  # Consecutive ranging cycles whose static fix (from that cycle's own, mutually consistent
+  # ranges) disagrees with the filter's position: the filter is stuck on a wrong position that
+  # a few ranges still fit, and restarts from the fix, count. null: no check.
+  max_fix_disagreements: 3
+  # Probability inside the chi-square (2 dof) gate on the filter-to-fix distance, with both
+  # covariances and the glider's motion during the cycle allowed for, in (0, 1).
+  fix_gate_probability: 0.9999

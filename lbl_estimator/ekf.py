@@ -26,6 +26,7 @@ from statistics import NormalDist
 from typing import NamedTuple
 
 import numpy as np
+from scipy.stats import chi2
 
 from lbl_estimator import static_fix
 from lbl_estimator.errors import ConfigError, EstimationError
@@ -112,8 +113,15 @@ class EkfConfig:
         nis_window: Number of accepted range updates whose mean NIS is watched.
         nis_mean_limit: Divergence when the mean NIS over a full window exceeds this
             (dimensionless; its expectation is 1).
+        max_fix_disagreements: Divergence after this many consecutive ranging cycles whose
+            static fix disagrees with the filter's position beyond ``fix_gate_probability``
+            (a filter stuck on a wrong position that a few ranges still fit); the filter then
+            restarts from that fix. None: no check.
+        fix_gate_probability: Probability mass of the chi-square (2 dof) gate on the distance
+            between the filter and a static fix, with both covariances and the glider's motion
+            during the cycle (1 m/s) allowed for.
 
-    Health: the filter is DEGRADED when any of these three divergence indicators is past half
+    Health: the filter is DEGRADED when any of these divergence indicators is past half
     its limit; on divergence it drops its state and re-initialises from the next static fix.
     """
 
@@ -135,6 +143,8 @@ class EkfConfig:
     max_consecutive_rejections: int = 12
     nis_window: int = 30
     nis_mean_limit: float = 6.0
+    max_fix_disagreements: int | None = 3
+    fix_gate_probability: float = 0.9999
 
 
 def validate_ekf_config(cfg: EkfConfig) -> EkfConfig:
@@ -176,10 +186,14 @@ def _validate_robustness(cfg: EkfConfig) -> EkfConfig:
         value = getattr(cfg, key)
         if not (math.isfinite(value) and value > 0.0):
             raise ConfigError(key, f"must be finite and > 0, got {value}")
-    for key in ("max_consecutive_rejections", "nis_window"):
+    for key in ("max_consecutive_rejections", "nis_window", "max_fix_disagreements"):
         value = getattr(cfg, key)
+        if key == "max_fix_disagreements" and value is None:
+            continue
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ConfigError(key, f"must be an integer >= 1, got {value!r}")
+    if not 0.0 < cfg.fix_gate_probability < 1.0:
+        raise ConfigError("fix_gate_probability", "must be in (0, 1)")
     return cfg
 
 
@@ -552,6 +566,7 @@ class DivergenceCause(enum.Enum):
     POSITION_VARIANCE = "position_variance"
     REJECTION_RUN = "consecutive_rejections"
     NIS = "nis_window_mean"
+    FIX_DISAGREEMENT = "static_fix_disagreement"
 
 
 class FilterStatus(NamedTuple):
@@ -608,6 +623,10 @@ class TrackFilter:
         self._last_ranges: dict[int, tuple[float, float]] = {}
         self._last_range_time_s = -math.inf
         self._fix_candidates: dict[int, RangeMeasurement] = {}
+        self._fix_disagreements = 0
+        self._fix_consistent = False
+        # chi-square quantile for 2 dof: the exponential distribution's, −2 ln(1 − p)
+        self._fix_gate = -2.0 * math.log1p(-config.fix_gate_probability)
         self._rejections: dict[Rejection, int] = {}
         self._history = _HistoryBuffer(self._dim)
         self._runs = {_RANGE_RUN: 0, _HEADING_RUN: 0, _TIME_RUN: 0}
@@ -707,7 +726,9 @@ class TrackFilter:
             result = update_range(prior[0], m, self._config)
         except EstimationError as err:
             return self._reject_step(Rejection.NUMERICAL_FAILURE, str(err), _RANGE_RUN)
-        return self._accept(*prior, result, _RANGE_RUN)
+        outcome = self._accept(*prior, result, _RANGE_RUN)
+        self._check_against_fix(m)
+        return outcome
 
     def add_heading(
         self, time_s: float, heading_rad: float, turn_rate_rps: float | None = None
@@ -868,6 +889,9 @@ class TrackFilter:
             DivergenceCause.REJECTION_RUN: max(self._runs.values())
             / cfg.max_consecutive_rejections,
             DivergenceCause.NIS: 0.0 if nis_mean is None else nis_mean / cfg.nis_mean_limit,
+            DivergenceCause.FIX_DISAGREEMENT: 0.0
+            if cfg.max_fix_disagreements is None
+            else self._fix_disagreements / cfg.max_fix_disagreements,
         }
 
     def _check_divergence(self) -> None:
@@ -897,6 +921,7 @@ class TrackFilter:
 
     def _start(self, state: FilterState) -> None:
         self._state = state
+        self._fix_disagreements = 0
         self._last_range_time_s = state.time_s
         self._initialisations += 1
         self._ranges_since_init = 0
@@ -904,16 +929,20 @@ class TrackFilter:
         self._runs = dict.fromkeys(self._runs, 0)
         self._history.append(state.time_s, state, state, np.eye(self._dim), "init")
 
-    def _try_initialise(self, m: RangeMeasurement) -> None:
-        """Collect ranges for a static fix and start the filter when one is available."""
+    def _cycle_fix(self, m: RangeMeasurement) -> static_fix.StaticFix | None:
+        """Collect ``m``; a static fix once one cycle holds ranges of >= 3 beacons, else None.
+
+        Sets ``_fix_consistent``: the fix's normalised residuals pass the chi-square gate of
+        ``fix_gate_probability`` with n − 2 degrees of freedom (three beacons give one).
+        """
         candidates = self._fix_candidates
         candidates[m.beacon_id] = m
         for beacon_id in [
             b for b, c in candidates.items() if c.time_s < m.time_s - _STATIC_FIX_CYCLE_S
         ]:
             del candidates[beacon_id]
-        if len(candidates) < 3 or self._last_heading_rad is None:
-            return
+        if len(candidates) < 3:
+            return None
         cfg = self._config
         ranges = list(candidates.values())
         variances = [
@@ -926,11 +955,30 @@ class TrackFilter:
                     np.array([(r.beacon_north_m, r.beacon_east_m) for r in ranges]),
                     np.array([r.range_m for r in ranges]),
                     np.array(variances),
-                    time_s=m.time_s,
+                    time_s=float(np.mean([r.time_s for r in ranges])),
                 )
         except EstimationError as err:
-            _LOG.warning("static fix for initialisation failed at %.3f s: %s", m.time_s, err)
+            _LOG.warning("static fix failed at %.3f s: %s", m.time_s, err)
+            return None
+        candidates.clear()  # the next fix uses the next cycle's ranges
+        dof = len(ranges) - 2
+        residual2 = float(np.sum(np.asarray(fix.residuals_m) ** 2 / np.asarray(variances)))
+        self._fix_consistent = dof < 1 or residual2 <= float(
+            chi2.ppf(cfg.fix_gate_probability, dof)
+        )
+        return fix
+
+    def _try_initialise(self, m: RangeMeasurement) -> None:
+        """Collect ranges for a static fix and start the filter when one is available."""
+        if self._last_heading_rad is None:
+            self._fix_candidates[m.beacon_id] = m
             return
+        fix = self._cycle_fix(m)
+        if fix is not None:
+            self._start_from_fix(fix, m.time_s, self._last_heading_rad)
+
+    def _start_from_fix(self, fix: static_fix.StaticFix, time_s: float, heading: float) -> None:
+        cfg = self._config
         std = np.array(cfg.initial_std[: self._dim])
         P = np.diag(std**2)
         covariance = np.asarray(fix.covariance, dtype=float)
@@ -938,15 +986,42 @@ class TrackFilter:
             P[:2, :2] = covariance
         P[HEADING, HEADING] = cfg.heading_variance_rad2
         x = np.zeros(self._dim)
-        x[NORTH], x[EAST], x[HEADING] = fix.north_m, fix.east_m, self._last_heading_rad
+        x[NORTH], x[EAST], x[HEADING] = fix.north_m, fix.east_m, heading
         x[SPEED] = cfg.initial_speed_mps
         x[CURRENT_NORTH], x[CURRENT_EAST] = cfg.initial_current_mps
-        state = FilterState(m.time_s, x, P)
+        state = FilterState(time_s, x, P)
         if not _finite(state):
-            self._reject(Rejection.NUMERICAL_FAILURE, f"static fix at {m.time_s} s")
+            self._reject(Rejection.NUMERICAL_FAILURE, f"static fix at {time_s} s")
             return
-        candidates.clear()
         self._start(state)
+
+    def _check_against_fix(self, m: RangeMeasurement) -> None:
+        """Count cycles whose static fix disagrees with the filter; restart from the fix."""
+        limit = self._config.max_fix_disagreements
+        if limit is None or self._state is None:
+            return
+        fix = self._cycle_fix(m)
+        if fix is None:
+            return
+        if not self._fix_consistent:
+            return  # the cycle's ranges disagree with each other (an outlier): no verdict
+        state = self._state
+        lag_s = abs(state.time_s - fix.time_s)
+        combined = state.P[:2, :2] + np.asarray(fix.covariance) + np.eye(2) * (1.0 + lag_s) ** 2
+        offset = state.x[:2] - np.array([fix.north_m, fix.east_m])
+        try:
+            distance2 = float(offset @ np.linalg.solve(combined, offset))
+        except np.linalg.LinAlgError:
+            return
+        if not (math.isfinite(distance2) and distance2 > self._fix_gate):
+            self._fix_disagreements = 0
+            return
+        self._fix_disagreements += 1
+        if self._fix_disagreements >= limit:
+            heading = float(state.x[HEADING])
+            self._check_divergence()  # counts it and drops the state
+            if self._state is None:
+                self._start_from_fix(fix, state.time_s, heading)
 
 
 def _finite(state: FilterState) -> bool:

@@ -163,6 +163,8 @@ def ekf_config(config: EstimatorConfig) -> EkfConfig:
         nis_window=health.nis_window,
         nis_mean_limit=health.nis_mean_limit,
         max_range_gap_s=health.max_range_gap_s,
+        max_fix_disagreements=health.max_fix_disagreements,
+        fix_gate_probability=health.fix_gate_probability,
     )
 
 

@@ -233,6 +233,36 @@ def test_run_of_gated_ranges_diverges_then_the_filter_recovers(run: Section5Run)
     assert _position_error_m(run, track) < 10.0
 
 
+def test_a_filter_stuck_off_the_static_fixes_restarts_from_them(run: Section5Run) -> None:
+    """An overconfident filter 150 m off that takes every range (no innovation gate) would
+    crawl back for minutes; the static fixes of three cycles in a row disagree and restart it."""
+    config = EkfConfig(gate_probability=1.0)
+    track, rest = _tracked(run, 300.0, config)
+    state = track.state
+    stuck = state.x.copy()
+    stuck[:2] += 150.0
+    track = TrackFilter(config, FilterState(state.time_s, stuck, state.P / 100.0))
+    for item in rest:
+        _feed(track, item)
+    status = track.status
+    assert status.last_divergence is DivergenceCause.FIX_DISAGREEMENT
+    assert status.divergences == 1
+    assert _position_error_m(run, track) < 5.0
+
+
+def test_a_cycle_with_an_outlier_gives_no_verdict_on_the_filter(run: Section5Run) -> None:
+    track, rest = _tracked(run, 300.0)
+    shifted = 0
+    for item in rest:
+        if isinstance(item, RangeMeasurement) and item.beacon_id == 1 and shifted < 5:
+            shifted += 1  # five multipath replies of one node: the fixes' residuals betray them
+            _feed(track, dataclasses.replace(item, range_m=item.range_m + 80.0))
+        else:
+            _feed(track, item)
+    assert track.status.divergences == 0
+    assert _position_error_m(run, track) < 5.0
+
+
 def test_position_variance_beyond_its_bound_diverges(run: Section5Run) -> None:
     track, rest = _tracked(run, 300.0, EkfConfig(max_position_variance_m2=50.0))
     for item in rest:  # compass only: the position variance grows with the current's
