@@ -11,6 +11,7 @@ Run: ``.venv/bin/python bench/filter_speed.py [--repeat 5] [--euler-minutes 20]`
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import time
 
@@ -111,6 +112,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  filter   {filter_s:.3f} s, {1e6 * filter_s / n_measurements:.1f} us per update "
           "(prediction + scalar update)")  # fmt: skip
     print(f"  smoother {smoother_s:.3f} s, {1e6 * smoother_s / n_epochs:.1f} us per step")
+    checked = dataclasses.replace(config, max_fix_disagreements=3)  # as lbl estimate runs it
+    checked_s = min(sum(_filter_and_smooth(events, checked)[:2]) for _ in range(args.repeat))
+    print(f"  with the static-fix check of each cycle (lbl estimate default): {checked_s:.3f} s, "
+          f"{EIGHT_HOURS_S / checked_s:,.0f}x real time")  # fmt: skip
 
     short = _events(simulate(Section5Config(duration_s=60.0 * args.euler_minutes), seed=0))
     euler_s, n_short = _euler_filter(short, config, args.euler_step)

@@ -116,10 +116,13 @@ class EkfConfig:
         max_fix_disagreements: Divergence after this many consecutive ranging cycles whose
             static fix disagrees with the filter's position beyond ``fix_gate_probability``
             (a filter stuck on a wrong position that a few ranges still fit); the filter then
-            restarts from that fix. None: no check.
+            restarts from that fix. None (the default of the bare filter; ``lbl estimate`` and
+            the estimator node set 3): no check.
         fix_gate_probability: Probability mass of the chi-square (2 dof) gate on the distance
             between the filter and a static fix, with both covariances and the glider's motion
             during the cycle (1 m/s) allowed for.
+        fix_check_interval_s: Least time between two such checks, s (0: every cycle; each
+            check costs one least-squares fix).
 
     Health: the filter is DEGRADED when any of these divergence indicators is past half
     its limit; on divergence it drops its state and re-initialises from the next static fix.
@@ -143,8 +146,9 @@ class EkfConfig:
     max_consecutive_rejections: int = 12
     nis_window: int = 30
     nis_mean_limit: float = 6.0
-    max_fix_disagreements: int | None = 3
+    max_fix_disagreements: int | None = None
     fix_gate_probability: float = 0.9999
+    fix_check_interval_s: float = 0.0
 
 
 def validate_ekf_config(cfg: EkfConfig) -> EkfConfig:
@@ -194,6 +198,8 @@ def _validate_robustness(cfg: EkfConfig) -> EkfConfig:
             raise ConfigError(key, f"must be an integer >= 1, got {value!r}")
     if not 0.0 < cfg.fix_gate_probability < 1.0:
         raise ConfigError("fix_gate_probability", "must be in (0, 1)")
+    if not (math.isfinite(cfg.fix_check_interval_s) and cfg.fix_check_interval_s >= 0.0):
+        raise ConfigError("fix_check_interval_s", "must be finite and >= 0")
     return cfg
 
 
@@ -625,6 +631,9 @@ class TrackFilter:
         self._fix_candidates: dict[int, RangeMeasurement] = {}
         self._fix_disagreements = 0
         self._fix_consistent = False
+        self._next_fix_check_s = -math.inf
+        self._last_fix_ne: tuple[float, float] | None = None
+        self._last_fix_s = -math.inf
         # chi-square quantile for 2 dof: the exponential distribution's, −2 ln(1 − p)
         self._fix_gate = -2.0 * math.log1p(-config.fix_gate_probability)
         self._rejections: dict[Rejection, int] = {}
@@ -876,7 +885,7 @@ class TrackFilter:
     def _nis_mean(self) -> float | None:
         if len(self._nis) < self._config.nis_window:
             return None
-        return float(np.mean(self._nis))
+        return math.fsum(self._nis) / len(self._nis)
 
     def _indicators(self) -> dict[DivergenceCause, float]:
         """Each divergence indicator as a fraction of its limit (>= 1: diverged)."""
@@ -955,17 +964,19 @@ class TrackFilter:
                     np.array([(r.beacon_north_m, r.beacon_east_m) for r in ranges]),
                     np.array([r.range_m for r in ranges]),
                     np.array(variances),
+                    # Start from the previous cycle's fix when recent (a few Gauss-Newton
+                    # steps instead of many): fixes never start from the filter's state.
+                    initial_ne=self._last_fix_ne if m.time_s - self._last_fix_s < 60.0 else None,
                     time_s=float(np.mean([r.time_s for r in ranges])),
                 )
         except EstimationError as err:
             _LOG.warning("static fix failed at %.3f s: %s", m.time_s, err)
             return None
         candidates.clear()  # the next fix uses the next cycle's ranges
+        self._last_fix_ne, self._last_fix_s = (fix.north_m, fix.east_m), m.time_s
         dof = len(ranges) - 2
         residual2 = float(np.sum(np.asarray(fix.residuals_m) ** 2 / np.asarray(variances)))
-        self._fix_consistent = dof < 1 or residual2 <= float(
-            chi2.ppf(cfg.fix_gate_probability, dof)
-        )
+        self._fix_consistent = dof < 1 or residual2 <= _chi2_quantile(cfg.fix_gate_probability, dof)
         return fix
 
     def _try_initialise(self, m: RangeMeasurement) -> None:
@@ -998,11 +1009,12 @@ class TrackFilter:
     def _check_against_fix(self, m: RangeMeasurement) -> None:
         """Count cycles whose static fix disagrees with the filter; restart from the fix."""
         limit = self._config.max_fix_disagreements
-        if limit is None or self._state is None:
+        if limit is None or self._state is None or m.time_s < self._next_fix_check_s:
             return
         fix = self._cycle_fix(m)
         if fix is None:
             return
+        self._next_fix_check_s = fix.time_s + self._config.fix_check_interval_s
         if not self._fix_consistent:
             return  # the cycle's ranges disagree with each other (an outlier): no verdict
         state = self._state
@@ -1024,10 +1036,19 @@ class TrackFilter:
                 self._start_from_fix(fix, state.time_s, heading)
 
 
+@functools.cache
+def _chi2_quantile(probability: float, dof: int) -> float:
+    """Chi-square quantile (cached: scipy's costs ~0.1 ms a call)."""
+    return float(chi2.ppf(probability, dof))
+
+
 def _finite(state: FilterState) -> bool:
-    """Mean and covariance finite, variances >= 0."""
-    return bool(
-        np.isfinite(state.x).all() and np.isfinite(state.P).all() and (np.diag(state.P) >= 0).all()
+    """Mean and covariance finite, variances >= 0 (a NaN or inf anywhere makes a sum non-finite;
+    one reduction each is several times cheaper than an element-wise test)."""
+    return (
+        math.isfinite(float(state.x.sum()))
+        and math.isfinite(float(state.P.sum()))
+        and float(state.P.diagonal().min()) >= 0.0
     )
 
 

@@ -96,6 +96,13 @@ def _solve_information(information: FloatArray, rhs: FloatArray, what: str) -> F
     """Solve a symmetric information system, refusing a (numerically) singular geometry."""
     if not (np.all(np.isfinite(information)) and np.all(np.isfinite(rhs))):
         raise EstimationError(f"non-finite normal equations: {what}")
+    if information.shape == (2, 2):  # the planar fix: closed form, ~20x cheaper than LAPACK
+        (a, b), (_, c) = information
+        half_trace, spread = (a + c) / 2.0, math.hypot((a - c) / 2.0, b)
+        if half_trace - spread < _RCOND_LIMIT * (half_trace + spread):
+            raise EstimationError(f"singular geometry: {what}")
+        det = a * c - b * b
+        return np.array([c * rhs[0] - b * rhs[1], a * rhs[1] - b * rhs[0]]) / det
     if 1.0 / np.linalg.cond(information) < _RCOND_LIMIT:
         raise EstimationError(f"singular geometry: {what}")
     return np.asarray(np.linalg.solve(information, rhs), dtype=float)

@@ -236,7 +236,7 @@ def test_run_of_gated_ranges_diverges_then_the_filter_recovers(run: Section5Run)
 def test_a_filter_stuck_off_the_static_fixes_restarts_from_them(run: Section5Run) -> None:
     """An overconfident filter 150 m off that takes every range (no innovation gate) would
     crawl back for minutes; the static fixes of three cycles in a row disagree and restart it."""
-    config = EkfConfig(gate_probability=1.0)
+    config = EkfConfig(gate_probability=1.0, max_fix_disagreements=3)
     track, rest = _tracked(run, 300.0, config)
     state = track.state
     stuck = state.x.copy()
