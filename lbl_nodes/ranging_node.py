@@ -95,6 +95,8 @@ __all__ = ["RangingNode", "main", "stamp_of"]
 _DRAIN_TIMEOUT_S = 1e-4
 #: Wall time to wait for a peer's bytes to arrive on a pty, s.
 _BYTES_TIMEOUT_S = 2.0
+#: In simulation, a GPS sentence this much older than the simulated time is stale, s.
+_STALE_GPS_S = 0.5
 
 
 def stamp_of(time_s: float) -> Time:
@@ -160,6 +162,7 @@ class RangingNode(Node):
         self.range_pub = self.create_publisher(RangeMeasurement, TOPICS["ranges"], qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], qos)
         self.last_fix: GpsFix | None = None
+        self.stale_gps_sentences = 0
         self.last_timing_error_s = math.nan
         self.lock = threading.Lock()
         self.stop_event = threading.Event()
@@ -299,6 +302,15 @@ class RangingNode(Node):
         except DeviceError as err:
             self._lose_deck_box(err, now())
         while (fix := self.gps.read_fix(timeout_s(self.gps_port))) is not None:
+            if self.participant is not None and fix.gps_time_s < now() - _STALE_GPS_S:
+                # In simulation the system clock is GPS time itself: a sentence stamped before
+                # now arrived late (a backlog on the port, e.g. after a restart), never fresh.
+                self.stale_gps_sentences += 1
+                if self.stale_gps_sentences == 1:
+                    self.get_logger().warning(
+                        f"GPS sentence of {fix.gps_time_s:.1f} s read at {now():.1f} s: stale"
+                    )
+                continue
             self._feed(self._gps_event(fix, now()))
 
     # -- simulation -------------------------------------------------------------------------------
