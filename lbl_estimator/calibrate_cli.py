@@ -43,7 +43,7 @@ from lbl_estimator.calibration import (
     rtt_config_fragment,
     wrap_angle_rad,
 )
-from lbl_estimator.errors import LblError
+from lbl_estimator.errors import LblError, exit_status
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.ranging import InPlaneVariance, in_plane_range, slant_variance_m2
 
@@ -277,13 +277,7 @@ def _run(args: argparse.Namespace) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``lbl calibrate``; returns the exit status (0 ok, 2 on any error)."""
     args = _parser().parse_args(argv)
-    try:
-        _run(args)
-    except (LblError, OSError) as err:
-        message = str(err).replace("\n", " ")
-        print(f"{_PROG}: error: {message}", file=sys.stderr)
-        return 2
-    return 0
+    return exit_status(_PROG, lambda: _run(args))
 
 
 if __name__ == "__main__":

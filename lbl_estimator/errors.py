@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-__all__ = ["ConfigError", "EstimationError", "InputError", "LblError"]
+import sys
+from collections.abc import Callable
+
+__all__ = ["ConfigError", "EstimationError", "InputError", "LblError", "exit_status"]
 
 
 class LblError(Exception):
@@ -31,3 +34,14 @@ class ConfigError(LblError):
 
 class EstimationError(LblError):
     """An estimator cannot produce a result (e.g. too few beacons for a fix)."""
+
+
+def exit_status(prog: str, run: Callable[[], object]) -> int:
+    """Run a command's body: 0, or 2 after one line on stderr for a project or OS error."""
+    try:
+        run()
+    except (LblError, OSError) as err:
+        message = str(err).replace("\n", " ")
+        print(f"{prog}: error: {message}", file=sys.stderr)
+        return 2
+    return 0

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from lbl_estimator.config import default_config_text, load_config, with_overrides
-from lbl_estimator.errors import LblError
+from lbl_estimator.errors import exit_status
 from lbl_estimator.logs import (
     ATTITUDE_COLUMNS,
     ATTITUDE_OPTIONAL_COLUMNS,
@@ -127,13 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if missing:
         parser.error(f"the following arguments are required: {', '.join(missing)}")
     logging.basicConfig(level=logging.WARNING, format=f"{_PROG}: %(levelname)s: %(message)s")
-    try:
-        _run(args)
-    except (LblError, OSError) as err:
-        message = str(err).replace("\n", " ")
-        print(f"{_PROG}: error: {message}", file=sys.stderr)
-        return 2
-    return 0
+    return exit_status(_PROG, lambda: _run(args))
 
 
 if __name__ == "__main__":

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from lbl_estimator.config import load_config, nominal_sound_speed_mps, sound_speed_model
-from lbl_estimator.errors import LblError
+from lbl_estimator.errors import LblError, exit_status
 from lbl_estimator.planning import (
     BEACON_COLUMNS,
     Area,
@@ -249,13 +249,7 @@ def _run(args: argparse.Namespace) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``lbl plan``; returns the exit status (0 ok, 2 on any error)."""
     args = _parser().parse_args(argv)
-    try:
-        _run(args)
-    except (LblError, OSError) as err:
-        message = str(err).replace("\n", " ")
-        print(f"{_PROG}: error: {message}", file=sys.stderr)
-        return 2
-    return 0
+    return exit_status(_PROG, lambda: _run(args))
 
 
 if __name__ == "__main__":
