@@ -49,6 +49,7 @@ from typing import Any, NamedTuple
 from rclpy.clock import Clock, ClockType
 
 from lbl_estimator.errors import LblError
+from lbl_nodes.devices.pty import PtyFullError
 from lbl_nodes.params import TOPICS, SimClockConfig
 
 __all__ = [
@@ -226,8 +227,12 @@ class CountingPty:
         return bool(self._pty.wait_readable(timeout_s))
 
     def write(self, data: bytes, timeout_s: float = 1.0) -> None:
-        """Write all of ``data``, counting."""
-        self._pty.write(data, timeout_s)
+        """Write all of ``data``, counting (a partial write too: the reader gets those bytes)."""
+        try:
+            self._pty.write(data, timeout_s)
+        except PtyFullError as err:
+            self.bytes_written += err.written
+            raise
         self.bytes_written += len(data)
 
     def close(self) -> None:

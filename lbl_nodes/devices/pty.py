@@ -15,7 +15,7 @@ import time
 import tty
 from types import TracebackType
 
-__all__ = ["PtyPair", "open_pty"]
+__all__ = ["PtyFullError", "PtyPair", "open_pty"]
 
 _READ_CHUNK = 4096
 
@@ -61,8 +61,9 @@ class PtyPair:
             except BlockingIOError:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
-                    raise TimeoutError(
-                        f"pty {self.slave_path}: {len(view)} bytes not accepted in {timeout_s} s"
+                    raise PtyFullError(
+                        f"pty {self.slave_path}: {len(view)} bytes not accepted in {timeout_s} s",
+                        written=len(data) - len(view),
                     ) from None
                 select.select([], [self.master_fd], [], remaining)
                 continue
@@ -85,6 +86,14 @@ class PtyPair:
         traceback: TracebackType | None,
     ) -> None:
         self.close()
+
+
+class PtyFullError(TimeoutError):
+    """The slave's input stayed full: ``written`` bytes of the data went in, the rest did not."""
+
+    def __init__(self, message: str, *, written: int) -> None:
+        super().__init__(message)
+        self.written = written
 
 
 def open_pty() -> PtyPair:

@@ -5,9 +5,10 @@ from __future__ import annotations
 import os
 import threading
 
+import pytest
 import serial
 
-from lbl_nodes.devices.pty import open_pty
+from lbl_nodes.devices.pty import PtyFullError, open_pty
 from lbl_nodes.sim_clock import (
     CountingPort,
     CountingPty,
@@ -33,6 +34,25 @@ def test_counting_wrappers_count_both_directions() -> None:
             assert (port.bytes_written, pty.bytes_read) == (3, 3)
         finally:
             port.close()
+
+
+def test_a_partial_write_into_a_full_pty_is_counted() -> None:
+    """Nobody reads: the pty fills mid-burst; the count is what the reader will get."""
+    with open_pty() as raw:
+        pty = CountingPty(raw)
+        burst = b"$GPRMC," + b"x" * 300 + b"\r\n"
+        with pytest.raises(PtyFullError):
+            for _ in range(10_000):
+                pty.write(burst, timeout_s=0.0)
+        assert pty.bytes_written % len(burst) != 0  # the last burst went in partly
+        reader = os.open(raw.slave_path, os.O_RDONLY | os.O_NONBLOCK)  # no flush on open
+        try:
+            received = 0
+            while wait_until_received(reader, received, received + 1, timeout_s=0.2):
+                received += len(os.read(reader, 65536))
+            assert received == pty.bytes_written
+        finally:
+            os.close(reader)
 
 
 def test_wait_returns_false_when_bytes_never_come() -> None:
