@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import rclpy
 import yaml
@@ -30,29 +33,27 @@ def test_header_stamp_is_read_from_cdr() -> None:
     assert header_stamp_ns(serialize_message(message)) == START_S * 10**9 + 123
 
 
-def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
+def _start_recorder(tmp_path: Path, **settings: float) -> tuple[Path, subprocess.Popen[str]]:
+    """The recorder in its own process, recording /lbl/ranges into tmp_path/bag; once READY."""
     out = tmp_path / "bag"
     config = tmp_path / "recorder.yaml"
-    config.write_text(
-        yaml.safe_dump(
-            {
-                "out_dir": str(out),
-                "split_minutes": 1.0,
-                "topics": ["/lbl/ranges lbl_msgs/msg/RangeMeasurement"],
-            }
-        ),
-        encoding="utf-8",
-    )
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    mapping = {"out_dir": str(out), "topics": ["/lbl/ranges lbl_msgs/msg/RangeMeasurement"]}
+    config.write_text(yaml.safe_dump({**mapping, **settings}), encoding="utf-8")
     recorder = subprocess.Popen(
         [sys.executable, "-m", "lbl_nodes.recorder", "--config", str(config)],
-        env=env,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
     )
     assert recorder.stdout is not None
     assert recorder.stdout.readline().strip() == "READY"
+    return out, recorder
+
+
+@contextlib.contextmanager
+def _ranges_publisher() -> Iterator[tuple[Any, SingleThreadedExecutor]]:
+    """A /lbl/ranges publisher matched with the recorder (rclpy shut down on exit)."""
     rclpy.init()
     node = rclpy.create_node("publisher")
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -63,17 +64,25 @@ def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
         deadline = time.monotonic() + 20.0
         while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-        # 150 s of pings every 4 s of record time: three one-minute splits.
-        stamps = [START_S + 4 * k for k in range(38)]
-        for k, sec in enumerate(stamps):
-            publisher.publish(
-                RangeMeasurement(header=Header(stamp=Time(sec=sec)), node_id=1, ping_sequence=k)
-            )
-        publisher.wait_for_all_acked()
+        yield publisher, executor
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _publish_pings(publisher: Any, count: int) -> None:
+    """Pings 0..count-1 stamped every 4 s of record time, delivered before returning."""
+    for k in range(count):
+        stamp = Header(stamp=Time(sec=START_S + 4 * k))
+        publisher.publish(RangeMeasurement(header=stamp, node_id=1, ping_sequence=k))
+    publisher.wait_for_all_acked()
+
+
+def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
+    out, recorder = _start_recorder(tmp_path, split_minutes=1.0)
+    with _ranges_publisher() as (publisher, _):
+        _publish_pings(publisher, 38)  # 150 s of record time: three one-minute splits
     recorder.send_signal(signal.SIGTERM)
     output, _ = recorder.communicate(timeout=30)
     assert recorder.returncode == 0, output
@@ -85,61 +94,26 @@ def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
             message = reader.deserialize(raw, connection.msgtype)
             assert timestamp == message.header.stamp.sec * 10**9
             recorded.append(message.ping_sequence)
-    assert recorded == list(range(len(stamps)))
+    assert recorded == list(range(38))
 
 
 def test_sigkill_loses_at_most_the_last_flush(tmp_path: Path) -> None:
     """A SIGKILLed recorder's open split is on disk up to its last flush: recover salvages it."""
     from lbl_nodes.bagfiles.recover import recover_bag, scan_mcap  # noqa: PLC0415
 
-    out = tmp_path / "bag"
-    config = tmp_path / "recorder.yaml"
-    config.write_text(
-        yaml.safe_dump(
-            {
-                "out_dir": str(out),
-                "split_minutes": 60.0,
-                "flush_seconds": 10.0,
-                "topics": ["/lbl/ranges lbl_msgs/msg/RangeMeasurement"],
-            }
-        ),
-        encoding="utf-8",
-    )
-    recorder = subprocess.Popen(
-        [sys.executable, "-m", "lbl_nodes.recorder", "--config", str(config)],
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    assert recorder.stdout is not None
-    assert recorder.stdout.readline().strip() == "READY"
-    rclpy.init()
-    node = rclpy.create_node("publisher")
-    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-    publisher = node.create_publisher(RangeMeasurement, "/lbl/ranges", qos)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
+    out, recorder = _start_recorder(tmp_path, split_minutes=60.0, flush_seconds=10.0)
     mcap = out / "split_0000" / "split_0000.mcap"
     try:
-        deadline = time.monotonic() + 20.0
-        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        # 148 s of pings every 4 s in one split; flushes at the first message, then at the first
-        # one 10 s or more after the previous flush: 0, 12, 24, ..., 144 s of record time.
-        for k in range(38):
-            stamp = Header(stamp=Time(sec=START_S + 4 * k))
-            publisher.publish(RangeMeasurement(header=stamp, node_id=1, ping_sequence=k))
-        publisher.wait_for_all_acked()
-        deadline = time.monotonic() + 20.0
-        while time.monotonic() < deadline:  # until the flush at 144 s is on disk
-            if mcap.exists() and len(scan_mcap(mcap).messages) >= 37:
-                break
-            executor.spin_once(timeout_sec=0.05)
+        with _ranges_publisher() as (publisher, executor):
+            # 148 s of pings every 4 s in one split; flushes at the first message, then at the
+            # first one 10 s or more after the previous flush: 0, 12, 24, ..., 144 s.
+            _publish_pings(publisher, 38)
+            deadline = time.monotonic() + 20.0
+            while time.monotonic() < deadline:  # until the flush at 144 s is on disk
+                if mcap.exists() and len(scan_mcap(mcap).messages) >= 37:
+                    break
+                executor.spin_once(timeout_sec=0.05)
     finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
         recorder.kill()
         recorder.communicate(timeout=30)
     scan = scan_mcap(mcap)
