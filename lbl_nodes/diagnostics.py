@@ -2,6 +2,9 @@
 
 Convention of the project: a status is named ``"<node name>: <part>"`` (e.g.
 ``"ranging_2: GPS fix"``), and its values are ``KeyValue`` strings made with ``f"{value}"``.
+Nodes that run on simulated time publish theirs every ``diagnostics_period_s`` of that time,
+stamped with it: at the first step, then at the first step at or after each whole multiple of
+the period (:func:`next_due_ns`), so every run of one seed publishes the same statuses.
 """
 
 from __future__ import annotations
@@ -10,7 +13,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-__all__ = ["LEVEL_NAMES", "key_values", "level_name", "node_of", "values_of"]
+__all__ = ["LEVEL_NAMES", "key_values", "level_name", "next_due_ns", "node_of", "values_of"]
 
 #: DiagnosticStatus level byte -> name.
 LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
@@ -36,3 +39,9 @@ def level_name(status: DiagnosticStatus) -> str:
 def node_of(status_name: str) -> str:
     """The node part of a status name: ``"ranging_2: GPS fix"`` -> ``"ranging_2"``."""
     return status_name.split(":", 1)[0].strip()
+
+
+def next_due_ns(time_ns: int, period_s: float) -> int:
+    """The first whole multiple of ``period_s`` after ``time_ns`` (both since the epoch), ns."""
+    period_ns = max(1, round(period_s * 1e9))
+    return (time_ns // period_ns + 1) * period_ns

@@ -160,6 +160,8 @@ class FieldDay:
         estimator_release_period_s: How often the estimator checks its queue without new
             input, s (simulated; every arrival checks it too).
         estimator_diagnostics_period_s: Period of the estimator's /diagnostics, s (simulated).
+        diagnostics_period_s: Period of the /diagnostics of the recorder, the emulators and the
+            glider, s (simulated; the ranging nodes publish theirs after each measurement).
         split_minutes: Bag split length, minutes of record time.
         recorder_flush_s: The recorder puts the open split on disk every this long of record
             time, s (its default, 10 s, would mean an fsync every ~20 ms of wall time here).
@@ -183,6 +185,7 @@ class FieldDay:
     truth_interval_s: float = 5.0
     estimator_release_period_s: float = 5.0
     estimator_diagnostics_period_s: float = 10.0
+    diagnostics_period_s: float = 60.0
     split_minutes: float = 60.0
     recorder_flush_s: float = 600.0
     delivery_interval_s: float = 4.0
@@ -237,6 +240,7 @@ def buoy_configs(day: FieldDay) -> tuple[list[GpsEmulatorConfig], list[DeckBoxEm
             "anchor_north_m": north,
             "anchor_east_m": east,
             "buoy_seed": day.seed * 10 + node_id,
+            "diagnostics_period_s": day.diagnostics_period_s,
         }
         gps.append(GpsEmulatorConfig(**buoy))
         deck.append(
@@ -277,6 +281,7 @@ def glider_config(day: FieldDay) -> GliderNodeConfig:
         turn_rate_dps=day.turn_rate_dps,
         truth_interval_s=day.truth_interval_s,
         seed=day.seed,
+        diagnostics_period_s=day.diagnostics_period_s,
         sim_start_time_s=day.start_time_s,
     )
 
@@ -521,6 +526,7 @@ def _build_graph(day: FieldDay, out: Path) -> _Graph:
         split_minutes=day.split_minutes,
         drain_quiet_s=0.05,
         flush_seconds=day.recorder_flush_s,
+        diagnostics_period_s=day.diagnostics_period_s,
     )
     estimator_yaml = out / "config" / "estimator_config.yaml"
     _write_config(out, "estimator_config", estimator_mapping(day))

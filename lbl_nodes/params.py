@@ -107,7 +107,8 @@ class RangingNodeConfig:
 
 @dataclass(frozen=True)
 class BuoyConfig:
-    """Where a simulated buoy is anchored and how it swings (shared by both emulators)."""
+    """Where a simulated buoy is anchored and how it swings, and the settings both emulators
+    share."""
 
     node_id: int = _f(1, "surface node identifier")
     origin_latitude_deg: float = _f(48.15, "array origin latitude, WGS-84 degrees north")
@@ -122,6 +123,7 @@ class BuoyConfig:
 
 
 @dataclass(frozen=True)
+    diagnostics_period_s: float = _f(10.0, "period of /diagnostics, s (simulated time)")
 class GpsEmulatorConfig(BuoyConfig):
     """Simulated Garmin 17x on a pty: one NMEA burst per simulated second."""
 
@@ -173,6 +175,7 @@ class GliderNodeConfig:
     sim_start_time_s: float = _f(DEFAULT_SIM_START_S, "simulated time at the start, s (UTC)")
     sim_participant: str = _f("glider", "participant name")
 
+    diagnostics_period_s: float = _f(10.0, "period of /diagnostics, s (simulated time)")
 
 @dataclass(frozen=True)
 class EstimatorNodeConfig:
@@ -224,6 +227,10 @@ class RecorderConfig:
 
 
 @dataclass(frozen=True)
+    diagnostics_period_s: float = _f(1.0, "period of /diagnostics, s (node clock)")
+    min_free_disk_mb: float = _f(
+        1000.0, "/diagnostics WARN below this much free disk at out_dir, MB (field only)"
+    )
 class SimClockConfig:
     """The step master of the simulated graph."""
 
@@ -336,12 +343,19 @@ def _validate_buoy(c: BuoyConfig) -> None:
         _require(c.listen_window_s > 0, "listen_window_s", "must be > 0 s")
         _require(c.reply_khz > 0, "reply_khz", "must be > 0 kHz")
         _require(c.deck_box_dialect in ("native", "ds7000"), "deck_box_dialect", "native|ds7000")
+    _require(c.diagnostics_period_s > 0, "diagnostics_period_s", "must be > 0 s")
 
 
 def _validate_glider(c: GliderNodeConfig) -> None:
     _require(c.trajectory in ("profile", "seaglider"), "trajectory", "profile | seaglider")
     _require(c.trajectory != "seaglider" or bool(c.eng_path), "eng_path", "needed for seaglider")
-    for key in ("duration_s", "attitude_interval_s", "truth_interval_s", "sound_speed_mps"):
+    for key in (
+        "duration_s",
+        "attitude_interval_s",
+        "truth_interval_s",
+        "sound_speed_mps",
+        "diagnostics_period_s",
+    ):
         _require(getattr(c, key) > 0, key, "must be > 0")
     _require(c.trajectory_offset_s >= 0, "trajectory_offset_s", "must be >= 0 s")
     _require(c.compass_noise_rad >= 0, "compass_noise_rad", "must be >= 0 rad")
@@ -365,6 +379,8 @@ def _validate_recorder(c: RecorderConfig) -> None:
         parts = entry.split()
         _require(
             len(parts) == 2 and parts[0].startswith("/") and parts[1].count("/") == 2,
+    _require(c.diagnostics_period_s > 0, "diagnostics_period_s", "must be > 0 s")
+    _require(c.min_free_disk_mb >= 0, "min_free_disk_mb", "must be >= 0 MB")
             "topics",
             f"entry {entry!r} is not '/topic package/msg/Type'",
         )

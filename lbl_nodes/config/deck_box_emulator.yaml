@@ -21,6 +21,8 @@ buoy_seed: 1
 sim_participant: ''
 # injected faults 'KIND START END JUMP', s (lbl_nodes.faults)
 faults: []
+# period of /diagnostics, s (simulated time)
+diagnostics_period_s: 10.0
 # depth of the node's transducer, m, positive down
 transponder_depth_m: 2.0
 # reply format spoken: native | ds7000

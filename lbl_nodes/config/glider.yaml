@@ -57,6 +57,8 @@ glider_lockout_s: 3.5
 window_s: 4.0
 # seed of the channel noise and the compass noise
 seed: 0
+# period of /diagnostics, s (simulated time)
+diagnostics_period_s: 10.0
 # simulated time at the start, s (UTC)
 sim_start_time_s: 1279216800.0
 # participant name

@@ -21,3 +21,5 @@ buoy_seed: 1
 sim_participant: ''
 # injected faults 'KIND START END JUMP', s (lbl_nodes.faults)
 faults: []
+# period of /diagnostics, s (simulated time)
+diagnostics_period_s: 10.0

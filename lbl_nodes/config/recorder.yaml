@@ -28,3 +28,7 @@ drain_max_s: 5.0
 continue_splits: false
 # write the open split's data to disk every this many seconds of record time, s
 flush_seconds: 10.0
+# period of /diagnostics, s (node clock)
+diagnostics_period_s: 1.0
+# /diagnostics WARN below this much free disk at out_dir, MB (field only)
+min_free_disk_mb: 1000.0
