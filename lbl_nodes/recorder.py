@@ -25,27 +25,42 @@ On SIGINT/SIGTERM it keeps receiving until nothing arrived for ``drain_quiet_s``
 ``drain_max_s``), then closes the open split. Prints ``READY`` once subscribed, and
 ``MATCHED <n>`` whenever the number of publishers matched on all its subscriptions changes
 (so that whoever restarts it can wait until it hears everyone again).
+
+A message that cannot be written (disk full, a folder that cannot be made) is counted and
+logged (once per run of failures) and the recorder keeps receiving. ``/diagnostics`` every
+``diagnostics_period_s`` of the node clock (simulated time with ``use_sim_time``; the stamp is
+that clock, so it splits like everything else), status ``recorder: recording``: the output
+folder, the open split, messages written (in all and per topic, keyed by topic name), bytes
+written, flushes and the record time of the last one, publishers matched, write failures, and
+in the field (no ``use_sim_time``) the free disk at ``out_dir`` (left out in simulation, so a
+simulated day's diagnostics are the same in every run). Level ERROR while writing fails (the
+latest write failed), WARN below ``min_free_disk_mb`` free, else OK.
 """
 
 from __future__ import annotations
 
 import importlib
+import math
 import os
+import shutil
 import struct
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from std_msgs.msg import Header
 
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.bagfiles.typestore import lbl_typestore
+from lbl_nodes.diagnostics import key_values
 from lbl_nodes.launcher import declare_config, run_node
-from lbl_nodes.params import RecorderConfig
+from lbl_nodes.params import TOPICS, RecorderConfig
 
 __all__ = ["RecorderNode", "header_stamp_ns", "main"]
 
@@ -86,6 +101,10 @@ class RecorderNode(Node):
         self.writer: Writer | None = None
         self.connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
+        self.bytes_written = 0
+        self.flushes = 0
+        self.write_failures = 0
+        self.write_error = ""  # the latest write's error; "" once a write succeeded
         self.last_arrival = time.monotonic()
         self.stamped: dict[str, bool] = {}
         self.types: dict[str, str] = {}
@@ -105,6 +124,9 @@ class RecorderNode(Node):
                 cls, topic, lambda raw, topic=topic: self._on_message(topic, raw), qos, raw=True
             )
             self.counts[topic] = 0
+        self.in_field = not self.get_parameter("use_sim_time").value
+        self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], qos)
+        self.create_timer(config.diagnostics_period_s, self._publish_diagnostics)
         print("READY", flush=True)
 
     def _report_matched(self) -> None:
@@ -133,7 +155,19 @@ class RecorderNode(Node):
 
     def _on_message(self, topic: str, raw: bytes) -> None:
         self.last_arrival = time.monotonic()
-        log_ns = self._log_time_ns(topic, raw)
+        try:
+            self._write(topic, self._log_time_ns(topic, raw), raw)
+        except (OSError, WriterError) as err:
+            self.write_failures += 1
+            if not self.write_error:
+                self.get_logger().error(f"cannot write {topic} into {self.out}: {err}")
+            self.write_error = str(err)
+            return
+        self.write_error = ""
+        self.counts[topic] += 1
+        self.bytes_written += len(raw)
+
+    def _write(self, topic: str, log_ns: int, raw: bytes) -> None:
         if self.first_ns is None:
             self.first_ns = log_ns
         index = self.first_index + max(0, (log_ns - self.first_ns) // self.split_ns)
@@ -147,7 +181,6 @@ class RecorderNode(Node):
             )
             self.connections[topic] = connection
         self.writer.write(connection, log_ns, bytes(raw))
-        self.counts[topic] += 1
         if log_ns - self.flushed_ns >= self.flush_ns:
             self._flush(log_ns)
 
@@ -159,6 +192,43 @@ class RecorderNode(Node):
         storage.bio.flush()
         os.fsync(storage.bio.fileno())
         self.flushed_ns = log_ns
+        self.flushes += 1
+
+    def _publish_diagnostics(self) -> None:
+        written = sum(self.counts.values())
+        matched = sum(s.get_publisher_count() for s in self.subscriptions_by_topic.values())
+        split = f"split_{self.split_index:04d}" if self.split_index >= 0 else "none"
+        values: dict[str, object] = {
+            "out_dir": self.out,
+            "split": split,
+            "messages_written": written,
+            "bytes_written": self.bytes_written,
+            "flushes": self.flushes,
+            "last_flush_s": self.flushed_ns / 1e9 if self.flushes else math.nan,
+            "matched_publishers": matched,
+            "write_failures": self.write_failures,
+        }
+        free_mb = shutil.disk_usage(self.out).free / 1e6 if self.in_field else math.inf
+        if self.in_field:
+            values["free_disk_mb"] = round(free_mb)
+        values.update(self.counts)
+        ok, warn, error = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+        if self.write_error:
+            level, message = error, f"writing failed: {self.write_error}"
+        elif free_mb < self.config.min_free_disk_mb:
+            level, message = warn, f"only {free_mb:.0f} MB free at {self.out}"
+        else:
+            level = ok
+            message = f"{split}: {written} messages from {matched} publishers"
+        status = DiagnosticStatus(
+            level=level,
+            name=f"{self.get_name()}: recording",
+            message=message,
+            hardware_id=str(self.out),
+            values=key_values(**values),
+        )
+        header = Header(stamp=self.get_clock().now().to_msg())
+        self.diag_pub.publish(DiagnosticArray(header=header, status=[status]))
 
     def close(self, executor: Any) -> None:
         """Drain what is still arriving, then close the open split."""
