@@ -24,6 +24,15 @@ The node's transducer position at the ping is the buoy's true position (the same
 :func:`~lbl_nodes.gps_emulator_node.buoy_track` as its GPS emulator) at the configured depth.
 Each ping received is traced as ``TRACE ping <node> <ping ns>``, each reply written as
 ``TRACE reply <node> <ping ns> <wall ns>`` on stdout.
+
+``/diagnostics`` in phase 1 every ``diagnostics_period_s`` of simulated time (stamped with it),
+status ``deck_box_emulator_<id>: emulated deck box``: ``plugged``, ``pty`` (the path a ranging
+node opens), ``unplugs``, ``commands_received`` and ``commands_refused`` (configuration lines,
+and those answered ``ERROR``: unknown or malformed), ``pings`` received, ``replies_scheduled``
+and ``no_replies`` (what the glider's channel answered), ``replies_written``,
+``replies_lost_unplugged``, ``response_rate`` (replies scheduled / pings answered) and
+``bytes_missing`` (steps whose announced ping bytes did not all arrive). Level WARN while
+unplugged by a fault, after a refused command or missing bytes; else OK.
 """
 
 from __future__ import annotations
@@ -35,6 +44,7 @@ import sys
 import time
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lbl_msgs.msg import Interrogation
 from lbl_msgs.srv import Interrogate
 from rclpy.node import Node
@@ -45,6 +55,7 @@ from lbl_nodes.devices.nmea import LocalTangentPlane
 from lbl_nodes.devices.pty import open_pty
 from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
 from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
+from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.faults import FaultKind, active_fault, parse_device_faults
 from lbl_nodes.gps_emulator_node import buoy_track
 from lbl_nodes.launcher import declare_config, run_node
@@ -86,8 +97,14 @@ class DeckBoxEmulatorNode(Node):
         self.due: list[tuple[int, int, float]] = []  # (arrival ns, ping sequence, rtt s)
         self.sequence = 0
         self.in_flight = 0
+        self.replies_scheduled = 0
+        self.no_replies = 0
+        self.unplugs = 0
+        self.bytes_missing = 0
+        self.diagnostics_due_ns = 0
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.interrogation_pub = self.create_publisher(Interrogation, TOPICS["interrogations"], qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], qos)
         self.client = self.create_client(Interrogate, TOPICS["interrogate"])
         name = config.sim_participant or f"deck_box_emulator_{config.node_id}"
         self.participant = SimParticipant(
@@ -128,6 +145,7 @@ class DeckBoxEmulatorNode(Node):
         outage = active_fault(self.faults, FaultKind.UNPLUG_DECK_BOX, request.time_s)
         if outage is not None and self.emulator.plugged:
             self.emulator.unplug()
+            self.unplugs += 1
             if self.config.pty_link:
                 os.unlink(self.config.pty_link)
             print(f"FAULT unplug_deck_box begin {request.time_ns}", flush=True)
@@ -154,11 +172,14 @@ class DeckBoxEmulatorNode(Node):
                     print(
                         f"TRACE reply {self.config.node_id} {ping_ns} {time.time_ns()}", flush=True
                     )
+            if request.time_ns >= self.diagnostics_due_ns:
+                self._publish_diagnostics(request)
         elif request.phase == Phase.DECK_BOX_READ:
             target = request.bytes_written.get(self.peer, 0)
             if self.emulator.plugged and not wait_until_received(
                 self.pty.master_fd, self.pty.bytes_read, target, _BYTES_TIMEOUT_S
             ):
+                self.bytes_missing += 1
                 self.get_logger().error(f"{self.peer}: {target} bytes announced, not received")
             self.emulator.poll()
             pings = []
@@ -197,9 +218,52 @@ class DeckBoxEmulatorNode(Node):
         if response.replied:
             rtt_s = float(response.reply.rtt_s)
             heapq.heappush(self.due, (ping_ns + s_to_ns(rtt_s), ping_ns, rtt_s))
+            self.replies_scheduled += 1
+        else:
+            self.no_replies += 1
         self.in_flight -= 1
         if self.in_flight == 0:
             self.participant.complete(self._next_event_ns())
+
+    def _publish_diagnostics(self, request: StepRequest) -> None:
+        """The emulated box's counts (see the module docstring), stamped ``request``'s time."""
+        self.diagnostics_due_ns = next_due_ns(request.time_ns, self.config.diagnostics_period_s)
+        emulator = self.emulator
+        prefixes = emulator.dialect.command_prefixes()
+        commands = emulator.commands_received
+        refused = sum(not command.startswith(prefixes) for command in commands)
+        answered = self.replies_scheduled + self.no_replies
+        if not emulator.plugged:
+            level, message = DiagnosticStatus.WARN, "unplugged by a fault: replies are lost"
+        elif refused or self.bytes_missing:
+            level = DiagnosticStatus.WARN
+            message = f"{refused} commands refused, {self.bytes_missing} steps missing bytes"
+        else:
+            level = DiagnosticStatus.OK
+            message = f"{emulator.ping_count} pings, {self.replies_scheduled} replies"
+        pty = self.config.pty_link or self.pty.slave_path
+        status = DiagnosticStatus(
+            level=level,
+            name=f"{self.get_name()}: emulated deck box",
+            message=message,
+            hardware_id=pty,
+            values=key_values(
+                plugged=emulator.plugged,
+                pty=pty,
+                unplugs=self.unplugs,
+                commands_received=len(commands),
+                commands_refused=refused,
+                pings=emulator.ping_count,
+                replies_scheduled=self.replies_scheduled,
+                no_replies=self.no_replies,
+                replies_written=emulator.replies_written,
+                replies_lost_unplugged=emulator.replies_lost,
+                response_rate=self.replies_scheduled / answered if answered else 0.0,
+                bytes_missing=self.bytes_missing,
+            ),
+        )
+        header = Header(stamp=stamp_of(request.time_s))
+        self.diag_pub.publish(DiagnosticArray(header=header, status=[status]))
 
     def close(self, executor: Any) -> None:
         """Release the pty and the link."""

@@ -12,6 +12,16 @@ tests). In phase 1 of the steps at its record times it publishes ``lbl_msgs/Glid
 on ``/lbl/glider/attitude`` (every ``attitude_interval_s``, compass noise added, as the glider
 log would hold it) and the true state ``lbl_msgs/GliderTruth`` on ``/sim/glider/truth``
 (every ``truth_interval_s``).
+
+``/diagnostics`` in phase 1 of the first step at or after each multiple of
+``diagnostics_period_s`` of simulated time (stamped with it), status ``glider: simulated
+glider``: the true ``depth_m``, ``heading_deg``, ``north_m``, ``east_m``, the ``phase``
+(:func:`flight_phase`: ``surface``, ``diving``, ``climbing`` or ``level``) and
+``vertical_speed_mps``; ``pings`` (interrogations answered by the channel),
+``replies_delivered``, ``replies_lost`` and ``lost_<reason>`` for each
+:class:`~sim.channel.LossReason`, ``multipath_replies``, ``response_rate`` (delivered / pings),
+``attitude_records`` and ``truth_records`` published. Level OK (the glider is simulated; the
+channel's losses are its physics, not a fault).
 """
 
 from __future__ import annotations
@@ -22,6 +32,7 @@ from collections import Counter
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lbl_msgs.msg import GliderAttitude, GliderTruth, TransponderReply
 from lbl_msgs.srv import Interrogate
 from rclpy.node import Node
@@ -29,21 +40,42 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from lbl_estimator.errors import ConfigError
+from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import TOPICS, GliderNodeConfig
 from lbl_nodes.ranging_node import stamp_of
 from lbl_nodes.sim_clock import STEADY_CLOCK, Phase, SimParticipant, StepRequest, s_to_ns
-from sim.channel import AcousticChannel, ChannelConfig, SoundSpeedModel
+from sim.channel import AcousticChannel, ChannelConfig, LossReason, SoundSpeedModel
 from sim.glider import (
     CurrentField,
     GliderParams,
+    GliderState,
     GliderTrajectory,
     constant_current,
     trajectory_from_dive,
 )
 from sim.seaglider_files import load_dive
 
-__all__ = ["GliderNode", "build_trajectory", "main"]
+__all__ = ["GliderNode", "build_trajectory", "flight_phase", "main"]
+
+#: Shallower than this the glider is at the surface, m.
+_SURFACE_DEPTH_M = 1.0
+#: Slower vertical speeds than this are level flight (the apogee), m/s.
+_LEVEL_MPS = 0.01
+#: The vertical speed is the depth change over this interval before the time, s.
+_VERTICAL_INTERVAL_S = 10.0
+
+
+def flight_phase(depth_m: float, vertical_speed_mps: float) -> str:
+    """``surface``, ``diving``, ``climbing`` or ``level`` from the depth (m) and the vertical
+    speed (m/s, positive down)."""
+    if depth_m < _SURFACE_DEPTH_M:
+        return "surface"
+    if vertical_speed_mps > _LEVEL_MPS:
+        return "diving"
+    if vertical_speed_mps < -_LEVEL_MPS:
+        return "climbing"
+    return "level"
 
 
 def build_trajectory(
@@ -113,10 +145,17 @@ class GliderNode(Node):
         )
         self.compass_rng = np.random.default_rng(config.seed + 1)
         self.losses: Counter[str] = Counter()
+        self.pings = 0
+        self.replies_delivered = 0
+        self.multipath_replies = 0
+        self.attitude_records = 0
+        self.truth_records = 0
+        self.diagnostics_due_ns = 0
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.attitude_pub = self.create_publisher(GliderAttitude, TOPICS["attitude"], qos)
         self.truth_pub = self.create_publisher(GliderTruth, TOPICS["truth"], qos)
         self.reply_pub = self.create_publisher(TransponderReply, TOPICS["replies"], qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], qos)
         self.create_service(Interrogate, TOPICS["interrogate"], self._on_interrogate)
         self.attitude_ns = s_to_ns(config.attitude_interval_s)
         self.truth_ns = s_to_ns(config.truth_interval_s)
@@ -163,6 +202,7 @@ class GliderNode(Node):
                         current_east_mps=state.current_east_mps,
                     )
                 )
+                self.truth_records += 1
             if elapsed % self.attitude_ns == 0:
                 noise = self.compass_rng.normal(0.0, self.config.compass_noise_rad)
                 self.attitude_pub.publish(
@@ -175,6 +215,9 @@ class GliderNode(Node):
                         turn_rate_rps=state.turn_rate_rps,
                     )
                 )
+                self.attitude_records += 1
+            if request.time_ns >= self.diagnostics_due_ns:
+                self._publish_diagnostics(request, state)
         following = [
             self.start_ns + (max(elapsed, -1) // interval + 1) * interval
             for interval in (self.truth_ns, self.attitude_ns)
@@ -191,6 +234,7 @@ class GliderNode(Node):
             (ping.north_m, ping.east_m, float(ping.transponder_depth_m)),
             self._position,
         )
+        self.pings += 1
         response.replied = bool(reply.delivered)
         if not reply.delivered:
             assert reply.lost_reason is not None
@@ -205,7 +249,46 @@ class GliderNode(Node):
             is_multipath=bool(reply.is_multipath),
         )
         self.reply_pub.publish(response.reply)
+        self.replies_delivered += 1
+        if reply.is_multipath:
+            self.multipath_replies += 1
         return response
+
+    def _publish_diagnostics(self, request: StepRequest, state: GliderState) -> None:
+        """The glider's state and the channel's counts (see the module docstring)."""
+        self.diagnostics_due_ns = next_due_ns(request.time_ns, self.config.diagnostics_period_s)
+        trajectory = self.trajectory
+        earlier_s = max(state.time_s - _VERTICAL_INTERVAL_S, float(trajectory.time_s[0]))
+        interval_s = state.time_s - earlier_s
+        earlier_depth_m = float(np.interp(earlier_s, trajectory.time_s, trajectory.depth_m))
+        vertical_mps = (state.depth_m - earlier_depth_m) / interval_s if interval_s > 0 else 0.0
+        phase = flight_phase(state.depth_m, vertical_mps)
+        lost = sum(self.losses.values())
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK,
+            name=f"{self.get_name()}: simulated glider",
+            message=f"{phase} at {state.depth_m:.1f} m; "
+            f"{self.replies_delivered} of {self.pings} replies delivered",
+            hardware_id=self.config.trajectory,
+            values=key_values(
+                depth_m=round(state.depth_m, 2),
+                heading_deg=round(math.degrees(state.heading_rad), 1),
+                north_m=round(state.north_m, 2),
+                east_m=round(state.east_m, 2),
+                phase=phase,
+                vertical_speed_mps=round(vertical_mps, 4),
+                pings=self.pings,
+                replies_delivered=self.replies_delivered,
+                replies_lost=lost,
+                **{f"lost_{reason.value}": self.losses[reason.value] for reason in LossReason},
+                multipath_replies=self.multipath_replies,
+                response_rate=self.replies_delivered / self.pings if self.pings else 0.0,
+                attitude_records=self.attitude_records,
+                truth_records=self.truth_records,
+            ),
+        )
+        header = Header(stamp=stamp_of(request.time_s))
+        self.diag_pub.publish(DiagnosticArray(header=header, status=[status]))
 
     def close(self, executor: Any) -> None:
         """Report the lost replies by reason."""

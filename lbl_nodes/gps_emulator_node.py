@@ -12,6 +12,15 @@ begin|end <ns>``: ``gps_fix_lost`` (bursts with time but no fix), ``gps_silent``
 
 While nobody reads the port (its ranging node killed) and the pty buffer is full, bursts are
 dropped (counted, logged once) as a serial line overruns; the emulator never blocks.
+
+``/diagnostics`` after the burst of the first whole second at or after each multiple of
+``diagnostics_period_s`` of simulated time (stamped with that second), status
+``gps_emulator_<id>: emulated GPS``: ``fix_state`` (``fix``, or the fault in force: ``no_fix``,
+``silent``, ``time_jump`` with ``time_offset_s``), ``bursts`` (one a second, dropped ones too),
+``sentences_written``, ``bytes_written``, ``bursts_dropped`` and ``partial_writes`` (bursts
+the full pty took only part of), ``pty``, and the buoy's true position (``latitude_deg``,
+``longitude_deg``, ``north_m``, ``east_m`` from the array origin). Level ERROR while silent,
+WARN without a fix, with a time jump or while bursts are dropped; else OK.
 """
 
 from __future__ import annotations
@@ -19,14 +28,19 @@ from __future__ import annotations
 import sys
 from typing import Any
 
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
 
 from lbl_nodes.devices.gps_emulator import GpsEmulator, PositionSource, drifting_buoy
 from lbl_nodes.devices.nmea import LocalTangentPlane
-from lbl_nodes.devices.pty import open_pty
-from lbl_nodes.faults import FaultKind, active_fault, parse_device_faults
+from lbl_nodes.devices.pty import PtyFullError, open_pty
+from lbl_nodes.diagnostics import key_values, next_due_ns
+from lbl_nodes.faults import DeviceFault, FaultKind, active_fault, parse_device_faults
 from lbl_nodes.launcher import declare_config, run_node
-from lbl_nodes.params import BuoyConfig, GpsEmulatorConfig
+from lbl_nodes.params import TOPICS, BuoyConfig, GpsEmulatorConfig
 from lbl_nodes.sim_clock import CountingPty, Phase, SimParticipant, StepRequest
 
 __all__ = ["GpsEmulatorNode", "buoy_track", "main"]
@@ -52,6 +66,13 @@ class GpsEmulatorNode(Node):
         self.pty = CountingPty(open_pty())
         self.faults = parse_device_faults(config.faults)
         self.dropped_bursts = 0
+        self.partial_writes = 0
+        self.last_burst_dropped = False
+        self.sentences_written = 0
+        self.plane = LocalTangentPlane(config.origin_latitude_deg, config.origin_longitude_deg)
+        self.diagnostics_due_ns = 0
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], qos)
         self.emulator = GpsEmulator(
             self,
             buoy_track(config),
@@ -71,10 +92,16 @@ class GpsEmulatorNode(Node):
         """The emulator's sink: the pty, or nothing when its buffer is full."""
         try:
             self.pty.write(data, timeout_s=0.0)
-        except TimeoutError:
+        except PtyFullError as err:
             self.dropped_bursts += 1
+            if err.written:
+                self.partial_writes += 1
+            self.last_burst_dropped = True
             if self.dropped_bursts == 1:
                 self.get_logger().warning("GPS pty full (nobody reading): dropping bursts")
+            return
+        self.last_burst_dropped = False
+        self.sentences_written += data.count(b"\n")
 
     def _active(self, kind: FaultKind, time_s: float) -> object:
         return active_fault(self.faults, kind, time_s)
@@ -94,7 +121,51 @@ class GpsEmulatorNode(Node):
             jump = active_fault(self.faults, FaultKind.GPS_TIME_JUMP, t)
             if FaultKind.GPS_SILENT not in now:
                 self.emulator.emit(t + (jump.jump_s if jump is not None else 0.0))
+            if request.time_ns >= self.diagnostics_due_ns:
+                self._publish_diagnostics(request.time_ns, now, jump)
         return (request.time_ns // _NS + 1) * _NS
+
+    def _publish_diagnostics(
+        self, time_ns: int, in_force: set[FaultKind], jump: DeviceFault | None
+    ) -> None:
+        """The emulated receiver's state (see the module docstring) at whole second ``time_ns``."""
+        self.diagnostics_due_ns = next_due_ns(time_ns, self.config.diagnostics_period_s)
+        ok, warn, error = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+        if FaultKind.GPS_SILENT in in_force:
+            state, level, message = "silent", error, "silent (fault gps_silent): no sentences"
+        elif FaultKind.GPS_FIX_LOST in in_force:
+            state, level, message = "no_fix", warn, "no fix (fault gps_fix_lost): time only"
+        elif jump is not None:
+            state, level = "time_jump", warn
+            message = f"time off by {jump.jump_s:+.0f} s (fault gps_time_jump)"
+        else:
+            state, level, message = "fix", ok, "fix, one burst a second"
+        if self.last_burst_dropped and level != error:
+            level, message = warn, f"{message}; pty full (nobody reading): bursts dropped"
+        latitude, longitude = self.emulator.position_source(time_ns / _NS)
+        north, east = self.plane.to_north_east(latitude, longitude)
+        status = DiagnosticStatus(
+            level=level,
+            name=f"{self.get_name()}: emulated GPS",
+            message=message,
+            hardware_id=self.pty.slave_path,
+            values=key_values(
+                fix_state=state,
+                time_offset_s=jump.jump_s if jump is not None else 0.0,
+                bursts=self.emulator.bursts_written,
+                sentences_written=self.sentences_written,
+                bytes_written=self.pty.bytes_written,
+                bursts_dropped=self.dropped_bursts,
+                partial_writes=self.partial_writes,
+                pty=self.pty.slave_path,
+                latitude_deg=round(latitude, 7),
+                longitude_deg=round(longitude, 7),
+                north_m=round(north, 2),
+                east_m=round(east, 2),
+            ),
+        )
+        stamp = Time(sec=time_ns // _NS, nanosec=time_ns % _NS)
+        self.diag_pub.publish(DiagnosticArray(header=Header(stamp=stamp), status=[status]))
 
     def close(self, executor: Any) -> None:
         """Release the pty."""
