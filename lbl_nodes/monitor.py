@@ -3,11 +3,12 @@
     lbl monitor [--once] [--wait S] [--stale S] [--estimator-config F]
 
 One row per node seen on the graph (its ``/diagnostics``, or just its name): worst status
-level, pings, response rate, last RTT and slant range, GPS status, slot timing error and the
-message of its worst status; below, the estimator's latest position (ENU ``map``: east, north)
-with its standard deviations and correlation, from ``/lbl/pose``. The last RTT and range come
-from ``/lbl/ranges``; the range is ``c (RTT - TAT) / 2`` with the TAT and nominal sound speed of
-the estimator configuration (``--estimator-config``, default: the packaged defaults).
+level, pings, response rate, last RTT and slant range, GPS status (of an emulated GPS: its
+``fix_state``), slot timing error and the message of its worst status; below, the estimator's
+latest position (ENU ``map``: east, north) with its standard deviations and correlation, from
+``/lbl/pose``. The last RTT and range come from ``/lbl/ranges``; the range is
+``c (RTT - TAT) / 2`` with the TAT and nominal sound speed of the estimator configuration
+(``--estimator-config``, default: the packaged defaults).
 
 ``--once`` prints one snapshot and exits: it waits until every node publishing ``/diagnostics``
 has been heard from, at most ``--wait`` s; exit status 1 when no node was seen at all. DDS:
@@ -152,7 +153,7 @@ def _row(
         if valid is None
         else slant_range_m(float(valid.rtt_s), sound_speed_mps, tat_s),
         last_rejection="" if last is None or last.valid else str(last.rejection_reason),
-        gps=_gps_text(by_part["GPS fix"]) if "GPS fix" in by_part else "",
+        gps=_gps_text(by_part["GPS fix"]) if "GPS fix" in by_part else values.get("fix_state", ""),
         slot_timing_error_s=_number(values, "slot_timing_error_s"),
         message="" if worst is None else str(worst.message),
         age_s=age_s,
