@@ -12,7 +12,8 @@ import json
 import logging
 import math
 import os
-from collections import defaultdict
+import re
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 
+from lbl_nodes.diagnostics import node_of, values_of
 from lbl_nodes.field_day import FieldDay, _logging_to, main, run_field_day
 from lbl_nodes.params import DEFAULT_SIM_START_S
 
@@ -67,6 +69,26 @@ def _raw(out: Path, topics: set[str]) -> list[tuple[str, int, bytes]]:
         with path.open("rb") as stream:
             for _, channel, message in make_reader(stream).iter_messages(topics=list(topics)):
                 found.append((channel.topic, message.log_time, bytes(message.data)))
+    return sorted(found)
+
+
+def _device_statuses(out: Path) -> list[tuple[Any, ...]]:
+    """(stamp, name, level, message, values) of the emulators', the glider's and the recorder's
+    statuses, sorted; without what names the run's resources (pty paths, the output folder, and
+    the recorder's bytes written, which include messages holding them)."""
+    found = []
+    for path in sorted(out.glob("bag/split_*/*.mcap")):
+        for record in read_ros2_messages(str(path), topics=["/diagnostics"]):
+            stamp = record.ros_msg.header.stamp
+            for status in record.ros_msg.status:
+                if status.name.startswith(("ranging_", "estimator")):
+                    continue
+                recorder = status.name.startswith("recorder")
+                names = {"pty", "out_dir", "bytes_written"} if recorder else {"pty"}
+                values = sorted((k, v) for k, v in values_of(status).items() if k not in names)
+                found.append(
+                    (stamp.sec, stamp.nanosec, status.name, status.level, status.message, values)
+                )
     return sorted(found)
 
 
@@ -124,6 +146,20 @@ def test_recorded_counts_per_topic(day_run: dict[str, Any]) -> None:
     assert poses > len(valid) // 2
     assert len(messages["/lbl/odometry"]) == poses == len(messages["/lbl/current"])
     assert all(m.transponder_depth_m == 20.0 for m in messages["/lbl/ranges"])
+    names = Counter(s.name for d in messages["/diagnostics"] for s in d.status)
+    kinds = {re.sub(r"_\d+$", "", node_of(name)) for name in names}
+    assert kinds == {
+        "ranging",
+        "estimator",
+        "recorder",
+        "deck_box_emulator",
+        "gps_emulator",
+        "glider",
+    }
+    minutes = int(DURATION_S / day.diagnostics_period_s)  # one status a minute, from the start
+    assert names["glider: simulated glider"] == names["gps_emulator_2: emulated GPS"] == minutes + 1
+    recorder = next(s for d in messages["/diagnostics"] for s in d.status if "recorder" in s.name)
+    assert "free_disk_mb" not in values_of(recorder)  # a machine's figure: not in simulation
 
 
 def test_pings_in_their_windows(day_run: dict[str, Any]) -> None:
@@ -168,6 +204,7 @@ def test_same_seed_same_measurements_and_estimates(day_run: dict[str, Any], tmp_
     first, second = _raw(day_run["out"], topics), _raw(tmp_path / "again", topics)
     assert len(first) > 500
     assert first == second
+    assert _device_statuses(day_run["out"]) == _device_statuses(tmp_path / "again")
 
 
 def test_another_seed_gives_other_measurements(day_run: dict[str, Any], tmp_path: Path) -> None:

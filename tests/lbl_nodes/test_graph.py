@@ -112,6 +112,10 @@ def test_recorded_counts_per_topic(run: dict[str, Any]) -> None:
     for node_id in (1, 2, 3):
         assert names[f"ranging_{node_id}: schedule"] == sum(r.node_id == node_id for r in ranges)
     assert names["estimator: track filter"] >= 1
+    devices = ["recorder: recording", "glider: simulated glider"]
+    devices += [f"gps_emulator_{i}: emulated GPS" for i in (1, 2, 3)]
+    devices += [f"deck_box_emulator_{i}: emulated deck box" for i in (1, 2, 3)]
+    assert all(names[name] >= 0.9 * MINUTES * 6 for name in devices), names  # >= 1 in 10 s
 
 
 def test_pings_at_window_starts_and_never_two_nodes_in_a_window(run: dict[str, Any]) -> None:
