@@ -13,6 +13,7 @@ Units: s, m, m/s, rad; depth positive down; heading from north, clockwise.
 from __future__ import annotations
 
 import enum
+import functools
 import itertools
 import math
 from collections.abc import Callable
@@ -314,30 +315,47 @@ class GliderTrajectory:
             start_ne_m=start_ne_m,
         )
 
+    @functools.cached_property
+    def _interpolated_columns(self) -> np.ndarray:
+        """The columns state_at interpolates, side by side (grid points x 9)."""
+        return np.column_stack(
+            [
+                self.north_m,
+                self.east_m,
+                self.depth_m,
+                self.heading_rad,
+                self.speed_mps,
+                self.current_north_mps,
+                self.current_east_mps,
+                self.pitch_rad,
+                self.roll_rad,
+            ]
+        )
+
     def state_at(self, t_s: float) -> GliderState:
         """True state at t_s (linear interpolation of the grid); ValueError outside the grid."""
         if not self.time_s[0] <= t_s <= self.time_s[-1]:
             raise ValueError(
                 f"t = {t_s} s outside the trajectory [{self.time_s[0]}, {self.time_s[-1]}] s"
             )
-        index = int(
-            np.clip(np.searchsorted(self.time_s, t_s, side="right") - 1, 0, self.time_s.size - 2)
-        )
-
-        def at(values: np.ndarray) -> float:
-            return float(np.interp(t_s, self.time_s, values))
-
+        grid = self.time_s
+        index = min(max(int(np.searchsorted(grid, t_s, side="right")) - 1, 0), grid.size - 2)
+        # np.interp's formula on all columns at once (one grid search instead of nine).
+        table = self._interpolated_columns
+        slope = (table[index + 1] - table[index]) / (grid[index + 1] - grid[index])
+        values = slope * (t_s - grid[index]) + table[index]
+        north, east, depth, heading, speed, current_n, current_e, pitch, roll = values.tolist()
         return GliderState(
             time_s=t_s,
-            north_m=at(self.north_m),
-            east_m=at(self.east_m),
-            depth_m=at(self.depth_m),
-            heading_rad=at(self.heading_rad) % (2.0 * math.pi),
-            speed_mps=at(self.speed_mps),
-            current_north_mps=at(self.current_north_mps),
-            current_east_mps=at(self.current_east_mps),
-            pitch_rad=at(self.pitch_rad),
-            roll_rad=at(self.roll_rad),
+            north_m=north,
+            east_m=east,
+            depth_m=depth,
+            heading_rad=heading % (2.0 * math.pi),
+            speed_mps=speed,
+            current_north_mps=current_n,
+            current_east_mps=current_e,
+            pitch_rad=pitch,
+            roll_rad=roll,
             turn_rate_rps=float(self.turn_rate_rps[index]),
         )
 

@@ -24,6 +24,21 @@ STILL = constant_current(0.0, 0.0)
 TURN_RPS = math.radians(0.9)  # the report's simulated turn rate (Sec 5)
 
 
+def test_state_at_interpolates_every_column_linearly_like_np_interp() -> None:
+    params = GliderParams(turn_schedule=((0.0, TURN_RPS),))
+    trajectory = GliderTrajectory.simulate(params, constant_current(0.1, -0.05), params.cycle_s)
+    grid = trajectory.time_s
+    times = np.concatenate(([grid[0]], np.random.default_rng(3).uniform(grid[0], grid[-1], 200)))
+    for t in times:
+        state = trajectory.state_at(float(t))
+        for name in ("north_m", "east_m", "depth_m", "speed_mps", "pitch_rad", "roll_rad"):
+            expected = np.interp(t, grid, getattr(trajectory, name))
+            assert getattr(state, name) == pytest.approx(expected, abs=1e-9), name
+        heading = np.interp(t, grid, trajectory.heading_rad) % (2.0 * math.pi)
+        assert state.heading_rad == pytest.approx(heading, abs=1e-9)
+        assert state.current_north_mps == pytest.approx(0.1) and state.time_s == t
+
+
 def test_constant_turn_flies_a_circle_of_radius_v_over_omega() -> None:
     params = GliderParams(turn_schedule=((0.0, TURN_RPS),))
     heading0 = math.radians(30.0)
