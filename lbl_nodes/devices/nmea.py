@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import datetime as dt
 import enum
+import functools
 import logging
 import math
 import time
@@ -117,6 +118,23 @@ def _degrees(value: str, hemisphere: str, degree_digits: int, limit: float) -> f
     return -degrees if negative else degrees
 
 
+def _raw_field(message: pynmea2.NMEASentence, name: str) -> str:
+    """A field's text as received ('' when the sentence is too short for it)."""
+    index = type(message).name_to_idx[name]
+    return str(message.data[index]) if index < len(message.data) else ""
+
+
+@functools.lru_cache(maxsize=8)
+def _utc_date(ddmmyy: str) -> dt.date | None:
+    """An RMC date ``ddmmyy``, or None if it is not one. Cached (it changes once a day, and
+    strptime, which pynmea2's ``datestamp`` runs on every access, costs more than the rest of
+    the sentence)."""
+    try:
+        return dt.datetime.strptime(ddmmyy, "%d%m%y").date()
+    except ValueError:
+        return None
+
+
 def _position(
     message: pynmea2.NMEASentence, fix_valid: bool
 ) -> tuple[float | None, float | None] | str:
@@ -183,9 +201,10 @@ def _fix_from(  # noqa: PLR0911 (one return per rejected field)
         if message.status not in ("A", "V"):
             return bad(f"status {message.status!r}")
         fix_valid = message.status == "A"
-        date = message.datestamp
-        if not isinstance(date, dt.date):
-            return bad(f"date {date!r}")
+        ddmmyy = _raw_field(message, "datestamp")
+        date = _utc_date(ddmmyy)
+        if date is None:
+            return bad(f"date {ddmmyy!r}")
     else:
         if date is None:
             return NmeaRejection(NmeaFault.NO_DATE, raw, "GGA before any RMC")
