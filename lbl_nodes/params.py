@@ -120,10 +120,10 @@ class BuoyConfig:
     buoy_seed: int = _f(1, "seed of the swing's bearing, amplitude and phases")
     sim_participant: str = _f("", "participant name ('' = <node kind>_<node_id>)")
     faults: tuple[str, ...] = _f((), "injected faults 'KIND START END JUMP', s (lbl_nodes.faults)")
+    diagnostics_period_s: float = _f(10.0, "period of /diagnostics, s (simulated time)")
 
 
 @dataclass(frozen=True)
-    diagnostics_period_s: float = _f(10.0, "period of /diagnostics, s (simulated time)")
 class GpsEmulatorConfig(BuoyConfig):
     """Simulated Garmin 17x on a pty: one NMEA burst per simulated second."""
 
@@ -172,10 +172,10 @@ class GliderNodeConfig:
     glider_lockout_s: float = _f(3.5, "glider ignores pings within this of the last, s")
     window_s: float = _f(4.0, "replies later than this after the ping are lost, s")
     seed: int = _f(0, "seed of the channel noise and the compass noise")
+    diagnostics_period_s: float = _f(10.0, "period of /diagnostics, s (simulated time)")
     sim_start_time_s: float = _f(DEFAULT_SIM_START_S, "simulated time at the start, s (UTC)")
     sim_participant: str = _f("glider", "participant name")
 
-    diagnostics_period_s: float = _f(10.0, "period of /diagnostics, s (simulated time)")
 
 @dataclass(frozen=True)
 class EstimatorNodeConfig:
@@ -224,13 +224,13 @@ class RecorderConfig:
     flush_seconds: float = _f(
         10.0, "write the open split's data to disk every this many seconds of record time, s"
     )
-
-
-@dataclass(frozen=True)
     diagnostics_period_s: float = _f(1.0, "period of /diagnostics, s (node clock)")
     min_free_disk_mb: float = _f(
         1000.0, "/diagnostics WARN below this much free disk at out_dir, MB (field only)"
     )
+
+
+@dataclass(frozen=True)
 class SimClockConfig:
     """The step master of the simulated graph."""
 
@@ -339,11 +339,11 @@ def _validate_buoy(c: BuoyConfig) -> None:
     _require(abs(c.origin_latitude_deg) < 89, "origin_latitude_deg", "must be within ±89°")
     _require(c.anchor_radius_m >= 0, "anchor_radius_m", "must be >= 0 m")
     _require(c.swing_period_s > 0, "swing_period_s", "must be > 0 s")
+    _require(c.diagnostics_period_s > 0, "diagnostics_period_s", "must be > 0 s")
     if isinstance(c, DeckBoxEmulatorConfig):
         _require(c.listen_window_s > 0, "listen_window_s", "must be > 0 s")
         _require(c.reply_khz > 0, "reply_khz", "must be > 0 kHz")
         _require(c.deck_box_dialect in ("native", "ds7000"), "deck_box_dialect", "native|ds7000")
-    _require(c.diagnostics_period_s > 0, "diagnostics_period_s", "must be > 0 s")
 
 
 def _validate_glider(c: GliderNodeConfig) -> None:
@@ -375,12 +375,12 @@ def _validate_recorder(c: RecorderConfig) -> None:
     _require(c.split_minutes > 0, "split_minutes", "must be > 0 min")
     _require(c.queue_depth > 0, "queue_depth", "must be > 0")
     _require(c.drain_max_s >= c.drain_quiet_s > 0, "drain_quiet_s", "0 < quiet <= max")
+    _require(c.diagnostics_period_s > 0, "diagnostics_period_s", "must be > 0 s")
+    _require(c.min_free_disk_mb >= 0, "min_free_disk_mb", "must be >= 0 MB")
     for entry in c.topics:
         parts = entry.split()
         _require(
             len(parts) == 2 and parts[0].startswith("/") and parts[1].count("/") == 2,
-    _require(c.diagnostics_period_s > 0, "diagnostics_period_s", "must be > 0 s")
-    _require(c.min_free_disk_mb >= 0, "min_free_disk_mb", "must be >= 0 MB")
             "topics",
             f"entry {entry!r} is not '/topic package/msg/Type'",
         )
