@@ -10,9 +10,10 @@ each participant's step handler directly, in phase order (:func:`lbl_nodes.sim_c
 the stepping core ``lbl launch sim`` uses too), jumps from event to event and drains the
 executor (until a round finds no work) only after a step in which something was published or
 a simulated-time timer fell due. Time never waits for the wall clock; the same seed gives the
-same measurements and estimates. The nodes have no parameter services here (``ros2 param``
-cannot reach them): each would lengthen every executor wait. The master counts the wall time
-of each component (``component_wall_s`` in ``summary.json``).
+same measurements and estimates. Once the run starts the nodes have no parameter services,
+type-description services or wall-clock timers (``ros2 param`` could not reach them anyway):
+each would lengthen every executor wait. The master counts the wall time of each component
+(``component_wall_s`` in ``summary.json``).
 
 The default day is the report's Port Susan setting (Techy, Morgansen & Woolsey 2010, Secs. 2.3
 and 6): three nodes 1 km apart with transponders at 20 m, a 12 s ranging cycle (three 4 s
@@ -596,13 +597,36 @@ def _hms(seconds: float) -> str:
     return f"{whole // 3600:02d}:{whole % 3600 // 60:02d}:{whole % 60:02d}"
 
 
+#: Services rclpy gives every node (parameters, type descriptions): discovery is OFF here, so
+#: nobody can call them, and every executor wait checks each.
+_NODE_SERVICE_SUFFIXES = (
+    "/describe_parameters",
+    "/get_parameters",
+    "/get_parameter_types",
+    "/list_parameters",
+    "/set_parameters",
+    "/set_parameters_atomically",
+    "/get_type_description",
+)
+
+
 @contextlib.contextmanager
-def _qos_event_handlers_set_aside(nodes: list[Any]) -> Iterator[None]:
-    """Take the QoS event handlers (incompatible QoS / type warnings) out of ``nodes`` while
-    the simulation runs: every executor wait checks each of them, and in this fixed graph,
-    all matched before the first step, they have nothing to report. Put back afterwards."""
+def _idle_entities_set_aside(nodes: list[Any]) -> Iterator[None]:
+    """Take out of ``nodes``, while the simulation runs, what every executor wait would check
+    in vain: the QoS event handlers (incompatible QoS / type warnings; this fixed graph is all
+    matched before the first step; put back afterwards), and, for good, the wall-clock timers
+    (READY announcements, the deck-box emulators' 20 ms poll that answers configuration
+    commands while the ranging nodes start) and the parameter and type-description services."""
+    from rclpy.clock_type import ClockType  # noqa: PLC0415
     from rclpy.event_handler import EventHandler  # noqa: PLC0415
 
+    for node in nodes:
+        for timer in list(node.timers):
+            if timer.clock.clock_type == ClockType.STEADY_TIME:
+                node.destroy_timer(timer)
+        for service in list(node.services):
+            if service.srv_name.endswith(_NODE_SERVICE_SUFFIXES):
+                node.destroy_service(service)
     removed = [(n, w) for n in nodes for w in list(n.waitables) if isinstance(w, EventHandler)]
     for node, handler in removed:
         node.remove_waitable(handler)
@@ -704,7 +728,7 @@ def run_graph(day: FieldDay, out: Path, progress: TextIO | None = None) -> Graph
                 )
                 master.set_time(start_ns)
                 master.hello(start_ns, timeout_s=30.0)
-                with _qos_event_handlers_set_aside(graph.executor.get_nodes()):
+                with _idle_entities_set_aside(graph.executor.get_nodes()):
                     steps, wall_s = _step_through(master, graph, day, progress)
             finally:
                 _close_graph(graph)
