@@ -173,6 +173,9 @@ def node_main(argv: list[str] | None = None) -> int:
 # -- the simulated graph ------------------------------------------------------------------------
 #: Node anchors (north, east) m around the array origin: an equilateral triangle of 1 km radius.
 ANCHORS_NE = ((1000.0, 0.0), (-500.0, 866.0254), (-500.0, -866.0254))
+#: Subscribers of /lbl/ranges in the graph (estimator, recorder): a ranging node, also one
+#: restarted mid-run, joins the simulation only once both hear it, so no range is missed.
+_RANGE_SUBSCRIBERS = 2
 
 
 @dataclasses.dataclass
@@ -365,6 +368,7 @@ def launch_sim(
                     gps_url=_pty_of(graph, f"gps_emulator_{node_id}"),
                     pre_ping_pause_s=0.0,
                     sim_sync=True,
+                    sim_ready_subscribers=_RANGE_SUBSCRIBERS,
                 ),
                 False,
             )

@@ -103,6 +103,9 @@ class RangingNodeConfig:
     sim_participant: str = _f("", "simulation: participant name ('' = ranging_<node_id>)")
     sim_gps_peer: str = _f("", "simulation: GPS emulator's name ('' = gps_emulator_<id>)")
     sim_deck_box_peer: str = _f("", "simulation: deck box emulator ('' = deck_box_emulator_<id>)")
+    sim_ready_subscribers: int = _f(
+        1, "simulation: join once this many subscribers of /lbl/ranges are matched"
+    )
 
 
 @dataclass(frozen=True)
@@ -327,6 +330,7 @@ def _validate_ranging(c: RangingNodeConfig) -> None:
     _require(c.diagnostics_period_s > 0, "diagnostics_period_s", "must be > 0 s")
     _require(c.selfcheck_gps_s >= 3.0, "selfcheck_gps_s", "must be >= 3 s (two GPS seconds)")
     _require(c.clock_tolerance_s > 0, "clock_tolerance_s", "must be > 0 s")
+    _require(c.sim_ready_subscribers >= 1, "sim_ready_subscribers", "must be >= 1")
     _require(
         0 <= c.deck_box_lockout_s < c.slot_length_s,
         "deck_box_lockout_s",

@@ -57,3 +57,5 @@ sim_participant: ''
 sim_gps_peer: ''
 # simulation: deck box emulator ('' = deck_box_emulator_<id>)
 sim_deck_box_peer: ''
+# simulation: join once this many subscribers of /lbl/ranges are matched
+sim_ready_subscribers: 1
