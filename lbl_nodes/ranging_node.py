@@ -109,16 +109,10 @@ def _open(url: str, baudrate: int, what: str) -> CountingPort:
     """Open a port and discard what was waiting on it (bytes from before this process)."""
     try:
         port = CountingPort(serial.serial_for_url(url, baudrate=baudrate, timeout=0))
-        _discard_waiting(port)
+        port.reset_input_buffer()
     except (serial.SerialException, ValueError, OSError) as err:
         raise DeviceError(what, f"cannot open {url!r}: {err}") from err
     return port
-
-
-def _discard_waiting(port: CountingPort) -> None:
-    waiting = port.in_waiting
-    if waiting:
-        port.read(waiting)
 
 
 class RangingNode(Node):
@@ -188,7 +182,9 @@ class RangingNode(Node):
 
     # -- readiness --------------------------------------------------------------------------------
     def _matched(self) -> bool:
-        return self.range_pub.get_subscription_count() > 0
+        """Heard by enough of /lbl/ranges (simulation: the estimator and the recorder)."""
+        wanted = self.config.sim_ready_subscribers if self.config.sim_sync else 1
+        return self.range_pub.get_subscription_count() >= wanted
 
     def _announce(self) -> None:
         if not self.announced and self._matched():
@@ -252,8 +248,9 @@ class RangingNode(Node):
             self.get_logger().warning(f"deck box still lost: {err}")
             return
         port.bytes_written = written
-        if peer_total is not None:
-            port.bytes_read = peer_total - port.in_waiting
+        if peer_total is not None:  # what waits is from before the outage (see _join_mid_run)
+            port.reset_input_buffer()
+            port.bytes_read = peer_total
         driver = DeckBoxDriver(port, self.settings, self.dialect)
         try:
             if self.config.configure_deck_box:
@@ -321,8 +318,11 @@ class RangingNode(Node):
             self.join_step = request.step
             self.deck_port.bytes_written += request.bytes_written.get(self.participant.name, 0)
         elif request.phase == Phase.RANGING_ACT:  # what waits is from before: discard it
+            # All of it: the kernel may hold more than FIONREAD shows (a full line discipline
+            # buffer leaves the rest in the pty's flip buffers), and every byte the peers
+            # counted was written before this phase began, so after the flush none is left.
             for port, peer in ((self.deck_port, self.deck_peer), (self.gps_port, self.gps_peer)):
-                _discard_waiting(port)
+                port.reset_input_buffer()
                 port.bytes_read = request.bytes_written.get(peer, 0)
             self.join_step = -1
 

@@ -168,6 +168,10 @@ class CountingPort:
     def timeout(self, value: float | None) -> None:
         self._port.timeout = value
 
+    def reset_input_buffer(self) -> None:
+        """Discard everything received and not read, in the driver's buffers too (tcflush)."""
+        self._port.reset_input_buffer()
+
     def read(self, size: int = 1) -> bytes:
         """Read like pyserial, counting."""
         data = self._port.read(size)
