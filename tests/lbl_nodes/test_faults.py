@@ -191,9 +191,11 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 @pytest.mark.graph
 def test_every_fault_injected_and_survived(run: dict[str, Any]) -> None:
     outcomes = run["report"].outcomes
-    # kill_ranging_node is left out of the graph run: a ranging node restarted mid-run pinged in
-    # a wrong window in about one run of three (its byte counts out of step with its GPS
-    # emulator's); its restart rule is unit-tested below.
+    # kill_ranging_node is left out of the graph run: in about one run of five (3 of 17 here) a
+    # ranging node restarted mid-run gets every pty write of its emulators about one step late
+    # (instrumented: one GPS burst short at each barrier, FIONREAD 0, a read gets nothing), so
+    # it waits out the byte barrier every step and its pings reach the deck box a step late,
+    # outside the window; its restart rule is unit-tested below.
     assert {o.fault.kind for o in outcomes} == set(FaultKind) - {FaultKind.KILL_RANGING_NODE}
     assert all(o.injected and o.survived for o in outcomes), format_table(run["report"])
     summary = json.loads((run["out"] / "summary.json").read_text())
