@@ -11,8 +11,9 @@ latest position (ENU ``map``: east, north) with its standard deviations and corr
 (``--estimator-config``, default: the packaged defaults).
 
 ``--once`` prints one snapshot and exits: it waits until every node publishing ``/diagnostics``
-has been heard from, at most ``--wait`` s; exit status 1 when no node was seen at all. DDS:
-``ROS_AUTOMATIC_DISCOVERY_RANGE`` defaults to LOCALHOST, as for ``lbl node``.
+has been heard from, and a pose and a range of every ranging node if they are published, at
+most ``--wait`` s (a node pings once per 12 s cycle); exit status 1 when no node was seen at
+all. DDS: ``ROS_AUTOMATIC_DISCOVERY_RANGE`` defaults to LOCALHOST, as for ``lbl node``.
 
 :func:`table_model` (pure) turns the latest messages into :class:`MonitorModel`;
 :func:`render` draws it with rich.
@@ -281,6 +282,7 @@ class _Monitor:
         self.node.create_subscription(RangeMeasurement, TOPICS["ranges"], self._on_range, qos)
         self.node.create_subscription(PoseWithCovarianceStamped, TOPICS["pose"], self._on_pose, qos)
         self.diagnostics_topic = TOPICS["diagnostics"]
+        self.ranges_topic, self.pose_topic = TOPICS["ranges"], TOPICS["pose"]
 
     def _on_diagnostics(self, array: Any) -> None:
         now = time.monotonic()
@@ -300,10 +302,17 @@ class _Monitor:
         return tuple(sorted(n for n in set(self.node.get_node_names()) if n != own))
 
     def all_heard(self) -> bool:
-        """True once every publisher of /diagnostics has been heard from (and one exists)."""
+        """True once every publisher of /diagnostics has been heard from (and one exists), and,
+        if anyone publishes them, a pose and as many nodes' ranges as there are publishers."""
         infos = self.node.get_publishers_info_by_topic(self.diagnostics_topic)
         heard = {node_of(name) for name in self.statuses}
-        return bool(infos) and all(info.node_name in heard for info in infos)
+        range_publishers = self.node.count_publishers(self.ranges_topic)
+        return (
+            bool(infos)
+            and all(info.node_name in heard for info in infos)
+            and len(self.ranges) >= range_publishers
+            and (self.pose is not None or self.node.count_publishers(self.pose_topic) == 0)
+        )
 
     def snapshot(self) -> Snapshot:
         return Snapshot(
