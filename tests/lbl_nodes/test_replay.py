@@ -96,8 +96,13 @@ def test_fast_replay_gives_the_offline_filter(
     day = read_day(day_bag)
     offline = estimate(day.estimator_pings(), day.attitude, load_config())
     assert_filter_equal(out, offline)
-    last_diagnostics = decoded(out)[TOPICS["diagnostics"]][-1].status[0]
-    values = {kv.key: kv.value for kv in last_diagnostics.values}
+    estimator_statuses = [
+        status
+        for array in decoded(out)[TOPICS["diagnostics"]]
+        for status in array.status
+        if status.name.startswith("estimator")
+    ]
+    values = {kv.key: kv.value for kv in estimator_statuses[-1].values}
     assert int(values["ranges_used"]) == offline.summary["ranges_used"]
     assert values["queued"] == "0"
 
