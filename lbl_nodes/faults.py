@@ -22,8 +22,10 @@ Device faults are handed to the emulators in their config (``faults`` entries, a
 simulated times); each emulator prints ``FAULT <kind> begin|end <ns>``. Process faults are
 done by :class:`FaultInjector`, a participant of the step protocol inside the launcher
 process: at the step of a fault it kills the process (SIGKILL), and at the step of its restart
-it starts it again and holds that step until the process is ``READY`` (so a restart takes no
-simulated time). A killed process's log is kept as ``logs/NAME.killedK.log``.
+it starts it again and holds that step until the process is ``READY``. A restarted participant
+acts from the first phase 1 the step master lists it in (:mod:`lbl_nodes.sim_clock`): once DDS
+has matched its hello, at most a few simulated seconds later at the graph's speed; a ranging
+node pings no window before. A killed process's log is kept as ``logs/NAME.killedK.log``.
 
 :func:`analyse_run` checks a run afterwards: every ping a deck-box emulator received
 (``TRACE ping`` lines of its log) must have its measurement in the bag (all splits, the

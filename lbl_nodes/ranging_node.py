@@ -25,10 +25,11 @@ backoff (:mod:`lbl_nodes.devices.reconnect`: 1, 2, 4, ... at most 30 s, on the s
 configures the box again (``configure_deck_box``) and pings from the next window start on.
 
 Restart (e.g. after ``kill -9``): the node discards every byte that was waiting on its ports
-when it opened them (in simulation: when it joined the running simulation), so the first GPS
-sentence it uses is fresh; since it pings only on the sentence of its window start (within
-``ping_tolerance_s``), it never pings a window it did not see start, hence never one its
-previous incarnation already pinged. No state file is needed.
+when it opened them (in simulation: when the step master admitted it to the running
+simulation, by a flush at its first phase 2, when every byte its peers counted has been
+written and none since), so the first GPS sentence it uses is fresh; since it pings only on
+the sentence of its window start (within ``ping_tolerance_s``), it never pings a window it
+did not see start, hence never one its previous incarnation already pinged. No state file is needed.
 
 Field caveat: the ping is written when the window-start sentence arrives, so the NMEA latency
 of the receiver (and the driver's ``pre_ping_pause_s``) delays it after the PPS second; the

@@ -19,10 +19,12 @@ latest totals, and a reader first waits (:func:`wait_until_received`) until it h
 its peer wrote. The master publishes ``/clock`` (rosgraph_msgs/Clock) at every step, so nodes
 with ``use_sim_time`` follow simulated time. A participant whose ack of a phase does not
 arrive within ``ack_timeout_s`` (wall) is treated as gone (logged) and the run goes on without
-it; a participant (re)started mid-run says hello (an ack of phase HELLO) on the first step it
-sees and is admitted again from the first phase of the next step (it handles steps from that
-phase 1 on); so is a participant declared gone whose late ack arrives after all. The run
-fails only when every participant is gone.
+it. Every SimStep lists the participants it waits for (``expected``); one not listed (started
+mid-run, or declared gone) acts on nothing and says hello (an ack of phase HELLO) on every step
+until the master, having heard it, lists it from its next phase 1 on (a late ack of a
+participant declared gone counts as a hello too). So a participant only ever acts on phases
+the master waits for it in, and a hello lost before DDS matched the two is simply repeated.
+The run fails only when every participant is gone.
 
 Two masters share the stepping core :func:`run_steps` (time, steps, phases, the next event
 from the answers, everyone's byte totals): :func:`run_master` carries the phases over DDS
@@ -123,6 +125,9 @@ class StepRequest(NamedTuple):
     step: int
     phase: Phase
     bytes_written: dict[str, int]  # participant -> total bytes written to its ports
+    #: True on the first phase after joining a running simulation (a mid-run start, or alive
+    #: again after being declared gone): the participant's byte counts may be out of step.
+    admitted: bool = False
 
     @property
     def time_s(self) -> float:
@@ -309,8 +314,8 @@ class SimParticipant:
         self._subscription = node.create_subscription(SimStep, TOPICS["step"], self._on_step, qos)
         self._last_key: tuple[int, int] | None = None
         self._last_ack: Any = None
-        self._joined = False  # answered the hello round, or admitted again mid-run
-        self._hello_step: int | None = None  # the step a mid-run start said hello on
+        self._joined = False  # answered the hello round, or listed from a phase 1 on since
+        self._hello_step: int | None = None  # the last step it said hello on
 
     def handle(self, request: StepRequest) -> object:
         """Run the handler for one (step, phase): its :class:`Ack`, or :data:`DEFER`."""
@@ -346,10 +351,17 @@ class SimParticipant:
             if self._last_ack is not None:
                 self._publisher.publish(self._last_ack)  # a resent hello: answer again
             return
-        if msg.phase == Phase.HELLO and not self.ready():
-            return  # the master resends the hello
-        if msg.phase != Phase.HELLO and not self._joined and not self._rejoin(msg):
+        admitted = False
+        if msg.phase == Phase.HELLO:
+            if not self.ready():
+                return  # the master resends the hello
+        elif self.name not in msg.expected:  # started mid-run, or declared gone
+            self._say_hello(msg)
             return
+        elif not self._joined:
+            if msg.phase != Phase.DEVICES_WRITE:
+                return  # listed from the middle of a step (a restart not yet declared gone)
+            admitted = True
         self._joined = True
         self._last_key, self._last_ack = key, None
         request = StepRequest(
@@ -357,20 +369,23 @@ class SimParticipant:
             int(msg.step),
             Phase(msg.phase),
             dict(zip(msg.writers, (int(b) for b in msg.bytes_written), strict=True)),
+            admitted,
         )
         result = self.handle(request)
         if result is not DEFER:
             self._send(request, result)  # type: ignore[arg-type]
 
-    def _rejoin(self, msg: Any) -> bool:
-        """Started mid-run: say hello once ready, then join at the next step's phase 1."""
-        if self._hello_step is None:
-            if self.ready():
-                self._hello_step = int(msg.step)
-                hello = StepRequest(int(msg.time_ns), int(msg.step), Phase.HELLO, {})
-                self._send(hello, Ack(None, self._bytes_written()))
-            return False
-        return msg.phase == Phase.DEVICES_WRITE and msg.step > self._hello_step
+    def _say_hello(self, msg: Any) -> None:
+        """Not waited for at this step: say hello (once per step, once ready)."""
+        if self._joined:
+            self._joined = False
+            self.node.get_logger().warning(
+                f"{self.name}: not waited for at step {msg.step} (declared gone); saying hello"
+            )
+        if self._hello_step != int(msg.step) and self.ready():
+            self._hello_step = int(msg.step)
+            hello = StepRequest(int(msg.time_ns), int(msg.step), Phase.HELLO, {})
+            self._send(hello, Ack(None, self._bytes_written()))
 
     def _send(self, request: StepRequest, ack: Ack) -> None:
         msg = self._ack_type(
@@ -463,6 +478,7 @@ class _Master:
                 phase=int(request.phase),
                 writers=writers,
                 bytes_written=[request.bytes_written[w] for w in writers],
+                expected=sorted(self.known - self.gone),
                 finished=finished,
             )
         )

@@ -12,5 +12,8 @@ uint8 phase
 # from their latest acks; a reader waits until it has read everything its peer wrote.
 string[] writers
 uint64[] bytes_written
+# Participants whose acks the master waits for in this phase. One not listed (declared gone,
+# or started mid-run) handles nothing and says hello; it is listed from the next phase 1 on.
+string[] expected
 # True on the last message: participants stop.
 bool finished

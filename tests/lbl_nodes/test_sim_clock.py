@@ -1,4 +1,5 @@
-"""Step-protocol helpers on real ptys: byte counting and the wait for a peer's bytes."""
+"""Step-protocol helpers on real ptys (byte counting, the wait for a peer's bytes), and joining
+over DDS (whom each step lists, hello until listed)."""
 
 from __future__ import annotations
 
@@ -6,12 +7,19 @@ import os
 import threading
 
 import pytest
+import rclpy
 import serial
+from lbl_msgs.msg import SimAck, SimStep
 
 from lbl_nodes.devices.pty import PtyFullError, open_pty
+from lbl_nodes.params import SimClockConfig
 from lbl_nodes.sim_clock import (
     CountingPort,
     CountingPty,
+    Phase,
+    SimParticipant,
+    StepRequest,
+    _Master,
     ns_to_s,
     s_to_ns,
     wait_until_received,
@@ -76,3 +84,66 @@ def test_time_conversions_are_exact_for_whole_nanoseconds() -> None:
     start_ns = 1_279_216_800 * 10**9
     assert s_to_ns(ns_to_s(start_ns)) == start_ns
     assert s_to_ns(1.25) == 1_250_000_000
+
+
+# -- joining over DDS ------------------------------------------------------------------------------
+class _Sent:
+    """Stands in for a participant's ack publisher: keeps what it would have sent."""
+
+    def __init__(self) -> None:
+        self.acks: list[tuple[int, int]] = []
+
+    def publish(self, msg: SimAck) -> None:
+        self.acks.append((int(msg.step), int(msg.phase)))
+
+
+def _step(step: int, phase: Phase, expected: list[str]) -> SimStep:
+    return SimStep(time_ns=step * 10**9, step=step, phase=int(phase), expected=expected)
+
+
+def test_a_participant_acts_only_on_phases_that_list_it_and_says_hello_until_listed() -> None:
+    rclpy.init()
+    node = rclpy.create_node("participant_under_test")
+    handled: list[tuple[int, int, bool]] = []
+
+    def handler(request: StepRequest) -> int:
+        handled.append((request.step, int(request.phase), request.admitted))
+        return request.time_ns + 1
+
+    try:
+        participant = SimParticipant(node, "me", handler)
+        sent = _Sent()
+        participant._publisher = sent  # type: ignore[assignment]
+        hello = int(Phase.HELLO)
+        others, listed = ["other"], ["me", "other"]
+        participant._on_step(_step(10, Phase.DEVICES_WRITE, others))  # started mid-run
+        participant._on_step(_step(10, Phase.RANGING_ACT, others))  # one hello per step
+        participant._on_step(_step(11, Phase.DEVICES_WRITE, others))  # not heard: again
+        participant._on_step(_step(11, Phase.RANGING_ACT, listed))  # listed mid-step: wait
+        assert handled == [] and sent.acks == [(10, hello), (11, hello)]
+        participant._on_step(_step(12, Phase.DEVICES_WRITE, listed))
+        participant._on_step(_step(12, Phase.RANGING_ACT, listed))
+        assert handled == [(12, 1, True), (12, 2, False)]
+        participant._on_step(_step(13, Phase.DEVICES_WRITE, others))  # declared gone
+        participant._on_step(_step(14, Phase.DEVICES_WRITE, listed))
+        assert handled[2:] == [(14, 1, True)]
+        assert sent.acks == [(10, hello), (11, hello), (12, 1), (12, 2), (13, hello), (14, 1)]
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def test_the_master_lists_whom_it_waits_for_and_takes_a_hello_as_a_wish_to_rejoin() -> None:
+    rclpy.init()
+    node = rclpy.create_node("master_under_test")
+    try:
+        master = _Master(node, None, SimClockConfig(participants=("a", "b", "c")))
+        published: list[SimStep] = []
+        master.step_pub = type("Pub", (), {"publish": staticmethod(published.append)})()
+        master.gone = {"b"}
+        master._on_ack(SimAck(participant="b", step=7, phase=int(Phase.HELLO)))
+        master.publish_step(StepRequest(7 * 10**9, 7, Phase.RANGING_ACT, {"a": 1, "c": 2}))
+        assert master.rejoining == {"b"} and list(published[0].expected) == ["a", "c"]
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
