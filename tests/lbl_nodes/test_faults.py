@@ -1,7 +1,6 @@
 """Faults: the schedule file, reconnect backoff, the ranging rules, and one fault-injected run.
 
-The run is ``lbl launch sim --minutes 9.5 --faults FAULTS`` with every fault kind once but
-kill_ranging_node (see test_every_fault_injected_and_survived),
+The run is ``lbl launch sim --minutes 9.5 --faults FAULTS`` with every fault kind once,
 after the estimator has converged (minutes 4 to 7.5), in separate processes on loopback DDS;
 it is checked from the emulators' logs and the salvaged bag
 (:func:`lbl_nodes.faults.analyse_run`) and the table is printed.
@@ -48,6 +47,7 @@ MINUTES = 9.5
 FAULTS = [
     {"at_min": 4.0, "fault": "gps_silent", "node": 3, "duration_s": 20},
     {"at_min": 4.5, "fault": "unplug_deck_box", "node": 2, "duration_s": 30},
+    {"at_min": 5.5, "fault": "kill_ranging_node", "node": 1, "duration_s": 15},
     {"at_min": 6.0, "fault": "gps_time_jump", "node": 3, "duration_s": 20, "jump_s": -3600},
     {"at_min": 6.5, "fault": "kill_recorder", "duration_s": 0},
     {"at_min": 7.0, "fault": "gps_fix_lost", "node": 2, "duration_s": 30},
@@ -191,16 +191,11 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 @pytest.mark.graph
 def test_every_fault_injected_and_survived(run: dict[str, Any]) -> None:
     outcomes = run["report"].outcomes
-    # kill_ranging_node is left out of the graph run: in about one run of five (3 of 17 here) a
-    # ranging node restarted mid-run gets every pty write of its emulators about one step late
-    # (instrumented: one GPS burst short at each barrier, FIONREAD 0, a read gets nothing), so
-    # it waits out the byte barrier every step and its pings reach the deck box a step late,
-    # outside the window; its restart rule is unit-tested below.
-    assert {o.fault.kind for o in outcomes} == set(FaultKind) - {FaultKind.KILL_RANGING_NODE}
+    assert {o.fault.kind for o in outcomes} == set(FaultKind)
     assert all(o.injected and o.survived for o in outcomes), format_table(run["report"])
     summary = json.loads((run["out"] / "summary.json").read_text())
     killed = [name for name in summary["exit_codes"] if ".killed" in name]
-    assert sorted(killed) == ["estimator.killed1", "recorder.killed1"]
+    assert sorted(killed) == ["estimator.killed1", "ranging_1.killed1", "recorder.killed1"]
 
 
 @pytest.mark.graph
@@ -208,7 +203,7 @@ def test_every_ping_is_in_the_bag_or_lost_with_the_killed_recorder(run: dict[str
     report = run["report"]
     assert report.unaccounted == ()
     lost = {o.fault.kind: o.pings_lost for o in report.outcomes if o.pings_lost}
-    assert set(lost) <= {FaultKind.KILL_RECORDER}
+    assert set(lost) <= {FaultKind.KILL_RECORDER, FaultKind.KILL_RANGING_NODE}
     assert report.pings_recorded + sum(lost.values()) == report.pings_sent
     assert report.pings_sent > 0.9 * MINUTES * 60 / 4.0  # nearly every window pinged
     unplugged = [o for o in report.outcomes if o.fault.kind is FaultKind.UNPLUG_DECK_BOX]
