@@ -72,6 +72,7 @@ from lbl_nodes.ranging_schedule import (
     NodePosition,
     PingOutcome,
     PublishMeasurement,
+    ScheduleState,
     SendPing,
     Tick,
     initial_state,
@@ -145,6 +146,7 @@ class RangingNode(Node):
         self.deck_box_losses = 0
         self.reconnects = 0
         self.join_step: int | None = None  # simulation: the step this process joined at
+        self._deadline: tuple[ScheduleState | None, float, float] = (None, 0.0, 0.0)
         # Field: a failed start-up self-check sets exit_code and done (run_node then exits).
         self.exit_code = 0
         if config.sim_sync:
@@ -357,10 +359,20 @@ class RangingNode(Node):
             self._drain_ports(
                 lambda: now_s, lambda port: in_process and port.bytes_read >= targets[port]
             )
-            if now_s >= next_deadline_s(self.schedule, self.state, now_s - 1e-9):
+            if now_s >= self._next_deadline_s(now_s - 1e-9):
                 self._feed(Tick(now_s))
-        deadline = next_deadline_s(self.schedule, self.state, now_s)
+        deadline = self._next_deadline_s(now_s)
         return None if math.isinf(deadline) else s_to_ns(deadline)
+
+    def _next_deadline_s(self, after_s: float) -> float:
+        """:func:`next_deadline_s` of the current state, remembered (simulation: asked at every
+        phase). A state's deadlines are fixed, so the earliest one after an earlier time is
+        still the earliest after a later time that it lies beyond."""
+        state, since_s, deadline = self._deadline
+        if not (state is self.state and since_s <= after_s < deadline):
+            deadline = next_deadline_s(self.schedule, self.state, after_s)
+            self._deadline = (self.state, after_s, deadline)
+        return deadline
 
     # -- field ------------------------------------------------------------------------------------
     def _io_loop(self) -> None:
