@@ -166,8 +166,9 @@ class FieldDay:
         split_minutes: Bag split length, minutes of record time.
         recorder_flush_s: The recorder puts the open split on disk every this long of record
             time, s (its default, 10 s, would mean an fsync every ~20 ms of wall time here).
-        delivery_interval_s: Published messages reach the estimator and the recorder at
-            most this long (simulated) after publication (see :class:`InProcessMaster`), s.
+        delivery_interval_s: The estimator and the recorder are drained (and their
+            simulated-time timers run) at most this often, s (simulated; see
+            :class:`InProcessMaster`): fewer, fuller executor waits.
     """
 
     duration_s: float
@@ -189,11 +190,20 @@ class FieldDay:
     diagnostics_period_s: float = 60.0
     split_minutes: float = 60.0
     recorder_flush_s: float = 600.0
-    delivery_interval_s: float = 4.0
+    delivery_interval_s: float = 6.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration_s) and self.duration_s > 0):
             raise ConfigError("duration_s", f"must be > 0 s, got {self.duration_s}")
+        # A message waits at most the interval plus the gap to the next step (<= 1 s: the GPS
+        # emulators step every second) and must reach the estimator within its latency.
+        latency_s = EstimatorNodeConfig.latency_s
+        if not 0.0 <= self.delivery_interval_s < latency_s - 1.0:
+            raise ConfigError(
+                "delivery_interval_s",
+                f"must be >= 0 s and < the estimator's latency_s - 1 s ({latency_s - 1.0} s), "
+                f"got {self.delivery_interval_s}",
+            )
 
     def sound_speed(self) -> SoundSpeedProfile:
         """The cast's sound-speed profile (Mackenzie 1981)."""
@@ -338,11 +348,13 @@ class InProcessMaster:
     participant's handler in a fixed order (a deferred one is completed before the next is
     called, by spinning its node and the ``servers``, the nodes whose services it calls: the
     glider), and after the last phase of a step drains the other nodes of the executor (the
-    estimator, the recorder) if a simulated-time timer is due, or if a participant published
-    and the last drain is ``delivery_interval_s`` (simulated) old. Each wait covers only the
-    nodes that can have work, which keeps it short. Delivery later than publication changes
-    nothing recorded (log time = stamp) or estimated (the estimator holds its input
-    ``latency_s``, 8 s, and sorts it), as long as the interval stays below that latency.
+    estimator, the recorder) if a participant published or a simulated-time timer is due, and
+    the last drain is ``delivery_interval_s`` (simulated) old (a due timer runs that much late
+    at most: the estimator's queue release and its and the recorder's diagnostics). Each wait
+    covers only the nodes that can have work, which keeps it short. Delivery later than
+    publication changes nothing recorded (log time = stamp) or estimated (the estimator holds
+    its input ``latency_s``, 8 s, and sorts it), as long as the interval plus the longest gap
+    between steps (1 s) stays below that latency (checked by :class:`FieldDay`).
     """
 
     def __init__(
@@ -454,9 +466,10 @@ class InProcessMaster:
                 answer, participant.completed = participant.completed, None
                 self.wall_s[_DEFERRED] += time.perf_counter() - handled
             acks[participant.name] = answer
-        if request.phase == Phase.DECK_BOX_READ and (
-            (self.published and request.time_ns - self.last_drain_ns >= self.delivery_interval_ns)
-            or self._timer_due()
+        if (
+            request.phase == Phase.DECK_BOX_READ
+            and (self.published or self._timer_due())
+            and request.time_ns - self.last_drain_ns >= self.delivery_interval_ns
         ):
             self.published, self.last_drain_ns = False, request.time_ns
             self.drain()

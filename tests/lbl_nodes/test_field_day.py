@@ -22,6 +22,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 
+from lbl_estimator.errors import ConfigError
 from lbl_nodes.diagnostics import node_of, values_of
 from lbl_nodes.field_day import FieldDay, _logging_to, main, run_field_day
 from lbl_nodes.params import DEFAULT_SIM_START_S
@@ -240,3 +241,9 @@ def test_cli_refuses_an_existing_output_without_force(tmp_path: Path) -> None:
     (tmp_path / "keep.txt").write_text("precious", encoding="utf-8")
     assert main(["--hours", "0.01", "--out", str(tmp_path)]) == 2
     assert (tmp_path / "keep.txt").read_text(encoding="utf-8") == "precious"
+
+
+def test_a_delivery_interval_the_estimator_latency_cannot_absorb_is_refused() -> None:
+    with pytest.raises(ConfigError, match="delivery_interval_s"):
+        FieldDay(3600.0, delivery_interval_s=7.5)
+    assert FieldDay(3600.0, delivery_interval_s=6.5).delivery_interval_s == 6.5
