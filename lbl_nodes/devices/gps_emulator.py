@@ -9,7 +9,6 @@ ignore it anyway) and ``$PGRMT`` once a minute. Positions have the 17x's 4 decim
 
 from __future__ import annotations
 
-import datetime as dt
 import math
 import threading
 import time
@@ -98,8 +97,9 @@ class GpsEmulator:
         """The bytes of the burst for whole GPS second ``t`` (s since the epoch, UTC)."""
         if t != math.floor(t):
             raise ValueError(f"GPS bursts are sent on whole seconds, got t={t}")
-        stamp = dt.datetime.fromtimestamp(t, dt.UTC)
-        hhmmss, ddmmyy = stamp.strftime("%H%M%S"), stamp.strftime("%d%m%y")
+        utc = time.gmtime(t)
+        hhmmss = f"{utc.tm_hour:02d}{utc.tm_min:02d}{utc.tm_sec:02d}"
+        ddmmyy = f"{utc.tm_mday:02d}{utc.tm_mon:02d}{utc.tm_year % 100:02d}"
         lost = self.fix_lost is not None and self.fix_lost(t)
         if lost:
             sentences = [
