@@ -162,7 +162,8 @@ class FieldDay:
             input, s (simulated; every arrival checks it too).
         estimator_diagnostics_period_s: Period of the estimator's /diagnostics, s (simulated).
         diagnostics_period_s: Period of the /diagnostics of the recorder, the emulators and the
-            glider, s (simulated; the ranging nodes publish theirs after each measurement).
+            glider, s (simulated; the ranging nodes publish theirs after the first measurement
+            this long after their last).
         split_minutes: Bag split length, minutes of record time.
         recorder_flush_s: The recorder puts the open split on disk every this long of record
             time, s (its default, 10 s, would mean an fsync every ~20 ms of wall time here).
@@ -275,6 +276,7 @@ def ranging_config(
         gps_url=gps_url,
         transponder_depth_m=day.transponder_depth_m,
         pre_ping_pause_s=0.0,
+        diagnostics_period_s=day.diagnostics_period_s,
         sim_sync=True,
     )
 

@@ -96,7 +96,9 @@ class RangingNodeConfig:
     transponder_depth_m: float = _f(2.0, "depth of the node's transducer, m, positive down")
     origin_latitude_deg: float = _f(48.15, "array origin latitude, WGS-84 degrees north")
     origin_longitude_deg: float = _f(-122.42, "array origin longitude, WGS-84 degrees east")
-    diagnostics_period_s: float = _f(1.0, "period of /diagnostics, s")
+    diagnostics_period_s: float = _f(
+        1.0, "period of /diagnostics, s (simulation: after a measurement, at most this often)"
+    )
     selfcheck_gps_s: float = _f(5.0, "start-up self-check (field): listen to the GPS at most, s")
     clock_tolerance_s: float = _f(0.5, "start-up self-check: largest |laptop clock - GPS time|, s")
     sim_sync: bool = _f(False, "simulation: act only on /sim/step (see lbl_nodes.sim_clock)")

@@ -8,7 +8,8 @@ until GPS time returns). This node only feeds it: GPS fixes from
 deadlines; it writes the ping when told and publishes every ping's outcome as
 ``lbl_msgs/RangeMeasurement`` on ``/lbl/ranges`` (stamp: GPS time of the ping, i.e. the window
 start; position: the GPS fix, also in local north/east of the array origin), and
-``/diagnostics`` after every measurement (and once a second in the field).
+``/diagnostics`` after every measurement and every ``diagnostics_period_s`` in the field; in
+simulation after a measurement at least ``diagnostics_period_s`` (simulated) after the last.
 
 In the field it first runs the start-up self-check (:mod:`lbl_nodes.selfcheck`: deck box,
 GPS fix and time, laptop clock) and, if anything is wrong, prints why and exits with its code.
@@ -161,6 +162,7 @@ class RangingNode(Node):
         self.last_fix: GpsFix | None = None
         self.stale_gps_sentences = 0
         self.last_timing_error_s = math.nan
+        self.last_diagnostics_s = -math.inf  # simulation: stamp of the last /diagnostics, s
         self.lock = threading.Lock()
         self.stop_event = threading.Event()
         self.io_thread: threading.Thread | None = None
@@ -416,7 +418,10 @@ class RangingNode(Node):
         )
         self.range_pub.publish(msg)
         self.last_timing_error_s = outcome.timing_error_s
-        self._publish_diagnostics(local_time_s, outcome.ping_time_s)
+        since_s = outcome.ping_time_s - self.last_diagnostics_s
+        if not self.config.sim_sync or since_s >= self.config.diagnostics_period_s:
+            self.last_diagnostics_s = outcome.ping_time_s
+            self._publish_diagnostics(local_time_s, outcome.ping_time_s)
 
     def _publish_diagnostics_now(self) -> None:
         with self.lock:

@@ -43,7 +43,7 @@ transponder_depth_m: 2.0
 origin_latitude_deg: 48.15
 # array origin longitude, WGS-84 degrees east
 origin_longitude_deg: -122.42
-# period of /diagnostics, s
+# period of /diagnostics, s (simulation: after a measurement, at most this often)
 diagnostics_period_s: 1.0
 # start-up self-check (field): listen to the GPS at most, s
 selfcheck_gps_s: 5.0

@@ -159,6 +159,8 @@ def test_recorded_counts_per_topic(day_run: dict[str, Any]) -> None:
     }
     minutes = int(DURATION_S / day.diagnostics_period_s)  # one status a minute, from the start
     assert names["glider: simulated glider"] == names["gps_emulator_2: emulated GPS"] == minutes + 1
+    # A ranging node's after a measurement, one a minute at most (a measurement every 12 s).
+    assert minutes - 1 <= names["ranging_2: schedule"] <= minutes
     recorder = next(s for d in messages["/diagnostics"] for s in d.status if "recorder" in s.name)
     assert "free_disk_mb" not in values_of(recorder)  # a machine's figure: not in simulation
 
