@@ -390,7 +390,8 @@ def launch_sim(
         sim_wall_s = math.nan
     finally:
         running = [n for n in graph.processes if graph.processes[n].returncode is None]
-        graph.stop([n for n in running if n in participants or n == "sim_clock"])
+        # 20 s: a GPS emulator once did not stop within 10 s (cause not found).
+        graph.stop([n for n in running if n in participants or n == "sim_clock"], timeout_s=20.0)
         graph.stop([n for n in running if n == "estimator"])
         graph.stop([n for n in running if n == "recorder"], timeout_s=20.0)
         if injector is not None:
