@@ -21,6 +21,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from std_msgs.msg import Header
 
+from lbl_nodes.bagfiles import BagError
 from lbl_nodes.recorder import header_stamp_ns
 
 START_S = 1_279_216_800
@@ -97,6 +98,16 @@ def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
     assert recorded == list(range(38))
 
 
+def _flushed_messages(mcap: Path) -> int:
+    """Messages of ``mcap`` on disk so far (0 while the recorder has not written its header)."""
+    from lbl_nodes.bagfiles.recover import scan_mcap  # noqa: PLC0415
+
+    try:
+        return len(scan_mcap(mcap).messages)
+    except (FileNotFoundError, BagError):
+        return 0
+
+
 def test_sigkill_loses_at_most_the_last_flush(tmp_path: Path) -> None:
     """A SIGKILLed recorder's open split is on disk up to its last flush: recover salvages it."""
     from lbl_nodes.bagfiles.recover import recover_bag, scan_mcap  # noqa: PLC0415
@@ -110,7 +121,7 @@ def test_sigkill_loses_at_most_the_last_flush(tmp_path: Path) -> None:
             _publish_pings(publisher, 38)
             deadline = time.monotonic() + 20.0
             while time.monotonic() < deadline:  # until the flush at 144 s is on disk
-                if mcap.exists() and len(scan_mcap(mcap).messages) >= 37:
+                if _flushed_messages(mcap) >= 37:
                     break
                 executor.spin_once(timeout_sec=0.05)
     finally:
