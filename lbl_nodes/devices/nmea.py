@@ -103,9 +103,13 @@ class NmeaIgnored:
     raw: bytes
 
 
+#: Hemisphere letter -> whether its coordinates are negative.
+_NEGATIVE_HEMISPHERE = {"N": False, "E": False, "S": True, "W": True}
+
+
 def _degrees(value: str, hemisphere: str, degree_digits: int, limit: float) -> float | None:
     """``(d)ddmm.mmmm`` + hemisphere letter -> signed degrees; None if malformed."""
-    negative = {"N": False, "E": False, "S": True, "W": True}.get(hemisphere)
+    negative = _NEGATIVE_HEMISPHERE.get(hemisphere)
     if negative is None or len(value) < degree_digits + 2 or not value[:degree_digits].isdigit():
         return None
     try:
@@ -118,10 +122,20 @@ def _degrees(value: str, hemisphere: str, degree_digits: int, limit: float) -> f
     return -degrees if negative else degrees
 
 
-def _raw_field(message: pynmea2.NMEASentence, name: str) -> str:
-    """A field's text as received ('' when the sentence is too short for it)."""
-    index = type(message).name_to_idx[name]
-    return str(message.data[index]) if index < len(message.data) else ""
+def _raw_fields(message: pynmea2.NMEASentence, *names: str) -> list[str]:
+    """The named fields' text as received ('' for a sentence too short for one). Read once
+    here: pynmea2's attribute access converts the field on every read, and returns the text
+    unchanged when its conversion fails."""
+    index, data = type(message).name_to_idx, message.data
+    return [str(data[i]) if (i := index[name]) < len(data) else "" for name in names]
+
+
+def _time_of_day(hhmmss: str) -> dt.time | None:
+    """``hhmmss[.ss]`` -> time of day (pynmea2's conversion), or None if it is not one."""
+    try:
+        return pynmea2.nmea_utils.timestamp(hhmmss).replace(tzinfo=None)
+    except (ValueError, TypeError, IndexError, ArithmeticError):  # e.g. "1.2e9" as seconds
+        return None
 
 
 @functools.lru_cache(maxsize=8)
@@ -136,14 +150,14 @@ def _utc_date(ddmmyy: str) -> dt.date | None:
 
 
 def _position(
-    message: pynmea2.NMEASentence, fix_valid: bool
+    lat: str, lat_dir: str, lon: str, lon_dir: str, fix_valid: bool
 ) -> tuple[float | None, float | None] | str:
-    if not message.lat and not message.lon and not fix_valid:
+    if not lat and not lon and not fix_valid:
         return None, None
-    latitude = _degrees(message.lat, message.lat_dir, 2, 90.0)
-    longitude = _degrees(message.lon, message.lon_dir, 3, 180.0)
+    latitude = _degrees(lat, lat_dir, 2, 90.0)
+    longitude = _degrees(lon, lon_dir, 3, 180.0)
     if latitude is None or longitude is None:
-        return f"position {message.lat!r} {message.lat_dir!r} {message.lon!r} {message.lon_dir!r}"
+        return f"position {lat!r} {lat_dir!r} {lon!r} {lon_dir!r}"
     return latitude, longitude
 
 
@@ -192,36 +206,42 @@ def _fix_from(  # noqa: PLR0911 (one return per rejected field)
     def bad(detail: str) -> NmeaRejection:
         return NmeaRejection(NmeaFault.BAD_FIELD, raw, f"{sentence_type}: {detail}")
 
-    time_of_day = message.timestamp
-    if not isinstance(time_of_day, dt.time):
-        return bad(f"time {time_of_day!r}")
+    hhmmss, lat, lat_dir, lon, lon_dir = _raw_fields(
+        message, "timestamp", "lat", "lat_dir", "lon", "lon_dir"
+    )
+    time_of_day = _time_of_day(hhmmss)
+    if time_of_day is None:
+        return bad(f"time {hhmmss!r}")
     num_satellites: int | None = None
     hdop: float | None = None
     if sentence_type == "RMC":
-        if message.status not in ("A", "V"):
-            return bad(f"status {message.status!r}")
-        fix_valid = message.status == "A"
-        ddmmyy = _raw_field(message, "datestamp")
+        status, ddmmyy = _raw_fields(message, "status", "datestamp")
+        if status not in ("A", "V"):
+            return bad(f"status {status!r}")
+        fix_valid = status == "A"
         date = _utc_date(ddmmyy)
         if date is None:
             return bad(f"date {ddmmyy!r}")
     else:
         if date is None:
             return NmeaRejection(NmeaFault.NO_DATE, raw, "GGA before any RMC")
-        quality = _optional_number(message.gps_qual, int)
+        gps_qual, num_sats, horizontal_dil = _raw_fields(
+            message, "gps_qual", "num_sats", "horizontal_dil"
+        )
+        quality = _optional_number(gps_qual, int)
         if not isinstance(quality, int):
-            return bad(f"quality {message.gps_qual!r}")
+            return bad(f"quality {gps_qual!r}")
         fix_valid = quality > 0
-        satellites = _optional_number(message.num_sats, int)
-        dilution = _optional_number(message.horizontal_dil, float)
+        satellites = _optional_number(num_sats, int)
+        dilution = _optional_number(horizontal_dil, float)
         if isinstance(satellites, str) or isinstance(dilution, str):
-            return bad(f"satellites {message.num_sats!r} / hdop {message.horizontal_dil!r}")
+            return bad(f"satellites {num_sats!r} / hdop {horizontal_dil!r}")
         num_satellites = None if satellites is None else int(satellites)
         hdop = None if dilution is None else float(dilution)
-    position = _position(message, fix_valid)
+    position = _position(lat, lat_dir, lon, lon_dir, fix_valid)
     if isinstance(position, str):
         return bad(position)
-    gps_time = dt.datetime.combine(date, time_of_day.replace(tzinfo=None), tzinfo=dt.UTC)
+    gps_time = dt.datetime.combine(date, time_of_day, tzinfo=dt.UTC)
     return GpsFix(
         gps_time=gps_time,
         latitude_deg=position[0],
