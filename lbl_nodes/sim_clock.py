@@ -125,9 +125,6 @@ class StepRequest(NamedTuple):
     step: int
     phase: Phase
     bytes_written: dict[str, int]  # participant -> total bytes written to its ports
-    #: True on the first phase after joining a running simulation (a mid-run start, or alive
-    #: again after being declared gone): the participant's byte counts may be out of step.
-    admitted: bool = False
 
     @property
     def time_s(self) -> float:
@@ -351,17 +348,14 @@ class SimParticipant:
             if self._last_ack is not None:
                 self._publisher.publish(self._last_ack)  # a resent hello: answer again
             return
-        admitted = False
         if msg.phase == Phase.HELLO:
             if not self.ready():
                 return  # the master resends the hello
         elif self.name not in msg.expected:  # started mid-run, or declared gone
             self._say_hello(msg)
             return
-        elif not self._joined:
-            if msg.phase != Phase.DEVICES_WRITE:
-                return  # listed from the middle of a step (a restart not yet declared gone)
-            admitted = True
+        elif not self._joined and msg.phase != Phase.DEVICES_WRITE:
+            return  # listed from the middle of a step (a restart not yet declared gone)
         self._joined = True
         self._last_key, self._last_ack = key, None
         request = StepRequest(
@@ -369,7 +363,6 @@ class SimParticipant:
             int(msg.step),
             Phase(msg.phase),
             dict(zip(msg.writers, (int(b) for b in msg.bytes_written), strict=True)),
-            admitted,
         )
         result = self.handle(request)
         if result is not DEFER:
