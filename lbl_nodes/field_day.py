@@ -163,7 +163,7 @@ class FieldDay:
         estimator_diagnostics_period_s: Period of the estimator's /diagnostics, s (simulated).
         diagnostics_period_s: Period of the /diagnostics of the recorder, the emulators and the
             glider, s (simulated; the ranging nodes publish theirs after the first measurement
-            this long after their last).
+            in each period).
         split_minutes: Bag split length, minutes of record time.
         recorder_flush_s: The recorder puts the open split on disk every this long of record
             time, s (its default, 10 s, would mean an fsync every ~20 ms of wall time here).

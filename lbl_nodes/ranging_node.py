@@ -9,7 +9,8 @@ deadlines; it writes the ping when told and publishes every ping's outcome as
 ``lbl_msgs/RangeMeasurement`` on ``/lbl/ranges`` (stamp: GPS time of the ping, i.e. the window
 start; position: the GPS fix, also in local north/east of the array origin), and
 ``/diagnostics`` after every measurement and every ``diagnostics_period_s`` in the field; in
-simulation after a measurement at least ``diagnostics_period_s`` (simulated) after the last.
+simulation after the first measurement in each ``diagnostics_period_s`` of simulated time (as
+the emulators pace theirs, :func:`~lbl_nodes.diagnostics.next_due_ns`).
 
 In the field it first runs the start-up self-check (:mod:`lbl_nodes.selfcheck`: deck box,
 GPS fix and time, laptop clock) and, if anything is wrong, prints why and exits with its code.
@@ -63,7 +64,7 @@ from lbl_nodes.devices.nmea import GpsFix, LocalTangentPlane, NmeaReader
 from lbl_nodes.devices.reconnect import Backoff, Outage, attempt_due, failed, lost
 from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
 from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
-from lbl_nodes.diagnostics import key_values
+from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import TOPICS, RangingNodeConfig, schedule_config
 from lbl_nodes.ranging_schedule import (
@@ -162,7 +163,7 @@ class RangingNode(Node):
         self.last_fix: GpsFix | None = None
         self.stale_gps_sentences = 0
         self.last_timing_error_s = math.nan
-        self.last_diagnostics_s = -math.inf  # simulation: stamp of the last /diagnostics, s
+        self.diagnostics_due_ns = 0  # simulation: the next measurement from then on reports
         self.lock = threading.Lock()
         self.stop_event = threading.Event()
         self.io_thread: threading.Thread | None = None
@@ -418,9 +419,9 @@ class RangingNode(Node):
         )
         self.range_pub.publish(msg)
         self.last_timing_error_s = outcome.timing_error_s
-        since_s = outcome.ping_time_s - self.last_diagnostics_s
-        if not self.config.sim_sync or since_s >= self.config.diagnostics_period_s:
-            self.last_diagnostics_s = outcome.ping_time_s
+        stamp_ns = s_to_ns(outcome.ping_time_s)
+        if not self.config.sim_sync or stamp_ns >= self.diagnostics_due_ns:
+            self.diagnostics_due_ns = next_due_ns(stamp_ns, self.config.diagnostics_period_s)
             self._publish_diagnostics(local_time_s, outcome.ping_time_s)
 
     def _publish_diagnostics_now(self) -> None:
