@@ -1,6 +1,10 @@
-"""Test-wide settings: DDS discovery stays on loopback, one ROS domain per test process."""
+"""Test-wide settings (DDS discovery on loopback, one ROS domain per test process, seeded
+property tests) and the fixture that finds the real Seaglider files."""
 
 import os
+from pathlib import Path
+
+import pytest
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 # Parallel test runs on one machine must not see each other's nodes: pick a domain per process
@@ -15,3 +19,14 @@ from hypothesis import settings
 
 settings.register_profile("project", derandomize=True, deadline=None, print_blob=True)
 settings.load_profile("project")
+
+
+@pytest.fixture(scope="session")
+def seaglider_dir() -> Path:
+    """Directory of the real dive files: $LBL_SEAGLIDER_DATA or <repo>/../shared/data/seaglider
+    (read in place; the test is skipped without them)."""
+    default = Path(__file__).resolve().parents[2] / "shared" / "data" / "seaglider"
+    directory = Path(os.environ.get("LBL_SEAGLIDER_DATA", default))
+    if not (directory / "p5610002.eng").is_file():
+        pytest.skip(f"real Seaglider files not found in {directory} (set LBL_SEAGLIDER_DATA)")
+    return directory

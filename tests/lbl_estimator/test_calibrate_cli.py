@@ -1,7 +1,6 @@
 """``lbl calibrate rtt|compass`` end to end on small synthetic files and a real .eng file."""
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -10,8 +9,6 @@ import pytest
 from lbl_estimator.calibrate_cli import main
 from lbl_estimator.config import load_config
 from lbl_nodes import cli
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -94,12 +91,10 @@ def test_compass_csv_near_north(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert config.noise.heading_variance_rad2 == pytest.approx(7.6e-5, rel=0.1)
 
 
-def test_compass_on_a_real_eng_file_through_lbl(capsys: pytest.CaptureFixture[str]) -> None:
-    default = REPO_ROOT.parent / "shared" / "data" / "seaglider"
-    eng = Path(os.environ.get("LBL_SEAGLIDER_DATA", default)) / "p5610002.eng"
-    if not eng.is_file():
-        pytest.skip(f"real Seaglider file not found: {eng} (set LBL_SEAGLIDER_DATA)")
-    assert cli.main(["calibrate", "compass", str(eng)]) == 0
+def test_compass_on_a_real_eng_file_through_lbl(
+    seaglider_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli.main(["calibrate", "compass", str(seaglider_dir / "p5610002.eng")]) == 0
     printed = capsys.readouterr().out
     assert "heading_variance_rad2:" in printed
     variance = float(printed.split("heading_variance_rad2:")[1].split()[0])

@@ -1,7 +1,6 @@
 """Calibration of the ranging and the compass against the report's Appendix A numbers."""
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -22,19 +21,6 @@ from lbl_estimator.calibration import (
 from lbl_estimator.config import load_config
 from lbl_estimator.errors import EstimationError, InputError
 from lbl_estimator.ranging import slant_variance_m2
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def seaglider_dir() -> Path:
-    """The real dive files: $LBL_SEAGLIDER_DATA or <repo>/../shared/data/seaglider (else skip)."""
-    default = REPO_ROOT.parent / "shared" / "data" / "seaglider"
-    directory = Path(os.environ.get("LBL_SEAGLIDER_DATA", default))
-    if not (directory / "p5610002.eng").is_file():
-        pytest.skip(f"real Seaglider files not found in {directory} (set LBL_SEAGLIDER_DATA)")
-    return directory
-
 
 # Report Fig. 14: TAT 19.8875 ms, c 1441.5 m/s; three clusters (sizes and std as printed there;
 # distances from the RTT levels of Fig. 15). The stds are scaled so that the pooled variance is

@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import re
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -35,16 +34,6 @@ SLOT_S = 4.0
 #: the glider is below 20 m from the first step to the last.
 SHORT_DIVES = {"dive_depth_m": 60.0, "glider_offset_s": 300.0}
 CONVERGED_AFTER_S = 120.0
-
-
-@pytest.fixture(scope="module")
-def seaglider_dir() -> Path:
-    """The real dive files: $LBL_SEAGLIDER_DATA or <repo>/../shared/data/seaglider (as sim/)."""
-    default = Path(__file__).resolve().parents[3] / "shared" / "data" / "seaglider"
-    directory = Path(os.environ.get("LBL_SEAGLIDER_DATA", default))
-    if not (directory / "p5610002.eng").is_file():
-        pytest.skip(f"real Seaglider files not found in {directory} (set LBL_SEAGLIDER_DATA)")
-    return directory
 
 
 def _day(seed: int, duration_s: float = DURATION_S) -> FieldDay:
