@@ -19,6 +19,7 @@ from lbl_estimator.types import StateIndex
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.read import iter_messages, open_bag, read_day
 from lbl_nodes.bagfiles.simulated import SimulatedDay, write_simulated_day
+from lbl_nodes.diagnostics import node_of
 from lbl_nodes.params import TOPICS, EstimatorNodeConfig
 from lbl_nodes.replay import ReplayError, ReplayResult, main, replay_bag
 
@@ -100,7 +101,7 @@ def test_fast_replay_gives_the_offline_filter(
         status
         for array in decoded(out)[TOPICS["diagnostics"]]
         for status in array.status
-        if status.name.startswith("estimator")
+        if node_of(status.name) == "estimator"
     ]
     values = {kv.key: kv.value for kv in estimator_statuses[-1].values}
     assert int(values["ranges_used"]) == offline.summary["ranges_used"]
