@@ -42,13 +42,20 @@ from lbl_estimator.bounds import (
     random_walk_crb,
     rmse_bound,
 )
+from lbl_estimator.constants import (
+    SECTION5_CURRENT_EAST_MPS,
+    SECTION5_CURRENT_NORTH_MPS,
+    SECTION5_SPEED_MPS,
+)
 from lbl_estimator.ekf import EkfConfig, MotionModel, TrackFilter
 from lbl_estimator.smoother import rts_smooth
 from lbl_estimator.static_fix import fix_from_ranges, group_into_cycles
 from lbl_estimator.types import AttitudeSample, RangeMeasurement
 from sim.section5 import Section5Config, simulate, truth_state
 
-TRUE_VELOCITIES = np.array([0.3, 0.1, -0.2])  # Va, Vx, Vy of Section 5, m/s
+TRUE_VELOCITIES = np.array(  # Va, Vx, Vy of Section 5, m/s
+    [SECTION5_SPEED_MPS, SECTION5_CURRENT_NORTH_MPS, SECTION5_CURRENT_EAST_MPS]
+)
 
 REPORT_EKF = EkfConfig()
 # The turn-rate EKF with the batch smoother's (small) random walks: the model closest to the truth.

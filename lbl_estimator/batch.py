@@ -30,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import cho_solve_banded, cholesky_banded
 
+from lbl_estimator.constants import HEADING_VARIANCE_RAD2, RANGE_VARIANCE_M2
 from lbl_estimator.errors import ConfigError, EstimationError
 from lbl_estimator.types import AttitudeSample, RangeMeasurement
 
@@ -75,8 +76,8 @@ class BatchConfig:
     """
 
     psd: tuple[float, ...] = (1e-4, 1e-4, 1e-8, 1e-8, 1e-8, 1e-8, 1e-10)
-    range_variance_m2: float | None = 10.0
-    heading_variance_rad2: float = 7.6e-5
+    range_variance_m2: float | None = RANGE_VARIANCE_M2
+    heading_variance_rad2: float = HEADING_VARIANCE_RAD2
     prior_std: tuple[float, ...] = (30.0, 30.0, 0.2, 0.2, 0.3, 0.3, 0.02)
     merge_tolerance_s: float = 1e-3
     max_nfev: int = 50

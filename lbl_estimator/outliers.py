@@ -24,12 +24,11 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 
+from lbl_estimator.constants import NODE_LOCKOUT_S, SOUND_SPEED_MPS, WINDOW_S
 from lbl_estimator.errors import ConfigError, EstimationError
 from lbl_estimator.types import Ping, Rejection
 
 __all__ = [
-    "DEFAULT_LOCKOUT_S",
-    "DEFAULT_WINDOW_S",
     "DifferenceFilter",
     "DifferenceFilterState",
     "NodeTrack",
@@ -39,14 +38,9 @@ __all__ = [
     "lockout_reject",
 ]
 
-#: Ping lockout (inhibit) time, s (report Sec. 2.3).
-DEFAULT_LOCKOUT_S = 0.400
-#: Listening window after a ping, s (report Sec. 2.3).
-DEFAULT_WINDOW_S = 4.0
-
 
 def lockout_reject(
-    rtt_s: float, lockout_s: float = DEFAULT_LOCKOUT_S, window_s: float = DEFAULT_WINDOW_S
+    rtt_s: float, lockout_s: float = NODE_LOCKOUT_S, window_s: float = WINDOW_S
 ) -> Rejection | None:
     """Screen one round-trip time, s: None if acceptable, else the reason.
 
@@ -75,7 +69,7 @@ class DifferenceFilter:
     """
 
     max_speed_mps: float = 1.0
-    sound_speed_mps: float = 1480.0
+    sound_speed_mps: float = SOUND_SPEED_MPS
     slack_m: float = 5.0
     reanchor_after: int = 3
 

@@ -31,6 +31,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from lbl_estimator.constants import NODE_LOCKOUT_S, SOUND_SPEED_MPS, TAT_S, WINDOW_S
 from lbl_estimator.errors import EstimationError, InputError
 from lbl_estimator.logs import cell_integer, cell_number, csv_rows
 from lbl_estimator.ranging import slant_range_m
@@ -120,10 +121,10 @@ class Area:
 class SlotWindow(NamedTuple):
     """The ranging slot (report Sec. 2.3): window and lockout (s), TAT (s), sound speed (m/s)."""
 
-    window_s: float = 4.0
-    lockout_s: float = 0.4
-    tat_s: float = 0.020
-    sound_speed_mps: float = 1480.0
+    window_s: float = WINDOW_S
+    lockout_s: float = NODE_LOCKOUT_S
+    tat_s: float = TAT_S
+    sound_speed_mps: float = SOUND_SPEED_MPS
 
     @property
     def max_slant_range_m(self) -> float:

@@ -21,12 +21,12 @@ from __future__ import annotations
 import enum
 import math
 
+from lbl_estimator.constants import TAT_S
 from lbl_estimator.errors import ConfigError, EstimationError
 from lbl_estimator.sound_speed import SoundSpeedModel
 from lbl_estimator.types import Ping, RangeMeasurement, Rejection
 
 __all__ = [
-    "DEFAULT_TAT_S",
     "InPlaneVariance",
     "in_plane_range",
     "ping_to_range",
@@ -34,9 +34,6 @@ __all__ = [
     "slant_range_m",
     "slant_variance_m2",
 ]
-
-#: Glider turn-around time, s (report Sec. 2.3: 20 ms).
-DEFAULT_TAT_S = 0.020
 
 
 class InPlaneVariance(enum.Enum):
@@ -46,13 +43,13 @@ class InPlaneVariance(enum.Enum):
     REPORT_APPENDIX_A = "report_appendix_a"  # σ²_R = cos²γ σ²_R3D (report, Appendix A)
 
 
-def slant_range_m(rtt_s: float, sound_speed_mps: float, tat_s: float = DEFAULT_TAT_S) -> float:
+def slant_range_m(rtt_s: float, sound_speed_mps: float, tat_s: float = TAT_S) -> float:
     """Slant range R3D = c (t_RTT − t_TAT) / 2, m (report eq. 1 without the error term)."""
     return sound_speed_mps * (rtt_s - tat_s) / 2.0
 
 
 def rtt_from_slant_range_s(
-    slant_range_m: float, sound_speed_mps: float, tat_s: float = DEFAULT_TAT_S
+    slant_range_m: float, sound_speed_mps: float, tat_s: float = TAT_S
 ) -> float:
     """Round-trip time t_RTT = t_TAT + 2 R3D / c, s (report eq. 1); inverse of slant_range_m."""
     return tat_s + 2.0 * slant_range_m / sound_speed_mps
@@ -100,7 +97,7 @@ def ping_to_range(
     glider_depth_m: float | None,
     sound_speed: SoundSpeedModel,
     rtt_variance_s2: float,
-    tat_s: float = DEFAULT_TAT_S,
+    tat_s: float = TAT_S,
     *,
     variance_model: InPlaneVariance = InPlaneVariance.FIRST_ORDER,
 ) -> RangeMeasurement | Rejection:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from lbl_estimator.constants import CYCLE_S
 from lbl_estimator.errors import EstimationError
 from lbl_estimator.types import RangeMeasurement
 
@@ -393,7 +394,7 @@ def figure_of_merit_grid(
 
 
 def group_into_cycles(
-    ranges: Sequence[RangeMeasurement], cycle_s: float = 12.0
+    ranges: Sequence[RangeMeasurement], cycle_s: float = CYCLE_S
 ) -> list[list[RangeMeasurement]]:
     """Split time-ordered ranges into ranging cycles with one range per distinct beacon.
 

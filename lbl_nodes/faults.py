@@ -50,6 +50,7 @@ from typing import Any, NamedTuple
 
 import yaml
 
+from lbl_estimator.constants import WINDOW_S, WINDOWS_PER_CYCLE
 from lbl_estimator.errors import ConfigError, LblError
 from lbl_estimator.types import Rejection
 
@@ -521,7 +522,11 @@ def _outcome(
 
 
 def analyse_run(
-    out: Path, start_s: float, split_s: float, slot_length_s: float = 4.0, slot_count: int = 3
+    out: Path,
+    start_s: float,
+    split_s: float,
+    slot_length_s: float = WINDOW_S,
+    slot_count: int = WINDOWS_PER_CYCLE,
 ) -> FaultReport:
     """Check the run in ``out`` against ``out/faults.json`` (see the module docstring).
 

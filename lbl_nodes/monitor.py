@@ -30,6 +30,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from lbl_estimator.constants import SOUND_SPEED_MPS, TAT_S
 from lbl_estimator.ranging import slant_range_m
 from lbl_nodes.diagnostics import LEVEL_NAMES, level_name, node_of, values_of
 
@@ -177,8 +178,8 @@ def _estimate(pose: Any) -> EstimateView | None:
 def table_model(
     snapshot: Snapshot,
     *,
-    sound_speed_mps: float = 1480.0,
-    tat_s: float = 0.020,
+    sound_speed_mps: float = SOUND_SPEED_MPS,
+    tat_s: float = TAT_S,
     stale_after_s: float = 5.0,
 ) -> MonitorModel:
     """The table of ``snapshot`` (pure): a row for every node heard or seen on the graph.

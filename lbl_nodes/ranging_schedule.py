@@ -50,6 +50,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
+from lbl_estimator.constants import WINDOW_S, WINDOWS_PER_CYCLE
 from lbl_estimator.errors import ConfigError
 from lbl_estimator.types import Rejection
 
@@ -101,8 +102,8 @@ class ScheduleConfig:
 
     node_id: int
     slot_index: int
-    slot_length_s: float = 4.0
-    slot_count: int = 3
+    slot_length_s: float = WINDOW_S
+    slot_count: int = WINDOWS_PER_CYCLE
     gps_timeout_s: float = 1.5
     holdover_s: float = 30.0
     ping_tolerance_s: float = 0.5

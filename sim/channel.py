@@ -21,6 +21,15 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from lbl_estimator.constants import (
+    GLIDER_LOCKOUT_S,
+    NODE_LOCKOUT_S,
+    RTT_VARIANCE_S2,
+    SOUND_SPEED_MPS,
+    SURFACE_LOSS_DEPTH_M,
+    TAT_S,
+    WINDOW_S,
+)
 from lbl_estimator.errors import ConfigError
 
 __all__ = [
@@ -68,17 +77,17 @@ class ChannelConfig:
         window_s: A reply arriving later than this after the ping is lost, s (4.0).
     """
 
-    tat_s: float = 0.020
-    sound_speed: float | SoundSpeedModel = 1480.0
-    timing_noise_s: float = math.sqrt(1.868e-6)
+    tat_s: float = TAT_S
+    sound_speed: float | SoundSpeedModel = SOUND_SPEED_MPS
+    timing_noise_s: float = math.sqrt(RTT_VARIANCE_S2)
     multipath_probability: float = 0.03
     multipath_mean_delay_s: float = 0.1
-    surface_loss_depth_m: float = 20.0
+    surface_loss_depth_m: float = SURFACE_LOSS_DEPTH_M
     surface_loss_probability: float = 0.9
     dropout_probability: float = 0.0
-    node_lockout_s: float = 0.4
-    glider_lockout_s: float = 3.5
-    window_s: float = 4.0
+    node_lockout_s: float = NODE_LOCKOUT_S
+    glider_lockout_s: float = GLIDER_LOCKOUT_S
+    window_s: float = WINDOW_S
 
     def __post_init__(self) -> None:
         for name in (

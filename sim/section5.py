@@ -24,6 +24,20 @@ from pathlib import Path
 
 import numpy as np
 
+from lbl_estimator.constants import (
+    HEADING_VARIANCE_RAD2,
+    RANGE_VARIANCE_M2,
+    SECTION5_CURRENT_EAST_MPS,
+    SECTION5_CURRENT_NORTH_MPS,
+    SECTION5_DURATION_S,
+    SECTION5_MEASUREMENT_INTERVAL_S,
+    SECTION5_NODE_DISTANCE_M,
+    SECTION5_SPEED_MPS,
+    SECTION5_TURN_RATE_RPS,
+    SOUND_SPEED_MPS,
+    TAT_S,
+    TRANSPONDER_DEPTH_M,
+)
 from lbl_estimator.types import AttitudeSample, Ping, RangeMeasurement
 
 __all__ = [
@@ -63,23 +77,23 @@ class Section5Config:
         tat_s: Transponder turn-around time, s.
     """
 
-    duration_s: float = 1200.0
-    speed_mps: float = 0.3
-    current_north_mps: float = 0.1
-    current_east_mps: float = -0.2
-    turn_rate_rps: float = math.radians(0.9)
+    duration_s: float = SECTION5_DURATION_S
+    speed_mps: float = SECTION5_SPEED_MPS
+    current_north_mps: float = SECTION5_CURRENT_NORTH_MPS
+    current_east_mps: float = SECTION5_CURRENT_EAST_MPS
+    turn_rate_rps: float = SECTION5_TURN_RATE_RPS
     initial_heading_rad: float = 0.0
     start_north_m: float = 0.0
     start_east_m: float = 0.0
-    beacons_ne: tuple[tuple[float, float], ...] = _triangle(1000.0)
-    beacon_depth_m: float = 20.0
-    glider_depth_m: float = 20.0
-    range_interval_s: float = 4.0
-    compass_interval_s: float = 4.0
-    range_variance_m2: float = 10.0
-    heading_variance_rad2: float = 7.6e-5
-    sound_speed_mps: float = 1480.0
-    tat_s: float = 0.020
+    beacons_ne: tuple[tuple[float, float], ...] = _triangle(SECTION5_NODE_DISTANCE_M)
+    beacon_depth_m: float = TRANSPONDER_DEPTH_M
+    glider_depth_m: float = TRANSPONDER_DEPTH_M
+    range_interval_s: float = SECTION5_MEASUREMENT_INTERVAL_S
+    compass_interval_s: float = SECTION5_MEASUREMENT_INTERVAL_S
+    range_variance_m2: float = RANGE_VARIANCE_M2
+    heading_variance_rad2: float = HEADING_VARIANCE_RAD2
+    sound_speed_mps: float = SOUND_SPEED_MPS
+    tat_s: float = TAT_S
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lbl_estimator.constants import SURFACE_LOSS_DEPTH_M
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, header, serialize, time_ns, write_bag
 from lbl_nodes.devices.nmea import LocalTangentPlane
@@ -35,7 +36,7 @@ from sim.section5 import Section5Config, Section5Run, simulate
 __all__ = ["SimulatedDay", "day_messages", "dive_depth_m", "main", "write_simulated_day"]
 
 #: Depth above which acoustic replies are mostly lost in the report's data (Sec. 2.1), m.
-SHALLOW_DEPTH_M = 20.0
+SHALLOW_DEPTH_M = SURFACE_LOSS_DEPTH_M
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from types import TracebackType
 
 import serial
 
+from lbl_estimator.constants import NODE_LOCKOUT_S, WINDOW_S
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.devices.framing import (
     DEFAULT_MAX_LINE_BYTES,
@@ -64,8 +65,8 @@ class DeckBoxSettings:
     threshold: int
     interrogate_khz: float
     reply_khz: float
-    listen_timeout_s: float = 4.0
-    lockout_s: float = 0.4
+    listen_timeout_s: float = WINDOW_S
+    lockout_s: float = NODE_LOCKOUT_S
     command_timeout_s: float = 1.0
 
     def __post_init__(self) -> None:

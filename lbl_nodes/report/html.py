@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from lbl_estimator.config import EstimatorConfig, load_config
+from lbl_estimator.constants import SURFACE_LOSS_DEPTH_M
 from lbl_estimator.errors import EstimationError, LblError
 from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
@@ -52,7 +53,7 @@ __all__ = ["REPORT_FILE", "Report", "build_report", "main", "render_html", "writ
 #: Name of the page written into DIR.
 REPORT_FILE = "report.html"
 #: Glider depth above which acoustic replies are poor (report Sec. 2.1), m.
-SHALLOW_DEPTH_M = 20.0
+SHALLOW_DEPTH_M = SURFACE_LOSS_DEPTH_M
 
 _PROG = "lbl report"
 _EKF = {"color": "tab:blue", "linestyle": "-", "label": "EKF"}

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from lbl_estimator.constants import TAT_S
 from lbl_estimator.errors import ConfigError, EstimationError
 from lbl_estimator.ranging import (
-    DEFAULT_TAT_S,
     InPlaneVariance,
     in_plane_range,
     ping_to_range,
@@ -35,7 +35,8 @@ def make_ping(rtt_s, time_s=100.0, depth_m=0.0):
 
 
 def test_default_turn_around_time_is_report_value():
-    assert DEFAULT_TAT_S == 0.020
+    assert TAT_S == 0.020
+    assert slant_range_m(0.020 + 2.0 / 1480.0, 1480.0) == pytest.approx(1.0)  # TAT by default
 
 
 def test_slant_range_round_trip():
