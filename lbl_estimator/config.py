@@ -1,28 +1,53 @@
-"""Configuration of the offline estimator: typed records, YAML loading and validation.
+"""The one configuration system: settings declared once, read from YAML into frozen dataclasses.
 
-The packaged ``default_config.yaml`` documents every key with its unit and default; a user
-file is merged over it (only the keys it changes), unknown keys and bad values raise
-:class:`~lbl_estimator.errors.ConfigError` naming the dotted key.
+Room: the estimation core (no ROS). A *setting* is a field of a frozen dataclass declared with
+:func:`setting` (default, description, unit, allowed range); a dataclass of settings is a
+*section*, and calls :func:`settle` in its ``__post_init__``, which checks every value's type,
+finiteness and range on every construction (from a file or in code) and normalises it (an
+integer where a float is declared becomes a float, a list a tuple, a name its Enum member). A
+section may hold sections (:func:`section`). From the same declarations come:
+
+- :func:`from_mapping`: a section from nested plain data (unknown keys refused);
+- :func:`load`: a section from a YAML file; every error names the file, the line and the
+  dotted key, in one line. Numbers are read as people write them (``1e-05`` is a float, not
+  the string YAML 1.1's rule makes of it). The file is read and parsed by :func:`read_yaml`
+  only;
+- :func:`to_mapping`: the plain data back (``summary.json``, ROS parameters);
+- :func:`render_yaml`: the commented file of every key with its default, unit and range.
+
+Below the helper, the estimator's configuration :class:`EstimatorConfig` (the packaged
+``default_config.yaml`` and ``lbl estimate --print-config`` are its :func:`render_yaml`). The
+preprocessor, the filter and the supervisor read it directly: no second mapping.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import enum
 import math
+import numbers
+import re
+import textwrap
+import types
+import typing
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple, TypeVar
 
 import yaml
 
+from lbl_estimator import constants
 from lbl_estimator.errors import ConfigError
 from lbl_estimator.sound_speed import (
+    CTD_LIMITS,
     ConstantSoundSpeed,
     SoundSpeedEquation,
     SoundSpeedModel,
     SoundSpeedProfile,
 )
+from lbl_estimator.types import MotionModel
 
 __all__ = [
     "DEFAULT_CONFIG_PATH",
@@ -32,35 +57,567 @@ __all__ = [
     "HealthConfig",
     "InitialStateConfig",
     "NoiseConfig",
+    "Range",
+    "Setting",
     "SoundSpeedConfig",
     "config_from_mapping",
     "config_to_mapping",
     "default_config_text",
+    "describe",
+    "from_mapping",
+    "load",
     "load_config",
     "nominal_sound_speed_mps",
+    "read_yaml",
+    "render_yaml",
+    "section",
+    "setting",
+    "settle",
     "sound_speed_model",
+    "to_mapping",
     "with_overrides",
 ]
 
-#: The packaged default configuration, with a comment on every key.
-DEFAULT_CONFIG_PATH = Path(__file__).with_name("default_config.yaml")
+T = TypeVar("T")
 
-#: Accepted values of ``motion_model`` (the names of ``ekf.MotionModel``, lower case).
-MOTION_MODELS = ("report", "turn_rate_state")
+# --- the declaration helper ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Range:
+    """Interval a number must lie in; both ends included unless ``open_low`` / ``open_high``."""
+
+    low: float
+    high: float
+    open_low: bool = False
+    open_high: bool = False
+
+    def contains(self, value: float) -> bool:
+        """Whether ``value`` lies in the interval."""
+        above = value > self.low if self.open_low else value >= self.low
+        below = value < self.high if self.open_high else value <= self.high
+        return above and below
+
+    def __str__(self) -> str:
+        return (
+            f"{'(' if self.open_low else '['}{self.low:g}, "
+            f"{self.high:g}{')' if self.open_high else ']'}"
+        )
+
+
+@dataclass(frozen=True)
+class Setting:
+    """What a declared key carries besides its default (``field.metadata``).
+
+    Attributes:
+        description: What the key does and where its default comes from (one paragraph).
+        unit: Unit of the value (of each element of a list); "" for counts, probabilities,
+            names and switches.
+        within: Allowed interval of a number (of each element of a list of numbers).
+        length: Required number of elements of a list; None: any.
+    """
+
+    description: str
+    unit: str = ""
+    within: Range | None = None
+    length: int | None = None
+
+
+_SETTING = "lbl_setting"
+_SECTION = "lbl_section"
+
+
+def setting(
+    default: Any,
+    description: str,
+    *,
+    unit: str = "",
+    within: Range | None = None,
+    length: int | None = None,
+) -> Any:
+    """Declare one key of a section: a dataclass field carrying its :class:`Setting`.
+
+    The field's annotation is its type: ``bool``, ``int``, ``float``, ``str``, an Enum, a
+    ``tuple[float, ...]`` / ``tuple[str, ...]``, any of them ``| None``. Every number needs
+    ``within``.
+    """
+    return field(default=default, metadata={_SETTING: Setting(description, unit, within, length)})
+
+
+def section(kind: type, description: str) -> Any:
+    """Declare a nested section (a dataclass of settings) with its default instance."""
+    return field(default_factory=kind, metadata={_SECTION: description})
+
+
+class _Declared(NamedTuple):
+    name: str
+    kind: Any  # the resolved annotation
+    setting: Setting | None  # None for a section
+    description: str
+
+
+_DECLARED: dict[type, tuple[_Declared, ...]] = {}
+
+
+def _declarations(cls: type) -> tuple[_Declared, ...]:
+    """The declared fields of a section class, in order (computed once per class)."""
+    declared = _DECLARED.get(cls)
+    if declared is None:
+        hints = typing.get_type_hints(cls)
+        items = []
+        for f in dataclasses.fields(cls):
+            if _SECTION in f.metadata:
+                items.append(_Declared(f.name, hints[f.name], None, f.metadata[_SECTION]))
+            elif _SETTING in f.metadata:
+                meta: Setting = f.metadata[_SETTING]
+                items.append(_Declared(f.name, hints[f.name], meta, meta.description))
+            else:
+                raise TypeError(f"{cls.__name__}.{f.name} is not declared with setting()")
+        declared = _DECLARED[cls] = tuple(items)
+    return declared
+
+
+def describe(cls: type) -> dict[str, Setting]:
+    """Key -> its declaration, of the settings (not the sections) of a section class."""
+    return {d.name: d.setting for d in _declarations(cls) if d.setting is not None}
+
+
+def settle(instance: Any) -> None:
+    """Check and normalise every declared field of a frozen dataclass (its ``__post_init__``).
+
+    Raises:
+        ConfigError: A value of the wrong type, not finite, out of its range, or a list of the
+            wrong length; the key is the field name (``[i]`` appended for a list element).
+    """
+    for declared in _declarations(type(instance)):
+        value = getattr(instance, declared.name)
+        if declared.setting is None:
+            if not isinstance(value, declared.kind):
+                reason = f"must be a mapping of keys, got {_excerpt(value)}"
+                raise ConfigError(declared.name, reason)
+            continue
+        settled = _coerce(declared.name, value, declared.kind, declared.setting)
+        object.__setattr__(instance, declared.name, settled)
+
+
+def _optional(kind: Any) -> tuple[Any, bool]:
+    """(the type without None, whether None is allowed)."""
+    if isinstance(kind, types.UnionType) or typing.get_origin(kind) is typing.Union:
+        others = [arg for arg in typing.get_args(kind) if arg is not type(None)]
+        return others[0], len(others) < len(typing.get_args(kind))
+    return kind, False
+
+
+def _coerce(key: str, value: Any, kind: Any, meta: Setting) -> Any:
+    base, nullable = _optional(kind)
+    if value is None:
+        if nullable:
+            return None
+        raise ConfigError(key, "must be given (null is not allowed here)")
+    if typing.get_origin(base) is tuple:
+        return _elements(key, value, typing.get_args(base)[0], meta)
+    if isinstance(base, type) and issubclass(base, enum.Enum):
+        return _member(key, value, base)
+    if base not in _SCALARS:
+        raise TypeError(f"{key}: unsupported declared type {kind!r}")
+    return _SCALARS[base](key, value, meta)
+
+
+def _boolean(key: str, value: Any, meta: Setting) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(key, f"must be true or false, got {_excerpt(value)}")
+    return value
+
+
+def _text(key: str, value: Any, meta: Setting) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(key, f"must be text, got {_excerpt(value)}")
+    return value
+
+
+def _integer(key: str, value: Any, meta: Setting) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ConfigError(key, f"must be an integer, got {_excerpt(value)}")
+    number = int(value)
+    _check_range(key, number, meta)
+    return number
+
+
+def _number(key: str, value: Any, meta: Setting) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(key, f"must be a number, got {_excerpt(value)}")
+    try:
+        number = float(value)
+    except OverflowError:  # an integer beyond the float range
+        bits = int(value).bit_length() if isinstance(value, numbers.Integral) else "many"
+        reason = f"must be in {_interval(meta)}, got an integer of {bits} bits"
+        raise ConfigError(key, reason) from None
+    if not math.isfinite(number):
+        raise ConfigError(key, f"must be finite, got {number}")
+    _check_range(key, number, meta)
+    return number
+
+
+_SCALARS: dict[Any, Any] = {bool: _boolean, int: _integer, float: _number, str: _text}
+
+
+def _check_range(key: str, number: float, meta: Setting) -> None:
+    if meta.within is None:
+        raise TypeError(f"{key}: a number declared without its range")
+    if not meta.within.contains(number):
+        raise ConfigError(key, f"must be in {_interval(meta)}, got {number:g}")
+
+
+def _interval(meta: Setting) -> str:
+    return f"{meta.within} {meta.unit}".rstrip()
+
+
+def _member(key: str, value: Any, kind: type[enum.Enum]) -> enum.Enum:
+    if isinstance(value, kind):
+        return value
+    names = " | ".join(str(member.value) for member in kind)
+    if isinstance(value, str):
+        try:
+            return kind(value)
+        except ValueError:
+            pass
+    raise ConfigError(key, f"must be one of {names}, got {_excerpt(value)}")
+
+
+def _elements(key: str, value: Any, element: Any, meta: Setting) -> tuple[Any, ...]:
+    if not isinstance(value, list | tuple):
+        raise ConfigError(key, f"must be a list, got {_excerpt(value)}")
+    if meta.length is not None and len(value) != meta.length:
+        raise ConfigError(key, f"needs {meta.length} values, got {len(value)}")
+    return tuple(_coerce(f"{key}[{i}]", item, element, meta) for i, item in enumerate(value))
+
+
+def _excerpt(value: Any, limit: int = 40) -> str:
+    """A value as errors show it: its repr, cut to ``limit`` characters."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[: limit - 1]}…"
+
+
+def from_mapping(cls: type[T], data: Any, prefix: str = "") -> T:
+    """Build the section ``cls`` from nested plain data giving some of its keys (others default).
+
+    Args:
+        cls: A section class.
+        data: Mapping of key -> value or nested mapping; None: all defaults.
+        prefix: Dotted path of ``cls`` in its parent (for error keys), e.g. ``"health."``.
+
+    Raises:
+        ConfigError: Unknown key, wrong type, value out of range; names the dotted key.
+    """
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(prefix.rstrip("."), f"must be a mapping of keys, got {_excerpt(data)}")
+    declared = {d.name: d for d in _declarations(cls)}
+    values = {}
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        if key not in declared:
+            raise ConfigError(dotted, _unknown(str(key), declared))
+        if declared[key].setting is None:
+            values[key] = from_mapping(declared[key].kind, value, f"{dotted}.")
+        else:
+            values[key] = value
+    try:
+        return cls(**values)
+    except ConfigError as err:
+        raise ConfigError(f"{prefix}{err.key}", err.reason) from None
+
+
+def _unknown(key: str, declared: Mapping[str, Any]) -> str:
+    close = difflib.get_close_matches(key, declared, n=1)
+    if close:
+        return f"unknown key (did you mean {close[0]!r}?)"
+    return textwrap.shorten(f"unknown key; known here: {', '.join(declared)}", 120)
+
+
+def to_mapping(instance: Any) -> dict[str, Any]:
+    """A section as plain data (Enums as their values, tuples as lists), sections nested."""
+
+    def plain(value: Any) -> Any:
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            return to_mapping(value)
+        if isinstance(value, enum.Enum):
+            return value.value
+        if isinstance(value, tuple):
+            return [plain(item) for item in value]
+        return value
+
+    return {d.name: plain(getattr(instance, d.name)) for d in _declarations(type(instance))}
+
+
+# --- YAML: read, locate, render -----------------------------------------------------------------
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader whose numbers follow the YAML 1.2 core schema: ``1e-05``, ``1E5`` are floats."""
+
+
+_FLOAT_TAG = "tag:yaml.org,2002:float"
+_Loader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag != _FLOAT_TAG]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_Loader.add_implicit_resolver(
+    _FLOAT_TAG,
+    re.compile(
+        r"^(?:[-+]?(?:\.[0-9]+|[0-9][0-9_]*(?:\.[0-9_]*)?)(?:[eE][-+]?[0-9]+)?"
+        r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"
+    ),
+    list("-+0123456789."),
+)
+
+
+def read_yaml(path: Path) -> yaml.Node | None:
+    """Read and parse one YAML file into its node tree (None: empty). The only place a
+    configuration file is read: a bounded reader replaces this one function.
+
+    Raises:
+        ConfigError: Unreadable file, not UTF-8, invalid YAML (with its line).
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as err:
+        raise ConfigError("", f"cannot read: {err.strerror}", path=str(path)) from err
+    except UnicodeDecodeError as err:
+        raise ConfigError("", f"not UTF-8 text (byte {err.start})", path=str(path)) from err
+    try:
+        return yaml.compose(text, Loader=_Loader)
+    except yaml.MarkedYAMLError as err:
+        mark = err.problem_mark or err.context_mark
+        line = None if mark is None else mark.line + 1
+        reason = f"invalid YAML: {err.problem or err.context}"
+        raise ConfigError("", reason, path=str(path), line=line) from err
+    except yaml.YAMLError as err:
+        raise ConfigError("", f"invalid YAML: {err}", path=str(path)) from err
+
+
+@dataclass(frozen=True)
+class _Unread:
+    """A YAML value of a shape no declaration takes there (never constructed)."""
+
+    shape: str
+
+    def __repr__(self) -> str:
+        return self.shape
+
+
+def _node_data(
+    node: yaml.Node, cls: type, prefix: str, lines: dict[str, int], constructor: Any
+) -> Any:
+    """The plain data of a section's node as far as declared (sections, scalars, flat lists),
+    and the 1-based line of every dotted key in ``lines``."""
+    if not isinstance(node, yaml.MappingNode):
+        return _leaf(node, prefix.rstrip("."), lines, constructor)
+    declared = {d.name: d for d in _declarations(cls)}
+    data: dict[str, Any] = {}
+    for key_node, value_node in node.value:
+        key = str(key_node.value) if isinstance(key_node, yaml.ScalarNode) else "(a key)"
+        dotted = f"{prefix}{key}"
+        lines[dotted] = key_node.start_mark.line + 1
+        if key in data:
+            raise ConfigError(dotted, "given twice", line=lines[dotted])
+        d = declared.get(key)
+        if d is not None and d.setting is None:
+            data[key] = _node_data(value_node, d.kind, f"{dotted}.", lines, constructor)
+        elif d is not None:
+            data[key] = _leaf(value_node, dotted, lines, constructor)
+        else:
+            data[key] = _Unread("an unknown key's value")
+    return data
+
+
+def _leaf(node: yaml.Node, key: str, lines: dict[str, int], constructor: Any) -> Any:
+    if isinstance(node, yaml.ScalarNode):
+        return constructor.construct_object(node)
+    if isinstance(node, yaml.SequenceNode):
+        if all(isinstance(item, yaml.ScalarNode) for item in node.value):
+            for index, item in enumerate(node.value):
+                lines[f"{key}[{index}]"] = item.start_mark.line + 1
+            return [constructor.construct_object(item) for item in node.value]
+        return _Unread("a list of lists or mappings")
+    return _Unread("a mapping")
+
+
+def _line_of(key: str, lines: Mapping[str, int]) -> int | None:
+    """Line of a dotted key, or of the nearest enclosing key the file gives."""
+    while key:
+        if key in lines:
+            return lines[key]
+        key = re.sub(r"(\[\d+\]|\.?[^.\[]*)$", "", key)
+    return None
+
+
+def load(cls: type[T], path: str | Path) -> T:
+    """Read the section ``cls`` from a YAML file of some of its keys (the others default).
+
+    Raises:
+        ConfigError: Unreadable or invalid file, unknown key, wrong type, value out of range;
+            names the file, the line and the dotted key.
+    """
+    path = Path(path)
+    node = read_yaml(path)
+    lines: dict[str, int] = {}
+    try:
+        if node is None:
+            return from_mapping(cls, None)
+        data = _node_data(node, cls, "", lines, yaml.constructor.SafeConstructor())
+        return from_mapping(cls, data)
+    except ConfigError as err:
+        line = err.line if err.line is not None else _line_of(err.key, lines)
+        if line is None and node is not None and not err.key:
+            line = node.start_mark.line + 1
+        raise ConfigError(err.key, err.reason, path=str(path), line=line) from None
+
+
+def _yaml_value(value: Any) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, enum.Enum):
+        return _yaml_value(value.value)
+    if isinstance(value, tuple):
+        return f"[{', '.join(_yaml_value(item) for item in value)}]"
+    if isinstance(value, str):
+        plain = re.fullmatch(r"[A-Za-z_][A-Za-z0-9_./-]*", value)
+        loaded = yaml.load(value, Loader=_Loader) if plain else None
+        return value if plain and loaded == value else '"' + value.replace('"', '\\"') + '"'
+    return repr(value)
+
+
+def _comment(text: str, indent: str) -> list[str]:
+    width = 98 - len(indent)
+    return [f"{indent}# {line}" for line in textwrap.wrap(text, width)]
+
+
+def _value_note(declared: _Declared) -> str:
+    meta = declared.setting
+    assert meta is not None
+    base, nullable = _optional(declared.kind)
+    parts = []
+    if typing.get_origin(base) is tuple:
+        count = "" if meta.length is None else f"{meta.length} "
+        parts.append(f"a list of {count}values")
+    if isinstance(base, type) and issubclass(base, enum.Enum):
+        parts.append("one of " + " | ".join(str(m.value) for m in base))
+    if base is str:
+        parts.append("text")
+    if meta.unit:
+        parts.append(meta.unit)
+    if meta.within is not None:
+        parts.append(f"{'each ' if typing.get_origin(base) is tuple else ''}in {meta.within}")
+    if nullable:
+        parts.append("or null")
+    return "; ".join(parts)
+
+
+def render_yaml(instance: Any, header: str) -> str:
+    """A YAML file of every key of a section with its value, each above a comment saying what it
+    does, its unit and its range (``header``: the opening comment)."""
+    lines = [f"# {line}".rstrip() for line in header.splitlines()]
+
+    def render(value: Any, indent: str) -> None:
+        for index, declared in enumerate(_declarations(type(value))):
+            if index or not indent:
+                lines.append("")
+            lines.extend(_comment(declared.description, indent))
+            item = getattr(value, declared.name)
+            if declared.setting is None:
+                lines.append(f"{indent}{declared.name}:")
+                render(item, indent + "  ")
+                continue
+            note = _value_note(declared)
+            if note:
+                lines.append(f"{indent}# ({note})")
+            lines.append(f"{indent}{declared.name}: {_yaml_value(item)}")
+
+    render(instance, "")
+    return "\n".join(lines) + "\n"
+
+
+# --- the estimator's configuration --------------------------------------------------------------
+
+#: Accepted values of ``motion_model``.
+MOTION_MODELS = tuple(model.value for model in MotionModel)
+
+_CTD_RANGES = {name: Range(low, high) for name, (low, high) in CTD_LIMITS.items()}
 
 
 @dataclass(frozen=True)
 class SoundSpeedConfig:
-    """Sound speed: a constant, or a profile from a CTD file or an inline cast (m/s, m, °C, psu)."""
+    """Sound speed: a constant, or a profile from a CTD file or an inline cast."""
 
-    constant_mps: float
-    ctd_path: str | None
-    depth_m: tuple[float, ...]
-    temperature_c: tuple[float, ...]
-    salinity_psu: tuple[float, ...]
-    equation: SoundSpeedEquation
-    latitude_deg: float
-    longitude_deg: float
+    constant_mps: float = setting(
+        constants.SOUND_SPEED_MPS,
+        "Depth-averaged speed of sound, used when no profile is given (Sec. 2.1; Appendix A: "
+        "1480 m/s in Port Susan). `--sound-speed M_S` sets it and ignores any profile below.",
+        unit="m/s",
+        within=Range(1300.0, 1800.0),
+    )
+    ctd_path: str | None = setting(
+        None,
+        "Profile from a CTD table: CSV with the header depth_m,temperature_c,salinity_psu, "
+        "depth strictly increasing. A relative path is relative to the configuration file. "
+        "null: none.",
+    )
+    depth_m: tuple[float, ...] = setting(
+        (),
+        "Or an inline cast instead of ctd_path: the depths (positive down, strictly "
+        "increasing), with as many temperatures and salinities below. Empty lists: none.",
+        unit="m",
+        within=_CTD_RANGES["depth_m"],
+    )
+    temperature_c: tuple[float, ...] = setting(
+        (),
+        "In-situ temperature at each depth of the inline cast.",
+        unit="°C",
+        within=_CTD_RANGES["temperature_c"],
+    )
+    salinity_psu: tuple[float, ...] = setting(
+        (),
+        "Practical salinity at each depth of the inline cast.",
+        unit="psu",
+        within=_CTD_RANGES["salinity_psu"],
+    )
+    equation: SoundSpeedEquation = setting(
+        SoundSpeedEquation.MACKENZIE,
+        "Equation turning a cast into sound speed: mackenzie (Mackenzie 1981) or teos10 "
+        "(TEOS-10 through gsw).",
+    )
+    latitude_deg: float = setting(
+        47.0,
+        "Latitude of the cast (TEOS-10 only); the default is Puget Sound.",
+        unit="degrees",
+        within=Range(-90.0, 90.0),
+    )
+    longitude_deg: float = setting(
+        -122.4,
+        "Longitude of the cast (TEOS-10 only).",
+        unit="degrees",
+        within=Range(-180.0, 180.0),
+    )
+
+    def __post_init__(self) -> None:
+        settle(self)
+        cast = {
+            "depth_m": self.depth_m,
+            "temperature_c": self.temperature_c,
+            "salinity_psu": self.salinity_psu,
+        }
+        if len({len(values) for values in cast.values()}) != 1:
+            sizes = ", ".join(f"{name} {len(values)}" for name, values in cast.items())
+            raise ConfigError("depth_m", f"the inline cast's lists differ in length: {sizes}")
+        for index in range(1, len(self.depth_m)):
+            if self.depth_m[index] <= self.depth_m[index - 1]:
+                raise ConfigError(f"depth_m[{index}]", "the cast's depths must increase strictly")
+        if self.ctd_path is not None and self.depth_m:
+            raise ConfigError("ctd_path", "give a CTD file or an inline cast, not both")
 
     @property
     def has_profile(self) -> bool:
@@ -70,301 +627,350 @@ class SoundSpeedConfig:
 
 @dataclass(frozen=True)
 class NoiseConfig:
-    """Measurement and process noise (s², m², rad², W per second)."""
+    """Measurement and process noise."""
 
-    rtt_variance_s2: float | None
-    range_variance_m2: float | None
-    heading_variance_rad2: float
-    process_noise_psd: tuple[float, ...]
-    turn_rate_psd: float
+    rtt_variance_s2: float | None = setting(
+        None,
+        "Round-trip-time variance (Appendix A calibration: 1.868e-6 s²); each range then gets "
+        "its own variance (c/2)² σ²_RTT carried onto the plane. Give exactly one of this and "
+        "range_variance_m2, the other null.",
+        unit="s²",
+        within=Range(0.0, 1.0e-2, open_low=True),
+    )
+    range_variance_m2: float | None = setting(
+        constants.RANGE_VARIANCE_M2,
+        "In-plane range variance, the same for every range (Sec. 5: 10 m², an order of "
+        "magnitude above the calibration, a worst case).",
+        unit="m²",
+        within=Range(0.0, 1.0e6, open_low=True),
+    )
+    heading_variance_rad2: float = setting(
+        constants.HEADING_VARIANCE_RAD2,
+        "Compass heading variance (Sec. 5 and Appendix A: 7.6e-5 rad²).",
+        unit="rad²",
+        within=Range(0.0, 10.0, open_low=True),
+    )
+    process_noise_psd: tuple[float, ...] = setting(
+        constants.PROCESS_NOISE_PSD,
+        "W: the diagonal process-noise spectral density of (N, E, ψ, Va, Vx, Vy), in m²/s, "
+        "m²/s, rad²/s, m²/s³, m²/s³, m²/s³ (Sec. 5: 1e-5 × (0, 0, 7.6, 0.1, 0.1, 0.1)).",
+        within=Range(0.0, 100.0),
+        length=6,
+    )
+    turn_rate_psd: float = setting(
+        1.0e-9,
+        "Spectral density of the turn-rate random walk (motion_model turn_rate_state only).",
+        unit="rad²/s³",
+        within=Range(0.0, 1.0),
+    )
+
+    def __post_init__(self) -> None:
+        settle(self)
+        if (self.rtt_variance_s2 is None) == (self.range_variance_m2 is None):
+            reason = "give exactly one of rtt_variance_s2 and range_variance_m2"
+            raise ConfigError("range_variance_m2", reason)
 
 
 @dataclass(frozen=True)
 class GateConfig:
-    """Rejection gates: lockout / window (s), difference filter (m/s, m, count), EKF gate,
-    node position jumps (m/s, m), compass spikes (degrees, None: off), turn rate (°/s)."""
+    """Rejection gates: of the pings, of the filter's updates and of the compass."""
 
-    lockout_s: float
-    window_s: float
-    difference_max_speed_mps: float
-    difference_slack_m: float
-    difference_reanchor_after: int
-    innovation_gate_probability: float
-    beacon_max_drift_mps: float
-    beacon_jump_slack_m: float
-    heading_spike_deg: float | None
-    max_turn_rate_dps: float
+    lockout_s: float = setting(
+        constants.NODE_LOCKOUT_S,
+        "A reply earlier than this after the ping is rejected (lockout or inhibit time; Sec. "
+        "2.3: 400 ms for a glider never within 300 m of a node).",
+        unit="s",
+        within=Range(0.0, 60.0),
+    )
+    window_s: float = setting(
+        constants.WINDOW_S,
+        "A reply later than this is rejected: each node listens for one window (Sec. 2.3: "
+        "4 s). Must exceed lockout_s.",
+        unit="s",
+        within=Range(0.0, 60.0, open_low=True),
+    )
+    difference_max_speed_mps: float = setting(
+        1.0,
+        "Difference filter on each node's consecutive replies (Sec. 2.1, Fig. 2): a slant range "
+        "may change by at most difference_slack_m + this × the time since the node's last "
+        "accepted reply. The largest rate of change of a slant range (glider, current, buoy "
+        "drift).",
+        unit="m/s",
+        within=Range(0.0, 100.0, open_low=True),
+    )
+    difference_slack_m: float = setting(
+        5.0,
+        "Range change the difference filter always allows (measurement noise).",
+        unit="m",
+        within=Range(0.0, 1.0e4),
+    )
+    difference_reanchor_after: int = setting(
+        3,
+        "After this many consecutive rejections of a node, a reply that agrees with the "
+        "previous rejected one becomes the new reference (a real jump is taken back).",
+        within=Range(1, 1000),
+    )
+    innovation_gate_probability: float = setting(
+        0.9973,
+        "Chi-square gate on the normalised innovation of each filter update: the probability "
+        "inside it (0.9973: 3 sigma); 1.0 disables the gate.",
+        within=Range(0.0, 1.0, open_low=True),
+    )
+    beacon_max_drift_mps: float = setting(
+        1.0,
+        "A node's position may move between its consecutive answered pings by at most "
+        "beacon_jump_slack_m + this × the time between them; a larger move is rejected as "
+        "beacon_jump (a GPS glitch). The largest drift speed of a surface node.",
+        unit="m/s",
+        within=Range(0.0, 100.0),
+    )
+    beacon_jump_slack_m: float = setting(
+        20.0,
+        "Node position change always allowed (GPS noise of two fixes).",
+        unit="m",
+        within=Range(0.0, 1.0e5),
+    )
+    heading_spike_deg: float | None = setting(
+        45.0,
+        "A compass reading farther than this from the filter's predicted heading is rejected "
+        "as heading_spike; null: no spike check.",
+        unit="degrees",
+        within=Range(0.0, 180.0, open_low=True),
+    )
+    max_turn_rate_dps: float = setting(
+        11.5,
+        "A turn-rate input (the attitude file's turn_rate_dps) beyond ± this is rejected.",
+        unit="°/s",
+        within=Range(0.0, 360.0, open_low=True),
+    )
+    gate_headings: bool = setting(
+        False,
+        "Whether the innovation gate applies to compass readings too. Off by default: with the "
+        "turn rate unknown the report's model lags the heading through a steady turn (NIS "
+        "about 14 at 0.9 °/s), so a gate would reject every reading of Section 5.",
+    )
 
-
-@dataclass(frozen=True)
-class HealthConfig:
-    """Filter divergence bounds: position variance (m²), rejection run (count), NIS window
-    (count) and the limit of its mean (dimensionless); the range gap after which the filter
-    starts again from a static fix (s, None: never)."""
-
-    max_position_variance_m2: float
-    max_consecutive_rejections: int
-    nis_window: int
-    nis_mean_limit: float
-    max_range_gap_s: float | None
-    max_fix_disagreements: int | None
-    fix_gate_probability: float
+    def __post_init__(self) -> None:
+        settle(self)
+        if self.window_s <= self.lockout_s:
+            raise ConfigError("window_s", f"must exceed lockout_s ({self.lockout_s} s)")
 
 
 @dataclass(frozen=True)
 class InitialStateConfig:
-    """Initial speed and current (m/s) and standard deviations of (N, E, ψ, Va, Vx, Vy, ω)."""
+    """Where the filter starts, besides the position and heading of its first static fix."""
 
-    speed_mps: float
-    current_north_mps: float
-    current_east_mps: float
-    std: tuple[float, ...]
+    speed_mps: float = setting(
+        constants.INITIAL_SPEED_MPS,
+        "Initial flow-relative speed (Sec. 5: Va0 = 0.2 m/s).",
+        unit="m/s",
+        within=Range(0.0, 10.0),
+    )
+    current_north_mps: float = setting(
+        0.0, "Initial current, north (Sec. 5: 0).", unit="m/s", within=Range(-10.0, 10.0)
+    )
+    current_east_mps: float = setting(
+        0.0, "Initial current, east (Sec. 5: 0).", unit="m/s", within=Range(-10.0, 10.0)
+    )
+    std: tuple[float, ...] = setting(
+        (10.0, 10.0, 0.1, 0.1, 0.2, 0.2, 0.02),
+        "Initial standard deviations of (N, E, ψ, Va, Vx, Vy, ω) in m, m, rad, m/s, m/s, m/s, "
+        "rad/s (ω: turn_rate_state only). The static fix's covariance replaces N, E and the "
+        "compass variance replaces ψ.",
+        within=Range(0.0, 1.0e6, open_low=True),
+        length=7,
+    )
+
+    def __post_init__(self) -> None:
+        settle(self)
+
+
+@dataclass(frozen=True)
+class HealthConfig:
+    """Supervision of the filter: divergence bounds, restarts, static-fix cross-checks."""
+
+    max_position_variance_m2: float = setting(
+        1.0e6,
+        "Divergence when the position variance var_north + var_east exceeds this (1e6: a 1 km "
+        "position error).",
+        unit="m²",
+        within=Range(0.0, 1.0e12, open_low=True),
+    )
+    max_consecutive_rejections: int = setting(
+        12,
+        "Divergence after this many consecutive rejections of the ranges (innovation gate), "
+        "of the compass readings (spike), or of everything as out of order (a wrong time stamp "
+        "in the filter).",
+        within=Range(1, 1_000_000),
+    )
+    nis_window: int = setting(
+        30,
+        "Accepted range updates whose mean normalised innovation squared (NIS) is watched.",
+        within=Range(1, 100_000),
+    )
+    nis_mean_limit: float = setting(
+        6.0,
+        "Divergence when that mean NIS exceeds this (its expectation is 1).",
+        within=Range(0.0, 1.0e6, open_low=True),
+    )
+    max_range_gap_s: float | None = setting(
+        300.0,
+        "When ranges come back after this long without one (the glider surfaced; Sec. 6: "
+        "replies are lost above 20 m), the filter starts again from a static fix instead of "
+        "gating the returning ranges against a prediction that drifted meanwhile; null: never.",
+        unit="s",
+        within=Range(0.0, 1.0e7, open_low=True),
+    )
+    max_gap_s: float | None = setting(
+        None,
+        "When an input (range or compass) comes this long after the filter's state, the filter "
+        "drops the state and starts again from the next static fix; null: never.",
+        unit="s",
+        within=Range(0.0, 1.0e7, open_low=True),
+    )
+    max_fix_disagreements: int | None = setting(
+        3,
+        "Consecutive ranging cycles whose static fix (from that cycle's own, mutually "
+        "consistent ranges) disagrees with the filter's position: the filter is stuck on a "
+        "wrong position that a few ranges still fit, and restarts from the fix; null: no check.",
+        within=Range(1, 1_000_000),
+    )
+    fix_gate_probability: float = setting(
+        0.9999,
+        "Probability inside the chi-square gates of the static-fix check: on the filter-to-fix "
+        "distance (2 degrees of freedom) and on the fix's own range residuals.",
+        within=Range(0.0, 1.0, open_low=True, open_high=True),
+    )
+    fix_check_interval_s: float = setting(
+        0.0,
+        "Least time between two static-fix checks (0: every cycle; each check costs one "
+        "least-squares fix).",
+        unit="s",
+        within=Range(0.0, 1.0e7),
+    )
+    fix_slack_m: float = setting(
+        1.0,
+        "Distance between the filter and a static fix that the check always allows, beyond "
+        "both covariances.",
+        unit="m",
+        within=Range(0.0, 1.0e4),
+    )
+    fix_speed_mps: float = setting(
+        1.0,
+        "Speed of the glider that the check allows for between the filter's time and the "
+        "fix's time.",
+        unit="m/s",
+        within=Range(0.0, 100.0),
+    )
+    degraded_fraction: float = setting(
+        0.5,
+        "Past this fraction of any divergence bound above, the filter reports itself degraded.",
+        within=Range(0.0, 1.0, open_low=True),
+    )
+
+    def __post_init__(self) -> None:
+        settle(self)
 
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """Everything ``lbl estimate`` needs; see ``default_config.yaml`` for units and defaults."""
+    """Everything ``lbl estimate``, ``lbl smooth`` and the estimator node need."""
 
-    tat_s: float
-    sound_speed: SoundSpeedConfig
-    noise: NoiseConfig
-    gates: GateConfig
-    motion_model: str
-    initial_state: InitialStateConfig
-    cycle_s: float
-    attitude_max_gap_s: float
-    health: HealthConfig
+    tat_s: float = setting(
+        constants.TAT_S,
+        "Turn-around time of the glider's transponder (Sec. 2.3: 20 ms). `--tat S` overrides it.",
+        unit="s",
+        within=Range(0.0, 1.0),
+    )
+    sound_speed: SoundSpeedConfig = section(SoundSpeedConfig, "Speed of sound.")
+    noise: NoiseConfig = section(NoiseConfig, "Measurement and process noise.")
+    gates: GateConfig = section(GateConfig, "Rejection gates.")
+    motion_model: MotionModel = setting(
+        MotionModel.REPORT,
+        "Motion model: report (6 states, eqs. 8-13, the turn rate u an input: the attitude "
+        "file's turn_rate_dps, 0 when absent) or turn_rate_state (7 states, the turn rate a "
+        "random-walk state).",
+    )
+    initial_state: InitialStateConfig = section(
+        InitialStateConfig, "The filter's initial speed, current and uncertainty."
+    )
+    cycle_s: float = setting(
+        constants.CYCLE_S,
+        "Period of a full ranging cycle: a static fix uses the ranges of one cycle (Sec. 2.3: "
+        "three 4 s windows, 12 s).",
+        unit="s",
+        within=Range(0.0, 3600.0, open_low=True),
+    )
+    attitude_max_gap_s: float = setting(
+        30.0,
+        "Depth and heading are interpolated from the attitude file at each reply time; across "
+        "a gap longer than this (or this far beyond the first or last record) the ping is "
+        "rejected as no_glider_depth.",
+        unit="s",
+        within=Range(0.0, 86400.0, open_low=True),
+    )
+    health: HealthConfig = section(
+        HealthConfig,
+        "Supervision of the filter. When one of the divergence bounds is passed the filter "
+        "counts a divergence, drops its track and starts again from the next static fix (past "
+        "degraded_fraction of a bound it reports itself degraded).",
+    )
+
+    def __post_init__(self) -> None:
+        settle(self)
+
+
+_DEFAULT_HEADER = """\
+Configuration of `lbl estimate`, `lbl smooth` and the estimator node: every key with what it
+does, its unit, its range and its default. A user file needs only the keys it changes; unknown
+keys are an error. Print this file with `lbl estimate --print-config`.
+References are to Techy, Morgansen, Woolsey (2010), "Long-baseline ranging system for acoustic
+underwater localization of the Seaglider" (UWAATR-2010-0001)."""
+
+#: The packaged default configuration: :func:`default_config_text`, written out (a test keeps
+#: the two equal).
+DEFAULT_CONFIG_PATH = Path(__file__).with_name("default_config.yaml")
 
 
 def default_config_text() -> str:
-    """The packaged, commented default configuration (YAML)."""
-    return DEFAULT_CONFIG_PATH.read_text(encoding="utf-8")
+    """Every key of the estimator's configuration with its default, commented (YAML)."""
+    return render_yaml(EstimatorConfig(), _DEFAULT_HEADER)
 
 
-def _merge(defaults: Mapping[str, Any], user: Mapping[str, Any], prefix: str) -> dict[str, Any]:
-    """Overlay ``user`` on ``defaults``; a key not in ``defaults`` is an error."""
-    merged = dict(defaults)
-    for key, value in user.items():
-        dotted = f"{prefix}{key}"
-        if key not in defaults:
-            raise ConfigError(dotted, f"unknown key; known: {', '.join(sorted(defaults))}")
-        if isinstance(defaults[key], dict):
-            if not isinstance(value, Mapping):
-                raise ConfigError(dotted, f"must be a mapping, got {value!r}")
-            merged[key] = _merge(defaults[key], value, f"{dotted}.")
-        else:
-            merged[key] = value
-    return merged
-
-
-def _float(key: str, value: Any, *, positive: bool = False, non_negative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(key, f"must be a number, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ConfigError(key, f"must be finite, got {value!r}")
-    if positive and number <= 0.0:
-        raise ConfigError(key, f"must be positive, got {value!r}")
-    if non_negative and number < 0.0:
-        raise ConfigError(key, f"must be >= 0, got {value!r}")
-    return number
-
-
-def _optional_float(key: str, value: Any, *, positive: bool = False) -> float | None:
-    return None if value is None else _float(key, value, positive=positive)
-
-
-def _floats(key: str, value: Any, *, non_negative: bool = False) -> tuple[float, ...]:
-    if not isinstance(value, list | tuple):
-        raise ConfigError(key, f"must be a list of numbers, got {value!r}")
-    return tuple(
-        _float(f"{key}[{index}]", item, non_negative=non_negative)
-        for index, item in enumerate(value)
-    )
-
-
-def _sound_speed(data: Mapping[str, Any], base_dir: Path | None) -> SoundSpeedConfig:
-    try:
-        equation = SoundSpeedEquation(data["equation"])
-    except ValueError as err:
-        names = ", ".join(member.value for member in SoundSpeedEquation)
-        raise ConfigError("sound_speed.equation", f"must be one of {names}") from err
-    ctd_path = data["ctd_path"]
-    if ctd_path is not None:
-        if not isinstance(ctd_path, str):
-            raise ConfigError("sound_speed.ctd_path", f"must be a path or null, got {ctd_path!r}")
-        if base_dir is not None and not Path(ctd_path).is_absolute():
-            ctd_path = str(base_dir / ctd_path)
-    cast = {
-        name: _floats(f"sound_speed.{name}", data[name])
-        for name in ("depth_m", "temperature_c", "salinity_psu")
-    }
-    if len({len(values) for values in cast.values()}) != 1:
-        sizes = {name: len(values) for name, values in cast.items()}
-        raise ConfigError("sound_speed.depth_m", f"inline cast lists differ in length: {sizes}")
-    if ctd_path is not None and cast["depth_m"]:
-        raise ConfigError("sound_speed.ctd_path", "give a CTD file or an inline cast, not both")
-    return SoundSpeedConfig(
-        constant_mps=_float("sound_speed.constant_mps", data["constant_mps"], positive=True),
-        ctd_path=ctd_path,
-        equation=equation,
-        latitude_deg=_float("sound_speed.latitude_deg", data["latitude_deg"]),
-        longitude_deg=_float("sound_speed.longitude_deg", data["longitude_deg"]),
-        **cast,
-    )
-
-
-def _noise(data: Mapping[str, Any]) -> NoiseConfig:
-    rtt = _optional_float("noise.rtt_variance_s2", data["rtt_variance_s2"], positive=True)
-    rng = _optional_float("noise.range_variance_m2", data["range_variance_m2"], positive=True)
-    if (rtt is None) == (rng is None):
-        raise ConfigError(
-            "noise.range_variance_m2", "give exactly one of rtt_variance_s2 and range_variance_m2"
-        )
-    psd = _floats("noise.process_noise_psd", data["process_noise_psd"], non_negative=True)
-    if len(psd) != 6:
-        raise ConfigError("noise.process_noise_psd", f"needs 6 values, got {len(psd)}")
-    return NoiseConfig(
-        rtt_variance_s2=rtt,
-        range_variance_m2=rng,
-        heading_variance_rad2=_float(
-            "noise.heading_variance_rad2", data["heading_variance_rad2"], positive=True
-        ),
-        process_noise_psd=psd,
-        turn_rate_psd=_float("noise.turn_rate_psd", data["turn_rate_psd"], non_negative=True),
-    )
-
-
-def _probability(key: str, value: Any) -> float:
-    probability = _float(key, value, positive=True)
-    if probability > 1.0:
-        raise ConfigError(key, f"must be <= 1, got {probability}")
-    return probability
-
-
-def _count(key: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ConfigError(key, f"must be an integer >= 1: {value}")
-    return value
-
-
-def _gates(data: Mapping[str, Any]) -> GateConfig:
-    lockout = _float("gates.lockout_s", data["lockout_s"], non_negative=True)
-    window = _float("gates.window_s", data["window_s"], positive=True)
-    if window <= lockout:
-        raise ConfigError("gates.window_s", f"must exceed lockout_s ({lockout} s)")
-    reanchor = _count("gates.difference_reanchor_after", data["difference_reanchor_after"])
-    spike = _optional_float("gates.heading_spike_deg", data["heading_spike_deg"], positive=True)
-    if spike is not None and spike > 180.0:
-        raise ConfigError("gates.heading_spike_deg", f"must be <= 180 or null, got {spike}")
-    probability = _probability(
-        "gates.innovation_gate_probability", data["innovation_gate_probability"]
-    )
-    return GateConfig(
-        lockout_s=lockout,
-        window_s=window,
-        difference_max_speed_mps=_float(
-            "gates.difference_max_speed_mps", data["difference_max_speed_mps"], positive=True
-        ),
-        difference_slack_m=_float(
-            "gates.difference_slack_m", data["difference_slack_m"], non_negative=True
-        ),
-        difference_reanchor_after=reanchor,
-        innovation_gate_probability=probability,
-        beacon_max_drift_mps=_float(
-            "gates.beacon_max_drift_mps", data["beacon_max_drift_mps"], non_negative=True
-        ),
-        beacon_jump_slack_m=_float(
-            "gates.beacon_jump_slack_m", data["beacon_jump_slack_m"], non_negative=True
-        ),
-        heading_spike_deg=spike,
-        max_turn_rate_dps=_float(
-            "gates.max_turn_rate_dps", data["max_turn_rate_dps"], positive=True
-        ),
-    )
-
-
-def _health(data: Mapping[str, Any]) -> HealthConfig:
-    return HealthConfig(
-        max_position_variance_m2=_float(
-            "health.max_position_variance_m2", data["max_position_variance_m2"], positive=True
-        ),
-        max_consecutive_rejections=_count(
-            "health.max_consecutive_rejections", data["max_consecutive_rejections"]
-        ),
-        nis_window=_count("health.nis_window", data["nis_window"]),
-        nis_mean_limit=_float("health.nis_mean_limit", data["nis_mean_limit"], positive=True),
-        max_range_gap_s=_optional_float(
-            "health.max_range_gap_s", data["max_range_gap_s"], positive=True
-        ),
-        max_fix_disagreements=None
-        if data["max_fix_disagreements"] is None
-        else _count("health.max_fix_disagreements", data["max_fix_disagreements"]),
-        fix_gate_probability=_probability(
-            "health.fix_gate_probability", data["fix_gate_probability"]
-        ),
-    )
-
-
-def _initial_state(data: Mapping[str, Any]) -> InitialStateConfig:
-    std = _floats("initial_state.std", data["std"])
-    if len(std) != 7 or any(value <= 0.0 for value in std):
-        raise ConfigError("initial_state.std", "needs 7 positive values (N, E, ψ, Va, Vx, Vy, ω)")
-    return InitialStateConfig(
-        speed_mps=_float("initial_state.speed_mps", data["speed_mps"], non_negative=True),
-        current_north_mps=_float("initial_state.current_north_mps", data["current_north_mps"]),
-        current_east_mps=_float("initial_state.current_east_mps", data["current_east_mps"]),
-        std=std,
-    )
+def _relative_to(config: EstimatorConfig, base_dir: Path | None) -> EstimatorConfig:
+    """A relative ``sound_speed.ctd_path`` made relative to ``base_dir``."""
+    ctd_path = config.sound_speed.ctd_path
+    if base_dir is None or ctd_path is None or Path(ctd_path).is_absolute():
+        return config
+    sound_speed = dataclasses.replace(config.sound_speed, ctd_path=str(base_dir / ctd_path))
+    return dataclasses.replace(config, sound_speed=sound_speed)
 
 
 def config_from_mapping(
     user: Mapping[str, Any] | None = None, base_dir: Path | None = None
 ) -> EstimatorConfig:
-    """Build a validated configuration from the defaults overlaid with ``user``.
+    """The defaults overlaid with ``user`` (nested keys of ``default_config.yaml``, any subset).
 
     Args:
-        user: Nested mapping with the keys of ``default_config.yaml`` (any subset).
+        user: Nested mapping with the keys of ``default_config.yaml``.
         base_dir: Folder that a relative ``sound_speed.ctd_path`` is relative to.
 
     Raises:
         ConfigError: Unknown key or invalid value (names the dotted key).
     """
-    data = _merge(yaml.safe_load(default_config_text()), user or {}, "")
-    motion_model = data["motion_model"]
-    if motion_model not in MOTION_MODELS:
-        raise ConfigError("motion_model", f"must be one of {', '.join(MOTION_MODELS)}")
-    return EstimatorConfig(
-        tat_s=_float("tat_s", data["tat_s"], non_negative=True),
-        sound_speed=_sound_speed(data["sound_speed"], base_dir),
-        noise=_noise(data["noise"]),
-        gates=_gates(data["gates"]),
-        motion_model=motion_model,
-        initial_state=_initial_state(data["initial_state"]),
-        cycle_s=_float("cycle_s", data["cycle_s"], positive=True),
-        attitude_max_gap_s=_float("attitude_max_gap_s", data["attitude_max_gap_s"], positive=True),
-        health=_health(data["health"]),
-    )
+    return _relative_to(from_mapping(EstimatorConfig, user), base_dir)
 
 
 def load_config(path: str | Path | None = None) -> EstimatorConfig:
     """Load a YAML configuration file (None: the defaults).
 
     Raises:
-        ConfigError: Unreadable file, invalid YAML, unknown key or invalid value.
+        ConfigError: Unreadable file, invalid YAML, unknown key or invalid value, naming the
+            file, the line and the key.
     """
     if path is None:
-        return config_from_mapping()
-    path = Path(path)
-    try:
-        user = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as err:
-        raise ConfigError(str(path), f"cannot read: {err.strerror}") from err
-    except yaml.YAMLError as err:
-        raise ConfigError(str(path), f"invalid YAML: {err}".replace("\n", " ")) from err
-    if user is not None and not isinstance(user, Mapping):
-        raise ConfigError(str(path), "the file must hold a mapping of keys")
-    return config_from_mapping(user, base_dir=path.parent)
+        return EstimatorConfig()
+    return _relative_to(load(EstimatorConfig, path), Path(path).parent)
 
 
 def with_overrides(
@@ -373,43 +979,41 @@ def with_overrides(
     """Apply the command-line overrides: a TAT (s) and a constant sound speed (m/s).
 
     A sound-speed override replaces any profile.
+
+    Raises:
+        ConfigError: A value out of its declared range (the key is the option).
     """
-    if tat_s is not None:
-        config = dataclasses.replace(config, tat_s=_float("--tat", tat_s, non_negative=True))
+    try:
+        if tat_s is not None:
+            config = dataclasses.replace(config, tat_s=tat_s)
+    except ConfigError as err:
+        raise ConfigError("--tat", err.reason) from None
     if sound_speed_mps is not None:
-        speed = _float("--sound-speed", sound_speed_mps, positive=True)
-        sound_speed = dataclasses.replace(
-            config.sound_speed,
-            constant_mps=speed,
-            ctd_path=None,
-            depth_m=(),
-            temperature_c=(),
-            salinity_psu=(),
-        )
+        try:
+            sound_speed = dataclasses.replace(
+                config.sound_speed,
+                constant_mps=sound_speed_mps,
+                ctd_path=None,
+                depth_m=(),
+                temperature_c=(),
+                salinity_psu=(),
+            )
+        except ConfigError as err:
+            raise ConfigError("--sound-speed", err.reason) from None
         config = dataclasses.replace(config, sound_speed=sound_speed)
     return config
 
 
 def config_to_mapping(config: EstimatorConfig) -> dict[str, Any]:
     """The configuration as plain YAML/JSON data (the same keys as the YAML file)."""
-
-    def plain(value: Any) -> Any:
-        if isinstance(value, SoundSpeedEquation):
-            return value.value
-        if isinstance(value, tuple):
-            return [plain(item) for item in value]
-        if isinstance(value, dict):
-            return {key: plain(item) for key, item in value.items()}
-        return value
-
-    return plain(dataclasses.asdict(config))  # type: ignore[no-any-return]
+    return to_mapping(config)
 
 
 def sound_speed_model(config: SoundSpeedConfig) -> SoundSpeedModel:
     """The sound-speed model a configuration describes (constant, or profile from a cast).
 
     Raises:
-        InputError: Malformed CTD file. ConfigError: invalid cast.
+        InputError: Malformed CTD file (names its line). ConfigError: invalid cast.
     """
     if config.ctd_path is not None:
         return SoundSpeedProfile.from_csv(

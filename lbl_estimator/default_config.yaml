@@ -1,122 +1,226 @@
-# Configuration of `lbl estimate` (and of the estimator node). Every key, with its unit and
-# default. A user file needs only the keys it changes; unknown keys are an error.
-# Print this file with `lbl estimate --print-config`.
+# Configuration of `lbl estimate`, `lbl smooth` and the estimator node: every key with what it
+# does, its unit, its range and its default. A user file needs only the keys it changes; unknown
+# keys are an error. Print this file with `lbl estimate --print-config`.
 # References are to Techy, Morgansen, Woolsey (2010), "Long-baseline ranging system for acoustic
-# underwater localization of the Seaglider".
+# underwater localization of the Seaglider" (UWAATR-2010-0001).
 
-# Turn-around time of the glider's transponder, s (Sec. 2.3: 20 ms). `--tat S` overrides it.
-tat_s: 0.020
+# Turn-around time of the glider's transponder (Sec. 2.3: 20 ms). `--tat S` overrides it.
+# (s; in [0, 1])
+tat_s: 0.02
 
+# Speed of sound.
 sound_speed:
-  # Depth-averaged speed of sound, m/s, used when no profile is given (Sec. 2.1).
-  # `--sound-speed M_S` sets it and ignores any profile below.
+  # Depth-averaged speed of sound, used when no profile is given (Sec. 2.1; Appendix A: 1480 m/s in
+  # Port Susan). `--sound-speed M_S` sets it and ignores any profile below.
+  # (m/s; in [1300, 1800])
   constant_mps: 1480.0
-  # Profile from a CTD table: CSV with the header depth_m,temperature_c,salinity_psu, depth
-  # strictly increasing. A relative path is relative to the configuration file. null: none.
+
+  # Profile from a CTD table: CSV with the header depth_m,temperature_c,salinity_psu, depth strictly
+  # increasing. A relative path is relative to the configuration file. null: none.
+  # (text; or null)
   ctd_path: null
-  # Or an inline cast (instead of ctd_path): equally long lists of depth (m, positive down),
-  # in-situ temperature (°C) and practical salinity (psu). Empty lists: none.
+
+  # Or an inline cast instead of ctd_path: the depths (positive down, strictly increasing), with as
+  # many temperatures and salinities below. Empty lists: none.
+  # (a list of values; m; each in [0, 11000])
   depth_m: []
+
+  # In-situ temperature at each depth of the inline cast.
+  # (a list of values; °C; each in [-2.5, 40])
   temperature_c: []
+
+  # Practical salinity at each depth of the inline cast.
+  # (a list of values; psu; each in [0, 42])
   salinity_psu: []
-  # Equation turning the cast into sound speed: mackenzie (Mackenzie 1981) | teos10 (gsw).
+
+  # Equation turning a cast into sound speed: mackenzie (Mackenzie 1981) or teos10 (TEOS-10 through
+  # gsw).
+  # (one of mackenzie | teos10)
   equation: mackenzie
-  # Position of the cast, degrees (TEOS-10 only). Defaults: Puget Sound.
+
+  # Latitude of the cast (TEOS-10 only); the default is Puget Sound.
+  # (degrees; in [-90, 90])
   latitude_deg: 47.0
+
+  # Longitude of the cast (TEOS-10 only).
+  # (degrees; in [-180, 180])
   longitude_deg: -122.4
 
+# Measurement and process noise.
 noise:
-  # Give exactly one of rtt_variance_s2 and range_variance_m2 (the other null).
-  # Round-trip-time variance, s² (Appendix A calibration: 1.868e-6 s²); each range then gets
-  # its own variance (c/2)² σ²_RTT projected onto the plane.
+  # Round-trip-time variance (Appendix A calibration: 1.868e-6 s²); each range then gets its own
+  # variance (c/2)² σ²_RTT carried onto the plane. Give exactly one of this and range_variance_m2,
+  # the other null.
+  # (s²; in (0, 0.01]; or null)
   rtt_variance_s2: null
-  # In-plane range variance, m², the same for every range (Sec. 5: 10 m², an order of
-  # magnitude above the calibration, a worst case).
-  range_variance_m2: 10.0
-  # Compass heading variance, rad² (Sec. 5 and Appendix A: 7.6e-5 rad²).
-  heading_variance_rad2: 7.6e-5
-  # W: diagonal process-noise spectral density per second for (N, E, ψ, Va, Vx, Vy), in
-  # m²/s, m²/s, rad²/s, m²/s³, m²/s³, m²/s³ (Sec. 5: 1e-5 × (0, 0, 7.6, 0.1, 0.1, 0.1)).
-  process_noise_psd: [0.0, 0.0, 7.6e-5, 1.0e-6, 1.0e-6, 1.0e-6]
-  # Spectral density of the turn-rate random walk, rad²/s³ (motion_model turn_rate_state only).
-  turn_rate_psd: 1.0e-9
 
+  # In-plane range variance, the same for every range (Sec. 5: 10 m², an order of magnitude above
+  # the calibration, a worst case).
+  # (m²; in (0, 1e+06]; or null)
+  range_variance_m2: 10.0
+
+  # Compass heading variance (Sec. 5 and Appendix A: 7.6e-5 rad²).
+  # (rad²; in (0, 10])
+  heading_variance_rad2: 7.6e-05
+
+  # W: the diagonal process-noise spectral density of (N, E, ψ, Va, Vx, Vy), in m²/s, m²/s, rad²/s,
+  # m²/s³, m²/s³, m²/s³ (Sec. 5: 1e-5 × (0, 0, 7.6, 0.1, 0.1, 0.1)).
+  # (a list of 6 values; each in [0, 100])
+  process_noise_psd: [0.0, 0.0, 7.6e-05, 1e-06, 1e-06, 1e-06]
+
+  # Spectral density of the turn-rate random walk (motion_model turn_rate_state only).
+  # (rad²/s³; in [0, 1])
+  turn_rate_psd: 1e-09
+
+# Rejection gates.
 gates:
-  # A reply earlier than this after the ping is rejected (lockout / inhibit time), s
-  # (Sec. 2.3: 400 ms for a glider never within 300 m of a node).
+  # A reply earlier than this after the ping is rejected (lockout or inhibit time; Sec. 2.3: 400 ms
+  # for a glider never within 300 m of a node).
+  # (s; in [0, 60])
   lockout_s: 0.4
-  # A reply later than this is rejected (each node listens one 4 s window), s (Sec. 2.3).
+
+  # A reply later than this is rejected: each node listens for one window (Sec. 2.3: 4 s). Must
+  # exceed lockout_s.
+  # (s; in (0, 60])
   window_s: 4.0
-  # Difference filter, per node, on consecutive replies (Sec. 2.1, Fig. 2): a slant range may
-  # change by at most slack + max_speed × time since the node's last accepted reply.
-  # Largest rate of change of a slant range (glider + current + buoy drift), m/s.
+
+  # Difference filter on each node's consecutive replies (Sec. 2.1, Fig. 2): a slant range may
+  # change by at most difference_slack_m + this × the time since the node's last accepted reply. The
+  # largest rate of change of a slant range (glider, current, buoy drift).
+  # (m/s; in (0, 100])
   difference_max_speed_mps: 1.0
-  # Range change always allowed (measurement noise), m.
+
+  # Range change the difference filter always allows (measurement noise).
+  # (m; in [0, 10000])
   difference_slack_m: 5.0
-  # After this many consecutive rejections of a node, a reply that agrees with the previous
-  # rejected one becomes the new reference (a real jump is taken back), count.
+
+  # After this many consecutive rejections of a node, a reply that agrees with the previous rejected
+  # one becomes the new reference (a real jump is taken back).
+  # (in [1, 1000])
   difference_reanchor_after: 3
-  # Chi-square gate on the normalised innovation of each EKF update, probability in (0, 1];
-  # 1.0 disables the gate. 0.9973 is the 3-sigma probability.
+
+  # Chi-square gate on the normalised innovation of each filter update: the probability inside it
+  # (0.9973: 3 sigma); 1.0 disables the gate.
+  # (in (0, 1])
   innovation_gate_probability: 0.9973
-  # A node's position may move between its consecutive answered pings by at most
-  # slack + drift × time between them; a larger move is rejected as beacon_jump (a GPS glitch).
-  # Largest drift speed of a surface node, m/s.
+
+  # A node's position may move between its consecutive answered pings by at most beacon_jump_slack_m
+  # + this × the time between them; a larger move is rejected as beacon_jump (a GPS glitch). The
+  # largest drift speed of a surface node.
+  # (m/s; in [0, 100])
   beacon_max_drift_mps: 1.0
-  # Position change always allowed (GPS noise of two fixes), m.
+
+  # Node position change always allowed (GPS noise of two fixes).
+  # (m; in [0, 100000])
   beacon_jump_slack_m: 20.0
-  # A compass reading more than this from the filter's predicted heading is rejected as
-  # heading_spike, degrees in (0, 180]; null: no spike check. (The chi-square gate above applies
-  # to ranges only: the report model lags the heading in a turn.)
+
+  # A compass reading farther than this from the filter's predicted heading is rejected as
+  # heading_spike; null: no spike check.
+  # (degrees; in (0, 180]; or null)
   heading_spike_deg: 45.0
-  # A turn-rate input (attitude file's turn_rate_dps) beyond ± this is rejected, °/s.
+
+  # A turn-rate input (the attitude file's turn_rate_dps) beyond ± this is rejected.
+  # (°/s; in (0, 360])
   max_turn_rate_dps: 11.5
 
-# Motion model: report (6 states, eqs. 8-13, turn rate u an input: the attitude file's
-# turn_rate_dps, 0 when absent) | turn_rate_state (7 states, turn rate a random-walk state).
+  # Whether the innovation gate applies to compass readings too. Off by default: with the turn rate
+  # unknown the report's model lags the heading through a steady turn (NIS about 14 at 0.9 °/s), so
+  # a gate would reject every reading of Section 5.
+  gate_headings: false
+
+# Motion model: report (6 states, eqs. 8-13, the turn rate u an input: the attitude file's
+# turn_rate_dps, 0 when absent) or turn_rate_state (7 states, the turn rate a random-walk state).
+# (one of report | turn_rate_state)
 motion_model: report
 
+# The filter's initial speed, current and uncertainty.
 initial_state:
-  # Initial flow-relative speed, m/s (Sec. 5: Va0 = 0.2 m/s).
+  # Initial flow-relative speed (Sec. 5: Va0 = 0.2 m/s).
+  # (m/s; in [0, 10])
   speed_mps: 0.2
-  # Initial current, north and east, m/s (Sec. 5: 0 and 0).
+
+  # Initial current, north (Sec. 5: 0).
+  # (m/s; in [-10, 10])
   current_north_mps: 0.0
+
+  # Initial current, east (Sec. 5: 0).
+  # (m/s; in [-10, 10])
   current_east_mps: 0.0
-  # Initial standard deviations of (N, E, ψ, Va, Vx, Vy, ω) in m, m, rad, m/s, m/s, m/s, rad/s
-  # (ω used by turn_rate_state only). The position and heading come from the first static fix
-  # and the compass: the fix's covariance replaces N, E and the compass variance replaces ψ.
+
+  # Initial standard deviations of (N, E, ψ, Va, Vx, Vy, ω) in m, m, rad, m/s, m/s, m/s, rad/s (ω:
+  # turn_rate_state only). The static fix's covariance replaces N, E and the compass variance
+  # replaces ψ.
+  # (a list of 7 values; each in (0, 1e+06])
   std: [10.0, 10.0, 0.1, 0.1, 0.2, 0.2, 0.02]
 
-# Period of a full ranging cycle, s: static fixes use the ranges of one cycle (Sec. 2.3:
-# three 4 s windows = 12 s).
+# Period of a full ranging cycle: a static fix uses the ranges of one cycle (Sec. 2.3: three 4 s
+# windows, 12 s).
+# (s; in (0, 3600])
 cycle_s: 12.0
 
-# Depth and heading are interpolated from the attitude file at each reply time; across a gap
-# longer than this (or this far beyond the first / last record) the ping is rejected as
-# no_glider_depth, s.
+# Depth and heading are interpolated from the attitude file at each reply time; across a gap longer
+# than this (or this far beyond the first or last record) the ping is rejected as no_glider_depth.
+# (s; in (0, 86400])
 attitude_max_gap_s: 30.0
 
-# Filter divergence: when one of these bounds is passed the filter counts a divergence, drops
-# its track and re-initialises from the next static fix (past half of a bound it reports
-# itself degraded).
+# Supervision of the filter. When one of the divergence bounds is passed the filter counts a
+# divergence, drops its track and starts again from the next static fix (past degraded_fraction of a
+# bound it reports itself degraded).
 health:
-  # Position variance var_north + var_east, m² (1e6: a 1 km position error).
-  max_position_variance_m2: 1.0e+6
-  # Consecutive rejections of the ranges (innovation gate), of the compass readings (spike), or
-  # of everything as out of order (a wrong time stamp in the filter), count.
+  # Divergence when the position variance var_north + var_east exceeds this (1e6: a 1 km position
+  # error).
+  # (m²; in (0, 1e+12])
+  max_position_variance_m2: 1000000.0
+
+  # Divergence after this many consecutive rejections of the ranges (innovation gate), of the
+  # compass readings (spike), or of everything as out of order (a wrong time stamp in the filter).
+  # (in [1, 1e+06])
   max_consecutive_rejections: 12
-  # Accepted range updates whose mean normalised innovation squared is watched, count.
+
+  # Accepted range updates whose mean normalised innovation squared (NIS) is watched.
+  # (in [1, 100000])
   nis_window: 30
-  # Limit of that mean (its expectation is 1), dimensionless.
+
+  # Divergence when that mean NIS exceeds this (its expectation is 1).
+  # (in (0, 1e+06])
   nis_mean_limit: 6.0
-  # When ranges come back after this long without one (the glider surfaced, Sec. 6: replies
-  # are lost above 20 m), the filter starts again from a static fix rather than gating the
-  # returning ranges against a prediction that drifted meanwhile, s. null: never.
+
+  # When ranges come back after this long without one (the glider surfaced; Sec. 6: replies are lost
+  # above 20 m), the filter starts again from a static fix instead of gating the returning ranges
+  # against a prediction that drifted meanwhile; null: never.
+  # (s; in (0, 1e+07]; or null)
   max_range_gap_s: 300.0
-  # Consecutive ranging cycles whose static fix (from that cycle's own, mutually consistent
-  # ranges) disagrees with the filter's position: the filter is stuck on a wrong position that
-  # a few ranges still fit, and restarts from the fix, count. null: no check.
+
+  # When an input (range or compass) comes this long after the filter's state, the filter drops the
+  # state and starts again from the next static fix; null: never.
+  # (s; in (0, 1e+07]; or null)
+  max_gap_s: null
+
+  # Consecutive ranging cycles whose static fix (from that cycle's own, mutually consistent ranges)
+  # disagrees with the filter's position: the filter is stuck on a wrong position that a few ranges
+  # still fit, and restarts from the fix; null: no check.
+  # (in [1, 1e+06]; or null)
   max_fix_disagreements: 3
-  # Probability inside the chi-square (2 dof) gate on the filter-to-fix distance, with both
-  # covariances and the glider's motion during the cycle allowed for, in (0, 1).
+
+  # Probability inside the chi-square gates of the static-fix check: on the filter-to-fix distance
+  # (2 degrees of freedom) and on the fix's own range residuals.
+  # (in (0, 1))
   fix_gate_probability: 0.9999
+
+  # Least time between two static-fix checks (0: every cycle; each check costs one least-squares
+  # fix).
+  # (s; in [0, 1e+07])
+  fix_check_interval_s: 0.0
+
+  # Distance between the filter and a static fix that the check always allows, beyond both
+  # covariances.
+  # (m; in [0, 10000])
+  fix_slack_m: 1.0
+
+  # Speed of the glider that the check allows for between the filter's time and the fix's time.
+  # (m/s; in [0, 100])
+  fix_speed_mps: 1.0
+
+  # Past this fraction of any divergence bound above, the filter reports itself degraded.
+  # (in (0, 1])
+  degraded_fraction: 0.5

@@ -30,7 +30,7 @@ from scipy.stats import chi2
 
 from lbl_estimator import static_fix
 from lbl_estimator.errors import ConfigError, EstimationError
-from lbl_estimator.types import RangeMeasurement, Rejection
+from lbl_estimator.types import MotionModel, RangeMeasurement, Rejection
 
 __all__ = [
     "DivergenceCause",
@@ -58,19 +58,6 @@ _STATIC_FIX_CYCLE_S = 12.0
 #: A prediction that would turn by more than this (|ω|·dt, rad) is refused as a numerical
 #: failure: it is a wrong time stamp or a diverged turn rate, and would need |ω|·dt / 0.5 panels.
 _MAX_PROPAGATION_TURN_RAD = 2000.0
-
-
-class MotionModel(enum.Enum):
-    """Which process model the filter uses.
-
-    REPORT: the report's six states (N, E, ψ, Va, Vx, Vy); the turn rate is an input u
-        (0 when unknown, as in the report's Section 5).
-    TURN_RATE_STATE: seven states, the turn rate ω appended as a random walk with PSD
-        ``turn_rate_psd``; a turn-rate input, when given, is ignored (ω is estimated).
-    """
-
-    REPORT = "report"
-    TURN_RATE_STATE = "turn_rate_state"
 
 
 @dataclass(frozen=True)

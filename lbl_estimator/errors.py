@@ -24,12 +24,22 @@ class InputError(LblError):
 
 
 class ConfigError(LblError):
-    """Invalid configuration value: names the key and what is wrong with it."""
+    """Invalid configuration value: names the key and what is wrong with it, and the file and
+    its 1-based line when it came from one (``key`` "" for the file as a whole)."""
 
-    def __init__(self, key: str, reason: str) -> None:
+    def __init__(
+        self, key: str, reason: str, *, path: str | None = None, line: int | None = None
+    ) -> None:
         self.key = key
         self.reason = reason
-        super().__init__(f"configuration key {key!r}: {reason}")
+        self.path = path
+        self.line = line
+        if path is None and line is None:
+            super().__init__(f"configuration key {key!r}: {reason}")
+            return
+        where = [path or "configuration", *([f"line {line}"] if line is not None else [])]
+        where += [f"key {key!r}"] if key else []
+        super().__init__(f"{', '.join(where)}: {reason}")
 
 
 class EstimationError(LblError):

@@ -33,6 +33,7 @@ from lbl_estimator.logs import cell_number, csv_rows
 
 __all__ = [
     "CTD_COLUMNS",
+    "CTD_LIMITS",
     "MACKENZIE_VALIDITY",
     "ConstantSoundSpeed",
     "SoundSpeedDomainError",
@@ -55,6 +56,15 @@ MACKENZIE_VALIDITY = {
 
 #: Columns a CTD table must have (header line of the CSV file).
 CTD_COLUMNS = ("depth_m", "temperature_c", "salinity_psu")
+
+#: Physically possible values of a cast, (low, high) for depth m, temperature °C, salinity psu:
+#: the ocean's deepest point is about 11 km; seawater freezes near −2 °C; PSS-78 is defined up to
+#: 42. A value outside is a fill value or a wrong column, refused where it is read.
+CTD_LIMITS = {
+    "depth_m": (0.0, 11000.0),
+    "temperature_c": (-2.5, 40.0),
+    "salinity_psu": (0.0, 42.0),
+}
 
 
 class SoundSpeedDomainError(LblError, ValueError):
@@ -286,13 +296,19 @@ class SoundSpeedProfile:
         Depths must be strictly increasing (bin a raw cast first).
 
         Raises:
-            InputError: Missing column, unparsable or non-finite value, non-increasing depth;
-                names the file, the 1-based line and the column.
+            InputError: Missing column, unparsable or non-finite value, a value outside
+                :data:`CTD_LIMITS`, non-increasing depth; names the file, the 1-based line and
+                the column.
         """
         path = Path(path)
         table: list[tuple[float, ...]] = []
         for row in csv_rows(path, CTD_COLUMNS, ignore_unknown=True, comment_prefix="#"):
             values = tuple(cell_number(path, row, column) for column in CTD_COLUMNS)
+            for column, value in zip(CTD_COLUMNS, values, strict=True):
+                low, high = CTD_LIMITS[column]
+                if not low <= value <= high:
+                    reason = f"{value:g} is outside [{low:g}, {high:g}] (a fill value?)"
+                    raise InputError(str(path), row.line, column, reason)
             if table and values[0] <= table[-1][0]:
                 reason = "depth must increase strictly"
                 raise InputError(str(path), row.line, CTD_COLUMNS[0], reason)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 __all__ = [
     "STATE_NAMES",
     "AttitudeSample",
+    "MotionModel",
     "Ping",
     "RangeMeasurement",
     "Rejection",
@@ -30,6 +31,19 @@ class StateIndex(enum.IntEnum):
 
 
 STATE_NAMES = tuple(member.name.lower() for member in StateIndex)
+
+
+class MotionModel(enum.StrEnum):
+    """The filter's process model (its value is the configuration's ``motion_model``).
+
+    REPORT: the report's six states (N, E, ψ, Va, Vx, Vy); the turn rate is an input u
+        (0 when unknown, as in the report's Section 5).
+    TURN_RATE_STATE: seven states, the turn rate ω appended as a random walk; a turn-rate
+        input, when given, is ignored (ω is estimated).
+    """
+
+    REPORT = "report"
+    TURN_RATE_STATE = "turn_rate_state"
 
 
 class Rejection(enum.Enum):

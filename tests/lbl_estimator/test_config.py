@@ -1,19 +1,33 @@
-"""The configuration: documented defaults, YAML merging, validation naming the key."""
+"""The configuration: declarations, documented defaults, YAML reading, errors naming file,
+line and key, range checks."""
 
+import dataclasses
+import enum
 from pathlib import Path
 
 import pytest
 import yaml
 
 from lbl_estimator.config import (
+    DEFAULT_CONFIG_PATH,
+    EstimatorConfig,
+    Range,
     config_from_mapping,
     config_to_mapping,
     default_config_text,
+    describe,
+    from_mapping,
+    load,
     load_config,
+    render_yaml,
+    setting,
+    settle,
     sound_speed_model,
+    to_mapping,
     with_overrides,
 )
-from lbl_estimator.errors import ConfigError
+from lbl_estimator.errors import ConfigError, InputError
+from lbl_estimator.offline_cli import main as estimate_main
 from lbl_estimator.sound_speed import ConstantSoundSpeed, SoundSpeedProfile
 
 
@@ -123,3 +137,181 @@ def test_bad_yaml_names_the_file(tmp_path: Path) -> None:
     path.write_text("tat_s: [0.02\n")
     with pytest.raises(ConfigError, match=r"c\.yaml"):
         load_config(path)
+
+
+# --- the declarations are the one source --------------------------------------------------------
+
+
+def test_the_packaged_file_and_print_config_are_the_declarations(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    text = DEFAULT_CONFIG_PATH.read_text(encoding="utf-8")
+    assert text == default_config_text(), "regenerate default_config.yaml from the declarations"
+    assert estimate_main(["--print-config"]) == 0
+    assert capsys.readouterr().out == text
+    assert load_config(DEFAULT_CONFIG_PATH) == EstimatorConfig()
+    assert yaml.safe_load(text).keys() == config_to_mapping(EstimatorConfig()).keys()
+    assert leaf_keys(yaml.safe_load(text)) == leaf_keys(config_to_mapping(EstimatorConfig()))
+
+
+def test_every_number_has_a_unit_or_is_dimensionless_and_a_range() -> None:
+    for section in (EstimatorConfig, *(type(v) for v in vars(EstimatorConfig()).values()
+                                       if dataclasses.is_dataclass(v))):  # fmt: skip
+        for key, declared in describe(section).items():
+            assert declared.description.endswith("."), key
+            if isinstance(getattr(section(), key), float | int) and not isinstance(
+                getattr(section(), key), bool
+            ):
+                assert declared.within is not None, key
+
+
+# --- YAML as people write it, errors naming file, line and key ----------------------------------
+
+
+def test_numbers_are_read_as_people_write_them(tmp_path: Path) -> None:
+    path = tmp_path / "c.yaml"
+    path.write_text("noise:\n  heading_variance_rad2: 1e-05\n  turn_rate_psd: 2E-9\ncycle_s: 12\n")
+    config = load_config(path)
+    assert config.noise.heading_variance_rad2 == 1e-05
+    assert config.noise.turn_rate_psd == 2e-9
+    assert config.cycle_s == 12.0 and isinstance(config.cycle_s, float)
+
+
+@pytest.mark.parametrize(
+    ("text", "line", "key", "words"),
+    [
+        (
+            "sound_speed:\n  constant_mps: 1e-300\n",
+            2,
+            "sound_speed.constant_mps",
+            "[1300, 1800] m/s",
+        ),
+        ("sound_speed:\n  constant_mps: 1e308\n", 2, "sound_speed.constant_mps", "got 1e+308"),
+        ("tat_s: 1" + "0" * 400 + "\n", 1, "tat_s", "integer of 1329 bits"),
+        ("health:\n  nis_window: 99999999999999999999999\n", 2, "health.nis_window", "[1, 100000]"),
+        ("gates:\n  lockout_s: .nan\n", 2, "gates.lockout_s", "must be finite"),
+        ("gates:\n  lockout_s: '0.4'\n", 2, "gates.lockout_s", "must be a number, got '0.4'"),
+        ("gates:\n  lokout_s: 0.4\n", 2, "gates.lokout_s", "did you mean 'lockout_s'"),
+        ("gates: 3\n", 1, "gates", "must be a mapping"),
+        ("tat_s: 0.02\nnoise: {}\ntat_s: 0.03\n", 3, "tat_s", "given twice"),
+        (
+            "noise:\n  process_noise_psd: [[0], 0, 0, 0, 0, 0]\n",
+            2,
+            "noise.process_noise_psd",
+            "must be a list",
+        ),
+        (
+            "sound_speed:\n  temperature_c:\n    - 10\n    - -9999\n  depth_m: [0, 1]\n"
+            "  salinity_psu: [30, 30]\n",
+            4,
+            "sound_speed.temperature_c[1]",
+            "[-2.5, 40] °C",
+        ),
+        (
+            "sound_speed:\n  depth_m:\n    - 0\n    - 10\n    - 5\n  temperature_c: [9, 9, 9]\n"
+            "  salinity_psu: [30, 30, 30]\n",
+            5,
+            "sound_speed.depth_m[2]",
+            "increase strictly",
+        ),
+        ("noise:\n  rtt_variance_s2: 1.868e-6\n", 1, "noise.range_variance_m2", "exactly one"),
+        ("motion_model: bicycle\n", 1, "motion_model", "report | turn_rate_state"),
+        ("- tat_s\n", 1, "", "must be a mapping of keys"),
+        ("tat_s: [0.02\n", 2, "", "invalid YAML"),
+    ],
+    ids=lambda value: str(value)[:24],
+)
+def test_errors_name_the_file_the_line_and_the_key(
+    tmp_path: Path, text: str, line: int, key: str, words: str
+) -> None:
+    path = tmp_path / "c.yaml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ConfigError) as caught:
+        load_config(path)
+    err = caught.value
+    assert (err.path, err.line, err.key) == (str(path), line, key)
+    message = str(err)
+    assert message.startswith(f"{path}, line {line}")
+    assert words in message
+    assert "\n" not in message and len(message) <= 200 + len(str(path))
+
+
+def test_a_binary_or_missing_file_is_one_clear_error(tmp_path: Path) -> None:
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(b"tat_s: 0.02\n\xff\xfe\x00\x01")
+    with pytest.raises(ConfigError, match=r"binary\.yaml: not UTF-8 text \(byte 12\)"):
+        load_config(binary)
+    with pytest.raises(ConfigError, match=r"missing\.yaml: cannot read"):
+        load_config(tmp_path / "missing.yaml")
+
+
+def test_a_ctd_fill_value_names_the_ctd_file_line_and_column(tmp_path: Path) -> None:
+    ctd = tmp_path / "cast.csv"
+    ctd.write_text("depth_m,temperature_c,salinity_psu\n0,12,29\n10,-9.99e29,30\n20,9,30\n")
+    (tmp_path / "c.yaml").write_text("sound_speed:\n  ctd_path: cast.csv\n")
+    config = load_config(tmp_path / "c.yaml")
+    with pytest.raises(InputError) as caught:
+        sound_speed_model(config.sound_speed)
+    assert (caught.value.path, caught.value.line, caught.value.column) == (
+        str(ctd),
+        3,
+        "temperature_c",
+    )
+    assert "fill value" in str(caught.value)
+
+
+def test_overrides_are_range_checked_and_name_the_option() -> None:
+    with pytest.raises(ConfigError) as caught:
+        with_overrides(load_config(), sound_speed_mps=1e-300)
+    assert caught.value.key == "--sound-speed"
+    with pytest.raises(ConfigError) as caught:
+        with_overrides(load_config(), tat_s=-0.1)
+    assert caught.value.key == "--tat"
+
+
+def test_values_set_in_code_are_checked_too() -> None:
+    config = load_config()
+    with pytest.raises(ConfigError, match="'cycle_s'"):
+        dataclasses.replace(config, cycle_s=0.0)
+    with pytest.raises(ConfigError, match="'max_fix_disagreements'"):
+        dataclasses.replace(config.health, max_fix_disagreements=2.5)
+    health = dataclasses.replace(config.health, max_range_gap_s=60)
+    assert health.max_range_gap_s == 60.0 and isinstance(health.max_range_gap_s, float)
+
+
+# --- the declaration helper on its own (as the node configurations would use it) ----------------
+
+
+class _Dialect(enum.Enum):
+    NATIVE = "native"
+    DS7000 = "ds7000"
+
+
+@dataclasses.dataclass(frozen=True)
+class _NodeLike:
+    node_id: int = setting(1, "Surface node identifier.", within=Range(1, 255))
+    holdover_s: float | None = setting(30.0, "Holdover.", unit="s", within=Range(0.0, 600.0))
+    dialect: _Dialect = setting(_Dialect.NATIVE, "Reply format.")
+    url: str = setting("/dev/ttyUSB0", "Port.")
+    configure: bool = setting(True, "Configure at start.")
+    topics: tuple[str, ...] = setting(("/lbl/ranges",), "Topics.")
+
+    def __post_init__(self) -> None:
+        settle(self)
+
+
+def test_the_declaration_helper_serves_any_frozen_dataclass(tmp_path: Path) -> None:
+    node = from_mapping(_NodeLike, {"node_id": 7, "dialect": "ds7000", "topics": ["/a", "/b"]})
+    assert (node.node_id, node.dialect, node.topics) == (7, _Dialect.DS7000, ("/a", "/b"))
+    assert to_mapping(node)["dialect"] == "ds7000"
+    assert describe(_NodeLike)["holdover_s"].unit == "s"
+    path = tmp_path / "node.yaml"
+    path.write_text(render_yaml(node, "A node."), encoding="utf-8")
+    assert load(_NodeLike, path) == node
+    for bad, key in (({"node_id": True}, "node_id"), ({"configure": 1}, "configure"),
+                     ({"node_id": 300}, "node_id"), ({"topics": [1]}, "topics[0]")):  # fmt: skip
+        with pytest.raises(ConfigError) as caught:
+            from_mapping(_NodeLike, bad)
+        assert caught.value.key == key
+    with pytest.raises(ConfigError, match="'holdover_s'"):
+        _NodeLike(holdover_s=1e9)

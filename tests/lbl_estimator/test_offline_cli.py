@@ -237,3 +237,37 @@ def test_failure_while_writing_leaves_nothing_half_written(
     assert "No space left" in capsys.readouterr().err
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["result"]
+
+
+@pytest.mark.parametrize(
+    ("files", "where"),
+    [
+        (("sound_speed:\n  constant_mps: 1e-300\n", None), "c.yaml, line 2, key "),
+        (("health:\n  nis_window: 1" + "0" * 30 + "\n", None), "c.yaml, line 2, key "),
+        (
+            (
+                "sound_speed:\n  ctd_path: cast.csv\n",
+                "depth_m,temperature_c,salinity_psu\n0,12,29\n10,-9999,30\n",
+            ),
+            "cast.csv, line 3, column 'temperature_c'",
+        ),
+    ],
+    ids=["tiny-sound-speed", "huge-integer", "ctd-fill-value"],
+)
+def test_bad_config_values_exit_2_naming_file_and_line(
+    inputs: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    files: tuple[str, str | None],
+    where: str,
+) -> None:
+    config_text, ctd_text = files  # the configuration, and the CTD table it names (or None)
+    (tmp_path / "c.yaml").write_text(config_text)
+    if ctd_text is not None:
+        (tmp_path / "cast.csv").write_text(ctd_text)
+    out = tmp_path / "result"
+    assert main(arguments(inputs, out, "--config", str(tmp_path / "c.yaml"))) == 2
+    message = capsys.readouterr().err.strip()
+    assert len(message.splitlines()) == 1 and len(message) <= 200 + len(str(tmp_path))
+    assert where in message
+    assert not out.exists()
