@@ -11,16 +11,17 @@ Run: ``.venv/bin/python bench/filter_speed.py [--repeat 5] [--euler-minutes 20]`
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import time
 
 import numpy as np
 
 from lbl_estimator import ekf
-from lbl_estimator.ekf import EkfConfig, FilterState, TrackFilter
+from lbl_estimator.config import EstimatorConfig, with_settings
+from lbl_estimator.ekf import FilterState
 from lbl_estimator.smoother import rts_smooth
-from sim.section5 import Section5Config, simulate
+from lbl_estimator.supervisor import TrackSupervisor
+from sim.section5 import Section5Config, filter_config, simulate
 
 EIGHT_HOURS_S = 8 * 3600.0
 
@@ -30,10 +31,10 @@ def _events(run) -> list[tuple[float, int, object]]:
     return sorted(items, key=lambda item: item[:2])
 
 
-def _filter_and_smooth(events, config: EkfConfig) -> tuple[float, float, int]:
+def _filter_and_smooth(events, config: EstimatorConfig) -> tuple[float, float, int]:
     """Seconds for the filter, seconds for the smoother, number of epochs smoothed."""
     start = time.perf_counter()
-    track = TrackFilter(config)
+    track = TrackSupervisor(config)
     for _, kind, item in events:
         if kind == 0:
             track.add_range(item)
@@ -66,10 +67,11 @@ def _euler_predict(
     return FilterState(time_s, x, P), phi
 
 
-def _euler_filter(events, config: EkfConfig, step_s: float) -> tuple[float, int]:
+def _euler_filter(events, config: EstimatorConfig, step_s: float) -> tuple[float, int]:
     """Seconds and number of measurements for the Euler reference loop."""
-    w = np.diag(config.process_noise_psd)
-    track = TrackFilter(config)  # only to initialise exactly as the real filter does
+    w = np.diag(config.noise.process_noise_psd)
+    gate = ekf.gate_threshold(config.gates.innovation_gate_probability)
+    track = TrackSupervisor(config)  # only to initialise exactly as the real filter does
     index = 0
     while not track.initialised:
         _, kind, item = events[index]
@@ -83,9 +85,9 @@ def _euler_filter(events, config: EkfConfig, step_s: float) -> tuple[float, int]
     for time_s, kind, item in events[index:]:
         prior, _ = _euler_predict(state, time_s, w, step_s)
         if kind == 0:
-            result = ekf.update_range(prior, item, config)
+            result = ekf.update_range(prior, item, gate)
         else:
-            result = ekf.update_heading(prior, item.heading_rad, config)
+            result = ekf.update_heading(prior, item.heading_rad, config.noise.heading_variance_rad2)
         if result.accepted:
             state = result.state
     return time.perf_counter() - start, len(events) - index
@@ -98,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--euler-minutes", type=float, default=20.0, help="Euler record length")
     parser.add_argument("--euler-step", type=float, default=0.05, help="Euler step, s")
     args = parser.parse_args(argv)
-    config = EkfConfig()
+    config = filter_config()
 
     events = _events(simulate(Section5Config(duration_s=EIGHT_HOURS_S), seed=0))
     n_measurements = len(events)
@@ -112,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  filter   {filter_s:.3f} s, {1e6 * filter_s / n_measurements:.1f} us per update "
           "(prediction + scalar update)")  # fmt: skip
     print(f"  smoother {smoother_s:.3f} s, {1e6 * smoother_s / n_epochs:.1f} us per step")
-    checked = dataclasses.replace(config, max_fix_disagreements=3)  # as lbl estimate runs it
+    checked = with_settings(config, {"health": {"max_fix_disagreements": 3}})  # lbl estimate's
     checked_s = min(sum(_filter_and_smooth(events, checked)[:2]) for _ in range(args.repeat))
     print(f"  with the static-fix check of each cycle (lbl estimate default): {checked_s:.3f} s, "
           f"{EIGHT_HOURS_S / checked_s:,.0f}x real time")  # fmt: skip

@@ -42,30 +42,32 @@ from lbl_estimator.bounds import (
     random_walk_crb,
     rmse_bound,
 )
+from lbl_estimator.config import EstimatorConfig
 from lbl_estimator.constants import (
     SECTION5_CURRENT_EAST_MPS,
     SECTION5_CURRENT_NORTH_MPS,
     SECTION5_SPEED_MPS,
 )
-from lbl_estimator.ekf import EkfConfig, MotionModel, TrackFilter
 from lbl_estimator.smoother import rts_smooth
 from lbl_estimator.static_fix import fix_from_ranges, group_into_cycles
+from lbl_estimator.supervisor import TrackSupervisor
 from lbl_estimator.types import AttitudeSample, RangeMeasurement
-from sim.section5 import Section5Config, simulate, truth_state
+from sim.section5 import Section5Config, filter_config, simulate, truth_state
 
 TRUE_VELOCITIES = np.array(  # Va, Vx, Vy of Section 5, m/s
     [SECTION5_SPEED_MPS, SECTION5_CURRENT_NORTH_MPS, SECTION5_CURRENT_EAST_MPS]
 )
 
-REPORT_EKF = EkfConfig()
+REPORT_EKF = filter_config()
 # The turn-rate EKF with the batch smoother's (small) random walks: the model closest to the truth.
-BATCH = BatchConfig(prior_std=REPORT_EKF.initial_std)
-TURN_RATE_EKF = EkfConfig(
-    model=MotionModel.TURN_RATE_STATE,
-    process_noise_psd=BATCH.psd[:6],
-    turn_rate_psd=BATCH.psd[6],
+BATCH = BatchConfig(prior_std=REPORT_EKF.initial_state.std)
+TURN_RATE_EKF = filter_config(
+    {
+        "motion_model": "turn_rate_state",
+        "noise": {"process_noise_psd": BATCH.psd[:6], "turn_rate_psd": BATCH.psd[6]},
+    }
 )
-TURN_RATE_EKF_REPORT_W = EkfConfig(model=MotionModel.TURN_RATE_STATE)
+TURN_RATE_EKF_REPORT_W = filter_config({"motion_model": "turn_rate_state"})
 
 
 class Estimate(NamedTuple):
@@ -95,14 +97,16 @@ def _new_stats(bound: str) -> MethodStats:
 
 
 def run_filter(
-    config: EkfConfig, ranges: Sequence[RangeMeasurement], attitude: Sequence[AttitudeSample]
-) -> TrackFilter:
-    """Feed ranges and compass readings to a TrackFilter in time order (compass first on ties)."""
+    config: EstimatorConfig,
+    ranges: Sequence[RangeMeasurement],
+    attitude: Sequence[AttitudeSample],
+) -> TrackSupervisor:
+    """Feed ranges and compass readings to the filter in time order (compass first on ties)."""
     events = sorted(
         [(m.time_s, 1, m) for m in ranges] + [(a.time_s, 0, a) for a in attitude],
         key=lambda event: (event[0], event[1]),
     )
-    filt = TrackFilter(config)
+    filt = TrackSupervisor(config)
     for _, _, item in events:
         if isinstance(item, RangeMeasurement):
             filt.add_range(item)
@@ -182,13 +186,13 @@ def run_methods(
     accumulate(stats["LS fixes"], config, Estimate(fix_time, fix_ne, None), window_s)
 
     smoothed_report = None
-    for name, ekf_config in (
+    for name, filter_settings in (
         ("EKF (report)", REPORT_EKF),
         ("EKF+ω (report W)", TURN_RATE_EKF_REPORT_W),
         ("EKF+ω (small W)", TURN_RATE_EKF),
     ):
         start = time.perf_counter()
-        history = run_filter(ekf_config, run.ranges, run.attitude).history()
+        history = run_filter(filter_settings, run.ranges, run.attitude).history()
         stats[name].seconds += time.perf_counter() - start
         accumulate(
             stats[name], config, Estimate(history.time_s, history.x_post, history.P_post), window_s
@@ -200,7 +204,7 @@ def run_methods(
             stats[f"{name} + RTS"], config, Estimate(smoothed.time_s, smoothed.x, smoothed.P),
             window_s,
         )  # fmt: skip
-        if ekf_config is REPORT_EKF:
+        if filter_settings is REPORT_EKF:
             smoothed_report = smoothed
 
     assert smoothed_report is not None
@@ -223,10 +227,10 @@ def scenario_bounds(config: Section5Config) -> dict[str, tuple[np.ndarray, np.nd
     truth = np.column_stack(
         [truth_state(config, record.time_s), np.full(len(record.time_s), config.turn_rate_rps)]
     )
-    prior = np.diag(np.square(REPORT_EKF.initial_std))
+    prior = np.diag(np.square(REPORT_EKF.initial_state.std))
     true_model = constant_turn_crb(record, truth, prior)
     report = random_walk_crb(
-        record, truth, REPORT_EKF.process_noise_psd, prior[:6, :6], turn_rate_state=False
+        record, truth, REPORT_EKF.noise.process_noise_psd, prior[:6, :6], turn_rate_state=False
     )
     batch_model = random_walk_crb(record, truth, BATCH.psd, prior, turn_rate_state=True)
     return {

@@ -76,6 +76,7 @@ __all__ = [
     "sound_speed_model",
     "to_mapping",
     "with_overrides",
+    "with_settings",
 ]
 
 T = TypeVar("T")
@@ -327,6 +328,20 @@ def from_mapping(cls: type[T], data: Any, prefix: str = "") -> T:
         return cls(**values)
     except ConfigError as err:
         raise ConfigError(f"{prefix}{err.key}", err.reason) from None
+
+
+def with_settings(instance: T, changes: Mapping[str, Any] | None) -> T:
+    """``instance`` (a section) with the keys of ``changes`` (nested mappings for nested
+    sections) replaced and the others kept; checked as :func:`from_mapping` checks."""
+
+    def merged(base: dict[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+        result = dict(base)
+        for key, value in update.items():
+            nested = isinstance(value, Mapping) and isinstance(result.get(key), dict)
+            result[key] = merged(result[key], value) if nested else value
+        return result
+
+    return from_mapping(type(instance), merged(to_mapping(instance), changes or {}))
 
 
 def _unknown(key: str, declared: Mapping[str, Any]) -> str:

@@ -1,5 +1,8 @@
 """Hybrid extended Kalman filter for the glider (Techy, Morgansen, Woolsey 2010, Sec. 4.2).
 
+Room: the filter itself, as pure functions and records; what decides which measurement is used,
+when the filter starts and restarts, is :mod:`lbl_estimator.supervisor`.
+
 State x = (N, E, ψ, Va, Vx, Vy) in m, rad, m/s (eqs. 8-13), optionally with the turn rate ω (rad/s)
 appended as a random-walk state. Between measurements the mean follows eq. 17 and the covariance
 the Riccati ODE eq. 18; both are solved *exactly* rather than by Euler steps: with the turn rate
@@ -10,184 +13,45 @@ computed once (truncation error < 1e-13 relative for |θ| ≤ 0.5 rad; longer tu
 panels and composed, which is exact too). Then P⁻ = Φ P Φᵀ + Qd solves eq. 18 exactly.
 
 Measurements are scalar updates (eqs. 20-24): an in-plane range (H of eqs. 21-22) or a compass
-heading (innovation wrapped to (−π, π]), with the Joseph-form covariance update and a chi-square
-(1 dof) gate on the normalised innovation squared.
+heading (innovation wrapped to (−π, π]), with the Joseph-form covariance update and a limit on
+the normalised innovation squared (the gate; the caller chooses it, see :func:`gate_threshold`).
+Settings come straight from the configuration's sections (:mod:`lbl_estimator.config`).
 """
 
 from __future__ import annotations
 
-import enum
 import functools
-import logging
 import math
-from collections import deque
-from dataclasses import dataclass
 from statistics import NormalDist
 from typing import NamedTuple
 
 import numpy as np
-from scipy.stats import chi2
 
-from lbl_estimator import static_fix
-from lbl_estimator.errors import ConfigError, EstimationError
-from lbl_estimator.types import MotionModel, RangeMeasurement, Rejection
+from lbl_estimator.config import InitialStateConfig, NoiseConfig
+from lbl_estimator.errors import EstimationError
+from lbl_estimator.types import MotionModel, RangeMeasurement
 
 __all__ = [
-    "DivergenceCause",
-    "EkfConfig",
-    "FilterHealth",
+    "MAX_PROPAGATION_TURN_RAD",
     "FilterHistory",
     "FilterState",
-    "FilterStatus",
-    "MotionModel",
-    "TrackFilter",
+    "HistoryBuffer",
     "UpdateResult",
     "gate_threshold",
+    "is_finite",
+    "position_variance_m2",
     "predict",
+    "start_state",
     "state_dimension",
     "update_heading",
     "update_range",
-    "validate_ekf_config",
     "wrap_angle",
 ]
 
-_LOG = logging.getLogger(__name__)
-
 NORTH, EAST, HEADING, SPEED, CURRENT_NORTH, CURRENT_EAST, TURN_RATE = range(7)
-_STATIC_FIX_CYCLE_S = 12.0
 #: A prediction that would turn by more than this (|ω|·dt, rad) is refused as a numerical
 #: failure: it is a wrong time stamp or a diverged turn rate, and would need |ω|·dt / 0.5 panels.
-_MAX_PROPAGATION_TURN_RAD = 2000.0
-
-
-@dataclass(frozen=True)
-class EkfConfig:
-    """Filter settings; defaults are the report's Section 5 values.
-
-    Attributes:
-        model: Process model.
-        process_noise_psd: Diagonal of W for (N, E, ψ, Va, Vx, Vy), per second
-            (m²/s, rad²/s, m²/s³).
-        turn_rate_psd: PSD of the turn-rate random walk, rad²/s³ (TURN_RATE_STATE only).
-        range_variance_m2: Range noise variance, m²; None uses each measurement's own variance.
-        heading_variance_rad2: Compass noise variance, rad².
-        gate_probability: Probability mass inside the chi-square (1 dof) innovation gate;
-            1.0 disables the gate.
-        gate_headings: Whether compass updates are gated too (default False: with the turn
-            rate unknown, the REPORT model lags the heading through a steady turn by about
-            u·4 s / K ≈ 0.08 rad at 0.9 °/s, NIS ≈ 14, so a compass gate would reject every
-            reading of the report's Section 5; the gate is meant for multipath range outliers).
-        initial_speed_mps: Initial flow-relative speed Va0, m/s.
-        initial_current_mps: Initial current (Vx0, Vy0), m/s.
-        initial_std: Initial standard deviations of (N, E, ψ, Va, Vx, Vy, ω) used when the filter
-            initialises itself (the static fix's covariance replaces N, E when it is finite and
-            the compass variance replaces ψ).
-        max_range_gap_s: When a range arrives this long after the last accepted range (the
-            glider was at the surface, or out of reach), the filter drops its state and starts
-            again from a static fix instead of gating the returning ranges against a stale
-            prediction, s (None: never).
-        max_gap_s: When the time since the last epoch exceeds this, the filter drops its state
-            and re-initialises from the next static fix (None: never).
-        heading_spike_rad: A compass reading whose innovation exceeds this (rad) is rejected
-            HEADING_SPIKE, gate or no gate (None: no spike check). 45°: far above the ≈ 0.08 rad
-            lag of the REPORT model in a steady turn, far below a random compass error.
-        max_turn_rate_rps: A turn-rate input beyond ±this (rad/s) is rejected OUT_OF_RANGE.
-        max_position_variance_m2: Divergence when the position variance P_NN + P_EE (m²)
-            exceeds this.
-        max_consecutive_rejections: Divergence after this many consecutive rejections of the
-            ranges (gate, numerical failure), of the headings (spike, gate, numerical failure) or
-            of everything for being older than the state (OUT_OF_ORDER: a wrong time stamp).
-        nis_window: Number of accepted range updates whose mean NIS is watched.
-        nis_mean_limit: Divergence when the mean NIS over a full window exceeds this
-            (dimensionless; its expectation is 1).
-        max_fix_disagreements: Divergence after this many consecutive ranging cycles whose
-            static fix disagrees with the filter's position beyond ``fix_gate_probability``
-            (a filter stuck on a wrong position that a few ranges still fit); the filter then
-            restarts from that fix. None (the default of the bare filter; ``lbl estimate`` and
-            the estimator node set 3): no check.
-        fix_gate_probability: Probability mass of the chi-square (2 dof) gate on the distance
-            between the filter and a static fix, with both covariances and the glider's motion
-            during the cycle (1 m/s) allowed for.
-        fix_check_interval_s: Least time between two such checks, s (0: every cycle; each
-            check costs one least-squares fix).
-
-    Health: the filter is DEGRADED when any of these divergence indicators is past half
-    its limit; on divergence it drops its state and re-initialises from the next static fix.
-    """
-
-    model: MotionModel = MotionModel.REPORT
-    process_noise_psd: tuple[float, ...] = (0.0, 0.0, 7.6e-5, 1e-6, 1e-6, 1e-6)
-    turn_rate_psd: float = 1e-9
-    range_variance_m2: float | None = 10.0
-    heading_variance_rad2: float = 7.6e-5
-    gate_probability: float = 0.9973
-    gate_headings: bool = False
-    initial_speed_mps: float = 0.2
-    initial_current_mps: tuple[float, float] = (0.0, 0.0)
-    initial_std: tuple[float, ...] = (10.0, 10.0, 0.1, 0.1, 0.2, 0.2, 0.02)
-    max_range_gap_s: float | None = None
-    max_gap_s: float | None = None
-    heading_spike_rad: float | None = math.pi / 4.0
-    max_turn_rate_rps: float = math.radians(11.5)
-    max_position_variance_m2: float = 1.0e6
-    max_consecutive_rejections: int = 12
-    nis_window: int = 30
-    nis_mean_limit: float = 6.0
-    max_fix_disagreements: int | None = None
-    fix_gate_probability: float = 0.9999
-    fix_check_interval_s: float = 0.0
-
-
-def validate_ekf_config(cfg: EkfConfig) -> EkfConfig:
-    """Return ``cfg`` unchanged if every value is usable; raise ConfigError naming the key."""
-    if not isinstance(cfg.model, MotionModel):
-        raise ConfigError("model", f"expected a MotionModel, got {cfg.model!r}")
-    if len(cfg.process_noise_psd) != 6:
-        raise ConfigError("process_noise_psd", "needs 6 values (N, E, ψ, Va, Vx, Vy)")
-    if not all(math.isfinite(w) and w >= 0.0 for w in cfg.process_noise_psd):
-        raise ConfigError("process_noise_psd", "values must be finite and >= 0")
-    if not (math.isfinite(cfg.turn_rate_psd) and cfg.turn_rate_psd >= 0.0):
-        raise ConfigError("turn_rate_psd", "must be finite and >= 0")
-    if cfg.range_variance_m2 is not None and not (
-        math.isfinite(cfg.range_variance_m2) and cfg.range_variance_m2 > 0.0
-    ):
-        raise ConfigError("range_variance_m2", "must be finite and > 0, or None")
-    if not (math.isfinite(cfg.heading_variance_rad2) and cfg.heading_variance_rad2 > 0.0):
-        raise ConfigError("heading_variance_rad2", "must be finite and > 0")
-    if not 0.0 < cfg.gate_probability <= 1.0:
-        raise ConfigError("gate_probability", "must be in (0, 1]")
-    if not math.isfinite(cfg.initial_speed_mps):
-        raise ConfigError("initial_speed_mps", "must be finite")
-    if len(cfg.initial_current_mps) != 2 or not all(map(math.isfinite, cfg.initial_current_mps)):
-        raise ConfigError("initial_current_mps", "needs 2 finite values (Vx, Vy)")
-    if len(cfg.initial_std) != 7 or not all(math.isfinite(s) and s > 0 for s in cfg.initial_std):
-        raise ConfigError("initial_std", "needs 7 finite values > 0 (N, E, ψ, Va, Vx, Vy, ω)")
-    for key in ("max_gap_s", "max_range_gap_s"):
-        gap = getattr(cfg, key)
-        if gap is not None and not (math.isfinite(gap) and gap > 0):
-            raise ConfigError(key, "must be finite and > 0, or None")
-    return _validate_robustness(cfg)
-
-
-def _validate_robustness(cfg: EkfConfig) -> EkfConfig:
-    """The spike, turn-rate and divergence settings of ``validate_ekf_config``."""
-    if cfg.heading_spike_rad is not None and not 0.0 < cfg.heading_spike_rad <= math.pi:
-        raise ConfigError("heading_spike_rad", "must be in (0, π], or None")
-    for key in ("max_turn_rate_rps", "max_position_variance_m2", "nis_mean_limit"):
-        value = getattr(cfg, key)
-        if not (math.isfinite(value) and value > 0.0):
-            raise ConfigError(key, f"must be finite and > 0, got {value}")
-    for key in ("max_consecutive_rejections", "nis_window", "max_fix_disagreements"):
-        value = getattr(cfg, key)
-        if key == "max_fix_disagreements" and value is None:
-            continue
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ConfigError(key, f"must be an integer >= 1, got {value!r}")
-    if not 0.0 < cfg.fix_gate_probability < 1.0:
-        raise ConfigError("fix_gate_probability", "must be in (0, 1)")
-    if not (math.isfinite(cfg.fix_check_interval_s) and cfg.fix_check_interval_s >= 0.0):
-        raise ConfigError("fix_check_interval_s", "must be finite and >= 0")
-    return cfg
+MAX_PROPAGATION_TURN_RAD = 2000.0
 
 
 def state_dimension(model: MotionModel) -> int:
@@ -380,26 +244,30 @@ def _discrete_process_noise(
     return q
 
 
-def _noise_psd(config: EkfConfig) -> tuple[float, ...]:
-    if config.model is MotionModel.TURN_RATE_STATE:
-        return (*config.process_noise_psd, config.turn_rate_psd)
-    return config.process_noise_psd
+def _noise_psd(noise: NoiseConfig, dimension: int) -> tuple[float, ...]:
+    if dimension == 7:
+        return (*noise.process_noise_psd, noise.turn_rate_psd)
+    return noise.process_noise_psd
 
 
 def predict(
-    state: FilterState, time_s: float, config: EkfConfig, turn_rate_rps: float = 0.0
+    state: FilterState, time_s: float, noise: NoiseConfig, turn_rate_rps: float = 0.0
 ) -> tuple[FilterState, np.ndarray]:
     """Propagate to ``time_s`` (s) exactly: eqs. 17-18 solved in closed form.
 
     Args:
-        state: Current mean and covariance.
+        state: Current mean and covariance; 6 states (REPORT) or 7 (TURN_RATE_STATE).
         time_s: Target time, s; must not be earlier than ``state.time_s``.
-        config: Filter settings (model and process noise).
-        turn_rate_rps: Turn rate u held over the interval, rad/s (REPORT model; the
-            TURN_RATE_STATE model uses its ω state instead).
+        noise: The process noise W (``process_noise_psd``, and ``turn_rate_psd`` for 7 states).
+        turn_rate_rps: Turn rate u held over the interval, rad/s (6 states; with 7 the ω state
+            is used instead).
 
     Returns:
         The propagated state and the transition matrix Φ over the interval.
+
+    Raises:
+        EstimationError: ``time_s`` before the state, or a turn beyond
+            :data:`MAX_PROPAGATION_TURN_RAD`.
     """
     dt = time_s - state.time_s
     if dt < 0.0:
@@ -408,14 +276,19 @@ def predict(
     if dt == 0.0:
         return FilterState(time_s, state.x, state.P), np.eye(d)
     omega = float(state.x[TURN_RATE]) if d == 7 else turn_rate_rps
+    if abs(omega) * dt > MAX_PROPAGATION_TURN_RAD:
+        raise EstimationError(f"turn of {omega} rad/s over {dt} s")
     panels = max(1, math.ceil(abs(omega) * dt / _MAX_PANEL_TURN_RAD))
     h = dt / panels
-    w_psd = _noise_psd(config)
+    w_psd = _noise_psd(noise, d)
     x, P, phi = _exact_step(state.x, state.P, h, omega, w_psd)
     for _ in range(panels - 1):
         x, P, phi_panel = _exact_step(x, P, h, omega, w_psd)
         phi = phi_panel @ phi
     return FilterState(time_s, x, P), phi
+
+
+# --- measurement updates ----------------------------------------------------------------------
 
 
 # --- measurement updates ----------------------------------------------------------------------
@@ -448,9 +321,15 @@ def _scalar_update(
 
 
 def update_range(
-    state: FilterState, measurement: RangeMeasurement, config: EkfConfig
+    state: FilterState, measurement: RangeMeasurement, nis_limit: float = math.inf
 ) -> UpdateResult:
-    """Update with one in-plane range (eqs. 20-24, H of eqs. 21-22) at the state's time."""
+    """Update with one in-plane range (eqs. 20-24, H of eqs. 21-22) at the state's time, with
+    the measurement's own variance; refused (state unchanged) when its NIS exceeds
+    ``nis_limit``.
+
+    Raises:
+        EstimationError: The predicted position is on the beacon (H undefined).
+    """
     dn = float(state.x[NORTH]) - measurement.beacon_north_m
     de = float(state.x[EAST]) - measurement.beacon_east_m
     predicted = math.hypot(dn, de)
@@ -459,34 +338,72 @@ def update_range(
             f"predicted position coincides with beacon {measurement.beacon_id}: "
             "range Jacobian undefined"
         )
-    variance = (
-        measurement.variance_m2 if config.range_variance_m2 is None else config.range_variance_m2
-    )
     h_row = np.zeros(len(state.x))
     h_row[NORTH], h_row[EAST] = dn / predicted, de / predicted
     return _scalar_update(
-        state,
-        h_row,
-        measurement.range_m - predicted,
-        variance,
-        gate_threshold(config.gate_probability),
+        state, h_row, measurement.range_m - predicted, measurement.variance_m2, nis_limit
     )
 
 
-def update_heading(state: FilterState, heading_rad: float, config: EkfConfig) -> UpdateResult:
-    """Update with one compass heading (rad); the innovation is wrapped to (−π, π]."""
+def update_heading(
+    state: FilterState, heading_rad: float, variance_rad2: float, nis_limit: float = math.inf
+) -> UpdateResult:
+    """Update with one compass heading (rad, variance rad²); the innovation is wrapped to
+    (−π, π]; refused when its NIS exceeds ``nis_limit``."""
     h_row = np.zeros(len(state.x))
     h_row[HEADING] = 1.0
     return _scalar_update(
         state,
         h_row,
         wrap_angle(heading_rad - float(state.x[HEADING])),
-        config.heading_variance_rad2,
-        gate_threshold(config.gate_probability) if config.gate_headings else math.inf,
+        variance_rad2,
+        nis_limit,
     )
 
 
-# --- streaming filter -------------------------------------------------------------------------
+def start_state(
+    time_s: float,
+    north_east_m: tuple[float, float],
+    covariance_m2: np.ndarray,
+    heading_rad: float,
+    *,
+    model: MotionModel,
+    initial: InitialStateConfig,
+    heading_variance_rad2: float,
+) -> FilterState:
+    """The state a filter starts from at a static fix (position m, its 2x2 covariance m²) and a
+    compass heading (rad): speed and current from ``initial``, their spread from
+    ``initial.std``; the fix's covariance (when finite and positive definite) and the compass
+    variance replace the position's and the heading's."""
+    dim = state_dimension(model)
+    P = np.diag(np.array(initial.std[:dim]) ** 2)
+    covariance = np.asarray(covariance_m2, dtype=float)
+    if np.isfinite(covariance).all() and np.all(np.linalg.eigvalsh(covariance) > 0.0):
+        P[:2, :2] = covariance
+    P[HEADING, HEADING] = heading_variance_rad2
+    x = np.zeros(dim)
+    x[NORTH], x[EAST], x[HEADING] = north_east_m[0], north_east_m[1], heading_rad
+    x[SPEED] = initial.speed_mps
+    x[CURRENT_NORTH], x[CURRENT_EAST] = initial.current_north_mps, initial.current_east_mps
+    return FilterState(time_s, x, P)
+
+
+def is_finite(state: FilterState) -> bool:
+    """Mean and covariance finite, variances >= 0 (a NaN or inf anywhere makes a sum non-finite;
+    one reduction each is several times cheaper than an element-wise test)."""
+    return (
+        math.isfinite(float(state.x.sum()))
+        and math.isfinite(float(state.P.sum()))
+        and float(state.P.diagonal().min()) >= 0.0
+    )
+
+
+def position_variance_m2(state: FilterState) -> float:
+    """P_NN + P_EE of a state, m²."""
+    return float(state.P[NORTH, NORTH] + state.P[EAST, EAST])
+
+
+# --- history ----------------------------------------------------------------------------------
 
 
 class FilterHistory(NamedTuple):
@@ -509,8 +426,9 @@ class FilterHistory(NamedTuple):
     kind: np.ndarray
 
 
-class _HistoryBuffer:
-    """Preallocated arrays behind FilterHistory, doubled in size when full."""
+class HistoryBuffer:
+    """Epochs appended one at a time into preallocated arrays (doubled when full);
+    :meth:`snapshot` gives them as a :class:`FilterHistory`."""
 
     def __init__(self, dim: int, capacity: int = 1024) -> None:
         self._n = 0
@@ -541,503 +459,3 @@ class _HistoryBuffer:
         n = self._n
         t, x_prior, P_prior, x_post, P_post, phi = (a[:n].copy() for a in self._numeric)
         return FilterHistory(t, x_prior, P_prior, x_post, P_post, phi, self._kind[:n].copy())
-
-
-class FilterHealth(enum.Enum):
-    """Condition of a :class:`TrackFilter`, for a node to publish. Values are stable strings."""
-
-    UNINITIALISED = "uninitialised"  # no state yet: before the first static fix, after a gap
-    OK = "ok"
-    DEGRADED = "degraded"  # a divergence indicator is past half its limit
-    DIVERGED = "diverged"  # divergence detected: state dropped, waiting for a static fix
-    REINITIALISED = "reinitialised"  # restarted, until nis_window ranges have been accepted
-
-
-class DivergenceCause(enum.Enum):
-    """Which indicator declared a divergence."""
-
-    POSITION_VARIANCE = "position_variance"
-    REJECTION_RUN = "consecutive_rejections"
-    NIS = "nis_window_mean"
-    FIX_DISAGREEMENT = "static_fix_disagreement"
-
-
-class FilterStatus(NamedTuple):
-    """Health of a TrackFilter and its counters.
-
-    Attributes:
-        health: Current condition.
-        divergences: Divergences detected so far.
-        reinitialisations: Initialisations after the first (after a divergence or a gap).
-        last_divergence: Cause of the latest divergence, or None.
-        rejection_run: Longest current run of consecutive rejections (see EkfConfig).
-        nis_mean: Mean NIS of the last nis_window accepted ranges, or None before the window
-            is full.
-        position_variance_m2: P_NN + P_EE of the state, m², or None without a state.
-    """
-
-    health: FilterHealth
-    divergences: int
-    reinitialisations: int
-    last_divergence: DivergenceCause | None
-    rejection_run: int
-    nis_mean: float | None
-    position_variance_m2: float | None
-
-
-# Runs of consecutive rejections are counted per stream; OUT_OF_ORDER counts in its own run.
-_RANGE_RUN, _HEADING_RUN, _TIME_RUN = "range", "heading", "time"
-
-
-class TrackFilter:
-    """Streaming hybrid EKF over time-ordered ranges and compass headings.
-
-    Without ``initial`` the filter initialises itself from the first static fix (one range from
-    each of >= 3 distinct beacons within one 12 s cycle, via
-    ``static_fix.least_squares_fix``) once a compass heading has been seen; ranges before that
-    only feed the fix. Every rejection is counted by reason: NON_FINITE (a NaN or inf input),
-    OUT_OF_RANGE (a negative range, an absurd turn rate), DUPLICATE (the same range of a beacon,
-    or the same compass reading, again), OUT_OF_ORDER (older than the state), INNOVATION_GATE,
-    HEADING_SPIKE, NUMERICAL_FAILURE (the step would give a non-finite state or covariance, or
-    is undefined; the previous state is kept). The state is therefore always finite.
-
-    Divergence (see EkfConfig: position variance, a run of rejections, the mean NIS) is
-    counted, reported by :attr:`status`, and makes the filter drop its state and re-initialise
-    from the next static fix.
-    """
-
-    def __init__(self, config: EkfConfig, initial: FilterState | None = None) -> None:
-        self._config = validate_ekf_config(config)
-        self._dim = state_dimension(config.model)
-        self._state: FilterState | None = None
-        self._turn_rate_rps = 0.0
-        self._last_heading_rad: float | None = None
-        self._last_compass: tuple[float, float] | None = None
-        self._last_ranges: dict[int, tuple[float, float]] = {}
-        self._last_range_time_s = -math.inf
-        self._fix_candidates: dict[int, RangeMeasurement] = {}
-        self._fix_disagreements = 0
-        self._fix_consistent = False
-        self._next_fix_check_s = -math.inf
-        self._last_fix_ne: tuple[float, float] | None = None
-        self._last_fix_s = -math.inf
-        # chi-square quantile for 2 dof: the exponential distribution's, −2 ln(1 − p)
-        self._fix_gate = -2.0 * math.log1p(-config.fix_gate_probability)
-        self._rejections: dict[Rejection, int] = {}
-        self._history = _HistoryBuffer(self._dim)
-        self._runs = {_RANGE_RUN: 0, _HEADING_RUN: 0, _TIME_RUN: 0}
-        self._nis: deque[float] = deque(maxlen=config.nis_window)
-        self._initialisations = 0
-        self._ranges_since_init = 0
-        self._divergences = 0
-        self._last_divergence: DivergenceCause | None = None
-        self._diverged = False
-        if initial is not None:
-            x, P = np.asarray(initial.x, dtype=float), np.asarray(initial.P, dtype=float)
-            if x.shape != (self._dim,) or P.shape != (self._dim, self._dim):
-                raise ConfigError(
-                    "initial", f"state must have {self._dim} components for {config.model.name}"
-                )
-            if not (
-                math.isfinite(initial.time_s) and np.isfinite(x).all() and np.isfinite(P).all()
-            ):
-                raise ConfigError("initial", "time, mean and covariance must be finite")
-            self._start(FilterState(float(initial.time_s), x.copy(), P.copy()))
-
-    @property
-    def state(self) -> FilterState | None:
-        """Latest posterior, or None until initialised."""
-        return self._state
-
-    @property
-    def initialised(self) -> bool:
-        """Whether the filter has a state."""
-        return self._state is not None
-
-    @property
-    def rejections(self) -> dict[Rejection, int]:
-        """Count of rejected inputs by reason (a copy)."""
-        return dict(self._rejections)
-
-    @property
-    def health(self) -> FilterHealth:
-        """Current condition (see FilterHealth)."""
-        return self.status.health
-
-    @property
-    def status(self) -> FilterStatus:
-        """Health and its counters."""
-        state = self._state
-        if state is None:
-            health = FilterHealth.DIVERGED if self._diverged else FilterHealth.UNINITIALISED
-        elif max(self._indicators().values()) >= 0.5:
-            health = FilterHealth.DEGRADED
-        elif self._initialisations > 1 and self._ranges_since_init < self._config.nis_window:
-            health = FilterHealth.REINITIALISED
-        else:
-            health = FilterHealth.OK
-        return FilterStatus(
-            health=health,
-            divergences=self._divergences,
-            reinitialisations=max(0, self._initialisations - 1),
-            last_divergence=self._last_divergence,
-            rejection_run=max(self._runs.values()),
-            nis_mean=self._nis_mean(),
-            position_variance_m2=None if state is None else _position_variance(state),
-        )
-
-    def history(self) -> FilterHistory:
-        """Priors, posteriors and transitions of every epoch so far (copies)."""
-        return self._history.snapshot()
-
-    def set_turn_rate(self, rps: float) -> Rejection | None:
-        """Hold the turn-rate input u (rad/s) from the current state time on (REPORT model)."""
-        if not math.isfinite(rps):
-            return self._reject(Rejection.NON_FINITE, f"turn rate {rps}")
-        if abs(rps) > self._config.max_turn_rate_rps:
-            return self._reject(Rejection.OUT_OF_RANGE, f"turn rate {rps} rad/s")
-        self._turn_rate_rps = float(rps)
-        return None
-
-    def add_range(self, measurement: RangeMeasurement) -> Rejection | None:
-        """Filter one in-plane range; return the rejection reason or None."""
-        m = measurement
-        rejection = self._screen_range(m)
-        if rejection is not None:
-            return rejection
-        if self._state is None:
-            self._try_initialise(m)
-            return None
-        rejection = self._check_time(m.time_s)
-        if rejection is None:
-            self._check_range_gap(m.time_s)
-        if rejection is not None or self._state is None:
-            if self._state is None:
-                self._try_initialise(m)
-            return rejection
-        prior = self._predict(m.time_s, _RANGE_RUN)
-        if isinstance(prior, Rejection):
-            return prior
-        try:
-            result = update_range(prior[0], m, self._config)
-        except EstimationError as err:
-            return self._reject_step(Rejection.NUMERICAL_FAILURE, str(err), _RANGE_RUN)
-        outcome = self._accept(*prior, result, _RANGE_RUN)
-        self._check_against_fix(m)
-        return outcome
-
-    def add_heading(
-        self, time_s: float, heading_rad: float, turn_rate_rps: float | None = None
-    ) -> Rejection | None:
-        """Filter one compass heading (rad, from north, clockwise); return the rejection or None.
-
-        ``turn_rate_rps`` (rad/s), when given, becomes the turn-rate input held from this
-        reading on (REPORT model; ignored by TURN_RATE_STATE).
-        """
-        if not (math.isfinite(time_s) and math.isfinite(heading_rad)) or (
-            turn_rate_rps is not None and not math.isfinite(turn_rate_rps)
-        ):
-            return self._reject(Rejection.NON_FINITE, f"heading {heading_rad} at {time_s}")
-        if turn_rate_rps is not None and abs(turn_rate_rps) > self._config.max_turn_rate_rps:
-            return self._reject(Rejection.OUT_OF_RANGE, f"turn rate {turn_rate_rps} rad/s")
-        if self._last_compass == (time_s, heading_rad):
-            return self._reject(Rejection.DUPLICATE, f"heading {heading_rad} at {time_s}")
-        self._last_compass = (time_s, heading_rad)
-        rejection = None
-        if self._state is not None:
-            rejection = self._check_time(time_s)
-        if self._state is None:
-            if rejection is None:
-                self._last_heading_rad = heading_rad
-        elif rejection is None:
-            rejection = self._filter_heading(time_s, heading_rad)
-        if turn_rate_rps is not None and rejection is not Rejection.OUT_OF_ORDER:
-            self._turn_rate_rps = float(turn_rate_rps)
-        return rejection
-
-    # -- internals --
-
-    def _screen_range(self, m: RangeMeasurement) -> Rejection | None:
-        """NON_FINITE, OUT_OF_RANGE (negative) or DUPLICATE, else None (and remember it)."""
-        variance_ok = self._config.range_variance_m2 is not None or (
-            math.isfinite(m.variance_m2) and m.variance_m2 > 0.0
-        )
-        finite = all(map(math.isfinite, (m.time_s, m.range_m, m.beacon_north_m, m.beacon_east_m)))
-        if not (finite and variance_ok):
-            return self._reject(Rejection.NON_FINITE, f"range {m}")
-        if m.range_m < 0.0:
-            return self._reject(Rejection.OUT_OF_RANGE, f"negative range {m}")
-        if self._last_ranges.get(m.beacon_id) == (m.time_s, m.range_m):
-            return self._reject(Rejection.DUPLICATE, f"range {m}")
-        self._last_ranges[m.beacon_id] = (m.time_s, m.range_m)
-        return None
-
-    def _filter_heading(self, time_s: float, heading_rad: float) -> Rejection | None:
-        prior = self._predict(time_s, _HEADING_RUN)
-        if isinstance(prior, Rejection):
-            return prior
-        spike = self._config.heading_spike_rad
-        innovation = wrap_angle(heading_rad - float(prior[0].x[HEADING]))
-        if spike is not None and abs(innovation) > spike:
-            return self._reject_step(
-                Rejection.HEADING_SPIKE,
-                f"heading at {time_s} s, innovation {innovation:.3f} rad",
-                _HEADING_RUN,
-            )
-        return self._accept(*prior, update_heading(prior[0], heading_rad, self._config), "heading")
-
-    def _reject(self, reason: Rejection, detail: str) -> Rejection:
-        count = self._rejections.get(reason, 0) + 1
-        self._rejections[reason] = count
-        if count == 1:
-            _LOG.warning("first %s rejection: %s", reason.value, detail)
-        else:
-            _LOG.debug("%s rejection #%d: %s", reason.value, count, detail)
-        return reason
-
-    def _reject_step(self, reason: Rejection, detail: str, run: str) -> Rejection:
-        """Reject a measurement the filter tried to use; extends its run of rejections."""
-        self._reject(reason, detail)
-        self._runs[run] += 1
-        self._check_divergence()
-        return reason
-
-    def _check_time(self, time_s: float) -> Rejection | None:
-        """OUT_OF_ORDER for old input; drops the state after a gap longer than max_gap_s."""
-        assert self._state is not None
-        dt = time_s - self._state.time_s
-        if dt < 0.0:
-            return self._reject_step(
-                Rejection.OUT_OF_ORDER,
-                f"time {time_s} s before state {self._state.time_s} s",
-                _TIME_RUN,
-            )
-        max_gap = self._config.max_gap_s
-        if max_gap is not None and dt > max_gap:
-            _LOG.warning("gap of %.1f s > max_gap_s: re-initialising", dt)
-            self._drop_state(diverged=False)
-        return None
-
-    def _check_range_gap(self, time_s: float) -> None:
-        """Drop the state when ranges resume after more than max_range_gap_s without one."""
-        max_gap = self._config.max_range_gap_s
-        gap = time_s - self._last_range_time_s
-        if max_gap is not None and gap > max_gap:
-            _LOG.info("no range for %.0f s > max_range_gap_s: re-initialising", gap)
-            self._drop_state(diverged=False)
-
-    def _predict(self, time_s: float, run: str) -> tuple[FilterState, np.ndarray] | Rejection:
-        """Propagate to ``time_s``, or reject NUMERICAL_FAILURE if the prior is not finite."""
-        state = self._state
-        assert state is not None
-        omega = float(state.x[TURN_RATE]) if self._dim == 7 else self._turn_rate_rps
-        if abs(omega) * (time_s - state.time_s) > _MAX_PROPAGATION_TURN_RAD:
-            return self._reject_step(
-                Rejection.NUMERICAL_FAILURE,
-                f"turn of {omega} rad/s over {time_s - state.time_s} s",
-                run,
-            )
-        with np.errstate(all="ignore"):
-            prior, phi = predict(state, time_s, self._config, self._turn_rate_rps)
-        if not (_finite(prior) and np.isfinite(phi).all()):
-            return self._reject_step(
-                Rejection.NUMERICAL_FAILURE, f"prediction to {time_s} s is not finite", run
-            )
-        return prior, phi
-
-    def _accept(
-        self, prior: FilterState, phi: np.ndarray, result: UpdateResult, kind: str
-    ) -> Rejection | None:
-        if not result.accepted:
-            return self._reject_step(
-                Rejection.INNOVATION_GATE,
-                f"{kind} at {prior.time_s} s, innovation {result.innovation:.4g}, "
-                f"NIS {result.nis:.4g}",
-                kind,
-            )
-        if not (_finite(result.state) and math.isfinite(result.nis)):
-            return self._reject_step(
-                Rejection.NUMERICAL_FAILURE, f"{kind} update at {prior.time_s} s", kind
-            )
-        self._history.append(prior.time_s, prior, result.state, phi, kind)
-        self._state = result.state
-        self._runs[kind] = self._runs[_TIME_RUN] = 0
-        if kind == _RANGE_RUN:
-            self._last_range_time_s = result.state.time_s
-            self._nis.append(result.nis)
-            self._ranges_since_init += 1
-        self._check_divergence()
-        return None
-
-    def _nis_mean(self) -> float | None:
-        if len(self._nis) < self._config.nis_window:
-            return None
-        return math.fsum(self._nis) / len(self._nis)
-
-    def _indicators(self) -> dict[DivergenceCause, float]:
-        """Each divergence indicator as a fraction of its limit (>= 1: diverged)."""
-        assert self._state is not None
-        cfg = self._config
-        nis_mean = self._nis_mean()
-        return {
-            DivergenceCause.POSITION_VARIANCE: _position_variance(self._state)
-            / cfg.max_position_variance_m2,
-            DivergenceCause.REJECTION_RUN: max(self._runs.values())
-            / cfg.max_consecutive_rejections,
-            DivergenceCause.NIS: 0.0 if nis_mean is None else nis_mean / cfg.nis_mean_limit,
-            DivergenceCause.FIX_DISAGREEMENT: 0.0
-            if cfg.max_fix_disagreements is None
-            else self._fix_disagreements / cfg.max_fix_disagreements,
-        }
-
-    def _check_divergence(self) -> None:
-        if self._state is None:
-            return
-        indicators = self._indicators()
-        cause = max(indicators, key=indicators.__getitem__)
-        if indicators[cause] < 1.0:
-            return
-        self._divergences += 1
-        self._last_divergence = cause
-        _LOG.warning(
-            "divergence #%d at %.3f s (%s at %.3g × its limit): re-initialising from the next "
-            "static fix",
-            self._divergences,
-            self._state.time_s,
-            cause.value,
-            indicators[cause],
-        )
-        self._drop_state(diverged=True)
-
-    def _drop_state(self, *, diverged: bool) -> None:
-        self._state = None
-        self._diverged = diverged
-        self._fix_candidates.clear()
-        self._last_heading_rad = None
-
-    def _start(self, state: FilterState) -> None:
-        self._state = state
-        self._fix_disagreements = 0
-        self._last_range_time_s = state.time_s
-        self._initialisations += 1
-        self._ranges_since_init = 0
-        self._nis.clear()
-        self._runs = dict.fromkeys(self._runs, 0)
-        self._history.append(state.time_s, state, state, np.eye(self._dim), "init")
-
-    def _cycle_fix(self, m: RangeMeasurement) -> static_fix.StaticFix | None:
-        """Collect ``m``; a static fix once one cycle holds ranges of >= 3 beacons, else None.
-
-        Sets ``_fix_consistent``: the fix's normalised residuals pass the chi-square gate of
-        ``fix_gate_probability`` with n − 2 degrees of freedom (three beacons give one).
-        """
-        candidates = self._fix_candidates
-        candidates[m.beacon_id] = m
-        for beacon_id in [
-            b for b, c in candidates.items() if c.time_s < m.time_s - _STATIC_FIX_CYCLE_S
-        ]:
-            del candidates[beacon_id]
-        if len(candidates) < 3:
-            return None
-        cfg = self._config
-        ranges = list(candidates.values())
-        variances = [
-            r.variance_m2 if cfg.range_variance_m2 is None else cfg.range_variance_m2
-            for r in ranges
-        ]
-        try:
-            with np.errstate(all="ignore"):
-                fix = static_fix.least_squares_fix(
-                    np.array([(r.beacon_north_m, r.beacon_east_m) for r in ranges]),
-                    np.array([r.range_m for r in ranges]),
-                    np.array(variances),
-                    # Start from the previous cycle's fix when recent (a few Gauss-Newton
-                    # steps instead of many): fixes never start from the filter's state.
-                    initial_ne=self._last_fix_ne if m.time_s - self._last_fix_s < 60.0 else None,
-                    time_s=float(np.mean([r.time_s for r in ranges])),
-                )
-        except EstimationError as err:
-            _LOG.warning("static fix failed at %.3f s: %s", m.time_s, err)
-            return None
-        candidates.clear()  # the next fix uses the next cycle's ranges
-        self._last_fix_ne, self._last_fix_s = (fix.north_m, fix.east_m), m.time_s
-        dof = len(ranges) - 2
-        residual2 = float(np.sum(np.asarray(fix.residuals_m) ** 2 / np.asarray(variances)))
-        self._fix_consistent = dof < 1 or residual2 <= _chi2_quantile(cfg.fix_gate_probability, dof)
-        return fix
-
-    def _try_initialise(self, m: RangeMeasurement) -> None:
-        """Collect ranges for a static fix and start the filter when one is available."""
-        if self._last_heading_rad is None:
-            self._fix_candidates[m.beacon_id] = m
-            return
-        fix = self._cycle_fix(m)
-        if fix is not None:
-            self._start_from_fix(fix, m.time_s, self._last_heading_rad)
-
-    def _start_from_fix(self, fix: static_fix.StaticFix, time_s: float, heading: float) -> None:
-        cfg = self._config
-        std = np.array(cfg.initial_std[: self._dim])
-        P = np.diag(std**2)
-        covariance = np.asarray(fix.covariance, dtype=float)
-        if np.isfinite(covariance).all() and np.all(np.linalg.eigvalsh(covariance) > 0.0):
-            P[:2, :2] = covariance
-        P[HEADING, HEADING] = cfg.heading_variance_rad2
-        x = np.zeros(self._dim)
-        x[NORTH], x[EAST], x[HEADING] = fix.north_m, fix.east_m, heading
-        x[SPEED] = cfg.initial_speed_mps
-        x[CURRENT_NORTH], x[CURRENT_EAST] = cfg.initial_current_mps
-        state = FilterState(time_s, x, P)
-        if not _finite(state):
-            self._reject(Rejection.NUMERICAL_FAILURE, f"static fix at {time_s} s")
-            return
-        self._start(state)
-
-    def _check_against_fix(self, m: RangeMeasurement) -> None:
-        """Count cycles whose static fix disagrees with the filter; restart from the fix."""
-        limit = self._config.max_fix_disagreements
-        if limit is None or self._state is None or m.time_s < self._next_fix_check_s:
-            return
-        fix = self._cycle_fix(m)
-        if fix is None:
-            return
-        self._next_fix_check_s = fix.time_s + self._config.fix_check_interval_s
-        if not self._fix_consistent:
-            return  # the cycle's ranges disagree with each other (an outlier): no verdict
-        state = self._state
-        lag_s = abs(state.time_s - fix.time_s)
-        combined = state.P[:2, :2] + np.asarray(fix.covariance) + np.eye(2) * (1.0 + lag_s) ** 2
-        offset = state.x[:2] - np.array([fix.north_m, fix.east_m])
-        try:
-            distance2 = float(offset @ np.linalg.solve(combined, offset))
-        except np.linalg.LinAlgError:
-            return
-        if not (math.isfinite(distance2) and distance2 > self._fix_gate):
-            self._fix_disagreements = 0
-            return
-        self._fix_disagreements += 1
-        if self._fix_disagreements >= limit:
-            heading = float(state.x[HEADING])
-            self._check_divergence()  # counts it and drops the state
-            if self._state is None:
-                self._start_from_fix(fix, state.time_s, heading)
-
-
-@functools.cache
-def _chi2_quantile(probability: float, dof: int) -> float:
-    """Chi-square quantile (cached: scipy's costs ~0.1 ms a call)."""
-    return float(chi2.ppf(probability, dof))
-
-
-def _finite(state: FilterState) -> bool:
-    """Mean and covariance finite, variances >= 0 (a NaN or inf anywhere makes a sum non-finite;
-    one reduction each is several times cheaper than an element-wise test)."""
-    return (
-        math.isfinite(float(state.x.sum()))
-        and math.isfinite(float(state.P.sum()))
-        and float(state.P.diagonal().min()) >= 0.0
-    )
-
-
-def _position_variance(state: FilterState) -> float:
-    return float(state.P[NORTH, NORTH] + state.P[EAST, EAST])

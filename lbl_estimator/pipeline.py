@@ -2,8 +2,8 @@
 
 Steps (report Secs. 3-5): every ping goes through :class:`~lbl_estimator.preprocess.
 RangePreprocessor` (depth interpolated at the reply time); the accepted ranges and the compass
-readings are merged in time order into ``ekf.TrackFilter``, which initialises itself from the
-first static fix; its history is smoothed by ``smoother.rts_smooth``. Independently, one
+readings are merged in time order into ``supervisor.TrackSupervisor``, which starts the filter
+from the first static fix; its history is smoothed by ``smoother.rts_smooth``. Independently, one
 least-squares fix is made per ranging cycle (Sec. 3.1; Sec. 5: after every third range), and a
 dead-reckoned track from the compass and the filter's mean speed is kept for comparison
 (Sec. 6, Fig. 12c).
@@ -13,7 +13,6 @@ Units: s, m, rad, m/s.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -23,13 +22,14 @@ import numpy as np
 
 from lbl_estimator.config import EstimatorConfig, config_to_mapping
 from lbl_estimator.dead_reckoning import dead_reckon
-from lbl_estimator.ekf import EkfConfig, FilterHistory, MotionModel, TrackFilter
+from lbl_estimator.ekf import FilterHistory
 from lbl_estimator.errors import EstimationError
 from lbl_estimator.logs import Truth
 from lbl_estimator.outliers import RejectionCounter
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
 from lbl_estimator.smoother import rts_smooth
 from lbl_estimator.static_fix import StaticFix, fix_from_ranges, group_into_cycles
+from lbl_estimator.supervisor import TrackSupervisor
 from lbl_estimator.types import AttitudeSample, Ping, RangeMeasurement, Rejection, StateIndex
 
 __all__ = [
@@ -38,7 +38,6 @@ __all__ = [
     "EstimateResult",
     "Track",
     "TrackRow",
-    "ekf_config",
     "estimate",
     "position_error_m",
     "static_fixes",
@@ -141,33 +140,6 @@ def track_rows(track: Track) -> tuple[TrackRow, ...]:
     return tuple(TrackRow(*map(float, values)) for values in zip(*columns, strict=True))
 
 
-def ekf_config(config: EstimatorConfig) -> EkfConfig:
-    """The filter settings of a configuration (each range carries its own variance)."""
-    initial = config.initial_state
-    gates, health = config.gates, config.health
-    spike_deg = gates.heading_spike_deg
-    return EkfConfig(
-        model=MotionModel[config.motion_model.upper()],
-        process_noise_psd=config.noise.process_noise_psd,
-        turn_rate_psd=config.noise.turn_rate_psd,
-        range_variance_m2=None,
-        heading_variance_rad2=config.noise.heading_variance_rad2,
-        gate_probability=config.gates.innovation_gate_probability,
-        initial_speed_mps=initial.speed_mps,
-        initial_current_mps=(initial.current_north_mps, initial.current_east_mps),
-        initial_std=initial.std,
-        heading_spike_rad=None if spike_deg is None else math.radians(spike_deg),
-        max_turn_rate_rps=math.radians(gates.max_turn_rate_dps),
-        max_position_variance_m2=health.max_position_variance_m2,
-        max_consecutive_rejections=health.max_consecutive_rejections,
-        nis_window=health.nis_window,
-        nis_mean_limit=health.nis_mean_limit,
-        max_range_gap_s=health.max_range_gap_s,
-        max_fix_disagreements=health.max_fix_disagreements,
-        fix_gate_probability=health.fix_gate_probability,
-    )
-
-
 def static_fixes(ranges: Sequence[RangeMeasurement], cycle_s: float) -> tuple[CycleFix, ...]:
     """One least-squares fix per ranging cycle with >= 3 distinct beacons (report Sec. 3.1).
 
@@ -241,7 +213,7 @@ def _truth_summary(
 
 
 def _run_filter(
-    filt: TrackFilter, ranges: Sequence[RangeMeasurement], attitude: Sequence[AttitudeSample]
+    filt: TrackSupervisor, ranges: Sequence[RangeMeasurement], attitude: Sequence[AttitudeSample]
 ) -> tuple[int, RejectionCounter, RejectionCounter]:
     """Feed ranges and compass readings in time order; count used and rejected of each."""
     events: list[tuple[float, int, RangeMeasurement | AttitudeSample]] = [
@@ -312,7 +284,7 @@ def estimate(
         (m for m in outcomes if isinstance(m, RangeMeasurement)), key=lambda m: m.time_s
     )
     fixes = static_fixes(ranges, config.cycle_s)
-    filt = TrackFilter(ekf_config(config))
+    filt = TrackSupervisor(config)
     ranges_used, filter_rejections, heading_rejections = _run_filter(filt, ranges, attitude)
     history = filt.history()
     if len(history.time_s) == 0:

@@ -9,8 +9,8 @@ ties: attitude first, then node id. Input older than the filter state after that
 ``out_of_order`` and counted. Each released ping goes
 through :class:`~lbl_estimator.preprocess.RangePreprocessor` (the glider depth is interpolated
 from all attitude records known, including those still queued), each accepted range and each
-compass heading through :class:`~lbl_estimator.ekf.TrackFilter` (configured exactly as
-``lbl estimate`` configures it: :func:`lbl_estimator.pipeline.ekf_config`).
+compass heading through :class:`~lbl_estimator.supervisor.TrackSupervisor` (with the same
+configuration as ``lbl estimate``).
 
 Outputs after every filter update, stamped with the measurement time, frame ``map``. Frames:
 REP 103 ENU, **x = east, y = north, z = up** (z = −depth), while the filter works in
@@ -75,9 +75,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from lbl_estimator.config import EstimatorConfig, load_config
-from lbl_estimator.ekf import FilterState, TrackFilter
-from lbl_estimator.pipeline import ekf_config
+from lbl_estimator.ekf import FilterState
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor, reply_time_s
+from lbl_estimator.supervisor import TrackSupervisor
 from lbl_estimator.types import AttitudeSample, Ping, Rejection, StateIndex
 from lbl_nodes.diagnostics import key_values
 from lbl_nodes.launcher import declare_config, run_node
@@ -160,7 +160,7 @@ class EstimatorNode(Node):
         estimator: EstimatorConfig = load_config(config.estimator_config or None)
         self.estimator_config = estimator
         self.preprocessor = RangePreprocessor(estimator)
-        self.filter = TrackFilter(ekf_config(estimator))
+        self.filter = TrackSupervisor(estimator)
         self.saved_state = _load_state(config.state_file) if config.state_file else None
         self.updates_since_save = 0
         self.queue: list[_Queued] = []
@@ -317,7 +317,7 @@ class EstimatorNode(Node):
         assert saved is not None
         age_s = first_input_s - saved.time_s
         if 0.0 <= age_s <= self.config.state_max_age_s and not self.filter.initialised:
-            self.filter = TrackFilter(ekf_config(self.estimator_config), initial=saved)
+            self.filter = TrackSupervisor(self.estimator_config, initial=saved)
             self.get_logger().info(f"continuing from the state saved {age_s:.1f} s earlier")
         else:
             self.get_logger().info(f"saved state not used (age {age_s:.1f} s): new static fix")

@@ -19,11 +19,14 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from lbl_estimator.config import EstimatorConfig, with_settings
 from lbl_estimator.constants import (
     HEADING_VARIANCE_RAD2,
     RANGE_VARIANCE_M2,
@@ -43,6 +46,7 @@ from lbl_estimator.types import AttitudeSample, Ping, RangeMeasurement
 __all__ = [
     "Section5Config",
     "Section5Run",
+    "filter_config",
     "main",
     "simulate",
     "truth_state",
@@ -53,6 +57,14 @@ __all__ = [
 def _triangle(radius_m: float) -> tuple[tuple[float, float], ...]:
     bearings = np.radians([0.0, 120.0, 240.0])
     return tuple((radius_m * math.cos(b), radius_m * math.sin(b)) for b in bearings)
+
+
+def filter_config(changes: Mapping[str, Any] | None = None) -> EstimatorConfig:
+    """The estimator configured as the report's Section 5 filter: the defaults (its W, V, Va0)
+    without the supervision the report does not have (no static-fix cross-checks, no restart
+    when ranges resume after a gap), then ``changes`` (nested keys of ``default_config.yaml``)."""
+    unsupervised = {"health": {"max_fix_disagreements": None, "max_range_gap_s": None}}
+    return with_settings(with_settings(EstimatorConfig(), unsupervised), changes)
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,7 @@ line and key, range checks."""
 
 import dataclasses
 import enum
+import sys
 from pathlib import Path
 
 import pytest
@@ -28,7 +29,9 @@ from lbl_estimator.config import (
 )
 from lbl_estimator.errors import ConfigError, InputError
 from lbl_estimator.offline_cli import main as estimate_main
+from lbl_estimator.pipeline import estimate
 from lbl_estimator.sound_speed import ConstantSoundSpeed, SoundSpeedProfile
+from sim.section5 import simulate
 
 
 def leaf_keys(data: dict, prefix: str = "") -> list[str]:
@@ -315,3 +318,55 @@ def test_the_declaration_helper_serves_any_frozen_dataclass(tmp_path: Path) -> N
         assert caught.value.key == key
     with pytest.raises(ConfigError, match="'holdover_s'"):
         _NodeLike(holdover_s=1e9)
+
+
+# --- every declared key reaches the code that uses it -------------------------------------------
+
+
+def _reading_tracked(instance: object, prefix: str, reads: set[str]) -> object:
+    """A copy of a configuration whose sections record the dotted keys read from them, except
+    by the configuration's own checks and dump (settle, to_mapping)."""
+    cls = type(instance)
+    names = {f.name for f in dataclasses.fields(cls)}
+    machinery = {settle.__code__, to_mapping.__code__}
+
+    def __getattribute__(self: object, name: str) -> object:  # noqa: N807
+        if name in names:
+            frame = sys._getframe(1)
+            while frame is not None and frame.f_code not in machinery:
+                frame = frame.f_back
+            if frame is None:
+                reads.add(f"{prefix}{name}")
+        return object.__getattribute__(self, name)
+
+    tracked = type(f"Reading{cls.__name__}", (cls,), {"__getattribute__": __getattribute__})
+    values = {}
+    for name in names:
+        value = getattr(instance, name)
+        if dataclasses.is_dataclass(value):
+            value = _reading_tracked(value, f"{prefix}{name}.", reads)
+        values[name] = value
+    return tracked(**values)
+
+
+def test_every_declared_key_reaches_the_code_that_uses_it() -> None:
+    """Each key is read by the preprocessor, the supervisor, the filter or the pipeline
+    themselves (no second mapping in between that could drop one): three runs of lbl
+    estimate's pipeline that take every branch of the configuration (constant sound speed and
+    a TEOS-10 cast, range and RTT variance, both motion models)."""
+    run = simulate(seed=2)
+    cast = {"depth_m": [0, 50, 100], "temperature_c": [12, 10, 9], "salinity_psu": [29, 30, 30]}
+    users = (
+        None,
+        {"motion_model": "turn_rate_state"},
+        {
+            "sound_speed": {**cast, "equation": "teos10"},
+            "noise": {"rtt_variance_s2": 1.868e-6, "range_variance_m2": None},
+        },
+    )
+    reads: set[str] = set()
+    for user in users:
+        config = _reading_tracked(config_from_mapping(user), "", reads)
+        estimate(run.pings, run.attitude, config)
+    declared = set(leaf_keys(to_mapping(EstimatorConfig())))
+    assert declared - reads == set(), "declared keys no code reads"

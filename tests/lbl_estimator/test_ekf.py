@@ -10,10 +10,12 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from lbl_estimator import ekf
-from lbl_estimator.ekf import EkfConfig, FilterState, MotionModel, TrackFilter
+from lbl_estimator.config import EstimatorConfig
+from lbl_estimator.ekf import FilterState
 from lbl_estimator.errors import ConfigError, EstimationError
-from lbl_estimator.types import RangeMeasurement, Rejection
-from sim.section5 import Section5Config, simulate, truth_state
+from lbl_estimator.supervisor import TrackSupervisor
+from lbl_estimator.types import MotionModel, RangeMeasurement, Rejection
+from sim.section5 import Section5Config, filter_config, simulate, truth_state
 
 # --- reference: eqs. 17-19 integrated numerically (test only) --------------------------------
 
@@ -61,10 +63,10 @@ def _rk4_predict(
     return FilterState(time_s, x, P)
 
 
-def _w_diag(config: EkfConfig) -> np.ndarray:
-    psd = list(config.process_noise_psd)
-    if config.model is MotionModel.TURN_RATE_STATE:
-        psd.append(config.turn_rate_psd)
+def _w_diag(config: EstimatorConfig) -> np.ndarray:
+    psd = list(config.noise.process_noise_psd)
+    if config.motion_model is MotionModel.TURN_RATE_STATE:
+        psd.append(config.noise.turn_rate_psd)
     return np.diag(psd)
 
 
@@ -73,8 +75,8 @@ def _events(run):
     return sorted(items, key=lambda item: item[:2])
 
 
-def _run_filter(run, config: EkfConfig) -> TrackFilter:
-    track = TrackFilter(config)
+def _run_filter(run, config: EstimatorConfig) -> TrackSupervisor:
+    track = TrackSupervisor(config)
     for _, kind, item in _events(run):
         if kind == 0:
             track.add_range(item)
@@ -100,7 +102,7 @@ MODELS = [MotionModel.REPORT, MotionModel.TURN_RATE_STATE]
 def test_predict_matches_tightly_integrated_riccati_ode(model, turn_rate):
     """One long interval (60 s, up to 3 rad of turn: several panels) against eqs. 17-18."""
     rng = np.random.default_rng(1)
-    config = EkfConfig(model=model, turn_rate_psd=1e-6)
+    config = filter_config({"motion_model": model, "noise": {"turn_rate_psd": 1e-6}})
     state = _random_state(rng, ekf.state_dimension(model))
     if model is MotionModel.TURN_RATE_STATE:
         state.x[6] = turn_rate
@@ -115,7 +117,7 @@ def test_predict_matches_tightly_integrated_riccati_ode(model, turn_rate):
     sol = solve_ivp(rhs, (0.0, 60.0), y0, method="DOP853", rtol=1e-12, atol=1e-13)
     x_ref, P_ref = sol.y[:d, -1], sol.y[d:, -1].reshape(d, d)
 
-    predicted, _ = ekf.predict(state, state.time_s + 60.0, config, turn_rate_rps=turn_rate)
+    predicted, _ = ekf.predict(state, state.time_s + 60.0, config.noise, turn_rate_rps=turn_rate)
     assert np.abs(predicted.x[:2] - x_ref[:2]).max() < 1e-8
     assert ekf.wrap_angle(predicted.x[2] - x_ref[2]) == pytest.approx(0.0, abs=1e-11)
     scale = np.sqrt(np.outer(np.diag(P_ref), np.diag(P_ref)))
@@ -126,15 +128,15 @@ def test_predict_matches_tightly_integrated_riccati_ode(model, turn_rate):
 @pytest.mark.parametrize("model", MODELS, ids=lambda m: m.name)
 def test_transition_is_the_jacobian_of_the_flow(model):
     rng = np.random.default_rng(2)
-    config = EkfConfig(model=model)
+    noise = filter_config().noise
     state = _random_state(rng, ekf.state_dimension(model))
-    _, phi = ekf.predict(state, state.time_s + 7.0, config, turn_rate_rps=0.02)
+    _, phi = ekf.predict(state, state.time_s + 7.0, noise, turn_rate_rps=0.02)
     eps = 1e-6
     for j in range(len(state.x)):
         step = np.zeros(len(state.x))
         step[j] = eps
-        up, _ = ekf.predict(state._replace(x=state.x + step), 12.0, config, 0.02)
-        down, _ = ekf.predict(state._replace(x=state.x - step), 12.0, config, 0.02)
+        up, _ = ekf.predict(state._replace(x=state.x + step), 12.0, noise, 0.02)
+        down, _ = ekf.predict(state._replace(x=state.x - step), 12.0, noise, 0.02)
         column = (up.x - down.x) / (2 * eps)
         np.testing.assert_allclose(phi[:, j], column, atol=1e-7)
 
@@ -142,7 +144,7 @@ def test_transition_is_the_jacobian_of_the_flow(model):
 @pytest.mark.parametrize("model", MODELS, ids=lambda m: m.name)
 def test_exact_filter_equals_fine_step_integration_over_a_section5_run(model):
     """Same updates, propagation by RK4 at 50 ms: every posterior agrees (1 mm, 0.1 %)."""
-    config = EkfConfig(model=model)
+    config = filter_config({"motion_model": model})
     run = simulate(seed=3)
     track = _run_filter(run, config)
     history = track.history()
@@ -155,9 +157,9 @@ def test_exact_filter_equals_fine_step_integration_over_a_section5_run(model):
             continue
         prior = _rk4_predict(state, time_s, w, 0.0)
         if kind == 0:
-            result = ekf.update_range(prior, item, config)
+            result = ekf.update_range(prior, item, ekf.gate_threshold(0.9973))
         else:
-            result = ekf.update_heading(prior, item.heading_rad, config)
+            result = ekf.update_heading(prior, item.heading_rad, 7.6e-5)
         if result.accepted:
             state = result.state
             posteriors.append(state)
@@ -185,17 +187,17 @@ def test_series_coefficients_match_closed_forms():
 
 
 def test_heading_update_wraps_innovation_and_state_across_pi():
-    config = EkfConfig()
+    config = filter_config()
     x = np.array([0.0, 0.0, math.pi - 0.01, 0.3, 0.0, 0.0])
     state = FilterState(0.0, x, np.diag([1.0, 1.0, 0.01, 0.01, 0.01, 0.01]))
-    result = ekf.update_heading(state, -math.pi + 0.03, config)
+    result = ekf.update_heading(state, -math.pi + 0.03, config.noise.heading_variance_rad2)
     assert result.innovation == pytest.approx(0.04)
     assert result.accepted
     heading = result.state.x[2]
     assert -math.pi < heading <= math.pi
     assert heading < -math.pi + 0.03  # moved across the cut towards the reading
     # the prediction crosses the cut too and stays wrapped
-    turned, _ = ekf.predict(state, 10.0, config, turn_rate_rps=0.01)
+    turned, _ = ekf.predict(state, 10.0, config.noise, turn_rate_rps=0.01)
     assert turned.x[2] == pytest.approx(-math.pi + 0.09)
 
 
@@ -203,7 +205,7 @@ def test_joseph_update_equals_optimal_gain_form():
     rng = np.random.default_rng(4)
     state = _random_state(rng, 6)
     m = RangeMeasurement(5.0, 1, 1000.0, 0.0, 880.0, 10.0, 880.0)
-    result = ekf.update_range(state, m, EkfConfig(gate_probability=1.0))
+    result = ekf.update_range(state, m)  # no gate
     h = np.zeros(6)
     delta = state.x[:2] - (1000.0, 0.0)
     h[:2] = delta / np.hypot(*delta)
@@ -214,20 +216,25 @@ def test_joseph_update_equals_optimal_gain_form():
 
 
 def test_config_validation_names_the_key():
-    with pytest.raises(ConfigError, match="gate_probability"):
-        ekf.validate_ekf_config(EkfConfig(gate_probability=0.0))
-    with pytest.raises(ConfigError, match="process_noise_psd"):
-        ekf.validate_ekf_config(EkfConfig(process_noise_psd=(0.0, 0.0, -1.0, 0.0, 0.0, 0.0)))
-    with pytest.raises(ConfigError, match="initial_std"):
-        TrackFilter(EkfConfig(initial_std=(1.0,) * 6))
+    with pytest.raises(ConfigError, match=r"gates\.innovation_gate_probability"):
+        filter_config({"gates": {"innovation_gate_probability": 0.0}})
+    with pytest.raises(ConfigError, match=r"noise\.process_noise_psd\[2\]"):
+        filter_config({"noise": {"process_noise_psd": [0.0, 0.0, -1.0, 0.0, 0.0, 0.0]}})
+    with pytest.raises(ConfigError, match=r"initial_state\.std"):
+        filter_config({"initial_state": {"std": [1.0] * 6}})
     assert ekf.gate_threshold(0.9973) == pytest.approx(9.0, abs=0.01)
+    gate = ekf.gate_threshold(0.9973)
+    m = RangeMeasurement(5.0, 1, 1000.0, 0.0, 2000.0, 10.0, 2000.0)
+    state = FilterState(5.0, np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0]), np.eye(6))
+    assert not ekf.update_range(state, m, gate).accepted  # 1000 m off: NIS far beyond the gate
+    assert ekf.update_range(state, m).accepted
     assert ekf.gate_threshold(1.0) == math.inf
 
 
 def test_predict_backwards_raises():
     state = _random_state(np.random.default_rng(5), 6)
     with pytest.raises(EstimationError):
-        ekf.predict(state, 4.0, EkfConfig())
+        ekf.predict(state, 4.0, filter_config().noise)
 
 
 # --- streaming filter ------------------------------------------------------------------------
@@ -235,7 +242,7 @@ def test_predict_backwards_raises():
 
 def test_initialises_from_first_static_fix_and_latest_heading():
     run = simulate(seed=0)
-    track = TrackFilter(EkfConfig())
+    track = TrackSupervisor(filter_config())
     assert track.state is None
     assert not track.initialised
     track.add_heading(0.0, run.attitude[0].heading_rad)
@@ -252,6 +259,18 @@ def test_initialises_from_first_static_fix_and_latest_heading():
     assert track.history().kind.tolist() == ["init"]
 
 
+@pytest.mark.parametrize(("cycle_s", "starts"), [(12.0, True), (6.0, False)])
+def test_the_start_up_fix_takes_the_ranges_of_one_configured_cycle(cycle_s, starts):
+    """Ranges 4 s apart in round robin: three beacons span 8 s, within a 12 s cycle, never
+    within a 6 s one (the cycle is cycle_s, not a fixed 12 s)."""
+    run = simulate(seed=0)
+    track = TrackSupervisor(filter_config({"cycle_s": cycle_s}))
+    track.add_heading(0.0, run.attitude[0].heading_rad)
+    for m in run.ranges[:30]:
+        track.add_range(m)
+    assert track.initialised is starts
+
+
 def test_gate_rejects_a_100_m_outlier_and_counts_it():
     run = simulate(seed=1)
     events = _events(run)
@@ -259,7 +278,7 @@ def test_gate_rejects_a_100_m_outlier_and_counts_it():
     bad = dataclasses.replace(
         events[outlier_index][2], range_m=events[outlier_index][2].range_m + 100
     )
-    track = TrackFilter(EkfConfig())
+    track = TrackSupervisor(filter_config())
     results = {}
     for i, (_, kind, item) in enumerate(events):
         if kind == 0:
@@ -275,7 +294,7 @@ def test_gate_rejects_a_100_m_outlier_and_counts_it():
 
 def test_out_of_order_and_non_finite_are_counted_not_fatal():
     run = simulate(seed=2)
-    track = _run_filter(run, EkfConfig())
+    track = _run_filter(run, filter_config())
     before = track.state
     old = run.ranges[10]
     assert track.add_range(old) is Rejection.OUT_OF_ORDER
@@ -289,7 +308,7 @@ def test_out_of_order_and_non_finite_are_counted_not_fatal():
 
 def test_joseph_form_keeps_covariance_symmetric_positive_definite_over_a_long_run():
     run = simulate(Section5Config(duration_s=4 * 3600.0), seed=6)
-    history = _run_filter(run, EkfConfig()).history()
+    history = _run_filter(run, filter_config()).history()
     assert len(history.time_s) > 7000
     for P in (history.P_post, history.P_prior):
         asymmetry = np.abs(P - P.transpose(0, 2, 1)).max(axis=(1, 2))
@@ -301,7 +320,7 @@ def test_known_turn_rate_input_reduces_heading_error():
     run = simulate(seed=4)
     errors = {}
     for known in (False, True):
-        track = TrackFilter(EkfConfig())
+        track = TrackSupervisor(filter_config())
         u = run.config.turn_rate_rps if known else None
         for _, kind, item in _events(run):
             if kind == 0:
@@ -319,13 +338,13 @@ def test_known_turn_rate_input_reduces_heading_error():
 
 def test_turn_rate_state_estimates_the_turn_rate():
     run = simulate(seed=5)
-    track = _run_filter(run, EkfConfig(model=MotionModel.TURN_RATE_STATE))
+    track = _run_filter(run, filter_config({"motion_model": "turn_rate_state"}))
     assert track.state.x[6] == pytest.approx(run.config.turn_rate_rps, abs=1e-3)
 
 
 def test_gap_longer_than_max_gap_reinitialises():
     run = simulate(seed=7)
-    track = TrackFilter(EkfConfig(max_gap_s=60.0))
+    track = TrackSupervisor(filter_config({"health": {"max_gap_s": 60.0}}))
     for time_s, kind, item in _events(run):
         if 400.0 < time_s < 500.0:
             continue
@@ -341,8 +360,8 @@ def test_gap_longer_than_max_gap_reinitialises():
 
 def test_explicit_initial_state_is_checked():
     with pytest.raises(ConfigError, match="initial"):
-        TrackFilter(EkfConfig(), FilterState(0.0, np.zeros(7), np.eye(7)))
-    track = TrackFilter(EkfConfig(), FilterState(0.0, np.zeros(6), np.eye(6)))
+        TrackSupervisor(filter_config(), FilterState(0.0, np.zeros(7), np.eye(7)))
+    track = TrackSupervisor(filter_config(), FilterState(0.0, np.zeros(6), np.eye(6)))
     assert track.initialised
     assert track.history().kind.tolist() == ["init"]
 
@@ -354,7 +373,8 @@ def test_ranges_resuming_after_a_long_gap_restart_the_filter(max_range_gap_s, re
     gap = (300.0, 900.0)
     ranges = tuple(r for r in run.ranges if not gap[0] <= r.time_s < gap[1])
     filt = _run_filter(
-        dataclasses.replace(run, ranges=ranges), EkfConfig(max_range_gap_s=max_range_gap_s)
+        dataclasses.replace(run, ranges=ranges),
+        filter_config({"health": {"max_range_gap_s": max_range_gap_s}}),
     )
     assert filt.status.reinitialisations == restarts
     assert filt.state is not None

@@ -10,19 +10,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lbl_estimator.config import config_from_mapping, load_config
-from lbl_estimator.ekf import (
-    DivergenceCause,
-    EkfConfig,
-    FilterHealth,
-    FilterState,
-    TrackFilter,
-)
+from lbl_estimator.config import EstimatorConfig, config_from_mapping, load_config
+from lbl_estimator.ekf import FilterState
 from lbl_estimator.errors import ConfigError
-from lbl_estimator.pipeline import ekf_config, estimate
+from lbl_estimator.pipeline import estimate
 from lbl_estimator.preprocess import RangePreprocessor
+from lbl_estimator.supervisor import DivergenceCause, FilterHealth, TrackSupervisor
 from lbl_estimator.types import Ping, RangeMeasurement, Rejection
-from sim.section5 import Section5Run, simulate, truth_state
+from sim.section5 import Section5Run, filter_config, simulate, truth_state
 
 
 @pytest.fixture(scope="module")
@@ -35,15 +30,17 @@ def _events(run: Section5Run):
     return sorted(items, key=lambda item: item[:2])
 
 
-def _feed(track: TrackFilter, item) -> Rejection | None:
+def _feed(track: TrackSupervisor, item) -> Rejection | None:
     if isinstance(item, RangeMeasurement):
         return track.add_range(item)
     return track.add_heading(item.time_s, item.heading_rad)
 
 
-def _tracked(run: Section5Run, until_s: float, config: EkfConfig | None = None, turn_rate_rps=None):
+def _tracked(
+    run: Section5Run, until_s: float, config: EstimatorConfig | None = None, turn_rate_rps=None
+):
     """A filter fed with the run up to ``until_s`` and the remaining events."""
-    track = TrackFilter(config or EkfConfig())
+    track = TrackSupervisor(config or filter_config())
     events = _events(run)
     rest = [item for time_s, _, item in events if time_s > until_s]
     for time_s, _, item in events:
@@ -57,7 +54,7 @@ def _tracked(run: Section5Run, until_s: float, config: EkfConfig | None = None, 
     return track, rest
 
 
-def _position_error_m(run: Section5Run, track: TrackFilter) -> float:
+def _position_error_m(run: Section5Run, track: TrackSupervisor) -> float:
     truth = truth_state(run.config, track.state.time_s)
     return float(np.hypot(*(track.state.x[:2] - truth[:2])))
 
@@ -167,19 +164,21 @@ def test_negative_range_and_absurd_turn_rate_are_out_of_range(run: Section5Run) 
 
 
 @pytest.mark.parametrize(
-    ("gate_headings", "spike_rad", "error_deg", "expected"),
+    ("gate_headings", "spike_deg", "error_deg", "expected"),
     [
-        (False, math.pi / 4, 90.0, Rejection.HEADING_SPIKE),
-        (False, math.pi / 4, 20.0, None),  # below the spike bound, no gate: used
-        (True, math.pi / 4, 20.0, Rejection.INNOVATION_GATE),
-        (True, math.pi / 4, 90.0, Rejection.HEADING_SPIKE),
+        (False, 45.0, 90.0, Rejection.HEADING_SPIKE),
+        (False, 45.0, 20.0, None),  # below the spike bound, no gate: used
+        (True, 45.0, 20.0, Rejection.INNOVATION_GATE),
+        (True, 45.0, 90.0, Rejection.HEADING_SPIKE),
         (False, None, 90.0, None),  # no spike check, no gate: used
     ],
 )
 def test_heading_spike_is_gated_or_bounded(
-    run: Section5Run, gate_headings, spike_rad, error_deg, expected
+    run: Section5Run, gate_headings, spike_deg, error_deg, expected
 ) -> None:
-    config = EkfConfig(gate_headings=gate_headings, heading_spike_rad=spike_rad)
+    config = filter_config(
+        {"gates": {"gate_headings": gate_headings, "heading_spike_deg": spike_deg}}
+    )
     track, rest = _tracked(run, 600.0, config, run.config.turn_rate_rps)  # no lag to gate
     reading = next(item for item in rest if not isinstance(item, RangeMeasurement))
     heading_before = float(track.state.x[2])
@@ -192,7 +191,9 @@ def test_heading_spike_is_gated_or_bounded(
 
 
 def test_non_finite_step_is_rejected_and_the_state_kept(run: Section5Run) -> None:
-    track, rest = _tracked(run, 600.0, EkfConfig(gate_probability=1.0))
+    track, rest = _tracked(
+        run, 600.0, filter_config({"gates": {"innovation_gate_probability": 1.0}})
+    )
     state = track.state
     m = next(item for item in rest if isinstance(item, RangeMeasurement))
     absurd = dataclasses.replace(m, range_m=1e300)  # NIS overflows; no gate to stop it
@@ -233,21 +234,34 @@ def test_run_of_gated_ranges_diverges_then_the_filter_recovers(run: Section5Run)
     assert _position_error_m(run, track) < 10.0
 
 
-def test_a_filter_stuck_off_the_static_fixes_restarts_from_them(run: Section5Run) -> None:
-    """An overconfident filter 150 m off that takes every range (no innovation gate) would
-    crawl back for minutes; the static fixes of three cycles in a row disagree and restart it."""
-    config = EkfConfig(gate_probability=1.0, max_fix_disagreements=3)
+def _stuck_filter(run: Section5Run, health: dict) -> TrackSupervisor:
+    """An overconfident filter 150 m off at 300 s that takes every range (no innovation gate),
+    fed the rest of the run."""
+    config = filter_config({"gates": {"innovation_gate_probability": 1.0}, "health": health})
     track, rest = _tracked(run, 300.0, config)
     state = track.state
     stuck = state.x.copy()
     stuck[:2] += 150.0
-    track = TrackFilter(config, FilterState(state.time_s, stuck, state.P / 100.0))
+    track = TrackSupervisor(config, FilterState(state.time_s, stuck, state.P / 100.0))
     for item in rest:
         _feed(track, item)
+    return track
+
+
+def test_a_filter_stuck_off_the_static_fixes_restarts_from_them(run: Section5Run) -> None:
+    """It would crawl back for minutes; the static fixes of three cycles in a row disagree
+    with it and restart it."""
+    track = _stuck_filter(run, {"max_fix_disagreements": 3})
     status = track.status
     assert status.last_divergence is DivergenceCause.FIX_DISAGREEMENT
     assert status.divergences == 1
     assert _position_error_m(run, track) < 5.0
+
+
+def test_the_fix_check_interval_spaces_the_checks(run: Section5Run) -> None:
+    """One check per hour: never three disagreeing cycles in a row within the 15 minutes."""
+    track = _stuck_filter(run, {"max_fix_disagreements": 3, "fix_check_interval_s": 3600.0})
+    assert track.status.last_divergence is not DivergenceCause.FIX_DISAGREEMENT
 
 
 def test_a_cycle_with_an_outlier_gives_no_verdict_on_the_filter(run: Section5Run) -> None:
@@ -264,7 +278,9 @@ def test_a_cycle_with_an_outlier_gives_no_verdict_on_the_filter(run: Section5Run
 
 
 def test_position_variance_beyond_its_bound_diverges(run: Section5Run) -> None:
-    track, rest = _tracked(run, 300.0, EkfConfig(max_position_variance_m2=50.0))
+    track, rest = _tracked(
+        run, 300.0, filter_config({"health": {"max_position_variance_m2": 50.0}})
+    )
     for item in rest:  # compass only: the position variance grows with the current's
         if not isinstance(item, RangeMeasurement):
             track.add_heading(item.time_s, item.heading_rad)
@@ -275,7 +291,7 @@ def test_position_variance_beyond_its_bound_diverges(run: Section5Run) -> None:
 
 
 def test_nis_far_above_its_expectation_diverges_without_a_gate(run: Section5Run) -> None:
-    config = EkfConfig(gate_probability=1.0)
+    config = filter_config({"gates": {"innovation_gate_probability": 1.0}})
     track, rest = _tracked(run, 300.0, config)
     noise = np.random.default_rng(3).normal(0.0, 30.0, len(rest))  # 10× the assumed std
     for item, extra in zip(rest, noise, strict=True):
@@ -305,20 +321,13 @@ def test_future_time_stamp_diverges_and_recovers_instead_of_blocking(run: Sectio
 # --- configuration and pipeline ---------------------------------------------------------------
 
 
-def test_new_configuration_keys_reach_the_filter() -> None:
-    config = config_from_mapping(
-        {
-            "gates": {"heading_spike_deg": None, "max_turn_rate_dps": 5.0},
-            "health": {"nis_window": 10, "max_consecutive_rejections": 4},
-        }
-    )
-    ekf = ekf_config(config)
-    assert ekf.heading_spike_rad is None
-    assert ekf.max_turn_rate_rps == pytest.approx(math.radians(5.0))
-    assert (ekf.nis_window, ekf.max_consecutive_rejections) == (10, 4)
-    defaults = ekf_config(load_config())
-    assert defaults.heading_spike_rad == pytest.approx(math.pi / 4)
-    assert defaults.max_position_variance_m2 == 1.0e6
+def test_turn_rate_bound_and_nis_window_come_from_the_configuration(run: Section5Run) -> None:
+    config = filter_config({"gates": {"max_turn_rate_dps": 5.0}, "health": {"nis_window": 10}})
+    track, _ = _tracked(run, 300.0, config)
+    assert track.set_turn_rate(math.radians(6.0)) is Rejection.OUT_OF_RANGE
+    assert track.set_turn_rate(math.radians(4.0)) is None
+    assert track.status.nis_mean is not None  # ten accepted ranges fill the window
+    assert TrackSupervisor(filter_config()).set_turn_rate(math.radians(6.0)) is None  # 11.5 °/s
 
 
 @pytest.mark.parametrize(
@@ -337,15 +346,15 @@ def test_bad_robustness_settings_name_their_key(user, key) -> None:
     assert err.value.key == key
 
 
-def test_ekf_config_validation_of_the_new_fields() -> None:
+def test_supervision_settings_are_validated() -> None:
     for changes in (
-        {"heading_spike_rad": 0.0},
-        {"max_turn_rate_rps": math.inf},
-        {"nis_window": 0},
-        {"max_consecutive_rejections": True},
+        {"gates": {"heading_spike_deg": 0.0}},
+        {"gates": {"max_turn_rate_dps": math.inf}},
+        {"health": {"nis_window": 0}},
+        {"health": {"max_consecutive_rejections": True}},
     ):
         with pytest.raises(ConfigError):
-            TrackFilter(EkfConfig(**changes))
+            filter_config(changes)
 
 
 def test_pipeline_survives_faulty_logs_and_counts_every_fault() -> None:
@@ -391,7 +400,7 @@ _HEADING_EVENT = st.tuples(st.just("heading"), _TIMES, _HEADINGS, _TURN_RATES)
 _TURN_EVENT = st.tuples(st.just("turn"), _TURN_RATES.filter(lambda u: u is not None))
 
 
-def _apply(track: TrackFilter, event) -> Rejection | None:
+def _apply(track: TrackSupervisor, event) -> Rejection | None:
     if event[0] == "range":
         _, time_s, beacon, range_m, variance = event
         north, east = _BEACONS[beacon]
@@ -406,14 +415,12 @@ def _apply(track: TrackFilter, event) -> Rejection | None:
 @given(
     events=st.lists(st.one_of(_RANGE_EVENT, _HEADING_EVENT, _TURN_EVENT), max_size=60),
     started=st.booleans(),
-    own_variance=st.booleans(),
 )
-def test_random_input_never_raises_and_the_state_stays_finite(events, started, own_variance):
-    config = EkfConfig(range_variance_m2=None if own_variance else 10.0)
+def test_random_input_never_raises_and_the_state_stays_finite(events, started):
     initial = (
         FilterState(0.0, np.array([0.0, 0.0, 0.5, 0.2, 0.0, 0.0]), np.eye(6)) if started else None
     )
-    track = TrackFilter(config, initial)
+    track = TrackSupervisor(load_config(), initial)  # with every check lbl estimate runs
     for event in events:
         outcome = _apply(track, event)
         assert outcome is None or isinstance(outcome, Rejection)

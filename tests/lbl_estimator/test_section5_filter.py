@@ -11,10 +11,11 @@ import functools
 import numpy as np
 import pytest
 
-from lbl_estimator.ekf import EkfConfig, MotionModel, TrackFilter
 from lbl_estimator.smoother import rts_smooth
 from lbl_estimator.static_fix import least_squares_fix
-from sim.section5 import simulate, truth_state
+from lbl_estimator.supervisor import TrackSupervisor
+from lbl_estimator.types import MotionModel
+from sim.section5 import filter_config, simulate, truth_state
 
 SEEDS = (0, 1, 2, 3, 4, 5)
 SETTLE_S = 180.0  # RMSE over the run after the first 3 minutes
@@ -28,7 +29,7 @@ def _rmse(errors: np.ndarray) -> float:
 @functools.cache
 def _section5(seed: int, model: MotionModel) -> dict:
     run = simulate(seed=seed)
-    track = TrackFilter(EkfConfig(model=model))
+    track = TrackSupervisor(filter_config({"motion_model": model}))
     items = [(r.time_s, 0, r) for r in run.ranges] + [(a.time_s, 1, a) for a in run.attitude]
     for _, kind, item in sorted(items, key=lambda i: i[:2]):
         if kind == 0:

@@ -7,15 +7,17 @@ import math
 import numpy as np
 import pytest
 
-from lbl_estimator.ekf import EkfConfig, FilterHistory, FilterState, TrackFilter
+from lbl_estimator.config import EstimatorConfig
+from lbl_estimator.ekf import FilterHistory, FilterState
 from lbl_estimator.errors import EstimationError
 from lbl_estimator.smoother import rts_smooth
-from sim.section5 import simulate, truth_state
+from lbl_estimator.supervisor import TrackSupervisor
+from sim.section5 import filter_config, simulate, truth_state
 
 
-def _run_filter(run, config: EkfConfig, skip=lambda _t: False) -> TrackFilter:
+def _run_filter(run, config: EstimatorConfig, skip=lambda _t: False) -> TrackSupervisor:
     items = [(r.time_s, 0, r) for r in run.ranges] + [(a.time_s, 1, a) for a in run.attitude]
-    track = TrackFilter(config)
+    track = TrackSupervisor(config)
     for time_s, kind, item in sorted(items, key=lambda i: i[:2]):
         if skip(time_s):
             continue
@@ -29,13 +31,13 @@ def _run_filter(run, config: EkfConfig, skip=lambda _t: False) -> TrackFilter:
 def test_heading_random_walk_smoothing_equals_batch_gaussian_posterior():
     """Compass-only updates: ψ is a scalar random walk, so RTS must equal the batch solution."""
     rng = np.random.default_rng(11)
-    config = EkfConfig()
-    q, r = config.process_noise_psd[2], config.heading_variance_rad2
+    config = filter_config()
+    q, r = config.noise.process_noise_psd[2], config.noise.heading_variance_rad2
     m0, p0 = 0.3, 0.01
     initial = FilterState(
         0.0, np.array([0.0, 0.0, m0, 0.3, 0.0, 0.0]), np.diag([1.0, 1, p0, 1, 1, 1])
     )
-    track = TrackFilter(config, initial)
+    track = TrackSupervisor(config, initial)
     times = np.cumsum(rng.uniform(1.0, 6.0, 40))
     readings = m0 + 0.2 * np.sin(times / 30.0) + math.sqrt(r) * rng.standard_normal(40)
     for t, y in zip(times, readings, strict=True):
@@ -56,7 +58,7 @@ def test_heading_random_walk_smoothing_equals_batch_gaussian_posterior():
 def test_smoother_wraps_heading_through_a_section5_run():
     """The Section 5 turn crosses ±π three times; smoothed heading follows it without 2π jumps."""
     run = simulate(seed=12)
-    history = _run_filter(run, EkfConfig()).history()
+    history = _run_filter(run, filter_config()).history()
     smoothed = rts_smooth(history)
     truth = truth_state(run.config, smoothed.time_s)
     heading_error = np.angle(np.exp(1j * (smoothed.x[:, 2] - truth[:, 2])))
@@ -67,7 +69,7 @@ def test_smoother_wraps_heading_through_a_section5_run():
 
 
 def test_smoothed_covariance_is_no_larger_and_ends_at_the_filter():
-    history = _run_filter(simulate(seed=13), EkfConfig()).history()
+    history = _run_filter(simulate(seed=13), filter_config()).history()
     smoothed = rts_smooth(history)
     np.testing.assert_array_equal(smoothed.x[-1], history.x_post[-1])
     np.testing.assert_array_equal(smoothed.P[-1], history.P_post[-1])
@@ -80,7 +82,9 @@ def test_smoothed_covariance_is_no_larger_and_ends_at_the_filter():
 
 def test_reinitialisation_starts_an_independent_segment():
     run = simulate(seed=14)
-    history = _run_filter(run, EkfConfig(max_gap_s=60.0), lambda t: 400.0 < t < 500.0).history()
+    history = _run_filter(
+        run, filter_config({"health": {"max_gap_s": 60.0}}), lambda t: 400.0 < t < 500.0
+    ).history()
     split = int(np.flatnonzero(history.kind == "init")[1])
     whole = rts_smooth(history)
     first = rts_smooth(FilterHistory(*(a[:split] for a in history)))
@@ -90,6 +94,6 @@ def test_reinitialisation_starts_an_independent_segment():
 
 
 def test_empty_history_raises():
-    empty = TrackFilter(EkfConfig()).history()
+    empty = TrackSupervisor(filter_config()).history()
     with pytest.raises(EstimationError):
         rts_smooth(empty)
