@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
-import gsw
 import numpy as np
 import numpy.typing as npt
 
@@ -169,6 +168,8 @@ def teos10_mps(
     depth = np.asarray(depth_m, dtype=float)
     for name, values in (("practical_salinity", sp), ("temperature_c", t), ("depth_m", depth)):
         _require_finite(name, values)
+    import gsw  # noqa: PLC0415 (start-up: 0.3 s to import, needed for TEOS-10 casts only)
+
     pressure_dbar = gsw.p_from_z(-depth, latitude_deg)
     absolute_salinity = gsw.SA_from_SP(sp, pressure_dbar, longitude_deg, latitude_deg)
     conservative_temperature = gsw.CT_from_t(absolute_salinity, t, pressure_dbar)

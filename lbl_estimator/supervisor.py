@@ -36,7 +36,6 @@ from collections import deque
 from typing import NamedTuple
 
 import numpy as np
-from scipy.stats import chi2
 
 from lbl_estimator import ekf, static_fix
 from lbl_estimator.config import EstimatorConfig
@@ -113,6 +112,8 @@ _RANGE, _HEADING, _TIME = "range", "heading", "time"
 @functools.cache
 def _chi2_quantile(probability: float, dof: int) -> float:
     """Chi-square quantile (cached: scipy's costs ~0.1 ms a call)."""
+    from scipy.stats import chi2  # noqa: PLC0415 (start-up: scipy.stats takes ~1.5 s to import)
+
     return float(chi2.ppf(probability, dof))
 
 
