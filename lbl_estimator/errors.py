@@ -35,7 +35,8 @@ class ConfigError(LblError):
         self.path = path
         self.line = line
         if path is None and line is None:
-            super().__init__(f"configuration key {key!r}: {reason}")
+            what = f"option {key}" if key.startswith("--") else f"configuration key {key!r}"
+            super().__init__(f"{what}: {reason}")
             return
         where = [path or "configuration", *([f"line {line}"] if line is not None else [])]
         where += [f"key {key!r}"] if key else []

@@ -299,6 +299,19 @@ class HealthWatch:
         self._nis.clear()
         self._runs = dict.fromkeys(self._runs, 0)
 
+    def dropped(self, *, diverged: bool) -> None:
+        """The state was dropped, after a divergence or not (a gap)."""
+        self.diverged = diverged
+
+    def fix_agrees(self) -> None:
+        """A cycle's static fix agreed with the filter: the run of disagreements ends."""
+        self.fix_disagreements = 0
+
+    def fix_disagrees(self) -> int:
+        """A cycle's static fix disagreed with the filter; the run of disagreements so far."""
+        self.fix_disagreements += 1
+        return self.fix_disagreements
+
     def rejected(self, stream: str) -> None:
         """One more rejection in a row of ``stream`` (range, heading or time)."""
         self._runs[stream] += 1
@@ -604,7 +617,7 @@ class TrackSupervisor:
 
     def _drop_state(self, *, diverged: bool) -> None:
         self._state = None
-        self._watch.diverged = diverged
+        self._watch.dropped(diverged=diverged)
         self._fixes.clear()
         self._last_heading_rad = None
 
@@ -660,12 +673,10 @@ class TrackSupervisor:
             distance2 = float(offset @ np.linalg.solve(combined, offset))
         except np.linalg.LinAlgError:
             return
-        watch = self._watch
         if not (math.isfinite(distance2) and distance2 > self._gates.fix_distance2):
-            watch.fix_disagreements = 0
+            self._watch.fix_agrees()
             return
-        watch.fix_disagreements += 1
-        if watch.fix_disagreements >= limit:
+        if self._watch.fix_disagrees() >= limit:
             heading = float(state.x[ekf.HEADING])
             self._check_divergence()  # counts it and drops the state
             if self._state is None:
