@@ -43,6 +43,7 @@ from lbl_estimator.errors import ConfigError, EstimationError
 from lbl_estimator.types import RangeMeasurement, Rejection
 
 __all__ = [
+    "CycleFix",
     "CycleFixes",
     "DivergenceCause",
     "FilterHealth",
@@ -207,19 +208,20 @@ class InputScreen:
 
 
 class CycleFix(NamedTuple):
-    """A static fix of one ranging cycle and whether its ranges agree with each other."""
+    """A static fix of one ranging cycle, the sum of its squared normalised range residuals
+    (dimensionless) and the number of beacons (ranges) it used."""
 
     fix: static_fix.StaticFix
-    consistent: bool
+    residual2: float
+    beacons: int
 
 
 class CycleFixes:
     """Collects the ranges of one ranging cycle (the latest range of each beacon within
     ``cycle_s``) and makes a least-squares static fix once >= 3 beacons are in."""
 
-    def __init__(self, cycle_s: float, gates: Gates) -> None:
+    def __init__(self, cycle_s: float) -> None:
         self._cycle_s = cycle_s
-        self._gates = gates
         self._candidates: dict[int, RangeMeasurement] = {}
         self._last_fix_ne: tuple[float, float] | None = None
         self._last_fix_s = -math.inf
@@ -260,7 +262,7 @@ class CycleFixes:
         candidates.clear()  # the next fix uses the next cycle's ranges
         self._last_fix_ne, self._last_fix_s = (fix.north_m, fix.east_m), m.time_s
         residual2 = float(np.sum(np.asarray(fix.residuals_m) ** 2 / np.asarray(variances)))
-        return CycleFix(fix, self._gates.fix_consistent(residual2, len(ranges)))
+        return CycleFix(fix, residual2, len(ranges))
 
 
 class HealthWatch:
@@ -383,7 +385,7 @@ class TrackSupervisor:
         self._noise = config.noise
         self._gates = Gates.from_config(config)
         self._screen = InputScreen(self._gates.max_turn_rate_rps)
-        self._fixes = CycleFixes(config.cycle_s, self._gates)
+        self._fixes = CycleFixes(config.cycle_s)
         self._watch = HealthWatch(config)
         self._state: ekf.FilterState | None = None
         self._turn_rate_rps = 0.0
@@ -662,7 +664,7 @@ class TrackSupervisor:
             return
         fix = cycle.fix
         self._next_fix_check_s = fix.time_s + health.fix_check_interval_s
-        if not cycle.consistent:
+        if not self._gates.fix_consistent(cycle.residual2, cycle.beacons):
             return  # the cycle's ranges disagree with each other (an outlier): no verdict
         state = self._state
         lag_s = abs(state.time_s - fix.time_s)
