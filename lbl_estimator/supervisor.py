@@ -57,7 +57,8 @@ __all__ = [
 _LOG = logging.getLogger(__name__)
 
 #: A static fix starts its Gauss-Newton iterations from the previous cycle's fix when that is at
-#: most this many cycles old (a few steps instead of many; the result is the same fix).
+#: most this many cycles old (a few steps instead of many; the same fix within the iterations'
+#: tolerance).
 _WARM_START_CYCLES = 5
 #: Beacons needed for a planar static fix.
 _FIX_BEACONS = 3
