@@ -1,0 +1,781 @@
+"""Real acoustic ranging with GNSS truth: the shared GNSS-A survey at site SAGA (two campaigns
+of a survey ship ranging four seafloor transponders, GARPOS sample data) converted into the
+inputs of ``lbl estimate`` and run through it, with the figures that explain the result.
+
+The "vehicle" is the ship's transducer (GNSS antenna + lever arm rotated by the attitude,
+``lbl_estimator.readers.gnssa``), the "beacons" are the transponders ~1,330-1,355 m deep. The
+conversion, and what today's inputs cannot say:
+
+* ``R.csv``: one row per shot. ``TT`` is the net two-way travel time (the response time
+  RT − ST − TT ≈ 1.0615 s is already removed), so ``rtt_s`` = TT and the configuration sets
+  ``tat_s`` = 0. Here the vehicle interrogates and the beacon replies, the reverse of the
+  glider case, so the estimator's range epoch "ping time + (RTT − TAT)/2" (when a glider heard
+  the buoy) would be TAT/2 = 0.53 s early; ``time_s`` is written as ST + (RT − ST − TT)/2 so
+  that the estimator's epoch becomes (ST + RT)/2, the mid-point of the two legs, whose mean
+  length c·TT/2 is to first order the distance from the mid-point position.
+* ``A.csv``: transducer depth (−U), heading, pitch and roll at every ST and RT; the vehicle
+  depth is taken from here as "glider depth".
+* ``T.csv``: the transducer's north/east at the same instants (GNSS truth).
+* Sound speed: the configuration takes a constant or a temperature/salinity cast, not a
+  (depth, c) table, so the bench computes the profile's harmonic mean between the mean
+  transducer depth and the mean transponder depth and passes it as ``constant_mps``.
+
+Everything else is the default configuration. The bench prints, per campaign: the data
+(shots, schedule, gaps, ship speed, turn rates), the travel-time residuals against the truth
+geometry, the noise levels the truth suggests for the motion models, the static fixes (the
+pipeline's own and the bench's grouping, with and without motion compensation), the EKF and
+RTS results of ``pipeline.estimate`` (RMSE, restarts, gated fraction, covariance
+consistency, what happens after each gap), and a few one-change-at-a-time variants as a
+diagnosis (not a tuning: the values come from the truth).
+
+Run: ``.venv/bin/python bench/gnssa_saga.py [--data DIR] [--out DIR] [--no-variants]``
+(1-2 minutes here: 12 estimator runs of 6-8 s each). Writes ``R.csv``, ``A.csv``, ``T.csv``
+and ``C.yaml`` per campaign under ``--out`` (default ``out/gnssa_saga``); ``lbl estimate`` on
+them gives the same figures as the default run here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import functools
+import itertools
+import logging
+import math
+import re
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import yaml
+
+from lbl_estimator.config import config_from_mapping
+from lbl_estimator.errors import EstimationError
+from lbl_estimator.logs import Truth
+from lbl_estimator.pipeline import EstimateResult, Track, estimate
+from lbl_estimator.ranging import ping_to_range, slant_variance_m2
+from lbl_estimator.readers.gnssa import (
+    GnssaShot,
+    GnssaSite,
+    read_gnssa_shots,
+    read_gnssa_site,
+    read_sound_velocity_table,
+    transducer_offset_enu,
+    transducer_positions_enu,
+)
+from lbl_estimator.sound_speed import ConstantSoundSpeed, SoundSpeedProfile
+from lbl_estimator.static_fix import least_squares_fix
+from lbl_estimator.types import AttitudeSample, Ping, RangeMeasurement
+
+CAMPAIGNS = ("1903.kaiyo_k4", "1905.meiyo_m5")
+DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "gnssa_saga"
+
+#: A gap in the shots longer than this splits the record into survey lines, s.
+LINE_GAP_S = 30.0
+#: Bench grouping for static fixes: the shots whose transmit times lie within this of the
+#: group's first shot (the ship pings twice every 10 s, 1.09 s apart: two pairs, 4 shots).
+FIX_GROUP_S = 15.0
+#: Half-width of the window of the local straight-line fits that give the truth velocity, s.
+VELOCITY_HALF_WINDOW_S = 10.0
+#: Lags at which velocity increments are turned into process-noise densities, s.
+NOISE_LAGS_S = (20.0, 60.0, 300.0)
+#: The default configuration's initial speed, m/s (a restarted filter starts with it).
+DEFAULT_INITIAL_SPEED_MPS = config_from_mapping().initial_state.speed_mps
+#: chi-square(2) 95 % quantile: inside the 2.45-sigma ellipse.
+CHI2_2DOF_95 = 5.991
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """One campaign converted (arrays: one row per shot unless said otherwise)."""
+
+    name: str
+    shots: tuple[GnssaShot, ...]
+    site: GnssaSite
+    transmit_enu: np.ndarray  # transducer at ST, m
+    receive_enu: np.ndarray  # transducer at RT, m
+    beacon_enu: np.ndarray  # the shot's transponder, m
+    profile: SoundSpeedProfile
+    sound_speed_mps: float  # harmonic mean used as the estimator's constant
+    pings: tuple[Ping, ...]
+    attitude: tuple[AttitudeSample, ...]
+    truth: Truth
+    skipped: Mapping[str, int]
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """The configuration keys that describe this data (everything else: defaults)."""
+        return {"tat_s": 0.0, "sound_speed": {"constant_mps": self.sound_speed_mps}}
+
+    @functools.cached_property
+    def attitude_times(self) -> frozenset[float]:
+        """Times of the attitude samples, s."""
+        return frozenset(a.time_s for a in self.attitude)
+
+    def column(self, name: str) -> np.ndarray:
+        """One attribute of every shot, as an array."""
+        return np.array([getattr(shot, name) for shot in self.shots])
+
+
+def load_campaign(directory: Path, name: str) -> Campaign:
+    """Read one campaign's three files and convert it (see the module docstring)."""
+    site = read_gnssa_site(directory / f"SAGA.{name}-initcfg.ini")
+    every = read_gnssa_shots(directory / f"SAGA.{name}-obs.csv")
+    table = read_sound_velocity_table(directory / f"SAGA.{name}-svp.csv")
+    skipped = Counter(
+        "flagged by the source" if s.rejected else "transponder not in the site file"
+        for s in every
+        if s.rejected or s.transponder not in site.transponders
+    )
+    shots = tuple(
+        sorted(
+            (s for s in every if not s.rejected and s.transponder in site.transponders),
+            key=lambda s: s.transmit_time_s,
+        )
+    )
+    transmit, receive = transducer_positions_enu(shots, site.antenna_to_transducer_frd_m)
+    beacons = np.array([site.transponders[s.transponder] for s in shots])
+    profile = SoundSpeedProfile(table.depth_m, table.speed_mps)
+    speed = profile.effective_speed_mps(
+        float(np.mean(-transmit[:, 2])), float(np.mean(-beacons[:, 2]))
+    )
+    pings = tuple(
+        Ping(
+            time_s=s.transmit_time_s + s.response_time_s / 2.0,
+            beacon_id=int(s.transponder.lstrip("M")),
+            beacon_north_m=float(b[1]),
+            beacon_east_m=float(b[0]),
+            beacon_depth_m=float(-b[2]),
+            rtt_s=s.travel_time_s,
+        )
+        for s, b in zip(shots, beacons, strict=True)
+    )
+    samples = sorted(
+        [
+            (s.transmit_time_s, p, s.attitude_transmit_rad)
+            for s, p in zip(shots, transmit, strict=True)
+        ]
+        + [
+            (s.receive_time_s, p, s.attitude_receive_rad)
+            for s, p in zip(shots, receive, strict=True)
+        ],
+        key=lambda sample: sample[0],
+    )
+    attitude: list[AttitudeSample] = []
+    truth_rows: list[tuple[float, float, float]] = []
+    for time_s, position, (heading, pitch, roll) in samples:
+        if attitude and time_s <= attitude[-1].time_s:
+            skipped["attitude sample at a time already taken"] += 1
+            continue
+        attitude.append(AttitudeSample(time_s, float(-position[2]), heading, roll, pitch))
+        truth_rows.append((time_s, float(position[1]), float(position[0])))
+    truth = Truth(*(np.array(column) for column in zip(*truth_rows, strict=True)))
+    return Campaign(
+        name,
+        shots,
+        site,
+        transmit,
+        receive,
+        beacons,
+        profile,
+        speed,
+        pings,
+        tuple(attitude),
+        truth,
+        dict(skipped),
+    )
+
+
+def write_inputs(campaign: Campaign, folder: Path) -> None:
+    """``R.csv``, ``A.csv``, ``T.csv`` in the formats ``lbl estimate`` reads, and ``C.yaml``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    tables = {
+        "R.csv": (
+            ("time_s", "beacon_id", "beacon_north_m", "beacon_east_m", "beacon_depth_m", "rtt_s"),
+            [
+                (
+                    p.time_s,
+                    p.beacon_id,
+                    p.beacon_north_m,
+                    p.beacon_east_m,
+                    p.beacon_depth_m,
+                    p.rtt_s,
+                )
+                for p in campaign.pings
+            ],
+        ),
+        "A.csv": (
+            ("time_s", "depth_m", "heading_deg", "roll_deg", "pitch_deg"),
+            [
+                (
+                    a.time_s,
+                    a.depth_m,
+                    math.degrees(a.heading_rad),
+                    math.degrees(a.roll_rad or 0.0),
+                    math.degrees(a.pitch_rad or 0.0),
+                )
+                for a in campaign.attitude
+            ],
+        ),
+        "T.csv": (("time_s", "north_m", "east_m"), list(zip(*campaign.truth[:3], strict=True))),
+    }
+    for name, (header, rows) in tables.items():
+        with (folder / name).open("w", newline="", encoding="utf-8") as stream:
+            writer = csv.writer(stream, lineterminator="\n")
+            writer.writerow(header)
+            writer.writerows(
+                [repr(v) if isinstance(v, int) else repr(float(v)) for v in row] for row in rows
+            )
+    (folder / "C.yaml").write_text(yaml.safe_dump(campaign.config), encoding="utf-8")
+
+
+# -- the data --
+
+
+def _lines(times_s: np.ndarray) -> np.ndarray:
+    """Survey-line index of each (sorted) time: a new line after every gap > LINE_GAP_S."""
+    return np.concatenate(([0], np.cumsum(np.diff(times_s) > LINE_GAP_S)))
+
+
+def _samples(c: Campaign) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Time-sorted truth at every ST and RT: time, transducer, antenna, attitude (each (n, 3))."""
+    time_s = np.concatenate((c.column("transmit_time_s"), c.column("receive_time_s")))
+    order = np.argsort(time_s, kind="stable")
+    transducer = np.concatenate((c.transmit_enu, c.receive_enu))[order]
+    antenna = np.concatenate(
+        (c.column("antenna_transmit_enu_m"), c.column("antenna_receive_enu_m"))
+    )[order]
+    attitude = np.concatenate(
+        (c.column("attitude_transmit_rad"), c.column("attitude_receive_rad"))
+    )[order]
+    return time_s[order], transducer, antenna, attitude
+
+
+def _velocity(time_s: np.ndarray, east_north: np.ndarray) -> np.ndarray:
+    """Velocity (east, north) m/s at each sample: straight-line fit over ±VELOCITY_HALF_WINDOW_S
+    within its survey line (NaN where fewer than 6 samples)."""
+    line = _lines(time_s)
+    velocity = np.full((len(time_s), 2), np.nan)
+    for i, t in enumerate(time_s):
+        near = (np.abs(time_s - t) <= VELOCITY_HALF_WINDOW_S) & (line == line[i])
+        if near.sum() >= 6:
+            design = np.column_stack((np.ones(near.sum()), time_s[near] - t))
+            velocity[i] = np.linalg.lstsq(design, east_north[near], rcond=None)[0][1]
+    return velocity
+
+
+def _increment_psd(time_s: np.ndarray, values: np.ndarray, lag_s: float) -> np.ndarray:
+    """Mean squared increment over ``lag_s`` within survey lines, divided by the lag: a random
+    walk's spectral density per component (units²/s)."""
+    line = _lines(time_s)
+    later = np.searchsorted(time_s, time_s + lag_s)
+    ok = later < len(time_s)
+    i, j = np.nonzero(ok)[0], later[ok]
+    keep = (line[i] == line[j]) & (np.abs(time_s[j] - time_s[i] - lag_s) < 2.0)
+    increments = values[j[keep]] - values[i[keep]]
+    increments = increments[np.all(np.isfinite(increments.reshape(len(increments), -1)), axis=1)]
+    return np.mean(increments**2, axis=0) / lag_s
+
+
+def describe_data(c: Campaign) -> tuple[list[str], list[float]]:
+    """Shots, schedule, gaps, speed, turn rate, and the process noise the truth suggests.
+
+    Returns the printed rows and the report model's W suggested by the truth (N, E, ψ, Va,
+    Vx, Vy; the 60 s lag's densities).
+    """
+    transmit = c.column("transmit_time_s")
+    spacing = np.diff(transmit)
+    gaps = spacing > LINE_GAP_S
+    time_s, transducer, antenna, attitude = _samples(c)
+    heading = np.unwrap(attitude[:, 0])
+    velocity = _velocity(time_s, transducer[:, :2])
+    speed = np.hypot(*velocity.T)
+    line = _lines(time_s)
+    same_line = line[1:] == line[:-1]
+    turn = np.degrees(np.diff(heading)[same_line] / np.diff(time_s)[same_line])
+    across = np.degrees(np.diff(heading)[~same_line])
+    counts = Counter(s.transponder for s in c.shots)
+    response = c.column("response_time_s")
+    rows = [
+        f"shots {len(c.shots)} over {(transmit[-1] - transmit[0]) / 3600:.2f} h "
+        f"(skipped: {sum(c.skipped.values())}); per transponder "
+        + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())),
+        f"schedule: shot spacing 5-95 % {np.percentile(spacing[~gaps], 5):.2f}-"
+        f"{np.percentile(spacing[~gaps], 95):.2f} s (pairs 1.09 s apart every 10 s); "
+        f"response time RT-ST-TT {response.min():.6f}-{response.max():.6f} s",
+        f"gaps > {LINE_GAP_S:.0f} s: {gaps.sum()}, lengths "
+        + ", ".join(f"{g:.0f}" for g in spacing[gaps])
+        + " s; heading change across them "
+        + ", ".join(f"{a:+.0f}" for a in across)
+        + " deg",
+        f"ship speed over ground (transducer): median {np.nanmedian(speed):.2f}, 5-95 % "
+        f"{np.nanpercentile(speed, 5):.2f}-{np.nanpercentile(speed, 95):.2f} m/s; turn rate "
+        f"within lines |ω| median {np.median(np.abs(turn)):.2f}, 95 % "
+        f"{np.percentile(np.abs(turn), 95):.2f}, max {np.abs(turn).max():.2f} deg/s",
+        f"transducer depth {np.mean(-transducer[:, 2]):.2f} ± {np.std(-transducer[:, 2]):.2f} m; "
+        f"transponders {np.min(-c.beacon_enu[:, 2]):.0f}-{np.max(-c.beacon_enu[:, 2]):.0f} m "
+        f"deep; closest horizontal approach "
+        f"{np.min(np.hypot(*(c.transmit_enu - c.beacon_enu)[:, :2].T)):.1f} m",
+    ]
+    # Lever-arm sway: the transducer's horizontal motion from pitch and roll alone.
+    offset = c.site.antenna_to_transducer_frd_m
+    level = transducer_offset_enu(offset, attitude[:, 0], 0.0, 0.0)
+    sway = (transducer - antenna - level)[:, :2]
+    rows.append(
+        f"lever arm {offset} m (forward, right, down): pitch/roll sway of the transducer "
+        f"{np.std(sway[:, 0]):.2f} m east, {np.std(sway[:, 1]):.2f} m north (std)"
+    )
+    # Report model: speed along the heading (Va) and the rest of the velocity (the "current").
+    direction = np.column_stack((np.sin(heading), np.cos(heading)))  # (east, north)
+    along = np.sum(velocity * direction, axis=1)
+    rest = velocity - along[:, None] * direction
+    rows.append(
+        "process noise the truth suggests (mean squared increment / lag, within lines), lags "
+        + ", ".join(f"{lag:.0f}" for lag in NOISE_LAGS_S)
+        + " s:"
+    )
+    densities = {}
+    for label, values in (
+        ("report model: heading random walk (rad²/s)", heading),
+        ("report model: speed along the heading Va (m²/s³)", along),
+        ("report model: current = velocity - Va·heading, east and north (m²/s³)", rest),
+        ("constant velocity: east and north (m²/s³)", velocity),
+    ):
+        psd = [np.atleast_1d(_increment_psd(time_s, values, lag)) for lag in NOISE_LAGS_S]
+        densities[label] = psd[NOISE_LAGS_S.index(60.0)]
+        rows.append(f"  {label}: " + "; ".join(", ".join(f"{v:.1e}" for v in p) for p in psd))
+    heading_psd = densities["report model: heading random walk (rad²/s)"]
+    speed_psd = densities["report model: speed along the heading Va (m²/s³)"]
+    current_psd = densities["report model: current = velocity - Va·heading, east and north (m²/s³)"]
+    suggested = [
+        0.0,
+        0.0,
+        float(heading_psd[0]),
+        float(speed_psd[0]),
+        *map(float, current_psd[::-1]),
+    ]
+    return rows, suggested
+
+
+# -- ranges against the truth --
+
+
+def travel_time_residual_s(c: Campaign) -> np.ndarray:
+    """TT minus straight rays at each path's harmonic-mean speed, from the true transducer at
+    ST to the transponder and back to the transducer at RT, s."""
+    modelled = np.zeros(len(c.shots))
+    for position in (c.transmit_enu, c.receive_enu):
+        speeds = np.array(
+            [
+                c.profile.effective_speed_mps(-p[2], -b[2])
+                for p, b in zip(position, c.beacon_enu, strict=True)
+            ]
+        )
+        modelled += np.linalg.norm(position - c.beacon_enu, axis=1) / speeds
+    return c.column("travel_time_s") - modelled
+
+
+def travel_time_rows(c: Campaign, residual: np.ndarray) -> list[str]:
+    """Mean and spread of the travel-time residual, as a TAT or sound-speed error, in time."""
+    travel = c.column("travel_time_s")
+    transmit = c.column("transmit_time_s")
+    slow = np.array([residual[np.abs(transmit - t) <= 150.0].mean() for t in transmit])
+    offset, slope = np.polynomial.polynomial.polyfit(travel, residual, 1)
+    names = np.array([s.transponder for s in c.shots])
+    per = ", ".join(f"{n} {residual[names == n].mean() * 1e3:+.3f}" for n in sorted(set(names)))
+    half = c.sound_speed_mps / 2.0
+    lag1 = np.corrcoef(residual[:-1], residual[1:])[0, 1]
+    return [
+        f"TT - straight-ray model: mean {residual.mean() * 1e3:+.3f} ms "
+        f"({residual.mean() * half:+.3f} m one way), std {residual.std() * 1e3:.3f} ms "
+        f"({residual.std() * half:.3f} m); per transponder {per} ms",
+        f"  as offset + slope·TT: offset {offset * 1e3:+.3f} ms (a TAT error), slope "
+        f"{slope:+.2e} (a sound-speed error of {-slope * c.sound_speed_mps:+.2f} m/s)",
+        f"  in time: 5-min running mean std {slow.std() * 1e3:.3f} ms, the rest "
+        f"{np.std(residual - slow) * 1e3:.3f} ms; lag-1 correlation of consecutive shots "
+        f"{lag1:.2f}",
+    ]
+
+
+def epoch_rows(c: Campaign) -> list[str]:
+    """One slant range c·TT/2 per shot, against the true distance from the transducer at three
+    choices of its epoch: the exact two legs (the reference), the mid-point (ST + RT)/2 (what
+    the conversion gives the estimator), and ST + TT/2 (the estimator's own "ping time +
+    (RTT − TAT)/2" if given RTT = RT − ST and TAT = the response time)."""
+    time_s, transducer, _, _ = _samples(c)
+    beacons = c.beacon_enu
+    slant = c.column("travel_time_s") * c.sound_speed_mps / 2.0
+    two_legs = (
+        np.linalg.norm(c.transmit_enu - beacons, axis=1)
+        + np.linalg.norm(c.receive_enu - beacons, axis=1)
+    ) / 2.0
+    transmit, receive = c.column("transmit_time_s"), c.column("receive_time_s")
+    rows = []
+    for label, epoch in (
+        ("mid-point (ST + RT)/2", (transmit + receive) / 2.0),
+        ("ST + TT/2", transmit + c.column("travel_time_s") / 2.0),
+    ):
+        position = np.column_stack([np.interp(epoch, time_s, transducer[:, k]) for k in range(3)])
+        difference = (slant - np.linalg.norm(position - beacons, axis=1)) - (slant - two_legs)
+        rows.append(
+            f"  range epoch {label}: distance error against the two legs mean "
+            f"{difference.mean():+.3f} m, std {difference.std():.3f} m, largest "
+            f"{np.abs(difference).max():.2f} m"
+        )
+    return ["slant range c·TT/2 referred to one epoch:", *rows]
+
+
+class BenchRanges(NamedTuple):
+    """The estimator's in-plane ranges of the shots, with the shots' transmit times (s) and the
+    true transducer (north, east) at each range epoch (m)."""
+
+    ranges: list[RangeMeasurement]
+    transmit_s: np.ndarray
+    truth_ne: np.ndarray
+    slant_std_m: float
+
+
+def bench_ranges(c: Campaign, slant_std_m: float) -> BenchRanges:
+    """Every shot through ``ranging.ping_to_range`` (constant speed, the true transducer depth
+    at the range epoch, first-order in-plane variance of a slant error ``slant_std_m``); shots
+    whose range cannot be projected are left out."""
+    sound = ConstantSoundSpeed(c.sound_speed_mps)
+    rtt_variance = slant_std_m**2 / slant_variance_m2(1.0, c.sound_speed_mps)
+    time_s, transducer, _, _ = _samples(c)
+    ranges, transmit, truth = [], [], []
+    for ping, shot in zip(c.pings, c.shots, strict=True):
+        epoch = ping.time_s + ping.rtt_s / 2.0
+        depth = float(np.interp(epoch, time_s, -transducer[:, 2]))
+        measurement = ping_to_range(ping, depth, sound, rtt_variance, tat_s=0.0)
+        if isinstance(measurement, RangeMeasurement):
+            ranges.append(measurement)
+            transmit.append(shot.transmit_time_s)
+            truth.append(_true_ne(c.truth, epoch))
+    return BenchRanges(ranges, np.array(transmit), np.array(truth), slant_std_m)
+
+
+def _true_ne(truth: Truth, time_s: float) -> np.ndarray:
+    """True (north, east) at a time, m (linear interpolation)."""
+    return np.array(
+        [
+            np.interp(time_s, truth.time_s, truth.north_m),
+            np.interp(time_s, truth.time_s, truth.east_m),
+        ]
+    )
+
+
+def range_residuals(bench: BenchRanges) -> list[str]:
+    """In-plane range (what the filter uses) minus the truth geometry, near and far."""
+    ranges, truth_ne = bench.ranges, bench.truth_ne
+    beacons = np.array([(m.beacon_north_m, m.beacon_east_m) for m in ranges])
+    horizontal = np.hypot(*(truth_ne - beacons).T)
+    in_plane = np.array([m.range_m for m in ranges]) - horizontal
+    sigma = np.sqrt([m.variance_m2 for m in ranges])
+    near = horizontal < 300.0
+    mad = 1.4826 * np.median(np.abs(in_plane - np.median(in_plane)))
+    normalised = in_plane / sigma
+    return [
+        f"in-plane range - truth ({len(ranges)} ranges): mean {in_plane.mean():+.2f} m, std "
+        f"{in_plane.std():.2f} m, robust std {mad:.2f} m; within 300 m horizontally of the "
+        f"transponder ({near.sum()}): mean {in_plane[near].mean():+.2f} m, std "
+        f"{in_plane[near].std():.2f} m, largest {np.abs(in_plane[near]).max():.1f} m",
+        f"  divided by the first-order in-plane sigma of a {bench.slant_std_m:.2f} m slant error: "
+        f"mean {normalised.mean():+.2f}, std {np.std(normalised):.2f} (near: mean "
+        f"{normalised[near].mean():+.2f}, std {np.std(normalised[near]):.2f})",
+    ]
+
+
+# -- static fixes --
+
+
+def bench_fixes(bench: BenchRanges, truth: Truth) -> tuple[list[str], float, float]:
+    """Least-squares fixes of the bench grouping (FIX_GROUP_S by transmit time), plain and with the
+    ship's true motion within the group removed (the error left is range error and geometry).
+
+    Returns the printed rows and the two RMSEs, m.
+    """
+    ranges, transmit_s = bench.ranges, bench.transmit_s
+    starts: list[int] = []
+    for i, t in enumerate(transmit_s):
+        if (
+            not starts
+            or t - transmit_s[starts[-1]] >= FIX_GROUP_S
+            or t - transmit_s[i - 1] > LINE_GAP_S
+        ):
+            starts.append(i)
+    bounds = [*starts, len(ranges)]
+    errors: dict[str, list[float]] = {"plain": [], "motion removed": []}
+    spans, distinct = [], Counter()
+    for first, end in itertools.pairwise(bounds):
+        group = list(ranges[first:end])
+        beacons = {m.beacon_id for m in group}
+        distinct[len(beacons)] += 1
+        if len(beacons) < 3:
+            continue
+        epoch = float(np.mean([m.time_s for m in group]))
+        true_ne = _true_ne(truth, epoch)
+        # True displacement from each range's epoch to the fix epoch: moving the beacon by it
+        # keeps the range and refers it to the vehicle at the fix epoch.
+        shift = np.array([true_ne - _true_ne(truth, m.time_s) for m in group])
+        spans.append(group[-1].time_s - group[0].time_s)
+        for label, moved in (("plain", np.zeros_like(shift)), ("motion removed", shift)):
+            try:
+                fix = least_squares_fix(
+                    np.array([(m.beacon_north_m, m.beacon_east_m) for m in group]) + moved,
+                    [m.range_m for m in group],
+                    [m.variance_m2 for m in group],
+                    initial_ne=true_ne + 50.0,  # near, not at, the truth: no mirror ambiguity
+                )
+            except EstimationError:
+                continue
+            errors[label].append(float(np.hypot(fix.north_m - true_ne[0], fix.east_m - true_ne[1])))
+    plain, moved = np.array(errors["plain"]), np.array(errors["motion removed"])
+    rmse_plain, rmse_moved = (float(np.sqrt(np.mean(e**2))) for e in (plain, moved))
+    rows = [
+        f"bench fixes (the shots within {FIX_GROUP_S:.0f} s of a group's first transmit time; "
+        f"groups by distinct transponders {dict(sorted(distinct.items()))}): {len(plain)} fixes "
+        f"spanning {np.median(spans):.1f} s, RMSE {rmse_plain:.2f} m, median "
+        f"{np.median(plain):.2f} m, 95 % {np.percentile(plain, 95):.1f} m",
+        f"  the same with the ship's true motion within each group removed: RMSE "
+        f"{rmse_moved:.2f} m, median {np.median(moved):.2f} m, 95 % "
+        f"{np.percentile(moved, 95):.1f} m",
+    ]
+    return rows, rmse_plain, rmse_moved
+
+
+# -- the estimator --
+
+
+def _errors(track: Track, truth: Truth) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per epoch: planar error vector (n, 2), its NEES with the track's 2×2 covariance, and
+    sqrt(trace) of that covariance."""
+    north = np.interp(track.time_s, truth.time_s, truth.north_m)
+    east = np.interp(track.time_s, truth.time_s, truth.east_m)
+    error = np.column_stack((track.x[:, 0] - north, track.x[:, 1] - east))
+    covariance = track.P[:, :2, :2]
+    nees = np.einsum("ni,nij,nj->n", error, np.linalg.inv(covariance), error)
+    return error, nees, np.sqrt(np.trace(covariance, axis1=1, axis2=2))
+
+
+class _Divergences(logging.Handler):
+    """Collects the filter's divergence causes from its log."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.causes: Counter[str] = Counter()
+
+    def emit(self, record: logging.LogRecord) -> None:
+        found = re.search(r"^divergence #\d+ at .*\((\w+) at", record.getMessage())
+        if found:
+            self.causes[found.group(1)] += 1
+
+
+def run_estimator(
+    c: Campaign, overrides: Mapping[str, Any] | None = None
+) -> tuple[EstimateResult, Counter[str]]:
+    """``pipeline.estimate`` on the defaults with the data's keys and ``overrides`` (dotted)."""
+    user: dict[str, Any] = {"tat_s": 0.0, "sound_speed": dict(c.config["sound_speed"])}
+    for dotted, value in (overrides or {}).items():
+        section, _, key = dotted.rpartition(".")
+        (user.setdefault(section, {}) if section else user)[key] = value
+    handler = _Divergences()
+    logger = logging.getLogger("lbl_estimator")
+    logger.addHandler(handler)
+    level = logger.level
+    logger.setLevel(logging.WARNING)
+    try:
+        result = estimate(c.pings, c.attitude, config_from_mapping(user), c.truth)
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+    return result, handler.causes
+
+
+def _epoch_kind(c: Campaign, track: Track, k: int) -> str:
+    """What made filter epoch ``k``: a compass update (its time is an attitude time), a restart
+    (speed and current exactly the configured initial values, which no update leaves), or a
+    range update."""
+    if float(track.time_s[k]) in c.attitude_times:
+        return "compass"
+    x = track.x[k]
+    if x[3] == DEFAULT_INITIAL_SPEED_MPS and x[4] == 0.0 and x[5] == 0.0:
+        return "restart"
+    return "range"
+
+
+def estimator_figures(c: Campaign, result: EstimateResult, causes: Counter[str]) -> dict[str, Any]:
+    """RMSE, restarts, gating, consistency, and the first epoch after each gap."""
+    summary = result.summary
+    rejected = summary["ranges_rejected"]
+    truth = summary["truth"]
+    fix_error = np.array(
+        [
+            np.hypot(*(np.array([f.fix.north_m, f.fix.east_m]) - _true_ne(c.truth, f.fix.time_s)))
+            for f in result.fixes
+        ]
+    )
+    figures: dict[str, Any] = {
+        "fixes": summary["fixes"],
+        "fix_median_m": float(np.median(fix_error)) if fix_error.size else math.nan,
+        "rmse_fixes_m": truth["rmse_fixes_m"] or math.nan,
+        "rmse_filter_m": truth["rmse_filter_m"],
+        "rmse_smoother_m": truth["rmse_smoother_m"],
+        "divergences": summary["filter_health"]["divergences"],
+        "reinitialisations": summary["filter_health"]["reinitialisations"],
+        "final_health": summary["filter_health"]["final"],
+        "causes": dict(causes),
+        "pings": summary["pings_total"],
+        "ranges_used": summary["ranges_used"],
+        "gated": rejected["innovation_gate"],
+        "difference_filter": rejected["difference_filter"],
+        "heading_spikes": summary["headings_rejected"].get("heading_spike", 0),
+    }
+    for name, track in (("filter", result.filter), ("smoother", result.smoothed)):
+        error, nees, sigma = _errors(track, c.truth)
+        far = np.hypot(*error.T) > 100.0
+        figures[f"{name}_inside_95"] = float(np.mean(nees <= CHI2_2DOF_95))
+        figures[f"{name}_far"] = int(far.sum())
+        figures[f"{name}_far_sigma_m"] = float(np.median(sigma[far])) if far.any() else math.nan
+    transmit = c.column("transmit_time_s")
+    ends = transmit[1:][np.diff(transmit) > LINE_GAP_S]
+    after = []
+    for end in ends:
+        k = int(np.searchsorted(result.filter.time_s, end))
+        if k == len(result.filter.time_s):
+            continue
+        error, _, _ = _errors(Track(*(a[k : k + 1] for a in result.filter)), c.truth)
+        smoothed, _, _ = _errors(Track(*(a[k : k + 1] for a in result.smoothed)), c.truth)
+        after.append(
+            (
+                _epoch_kind(c, result.filter, k),
+                float(result.filter.time_s[k] - end),
+                float(np.hypot(*error[0])),
+                float(np.hypot(*smoothed[0])),
+            )
+        )
+    figures["after_gaps"] = after
+    return figures
+
+
+def _estimator_rows(f: Mapping[str, Any]) -> list[str]:
+    pings = f["pings"]
+    kinds = Counter(kind for kind, *_ in f["after_gaps"])
+    updated = [g for g in f["after_gaps"] if g[0] != "restart"]
+    return [
+        f"filter: {f['ranges_used']} of {pings} ranges used; innovation gate {f['gated']} "
+        f"({f['gated'] / pings:.0%} of pings), difference filter {f['difference_filter']} "
+        f"({f['difference_filter'] / pings:.0%}); compass readings rejected as spikes "
+        f"{f['heading_spikes']}",
+        f"  divergences {f['divergences']} {f['causes']}, re-initialisations "
+        f"{f['reinitialisations']}, final health {f['final_health']}",
+        f"RMSE: pipeline fixes ({f['fixes']}) {f['rmse_fixes_m']:.2f} m (median "
+        f"{f['fix_median_m']:.2f} m), EKF {f['rmse_filter_m']:.2f} m, RTS "
+        f"{f['rmse_smoother_m']:.2f} m",
+        f"consistency: inside the 2.45σ ellipse EKF {f['filter_inside_95']:.0%}, RTS "
+        f"{f['smoother_inside_95']:.0%} (95 % expected); epochs > 100 m off: EKF "
+        f"{f['filter_far']} (median claimed σ {f['filter_far_sigma_m']:.0f} m), RTS "
+        f"{f['smoother_far']} (σ {f['smoother_far_sigma_m']:.0f} m)",
+        f"first filter epoch after each of the {len(f['after_gaps'])} gaps: {dict(kinds)}; "
+        "those updating the prediction across the gap (kind, s after, EKF error m, RTS error m): "
+        + (", ".join(f"({k}, {d:.0f}, {e:.0f}, {s:.0f})" for k, d, e, s in updated) or "none"),
+    ]
+
+
+#: Initial standard deviations with a speed prior wide enough for a ship (5 m/s instead of
+#: 0.1 m/s; the rest as the defaults), for the variants.
+WIDE_SPEED_PRIOR_STD = [10.0, 10.0, 0.1, 5.0, 0.2, 0.2, 0.02]
+
+
+def variants(
+    suggested_psd: Sequence[float], slant_std_m: float, sound_speed_mps: float
+) -> dict[str, dict[str, Any]]:
+    """Changes to the defaults, each added to the previous ones (a diagnosis: the values come
+    from the truth figures printed above, which a real run does not have)."""
+    rtt_variance = slant_std_m**2 / slant_variance_m2(1.0, sound_speed_mps)
+    steps = [
+        ("difference filter 5 m/s", {"gates.difference_max_speed_mps": 5.0}),
+        ("+ speed prior σ 5 m/s", {"initial_state.std": WIDE_SPEED_PRIOR_STD}),
+        ("+ W from the truth", {"noise.process_noise_psd": list(suggested_psd)}),
+        ("+ no static-fix check", {"health.max_fix_disagreements": None}),
+        (
+            "+ σ_RTT from the residuals",
+            {"noise.range_variance_m2": None, "noise.rtt_variance_s2": rtt_variance},
+        ),
+    ]
+    chosen: dict[str, dict[str, Any]] = {}
+    accumulated: dict[str, Any] = {}
+    for label, change in steps:
+        accumulated = {**accumulated, **change}
+        chosen[label] = accumulated
+    return chosen
+
+
+def _variant_row(label: str, f: Mapping[str, Any]) -> str:
+    return (
+        f"  {label:30s} EKF {f['rmse_filter_m']:7.2f} m, RTS {f['rmse_smoother_m']:7.2f} m, "
+        f"divergences {f['divergences']:3d} {f['causes']}, gated {f['gated'] / f['pings']:.0%}, "
+        f"inside 2.45σ RTS {f['smoother_inside_95']:.0%}"
+    )
+
+
+TABLE_HEADER = (
+    "| campaign | pings | bench fixes | pipeline fixes (n) | EKF | RTS | slant residual "
+    "mean ± std | divergences | gated | final health |"
+)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA, help="folder of the SAGA files")
+    parser.add_argument(
+        "--out", type=Path, default=Path("out/gnssa_saga"), help="R, A, T, C go here"
+    )
+    parser.add_argument("--no-variants", action="store_true", help="skip the diagnosis variants")
+    args = parser.parse_args(argv)
+    table = []
+    for name in CAMPAIGNS:
+        c = load_campaign(args.data, name)
+        write_inputs(c, args.out / name)
+        print(f"\n=== SAGA {name} (site file {c.site.date}); inputs written to {args.out / name}")
+        print(f"sound speed: the profile's harmonic mean {c.sound_speed_mps:.3f} m/s; tat_s 0")
+        data_rows, suggested_psd = describe_data(c)
+        residual = travel_time_residual_s(c)
+        slant_std_m = float(residual.std() * c.sound_speed_mps / 2.0)
+        bench = bench_ranges(c, slant_std_m)
+        fix_rows, rmse_fixes, _ = bench_fixes(bench, c.truth)
+        rows = data_rows + travel_time_rows(c, residual) + epoch_rows(c)
+        for row in rows + range_residuals(bench) + fix_rows:
+            print(row)
+        figures = estimator_figures(c, *run_estimator(c))
+        print("lbl_estimator.pipeline.estimate, default configuration:")
+        for row in _estimator_rows(figures):
+            print(row)
+        slant = residual * c.sound_speed_mps / 2.0
+        table.append(
+            f"| {name} | {figures['pings']} | {rmse_fixes:.1f} | {figures['rmse_fixes_m']:.1f} "
+            f"({figures['fixes']}) | {figures['rmse_filter_m']:.1f} | "
+            f"{figures['rmse_smoother_m']:.1f} | {slant.mean():+.2f} ± {slant.std():.2f} | "
+            f"{figures['divergences']} | {figures['gated'] / figures['pings']:.0%} | "
+            f"{figures['final_health']} |"
+        )
+        if not args.no_variants:
+            print(
+                "W from the truth (N, E, ψ, Va, Vx, Vy): "
+                + ", ".join(f"{w:.1e}" for w in suggested_psd)
+            )
+            print("variants (each adds to the one above; a diagnosis, not a tuning):")
+            for label, overrides in variants(suggested_psd, slant_std_m, c.sound_speed_mps).items():
+                print(_variant_row(label, estimator_figures(c, *run_estimator(c, overrides))))
+    print("\nRMSE in m against GNSS truth of the transducer; slant residual in m; gated: of pings")
+    print(TABLE_HEADER)
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for row in table:
+        print(row)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
