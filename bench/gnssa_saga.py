@@ -595,15 +595,13 @@ def run_estimator(
 
 
 def _epoch_kind(c: Campaign, track: Track, k: int) -> str:
-    """What made filter epoch ``k``: a compass update (its time is an attitude time), a restart
-    (speed and current exactly the configured initial values, which no update leaves), or a
-    range update."""
-    if float(track.time_s[k]) in c.attitude_times:
-        return "compass"
-    x = track.x[k]
-    if x[3] == DEFAULT_INITIAL_SPEED_MPS and x[4] == 0.0 and x[5] == 0.0:
+    """What made filter epoch ``k``: a restart (speed and current exactly the configured initial
+    values and no position-speed covariance yet, which no propagation leaves), a compass update
+    (its time is an attitude time) or a range update."""
+    x, P = track.x[k], track.P[k]
+    if x[3] == DEFAULT_INITIAL_SPEED_MPS and x[4] == x[5] == 0.0 and P[0, 3] == P[1, 3] == 0.0:
         return "restart"
-    return "range"
+    return "compass" if float(track.time_s[k]) in c.attitude_times else "range"
 
 
 def estimator_figures(c: Campaign, result: EstimateResult, causes: Counter[str]) -> dict[str, Any]:
@@ -633,6 +631,12 @@ def estimator_figures(c: Campaign, result: EstimateResult, causes: Counter[str])
         "difference_filter": rejected["difference_filter"],
         "heading_spikes": summary["headings_rejected"].get("heading_spike", 0),
     }
+    error, _, sigma = _errors(result.filter, c.truth)
+    restarts = [
+        k for k in range(len(result.filter.time_s)) if _epoch_kind(c, result.filter, k) == "restart"
+    ]
+    figures["restart_error_m"] = np.hypot(*error[restarts].T)
+    figures["restart_sigma_m"] = sigma[restarts]
     for name, track in (("filter", result.filter), ("smoother", result.smoothed)):
         error, nees, sigma = _errors(track, c.truth)
         far = np.hypot(*error.T) > 100.0
@@ -674,6 +678,10 @@ def _estimator_rows(f: Mapping[str, Any]) -> list[str]:
         f"RMSE: pipeline fixes ({f['fixes']}) {f['rmse_fixes_m']:.2f} m (median "
         f"{f['fix_median_m']:.2f} m), EKF {f['rmse_filter_m']:.2f} m, RTS "
         f"{f['rmse_smoother_m']:.2f} m",
+        f"restarts ({len(f['restart_error_m'])}, each from the filter's own static fix): error "
+        f"median {np.median(f['restart_error_m']):.1f} m, 95 % "
+        f"{np.percentile(f['restart_error_m'], 95):.1f} m, claimed σ (sqrt trace) median "
+        f"{np.median(f['restart_sigma_m']):.1f} m",
         f"consistency: inside the 2.45σ ellipse EKF {f['filter_inside_95']:.0%}, RTS "
         f"{f['smoother_inside_95']:.0%} (95 % expected); epochs > 100 m off: EKF "
         f"{f['filter_far']} (median claimed σ {f['filter_far_sigma_m']:.0f} m), RTS "
