@@ -47,19 +47,24 @@ from lbl_estimator.sound_speed import (
     SoundSpeedModel,
     SoundSpeedProfile,
 )
-from lbl_estimator.types import MotionModel
+from lbl_estimator.types import MotionModel, VehicleRole
 
 __all__ = [
     "DEFAULT_CONFIG_PATH",
     "MOTION_MODELS",
+    "DepthSource",
     "EstimatorConfig",
     "GateConfig",
     "HealthConfig",
     "InitialStateConfig",
     "NoiseConfig",
+    "PositionFixConfig",
     "Range",
+    "RangeModel",
     "Setting",
     "SoundSpeedConfig",
+    "StartMethod",
+    "VehicleConfig",
     "config_from_mapping",
     "config_to_mapping",
     "default_config_text",
@@ -561,6 +566,44 @@ def render_yaml(instance: Any, header: str) -> str:
 #: Accepted values of ``motion_model``.
 MOTION_MODELS = tuple(model.value for model in MotionModel)
 
+
+class RangeModel(enum.StrEnum):
+    """How the filter uses a round trip (the configuration's ``range_model``).
+
+    SLANT: the 3-D round trip: the mean of its two legs' lengths from the vehicle's transducer
+        (depth known, or the depth state) to the beacon's, with the vehicle's motion during
+        the round trip and its lever arm (README, Methods).
+    IN_PLANE: the report's in-plane range R = sqrt(R3D² − δz²) (Sec. 3.1) against the position.
+    """
+
+    SLANT = "slant"
+    IN_PLANE = "in_plane"
+
+
+class StartMethod(enum.StrEnum):
+    """How the filter (re)starts (``initial_state.start``).
+
+    KINEMATIC_FIT: position and ground velocity fitted to the ranges of
+        ``initial_state.fit_window_s`` (any vehicle: the speed comes from the data).
+    STATIC_FIX: the report's start: one static fix of one ``cycle_s``, with the configured
+        speed and current.
+    """
+
+    KINEMATIC_FIT = "kinematic_fit"
+    STATIC_FIX = "static_fix"
+
+
+class DepthSource(enum.StrEnum):
+    """Where the vehicle's depth comes from (``vehicle.depth``).
+
+    ATTITUDE: the attitude input (A.csv's depth_m, the glider's files), interpolated.
+    STATE: estimated by the filter (depth and its rate as states, from ``vehicle.nominal_depth_m``
+        with ``initial_state.depth_std_m``): ranges alone, no attitude (live tracking).
+    """
+
+    ATTITUDE = "attitude"
+    STATE = "state"
+
 _CTD_RANGES = {name: Range(low, high) for name, (low, high) in CTD_LIMITS.items()}
 
 
@@ -580,6 +623,12 @@ class SoundSpeedConfig:
         "Profile from a CTD table: CSV with the header depth_m,temperature_c,salinity_psu, "
         "depth strictly increasing. A relative path is relative to the configuration file. "
         "null: none.",
+    )
+    svp_path: str | None = setting(
+        None,
+        "Or a sound-velocity table instead of a cast: CSV with the header depth_m,speed_mps "
+        "(or depth,speed as GARPOS writes it), depth strictly increasing. A relative path is "
+        "relative to the configuration file. null: none.",
     )
     depth_m: tuple[float, ...] = setting(
         (),
@@ -631,13 +680,15 @@ class SoundSpeedConfig:
         for index in range(1, len(self.depth_m)):
             if self.depth_m[index] <= self.depth_m[index - 1]:
                 raise ConfigError(f"depth_m[{index}]", "the cast's depths must increase strictly")
-        if self.ctd_path is not None and self.depth_m:
-            raise ConfigError("ctd_path", "give a CTD file or an inline cast, not both")
+        given = [self.ctd_path is not None, bool(self.depth_m), self.svp_path is not None]
+        if sum(given) > 1:
+            reason = "give one of a CTD file, an inline cast and a sound-velocity table"
+            raise ConfigError("svp_path" if self.svp_path is not None else "ctd_path", reason)
 
     @property
     def has_profile(self) -> bool:
-        """True when a CTD file or an inline cast is given."""
-        return self.ctd_path is not None or bool(self.depth_m)
+        """True when a CTD file, an inline cast or a sound-velocity table is given."""
+        return self.ctd_path is not None or bool(self.depth_m) or self.svp_path is not None
 
 
 @dataclass(frozen=True)
@@ -678,6 +729,32 @@ class NoiseConfig:
         unit="rad²/s³",
         within=Range(0.0, 1.0),
     )
+    range_bias_psd: float = setting(
+        1.0e-5,
+        "Spectral density of the slant-range bias random walk (range_bias true only): a sound "
+        "speed or a turn-around time slightly off, drifting slowly.",
+        unit="m²/s",
+        within=Range(0.0, 100.0),
+    )
+    vertical_speed_psd: float = setting(
+        1.0e-4,
+        "Spectral density of the random walk of the vertical speed (vehicle.depth state only).",
+        unit="m²/s³",
+        within=Range(0.0, 100.0),
+    )
+    estimate: bool = setting(
+        True,
+        "Offline (lbl estimate, lbl smooth): estimate the process noise W, the range variance "
+        "and the compass variance from the record itself, by expectation-maximisation over the "
+        "filter and the RTS smoother, starting from the values above (the live node uses them "
+        "as they are). summary.json gives the values used.",
+    )
+    estimate_iterations: int = setting(
+        12,
+        "Most filter-and-smoother passes of that estimation (it stops earlier when no value "
+        "changes by more than 5 %).",
+        within=Range(1, 1000),
+    )
 
     def __post_init__(self) -> None:
         settle(self)
@@ -712,6 +789,12 @@ class GateConfig:
         "drift).",
         unit="m/s",
         within=Range(0.0, 100.0, open_low=True),
+    )
+    difference_from_data: bool = setting(
+        True,
+        "Offline: widen difference_max_speed_mps to twice the 90th percentile of the record's "
+        "own slant-range rates (consecutive replies of a node) when that is larger: a fast "
+        "vehicle (a ship) is not cut by a glider's bound. summary.json gives the bound used.",
     )
     difference_slack_m: float = setting(
         5.0,
@@ -788,12 +871,45 @@ class InitialStateConfig:
         0.0, "Initial current, east (Sec. 5: 0).", unit="m/s", within=Range(-10.0, 10.0)
     )
     std: tuple[float, ...] = setting(
-        (10.0, 10.0, 0.1, 0.1, 0.2, 0.2, 0.02),
+        (10.0, 10.0, 0.1, 3.0, 0.5, 0.5, 0.02),
         "Initial standard deviations of (N, E, ψ, Va, Vx, Vy, ω) in m, m, rad, m/s, m/s, m/s, "
-        "rad/s (ω: turn_rate_state only). The static fix's covariance replaces N, E and the "
-        "compass variance replaces ψ.",
+        "rad/s (ω: turn_rate_state only). The fix's covariance replaces N, E and the compass "
+        "variance replaces ψ; a kinematic fit's ground velocity is split between Va and the "
+        "current in proportion to these spreads (wide: any vehicle, from a glider to a ship).",
         within=Range(0.0, 1.0e6, open_low=True),
         length=7,
+    )
+    start: StartMethod = setting(
+        StartMethod.KINEMATIC_FIT,
+        "How the filter starts and restarts: kinematic_fit (position and ground velocity "
+        "fitted to the ranges of fit_window_s) or static_fix (the report: one cycle's static "
+        "fix, with speed_mps and the current above).",
+    )
+    fit_window_s: float = setting(
+        60.0,
+        "The kinematic fit's window: the ranges from the first one after a compass reading "
+        "until this long after it (at least 6 ranges of 3 beacons).",
+        unit="s",
+        within=Range(0.0, 3600.0, open_low=True),
+    )
+    range_bias_std_m: float = setting(
+        1.0,
+        "Initial standard deviation of the slant-range bias (range_bias true only).",
+        unit="m",
+        within=Range(0.0, 1.0e4, open_low=True),
+    )
+    depth_std_m: float = setting(
+        30.0,
+        "Initial standard deviation of the depth state about vehicle.nominal_depth_m "
+        "(vehicle.depth state only).",
+        unit="m",
+        within=Range(0.0, 1.0e4, open_low=True),
+    )
+    vertical_speed_std_mps: float = setting(
+        0.2,
+        "Initial standard deviation of the vertical speed (vehicle.depth state only).",
+        unit="m/s",
+        within=Range(0.0, 100.0, open_low=True),
     )
 
     def __post_init__(self) -> None:
@@ -866,20 +982,82 @@ class HealthConfig:
     fix_slack_m: float = setting(
         1.0,
         "Distance between the filter and a static fix that the check always allows, beyond "
-        "both covariances.",
+        "both covariances (the fix is referred to the filter's time with the filter's own "
+        "velocity, whose uncertainty over the lag is allowed for too).",
         unit="m",
         within=Range(0.0, 1.0e4),
     )
-    fix_speed_mps: float = setting(
-        1.0,
-        "Speed of the glider that the check allows for between the filter's time and the "
-        "fix's time.",
-        unit="m/s",
-        within=Range(0.0, 100.0),
+    unobserved_after_s: float = setting(
+        60.0,
+        "An epoch farther than this from every range and position fix of its track segment "
+        "(the filter: since the last one) is marked unobserved (the observed column of "
+        "filter.csv and smoothed.csv): a prediction across a gap, never to be drawn or "
+        "scored as track.",
+        unit="s",
+        within=Range(0.0, 1.0e7, open_low=True),
     )
     degraded_fraction: float = setting(
         0.5,
         "Past this fraction of any divergence bound above, the filter reports itself degraded.",
+        within=Range(0.0, 1.0, open_low=True),
+    )
+
+    def __post_init__(self) -> None:
+        settle(self)
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """The tracked vehicle: its end of the round trip, its transducer, its depth."""
+
+    role: VehicleRole = setting(
+        VehicleRole.REPLIES,
+        "replies: the beacons interrogate and the vehicle replies (the glider day), the range's "
+        "epoch is when the vehicle heard the ping; interrogates: the vehicle interrogates and "
+        "the beacons reply (a ship ranging seafloor transponders), the epoch is the mid-point "
+        "of its transmit and receive.",
+    )
+    transducer_offset_frd_m: tuple[float, ...] = setting(
+        (0.0, 0.0, 0.0),
+        "The vehicle's transducer relative to the tracked point (a ship's GNSS antenna; the "
+        "glider's centre), forward, rightward and downward in the vehicle's frame; rotated by "
+        "the attitude (heading, pitch, roll of the attitude input; pitch and roll 0 when not "
+        "given) at each leg of each round trip (slant range model).",
+        unit="m",
+        within=Range(-1.0e3, 1.0e3),
+        length=3,
+    )
+    depth: DepthSource = setting(
+        DepthSource.ATTITUDE,
+        "attitude: the depth of the tracked point from the attitude input; state: estimated "
+        "by the filter from the ranges (no attitude input needed for the depth; slant range "
+        "model).",
+    )
+    nominal_depth_m: float = setting(
+        50.0,
+        "Depth the depth state starts from, and the depth its sound speed is taken at "
+        "(vehicle.depth state only).",
+        unit="m",
+        within=Range(-1.0e3, 1.1e4),
+    )
+
+    def __post_init__(self) -> None:
+        settle(self)
+
+
+@dataclass(frozen=True)
+class PositionFixConfig:
+    """Direct position measurements (the glider's surface GPS fixes), when given."""
+
+    use: bool = setting(
+        True,
+        "Whether the filter and the smoothers use the position fixes given (each with its own "
+        "stated accuracy).",
+    )
+    gate_probability: float = setting(
+        0.9999,
+        "Chi-square gate (2 degrees of freedom) on a fix's distance from the filter: the "
+        "probability inside it; 1.0 disables the gate.",
         within=Range(0.0, 1.0, open_low=True),
     )
 
@@ -893,7 +1071,8 @@ class EstimatorConfig:
 
     tat_s: float = setting(
         constants.TAT_S,
-        "Turn-around time of the glider's transponder (Sec. 2.3: 20 ms). `--tat S` overrides it.",
+        "Turn-around time of the replying transponder (Sec. 2.3: the glider's, 20 ms); a tat_s "
+        "column in the pings overrides it per ping. `--tat S` overrides it.",
         unit="s",
         within=Range(0.0, 1.0),
     )
@@ -905,6 +1084,29 @@ class EstimatorConfig:
         "Motion model: report (6 states, eqs. 8-13, the turn rate u an input: the attitude "
         "file's turn_rate_dps, 0 when absent) or turn_rate_state (7 states, the turn rate a "
         "random-walk state).",
+    )
+    range_model: RangeModel = setting(
+        RangeModel.SLANT,
+        "slant: each round trip as the mean of its two legs in 3-D (vehicle depth, lever arm, "
+        "motion during the round trip, beacons above or below); in_plane: the report's "
+        "in-plane range (Sec. 3.1), which needs the beacon above or below by less than the "
+        "slant range.",
+    )
+    range_bias: bool = setting(
+        False,
+        "Whether the filter estimates a slowly varying slant-range bias (a random walk of "
+        "noise.range_bias_psd, from initial_state.range_bias_std_m) common to all beacons "
+        "(slant range model).",
+    )
+    vehicle: VehicleConfig = section(VehicleConfig, "The tracked vehicle.")
+    position_fixes: PositionFixConfig = section(
+        PositionFixConfig, "Direct position measurements (surface GPS fixes)."
+    )
+    choose_motion_model: bool = setting(
+        True,
+        "Offline, with noise.estimate: run both motion models (report and turn_rate_state), "
+        "each with its noise estimated from the record, and keep the one whose innovations "
+        "explain the record best (summary.json gives both scores); false: motion_model.",
     )
     initial_state: InitialStateConfig = section(
         InitialStateConfig, "The filter's initial speed, current and uncertainty."
@@ -953,11 +1155,17 @@ def default_config_text() -> str:
 
 
 def _relative_to(config: EstimatorConfig, base_dir: Path | None) -> EstimatorConfig:
-    """A relative ``sound_speed.ctd_path`` made relative to ``base_dir``."""
-    ctd_path = config.sound_speed.ctd_path
-    if base_dir is None or ctd_path is None or Path(ctd_path).is_absolute():
+    """A relative ``sound_speed.ctd_path`` or ``svp_path`` made relative to ``base_dir``."""
+    if base_dir is None:
         return config
-    sound_speed = dataclasses.replace(config.sound_speed, ctd_path=str(base_dir / ctd_path))
+    changes = {
+        key: str(base_dir / path)
+        for key in ("ctd_path", "svp_path")
+        if (path := getattr(config.sound_speed, key)) is not None and not Path(path).is_absolute()
+    }
+    if not changes:
+        return config
+    sound_speed = dataclasses.replace(config.sound_speed, **changes)
     return dataclasses.replace(config, sound_speed=sound_speed)
 
 
@@ -968,7 +1176,8 @@ def config_from_mapping(
 
     Args:
         user: Nested mapping with the keys of ``default_config.yaml``.
-        base_dir: Folder that a relative ``sound_speed.ctd_path`` is relative to.
+        base_dir: Folder that a relative ``sound_speed.ctd_path`` or ``svp_path`` is relative
+            to.
 
     Raises:
         ConfigError: Unknown key or invalid value (names the dotted key).
@@ -1009,6 +1218,7 @@ def with_overrides(
                 config.sound_speed,
                 constant_mps=sound_speed_mps,
                 ctd_path=None,
+                svp_path=None,
                 depth_m=(),
                 temperature_c=(),
                 salinity_psu=(),
@@ -1030,6 +1240,8 @@ def sound_speed_model(config: SoundSpeedConfig) -> SoundSpeedModel:
     Raises:
         InputError: Malformed CTD file (names its line). ConfigError: invalid cast.
     """
+    if config.svp_path is not None:
+        return SoundSpeedProfile.from_table_csv(config.svp_path)
     if config.ctd_path is not None:
         return SoundSpeedProfile.from_csv(
             config.ctd_path,

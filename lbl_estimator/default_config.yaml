@@ -4,7 +4,8 @@
 # References are to Techy, Morgansen, Woolsey (2010), "Long-baseline ranging system for acoustic
 # underwater localization of the Seaglider" (UWAATR-2010-0001).
 
-# Turn-around time of the glider's transponder (Sec. 2.3: 20 ms). `--tat S` overrides it.
+# Turn-around time of the replying transponder (Sec. 2.3: the glider's, 20 ms); a tat_s column in
+# the pings overrides it per ping. `--tat S` overrides it.
 # (s; in [0, 1])
 tat_s: 0.02
 
@@ -19,6 +20,12 @@ sound_speed:
   # increasing. A relative path is relative to the configuration file. null: none.
   # (text; or null)
   ctd_path: null
+
+  # Or a sound-velocity table instead of a cast: CSV with the header depth_m,speed_mps (or
+  # depth,speed as GARPOS writes it), depth strictly increasing. A relative path is relative to the
+  # configuration file. null: none.
+  # (text; or null)
+  svp_path: null
 
   # Or an inline cast instead of ctd_path: the depths (positive down, strictly increasing), with as
   # many temperatures and salinities below. Empty lists: none.
@@ -72,6 +79,26 @@ noise:
   # (rad²/s³; in [0, 1])
   turn_rate_psd: 1e-09
 
+  # Spectral density of the slant-range bias random walk (range_bias true only): a sound speed or a
+  # turn-around time slightly off, drifting slowly.
+  # (m²/s; in [0, 100])
+  range_bias_psd: 1e-05
+
+  # Spectral density of the random walk of the vertical speed (vehicle.depth state only).
+  # (m²/s³; in [0, 100])
+  vertical_speed_psd: 0.0001
+
+  # Offline (lbl estimate, lbl smooth): estimate the process noise W, the range variance and the
+  # compass variance from the record itself, by expectation-maximisation over the filter and the RTS
+  # smoother, starting from the values above (the live node uses them as they are). summary.json
+  # gives the values used.
+  estimate: true
+
+  # Most filter-and-smoother passes of that estimation (it stops earlier when no value changes by
+  # more than 5 %).
+  # (in [1, 1000])
+  estimate_iterations: 12
+
 # Rejection gates.
 gates:
   # A reply earlier than this after the ping is rejected (lockout or inhibit time; Sec. 2.3: 400 ms
@@ -89,6 +116,11 @@ gates:
   # largest rate of change of a slant range (glider, current, buoy drift).
   # (m/s; in (0, 100])
   difference_max_speed_mps: 1.0
+
+  # Offline: widen difference_max_speed_mps to twice the 90th percentile of the record's own slant-
+  # range rates (consecutive replies of a node) when that is larger: a fast vehicle (a ship) is not
+  # cut by a glider's bound. summary.json gives the bound used.
+  difference_from_data: true
 
   # Range change the difference filter always allows (measurement noise).
   # (m; in [0, 10000])
@@ -133,6 +165,58 @@ gates:
 # (one of report | turn_rate_state)
 motion_model: report
 
+# slant: each round trip as the mean of its two legs in 3-D (vehicle depth, lever arm, motion during
+# the round trip, beacons above or below); in_plane: the report's in-plane range (Sec. 3.1), which
+# needs the beacon above or below by less than the slant range.
+# (one of slant | in_plane)
+range_model: slant
+
+# Whether the filter estimates a slowly varying slant-range bias (a random walk of
+# noise.range_bias_psd, from initial_state.range_bias_std_m) common to all beacons (slant range
+# model).
+range_bias: false
+
+# The tracked vehicle.
+vehicle:
+  # replies: the beacons interrogate and the vehicle replies (the glider day), the range's epoch is
+  # when the vehicle heard the ping; interrogates: the vehicle interrogates and the beacons reply (a
+  # ship ranging seafloor transponders), the epoch is the mid-point of its transmit and receive.
+  # (one of replies | interrogates)
+  role: replies
+
+  # The vehicle's transducer relative to the tracked point (a ship's GNSS antenna; the glider's
+  # centre), forward, rightward and downward in the vehicle's frame; rotated by the attitude
+  # (heading, pitch, roll of the attitude input; pitch and roll 0 when not given) at each leg of
+  # each round trip (slant range model).
+  # (a list of 3 values; m; each in [-1000, 1000])
+  transducer_offset_frd_m: [0.0, 0.0, 0.0]
+
+  # attitude: the depth of the tracked point from the attitude input; state: estimated by the filter
+  # from the ranges (no attitude input needed for the depth; slant range model).
+  # (one of attitude | state)
+  depth: attitude
+
+  # Depth the depth state starts from, and the depth its sound speed is taken at (vehicle.depth
+  # state only).
+  # (m; in [-1000, 11000])
+  nominal_depth_m: 50.0
+
+# Direct position measurements (surface GPS fixes).
+position_fixes:
+  # Whether the filter and the smoothers use the position fixes given (each with its own stated
+  # accuracy).
+  use: true
+
+  # Chi-square gate (2 degrees of freedom) on a fix's distance from the filter: the probability
+  # inside it; 1.0 disables the gate.
+  # (in (0, 1])
+  gate_probability: 0.9999
+
+# Offline, with noise.estimate: run both motion models (report and turn_rate_state), each with its
+# noise estimated from the record, and keep the one whose innovations explain the record best
+# (summary.json gives both scores); false: motion_model.
+choose_motion_model: true
+
 # The filter's initial speed, current and uncertainty.
 initial_state:
   # Initial flow-relative speed (Sec. 5: Va0 = 0.2 m/s).
@@ -148,10 +232,35 @@ initial_state:
   current_east_mps: 0.0
 
   # Initial standard deviations of (N, E, ψ, Va, Vx, Vy, ω) in m, m, rad, m/s, m/s, m/s, rad/s (ω:
-  # turn_rate_state only). The static fix's covariance replaces N, E and the compass variance
-  # replaces ψ.
+  # turn_rate_state only). The fix's covariance replaces N, E and the compass variance replaces ψ; a
+  # kinematic fit's ground velocity is split between Va and the current in proportion to these
+  # spreads (wide: any vehicle, from a glider to a ship).
   # (a list of 7 values; each in (0, 1e+06])
-  std: [10.0, 10.0, 0.1, 0.1, 0.2, 0.2, 0.02]
+  std: [10.0, 10.0, 0.1, 3.0, 0.5, 0.5, 0.02]
+
+  # How the filter starts and restarts: kinematic_fit (position and ground velocity fitted to the
+  # ranges of fit_window_s) or static_fix (the report: one cycle's static fix, with speed_mps and
+  # the current above).
+  # (one of kinematic_fit | static_fix)
+  start: kinematic_fit
+
+  # The kinematic fit's window: the ranges from the first one after a compass reading until this
+  # long after it (at least 6 ranges of 3 beacons).
+  # (s; in (0, 3600])
+  fit_window_s: 60.0
+
+  # Initial standard deviation of the slant-range bias (range_bias true only).
+  # (m; in (0, 10000])
+  range_bias_std_m: 1.0
+
+  # Initial standard deviation of the depth state about vehicle.nominal_depth_m (vehicle.depth state
+  # only).
+  # (m; in (0, 10000])
+  depth_std_m: 30.0
+
+  # Initial standard deviation of the vertical speed (vehicle.depth state only).
+  # (m/s; in (0, 100])
+  vertical_speed_std_mps: 0.2
 
 # Period of a full ranging cycle: a static fix uses the ranges of one cycle (Sec. 2.3: three 4 s
 # windows, 12 s).
@@ -213,13 +322,16 @@ health:
   fix_check_interval_s: 0.0
 
   # Distance between the filter and a static fix that the check always allows, beyond both
-  # covariances.
+  # covariances (the fix is referred to the filter's time with the filter's own velocity, whose
+  # uncertainty over the lag is allowed for too).
   # (m; in [0, 10000])
   fix_slack_m: 1.0
 
-  # Speed of the glider that the check allows for between the filter's time and the fix's time.
-  # (m/s; in [0, 100])
-  fix_speed_mps: 1.0
+  # An epoch farther than this from every range and position fix of its track segment (the filter:
+  # since the last one) is marked unobserved (the observed column of filter.csv and smoothed.csv): a
+  # prediction across a gap, never to be drawn or scored as track.
+  # (s; in (0, 1e+07])
+  unobserved_after_s: 60.0
 
   # Past this fraction of any divergence bound above, the filter reports itself degraded.
   # (in (0, 1])

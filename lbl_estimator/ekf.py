@@ -27,24 +27,28 @@ from typing import NamedTuple
 
 import numpy as np
 
-from lbl_estimator.config import InitialStateConfig, NoiseConfig
+from lbl_estimator.config import DepthSource, EstimatorConfig, InitialStateConfig, NoiseConfig
 from lbl_estimator.errors import EstimationError
-from lbl_estimator.types import MotionModel, RangeMeasurement
+from lbl_estimator.types import MotionModel, PositionFix, RangeMeasurement
 
 __all__ = [
     "MAX_PROPAGATION_TURN_RAD",
     "FilterHistory",
     "FilterState",
     "HistoryBuffer",
+    "StateLayout",
     "UpdateResult",
     "gate_threshold",
+    "ground_velocity",
     "is_finite",
     "position_variance_m2",
     "predict",
     "start_state",
     "state_dimension",
     "update_heading",
+    "update_position",
     "update_range",
+    "update_slant",
     "wrap_angle",
 ]
 
@@ -57,6 +61,45 @@ MAX_PROPAGATION_TURN_RAD = 2000.0
 def state_dimension(model: MotionModel) -> int:
     """Number of states of ``model`` (6 or 7)."""
     return 7 if model is MotionModel.TURN_RATE_STATE else 6
+
+
+class StateLayout(NamedTuple):
+    """The states a filter carries: the kinematic core of ``model`` (6 or 7: N, E, ψ, Va, Vx,
+    Vy and, for TURN_RATE_STATE, ω), then a slant-range bias b (m, a random walk) if ``bias``,
+    then the depth z (m, positive down) and its rate w (m/s, a random walk) if ``depth``."""
+
+    model: MotionModel
+    bias: bool = False
+    depth: bool = False
+
+    @classmethod
+    def from_config(cls, config: EstimatorConfig) -> StateLayout:
+        """The states ``config`` asks for (``motion_model``, ``range_bias``, ``vehicle.depth``)."""
+        return cls(
+            config.motion_model,
+            bias=config.range_bias,
+            depth=config.vehicle.depth is DepthSource.STATE,
+        )
+
+    @property
+    def core(self) -> int:
+        """Number of kinematic states (6 or 7)."""
+        return state_dimension(self.model)
+
+    @property
+    def dimension(self) -> int:
+        """Number of states."""
+        return self.core + int(self.bias) + 2 * int(self.depth)
+
+    @property
+    def bias_index(self) -> int | None:
+        """Index of the range bias, or None."""
+        return self.core if self.bias else None
+
+    @property
+    def depth_index(self) -> int | None:
+        """Index of the depth (its rate follows), or None."""
+        return self.core + int(self.bias) if self.depth else None
 
 
 @functools.lru_cache(maxsize=16)
@@ -82,13 +125,17 @@ class FilterState(NamedTuple):
 
 
 class UpdateResult(NamedTuple):
-    """Outcome of one scalar update: the new state (unchanged if rejected), the innovation
-    (m or rad), its normalised square (dimensionless) and whether the gate accepted it."""
+    """Outcome of one update: the new state (unchanged if rejected), the innovation (m or rad;
+    of a position fix its norm, m), its normalised square (dimensionless), whether the gate
+    accepted it, and for a scalar update its measurement row H and variance (m², rad²), which
+    the history keeps for the noise estimation."""
 
     state: FilterState
     innovation: float
     nis: float
     accepted: bool
+    h_row: np.ndarray | None = None
+    variance: float = math.nan
 
 
 # --- exact discretisation ---------------------------------------------------------------------
@@ -143,7 +190,7 @@ def _series_table() -> np.ndarray:
 _SERIES = _series_table()
 _SERIES_AT_ZERO = _SERIES[:, 0].copy()
 _POWERS = np.arange(_SERIES_TERMS)
-_IDENTITY = {d: np.eye(d) for d in (6, 7)}
+_IDENTITY = {d: np.eye(d) for d in range(6, 11)}
 
 
 def _series_values(theta: float) -> np.ndarray:
@@ -153,9 +200,10 @@ def _series_values(theta: float) -> np.ndarray:
 
 
 def _exact_step(
-    x: np.ndarray, P: np.ndarray, h: float, omega: float, w_psd: tuple[float, ...]
+    x: np.ndarray, h: float, omega: float, w_psd: tuple[float, ...]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One interval of length h (s) with constant turn rate ω (rad/s): (x, P⁻, Φ).
+    """One interval of length h (s) with constant turn rate ω (rad/s) of the kinematic core
+    (6 or 7 states): (x, Φ, Qd).
 
     With p = N + iE and c = e^{iψ0}, the flow is p(h) = p0 + Va c z(0) + (Vx + iVy) h; the
     noise entering at time s reaches p(h) through i·Va·c·z(s) (heading), c·z(s) (speed),
@@ -182,8 +230,7 @@ def _exact_step(
         dy0 = 1j * va * c * (series[_Y0] * h2)  # i·Va ∫_0^h r e^{iψ(r)} dr
         phi[NORTH, TURN_RATE], phi[EAST, TURN_RATE] = dy0.real, dy0.imag
         phi[HEADING, TURN_RATE] = h
-    q = _discrete_process_noise(h, c, va, series, w_psd)
-    return x_new, phi @ P @ phi.T + q, phi
+    return x_new, phi, _discrete_process_noise(h, c, va, series, w_psd)
 
 
 def _discrete_process_noise(
@@ -244,23 +291,49 @@ def _discrete_process_noise(
     return q
 
 
-def _noise_psd(noise: NoiseConfig, dimension: int) -> tuple[float, ...]:
-    if dimension == 7:
+def _noise_psd(noise: NoiseConfig, core: int) -> tuple[float, ...]:
+    if core == 7:
         return (*noise.process_noise_psd, noise.turn_rate_psd)
     return noise.process_noise_psd
 
 
+def _auxiliary_step(
+    layout: StateLayout, noise: NoiseConfig, h: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Φ and Qd over h (s) of the states after the kinematic core: the range bias (a random
+    walk) and the depth with its rate (a random walk on the rate, noise-free depth)."""
+    n = layout.dimension - layout.core
+    phi, q = np.eye(n), np.zeros((n, n))
+    k = 0
+    if layout.bias:
+        q[k, k] = noise.range_bias_psd * h
+        k += 1
+    if layout.depth:
+        w = noise.vertical_speed_psd
+        phi[k, k + 1] = h
+        q[k, k], q[k, k + 1], q[k + 1, k + 1] = w * h**3 / 3.0, w * h * h / 2.0, w * h
+        q[k + 1, k] = q[k, k + 1]
+    return phi, q
+
+
 def predict(
-    state: FilterState, time_s: float, noise: NoiseConfig, turn_rate_rps: float = 0.0
+    state: FilterState,
+    time_s: float,
+    noise: NoiseConfig,
+    turn_rate_rps: float = 0.0,
+    layout: StateLayout | None = None,
 ) -> tuple[FilterState, np.ndarray]:
     """Propagate to ``time_s`` (s) exactly: eqs. 17-18 solved in closed form.
 
     Args:
-        state: Current mean and covariance; 6 states (REPORT) or 7 (TURN_RATE_STATE).
+        state: Current mean and covariance of ``layout``.
         time_s: Target time, s; must not be earlier than ``state.time_s``.
-        noise: The process noise W (``process_noise_psd``, and ``turn_rate_psd`` for 7 states).
-        turn_rate_rps: Turn rate u held over the interval, rad/s (6 states; with 7 the ω state
-            is used instead).
+        noise: The process noise W (``process_noise_psd``, ``turn_rate_psd`` for 7 core states,
+            ``range_bias_psd`` and ``vertical_speed_psd`` for those states).
+        turn_rate_rps: Turn rate u held over the interval, rad/s (REPORT; with
+            TURN_RATE_STATE the ω state is used instead).
+        layout: The states of ``state``; None: the kinematic core alone, the model from the
+            state's dimension (6 REPORT, 7 TURN_RATE_STATE).
 
     Returns:
         The propagated state and the transition matrix Φ over the interval.
@@ -275,20 +348,40 @@ def predict(
     d = len(state.x)
     if dt == 0.0:
         return FilterState(time_s, state.x, state.P), np.eye(d)
-    omega = float(state.x[TURN_RATE]) if d == 7 else turn_rate_rps
+    if layout is None:
+        layout = StateLayout(MotionModel.TURN_RATE_STATE if d == 7 else MotionModel.REPORT)
+    core = layout.core
+    omega = float(state.x[TURN_RATE]) if core == 7 else turn_rate_rps
     if abs(omega) * dt > MAX_PROPAGATION_TURN_RAD:
         raise EstimationError(f"turn of {omega} rad/s over {dt} s")
     panels = max(1, math.ceil(abs(omega) * dt / _MAX_PANEL_TURN_RAD))
     h = dt / panels
-    w_psd = _noise_psd(noise, d)
-    x, P, phi = _exact_step(state.x, state.P, h, omega, w_psd)
-    for _ in range(panels - 1):
-        x, P, phi_panel = _exact_step(x, P, h, omega, w_psd)
-        phi = phi_panel @ phi
-    return FilterState(time_s, x, P), phi
+    w_psd = _noise_psd(noise, core)
+    x, P = state.x[:core], state.P
+    if d > core:
+        phi_aux, q_aux = _auxiliary_step(layout, noise, h)
+        x_aux = phi_aux @ state.x[core:]
+        for _ in range(panels - 1):
+            x_aux = phi_aux @ x_aux
+    phi_total: np.ndarray | None = None
+    for _ in range(panels):
+        x, phi, q = _exact_step(x, h, omega, w_psd)
+        if d > core:
+            phi = _block_diagonal(phi, phi_aux)
+            q = _block_diagonal(q, q_aux)
+        P = phi @ P @ phi.T + q
+        phi_total = phi if phi_total is None else phi @ phi_total
+    assert phi_total is not None
+    if d > core:
+        x = np.concatenate([x, x_aux])
+    return FilterState(time_s, x, P), phi_total
 
 
-# --- measurement updates ----------------------------------------------------------------------
+def _block_diagonal(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    n, m = len(a), len(b)
+    out = np.zeros((n + m, n + m))
+    out[:n, :n], out[n:, n:] = a, b
+    return out
 
 
 # --- measurement updates ----------------------------------------------------------------------
@@ -307,7 +400,7 @@ def _scalar_update(
     s = float(h_row @ ph) + variance
     nis = innovation * innovation / s
     if nis > threshold:
-        return UpdateResult(state, innovation, nis, False)
+        return UpdateResult(state, innovation, nis, False, h_row, variance)
     gain = ph / s
     x = state.x + gain * innovation
     if math.isfinite(x[HEADING]):  # a non-finite result is the caller's to reject
@@ -316,7 +409,12 @@ def _scalar_update(
     a = _IDENTITY[len(x)] - column * h_row
     P_new = a @ P @ a.T + (variance * column) * gain
     return UpdateResult(
-        FilterState(state.time_s, x, 0.5 * (P_new + P_new.T)), innovation, nis, True
+        FilterState(state.time_s, x, 0.5 * (P_new + P_new.T)),
+        innovation,
+        nis,
+        True,
+        h_row,
+        variance,
     )
 
 
@@ -345,6 +443,107 @@ def update_range(
     )
 
 
+def ground_velocity(x: np.ndarray) -> tuple[float, float]:
+    """Velocity over ground (north, east) of a state, m/s: Va (cos ψ, sin ψ) + (Vx, Vy)."""
+    va, psi = float(x[SPEED]), float(x[HEADING])
+    return (
+        va * math.cos(psi) + float(x[CURRENT_NORTH]),
+        va * math.sin(psi) + float(x[CURRENT_EAST]),
+    )
+
+
+def update_slant(
+    state: FilterState,
+    measurement: RangeMeasurement,
+    layout: StateLayout,
+    nis_limit: float = math.inf,
+) -> UpdateResult:
+    """Update with one round trip of the slant-range model at the state's time: the mean of its
+    two legs' 3-D lengths (``measurement.round_trip``), the vehicle's transducer on each leg at
+    its reference point moved by the ground velocity over the leg's delay, plus its lever arm;
+    its depth given, or the depth state (moved by its rate); plus the range bias state if any.
+    H carries every state the prediction depends on (position, heading, speed, current, bias,
+    depth). Refused (state unchanged) when the NIS exceeds ``nis_limit``.
+
+    Raises:
+        EstimationError: No round trip, or a leg of zero length (H undefined).
+    """
+    trip = measurement.round_trip
+    if trip is None:
+        raise EstimationError("update_slant needs a range with its round trip")
+    x = state.x
+    psi, va = float(x[HEADING]), float(x[SPEED])
+    cos_psi, sin_psi = math.cos(psi), math.sin(psi)
+    v_north, v_east = ground_velocity(x)
+    depth_index = layout.depth_index
+    h_row = np.zeros(len(x))
+    predicted = 0.0
+    for leg in (0, 1):
+        delay = trip.vehicle_delay_s[leg]
+        offset = trip.vehicle_offset_ned_m[leg]
+        beacon = trip.beacon_ned_m[leg]
+        if trip.vehicle_depth_m is not None:
+            depth = trip.vehicle_depth_m[leg]
+        elif depth_index is not None:
+            depth = float(x[depth_index] + x[depth_index + 1] * delay)
+        else:
+            raise EstimationError("a range without the vehicle depth needs the depth state")
+        dn = float(x[NORTH]) + v_north * delay + offset[0] - beacon[0]
+        de = float(x[EAST]) + v_east * delay + offset[1] - beacon[1]
+        dz = depth + offset[2] - beacon[2]
+        length = math.sqrt(dn * dn + de * de + dz * dz)
+        if length < 1e-6:
+            raise EstimationError(
+                f"vehicle transducer on beacon {measurement.beacon_id}: range Jacobian undefined"
+            )
+        predicted += 0.5 * length
+        un, ue, uz = 0.5 * dn / length, 0.5 * de / length, 0.5 * dz / length
+        h_row[NORTH] += un
+        h_row[EAST] += ue
+        h_row[HEADING] += delay * va * (ue * cos_psi - un * sin_psi)
+        h_row[SPEED] += delay * (un * cos_psi + ue * sin_psi)
+        h_row[CURRENT_NORTH] += delay * un
+        h_row[CURRENT_EAST] += delay * ue
+        if trip.vehicle_depth_m is None and depth_index is not None:
+            h_row[depth_index] += uz
+            h_row[depth_index + 1] += delay * uz
+    if layout.bias_index is not None:
+        predicted += float(x[layout.bias_index])
+        h_row[layout.bias_index] = 1.0
+    return _scalar_update(
+        state, h_row, measurement.range_m - predicted, measurement.variance_m2, nis_limit
+    )
+
+
+def update_position(
+    state: FilterState, fix: PositionFix, nis_limit: float = math.inf
+) -> UpdateResult:
+    """Update with a position fix (north, east, each with ``fix.variance_m2``) at the state's
+    time: a 2-D update, Joseph form, refused when its NIS (2 degrees of freedom) exceeds
+    ``nis_limit``; ``innovation`` is the distance to the fix, m."""
+    x, P = state.x, state.P
+    innovation = np.array([fix.north_m - x[NORTH], fix.east_m - x[EAST]])
+    s = P[:2, :2] + fix.variance_m2 * np.eye(2)
+    try:
+        s_inv = np.linalg.inv(s)
+    except np.linalg.LinAlgError as err:
+        raise EstimationError(f"position fix at {fix.time_s} s: singular S") from err
+    nis = float(innovation @ s_inv @ innovation)
+    distance = float(np.hypot(*innovation))
+    if nis > nis_limit:
+        return UpdateResult(state, distance, nis, False)
+    gain = P[:, :2] @ s_inv
+    x_new = x + gain @ innovation
+    if math.isfinite(x_new[HEADING]):
+        x_new[HEADING] = wrap_angle(float(x_new[HEADING]))
+    a = _IDENTITY[len(x)].copy()
+    a[:, :2] -= gain
+    P_new = a @ P @ a.T + fix.variance_m2 * (gain @ gain.T)
+    return UpdateResult(
+        FilterState(state.time_s, x_new, 0.5 * (P_new + P_new.T)), distance, nis, True
+    )
+
+
 def update_heading(
     state: FilterState, heading_rad: float, variance_rad2: float, nis_limit: float = math.inf
 ) -> UpdateResult:
@@ -367,25 +566,96 @@ def start_state(
     covariance_m2: np.ndarray,
     heading_rad: float,
     *,
-    model: MotionModel,
     initial: InitialStateConfig,
     heading_variance_rad2: float,
+    model: MotionModel | None = None,
+    layout: StateLayout | None = None,
+    depth_m: float = 0.0,
 ) -> FilterState:
     """The state a filter starts from at a static fix (position m, its 2x2 covariance m²) and a
     compass heading (rad): speed and current from ``initial``, their spread from
     ``initial.std``; the fix's covariance (when finite and positive definite) and the compass
-    variance replace the position's and the heading's."""
-    dim = state_dimension(model)
-    P = np.diag(np.array(initial.std[:dim]) ** 2)
+    variance replace the position's and the heading's. The states after the core (``layout``;
+    None: the core of ``model``) start at bias 0 and at ``depth_m`` (m) with rate 0, with the
+    spreads of ``initial``."""
+    layout = layout if layout is not None else StateLayout(model or MotionModel.REPORT)
+    core = layout.core
+    P = np.zeros((layout.dimension, layout.dimension))
+    P[:core, :core] = np.diag(np.array(initial.std[:core]) ** 2)
     covariance = np.asarray(covariance_m2, dtype=float)
     if np.isfinite(covariance).all() and np.all(np.linalg.eigvalsh(covariance) > 0.0):
         P[:2, :2] = covariance
     P[HEADING, HEADING] = heading_variance_rad2
-    x = np.zeros(dim)
+    x = np.zeros(layout.dimension)
     x[NORTH], x[EAST], x[HEADING] = north_east_m[0], north_east_m[1], heading_rad
     x[SPEED] = initial.speed_mps
     x[CURRENT_NORTH], x[CURRENT_EAST] = initial.current_north_mps, initial.current_east_mps
+    _start_auxiliary(x, P, layout, initial, depth_m)
     return FilterState(time_s, x, P)
+
+
+def start_from_motion(
+    time_s: float,
+    position_velocity: np.ndarray,
+    covariance: np.ndarray,
+    heading_rad: float,
+    *,
+    layout: StateLayout,
+    initial: InitialStateConfig,
+    heading_variance_rad2: float,
+    depth_m: float = 0.0,
+) -> FilterState:
+    """The state a filter starts from at a kinematic fit: position and ground velocity (north,
+    east, v_north, v_east; m, m/s) with their 4x4 covariance, and a compass heading (rad).
+
+    The configured prior on (Va, Vx, Vy) (``initial``: means and ``std``) is conditioned on
+    the fitted ground velocity v = Va (cos ψ, sin ψ) + (Vx, Vy), position jointly (information
+    form: the position has no prior), so the split between speed through the water and current
+    follows the prior's spreads and the sum is the fit's; ω (turn_rate_state) starts at 0.
+    """
+    state = start_state(
+        time_s,
+        (0.0, 0.0),
+        np.full((2, 2), np.nan),
+        heading_rad,
+        initial=initial,
+        heading_variance_rad2=heading_variance_rad2,
+        layout=layout,
+        depth_m=depth_m,
+    )
+    x, P = state.x.copy(), state.P.copy()
+    unknowns = [NORTH, EAST, SPEED, CURRENT_NORTH, CURRENT_EAST]
+    prior_mean = x[[SPEED, CURRENT_NORTH, CURRENT_EAST]]
+    prior_information = np.zeros((5, 5))
+    prior_information[2:, 2:] = np.diag(
+        1.0 / np.array([P[k, k] for k in (SPEED, CURRENT_NORTH, CURRENT_EAST)])
+    )
+    design = np.zeros((4, 5))  # (position, velocity) from (N, E, Va, Vx, Vy)
+    design[0, 0] = design[1, 1] = 1.0
+    design[2, 2], design[3, 2] = math.cos(heading_rad), math.sin(heading_rad)
+    design[2, 3] = design[3, 4] = 1.0
+    fit_information = design.T @ np.linalg.solve(covariance, design)
+    information = prior_information + fit_information
+    rhs = prior_information[:, 2:] @ prior_mean + design.T @ np.linalg.solve(
+        covariance, np.asarray(position_velocity, dtype=float)
+    )
+    posterior = np.linalg.inv(information)
+    mean = posterior @ rhs
+    x[unknowns] = mean
+    P[np.ix_(unknowns, unknowns)] = 0.5 * (posterior + posterior.T)
+    return FilterState(time_s, x, P)
+
+
+def _start_auxiliary(
+    x: np.ndarray, P: np.ndarray, layout: StateLayout, initial: InitialStateConfig, depth_m: float
+) -> None:
+    if layout.bias_index is not None:
+        P[layout.bias_index, layout.bias_index] = initial.range_bias_std_m**2
+    if layout.depth_index is not None:
+        k = layout.depth_index
+        x[k] = depth_m
+        P[k, k] = initial.depth_std_m**2
+        P[k + 1, k + 1] = initial.vertical_speed_std_mps**2
 
 
 def is_finite(state: FilterState) -> bool:
@@ -414,7 +684,10 @@ class FilterHistory(NamedTuple):
         x_prior, P_prior: Predicted mean and covariance at each epoch, (n, d) and (n, d, d).
         x_post, P_post: Updated mean and covariance, (n, d) and (n, d, d).
         transition: Φ from the previous epoch to this one, (n, d, d) (identity at "init" rows).
-        kind: "range", "heading" or "init", shape (n,).
+        kind: "range", "heading", "position" or "init", shape (n,).
+        h_row: Measurement row H of a scalar update (range, heading), (n, d); NaN otherwise.
+        innovation: Its innovation (m, rad), (n,); NaN otherwise.
+        variance: Its measurement variance (m², rad²), (n,); NaN otherwise.
     """
 
     time_s: np.ndarray
@@ -424,6 +697,9 @@ class FilterHistory(NamedTuple):
     P_post: np.ndarray
     transition: np.ndarray
     kind: np.ndarray
+    h_row: np.ndarray
+    innovation: np.ndarray
+    variance: np.ndarray
 
 
 class HistoryBuffer:
@@ -432,10 +708,10 @@ class HistoryBuffer:
 
     def __init__(self, dim: int, capacity: int = 1024) -> None:
         self._n = 0
-        # time, x_prior, P_prior, x_post, P_post, transition
-        shapes = ((), (dim,), (dim, dim), (dim,), (dim, dim), (dim, dim))
+        # time, x_prior, P_prior, x_post, P_post, transition, h_row, innovation, variance
+        shapes = ((), (dim,), (dim, dim), (dim,), (dim, dim), (dim, dim), (dim,), (), ())
         self._numeric = [np.empty((capacity, *shape)) for shape in shapes]
-        self._kind = np.empty(capacity, dtype="<U7")
+        self._kind = np.empty(capacity, dtype="<U8")
 
     def append(
         self,
@@ -444,18 +720,29 @@ class HistoryBuffer:
         post: FilterState,
         transition: np.ndarray,
         kind: str,
+        update: UpdateResult | None = None,
     ) -> None:
+        """One epoch; ``update`` (a scalar update's result) gives its H, innovation and
+        variance."""
         n = self._n
         if n == len(self._kind):
             self._numeric = [np.concatenate([a, np.empty_like(a)]) for a in self._numeric]
             self._kind = np.concatenate([self._kind, np.empty_like(self._kind)])
-        t, x_prior, P_prior, x_post, P_post, phi = self._numeric
+        t, x_prior, P_prior, x_post, P_post, phi, h_row, innovation, variance = self._numeric
         t[n], x_prior[n], P_prior[n] = time_s, prior.x, prior.P
         x_post[n], P_post[n], phi[n] = post.x, post.P, transition
+        if update is not None and update.h_row is not None:
+            h_row[n], innovation[n], variance[n] = update.h_row, update.innovation, update.variance
+        else:
+            h_row[n], innovation[n], variance[n] = math.nan, math.nan, math.nan
         self._kind[n] = kind
         self._n = n + 1
 
     def snapshot(self) -> FilterHistory:
         n = self._n
-        t, x_prior, P_prior, x_post, P_post, phi = (a[:n].copy() for a in self._numeric)
-        return FilterHistory(t, x_prior, P_prior, x_post, P_post, phi, self._kind[:n].copy())
+        arrays = (a[:n].copy() for a in self._numeric)
+        t, x_prior, P_prior, x_post, P_post, phi, h_row, innovation, variance = arrays
+        return FilterHistory(
+            t, x_prior, P_prior, x_post, P_post, phi, self._kind[:n].copy(), h_row, innovation,
+            variance,
+        )

@@ -1,18 +1,36 @@
-"""Offline estimation: logged pings and attitude → static fixes, EKF track, RTS-smoothed track.
+"""Offline estimation: logged pings, attitude and position fixes → fixes, EKF track, RTS track.
 
-Steps (report Secs. 3-5): every ping goes through :class:`~lbl_estimator.preprocess.
-RangePreprocessor` (depth interpolated at the reply time); the accepted ranges and the compass
-readings are merged in time order into ``supervisor.TrackSupervisor``, which starts the filter
-from the first static fix; its history is smoothed by ``smoother.rts_smooth``. Independently, one
-least-squares fix is made per ranging cycle (Sec. 3.1; Sec. 5: after every third range), and a
-dead-reckoned track from the compass and the filter's mean speed is kept for comparison
-(Sec. 6, Fig. 12c).
+Steps (report Secs. 3-5, and beyond them for real data):
+
+1. The difference filter's bound from the record's own slant-range rates
+   (``gates.difference_from_data``), then every ping through :class:`~lbl_estimator.preprocess.
+   RangePreprocessor` (the vehicle's depth and attitude interpolated where needed).
+2. The noise levels from the record itself (``noise.estimate``: :mod:`lbl_estimator.
+   noise_estimation`, EM over the filter and the smoother), and the motion model that explains
+   the record best (``choose_motion_model``: the report's and the turn-rate state, each with
+   its own estimated noise, by their innovation log-likelihood).
+3. The accepted ranges, the compass readings and the position fixes merged in time order into
+   ``supervisor.TrackSupervisor``; its history smoothed by ``smoother.rts_smooth``. Every epoch
+   is marked observed or not (``health.unobserved_after_s``; :func:`observed_epochs`).
+4. One least-squares fix per ranging cycle (Sec. 3.1; Sec. 5: after every third range); slant
+   ranges give motion-compensated fixes (each range referred to the fix's time with the
+   smoothed track's ground velocity), and a fix whose ranges disagree with each other (the
+   chi-square gate of ``health.fix_gate_probability``) is left out and counted.
+5. A dead-reckoned track from the compass and the filter's mean speed for comparison (Sec. 6,
+   Fig. 12c), and ``summary.json``: counts, the noise and model chosen, every start of the
+   filter with its cause, the consistency of the smoothed track with the fixes' own ranges, and
+   with a truth its errors (over every epoch, the observed ones, the fix epochs) and NEES.
+
+:func:`surfacing_check` is the held-out check of a day with position fixes: each given fix
+against the track computed without it.
 
 Units: s, m, rad, m/s.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -20,31 +38,56 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from lbl_estimator.config import EstimatorConfig, config_to_mapping
+from lbl_estimator.config import (
+    EstimatorConfig,
+    config_to_mapping,
+    nominal_sound_speed_mps,
+    sound_speed_model,
+    to_mapping,
+    with_settings,
+)
 from lbl_estimator.dead_reckoning import dead_reckon
-from lbl_estimator.ekf import FilterHistory
+from lbl_estimator.ekf import FilterHistory, StateLayout, ground_velocity
 from lbl_estimator.errors import EstimationError
 from lbl_estimator.logs import Truth
+from lbl_estimator.noise_estimation import estimate_noise, innovation_log_likelihood
 from lbl_estimator.outliers import RejectionCounter
-from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
+from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor, difference_speed_from_data
 from lbl_estimator.smoother import rts_smooth
-from lbl_estimator.static_fix import StaticFix, fix_from_ranges, group_into_cycles
-from lbl_estimator.supervisor import TrackSupervisor
-from lbl_estimator.types import AttitudeSample, Ping, RangeMeasurement, Rejection, StateIndex
+from lbl_estimator.static_fix import (
+    StaticFix,
+    fix_from_ranges,
+    fix_groups,
+    group_into_cycles,
+    motion_fix,
+)
+from lbl_estimator.supervisor import Gates, TrackSupervisor
+from lbl_estimator.types import (
+    AttitudeSample,
+    MotionModel,
+    Ping,
+    PositionFix,
+    RangeMeasurement,
+    Rejection,
+    StateIndex,
+)
 
 __all__ = [
     "TRACK_COLUMNS",
     "CycleFix",
     "EstimateResult",
+    "SurfacingCheck",
     "Track",
     "TrackRow",
     "estimate",
+    "observed_epochs",
     "position_error_m",
     "static_fixes",
+    "surfacing_check",
     "track_rows",
 ]
 
-#: Columns of ``filter.csv`` and ``smoothed.csv``, in order.
+#: Columns of ``filter.csv`` and ``smoothed.csv``, in order (``observed``: 1 or 0).
 TRACK_COLUMNS = (
     "time_s",
     "north_m",
@@ -56,19 +99,29 @@ TRACK_COLUMNS = (
     "var_north_m2",
     "var_east_m2",
     "cov_north_east_m2",
+    "observed",
 )
+
+#: chi-square (2 dof) 95 % quantile: inside the 2.45-sigma ellipse.
+_CHI2_2DOF_95 = 5.991
+#: chi-square (2 dof) 99 % quantile: a fix's ranges explained worse than this by the smoothed
+#: track than by the fix itself count against the track.
+_CHI2_2DOF_99 = 9.210
 
 
 class Track(NamedTuple):
-    """State estimates at the measurement epochs: time_s (n,), x (n, d), P (n, d, d)."""
+    """State estimates at the measurement epochs: time_s (n,), x (n, d), P (n, d, d), and
+    whether each epoch was observed (n,) bool (None: not computed)."""
 
     time_s: np.ndarray
     x: np.ndarray
     P: np.ndarray
+    observed: np.ndarray | None = None
 
 
 class TrackRow(NamedTuple):
-    """One row of ``filter.csv`` / ``smoothed.csv`` (heading in degrees, 0-360, clockwise)."""
+    """One row of ``filter.csv`` / ``smoothed.csv`` (heading in degrees, 0-360, clockwise;
+    observed 1 or 0)."""
 
     time_s: float
     north_m: float
@@ -80,6 +133,7 @@ class TrackRow(NamedTuple):
     var_north_m2: float
     var_east_m2: float
     cov_north_east_m2: float
+    observed: int
 
 
 class CycleFix(NamedTuple):
@@ -100,6 +154,9 @@ class EstimateResult:
         dead_reckoning: (m, 3) time s, north m, east m from the compass and the mean speed.
         truth: The reference track, if one was given.
         summary: Counts, runtime, configuration and (with truth) errors; JSON-ready.
+        config: The configuration the final pass used (the estimated noise and the chosen
+            motion model in it).
+        history: The final filter pass's history.
     """
 
     filter: Track
@@ -108,6 +165,8 @@ class EstimateResult:
     dead_reckoning: np.ndarray
     truth: Truth | None
     summary: dict[str, Any]
+    config: EstimatorConfig | None = None
+    history: FilterHistory | None = None
 
     @property
     def filter_rows(self) -> tuple[TrackRow, ...]:
@@ -125,6 +184,7 @@ def track_rows(track: Track) -> tuple[TrackRow, ...]:
     x, P = track.x, track.P
     heading = np.degrees(x[:, StateIndex.HEADING]) % 360.0
     n, e = StateIndex.NORTH, StateIndex.EAST
+    observed = np.ones(len(track.time_s), dtype=bool) if track.observed is None else track.observed
     columns = (
         track.time_s,
         x[:, n],
@@ -137,27 +197,90 @@ def track_rows(track: Track) -> tuple[TrackRow, ...]:
         P[:, e, e],
         P[:, n, e],
     )
-    return tuple(TrackRow(*map(float, values)) for values in zip(*columns, strict=True))
+    return tuple(
+        TrackRow(*map(float, values), int(flag))
+        for *values, flag in zip(*columns, observed, strict=True)
+    )
 
 
-def static_fixes(ranges: Sequence[RangeMeasurement], cycle_s: float) -> tuple[CycleFix, ...]:
-    """One least-squares fix per ranging cycle with >= 3 distinct beacons (report Sec. 3.1).
+def observed_epochs(
+    history: FilterHistory, span_s: float, *, smoothed: bool
+) -> np.ndarray:
+    """Whether each epoch of ``history`` is observed: within ``span_s`` (s) after a range or a
+    position fix of its own track segment (the filter), or within ``span_s`` of one on either
+    side (the smoothed track, which also uses what comes later). An "init" epoch starts from
+    ranges or a fix and is observed."""
+    times = history.time_s
+    observation = np.isin(history.kind, ("range", "position", "init"))
+    segment = np.cumsum(history.kind == "init")
+    flags = np.zeros(len(times), dtype=bool)
+    for label in np.unique(segment):
+        rows = np.nonzero(segment == label)[0]
+        seen = times[rows[observation[rows]]]
+        if seen.size == 0:
+            continue
+        t = times[rows]
+        before = np.searchsorted(seen, t, side="right") - 1
+        since = np.where(before >= 0, t - seen[np.maximum(before, 0)], np.inf)
+        if smoothed:
+            after = np.minimum(before + 1, seen.size - 1)
+            until = np.where(seen[after] >= t, seen[after] - t, np.inf)
+            since = np.minimum(since, until)
+        flags[rows] = since <= span_s
+    return flags
 
-    Each fix starts from the previous one (the report's advice for a slowly moving glider).
-    A cycle whose fix fails (singular geometry, no convergence) gives no fix.
+
+def static_fixes(
+    ranges: Sequence[RangeMeasurement],
+    cycle_s: float,
+    track: Track | None = None,
+    gates: Gates | None = None,
+) -> tuple[tuple[CycleFix, ...], int]:
+    """One least-squares fix per ranging cycle with >= 3 distinct beacons (report Sec. 3.1);
+    with the number of cycles left out because their ranges disagree with each other.
+
+    In-plane ranges: the report's cycles (one range per beacon), each fix starting from the
+    previous one. Slant ranges: every range of the cycle (a beacon may repeat), each referred to
+    the fix's time (the ranges' mean time) with the ground velocity of ``track`` at its nearest
+    epoch (motion-compensated; still without a track), and a fix whose normalised residuals fail
+    ``gates`` (chi-square, n − 2 dof) is left out. A cycle whose fix fails (singular geometry,
+    no convergence) gives no fix.
     """
     fixes: list[CycleFix] = []
     previous: tuple[float, float] | None = None
-    for cycle in group_into_cycles(ranges, cycle_s):
+    inconsistent = 0
+    slant = bool(ranges) and ranges[0].round_trip is not None
+    groups = fix_groups(ranges, cycle_s) if slant else group_into_cycles(ranges, cycle_s)
+    for cycle in groups:
         if len({m.beacon_id for m in cycle}) < 3:
             continue
         try:
-            fix = fix_from_ranges(cycle, initial_ne=previous)
+            if slant:
+                time_s = float(np.mean([m.time_s for m in cycle]))
+                velocity = (0.0, 0.0) if track is None else _velocity_at(track, time_s, cycle_s)
+                fix = motion_fix(cycle, time_s, velocity, initial_ne=previous)
+            else:
+                fix = fix_from_ranges(cycle, initial_ne=previous)
         except EstimationError:
             continue
+        if slant and gates is not None:
+            variances = np.array([m.variance_m2 for m in cycle])
+            residual2 = float(np.sum(fix.residuals_m**2 / variances))
+            if not gates.fix_consistent(residual2, len(cycle)):
+                inconsistent += 1
+                continue
         previous = (fix.north_m, fix.east_m)
         fixes.append(CycleFix(fix, tuple(m.beacon_id for m in cycle)))
-    return tuple(fixes)
+    return tuple(fixes), inconsistent
+
+
+def _velocity_at(track: Track, time_s: float, within_s: float) -> tuple[float, float]:
+    """Ground velocity of the track's epoch nearest ``time_s`` (m/s); 0 if none within
+    ``within_s`` (s)."""
+    k = int(np.argmin(np.abs(track.time_s - time_s))) if len(track.time_s) else -1
+    if k < 0 or abs(float(track.time_s[k]) - time_s) > within_s:
+        return 0.0, 0.0
+    return ground_velocity(track.x[k])
 
 
 def position_error_m(
@@ -179,21 +302,51 @@ def _rmse(errors: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(errors**2))) if errors.size else None
 
 
+def _track_errors(truth: Truth, track: Track, fix_times: np.ndarray) -> dict[str, Any]:
+    """RMSE over every epoch, the observed ones and the epochs nearest the fixes; the share of
+    epochs inside their 2.45σ ellipse and the mean NEES (2 dof), over the observed epochs."""
+    n, e = StateIndex.NORTH, StateIndex.EAST
+    inside = (track.time_s >= truth.time_s[0]) & (track.time_s <= truth.time_s[-1])
+    error = np.column_stack(
+        [
+            track.x[:, n] - np.interp(track.time_s, truth.time_s, truth.north_m),
+            track.x[:, e] - np.interp(track.time_s, truth.time_s, truth.east_m),
+        ]
+    )
+    distance = np.hypot(*error.T)
+    observed = inside & (True if track.observed is None else track.observed)
+    with np.errstate(all="ignore"):
+        nees = np.einsum("ni,nij,nj->n", error, np.linalg.pinv(track.P[:, :2, :2]), error)
+    at_fixes = np.array([], dtype=int)
+    if fix_times.size and len(track.time_s):
+        at_fixes = np.unique(
+            np.clip(np.searchsorted(track.time_s, fix_times), 0, len(track.time_s) - 1)
+        )
+    return {
+        "rmse_m": _rmse(distance[inside]),
+        "rmse_observed_m": _rmse(distance[observed]),
+        "rmse_at_fixes_m": _rmse(distance[at_fixes]) if at_fixes.size else None,
+        "inside_2_45_sigma": float(np.mean(nees[observed] <= _CHI2_2DOF_95))
+        if observed.any()
+        else None,
+        "nees_mean": float(np.mean(nees[observed])) if observed.any() else None,
+    }
+
+
 def _truth_summary(
     truth: Truth, fixes: Sequence[CycleFix], filtered: Track, smoothed: Track
 ) -> dict[str, Any]:
     fix_time = np.array([f.fix.time_s for f in fixes])
     fix_north = np.array([f.fix.north_m for f in fixes])
     fix_east = np.array([f.fix.east_m for f in fixes])
-    n, e = StateIndex.NORTH, StateIndex.EAST
+    filter_errors = _track_errors(truth, filtered, fix_time)
+    smoother_errors = _track_errors(truth, smoothed, fix_time)
     summary: dict[str, Any] = {
         "rmse_fixes_m": _rmse(position_error_m(truth, fix_time, fix_north, fix_east)[1]),
-        "rmse_filter_m": _rmse(
-            position_error_m(truth, filtered.time_s, filtered.x[:, n], filtered.x[:, e])[1]
-        ),
-        "rmse_smoother_m": _rmse(
-            position_error_m(truth, smoothed.time_s, smoothed.x[:, n], smoothed.x[:, e])[1]
-        ),
+        "rmse_filter_m": filter_errors["rmse_m"],
+        "rmse_smoother_m": smoother_errors["rmse_m"],
+        "filter": filter_errors,
+        "smoother": smoother_errors,
     }
     final_time = float(smoothed.time_s[-1])
     for column, index in (
@@ -212,33 +365,133 @@ def _truth_summary(
     return summary
 
 
-def _run_filter(
-    filt: TrackSupervisor, ranges: Sequence[RangeMeasurement], attitude: Sequence[AttitudeSample]
-) -> tuple[int, RejectionCounter, RejectionCounter]:
-    """Feed ranges and compass readings in time order; count used and rejected of each."""
-    events: list[tuple[float, int, RangeMeasurement | AttitudeSample]] = [
-        (m.time_s, 1, m) for m in ranges
-    ]
-    events += [(a.time_s, 0, a) for a in attitude]  # a compass reading first at equal times
+class _Record(NamedTuple):
+    """The measurements of a record, time-ordered, as the supervisor takes them."""
+
+    events: list[tuple[float, int, RangeMeasurement | AttitudeSample | PositionFix]]
+
+
+def _record(
+    ranges: Sequence[RangeMeasurement],
+    attitude: Sequence[AttitudeSample],
+    fixes: Sequence[PositionFix],
+    epochs_s: Sequence[float] = (),
+) -> _Record:
+    """Compass readings first at equal times, then position fixes, then ranges, then epochs."""
+    events: list[tuple[float, int, Any]] = [(a.time_s, 0, a) for a in attitude]
+    events += [(f.time_s, 1, f) for f in fixes]
+    events += [(m.time_s, 2, m) for m in ranges]
+    events += [(t, 3, t) for t in epochs_s]
     events.sort(key=lambda event: (event[0], event[1]))
-    ranges_used = 0
-    range_rejections, heading_rejections = RejectionCounter(), RejectionCounter()
-    for _, _, item in events:
-        if isinstance(item, RangeMeasurement):
-            reason = filt.add_range(item)
-            if reason is None:
-                ranges_used += 1
-            else:
-                range_rejections = range_rejections.add(reason)
+    return _Record(events)
+
+
+class _Pass(NamedTuple):
+    supervisor: TrackSupervisor
+    ranges_used: int
+    range_rejections: RejectionCounter
+    heading_rejections: RejectionCounter
+    fixes_used: int
+    fix_rejections: RejectionCounter
+
+
+def _run(record: _Record, config: EstimatorConfig) -> _Pass:
+    """One filter pass over the record; counts used and rejected of each kind."""
+    filt = TrackSupervisor(config)
+    ranges_used = fixes_used = 0
+    rejections = {kind: RejectionCounter() for kind in (0, 1, 2)}
+    for _, kind, item in record.events:
+        if kind == 3:
+            filt.add_epoch(item)  # type: ignore[arg-type]
+            continue
+        if kind == 2:
+            reason = filt.add_range(item)  # type: ignore[arg-type]
+        elif kind == 1:
+            reason = filt.add_position(item)  # type: ignore[arg-type]
         else:
-            reason = filt.add_heading(item.time_s, item.heading_rad, item.turn_rate_rps)
-            if reason is not None:
-                heading_rejections = heading_rejections.add(reason)
-    return ranges_used, range_rejections, heading_rejections
+            sample: AttitudeSample = item  # type: ignore[assignment]
+            reason = filt.add_heading(sample.time_s, sample.heading_rad, sample.turn_rate_rps)
+        if reason is not None:
+            rejections[kind] = rejections[kind].add(reason)
+        elif kind == 2:
+            ranges_used += 1
+        elif kind == 1:
+            fixes_used += 1
+    return _Pass(filt, ranges_used, rejections[2], rejections[0], fixes_used, rejections[1])
 
 
-def _track(history: FilterHistory) -> Track:
-    return Track(history.time_s, history.x_post, history.P_post)
+def _history(record: _Record, config: EstimatorConfig) -> FilterHistory:
+    history = _run(record, config).supervisor.history()
+    if len(history.time_s) == 0:
+        raise EstimationError("nothing started the filter")
+    return history
+
+
+def _score(history: FilterHistory, rejected: int, gate_nis: float, parameters: int) -> float:
+    """A motion model's score: its innovation log-likelihood, each range it gated counted at
+    the gate's value (−gate/2), less the number of noise levels it estimates (Akaike)."""
+    penalty = 0.5 * gate_nis * rejected if math.isfinite(gate_nis) else 0.0
+    return innovation_log_likelihood(history) - penalty - parameters
+
+
+def _estimated_config(
+    record: _Record, config: EstimatorConfig
+) -> tuple[EstimatorConfig, dict[str, Any]]:
+    """The configuration with the noise estimated from the record (and, with
+    ``choose_motion_model``, the motion model chosen by its score); the report of it."""
+    if not config.noise.estimate:
+        return config, {"estimated": False}
+    models = (
+        (MotionModel.REPORT, MotionModel.TURN_RATE_STATE)
+        if config.choose_motion_model
+        else (config.motion_model,)
+    )
+    gate = Gates.from_config(config).range_nis
+    candidates: dict[str, dict[str, Any]] = {}
+    best: tuple[float, EstimatorConfig] | None = None
+    for model in models:
+        trial = dataclasses.replace(config, motion_model=model)
+        layout = StateLayout.from_config(trial)
+        try:
+            found = estimate_noise(
+                lambda noise, base=trial: _history(  # type: ignore[misc]
+                    record, dataclasses.replace(base, noise=noise)
+                ),
+                layout,
+                trial.noise,
+                iterations=config.noise.estimate_iterations,
+            )
+        except EstimationError as err:
+            candidates[model.value] = {"failed": str(err)}
+            continue
+        chosen = dataclasses.replace(trial, noise=found.noise)
+        final = _run(record, chosen)
+        rejected = final.range_rejections.counts()[Rejection.INNOVATION_GATE]
+        parameters = 4 + (layout.core == 7) + layout.bias + layout.depth + 2
+        score = _score(final.supervisor.history(), rejected, gate, parameters)
+        candidates[model.value] = {
+            "score": score,
+            "passes": found.passes,
+            "converged": found.converged,
+            "innovation_gated": rejected,
+            "noise": to_mapping(found.noise),
+        }
+        if best is None or score > best[0]:
+            best = (score, chosen)
+    if best is None:
+        raise EstimationError(
+            "no motion model could be run on the record: "
+            + "; ".join(f"{k}: {v['failed']}" for k, v in candidates.items())
+        )
+    return best[1], {
+        "estimated": True,
+        "motion_model": best[1].motion_model.value,
+        "candidates": candidates,
+    }
+
+
+def _track(history: FilterHistory, observed: np.ndarray) -> Track:
+    return Track(history.time_s, history.x_post, history.P_post, observed)
 
 
 def _dead_reckoning(attitude: Sequence[AttitudeSample], filtered: Track) -> np.ndarray:
@@ -259,11 +512,56 @@ def _counts(counter: RejectionCounter) -> dict[str, int]:
     return {reason.value: count for reason, count in counter.counts().items()}
 
 
+def _with_difference_bound(
+    pings: Sequence[Ping], config: EstimatorConfig
+) -> EstimatorConfig:
+    """``config`` with the difference filter's bound widened to the record's own range rates
+    (``gates.difference_from_data``)."""
+    if not config.gates.difference_from_data:
+        return config
+    speed = nominal_sound_speed_mps(sound_speed_model(config.sound_speed))
+    from_data = difference_speed_from_data(pings, speed)
+    if from_data is None or from_data <= config.gates.difference_max_speed_mps:
+        return config
+    return with_settings(config, {"gates": {"difference_max_speed_mps": min(from_data, 100.0)}})
+
+
+def _fixes_explained(
+    fixes: Sequence[CycleFix], ranges: Sequence[RangeMeasurement], smoothed: Track
+) -> dict[str, Any]:
+    """How well the smoothed track explains each fix's own ranges, against the fix itself: the
+    Mahalanobis distance² of the track from the fix by the fix's covariance is the extra
+    normalised squared range residual the track leaves (chi-square, 2 dof, if both are right).
+    A share beyond its 99 % quantile far above 1 % says the track is worse than the fixes."""
+    if not fixes or not len(smoothed.time_s):
+        return {"fixes": 0}
+    excess = []
+    for cycle in fixes:
+        fix = cycle.fix
+        k = int(np.argmin(np.abs(smoothed.time_s - fix.time_s)))
+        offset = smoothed.x[k, :2] - np.array([fix.north_m, fix.east_m])
+        lag = fix.time_s - float(smoothed.time_s[k])
+        offset += np.array(ground_velocity(smoothed.x[k])) * lag
+        try:
+            excess.append(float(offset @ np.linalg.solve(fix.covariance, offset)))
+        except np.linalg.LinAlgError:
+            continue
+    values = np.array(excess)
+    share = float(np.mean(values > _CHI2_2DOF_99)) if values.size else 0.0
+    return {
+        "fixes": int(values.size),
+        "median_excess": float(np.median(values)) if values.size else None,
+        "share_beyond_99": share,
+        "track_worse_than_fixes": bool(share > 0.05),
+    }
+
+
 def estimate(
     pings: Sequence[Ping],
     attitude: Sequence[AttitudeSample],
     config: EstimatorConfig,
     truth: Truth | None = None,
+    position_fixes: Sequence[PositionFix] = (),
 ) -> EstimateResult:
     """Run the whole offline estimation (see the module docstring).
 
@@ -272,20 +570,28 @@ def estimate(
         attitude: Attitude samples (depth, compass, optional turn rate), strictly time-ordered.
         config: Estimator configuration.
         truth: Optional reference track for the error figures.
+        position_fixes: Direct position measurements (surface GPS fixes), used when
+            ``position_fixes.use``.
 
     Raises:
-        EstimationError: No static fix could initialise the filter.
+        EstimationError: Nothing could start the filter.
     """
     started = time.perf_counter()
+    config = _with_difference_bound(pings, config)
     preprocessor = RangePreprocessor(config)
     track = AttitudeTrack(attitude, config.attitude_max_gap_s)
     outcomes = [preprocessor.process_with_track(ping, track) for ping in pings]
     ranges = sorted(
         (m for m in outcomes if isinstance(m, RangeMeasurement)), key=lambda m: m.time_s
     )
-    fixes = static_fixes(ranges, config.cycle_s)
-    filt = TrackSupervisor(config)
-    ranges_used, filter_rejections, heading_rejections = _run_filter(filt, ranges, attitude)
+    fixes_in = tuple(position_fixes) if config.position_fixes.use else ()
+    record = _record(ranges, attitude, fixes_in)
+    try:
+        config, noise_report = _estimated_config(record, config)
+    except EstimationError:
+        noise_report = {"estimated": False, "failed": "nothing started the filter"}
+    final = _run(record, config)
+    filt = final.supervisor
     history = filt.history()
     if len(history.time_s) == 0:
         raise EstimationError(
@@ -293,37 +599,173 @@ def estimate(
             f"{len(pings)} pings; need one range from each of >= 3 beacons within "
             f"{config.cycle_s} s"
         )
-    filtered = _track(history)
+    span = config.health.unobserved_after_s
+    filtered = _track(history, observed_epochs(history, span, smoothed=False))
     smoothed_track = rts_smooth(history)
-    smoothed = Track(smoothed_track.time_s, smoothed_track.x, smoothed_track.P)
-    range_rejections = preprocessor.rejections.merged(filter_rejections)
+    smoothed = Track(
+        smoothed_track.time_s,
+        smoothed_track.x,
+        smoothed_track.P,
+        observed_epochs(history, span, smoothed=True),
+    )
+    fixes, inconsistent = static_fixes(ranges, config.cycle_s, smoothed, Gates.from_config(config))
+    range_rejections = preprocessor.rejections.merged(final.range_rejections)
     last = smoothed.x[-1]
     status = filt.status
+    starts = filt.starts
     summary: dict[str, Any] = {
         "pings_total": len(pings),
         "no_response": range_rejections.counts()[Rejection.NO_RESPONSE],
-        "ranges_used": ranges_used,
+        "ranges_used": final.ranges_used,
         "ranges_rejected": _counts(range_rejections),
         "ranges_rejected_total": range_rejections.total(),
         "headings_total": len(attitude),
-        "headings_rejected": {k: v for k, v in _counts(heading_rejections).items() if v},
+        "headings_rejected": {k: v for k, v in _counts(final.heading_rejections).items() if v},
+        "position_fixes": {
+            "given": len(position_fixes),
+            "used": final.fixes_used,
+            "rejected": {k: v for k, v in _counts(final.fix_rejections).items() if v},
+        },
         "fixes": len(fixes),
+        "fixes_inconsistent": inconsistent,
         "filter_health": {
             "final": status.health.value,
             "divergences": status.divergences,
             "reinitialisations": status.reinitialisations,
         },
+        "starts": [
+            {
+                "time_s": s.time_s,
+                "cause": s.cause.value,
+                "divergence": None if s.divergence is None else s.divergence.value,
+                "method": s.method,
+            }
+            for s in starts
+        ],
         "epochs": len(filtered.time_s),
+        "epochs_observed": {
+            "filter": int(np.sum(filtered.observed)),
+            "smoother": int(np.sum(smoothed.observed)),
+        },
         "final_smoothed": {
             "speed_mps": float(last[StateIndex.SPEED]),
             "current_north_mps": float(last[StateIndex.CURRENT_NORTH]),
             "current_east_mps": float(last[StateIndex.CURRENT_EAST]),
         },
+        "noise_estimation": noise_report,
+        "smoother_vs_fixes": _fixes_explained(fixes, ranges, smoothed),
         "config": config_to_mapping(config),
     }
     if truth is not None:
         summary["truth"] = _truth_summary(truth, fixes, filtered, smoothed)
     summary["runtime_s"] = time.perf_counter() - started
     return EstimateResult(
-        filtered, smoothed, fixes, _dead_reckoning(attitude, filtered), truth, summary
+        filtered,
+        smoothed,
+        fixes,
+        _dead_reckoning(attitude, filtered),
+        truth,
+        summary,
+        config,
+        history,
     )
+
+
+class SurfacingCheck(NamedTuple):
+    """A held-out position fix against the track computed without it.
+
+    Attributes:
+        time_s: The fix's time, s.
+        fix_north_m, fix_east_m: The fix, m.
+        fix_sigma_m: Its stated accuracy per axis, m.
+        north_m, east_m: The smoothed track at that time without the fix, m (NaN: no track
+            there, e.g. the filter had not started).
+        distance_m: Between the two, m (NaN without a track).
+        sigma_m: The track's own standard deviation along the direction to the fix, m.
+        normalised_distance: distance / sqrt(σ_track² + σ_fix²) along that direction.
+        observed: Whether the track was observed at that time (ranges within
+            health.unobserved_after_s).
+    """
+
+    time_s: float
+    fix_north_m: float
+    fix_east_m: float
+    fix_sigma_m: float
+    north_m: float
+    east_m: float
+    distance_m: float
+    sigma_m: float
+    normalised_distance: float
+    observed: bool
+
+
+def surfacing_check(
+    pings: Sequence[Ping],
+    attitude: Sequence[AttitudeSample],
+    position_fixes: Sequence[PositionFix],
+    config: EstimatorConfig,
+    checked: Sequence[PositionFix],
+    *,
+    withhold_s: float = 0.0,
+) -> tuple[SurfacingCheck, ...]:
+    """For each fix of ``checked`` (e.g. each dive's first fix at its surfacing): the position
+    of the smoothed track at its time computed WITHOUT it (and without every fix within
+    ``withhold_s`` of it), against the fix. One filter-and-smoother pass per checked fix, with
+    ``config`` as it is (give it the configuration the full run chose, ``EstimateResult.config``,
+    so no noise is re-estimated).
+
+    Raises:
+        EstimationError: Nothing starts the filter.
+    """
+    config = dataclasses.replace(
+        _with_difference_bound(pings, config),
+        noise=dataclasses.replace(config.noise, estimate=False),
+    )
+    preprocessor = RangePreprocessor(config)
+    track = AttitudeTrack(attitude, config.attitude_max_gap_s)
+    ranges = sorted(
+        (
+            m
+            for m in (preprocessor.process_with_track(p, track) for p in pings)
+            if isinstance(m, RangeMeasurement)
+        ),
+        key=lambda m: m.time_s,
+    )
+    results = []
+    for target in checked:
+        kept = [f for f in position_fixes if abs(f.time_s - target.time_s) > withhold_s]
+        record = _record(ranges, attitude, kept, (target.time_s,))
+        history = _run(record, config).supervisor.history()
+        sigma_fix = math.sqrt(target.variance_m2)
+        rows = np.nonzero((history.kind == "epoch") & (history.time_s == target.time_s))[0]
+        if len(history.time_s) == 0 or rows.size == 0:
+            results.append(
+                SurfacingCheck(
+                    target.time_s, target.north_m, target.east_m, sigma_fix,
+                    math.nan, math.nan, math.nan, math.nan, math.nan, False,
+                )  # fmt: skip
+            )
+            continue
+        k = int(rows[-1])
+        smoothed = rts_smooth(history)
+        observed = observed_epochs(history, config.health.unobserved_after_s, smoothed=True)
+        estimate_ne = smoothed.x[k, :2]
+        offset = np.array([target.north_m, target.east_m]) - estimate_ne
+        distance = float(np.hypot(*offset))
+        direction = offset / distance if distance > 0.0 else np.array([1.0, 0.0])
+        sigma = math.sqrt(float(direction @ smoothed.P[k, :2, :2] @ direction))
+        results.append(
+            SurfacingCheck(
+                target.time_s,
+                target.north_m,
+                target.east_m,
+                sigma_fix,
+                float(estimate_ne[0]),
+                float(estimate_ne[1]),
+                distance,
+                sigma,
+                distance / math.sqrt(sigma**2 + target.variance_m2),
+                bool(observed[k]),
+            )
+        )
+    return tuple(results)

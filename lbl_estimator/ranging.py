@@ -13,6 +13,11 @@ case: σ²_R ≈ σ²_R3D = 1.023 m²). The first-order form is the default; the
 kept as ``InPlaneVariance.REPORT_APPENDIX_A`` so results can be compared with scripts that
 follow the report.
 
+The slant-range model (:func:`round_trip_range`) keeps the 3-D round trip instead: an
+interrogator at p_tx when it transmits, a replier at q, the interrogator at p_rx when the reply
+arrives, t_RTT = t_TAT + (|p_tx − q| + |q − p_rx|) / c_eff; the measured range is half the path,
+c_eff (t_RTT − t_TAT) / 2, with c_eff the mean of the two legs' harmonic-mean speeds.
+
 Units: s, m, m/s, s², m². Depth positive down.
 """
 
@@ -24,12 +29,14 @@ import math
 from lbl_estimator.constants import TAT_S
 from lbl_estimator.errors import ConfigError, EstimationError
 from lbl_estimator.sound_speed import SoundSpeedModel
-from lbl_estimator.types import Ping, RangeMeasurement, Rejection
+from lbl_estimator.types import Ping, RangeMeasurement, Rejection, RoundTrip
 
 __all__ = [
     "InPlaneVariance",
     "in_plane_range",
+    "lever_arm_ned",
     "ping_to_range",
+    "round_trip_range",
     "rtt_from_slant_range_s",
     "slant_range_m",
     "slant_variance_m2",
@@ -77,7 +84,7 @@ def in_plane_range(
 
     Raises:
         EstimationError: R3D ≤ |δz| (no horizontal solution: glider under the node, or a bad
-            reply); ping_to_range turns this case into Rejection.BELOW_BEACON.
+            reply); ping_to_range turns this case into Rejection.SLANT_SHORTER_THAN_DEPTH.
     """
     depth_difference = glider_depth_m - beacon_depth_m
     if not slant_range_m > abs(depth_difference):
@@ -118,7 +125,7 @@ def ping_to_range(
     Returns:
         A RangeMeasurement, or the Rejection (in this order of checks): NO_RESPONSE (rtt is
         None), NON_FINITE (a non-finite number in the ping or the depth), NO_DEPTH (depth is
-        None), BELOW_BEACON (R3D ≤ |δz|). Never a NaN.
+        None), SLANT_SHORTER_THAN_DEPTH (R3D ≤ |δz|). Never a NaN.
 
     Raises:
         ConfigError: negative or non-finite rtt_variance_s2 or tat_s.
@@ -144,7 +151,7 @@ def ping_to_range(
     speed = sound_speed.effective_speed_mps(ping.beacon_depth_m, glider_depth_m)
     slant = slant_range_m(ping.rtt_s, speed, tat_s)
     if not slant > abs(glider_depth_m - ping.beacon_depth_m):
-        return Rejection.BELOW_BEACON
+        return Rejection.SLANT_SHORTER_THAN_DEPTH
     range_m, variance = in_plane_range(
         slant,
         glider_depth_m,
@@ -162,4 +169,88 @@ def ping_to_range(
         range_m=range_m,
         variance_m2=variance,
         slant_range_m=slant,
+    )
+
+
+def lever_arm_ned(
+    offset_frd_m: tuple[float, ...], heading_rad: float, pitch_rad: float, roll_rad: float
+) -> tuple[float, float, float]:
+    """A body-frame offset (forward, rightward, downward; m) in north, east, down, m:
+    R = Rz(heading) · Ry(pitch) · Rx(roll), heading from north clockwise, pitch bow up, roll
+    starboard down."""
+    forward, rightward, downward = offset_frd_m
+    cy, sy = math.cos(heading_rad), math.sin(heading_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    north = cy * cp * forward + (cy * sp * sr - sy * cr) * rightward
+    north += (cy * sp * cr + sy * sr) * downward
+    east = sy * cp * forward + (sy * sp * sr + cy * cr) * rightward
+    east += (sy * sp * cr - cy * sr) * downward
+    down = -sp * forward + cp * sr * rightward + cp * cr * downward
+    return north, east, down
+
+
+def round_trip_range(
+    ping: Ping,
+    *,
+    epoch_s: float,
+    delays_s: tuple[float, float],
+    offsets_ned_m: tuple[tuple[float, float, float], tuple[float, float, float]],
+    vehicle_depths_m: tuple[float, float] | None,
+    speed_depths_m: tuple[float, float],
+    sound_speed: SoundSpeedModel,
+    rtt_variance_s2: float,
+    tat_s: float,
+    variance_m2: float | None = None,
+) -> RangeMeasurement | Rejection:
+    """One ping as a slant-range measurement with its 3-D round trip (module docstring).
+
+    Args:
+        ping: The interrogation and its reply (rtt_s not None).
+        epoch_s: The range's epoch, s (see VehicleRole).
+        delays_s: The vehicle's instant on leg 1 and leg 2 minus the epoch, s.
+        offsets_ned_m: The vehicle's transducer minus its reference point on each leg, m.
+        vehicle_depths_m: The reference point's depth on each leg, m, or None (depth state).
+        speed_depths_m: The vehicle transducer's depth on each leg for the sound speed, m.
+        sound_speed: ConstantSoundSpeed or SoundSpeedProfile.
+        rtt_variance_s2: Round-trip-time variance, s².
+        tat_s: Turn-around time, s.
+        variance_m2: The range variance, m², instead of (c/2)² σ²_RTT.
+
+    Returns:
+        The RangeMeasurement (range_m the mean slant range), or NON_FINITE, or OUT_OF_RANGE
+        (an RTT shorter than the turn-around time).
+    """
+    assert ping.rtt_s is not None
+    beacon_out = (ping.beacon_north_m, ping.beacon_east_m, ping.beacon_depth_m)
+    beacon_back = (
+        ping.beacon_north_m if ping.beacon_north_rx_m is None else ping.beacon_north_rx_m,
+        ping.beacon_east_m if ping.beacon_east_rx_m is None else ping.beacon_east_rx_m,
+        ping.beacon_depth_m,
+    )
+    speed = 0.5 * sum(
+        sound_speed.effective_speed_mps(ping.beacon_depth_m, depth) for depth in speed_depths_m
+    )
+    slant = slant_range_m(ping.rtt_s, speed, tat_s)
+    variance = slant_variance_m2(rtt_variance_s2, speed) if variance_m2 is None else variance_m2
+    numbers = (epoch_s, slant, variance, *beacon_back, *delays_s, *offsets_ned_m[0])
+    numbers += (*offsets_ned_m[1], *(vehicle_depths_m or ()))
+    if not all(math.isfinite(value) for value in numbers):
+        return Rejection.NON_FINITE
+    if slant < 0.0:
+        return Rejection.OUT_OF_RANGE
+    return RangeMeasurement(
+        time_s=epoch_s,
+        beacon_id=ping.beacon_id,
+        beacon_north_m=ping.beacon_north_m,
+        beacon_east_m=ping.beacon_east_m,
+        range_m=slant,
+        variance_m2=variance,
+        slant_range_m=slant,
+        round_trip=RoundTrip(
+            beacon_ned_m=(beacon_out, beacon_back),
+            vehicle_offset_ned_m=offsets_ned_m,
+            vehicle_delay_s=delays_s,
+            vehicle_depth_m=vehicle_depths_m,
+        ),
     )

@@ -30,11 +30,14 @@ _HEADING = 2
 
 
 class SmoothedTrack(NamedTuple):
-    """Smoothed estimates at the filter's epochs: time_s (n,) s, x (n, d), P (n, d, d)."""
+    """Smoothed estimates at the filter's epochs: time_s (n,) s, x (n, d), P (n, d, d); and the
+    smoother gains G_k (n − 1, d, d), so that Cov(x_k, x_{k+1}) = G_k P^s_{k+1} (the lag-one
+    covariance the noise estimation needs; rows before an "init" are not linked)."""
 
     time_s: np.ndarray
     x: np.ndarray
     P: np.ndarray
+    gains: np.ndarray
 
 
 def rts_smooth(history: FilterHistory) -> SmoothedTrack:
@@ -68,4 +71,4 @@ def rts_smooth(history: FilterHistory) -> SmoothedTrack:
             x_next[_HEADING] = math.remainder(x_next[_HEADING], two_pi)
             P_next = P_post[k] + gain @ (P_next - P_prior[k + 1]) @ gain.T
         x_s[k], P_s[k] = x_next, P_next
-    return SmoothedTrack(history.time_s.copy(), x_s, P_s)
+    return SmoothedTrack(history.time_s.copy(), x_s, P_s, gains)

@@ -33,6 +33,8 @@ from lbl_estimator.logs import cell_number, csv_rows
 __all__ = [
     "CTD_COLUMNS",
     "CTD_LIMITS",
+    "SOUND_SPEED_TABLE_LIMITS_MPS",
+    "SVP_COLUMNS",
     "MACKENZIE_VALIDITY",
     "ConstantSoundSpeed",
     "SoundSpeedDomainError",
@@ -64,6 +66,15 @@ CTD_LIMITS = {
     "temperature_c": (-2.5, 40.0),
     "salinity_psu": (0.0, 42.0),
 }
+
+
+#: Column pairs (depth m, speed m/s) a sound-velocity table's header may give: this project's
+#: names, or GARPOS's ``*-svp.csv``.
+SVP_COLUMNS = (("depth_m", "speed_mps"), ("depth", "speed"))
+
+#: Speeds of sound outside these bounds (m/s) in a table are taken for fill values or typing
+#: errors: natural waters lie within about 1400-1600 m/s; the bounds leave a wide margin.
+SOUND_SPEED_TABLE_LIMITS_MPS = (1300.0, 1800.0)
 
 
 class SoundSpeedDomainError(LblError, ValueError):
@@ -323,6 +334,39 @@ class SoundSpeedProfile:
             latitude_deg=latitude_deg,
             longitude_deg=longitude_deg,
         )
+
+    @classmethod
+    def from_table_csv(cls, path: str | Path) -> SoundSpeedProfile:
+        """Read a sound-velocity table: CSV with the header ``depth_m,speed_mps`` (or
+        ``depth,speed``, GARPOS's ``*-svp.csv``); ``#`` lines and other columns skipped.
+
+        Raises:
+            InputError: Neither header, unparsable or non-finite number, negative or
+                non-increasing depth, a speed outside :data:`SOUND_SPEED_TABLE_LIMITS_MPS`;
+                names the file, the 1-based line and the column.
+        """
+        path = Path(path)
+        low, high = SOUND_SPEED_TABLE_LIMITS_MPS
+        depths: list[float] = []
+        speeds: list[float] = []
+        columns: tuple[str, str] | None = None
+        for row in csv_rows(path, (), ignore_unknown=True, comment_prefix="#"):
+            if columns is None:
+                columns = next((c for c in SVP_COLUMNS if set(c) <= row.cells.keys()), None)
+                if columns is None:
+                    names = " or ".join(",".join(c) for c in SVP_COLUMNS)
+                    reason = f"a sound-velocity table needs the columns {names}"
+                    raise InputError(str(path), row.line - 1, "", reason)
+            depth, speed = (cell_number(path, row, column) for column in columns)
+            if depth < 0.0 or (depths and depth <= depths[-1]):
+                reason = f"depth must be >= 0 and increase strictly: {depth}"
+                raise InputError(str(path), row.line, columns[0], reason)
+            if not low <= speed <= high:
+                reason = f"sound speed {speed} m/s outside [{low}, {high}]"
+                raise InputError(str(path), row.line, columns[1], reason)
+            depths.append(depth)
+            speeds.append(speed)
+        return cls(np.array(depths), np.array(speeds))
 
     def speed_at(self, depth_m: float) -> float:
         """Speed of sound at a depth, m/s (linear interpolation, constant outside the table)."""

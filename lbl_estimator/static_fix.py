@@ -5,7 +5,11 @@
   beacons lying in one plane (the report's surface nodes), returning the mirror pair.
 * geometry_figure_of_merit / figure_of_merit_grid: |Cθ| (Sec. 3.1, Fig. 4a).
 * group_into_cycles: one range per node per ranging cycle (Sec. 2.3, Fig. 5b; Sec. 5 makes a
-  static fix after every third range).
+  static fix after every third range); fix_groups: the ranges of each cycle, a node repeating.
+* motion_fix / kinematic_fit: fixes from ranges taken at different instants by a moving
+  vehicle: each range refers to the vehicle where it was at that range (its position at the
+  fix's time moved by a known ground velocity, or by a velocity fitted with it), in 3-D for
+  slant ranges with their round trips (the depth known), in the plane for in-plane ranges.
 
 Frames: north/east (and depth, positive down) in metres.
 """
@@ -16,6 +20,7 @@ import enum
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -26,15 +31,19 @@ from lbl_estimator.types import RangeMeasurement
 
 __all__ = [
     "FixMethod",
+    "KinematicFit",
     "StaticFix",
     "bancroft_fix",
     "choose_physical_root",
     "figure_of_merit_grid",
     "fix_from_ranges",
+    "fix_groups",
     "geometry_figure_of_merit",
     "group_into_cycles",
+    "kinematic_fit",
     "least_squares_covariance",
     "least_squares_fix",
+    "motion_fix",
     "slant_fix_covariance",
 ]
 
@@ -49,6 +58,7 @@ class FixMethod(enum.Enum):
 
     LEAST_SQUARES = "least_squares"
     BANCROFT = "bancroft"
+    MOTION_LEAST_SQUARES = "motion_least_squares"  # motion_fix
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -432,4 +442,235 @@ def fix_from_ranges(
         rel_tol=rel_tol,
         max_iter=max_iter,
         time_s=float(np.mean([m.time_s for m in ranges])) if ranges else math.nan,
+    )
+
+
+def fix_groups(
+    ranges: Sequence[RangeMeasurement], cycle_s: float = CYCLE_S
+) -> list[list[RangeMeasurement]]:
+    """Split time-ordered ranges into groups of one ranging cycle each: a group starts at a
+    range and takes every following range within ``cycle_s`` of it, a node that answers twice
+    included (a survey ship pings each transponder twice in a row). Every group is returned;
+    a fix needs ranges of >= 3 distinct nodes."""
+    groups: list[list[RangeMeasurement]] = []
+    for measurement in sorted(ranges, key=lambda m: m.time_s):
+        if groups and measurement.time_s - groups[-1][0].time_s < cycle_s:
+            groups[-1].append(measurement)
+        else:
+            groups.append([measurement])
+    return groups
+
+
+class KinematicFit(NamedTuple):
+    """Position and ground velocity at one instant fitted to ranges over a window.
+
+    Attributes:
+        time_s: The instant, s.
+        state: (north m, east m, v_north m/s, v_east m/s).
+        covariance: Its 4x4 covariance (m², m²/s, m²/s²).
+        residuals_m: Measured minus predicted range of each range, m.
+        normalised_residual2: Sum of squared residuals over their variances.
+        iterations: Gauss-Newton iterations used.
+    """
+
+    time_s: float
+    state: FloatArray
+    covariance: FloatArray
+    residuals_m: FloatArray
+    normalised_residual2: float
+    iterations: int
+
+
+class _RangeSet:
+    """The ranges of one fix as arrays, and their predicted values for a vehicle at position p
+    and ground velocity v at time t0: in 3-D along both legs of each round trip (slant ranges),
+    in the plane for in-plane ranges (no round trip)."""
+
+    def __init__(
+        self, ranges: Sequence[RangeMeasurement], time_s: float, depth_m: float | None
+    ) -> None:
+        if not ranges:
+            raise EstimationError("a fix needs ranges")
+        self.measured = np.array([m.range_m for m in ranges], dtype=float)
+        self.variance = np.array([m.variance_m2 for m in ranges], dtype=float)
+        if not (np.all(np.isfinite(self.measured)) and np.all(self.variance > 0.0)):
+            raise EstimationError("ranges and their variances must be finite and positive")
+        trips = [m.round_trip for m in ranges]
+        self.slant = trips[0] is not None
+        if any((trip is not None) != self.slant for trip in trips):
+            raise EstimationError("a fix cannot mix slant and in-plane ranges")
+        lag = np.array([m.time_s - time_s for m in ranges], dtype=float)
+        if not self.slant:
+            self.beacon = np.array([[(m.beacon_north_m, m.beacon_east_m, 0.0)] for m in ranges])
+            self.offset = np.zeros_like(self.beacon)
+            self.lag = lag[:, None]
+            self.depth = np.zeros((len(ranges), 1))
+            return
+        self.beacon = np.array([t.beacon_ned_m for t in trips if t is not None], dtype=float)
+        self.offset = np.array([t.vehicle_offset_ned_m for t in trips if t is not None])
+        delay = np.array([t.vehicle_delay_s for t in trips if t is not None], dtype=float)
+        self.lag = lag[:, None] + delay
+        depths = []
+        for trip in trips:
+            assert trip is not None
+            if trip.vehicle_depth_m is not None:
+                depths.append(trip.vehicle_depth_m)
+            elif depth_m is not None:
+                depths.append((depth_m, depth_m))
+            else:
+                raise EstimationError("a slant range without the vehicle depth needs depth_m")
+        self.depth = np.array(depths, dtype=float)
+
+    def predict(
+        self, position: FloatArray, velocity: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Predicted ranges (n,), and their derivatives by position (n, 2) and by ground
+        velocity (n, 2)."""
+        legs = self.beacon.shape[1]
+        vehicle = position[None, None, :] + velocity[None, None, :] * self.lag[:, :, None]
+        delta = np.concatenate(
+            [vehicle + self.offset[:, :, :2], (self.depth + self.offset[:, :, 2])[:, :, None]],
+            axis=2,
+        ) - self.beacon
+        if not self.slant:
+            delta[:, :, 2] = 0.0
+        length = np.linalg.norm(delta, axis=2)
+        if np.any(length == 0.0):
+            raise EstimationError("position coincides with a beacon: range direction undefined")
+        unit = delta[:, :, :2] / length[:, :, None] / legs
+        return (
+            length.sum(axis=1) / legs,
+            unit.sum(axis=1),
+            (unit * self.lag[:, :, None]).sum(axis=1),
+        )
+
+    def planar_start(self) -> FloatArray | None:
+        """A start for Gauss-Newton: the closed-form planar fix of the in-plane ranges the
+        slant ranges imply at their depths (None if fewer than 3 beacons or degenerate)."""
+        beacons = self.beacon[:, 0, :2]
+        if len({tuple(b) for b in beacons}) < 3:
+            return None
+        dz = (self.depth + self.offset[:, :, 2])[:, 0] - self.beacon[:, 0, 2]
+        in_plane = np.sqrt(np.maximum(self.measured**2 - (dz if self.slant else 0.0) ** 2, 0.0))
+        try:
+            return _closed_form_ne(beacons, in_plane, 1.0 / self.variance)
+        except EstimationError:
+            return None
+
+
+def _starts(ranges: _RangeSet, initial_ne: npt.ArrayLike | None) -> list[FloatArray]:
+    starts = [] if initial_ne is None else [np.asarray(initial_ne, dtype=float).reshape(2)]
+    planar = ranges.planar_start()
+    if planar is not None:
+        starts.append(planar)
+    starts.append(ranges.beacon[:, 0, :2].mean(axis=0))
+    return starts
+
+
+def motion_fix(
+    ranges: Sequence[RangeMeasurement],
+    time_s: float,
+    velocity_ne: npt.ArrayLike = (0.0, 0.0),
+    *,
+    depth_m: float | None = None,
+    initial_ne: npt.ArrayLike | None = None,
+    rel_tol: float = 1e-6,
+    max_iter: int = 20,
+) -> StaticFix:
+    """Weighted least-squares position at ``time_s`` (s) of a vehicle moving at the ground
+    velocity ``velocity_ne`` (m/s), from ranges taken at their own instants (a static fix when
+    the velocity is 0): slant ranges along both legs of their round trips (the vehicle depth
+    from each round trip, else ``depth_m``), in-plane ranges in the plane. Gauss-Newton from
+    ``initial_ne``, then the closed-form planar solution, then the beacons' centroid; the
+    stopping rule and the covariance (HᵀV⁻¹H)⁻¹ of :func:`least_squares_fix`.
+
+    Raises:
+        EstimationError: Fewer than 2 ranges, bad values, singular geometry or no convergence.
+    """
+    if len(ranges) < 2:
+        raise EstimationError(f"a fix needs at least 2 ranges, got {len(ranges)}")
+    data = _RangeSet(ranges, time_s, depth_m)
+    velocity = np.asarray(velocity_ne, dtype=float).reshape(2)
+    weights = 1.0 / data.variance
+    beacons = data.beacon[:, 0, :2]
+    length_scale = max(float(np.sqrt(np.mean(np.sum((beacons - beacons.mean(0)) ** 2, 1)))), 1.0)
+    failures = []
+    for start in _starts(data, initial_ne):
+        position = start.copy()
+        try:
+            for iteration in range(1, max_iter + 1):
+                predicted, by_position, _ = data.predict(position, velocity)
+                information = by_position.T @ (by_position * weights[:, None])
+                step = _solve_information(
+                    information,
+                    by_position.T @ (weights * (data.measured - predicted)),
+                    "ranges give no 2-D information",
+                )
+                position = position + step
+                if np.linalg.norm(step) <= rel_tol * max(np.linalg.norm(position), length_scale):
+                    break
+            else:
+                raise EstimationError(f"Gauss–Newton did not converge in {max_iter} iterations")
+            predicted, by_position, _ = data.predict(position, velocity)
+            information = by_position.T @ (by_position * weights[:, None])
+            covariance = _solve_information(information, np.eye(2), "no 2-D information")
+        except EstimationError as err:
+            failures.append(str(err))
+            continue
+        return StaticFix(
+            time_s=time_s,
+            north_m=float(position[0]),
+            east_m=float(position[1]),
+            covariance=covariance,
+            iterations=iteration,
+            residuals_m=data.measured - predicted,
+            method=FixMethod.MOTION_LEAST_SQUARES,
+        )
+    raise EstimationError("motion fix failed; " + "; ".join(failures))
+
+
+def kinematic_fit(
+    ranges: Sequence[RangeMeasurement],
+    time_s: float,
+    *,
+    depth_m: float | None = None,
+    initial_ne: npt.ArrayLike | None = None,
+    rel_tol: float = 1e-6,
+    max_iter: int = 30,
+) -> KinematicFit:
+    """Weighted least-squares position and ground velocity at ``time_s`` (s) of a vehicle
+    moving straight at constant speed, from ranges over a window (>= 4, of >= 3 beacons): the
+    prediction of :func:`motion_fix` with the velocity unknown too. Gauss-Newton from the
+    static solution.
+
+    Raises:
+        EstimationError: Too few ranges or beacons, singular geometry, no convergence.
+    """
+    if len(ranges) < 4 or len({m.beacon_id for m in ranges}) < 3:
+        raise EstimationError("a kinematic fit needs >= 4 ranges of >= 3 beacons")
+    data = _RangeSet(ranges, time_s, depth_m)
+    weights = 1.0 / data.variance
+    start = motion_fix(ranges, time_s, depth_m=depth_m, initial_ne=initial_ne)
+    theta = np.array([start.north_m, start.east_m, 0.0, 0.0])
+    for iteration in range(1, max_iter + 1):
+        predicted, by_position, by_velocity = data.predict(theta[:2], theta[2:])
+        jacobian = np.hstack([by_position, by_velocity])
+        information = jacobian.T @ (jacobian * weights[:, None])
+        step = _solve_information(
+            information,
+            jacobian.T @ (weights * (data.measured - predicted)),
+            "ranges give no position and velocity (too short a window?)",
+        )
+        theta = theta + step
+        if np.linalg.norm(step[:2]) <= rel_tol * max(np.linalg.norm(theta[:2]), 1.0):
+            break
+    else:
+        raise EstimationError(f"kinematic fit did not converge in {max_iter} iterations")
+    predicted, by_position, by_velocity = data.predict(theta[:2], theta[2:])
+    jacobian = np.hstack([by_position, by_velocity])
+    information = jacobian.T @ (jacobian * weights[:, None])
+    covariance = _solve_information(information, np.eye(4), "no position and velocity")
+    residuals = data.measured - predicted
+    return KinematicFit(
+        time_s, theta, covariance, residuals, float(np.sum(residuals**2 * weights)), iteration
     )

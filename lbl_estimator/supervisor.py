@@ -7,12 +7,20 @@ Room: the streaming estimator around the pure filter of :mod:`lbl_estimator.ekf`
   negative range, an absurd turn rate), DUPLICATE (the same range of a beacon or the same compass
   reading again), OUT_OF_ORDER (older than the state);
 - *gates* the filter's updates (:class:`Gates`): INNOVATION_GATE, HEADING_SPIKE;
-- *starts* the filter from a static fix (:class:`CycleFixes`: one range of each of >= 3 beacons
-  within one ``cycle_s``, once a compass heading has been seen), and cross-checks it against the
-  static fix of each later cycle (``health.max_fix_disagreements``);
-- *restarts* it (:class:`HealthWatch`): after an input gap (``health.max_gap_s``), when ranges
-  resume after ``health.max_range_gap_s``, and on divergence (position variance, a run of
-  rejections, the windowed mean NIS, static fixes disagreeing cycle after cycle).
+- *starts* the filter (:class:`Starter`, once a compass heading has been seen): from a kinematic
+  fit of position and ground velocity to the ranges of ``initial_state.fit_window_s`` (any
+  vehicle), or from the static fix of one ``cycle_s`` (the report); or from a position fix;
+- *cross-checks* it against the fix of each later cycle, referred to the filter's time with the
+  filter's own velocity (``health.max_fix_disagreements``);
+- *restarts* it (:class:`HealthWatch`): after an input gap (``health.max_gap_s``), when an input
+  comes more than ``health.max_range_gap_s`` after the last range or position fix (an
+  observation gap: the prediction across it is dropped, and the next compass reading seeds the
+  heading again), and on divergence (position variance, a run of rejections, the windowed mean
+  NIS, fixes disagreeing cycle after cycle). Every start is listed with its cause
+  (:attr:`TrackSupervisor.starts`).
+
+Ranges with a round trip (the slant-range model) update the filter through ``ekf.update_slant``,
+in-plane ranges through ``ekf.update_range``; position fixes through ``ekf.update_position``.
 
 A step the filter cannot take (a non-finite result, an undefined Jacobian, an absurd turn) is
 rejected NUMERICAL_FAILURE and the previous state kept, so the state is always finite. Every
@@ -33,24 +41,28 @@ import functools
 import logging
 import math
 from collections import deque
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from lbl_estimator import ekf, static_fix
-from lbl_estimator.config import EstimatorConfig
+from lbl_estimator.config import DepthSource, EstimatorConfig, StartMethod
 from lbl_estimator.errors import ConfigError, EstimationError
-from lbl_estimator.types import RangeMeasurement, Rejection
+from lbl_estimator.types import PositionFix, RangeMeasurement, Rejection
 
 __all__ = [
     "CycleFix",
     "CycleFixes",
     "DivergenceCause",
     "FilterHealth",
+    "FilterStart",
     "FilterStatus",
     "Gates",
     "HealthWatch",
     "InputScreen",
+    "StartCause",
+    "StartPoint",
+    "Starter",
     "TrackSupervisor",
 ]
 
@@ -62,6 +74,9 @@ _LOG = logging.getLogger(__name__)
 _WARM_START_CYCLES = 5
 #: Beacons needed for a planar static fix.
 _FIX_BEACONS = 3
+#: Ranges needed for a kinematic fit (4 unknowns), and the most it may leave out as outliers.
+_FIT_RANGES = 6
+_FIT_OUTLIERS = 3
 
 
 class FilterHealth(enum.Enum):
@@ -81,6 +96,26 @@ class DivergenceCause(enum.Enum):
     REJECTION_RUN = "consecutive_rejections"
     NIS = "nis_window_mean"
     FIX_DISAGREEMENT = "static_fix_disagreement"
+
+
+class StartCause(enum.Enum):
+    """Why the filter (re)started. Values are stable strings."""
+
+    FIRST = "first"  # the record's first start
+    OBSERVATION_GAP = "observation_gap"  # no range or position fix for health.max_range_gap_s
+    INPUT_GAP = "input_gap"  # no input at all for health.max_gap_s
+    DIVERGENCE = "divergence"  # a divergence (its cause in FilterStart.divergence)
+    SAVED_STATE = "saved_state"  # continued from a saved state
+
+
+class FilterStart(NamedTuple):
+    """One start of the filter: its time (s), why, the divergence that caused it (or None),
+    and what it started from ("kinematic_fit", "static_fix", "position_fix", "saved_state")."""
+
+    time_s: float
+    cause: StartCause
+    divergence: DivergenceCause | None
+    method: str
 
 
 class FilterStatus(NamedTuple):
@@ -108,7 +143,7 @@ class FilterStatus(NamedTuple):
 
 # Runs of consecutive rejections are counted per stream; OUT_OF_ORDER counts in its own run.
 # The range and heading streams are named as the history's epochs ("range", "heading").
-_RANGE, _HEADING, _TIME = "range", "heading", "time"
+_RANGE, _HEADING, _POSITION, _TIME = "range", "heading", "position", "time"
 
 
 @functools.cache
@@ -117,6 +152,11 @@ def _chi2_quantile(probability: float, dof: int) -> float:
     from scipy.stats import chi2  # noqa: PLC0415 (start-up: scipy.stats takes ~1.5 s to import)
 
     return float(chi2.ppf(probability, dof))
+
+
+def _chi2_2dof(probability: float) -> float:
+    """Chi-square (2 dof) quantile −2 ln(1 − p); inf for p = 1."""
+    return math.inf if probability >= 1.0 else -2.0 * math.log1p(-probability)
 
 
 class Gates(NamedTuple):
@@ -130,6 +170,7 @@ class Gates(NamedTuple):
         fix_probability: Probability inside the gates of the static-fix check.
         fix_distance2: Limit of the squared normalised filter-to-fix distance (chi-square,
             2 dof: the exponential distribution's −2 ln(1 − p)).
+        position_nis: NIS limit of a position fix (chi-square, 2 dof; inf: no gate).
     """
 
     range_nis: float
@@ -138,6 +179,7 @@ class Gates(NamedTuple):
     max_turn_rate_rps: float
     fix_probability: float
     fix_distance2: float
+    position_nis: float
 
     @classmethod
     def from_config(cls, config: EstimatorConfig) -> Gates:
@@ -152,13 +194,18 @@ class Gates(NamedTuple):
             heading_spike_rad=None if spike_deg is None else math.radians(spike_deg),
             max_turn_rate_rps=math.radians(gates.max_turn_rate_dps),
             fix_probability=fix_probability,
-            fix_distance2=-2.0 * math.log1p(-fix_probability),
+            fix_distance2=_chi2_2dof(fix_probability),
+            position_nis=_chi2_2dof(config.position_fixes.gate_probability),
         )
 
     def fix_consistent(self, residual2: float, beacons: int) -> bool:
         """Whether a static fix's normalised squared residuals pass the chi-square gate of
         n − 2 degrees of freedom (three beacons give one; fewer cannot be checked)."""
-        dof = beacons - 2
+        return self.fit_consistent(residual2, beacons - 2)
+
+    def fit_consistent(self, residual2: float, dof: int) -> bool:
+        """Whether normalised squared residuals pass the chi-square gate of ``dof`` degrees of
+        freedom (< 1: cannot be checked)."""
         return dof < 1 or residual2 <= _chi2_quantile(self.fix_probability, dof)
 
 
@@ -182,6 +229,13 @@ class InputScreen:
         if self._last_ranges.get(m.beacon_id) == (m.time_s, m.range_m):
             return Rejection.DUPLICATE, f"range {m}"
         self._last_ranges[m.beacon_id] = (m.time_s, m.range_m)
+        return None
+
+    def position(self, fix: PositionFix) -> tuple[Rejection, str] | None:
+        """NON_FINITE (or a variance not positive), else None."""
+        numbers = (fix.time_s, fix.north_m, fix.east_m, fix.variance_m2)
+        if not (all(map(math.isfinite, numbers)) and fix.variance_m2 > 0.0):
+            return Rejection.NON_FINITE, f"position fix {fix}"
         return None
 
     def turn_rate(self, rps: float) -> tuple[Rejection, str] | None:
@@ -209,8 +263,8 @@ class InputScreen:
 
 
 class CycleFix(NamedTuple):
-    """A static fix of one ranging cycle, the sum of its squared normalised range residuals
-    (dimensionless) and the number of beacons (ranges) it used."""
+    """A fix of one ranging cycle, the sum of its squared normalised range residuals
+    (dimensionless) and the number of ranges it used."""
 
     fix: static_fix.StaticFix
     residual2: float
@@ -219,7 +273,9 @@ class CycleFix(NamedTuple):
 
 class CycleFixes:
     """Collects the ranges of one ranging cycle (the latest range of each beacon within
-    ``cycle_s``) and makes a least-squares static fix once >= 3 beacons are in."""
+    ``cycle_s``) and makes a least-squares fix once >= 3 beacons are in: the report's static
+    fix, or with a ground velocity (or slant ranges) :func:`static_fix.motion_fix` at a given
+    time."""
 
     def __init__(self, cycle_s: float) -> None:
         self._cycle_s = cycle_s
@@ -235,9 +291,23 @@ class CycleFixes:
         """Forget the ranges collected (the next fix starts from the next cycle)."""
         self._candidates.clear()
 
-    def add(self, m: RangeMeasurement) -> CycleFix | None:
-        """Collect ``m``; the static fix once the cycle holds ranges of >= 3 beacons, else None
-        (also when the fix fails: singular geometry, no convergence)."""
+    @property
+    def ranges(self) -> list[RangeMeasurement]:
+        """The ranges collected so far."""
+        return list(self._candidates.values())
+
+    def add(
+        self,
+        m: RangeMeasurement,
+        *,
+        velocity_ne: tuple[float, float] | None = None,
+        time_s: float | None = None,
+        depth_m: float | None = None,
+    ) -> CycleFix | None:
+        """Collect ``m``; the fix once the cycle holds ranges of >= 3 beacons, else None (also
+        when the fix fails: singular geometry, no convergence). The fix refers to ``time_s``
+        (default: the ranges' mean time) with the vehicle moving at ``velocity_ne`` (m/s;
+        default: still); ``depth_m`` is the depth of slant ranges without their own."""
         candidates = self._candidates
         candidates[m.beacon_id] = m
         for beacon_id in [b for b, c in candidates.items() if c.time_s < m.time_s - self._cycle_s]:
@@ -247,16 +317,26 @@ class CycleFixes:
         ranges = list(candidates.values())
         variances = [r.variance_m2 for r in ranges]
         recent = m.time_s - self._last_fix_s < _WARM_START_CYCLES * self._cycle_s
+        initial_ne = self._last_fix_ne if recent else None  # never the filter's state
+        fix_time_s = float(np.mean([r.time_s for r in ranges])) if time_s is None else time_s
         try:
             with np.errstate(all="ignore"):
-                fix = static_fix.least_squares_fix(
-                    np.array([(r.beacon_north_m, r.beacon_east_m) for r in ranges]),
-                    np.array([r.range_m for r in ranges]),
-                    np.array(variances),
-                    # fixes never start from the filter's state
-                    initial_ne=self._last_fix_ne if recent else None,
-                    time_s=float(np.mean([r.time_s for r in ranges])),
-                )
+                if velocity_ne is None and m.round_trip is None:
+                    fix = static_fix.least_squares_fix(
+                        np.array([(r.beacon_north_m, r.beacon_east_m) for r in ranges]),
+                        np.array([r.range_m for r in ranges]),
+                        np.array(variances),
+                        initial_ne=initial_ne,
+                        time_s=fix_time_s,
+                    )
+                else:
+                    fix = static_fix.motion_fix(
+                        ranges,
+                        fix_time_s,
+                        velocity_ne or (0.0, 0.0),
+                        depth_m=depth_m,
+                        initial_ne=initial_ne,
+                    )
         except EstimationError as err:
             _LOG.warning("static fix failed at %.3f s: %s", m.time_s, err)
             return None
@@ -264,6 +344,93 @@ class CycleFixes:
         self._last_fix_ne, self._last_fix_s = (fix.north_m, fix.east_m), m.time_s
         residual2 = float(np.sum(np.asarray(fix.residuals_m) ** 2 / np.asarray(variances)))
         return CycleFix(fix, residual2, len(ranges))
+
+
+class StartPoint(NamedTuple):
+    """Where a filter can start: at ``time_s`` (s), position (m) or position and ground velocity
+    (m, m/s) in ``mean`` with its covariance, from ``method`` ("static_fix", "kinematic_fit",
+    "position_fix")."""
+
+    time_s: float
+    mean: np.ndarray
+    covariance: np.ndarray
+    method: str
+
+
+class Starter:
+    """Collects ranges until the filter can start: a kinematic fit of position and ground
+    velocity to the ranges of ``initial_state.fit_window_s`` (at least 6 ranges of 3 beacons;
+    a range whose residual fails the chi-square gate of ``health.fix_gate_probability`` is left
+    out, at most three), or the report's static fix of one cycle."""
+
+    def __init__(self, config: EstimatorConfig, gates: Gates, depth_m: float | None) -> None:
+        self._kinematic = config.initial_state.start is StartMethod.KINEMATIC_FIT
+        self._window_s = config.initial_state.fit_window_s
+        self._fixes = CycleFixes(config.cycle_s)
+        self._gates = gates
+        self._depth_m = depth_m
+        self._ranges: list[RangeMeasurement] = []
+
+    def clear(self) -> None:
+        """Forget the ranges collected."""
+        self._fixes.clear()
+        self._ranges.clear()
+
+    def collect(self, m: RangeMeasurement) -> None:
+        """Keep ``m`` for the start (before a compass heading is known)."""
+        if self._kinematic:
+            self._append(m)
+        else:
+            self._fixes.collect(m)
+
+    def add(self, m: RangeMeasurement) -> StartPoint | None:
+        """Collect ``m``; where to start once the ranges allow it, else None."""
+        if not self._kinematic:
+            cycle = self._fixes.add(m, depth_m=self._depth_m)
+            if cycle is None:
+                return None
+            fix = cycle.fix
+            return StartPoint(
+                m.time_s, np.array([fix.north_m, fix.east_m]), fix.covariance, "static_fix"
+            )
+        self._append(m)
+        ranges = self._ranges
+        if (
+            m.time_s - ranges[0].time_s < self._window_s
+            or len(ranges) < _FIT_RANGES
+            or len({r.beacon_id for r in ranges}) < _FIX_BEACONS
+        ):
+            return None
+        fit = self._fit(list(ranges), m.time_s)
+        if fit is None:
+            ranges.pop(0)  # slide the window
+            return None
+        ranges.clear()
+        return StartPoint(fit.time_s, fit.state, fit.covariance, "kinematic_fit")
+
+    def _append(self, m: RangeMeasurement) -> None:
+        self._ranges.append(m)
+        while m.time_s - self._ranges[0].time_s > 2.0 * self._window_s:
+            self._ranges.pop(0)
+
+    def _fit(
+        self, ranges: list[RangeMeasurement], time_s: float
+    ) -> static_fix.KinematicFit | None:
+        for _ in range(_FIT_OUTLIERS + 1):
+            try:
+                with np.errstate(all="ignore"):
+                    fit = static_fix.kinematic_fit(ranges, time_s, depth_m=self._depth_m)
+            except EstimationError as err:
+                _LOG.debug("kinematic fit failed at %.3f s: %s", time_s, err)
+                return None
+            if self._gates.fit_consistent(fit.normalised_residual2, len(ranges) - 4):
+                return fit
+            variances = np.array([r.variance_m2 for r in ranges])
+            worst = int(np.argmax(fit.residuals_m**2 / variances))
+            del ranges[worst]
+            if len(ranges) < _FIT_RANGES or len({r.beacon_id for r in ranges}) < _FIX_BEACONS:
+                return None
+        return None
 
 
 class HealthWatch:
@@ -280,7 +447,7 @@ class HealthWatch:
         self._max_fix_disagreements = health.max_fix_disagreements
         self._nis_window = health.nis_window
         self._degraded_fraction = health.degraded_fraction
-        self._runs = {_RANGE: 0, _HEADING: 0, _TIME: 0}
+        self._runs = {_RANGE: 0, _HEADING: 0, _POSITION: 0, _TIME: 0}
         self._nis: deque[float] = deque(maxlen=health.nis_window)
         self.fix_disagreements = 0
         self.starts = 0
@@ -369,11 +536,12 @@ class HealthWatch:
 
 
 class TrackSupervisor:
-    """Streaming hybrid EKF over time-ordered ranges and compass headings (module docstring).
+    """Streaming hybrid EKF over time-ordered ranges, compass headings and position fixes (module
+    docstring).
 
-    Without ``initial`` the filter starts from the first static fix once a compass heading has
-    been seen; ranges before that only feed the fix. With ``initial`` (a saved state of the
-    configured motion model) it continues from there.
+    Without ``initial`` the filter starts (:class:`Starter`) once a compass heading has been
+    seen; ranges before that only feed the start. With ``initial`` (a saved state of the
+    configured states, :attr:`layout`) it continues from there.
 
     Raises:
         ConfigError: ``initial`` of the wrong dimension or not finite.
@@ -381,31 +549,41 @@ class TrackSupervisor:
 
     def __init__(self, config: EstimatorConfig, initial: ekf.FilterState | None = None) -> None:
         self._config = config
-        self._model = config.motion_model
-        self._dim = ekf.state_dimension(config.motion_model)
+        self._layout = ekf.StateLayout.from_config(config)
+        self._dim = self._layout.dimension
         self._noise = config.noise
         self._gates = Gates.from_config(config)
         self._screen = InputScreen(self._gates.max_turn_rate_rps)
-        self._fixes = CycleFixes(config.cycle_s)
+        self._depth_m = (
+            config.vehicle.nominal_depth_m if config.vehicle.depth is DepthSource.STATE else None
+        )
+        self._starter = Starter(config, self._gates, self._depth_m)
+        self._checks = CycleFixes(config.cycle_s)
         self._watch = HealthWatch(config)
         self._state: ekf.FilterState | None = None
         self._turn_rate_rps = 0.0
         self._last_heading_rad: float | None = None
-        self._last_range_time_s = -math.inf
+        self._last_observation_s = -math.inf
         self._next_fix_check_s = -math.inf
         self._rejections: dict[Rejection, int] = {}
         self._history = ekf.HistoryBuffer(self._dim)
+        self._starts: list[FilterStart] = []
+        self._next_cause: tuple[StartCause, DivergenceCause | None] = (StartCause.FIRST, None)
         if initial is not None:
             x, P = np.asarray(initial.x, dtype=float), np.asarray(initial.P, dtype=float)
             if x.shape != (self._dim,) or P.shape != (self._dim, self._dim):
-                raise ConfigError(
-                    "initial", f"state must have {self._dim} components for {self._model.name}"
-                )
+                raise ConfigError("initial", f"state must have {self._dim} components")
             if not (
                 math.isfinite(initial.time_s) and np.isfinite(x).all() and np.isfinite(P).all()
             ):
                 raise ConfigError("initial", "time, mean and covariance must be finite")
-            self._start(ekf.FilterState(float(initial.time_s), x.copy(), P.copy()))
+            self._next_cause = (StartCause.SAVED_STATE, None)
+            self._start(ekf.FilterState(float(initial.time_s), x.copy(), P.copy()), "saved_state")
+
+    @property
+    def layout(self) -> ekf.StateLayout:
+        """The states the filter carries."""
+        return self._layout
 
     @property
     def state(self) -> ekf.FilterState | None:
@@ -421,6 +599,11 @@ class TrackSupervisor:
     def rejections(self) -> dict[Rejection, int]:
         """Count of rejected inputs by reason (a copy)."""
         return dict(self._rejections)
+
+    @property
+    def starts(self) -> tuple[FilterStart, ...]:
+        """Every start so far, with its cause."""
+        return tuple(self._starts)
 
     @property
     def health(self) -> FilterHealth:
@@ -454,31 +637,32 @@ class TrackSupervisor:
         return None
 
     def add_range(self, measurement: RangeMeasurement) -> Rejection | None:
-        """Filter one in-plane range (with its own variance); return the rejection or None."""
+        """Filter one range (with its own variance; slant with its round trip, or in-plane);
+        return the rejection or None."""
         m = measurement
         problem = self._screen.range(m)
         if problem is not None:
             return self._reject(*problem)
+        if self._state is not None:
+            rejection = self._check_time(m.time_s)
+            if rejection is not None:
+                return rejection
         if self._state is None:
             self._try_start(m)
             return None
-        rejection = self._check_time(m.time_s)
-        if rejection is None:
-            self._check_range_gap(m.time_s)
-        if rejection is not None or self._state is None:
-            if self._state is None:
-                self._try_start(m)
-            return rejection
         prior = self._predict(m.time_s, _RANGE)
         if isinstance(prior, Rejection):
             return prior
+        if self._check_against_fix(m, prior[0]):
+            return None  # restarted from this cycle's ranges
         try:
-            result = ekf.update_range(prior[0], m, self._gates.range_nis)
+            if m.round_trip is None:
+                result = ekf.update_range(prior[0], m, self._gates.range_nis)
+            else:
+                result = ekf.update_slant(prior[0], m, self._layout, self._gates.range_nis)
         except EstimationError as err:
             return self._reject_step(Rejection.NUMERICAL_FAILURE, str(err), _RANGE)
-        outcome = self._accept(*prior, result, _RANGE)
-        self._check_against_fix(m)
-        return outcome
+        return self._accept(*prior, result, _RANGE)
 
     def add_heading(
         self, time_s: float, heading_rad: float, turn_rate_rps: float | None = None
@@ -502,6 +686,48 @@ class TrackSupervisor:
         if turn_rate_rps is not None and rejection is not Rejection.OUT_OF_ORDER:
             self._turn_rate_rps = float(turn_rate_rps)
         return rejection
+
+    def add_position(self, fix: PositionFix) -> Rejection | None:
+        """Filter one position fix (a surface GPS fix; its own variance); return the rejection
+        or None. Without a state, a fix starts the filter once a compass heading is known."""
+        problem = self._screen.position(fix)
+        if problem is not None:
+            return self._reject(*problem)
+        if self._state is not None:
+            rejection = self._check_time(fix.time_s)
+            if rejection is not None:
+                return rejection
+        if self._state is None:
+            if self._last_heading_rad is not None:
+                covariance = np.eye(2) * fix.variance_m2
+                start = StartPoint(
+                    fix.time_s, np.array([fix.north_m, fix.east_m]), covariance, "position_fix"
+                )
+                self._start_at(start, self._last_heading_rad)
+            return None
+        prior = self._predict(fix.time_s, _POSITION)
+        if isinstance(prior, Rejection):
+            return prior
+        try:
+            result = ekf.update_position(prior[0], fix, self._gates.position_nis)
+        except EstimationError as err:
+            return self._reject_step(Rejection.NUMERICAL_FAILURE, str(err), _POSITION)
+        return self._accept(*prior, result, _POSITION)
+
+    def add_epoch(self, time_s: float) -> Rejection | None:
+        """Add an epoch without a measurement at ``time_s`` (s): the filter's prediction there,
+        which the smoother then fills in (a query: e.g. the position at a held-out fix). No
+        state, nothing added; an earlier time is OUT_OF_ORDER."""
+        if self._state is None:
+            return None
+        if time_s < self._state.time_s:
+            return self._reject(Rejection.OUT_OF_ORDER, f"epoch {time_s} s")
+        prior = self._predict(time_s, _TIME)
+        if isinstance(prior, Rejection):
+            return prior
+        self._history.append(time_s, prior[0], prior[0], prior[1], "epoch")
+        self._state = prior[0]
+        return None
 
     # -- internals --
 
@@ -539,7 +765,8 @@ class TrackSupervisor:
         return reason
 
     def _check_time(self, time_s: float) -> Rejection | None:
-        """OUT_OF_ORDER for old input; drops the state after a gap longer than max_gap_s."""
+        """OUT_OF_ORDER for old input; drops the state after a gap longer than max_gap_s, or
+        more than max_range_gap_s after the last range or position fix."""
         assert self._state is not None
         dt = time_s - self._state.time_s
         if dt < 0.0:
@@ -548,19 +775,16 @@ class TrackSupervisor:
                 f"time {time_s} s before state {self._state.time_s} s",
                 _TIME,
             )
-        max_gap = self._config.health.max_gap_s
-        if max_gap is not None and dt > max_gap:
+        health = self._config.health
+        if health.max_gap_s is not None and dt > health.max_gap_s:
             _LOG.warning("gap of %.1f s > max_gap_s: re-initialising", dt)
-            self._drop_state(diverged=False)
+            self._drop_state(StartCause.INPUT_GAP)
+            return None
+        gap = time_s - self._last_observation_s
+        if health.max_range_gap_s is not None and gap > health.max_range_gap_s:
+            _LOG.info("no range or position fix for %.0f s > max_range_gap_s: re-initialising", gap)
+            self._drop_state(StartCause.OBSERVATION_GAP)
         return None
-
-    def _check_range_gap(self, time_s: float) -> None:
-        """Drop the state when ranges resume after more than max_range_gap_s without one."""
-        max_gap = self._config.health.max_range_gap_s
-        gap = time_s - self._last_range_time_s
-        if max_gap is not None and gap > max_gap:
-            _LOG.info("no range for %.0f s > max_range_gap_s: re-initialising", gap)
-            self._drop_state(diverged=False)
 
     def _predict(
         self, time_s: float, stream: str
@@ -570,7 +794,9 @@ class TrackSupervisor:
         assert state is not None
         try:
             with np.errstate(all="ignore"):
-                prior, phi = ekf.predict(state, time_s, self._noise, self._turn_rate_rps)
+                prior, phi = ekf.predict(
+                    state, time_s, self._noise, self._turn_rate_rps, self._layout
+                )
         except EstimationError as err:
             return self._reject_step(Rejection.NUMERICAL_FAILURE, str(err), stream)
         if not (ekf.is_finite(prior) and np.isfinite(phi).all()):
@@ -593,94 +819,135 @@ class TrackSupervisor:
             return self._reject_step(
                 Rejection.NUMERICAL_FAILURE, f"{stream} update at {prior.time_s} s", stream
             )
-        self._history.append(prior.time_s, prior, result.state, phi, stream)
+        self._history.append(prior.time_s, prior, result.state, phi, stream, result)
         self._state = result.state
         self._watch.accepted(stream, result.nis)
-        if stream == _RANGE:
-            self._last_range_time_s = result.state.time_s
+        if stream in (_RANGE, _POSITION):
+            self._last_observation_s = result.state.time_s
         self._check_divergence()
         return None
 
-    def _check_divergence(self) -> None:
+    def _check_divergence(self) -> DivergenceCause | None:
+        """Drop the state if an indicator is at its limit; the cause, or None."""
         if self._state is None:
-            return
+            return None
         divergence = self._watch.divergence(self._state)
         if divergence is None:
-            return
+            return None
         cause, fraction = divergence
         _LOG.warning(
-            "divergence #%d at %.3f s (%s at %.3g × its limit): re-initialising from the next "
-            "static fix",
+            "divergence #%d at %.3f s (%s at %.3g × its limit): re-initialising",
             self._watch.divergences,
             self._state.time_s,
             cause.value,
             fraction,
         )
-        self._drop_state(diverged=True)
+        self._drop_state(StartCause.DIVERGENCE, cause)
+        return cause
 
-    def _drop_state(self, *, diverged: bool) -> None:
+    def _drop_state(
+        self, cause: StartCause, divergence: DivergenceCause | None = None
+    ) -> None:
         self._state = None
-        self._watch.dropped(diverged=diverged)
-        self._fixes.clear()
+        self._watch.dropped(diverged=divergence is not None)
+        self._starter.clear()
+        self._checks.clear()
         self._last_heading_rad = None
+        self._next_cause = (cause, divergence)
 
-    def _start(self, state: ekf.FilterState) -> None:
+    def _start(self, state: ekf.FilterState, method: str) -> None:
         self._state = state
-        self._last_range_time_s = state.time_s
+        self._last_observation_s = state.time_s
         self._watch.started()
         self._history.append(state.time_s, state, state, np.eye(self._dim), "init")
+        cause, divergence = self._next_cause
+        self._starts.append(FilterStart(state.time_s, cause, divergence, method))
 
     def _try_start(self, m: RangeMeasurement) -> None:
-        """Collect ranges for a static fix and start the filter when one is available."""
+        """Collect ranges for a start and start the filter when one is available."""
         if self._last_heading_rad is None:
-            self._fixes.collect(m)
+            self._starter.collect(m)
             return
-        cycle = self._fixes.add(m)
-        if cycle is not None:
-            self._start_from_fix(cycle.fix, m.time_s, self._last_heading_rad)
+        start = self._starter.add(m)
+        if start is not None:
+            self._start_at(start, self._last_heading_rad)
 
-    def _start_from_fix(self, fix: static_fix.StaticFix, time_s: float, heading: float) -> None:
-        state = ekf.start_state(
-            time_s,
-            (fix.north_m, fix.east_m),
-            fix.covariance,
-            heading,
-            model=self._model,
-            initial=self._config.initial_state,
-            heading_variance_rad2=self._noise.heading_variance_rad2,
-        )
-        if not ekf.is_finite(state):
-            self._reject(Rejection.NUMERICAL_FAILURE, f"static fix at {time_s} s")
+    def _start_at(self, start: StartPoint, heading: float) -> None:
+        config = self._config
+        common: dict[str, Any] = {
+            "initial": config.initial_state,
+            "heading_variance_rad2": self._noise.heading_variance_rad2,
+            "layout": self._layout,
+            "depth_m": 0.0 if self._depth_m is None else self._depth_m,
+        }
+        try:
+            with np.errstate(all="ignore"):
+                if len(start.mean) == 4:
+                    state = ekf.start_from_motion(
+                        start.time_s, start.mean, start.covariance, heading, **common
+                    )
+                else:
+                    state = ekf.start_state(
+                        start.time_s, tuple(start.mean), start.covariance, heading, **common
+                    )
+        except np.linalg.LinAlgError:
+            state = None
+        if state is None or not ekf.is_finite(state):
+            self._reject(Rejection.NUMERICAL_FAILURE, f"{start.method} at {start.time_s} s")
             return
-        self._start(state)
+        self._start(state, start.method)
 
-    def _check_against_fix(self, m: RangeMeasurement) -> None:
-        """Count cycles whose static fix disagrees with the filter; restart from the fix."""
+    def _check_against_fix(self, m: RangeMeasurement, prior: ekf.FilterState) -> bool:
+        """Count cycles whose fix (referred to the prior's time with its ground velocity)
+        disagrees with the prior; after health.max_fix_disagreements in a row, restart from
+        that cycle's ranges. True when it restarted (the range is then consumed)."""
         health = self._config.health
         limit = health.max_fix_disagreements
-        if limit is None or self._state is None or m.time_s < self._next_fix_check_s:
-            return
-        cycle = self._fixes.add(m)
+        if limit is None or m.time_s < self._next_fix_check_s:
+            return False
+        velocity = ekf.ground_velocity(prior.x)
+        depth = self._depth_m
+        if self._layout.depth_index is not None:
+            depth = float(prior.x[self._layout.depth_index])
+        cycle_ranges = [*self._checks.ranges, m]
+        cycle = self._checks.add(m, velocity_ne=velocity, time_s=prior.time_s, depth_m=depth)
         if cycle is None:
-            return
+            return False
         fix = cycle.fix
-        self._next_fix_check_s = fix.time_s + health.fix_check_interval_s
+        self._next_fix_check_s = prior.time_s + health.fix_check_interval_s
         if not self._gates.fix_consistent(cycle.residual2, cycle.beacons):
-            return  # the cycle's ranges disagree with each other (an outlier): no verdict
-        state = self._state
-        lag_s = abs(state.time_s - fix.time_s)
-        allowance_m = health.fix_slack_m + health.fix_speed_mps * lag_s
-        combined = state.P[:2, :2] + np.asarray(fix.covariance) + np.eye(2) * allowance_m**2
-        offset = state.x[:2] - np.array([fix.north_m, fix.east_m])
+            return False  # the cycle's ranges disagree with each other (an outlier): no verdict
+        lag_s = float(np.mean([prior.time_s - r.time_s for r in cycle_ranges]))
+        velocity_variance = float(np.trace(_ground_velocity_covariance(prior))) / 2.0
+        allowance_m2 = health.fix_slack_m**2 + velocity_variance * lag_s**2
+        combined = prior.P[:2, :2] + np.asarray(fix.covariance) + np.eye(2) * allowance_m2
+        offset = prior.x[:2] - np.array([fix.north_m, fix.east_m])
         try:
             distance2 = float(offset @ np.linalg.solve(combined, offset))
         except np.linalg.LinAlgError:
-            return
+            return False
         if not (math.isfinite(distance2) and distance2 > self._gates.fix_distance2):
             self._watch.fix_agrees()
-            return
-        if self._watch.fix_disagrees() >= limit:
-            heading = float(state.x[ekf.HEADING])
-            self._check_divergence()  # counts it and drops the state
-            if self._state is None:
-                self._start_from_fix(fix, state.time_s, heading)
+            return False
+        if self._watch.fix_disagrees() < limit:
+            return False
+        heading = float(prior.x[ekf.HEADING])
+        self._check_divergence()  # counts it and drops the state
+        if self._state is not None:
+            return False
+        self._last_heading_rad = heading
+        for r in cycle_ranges[:-1]:
+            self._starter.collect(r)
+        self._try_start(m)
+        return True
+
+
+def _ground_velocity_covariance(state: ekf.FilterState) -> np.ndarray:
+    """2x2 covariance of the ground velocity Va (cos ψ, sin ψ) + (Vx, Vy) of a state."""
+    x, P = state.x, state.P
+    psi, va = float(x[ekf.HEADING]), float(x[ekf.SPEED])
+    jacobian = np.zeros((2, len(x)))
+    jacobian[0, ekf.HEADING], jacobian[1, ekf.HEADING] = -va * math.sin(psi), va * math.cos(psi)
+    jacobian[0, ekf.SPEED], jacobian[1, ekf.SPEED] = math.cos(psi), math.sin(psi)
+    jacobian[0, ekf.CURRENT_NORTH] = jacobian[1, ekf.CURRENT_EAST] = 1.0
+    return jacobian @ P @ jacobian.T

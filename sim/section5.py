@@ -54,17 +54,29 @@ __all__ = [
 ]
 
 
+#: The filter's initial standard deviations of (N, E, ψ, Va, Vx, Vy, ω) in the report's
+#: scenario (m, m, rad, m/s, m/s, m/s, rad/s): a glider's speed prior.
+REPORT_INITIAL_STD = (10.0, 10.0, 0.1, 0.1, 0.2, 0.2, 0.02)
+
+
 def _triangle(radius_m: float) -> tuple[tuple[float, float], ...]:
     bearings = np.radians([0.0, 120.0, 240.0])
     return tuple((radius_m * math.cos(b), radius_m * math.sin(b)) for b in bearings)
 
 
 def filter_config(changes: Mapping[str, Any] | None = None) -> EstimatorConfig:
-    """The estimator configured as the report's Section 5 filter: the defaults (its W, V, Va0)
-    without the supervision the report does not have (no static-fix cross-checks, no restart
-    when ranges resume after a gap), then ``changes`` (nested keys of ``default_config.yaml``)."""
-    unsupervised = {"health": {"max_fix_disagreements": None, "max_range_gap_s": None}}
-    return with_settings(with_settings(EstimatorConfig(), unsupervised), changes)
+    """The estimator configured as the report's Section 5 filter: the defaults (its W, V, Va0),
+    started as the report starts it (one static fix, the glider's speed prior) and without the
+    supervision the report does not have (no static-fix cross-checks, no restart when ranges
+    resume after a gap), then ``changes`` (nested keys of ``default_config.yaml``)."""
+    report = {
+        "range_model": "in_plane",
+        "noise": {"estimate": False},
+        "gates": {"difference_from_data": False},
+        "initial_state": {"start": "static_fix", "std": list(REPORT_INITIAL_STD)},
+        "health": {"max_fix_disagreements": None, "max_range_gap_s": None},
+    }
+    return with_settings(with_settings(EstimatorConfig(), report), changes)
 
 
 @dataclass(frozen=True)

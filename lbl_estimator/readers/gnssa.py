@@ -48,6 +48,7 @@ import numpy.typing as npt
 
 from lbl_estimator.errors import InputError
 from lbl_estimator.logs import CsvRow, cell_number, csv_rows
+from lbl_estimator.sound_speed import SOUND_SPEED_TABLE_LIMITS_MPS, SoundSpeedProfile
 
 __all__ = [
     "OBS_COLUMNS",
@@ -87,9 +88,8 @@ OBS_COLUMNS = (
 #: Columns of ``*-svp.csv``.
 SVP_COLUMNS = ("depth", "speed")
 
-#: Speeds of sound outside these bounds (m/s) are taken for fill values or typing errors: natural
-#: waters lie within about 1400-1600 m/s; the bounds leave a wide margin.
-SOUND_SPEED_BOUNDS_MPS = (1300.0, 1800.0)
+#: Speeds of sound outside these bounds (m/s) are taken for fill values or typing errors.
+SOUND_SPEED_BOUNDS_MPS = SOUND_SPEED_TABLE_LIMITS_MPS
 
 _FLAG_VALUES = {"true": True, "false": False}
 
@@ -224,30 +224,15 @@ def read_gnssa_shots(path: str | Path) -> tuple[GnssaShot, ...]:
 
 
 def read_sound_velocity_table(path: str | Path) -> SoundVelocityTable:
-    """Read a GARPOS ``*-svp.csv`` profile (header ``depth,speed``; ``#`` lines skipped).
+    """Read a GARPOS ``*-svp.csv`` profile (header ``depth,speed``; ``#`` lines skipped): the
+    estimator's table reader, :meth:`SoundSpeedProfile.from_table_csv`.
 
     Raises:
         InputError: Missing column, unparsable or non-finite number, negative or
             non-increasing depth, a speed outside :data:`SOUND_SPEED_BOUNDS_MPS`.
     """
-    path = Path(path)
-    low, high = SOUND_SPEED_BOUNDS_MPS
-    depths: list[float] = []
-    speeds: list[float] = []
-    for row in csv_rows(path, SVP_COLUMNS, ignore_unknown=True, comment_prefix="#"):
-        depth, speed = (cell_number(path, row, column) for column in SVP_COLUMNS)
-        if depth < 0.0 or (depths and depth <= depths[-1]):
-            reason = f"depth must be >= 0 and increase strictly: {depth}"
-            raise InputError(str(path), row.line, "depth", reason)
-        if not low <= speed <= high:
-            reason = f"sound speed {speed} m/s outside [{low}, {high}]"
-            raise InputError(str(path), row.line, "speed", reason)
-        depths.append(depth)
-        speeds.append(speed)
-    depth_array, speed_array = np.array(depths), np.array(speeds)
-    depth_array.setflags(write=False)
-    speed_array.setflags(write=False)
-    return SoundVelocityTable(depth_array, speed_array)
+    profile = SoundSpeedProfile.from_table_csv(path)
+    return SoundVelocityTable(profile.depths_m, profile.speeds_mps)
 
 
 def _ini_entries(path: Path) -> dict[tuple[str, str], tuple[int, str]]:

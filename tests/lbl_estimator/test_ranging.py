@@ -106,8 +106,8 @@ def test_ping_to_range_uses_effective_profile_speed():
         (make_ping(0.5, time_s=math.inf), 50.0, Rejection.NON_FINITE),
         (make_ping(0.5), math.nan, Rejection.NON_FINITE),
         (make_ping(0.5), None, Rejection.NO_DEPTH),
-        (make_ping(rtt_from_slant_range_s(99.0, 1480.0)), 100.0, Rejection.BELOW_BEACON),
-        (make_ping(0.010), 0.0, Rejection.BELOW_BEACON),
+        (make_ping(rtt_from_slant_range_s(99.0, 1480.0)), 100.0, Rejection.SLANT_SHORTER_THAN_DEPTH),
+        (make_ping(0.010), 0.0, Rejection.SLANT_SHORTER_THAN_DEPTH),
     ],
     ids=[
         "no-response",
@@ -140,7 +140,7 @@ def test_ping_to_range_never_gives_nan(rtt, glider_depth, beacon_depth):
     if isinstance(result, Rejection):
         answered = rtt is not None and glider_depth is not None and math.isfinite(rtt)
         if answered and slant_range_m(rtt, 1480.0) <= abs(glider_depth - beacon_depth):
-            assert result is Rejection.BELOW_BEACON
+            assert result is Rejection.SLANT_SHORTER_THAN_DEPTH
         return
     values = (result.time_s, result.range_m, result.variance_m2, result.slant_range_m)
     assert all(math.isfinite(v) for v in values)
