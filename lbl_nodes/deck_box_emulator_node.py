@@ -59,7 +59,7 @@ from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.faults import FaultKind, active_fault, parse_device_faults
 from lbl_nodes.gps_emulator_node import buoy_track
 from lbl_nodes.launcher import declare_config, run_node
-from lbl_nodes.params import TOPICS, DeckBoxEmulatorConfig
+from lbl_nodes.params import DeckBoxEmulatorConfig
 from lbl_nodes.ranging_node import stamp_of
 from lbl_nodes.sim_clock import (
     DEFER,
@@ -72,6 +72,7 @@ from lbl_nodes.sim_clock import (
     s_to_ns,
     wait_until_received,
 )
+from lbl_nodes.topics import TOPICS
 
 __all__ = ["DeckBoxEmulatorNode", "main"]
 

@@ -81,9 +81,10 @@ from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor, reply_tim
 from lbl_estimator.types import AttitudeSample, Ping, Rejection, StateIndex
 from lbl_nodes.diagnostics import key_values
 from lbl_nodes.launcher import declare_config, run_node
-from lbl_nodes.params import TOPICS, EstimatorNodeConfig
+from lbl_nodes.params import EstimatorNodeConfig
 from lbl_nodes.ranging_node import stamp_of
 from lbl_nodes.sim_clock import STEADY_CLOCK
+from lbl_nodes.topics import TOPICS
 
 __all__ = ["EstimatorNode", "enu_pose", "main", "yaw_quaternion"]
 

@@ -65,7 +65,6 @@ from lbl_estimator.errors import ConfigError, LblError
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.sound_speed import SoundSpeedProfile
 from lbl_nodes.params import (
-    DEFAULT_SIM_START_S,
     DeckBoxEmulatorConfig,
     EstimatorNodeConfig,
     GliderNodeConfig,
@@ -86,6 +85,7 @@ from lbl_nodes.sim_clock import (
     run_steps,
     s_to_ns,
 )
+from lbl_nodes.topics import DEFAULT_SIM_START_S
 from sim.glider import GliderParams, TidalCurrent
 from sim.seaglider_files import load_dive
 
@@ -756,7 +756,7 @@ def run_graph(day: FieldDay, out: Path, progress: TextIO | None = None) -> Graph
 def _estimator_rejections(bag: Path) -> dict[str, int]:
     """Rejections by reason in the estimator's last /diagnostics (node, preprocessing, filter)."""
     from lbl_nodes.bagfiles.read import decode, iter_messages, open_bag  # noqa: PLC0415
-    from lbl_nodes.params import TOPICS  # noqa: PLC0415
+    from lbl_nodes.topics import TOPICS  # noqa: PLC0415
 
     last: dict[str, int] = {}
     with open_bag(bag) as readers:

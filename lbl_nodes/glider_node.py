@@ -42,9 +42,10 @@ from std_msgs.msg import Header
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.launcher import declare_config, run_node
-from lbl_nodes.params import TOPICS, GliderNodeConfig
+from lbl_nodes.params import GliderNodeConfig
 from lbl_nodes.ranging_node import stamp_of
 from lbl_nodes.sim_clock import STEADY_CLOCK, Phase, SimParticipant, StepRequest, s_to_ns
+from lbl_nodes.topics import TOPICS
 from sim.channel import AcousticChannel, ChannelConfig, LossReason, SoundSpeedModel
 from sim.glider import (
     CurrentField,

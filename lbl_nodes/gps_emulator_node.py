@@ -40,8 +40,9 @@ from lbl_nodes.devices.pty import PtyFullError, open_pty
 from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.faults import DeviceFault, FaultKind, active_fault, parse_device_faults
 from lbl_nodes.launcher import declare_config, run_node
-from lbl_nodes.params import TOPICS, BuoyConfig, GpsEmulatorConfig
+from lbl_nodes.params import BuoyConfig, GpsEmulatorConfig
 from lbl_nodes.sim_clock import CountingPty, Phase, SimParticipant, StepRequest
+from lbl_nodes.topics import TOPICS
 
 __all__ = ["GpsEmulatorNode", "buoy_track", "main"]
 

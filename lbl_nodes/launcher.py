@@ -40,7 +40,6 @@ import yaml
 
 from lbl_estimator.errors import LblError
 from lbl_nodes.params import (
-    DEFAULT_SIM_START_S,
     DeckBoxEmulatorConfig,
     EstimatorNodeConfig,
     GliderNodeConfig,
@@ -53,6 +52,7 @@ from lbl_nodes.params import (
     field_help,
     load_node_config,
 )
+from lbl_nodes.topics import DEFAULT_SIM_START_S
 
 __all__ = ["NODE_MODULES", "declare_config", "main", "node_main", "run_node", "run_plain"]
 

@@ -268,7 +268,7 @@ class _Monitor:
         from rclpy.node import Node  # noqa: PLC0415
         from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
 
-        from lbl_nodes.params import TOPICS  # noqa: PLC0415
+        from lbl_nodes.topics import TOPICS  # noqa: PLC0415
 
         self.node = Node(f"lbl_monitor_{os.getpid()}")
         self.statuses: dict[str, tuple[float, Any]] = {}

@@ -22,10 +22,10 @@ import yaml
 
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.ranging_schedule import ScheduleConfig, validate_schedule_config
+from lbl_nodes.topics import DEFAULT_SIM_START_S
 
 __all__ = [
     "CONFIG_DIR",
-    "TOPICS",
     "BuoyConfig",
     "DeckBoxEmulatorConfig",
     "EstimatorNodeConfig",
@@ -43,28 +43,6 @@ __all__ = [
 ]
 
 CONFIG_DIR = Path(__file__).parent / "config"
-
-#: Topic and service names of the graph.
-TOPICS = {
-    "ranges": "/lbl/ranges",
-    "attitude": "/lbl/glider/attitude",
-    "pose": "/lbl/pose",
-    "odometry": "/lbl/odometry",
-    "current": "/lbl/current",
-    "diagnostics": "/diagnostics",
-    "track": "/lbl/track",
-    "nodes": "/lbl/nodes",
-    "truth": "/sim/glider/truth",
-    "interrogations": "/sim/interrogations",
-    "replies": "/sim/glider/replies",
-    "interrogate": "/sim/interrogate",
-    "step": "/sim/step",
-    "ack": "/sim/ack",
-    "clock": "/clock",
-}
-
-#: 2010-07-15 18:00:00 UTC, the day of the report's field data (Sec. 2.1, Fig. 2).
-DEFAULT_SIM_START_S = 1_279_216_800.0
 
 
 def _f(default: Any, help_text: str) -> Any:

@@ -66,7 +66,7 @@ from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
 from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
 from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.launcher import declare_config, run_node
-from lbl_nodes.params import TOPICS, RangingNodeConfig, schedule_config
+from lbl_nodes.params import RangingNodeConfig, schedule_config
 from lbl_nodes.ranging_schedule import (
     DeckBoxReply,
     Event,
@@ -92,6 +92,7 @@ from lbl_nodes.sim_clock import (
     s_to_ns,
     wait_until_received,
 )
+from lbl_nodes.topics import TOPICS
 
 __all__ = ["RangingNode", "main", "stamp_of"]
 

@@ -60,7 +60,8 @@ from lbl_estimator.errors import ConfigError
 from lbl_nodes.bagfiles.typestore import lbl_typestore
 from lbl_nodes.diagnostics import key_values
 from lbl_nodes.launcher import declare_config, run_node
-from lbl_nodes.params import TOPICS, RecorderConfig
+from lbl_nodes.params import RecorderConfig
+from lbl_nodes.topics import TOPICS
 
 __all__ = ["RecorderNode", "header_stamp_ns", "main"]
 

@@ -58,7 +58,8 @@ from lbl_estimator.errors import LblError
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.read import iter_messages, open_bag
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
-from lbl_nodes.params import TOPICS, EstimatorNodeConfig, RecorderConfig, load_node_config
+from lbl_nodes.params import EstimatorNodeConfig, RecorderConfig, load_node_config
+from lbl_nodes.topics import TOPICS
 
 __all__ = [
     "ESTIMATOR_OUTPUTS",

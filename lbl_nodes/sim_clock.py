@@ -52,7 +52,8 @@ from rclpy.clock import Clock, ClockType
 
 from lbl_estimator.errors import LblError
 from lbl_nodes.devices.pty import PtyFullError
-from lbl_nodes.params import TOPICS, SimClockConfig
+from lbl_nodes.params import SimClockConfig
+from lbl_nodes.topics import TOPICS
 
 __all__ = [
     "DEFER",

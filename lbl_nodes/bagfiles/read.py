@@ -30,7 +30,7 @@ from lbl_estimator.logs import Truth
 from lbl_estimator.types import AttitudeSample, Ping, Rejection
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.typestore import lbl_typestore, type_problem
-from lbl_nodes.params import TOPICS
+from lbl_nodes.topics import TOPICS
 
 __all__ = [
     "CurrentTrack",

@@ -33,7 +33,6 @@ from lbl_nodes.glider_node import GliderNode, flight_phase
 from lbl_nodes.gps_emulator_node import GpsEmulatorNode
 from lbl_nodes.monitor import Snapshot, table_model
 from lbl_nodes.params import (
-    TOPICS,
     DeckBoxEmulatorConfig,
     GliderNodeConfig,
     GpsEmulatorConfig,
@@ -41,6 +40,7 @@ from lbl_nodes.params import (
 )
 from lbl_nodes.recorder import RecorderNode
 from lbl_nodes.sim_clock import DEFER, Phase, StepRequest, collect_participants
+from lbl_nodes.topics import TOPICS
 
 pytestmark = pytest.mark.graph
 

@@ -19,7 +19,8 @@ from lbl_estimator.config import load_config
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.types import StateIndex
 from lbl_nodes.estimator_node import EstimatorNode, enu_pose, yaw_quaternion
-from lbl_nodes.params import TOPICS, EstimatorNodeConfig
+from lbl_nodes.params import EstimatorNodeConfig
+from lbl_nodes.topics import TOPICS
 from sim.section5 import Section5Config, simulate
 
 

@@ -32,7 +32,7 @@ from lbl_nodes.faults import (
     parse_device_faults,
     parse_faults,
 )
-from lbl_nodes.params import CONFIG_DIR, DEFAULT_SIM_START_S
+from lbl_nodes.params import CONFIG_DIR
 from lbl_nodes.ranging_schedule import (
     GpsTime,
     NodePosition,
@@ -42,6 +42,7 @@ from lbl_nodes.ranging_schedule import (
     initial_state,
     step,
 )
+from lbl_nodes.topics import DEFAULT_SIM_START_S
 
 MINUTES = 9.5
 FAULTS = [

@@ -24,7 +24,7 @@ from mcap_ros2.reader import read_ros2_messages
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.diagnostics import node_of, values_of
 from lbl_nodes.field_day import FieldDay, _logging_to, main, run_field_day
-from lbl_nodes.params import DEFAULT_SIM_START_S
+from lbl_nodes.topics import DEFAULT_SIM_START_S
 
 pytestmark = pytest.mark.graph
 

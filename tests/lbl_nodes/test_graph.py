@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 from mcap_ros2.reader import read_ros2_messages
 
-from lbl_nodes.params import DEFAULT_SIM_START_S, GliderNodeConfig
+from lbl_nodes.params import GliderNodeConfig
+from lbl_nodes.topics import DEFAULT_SIM_START_S
 
 pytestmark = pytest.mark.graph
 

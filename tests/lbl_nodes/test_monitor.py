@@ -22,7 +22,7 @@ from std_msgs.msg import Header
 
 from lbl_nodes.diagnostics import key_values
 from lbl_nodes.monitor import Snapshot, render, table_model
-from lbl_nodes.params import TOPICS
+from lbl_nodes.topics import TOPICS
 
 STAMP = Time(sec=1_279_216_800, nanosec=0)
 

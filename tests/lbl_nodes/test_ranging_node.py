@@ -15,8 +15,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from lbl_nodes.devices.gps_emulator import GpsEmulator
 from lbl_nodes.devices.pty import open_pty
 from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
-from lbl_nodes.params import TOPICS, RangingNodeConfig
+from lbl_nodes.params import RangingNodeConfig
 from lbl_nodes.ranging_node import RangingNode
+from lbl_nodes.topics import TOPICS
 
 RTT_S = 0.5
 POSITION = (48.1501, -122.4210)

@@ -20,8 +20,9 @@ from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.read import iter_messages, open_bag, read_day
 from lbl_nodes.bagfiles.simulated import SimulatedDay, write_simulated_day
 from lbl_nodes.diagnostics import node_of
-from lbl_nodes.params import TOPICS, EstimatorNodeConfig
+from lbl_nodes.params import EstimatorNodeConfig
 from lbl_nodes.replay import ReplayError, ReplayResult, main, replay_bag
+from lbl_nodes.topics import TOPICS
 
 INPUTS = (TOPICS["ranges"], TOPICS["attitude"], TOPICS["truth"])
 

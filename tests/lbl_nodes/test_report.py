@@ -10,8 +10,8 @@ from lbl_nodes.bagfiles.simulated import SimulatedDay, day_messages, write_simul
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
 from lbl_nodes.bagfiles.write import TopicSpec, write_bag
 from lbl_nodes.cli import main as lbl_main
-from lbl_nodes.params import TOPICS
 from lbl_nodes.report.html import REPORT_FILE, Report, build_report, main, render_html
+from lbl_nodes.topics import TOPICS
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

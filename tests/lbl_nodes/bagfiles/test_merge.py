@@ -11,7 +11,7 @@ from lbl_nodes.bagfiles.merge import main, merge_bags
 from lbl_nodes.bagfiles.read import read_day
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
 from lbl_nodes.bagfiles.write import TopicSpec, write_bag
-from lbl_nodes.params import TOPICS
+from lbl_nodes.topics import TOPICS
 
 Messages = list[tuple[str, int, bytes]]
 

@@ -13,7 +13,7 @@ from lbl_nodes.bagfiles.read import read_day
 from lbl_nodes.bagfiles.smooth import enu_pose
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, header, serialize, time_ns, write_bag
-from lbl_nodes.params import TOPICS
+from lbl_nodes.topics import TOPICS
 
 
 def _topics(*names: str) -> dict[str, TopicSpec]:

@@ -13,7 +13,7 @@ from lbl_nodes.bagfiles.read import read_day
 from lbl_nodes.bagfiles.recover import check_bag, main, recover_bag, scan_mcap
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, serialize, write_bag
-from lbl_nodes.params import TOPICS
+from lbl_nodes.topics import TOPICS
 
 Messages = list[tuple[str, int, bytes]]
 
