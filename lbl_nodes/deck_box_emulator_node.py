@@ -58,18 +58,14 @@ from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
 from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.faults import FaultKind, active_fault, parse_device_faults
 from lbl_nodes.gps_emulator_node import buoy_track
-from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import DeckBoxEmulatorConfig
-from lbl_nodes.ranging_node import stamp_of
+from lbl_nodes.runtime import declare_config, ns_to_s, run_node, s_to_ns, stamp_of, steady_clock
 from lbl_nodes.sim_clock import (
     DEFER,
-    STEADY_CLOCK,
     CountingPty,
     Phase,
     SimParticipant,
     StepRequest,
-    ns_to_s,
-    s_to_ns,
     wait_until_received,
 )
 from lbl_nodes.topics import TOPICS
@@ -117,9 +113,9 @@ class DeckBoxEmulatorNode(Node):
         )
         self.peer = f"ranging_{config.node_id}"
         self.faults = parse_device_faults(config.faults)
-        self.create_timer(0.02, self.emulator.poll, clock=STEADY_CLOCK)
+        self.create_timer(0.02, self.emulator.poll, clock=steady_clock())
         self.announced = False
-        self.create_timer(0.1, self._announce, clock=STEADY_CLOCK)
+        self.create_timer(0.1, self._announce, clock=steady_clock())
         self._link()
         print(f"PTY {config.pty_link or self.pty.slave_path}", flush=True)
 

@@ -13,6 +13,8 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
+from lbl_nodes.runtime import s_to_ns
+
 __all__ = ["LEVEL_NAMES", "key_values", "level_name", "next_due_ns", "node_of", "values_of"]
 
 #: DiagnosticStatus level byte -> name.
@@ -43,5 +45,5 @@ def node_of(status_name: str) -> str:
 
 def next_due_ns(time_ns: int, period_s: float) -> int:
     """The first whole multiple of ``period_s`` after ``time_ns`` (both since the epoch), ns."""
-    period_ns = max(1, round(period_s * 1e9))
+    period_ns = max(1, s_to_ns(period_s))
     return (time_ns // period_ns + 1) * period_ns

@@ -80,16 +80,21 @@ from lbl_estimator.pipeline import ekf_config
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor, reply_time_s
 from lbl_estimator.types import AttitudeSample, Ping, Rejection, StateIndex
 from lbl_nodes.diagnostics import key_values
-from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import EstimatorNodeConfig
-from lbl_nodes.ranging_node import stamp_of
-from lbl_nodes.sim_clock import STEADY_CLOCK
+from lbl_nodes.runtime import (
+    UNKNOWN_VARIANCE,
+    declare_config,
+    enu_pose_covariance,
+    ns_to_s,
+    run_node,
+    s_to_ns,
+    stamp_of,
+    stamp_s,
+    steady_clock,
+)
 from lbl_nodes.topics import TOPICS
 
-__all__ = ["EstimatorNode", "enu_pose", "main", "yaw_quaternion"]
-
-_UNKNOWN_VARIANCE = 1.0e6
-_DEPTH_VARIANCE_M2 = 0.01
+__all__ = ["EstimatorNode", "enu_pose", "main"]
 
 
 class _Queued(NamedTuple):
@@ -100,33 +105,14 @@ class _Queued(NamedTuple):
     item: Ping | AttitudeSample
 
 
-def yaw_quaternion(heading_rad: float) -> Quaternion:
-    """Orientation in ENU of a heading (rad from north, clockwise): yaw = π/2 − heading."""
-    yaw = math.pi / 2.0 - heading_rad
-    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
-
-
 def enu_pose(state: FilterState, depth_m: float | None) -> PoseWithCovariance:
-    """The filter state as an ENU pose with covariance (x east, y north, z −depth, yaw)."""
-    x, P = state.x, state.P
-    n, e, h = StateIndex.NORTH, StateIndex.EAST, StateIndex.HEADING
-    pose = PoseWithCovariance()
-    pose.pose.position.x = float(x[e])
-    pose.pose.position.y = float(x[n])
-    pose.pose.position.z = -depth_m if depth_m is not None else 0.0
-    pose.pose.orientation = yaw_quaternion(float(x[h]))
-    cov = np.zeros((6, 6))
-    index = (e, n)
-    for row in range(2):
-        for col in range(2):
-            cov[row, col] = P[index[row], index[col]]
-    cov[0, 5] = cov[5, 0] = -P[e, h]  # d(yaw) = −d(heading)
-    cov[1, 5] = cov[5, 1] = -P[n, h]
-    cov[2, 2] = _DEPTH_VARIANCE_M2 if depth_m is not None else _UNKNOWN_VARIANCE
-    cov[3, 3] = cov[4, 4] = _UNKNOWN_VARIANCE
-    cov[5, 5] = P[h, h]
-    pose.covariance = [float(v) for v in cov.ravel()]
-    return pose
+    """The filter state as an ENU pose with covariance (x east, y north, z −depth, yaw;
+    :func:`~lbl_nodes.runtime.enu_pose_covariance`)."""
+    (x, y, z), (qx, qy, qz, qw), covariance = enu_pose_covariance(state.x, state.P, depth_m)
+    return PoseWithCovariance(
+        pose=Pose(position=Point(x=x, y=y, z=z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw)),
+        covariance=covariance,
+    )
 
 
 def _ground_velocity_body(state: FilterState) -> tuple[np.ndarray, np.ndarray]:
@@ -147,7 +133,7 @@ def _ground_velocity_body(state: FilterState) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _twist_covariance(block: np.ndarray) -> list[float]:
-    cov = np.diag([_UNKNOWN_VARIANCE] * 6)
+    cov = np.diag([UNKNOWN_VARIANCE] * 6)
     cov[:2, :2] = block
     return [float(v) for v in cov.ravel()]
 
@@ -190,7 +176,7 @@ class EstimatorNode(Node):
         self.create_timer(config.release_period_s, self._release_due)
         self.create_timer(config.diagnostics_period_s, self._publish_diagnostics)
         self.announced = False
-        self.create_timer(0.1, self._announce, clock=STEADY_CLOCK)
+        self.create_timer(0.1, self._announce, clock=steady_clock())
 
     def _outputs(self) -> tuple[Any, ...]:
         return (self.pose_pub, self.odom_pub, self.current_pub, self.diag_pub)
@@ -209,11 +195,11 @@ class EstimatorNode(Node):
 
     def _on_range(self, msg: RangeMeasurement) -> None:
         self.inputs_received += 1
-        time_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        time_s = stamp_s(msg.header.stamp)
         if not msg.valid and msg.rejection_reason != Rejection.NO_RESPONSE.value:
             self.node_rejections[f"node_{msg.rejection_reason}"] += 1
             return
-        print(f"TRACE range {msg.node_id} {round(time_s * 1e9)} {time.time_ns()}", flush=True)
+        print(f"TRACE range {msg.node_id} {s_to_ns(time_s)} {time.time_ns()}", flush=True)
         ping = Ping(
             time_s=time_s,
             beacon_id=int(msg.node_id),
@@ -228,7 +214,7 @@ class EstimatorNode(Node):
 
     def _on_attitude(self, msg: GliderAttitude) -> None:
         self.inputs_received += 1
-        time_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        time_s = stamp_s(msg.header.stamp)
 
         def optional(value: float) -> float | None:
             return float(value) if math.isfinite(value) else None
@@ -245,7 +231,7 @@ class EstimatorNode(Node):
 
     # -- processing -------------------------------------------------------------------------------
     def _now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return ns_to_s(self.get_clock().now().nanoseconds)
 
     def _release_due(self) -> None:
         self._release(self._now_s() - self.config.latency_s)
@@ -309,7 +295,7 @@ class EstimatorNode(Node):
         self.ranges_used += 1  # as lbl estimate counts: ranges of the first static fix too
         if self.filter.initialised:
             self._publish_state()
-            ping_ns = round(ping.time_s * 1e9)
+            ping_ns = s_to_ns(ping.time_s)
             print(f"TRACE pose {ping.beacon_id} {ping_ns} {time.time_ns()}", flush=True)
 
     def _restore(self, first_input_s: float) -> None:

@@ -52,6 +52,7 @@ import yaml
 
 from lbl_estimator.errors import ConfigError, LblError
 from lbl_estimator.types import Rejection
+from lbl_nodes.runtime import s_to_ns, stamp_ns
 
 __all__ = [
     "DEVICE_FAULTS",
@@ -70,8 +71,6 @@ __all__ = [
     "parse_device_faults",
     "parse_faults",
 ]
-
-_NS = 10**9
 
 
 class FaultKind(enum.Enum):
@@ -265,9 +264,9 @@ class FaultInjector:
         self.actions: list[_Action] = []
         for index, fault in enumerate(self.faults):
             if fault.process:
-                at_ns = round((start_s + fault.at_s) * _NS)
+                at_ns = s_to_ns(start_s + fault.at_s)
                 self.actions.append(_Action(at_ns, False, index))
-                self.actions.append(_Action(at_ns + round(fault.duration_s * _NS), True, index))
+                self.actions.append(_Action(at_ns + s_to_ns(fault.duration_s), True, index))
         self.actions.sort()
         self.records: list[dict[str, Any]] = []
         self.killed: Counter[str] = Counter()
@@ -447,8 +446,7 @@ def _read_bag(parts: Iterable[Path]) -> tuple[dict[tuple[int, int], Any], int]:
             count += 1
             if record.channel.topic == "/lbl/ranges":
                 msg = record.ros_msg
-                stamp = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
-                ranges[(int(msg.node_id), stamp)] = msg
+                ranges[(int(msg.node_id), stamp_ns(msg.header.stamp))] = msg
     return ranges, count
 
 
@@ -503,7 +501,7 @@ def _outcome(
     timing: _Timing,
 ) -> tuple[bool, bool, str]:
     """(injected, survived, detail) of one fault."""
-    end_ns = timing.start_ns + round((fault.at_s + fault.duration_s) * _NS)
+    end_ns = timing.start_ns + s_to_ns(fault.at_s + fault.duration_s)
     later = _valid_after(ranges, fault.node, end_ns)
     if fault.process:
         record = records.get(index, {})
@@ -538,11 +536,9 @@ def analyse_run(
     records = {r["fault"]: r for r in data["records"]}
     intact, salvaged = _salvage(out)
     ranges, bag_messages = _read_bag([*intact, *salvaged])
-    timing = _Timing(
-        round(start_s * _NS), round(slot_length_s * _NS), slot_count, round(split_s * _NS)
-    )
+    timing = _Timing(s_to_ns(start_s), s_to_ns(slot_length_s), slot_count, s_to_ns(split_s))
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    closed_by_ns = timing.start_ns + round((summary["simulated_s"] - slot_length_s) * _NS)
+    closed_by_ns = timing.start_ns + s_to_ns(summary["simulated_s"] - slot_length_s)
     traced = _log_lines(out, "TRACE ping")
     pings = sorted({(int(w[2]), int(w[3])) for _, w in traced if int(w[3]) <= closed_by_ns})
     lost_box = Rejection.DECK_BOX_LOST.value

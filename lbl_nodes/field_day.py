@@ -73,6 +73,7 @@ from lbl_nodes.params import (
     RecorderConfig,
     config_to_mapping,
 )
+from lbl_nodes.runtime import ns_to_s, s_to_ns
 from lbl_nodes.sim_clock import (
     DEFER,
     Ack,
@@ -81,9 +82,7 @@ from lbl_nodes.sim_clock import (
     SimulationError,
     StepRequest,
     collect_participants,
-    ns_to_s,
     run_steps,
-    s_to_ns,
 )
 from lbl_nodes.topics import DEFAULT_SIM_START_S
 from sim.glider import GliderParams, TidalCurrent

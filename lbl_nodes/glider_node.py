@@ -41,10 +41,17 @@ from std_msgs.msg import Header
 
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.diagnostics import key_values, next_due_ns
-from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import GliderNodeConfig
-from lbl_nodes.ranging_node import stamp_of
-from lbl_nodes.sim_clock import STEADY_CLOCK, Phase, SimParticipant, StepRequest, s_to_ns
+from lbl_nodes.runtime import (
+    declare_config,
+    ns_to_s,
+    run_node,
+    s_to_ns,
+    stamp_ns,
+    stamp_of,
+    steady_clock,
+)
+from lbl_nodes.sim_clock import Phase, SimParticipant, StepRequest
 from lbl_nodes.topics import TOPICS
 from sim.channel import AcousticChannel, ChannelConfig, LossReason, SoundSpeedModel
 from sim.glider import (
@@ -164,7 +171,7 @@ class GliderNode(Node):
             self, config.sim_participant, self._on_step, ready=self._matched
         )
         self.announced = False
-        self.create_timer(0.1, self._announce, clock=STEADY_CLOCK)
+        self.create_timer(0.1, self._announce, clock=steady_clock())
 
     def _matched(self) -> bool:
         publishers = (self.attitude_pub, self.truth_pub, self.reply_pub)
@@ -177,7 +184,7 @@ class GliderNode(Node):
 
     def _relative_s(self, time_ns: int) -> float:
         """Simulated time since the start, s."""
-        return (time_ns - self.start_ns) / 1e9
+        return ns_to_s(time_ns - self.start_ns)
 
     def _position(self, relative_s: float) -> tuple[float, float, float]:
         state = self.trajectory.state_at(self.config.trajectory_offset_s + relative_s)
@@ -227,7 +234,7 @@ class GliderNode(Node):
 
     def _on_interrogate(self, request: Any, response: Any) -> Any:
         ping = request.interrogation
-        ping_ns = ping.header.stamp.sec * 10**9 + ping.header.stamp.nanosec
+        ping_ns = stamp_ns(ping.header.stamp)
         ping_s = self._relative_s(ping_ns)
         reply = self.channel.interrogate(
             ping.node_id,

@@ -28,7 +28,6 @@ from __future__ import annotations
 import sys
 from typing import Any
 
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -39,14 +38,14 @@ from lbl_nodes.devices.nmea import LocalTangentPlane
 from lbl_nodes.devices.pty import PtyFullError, open_pty
 from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.faults import DeviceFault, FaultKind, active_fault, parse_device_faults
-from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import BuoyConfig, GpsEmulatorConfig
+from lbl_nodes.runtime import NS_PER_S, declare_config, ns_to_s, run_node, stamp_of_ns
 from lbl_nodes.sim_clock import CountingPty, Phase, SimParticipant, StepRequest
 from lbl_nodes.topics import TOPICS
 
 __all__ = ["GpsEmulatorNode", "buoy_track", "main"]
 
-_NS = 10**9
+_NS = NS_PER_S
 
 
 def buoy_track(config: BuoyConfig) -> PositionSource:
@@ -143,7 +142,7 @@ class GpsEmulatorNode(Node):
             state, level, message = "fix", ok, "fix, one burst a second"
         if self.last_burst_dropped and level != error:
             level, message = warn, f"{message}; pty full (nobody reading): bursts dropped"
-        latitude, longitude = self.emulator.position_source(time_ns / _NS)
+        latitude, longitude = self.emulator.position_source(ns_to_s(time_ns))
         north, east = self.plane.to_north_east(latitude, longitude)
         status = DiagnosticStatus(
             level=level,
@@ -165,8 +164,8 @@ class GpsEmulatorNode(Node):
                 east_m=round(east, 2),
             ),
         )
-        stamp = Time(sec=time_ns // _NS, nanosec=time_ns % _NS)
-        self.diag_pub.publish(DiagnosticArray(header=Header(stamp=stamp), status=[status]))
+        header = Header(stamp=stamp_of_ns(time_ns))
+        self.diag_pub.publish(DiagnosticArray(header=header, status=[status]))
 
     def close(self, executor: Any) -> None:
         """Release the pty."""

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib
 import json
 import math
 import os
@@ -32,9 +31,8 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import yaml
 
@@ -47,127 +45,12 @@ from lbl_nodes.params import (
     RangingNodeConfig,
     RecorderConfig,
     SimClockConfig,
-    config_from_mapping,
     config_to_mapping,
-    field_help,
-    load_node_config,
 )
+from lbl_nodes.runtime import NODE_MODULES, node_main
 from lbl_nodes.topics import DEFAULT_SIM_START_S
 
-__all__ = ["NODE_MODULES", "declare_config", "main", "node_main", "run_node", "run_plain"]
-
-#: ``lbl node NAME`` -> module with main(argv)
-NODE_MODULES = {
-    "ranging": "lbl_nodes.ranging_node",
-    "deck_box_emulator": "lbl_nodes.deck_box_emulator_node",
-    "gps_emulator": "lbl_nodes.gps_emulator_node",
-    "glider": "lbl_nodes.glider_node",
-    "estimator": "lbl_nodes.estimator_node",
-    "recorder": "lbl_nodes.recorder",
-    "sim_clock": "lbl_nodes.sim_clock",
-}
-
-C = TypeVar("C")
-
-
-# -- running one node ---------------------------------------------------------------------------
-def _split_args(prog: str, argv: list[str] | None) -> tuple[argparse.Namespace, list[str]]:
-    args = sys.argv[1:] if argv is None else list(argv)
-    ros_args: list[str] = []
-    if "--ros-args" in args:
-        index = args.index("--ros-args")
-        args, ros_args = args[:index], args[index:]
-    parser = argparse.ArgumentParser(prog=prog)
-    parser.add_argument("--config", help="node YAML (defaults for missing keys)")
-    return parser.parse_args(args), ros_args
-
-
-def declare_config(node: Any, config: C) -> C:
-    """Declare every config field as a ROS parameter (value from the file, or a ``-p``
-    override) with its description, and return the config read back from the parameters."""
-    from rcl_interfaces.msg import ParameterDescriptor  # noqa: PLC0415
-    from rclpy.parameter import Parameter  # noqa: PLC0415
-
-    helps = field_help(type(config))
-    values: dict[str, Any] = {}
-    for key, value in config_to_mapping(config).items():
-        descriptor = ParameterDescriptor(description=helps[key])
-        if isinstance(value, list) and not value:
-            # An empty list has no type of its own: declare it as a string array.
-            declared = node.declare_parameter(key, Parameter.Type.STRING_ARRAY, descriptor)
-            values[key] = [] if declared.value is None else list(declared.value)
-        else:
-            declared = node.declare_parameter(key, value, descriptor).value
-            values[key] = list(declared) if isinstance(value, list) else declared
-    return config_from_mapping(type(config), values)
-
-
-def run_node(prog: str, cls: type[C], factory: Callable[[C], Any], argv: list[str] | None) -> int:
-    """Run one node until SIGINT/SIGTERM; the node's ``close()`` runs before shutdown.
-
-    ``factory(config)`` returns an rclpy Node (created after rclpy.init) with ``close()``.
-    """
-    import rclpy  # noqa: PLC0415
-    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
-    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
-
-    args, ros_args = _split_args(prog, argv)
-    try:
-        config = load_node_config(cls, args.config)
-    except LblError as err:
-        print(f"{prog}: {err}", file=sys.stderr)
-        return 2
-    stop = threading.Event()
-    rclpy.init(args=[prog, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    node = None
-    executor = SingleThreadedExecutor()
-    try:
-        node = factory(config)
-        executor.add_node(node)
-        while not stop.is_set() and not getattr(node, "done", False):
-            executor.spin_once(timeout_sec=0.1)
-        node.close(executor)
-        return int(getattr(node, "exit_code", 0))
-    except LblError as err:
-        print(f"{prog}: {err}", file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            executor.remove_node(node)
-            node.destroy_node()
-        rclpy.try_shutdown()
-
-
-def run_plain(prog: str, cls: type[C], body: Callable[[C], int], argv: list[str] | None) -> int:
-    """Run ``body(config)`` inside an rclpy context (for the step master); SIGINT ends it."""
-    import rclpy  # noqa: PLC0415
-
-    args, ros_args = _split_args(prog, argv)
-    try:
-        config = load_node_config(cls, args.config)
-    except LblError as err:
-        print(f"{prog}: {err}", file=sys.stderr)
-        return 2
-    rclpy.init(args=[prog, *ros_args])
-    try:
-        return body(config)
-    except KeyboardInterrupt:
-        return 130
-    finally:
-        rclpy.try_shutdown()
-
-
-def node_main(argv: list[str] | None = None) -> int:
-    """``lbl node NAME --config F``: run one node in this process."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    if not args or args[0] not in NODE_MODULES:
-        print(f"usage: lbl node {{{','.join(NODE_MODULES)}}} [--config F]", file=sys.stderr)
-        return 2
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    module = importlib.import_module(NODE_MODULES[args[0]])
-    return int(module.main(args[1:]) or 0)
+__all__ = ["launch_sim", "main"]
 
 
 # -- the simulated graph ------------------------------------------------------------------------

@@ -32,6 +32,7 @@ from typing import Any
 
 from lbl_estimator.ranging import slant_range_m
 from lbl_nodes.diagnostics import LEVEL_NAMES, level_name, node_of, values_of
+from lbl_nodes.runtime import stamp_s
 
 __all__ = ["EstimateView", "MonitorModel", "NodeRow", "Snapshot", "main", "render", "table_model"]
 
@@ -105,10 +106,6 @@ def _number(values: Mapping[str, str], key: str) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _stamp_s(message: Any) -> float:
-    return message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
-
-
 def _ranging_id(node: str) -> int | None:
     prefix, _, number = node.rpartition("_")
     return int(number) if prefix == "ranging" and number.isdigit() else None
@@ -170,7 +167,12 @@ def _estimate(pose: Any) -> EstimateView | None:
     correlation = cov_en / (sigma_e * sigma_n) if sigma_e > 0 and sigma_n > 0 else 0.0
     position = pose.pose.pose.position
     return EstimateView(
-        _stamp_s(pose), float(position.x), float(position.y), sigma_e, sigma_n, correlation
+        stamp_s(pose.header.stamp),
+        float(position.x),
+        float(position.y),
+        sigma_e,
+        sigma_n,
+        correlation,
     )
 
 

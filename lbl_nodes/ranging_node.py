@@ -50,7 +50,6 @@ from collections.abc import Callable
 from typing import Any
 
 import serial
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lbl_msgs.msg import RangeMeasurement
 from rclpy.duration import Duration
@@ -65,7 +64,6 @@ from lbl_nodes.devices.reconnect import Backoff, Outage, attempt_due, failed, lo
 from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
 from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
 from lbl_nodes.diagnostics import key_values, next_due_ns
-from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import RangingNodeConfig, schedule_config
 from lbl_nodes.ranging_schedule import (
     DeckBoxReply,
@@ -82,19 +80,18 @@ from lbl_nodes.ranging_schedule import (
     step,
     time_source,
 )
+from lbl_nodes.runtime import declare_config, run_node, s_to_ns, stamp_of, steady_clock
 from lbl_nodes.selfcheck import run_field_selfcheck
 from lbl_nodes.sim_clock import (
-    STEADY_CLOCK,
     CountingPort,
     Phase,
     SimParticipant,
     StepRequest,
-    s_to_ns,
     wait_until_received,
 )
 from lbl_nodes.topics import TOPICS
 
-__all__ = ["RangingNode", "main", "stamp_of"]
+__all__ = ["RangingNode", "main"]
 
 #: Read timeout used to drain a port whose bytes are known to be there, s.
 _DRAIN_TIMEOUT_S = 1e-4
@@ -102,12 +99,6 @@ _DRAIN_TIMEOUT_S = 1e-4
 _BYTES_TIMEOUT_S = 2.0
 #: In simulation, a GPS sentence this much older than the simulated time is stale, s.
 _STALE_GPS_S = 0.5
-
-
-def stamp_of(time_s: float) -> Time:
-    """A builtin_interfaces/Time of seconds since the epoch (nanoseconds rounded)."""
-    ns = s_to_ns(time_s)
-    return Time(sec=ns // 10**9, nanosec=ns % 10**9)
 
 
 def _open(url: str, baudrate: int, what: str) -> CountingPort:
@@ -185,7 +176,7 @@ class RangingNode(Node):
             self.io_thread = threading.Thread(target=self._io_loop, name="ranging-io", daemon=True)
             self.io_thread.start()
             self.create_timer(config.diagnostics_period_s, self._publish_diagnostics_now)
-        self.create_timer(0.1, self._announce, clock=STEADY_CLOCK)
+        self.create_timer(0.1, self._announce, clock=steady_clock())
 
     # -- readiness --------------------------------------------------------------------------------
     def _matched(self) -> bool:

@@ -50,7 +50,6 @@ from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
@@ -59,8 +58,8 @@ from std_msgs.msg import Header
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.bagfiles.typestore import lbl_typestore
 from lbl_nodes.diagnostics import key_values
-from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import RecorderConfig
+from lbl_nodes.runtime import NS_PER_S, declare_config, ns_to_s, run_node, s_to_ns, steady_clock
 from lbl_nodes.topics import TOPICS
 
 __all__ = ["RecorderNode", "header_stamp_ns", "main"]
@@ -72,7 +71,7 @@ def header_stamp_ns(raw: bytes) -> int:
     """The leading Header's (or Time's) stamp of a CDR message, ns since the epoch."""
     little_endian = raw[1] == 1  # encapsulation: 0x0001 CDR_LE, 0x0000 CDR_BE
     sec, nanosec = struct.unpack("<iI" if little_endian else ">iI", raw[4:12])
-    return sec * 10**9 + nanosec
+    return sec * NS_PER_S + nanosec
 
 
 def _first_field_type(typestore: Any, msgtype: str) -> str:
@@ -92,8 +91,8 @@ class RecorderNode(Node):
         if not config.continue_splits and any(self.out.glob("split_*")):
             raise ConfigError("out_dir", f"{self.out} already holds a recording: use a new one")
         self.out.mkdir(parents=True, exist_ok=True)
-        self.split_ns = round(config.split_minutes * 60e9)
-        self.flush_ns = round(config.flush_seconds * 1e9)
+        self.split_ns = s_to_ns(config.split_minutes * 60.0)
+        self.flush_ns = s_to_ns(config.flush_seconds)
         self.flushed_ns = 0
         self.first_ns: int | None = None
         self.split_index = -1
@@ -111,7 +110,7 @@ class RecorderNode(Node):
         self.types: dict[str, str] = {}
         self.subscriptions_by_topic: dict[str, Any] = {}
         self.matched = -1
-        self.create_timer(0.1, self._report_matched, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(0.1, self._report_matched, clock=steady_clock())
         qos = QoSProfile(depth=config.queue_depth, reliability=ReliabilityPolicy.RELIABLE)
         for entry in config.topics:
             topic, msgtype = entry.split()
@@ -205,7 +204,7 @@ class RecorderNode(Node):
             "messages_written": written,
             "bytes_written": self.bytes_written,
             "flushes": self.flushes,
-            "last_flush_s": self.flushed_ns / 1e9 if self.flushes else math.nan,
+            "last_flush_s": ns_to_s(self.flushed_ns) if self.flushes else math.nan,
             "matched_publishers": matched,
             "write_failures": self.write_failures,
         }

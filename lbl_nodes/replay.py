@@ -59,6 +59,7 @@ from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.read import iter_messages, open_bag
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
 from lbl_nodes.params import EstimatorNodeConfig, RecorderConfig, load_node_config
+from lbl_nodes.runtime import ns_to_s, s_to_ns, stamp_of_ns
 from lbl_nodes.topics import TOPICS
 
 __all__ = [
@@ -230,12 +231,8 @@ class _Replay:
 
     def advance_clock(self, time_ns: int, timeout_s: float) -> None:
         """Publish /clock = ``time_ns`` (never backwards) until the estimator's clock reads it."""
-        from builtin_interfaces.msg import Time  # noqa: PLC0415
-
         self.clock_ns = max(self.clock_ns, time_ns)
-        message = self.clock_type(
-            clock=Time(sec=self.clock_ns // 10**9, nanosec=self.clock_ns % 10**9)
-        )
+        message = self.clock_type(clock=stamp_of_ns(self.clock_ns))
         clock = self.estimator.get_clock()
         deadline = time.monotonic() + timeout_s
         while True:
@@ -256,9 +253,9 @@ class _Replay:
         index = 0
         while index < len(messages) and not stop.is_set():
             if rate > 0:
-                due_wall = wall_start + (messages[index].log_ns - first_ns) * 1e-9 / rate
+                due_wall = wall_start + ns_to_s(messages[index].log_ns - first_ns) / rate
                 self._spin(stop.is_set, min(due_wall - time.monotonic(), _CLOCK_TICK_WALL_S))
-                up_to_ns = first_ns + round((time.monotonic() - wall_start) * rate * 1e9)
+                up_to_ns = first_ns + s_to_ns((time.monotonic() - wall_start) * rate)
             else:
                 up_to_ns = messages[min(index + _WINDOW, len(messages)) - 1].log_ns
             end = index
@@ -279,7 +276,7 @@ class _Replay:
         estimator = self.estimator
         config = estimator.config
         held_s = max((entry.time_s for entry in estimator.queue), default=0.0)
-        release_ns = round((held_s + config.latency_s + config.release_period_s) * 1e9)
+        release_ns = s_to_ns(held_s + config.latency_s + config.release_period_s)
         self.advance_clock(release_ns, timeout_s)
         self.spin_until(lambda: not estimator.queue, "the estimator releasing its queue", timeout_s)
         estimator.close(self.executor)
@@ -355,7 +352,7 @@ def replay_bag(
         raise ReplayError(
             f"messages lost: (published, recorded) {lost}; estimator took {taken} of {sent}"
         )
-    span_s = (messages[-1].log_ns - messages[0].log_ns) * 1e-9
+    span_s = ns_to_s(messages[-1].log_ns - messages[0].log_ns)
     return ReplayResult(published, recorded, wall_s, span_s)
 
 

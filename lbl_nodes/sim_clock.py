@@ -48,16 +48,14 @@ import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, NamedTuple
 
-from rclpy.clock import Clock, ClockType
-
 from lbl_estimator.errors import LblError
 from lbl_nodes.devices.pty import PtyFullError
 from lbl_nodes.params import SimClockConfig
+from lbl_nodes.runtime import ns_to_s, run_plain, s_to_ns, stamp_of_ns
 from lbl_nodes.topics import TOPICS
 
 __all__ = [
     "DEFER",
-    "STEADY_CLOCK",
     "STEP_PHASES",
     "Ack",
     "CountingPort",
@@ -68,17 +66,12 @@ __all__ = [
     "StepRequest",
     "collect_participants",
     "main",
-    "ns_to_s",
     "run_master",
     "run_steps",
-    "s_to_ns",
     "wait_until_received",
 ]
 
 _log = logging.getLogger(__name__)
-
-#: Wall-clock timers (READY checks, pre-simulation polls) must not follow /clock.
-STEADY_CLOCK = Clock(clock_type=ClockType.STEADY_TIME)
 
 #: Returned by a step handler that will acknowledge later with SimParticipant.complete().
 DEFER = object()
@@ -96,16 +89,6 @@ class Phase(enum.IntEnum):
 
 
 STEP_PHASES = (Phase.DEVICES_WRITE, Phase.RANGING_ACT, Phase.DECK_BOX_READ)
-
-
-def s_to_ns(time_s: float) -> int:
-    """Seconds to integer nanoseconds (rounded)."""
-    return round(time_s * 1e9)
-
-
-def ns_to_s(time_ns: int) -> float:
-    """Integer nanoseconds to seconds."""
-    return time_ns / 1e9
 
 
 class SimulationError(LblError):
@@ -492,11 +475,7 @@ class _Master:
             _spin_until(self.executor, lambda: not self.missing(), _HELLO_RESEND_S)
 
     def publish_clock(self, time_ns: int) -> None:
-        from builtin_interfaces.msg import Time  # noqa: PLC0415
-
-        self.clock_pub.publish(
-            self.clock_type(clock=Time(sec=time_ns // 10**9, nanosec=time_ns % 10**9))
-        )
+        self.clock_pub.publish(self.clock_type(clock=stamp_of_ns(time_ns)))
 
     def run_phase(self, request: StepRequest) -> dict[str, Ack]:
         """Publish one phase and wait for every ack; who does not answer in time is gone."""
@@ -571,8 +550,6 @@ def run_master(config: SimClockConfig) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """``lbl-sim-clock --config FILE``: run the step master."""
-    from lbl_nodes.launcher import run_plain  # noqa: PLC0415
-
     return run_plain("sim_clock", SimClockConfig, run_master, argv)
 
 

@@ -28,6 +28,7 @@ from rosbags.serde import SerdeError
 
 from lbl_estimator.logs import Truth
 from lbl_estimator.types import AttitudeSample, Ping, Rejection
+from lbl_nodes import runtime
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.typestore import lbl_typestore, type_problem
 from lbl_nodes.topics import TOPICS
@@ -212,7 +213,7 @@ def decode(connection: Connection, log_time_ns: int, data: bytes) -> Any:
 
 def stamp_s(header: Any) -> float:
     """A std_msgs/Header stamp in seconds."""
-    return header.stamp.sec + header.stamp.nanosec * 1e-9
+    return runtime.stamp_s(header.stamp)
 
 
 def _optional(value: float) -> float | None:

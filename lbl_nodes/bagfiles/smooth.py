@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import sys
 import time
 from collections.abc import Sequence
@@ -36,10 +35,11 @@ from lbl_estimator.errors import LblError
 from lbl_estimator.outputs import write_result
 from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.preprocess import AttitudeTrack
-from lbl_estimator.types import AttitudeSample, StateIndex
+from lbl_estimator.types import AttitudeSample
 from lbl_nodes.bagfiles.read import read_day
 from lbl_nodes.bagfiles.typestore import SMOOTHED_TOPICS, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, header, serialize, time_ns, write_bag
+from lbl_nodes.runtime import enu_pose_covariance
 
 __all__ = ["SMOOTHED_BAG", "enu_pose", "main", "smooth_bag", "smoothed_messages"]
 
@@ -47,32 +47,19 @@ __all__ = ["SMOOTHED_BAG", "enu_pose", "main", "smooth_bag", "smoothed_messages"
 SMOOTHED_BAG = "smoothed_bag"
 
 _PROG = "lbl smooth"
-_UNKNOWN_VARIANCE = 1.0e6
-_DEPTH_VARIANCE_M2 = 0.01
 _POSE_TOPIC, _PATH_TOPIC = "/lbl/smoothed/pose", "/lbl/smoothed/path"
 
 
 def enu_pose(x: np.ndarray, P: np.ndarray, depth_m: float | None) -> Any:
-    """A geometry_msgs/PoseWithCovariance in ENU of a state (N, E, ψ, ...) and its covariance."""
+    """A geometry_msgs/PoseWithCovariance in ENU of a state (N, E, ψ, ...) and its covariance
+    (:func:`~lbl_nodes.runtime.enu_pose_covariance`)."""
     types = lbl_typestore().types
-    n, e, h = StateIndex.NORTH, StateIndex.EAST, StateIndex.HEADING
-    yaw = math.pi / 2.0 - float(x[h])
-    position = types["geometry_msgs/msg/Point"](
-        x=float(x[e]), y=float(x[n]), z=-depth_m if depth_m is not None else 0.0
-    )
-    orientation = types["geometry_msgs/msg/Quaternion"](
-        x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0)
-    )
-    cov = np.zeros((6, 6))
-    cov[np.ix_([0, 1], [0, 1])] = P[np.ix_([e, n], [e, n])]
-    cov[0, 5] = cov[5, 0] = -P[e, h]  # d(yaw) = −d(heading)
-    cov[1, 5] = cov[5, 1] = -P[n, h]
-    cov[2, 2] = _DEPTH_VARIANCE_M2 if depth_m is not None else _UNKNOWN_VARIANCE
-    cov[3, 3] = cov[4, 4] = _UNKNOWN_VARIANCE
-    cov[5, 5] = P[h, h]
+    (px, py, pz), (qx, qy, qz, qw), covariance = enu_pose_covariance(x, P, depth_m)
+    position = types["geometry_msgs/msg/Point"](x=px, y=py, z=pz)
+    orientation = types["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw)
     return types["geometry_msgs/msg/PoseWithCovariance"](
         pose=types["geometry_msgs/msg/Pose"](position=position, orientation=orientation),
-        covariance=cov.ravel(),
+        covariance=np.array(covariance),
     )
 
 

@@ -17,6 +17,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.typestore import lbl_typestore
+from lbl_nodes.runtime import s_to_ns as time_ns  # seconds to ns, the one conversion
 
 __all__ = ["TopicSpec", "header", "serialize", "time_ns", "write_bag"]
 
@@ -32,11 +33,6 @@ class TopicSpec(NamedTuple):
     msgdef: str | None = None
     digest: str | None = None
     qos: Sequence[Qos] = ()
-
-
-def time_ns(time_s: float) -> int:
-    """Seconds (float) to integer nanoseconds, rounded."""
-    return round(time_s * 1e9)
 
 
 def header(time_s: float, frame_id: str) -> Any:

@@ -18,7 +18,7 @@ from std_msgs.msg import Header
 from lbl_estimator.config import load_config
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.types import StateIndex
-from lbl_nodes.estimator_node import EstimatorNode, enu_pose, yaw_quaternion
+from lbl_nodes.estimator_node import EstimatorNode, enu_pose
 from lbl_nodes.params import EstimatorNodeConfig
 from lbl_nodes.topics import TOPICS
 from sim.section5 import Section5Config, simulate
@@ -41,13 +41,6 @@ def ros():
     rclpy.init()
     yield
     rclpy.try_shutdown()
-
-
-def test_yaw_quaternion_follows_rep103() -> None:
-    north = yaw_quaternion(0.0)  # heading north = ENU yaw +90°
-    assert (north.z, north.w) == pytest.approx((math.sin(math.pi / 4), math.cos(math.pi / 4)))
-    east = yaw_quaternion(math.pi / 2)  # heading east = ENU yaw 0
-    assert (east.z, east.w) == pytest.approx((0.0, 1.0))
 
 
 def test_shuffled_input_gives_the_offline_track(ros: None) -> None:

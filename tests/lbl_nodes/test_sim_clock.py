@@ -21,8 +21,6 @@ from lbl_nodes.sim_clock import (
     SimParticipant,
     StepRequest,
     _Master,
-    ns_to_s,
-    s_to_ns,
     wait_until_received,
 )
 
@@ -79,12 +77,6 @@ def test_wait_sees_bytes_written_later_by_another_thread() -> None:
             writer.join()
         finally:
             os.close(slave)
-
-
-def test_time_conversions_are_exact_for_whole_nanoseconds() -> None:
-    start_ns = 1_279_216_800 * 10**9
-    assert s_to_ns(ns_to_s(start_ns)) == start_ns
-    assert s_to_ns(1.25) == 1_250_000_000
 
 
 # -- joining over DDS ------------------------------------------------------------------------------

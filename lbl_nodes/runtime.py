@@ -1,0 +1,245 @@
+"""Room: what every node needs to run, and the one module of time and frame conversions.
+
+- Start-up: :func:`run_node` (one rclpy node until SIGINT/SIGTERM, its YAML read into the
+  node's config dataclass), :func:`declare_config` (each key a ROS parameter with its
+  description; ``--ros-args -p key:=value`` overrides the file), :func:`run_plain` (a body in an
+  rclpy context, for the step master), :func:`node_main` (``lbl node NAME``), the steady clock
+  for wall-clock timers (:func:`steady_clock`).
+- Time: seconds and integer nanoseconds since the epoch (:func:`s_to_ns`, :func:`ns_to_s`),
+  ``builtin_interfaces/Time`` stamps (:func:`stamp_of`, :func:`stamp_of_ns`, :func:`stamp_s`,
+  :func:`stamp_ns`; any object with ``sec`` and ``nanosec``: rclpy, rosbags or mcap messages).
+- Frames: the filter's north/east/heading state as a REP 103 ENU pose (x = east, y = north,
+  z = up = −depth, yaw = π/2 − heading) with its covariance (:func:`enu_pose_covariance`),
+  shared by the estimator node and ``lbl smooth``.
+
+rclpy is imported inside the start-up functions only: the bag tools (``lbl smooth``, ``lbl
+report``) use this module's conversions and start without loading ROS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib
+import math
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+import numpy as np
+from builtin_interfaces.msg import Time
+
+from lbl_estimator.errors import LblError
+from lbl_estimator.types import StateIndex
+from lbl_nodes.params import config_from_mapping, config_to_mapping, field_help, load_node_config
+
+__all__ = [
+    "DEPTH_VARIANCE_M2",
+    "NODE_MODULES",
+    "NS_PER_S",
+    "UNKNOWN_VARIANCE",
+    "declare_config",
+    "enu_pose_covariance",
+    "enu_yaw_quaternion",
+    "node_main",
+    "ns_to_s",
+    "run_node",
+    "run_plain",
+    "s_to_ns",
+    "stamp_ns",
+    "stamp_of",
+    "stamp_of_ns",
+    "stamp_s",
+    "steady_clock",
+]
+
+#: ``lbl node NAME`` -> module with main(argv)
+NODE_MODULES = {
+    "ranging": "lbl_nodes.ranging_node",
+    "deck_box_emulator": "lbl_nodes.deck_box_emulator_node",
+    "gps_emulator": "lbl_nodes.gps_emulator_node",
+    "glider": "lbl_nodes.glider_node",
+    "estimator": "lbl_nodes.estimator_node",
+    "recorder": "lbl_nodes.recorder",
+    "sim_clock": "lbl_nodes.sim_clock",
+}
+
+NS_PER_S = 1_000_000_000
+#: Variance of what a pose does not know (roll, pitch; depth without attitude), m² or rad².
+UNKNOWN_VARIANCE = 1.0e6
+#: Variance of the attitude depth in a pose, m².
+DEPTH_VARIANCE_M2 = 0.01
+
+C = TypeVar("C")
+
+
+# -- time ---------------------------------------------------------------------------------------
+def s_to_ns(time_s: float) -> int:
+    """Seconds to integer nanoseconds (rounded)."""
+    return round(time_s * 1e9)
+
+
+def ns_to_s(time_ns: int) -> float:
+    """Integer nanoseconds to seconds."""
+    return time_ns / 1e9
+
+
+def stamp_of_ns(time_ns: int) -> Time:
+    """A builtin_interfaces/Time of nanoseconds since the epoch."""
+    sec, nanosec = divmod(time_ns, NS_PER_S)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def stamp_of(time_s: float) -> Time:
+    """A builtin_interfaces/Time of seconds since the epoch (nanoseconds rounded)."""
+    return stamp_of_ns(s_to_ns(time_s))
+
+
+def stamp_ns(stamp: Any) -> int:
+    """A stamp (``sec``, ``nanosec``) as nanoseconds since the epoch."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def stamp_s(stamp: Any) -> float:
+    """A stamp (``sec``, ``nanosec``) as seconds since the epoch."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+# -- frames -------------------------------------------------------------------------------------
+def enu_yaw_quaternion(heading_rad: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of the ENU orientation of a heading (rad from north, clockwise):
+    yaw = π/2 − heading about z."""
+    yaw = math.pi / 2.0 - heading_rad
+    return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+
+
+def enu_pose_covariance(
+    x: np.ndarray, P: np.ndarray, depth_m: float | None
+) -> tuple[tuple[float, float, float], tuple[float, float, float, float], list[float]]:
+    """A filter state (N, E, ψ, ...) and its covariance as an ENU pose: position (x east,
+    y north, z −depth or 0 when unknown), orientation quaternion (x, y, z, w) and the 6×6
+    covariance of (x, y, z, roll, pitch, yaw), row-major (roll, pitch unknown: variance 1e6)."""
+    n, e, h = StateIndex.NORTH, StateIndex.EAST, StateIndex.HEADING
+    position = (float(x[e]), float(x[n]), -depth_m if depth_m is not None else 0.0)
+    cov = np.zeros((6, 6))
+    cov[np.ix_([0, 1], [0, 1])] = P[np.ix_([e, n], [e, n])]
+    cov[0, 5] = cov[5, 0] = -P[e, h]  # d(yaw) = −d(heading)
+    cov[1, 5] = cov[5, 1] = -P[n, h]
+    cov[2, 2] = DEPTH_VARIANCE_M2 if depth_m is not None else UNKNOWN_VARIANCE
+    cov[3, 3] = cov[4, 4] = UNKNOWN_VARIANCE
+    cov[5, 5] = P[h, h]
+    return position, enu_yaw_quaternion(float(x[h])), [float(v) for v in cov.ravel()]
+
+
+# -- start-up -----------------------------------------------------------------------------------
+@functools.cache
+def steady_clock() -> Any:
+    """The steady (wall) clock for timers that must not follow /clock (readiness polls, a
+    device's poll before the simulation runs)."""
+    from rclpy.clock import Clock, ClockType  # noqa: PLC0415 (ROS only where a node runs)
+
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def _split_args(prog: str, argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str]]:
+    args = sys.argv[1:] if argv is None else list(argv)
+    ros_args: list[str] = []
+    if "--ros-args" in args:
+        index = args.index("--ros-args")
+        args, ros_args = args[:index], args[index:]
+    parser = argparse.ArgumentParser(prog=prog)
+    parser.add_argument("--config", help="node YAML (defaults for missing keys)")
+    return parser.parse_args(args), ros_args
+
+
+def declare_config(node: Any, config: C) -> C:
+    """Declare every config field as a ROS parameter (value from the file, or a ``-p``
+    override) with its description, and return the config read back from the parameters."""
+    from rcl_interfaces.msg import ParameterDescriptor  # noqa: PLC0415 (ROS only in a node)
+    from rclpy.parameter import Parameter  # noqa: PLC0415 (ROS only in a node)
+
+    helps = field_help(type(config))
+    values: dict[str, Any] = {}
+    for key, value in config_to_mapping(config).items():
+        descriptor = ParameterDescriptor(description=helps[key])
+        if isinstance(value, list) and not value:
+            # An empty list has no type of its own: declare it as a string array.
+            declared = node.declare_parameter(key, Parameter.Type.STRING_ARRAY, descriptor)
+            values[key] = [] if declared.value is None else list(declared.value)
+        else:
+            declared = node.declare_parameter(key, value, descriptor).value
+            values[key] = list(declared) if isinstance(value, list) else declared
+    return config_from_mapping(type(config), values)
+
+
+def run_node(
+    prog: str, cls: type[C], factory: Callable[[C], Any], argv: Sequence[str] | None
+) -> int:
+    """Run one node until SIGINT/SIGTERM; the node's ``close()`` runs before shutdown.
+
+    ``factory(config)`` returns an rclpy Node (created after rclpy.init) with ``close()``.
+    """
+    import rclpy  # noqa: PLC0415 (ROS only in a node)
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 (ROS only in a node)
+    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415 (ROS only in a node)
+
+    args, ros_args = _split_args(prog, argv)
+    try:
+        config = load_node_config(cls, args.config)
+    except LblError as err:
+        print(f"{prog}: {err}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    rclpy.init(args=[prog, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    node = None
+    executor = SingleThreadedExecutor()
+    try:
+        node = factory(config)
+        executor.add_node(node)
+        while not stop.is_set() and not getattr(node, "done", False):
+            executor.spin_once(timeout_sec=0.1)
+        node.close(executor)
+        return int(getattr(node, "exit_code", 0))
+    except LblError as err:
+        print(f"{prog}: {err}", file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            executor.remove_node(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def run_plain(prog: str, cls: type[C], body: Callable[[C], int], argv: Sequence[str] | None) -> int:
+    """Run ``body(config)`` inside an rclpy context (for the step master); SIGINT ends it."""
+    import rclpy  # noqa: PLC0415 (ROS only in a node)
+
+    args, ros_args = _split_args(prog, argv)
+    try:
+        config = load_node_config(cls, args.config)
+    except LblError as err:
+        print(f"{prog}: {err}", file=sys.stderr)
+        return 2
+    rclpy.init(args=[prog, *ros_args])
+    try:
+        return body(config)
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        rclpy.try_shutdown()
+
+
+def node_main(argv: Sequence[str] | None = None) -> int:
+    """``lbl node NAME --config F``: run one node in this process."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    if not args or args[0] not in NODE_MODULES:
+        print(f"usage: lbl node {{{','.join(NODE_MODULES)}}} [--config F]", file=sys.stderr)
+        return 2
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    module = importlib.import_module(NODE_MODULES[args[0]])
+    return int(module.main(args[1:]) or 0)
