@@ -21,7 +21,7 @@ from typing import Any, TypeVar
 import yaml
 
 from lbl_estimator.errors import ConfigError
-from lbl_nodes.ranging_schedule import ScheduleConfig, validate_schedule_config
+from lbl_nodes.devices.ranging_schedule import ScheduleConfig, validate_schedule_config
 from lbl_nodes.topics import DEFAULT_SIM_START_S
 
 __all__ = [

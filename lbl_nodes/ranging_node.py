@@ -1,8 +1,8 @@
 """Ranging node: one surface node's deck box and GPS, pinging in its GPS-timed window.
 
-The schedule is :mod:`lbl_nodes.ranging_schedule` (see its docstring for the GPS-loss policy:
-holdover on the system clock for ``holdover_s``, flagged ``gps_time_degraded``, then no pings
-until GPS time returns). This node only feeds it: GPS fixes from
+The schedule is :mod:`lbl_nodes.devices.ranging_schedule` (see its docstring for the GPS-loss
+policy: holdover on the system clock for ``holdover_s``, flagged ``gps_time_degraded``, then no
+pings until GPS time returns). This node only feeds it: GPS fixes from
 :class:`~lbl_nodes.devices.nmea.NmeaReader`, detections from
 :class:`~lbl_nodes.devices.udb9000.DeckBoxDriver`, and clock ticks at the schedule's
 deadlines; it writes the ping when told and publishes every ping's outcome as
@@ -12,7 +12,7 @@ start; position: the GPS fix, also in local north/east of the array origin), and
 simulation after the first measurement in each ``diagnostics_period_s`` of simulated time (as
 the emulators pace theirs, :func:`~lbl_nodes.diagnostics.next_due_ns`).
 
-In the field it first runs the start-up self-check (:mod:`lbl_nodes.selfcheck`: deck box,
+In the field it first runs the start-up self-check (:mod:`lbl_nodes.devices.selfcheck`: deck box,
 GPS fix and time, laptop clock) and, if anything is wrong, prints why and exits with its code.
 
 Two ways to run: in the field (``sim_sync: false``) one I/O thread waits on both ports and the
@@ -60,12 +60,7 @@ from std_msgs.msg import Header
 from lbl_estimator.types import Rejection
 from lbl_nodes.devices.framing import DeviceError
 from lbl_nodes.devices.nmea import GpsFix, LocalTangentPlane, NmeaReader
-from lbl_nodes.devices.reconnect import Backoff, Outage, attempt_due, failed, lost
-from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
-from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
-from lbl_nodes.diagnostics import key_values, next_due_ns
-from lbl_nodes.params import RangingNodeConfig, schedule_config
-from lbl_nodes.ranging_schedule import (
+from lbl_nodes.devices.ranging_schedule import (
     DeckBoxReply,
     Event,
     GpsTime,
@@ -80,8 +75,13 @@ from lbl_nodes.ranging_schedule import (
     step,
     time_source,
 )
+from lbl_nodes.devices.reconnect import Backoff, Outage, attempt_due, failed, lost
+from lbl_nodes.devices.selfcheck import run_field_selfcheck
+from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
+from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
+from lbl_nodes.diagnostics import key_values, next_due_ns
+from lbl_nodes.params import RangingNodeConfig, schedule_config
 from lbl_nodes.runtime import declare_config, run_node, s_to_ns, stamp_of, steady_clock
-from lbl_nodes.selfcheck import run_field_selfcheck
 from lbl_nodes.sim_clock import (
     CountingPort,
     Phase,

@@ -22,6 +22,15 @@ import yaml
 from mcap_ros2.reader import read_ros2_messages
 
 from lbl_estimator.errors import ConfigError
+from lbl_nodes.devices.ranging_schedule import (
+    GpsTime,
+    NodePosition,
+    ScheduleConfig,
+    SendPing,
+    Tick,
+    initial_state,
+    step,
+)
 from lbl_nodes.devices.reconnect import Backoff, attempt_due, failed, lost
 from lbl_nodes.faults import (
     FaultKind,
@@ -33,15 +42,6 @@ from lbl_nodes.faults import (
     parse_faults,
 )
 from lbl_nodes.params import CONFIG_DIR
-from lbl_nodes.ranging_schedule import (
-    GpsTime,
-    NodePosition,
-    ScheduleConfig,
-    SendPing,
-    Tick,
-    initial_state,
-    step,
-)
 from lbl_nodes.topics import DEFAULT_SIM_START_S
 
 MINUTES = 9.5

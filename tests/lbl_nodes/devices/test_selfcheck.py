@@ -20,10 +20,7 @@ import yaml
 from lbl_nodes.devices.gps_emulator import GpsEmulator
 from lbl_nodes.devices.nmea import GpsFix, NmeaReader
 from lbl_nodes.devices.pty import PtyPair, open_pty
-from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
-from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT
-from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
-from lbl_nodes.selfcheck import (
+from lbl_nodes.devices.selfcheck import (
     GpsObservation,
     GpsSample,
     Problem,
@@ -32,6 +29,9 @@ from lbl_nodes.selfcheck import (
     gps_findings,
     run_selfcheck,
 )
+from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
+from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT
+from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
 
 POSITION = (48.1501, -122.4210)
 COMMAND_TIMEOUT_S = 0.3

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lbl_estimator.errors import ConfigError
-from lbl_nodes.ranging_schedule import (
+from lbl_nodes.devices.ranging_schedule import (
     NO_GPS_POSITION,
     DeckBoxReply,
     GpsTime,
