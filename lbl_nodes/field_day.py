@@ -521,12 +521,12 @@ def _build_graph(day: FieldDay, out: Path) -> _Graph:
     """Every node of the day, in this process (call inside an rclpy context)."""
     from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
 
-    from lbl_nodes.deck_box_emulator_node import DeckBoxEmulatorNode  # noqa: PLC0415
-    from lbl_nodes.estimator_node import EstimatorNode  # noqa: PLC0415
-    from lbl_nodes.glider_node import GliderNode  # noqa: PLC0415
-    from lbl_nodes.gps_emulator_node import GpsEmulatorNode  # noqa: PLC0415
-    from lbl_nodes.ranging_node import RangingNode  # noqa: PLC0415
-    from lbl_nodes.recorder import RecorderNode  # noqa: PLC0415
+    from lbl_nodes.nodes.estimator import EstimatorNode  # noqa: PLC0415
+    from lbl_nodes.nodes.ranging import RangingNode  # noqa: PLC0415
+    from lbl_nodes.nodes.recorder import RecorderNode  # noqa: PLC0415
+    from lbl_nodes.nodes.simulated.deck_box_emulator import DeckBoxEmulatorNode  # noqa: PLC0415
+    from lbl_nodes.nodes.simulated.glider import GliderNode  # noqa: PLC0415
+    from lbl_nodes.nodes.simulated.gps_emulator import GpsEmulatorNode  # noqa: PLC0415
 
     executor = SingleThreadedExecutor()
     nodes: dict[str, Any] = {}

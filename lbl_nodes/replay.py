@@ -4,10 +4,10 @@
 
 The bag's ``/lbl/ranges`` and ``/lbl/glider/attitude`` (and ``/sim/glider/truth`` when the bag
 holds it, for ``lbl report``) are published again as their recorded CDR bytes (raw
-publishers: byte-identical messages) into a live :class:`~lbl_nodes.estimator_node.EstimatorNode`
+publishers: byte-identical messages) into a live :class:`~lbl_nodes.nodes.estimator.EstimatorNode`
 configured by ``--config`` (the node YAML of ``lbl node estimator``; its ``estimator_config``
 key names the ``lbl estimate`` YAML, so a field day can be re-run with new filter settings).
-The project's :class:`~lbl_nodes.recorder.RecorderNode` writes the replayed inputs and the
+The project's :class:`~lbl_nodes.nodes.recorder.RecorderNode` writes the replayed inputs and the
 estimator's outputs (``/lbl/pose``, ``/lbl/odometry``, ``/lbl/current``, ``/diagnostics``,
 ``/lbl/track``, ``/lbl/nodes``) into OUT (a new folder; one split, ``OUT/split_0000/``).
 
@@ -155,8 +155,8 @@ class _Replay:
         from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
         from rosgraph_msgs.msg import Clock  # noqa: PLC0415
 
-        from lbl_nodes.estimator_node import EstimatorNode  # noqa: PLC0415
-        from lbl_nodes.recorder import RecorderNode  # noqa: PLC0415
+        from lbl_nodes.nodes.estimator import EstimatorNode  # noqa: PLC0415
+        from lbl_nodes.nodes.recorder import RecorderNode  # noqa: PLC0415
 
         topics = (*types, *ESTIMATOR_OUTPUTS)
         self.recorder = RecorderNode(

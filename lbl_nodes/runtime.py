@@ -58,12 +58,12 @@ __all__ = [
 
 #: ``lbl node NAME`` -> module with main(argv)
 NODE_MODULES = {
-    "ranging": "lbl_nodes.ranging_node",
-    "deck_box_emulator": "lbl_nodes.deck_box_emulator_node",
-    "gps_emulator": "lbl_nodes.gps_emulator_node",
-    "glider": "lbl_nodes.glider_node",
-    "estimator": "lbl_nodes.estimator_node",
-    "recorder": "lbl_nodes.recorder",
+    "ranging": "lbl_nodes.nodes.ranging",
+    "deck_box_emulator": "lbl_nodes.nodes.simulated.deck_box_emulator",
+    "gps_emulator": "lbl_nodes.nodes.simulated.gps_emulator",
+    "glider": "lbl_nodes.nodes.simulated.glider",
+    "estimator": "lbl_nodes.nodes.estimator",
+    "recorder": "lbl_nodes.nodes.recorder",
     "sim_clock": "lbl_nodes.sim_clock",
 }
 

@@ -26,19 +26,19 @@ from rclpy.serialization import serialize_message
 from rosbags.rosbag2 import Writer
 from std_msgs.msg import Header
 
-import lbl_nodes.recorder as recorder_module
-from lbl_nodes.deck_box_emulator_node import DeckBoxEmulatorNode
+import lbl_nodes.nodes.recorder as recorder_module
 from lbl_nodes.diagnostics import level_name, next_due_ns, values_of
-from lbl_nodes.glider_node import GliderNode, flight_phase
-from lbl_nodes.gps_emulator_node import GpsEmulatorNode
 from lbl_nodes.monitor import Snapshot, table_model
+from lbl_nodes.nodes.recorder import RecorderNode
+from lbl_nodes.nodes.simulated.deck_box_emulator import DeckBoxEmulatorNode
+from lbl_nodes.nodes.simulated.glider import GliderNode, flight_phase
+from lbl_nodes.nodes.simulated.gps_emulator import GpsEmulatorNode
 from lbl_nodes.params import (
     DeckBoxEmulatorConfig,
     GliderNodeConfig,
     GpsEmulatorConfig,
     RecorderConfig,
 )
-from lbl_nodes.recorder import RecorderNode
 from lbl_nodes.sim_clock import DEFER, Phase, StepRequest, collect_participants
 from lbl_nodes.topics import TOPICS
 

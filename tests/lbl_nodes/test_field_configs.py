@@ -8,8 +8,8 @@ import pytest
 import rclpy
 
 from lbl_estimator.errors import ConfigError
+from lbl_nodes.nodes.recorder import RecorderNode
 from lbl_nodes.params import RangingNodeConfig, RecorderConfig, load_node_config
-from lbl_nodes.recorder import RecorderNode
 
 FIELD = Path(__file__).parents[2] / "docs" / "field"
 

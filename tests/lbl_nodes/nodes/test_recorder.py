@@ -22,7 +22,7 @@ from rosbags.highlevel import AnyReader
 from std_msgs.msg import Header
 
 from lbl_nodes.bagfiles import BagError
-from lbl_nodes.recorder import header_stamp_ns
+from lbl_nodes.nodes.recorder import header_stamp_ns
 
 START_S = 1_279_216_800
 
@@ -41,7 +41,7 @@ def _start_recorder(tmp_path: Path, **settings: float) -> tuple[Path, subprocess
     mapping = {"out_dir": str(out), "topics": ["/lbl/ranges lbl_msgs/msg/RangeMeasurement"]}
     config.write_text(yaml.safe_dump({**mapping, **settings}), encoding="utf-8")
     recorder = subprocess.Popen(
-        [sys.executable, "-m", "lbl_nodes.recorder", "--config", str(config)],
+        [sys.executable, "-m", "lbl_nodes.nodes.recorder", "--config", str(config)],
         env=dict(os.environ, PYTHONUNBUFFERED="1"),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

@@ -18,7 +18,7 @@ from std_msgs.msg import Header
 from lbl_estimator.config import load_config
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.types import StateIndex
-from lbl_nodes.estimator_node import EstimatorNode, enu_pose
+from lbl_nodes.nodes.estimator import EstimatorNode, enu_pose
 from lbl_nodes.params import EstimatorNodeConfig
 from lbl_nodes.topics import TOPICS
 from sim.section5 import Section5Config, simulate

@@ -21,7 +21,8 @@ step after it a new pty is opened, the link re-pointed (``FAULT unplug_deck_box 
 the ranging node's announced total, as nothing of the old one can arrive any more.
 
 The node's transducer position at the ping is the buoy's true position (the same
-:func:`~lbl_nodes.gps_emulator_node.buoy_track` as its GPS emulator) at the configured depth.
+:func:`~lbl_nodes.nodes.simulated.buoy.buoy_track` as its GPS emulator) at the configured
+depth.
 Each ping received is traced as ``TRACE ping <node> <ping ns>``, each reply written as
 ``TRACE reply <node> <ping ns> <wall ns>`` on stdout.
 
@@ -57,7 +58,7 @@ from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
 from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
 from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.faults import FaultKind, active_fault, parse_device_faults
-from lbl_nodes.gps_emulator_node import buoy_track
+from lbl_nodes.nodes.simulated.buoy import buoy_track
 from lbl_nodes.params import DeckBoxEmulatorConfig
 from lbl_nodes.runtime import declare_config, ns_to_s, run_node, s_to_ns, stamp_of, steady_clock
 from lbl_nodes.sim_clock import (

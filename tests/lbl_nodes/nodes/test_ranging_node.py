@@ -15,8 +15,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from lbl_nodes.devices.gps_emulator import GpsEmulator
 from lbl_nodes.devices.pty import open_pty
 from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
+from lbl_nodes.nodes.ranging import RangingNode
 from lbl_nodes.params import RangingNodeConfig
-from lbl_nodes.ranging_node import RangingNode
 from lbl_nodes.topics import TOPICS
 
 RTT_S = 0.5

@@ -33,28 +33,20 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
-from lbl_nodes.devices.gps_emulator import GpsEmulator, PositionSource, drifting_buoy
+from lbl_nodes.devices.gps_emulator import GpsEmulator
 from lbl_nodes.devices.nmea import LocalTangentPlane
 from lbl_nodes.devices.pty import PtyFullError, open_pty
 from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.faults import DeviceFault, FaultKind, active_fault, parse_device_faults
-from lbl_nodes.params import BuoyConfig, GpsEmulatorConfig
+from lbl_nodes.nodes.simulated.buoy import buoy_track
+from lbl_nodes.params import GpsEmulatorConfig
 from lbl_nodes.runtime import NS_PER_S, declare_config, ns_to_s, run_node, stamp_of_ns
 from lbl_nodes.sim_clock import CountingPty, Phase, SimParticipant, StepRequest
 from lbl_nodes.topics import TOPICS
 
-__all__ = ["GpsEmulatorNode", "buoy_track", "main"]
+__all__ = ["GpsEmulatorNode", "main"]
 
 _NS = NS_PER_S
-
-
-def buoy_track(config: BuoyConfig) -> PositionSource:
-    """The buoy's (latitude, longitude) in degrees at time t (s), from its anchor config."""
-    plane = LocalTangentPlane(config.origin_latitude_deg, config.origin_longitude_deg)
-    anchor_lat, anchor_lon = plane.to_lat_lon(config.anchor_north_m, config.anchor_east_m)
-    return drifting_buoy(
-        anchor_lat, anchor_lon, config.anchor_radius_m, config.swing_period_s, config.buoy_seed
-    )
 
 
 class GpsEmulatorNode(Node):
