@@ -19,13 +19,13 @@ the offset of ``gps_time_jump`` (s, + or -). The faults:
 - ``restart_estimator`` (0 s): SIGKILL of the estimator, restarted ``duration_s`` later.
 
 Device faults are handed to the emulators in their config (``faults`` entries, absolute
-simulated times); each emulator prints ``FAULT <kind> begin|end <ns>``. Process faults are
-done by :class:`FaultInjector`, a participant of the step protocol inside the launcher
-process: at the step of a fault it kills the process (SIGKILL), and at the step of its restart
-it starts it again and holds that step until the process is ``READY``. A restarted participant
-acts from the first phase 1 the step master lists it in (:mod:`lbl_nodes.sim_clock`): once DDS
-has matched its hello, at most a few simulated seconds later at the graph's speed; a ranging
-node pings no window before. A killed process's log is kept as ``logs/NAME.killedK.log``.
+simulated times); each emulator prints ``FAULT <kind> begin|end <ns>``. Process faults are done
+by :class:`FaultInjector`, a participant of the step protocol inside the launcher process: at
+the step of a fault it kills the process (SIGKILL), and at the step of its restart it starts it
+again and holds that step until the process is ``READY``. A restarted participant acts from the
+first phase 1 the step master lists it in (:mod:`lbl_nodes.harness.protocol`): once DDS has
+matched its hello, at most a few simulated seconds later at the graph's speed; a ranging node
+pings no window before. A killed process's log is kept as ``logs/NAME.killedK.log``.
 
 :func:`analyse_run` checks a run afterwards: every ping a deck-box emulator received
 (``TRACE ping`` lines of its log) must have its measurement in the bag (all splits, the
@@ -284,7 +284,7 @@ class FaultInjector:
         from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
         from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
 
-        from lbl_nodes.sim_clock import SimParticipant  # noqa: PLC0415
+        from lbl_nodes.harness.protocol import SimParticipant  # noqa: PLC0415
 
         context = rclpy.Context()
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
@@ -307,7 +307,7 @@ class FaultInjector:
             self._thread.join(5.0)
 
     def _on_step(self, request: Any) -> int | None:
-        from lbl_nodes.sim_clock import Phase  # noqa: PLC0415
+        from lbl_nodes.harness.protocol import Phase  # noqa: PLC0415
 
         if request.phase == Phase.DEVICES_WRITE:
             while self.actions and self.actions[0].time_ns <= request.time_ns:

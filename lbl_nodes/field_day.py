@@ -6,14 +6,14 @@ The same node classes as ``lbl launch sim`` (3 GPS emulators, 3 deck-box emulato
 nodes, glider, estimator, recorder) run as real rclpy nodes in this process, on one
 ``SingleThreadedExecutor`` (DDS discovery OFF unless set otherwise), the drivers and the
 emulators talking over real ptys. Instead of the DDS step barrier an in-process master calls
-each participant's step handler directly, in phase order (:func:`lbl_nodes.sim_clock.run_steps`,
-the stepping core ``lbl launch sim`` uses too), jumps from event to event and drains the
-executor (until a round finds no work) only after a step in which something was published or
-a simulated-time timer fell due. Time never waits for the wall clock; the same seed gives the
-same measurements and estimates. Once the run starts the nodes have no parameter services,
-type-description services or wall-clock timers (``ros2 param`` could not reach them anyway):
-each would lengthen every executor wait. The master counts the wall time of each component
-(``component_wall_s`` in ``summary.json``).
+each participant's step handler directly, in phase order
+(:func:`lbl_nodes.harness.master.run_steps`, the stepping core ``lbl launch sim`` uses too),
+jumps from event to event and drains the executor (until a round finds no work) only after a
+step in which something was published or a simulated-time timer fell due. Time never waits for
+the wall clock; the same seed gives the same measurements and estimates. Once the run starts the
+nodes have no parameter services, type-description services or wall-clock timers (``ros2 param``
+could not reach them anyway): each would lengthen every executor wait. The master counts the
+wall time of each component (``component_wall_s`` in ``summary.json``).
 
 The default day is the report's Port Susan setting (Techy, Morgansen & Woolsey 2010, Secs. 2.3
 and 6): three nodes 1 km apart with transponders at 20 m, a 12 s ranging cycle (three 4 s
@@ -64,6 +64,16 @@ from lbl_estimator.config import config_from_mapping as estimator_config_from_ma
 from lbl_estimator.errors import ConfigError, LblError
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.sound_speed import SoundSpeedProfile
+from lbl_nodes.harness.master import run_steps
+from lbl_nodes.harness.protocol import (
+    DEFER,
+    Ack,
+    Phase,
+    SimParticipant,
+    SimulationError,
+    StepRequest,
+    collect_participants,
+)
 from lbl_nodes.params import (
     DeckBoxEmulatorConfig,
     EstimatorNodeConfig,
@@ -74,16 +84,6 @@ from lbl_nodes.params import (
     config_to_mapping,
 )
 from lbl_nodes.runtime import ns_to_s, s_to_ns
-from lbl_nodes.sim_clock import (
-    DEFER,
-    Ack,
-    Phase,
-    SimParticipant,
-    SimulationError,
-    StepRequest,
-    collect_participants,
-    run_steps,
-)
 from lbl_nodes.topics import DEFAULT_SIM_START_S
 from sim.glider import GliderParams, TidalCurrent
 from sim.seaglider_files import load_dive
@@ -345,7 +345,7 @@ def drain_executor(executor: Any, nodes: list[Any] | None = None) -> int:
 class InProcessMaster:
     """Steps participants that live in this process (see the module docstring).
 
-    ``run_phase`` is the phase runner of :func:`~lbl_nodes.sim_clock.run_steps`: it calls each
+    ``run_phase`` is the phase runner of :func:`~lbl_nodes.harness.master.run_steps`: it calls each
     participant's handler in a fixed order (a deferred one is completed before the next is
     called, by spinning its node and the ``servers``, the nodes whose services it calls: the
     glider), and after the last phase of a step drains the other nodes of the executor (the

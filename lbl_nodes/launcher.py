@@ -10,7 +10,7 @@ outputs before the context shuts down.
 order, the recorder (waits until it is subscribed), the estimator, 3 GPS emulators and 3
 deck-box emulators (each prints the path of its pty), the glider (a dive profile, or the real
 Seaglider dive of ``--eng``), the 3 ranging nodes (given the pty paths) and last the step
-master (lbl_nodes.sim_clock); each node prints ``READY`` once its publishers are matched.
+master (lbl_nodes.harness.protocol); each node prints ``READY`` once its publishers are matched.
 At the end it stops the simulation participants, then the estimator, then the recorder (SIGINT,
 in that order), and writes ``OUT/summary.json`` with the wall time and each process's CPU time.
 Outputs: ``OUT/bag/split_NNNN/`` (rosbag2 MCAP), ``OUT/logs/NAME.log``, ``OUT/config/NAME.yaml``.

@@ -79,7 +79,7 @@ class RangingNodeConfig:
     )
     selfcheck_gps_s: float = _f(5.0, "start-up self-check (field): listen to the GPS at most, s")
     clock_tolerance_s: float = _f(0.5, "start-up self-check: largest |laptop clock - GPS time|, s")
-    sim_sync: bool = _f(False, "simulation: act only on /sim/step (see lbl_nodes.sim_clock)")
+    sim_sync: bool = _f(False, "simulation: act only on /sim/step (see lbl_nodes.harness.protocol)")
     sim_participant: str = _f("", "simulation: participant name ('' = ranging_<node_id>)")
     sim_gps_peer: str = _f("", "simulation: GPS emulator's name ('' = gps_emulator_<id>)")
     sim_deck_box_peer: str = _f("", "simulation: deck box emulator ('' = deck_box_emulator_<id>)")

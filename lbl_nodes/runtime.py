@@ -64,7 +64,7 @@ NODE_MODULES = {
     "glider": "lbl_nodes.nodes.simulated.glider",
     "estimator": "lbl_nodes.nodes.estimator",
     "recorder": "lbl_nodes.nodes.recorder",
-    "sim_clock": "lbl_nodes.sim_clock",
+    "sim_clock": "lbl_nodes.harness.master",
 }
 
 NS_PER_S = 1_000_000_000

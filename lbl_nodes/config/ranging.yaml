@@ -49,7 +49,7 @@ diagnostics_period_s: 1.0
 selfcheck_gps_s: 5.0
 # start-up self-check: largest |laptop clock - GPS time|, s
 clock_tolerance_s: 0.5
-# simulation: act only on /sim/step (see lbl_nodes.sim_clock)
+# simulation: act only on /sim/step (see lbl_nodes.harness.protocol)
 sim_sync: false
 # simulation: participant name ('' = ranging_<node_id>)
 sim_participant: ''

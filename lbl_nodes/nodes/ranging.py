@@ -80,15 +80,10 @@ from lbl_nodes.devices.selfcheck import run_field_selfcheck
 from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
 from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
 from lbl_nodes.diagnostics import key_values, next_due_ns
+from lbl_nodes.harness.ports import CountingPort, wait_until_received
+from lbl_nodes.harness.protocol import Phase, SimParticipant, StepRequest
 from lbl_nodes.params import RangingNodeConfig, schedule_config
 from lbl_nodes.runtime import declare_config, run_node, s_to_ns, stamp_of, steady_clock
-from lbl_nodes.sim_clock import (
-    CountingPort,
-    Phase,
-    SimParticipant,
-    StepRequest,
-    wait_until_received,
-)
 from lbl_nodes.topics import TOPICS
 
 __all__ = ["RangingNode", "main"]

@@ -28,6 +28,7 @@ from std_msgs.msg import Header
 
 import lbl_nodes.nodes.recorder as recorder_module
 from lbl_nodes.diagnostics import level_name, next_due_ns, values_of
+from lbl_nodes.harness.protocol import DEFER, Phase, StepRequest, collect_participants
 from lbl_nodes.monitor import Snapshot, table_model
 from lbl_nodes.nodes.recorder import RecorderNode
 from lbl_nodes.nodes.simulated.deck_box_emulator import DeckBoxEmulatorNode
@@ -39,7 +40,6 @@ from lbl_nodes.params import (
     GpsEmulatorConfig,
     RecorderConfig,
 )
-from lbl_nodes.sim_clock import DEFER, Phase, StepRequest, collect_participants
 from lbl_nodes.topics import TOPICS
 
 pytestmark = pytest.mark.graph

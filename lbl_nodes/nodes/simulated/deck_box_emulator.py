@@ -5,7 +5,7 @@ Owns a pty through :class:`~lbl_nodes.devices.udb9000_emulator.DeckBoxEmulator` 
 path, or ``pty_link``, a symbolic link to it (a stable name like ``/dev/serial/by-id/...``).
 It answers configuration commands on the wall clock (a 20 ms poll, also while the simulation
 runs, so that a ranging node can configure the box again after a restart or a replug); it
-steps with :mod:`lbl_nodes.sim_clock`:
+steps with :mod:`lbl_nodes.harness.protocol`:
 
 - phase 1: writes the reply lines whose arrival time is the step time;
 - phase 3: reads the port; for each ping it publishes the ``lbl_msgs/Interrogation`` on
@@ -58,17 +58,11 @@ from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
 from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
 from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.faults import FaultKind, active_fault, parse_device_faults
+from lbl_nodes.harness.ports import CountingPty, wait_until_received
+from lbl_nodes.harness.protocol import DEFER, Phase, SimParticipant, StepRequest
 from lbl_nodes.nodes.simulated.buoy import buoy_track
 from lbl_nodes.params import DeckBoxEmulatorConfig
 from lbl_nodes.runtime import declare_config, ns_to_s, run_node, s_to_ns, stamp_of, steady_clock
-from lbl_nodes.sim_clock import (
-    DEFER,
-    CountingPty,
-    Phase,
-    SimParticipant,
-    StepRequest,
-    wait_until_received,
-)
 from lbl_nodes.topics import TOPICS
 
 __all__ = ["DeckBoxEmulatorNode", "main"]

@@ -41,6 +41,7 @@ from std_msgs.msg import Header
 
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.diagnostics import key_values, next_due_ns
+from lbl_nodes.harness.protocol import Phase, SimParticipant, StepRequest
 from lbl_nodes.params import GliderNodeConfig
 from lbl_nodes.runtime import (
     declare_config,
@@ -51,7 +52,6 @@ from lbl_nodes.runtime import (
     stamp_of,
     steady_clock,
 )
-from lbl_nodes.sim_clock import Phase, SimParticipant, StepRequest
 from lbl_nodes.topics import TOPICS
 from sim.channel import AcousticChannel, ChannelConfig, LossReason, SoundSpeedModel
 from sim.glider import (
