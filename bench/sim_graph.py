@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lbl_nodes.launcher import launch_sim
+from lbl_nodes.harness.launch import launch_sim
 
 
 def _traces(path: Path, kind: str) -> dict[tuple[int, int], int]:

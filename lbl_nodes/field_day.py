@@ -942,7 +942,7 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0911 (one return per
             return 2
         shutil.rmtree(out)
     if args.faults is not None:
-        from lbl_nodes.launcher import launch_sim  # noqa: PLC0415
+        from lbl_nodes.harness.launch import launch_sim  # noqa: PLC0415
 
         minutes = args.hours * 60.0 if args.hours is not None else args.dives * 60.0
         return launch_sim(minutes, out, args.seed, args.glider_log, args.faults)

@@ -102,7 +102,9 @@ class BuoyConfig:
     swing_period_s: float = _f(600.0, "period of the buoy's swing about the anchor, s")
     buoy_seed: int = _f(1, "seed of the swing's bearing, amplitude and phases")
     sim_participant: str = _f("", "participant name ('' = <node kind>_<node_id>)")
-    faults: tuple[str, ...] = _f((), "injected faults 'KIND START END JUMP', s (lbl_nodes.faults)")
+    faults: tuple[str, ...] = _f(
+        (), "injected faults 'KIND START END JUMP', s (lbl_nodes.nodes.simulated.faults)"
+    )
     diagnostics_period_s: float = _f(10.0, "period of /diagnostics, s (simulated time)")
 
 

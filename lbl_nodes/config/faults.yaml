@@ -1,4 +1,4 @@
-# Fault-injection schedule for `lbl launch sim --faults FAULTS.yaml` (lbl_nodes.faults).
+# Fault-injection schedule for `lbl launch sim --faults FAULTS.yaml` (lbl_nodes.harness.faults).
 # One entry per fault, on the simulated clock:
 #   at_min      simulated minutes after the start
 #   fault       unplug_deck_box | gps_fix_lost | gps_silent | gps_time_jump |

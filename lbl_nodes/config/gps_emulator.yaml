@@ -19,7 +19,7 @@ swing_period_s: 600.0
 buoy_seed: 1
 # participant name ('' = <node kind>_<node_id>)
 sim_participant: ''
-# injected faults 'KIND START END JUMP', s (lbl_nodes.faults)
+# injected faults 'KIND START END JUMP', s (lbl_nodes.nodes.simulated.faults)
 faults: []
 # period of /diagnostics, s (simulated time)
 diagnostics_period_s: 10.0

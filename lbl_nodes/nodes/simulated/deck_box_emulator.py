@@ -14,11 +14,11 @@ steps with :mod:`lbl_nodes.harness.protocol`:
   schedules the reply (if any) at ping time + RTT. The step is acknowledged once every
   service call of the step has returned.
 
-Faults (``faults`` entries ``unplug_deck_box``, :mod:`lbl_nodes.faults`): in phase 1 of the
-first step inside the outage the pty is closed and the link removed; in phase 1 of the first
-step after it a new pty is opened, the link re-pointed (``FAULT unplug_deck_box begin|end
-<ns>`` on stdout). Replies due meanwhile are lost; the byte count of the new pty starts from
-the ranging node's announced total, as nothing of the old one can arrive any more.
+Faults (``faults`` entries ``unplug_deck_box``, :mod:`lbl_nodes.nodes.simulated.faults`): in
+phase 1 of the first step inside the outage the pty is closed and the link removed; in phase 1
+of the first step after it a new pty is opened, the link re-pointed (``FAULT unplug_deck_box
+begin|end <ns>`` on stdout). Replies due meanwhile are lost; the byte count of the new pty
+starts from the ranging node's announced total, as nothing of the old one can arrive any more.
 
 The node's transducer position at the ping is the buoy's true position (the same
 :func:`~lbl_nodes.nodes.simulated.buoy.buoy_track` as its GPS emulator) at the configured
@@ -57,10 +57,10 @@ from lbl_nodes.devices.pty import open_pty
 from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
 from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
 from lbl_nodes.diagnostics import key_values, next_due_ns
-from lbl_nodes.faults import FaultKind, active_fault, parse_device_faults
 from lbl_nodes.harness.ports import CountingPty, wait_until_received
 from lbl_nodes.harness.protocol import DEFER, Phase, SimParticipant, StepRequest
 from lbl_nodes.nodes.simulated.buoy import buoy_track
+from lbl_nodes.nodes.simulated.faults import FaultKind, active_fault, parse_device_faults
 from lbl_nodes.params import DeckBoxEmulatorConfig
 from lbl_nodes.runtime import declare_config, ns_to_s, run_node, s_to_ns, stamp_of, steady_clock
 from lbl_nodes.topics import TOPICS

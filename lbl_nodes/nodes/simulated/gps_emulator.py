@@ -6,7 +6,7 @@ gps_emulator.drifting_buoy`, anchored at ``anchor_north_m``/``anchor_east_m`` fr
 origin). Steps with :mod:`lbl_nodes.harness.protocol`: in phase 1 of a step at a whole second t it
 writes the burst for t; its next event is always the next whole second.
 
-Faults (``faults`` entries, :mod:`lbl_nodes.faults`), each printed as ``FAULT <kind>
+Faults (``faults`` entries, :mod:`lbl_nodes.nodes.simulated.faults`), each printed as ``FAULT <kind>
 begin|end <ns>``: ``gps_fix_lost`` (bursts with time but no fix), ``gps_silent`` (no bursts),
 ``gps_time_jump`` (the bursts' time is off by the entry's jump, s).
 
@@ -37,10 +37,15 @@ from lbl_nodes.devices.gps_emulator import GpsEmulator
 from lbl_nodes.devices.nmea import LocalTangentPlane
 from lbl_nodes.devices.pty import PtyFullError, open_pty
 from lbl_nodes.diagnostics import key_values, next_due_ns
-from lbl_nodes.faults import DeviceFault, FaultKind, active_fault, parse_device_faults
 from lbl_nodes.harness.ports import CountingPty
 from lbl_nodes.harness.protocol import Phase, SimParticipant, StepRequest
 from lbl_nodes.nodes.simulated.buoy import buoy_track
+from lbl_nodes.nodes.simulated.faults import (
+    DeviceFault,
+    FaultKind,
+    active_fault,
+    parse_device_faults,
+)
 from lbl_nodes.params import GpsEmulatorConfig
 from lbl_nodes.runtime import NS_PER_S, declare_config, ns_to_s, run_node, stamp_of_ns
 from lbl_nodes.topics import TOPICS

@@ -1,4 +1,4 @@
-"""Fault injection in the simulated node graph: ``lbl launch sim --faults FAULTS.yaml``.
+"""Room: harness. Fault injection in the simulated graph: ``lbl launch sim --faults FAULTS.yaml``.
 
 FAULTS.yaml is a list of faults on the simulated clock (example: ``config/faults.yaml``)::
 
@@ -18,14 +18,16 @@ the offset of ``gps_time_jump`` (s, + or -). The faults:
 - ``kill_recorder`` (0 s): SIGKILL of the recorder, restarted ``duration_s`` later.
 - ``restart_estimator`` (0 s): SIGKILL of the estimator, restarted ``duration_s`` later.
 
-Device faults are handed to the emulators in their config (``faults`` entries, absolute
-simulated times); each emulator prints ``FAULT <kind> begin|end <ns>``. Process faults are done
-by :class:`FaultInjector`, a participant of the step protocol inside the launcher process: at
-the step of a fault it kills the process (SIGKILL), and at the step of its restart it starts it
-again and holds that step until the process is ``READY``. A restarted participant acts from the
-first phase 1 the step master lists it in (:mod:`lbl_nodes.harness.protocol`): once DDS has
-matched its hello, at most a few simulated seconds later at the graph's speed; a ranging node
-pings no window before. A killed process's log is kept as ``logs/NAME.killedK.log``.
+Device faults are handed to the emulators in their config (``faults`` entries of
+:mod:`lbl_nodes.nodes.simulated.faults`, absolute simulated times); each emulator prints
+``FAULT <kind> begin|end <ns>``. Process faults are done by :class:`FaultInjector`, a
+participant of the step protocol inside the launcher process: at the step of a fault it kills
+the process (SIGKILL), and at the step of its restart it starts it again and holds that step
+until the process is ``READY``. A restarted participant acts from the first phase 1 the step
+master lists it in (:mod:`lbl_nodes.harness.protocol`): once DDS has matched its hello, at most
+a few simulated seconds later at the graph's speed; a ranging node pings no window before. A
+killed process's log is kept as ``logs/NAME.killedK.log``. The injector acts on the graph
+through :class:`FaultTarget` (the launcher's process graph).
 
 :func:`analyse_run` checks a run afterwards: every ping a deck-box emulator received
 (``TRACE ping`` lines of its log) must have its measurement in the bag (all splits, the
@@ -36,64 +38,48 @@ the split a killed recorder had open); no ping outside its node's window or twic
 
 from __future__ import annotations
 
-import enum
+import dataclasses
 import json
 import math
-import os
-import signal
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
+import rclpy
 import yaml
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
 from lbl_estimator.errors import ConfigError, LblError
 from lbl_estimator.types import Rejection
+from lbl_nodes.bagfiles import BagError
+from lbl_nodes.bagfiles.recover import recover_bag
+from lbl_nodes.harness.protocol import Phase, SimParticipant, StepRequest
+from lbl_nodes.nodes.simulated.faults import (
+    DEVICE_FAULTS,
+    DeviceFault,
+    FaultKind,
+    device_fault_entry,
+)
 from lbl_nodes.runtime import s_to_ns, stamp_ns
 
 __all__ = [
-    "DEVICE_FAULTS",
-    "DeviceFault",
     "Fault",
     "FaultInjector",
-    "FaultKind",
     "FaultOutcome",
     "FaultReport",
-    "active_fault",
+    "FaultTarget",
     "analyse_run",
     "apply_to_configs",
     "device_fault_entries",
     "format_table",
     "load_faults",
-    "parse_device_faults",
     "parse_faults",
 ]
 
-
-class FaultKind(enum.Enum):
-    """What goes wrong."""
-
-    UNPLUG_DECK_BOX = "unplug_deck_box"
-    GPS_FIX_LOST = "gps_fix_lost"
-    GPS_SILENT = "gps_silent"
-    GPS_TIME_JUMP = "gps_time_jump"
-    KILL_RANGING_NODE = "kill_ranging_node"
-    KILL_RECORDER = "kill_recorder"
-    RESTART_ESTIMATOR = "restart_estimator"
-
-
-#: Faults done inside the emulators (the rest are done to processes by FaultInjector).
-DEVICE_FAULTS = frozenset(
-    (
-        FaultKind.UNPLUG_DECK_BOX,
-        FaultKind.GPS_FIX_LOST,
-        FaultKind.GPS_SILENT,
-        FaultKind.GPS_TIME_JUMP,
-    )
-)
 _NODE_FAULTS = DEVICE_FAULTS | {FaultKind.KILL_RANGING_NODE}
 _DEFAULT_DURATION_S = {
     FaultKind.UNPLUG_DECK_BOX: 60.0,
@@ -190,46 +176,18 @@ def load_faults(path: str | Path, nodes: int = 3) -> tuple[Fault, ...]:
 
 
 # -- device faults, inside the emulators -----------------------------------------------------------
-class DeviceFault(NamedTuple):
-    """A device fault as an emulator runs it: absolute simulated times, s."""
-
-    kind: FaultKind
-    start_s: float
-    end_s: float
-    jump_s: float
-
-
 def device_fault_entries(
     faults: Iterable[Fault], node: int, kinds: Iterable[FaultKind], start_s: float
 ) -> tuple[str, ...]:
-    """The ``faults`` config entries of one emulator: ``"KIND START_S END_S JUMP_S"``."""
+    """The ``faults`` config entries of one emulator (:mod:`lbl_nodes.nodes.simulated.faults`)."""
     wanted = frozenset(kinds)
     return tuple(
-        f"{f.kind.value} {start_s + f.at_s!r} {start_s + f.at_s + f.duration_s!r} {f.jump_s!r}"
+        device_fault_entry(
+            DeviceFault(f.kind, start_s + f.at_s, start_s + f.at_s + f.duration_s, f.jump_s)
+        )
         for f in faults
         if f.kind in wanted and f.node == node
     )
-
-
-def parse_device_faults(entries: Iterable[str]) -> tuple[DeviceFault, ...]:
-    """Inverse of :func:`device_fault_entries`; ConfigError on a malformed entry."""
-    parsed = []
-    for entry in entries:
-        parts = entry.split()
-        try:
-            kind = FaultKind(parts[0])
-            start_s, end_s, jump_s = (float(p) for p in parts[1:])
-        except (ValueError, IndexError):
-            raise ConfigError("faults", f"entry {entry!r} is not 'KIND START END JUMP'") from None
-        parsed.append(DeviceFault(kind, start_s, end_s, jump_s))
-    return tuple(parsed)
-
-
-def active_fault(
-    faults: Iterable[DeviceFault], kind: FaultKind, time_s: float
-) -> DeviceFault | None:
-    """The fault of ``kind`` in force at ``time_s`` (start inclusive, end exclusive)."""
-    return next((f for f in faults if f.kind is kind and f.start_s <= time_s < f.end_s), None)
 
 
 # -- process faults, from the launcher ------------------------------------------------------------
@@ -239,11 +197,39 @@ class _Action(NamedTuple):
     index: int  # fault index
 
 
+class FaultTarget(Protocol):
+    """What the fault injector does to the graph's processes (the launcher's process graph)."""
+
+    def running(self, name: str) -> bool:
+        """Whether process ``name`` runs."""
+        ...
+
+    def kill(self, name: str) -> int:
+        """SIGKILL ``name`` and wait for it; its log is kept as ``NAME.killedK``. Returns the
+        publishers it last reported matched (a recorder; 0 for the others)."""
+        ...
+
+    def restart(self, name: str, timeout_s: float) -> None:
+        """Start ``name`` again with its configuration and return once it is ready.
+
+        Raises:
+            LblError: it exited, or was not ready within ``timeout_s``.
+        """
+        ...
+
+    def matched(self, name: str) -> int:
+        """The publishers ``name`` last reported matched (0 before any report)."""
+        ...
+
+    def wait_changed(self, name: str, timeout_s: float) -> None:
+        """Wait until ``name`` reports something new, or ``timeout_s`` (wall) passed."""
+        ...
+
+
 class FaultInjector:
     """Kills and restarts graph processes at their simulated times (see the module docstring).
 
-    ``graph`` is the launcher's ``_Graph``; ``start(name)`` starts a process of the graph
-    again with its config. Records what it did in ``records`` (one dict per process fault).
+    Records what it did in ``records`` (one dict per process fault).
     """
 
     participant = "faults"
@@ -252,14 +238,12 @@ class FaultInjector:
         self,
         faults: Iterable[Fault],
         start_s: float,
-        graph: Any,
-        start: Callable[[str], Any],
+        graph: FaultTarget,
         ready_timeout_s: float = 30.0,
     ) -> None:
         self.faults = tuple(faults)
         self.start_s = start_s
         self.graph = graph
-        self.start = start
         self.ready_timeout_s = ready_timeout_s
         self.actions: list[_Action] = []
         for index, fault in enumerate(self.faults):
@@ -269,10 +253,8 @@ class FaultInjector:
                 self.actions.append(_Action(at_ns + s_to_ns(fault.duration_s), True, index))
         self.actions.sort()
         self.records: list[dict[str, Any]] = []
-        self.killed: Counter[str] = Counter()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.joined = threading.Event()
 
     def run_in_thread(self) -> None:
         """Join the step protocol from a thread of this process (own rclpy context)."""
@@ -280,12 +262,6 @@ class FaultInjector:
         self._thread.start()
 
     def _spin(self) -> None:
-        import rclpy  # noqa: PLC0415
-        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
-        from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
-
-        from lbl_nodes.harness.protocol import SimParticipant  # noqa: PLC0415
-
         context = rclpy.Context()
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node("fault_injector", context=context)
@@ -306,9 +282,7 @@ class FaultInjector:
         if self._thread is not None:
             self._thread.join(5.0)
 
-    def _on_step(self, request: Any) -> int | None:
-        from lbl_nodes.harness.protocol import Phase  # noqa: PLC0415
-
+    def _on_step(self, request: StepRequest) -> int | None:
         if request.phase == Phase.DEVICES_WRITE:
             while self.actions and self.actions[0].time_ns <= request.time_ns:
                 action = self.actions.pop(0)
@@ -332,8 +306,7 @@ class FaultInjector:
             return
         record = next(r for r in self.records if r["fault"] == action.index)
         try:
-            self.start(name)
-            self.graph.wait_ready([name], self.ready_timeout_s)
+            self.graph.restart(name, self.ready_timeout_s)
             if name == "recorder":
                 self._wait_matched(record.get("matched", 0))
         except LblError as err:
@@ -347,59 +320,33 @@ class FaultInjector:
         """Hold the step until the restarted recorder hears as many publishers as before, or
         (the old count may include endpoints of killed processes) until its count has not
         grown for ``_MATCH_SETTLE_S``."""
-        process = self.graph.processes["recorder"]
         deadline = time.monotonic() + self.ready_timeout_s
         seen, since = -1, time.monotonic()
-        with process.changed:
-            while True:
-                matched = int(_last_value(process, "MATCHED ") or 0)
-                if matched != seen:
-                    seen, since = matched, time.monotonic()
-                if matched >= publishers or (
-                    matched > 0 and time.monotonic() - since > _MATCH_SETTLE_S
-                ):
-                    return
-                if time.monotonic() > deadline:
-                    raise LblError(f"the restarted recorder matched {matched} of {publishers}")
-                process.changed.wait(0.1)
+        while True:
+            matched = self.graph.matched("recorder")
+            if matched != seen:
+                seen, since = matched, time.monotonic()
+            if matched >= publishers or (
+                matched > 0 and time.monotonic() - since > _MATCH_SETTLE_S
+            ):
+                return
+            if time.monotonic() > deadline:
+                raise LblError(f"the restarted recorder matched {matched} of {publishers}")
+            self.graph.wait_changed("recorder", 0.1)
 
     def _kill(self, name: str) -> int:
         """SIGKILL ``name``; returns the publishers it last reported matched (recorder)."""
-        process = self.graph.processes.get(name)
-        if process is None or process.popen.poll() is not None:
+        if not self.graph.running(name):
             print(f"faults: {name} is not running, nothing to kill", flush=True)
             return 0
-        matched = int(_last_value(process, "MATCHED ") or 0)
-        process.popen.send_signal(signal.SIGKILL)
-        self.graph.reap(name, 10.0)
-        self.killed[name] += 1
-        renamed = f"{name}.killed{self.killed[name]}"
-        self.graph.processes[renamed] = self.graph.processes.pop(name)
-        logs = self.graph.out / "logs"
-        os.replace(logs / f"{name}.log", logs / f"{renamed}.log")
+        matched = self.graph.kill(name)
         print(f"faults: SIGKILL {name}", flush=True)
         return matched
-
-    def report(self, out: Path, split_s: float) -> str:
-        """Save what was done (``OUT/faults.json``), check the run and return the table (also
-        saved as ``OUT/faults_table.txt``)."""
-        self.write(out / "faults.json")
-        table = format_table(analyse_run(out, self.start_s, split_s))
-        (out / "faults_table.txt").write_text(table + "\n", encoding="utf-8")
-        return table
 
     def write(self, path: Path) -> None:
         """Save the schedule and what was done as JSON (read by :func:`analyse_run`)."""
         faults = [{**f._asdict(), "kind": f.kind.value} for f in self.faults]
         path.write_text(json.dumps({"faults": faults, "records": self.records}, indent=2))
-
-
-def _last_value(process: Any, prefix: str) -> str | None:
-    """What the last line of ``process`` starting with ``prefix`` says after it."""
-    for line in reversed(process.lines):
-        if line.startswith(prefix):
-            return str(line[len(prefix) :].strip())
-    return None
 
 
 # -- checking a run --------------------------------------------------------------------------------
@@ -437,7 +384,8 @@ def _log_lines(out: Path, prefix: str) -> list[tuple[str, list[str]]]:
 
 def _read_bag(parts: Iterable[Path]) -> tuple[dict[tuple[int, int], Any], int]:
     """Measurements by (node, stamp ns) and the message count of the MCAP files in ``parts``."""
-    from mcap_ros2.reader import read_ros2_messages  # noqa: PLC0415
+    # mcap-ros2-support is a dev extra (the independent decoder): needed only to check a run.
+    from mcap_ros2.reader import read_ros2_messages  # noqa: PLC0415 (optional extra)
 
     ranges: dict[tuple[int, int], Any] = {}
     count = 0
@@ -452,9 +400,6 @@ def _read_bag(parts: Iterable[Path]) -> tuple[dict[tuple[int, int], Any], int]:
 
 def _salvage(out: Path) -> tuple[list[Path], list[Path]]:
     """Intact splits, and the open splits a killed recorder left, salvaged into ``recovered``."""
-    from lbl_nodes.bagfiles import BagError  # noqa: PLC0415
-    from lbl_nodes.bagfiles.recover import recover_bag  # noqa: PLC0415
-
     intact, salvaged = [], []
     for part in sorted((out / "bag").glob("split_*")):
         if (part / "metadata.yaml").is_file():
@@ -627,8 +572,6 @@ def apply_to_configs(
     """Give each emulator its device faults, each deck box a stable link (``OUT/dev``), and the
     recorder ``continue_splits`` (it is restarted into the same folder) and one-minute splits,
     the estimator a state file (``OUT/estimator_state.json``)."""
-    import dataclasses  # noqa: PLC0415
-
     faults = tuple(faults)
     for name, (kind, config, sim_time) in list(configs.items()):
         changes: dict[str, Any] = {}

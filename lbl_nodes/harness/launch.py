@@ -1,27 +1,23 @@
-"""Start nodes: ``lbl node NAME --config F`` (one node, e.g. on a field laptop) and
-``lbl launch sim`` (the whole simulated graph as separate processes on loopback DDS).
+"""Room: harness. ``lbl launch sim``: the whole simulated graph as separate processes on
+loopback DDS.
 
-Every node runs through :func:`run_node`: its YAML is read into the node's config dataclass,
-each key is declared as a ROS parameter with its description (``--ros-args -p key:=value``
-overrides the file), SIGINT/SIGTERM end the spin loop, and the node's ``close()`` flushes its
-outputs before the context shuts down.
-
-``lbl launch sim [--minutes M] [--out DIR] [--seed S] [--eng DIVE.eng]`` starts, in this
-order, the recorder (waits until it is subscribed), the estimator, 3 GPS emulators and 3
-deck-box emulators (each prints the path of its pty), the glider (a dive profile, or the real
-Seaglider dive of ``--eng``), the 3 ranging nodes (given the pty paths) and last the step
-master (lbl_nodes.harness.protocol); each node prints ``READY`` once its publishers are matched.
-At the end it stops the simulation participants, then the estimator, then the recorder (SIGINT,
-in that order), and writes ``OUT/summary.json`` with the wall time and each process's CPU time.
-Outputs: ``OUT/bag/split_NNNN/`` (rosbag2 MCAP), ``OUT/logs/NAME.log``, ``OUT/config/NAME.yaml``.
-DDS: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` is set; the caller's ``ROS_DOMAIN_ID`` is kept.
-``--faults FAULTS.yaml`` injects faults on the simulated clock (:mod:`lbl_nodes.faults`) and
-writes ``OUT/faults.json`` and the table ``OUT/faults_table.txt`` (also printed).
+:func:`launch_sim` starts, in this order, the recorder (waits until it is subscribed), the
+estimator, 3 GPS emulators and 3 deck-box emulators (each prints the path of its pty), the
+glider (a dive profile, or the real Seaglider dive of ``--eng``), the 3 ranging nodes (given the
+pty paths) and last the step master (:mod:`lbl_nodes.harness.master`); each node prints
+``READY`` once its publishers are matched. At the end it stops the simulation participants,
+then the estimator, then the recorder (SIGINT, in that order), and writes ``OUT/summary.json``
+with the wall time and each process's CPU time. Outputs: ``OUT/bag/split_NNNN/`` (rosbag2
+MCAP), ``OUT/logs/NAME.log``, ``OUT/config/NAME.yaml``. DDS:
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` is set; the caller's ``ROS_DOMAIN_ID`` is kept.
+With a faults file it injects faults on the simulated clock (:mod:`lbl_nodes.harness.faults`)
+and writes ``OUT/faults.json`` and the table ``OUT/faults_table.txt`` (also printed).
+:class:`ProcessGraph` holds the child processes; it is the fault injector's
+:class:`~lbl_nodes.harness.faults.FaultTarget`.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -31,12 +27,20 @@ import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from lbl_estimator.errors import LblError
+from lbl_nodes.harness.faults import (
+    FaultInjector,
+    analyse_run,
+    apply_to_configs,
+    format_table,
+    load_faults,
+)
 from lbl_nodes.params import (
     DeckBoxEmulatorConfig,
     EstimatorNodeConfig,
@@ -47,13 +51,11 @@ from lbl_nodes.params import (
     SimClockConfig,
     config_to_mapping,
 )
-from lbl_nodes.runtime import NODE_MODULES, node_main
+from lbl_nodes.runtime import NODE_MODULES
 from lbl_nodes.topics import DEFAULT_SIM_START_S
 
-__all__ = ["launch_sim", "main"]
+__all__ = ["ChildProcess", "ProcessGraph", "launch_sim"]
 
-
-# -- the simulated graph ------------------------------------------------------------------------
 #: Node anchors (north, east) m around the array origin: an equilateral triangle of 1 km radius.
 ANCHORS_NE = ((1000.0, 0.0), (-500.0, 866.0254), (-500.0, -866.0254))
 #: Subscribers of /lbl/ranges in the graph (estimator, recorder): a ranging node, also one
@@ -62,7 +64,9 @@ _RANGE_SUBSCRIBERS = 2
 
 
 @dataclasses.dataclass
-class _Process:
+class ChildProcess:
+    """One child process of the graph and what it printed."""
+
     name: str
     popen: subprocess.Popen[str]
     lines: list[str] = dataclasses.field(default_factory=list)
@@ -72,23 +76,44 @@ class _Process:
     returncode: int | None = None
 
     def value_of(self, prefix: str) -> str | None:
+        """What the first line starting with ``prefix`` says after it."""
         for line in self.lines:
             if line.startswith(prefix):
                 return line[len(prefix) :].strip()
         return None
 
+    def last_value(self, prefix: str) -> str | None:
+        """What the last line starting with ``prefix`` says after it."""
+        for line in reversed(self.lines):
+            if line.startswith(prefix):
+                return line[len(prefix) :].strip()
+        return None
 
-class _Graph:
-    """The child processes of one simulation run."""
+    def cpu_s(self) -> float | None:
+        """User + system CPU time, s (once reaped)."""
+        if self.rusage is None:
+            return None
+        return float(self.rusage.ru_utime + self.rusage.ru_stime)
+
+
+class ProcessGraph:
+    """The child processes of one simulation run (started with :meth:`start`, each config
+    written to ``OUT/config/NAME.yaml``, its output to ``OUT/logs/NAME.log``)."""
 
     def __init__(self, out: Path, env: dict[str, str]) -> None:
         self.out = out
         self.env = env
-        self.processes: dict[str, _Process] = {}
+        self.processes: dict[str, ChildProcess] = {}
+        self._starts: dict[str, tuple[str, Any, tuple[str, ...]]] = {}
+        self._killed: Counter[str] = Counter()
         (out / "logs").mkdir(parents=True, exist_ok=True)
         (out / "config").mkdir(parents=True, exist_ok=True)
 
-    def start(self, name: str, kind: str, config: Any, ros_args: tuple[str, ...] = ()) -> _Process:
+    def start(
+        self, name: str, kind: str, config: Any, ros_args: tuple[str, ...] = ()
+    ) -> ChildProcess:
+        """Start node ``kind`` (:data:`~lbl_nodes.runtime.NODE_MODULES`) as ``name``."""
+        self._starts[name] = (kind, config, ros_args)
         path = self.out / "config" / f"{name}.yaml"
         path.write_text(yaml.safe_dump(config_to_mapping(config), sort_keys=False), "utf-8")
         command = [sys.executable, "-m", NODE_MODULES[kind], "--config", str(path)]
@@ -102,12 +127,12 @@ class _Graph:
             text=True,
             bufsize=1,
         )
-        process = _Process(name, popen)
+        process = ChildProcess(name, popen)
         self.processes[name] = process
         threading.Thread(target=self._pump, args=(process,), daemon=True).start()
         return process
 
-    def _pump(self, process: _Process) -> None:
+    def _pump(self, process: ChildProcess) -> None:
         assert process.popen.stdout is not None
         with (self.out / "logs" / f"{process.name}.log").open("w", encoding="utf-8") as log:
             for line in process.popen.stdout:
@@ -120,6 +145,7 @@ class _Graph:
                     process.changed.notify_all()
 
     def wait_ready(self, names: list[str], timeout_s: float) -> None:
+        """Wait until every process of ``names`` is READY (LblError if one exits or is late)."""
         deadline = time.monotonic() + timeout_s
         for name in names:
             process = self.processes[name]
@@ -151,11 +177,48 @@ class _Graph:
                 process.changed.wait(0.05)
 
     def stop(self, names: list[str], timeout_s: float = 10.0) -> None:
+        """SIGINT each process of ``names`` that runs, then reap them."""
         for name in names:
             if self.processes[name].popen.poll() is None:
                 self.processes[name].popen.send_signal(signal.SIGINT)
         for name in names:
             self.reap(name, timeout_s)
+
+    # -- the fault injector's target ------------------------------------------------------------
+    def running(self, name: str) -> bool:
+        """Whether process ``name`` runs."""
+        process = self.processes.get(name)
+        return process is not None and process.popen.poll() is None
+
+    def kill(self, name: str) -> int:
+        """SIGKILL ``name``, reap it and keep it (and its log) as ``NAME.killedK``; the
+        publishers it last reported matched."""
+        process = self.processes[name]
+        matched = self.matched(name)
+        process.popen.send_signal(signal.SIGKILL)
+        self.reap(name, 10.0)
+        self._killed[name] += 1
+        renamed = f"{name}.killed{self._killed[name]}"
+        self.processes[renamed] = self.processes.pop(name)
+        logs = self.out / "logs"
+        os.replace(logs / f"{name}.log", logs / f"{renamed}.log")
+        return matched
+
+    def restart(self, name: str, timeout_s: float) -> None:
+        """Start ``name`` again with the configuration it was first started with; return once
+        it is READY."""
+        self.start(name, *self._starts[name])
+        self.wait_ready([name], timeout_s)
+
+    def matched(self, name: str) -> int:
+        """The publishers ``name`` last reported matched (``MATCHED <n>``; 0 before any)."""
+        return int(self.processes[name].last_value("MATCHED ") or 0)
+
+    def wait_changed(self, name: str, timeout_s: float) -> None:
+        """Wait until ``name`` prints a line, or ``timeout_s`` passed."""
+        process = self.processes[name]
+        with process.changed:
+            process.changed.wait(timeout_s)
 
 
 def _sim_configs(
@@ -204,12 +267,6 @@ def _sim_configs(
     return configs
 
 
-def _cpu_s(process: _Process) -> float | None:
-    if process.rusage is None:
-        return None
-    return float(process.rusage.ru_utime + process.rusage.ru_stime)
-
-
 def launch_sim(
     minutes: float,
     out: Path,
@@ -220,18 +277,18 @@ def launch_sim(
     """Run the simulated graph for ``minutes`` of simulated time; returns the exit status."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     out.mkdir(parents=True, exist_ok=True)
-    graph = _Graph(out, env)
+    graph = ProcessGraph(out, env)
     configs = _sim_configs(minutes, seed, out, eng_path)
     wall_start = time.monotonic()
 
-    def start(name: str) -> _Process:
+    def start(name: str) -> ChildProcess:
         kind, config, sim_time = configs[name]
         return graph.start(name, kind, config, ("-p", "use_sim_time:=true") if sim_time else ())
 
     emulators = [f"{kind}_{i}" for kind in ("gps_emulator", "deck_box_emulator") for i in (1, 2, 3)]
     ranging = [f"ranging_{i}" for i in (1, 2, 3)]
     participants = [*emulators, "glider", *ranging]
-    injector = _fault_injector(faults_path, configs, out, graph, start, participants=participants)
+    injector = _fault_injector(faults_path, configs, out, graph, participants=participants)
     status = 1
     try:
         start("recorder")
@@ -284,12 +341,12 @@ def launch_sim(
         "sim_wall_s": sim_wall_s,
         "total_wall_s": time.monotonic() - wall_start,
         "exit_codes": {n: p.returncode for n, p in graph.processes.items()},
-        "cpu_s": {n: _cpu_s(p) for n, p in graph.processes.items()},
+        "cpu_s": {n: p.cpu_s() for n, p in graph.processes.items()},
         "ros_domain_id": env.get("ROS_DOMAIN_ID", "0"),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2), "utf-8")
     if injector is not None:
-        print(injector.report(out, configs["recorder"][1].split_minutes * 60.0))
+        print(_fault_table(injector, out, configs["recorder"][1].split_minutes * 60.0))
     failed = {
         n: c
         for n, c in summary["exit_codes"].items()
@@ -306,50 +363,33 @@ def _fault_injector(
     faults_path: str | None,
     configs: dict[str, Any],
     out: Path,
-    graph: _Graph,
-    start: Any,
+    graph: ProcessGraph,
     *,
     participants: list[str],
-) -> Any:
-    """The running fault injector of ``--faults`` (configs adapted, joined the participants),
-    or None without faults."""
+) -> FaultInjector | None:
+    """The running fault injector of ``faults_path`` (configs adapted, joined the
+    participants), or None without faults."""
     if faults_path is None:
         return None
-    from lbl_nodes import faults  # noqa: PLC0415
-
-    schedule = faults.load_faults(faults_path)
-    faults.apply_to_configs(configs, schedule, out, DEFAULT_SIM_START_S)
-    injector = faults.FaultInjector(schedule, DEFAULT_SIM_START_S, graph, start)
+    schedule = load_faults(faults_path)
+    apply_to_configs(configs, schedule, out, DEFAULT_SIM_START_S)
+    injector = FaultInjector(schedule, DEFAULT_SIM_START_S, graph)
     participants.append(injector.participant)
     injector.run_in_thread()
     return injector
 
 
-def _pty_of(graph: _Graph, name: str) -> str:
+def _fault_table(injector: FaultInjector, out: Path, split_s: float) -> str:
+    """Save what the injector did (``OUT/faults.json``), check the run and return the table
+    (also saved as ``OUT/faults_table.txt``)."""
+    injector.write(out / "faults.json")
+    table = format_table(analyse_run(out, injector.start_s, split_s))
+    (out / "faults_table.txt").write_text(table + "\n", encoding="utf-8")
+    return table
+
+
+def _pty_of(graph: ProcessGraph, name: str) -> str:
     path = graph.processes[name].value_of("PTY ")
     if path is None:
         raise LblError(f"{name} printed no PTY line")
     return path
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``lbl launch sim [--minutes M] [--out DIR] [--seed S]``; ``lbl node NAME ...``.
-
-    Both ``lbl`` commands land here (the dispatcher calls this module's ``main``): a node
-    name as the first argument runs that node, ``sim`` launches the simulated graph.
-    """
-    args = sys.argv[1:] if argv is None else list(argv)
-    if args and args[0] in NODE_MODULES:
-        return node_main(args)
-    parser = argparse.ArgumentParser(prog="lbl launch", description=__doc__.split("\n\n")[0])
-    sub = parser.add_subparsers(dest="what", required=True)
-    sim = sub.add_parser("sim", help="the whole simulated graph, as separate processes")
-    sim.add_argument("--minutes", type=float, default=10.0, help="simulated minutes (10)")
-    sim.add_argument("--out", type=Path, default=Path("out/sim"), help="output dir (out/sim)")
-    sim.add_argument("--seed", type=int, default=0, help="seed of the simulation (0)")
-    sim.add_argument("--eng", default=None, help="fly a real Seaglider dive (.eng, .log beside it)")
-    sim.add_argument("--faults", default=None, help="inject the faults of FAULTS.yaml")
-    args = parser.parse_args(args)
-    if not args.minutes > 0:
-        parser.error("--minutes must be > 0")
-    return launch_sim(args.minutes, args.out, args.seed, args.eng, args.faults)

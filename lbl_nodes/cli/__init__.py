@@ -1,4 +1,4 @@
-"""The ``lbl`` command: one entry point whose subcommands live in their own modules.
+"""Room: the command line. ``lbl``: one entry point whose subcommands live in their own modules.
 
 Each subcommand module exposes ``main(argv: list[str] | None) -> int`` with its own argparse
 parser, and is imported only when its subcommand runs, so ``lbl estimate`` never loads ROS.
@@ -17,10 +17,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate": ("lbl_estimator.calibrate_cli", "rtt|compass: TAT, sound speed, noise variances"),
     "estimate": ("lbl_estimator.offline_cli", "filter and smooth logged ranges (CSV in, CSV out)"),
     "field-day": ("lbl_nodes.field_day", "a simulated day through the node graph, in one process"),
-    "launch": ("lbl_nodes.launcher", "launch sim: the simulated node graph, one process per node"),
+    "launch": (
+        "lbl_nodes.cli.launch",
+        "launch sim: the simulated node graph, one process per node",
+    ),
     "merge": ("lbl_nodes.bagfiles.merge", "merge bags of several laptops into one bag"),
     "monitor": ("lbl_nodes.monitor", "live terminal view of the nodes, ranges and position"),
-    "node": ("lbl_nodes.launcher", "node NAME --config F: run one ROS 2 node (e.g. ranging)"),
+    "node": ("lbl_nodes.cli.node", "node NAME --config F: run one ROS 2 node (e.g. ranging)"),
     "plan": ("lbl_estimator.plan_cli", "beacon geometry: figure of merit, coverage, added buoy"),
     "report": ("lbl_nodes.report.html", "one HTML page of a recorded day (figures, table)"),
     "replay": ("lbl_nodes.replay", "re-run a bag through a live estimator node into a new bag"),

@@ -3,7 +3,7 @@
 The run is ``lbl launch sim --minutes 9.5 --faults FAULTS`` with every fault kind once,
 after the estimator has converged (minutes 4 to 7.5), in separate processes on loopback DDS;
 it is checked from the emulators' logs and the salvaged bag
-(:func:`lbl_nodes.faults.analyse_run`) and the table is printed.
+(:func:`lbl_nodes.harness.faults.analyse_run`) and the table is printed.
 """
 
 from __future__ import annotations
@@ -32,15 +32,14 @@ from lbl_nodes.devices.ranging_schedule import (
     step,
 )
 from lbl_nodes.devices.reconnect import Backoff, attempt_due, failed, lost
-from lbl_nodes.faults import (
-    FaultKind,
-    active_fault,
+from lbl_nodes.harness.faults import (
     analyse_run,
     device_fault_entries,
     format_table,
-    parse_device_faults,
+    load_faults,
     parse_faults,
 )
+from lbl_nodes.nodes.simulated.faults import FaultKind, active_fault, parse_device_faults
 from lbl_nodes.params import CONFIG_DIR
 from lbl_nodes.topics import DEFAULT_SIM_START_S
 
@@ -91,8 +90,6 @@ def test_faults_file_errors_name_the_entry(entry: dict[str, Any], where: str) ->
 
 
 def test_example_faults_file_loads_every_kind() -> None:
-    from lbl_nodes.faults import load_faults  # noqa: PLC0415
-
     faults = load_faults(CONFIG_DIR / "faults.yaml")
     assert {f.kind for f in faults} == set(FaultKind)
 
