@@ -1,14 +1,14 @@
 """Speed of ``lbl field-day``: wall time and × real time of simulated days, and ``lbl smooth``.
 
-Targets (2-core machine): an 8-hour day through the real node graph in at most 60 s of wall
-time (≥ 480× real time), and ``lbl smooth`` on that day's bag in at most 5 s. Runs a 1-hour
-and an 8-hour default day (``lbl_nodes.field_day``, no HTML report), prints for each the load
-average before it (the machine is shared: a loaded machine gives a slower figure), the wall
-time of the stepping and of the whole run (start-up, stepping, closing, reading the bag and
-smoothing for the summary), × real time, and where the stepping time went by component (the
-master's own wall-time counters: each kind of participant, deferred pings, executor drains,
-the rest is the stepping itself), then times ``lbl smooth`` on the last bag. ``--profile H``
-also runs an H-hour day under cProfile and prints its most expensive functions.
+Targets (2-core machine): an 8-hour day through the real node graph in at most 60 s of wall time
+(≥ 480× real time), and ``lbl smooth`` on that day's bag in at most 5 s. Runs a 1-hour and an
+8-hour default day (``lbl_nodes.harness.in_process``, no HTML report), prints for each the load
+average before it (the machine is shared: a loaded machine gives a slower figure), the wall time
+of the stepping and of the whole run (start-up, stepping, closing, reading the bag and smoothing
+for the summary), × real time, and where the stepping time went by component (the master's own
+wall-time counters: each kind of participant, deferred pings, executor drains, the rest is the
+stepping itself), then times ``lbl smooth`` on the last bag. ``--profile H`` also runs an H-hour
+day under cProfile and prints its most expensive functions.
 
     python bench/field_day_speed.py [--hours 1 8] [--out out/bench_field_day] [--profile 2]
 """
@@ -26,7 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from lbl_nodes.bagfiles.smooth import main as smooth_main
-from lbl_nodes.field_day import FieldDay, run_field_day, run_graph
+from lbl_nodes.harness.day import FieldDay
+from lbl_nodes.harness.in_process import run_field_day, run_graph
 
 TARGET_8H_WALL_S = 60.0
 TARGET_SMOOTH_S = 5.0

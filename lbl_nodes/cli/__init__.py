@@ -16,7 +16,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bag": ("lbl_nodes.bagfiles.recover", "recover|check: salvage a cut MCAP bag, diagnose one"),
     "calibrate": ("lbl_estimator.calibrate_cli", "rtt|compass: TAT, sound speed, noise variances"),
     "estimate": ("lbl_estimator.offline_cli", "filter and smooth logged ranges (CSV in, CSV out)"),
-    "field-day": ("lbl_nodes.field_day", "a simulated day through the node graph, in one process"),
+    "field-day": (
+        "lbl_nodes.cli.field_day",
+        "a simulated day through the node graph, in one process",
+    ),
     "launch": (
         "lbl_nodes.cli.launch",
         "launch sim: the simulated node graph, one process per node",

@@ -3,7 +3,7 @@
 A 20-minute day on a short dive profile (the glider below 20 m throughout) runs twice with one
 seed and once more with another; the bags are read with the independent decoder
 (mcap_ros2.reader) and with raw mcap records (byte-for-byte comparison of the measurements and
-poses). The CLI flies 10 minutes of a real sg561 dive when the files are there.
+poses).
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ from mcap_ros2.reader import read_ros2_messages
 
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.diagnostics import node_of, values_of
-from lbl_nodes.field_day import FieldDay, _logging_to, main, run_field_day
+from lbl_nodes.harness.day import FieldDay
+from lbl_nodes.harness.in_process import _logging_to, run_field_day
 from lbl_nodes.topics import DEFAULT_SIM_START_S
 
 pytestmark = pytest.mark.graph
@@ -207,31 +208,6 @@ def test_another_seed_gives_other_measurements(day_run: dict[str, Any], tmp_path
     other = [r for r in _raw(tmp_path / "other", {"/lbl/ranges"}) if r[1] < end_ns]
     assert len(first) == len(other) > 50
     assert first != other
-
-
-def test_cli_flies_a_real_seaglider_dive(
-    seaglider_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    eng = seaglider_dir / "p5610002.eng"
-    out = tmp_path / "sg561"
-    status = main(["--glider-log", str(eng), "--hours", "0.1", "--out", str(out), "--no-report"])
-    captured = capsys.readouterr()
-    assert status == 0, captured.err
-    assert "\r" in captured.err and "pings" in captured.err  # the progress line
-    assert "RMSE to truth" in captured.out
-    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    assert summary["glider"] == str(eng)
-    assert summary["simulated_s"] == pytest.approx(360.0)
-    truth = _decoded(out)["/sim/glider/truth"]
-    depths = [m.depth_m for m in truth]
-    assert len(truth) == 360 // 5 + 1
-    assert 0.0 <= min(depths) < max(depths) <= 100.0  # sg561 dive 2 went to 99 m
-
-
-def test_cli_refuses_an_existing_output_without_force(tmp_path: Path) -> None:
-    (tmp_path / "keep.txt").write_text("precious", encoding="utf-8")
-    assert main(["--hours", "0.01", "--out", str(tmp_path)]) == 2
-    assert (tmp_path / "keep.txt").read_text(encoding="utf-8") == "precious"
 
 
 def test_a_delivery_interval_the_estimator_latency_cannot_absorb_is_refused() -> None:

@@ -1,0 +1,96 @@
+"""Room: the command line. ``lbl field-day``: a whole simulated field day through the real node
+graph, in one process.
+
+    lbl field-day [--hours H] [--dives N] [--glider-log FILE.eng] [--seed S] --out DIR
+
+The day is :class:`lbl_nodes.harness.day.FieldDay` (the report's Port Susan setting). Length:
+``--dives N`` dive cycles (default 3); ``--hours H`` sets the length instead (the glider keeps
+diving as long as the day lasts). With ``--glider-log`` the glider flies a real Seaglider dive
+(``.eng`` with its ``.log``) and the day lasts as long as the record (or ``--hours``, if
+shorter). It runs in this process (:func:`lbl_nodes.harness.in_process.run_field_day`; outputs
+in DIR: the bag, ``report/report.html``, ``summary.json``, ``config/``, ``logs/``); a previous
+DIR is replaced with ``--force``. A progress line on stderr shows simulated time, pings and the
+current estimate; the summary (pings, rejections by reason, RMSE of the EKF and the smoother
+against the truth, wall time, speed-up) is printed at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from pathlib import Path
+
+from lbl_estimator.errors import LblError
+from lbl_nodes.harness.day import field_day_from_args
+from lbl_nodes.harness.in_process import run_field_day
+from lbl_nodes.harness.launch import launch_sim
+from lbl_nodes.report.field_day import summary_text
+
+__all__ = ["main"]
+
+_PROG = "lbl field-day"
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=_PROG,
+        description="A simulated field day through the whole node graph, in one process.",
+        epilog="Length: --dives N dive cycles of 50 min + 10 min at the surface (default 3); "
+        "--hours H sets the length instead (the glider keeps diving). With --glider-log the "
+        "day lasts as long as the record, or --hours if shorter. Errors: one line on stderr, "
+        "exit status 2.",
+    )
+    parser.add_argument("--hours", type=float, default=None, help="simulated hours")
+    parser.add_argument("--dives", type=int, default=3, help="dive cycles (3)")
+    parser.add_argument("--glider-log", metavar="FILE.eng", help="fly a real Seaglider dive")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulation (0)")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--force", action="store_true", help="replace an existing DIR")
+    parser.add_argument("--no-report", action="store_true", help="skip the HTML report")
+    parser.add_argument(
+        "--faults",
+        metavar="FAULTS.yaml",
+        help="inject the faults of FAULTS.yaml: delegates to the multi-process graph of "
+        "'lbl launch sim --faults' (kill -9 needs separate processes), for --hours or "
+        "--dives x 60 min; writes its outputs and fault table to DIR (no HTML report)",
+    )
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:  # noqa: PLR0911 (one return per outcome)
+    """``lbl field-day``; returns the exit status."""
+    args = _parser().parse_args(argv)
+    if args.hours is not None and not args.hours > 0:
+        print(f"{_PROG}: --hours must be > 0", file=sys.stderr)
+        return 2
+    if args.dives < 1:
+        print(f"{_PROG}: --dives must be >= 1", file=sys.stderr)
+        return 2
+    out: Path = args.out
+    if out.exists() and any(out.iterdir()):
+        if not args.force:
+            print(f"{_PROG}: {out} exists and is not empty; use --force", file=sys.stderr)
+            return 2
+        shutil.rmtree(out)
+    if args.faults is not None:
+        minutes = args.hours * 60.0 if args.hours is not None else args.dives * 60.0
+        return launch_sim(minutes, out, args.seed, args.glider_log, args.faults)
+    try:
+        day = field_day_from_args(args.hours, args.dives, args.glider_log, args.seed)
+        if args.hours is not None and args.glider_log is None and args.dives != 3:
+            print(f"{_PROG}: --hours sets the length; --dives {args.dives} is ignored")
+        summary = run_field_day(day, out, progress=sys.stderr, report=not args.no_report)
+    except LblError as err:
+        print(f"\n{_PROG}: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\n{_PROG}: interrupted; the bag in {out / 'bag'} is closed", file=sys.stderr)
+        return 130
+    print(summary_text(summary))
+    print(f"wrote {out / 'bag'}/, {out / 'report' / 'report.html'}, {out / 'summary.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,555 @@
+"""Room: harness. ``lbl field-day``'s run: the whole node graph of a day in one process.
+
+The same node classes as ``lbl launch sim`` (3 GPS emulators, 3 deck-box emulators, 3 ranging
+nodes, glider, estimator, recorder) run as real rclpy nodes in this process, on one
+``SingleThreadedExecutor`` (DDS discovery OFF unless set otherwise), the drivers and the
+emulators talking over real ptys. Instead of the DDS step barrier an in-process master calls
+each participant's step handler directly, in phase order
+(:func:`lbl_nodes.harness.master.run_steps`, the stepping core ``lbl launch sim`` uses too),
+jumps from event to event and drains the executor (until a round finds no work) only after a
+step in which something was published or a simulated-time timer fell due. Time never waits for
+the wall clock; the same seed gives the same measurements and estimates. Once the run starts the
+nodes have no parameter services, type-description services or wall-clock timers (``ros2 param``
+could not reach them anyway): each would lengthen every executor wait. The master counts the
+wall time of each component (``component_wall_s`` in ``summary.json``).
+
+Outputs of :func:`run_field_day` in DIR: ``bag/split_NNNN/`` (rosbag2 MCAP, log time = header
+stamps), ``report/report.html`` (:func:`lbl_nodes.report.html.write_report`), ``summary.json``
+(:func:`lbl_nodes.report.field_day.evaluate_day` and the run's figures), ``config/`` (every
+node's YAML and the estimator's), ``logs/nodes.log`` (what the nodes print and log),
+``logs/summary.log`` (what the report and the summary's own estimate log, e.g. the EKF's first
+rejection of each kind; ``lbl estimate`` prints these on stderr).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import dataclasses
+import json
+import logging
+import math
+import os
+import re
+import threading
+import time
+from collections import Counter
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, NamedTuple, TextIO
+
+import rclpy
+import yaml
+from rclpy.clock_type import ClockType
+from rclpy.event_handler import EventHandler
+from rclpy.executors import SingleThreadedExecutor, TimeoutException
+from rclpy.time import Time
+
+from lbl_estimator.config import config_from_mapping as estimator_config_from_mapping
+from lbl_estimator.errors import LblError
+from lbl_nodes.harness.day import (
+    FieldDay,
+    buoy_configs,
+    estimator_mapping,
+    glider_config,
+    ranging_config,
+)
+from lbl_nodes.harness.master import run_steps
+from lbl_nodes.harness.protocol import (
+    DEFER,
+    Ack,
+    Phase,
+    SimParticipant,
+    SimulationError,
+    StepRequest,
+    collect_participants,
+)
+from lbl_nodes.nodes.estimator import EstimatorNode
+from lbl_nodes.nodes.ranging import RangingNode
+from lbl_nodes.nodes.recorder import RecorderNode
+from lbl_nodes.nodes.simulated.deck_box_emulator import DeckBoxEmulatorNode
+from lbl_nodes.nodes.simulated.glider import GliderNode
+from lbl_nodes.nodes.simulated.gps_emulator import GpsEmulatorNode
+from lbl_nodes.params import EstimatorNodeConfig, RecorderConfig, config_to_mapping
+from lbl_nodes.report.field_day import evaluate_day, hms
+from lbl_nodes.report.html import write_report
+from lbl_nodes.runtime import ns_to_s, s_to_ns
+
+__all__ = [
+    "GraphRun",
+    "InProcessMaster",
+    "drain_executor",
+    "run_field_day",
+    "run_graph",
+]
+
+_PROG = "lbl field-day"
+#: Longest single wait for a deferred participant's callbacks, s (wall).
+_SPIN_TIMEOUT_S = 0.1
+#: Components of :attr:`InProcessMaster.wall_s` besides the participants (by kind).
+_DEFERRED = "deferred pings (glider service)"
+_DRAINS = "executor drains (estimator, recorder)"
+_log = logging.getLogger(__name__)
+
+
+# -- the in-process master ----------------------------------------------------------------------
+def _component(participant: str) -> str:
+    """A participant's kind: its name without the node number (``ranging_2`` -> ``ranging``)."""
+    return re.sub(r"_\d+$", "", participant)
+
+
+def drain_executor(executor: Any, nodes: list[Any] | None = None) -> int:
+    """Run ready callbacks (of ``nodes``, default all) until a round of waits finds none;
+    returns the number run.
+
+    One ``wait_for_ready_callbacks(0)`` round yields what a single wait found and then times
+    out, so a round that ran something is followed by another one.
+    """
+
+    total = 0
+    while True:
+        ran = 0
+        while True:
+            try:
+                handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0, nodes=nodes)
+            except TimeoutException:
+                break
+            handler()
+            if handler.exception() is not None:
+                raise handler.exception()
+            ran += 1
+        if ran == 0:
+            return total
+        total += ran
+
+
+class InProcessMaster:
+    """Steps participants that live in this process (see the module docstring).
+
+    ``run_phase`` is the phase runner of :func:`~lbl_nodes.harness.master.run_steps`: it calls each
+    participant's handler in a fixed order (a deferred one is completed before the next is
+    called, by spinning its node and the ``servers``, the nodes whose services it calls: the
+    glider), and after the last phase of a step drains the other nodes of the executor (the
+    estimator, the recorder) if a participant published or a simulated-time timer is due, and
+    the last drain is ``delivery_interval_s`` (simulated) old (a due timer runs that much late
+    at most: the estimator's queue release and its and the recorder's diagnostics). Each wait
+    covers only the nodes that can have work, which keeps it short. Delivery later than
+    publication changes nothing recorded (log time = stamp) or estimated (the estimator holds
+    its input ``latency_s``, 8 s, and sorts it), as long as the interval plus the longest gap
+    between steps (1 s) stays below that latency (checked by :class:`FieldDay`).
+    """
+
+    def __init__(
+        self,
+        executor: Any,
+        nodes: list[Any],
+        participants: list[SimParticipant],
+        *,
+        servers: list[Any] = (),  # type: ignore[assignment]
+        delivery_interval_s: float = 0.0,
+        ack_timeout_s: float = 10.0,
+    ) -> None:
+
+        self.executor = executor
+        self.participants = participants
+        self.ack_timeout_s = ack_timeout_s
+        spun = executor.get_nodes()
+        stepped = {id(p.node) for p in participants}
+        self.servers = list(servers)
+        self.data_nodes = [node for node in spun if id(node) not in stepped]
+        self.clocks = [node.get_clock() for node in nodes]
+        self.sim_timers = [
+            timer
+            for node in executor.get_nodes()
+            for timer in node.timers
+            if timer.clock.clock_type == ClockType.ROS_TIME
+        ]
+        self.published = False
+        self.delivery_interval_ns = s_to_ns(delivery_interval_s)
+        self.last_drain_ns = -math.inf
+        self.drains = 0
+        #: Wall time (s) of each component: participants by kind, deferred pings, drains.
+        self.wall_s: Counter[str] = Counter()
+        self.components = [_component(p.name) for p in participants]
+        for participant in participants:
+            for publisher in participant.node.publishers:
+                self._watch(publisher)
+
+    def _watch(self, publisher: Any) -> None:
+        publish = publisher.publish
+
+        def watched(msg: Any) -> None:
+            self.published = True
+            publish(msg)
+
+        publisher.publish = watched
+
+    def set_time(self, time_ns: int) -> None:
+        """Every node's clock reads ``time_ns`` (simulated time, ns since the epoch)."""
+
+        now = Time(nanoseconds=time_ns)
+        for clock in self.clocks:
+            clock.set_ros_time_override(now)
+
+    def drain(self) -> int:
+        """Run callbacks until a round of the executor finds no work; the number run."""
+        started = time.perf_counter()
+        self.drains += 1
+        ran = drain_executor(self.executor, self.data_nodes)
+        self.wall_s[_DRAINS] += time.perf_counter() - started
+        return ran
+
+    def spin_until(self, nodes: list[Any], done: Any, what: str) -> None:
+        """Run the callbacks of ``nodes`` until ``done()``; SimulationError after
+        ``ack_timeout_s`` (wall)."""
+
+        deadline = time.monotonic() + self.ack_timeout_s
+        while not done():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise SimulationError(f"{what}: not done within {self.ack_timeout_s} s")
+            try:  # the same arguments every time: the executor keeps yielding from one wait
+                handler, _, _ = self.executor.wait_for_ready_callbacks(
+                    timeout_sec=_SPIN_TIMEOUT_S, nodes=nodes
+                )
+            except TimeoutException:
+                continue
+            handler()
+            if handler.exception() is not None:
+                raise handler.exception()
+
+    def hello(self, start_ns: int, timeout_s: float) -> None:
+        """Wait (spinning) until every participant is ready, then run the hello phase."""
+        deadline = time.monotonic() + timeout_s
+        while not all(p.ready() for p in self.participants):
+            if time.monotonic() > deadline:
+                late = [p.name for p in self.participants if not p.ready()]
+                raise SimulationError(f"participants never ready: {', '.join(late)}")
+            self.executor.spin_once(timeout_sec=0.05)
+        self.run_phase(StepRequest(start_ns, 0, Phase.HELLO, {}))
+
+    def run_phase(self, request: StepRequest) -> dict[str, Ack]:
+        """Every participant's answer to one phase (see the class docstring)."""
+        acks = {}
+        for participant, component in zip(self.participants, self.components, strict=True):
+            started = time.perf_counter()
+            answer = participant.handle(request)
+            handled = time.perf_counter()
+            self.wall_s[component] += handled - started
+            if answer is DEFER:
+                self.spin_until(
+                    [participant.node, *self.servers],
+                    lambda p=participant: p.completed is not None,
+                    f"{participant.name} at step {request.step} phase {request.phase.name}",
+                )
+                answer, participant.completed = participant.completed, None
+                self.wall_s[_DEFERRED] += time.perf_counter() - handled
+            acks[participant.name] = answer
+        if (
+            request.phase == Phase.DECK_BOX_READ
+            and (self.published or self._timer_due())
+            and request.time_ns - self.last_drain_ns >= self.delivery_interval_ns
+        ):
+            self.published, self.last_drain_ns = False, request.time_ns
+            self.drain()
+        return acks  # type: ignore[return-value]
+
+    def _timer_due(self) -> bool:
+        return any((t.time_until_next_call() or 0) <= 0 for t in self.sim_timers)
+
+
+# -- the run ------------------------------------------------------------------------------------
+class _InProcessGraph(NamedTuple):
+    executor: Any
+    nodes: dict[str, Any]
+    participants: list[SimParticipant]
+
+
+def _write_config(out: Path, name: str, config: Any) -> None:
+    mapping = config if isinstance(config, dict) else config_to_mapping(config)
+    path = out / "config" / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(mapping, sort_keys=False), encoding="utf-8")
+
+
+def _construct_while_spinning(executor: Any, factory: Any, timeout_s: float) -> Any:
+    """Build a node in a helper thread while this thread spins (its driver's start-up talks
+    to an emulator that answers from the executor); participants still join the collection."""
+    result: dict[str, Any] = {}
+    context = contextvars.copy_context()
+
+    def build() -> None:
+        try:
+            result["node"] = context.run(factory)
+        except LblError as err:
+            result["error"] = err
+
+    worker = threading.Thread(target=build, name="field-day-construct", daemon=True)
+    worker.start()
+    deadline = time.monotonic() + timeout_s
+    while worker.is_alive():
+        if time.monotonic() > deadline:
+            raise SimulationError(f"a node did not start within {timeout_s} s")
+        executor.spin_once(timeout_sec=0.01)
+    if "error" in result:
+        raise result["error"]
+    return result["node"]
+
+
+def _build_graph(day: FieldDay, out: Path) -> _InProcessGraph:
+    """Every node of the day, in this process (call inside an rclpy context)."""
+
+    executor = SingleThreadedExecutor()
+    nodes: dict[str, Any] = {}
+
+    def add(name: str, node: Any, spun: bool) -> None:
+        nodes[name] = node
+        if spun:
+            executor.add_node(node)
+
+    recorder = RecorderConfig(
+        out_dir=str(out / "bag"),
+        split_minutes=day.split_minutes,
+        drain_quiet_s=0.05,
+        flush_seconds=day.recorder_flush_s,
+        diagnostics_period_s=day.diagnostics_period_s,
+    )
+    estimator_yaml = out / "config" / "estimator_config.yaml"
+    _write_config(out, "estimator_config", estimator_mapping(day))
+    estimator = EstimatorNodeConfig(
+        estimator_config=str(estimator_yaml),
+        release_period_s=day.estimator_release_period_s,
+        diagnostics_period_s=day.estimator_diagnostics_period_s,
+    )
+    glider = glider_config(day)
+    gps_configs, deck_configs = buoy_configs(day)
+    for name, config in [("recorder", recorder), ("estimator", estimator), ("glider", glider)]:
+        _write_config(out, name, config)
+    with collect_participants() as participants:
+        add("recorder", RecorderNode(recorder), spun=True)
+        add("estimator", EstimatorNode(estimator), spun=True)
+        add("glider", GliderNode(glider, current=day.tide, sound_speed=day.sound_speed()), True)
+        for gps, deck in zip(gps_configs, deck_configs, strict=True):
+            node_id = gps.node_id
+            add(f"gps_emulator_{node_id}", GpsEmulatorNode(gps), spun=False)
+            add(f"deck_box_emulator_{node_id}", DeckBoxEmulatorNode(deck), spun=True)
+            _write_config(out, f"gps_emulator_{node_id}", gps)
+            _write_config(out, f"deck_box_emulator_{node_id}", deck)
+        for node_id in (1, 2, 3):
+            ranging = ranging_config(
+                day,
+                node_id,
+                nodes[f"deck_box_emulator_{node_id}"].pty.slave_path,
+                nodes[f"gps_emulator_{node_id}"].pty.slave_path,
+            )
+            _write_config(out, f"ranging_{node_id}", ranging)
+            node = _construct_while_spinning(executor, lambda c=ranging: RangingNode(c), 30.0)
+            add(f"ranging_{node_id}", node, spun=False)
+    return _InProcessGraph(executor, nodes, participants)
+
+
+class _Progress:
+    """One carriage-return line on a stream, at most every ``interval_s`` of wall time."""
+
+    def __init__(
+        self, graph: _InProcessGraph, day: FieldDay, stream: TextIO, interval_s: float = 0.25
+    ):
+        self.graph, self.day, self.stream, self.interval_s = graph, day, stream, interval_s
+        self.wall_start = time.monotonic()
+        self.last = -math.inf
+
+    def line(self, time_ns: int) -> str:
+        elapsed_s = ns_to_s(time_ns) - self.day.start_time_s
+        counts = [self.graph.nodes[f"ranging_{i}"].state.counts for i in (1, 2, 3)]
+        pings = sum(c.pings for c in counts)
+        valid = sum(c.valid_replies for c in counts)
+        state = self.graph.nodes["estimator"].filter.state
+        where = "no fix yet" if state is None else f"N {state.x[0]:7.1f} E {state.x[1]:7.1f} m"
+        wall_s = max(time.monotonic() - self.wall_start, 1e-9)
+        return (
+            f"{hms(elapsed_s)} / {hms(self.day.duration_s)}  pings {pings} (valid {valid})  "
+            f"estimate {where}  {elapsed_s / wall_s:5.0f}x"
+        )
+
+    def update(self, time_ns: int, force: bool = False) -> None:
+        now = time.monotonic()
+        if force or now - self.last >= self.interval_s:
+            self.last = now
+            self.stream.write("\r" + self.line(time_ns) + "\x1b[K")
+            self.stream.flush()
+
+
+#: Services rclpy gives every node (parameters, type descriptions): discovery is OFF here, so
+#: nobody can call them, and every executor wait checks each.
+_NODE_SERVICE_SUFFIXES = (
+    "/describe_parameters",
+    "/get_parameters",
+    "/get_parameter_types",
+    "/list_parameters",
+    "/set_parameters",
+    "/set_parameters_atomically",
+    "/get_type_description",
+)
+
+
+@contextlib.contextmanager
+def _idle_entities_set_aside(nodes: list[Any]) -> Iterator[None]:
+    """Take out of ``nodes``, while the simulation runs, what every executor wait would check
+    in vain: the QoS event handlers (incompatible QoS / type warnings; this fixed graph is all
+    matched before the first step; put back afterwards), and, for good, the wall-clock timers
+    (READY announcements, the deck-box emulators' 20 ms poll that answers configuration
+    commands while the ranging nodes start) and the parameter and type-description services."""
+
+    for node in nodes:
+        for timer in list(node.timers):
+            if timer.clock.clock_type == ClockType.STEADY_TIME:
+                node.destroy_timer(timer)
+        for service in list(node.services):
+            if service.srv_name.endswith(_NODE_SERVICE_SUFFIXES):
+                node.destroy_service(service)
+    removed = [(n, w) for n in nodes for w in list(n.waitables) if isinstance(w, EventHandler)]
+    for node, handler in removed:
+        node.remove_waitable(handler)
+    try:
+        yield
+    finally:
+        for node, handler in removed:
+            node.add_waitable(handler)
+
+
+@contextlib.contextmanager
+def _logging_to(path: Path) -> Iterator[TextIO]:
+    """Python log records (of every logger that propagates to the root) go to ``path``, and
+    not to stderr, meanwhile; yields the open file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", encoding="utf-8") as log:
+        handler = logging.StreamHandler(log)
+        handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+        root = logging.getLogger()
+        root.addHandler(handler)
+        try:
+            yield log
+        finally:
+            root.removeHandler(handler)
+
+
+@contextlib.contextmanager
+def _node_output(out: Path) -> Iterator[None]:
+    """What the nodes print (PTY, READY, TRACE) and log goes to OUT/logs/nodes.log."""
+    with _logging_to(out / "logs" / "nodes.log") as log, contextlib.redirect_stdout(log):
+        yield
+
+
+def _close_graph(graph: _InProcessGraph) -> None:
+    """Flush the estimator and the recorder, close the ports, destroy the nodes."""
+    nodes, executor = graph.nodes, graph.executor
+    order = ["estimator", "recorder"] + [n for n in nodes if n not in ("estimator", "recorder")]
+    for name in order:
+        nodes[name].close(executor)
+        if name == "estimator":
+            drain_executor(executor)  # its last outputs reach the recorder
+    for node in nodes.values():
+        if node in executor.get_nodes():
+            executor.remove_node(node)
+        node.destroy_node()
+
+
+def _step_through(
+    master: InProcessMaster, graph: _InProcessGraph, day: FieldDay, progress: TextIO | None
+) -> tuple[int, float]:
+    """Run every step of the day; the steps run and their wall time, s."""
+    start_ns = s_to_ns(day.start_time_s)
+    end_ns = start_ns + s_to_ns(day.duration_s)
+    bar = _Progress(graph, day, progress) if progress is not None else None
+
+    def before_step(time_ns: int) -> None:
+        master.set_time(time_ns)
+        if bar is not None:
+            bar.update(time_ns)
+
+    started = time.monotonic()
+    names = [p.name for p in graph.participants]
+    steps = run_steps(names, start_ns, end_ns, master.run_phase, before_step)
+    master.drain()
+    wall_s = time.monotonic() - started
+    if bar is not None and progress is not None:
+        bar.update(end_ns, force=True)
+        progress.write("\n")
+    return steps, wall_s
+
+
+class GraphRun(NamedTuple):
+    """What running the graph took: steps, executor drains, wall time (s) of the stepping and
+    of each component (:attr:`InProcessMaster.wall_s`; the rest is the stepping itself)."""
+
+    steps: int
+    drains: int
+    wall_s: float
+    component_wall_s: dict[str, float]
+
+
+def run_graph(day: FieldDay, out: Path, progress: TextIO | None = None) -> GraphRun:
+    """Run the day's node graph in this process; the bag lands in ``out/bag``."""
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    rclpy.init(args=[_PROG, "--ros-args", "-p", "use_sim_time:=true"])
+    start_ns = s_to_ns(day.start_time_s)
+    try:
+        with _node_output(out):
+            graph = _build_graph(day, out)
+            try:
+                master = InProcessMaster(
+                    graph.executor,
+                    list(graph.nodes.values()),
+                    graph.participants,
+                    servers=[graph.nodes["glider"]],
+                    delivery_interval_s=day.delivery_interval_s,
+                )
+                master.set_time(start_ns)
+                master.hello(start_ns, timeout_s=30.0)
+                with _idle_entities_set_aside(graph.executor.get_nodes()):
+                    steps, wall_s = _step_through(master, graph, day, progress)
+            finally:
+                _close_graph(graph)
+        return GraphRun(steps, master.drains, wall_s, dict(master.wall_s))
+    finally:
+        rclpy.try_shutdown()
+
+
+def run_field_day(
+    day: FieldDay, out: Path, *, progress: TextIO | None = None, report: bool = True
+) -> dict[str, Any]:
+    """Run the day into ``out`` (bag, report, summary.json; see the module docstring).
+
+    Raises:
+        LblError: a node could not start, the simulation got stuck, or the bag is unusable.
+    """
+    started = time.monotonic()
+    (out / "config").mkdir(parents=True, exist_ok=True)
+    _write_config(out, "field_day", _day_mapping(day))
+    run = run_graph(day, out, progress)
+    with _logging_to(out / "logs" / "summary.log"):  # e.g. the EKF's first rejections
+        if report:
+            write_report(
+                out / "bag", out / "report", out / "config" / "estimator_config.yaml", force=True
+            )
+        config = estimator_config_from_mapping(estimator_mapping(day))
+        summary = evaluate_day(day, out / "bag", config)
+    wall_s = time.monotonic() - started
+    summary |= {
+        "steps": run.steps,
+        "executor_drains": run.drains,
+        "graph_wall_s": run.wall_s,
+        "component_wall_s": run.component_wall_s,
+        "speedup_graph": day.duration_s / run.wall_s,
+        "wall_s": wall_s,
+        "speedup": day.duration_s / wall_s,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    return summary
+
+
+def _day_mapping(day: FieldDay) -> dict[str, Any]:
+    mapping = dataclasses.asdict(day)
+    mapping["tide"] = dataclasses.asdict(day.tide)
+    mapping["cast"] = {key: list(values) for key, values in day.cast._asdict().items()}
+    return mapping

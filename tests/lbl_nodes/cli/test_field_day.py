@@ -1,0 +1,48 @@
+"""``lbl field-day`` on the command line: a real Seaglider dive flown (when the shared files are
+there), and an existing output folder refused without ``--force``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from mcap_ros2.reader import read_ros2_messages
+
+from lbl_nodes.cli.field_day import main
+
+pytestmark = pytest.mark.graph
+
+
+def _truth(out: Path) -> list[object]:
+    """The /sim/glider/truth messages of the run in ``out``."""
+    return [
+        record.ros_msg
+        for path in sorted(out.glob("bag/split_*/*.mcap"))
+        for record in read_ros2_messages(str(path), topics=["/sim/glider/truth"])
+    ]
+
+
+def test_cli_flies_a_real_seaglider_dive(
+    seaglider_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    eng = seaglider_dir / "p5610002.eng"
+    out = tmp_path / "sg561"
+    status = main(["--glider-log", str(eng), "--hours", "0.1", "--out", str(out), "--no-report"])
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    assert "\r" in captured.err and "pings" in captured.err  # the progress line
+    assert "RMSE to truth" in captured.out
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["glider"] == str(eng)
+    assert summary["simulated_s"] == pytest.approx(360.0)
+    truth = _truth(out)
+    depths = [m.depth_m for m in truth]
+    assert len(truth) == 360 // 5 + 1
+    assert 0.0 <= min(depths) < max(depths) <= 100.0  # sg561 dive 2 went to 99 m
+
+
+def test_cli_refuses_an_existing_output_without_force(tmp_path: Path) -> None:
+    (tmp_path / "keep.txt").write_text("precious", encoding="utf-8")
+    assert main(["--hours", "0.01", "--out", str(tmp_path)]) == 2
+    assert (tmp_path / "keep.txt").read_text(encoding="utf-8") == "precious"
