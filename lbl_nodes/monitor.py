@@ -30,9 +30,23 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from lbl_msgs.msg import RangeMeasurement
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rich.console import Console, Group
+from rich.live import Live
+from rich.table import Table
+
+from lbl_estimator.config import load_config, nominal_sound_speed_mps, sound_speed_model
+from lbl_estimator.errors import LblError
 from lbl_estimator.ranging import slant_range_m
 from lbl_nodes.diagnostics import LEVEL_NAMES, level_name, node_of, values_of
 from lbl_nodes.runtime import stamp_s
+from lbl_nodes.topics import TOPICS
 
 __all__ = ["EstimateView", "MonitorModel", "NodeRow", "Snapshot", "main", "render", "table_model"]
 
@@ -214,9 +228,6 @@ def _fmt(value: float | None, spec: str) -> str:
 
 def render(model: MonitorModel, title: str = "LBL nodes") -> Any:
     """A rich renderable of the model: the node table and the estimate below it."""
-    from rich.console import Group  # noqa: PLC0415
-    from rich.table import Table  # noqa: PLC0415
-
     nodes = Table(title=title, title_justify="left")
     for column in ("node", "status", "pings", "resp.", "last RTT s", "range m", "GPS"):
         nodes.add_column(column, no_wrap=True)
@@ -264,14 +275,6 @@ class _Monitor:
     """Subscribes to the three topics and keeps the latest messages."""
 
     def __init__(self) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
-        from geometry_msgs.msg import PoseWithCovarianceStamped  # noqa: PLC0415
-        from lbl_msgs.msg import RangeMeasurement  # noqa: PLC0415
-        from rclpy.node import Node  # noqa: PLC0415
-        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
-
-        from lbl_nodes.topics import TOPICS  # noqa: PLC0415
-
         self.node = Node(f"lbl_monitor_{os.getpid()}")
         self.statuses: dict[str, tuple[float, Any]] = {}
         self.ranges: dict[int, Any] = {}
@@ -328,12 +331,6 @@ class _Monitor:
 
 
 def _range_constants(path: str | None) -> tuple[float, float]:
-    from lbl_estimator.config import (  # noqa: PLC0415
-        load_config,
-        nominal_sound_speed_mps,
-        sound_speed_model,
-    )
-
     config = load_config(path)
     return nominal_sound_speed_mps(sound_speed_model(config.sound_speed)), config.tat_s
 
@@ -346,10 +343,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stale", type=float, default=5.0, help="STALE after S s silent (5)")
     parser.add_argument("--estimator-config", default=None, help="for TAT and sound speed")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    from rich.console import Console  # noqa: PLC0415
-    from rich.live import Live  # noqa: PLC0415
-
-    from lbl_estimator.errors import LblError  # noqa: PLC0415
 
     try:
         sound_speed, tat = _range_constants(args.estimator_config)
@@ -357,8 +350,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"lbl monitor: {err}", file=sys.stderr)
         return 2
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    import rclpy  # noqa: PLC0415
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: PLC0415
 
     rclpy.init()
     monitor = _Monitor()

@@ -54,10 +54,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+
 from lbl_estimator.errors import LblError
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.read import iter_messages, open_bag
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
+from lbl_nodes.nodes.estimator import EstimatorNode
+from lbl_nodes.nodes.recorder import RecorderNode
 from lbl_nodes.params import EstimatorNodeConfig, RecorderConfig, load_node_config
 from lbl_nodes.runtime import ns_to_s, s_to_ns, stamp_of_ns
 from lbl_nodes.topics import TOPICS
@@ -150,14 +159,6 @@ class _Replay:
     """The three nodes of one replay and the waits between them (see the module docstring)."""
 
     def __init__(self, out: Path, types: dict[str, str], estimator_config: Any) -> None:
-        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
-        from rclpy.node import Node  # noqa: PLC0415
-        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
-        from rosgraph_msgs.msg import Clock  # noqa: PLC0415
-
-        from lbl_nodes.nodes.estimator import EstimatorNode  # noqa: PLC0415
-        from lbl_nodes.nodes.recorder import RecorderNode  # noqa: PLC0415
-
         topics = (*types, *ESTIMATOR_OUTPUTS)
         self.recorder = RecorderNode(
             RecorderConfig(
@@ -315,8 +316,6 @@ def replay_bag(
         BagError: The bag cannot be read or holds no ranges, or ``out`` exists.
         ReplayError: A bad rate, a stuck wait or lost messages.
     """
-    import rclpy  # noqa: PLC0415
-    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
 
     out = Path(out)
     if not (math.isfinite(rate) and rate >= 0):

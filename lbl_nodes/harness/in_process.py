@@ -186,7 +186,6 @@ class InProcessMaster:
 
     def set_time(self, time_ns: int) -> None:
         """Every node's clock reads ``time_ns`` (simulated time, ns since the epoch)."""
-
         now = Time(nanoseconds=time_ns)
         for clock in self.clocks:
             clock.set_ros_time_override(now)
@@ -297,7 +296,6 @@ def _construct_while_spinning(executor: Any, factory: Any, timeout_s: float) -> 
 
 def _build_graph(day: FieldDay, out: Path) -> _InProcessGraph:
     """Every node of the day, in this process (call inside an rclpy context)."""
-
     executor = SingleThreadedExecutor()
     nodes: dict[str, Any] = {}
 
@@ -489,7 +487,6 @@ class GraphRun(NamedTuple):
 
 def run_graph(day: FieldDay, out: Path, progress: TextIO | None = None) -> GraphRun:
     """Run the day's node graph in this process; the bag lands in ``out/bag``."""
-
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
     rclpy.init(args=[_PROG, "--ros-args", "-p", "use_sim_time:=true"])
     start_ns = s_to_ns(day.start_time_s)

@@ -92,7 +92,7 @@ def _figure(rows: int = 1, columns: int = 1, height: float = 4.0, **kwargs: Any)
 
 
 def _clock_axis(axes: Any) -> None:
-    from matplotlib.dates import AutoDateLocator, DateFormatter  # noqa: PLC0415
+    from matplotlib.dates import AutoDateLocator, DateFormatter  # noqa: PLC0415 (optional extra)
 
     axes.xaxis.set_major_locator(AutoDateLocator(minticks=4, maxticks=9))
     axes.xaxis.set_major_formatter(DateFormatter("%H:%M", tz=UTC))

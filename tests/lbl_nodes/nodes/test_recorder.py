@@ -18,18 +18,18 @@ from builtin_interfaces.msg import Time
 from lbl_msgs.msg import RangeMeasurement
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from rosbags.highlevel import AnyReader
 from std_msgs.msg import Header
 
 from lbl_nodes.bagfiles import BagError
+from lbl_nodes.bagfiles.recover import recover_bag, scan_mcap
 from lbl_nodes.nodes.recorder import header_stamp_ns
 
 START_S = 1_279_216_800
 
 
 def test_header_stamp_is_read_from_cdr() -> None:
-    from rclpy.serialization import serialize_message  # noqa: PLC0415
-
     message = RangeMeasurement(header=Header(stamp=Time(sec=START_S, nanosec=123)))
     assert header_stamp_ns(serialize_message(message)) == START_S * 10**9 + 123
 
@@ -100,8 +100,6 @@ def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
 
 def _flushed_messages(mcap: Path) -> int:
     """Messages of ``mcap`` on disk so far (0 while the recorder has not written its header)."""
-    from lbl_nodes.bagfiles.recover import scan_mcap  # noqa: PLC0415
-
     try:
         return len(scan_mcap(mcap).messages)
     except (FileNotFoundError, BagError):
@@ -110,8 +108,6 @@ def _flushed_messages(mcap: Path) -> int:
 
 def test_sigkill_loses_at_most_the_last_flush(tmp_path: Path) -> None:
     """A SIGKILLed recorder's open split is on disk up to its last flush: recover salvages it."""
-    from lbl_nodes.bagfiles.recover import recover_bag, scan_mcap  # noqa: PLC0415
-
     out, recorder = _start_recorder(tmp_path, split_minutes=60.0, flush_seconds=10.0)
     mcap = out / "split_0000" / "split_0000.mcap"
     try:
