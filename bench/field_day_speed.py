@@ -26,8 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from lbl_nodes.bagfiles.smooth import main as smooth_main
-from lbl_nodes.harness.day import FieldDay
 from lbl_nodes.harness.in_process import run_field_day, run_graph
+from sim.scenario import FieldDay
 
 TARGET_8H_WALL_S = 60.0
 TARGET_SMOOTH_S = 5.0

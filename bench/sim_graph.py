@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from lbl_nodes.harness.launch import launch_sim
+from sim.scenario import FieldDay
 
 
 def _traces(path: Path, kind: str) -> dict[tuple[int, int], int]:
@@ -42,7 +43,7 @@ def main() -> int:
     out = args.source
     if out is None:
         os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 99))
-        if launch_sim(args.minutes, args.out, seed=0) != 0:
+        if launch_sim(FieldDay(args.minutes * 60.0, seed=0), args.out) != 0:
             return 1
         out = args.out
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))

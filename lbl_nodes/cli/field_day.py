@@ -26,8 +26,9 @@ from lbl_nodes.harness.day import field_day_from_args
 from lbl_nodes.harness.in_process import run_field_day
 from lbl_nodes.harness.launch import launch_sim
 from lbl_nodes.report.field_day import summary_text
+from sim.scenario import FieldDay
 
-__all__ = ["main"]
+__all__ = ["day_of", "main"]
 
 _PROG = "lbl field-day"
 
@@ -51,11 +52,16 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--faults",
         metavar="FAULTS.yaml",
-        help="inject the faults of FAULTS.yaml: delegates to the multi-process graph of "
-        "'lbl launch sim --faults' (kill -9 needs separate processes), for --hours or "
-        "--dives x 60 min; writes its outputs and fault table to DIR (no HTML report)",
+        help="inject the faults of FAULTS.yaml: runs the same day as the multi-process graph "
+        "of 'lbl launch sim --faults' (kill -9 needs separate processes); writes its outputs "
+        "and fault table to DIR (no HTML report)",
     )
     return parser
+
+
+def day_of(args: argparse.Namespace) -> FieldDay:
+    """The day of ``lbl field-day``'s parsed arguments (the same with ``--faults``)."""
+    return field_day_from_args(args.hours, args.dives, args.glider_log, args.seed)
 
 
 def main(argv: list[str] | None = None) -> int:  # noqa: PLR0911 (one return per outcome)
@@ -73,13 +79,12 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0911 (one return per
             print(f"{_PROG}: {out} exists and is not empty; use --force", file=sys.stderr)
             return 2
         shutil.rmtree(out)
-    if args.faults is not None:
-        minutes = args.hours * 60.0 if args.hours is not None else args.dives * 60.0
-        return launch_sim(minutes, out, args.seed, args.glider_log, args.faults)
     try:
-        day = field_day_from_args(args.hours, args.dives, args.glider_log, args.seed)
+        day = day_of(args)
         if args.hours is not None and args.glider_log is None and args.dives != 3:
             print(f"{_PROG}: --hours sets the length; --dives {args.dives} is ignored")
+        if args.faults is not None:
+            return launch_sim(day, out, args.faults)
         summary = run_field_day(day, out, progress=sys.stderr, report=not args.no_report)
     except LblError as err:
         print(f"\n{_PROG}: {err}", file=sys.stderr)

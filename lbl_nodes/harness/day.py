@@ -1,130 +1,96 @@
-"""Room: harness. One simulated field day (:class:`FieldDay`) and every node's configuration
-for it.
+"""Room: harness. A simulated day (:class:`sim.scenario.FieldDay`) as every node's configuration.
 
-The default day is the report's Port Susan setting (Techy, Morgansen & Woolsey 2010, Secs. 2.3
-and 6): three nodes 1 km apart with transponders at 20 m, a 12 s ranging cycle (three 4 s
-windows), a glider doing 50-minute dives to 100 m (10 min at the surface between dives), a
-semidiurnal tidal current, and a synthetic Port Susan-like CTD cast with a fresh surface lens
-(Fig. 3 shows the real one; only its shape is imitated here). The channel uses the cast's
-sound-speed profile (harmonic mean along each path), the estimator the same cast through its
-effective speed. :func:`field_day_from_args` is the day of a command line: ``dives`` dive
-cycles (default 3) or ``hours``, or a real Seaglider dive's record.
+``lbl field-day`` (one process), ``lbl launch sim`` and ``--faults`` (separate processes) all
+build their nodes' configurations here, from the day and the :class:`RunSettings` of the run:
+how often things are reported, recorded and delivered, which is not the day itself (the
+in-process run reports less often, for speed; the multi-process graph keeps the nodes'
+defaults). :func:`node_configs` gives them all but the ranging nodes', whose serial ports are
+known once the emulators have opened their ptys (:meth:`DayConfigs.ranging`).
+:func:`field_day_from_args` is the day of a command line.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, NamedTuple
 
+import yaml
+
 from lbl_estimator.errors import ConfigError
-from lbl_estimator.sound_speed import SoundSpeedProfile
 from lbl_nodes.params import (
+    BuoyConfig,
     DeckBoxEmulatorConfig,
     EstimatorNodeConfig,
     GliderNodeConfig,
     GpsEmulatorConfig,
     RangingNodeConfig,
+    RecorderConfig,
 )
-from lbl_nodes.topics import DEFAULT_SIM_START_S
-from sim.glider import GliderParams, TidalCurrent
+from sim.scenario import FieldDay
 from sim.seaglider_files import load_dive
 
 __all__ = [
-    "PORT_SUSAN_CAST",
-    "PORT_SUSAN_TIDE",
-    "CtdCast",
-    "FieldDay",
-    "buoy_configs",
-    "dive_cycle_s",
+    "IN_PROCESS",
+    "NODE_IDS",
+    "DayConfigs",
+    "RunSettings",
     "estimator_mapping",
     "field_day_from_args",
-    "glider_config",
-    "ranging_config",
+    "multi_process_settings",
+    "node_configs",
+    "write_day_files",
 ]
 
-
-class CtdCast(NamedTuple):
-    """A CTD cast: depth (m, positive down), in-situ temperature (°C), practical salinity (psu)."""
-
-    depth_m: tuple[float, ...]
-    temperature_c: tuple[float, ...]
-    salinity_psu: tuple[float, ...]
-
-
-#: Synthetic Port Susan-like cast (not the report's data): a warm, fresh lens over the top
-#: ~10 m (river and snow-melt water, report Secs. 2.1 and 6), then nearly uniform water down
-#: to the ~110 m bottom. Mackenzie (1981) gives 1477-1483 m/s.
-PORT_SUSAN_CAST = CtdCast(
-    depth_m=(0.0, 2.0, 5.0, 10.0, 15.0, 20.0, 30.0, 50.0, 75.0, 100.0, 110.0),
-    temperature_c=(14.0, 13.2, 11.8, 10.6, 10.1, 9.8, 9.6, 9.4, 9.2, 9.1, 9.1),
-    salinity_psu=(25.5, 26.6, 28.2, 29.3, 29.7, 29.9, 30.0, 30.1, 30.2, 30.3, 30.3),
-)
-
-#: A semidiurnal (M2) tide along the bay (20° from north), 5 cm/s, with a small residual;
-#: at phase 0 the glider's tidal excursion (±360 m) stays centred on its start.
-PORT_SUSAN_TIDE = TidalCurrent(
-    amplitude_mps=0.05, direction_rad=math.radians(20.0), mean_north_mps=0.005, mean_east_mps=-0.01
+#: The surface nodes of a day.
+NODE_IDS = (1, 2, 3)
+#: The files of a run's day in OUT/config/: the day itself, the estimator's configuration, the
+#: run's settings.
+DAY_FILE, ESTIMATOR_FILE, RUN_SETTINGS_FILE = (
+    "field_day.yaml",
+    "estimator_config.yaml",
+    "run_settings.yaml",
 )
 
 
 @dataclass(frozen=True)
-class FieldDay:
-    """One simulated day (defaults: the report's Port Susan setting; see the module docstring).
+class RunSettings:
+    """How a run reports, records and delivers a day (not the day itself).
 
     Attributes:
-        duration_s: Simulated length, s (the last step is at start + duration).
-        seed: Seed of everything random (channel, compass, buoy swings, turn noise).
-        start_time_s: Simulated UTC time of the first step, s since the epoch.
-        eng_path: A Seaglider .eng (with its .log beside it) to fly, or None (dive profile).
-        glider_offset_s: Trajectory time at the start, s (profile: 0 = start of a dive).
-        dive_depth_m, surface_s, speed_mps, turn_rate_dps: Dive profile (50-minute dives at
-            the default 0.068 m/s vertical speed, report Sec. 6; 0.3 m/s, Sec. 2.2).
-        node_spacing_m: Side of the equilateral triangle of nodes, m, centred on the origin.
-        transponder_depth_m: Depth of the node transducers, m (report Sec. 6: 20 m).
-        tide: The current (m/s) at time t since the start.
-        cast: The CTD cast for the sound-speed profile (channel and estimator).
-        truth_interval_s: Interval of the true state on /sim/glider/truth, s (5 s: linear
-            interpolation between records is then within millimetres of the true track).
+        truth_interval_s: Interval of the true state on /sim/glider/truth, s.
+        device_diagnostics_period_s: Period of the emulators' and the glider's /diagnostics, s
+            (simulated time).
+        ranging_diagnostics_period_s: A ranging node publishes its /diagnostics after the first
+            measurement in each such period, s (simulated time).
+        recorder_diagnostics_period_s: Period of the recorder's /diagnostics, s (node clock).
         estimator_release_period_s: How often the estimator checks its queue without new
-            input, s (simulated; every arrival checks it too).
-        estimator_diagnostics_period_s: Period of the estimator's /diagnostics, s (simulated).
-        diagnostics_period_s: Period of the /diagnostics of the recorder, the emulators and the
-            glider, s (simulated; the ranging nodes publish theirs after the first measurement
-            in each period).
+            input, s (node clock; every arrival checks it too).
+        estimator_diagnostics_period_s: Period of the estimator's /diagnostics, s (node clock).
         split_minutes: Bag split length, minutes of record time.
         recorder_flush_s: The recorder puts the open split on disk every this long of record
-            time, s (its default, 10 s, would mean an fsync every ~20 ms of wall time here).
-        delivery_interval_s: The estimator and the recorder are drained (and their
-            simulated-time timers run) at most this often, s (simulated; see
-            :class:`InProcessMaster`): fewer, fuller executor waits.
+            time, s.
+        recorder_drain_quiet_s: At close the recorder waits until nothing arrived this long, s.
+        delivery_interval_s: In one process: the estimator and the recorder are drained (and
+            their simulated-time timers run) at most this often, s (simulated; see
+            :class:`~lbl_nodes.harness.in_process.InProcessMaster`).
     """
 
-    duration_s: float
-    seed: int = 0
-    start_time_s: float = DEFAULT_SIM_START_S
-    eng_path: str | None = None
-    glider_offset_s: float = 0.0
-    dive_depth_m: float = 100.0
-    surface_s: float = 600.0
-    speed_mps: float = 0.3
-    turn_rate_dps: float = 0.1
-    node_spacing_m: float = 1000.0
-    transponder_depth_m: float = 20.0
-    tide: TidalCurrent = PORT_SUSAN_TIDE
-    cast: CtdCast = PORT_SUSAN_CAST
-    truth_interval_s: float = 5.0
-    estimator_release_period_s: float = 5.0
-    estimator_diagnostics_period_s: float = 10.0
-    diagnostics_period_s: float = 60.0
-    split_minutes: float = 60.0
-    recorder_flush_s: float = 600.0
-    delivery_interval_s: float = 6.0
+    truth_interval_s: float
+    device_diagnostics_period_s: float
+    ranging_diagnostics_period_s: float
+    recorder_diagnostics_period_s: float
+    estimator_release_period_s: float
+    estimator_diagnostics_period_s: float
+    split_minutes: float
+    recorder_flush_s: float
+    recorder_drain_quiet_s: float
+    delivery_interval_s: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
-            raise ConfigError("duration_s", f"must be > 0 s, got {self.duration_s}")
         # A message waits at most the interval plus the gap to the next step (<= 1 s: the GPS
         # emulators step every second) and must reach the estimator within its latency.
         latency_s = EstimatorNodeConfig.latency_s
@@ -135,21 +101,166 @@ class FieldDay:
                 f"got {self.delivery_interval_s}",
             )
 
-    def sound_speed(self) -> SoundSpeedProfile:
-        """The cast's sound-speed profile (Mackenzie 1981)."""
-        return SoundSpeedProfile.from_ctd(*self.cast)
 
-    def anchors_ne(self) -> tuple[tuple[float, float], ...]:
-        """(north, east) m of the three node anchors: north, then clockwise every 120°."""
-        radius = self.node_spacing_m / math.sqrt(3.0)
-        bearings = (math.radians(b) for b in (0.0, 120.0, 240.0))
-        return tuple((radius * math.cos(b), radius * math.sin(b)) for b in bearings)
+#: ``lbl field-day``: fewer reports and fsyncs, fuller executor waits. Truth every 5 s (linear
+#: interpolation between records is then within millimetres of the true track); the recorder's
+#: default flush, 10 s, would mean an fsync every ~20 ms of wall time here.
+IN_PROCESS = RunSettings(
+    truth_interval_s=5.0,
+    device_diagnostics_period_s=60.0,
+    ranging_diagnostics_period_s=60.0,
+    recorder_diagnostics_period_s=60.0,
+    estimator_release_period_s=5.0,
+    estimator_diagnostics_period_s=10.0,
+    split_minutes=60.0,
+    recorder_flush_s=600.0,
+    recorder_drain_quiet_s=0.05,
+    delivery_interval_s=6.0,
+)
 
 
-def dive_cycle_s(day: FieldDay) -> float:
-    """One dive plus its surface interval in the day's profile, s."""
-    params = GliderParams(speed_mps=day.speed_mps, dive_depth_m=day.dive_depth_m)
-    return params.dive_s + day.surface_s
+def multi_process_settings(day: FieldDay) -> RunSettings:
+    """``lbl launch sim``: the nodes' own defaults, and the bag split in two at least."""
+    return RunSettings(
+        truth_interval_s=GliderNodeConfig.truth_interval_s,
+        device_diagnostics_period_s=BuoyConfig.diagnostics_period_s,
+        ranging_diagnostics_period_s=RangingNodeConfig.diagnostics_period_s,
+        recorder_diagnostics_period_s=RecorderConfig.diagnostics_period_s,
+        estimator_release_period_s=EstimatorNodeConfig.release_period_s,
+        estimator_diagnostics_period_s=EstimatorNodeConfig.diagnostics_period_s,
+        split_minutes=max(1.0, day.duration_s / 60.0 / 2.0),
+        recorder_flush_s=RecorderConfig.flush_seconds,
+        recorder_drain_quiet_s=RecorderConfig.drain_quiet_s,
+    )
+
+
+class DayConfigs(NamedTuple):
+    """Every node's configuration for one run of a day (see :func:`node_configs`)."""
+
+    day: FieldDay
+    settings: RunSettings
+    recorder: RecorderConfig
+    estimator: EstimatorNodeConfig
+    #: The estimator's ``lbl estimate`` configuration (written to ``estimator.estimator_config``).
+    estimator_mapping: dict[str, Any]
+    glider: GliderNodeConfig
+    gps_emulators: tuple[GpsEmulatorConfig, ...]
+    deck_box_emulators: tuple[DeckBoxEmulatorConfig, ...]
+
+    def ranging(self, node_id: int, deck_box_url: str, gps_url: str) -> RangingNodeConfig:
+        """Ranging node ``node_id`` in step with the simulation, on its emulators' ptys."""
+        return RangingNodeConfig(
+            node_id=node_id,
+            slot_index=node_id - 1,
+            deck_box_url=deck_box_url,
+            gps_url=gps_url,
+            transponder_depth_m=self.day.transponder_depth_m,
+            pre_ping_pause_s=0.0,
+            diagnostics_period_s=self.settings.ranging_diagnostics_period_s,
+            sim_sync=True,
+        )
+
+    def named(self, ptys: Mapping[str, str] | None = None) -> dict[str, Any]:
+        """Node name (``recorder``, ``gps_emulator_2``, ...) -> configuration of every node;
+        the ranging nodes' too once ``ptys`` (emulator name -> the path of its pty) is given."""
+        named: dict[str, Any] = {
+            "recorder": self.recorder,
+            "estimator": self.estimator,
+            "glider": self.glider,
+        }
+        for gps, deck in zip(self.gps_emulators, self.deck_box_emulators, strict=True):
+            named[f"gps_emulator_{gps.node_id}"] = gps
+            named[f"deck_box_emulator_{deck.node_id}"] = deck
+        if ptys is not None:
+            for node_id in NODE_IDS:
+                named[f"ranging_{node_id}"] = self.ranging(
+                    node_id, ptys[f"deck_box_emulator_{node_id}"], ptys[f"gps_emulator_{node_id}"]
+                )
+        return named
+
+
+def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
+    """Every node's configuration for running ``day`` into ``out`` with ``settings``: the bag
+    goes to ``out/bag``, the estimator reads ``out/config/estimator_config.yaml``
+    (:func:`write_day_files`)."""
+    gps, deck = [], []
+    for node_id, (north, east) in zip(NODE_IDS, day.anchors_ne(), strict=True):
+        buoy = {
+            "node_id": node_id,
+            "anchor_north_m": north,
+            "anchor_east_m": east,
+            "buoy_seed": day.seed * 10 + node_id,
+            "diagnostics_period_s": settings.device_diagnostics_period_s,
+        }
+        gps.append(GpsEmulatorConfig(**buoy))
+        deck.append(
+            DeckBoxEmulatorConfig(
+                **buoy,
+                transponder_depth_m=day.transponder_depth_m,
+                sim_start_time_s=day.start_time_s,
+            )
+        )
+    return DayConfigs(
+        day=day,
+        settings=settings,
+        recorder=RecorderConfig(
+            out_dir=str(out / "bag"),
+            split_minutes=settings.split_minutes,
+            drain_quiet_s=settings.recorder_drain_quiet_s,
+            flush_seconds=settings.recorder_flush_s,
+            diagnostics_period_s=settings.recorder_diagnostics_period_s,
+        ),
+        estimator=EstimatorNodeConfig(
+            estimator_config=str(out / "config" / ESTIMATOR_FILE),
+            release_period_s=settings.estimator_release_period_s,
+            diagnostics_period_s=settings.estimator_diagnostics_period_s,
+        ),
+        estimator_mapping=estimator_mapping(day),
+        glider=GliderNodeConfig(
+            trajectory="seaglider" if day.eng_path else "profile",
+            eng_path=day.eng_path or "",
+            trajectory_offset_s=day.glider_offset_s,
+            duration_s=day.duration_s + 60.0,
+            speed_mps=day.speed_mps,
+            dive_depth_m=day.dive_depth_m,
+            surface_s=day.surface_s,
+            turn_rate_dps=day.turn_rate_dps,
+            truth_interval_s=settings.truth_interval_s,
+            seed=day.seed,
+            diagnostics_period_s=settings.device_diagnostics_period_s,
+            sim_start_time_s=day.start_time_s,
+        ),
+        gps_emulators=tuple(gps),
+        deck_box_emulators=tuple(deck),
+    )
+
+
+def estimator_mapping(day: FieldDay) -> dict[str, Any]:
+    """The estimator's configuration (as ``lbl estimate`` reads it): the day's CTD cast."""
+    return {
+        "sound_speed": {
+            "depth_m": list(day.cast.depth_m),
+            "temperature_c": list(day.cast.temperature_c),
+            "salinity_psu": list(day.cast.salinity_psu),
+            "equation": "mackenzie",
+        }
+    }
+
+
+def write_day_files(configs: DayConfigs, out: Path) -> Path:
+    """Write the day (``out/config/field_day.yaml``, which the glider of a multi-process run
+    reads for its tide and cast), the estimator's configuration and the run's settings; the
+    day file's path."""
+    folder = out / "config"
+    folder.mkdir(parents=True, exist_ok=True)
+    files = {
+        DAY_FILE: configs.day.to_mapping(),
+        ESTIMATOR_FILE: configs.estimator_mapping,
+        RUN_SETTINGS_FILE: dataclasses.asdict(configs.settings),
+    }
+    for name, mapping in files.items():
+        (folder / name).write_text(yaml.safe_dump(mapping, sort_keys=False), encoding="utf-8")
+    return folder / DAY_FILE
 
 
 def field_day_from_args(
@@ -166,75 +277,5 @@ def field_day_from_args(
             raise ConfigError("--hours", f"{glider_log} covers {available:.0f} s of flight only")
         return FieldDay(duration, seed, eng_path=glider_log, glider_offset_s=float(offset))
     day = FieldDay(1.0, seed)
-    duration = hours * 3600.0 if hours is not None else dives * dive_cycle_s(day)
+    duration = hours * 3600.0 if hours is not None else dives * day.dive_cycle_s()
     return dataclasses.replace(day, duration_s=duration)
-
-
-# -- the node configs of a day ------------------------------------------------------------------
-def buoy_configs(day: FieldDay) -> tuple[list[GpsEmulatorConfig], list[DeckBoxEmulatorConfig]]:
-    """The GPS and deck-box emulator configs of the three nodes."""
-    gps, deck = [], []
-    for index, (north, east) in enumerate(day.anchors_ne()):
-        node_id = index + 1
-        buoy = {
-            "node_id": node_id,
-            "anchor_north_m": north,
-            "anchor_east_m": east,
-            "buoy_seed": day.seed * 10 + node_id,
-            "diagnostics_period_s": day.diagnostics_period_s,
-        }
-        gps.append(GpsEmulatorConfig(**buoy))
-        deck.append(
-            DeckBoxEmulatorConfig(
-                **buoy,
-                transponder_depth_m=day.transponder_depth_m,
-                sim_start_time_s=day.start_time_s,
-            )
-        )
-    return gps, deck
-
-
-def ranging_config(
-    day: FieldDay, node_id: int, deck_box_url: str, gps_url: str
-) -> RangingNodeConfig:
-    """A ranging node in step with the simulation, on the emulators' ptys."""
-    return RangingNodeConfig(
-        node_id=node_id,
-        slot_index=node_id - 1,
-        deck_box_url=deck_box_url,
-        gps_url=gps_url,
-        transponder_depth_m=day.transponder_depth_m,
-        pre_ping_pause_s=0.0,
-        diagnostics_period_s=day.diagnostics_period_s,
-        sim_sync=True,
-    )
-
-
-def glider_config(day: FieldDay) -> GliderNodeConfig:
-    """The glider: the dive profile, or the Seaglider record of ``day.eng_path``."""
-    return GliderNodeConfig(
-        trajectory="seaglider" if day.eng_path else "profile",
-        eng_path=day.eng_path or "",
-        trajectory_offset_s=day.glider_offset_s,
-        duration_s=day.duration_s + 60.0,
-        speed_mps=day.speed_mps,
-        dive_depth_m=day.dive_depth_m,
-        surface_s=day.surface_s,
-        turn_rate_dps=day.turn_rate_dps,
-        truth_interval_s=day.truth_interval_s,
-        seed=day.seed,
-        diagnostics_period_s=day.diagnostics_period_s,
-        sim_start_time_s=day.start_time_s,
-    )
-
-
-def estimator_mapping(day: FieldDay) -> dict[str, Any]:
-    """The estimator's configuration (as ``lbl estimate`` reads it): the day's CTD cast."""
-    return {
-        "sound_speed": {
-            "depth_m": list(day.cast.depth_m),
-            "temperature_c": list(day.cast.temperature_c),
-            "salinity_psu": list(day.cast.salinity_psu),
-            "equation": "mackenzie",
-        }
-    }

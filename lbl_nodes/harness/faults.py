@@ -44,7 +44,7 @@ import math
 import threading
 import time
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple, Protocol
 
@@ -63,6 +63,12 @@ from lbl_nodes.nodes.simulated.faults import (
     DeviceFault,
     FaultKind,
     device_fault_entry,
+)
+from lbl_nodes.params import (
+    DeckBoxEmulatorConfig,
+    EstimatorNodeConfig,
+    GpsEmulatorConfig,
+    RecorderConfig,
 )
 from lbl_nodes.runtime import s_to_ns, stamp_ns
 
@@ -567,26 +573,28 @@ def format_table(report: FaultReport) -> str:
 
 # -- the launcher's hooks --------------------------------------------------------------------------
 def apply_to_configs(
-    configs: dict[str, tuple[str, Any, bool]], faults: Iterable[Fault], out: Path, start_s: float
-) -> None:
-    """Give each emulator its device faults, each deck box a stable link (``OUT/dev``), and the
-    recorder ``continue_splits`` (it is restarted into the same folder) and one-minute splits,
-    the estimator a state file (``OUT/estimator_state.json``)."""
+    configs: Mapping[str, Any], faults: Iterable[Fault], out: Path, start_s: float
+) -> dict[str, Any]:
+    """The node configurations (by node name) of a run with ``faults``: each emulator its
+    device faults, each deck box a stable link (``OUT/dev``), the recorder ``continue_splits``
+    (it is restarted into the same folder) and one-minute splits, the estimator a state file
+    (``OUT/estimator_state.json``)."""
     faults = tuple(faults)
-    for name, (kind, config, sim_time) in list(configs.items()):
+    applied = {}
+    for name, config in configs.items():
         changes: dict[str, Any] = {}
-        if kind == "deck_box_emulator":
+        if isinstance(config, DeckBoxEmulatorConfig):
             changes["pty_link"] = str(out / "dev" / f"deck_box_{config.node_id}")
             changes["faults"] = device_fault_entries(
                 faults, config.node_id, [FaultKind.UNPLUG_DECK_BOX], start_s
             )
-        elif kind == "gps_emulator":
+        elif isinstance(config, GpsEmulatorConfig):
             kinds = [FaultKind.GPS_FIX_LOST, FaultKind.GPS_SILENT, FaultKind.GPS_TIME_JUMP]
             changes["faults"] = device_fault_entries(faults, config.node_id, kinds, start_s)
-        elif kind == "estimator":
+        elif isinstance(config, EstimatorNodeConfig):
             changes["state_file"] = str(out / "estimator_state.json")
-        elif kind == "recorder":  # short splits: a killed recorder loses at most one
+        elif isinstance(config, RecorderConfig):  # short splits: a killed recorder loses one
             changes["continue_splits"] = True
             changes["split_minutes"] = 1.0
-        if changes:
-            configs[name] = (kind, dataclasses.replace(config, **changes), sim_time)
+        applied[name] = dataclasses.replace(config, **changes) if changes else config
+    return applied

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-import dataclasses
 import json
 import logging
 import math
@@ -34,7 +33,7 @@ import re
 import threading
 import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple, TextIO
 
@@ -48,11 +47,14 @@ from rclpy.time import Time
 from lbl_estimator.config import config_from_mapping as estimator_config_from_mapping
 from lbl_estimator.errors import LblError
 from lbl_nodes.harness.day import (
-    FieldDay,
-    buoy_configs,
+    ESTIMATOR_FILE,
+    IN_PROCESS,
+    NODE_IDS,
+    DayConfigs,
+    RunSettings,
     estimator_mapping,
-    glider_config,
-    ranging_config,
+    node_configs,
+    write_day_files,
 )
 from lbl_nodes.harness.master import run_steps
 from lbl_nodes.harness.protocol import (
@@ -70,10 +72,11 @@ from lbl_nodes.nodes.recorder import RecorderNode
 from lbl_nodes.nodes.simulated.deck_box_emulator import DeckBoxEmulatorNode
 from lbl_nodes.nodes.simulated.glider import GliderNode
 from lbl_nodes.nodes.simulated.gps_emulator import GpsEmulatorNode
-from lbl_nodes.params import EstimatorNodeConfig, RecorderConfig, config_to_mapping
+from lbl_nodes.params import config_to_mapping
 from lbl_nodes.report.field_day import evaluate_day, hms
 from lbl_nodes.report.html import write_report
 from lbl_nodes.runtime import ns_to_s, s_to_ns
+from sim.scenario import FieldDay
 
 __all__ = [
     "GraphRun",
@@ -294,7 +297,13 @@ def _construct_while_spinning(executor: Any, factory: Any, timeout_s: float) -> 
     return result["node"]
 
 
-def _build_graph(day: FieldDay, out: Path) -> _InProcessGraph:
+def graph_configs(configs: DayConfigs, ptys: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """Node name -> configuration of every node of the in-process graph of ``configs``; the
+    ranging nodes' too once ``ptys`` (emulator name -> the path of its pty) is given."""
+    return configs.named(ptys)
+
+
+def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessGraph:
     """Every node of the day, in this process (call inside an rclpy context)."""
     executor = SingleThreadedExecutor()
     nodes: dict[str, Any] = {}
@@ -304,41 +313,26 @@ def _build_graph(day: FieldDay, out: Path) -> _InProcessGraph:
         if spun:
             executor.add_node(node)
 
-    recorder = RecorderConfig(
-        out_dir=str(out / "bag"),
-        split_minutes=day.split_minutes,
-        drain_quiet_s=0.05,
-        flush_seconds=day.recorder_flush_s,
-        diagnostics_period_s=day.diagnostics_period_s,
-    )
-    estimator_yaml = out / "config" / "estimator_config.yaml"
-    _write_config(out, "estimator_config", estimator_mapping(day))
-    estimator = EstimatorNodeConfig(
-        estimator_config=str(estimator_yaml),
-        release_period_s=day.estimator_release_period_s,
-        diagnostics_period_s=day.estimator_diagnostics_period_s,
-    )
-    glider = glider_config(day)
-    gps_configs, deck_configs = buoy_configs(day)
-    for name, config in [("recorder", recorder), ("estimator", estimator), ("glider", glider)]:
-        _write_config(out, name, config)
+    day_configs = node_configs(day, settings, out)
+    write_day_files(day_configs, out)
+    configs = graph_configs(day_configs)
+    for name in ("recorder", "estimator", "glider"):
+        _write_config(out, name, configs[name])
     with collect_participants() as participants:
-        add("recorder", RecorderNode(recorder), spun=True)
-        add("estimator", EstimatorNode(estimator), spun=True)
-        add("glider", GliderNode(glider, current=day.tide, sound_speed=day.sound_speed()), True)
-        for gps, deck in zip(gps_configs, deck_configs, strict=True):
-            node_id = gps.node_id
-            add(f"gps_emulator_{node_id}", GpsEmulatorNode(gps), spun=False)
-            add(f"deck_box_emulator_{node_id}", DeckBoxEmulatorNode(deck), spun=True)
-            _write_config(out, f"gps_emulator_{node_id}", gps)
-            _write_config(out, f"deck_box_emulator_{node_id}", deck)
-        for node_id in (1, 2, 3):
-            ranging = ranging_config(
-                day,
-                node_id,
-                nodes[f"deck_box_emulator_{node_id}"].pty.slave_path,
-                nodes[f"gps_emulator_{node_id}"].pty.slave_path,
-            )
+        add("recorder", RecorderNode(configs["recorder"]), spun=True)
+        add("estimator", EstimatorNode(configs["estimator"]), spun=True)
+        glider = GliderNode(configs["glider"], current=day.tide, sound_speed=day.sound_speed())
+        add("glider", glider, spun=True)
+        for node_id in NODE_IDS:
+            gps, deck = f"gps_emulator_{node_id}", f"deck_box_emulator_{node_id}"
+            add(gps, GpsEmulatorNode(configs[gps]), spun=False)
+            add(deck, DeckBoxEmulatorNode(configs[deck]), spun=True)
+            _write_config(out, gps, configs[gps])
+            _write_config(out, deck, configs[deck])
+        ptys = {name: nodes[name].pty.slave_path for name in configs if "emulator" in name}
+        configs = graph_configs(day_configs, ptys)
+        for node_id in NODE_IDS:
+            ranging = configs[f"ranging_{node_id}"]
             _write_config(out, f"ranging_{node_id}", ranging)
             node = _construct_while_spinning(executor, lambda c=ranging: RangingNode(c), 30.0)
             add(f"ranging_{node_id}", node, spun=False)
@@ -485,21 +479,26 @@ class GraphRun(NamedTuple):
     component_wall_s: dict[str, float]
 
 
-def run_graph(day: FieldDay, out: Path, progress: TextIO | None = None) -> GraphRun:
+def run_graph(
+    day: FieldDay,
+    out: Path,
+    progress: TextIO | None = None,
+    settings: RunSettings = IN_PROCESS,
+) -> GraphRun:
     """Run the day's node graph in this process; the bag lands in ``out/bag``."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
     rclpy.init(args=[_PROG, "--ros-args", "-p", "use_sim_time:=true"])
     start_ns = s_to_ns(day.start_time_s)
     try:
         with _node_output(out):
-            graph = _build_graph(day, out)
+            graph = _build_graph(day, settings, out)
             try:
                 master = InProcessMaster(
                     graph.executor,
                     list(graph.nodes.values()),
                     graph.participants,
                     servers=[graph.nodes["glider"]],
-                    delivery_interval_s=day.delivery_interval_s,
+                    delivery_interval_s=settings.delivery_interval_s,
                 )
                 master.set_time(start_ns)
                 master.hello(start_ns, timeout_s=30.0)
@@ -513,7 +512,12 @@ def run_graph(day: FieldDay, out: Path, progress: TextIO | None = None) -> Graph
 
 
 def run_field_day(
-    day: FieldDay, out: Path, *, progress: TextIO | None = None, report: bool = True
+    day: FieldDay,
+    out: Path,
+    *,
+    progress: TextIO | None = None,
+    report: bool = True,
+    settings: RunSettings = IN_PROCESS,
 ) -> dict[str, Any]:
     """Run the day into ``out`` (bag, report, summary.json; see the module docstring).
 
@@ -522,13 +526,10 @@ def run_field_day(
     """
     started = time.monotonic()
     (out / "config").mkdir(parents=True, exist_ok=True)
-    _write_config(out, "field_day", _day_mapping(day))
-    run = run_graph(day, out, progress)
+    run = run_graph(day, out, progress, settings)
     with _logging_to(out / "logs" / "summary.log"):  # e.g. the EKF's first rejections
         if report:
-            write_report(
-                out / "bag", out / "report", out / "config" / "estimator_config.yaml", force=True
-            )
+            write_report(out / "bag", out / "report", out / "config" / ESTIMATOR_FILE, force=True)
         config = estimator_config_from_mapping(estimator_mapping(day))
         summary = evaluate_day(day, out / "bag", config)
     wall_s = time.monotonic() - started
@@ -543,10 +544,3 @@ def run_field_day(
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     return summary
-
-
-def _day_mapping(day: FieldDay) -> dict[str, Any]:
-    mapping = dataclasses.asdict(day)
-    mapping["tide"] = dataclasses.asdict(day.tide)
-    mapping["cast"] = {key: list(values) for key, values in day.cast._asdict().items()}
-    return mapping

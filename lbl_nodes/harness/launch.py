@@ -22,42 +22,43 @@ import dataclasses
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
 import threading
 import time
 from collections import Counter
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import yaml
 
 from lbl_estimator.errors import LblError
+from lbl_nodes.harness.day import (
+    DAY_FILE,
+    NODE_IDS,
+    DayConfigs,
+    RunSettings,
+    multi_process_settings,
+    node_configs,
+    write_day_files,
+)
 from lbl_nodes.harness.faults import (
+    Fault,
     FaultInjector,
     analyse_run,
     apply_to_configs,
     format_table,
     load_faults,
 )
-from lbl_nodes.params import (
-    DeckBoxEmulatorConfig,
-    EstimatorNodeConfig,
-    GliderNodeConfig,
-    GpsEmulatorConfig,
-    RangingNodeConfig,
-    RecorderConfig,
-    SimClockConfig,
-    config_to_mapping,
-)
+from lbl_nodes.params import SimClockConfig, config_to_mapping
 from lbl_nodes.runtime import NODE_MODULES
-from lbl_nodes.topics import DEFAULT_SIM_START_S
+from sim.scenario import FieldDay
 
-__all__ = ["ChildProcess", "ProcessGraph", "launch_sim"]
+__all__ = ["ChildProcess", "ProcessGraph", "ProcessSpec", "launch_sim", "process_specs"]
 
-#: Node anchors (north, east) m around the array origin: an equilateral triangle of 1 km radius.
-ANCHORS_NE = ((1000.0, 0.0), (-500.0, 866.0254), (-500.0, -866.0254))
 #: Subscribers of /lbl/ranges in the graph (estimator, recorder): a ranging node, also one
 #: restarted mid-run, joins the simulation only once both hear it, so no range is missed.
 _RANGE_SUBSCRIBERS = 2
@@ -104,21 +105,21 @@ class ProcessGraph:
         self.out = out
         self.env = env
         self.processes: dict[str, ChildProcess] = {}
-        self._starts: dict[str, tuple[str, Any, tuple[str, ...]]] = {}
+        self._specs: dict[str, ProcessSpec] = {}
         self._killed: Counter[str] = Counter()
         (out / "logs").mkdir(parents=True, exist_ok=True)
         (out / "config").mkdir(parents=True, exist_ok=True)
 
-    def start(
-        self, name: str, kind: str, config: Any, ros_args: tuple[str, ...] = ()
-    ) -> ChildProcess:
-        """Start node ``kind`` (:data:`~lbl_nodes.runtime.NODE_MODULES`) as ``name``."""
-        self._starts[name] = (kind, config, ros_args)
+    def start(self, name: str, spec: ProcessSpec) -> ChildProcess:
+        """Start node ``name`` as ``spec`` says (its configuration in ``OUT/config/NAME.yaml``)."""
+        self._specs[name] = spec
         path = self.out / "config" / f"{name}.yaml"
-        path.write_text(yaml.safe_dump(config_to_mapping(config), sort_keys=False), "utf-8")
-        command = [sys.executable, "-m", NODE_MODULES[kind], "--config", str(path)]
-        if ros_args:
-            command += ["--ros-args", *ros_args]
+        path.write_text(yaml.safe_dump(config_to_mapping(spec.config), sort_keys=False), "utf-8")
+        command = [sys.executable, "-m", NODE_MODULES[spec.kind], "--config", str(path)]
+        if spec.day_file is not None:
+            command += ["--day", spec.day_file]
+        if spec.sim_time:
+            command += ["--ros-args", "-p", "use_sim_time:=true"]
         popen = subprocess.Popen(
             command,
             env=self.env,
@@ -207,7 +208,7 @@ class ProcessGraph:
     def restart(self, name: str, timeout_s: float) -> None:
         """Start ``name`` again with the configuration it was first started with; return once
         it is READY."""
-        self.start(name, *self._starts[name])
+        self.start(name, self._specs[name])
         self.wait_ready([name], timeout_s)
 
     def matched(self, name: str) -> int:
@@ -221,107 +222,85 @@ class ProcessGraph:
             process.changed.wait(timeout_s)
 
 
-def _sim_configs(
-    minutes: float, seed: int, out: Path, eng_path: str | None
-) -> dict[str, tuple[str, Any, bool]]:
-    """name -> (node kind, config, use_sim_time) of every process of the simulated graph."""
-    start_s = DEFAULT_SIM_START_S
-    configs: dict[str, tuple[str, Any, bool]] = {}
-    for index, (north, east) in enumerate(ANCHORS_NE):
-        node_id = index + 1
-        buoy = {
-            "node_id": node_id,
-            "anchor_north_m": north,
-            "anchor_east_m": east,
-            "buoy_seed": seed * 10 + node_id,
-        }
-        configs[f"gps_emulator_{node_id}"] = (
-            "gps_emulator",
-            GpsEmulatorConfig(**buoy, sim_participant=f"gps_emulator_{node_id}"),
-            False,
+class ProcessSpec(NamedTuple):
+    """How the launcher starts one node of the graph: node ``kind``
+    (:data:`~lbl_nodes.runtime.NODE_MODULES`) with ``config``, on simulated time
+    (``use_sim_time``) or not, and for the glider the day's file (its tide and cast)."""
+
+    kind: str
+    config: Any
+    sim_time: bool = False
+    day_file: str | None = None
+
+
+def process_specs(
+    configs: DayConfigs,
+    out: Path,
+    faults: Sequence[Fault] = (),
+    ptys: Mapping[str, str] | None = None,
+) -> dict[str, ProcessSpec]:
+    """Node name -> how to start it, for every node of the multi-process graph of ``configs``
+    (the day's configurations, with ``faults`` applied); the ranging nodes' once ``ptys``
+    (emulator name -> the path it printed) is given."""
+    named = configs.named(ptys)
+    if faults:
+        named = apply_to_configs(named, faults, out, configs.day.start_time_s)
+    specs = {}
+    for name, config in named.items():
+        kind = re.sub(r"_\d+$", "", name)
+        launched = config
+        if kind == "ranging":  # it joins once both the estimator and the recorder hear it
+            launched = dataclasses.replace(config, sim_ready_subscribers=_RANGE_SUBSCRIBERS)
+        specs[name] = ProcessSpec(
+            kind,
+            launched,
+            sim_time=kind in ("estimator", "recorder"),
+            day_file=str(out / "config" / DAY_FILE) if kind == "glider" else None,
         )
-        configs[f"deck_box_emulator_{node_id}"] = (
-            "deck_box_emulator",
-            DeckBoxEmulatorConfig(
-                **buoy, sim_participant=f"deck_box_emulator_{node_id}", sim_start_time_s=start_s
-            ),
-            False,
-        )
-    configs["glider"] = (
-        "glider",
-        GliderNodeConfig(
-            seed=seed,
-            sim_start_time_s=start_s,
-            duration_s=minutes * 60 + 60,
-            trajectory="seaglider" if eng_path else "profile",
-            eng_path=eng_path or "",
-        ),
-        False,
-    )
-    configs["estimator"] = ("estimator", EstimatorNodeConfig(), True)
-    configs["recorder"] = (
-        "recorder",
-        RecorderConfig(out_dir=str(out / "bag"), split_minutes=max(1.0, minutes / 2)),
-        True,
-    )
-    return configs
+    return specs
 
 
 def launch_sim(
-    minutes: float,
+    day: FieldDay,
     out: Path,
-    seed: int,
-    eng_path: str | None = None,
     faults_path: str | None = None,
+    settings: RunSettings | None = None,
 ) -> int:
-    """Run the simulated graph for ``minutes`` of simulated time; returns the exit status."""
+    """Run ``day`` as the multi-process graph into ``out`` (with the faults of ``faults_path``;
+    ``settings``: :func:`~lbl_nodes.harness.day.multi_process_settings` of the day); returns
+    the exit status."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     out.mkdir(parents=True, exist_ok=True)
     graph = ProcessGraph(out, env)
-    configs = _sim_configs(minutes, seed, out, eng_path)
+    schedule = load_faults(faults_path) if faults_path is not None else ()
+    configs = node_configs(day, settings or multi_process_settings(day), out)
+    write_day_files(configs, out)
+    specs = process_specs(configs, out, schedule)
     wall_start = time.monotonic()
-
-    def start(name: str) -> ChildProcess:
-        kind, config, sim_time = configs[name]
-        return graph.start(name, kind, config, ("-p", "use_sim_time:=true") if sim_time else ())
-
-    emulators = [f"{kind}_{i}" for kind in ("gps_emulator", "deck_box_emulator") for i in (1, 2, 3)]
-    ranging = [f"ranging_{i}" for i in (1, 2, 3)]
+    emulators = [f"{kind}_{i}" for kind in ("gps_emulator", "deck_box_emulator") for i in NODE_IDS]
+    ranging = [f"ranging_{i}" for i in NODE_IDS]
     participants = [*emulators, "glider", *ranging]
-    injector = _fault_injector(faults_path, configs, out, graph, participants=participants)
+    injector = _fault_injector(schedule, day.start_time_s, graph, participants=participants)
     status = 1
     try:
-        start("recorder")
+        graph.start("recorder", specs["recorder"])
         graph.wait_ready(["recorder"], 60.0)
-        start("estimator")
-        for name in [*emulators, "glider"]:
-            start(name)
+        for name in ["estimator", *emulators, "glider"]:
+            graph.start(name, specs[name])
         graph.wait_ready(["estimator", *emulators, "glider"], 90.0)
-        for index in range(3):
-            node_id = index + 1
-            configs[f"ranging_{node_id}"] = (
-                "ranging",
-                RangingNodeConfig(
-                    node_id=node_id,
-                    slot_index=index,
-                    deck_box_url=_pty_of(graph, f"deck_box_emulator_{node_id}"),
-                    gps_url=_pty_of(graph, f"gps_emulator_{node_id}"),
-                    pre_ping_pause_s=0.0,
-                    sim_sync=True,
-                    sim_ready_subscribers=_RANGE_SUBSCRIBERS,
-                ),
-                False,
-            )
-            start(f"ranging_{node_id}")
+        ptys = {name: _pty_of(graph, name) for name in emulators}
+        specs = process_specs(configs, out, schedule, ptys)
+        for name in ranging:
+            graph.start(name, specs[name])
         graph.wait_ready(ranging, 90.0)
         clock_config = SimClockConfig(
             participants=tuple(participants),
-            start_time_s=DEFAULT_SIM_START_S,
-            duration_s=minutes * 60.0,
+            start_time_s=day.start_time_s,
+            duration_s=day.duration_s,
             ack_timeout_s=6.0 if injector else SimClockConfig.ack_timeout_s,
         )
         sim_started = time.monotonic()
-        graph.start("sim_clock", "sim_clock", clock_config)
+        graph.start("sim_clock", ProcessSpec("sim_clock", clock_config))
         graph.reap("sim_clock", math.inf)
         sim_wall_s = time.monotonic() - sim_started
         status = graph.processes["sim_clock"].returncode or 0
@@ -337,7 +316,7 @@ def launch_sim(
         if injector is not None:
             injector.stop()
     summary = {
-        "simulated_s": minutes * 60.0,
+        "simulated_s": day.duration_s,
         "sim_wall_s": sim_wall_s,
         "total_wall_s": time.monotonic() - wall_start,
         "exit_codes": {n: p.returncode for n, p in graph.processes.items()},
@@ -346,7 +325,7 @@ def launch_sim(
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2), "utf-8")
     if injector is not None:
-        print(_fault_table(injector, out, configs["recorder"][1].split_minutes * 60.0))
+        print(_fault_table(injector, out, specs["recorder"].config.split_minutes * 60.0))
     failed = {
         n: c
         for n, c in summary["exit_codes"].items()
@@ -360,20 +339,13 @@ def launch_sim(
 
 
 def _fault_injector(
-    faults_path: str | None,
-    configs: dict[str, Any],
-    out: Path,
-    graph: ProcessGraph,
-    *,
-    participants: list[str],
+    schedule: Sequence[Fault], start_s: float, graph: ProcessGraph, *, participants: list[str]
 ) -> FaultInjector | None:
-    """The running fault injector of ``faults_path`` (configs adapted, joined the
-    participants), or None without faults."""
-    if faults_path is None:
+    """The running fault injector of ``schedule`` (joined the participants), or None without
+    faults."""
+    if not schedule:
         return None
-    schedule = load_faults(faults_path)
-    apply_to_configs(configs, schedule, out, DEFAULT_SIM_START_S)
-    injector = FaultInjector(schedule, DEFAULT_SIM_START_S, graph)
+    injector = FaultInjector(schedule, start_s, graph)
     participants.append(injector.participant)
     injector.run_in_thread()
     return injector

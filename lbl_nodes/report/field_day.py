@@ -18,8 +18,8 @@ from lbl_estimator.config import EstimatorConfig
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.types import StateIndex
 from lbl_nodes.bagfiles.read import decode, iter_messages, open_bag, read_day
-from lbl_nodes.harness.day import FieldDay
 from lbl_nodes.topics import TOPICS
+from sim.scenario import FieldDay
 
 __all__ = ["DEEP_M", "evaluate_day", "hms", "summary_text"]
 

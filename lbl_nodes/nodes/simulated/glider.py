@@ -1,9 +1,12 @@
-"""Glider transponder node (simulation): the glider's motion, attitude log and transponder.
+"""Room: simulated nodes. The glider transponder node: the glider's motion, attitude log and
+transponder.
 
 The glider flies a :mod:`sim.glider` trajectory: a dive profile (``trajectory: profile``) or a
 real Seaglider dive (``trajectory: seaglider``, the ``.eng`` file with its ``.log``), in a
-constant current (built in-process: any :data:`sim.glider.CurrentField`, and any sound-speed
-model for the channel instead of the constant ``sound_speed_mps``). Simulated time t maps to
+constant current; given a day (``--day FIELD_DAY.yaml``, :class:`sim.scenario.FieldDay`, as
+``lbl launch sim`` starts it) in the day's tide, its channel on the day's cast, as in one
+process (any :data:`sim.glider.CurrentField`, and any sound-speed model for the channel instead
+of the constant ``sound_speed_mps``). Simulated time t maps to
 trajectory time ``t - sim_start_time_s + trajectory_offset_s``. It answers the
 ``/sim/interrogate`` service through :class:`sim.channel.AcousticChannel` (20 ms TAT, both
 lockouts, timing noise, multipath, losses near the surface and beyond the window), and
@@ -26,6 +29,7 @@ channel's losses are its physics, not a fault).
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 from collections import Counter
@@ -62,6 +66,7 @@ from sim.glider import (
     constant_current,
     trajectory_from_dive,
 )
+from sim.scenario import load_field_day
 from sim.seaglider_files import load_dive
 
 __all__ = ["GliderNode", "build_trajectory", "flight_phase", "main"]
@@ -304,8 +309,25 @@ class GliderNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``lbl-glider-node --config FILE``."""
-    return run_node("lbl-glider-node", GliderNodeConfig, GliderNode, argv)
+    """``lbl-glider-node --config FILE [--day FIELD_DAY.yaml] [--ros-args ...]``."""
+    prog = "lbl-glider-node"
+    args = sys.argv[1:] if argv is None else list(argv)
+    split = args.index("--ros-args") if "--ros-args" in args else len(args)
+    parser = argparse.ArgumentParser(prog=prog, add_help=False)
+    parser.add_argument("--day", help="fly in this day's tide, the channel on its cast")
+    known, rest = parser.parse_known_args(args[:split])
+    if known.day is None:
+        return run_node(prog, GliderNodeConfig, GliderNode, args)
+    try:
+        day = load_field_day(known.day)
+    except ConfigError as err:
+        print(f"{prog}: {err}", file=sys.stderr)
+        return 2
+
+    def glider(config: GliderNodeConfig) -> GliderNode:
+        return GliderNode(config, current=day.tide, sound_speed=day.sound_speed())
+
+    return run_node(prog, GliderNodeConfig, glider, [*rest, *args[split:]])
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """Faults: the schedule file, reconnect backoff, the ranging rules, and one fault-injected run.
 
-The run is ``lbl launch sim --minutes 9.5 --faults FAULTS`` with every fault kind once,
+The run is ``lbl launch sim --day DAY --faults FAULTS``, 9.5 minutes of the Port Susan day (the
+glider 10 minutes into its dive at the start, as in test_graph) with every fault kind once,
 after the estimator has converged (minutes 4 to 7.5), in separate processes on loopback DDS;
 it is checked from the emulators' logs and the salvaged bag
 (:func:`lbl_nodes.harness.faults.analyse_run`) and the table is printed.
@@ -32,6 +33,7 @@ from lbl_nodes.devices.ranging_schedule import (
     step,
 )
 from lbl_nodes.devices.reconnect import Backoff, attempt_due, failed, lost
+from lbl_nodes.harness.day import multi_process_settings, node_configs
 from lbl_nodes.harness.faults import (
     analyse_run,
     device_fault_entries,
@@ -39,11 +41,14 @@ from lbl_nodes.harness.faults import (
     load_faults,
     parse_faults,
 )
+from lbl_nodes.harness.launch import process_specs
 from lbl_nodes.nodes.simulated.faults import FaultKind, active_fault, parse_device_faults
-from lbl_nodes.params import CONFIG_DIR
+from lbl_nodes.params import CONFIG_DIR, config_to_mapping
 from lbl_nodes.topics import DEFAULT_SIM_START_S
+from sim.scenario import FieldDay
 
 MINUTES = 9.5
+DAY = FieldDay(MINUTES * 60.0, seed=0, glider_offset_s=600.0)
 FAULTS = [
     {"at_min": 4.0, "fault": "gps_silent", "node": 3, "duration_s": 20},
     {"at_min": 4.5, "fault": "unplug_deck_box", "node": 2, "duration_s": 30},
@@ -175,7 +180,9 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     faults_file = out.parent / "faults.yaml"
     faults_file.write_text(yaml.safe_dump(FAULTS), encoding="utf-8")
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    command = [sys.executable, "-m", "lbl_nodes.cli", "launch", "sim", "--minutes", str(MINUTES)]
+    day_file = out.parent / "day.yaml"
+    day_file.write_text(yaml.safe_dump(DAY.to_mapping()), encoding="utf-8")
+    command = [sys.executable, "-m", "lbl_nodes.cli", "launch", "sim", "--day", str(day_file)]
     command += ["--out", str(out), "--faults", str(faults_file)]
     completed = subprocess.run(
         command, env=env, capture_output=True, text=True, timeout=240, check=False
@@ -251,3 +258,34 @@ def test_deck_box_outage_flagged_and_estimator_recovered(run: dict[str, Any]) ->
     assert (out / "estimator_state.json").is_file()
     log = (out / "logs/estimator.log").read_text()
     assert "continuing from the state saved" in log
+
+
+@pytest.mark.graph
+def test_the_fault_run_ran_the_day_with_the_fault_changes_only(run: dict[str, Any]) -> None:
+    out: Path = run["out"]
+    written = {
+        p.stem: yaml.safe_load(p.read_text("utf-8")) for p in (out / "config").glob("*.yaml")
+    }
+    ptys = {}
+    for node_id in (1, 2, 3):
+        ranging = written[f"ranging_{node_id}"]
+        ptys[f"deck_box_emulator_{node_id}"] = ranging["deck_box_url"]
+        ptys[f"gps_emulator_{node_id}"] = ranging["gps_url"]
+    configs = node_configs(DAY, multi_process_settings(DAY), out)
+    faulted = process_specs(configs, out, parse_faults(FAULTS), ptys)
+    plain = process_specs(configs, out, (), ptys)
+    changed = {}
+    for name, spec in faulted.items():
+        assert written[name] == config_to_mapping(spec.config), name
+        before = config_to_mapping(plain[name].config)
+        keys = {k for k, v in config_to_mapping(spec.config).items() if before[k] != v}
+        if keys:
+            changed[name] = keys
+    devices = {f"deck_box_emulator_{i}": {"pty_link"} for i in (1, 3)}
+    devices |= {"deck_box_emulator_2": {"pty_link", "faults"}}
+    devices |= {"gps_emulator_2": {"faults"}, "gps_emulator_3": {"faults"}}
+    assert changed == {
+        **devices,
+        "estimator": {"state_file"},
+        "recorder": {"continue_splits", "split_minutes"},
+    }

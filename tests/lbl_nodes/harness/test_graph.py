@@ -1,7 +1,10 @@
 """The whole simulated graph: real nodes in separate processes, real DDS on loopback, real ptys.
 
-One run of ``lbl launch sim --minutes 10`` (module fixture), then checks on what the recorder
-wrote, decoded with an independent reader (mcap_ros2.reader.read_ros2_messages).
+One run of ``lbl launch sim --day DAY`` (module fixture): 10 minutes of the Port Susan day
+(:class:`sim.scenario.FieldDay`, the day ``lbl field-day`` runs), the glider 10 minutes into
+its dive (40 m) at the start, so it is below the surface-loss depth throughout; then checks on
+what the recorder wrote, decoded with an independent reader
+(mcap_ros2.reader.read_ros2_messages), and that every node ran the configuration the day gives.
 """
 
 from __future__ import annotations
@@ -17,14 +20,19 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 from mcap_ros2.reader import read_ros2_messages
 
-from lbl_nodes.params import GliderNodeConfig
+from lbl_nodes.harness.day import multi_process_settings, node_configs
+from lbl_nodes.harness.launch import process_specs
+from lbl_nodes.params import GliderNodeConfig, config_to_mapping
 from lbl_nodes.topics import DEFAULT_SIM_START_S
+from sim.scenario import FieldDay
 
 pytestmark = pytest.mark.graph
 
 MINUTES = 10.0
+DAY = FieldDay(MINUTES * 60.0, seed=0, glider_offset_s=600.0)
 START_S = DEFAULT_SIM_START_S
 END_S = START_S + MINUTES * 60.0
 SLOT_S = 4.0
@@ -44,6 +52,8 @@ def _stamp(message: Any) -> float:
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("sim")
+    day_file = out.parent / "day.yaml"
+    day_file.write_text(yaml.safe_dump(DAY.to_mapping()), encoding="utf-8")
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     completed = subprocess.run(
         [
@@ -52,12 +62,10 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             "lbl_nodes.cli",
             "launch",
             "sim",
-            "--minutes",
-            str(MINUTES),
+            "--day",
+            str(day_file),
             "--out",
             str(out),
-            "--seed",
-            "0",
         ],
         env=env,
         capture_output=True,
@@ -138,7 +146,7 @@ def test_rtts_match_the_true_geometry(run: dict[str, Any]) -> None:
     t = np.array([_stamp(m) for m in truth])
     track = np.array([(m.north_m, m.east_m, m.depth_m) for m in truth])
     replies = messages["/sim/glider/replies"]
-    speed = CHANNEL.sound_speed_mps
+    profile = DAY.sound_speed()  # the channel's: the day's cast, harmonic mean along the path
     checked = multipath = 0
     for r in (r for r in messages["/lbl/ranges"] if r.valid):
         ping_s = _stamp(r)
@@ -151,6 +159,7 @@ def test_rtts_match_the_true_geometry(run: dict[str, Any]) -> None:
         heard_s = ping_s + r.rtt_s / 2.0
         for _ in range(5):  # the glider where it heard the ping
             glider = np.array([np.interp(heard_s, t, track[:, k]) for k in range(3)])
+            speed = profile.effective_speed_mps(float(node[2]), float(glider[2]))
             heard_s = ping_s + float(np.linalg.norm(glider - node)) / speed
         geometry_s = 2.0 * float(np.linalg.norm(glider - node)) / speed + CHANNEL.tat_s
         if reply.is_multipath:
@@ -202,3 +211,24 @@ def test_latency_and_cpu_are_measured(run: dict[str, Any]) -> None:
         if line.startswith("TRACE pose")
     ]
     assert replies and poses
+
+
+def test_every_node_ran_the_configuration_of_the_day(run: dict[str, Any]) -> None:
+    """What the launcher wrote for each node is what the day gives (harness/day.py), the ranging
+    nodes on the ptys the emulators printed; the estimator on the day's cast."""
+    out: Path = run["out"]
+    written = {
+        path.stem: yaml.safe_load(path.read_text(encoding="utf-8"))
+        for path in (out / "config").glob("*.yaml")
+    }
+    ptys = {}
+    for node_id in (1, 2, 3):
+        ranging = written[f"ranging_{node_id}"]
+        ptys[f"deck_box_emulator_{node_id}"] = ranging["deck_box_url"]
+        ptys[f"gps_emulator_{node_id}"] = ranging["gps_url"]
+    configs = node_configs(DAY, multi_process_settings(DAY), out)
+    for name, spec in process_specs(configs, out, ptys=ptys).items():
+        assert written[name] == config_to_mapping(spec.config), name
+    assert written["estimator_config"] == configs.estimator_mapping
+    assert FieldDay.from_mapping(written["field_day"]) == DAY
+    assert {m.transponder_depth_m for m in run["messages"]["/lbl/ranges"]} == {20.0}

@@ -8,6 +8,7 @@ poses).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -23,9 +24,10 @@ from mcap_ros2.reader import read_ros2_messages
 
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.diagnostics import node_of, values_of
-from lbl_nodes.harness.day import FieldDay
+from lbl_nodes.harness.day import IN_PROCESS
 from lbl_nodes.harness.in_process import _logging_to, run_field_day
 from lbl_nodes.topics import DEFAULT_SIM_START_S
+from sim.scenario import FieldDay
 
 pytestmark = pytest.mark.graph
 
@@ -126,8 +128,7 @@ def test_recorded_counts_per_topic(day_run: dict[str, Any]) -> None:
     assert sorted((r.node_id, _stamp(r)) for r in messages["/lbl/ranges"]) == sorted(
         (i.node_id, _stamp(i)) for i in closed
     )
-    day = _day(seed=3)
-    records = int(DURATION_S / day.truth_interval_s) + 1
+    records = int(DURATION_S / IN_PROCESS.truth_interval_s) + 1
     assert len(messages["/sim/glider/truth"]) == records
     assert len(messages["/lbl/glider/attitude"]) == int(DURATION_S / 5.0) + 1
     valid = [r for r in messages["/lbl/ranges"] if r.valid]
@@ -147,7 +148,8 @@ def test_recorded_counts_per_topic(day_run: dict[str, Any]) -> None:
         "gps_emulator",
         "glider",
     }
-    minutes = int(DURATION_S / day.diagnostics_period_s)  # one status a minute, from the start
+    # one status a minute, from the start
+    minutes = int(DURATION_S / IN_PROCESS.device_diagnostics_period_s)
     assert names["glider: simulated glider"] == names["gps_emulator_2: emulated GPS"] == minutes + 1
     # A ranging node's after a measurement, one a minute at most (a measurement every 12 s).
     assert minutes - 1 <= names["ranging_2: schedule"] <= minutes
@@ -212,5 +214,5 @@ def test_another_seed_gives_other_measurements(day_run: dict[str, Any], tmp_path
 
 def test_a_delivery_interval_the_estimator_latency_cannot_absorb_is_refused() -> None:
     with pytest.raises(ConfigError, match="delivery_interval_s"):
-        FieldDay(3600.0, delivery_interval_s=7.5)
-    assert FieldDay(3600.0, delivery_interval_s=6.5).delivery_interval_s == 6.5
+        dataclasses.replace(IN_PROCESS, delivery_interval_s=7.5)
+    assert dataclasses.replace(IN_PROCESS, delivery_interval_s=6.5).delivery_interval_s == 6.5
