@@ -34,6 +34,7 @@ __all__ = [
     "RangingNodeConfig",
     "RecorderConfig",
     "SimClockConfig",
+    "SteppedRangingConfig",
     "config_from_mapping",
     "config_to_mapping",
     "field_help",
@@ -79,13 +80,6 @@ class RangingNodeConfig:
     )
     selfcheck_gps_s: float = _f(5.0, "start-up self-check (field): listen to the GPS at most, s")
     clock_tolerance_s: float = _f(0.5, "start-up self-check: largest |laptop clock - GPS time|, s")
-    sim_sync: bool = _f(False, "simulation: act only on /sim/step (see lbl_nodes.harness.protocol)")
-    sim_participant: str = _f("", "simulation: participant name ('' = ranging_<node_id>)")
-    sim_gps_peer: str = _f("", "simulation: GPS emulator's name ('' = gps_emulator_<id>)")
-    sim_deck_box_peer: str = _f("", "simulation: deck box emulator ('' = deck_box_emulator_<id>)")
-    sim_ready_subscribers: int = _f(
-        1, "simulation: join once this many subscribers of /lbl/ranges are matched"
-    )
 
 
 @dataclass(frozen=True)
@@ -216,6 +210,19 @@ class RecorderConfig:
 
 
 @dataclass(frozen=True)
+class SteppedRangingConfig:
+    """The harness's part of a ranging node in step with the simulation
+    (:mod:`lbl_nodes.harness.stepped_ranging`; the node itself reads a RangingNodeConfig)."""
+
+    participant: str = _f("", "participant name in the step protocol ('' = ranging_<node_id>)")
+    gps_peer: str = _f("", "participant writing its GPS port ('' = gps_emulator_<node_id>)")
+    deck_box_peer: str = _f(
+        "", "participant writing its deck box port ('' = deck_box_emulator_<node_id>)"
+    )
+    ready_subscribers: int = _f(1, "join once this many subscribers of /lbl/ranges are matched")
+
+
+@dataclass(frozen=True)
 class SimClockConfig:
     """The step master of the simulated graph."""
 
@@ -312,7 +319,6 @@ def _validate_ranging(c: RangingNodeConfig) -> None:
     _require(c.diagnostics_period_s > 0, "diagnostics_period_s", "must be > 0 s")
     _require(c.selfcheck_gps_s >= 3.0, "selfcheck_gps_s", "must be >= 3 s (two GPS seconds)")
     _require(c.clock_tolerance_s > 0, "clock_tolerance_s", "must be > 0 s")
-    _require(c.sim_ready_subscribers >= 1, "sim_ready_subscribers", "must be >= 1")
     _require(
         0 <= c.deck_box_lockout_s < c.slot_length_s,
         "deck_box_lockout_s",
@@ -372,6 +378,10 @@ def _validate_recorder(c: RecorderConfig) -> None:
         )
 
 
+def _validate_stepped_ranging(c: SteppedRangingConfig) -> None:
+    _require(c.ready_subscribers >= 1, "ready_subscribers", "must be >= 1")
+
+
 def _validate_sim_clock(c: SimClockConfig) -> None:
     _require(len(set(c.participants)) == len(c.participants), "participants", "duplicates")
     _require(c.duration_s > 0, "duration_s", "must be > 0 s")
@@ -387,6 +397,7 @@ _VALIDATORS: dict[type, Any] = {
     GliderNodeConfig: _validate_glider,
     EstimatorNodeConfig: _validate_estimator,
     RecorderConfig: _validate_recorder,
+    SteppedRangingConfig: _validate_stepped_ranging,
     SimClockConfig: _validate_sim_clock,
 }
 

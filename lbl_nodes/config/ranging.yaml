@@ -49,13 +49,3 @@ diagnostics_period_s: 1.0
 selfcheck_gps_s: 5.0
 # start-up self-check: largest |laptop clock - GPS time|, s
 clock_tolerance_s: 0.5
-# simulation: act only on /sim/step (see lbl_nodes.harness.protocol)
-sim_sync: false
-# simulation: participant name ('' = ranging_<node_id>)
-sim_participant: ''
-# simulation: GPS emulator's name ('' = gps_emulator_<id>)
-sim_gps_peer: ''
-# simulation: deck box emulator ('' = deck_box_emulator_<id>)
-sim_deck_box_peer: ''
-# simulation: join once this many subscribers of /lbl/ranges are matched
-sim_ready_subscribers: 1

@@ -1,6 +1,6 @@
 """Start-up self-check of a field ranging node: deck box, GPS and laptop clock, in plain words.
 
-Run by the ranging node in the field (``sim_sync: false``) after it opened its ports and before
+Run by the ranging node in the field (its serial port strategy) after it opened its ports and before
 it starts ranging. Each problem found is a :class:`Finding` with a message for the person at the
 laptop (what is wrong, what to check); the node prints them and exits with the first finding's
 code (:class:`Problem`, checks in the order below), else prints a one-line summary and starts.

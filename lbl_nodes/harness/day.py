@@ -157,7 +157,6 @@ class DayConfigs(NamedTuple):
             transponder_depth_m=self.day.transponder_depth_m,
             pre_ping_pause_s=0.0,
             diagnostics_period_s=self.settings.ranging_diagnostics_period_s,
-            sim_sync=True,
         )
 
     def named(self, ptys: Mapping[str, str] | None = None) -> dict[str, Any]:

@@ -24,7 +24,6 @@ rejection of each kind; ``lbl estimate`` prints these on stderr).
 from __future__ import annotations
 
 import contextlib
-import contextvars
 import json
 import logging
 import math
@@ -64,15 +63,14 @@ from lbl_nodes.harness.protocol import (
     SimParticipant,
     SimulationError,
     StepRequest,
-    collect_participants,
 )
+from lbl_nodes.harness.stepped_ranging import SteppedRanging
 from lbl_nodes.nodes.estimator import EstimatorNode
-from lbl_nodes.nodes.ranging import RangingNode
 from lbl_nodes.nodes.recorder import RecorderNode
 from lbl_nodes.nodes.simulated.deck_box_emulator import DeckBoxEmulatorNode
 from lbl_nodes.nodes.simulated.glider import GliderNode
 from lbl_nodes.nodes.simulated.gps_emulator import GpsEmulatorNode
-from lbl_nodes.params import config_to_mapping
+from lbl_nodes.params import SteppedRangingConfig, config_to_mapping
 from lbl_nodes.report.field_day import evaluate_day, hms
 from lbl_nodes.report.html import write_report
 from lbl_nodes.runtime import ns_to_s, s_to_ns
@@ -275,13 +273,12 @@ def _write_config(out: Path, name: str, config: Any) -> None:
 
 def _construct_while_spinning(executor: Any, factory: Any, timeout_s: float) -> Any:
     """Build a node in a helper thread while this thread spins (its driver's start-up talks
-    to an emulator that answers from the executor); participants still join the collection."""
+    to an emulator that answers from the executor)."""
     result: dict[str, Any] = {}
-    context = contextvars.copy_context()
 
     def build() -> None:
         try:
-            result["node"] = context.run(factory)
+            result["node"] = factory()
         except LblError as err:
             result["error"] = err
 
@@ -318,24 +315,33 @@ def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessG
     configs = graph_configs(day_configs)
     for name in ("recorder", "estimator", "glider"):
         _write_config(out, name, configs[name])
-    with collect_participants() as participants:
-        add("recorder", RecorderNode(configs["recorder"]), spun=True)
-        add("estimator", EstimatorNode(configs["estimator"]), spun=True)
-        glider = GliderNode(configs["glider"], current=day.tide, sound_speed=day.sound_speed())
-        add("glider", glider, spun=True)
-        for node_id in NODE_IDS:
-            gps, deck = f"gps_emulator_{node_id}", f"deck_box_emulator_{node_id}"
-            add(gps, GpsEmulatorNode(configs[gps]), spun=False)
-            add(deck, DeckBoxEmulatorNode(configs[deck]), spun=True)
-            _write_config(out, gps, configs[gps])
-            _write_config(out, deck, configs[deck])
-        ptys = {name: nodes[name].pty.slave_path for name in configs if "emulator" in name}
-        configs = graph_configs(day_configs, ptys)
-        for node_id in NODE_IDS:
-            ranging = configs[f"ranging_{node_id}"]
-            _write_config(out, f"ranging_{node_id}", ranging)
-            node = _construct_while_spinning(executor, lambda c=ranging: RangingNode(c), 30.0)
-            add(f"ranging_{node_id}", node, spun=False)
+    participants: list[SimParticipant] = []
+    add("recorder", RecorderNode(configs["recorder"]), spun=True)
+    add("estimator", EstimatorNode(configs["estimator"]), spun=True)
+    glider = GliderNode(
+        configs["glider"], current=day.tide, sound_speed=day.sound_speed(), in_process=True
+    )
+    add("glider", glider, spun=True)
+    participants.append(glider.participant)
+    for node_id in NODE_IDS:
+        gps, deck = f"gps_emulator_{node_id}", f"deck_box_emulator_{node_id}"
+        add(gps, GpsEmulatorNode(configs[gps], in_process=True), spun=False)
+        add(deck, DeckBoxEmulatorNode(configs[deck], in_process=True), spun=True)
+        participants += [nodes[gps].participant, nodes[deck].participant]
+        _write_config(out, gps, configs[gps])
+        _write_config(out, deck, configs[deck])
+    ptys = {name: nodes[name].pty.slave_path for name in configs if "emulator" in name}
+    configs = graph_configs(day_configs, ptys)
+    for node_id in NODE_IDS:
+        ranging = configs[f"ranging_{node_id}"]
+        _write_config(out, f"ranging_{node_id}", ranging)
+        stepped = _construct_while_spinning(
+            executor,
+            lambda c=ranging: SteppedRanging(c, SteppedRangingConfig(), in_process=True),
+            30.0,
+        )
+        add(f"ranging_{node_id}", stepped.node, spun=False)
+        participants.append(stepped.participant)
     return _InProcessGraph(executor, nodes, participants)
 
 

@@ -53,15 +53,16 @@ from lbl_nodes.harness.faults import (
     format_table,
     load_faults,
 )
-from lbl_nodes.params import SimClockConfig, config_to_mapping
+from lbl_nodes.params import SimClockConfig, SteppedRangingConfig, config_to_mapping
 from lbl_nodes.runtime import NODE_MODULES
 from sim.scenario import FieldDay
 
 __all__ = ["ChildProcess", "ProcessGraph", "ProcessSpec", "launch_sim", "process_specs"]
 
-#: Subscribers of /lbl/ranges in the graph (estimator, recorder): a ranging node, also one
-#: restarted mid-run, joins the simulation only once both hear it, so no range is missed.
-_RANGE_SUBSCRIBERS = 2
+#: A ranging node joins the simulation only once both subscribers of /lbl/ranges in the graph
+#: (estimator, recorder) hear it, also one restarted mid-run, so no range is missed.
+_STEPPED = SteppedRangingConfig(ready_subscribers=2)
+_STEPPED_RANGING_MODULE = "lbl_nodes.harness.stepped_ranging"
 
 
 @dataclasses.dataclass
@@ -115,7 +116,13 @@ class ProcessGraph:
         self._specs[name] = spec
         path = self.out / "config" / f"{name}.yaml"
         path.write_text(yaml.safe_dump(config_to_mapping(spec.config), sort_keys=False), "utf-8")
-        command = [sys.executable, "-m", NODE_MODULES[spec.kind], "--config", str(path)]
+        module = NODE_MODULES[spec.kind] if spec.stepped is None else _STEPPED_RANGING_MODULE
+        command = [sys.executable, "-m", module, "--config", str(path)]
+        if spec.stepped is not None:
+            stepped = self.out / "config" / f"stepped_{name}.yaml"
+            mapping = config_to_mapping(spec.stepped)
+            stepped.write_text(yaml.safe_dump(mapping, sort_keys=False), "utf-8")
+            command += ["--stepped", str(stepped)]
         if spec.day_file is not None:
             command += ["--day", spec.day_file]
         if spec.sim_time:
@@ -225,12 +232,14 @@ class ProcessGraph:
 class ProcessSpec(NamedTuple):
     """How the launcher starts one node of the graph: node ``kind``
     (:data:`~lbl_nodes.runtime.NODE_MODULES`) with ``config``, on simulated time
-    (``use_sim_time``) or not, and for the glider the day's file (its tide and cast)."""
+    (``use_sim_time``) or not, for the glider the day's file (its tide and cast), for a ranging
+    node the harness's part that keeps it in step (:mod:`lbl_nodes.harness.stepped_ranging`)."""
 
     kind: str
     config: Any
     sim_time: bool = False
     day_file: str | None = None
+    stepped: SteppedRangingConfig | None = None
 
 
 def process_specs(
@@ -248,14 +257,12 @@ def process_specs(
     specs = {}
     for name, config in named.items():
         kind = re.sub(r"_\d+$", "", name)
-        launched = config
-        if kind == "ranging":  # it joins once both the estimator and the recorder hear it
-            launched = dataclasses.replace(config, sim_ready_subscribers=_RANGE_SUBSCRIBERS)
         specs[name] = ProcessSpec(
             kind,
-            launched,
+            config,
             sim_time=kind in ("estimator", "recorder"),
             day_file=str(out / "config" / DAY_FILE) if kind == "glider" else None,
+            stepped=_STEPPED if kind == "ranging" else None,
         )
     return specs
 

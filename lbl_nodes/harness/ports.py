@@ -1,23 +1,33 @@
-"""Room: harness. Counting the bytes on the simulated serial lines (the byte barrier).
+"""Room: harness. The simulated port strategy: counting the bytes on the simulated serial
+lines (the byte barrier).
 
 A pty delivers what one side wrote a little later on the other side, so in simulation every
 participant counts the bytes it wrote and read (:class:`CountingPort` on a driver's pyserial
 port, :class:`CountingPty` on an emulator's pty) and a reader first waits
 (:func:`wait_until_received`) until everything its peer announced has arrived.
+:class:`SteppedPorts` is the port strategy (:class:`lbl_nodes.devices.ports.PortStrategy`) the
+harness gives a field ranging node: counting ports, that wait, and a node stepped from outside.
 """
 
 from __future__ import annotations
 
 import fcntl
+import logging
 import select
 import struct
 import termios
 import time
+from collections.abc import Callable, Mapping
 from typing import Any
 
+from lbl_nodes.devices.ports import DECK_BOX, SERIAL_PORTS, NodePort
 from lbl_nodes.devices.pty import PtyFullError
 
-__all__ = ["CountingPort", "CountingPty", "wait_until_received"]
+__all__ = ["CountingPort", "CountingPty", "SteppedPorts", "wait_until_received"]
+
+_log = logging.getLogger(__name__)
+#: Wall time to wait for a peer's bytes to arrive on a pty, s.
+_BYTES_TIMEOUT_S = 2.0
 
 
 def _inq(fd: int) -> int:
@@ -37,10 +47,12 @@ def wait_until_received(fd: int, already_read: int, target: int, timeout_s: floa
 
 
 class CountingPort:
-    """A pyserial port wrapper counting the bytes read and written (sim byte barrier)."""
+    """A pyserial port wrapper counting the bytes read and written (sim byte barrier);
+    ``peer``: the participant that writes what this port reads."""
 
-    def __init__(self, port: Any) -> None:
+    def __init__(self, port: Any, peer: str = "") -> None:
         self._port = port
+        self.peer = peer
         self.bytes_read = 0
         self.bytes_written = 0
 
@@ -132,3 +144,77 @@ class CountingPty:
     def close(self) -> None:
         """Close the pty."""
         self._pty.close()
+
+
+class SteppedPorts:
+    """The port strategy of a node in step with the simulation (see the module docstring).
+
+    ``peers``: device (:data:`~lbl_nodes.devices.ports.DECK_BOX`, ``GPS``) -> the participant
+    that writes to it. Before each step's reading the harness calls :meth:`announce` with the
+    byte totals the step master sent; :meth:`await_peer` waits for them, :meth:`settled` says
+    when nothing more can come (in one process, where every announced byte is readable once
+    written; across processes the drivers' short read timeout stays, without it lines were
+    taken a step late). A port opened again for a device (a deck box back) counts on from the
+    last one, and what waits on it is taken as read up to the peer's announced total.
+    ``log``: where a shortfall is reported (the node's logger once it exists).
+    """
+
+    stepped = True
+
+    def __init__(
+        self, peers: Mapping[str, str], *, ready_subscribers: int, in_process: bool
+    ) -> None:
+        self.peers = dict(peers)
+        self.ready_subscribers = ready_subscribers
+        self.in_process = in_process
+        self.announced: Mapping[str, int] = {}
+        self.ports: dict[str, CountingPort] = {}
+        self.log: Callable[[str], object] = _log.error
+
+    def open(self, url: str, baudrate: int, device: str) -> CountingPort:
+        """A counting port on ``url`` (opened as in the field, what waited discarded)."""
+        port = CountingPort(SERIAL_PORTS.open(url, baudrate, device), self.peers[device])
+        previous = self.ports.get(device)
+        if previous is not None:  # what waits is from before the outage (see SteppedRanging)
+            port.bytes_written = previous.bytes_written
+            port.bytes_read = self.announced.get(port.peer, 0)
+        self.ports[device] = port
+        return port
+
+    def announce(self, bytes_written: Mapping[str, int]) -> None:
+        """The participants' byte totals of the step being acted on."""
+        self.announced = bytes_written
+
+    def await_peer(self, port: NodePort) -> None:
+        """Wait until the peer's announced bytes have arrived on ``port``; if they do not (the
+        counts out of step, e.g. bytes dropped), say so and take the count over."""
+        assert isinstance(port, CountingPort), "a port this strategy opened"
+        target = self.announced.get(port.peer, 0)
+        if not wait_until_received(port.fileno(), port.bytes_read, target, _BYTES_TIMEOUT_S):
+            self.log(f"{port.peer}: {target} bytes announced, not received")
+            port.bytes_read = target - port.in_waiting
+
+    def settled(self, port: NodePort) -> bool:
+        """In one process: the peer's announced bytes have all been read."""
+        assert isinstance(port, CountingPort), "a port this strategy opened"
+        return self.in_process and port.bytes_read >= self.announced.get(port.peer, 0)
+
+    def bytes_written(self) -> int:
+        """Total bytes the node wrote to its deck box (it writes nothing to its GPS)."""
+        port = self.ports.get(DECK_BOX)
+        return 0 if port is None else port.bytes_written
+
+    def continue_count(self, bytes_written: int) -> None:
+        """Joining a running simulation: the deck box's count goes on from the total announced
+        for this participant (its previous incarnation's)."""
+        self.ports[DECK_BOX].bytes_written += bytes_written
+
+    def discard_waiting(self) -> None:
+        """Joining a running simulation: discard all that waits on every port, taken as read
+        up to each peer's announced total. All of it: the kernel may hold more than FIONREAD
+        shows (a full line discipline buffer leaves the rest in the pty's flip buffers), and
+        every byte the peers counted was written before this phase began, so after the flush
+        none is left."""
+        for port in self.ports.values():
+            port.reset_input_buffer()
+            port.bytes_read = self.announced.get(port.peer, 0)

@@ -24,18 +24,15 @@ until the master, having heard it, lists it from its next phase 1 on (a late ack
 participant declared gone counts as a hello too). So a participant only ever acts on phases
 the master waits for it in, and a hello lost before DDS matched the two is simply repeated.
 
-:class:`SimParticipant` takes part on behalf of one node: over DDS (``lbl launch sim``), or
-driven directly by the in-process master of ``lbl field-day`` (:mod:`.in_process`):
-participants created inside :func:`collect_participants` join its list instead of subscribing
-to ``/sim/step``.
+:class:`SimParticipant` takes part on behalf of one node: over DDS (``lbl launch sim``), or,
+created with ``in_process=True``, driven directly by the in-process master of ``lbl field-day``
+(:mod:`.in_process`) instead of subscribing to ``/sim/step``; whoever creates the node decides.
 """
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
 import enum
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 from lbl_msgs.msg import SimAck, SimStep
@@ -54,7 +51,6 @@ __all__ = [
     "SimulationError",
     "StepHandler",
     "StepRequest",
-    "collect_participants",
 ]
 
 #: Returned by a step handler that will acknowledge later with SimParticipant.complete().
@@ -101,24 +97,6 @@ class StepRequest(NamedTuple):
 #: (request) -> next event time in ns (None: none), or DEFER
 StepHandler = Callable[[StepRequest], object]
 
-#: Set inside collect_participants(): participants created then are driven in-process.
-_COLLECTING: contextvars.ContextVar[list[SimParticipant] | None] = contextvars.ContextVar(
-    "lbl_sim_participants", default=None
-)
-
-
-@contextlib.contextmanager
-def collect_participants() -> Iterator[list[SimParticipant]]:
-    """Participants created inside this block (in this context) are appended to the list
-    yielded and create no DDS entities: an in-process master calls :meth:`SimParticipant.handle`.
-    """
-    collected: list[SimParticipant] = []
-    token = _COLLECTING.set(collected)
-    try:
-        yield collected
-    finally:
-        _COLLECTING.reset(token)
-
 
 class SimParticipant:
     """Takes part in the step protocol on behalf of one node.
@@ -127,8 +105,8 @@ class SimParticipant:
     event time (ns) or None, or :data:`DEFER` and later calls :meth:`complete`. ``ready()``
     gates the hello answer (e.g. until the node's publishers are matched).
     ``bytes_written()`` returns the total bytes written to the node's serial ports.
-    Over DDS it answers ``/sim/step`` on ``/sim/ack``; created inside
-    :func:`collect_participants` it is driven through :meth:`handle` instead.
+    Over DDS it answers ``/sim/step`` on ``/sim/ack``; ``in_process``: it is driven through
+    :meth:`handle` by an in-process master instead and creates no DDS entities.
     """
 
     def __init__(
@@ -139,6 +117,7 @@ class SimParticipant:
         *,
         bytes_written: Callable[[], int] = lambda: 0,
         ready: Callable[[], bool] = lambda: True,
+        in_process: bool = False,
     ) -> None:
         self.name = name
         self.node = node
@@ -149,10 +128,8 @@ class SimParticipant:
         self.completed: Ack | None = None  # in-process: the answer to a deferred step
         self.finished = False
         self.last_time_ns: int | None = None
-        collecting = _COLLECTING.get()
-        self.in_process = collecting is not None
-        if collecting is not None:
-            collecting.append(self)
+        self.in_process = in_process
+        if in_process:
             return
         self._ack_type = SimAck
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)

@@ -1,4 +1,5 @@
-"""Ranging node: one surface node's deck box and GPS, pinging in its GPS-timed window.
+"""Room: nodes (a field node). The ranging node: one surface node's deck box and GPS, pinging
+in its GPS-timed window.
 
 The schedule is :mod:`lbl_nodes.devices.ranging_schedule` (see its docstring for the GPS-loss
 policy: holdover on the system clock for ``holdover_s``, flagged ``gps_time_degraded``, then no
@@ -8,16 +9,19 @@ pings until GPS time returns). This node only feeds it: GPS fixes from
 deadlines; it writes the ping when told and publishes every ping's outcome as
 ``lbl_msgs/RangeMeasurement`` on ``/lbl/ranges`` (stamp: GPS time of the ping, i.e. the window
 start; position: the GPS fix, also in local north/east of the array origin), and
-``/diagnostics`` after every measurement and every ``diagnostics_period_s`` in the field; in
-simulation after the first measurement in each ``diagnostics_period_s`` of simulated time (as
-the emulators pace theirs, :func:`~lbl_nodes.diagnostics.next_due_ns`).
+``/diagnostics`` after every measurement and every ``diagnostics_period_s`` in the field;
+stepped, after the first measurement in each ``diagnostics_period_s`` of its clock (as the
+emulators pace theirs, :func:`~lbl_nodes.diagnostics.next_due_ns`).
 
-In the field it first runs the start-up self-check (:mod:`lbl_nodes.devices.selfcheck`: deck box,
-GPS fix and time, laptop clock) and, if anything is wrong, prints why and exits with its code.
-
-Two ways to run: in the field (``sim_sync: false``) one I/O thread waits on both ports and the
-next deadline with the system clock ``time.monotonic()``; in simulation (``sim_sync: true``)
-the node acts in phase 2 of each ``/sim/step`` and the simulated time is the system clock.
+The node gets its serial ports from a port strategy (:mod:`lbl_nodes.devices.ports`). In the
+field (:class:`~lbl_nodes.devices.ports.SerialPorts`, the default) it first runs the start-up
+self-check (:mod:`lbl_nodes.devices.selfcheck`: deck box, GPS fix and time, laptop clock) and,
+if anything is wrong, prints why and exits with its code; then one I/O thread waits on both
+ports and the next deadline with the system clock ``time.monotonic()``. Given a stepped
+strategy (the simulation harness's, :mod:`lbl_nodes.harness.stepped_ranging`) it configures the
+deck box and runs no loop of its own: its driver calls :meth:`RangingNode.act` at times of its
+clock, which is GPS time there, and asks :meth:`RangingNode.next_deadline_s`. It counts as
+ready (:meth:`RangingNode.ready`) once the strategy's number of subscribers hear its ranges.
 
 Deck box lost (unplugged, port error): the node logs it, reports it in ``/diagnostics``
 (deck box link ERROR, ``deck_box_losses``, ``reconnects``) and keeps its schedule: every ping
@@ -27,11 +31,10 @@ backoff (:mod:`lbl_nodes.devices.reconnect`: 1, 2, 4, ... at most 30 s, on the s
 configures the box again (``configure_deck_box``) and pings from the next window start on.
 
 Restart (e.g. after ``kill -9``): the node discards every byte that was waiting on its ports
-when it opened them (in simulation: when the step master admitted it to the running
-simulation, by a flush at its first phase 2, when every byte its peers counted has been
-written and none since), so the first GPS sentence it uses is fresh; since it pings only on
-the sentence of its window start (within ``ping_tolerance_s``), it never pings a window it
-did not see start, hence never one its previous incarnation already pinged. No state file is needed.
+when it opened them (stepped, its strategy flushes them again when the node joins a running
+simulation), so the first GPS sentence it uses is fresh; since it pings only on the sentence of
+its window start (within ``ping_tolerance_s``), it never pings a window it did not see start,
+hence never one its previous incarnation already pinged. No state file is needed.
 
 Field caveat: the ping is written when the window-start sentence arrives, so the NMEA latency
 of the receiver (and the driver's ``pre_ping_pause_s``) delays it after the PPS second; the
@@ -60,6 +63,7 @@ from std_msgs.msg import Header
 from lbl_estimator.types import Rejection
 from lbl_nodes.devices.framing import DeviceError
 from lbl_nodes.devices.nmea import GpsFix, LocalTangentPlane, NmeaReader
+from lbl_nodes.devices.ports import DECK_BOX, GPS, SERIAL_PORTS, NodePort, PortStrategy
 from lbl_nodes.devices.ranging_schedule import (
     DeckBoxReply,
     Event,
@@ -80,8 +84,6 @@ from lbl_nodes.devices.selfcheck import run_field_selfcheck
 from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
 from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
 from lbl_nodes.diagnostics import key_values, next_due_ns
-from lbl_nodes.harness.ports import CountingPort, wait_until_received
-from lbl_nodes.harness.protocol import Phase, SimParticipant, StepRequest
 from lbl_nodes.params import RangingNodeConfig, schedule_config
 from lbl_nodes.runtime import declare_config, run_node, s_to_ns, stamp_of, steady_clock
 from lbl_nodes.topics import TOPICS
@@ -90,35 +92,24 @@ __all__ = ["RangingNode", "main"]
 
 #: Read timeout used to drain a port whose bytes are known to be there, s.
 _DRAIN_TIMEOUT_S = 1e-4
-#: Wall time to wait for a peer's bytes to arrive on a pty, s.
-_BYTES_TIMEOUT_S = 2.0
-#: In simulation, a GPS sentence this much older than the simulated time is stale, s.
+#: Stepped (the clock is GPS time), a GPS sentence this much older than the clock is stale, s.
 _STALE_GPS_S = 0.5
 
 
-def _open(url: str, baudrate: int, what: str) -> CountingPort:
-    """Open a port and discard what was waiting on it (bytes from before this process)."""
-    try:
-        port = CountingPort(serial.serial_for_url(url, baudrate=baudrate, timeout=0))
-        port.reset_input_buffer()
-    except (serial.SerialException, ValueError, OSError) as err:
-        raise DeviceError(what, f"cannot open {url!r}: {err}") from err
-    return port
-
-
 class RangingNode(Node):
-    """One node's ranging loop (see the module docstring)."""
+    """One node's ranging loop (see the module docstring); ``ports``: its port strategy."""
 
-    def __init__(self, config: RangingNodeConfig) -> None:
+    def __init__(self, config: RangingNodeConfig, ports: PortStrategy = SERIAL_PORTS) -> None:
         super().__init__(f"ranging_{config.node_id}")
         self.config = config = declare_config(self, config)
+        self.ports = ports
         self.schedule = schedule_config(config)
         self.state = initial_state()
         self.plane = LocalTangentPlane(config.origin_latitude_deg, config.origin_longitude_deg)
         dialect = NATIVE_DIALECT if config.deck_box_dialect == "native" else DS7000_DIALECT
         dialect = dataclasses.replace(dialect, pre_ping_pause_s=config.pre_ping_pause_s)
-        self.deck_port = _open(config.deck_box_url, config.deck_box_baud, "UDB-9000")
-        self.gps_port = _open(config.gps_url, config.gps_baud, "GPS")
+        self.deck_port = ports.open(config.deck_box_url, config.deck_box_baud, DECK_BOX)
+        self.gps_port = ports.open(config.gps_url, config.gps_baud, GPS)
         settings = DeckBoxSettings(
             threshold=config.deck_box_threshold,
             interrogate_khz=config.interrogate_khz,
@@ -134,11 +125,10 @@ class RangingNode(Node):
         self.lost_pings: set[int] = set()  # sequences whose window met an outage
         self.deck_box_losses = 0
         self.reconnects = 0
-        self.join_step: int | None = None  # simulation: the step this process joined at
         self._deadline: tuple[ScheduleState | None, float, float] = (None, 0.0, 0.0)
         # Field: a failed start-up self-check sets exit_code and done (run_node then exits).
         self.exit_code = 0
-        if config.sim_sync:
+        if ports.stepped:
             if config.configure_deck_box:
                 self.deck_box.configure()
         else:
@@ -150,37 +140,24 @@ class RangingNode(Node):
         self.last_fix: GpsFix | None = None
         self.stale_gps_sentences = 0
         self.last_timing_error_s = math.nan
-        self.diagnostics_due_ns = 0  # simulation: the next measurement from then on reports
+        self.diagnostics_due_ns = 0  # stepped: the next measurement from then on reports
         self.lock = threading.Lock()
         self.stop_event = threading.Event()
         self.io_thread: threading.Thread | None = None
-        self.participant: SimParticipant | None = None
         self.announced = False
-        if config.sim_sync:
-            node_id = config.node_id
-            self.participant = SimParticipant(
-                self,
-                config.sim_participant or f"ranging_{node_id}",
-                self._on_step,
-                bytes_written=lambda: self.deck_port.bytes_written,
-                ready=self._matched,
-            )
-            self.gps_peer = config.sim_gps_peer or f"gps_emulator_{node_id}"
-            self.deck_peer = config.sim_deck_box_peer or f"deck_box_emulator_{node_id}"
-        elif not self.done:
+        if not ports.stepped and not self.done:
             self.io_thread = threading.Thread(target=self._io_loop, name="ranging-io", daemon=True)
             self.io_thread.start()
             self.create_timer(config.diagnostics_period_s, self._publish_diagnostics_now)
         self.create_timer(0.1, self._announce, clock=steady_clock())
 
     # -- readiness --------------------------------------------------------------------------------
-    def _matched(self) -> bool:
-        """Heard by enough of /lbl/ranges (simulation: the estimator and the recorder)."""
-        wanted = self.config.sim_ready_subscribers if self.config.sim_sync else 1
-        return self.range_pub.get_subscription_count() >= wanted
+    def ready(self) -> bool:
+        """Heard by the strategy's number of subscribers of /lbl/ranges (the field: one)."""
+        return self.range_pub.get_subscription_count() >= self.ports.ready_subscribers
 
     def _announce(self) -> None:
-        if not self.announced and self._matched():
+        if not self.announced and self.ready():
             self.announced = True
             print("READY", flush=True)
 
@@ -222,28 +199,19 @@ class RangingNode(Node):
             self.deck_box.close()
         except (serial.SerialException, OSError) as close_err:
             self.get_logger().warning(f"closing the lost deck box port: {close_err}")
-        # Stamp: simulated time in simulation (the node's clock is the wall clock there).
-        self._publish_diagnostics(now_s, now_s if self.config.sim_sync else None)
+        # Stamp: stepped, the step's time (the node's ROS clock is the wall clock there).
+        self._publish_diagnostics(now_s, now_s if self.ports.stepped else None)
 
-    def _reconnect(self, now_s: float, peer_total: int | None = None) -> None:
-        """Try reopening and reconfiguring the deck box if a try is due.
-
-        ``peer_total`` (simulation): the emulator's announced byte total, the new port's
-        read count once what is waiting is discarded.
-        """
+    def _reconnect(self, now_s: float) -> None:
+        """Try reopening and reconfiguring the deck box if a try is due."""
         if self.outage is None or not attempt_due(self.outage, now_s):
             return
-        written = self.deck_port.bytes_written
         try:
-            port = _open(self.config.deck_box_url, self.config.deck_box_baud, "UDB-9000")
+            port = self.ports.open(self.config.deck_box_url, self.config.deck_box_baud, DECK_BOX)
         except DeviceError as err:
             self.outage = failed(self.backoff, self.outage, now_s)
             self.get_logger().warning(f"deck box still lost: {err}")
             return
-        port.bytes_written = written
-        if peer_total is not None:  # what waits is from before the outage (see _join_mid_run)
-            port.reset_input_buffer()
-            port.bytes_read = peer_total
         driver = DeckBoxDriver(port, self.settings, self.dialect)
         try:
             if self.config.configure_deck_box:
@@ -269,17 +237,15 @@ class RangingNode(Node):
             position = NodePosition(fix.latitude_deg, fix.longitude_deg, north, east)
         return GpsTime(local_time_s, fix.gps_time_s, position)
 
-    def _drain_ports(
-        self, now: Callable[[], float], settled: Callable[[CountingPort], bool] = lambda _: False
-    ) -> None:
+    def _drain_ports(self, now: Callable[[], float]) -> None:
         """Feed every complete deck-box line, then every GPS fix, available now.
 
-        ``settled(port)``: everything that can arrive on ``port`` has been read (simulation),
-        so only lines already received are taken, without waiting for more.
+        A port its strategy calls settled (everything that can arrive on it has been read) has
+        only the lines already received taken, without waiting for more.
         """
 
-        def timeout_s(port: CountingPort) -> float:
-            return 0.0 if settled(port) else _DRAIN_TIMEOUT_S
+        def timeout_s(port: NodePort) -> float:
+            return 0.0 if self.ports.settled(port) else _DRAIN_TIMEOUT_S
 
         try:
             while (
@@ -292,9 +258,9 @@ class RangingNode(Node):
         except DeviceError as err:
             self._lose_deck_box(err, now())
         while (fix := self.gps.read_fix(timeout_s(self.gps_port))) is not None:
-            if self.participant is not None and fix.gps_time_s < now() - _STALE_GPS_S:
-                # In simulation the system clock is GPS time itself: a sentence stamped before
-                # now arrived late (a backlog on the port, e.g. after a restart), never fresh.
+            if self.ports.stepped and fix.gps_time_s < now() - _STALE_GPS_S:
+                # Stepped, the clock is GPS time itself: a sentence stamped before now arrived
+                # late (a backlog on the port, e.g. after a restart), never fresh.
                 self.stale_gps_sentences += 1
                 if self.stale_gps_sentences == 1:
                     self.get_logger().warning(
@@ -303,61 +269,28 @@ class RangingNode(Node):
                 continue
             self._feed(self._gps_event(fix, now()))
 
-    # -- simulation -------------------------------------------------------------------------------
-    def _join_mid_run(self, request: StepRequest) -> None:
-        """First steps after joining a running simulation: take over the byte counts."""
-        assert self.participant is not None
-        if self.join_step is None:  # phase 1: continue from the announced total written
-            self.join_step = request.step
-            self.deck_port.bytes_written += request.bytes_written.get(self.participant.name, 0)
-        elif request.phase == Phase.RANGING_ACT:  # what waits is from before: discard it
-            # All of it: the kernel may hold more than FIONREAD shows (a full line discipline
-            # buffer leaves the rest in the pty's flip buffers), and every byte the peers
-            # counted was written before this phase began, so after the flush none is left.
-            for port, peer in ((self.deck_port, self.deck_peer), (self.gps_port, self.gps_peer)):
-                port.reset_input_buffer()
-                port.bytes_read = request.bytes_written.get(peer, 0)
-            self.join_step = -1
+    # -- stepped ----------------------------------------------------------------------------------
+    def act(self, now_s: float) -> None:
+        """One turn of a stepped node at ``now_s`` (its clock, GPS time): reopen a lost deck box
+        if a try is due, read what its devices wrote once its strategy says it has arrived,
+        and tick the schedule if a deadline is due."""
+        self._reconnect(now_s)
+        for port in (self.deck_port, self.gps_port):
+            if port is self.deck_port and self.outage is not None:
+                continue
+            try:
+                self.ports.await_peer(port)
+            except OSError as err:  # the device is gone (EIO)
+                self._lose_deck_box(DeviceError(DECK_BOX, f"port failed: {err}"), now_s)
+        self._drain_ports(lambda: now_s)
+        if now_s >= self.next_deadline_s(now_s - 1e-9):
+            self._feed(Tick(now_s))
 
-    def _on_step(self, request: StepRequest) -> int | None:
-        now_s = request.time_s
-        if request.phase == Phase.HELLO:
-            self.join_step = -1  # joined at the start: the counts are right
-        elif self.join_step != -1:
-            self._join_mid_run(request)
-        if request.phase == Phase.RANGING_ACT:
-            self._reconnect(now_s, request.bytes_written.get(self.deck_peer, 0))
-            targets = {}
-            for port, peer in ((self.deck_port, self.deck_peer), (self.gps_port, self.gps_peer)):
-                targets[port] = target = request.bytes_written.get(peer, 0)
-                if port is self.deck_port and self.outage is not None:
-                    continue
-                try:
-                    arrived = wait_until_received(
-                        port.fileno(), port.bytes_read, target, _BYTES_TIMEOUT_S
-                    )
-                except OSError as err:  # the device is gone (EIO)
-                    self._lose_deck_box(DeviceError("UDB-9000", f"port failed: {err}"), now_s)
-                    continue
-                if not arrived:  # counts out of step (e.g. bytes dropped): take them over
-                    self.get_logger().error(f"{peer}: {target} bytes announced, not received")
-                    port.bytes_read = target - port.in_waiting
-            # In one process (lbl field-day) every announced byte is readable once written, so
-            # a port whose announced bytes are all read has nothing more this step. Across
-            # processes the short read timeout stays (without it lines were taken a step late).
-            in_process = self.participant is not None and self.participant.in_process
-            self._drain_ports(
-                lambda: now_s, lambda port: in_process and port.bytes_read >= targets[port]
-            )
-            if now_s >= self._next_deadline_s(now_s - 1e-9):
-                self._feed(Tick(now_s))
-        deadline = self._next_deadline_s(now_s)
-        return None if math.isinf(deadline) else s_to_ns(deadline)
-
-    def _next_deadline_s(self, after_s: float) -> float:
-        """:func:`next_deadline_s` of the current state, remembered (simulation: asked at every
-        phase). A state's deadlines are fixed, so the earliest one after an earlier time is
-        still the earliest after a later time that it lies beyond."""
+    def next_deadline_s(self, after_s: float) -> float:
+        """The schedule's next deadline after ``after_s`` (its clock, s; inf: none),
+        remembered: a state's deadlines are fixed, so the earliest one after an earlier time
+        is still the earliest after a later time that it lies beyond (a stepped node is asked
+        at every phase)."""
         state, since_s, deadline = self._deadline
         if not (state is self.state and since_s <= after_s < deadline):
             deadline = next_deadline_s(self.schedule, self.state, after_s)
@@ -407,7 +340,7 @@ class RangingNode(Node):
         self.range_pub.publish(msg)
         self.last_timing_error_s = outcome.timing_error_s
         stamp_ns = s_to_ns(outcome.ping_time_s)
-        if not self.config.sim_sync or stamp_ns >= self.diagnostics_due_ns:
+        if not self.ports.stepped or stamp_ns >= self.diagnostics_due_ns:
             self.diagnostics_due_ns = next_due_ns(stamp_ns, self.config.diagnostics_period_s)
             self._publish_diagnostics(local_time_s, outcome.ping_time_s)
 

@@ -1,7 +1,7 @@
 """/diagnostics of the recorder, the emulators and the glider: real rclpy nodes on loopback DDS.
 
-The emulators and the glider are stepped by hand (created inside ``collect_participants``, as
-``lbl field-day`` drives them); the recorder runs on the wall clock as in the field. Each test
+The emulators and the glider are stepped by hand (created ``in_process``, as ``lbl field-day``
+drives them); the recorder runs on the wall clock as in the field. Each test
 feeds known input and checks the statuses a listener receives.
 """
 
@@ -28,7 +28,7 @@ from std_msgs.msg import Header
 
 import lbl_nodes.nodes.recorder as recorder_module
 from lbl_nodes.diagnostics import level_name, next_due_ns, values_of
-from lbl_nodes.harness.protocol import DEFER, Phase, StepRequest, collect_participants
+from lbl_nodes.harness.protocol import DEFER, Phase, StepRequest
 from lbl_nodes.monitor import Snapshot, table_model
 from lbl_nodes.nodes.recorder import RecorderNode
 from lbl_nodes.nodes.simulated.deck_box_emulator import DeckBoxEmulatorNode
@@ -141,11 +141,12 @@ class _DeckBench:
     def __init__(self, executor: SingleThreadedExecutor) -> None:
         start_s = START_NS / _S
         unplug = f"unplug_deck_box {start_s + 30} {start_s + 90} 0"
-        with collect_participants():
-            self.glider = GliderNode(GliderNodeConfig(sim_start_time_s=start_s, duration_s=600.0))
-            self.deck = DeckBoxEmulatorNode(
-                DeckBoxEmulatorConfig(sim_start_time_s=start_s, faults=(unplug,))
-            )
+        self.glider = GliderNode(
+            GliderNodeConfig(sim_start_time_s=start_s, duration_s=600.0), in_process=True
+        )
+        self.deck = DeckBoxEmulatorNode(
+            DeckBoxEmulatorConfig(sim_start_time_s=start_s, faults=(unplug,)), in_process=True
+        )
         self.listener = _Listener(executor)
         executor.add_node(self.glider)
         executor.add_node(self.deck)
@@ -245,8 +246,7 @@ def test_gps_emulator_reports_each_fault_mode_and_dropped_bursts(
         f"gps_time_jump {start_s + 30} {start_s + 40} 3600",
     )
     config = GpsEmulatorConfig(faults=faults, diagnostics_period_s=10.0)
-    with collect_participants():
-        gps = GpsEmulatorNode(config)
+    gps = GpsEmulatorNode(config, in_process=True)
     executor.add_node(gps)
     listener = _Listener(executor)
     listener.spin_until(lambda: gps.diag_pub.get_subscription_count() > 0, "matching")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -16,7 +17,9 @@ FIELD = Path(__file__).parents[2] / "docs" / "field"
 
 def test_field_ranging_config_is_node_2_on_by_id_ports() -> None:
     config = load_node_config(RangingNodeConfig, FIELD / "ranging_node2.yaml")
-    assert (config.node_id, config.slot_index, config.sim_sync) == (2, 1, False)
+    assert (config.node_id, config.slot_index) == (2, 1)
+    # The field node's configuration has nothing of the simulation (SteppedRangingConfig).
+    assert not [f.name for f in dataclasses.fields(config) if f.name.startswith("sim")]
     assert config.deck_box_url.startswith("/dev/serial/by-id/")
     assert config.gps_url.startswith("/dev/serial/by-id/")
     assert (config.gps_baud, config.clock_tolerance_s) == (4800, 0.5)

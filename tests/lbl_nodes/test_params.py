@@ -19,6 +19,7 @@ CONFIG_FILES = {
     "estimator.yaml": params.EstimatorNodeConfig,
     "recorder.yaml": params.RecorderConfig,
     "sim_clock.yaml": params.SimClockConfig,
+    "stepped_ranging.yaml": params.SteppedRangingConfig,
 }
 
 
@@ -70,6 +71,7 @@ def test_int_accepted_for_float_but_not_bool_for_int() -> None:
         (params.RecorderConfig, {"topics": "/a b/msg/C"}, "topics"),
         (params.RecorderConfig, {"drain_quiet_s": 9.0}, "drain_quiet_s"),
         (params.SimClockConfig, {"participants": ["a", "a"]}, "participants"),
+        (params.SteppedRangingConfig, {"ready_subscribers": 0}, "ready_subscribers"),
     ],
 )
 def test_invalid_values_name_the_key(cls: type, values: dict, key: str) -> None:

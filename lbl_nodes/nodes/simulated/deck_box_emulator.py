@@ -1,4 +1,5 @@
-"""Deck-box emulator node (simulation): a UDB-9000 on a pty, answered by the simulated glider.
+"""Room: simulated nodes. The deck-box emulator node: a UDB-9000 on a pty, answered by the
+simulated glider. ``in_process``: its participant is driven by an in-process master.
 
 Owns a pty through :class:`~lbl_nodes.devices.udb9000_emulator.DeckBoxEmulator` and prints
 ``PTY <path>`` (the launcher gives it to the ranging node as ``deck_box_url``): the slave
@@ -73,7 +74,7 @@ _BYTES_TIMEOUT_S = 2.0
 class DeckBoxEmulatorNode(Node):
     """See the module docstring."""
 
-    def __init__(self, config: DeckBoxEmulatorConfig) -> None:
+    def __init__(self, config: DeckBoxEmulatorConfig, *, in_process: bool = False) -> None:
         super().__init__(f"deck_box_emulator_{config.node_id}")
         self.config = config = declare_config(self, config)
         self.sim_time_s = config.sim_start_time_s
@@ -105,6 +106,7 @@ class DeckBoxEmulatorNode(Node):
             self._on_step,
             bytes_written=lambda: self.pty.bytes_written,
             ready=self._ready,
+            in_process=in_process,
         )
         self.peer = f"ranging_{config.node_id}"
         self.faults = parse_device_faults(config.faults)

@@ -135,6 +135,7 @@ class GliderNode(Node):
         *,
         current: CurrentField | None = None,
         sound_speed: SoundSpeedModel | None = None,
+        in_process: bool = False,
     ) -> None:
         super().__init__("glider")
         self.config = config = declare_config(self, config)
@@ -173,7 +174,7 @@ class GliderNode(Node):
         self.attitude_ns = s_to_ns(config.attitude_interval_s)
         self.truth_ns = s_to_ns(config.truth_interval_s)
         self.participant = SimParticipant(
-            self, config.sim_participant, self._on_step, ready=self._matched
+            self, config.sim_participant, self._on_step, ready=self._matched, in_process=in_process
         )
         self.announced = False
         self.create_timer(0.1, self._announce, clock=steady_clock())

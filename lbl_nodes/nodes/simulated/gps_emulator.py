@@ -1,4 +1,5 @@
-"""GPS emulator node (simulation): a Garmin 17x on a pty, one NMEA burst per simulated second.
+"""Room: simulated nodes. The GPS emulator node: a Garmin 17x on a pty, one NMEA burst per
+simulated second. ``in_process``: its participant is driven by an in-process master.
 
 Owns a pty and prints ``PTY <slave path>`` (the launcher gives that path to the ranging node
 as its ``gps_url``). The buoy swings on its anchor line (:func:`~lbl_nodes.devices.
@@ -58,7 +59,7 @@ _NS = NS_PER_S
 class GpsEmulatorNode(Node):
     """See the module docstring."""
 
-    def __init__(self, config: GpsEmulatorConfig) -> None:
+    def __init__(self, config: GpsEmulatorConfig, *, in_process: bool = False) -> None:
         super().__init__(f"gps_emulator_{config.node_id}")
         self.config = config = declare_config(self, config)
         self.pty = CountingPty(open_pty())
@@ -82,6 +83,7 @@ class GpsEmulatorNode(Node):
             config.sim_participant or f"gps_emulator_{config.node_id}",
             self._on_step,
             bytes_written=lambda: self.pty.bytes_written,
+            in_process=in_process,
         )
         print(f"PTY {self.pty.slave_path}", flush=True)
         print("READY", flush=True)

@@ -81,7 +81,8 @@ def test_in_process_and_multi_process_runs_build_the_same_configurations(tmp_pat
     configurations; launch sim's ranging nodes wait for two subscribers (the estimator and the
     recorder, each in its own process) before they join."""
     in_process = _mappings(graph_configs(node_configs(DAY, IN_PROCESS, tmp_path), PTYS))
-    launched = _launched(process_specs(node_configs(DAY, IN_PROCESS, tmp_path), tmp_path, (), PTYS))
+    specs = process_specs(node_configs(DAY, IN_PROCESS, tmp_path), tmp_path, (), PTYS)
+    launched = _launched(specs)
     assert (
         set(in_process)
         == set(launched)
@@ -95,10 +96,10 @@ def test_in_process_and_multi_process_runs_build_the_same_configurations(tmp_pat
             "ranging_3",
         }
     )
-    for node_id in (1, 2, 3):
-        assert launched[f"ranging_{node_id}"].pop("sim_ready_subscribers") == 2
-        assert in_process[f"ranging_{node_id}"].pop("sim_ready_subscribers") == 1
     assert in_process == launched
+    stepped = {name: spec.stepped for name, spec in specs.items() if spec.stepped is not None}
+    assert set(stepped) == {"ranging_1", "ranging_2", "ranging_3"}
+    assert {config.ready_subscribers for config in stepped.values()} == {2}
 
 
 def test_the_runs_differ_only_in_their_run_settings(tmp_path: Path) -> None:
@@ -109,7 +110,7 @@ def test_the_runs_differ_only_in_their_run_settings(tmp_path: Path) -> None:
     launched = _launched(process_specs(node_configs(DAY, settings, tmp_path), tmp_path, (), PTYS))
     for name, mapping in in_process.items():
         differing = {k for k, v in mapping.items() if launched[name][k] != v}
-        assert differing <= RUN_SETTING_KEYS | {"sim_ready_subscribers"}, name
+        assert differing <= RUN_SETTING_KEYS, name
     anchors = {(m["anchor_north_m"], m["anchor_east_m"]) for n, m in launched.items() if "emu" in n}
     assert len(anchors) == 3
     spacing = {

@@ -229,6 +229,8 @@ def test_every_node_ran_the_configuration_of_the_day(run: dict[str, Any]) -> Non
     configs = node_configs(DAY, multi_process_settings(DAY), out)
     for name, spec in process_specs(configs, out, ptys=ptys).items():
         assert written[name] == config_to_mapping(spec.config), name
+        if spec.stepped is not None:
+            assert written[f"stepped_{name}"] == config_to_mapping(spec.stepped), name
     assert written["estimator_config"] == configs.estimator_mapping
     assert FieldDay.from_mapping(written["field_day"]) == DAY
     assert {m.transponder_depth_m for m in run["messages"]["/lbl/ranges"]} == {20.0}
