@@ -1,11 +1,11 @@
 """Figures of the simulated node graph: wall time, CPU per process, reply-to-pose latency.
 
-Runs ``lbl launch sim`` (or reads the outputs of an earlier run with ``--from DIR``) and
-prints: the wall time of the simulated minutes, each process's CPU time (user + system, from
-wait4 at exit), and the wall-clock latency from a deck box writing a reply line to the
-estimator publishing the pose that used it (``TRACE`` lines of the two nodes' logs, same
-machine clock). The estimator holds input ``latency_s`` (8 s) of *simulated* time to sort it,
-so the wall latency scales with the simulation speed-up; in the field it is ~8 s plus
+Runs ``lbl launch sim`` (or reads the outputs of an earlier run with ``--from DIR``) and prints:
+the wall time of the simulated minutes, each process's CPU time (user + system, from wait4 at
+exit), and the wall-clock latency from a deck box writing a reply line to the estimator
+publishing the pose that used it (the two nodes' ``trace`` events, ``logs/NAME.events.jsonl``,
+same machine clock). The estimator holds input ``latency_s`` (8 s) of *simulated* time to sort
+it, so the wall latency scales with the simulation speed-up; in the field it is ~8 s plus
 processing.
 
     python bench/sim_graph.py [--minutes 10] [--out out/bench_sim] [--from DIR]
@@ -21,17 +21,19 @@ from pathlib import Path
 
 import numpy as np
 
+from lbl_nodes.harness.channel import read_events
 from lbl_nodes.harness.launch import launch_sim
+from lbl_nodes.runtime import Trace
 from sim.scenario import FieldDay
 
 
 def _traces(path: Path, kind: str) -> dict[tuple[int, int], int]:
-    found = {}
-    for line in path.read_text(encoding="utf-8").splitlines():
-        parts = line.split()
-        if len(parts) == 5 and parts[0] == "TRACE" and parts[1] == kind:
-            found[(int(parts[2]), int(parts[3]))] = int(parts[4])
-    return found
+    """(node, ping ns) -> wall ns of the ``kind`` traces in one process's events file."""
+    return {
+        (event.node, event.ping_ns): event.wall_ns
+        for event in read_events(path)
+        if isinstance(event, Trace) and event.what == kind and event.wall_ns is not None
+    }
 
 
 def main() -> int:
@@ -57,10 +59,10 @@ def main() -> int:
         print(f"  {name:<22} {cpu:7.2f}")
     print(f"  {'total':<22} {sum(c for c in summary['cpu_s'].values() if c):7.2f}")
     replies: dict[tuple[int, int], int] = {}
-    for path in sorted((out / "logs").glob("deck_box_emulator_*.log")):
+    for path in sorted((out / "logs").glob("deck_box_emulator_*.events.jsonl")):
         replies.update(_traces(path, "reply"))
     for kind, what in (("range", "range at the estimator"), ("pose", "pose published")):
-        ends = _traces(out / "logs" / "estimator.log", kind)
+        ends = _traces(out / "logs" / "estimator.events.jsonl", kind)
         latency_ms = np.array([(ends[k] - replies[k]) / 1e6 for k in ends if k in replies])
         if latency_ms.size:
             print(

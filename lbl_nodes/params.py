@@ -116,6 +116,7 @@ class DeckBoxEmulatorConfig(BuoyConfig):
     reply_khz: float = _f(12.0, "frequency written in reply lines, kHz")
     listen_window_s: float = _f(4.0, "how long the node listens after a ping, s")
     pty_link: str = _f("", "stable path linked to the pty, re-pointed on replug ('' = none)")
+    trace: bool = _f(False, "trace each ping and reply on the harness's channel")
     sim_start_time_s: float = _f(DEFAULT_SIM_START_S, "simulated time at the start, s (UTC)")
 
 
@@ -172,6 +173,7 @@ class EstimatorNodeConfig:
     state_file: str = _f("", "save the filter state (time, x, P) here; loaded at start ('' = no)")
     state_every: int = _f(10, "write the state file every this many filter updates")
     state_max_age_s: float = _f(300.0, "use a saved state only this long before the first input, s")
+    trace: bool = _f(False, "trace each range and pose on the harness's channel (simulation)")
 
 
 _DEFAULT_TOPICS = (

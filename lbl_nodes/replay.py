@@ -33,7 +33,7 @@ instead of guessing from acknowledgements, and the clock steps are lock-step (ac
 their 0.1-1.6 s discovery each. The price is one core for all three nodes. DDS stays on
 loopback: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (``OFF`` if the caller chose it), the
 caller's ``ROS_DOMAIN_ID`` is kept, so another graph on the same domain would see the replay.
-The nodes' own stdout lines (``READY``, ``TRACE``) are discarded.
+The nodes' own stdout lines are discarded.
 
 Exit status: 0 done, 1 the replay failed (stuck, or messages lost), 2 bad arguments or bag.
 """

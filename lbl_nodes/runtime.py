@@ -11,6 +11,15 @@
 - Frames: the filter's north/east/heading state as a REP 103 ENU pose (x = east, y = north,
   z = up = −depth, yaw = π/2 − heading) with its covariance (:func:`enu_pose_covariance`),
   shared by the estimator node and ``lbl smooth``.
+- The coordination channel (:func:`channel`), the writing end of the pipe a harness that
+  starts the process passes in ``LBL_CHANNEL_FD`` (a file descriptor number; without it nothing
+  is sent). Protocol: one JSON object per line, UTF-8, ``{"event": NAME, FIELD: VALUE, ...}``,
+  the event and its fields one of the records of :data:`CHANNEL_EVENTS`: ``ready`` (the node
+  is ready: its publishers matched; :func:`run_node` sends it), ``pty`` (``path``: the pty an
+  emulator opened), ``matched`` (``publishers``: how many the recorder hears), ``trace``
+  (``what``: ``ping``, ``reply``, ``range``, ``pose``; ``node``; ``ping_ns``; ``wall_ns`` or
+  null: when it happened, wall clock), ``fault`` (``kind``, ``edge``: ``begin`` or ``end``,
+  ``time_ns``: simulated time). The one parser is :mod:`lbl_nodes.harness.channel`.
 
 rclpy is imported inside the start-up functions only: the bag tools (``lbl smooth``, ``lbl
 report``) use this module's conversions and start without loading ROS.
@@ -21,13 +30,15 @@ from __future__ import annotations
 import argparse
 import functools
 import importlib
+import json
+import logging
 import math
 import os
 import signal
 import sys
 import threading
 from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -37,10 +48,20 @@ from lbl_estimator.types import StateIndex
 from lbl_nodes.params import config_from_mapping, config_to_mapping, field_help, load_node_config
 
 __all__ = [
+    "CHANNEL_EVENTS",
+    "CHANNEL_FD_ENV",
     "DEPTH_VARIANCE_M2",
     "NODE_MODULES",
     "NS_PER_S",
     "UNKNOWN_VARIANCE",
+    "Channel",
+    "ChannelEvent",
+    "FaultEdge",
+    "Matched",
+    "Pty",
+    "Ready",
+    "Trace",
+    "channel",
     "declare_config",
     "enu_pose_covariance",
     "enu_yaw_quaternion",
@@ -74,6 +95,9 @@ UNKNOWN_VARIANCE = 1.0e6
 DEPTH_VARIANCE_M2 = 0.01
 
 C = TypeVar("C")
+_log = logging.getLogger(__name__)
+#: Wall-clock interval of run_node's check whether its node is ready, s.
+_READY_POLL_S = 0.1
 
 
 # -- time ---------------------------------------------------------------------------------------
@@ -134,6 +158,98 @@ def enu_pose_covariance(
     return position, enu_yaw_quaternion(float(x[h])), [float(v) for v in cov.ravel()]
 
 
+# -- the coordination channel -------------------------------------------------------------------
+#: The environment variable holding the channel's file descriptor (see the module docstring).
+CHANNEL_FD_ENV = "LBL_CHANNEL_FD"
+
+
+class Ready(NamedTuple):
+    """The node is ready: what it publishes (or, a ranging node, its ranges) is heard."""
+
+
+class Pty(NamedTuple):
+    """An emulator's pty, the serial port its ranging node opens."""
+
+    path: str
+
+
+class Matched(NamedTuple):
+    """The recorder hears this many publishers (summed over its subscriptions)."""
+
+    publishers: int
+
+
+class Trace(NamedTuple):
+    """A ping received or a reply written (deck-box emulator), a range received or the pose it
+    gave (estimator): the node, the ping's stamp (ns) and when, on the wall clock (ns)."""
+
+    what: str
+    node: int
+    ping_ns: int
+    wall_ns: int | None = None
+
+
+class FaultEdge(NamedTuple):
+    """An injected device fault began or ended (``edge``) at simulated ``time_ns``."""
+
+    kind: str
+    edge: str
+    time_ns: int
+
+
+ChannelEvent = Ready | Pty | Matched | Trace | FaultEdge
+#: Event name on the channel -> its record.
+CHANNEL_EVENTS: dict[str, type[ChannelEvent]] = {
+    "ready": Ready,
+    "pty": Pty,
+    "matched": Matched,
+    "trace": Trace,
+    "fault": FaultEdge,
+}
+_EVENT_NAMES = {record: name for name, record in CHANNEL_EVENTS.items()}
+
+
+class Channel:
+    """The writing end of the coordination channel (see the module docstring); ``fd`` None:
+    nothing to write to, :meth:`send` does nothing."""
+
+    def __init__(self, fd: int | None) -> None:
+        self._fd = fd
+        self._lock = threading.Lock()
+
+    @property
+    def active(self) -> bool:
+        """Whether a harness reads this channel."""
+        return self._fd is not None
+
+    def send(self, event: ChannelEvent) -> None:
+        """Write one event as a JSON line (one write: atomic on a pipe for a short line)."""
+        if self._fd is None:
+            return
+        line = json.dumps({"event": _EVENT_NAMES[type(event)], **event._asdict()}) + "\n"
+        with self._lock:
+            try:
+                os.write(self._fd, line.encode("utf-8"))
+            except OSError as err:  # the harness is gone: nobody to tell any more
+                _log.warning("coordination channel closed (%s): no more events sent", err)
+                self._fd = None
+
+
+@functools.cache
+def channel() -> Channel:
+    """This process's coordination channel (from ``LBL_CHANNEL_FD``; inactive without it)."""
+    value = os.environ.get(CHANNEL_FD_ENV)
+    if value is None:
+        return Channel(None)
+    try:
+        return Channel(int(value))
+    except ValueError:
+        _log.warning(
+            "%s=%r is not a file descriptor: no coordination channel", CHANNEL_FD_ENV, value
+        )
+        return Channel(None)
+
+
 # -- start-up -----------------------------------------------------------------------------------
 @functools.cache
 def steady_clock() -> Any:
@@ -181,6 +297,8 @@ def run_node(
     """Run one node until SIGINT/SIGTERM; the node's ``close()`` runs before shutdown.
 
     ``factory(config)`` returns an rclpy Node (created after rclpy.init) with ``close()``.
+    Once the node's ``ready()`` (if it has one) is true, it logs ``ready`` and sends
+    :class:`Ready` on the coordination channel.
     """
     import rclpy  # noqa: PLC0415 (ROS only in a node)
     from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 (ROS only in a node)
@@ -201,6 +319,7 @@ def run_node(
     try:
         node = factory(config)
         executor.add_node(node)
+        _announce_when_ready(node)
         while not stop.is_set() and not getattr(node, "done", False):
             executor.spin_once(timeout_sec=0.1)
         node.close(executor)
@@ -213,6 +332,20 @@ def run_node(
             executor.remove_node(node)
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _announce_when_ready(node: Any) -> None:
+    """Poll ``node.ready()`` on the steady clock until it is true, then say so, once."""
+    ready = getattr(node, "ready", lambda: True)
+    timer: Any = None
+
+    def check() -> None:
+        if ready():
+            timer.cancel()
+            node.get_logger().info("ready")
+            channel().send(Ready())
+
+    timer = node.create_timer(_READY_POLL_S, check, clock=steady_clock())
 
 
 def run_plain(prog: str, cls: type[C], body: Callable[[C], int], argv: Sequence[str] | None) -> int:

@@ -33,5 +33,7 @@ reply_khz: 12.0
 listen_window_s: 4.0
 # stable path linked to the pty, re-pointed on replug ('' = none)
 pty_link: ''
+# trace each ping and reply on the harness's channel
+trace: false
 # simulated time at the start, s (UTC)
 sim_start_time_s: 1279216800.0

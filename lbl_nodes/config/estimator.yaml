@@ -25,3 +25,5 @@ state_file: ''
 state_every: 10
 # use a saved state only this long before the first input, s
 state_max_age_s: 300.0
+# trace each range and pose on the harness's channel (simulation)
+trace: false

@@ -77,6 +77,8 @@ class RunSettings:
         delivery_interval_s: In one process: the estimator and the recorder are drained (and
             their simulated-time timers run) at most this often, s (simulated; see
             :class:`~lbl_nodes.harness.in_process.InProcessMaster`).
+        trace: The deck-box emulators trace pings and replies, the estimator ranges and poses,
+            on the coordination channel (the fault analysis, the latency figures).
     """
 
     truth_interval_s: float
@@ -89,6 +91,7 @@ class RunSettings:
     recorder_flush_s: float
     recorder_drain_quiet_s: float
     delivery_interval_s: float = 0.0
+    trace: bool = False
 
     def __post_init__(self) -> None:
         # A message waits at most the interval plus the gap to the next step (<= 1 s: the GPS
@@ -120,7 +123,7 @@ IN_PROCESS = RunSettings(
 
 
 def multi_process_settings(day: FieldDay) -> RunSettings:
-    """``lbl launch sim``: the nodes' own defaults, and the bag split in two at least."""
+    """``lbl launch sim``: the nodes' own defaults, the bag split in two at least, traces on."""
     return RunSettings(
         truth_interval_s=GliderNodeConfig.truth_interval_s,
         device_diagnostics_period_s=BuoyConfig.diagnostics_period_s,
@@ -131,6 +134,7 @@ def multi_process_settings(day: FieldDay) -> RunSettings:
         split_minutes=max(1.0, day.duration_s / 60.0 / 2.0),
         recorder_flush_s=RecorderConfig.flush_seconds,
         recorder_drain_quiet_s=RecorderConfig.drain_quiet_s,
+        trace=True,
     )
 
 
@@ -197,6 +201,7 @@ def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
                 **buoy,
                 transponder_depth_m=day.transponder_depth_m,
                 sim_start_time_s=day.start_time_s,
+                trace=settings.trace,
             )
         )
     return DayConfigs(
@@ -213,6 +218,7 @@ def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
             estimator_config=str(out / "config" / ESTIMATOR_FILE),
             release_period_s=settings.estimator_release_period_s,
             diagnostics_period_s=settings.estimator_diagnostics_period_s,
+            trace=settings.trace,
         ),
         estimator_mapping=estimator_mapping(day),
         glider=GliderNodeConfig(

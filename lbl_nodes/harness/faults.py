@@ -19,22 +19,21 @@ the offset of ``gps_time_jump`` (s, + or -). The faults:
 - ``restart_estimator`` (0 s): SIGKILL of the estimator, restarted ``duration_s`` later.
 
 Device faults are handed to the emulators in their config (``faults`` entries of
-:mod:`lbl_nodes.nodes.simulated.faults`, absolute simulated times); each emulator prints
-``FAULT <kind> begin|end <ns>``. Process faults are done by :class:`FaultInjector`, a
-participant of the step protocol inside the launcher process: at the step of a fault it kills
-the process (SIGKILL), and at the step of its restart it starts it again and holds that step
-until the process is ``READY``. A restarted participant acts from the first phase 1 the step
-master lists it in (:mod:`lbl_nodes.harness.protocol`): once DDS has matched its hello, at most
-a few simulated seconds later at the graph's speed; a ranging node pings no window before. A
-killed process's log is kept as ``logs/NAME.killedK.log``. The injector acts on the graph
-through :class:`FaultTarget` (the launcher's process graph).
+:mod:`lbl_nodes.nodes.simulated.faults`, absolute simulated times); each emulator sends
+``fault`` begin and end on its coordination channel. Process faults are done by
+:class:`FaultInjector`, a participant of the step protocol inside the launcher process: at the
+step of a fault it kills the process (SIGKILL), and at the step of its restart it starts it
+again and holds that step until the process says it is ready. A restarted participant acts from
+the first phase 1 the step master lists it in (:mod:`lbl_nodes.harness.protocol`): once DDS has
+matched its hello, at most a few simulated seconds later at the graph's speed; a ranging node
+pings no window before. A killed process's log is kept as ``logs/NAME.killedK.log``. The
+injector acts on the graph through :class:`FaultTarget` (the launcher's process graph).
 
-:func:`analyse_run` checks a run afterwards: every ping a deck-box emulator received
-(``TRACE ping`` lines of its log) must have its measurement in the bag (all splits, the
-killed ones salvaged with :func:`~lbl_nodes.bagfiles.recover.recover_bag` into
-``OUT/recovered``) or be accounted for by a fault (the open window of a killed ranging node;
-the split a killed recorder had open); no ping outside its node's window or twice in one.
-"""
+:func:`analyse_run` checks a run afterwards: every ping a deck-box emulator received (its
+``trace`` ``ping`` events, ``OUT/logs/NAME.events.jsonl``) must have its measurement in the bag
+(all splits, the killed ones salvaged with :func:`~lbl_nodes.bagfiles.recover.recover_bag` into
+``OUT/recovered``) or be accounted for by a fault (the open window of a killed ranging node; the
+split a killed recorder had open); no ping outside its node's window or twice in one."""
 
 from __future__ import annotations
 
@@ -57,6 +56,7 @@ from lbl_estimator.errors import ConfigError, LblError
 from lbl_estimator.types import Rejection
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.recover import recover_bag
+from lbl_nodes.harness.channel import read_events
 from lbl_nodes.harness.protocol import Phase, SimParticipant, StepRequest
 from lbl_nodes.nodes.simulated.faults import (
     DEVICE_FAULTS,
@@ -70,7 +70,7 @@ from lbl_nodes.params import (
     GpsEmulatorConfig,
     RecorderConfig,
 )
-from lbl_nodes.runtime import s_to_ns, stamp_ns
+from lbl_nodes.runtime import ChannelEvent, FaultEdge, Trace, s_to_ns, stamp_ns
 
 __all__ = [
     "Fault",
@@ -102,6 +102,8 @@ _MATCH_SETTLE_S = 1.0
 #: A ping this far from its window start counts as outside its window (as test_graph), ns.
 _WINDOW_TOLERANCE_NS = 50_000_000
 _KEYS = ("at_min", "fault", "node", "duration_s", "jump_s")
+#: The launcher keeps each process's coordination events in ``logs/NAME`` + this.
+_EVENTS_SUFFIX = ".events.jsonl"
 
 
 class Fault(NamedTuple):
@@ -379,13 +381,13 @@ class FaultReport(NamedTuple):
     bag_messages: int
 
 
-def _log_lines(out: Path, prefix: str) -> list[tuple[str, list[str]]]:
-    lines = []
-    for path in sorted((out / "logs").glob("*.log")):
-        for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
-            if line.startswith(prefix):
-                lines.append((path.stem, line.split()))
-    return lines
+def _events(out: Path) -> list[tuple[str, ChannelEvent]]:
+    """(process name, event) of every process's coordination channel in ``out/logs``."""
+    found = []
+    for path in sorted((out / "logs").glob(f"*{_EVENTS_SUFFIX}")):
+        name = path.name.removesuffix(_EVENTS_SUFFIX)
+        found += [(name, event) for event in read_events(path)]
+    return found
 
 
 def _read_bag(parts: Iterable[Path]) -> tuple[dict[tuple[int, int], Any], int]:
@@ -490,8 +492,14 @@ def analyse_run(
     timing = _Timing(s_to_ns(start_s), s_to_ns(slot_length_s), slot_count, s_to_ns(split_s))
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     closed_by_ns = timing.start_ns + s_to_ns(summary["simulated_s"] - slot_length_s)
-    traced = _log_lines(out, "TRACE ping")
-    pings = sorted({(int(w[2]), int(w[3])) for _, w in traced if int(w[3]) <= closed_by_ns})
+    events = _events(out)
+    pings = sorted(
+        {
+            (event.node, event.ping_ns)
+            for _, event in events
+            if isinstance(event, Trace) and event.what == "ping" and event.ping_ns <= closed_by_ns
+        }
+    )
     lost_box = Rejection.DECK_BOX_LOST.value
     refused = [key for key, msg in ranges.items() if msg.rejection_reason == lost_box]
     lost_by: Counter[int] = Counter()
@@ -502,7 +510,7 @@ def analyse_run(
             unaccounted.append((node, ping_ns))
         else:
             lost_by[blame] += 1
-    fault_lines = {(words[1], name) for name, words in _log_lines(out, "FAULT")}
+    fault_lines = {(event.kind, name) for name, event in events if isinstance(event, FaultEdge)}
     outcomes = []
     for i, fault in enumerate(faults):
         injected, survived, detail = _outcome(

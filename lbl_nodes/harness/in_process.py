@@ -394,7 +394,7 @@ def _idle_entities_set_aside(nodes: list[Any]) -> Iterator[None]:
     """Take out of ``nodes``, while the simulation runs, what every executor wait would check
     in vain: the QoS event handlers (incompatible QoS / type warnings; this fixed graph is all
     matched before the first step; put back afterwards), and, for good, the wall-clock timers
-    (READY announcements, the deck-box emulators' 20 ms poll that answers configuration
+    (the deck-box emulators' 20 ms poll that answers configuration
     commands while the ranging nodes start) and the parameter and type-description services."""
 
     for node in nodes:
@@ -432,7 +432,7 @@ def _logging_to(path: Path) -> Iterator[TextIO]:
 
 @contextlib.contextmanager
 def _node_output(out: Path) -> Iterator[None]:
-    """What the nodes print (PTY, READY, TRACE) and log goes to OUT/logs/nodes.log."""
+    """What the nodes print and log goes to OUT/logs/nodes.log."""
     with _logging_to(out / "logs" / "nodes.log") as log, contextlib.redirect_stdout(log):
         yield
 

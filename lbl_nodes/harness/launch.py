@@ -2,10 +2,12 @@
 loopback DDS.
 
 :func:`launch_sim` starts, in this order, the recorder (waits until it is subscribed), the
-estimator, 3 GPS emulators and 3 deck-box emulators (each prints the path of its pty), the
-glider (a dive profile, or the real Seaglider dive of ``--eng``), the 3 ranging nodes (given the
-pty paths) and last the step master (:mod:`lbl_nodes.harness.master`); each node prints
-``READY`` once its publishers are matched. At the end it stops the simulation participants,
+estimator, 3 GPS emulators and 3 deck-box emulators (each sends the path of its pty), the
+glider (the day's dive profile or Seaglider record, in its tide), the 3 ranging nodes (given
+the pty paths) and last the step master (:mod:`lbl_nodes.harness.master`); each node says it
+is ready once its publishers are matched. The processes talk to the launcher on their
+coordination channel (:mod:`lbl_nodes.runtime`, parsed by :mod:`lbl_nodes.harness.channel`),
+not on their output. At the end it stops the simulation participants,
 then the estimator, then the recorder (SIGINT, in that order), and writes ``OUT/summary.json``
 with the wall time and each process's CPU time. Outputs: ``OUT/bag/split_NNNN/`` (rosbag2
 MCAP), ``OUT/logs/NAME.log``, ``OUT/config/NAME.yaml``. DDS:
@@ -36,6 +38,7 @@ from typing import Any, NamedTuple
 import yaml
 
 from lbl_estimator.errors import LblError
+from lbl_nodes.harness.channel import ChannelError, ChannelPipe, parse_event
 from lbl_nodes.harness.day import (
     DAY_FILE,
     NODE_IDS,
@@ -54,7 +57,7 @@ from lbl_nodes.harness.faults import (
     load_faults,
 )
 from lbl_nodes.params import SimClockConfig, SteppedRangingConfig, config_to_mapping
-from lbl_nodes.runtime import NODE_MODULES
+from lbl_nodes.runtime import NODE_MODULES, ChannelEvent, Matched, Pty, Ready
 from sim.scenario import FieldDay
 
 __all__ = ["ChildProcess", "ProcessGraph", "ProcessSpec", "launch_sim", "process_specs"]
@@ -67,29 +70,24 @@ _STEPPED_RANGING_MODULE = "lbl_nodes.harness.stepped_ranging"
 
 @dataclasses.dataclass
 class ChildProcess:
-    """One child process of the graph and what it printed."""
+    """One child process of the graph and the events it sent on its coordination channel."""
 
     name: str
     popen: subprocess.Popen[str]
-    lines: list[str] = dataclasses.field(default_factory=list)
+    events: list[ChannelEvent] = dataclasses.field(default_factory=list)
     ready: threading.Event = dataclasses.field(default_factory=threading.Event)
     changed: threading.Condition = dataclasses.field(default_factory=threading.Condition)
     rusage: Any = None
     returncode: int | None = None
 
-    def value_of(self, prefix: str) -> str | None:
-        """What the first line starting with ``prefix`` says after it."""
-        for line in self.lines:
-            if line.startswith(prefix):
-                return line[len(prefix) :].strip()
-        return None
+    def pty(self) -> str | None:
+        """The pty it opened (an emulator), or None before it said."""
+        return next((e.path for e in self.events if isinstance(e, Pty)), None)
 
-    def last_value(self, prefix: str) -> str | None:
-        """What the last line starting with ``prefix`` says after it."""
-        for line in reversed(self.lines):
-            if line.startswith(prefix):
-                return line[len(prefix) :].strip()
-        return None
+    def matched(self) -> int:
+        """The publishers it last said it hears (the recorder; 0 before it said)."""
+        counts = [e.publishers for e in self.events if isinstance(e, Matched)]
+        return counts[-1] if counts else 0
 
     def cpu_s(self) -> float | None:
         """User + system CPU time, s (once reaped)."""
@@ -100,7 +98,8 @@ class ChildProcess:
 
 class ProcessGraph:
     """The child processes of one simulation run (started with :meth:`start`, each config
-    written to ``OUT/config/NAME.yaml``, its output to ``OUT/logs/NAME.log``)."""
+    written to ``OUT/config/NAME.yaml``, its output to ``OUT/logs/NAME.log``, its coordination
+    channel's events, :mod:`lbl_nodes.harness.channel`, to ``OUT/logs/NAME.events.jsonl``)."""
 
     def __init__(self, out: Path, env: dict[str, str]) -> None:
         self.out = out
@@ -127,41 +126,62 @@ class ProcessGraph:
             command += ["--day", spec.day_file]
         if spec.sim_time:
             command += ["--ros-args", "-p", "use_sim_time:=true"]
-        popen = subprocess.Popen(
-            command,
-            env=self.env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            bufsize=1,
-        )
+        pipe = ChannelPipe()
+        try:
+            popen = subprocess.Popen(
+                command,
+                env=pipe.env(self.env),
+                pass_fds=pipe.pass_fds,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                bufsize=1,
+            )
+        finally:
+            pipe.close_writer()
         process = ChildProcess(name, popen)
         self.processes[name] = process
-        threading.Thread(target=self._pump, args=(process,), daemon=True).start()
+        threading.Thread(target=self._log_output, args=(process,), daemon=True).start()
+        threading.Thread(target=self._take_events, args=(process, pipe), daemon=True).start()
         return process
 
-    def _pump(self, process: ChildProcess) -> None:
+    def _log_output(self, process: ChildProcess) -> None:
         assert process.popen.stdout is not None
         with (self.out / "logs" / f"{process.name}.log").open("w", encoding="utf-8") as log:
             for line in process.popen.stdout:
                 log.write(line)
                 log.flush()
+        with process.changed:
+            process.changed.notify_all()
+
+    def _take_events(self, process: ChildProcess, pipe: ChannelPipe) -> None:
+        path = self.out / "logs" / f"{process.name}.events.jsonl"
+        with pipe.reader() as channel, path.open("w", encoding="utf-8") as kept:
+            for line in channel:
+                kept.write(line)
+                kept.flush()
+                try:
+                    event = parse_event(line)
+                except ChannelError as err:
+                    print(f"lbl launch sim: {process.name}: {err}", file=sys.stderr)
+                    continue
                 with process.changed:
-                    process.lines.append(line.rstrip("\n"))
-                    if line.startswith("READY"):
+                    process.events.append(event)
+                    if isinstance(event, Ready):
                         process.ready.set()
                     process.changed.notify_all()
 
     def wait_ready(self, names: list[str], timeout_s: float) -> None:
-        """Wait until every process of ``names`` is READY (LblError if one exits or is late)."""
+        """Wait until every process of ``names`` said it is ready (LblError if one exits or is
+        late)."""
         deadline = time.monotonic() + timeout_s
         for name in names:
             process = self.processes[name]
             while not process.ready.wait(0.2):
                 if process.popen.poll() is not None:
-                    raise LblError(f"{name} exited before READY (see logs/{name}.log)")
+                    raise LblError(f"{name} exited before it was ready (see logs/{name}.log)")
                 if time.monotonic() > deadline:
-                    raise LblError(f"{name} not READY within {timeout_s} s")
+                    raise LblError(f"{name} not ready within {timeout_s} s")
 
     def reap(self, name: str, timeout_s: float) -> None:
         """Wait for one child (its resource usage kept); SIGKILL it after timeout_s."""
@@ -209,21 +229,22 @@ class ProcessGraph:
         renamed = f"{name}.killed{self._killed[name]}"
         self.processes[renamed] = self.processes.pop(name)
         logs = self.out / "logs"
-        os.replace(logs / f"{name}.log", logs / f"{renamed}.log")
+        for suffix in (".log", ".events.jsonl"):
+            os.replace(logs / f"{name}{suffix}", logs / f"{renamed}{suffix}")
         return matched
 
     def restart(self, name: str, timeout_s: float) -> None:
         """Start ``name`` again with the configuration it was first started with; return once
-        it is READY."""
+        it is ready."""
         self.start(name, self._specs[name])
         self.wait_ready([name], timeout_s)
 
     def matched(self, name: str) -> int:
-        """The publishers ``name`` last reported matched (``MATCHED <n>``; 0 before any)."""
-        return int(self.processes[name].last_value("MATCHED ") or 0)
+        """The publishers ``name`` last said it hears (0 before it said)."""
+        return self.processes[name].matched()
 
     def wait_changed(self, name: str, timeout_s: float) -> None:
-        """Wait until ``name`` prints a line, or ``timeout_s`` passed."""
+        """Wait until ``name`` sends an event, or ``timeout_s`` passed."""
         process = self.processes[name]
         with process.changed:
             process.changed.wait(timeout_s)
@@ -368,7 +389,7 @@ def _fault_table(injector: FaultInjector, out: Path, split_s: float) -> str:
 
 
 def _pty_of(graph: ProcessGraph, name: str) -> str:
-    path = graph.processes[name].value_of("PTY ")
+    path = graph.processes[name].pty()
     if path is None:
-        raise LblError(f"{name} printed no PTY line")
+        raise LblError(f"{name} sent no pty before it was ready")
     return path

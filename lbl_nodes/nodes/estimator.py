@@ -31,9 +31,11 @@ north/east; the orientation is the yaw ``π/2 − heading`` (heading clockwise f
 
 A ping a node already rejected (e.g. ``beyond_window``) is counted under ``node_<reason>`` and
 not processed; ``no_response`` pings go to the preprocessor, which counts them as
-``no_response`` as ``lbl estimate`` does. Each range is traced on stdout on arrival as
-``TRACE range <node> <ping ns> <wall ns>`` and, once it updated the filter, as
-``TRACE pose <node> <ping ns> <wall ns>``.
+``no_response`` as ``lbl estimate`` does. With ``trace: true`` (off by default; the simulation
+harness turns it on for its latency figures) each range is traced on the coordination channel
+(:func:`lbl_nodes.runtime.channel`) on arrival, ``trace`` ``range`` with the node, the ping's
+stamp and the wall time, and once it updated the filter as ``pose``. It is ready
+(:meth:`EstimatorNode.ready`) once every output has a subscriber.
 
 Restart: with ``state_file`` set, the filter state (time, x, P) is written there (atomically)
 every ``state_every`` filter updates, and read at start. The saved state is used if the first
@@ -83,6 +85,8 @@ from lbl_nodes.diagnostics import key_values
 from lbl_nodes.params import EstimatorNodeConfig
 from lbl_nodes.runtime import (
     UNKNOWN_VARIANCE,
+    Trace,
+    channel,
     declare_config,
     enu_pose_covariance,
     ns_to_s,
@@ -90,7 +94,6 @@ from lbl_nodes.runtime import (
     s_to_ns,
     stamp_of,
     stamp_s,
-    steady_clock,
 )
 from lbl_nodes.topics import TOPICS
 
@@ -175,16 +178,13 @@ class EstimatorNode(Node):
         self.nodes_pub = self.create_publisher(PoseArray, TOPICS["nodes"], qos)
         self.create_timer(config.release_period_s, self._release_due)
         self.create_timer(config.diagnostics_period_s, self._publish_diagnostics)
-        self.announced = False
-        self.create_timer(0.1, self._announce, clock=steady_clock())
 
     def _outputs(self) -> tuple[Any, ...]:
         return (self.pose_pub, self.odom_pub, self.current_pub, self.diag_pub)
 
-    def _announce(self) -> None:
-        if not self.announced and all(p.get_subscription_count() > 0 for p in self._outputs()):
-            self.announced = True
-            print("READY", flush=True)
+    def ready(self) -> bool:
+        """Every output (pose, odometry, current, diagnostics) has a subscriber."""
+        return all(p.get_subscription_count() > 0 for p in self._outputs())
 
     # -- input ------------------------------------------------------------------------------------
     def _push(self, time_s: float, order: int, source: int, item: Ping | AttitudeSample) -> None:
@@ -199,7 +199,8 @@ class EstimatorNode(Node):
         if not msg.valid and msg.rejection_reason != Rejection.NO_RESPONSE.value:
             self.node_rejections[f"node_{msg.rejection_reason}"] += 1
             return
-        print(f"TRACE range {msg.node_id} {s_to_ns(time_s)} {time.time_ns()}", flush=True)
+        if self.config.trace:
+            channel().send(Trace("range", int(msg.node_id), s_to_ns(time_s), time.time_ns()))
         ping = Ping(
             time_s=time_s,
             beacon_id=int(msg.node_id),
@@ -295,8 +296,9 @@ class EstimatorNode(Node):
         self.ranges_used += 1  # as lbl estimate counts: ranges of the first static fix too
         if self.filter.initialised:
             self._publish_state()
-            ping_ns = s_to_ns(ping.time_s)
-            print(f"TRACE pose {ping.beacon_id} {ping_ns} {time.time_ns()}", flush=True)
+            if self.config.trace:
+                ping_ns = s_to_ns(ping.time_s)
+                channel().send(Trace("pose", ping.beacon_id, ping_ns, time.time_ns()))
 
     def _restore(self, first_input_s: float) -> None:
         """Continue from the saved state if it is fresh for the first input (module docstring)."""

@@ -85,7 +85,7 @@ from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
 from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT, NATIVE_DIALECT
 from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.params import RangingNodeConfig, schedule_config
-from lbl_nodes.runtime import declare_config, run_node, s_to_ns, stamp_of, steady_clock
+from lbl_nodes.runtime import declare_config, run_node, s_to_ns, stamp_of
 from lbl_nodes.topics import TOPICS
 
 __all__ = ["RangingNode", "main"]
@@ -144,22 +144,15 @@ class RangingNode(Node):
         self.lock = threading.Lock()
         self.stop_event = threading.Event()
         self.io_thread: threading.Thread | None = None
-        self.announced = False
         if not ports.stepped and not self.done:
             self.io_thread = threading.Thread(target=self._io_loop, name="ranging-io", daemon=True)
             self.io_thread.start()
             self.create_timer(config.diagnostics_period_s, self._publish_diagnostics_now)
-        self.create_timer(0.1, self._announce, clock=steady_clock())
 
     # -- readiness --------------------------------------------------------------------------------
     def ready(self) -> bool:
         """Heard by the strategy's number of subscribers of /lbl/ranges (the field: one)."""
         return self.range_pub.get_subscription_count() >= self.ports.ready_subscribers
-
-    def _announce(self) -> None:
-        if not self.announced and self.ready():
-            self.announced = True
-            print("READY", flush=True)
 
     # -- the state machine ------------------------------------------------------------------------
     def _feed(self, event: Event) -> None:

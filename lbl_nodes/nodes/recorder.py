@@ -22,9 +22,10 @@ after a crash): the new splits are then numbered on from the highest one there, 
 recorder never writes into a split of its predecessor.
 
 On SIGINT/SIGTERM it keeps receiving until nothing arrived for ``drain_quiet_s`` (at most
-``drain_max_s``), then closes the open split. Prints ``READY`` once subscribed, and
-``MATCHED <n>`` whenever the number of publishers matched on all its subscriptions changes
-(so that whoever restarts it can wait until it hears everyone again).
+``drain_max_s``), then closes the open split. Started by a harness (a coordination channel,
+:func:`lbl_nodes.runtime.channel`), it sends ``matched`` whenever the number of publishers
+matched on all its subscriptions changes (so that whoever restarts it can wait until it hears
+everyone again).
 
 A message that cannot be written (disk full, a folder that cannot be made) is counted and
 logged (once per run of failures) and the recorder keeps receiving. ``/diagnostics`` every
@@ -59,7 +60,16 @@ from lbl_estimator.errors import ConfigError
 from lbl_nodes.bagfiles.typestore import lbl_typestore
 from lbl_nodes.diagnostics import key_values
 from lbl_nodes.params import RecorderConfig
-from lbl_nodes.runtime import NS_PER_S, declare_config, ns_to_s, run_node, s_to_ns, steady_clock
+from lbl_nodes.runtime import (
+    NS_PER_S,
+    Matched,
+    channel,
+    declare_config,
+    ns_to_s,
+    run_node,
+    s_to_ns,
+    steady_clock,
+)
 from lbl_nodes.topics import TOPICS
 
 __all__ = ["RecorderNode", "header_stamp_ns", "main"]
@@ -110,7 +120,6 @@ class RecorderNode(Node):
         self.types: dict[str, str] = {}
         self.subscriptions_by_topic: dict[str, Any] = {}
         self.matched = -1
-        self.create_timer(0.1, self._report_matched, clock=steady_clock())
         qos = QoSProfile(depth=config.queue_depth, reliability=ReliabilityPolicy.RELIABLE)
         for entry in config.topics:
             topic, msgtype = entry.split()
@@ -127,13 +136,14 @@ class RecorderNode(Node):
         self.in_field = not self.get_parameter("use_sim_time").value
         self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], qos)
         self.create_timer(config.diagnostics_period_s, self._publish_diagnostics)
-        print("READY", flush=True)
+        if channel().active:
+            self.create_timer(0.1, self._report_matched, clock=steady_clock())
 
     def _report_matched(self) -> None:
         matched = sum(s.get_publisher_count() for s in self.subscriptions_by_topic.values())
         if matched != self.matched:
             self.matched = matched
-            print(f"MATCHED {matched}", flush=True)
+            channel().send(Matched(matched))
 
     def _log_time_ns(self, topic: str, raw: bytes) -> int:
         if self.stamped[topic]:

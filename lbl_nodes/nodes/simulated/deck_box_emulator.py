@@ -1,9 +1,10 @@
 """Room: simulated nodes. The deck-box emulator node: a UDB-9000 on a pty, answered by the
 simulated glider. ``in_process``: its participant is driven by an in-process master.
 
-Owns a pty through :class:`~lbl_nodes.devices.udb9000_emulator.DeckBoxEmulator` and prints
-``PTY <path>`` (the launcher gives it to the ranging node as ``deck_box_url``): the slave
-path, or ``pty_link``, a symbolic link to it (a stable name like ``/dev/serial/by-id/...``).
+Owns a pty through :class:`~lbl_nodes.devices.udb9000_emulator.DeckBoxEmulator` and sends its
+path as ``pty`` on the coordination channel (:func:`lbl_nodes.runtime.channel`; the launcher
+gives it to the ranging node as ``deck_box_url``; run on its own, it logs it): the slave path,
+or ``pty_link``, a symbolic link to it (a stable name like ``/dev/serial/by-id/...``).
 It answers configuration commands on the wall clock (a 20 ms poll, also while the simulation
 runs, so that a ranging node can configure the box again after a restart or a replug); it
 steps with :mod:`lbl_nodes.harness.protocol`:
@@ -17,15 +18,17 @@ steps with :mod:`lbl_nodes.harness.protocol`:
 
 Faults (``faults`` entries ``unplug_deck_box``, :mod:`lbl_nodes.nodes.simulated.faults`): in
 phase 1 of the first step inside the outage the pty is closed and the link removed; in phase 1
-of the first step after it a new pty is opened, the link re-pointed (``FAULT unplug_deck_box
-begin|end <ns>`` on stdout). Replies due meanwhile are lost; the byte count of the new pty
-starts from the ranging node's announced total, as nothing of the old one can arrive any more.
+of the first step after it a new pty is opened, the link re-pointed (``fault``
+``unplug_deck_box`` ``begin``/``end`` on the channel). Replies due meanwhile are lost; the byte
+count of the new pty starts from the ranging node's announced total, as nothing of the old one
+can arrive any more.
 
 The node's transducer position at the ping is the buoy's true position (the same
 :func:`~lbl_nodes.nodes.simulated.buoy.buoy_track` as its GPS emulator) at the configured
 depth.
-Each ping received is traced as ``TRACE ping <node> <ping ns>``, each reply written as
-``TRACE reply <node> <ping ns> <wall ns>`` on stdout.
+With ``trace: true`` (the fault analysis and the latency figures of ``lbl launch sim``) each
+ping received is traced on the channel (``trace`` ``ping``: the node and the ping's stamp), and
+each reply written (``reply``, with the wall time).
 
 ``/diagnostics`` in phase 1 every ``diagnostics_period_s`` of simulated time (stamped with it),
 status ``deck_box_emulator_<id>: emulated deck box``: ``plugged``, ``pty`` (the path a ranging
@@ -63,7 +66,18 @@ from lbl_nodes.harness.protocol import DEFER, Phase, SimParticipant, StepRequest
 from lbl_nodes.nodes.simulated.buoy import buoy_track
 from lbl_nodes.nodes.simulated.faults import FaultKind, active_fault, parse_device_faults
 from lbl_nodes.params import DeckBoxEmulatorConfig
-from lbl_nodes.runtime import declare_config, ns_to_s, run_node, s_to_ns, stamp_of, steady_clock
+from lbl_nodes.runtime import (
+    FaultEdge,
+    Pty,
+    Trace,
+    channel,
+    declare_config,
+    ns_to_s,
+    run_node,
+    s_to_ns,
+    stamp_of,
+    steady_clock,
+)
 from lbl_nodes.topics import TOPICS
 
 __all__ = ["DeckBoxEmulatorNode", "main"]
@@ -105,26 +119,25 @@ class DeckBoxEmulatorNode(Node):
             name,
             self._on_step,
             bytes_written=lambda: self.pty.bytes_written,
-            ready=self._ready,
+            ready=self.ready,
             in_process=in_process,
         )
         self.peer = f"ranging_{config.node_id}"
         self.faults = parse_device_faults(config.faults)
         self.create_timer(0.02, self.emulator.poll, clock=steady_clock())
-        self.announced = False
-        self.create_timer(0.1, self._announce, clock=steady_clock())
         self._link()
-        print(f"PTY {config.pty_link or self.pty.slave_path}", flush=True)
+        channel().send(Pty(self.pty_path))
 
-    def _ready(self) -> bool:
+    @property
+    def pty_path(self) -> str:
+        """The path a ranging node opens: ``pty_link``, or the pty's slave path."""
+        return self.config.pty_link or self.pty.slave_path
+
+    def ready(self) -> bool:
+        """Its pings are heard and the glider's service answers."""
         return (
             self.interrogation_pub.get_subscription_count() > 0 and self.client.service_is_ready()
         )
-
-    def _announce(self) -> None:
-        if not self.announced and self._ready():
-            self.announced = True
-            print("READY", flush=True)
 
     def _link(self) -> None:
         """Point ``pty_link`` at the current pty (atomically)."""
@@ -142,7 +155,7 @@ class DeckBoxEmulatorNode(Node):
             self.unplugs += 1
             if self.config.pty_link:
                 os.unlink(self.config.pty_link)
-            print(f"FAULT unplug_deck_box begin {request.time_ns}", flush=True)
+            channel().send(FaultEdge(FaultKind.UNPLUG_DECK_BOX.value, "begin", request.time_ns))
         elif outage is None and not self.emulator.plugged:
             pty = CountingPty(open_pty())
             pty.bytes_written = self.pty.bytes_written
@@ -150,7 +163,7 @@ class DeckBoxEmulatorNode(Node):
             self.pty = pty
             self.emulator.replug(pty)  # type: ignore[arg-type]
             self._link()
-            print(f"FAULT unplug_deck_box end {request.time_ns}", flush=True)
+            channel().send(FaultEdge(FaultKind.UNPLUG_DECK_BOX.value, "end", request.time_ns))
 
     def _next_event_ns(self) -> int | None:
         return self.due[0][0] if self.due else None
@@ -162,10 +175,9 @@ class DeckBoxEmulatorNode(Node):
             while self.due and self.due[0][0] <= request.time_ns:
                 _, ping_ns, rtt_s = heapq.heappop(self.due)
                 self.emulator.write_reply(rtt_s)
-                if self.emulator.plugged:
-                    print(
-                        f"TRACE reply {self.config.node_id} {ping_ns} {time.time_ns()}", flush=True
-                    )
+                if self.emulator.plugged and self.config.trace:
+                    reply = Trace("reply", self.config.node_id, ping_ns, time.time_ns())
+                    channel().send(reply)
             if request.time_ns >= self.diagnostics_due_ns:
                 self._publish_diagnostics(request)
         elif request.phase == Phase.DECK_BOX_READ:
@@ -189,7 +201,8 @@ class DeckBoxEmulatorNode(Node):
         return self._next_event_ns()
 
     def _interrogate(self, ping_ns: int) -> None:
-        print(f"TRACE ping {self.config.node_id} {ping_ns}", flush=True)
+        if self.config.trace:
+            channel().send(Trace("ping", self.config.node_id, ping_ns))
         self.sequence += 1
         lat, lon = self.buoy(ns_to_s(ping_ns))
         north, east = self.plane.to_north_east(lat, lon)
@@ -235,7 +248,7 @@ class DeckBoxEmulatorNode(Node):
         else:
             level = DiagnosticStatus.OK
             message = f"{emulator.ping_count} pings, {self.replies_scheduled} replies"
-        pty = self.config.pty_link or self.pty.slave_path
+        pty = self.pty_path
         status = DiagnosticStatus(
             level=level,
             name=f"{self.get_name()}: emulated deck box",
@@ -268,7 +281,13 @@ class DeckBoxEmulatorNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """``lbl-deck-box-emulator-node --config FILE``."""
-    return run_node("lbl-deck-box-emulator-node", DeckBoxEmulatorConfig, DeckBoxEmulatorNode, argv)
+
+    def standalone(config: DeckBoxEmulatorConfig) -> DeckBoxEmulatorNode:
+        node = DeckBoxEmulatorNode(config)
+        node.get_logger().info(f"pty {node.pty_path}: the ranging node's deck_box_url")
+        return node
+
+    return run_node("lbl-deck-box-emulator-node", DeckBoxEmulatorConfig, standalone, argv)
 
 
 if __name__ == "__main__":

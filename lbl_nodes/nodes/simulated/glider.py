@@ -54,7 +54,6 @@ from lbl_nodes.runtime import (
     s_to_ns,
     stamp_ns,
     stamp_of,
-    steady_clock,
 )
 from lbl_nodes.topics import TOPICS
 from sim.channel import AcousticChannel, ChannelConfig, LossReason, SoundSpeedModel
@@ -174,19 +173,13 @@ class GliderNode(Node):
         self.attitude_ns = s_to_ns(config.attitude_interval_s)
         self.truth_ns = s_to_ns(config.truth_interval_s)
         self.participant = SimParticipant(
-            self, config.sim_participant, self._on_step, ready=self._matched, in_process=in_process
+            self, config.sim_participant, self._on_step, ready=self.ready, in_process=in_process
         )
-        self.announced = False
-        self.create_timer(0.1, self._announce, clock=steady_clock())
 
-    def _matched(self) -> bool:
+    def ready(self) -> bool:
+        """Its attitude, truth and replies are heard."""
         publishers = (self.attitude_pub, self.truth_pub, self.reply_pub)
         return all(p.get_subscription_count() > 0 for p in publishers)
-
-    def _announce(self) -> None:
-        if not self.announced and self._matched():
-            self.announced = True
-            print("READY", flush=True)
 
     def _relative_s(self, time_ns: int) -> float:
         """Simulated time since the start, s."""

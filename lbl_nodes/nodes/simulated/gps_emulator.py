@@ -1,15 +1,17 @@
 """Room: simulated nodes. The GPS emulator node: a Garmin 17x on a pty, one NMEA burst per
 simulated second. ``in_process``: its participant is driven by an in-process master.
 
-Owns a pty and prints ``PTY <slave path>`` (the launcher gives that path to the ranging node
-as its ``gps_url``). The buoy swings on its anchor line (:func:`~lbl_nodes.devices.
+Owns a pty and sends its slave path as ``pty`` on the coordination channel
+(:func:`lbl_nodes.runtime.channel`; the launcher gives it to the ranging node as its ``gps_url``;
+run on its own, it logs it). The buoy swings on its anchor line (:func:`~lbl_nodes.devices.
 gps_emulator.drifting_buoy`, anchored at ``anchor_north_m``/``anchor_east_m`` from the array
 origin). Steps with :mod:`lbl_nodes.harness.protocol`: in phase 1 of a step at a whole second t it
 writes the burst for t; its next event is always the next whole second.
 
-Faults (``faults`` entries, :mod:`lbl_nodes.nodes.simulated.faults`), each printed as ``FAULT <kind>
-begin|end <ns>``: ``gps_fix_lost`` (bursts with time but no fix), ``gps_silent`` (no bursts),
-``gps_time_jump`` (the bursts' time is off by the entry's jump, s).
+Faults (``faults`` entries, :mod:`lbl_nodes.nodes.simulated.faults`), each sent on the channel
+as ``fault`` (kind, ``begin``/``end``, simulated ns): ``gps_fix_lost`` (bursts with time but no
+fix), ``gps_silent`` (no bursts), ``gps_time_jump`` (the bursts' time is off by the entry's
+jump, s).
 
 While nobody reads the port (its ranging node killed) and the pty buffer is full, bursts are
 dropped (counted, logged once) as a serial line overruns; the emulator never blocks.
@@ -48,7 +50,16 @@ from lbl_nodes.nodes.simulated.faults import (
     parse_device_faults,
 )
 from lbl_nodes.params import GpsEmulatorConfig
-from lbl_nodes.runtime import NS_PER_S, declare_config, ns_to_s, run_node, stamp_of_ns
+from lbl_nodes.runtime import (
+    NS_PER_S,
+    FaultEdge,
+    Pty,
+    channel,
+    declare_config,
+    ns_to_s,
+    run_node,
+    stamp_of_ns,
+)
 from lbl_nodes.topics import TOPICS
 
 __all__ = ["GpsEmulatorNode", "main"]
@@ -85,8 +96,7 @@ class GpsEmulatorNode(Node):
             bytes_written=lambda: self.pty.bytes_written,
             in_process=in_process,
         )
-        print(f"PTY {self.pty.slave_path}", flush=True)
-        print("READY", flush=True)
+        channel().send(Pty(self.pty.slave_path))
 
     def write(self, data: bytes) -> None:
         """The emulator's sink: the pty, or nothing when its buffer is full."""
@@ -110,7 +120,7 @@ class GpsEmulatorNode(Node):
         now = {f.kind for f in self.faults if f.start_s <= request.time_s < f.end_s}
         for kind in sorted(now ^ self.in_force, key=lambda k: k.value):
             edge = "begin" if kind in now else "end"
-            print(f"FAULT {kind.value} {edge} {request.time_ns}", flush=True)
+            channel().send(FaultEdge(kind.value, edge, request.time_ns))
         self.in_force = now
         return now
 
@@ -174,7 +184,13 @@ class GpsEmulatorNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """``lbl-gps-emulator-node --config FILE``."""
-    return run_node("lbl-gps-emulator-node", GpsEmulatorConfig, GpsEmulatorNode, argv)
+
+    def standalone(config: GpsEmulatorConfig) -> GpsEmulatorNode:
+        node = GpsEmulatorNode(config)
+        node.get_logger().info(f"pty {node.pty.slave_path}: the ranging node's gps_url")
+        return node
+
+    return run_node("lbl-gps-emulator-node", GpsEmulatorConfig, standalone, argv)
 
 
 if __name__ == "__main__":

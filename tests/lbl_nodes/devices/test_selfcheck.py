@@ -32,6 +32,8 @@ from lbl_nodes.devices.selfcheck import (
 from lbl_nodes.devices.udb9000 import DeckBoxDriver, DeckBoxSettings
 from lbl_nodes.devices.udb9000_dialect import DS7000_DIALECT
 from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
+from lbl_nodes.harness.channel import ChannelPipe, parse_event
+from lbl_nodes.runtime import Ready
 
 POSITION = (48.1501, -122.4210)
 COMMAND_TIMEOUT_S = 0.3
@@ -284,10 +286,12 @@ def test_node_exits_with_the_first_findings_code(tmp_path: Path) -> None:
             ),
             encoding="utf-8",
         )
+        pipe = ChannelPipe()
         try:
             result = subprocess.run(
                 [sys.executable, "-m", "lbl_nodes.cli", "node", "ranging", "--config", str(config)],
-                env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                env=pipe.env(dict(os.environ, PYTHONUNBUFFERED="1")),
+                pass_fds=pipe.pass_fds,
                 capture_output=True,
                 text=True,
                 timeout=30,
@@ -295,8 +299,11 @@ def test_node_exits_with_the_first_findings_code(tmp_path: Path) -> None:
             )
         finally:
             emulator.stop()
+            pipe.close_writer()
+        with pipe.reader() as channel:
+            events = [parse_event(line) for line in channel]
     assert result.returncode == 10, result.stderr
     assert "self-check FAILED (exit code 10)" in result.stderr
     assert f"[10] the deck box on {deck_box.slave_path} is not answering" in result.stderr
     assert "[2" not in result.stderr  # the GPS was fine
-    assert "READY" not in result.stdout
+    assert not [event for event in events if isinstance(event, Ready)]  # never said ready

@@ -41,6 +41,7 @@ RUN_SETTING_KEYS = {
     "split_minutes",
     "flush_seconds",
     "drain_quiet_s",
+    "trace",
 }
 FAULTS = parse_faults(
     [

@@ -23,9 +23,11 @@ import pytest
 import yaml
 from mcap_ros2.reader import read_ros2_messages
 
+from lbl_nodes.harness.channel import read_events
 from lbl_nodes.harness.day import multi_process_settings, node_configs
 from lbl_nodes.harness.launch import process_specs
 from lbl_nodes.params import GliderNodeConfig, config_to_mapping
+from lbl_nodes.runtime import Trace
 from lbl_nodes.topics import DEFAULT_SIM_START_S
 from sim.scenario import FieldDay
 
@@ -201,16 +203,23 @@ def test_latency_and_cpu_are_measured(run: dict[str, Any]) -> None:
     assert all(cpu is not None and cpu > 0 for cpu in summary["cpu_s"].values())
     out: Path = run["out"]
     replies = [
-        line
-        for line in (out / "logs/deck_box_emulator_1.log").read_text().splitlines()
-        if line.startswith("TRACE reply")
+        event
+        for event in read_events(out / "logs/deck_box_emulator_1.events.jsonl")
+        if isinstance(event, Trace) and event.what == "reply"
     ]
     poses = [
-        line
-        for line in (out / "logs/estimator.log").read_text().splitlines()
-        if line.startswith("TRACE pose")
+        event
+        for event in read_events(out / "logs/estimator.events.jsonl")
+        if isinstance(event, Trace) and event.what == "pose"
     ]
     assert replies and poses
+    replied = {(event.node, event.ping_ns): event.wall_ns for event in replies}
+    latencies_ns = [
+        event.wall_ns - replied[(event.node, event.ping_ns)]
+        for event in poses
+        if (event.node, event.ping_ns) in replied and event.wall_ns is not None
+    ]
+    assert latencies_ns and all(ns is not None and ns > 0 for ns in latencies_ns)
 
 
 def test_every_node_ran_the_configuration_of_the_day(run: dict[str, Any]) -> None:

@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -24,7 +25,9 @@ from std_msgs.msg import Header
 
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.recover import recover_bag, scan_mcap
+from lbl_nodes.harness.channel import ChannelPipe, parse_event
 from lbl_nodes.nodes.recorder import header_stamp_ns
+from lbl_nodes.runtime import Ready
 
 START_S = 1_279_216_800
 
@@ -35,20 +38,26 @@ def test_header_stamp_is_read_from_cdr() -> None:
 
 
 def _start_recorder(tmp_path: Path, **settings: float) -> tuple[Path, subprocess.Popen[str]]:
-    """The recorder in its own process, recording /lbl/ranges into tmp_path/bag; once READY."""
+    """The recorder in its own process, recording /lbl/ranges into tmp_path/bag; once it said
+    it is ready on its coordination channel (the rest of which a thread reads until it ends)."""
     out = tmp_path / "bag"
     config = tmp_path / "recorder.yaml"
     mapping = {"out_dir": str(out), "topics": ["/lbl/ranges lbl_msgs/msg/RangeMeasurement"]}
     config.write_text(yaml.safe_dump({**mapping, **settings}), encoding="utf-8")
+    pipe = ChannelPipe()
     recorder = subprocess.Popen(
         [sys.executable, "-m", "lbl_nodes.nodes.recorder", "--config", str(config)],
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        env=pipe.env(dict(os.environ, PYTHONUNBUFFERED="1")),
+        pass_fds=pipe.pass_fds,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
     )
-    assert recorder.stdout is not None
-    assert recorder.stdout.readline().strip() == "READY"
+    pipe.close_writer()
+    events = pipe.reader()
+    while not isinstance(parse_event(events.readline()), Ready):  # "" if it died: an error
+        pass
+    threading.Thread(target=events.read, name="recorder-channel", daemon=True).start()
     return out, recorder
 
 
