@@ -1,4 +1,5 @@
-"""diagnostic_msgs helpers shared by the nodes (building statuses) and ``lbl monitor`` (reading).
+"""Room: lbl_nodes, shared by the nodes and the monitor. diagnostic_msgs helpers shared by the
+nodes (building statuses) and ``lbl monitor`` (reading).
 
 Convention of the project: a status is named ``"<node name>: <part>"`` (e.g.
 ``"ranging_2: GPS fix"``), and its values are ``KeyValue`` strings made with ``f"{value}"``.

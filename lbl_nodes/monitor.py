@@ -17,6 +17,8 @@ all. DDS: ``ROS_AUTOMATIC_DISCOVERY_RANGE`` defaults to LOCALHOST, as for ``lbl 
 
 :func:`table_model` (pure) turns the latest messages into :class:`MonitorModel`;
 :func:`render` draws it with rich.
+
+Room: the command line (stays here until the command modules move to lbl_nodes/cli/).
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Typed configuration of every node: one frozen dataclass per node, pure validation, YAML I/O.
+"""Room: lbl_nodes (ROS-free), the nodes' and the harness's configuration. Typed configuration of
+every node: one frozen dataclass per node, pure validation, YAML I/O.
 
 Each field carries its description (with unit) in ``metadata["help"]``; nodes declare one ROS
 parameter per field with that description, take the values of ``--config FILE`` as parameter

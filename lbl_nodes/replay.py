@@ -36,6 +36,8 @@ caller's ``ROS_DOMAIN_ID`` is kept, so another graph on the same domain would se
 The nodes' own stdout lines are discarded.
 
 Exit status: 0 done, 1 the replay failed (stuck, or messages lost), 2 bad arguments or bag.
+
+Room: the command line (stays here until the command modules move to lbl_nodes/cli/).
 """
 
 from __future__ import annotations

@@ -1,1 +1,3 @@
-"""Simulation: glider kinematics, acoustic channel and scenarios."""
+"""Room: simulation (layer 2, ROS-free; imports lbl_estimator). Simulation: glider kinematics,
+acoustic channel and scenarios.
+"""

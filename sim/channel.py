@@ -1,4 +1,5 @@
-"""Simulated water between a surface node and the glider: round-trip travel times (no ROS).
+"""Room: simulation. Simulated water between a surface node and the glider: round-trip travel times
+(no ROS).
 
 The measured round-trip time follows the report's equation (1) (Techy, Morgansen & Woolsey
 2010, Sec. 2.1): t_RTT = t_TAT + 2 R / c + ε. Here the glider moves during the trip: the

@@ -1,4 +1,5 @@
-"""The simulated glider's true motion: the report's unicycle kinematics plus a dive profile.
+"""Room: simulation (ROS-free). The simulated glider's true motion: the report's unicycle
+kinematics plus a dive profile.
 
 Horizontal motion (Techy, Morgansen, Woolsey 2010, eqs 8–13, x north, y east):
     dN/dt = Va cos ψ + Vx(t, z),   dE/dt = Va sin ψ + Vy(t, z),   dψ/dt = u(t)

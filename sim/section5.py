@@ -1,4 +1,5 @@
-"""The report's Section 5 simulation: a glider turning at a constant rate in a constant current.
+"""Room: simulation (ROS-free). The report's Section 5 simulation: a glider turning at a constant
+rate in a constant current.
 
 Techy, Morgansen, Woolsey (2010), Section 5: Va = 0.3 m/s, Vx = 0.1 m/s, Vy = -0.2 m/s, constant
 turn u = 0.9 deg/s, 20 minutes, one in-plane range every 4 s in round robin over three nodes about

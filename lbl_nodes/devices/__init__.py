@@ -1,10 +1,14 @@
-"""Serial devices of a surface node and their emulators, in pure Python (no rclpy).
+"""Room: devices (ROS-free device code). Serial devices of a surface node and their emulators, in
+pure Python (no rclpy).
 
 - :mod:`.udb9000_dialect`: every command string and reply format of the UDB-9000 deck box.
 - :mod:`.udb9000`: the deck-box driver; :mod:`.udb9000_emulator`: an emulated box on a pty.
 - :mod:`.nmea`: GPS (NMEA 0183) reader and local tangent plane; :mod:`.gps_emulator`: an
   emulated Garmin GPS 17x.
 - :mod:`.framing`: line framing and port plumbing shared by the drivers; :mod:`.pty`: ptys.
+- :mod:`.ports`: the port strategy a node is given (plain serial ports in the field).
+- :mod:`.ranging_schedule`: the ranging node's window schedule, a pure state machine;
+  :mod:`.selfcheck`: its start-up self-check; :mod:`.reconnect`: when to reopen a lost device.
 """
 
 from lbl_nodes.devices.framing import DeviceError, LineFramer

@@ -1,4 +1,5 @@
-"""An emulated Garmin GPS 17x HVS: NMEA 0183 bursts once per GPS second (no ROS here).
+"""Room: devices (ROS-free). An emulated Garmin GPS 17x HVS: NMEA 0183 bursts once per GPS second
+(no ROS here).
 
 For each whole second t the emulator writes, CRLF-terminated with correct checksums, what the
 17x sends by default: ``$GPRMC``, ``$GPGGA``, ``$GPGSA`` (``$GPGSV`` is left out: the readers

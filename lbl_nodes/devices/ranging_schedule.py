@@ -1,4 +1,5 @@
-"""The ranging node's time-window schedule as a pure state machine (no ROS, no serial ports).
+"""Room: devices (ROS-free). The ranging node's time-window schedule as a pure state machine (no
+ROS, no serial ports).
 
 Ranging cycle (report Sec. 2.3, Fig. 5b): a cycle of ``slot_count`` windows of
 ``slot_length_s`` each (3 x 4 s = 12 s), aligned to GPS time: window ``k`` of node slot ``i``

@@ -1,4 +1,5 @@
-"""When to try reopening a lost serial device: exponential backoff on the caller's clock.
+"""Room: devices (ROS-free). When to try reopening a lost serial device: exponential backoff on the
+caller's clock.
 
 Pure and functional (no ports here): :func:`lost` starts an outage, :func:`attempt_due` says
 whether to try now, :func:`failed` schedules the next try after a failed one. The clock is

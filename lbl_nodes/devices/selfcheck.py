@@ -1,4 +1,5 @@
-"""Start-up self-check of a field ranging node: deck box, GPS and laptop clock, in plain words.
+"""Room: devices (ROS-free). Start-up self-check of a field ranging node: deck box, GPS and laptop
+clock, in plain words.
 
 Run by the ranging node in the field (its serial port strategy) after it opened its ports and before
 it starts ranging. Each problem found is a :class:`Finding` with a message for the person at the

@@ -1,4 +1,5 @@
-"""An emulated UDB-9000 deck box on a pty, for tests, demos and simulation (no ROS here).
+"""Room: devices (ROS-free). An emulated UDB-9000 deck box on a pty, for tests, demos and
+simulation (no ROS here).
 
 The emulator owns the master side of a pty; the driver opens :attr:`DeckBoxEmulator.slave_path`
 like a real port. Configuration commands (lines beginning like one of the dialect's commands)

@@ -1,4 +1,4 @@
-"""Estimator node: live LBL tracking with the code of ``lbl estimate``.
+"""Room: nodes (a field node). Estimator node: live LBL tracking with the code of ``lbl estimate``.
 
 Subscribes ``/lbl/ranges`` (lbl_msgs/RangeMeasurement, from every ranging node) and
 ``/lbl/glider/attitude`` (lbl_msgs/GliderAttitude). Input is held in a time-ordered queue for

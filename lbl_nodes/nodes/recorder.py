@@ -1,4 +1,5 @@
-"""Recorder node: topics into rosbag2 MCAP folders with rosbags (no ``ros2 bag`` needed).
+"""Room: nodes (a field node). Recorder node: topics into rosbag2 MCAP folders with rosbags (no
+``ros2 bag`` needed).
 
 Subscribes each configured topic with ``raw=True`` (reliable, ``queue_depth``) and writes the
 CDR bytes unchanged with ``rosbags.rosbag2.Writer(..., storage_plugin=StoragePlugin.MCAP)``;

@@ -1,4 +1,5 @@
-"""``lbl report BAG --out DIR``: the day at a glance, as one self-contained HTML page.
+"""Room: report. ``lbl report BAG --out DIR``: the day at a glance, as one self-contained HTML
+page.
 
 Reads the bag (:mod:`lbl_nodes.bagfiles.read`), runs the offline estimator on it
 (:func:`lbl_estimator.pipeline.estimate`, as ``lbl smooth`` does) and writes ``DIR/report.html``
