@@ -26,6 +26,7 @@ from pathlib import Path
 
 from lbl_estimator.errors import InputError
 from lbl_estimator.logs import read_attitude, read_pings
+from lbl_estimator.readers.seaglider import _parse_eng_row, _parse_eng_start
 from lbl_nodes.devices.framing import LineFramer
 from lbl_nodes.devices.gps_emulator import nmea_sentence
 from lbl_nodes.devices.nmea import GpsFix, NmeaIgnored, parse_nmea_line
@@ -36,7 +37,6 @@ from lbl_nodes.devices.udb9000_dialect import (
     format_reply,
     parse_reply_line,
 )
-from sim.seaglider_files import _parse_eng_row, _parse_eng_start
 
 ODD_TOKENS = (b"nan", b"inf", b"-inf", b"1e999", b"-1", b"0", b"99999999999", b"", b",", b" ")
 TERMINATORS = (b"\r", b"\n", b"\r\n")

@@ -101,7 +101,7 @@ def read_heading_log(path: str | Path) -> HeadingRecord:
     path = Path(path)
     if path.suffix.lower() != ".eng":
         return read_heading_csv(path)
-    from sim.seaglider_files import read_eng  # noqa: PLC0415 (only for .eng input)
+    from lbl_estimator.readers.seaglider import read_eng  # noqa: PLC0415 (only for .eng input)
 
     eng = read_eng(path)
     time_s, heading_deg = eng.time_s, eng.heading_magnetic_deg

@@ -63,6 +63,7 @@ import yaml
 from lbl_estimator.config import config_from_mapping as estimator_config_from_mapping
 from lbl_estimator.errors import ConfigError, LblError
 from lbl_estimator.pipeline import estimate
+from lbl_estimator.readers.seaglider import load_dive
 from lbl_estimator.sound_speed import SoundSpeedProfile
 from lbl_nodes.params import (
     DEFAULT_SIM_START_S,
@@ -87,7 +88,6 @@ from lbl_nodes.sim_clock import (
     s_to_ns,
 )
 from sim.glider import GliderParams, TidalCurrent
-from sim.seaglider_files import load_dive
 
 __all__ = [
     "DEEP_M",

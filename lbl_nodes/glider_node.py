@@ -40,6 +40,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from lbl_estimator.errors import ConfigError
+from lbl_estimator.readers.seaglider import load_dive
 from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import TOPICS, GliderNodeConfig
@@ -54,7 +55,6 @@ from sim.glider import (
     constant_current,
     trajectory_from_dive,
 )
-from sim.seaglider_files import load_dive
 
 __all__ = ["GliderNode", "build_trajectory", "flight_phase", "main"]
 

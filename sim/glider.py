@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from lbl_estimator.errors import ConfigError
+from lbl_estimator.readers.seaglider import DiveRecord
 from lbl_estimator.types import AttitudeSample
-from sim.seaglider_files import DiveRecord
 
 __all__ = [
     "M2_PERIOD_S",

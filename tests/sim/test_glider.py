@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from lbl_estimator.errors import ConfigError
+from lbl_estimator.readers.seaglider import load_dive, read_nc
 from sim.glider import (
     M2_PERIOD_S,
     DivePhase,
@@ -18,7 +19,6 @@ from sim.glider import (
     dive_phase,
     trajectory_from_dive,
 )
-from sim.seaglider_files import load_dive, read_nc
 
 STILL = constant_current(0.0, 0.0)
 TURN_RPS = math.radians(0.9)  # the report's simulated turn rate (Sec 5)

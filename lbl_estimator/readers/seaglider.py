@@ -1,6 +1,8 @@
 """Readers for Seaglider dive files: engineering `.eng`, dive `.log` and basestation netCDF `.nc`.
 
-No ROS here. Units in the records: s, m, degrees (as the glider logs them), UTC datetimes.
+Readers room (lbl_estimator/readers): no ROS and no simulation here, so field tools and the
+simulation read a dive with the same code. Units in the records: s, m, degrees (as the glider
+logs them), UTC datetimes.
 
 Conventions, checked against the real files in shared/data/seaglider:
 - `.eng` `%start: MM DD YYY hh mm ss` with YYY = year − 1900. The field order is month then

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lbl_estimator.errors import InputError
-from sim.seaglider_files import load_dive, read_eng, read_log, read_nc, true_heading_deg
+from lbl_estimator.readers.seaglider import load_dive, read_eng, read_log, read_nc, true_heading_deg
 
 ROWS = {2: 54, 3: 54, 4: 151, 5: 155}
 
