@@ -5,7 +5,14 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 
-__all__ = ["ConfigError", "EstimationError", "InputError", "LblError", "exit_status"]
+__all__ = [
+    "ConfigError",
+    "EstimationError",
+    "FileFormatError",
+    "InputError",
+    "LblError",
+    "exit_status",
+]
 
 
 class LblError(Exception):
@@ -21,6 +28,17 @@ class InputError(LblError):
         self.column = column
         self.reason = reason
         super().__init__(f"{path}, line {line}, column {column!r}: {reason}")
+
+
+class FileFormatError(LblError):
+    """Malformed file that has no lines to name (HDF5/netCDF, or the file as a whole): names the
+    file, the place in it (a variable, an attribute, a byte offset, "file") and the problem."""
+
+    def __init__(self, path: str, place: str, reason: str) -> None:
+        self.path = path
+        self.place = place
+        self.reason = reason
+        super().__init__(f"{path}, {place}: {reason}")
 
 
 class ConfigError(LblError):

@@ -1,5 +1,6 @@
 """Seaglider file readers against the real sg561 (.eng/.log) and sg236 (.nc) dives."""
 
+import os
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -7,8 +8,16 @@ import h5py
 import numpy as np
 import pytest
 
-from lbl_estimator.errors import InputError
-from lbl_estimator.readers.seaglider import load_dive, read_eng, read_log, read_nc, true_heading_deg
+from lbl_estimator.errors import FileFormatError, InputError, LblError
+from lbl_estimator.readers.seaglider import (
+    MAX_LINE_CHARS,
+    MAX_TEXT_BYTES,
+    load_dive,
+    read_eng,
+    read_log,
+    read_nc,
+    true_heading_deg,
+)
 
 ROWS = {2: 54, 3: 54, 4: 151, 5: 155}
 
@@ -192,3 +201,218 @@ def test_log_line_without_dollar_is_rejected(seaglider_dir: Path, tmp_path: Path
     bad = _corrupt(seaglider_dir / "p5610002.log", tmp_path / "bad.log", "$RHO,", "RHO,")
     with pytest.raises(InputError, match="NAME,value"):
         read_log(bad)
+
+
+def test_flight_model_constants_from_log_and_nc(seaglider_dir: Path) -> None:
+    dive = load_dive(seaglider_dir / "p5610003.eng")
+    assert dive.flight_model == read_log(seaglider_dir / "p5610003.log").flight_model
+    nc = read_nc(seaglider_dir / "p2360003.nc").flight_model
+    assert nc is not None
+    assert (nc.hd_a, nc.hd_b, nc.hd_c, nc.hd_s, nc.length_m) == (
+        0.003,
+        0.0099999998,
+        1.6e-05,
+        -0.25,
+        1.8,
+    )
+    assert (nc.mass_kg, nc.rho_kg_m3) == pytest.approx((72.293, 1027.5))
+
+
+def test_magnetic_variation_says_where_it_came_from(seaglider_dir: Path, tmp_path: Path) -> None:
+    dive = load_dive(seaglider_dir / "p5610002.eng", magnetic_variation_deg=20.0)
+    assert dive.magnetic_variation_deg == 1.1  # the file's value wins
+    assert dive.magnetic_variation_source.endswith("p5610002.log $GPS2")
+    assert read_nc(seaglider_dir / "p2360003.nc").magnetic_variation_source.endswith(
+        "p2360003.nc magnetic_variation"
+    )
+    # A .log without GPS fixes: the configured variation, or an error naming what is missing.
+    text = (seaglider_dir / "p5610002.log").read_text()
+    no_gps = "\n".join(line for line in text.splitlines() if not line.startswith("$GPS"))
+    (tmp_path / "p5610002.log").write_text(no_gps)
+    (tmp_path / "p5610002.eng").write_bytes((seaglider_dir / "p5610002.eng").read_bytes())
+    with pytest.raises(InputError, match=r"magnetic variation.*not in the files"):
+        load_dive(tmp_path / "p5610002.eng")
+    configured = load_dive(tmp_path / "p5610002.eng", magnetic_variation_deg=-3.5)
+    assert configured.magnetic_variation_source == "configured"
+    assert configured.heading_true_deg[0] == pytest.approx(203.8 - 3.5)
+    assert configured.gps_fixes == ()
+
+
+def test_all_three_fixes_are_kept_in_order(seaglider_dir: Path) -> None:
+    for dive in (load_dive(seaglider_dir / "p5610004.eng"), read_nc(seaglider_dir / "p2360003.nc")):
+        assert [fix.name for fix in dive.gps_fixes] == ["GPS1", "GPS2", "GPS"]
+        times = [fix.time_s for fix in dive.gps_fixes]
+        assert times == sorted(times)
+        assert times[1] < dive.start_s + dive.time_s[0] < times[2]
+
+
+# -- hostile input: every failure is the project's own error, one line, naming the place -------
+
+
+def _one_line(err: LblError) -> str:
+    message = str(err)
+    assert "\n" not in message and len(message) <= 200, message
+    return message
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "column"),
+    [
+        ("$ID,561", "$ID,inf", "ID"),
+        ("$ID,561", "$ID,nan", "ID"),
+        ("$ID,561", "$ID,", "ID"),
+        ("$ID,561", "$ID,5.5", "ID"),
+        ("$HD_A,0.0038360001", "$HD_A,inf", "HD_A"),
+        ("$HD_B,0.010078", "$HD_B,-1", "HD_B"),
+        ("$MASS,53425", "$MASS,nan", "MASS"),
+        ("$RHO,1.028", "$RHO,1e308", "RHO"),
+        ("$XPDR_PINGS,0", "$XPDR_PINGS,0,x", "XPDR_PINGS"),
+    ],
+)
+def test_log_numbers_are_checked_where_used(
+    seaglider_dir: Path, tmp_path: Path, old: str, new: str, column: str
+) -> None:
+    log = read_log(_corrupt(seaglider_dir / "p5610002.log", tmp_path / "bad.log", old, new))
+    with pytest.raises(InputError) as info:
+        _ = (log.glider_id, log.flight_model, log.transponder)
+    assert info.value.column == column
+    assert log.path and info.value.line == log.line_of(column)
+    _one_line(info.value)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "column"),
+    [
+        ("7018.438", "inf", "GPS2.lat"),
+        ("7018.438", "nan", "GPS2.lat"),
+        ("833.398", "-1e308", "GPS2.lon"),
+        (",1.3,23,1.1", ",nan,23,1.1", "GPS2.hdop"),
+        (",1.3,23,1.1", ",1.3,23,inf", "GPS2.magvar"),
+        (",1.3,23,1.1", ",1.3,23,", "GPS2.magvar"),
+        ("$GPS2,040516,", "$GPS2,04051,", "GPS2.date"),
+        ("$GPS2,040516,", "$GPS2,320516,", "GPS2.date"),
+    ],
+)
+def test_log_gps_fields_are_range_checked(
+    seaglider_dir: Path, tmp_path: Path, old: str, new: str, column: str
+) -> None:
+    bad = _corrupt(seaglider_dir / "p5610002.log", tmp_path / "bad.log", old, new)
+    with pytest.raises(InputError) as info:
+        read_log(bad)
+    assert info.value.column == column
+    _one_line(info.value)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "column"),
+    [
+        ("115.000 203.800", "1e308 203.800", "depth"),
+        ("115.000 203.800", "115.000 -1e9", "head"),
+        ("%glider: 561", "%glider: inf", "glider"),
+        ("%dive: 2", "%dive: " + "9" * 5000, "dive"),
+        ("%start: 05 04 116 17 16 53", "%start: 05 04 116 17 16 nan", "start"),
+        ("%start: 05 04 116 17 16 53", "%start: 13 04 116 17 16 53", "start"),
+        ("elaps_t_0000,elaps_t,", "elaps_t,elaps_t,", "columns"),
+    ],
+)
+def test_eng_values_are_checked(
+    seaglider_dir: Path, tmp_path: Path, old: str, new: str, column: str
+) -> None:
+    bad = _corrupt(seaglider_dir / "p5610002.eng", tmp_path / "bad.eng", old, new)
+    with pytest.raises(InputError) as info:
+        read_eng(bad)
+    assert info.value.column == column
+    _one_line(info.value)
+
+
+def test_files_are_bounded_and_never_block(seaglider_dir: Path, tmp_path: Path) -> None:
+    fifo = tmp_path / "fifo.eng"
+    os.mkfifo(fifo)  # no writer: opening it for reading would block
+    with pytest.raises(FileFormatError, match="not a regular file"):
+        read_eng(fifo)
+    huge = tmp_path / "huge.log"
+    with open(huge, "wb") as handle:
+        handle.truncate(MAX_TEXT_BYTES + 1)  # sparse: no disk used
+    with pytest.raises(FileFormatError, match="bytes, more than"):
+        read_log(huge)
+    with pytest.raises(FileFormatError, match="No such file"):
+        read_nc(tmp_path / "missing.nc")
+    text = (seaglider_dir / "p5610002.log").read_text()
+    long_line = tmp_path / "long.log"
+    long_line.write_text(text.replace("$RHO,1.028", "$RHO," + "1" * MAX_LINE_CHARS))
+    with pytest.raises(InputError, match="characters, over") as info:
+        read_log(long_line)
+    assert long_line.read_text().splitlines()[info.value.line - 1].startswith("$RHO,")
+
+
+def _damaged_nc(seaglider_dir: Path, tmp_path: Path, damage) -> Path:
+    path = tmp_path / "damaged.nc"
+    path.write_bytes((seaglider_dir / "p2360003.nc").read_bytes())
+    with h5py.File(path, "r+") as nc:
+        damage(nc)
+    return path
+
+
+def _replace(name: str, values) -> object:
+    def damage(nc: h5py.File) -> None:
+        attrs = dict(nc[name].attrs)
+        del nc[name]
+        nc[name] = values
+        for key in ("units",):
+            if key in attrs:
+                nc[name].attrs[key] = attrs[key]
+
+    return damage
+
+
+@pytest.mark.parametrize(
+    ("damage", "place", "reason"),
+    [
+        (_replace("eng_depth", np.zeros(10)), "eng_depth", "10 values, 'eng_elaps_t' has 677"),
+        (_replace("eng_head", np.array([b"north"] * 677)), "eng_head", "not numeric"),
+        (_replace("eng_pitchAng", np.full(677, 1e308)), "eng_pitchAng", "outside"),
+        (_replace("magnetic_variation", np.inf), "magnetic_variation", "inf outside"),
+        (_replace("log_HD_A", np.nan), "log_HD_A", "nan outside"),
+        (_replace("log_gps_lat", np.array([46.9, 91.0, 46.9])), "log_gps_lat", "GPS2: 91"),
+        (_replace("log_ID", 2.5), "log_ID", "not an id"),
+        (_replace("eng_rollAng", np.zeros((677, 2))), "eng_rollAng", "shape"),
+        (lambda nc: nc.attrs.__delitem__("start_time"), "start_time", "missing"),
+        (lambda nc: nc.__delitem__("eng_elaps_t"), "eng_elaps_t", "missing"),
+    ],
+    ids=[
+        "unequal",
+        "text",
+        "extreme",
+        "magvar-inf",
+        "hd-nan",
+        "gps-lat",
+        "id",
+        "2-d",
+        "start",
+        "gone",
+    ],
+)
+def test_nc_variables_are_checked(
+    seaglider_dir: Path, tmp_path: Path, damage, place: str, reason: str
+) -> None:
+    with pytest.raises(FileFormatError) as info:
+        read_nc(_damaged_nc(seaglider_dir, tmp_path, damage))
+    assert place in info.value.place and reason in info.value.reason
+    _one_line(info.value)
+
+
+def test_nc_without_variation_takes_the_configured_one(seaglider_dir: Path, tmp_path: Path) -> None:
+    path = _damaged_nc(seaglider_dir, tmp_path, lambda nc: nc.__delitem__("magnetic_variation"))
+    with pytest.raises(InputError, match="not in the files and not configured"):
+        read_nc(path)
+    dive = read_nc(path, magnetic_variation_deg=15.0)
+    assert (dive.magnetic_variation_deg, dive.magnetic_variation_source) == (15.0, "configured")
+
+
+@pytest.mark.parametrize("keep", [0, 8, 4096, 100_000, 600_000, 999_000])
+def test_truncated_nc_is_a_project_error(seaglider_dir: Path, tmp_path: Path, keep: int) -> None:
+    path = tmp_path / "truncated.nc"
+    path.write_bytes((seaglider_dir / "p2360003.nc").read_bytes()[:keep])
+    with pytest.raises(FileFormatError) as info:
+        read_nc(path)
+    _one_line(info.value)
