@@ -12,6 +12,7 @@ __all__ = [
     "STATE_NAMES",
     "AttitudeSample",
     "Ping",
+    "PositionFix",
     "RangeMeasurement",
     "Rejection",
     "StateIndex",
@@ -112,3 +113,20 @@ class AttitudeSample:
     roll_rad: float | None = None
     pitch_rad: float | None = None
     turn_rate_rps: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class PositionFix:
+    """A direct horizontal position measurement (the glider's surface GPS fix) in the local
+    frame.
+
+    Attributes:
+        time_s: Fix time, s (UTC).
+        north_m, east_m: Position, m.
+        variance_m2: Variance of each of north and east, m² (isotropic, uncorrelated).
+    """
+
+    time_s: float
+    north_m: float
+    east_m: float
+    variance_m2: float
