@@ -58,6 +58,7 @@ __all__ = [
     "coverage_problem",
     "dive_files",
     "fixes_north_east",
+    "rate_of_change",
     "read_glider_files",
     "turn_rate_rps",
 ]
@@ -119,19 +120,14 @@ class GliderRecord:
         return self.attitude[0].time_s, self.attitude[-1].time_s
 
 
-def turn_rate_rps(
-    time_s: np.ndarray, heading_rad: np.ndarray, max_gap_s: float = TURN_RATE_MAX_GAP_S
+def rate_of_change(
+    time_s: np.ndarray, changes: np.ndarray, max_gap_s: float = TURN_RATE_MAX_GAP_S
 ) -> np.ndarray:
-    """Turn rate at each sample from a heading history, rad/s (NaN where unknown).
-
-    The second-order central difference on an irregular grid, one-sided next to an interval
-    longer than max_gap_s or at the ends; each interval's heading change is taken the short way
-    round. time_s strictly increasing, s; heading_rad, rad."""
-    time_s = np.asarray(time_s, dtype=float)
-    change = np.diff(np.asarray(heading_rad, dtype=float))
-    change = (change + math.pi) % (2.0 * math.pi) - math.pi
-    interval = np.diff(time_s)
-    slope = np.where(interval <= max_gap_s, change / interval, np.nan)
+    """Rate at each sample from the changes over each interval (len(time_s) − 1 of them), per s
+    (NaN where unknown): the second-order central difference on an irregular grid, one-sided
+    next to an interval longer than max_gap_s and at the ends. time_s strictly increasing, s."""
+    interval = np.diff(np.asarray(time_s, dtype=float))
+    slope = np.where(interval <= max_gap_s, np.asarray(changes, dtype=float) / interval, np.nan)
     before = np.concatenate(([np.nan], slope))  # slope of the interval ending at each sample
     after = np.concatenate((slope, [np.nan]))
     dt_before = np.concatenate(([np.nan], interval))
@@ -142,6 +138,15 @@ def turn_rate_rps(
         central,
         np.where(np.isfinite(before), before, after),
     )
+
+
+def turn_rate_rps(
+    time_s: np.ndarray, heading_rad: np.ndarray, max_gap_s: float = TURN_RATE_MAX_GAP_S
+) -> np.ndarray:
+    """Turn rate at each sample from a heading history (rad), rad/s (NaN where unknown), each
+    interval's heading change taken the short way round; see rate_of_change."""
+    change = np.diff(np.asarray(heading_rad, dtype=float))
+    return rate_of_change(time_s, (change + math.pi) % (2.0 * math.pi) - math.pi, max_gap_s)
 
 
 def _dive_attitude(dive: DiveRecord, clock_offset_s: float) -> list[AttitudeSample]:
