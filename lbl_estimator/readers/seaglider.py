@@ -790,6 +790,16 @@ _H5_ERRORS = (
 )
 
 
+def _h5_reason(err: BaseException) -> str:
+    """What h5py said, on one line and short (its messages hold the HDF5 error stack)."""
+    text = " ".join(str(err).split())
+    return (
+        f"unreadable ({type(err).__name__}: {text[:60]})"
+        if text
+        else f"unreadable ({type(err).__name__})"
+    )
+
+
 class _NcFile:
     """Checked access to the variables of an open basestation netCDF-4 file: every failure is a
     FileFormatError naming the variable."""
@@ -805,7 +815,7 @@ class _NcFile:
         try:
             return name in self.handle
         except _H5_ERRORS as err:
-            raise self.fail(f"variable {name!r}", f"unreadable ({type(err).__name__})") from err
+            raise self.fail(f"variable {name!r}", _h5_reason(err)) from err
 
     def numbers(self, name: str, units: str | None = None, *, scalar: bool = False) -> np.ndarray:
         """A numeric variable as floats (1-D, or one value when scalar), units checked."""
@@ -827,7 +837,7 @@ class _NcFile:
                     raise self.fail(place, f"units {_excerpt(found)}, expected {units!r}")
             values = np.asarray(variable[()], dtype=float).reshape(-1)
         except _H5_ERRORS as err:
-            raise self.fail(place, f"unreadable ({type(err).__name__})") from err
+            raise self.fail(place, _h5_reason(err)) from err
         if values.size != size:
             raise self.fail(place, f"{values.size} values read, {size} declared")
         return values
@@ -858,7 +868,7 @@ class _NcFile:
             values = None if raw is None else np.asarray(raw).reshape(-1)
             value = float(values[0]) if values is not None and values.size == 1 else math.nan
         except _H5_ERRORS as err:
-            raise self.fail("attribute 'start_time'", f"unreadable ({type(err).__name__})") from err
+            raise self.fail("attribute 'start_time'", _h5_reason(err)) from err
         low, high = _START_BOUNDS_S
         if not (math.isfinite(value) and low <= value <= high):
             raise self.fail("attribute 'start_time'", "missing or not a time from 1990 to 2100")
@@ -983,7 +993,7 @@ def read_nc(path: str | Path, *, magnetic_variation_deg: float | None = None) ->
     try:
         handle = h5py.File(source, "r")
     except _H5_ERRORS as err:
-        raise FileFormatError(source, "file", f"damaged HDF5 ({type(err).__name__})") from err
+        raise FileFormatError(source, "file", f"damaged HDF5: {_h5_reason(err)}") from err
     with handle:
         nc = _NcFile(source, handle)
         start_epoch_s = nc.start_s()
