@@ -168,7 +168,7 @@ def _dive_attitude(dive: DiveRecord, clock_offset_s: float) -> list[AttitudeSamp
 
 
 def _surface_fixes(dives: Sequence[DiveRecord]) -> tuple[SurfaceFix, ...]:
-    fixes = {}
+    fixes: dict[tuple[float, float, float], SurfaceFix] = {}
     for dive in dives:
         for fix in dive.gps_fixes:
             drms = max(fix.hdop, GPS_HDOP_FLOOR) * GPS_UERE_M

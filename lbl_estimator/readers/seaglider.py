@@ -377,7 +377,9 @@ class FlightModelParams:
     length_m: float = 1.8
 
 
-def _checked_flight_model(values: Mapping[str, float], fail: Callable[[str, str], LblError]):
+def _checked_flight_model(
+    values: Mapping[str, float], fail: Callable[[str, str], LblError]
+) -> FlightModelParams:
     """FlightModelParams from values already in the records' units; fail(key, reason) builds
     the error for a non-finite or out-of-range value."""
     for key, value in values.items():

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bench.flight_model_check import compare
 from lbl_estimator.flight_model import (
     GRAVITY_M_S2,
     MAX_ATTACK_DEG,
@@ -117,8 +118,6 @@ def test_lag_keeps_a_steady_glide_and_smooths_a_step() -> None:
 
 
 def test_against_the_basestation_sg236_dive3(seaglider_dir: Path) -> None:
-    from bench.flight_model_check import compare  # noqa: PLC0415 (the bench owns the figures)
-
     result = compare(seaglider_dir / "p2360003.nc")
     # The target: within 1 cm/s and 0.5° RMS of speed / glide_angle, steady or lagged.
     for figures in (result.hdm_steady, result.hdm_lagged):

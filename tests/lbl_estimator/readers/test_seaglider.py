@@ -128,7 +128,7 @@ def test_load_dive_rejects_log_of_another_dive(seaglider_dir: Path) -> None:
         load_dive(seaglider_dir / "p5610002.eng", seaglider_dir / "p5610003.log")
 
 
-def test_nc_agrees_with_its_eng_variables(seaglider_dir: Path) -> None:
+def test_nc_agrees_with_its_eng_variables(seaglider_dir: Path, tmp_path: Path) -> None:
     path = seaglider_dir / "p2360003.nc"
     dive = read_nc(path)
     with h5py.File(path, "r") as nc:
@@ -142,6 +142,7 @@ def test_nc_agrees_with_its_eng_variables(seaglider_dir: Path) -> None:
         start_epoch = nc["time"][0] - nc["eng_elaps_t"][0]
         gps_lat, gps_lon = nc["log_gps_lat"][()], nc["log_gps_lon"][()]
         gps_time = nc["log_gps_time"][()]
+        gps_strings = [nc[f"log_{name}"][()].tobytes().decode() for name in ("GPS1", "GPS2", "GPS")]
         assert dive.depth_avg_current_ne_mps == (
             float(nc["depth_avg_curr_north"][()]),
             float(nc["depth_avg_curr_east"][()]),
@@ -153,8 +154,23 @@ def test_nc_agrees_with_its_eng_variables(seaglider_dir: Path) -> None:
     # A heading that wraps: magnetic 358.5 + 15.5 → 14.0.
     assert np.any(dive.heading_magnetic_deg + variation >= 360.0)
     assert np.all((dive.heading_true_deg >= 0.0) & (dive.heading_true_deg < 360.0))
-    # Our GPS string decoding (western longitudes negative in DDDMM) agrees with the basestation's.
-    fixes = [dive.gps_start, dive.gps_end]
+    # Our decoding of the logged $GPS strings (western longitudes negative in DDDMM) agrees
+    # with the basestation's log_gps_* values, which read_nc uses.
+    log = tmp_path / "gps.log"
+    log.write_text("\n".join(gps_strings) + "\n")
+    logged = read_log(log).gps
+    fixes = [logged["GPS2"], logged["GPS"]]
+    for fix, from_nc in zip(fixes, [dive.gps_start, dive.gps_end], strict=True):
+        assert from_nc is not None
+        assert (fix.name, fix.time_utc, fix.hdop, fix.magvar_deg) == (
+            from_nc.name,
+            from_nc.time_utc,
+            from_nc.hdop,
+            from_nc.magvar_deg,
+        )
+        assert (fix.lat_deg, fix.lon_deg) == pytest.approx(
+            (from_nc.lat_deg, from_nc.lon_deg), abs=1e-9
+        )
     assert all(fix is not None for fix in fixes)
     for fix, lat, lon, epoch in zip(fixes, gps_lat[1:], gps_lon[1:], gps_time[1:], strict=True):
         assert fix is not None
