@@ -164,7 +164,7 @@ def _dive_rows(
     track's (time s, north m/s, east m/s) through the water."""
     track_time_s, velocity_north, velocity_east = velocity
     sample_s = dive.start_s - clock_offset_s + dive.time_s
-    w = -rate_of_change(dive.time_s, np.diff(dive.depth_m), TRACK_MAX_GAP_S)
+    w = -rate_of_change(dive.time_s, np.diff(dive.depth_m))  # the turn rate's gap rule
     # Track velocity at the sample: linear between epochs, unknown next to a gap.
     after = np.searchsorted(track_time_s, sample_s).clip(1, track_time_s.size - 1)
     gap = (track_time_s[after] - track_time_s[after - 1]) > TRACK_MAX_GAP_S
