@@ -27,6 +27,7 @@ from typing import Any, NamedTuple
 
 import yaml
 
+from lbl_estimator.constants import TRANSPONDER_DEPTH_M
 from lbl_estimator.errors import ConfigError
 from lbl_estimator.sound_speed import SoundSpeedProfile
 from lbl_nodes.topics import DEFAULT_SIM_START_S
@@ -93,7 +94,7 @@ class FieldDay:
     speed_mps: float = 0.3
     turn_rate_dps: float = 0.1
     node_spacing_m: float = 1000.0
-    transponder_depth_m: float = 20.0
+    transponder_depth_m: float = TRANSPONDER_DEPTH_M
     tide: TidalCurrent = PORT_SUSAN_TIDE
     cast: CtdCast = PORT_SUSAN_CAST
 

@@ -30,8 +30,10 @@ FUNCTION_IMPORTS = {
     "check a fault run",
     ("lbl_estimator.plots", "matplotlib"): "optional extra (plots)",
     ("lbl_estimator.outputs", "lbl_estimator.plots"): "matplotlib, optional: only with --plot",
-    ("lbl_estimator.calibrate_cli", "sim.seaglider_files"): "only for .eng input; goes when the "
-    "Seaglider readers move to lbl_estimator/readers (another task of issue 13)",
+    ("lbl_estimator.calibrate_cli", "lbl_estimator.readers.seaglider"): "only for .eng input",
+    ("lbl_estimator.readers.seaglider", "h5py"): "start-up: h5py for .nc input only",
+    ("lbl_estimator.supervisor", "scipy.stats"): "start-up: scipy.stats takes ~1.5 s to import",
+    ("lbl_estimator.sound_speed", "gsw"): "start-up: gsw for TEOS-10 casts only",
 }
 FIELD_NODES = ("lbl_nodes.nodes.ranging", "lbl_nodes.nodes.estimator", "lbl_nodes.nodes.recorder")
 SIMULATION = ("lbl_nodes.harness", "lbl_nodes.nodes.simulated", "sim")

@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 import yaml
 
 from lbl_estimator.errors import ConfigError
+from lbl_estimator.readers.seaglider import load_dive
 from lbl_nodes.params import (
     BuoyConfig,
     DeckBoxEmulatorConfig,
@@ -31,7 +32,6 @@ from lbl_nodes.params import (
     RecorderConfig,
 )
 from sim.scenario import FieldDay
-from sim.seaglider_files import load_dive
 
 __all__ = [
     "IN_PROCESS",

@@ -52,6 +52,7 @@ import yaml
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from lbl_estimator.constants import WINDOW_S, WINDOWS_PER_CYCLE
 from lbl_estimator.errors import ConfigError, LblError
 from lbl_estimator.types import Rejection
 from lbl_nodes.bagfiles import BagError
@@ -472,7 +473,11 @@ def _outcome(
 
 
 def analyse_run(
-    out: Path, start_s: float, split_s: float, slot_length_s: float = 4.0, slot_count: int = 3
+    out: Path,
+    start_s: float,
+    split_s: float,
+    slot_length_s: float = WINDOW_S,
+    slot_count: int = WINDOWS_PER_CYCLE,
 ) -> FaultReport:
     """Check the run in ``out`` against ``out/faults.json`` (see the module docstring).
 

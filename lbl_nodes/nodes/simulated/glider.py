@@ -44,6 +44,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from lbl_estimator.errors import ConfigError
+from lbl_estimator.readers.seaglider import load_dive
 from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.harness.protocol import Phase, SimParticipant, StepRequest
 from lbl_nodes.params import GliderNodeConfig
@@ -66,7 +67,6 @@ from sim.glider import (
     trajectory_from_dive,
 )
 from sim.scenario import load_field_day
-from sim.seaglider_files import load_dive
 
 __all__ = ["GliderNode", "build_trajectory", "flight_phase", "main"]
 
