@@ -19,7 +19,7 @@ swing_period_s: 600.0
 buoy_seed: 1
 # participant name ('' = <node kind>_<node_id>)
 sim_participant: ''
-# injected faults 'KIND START END JUMP', s (lbl_nodes.faults)
+# injected faults 'KIND START END JUMP', s (lbl_nodes.nodes.simulated.faults)
 faults: []
 # period of /diagnostics, s (simulated time)
 diagnostics_period_s: 10.0
@@ -33,5 +33,7 @@ reply_khz: 12.0
 listen_window_s: 4.0
 # stable path linked to the pty, re-pointed on replug ('' = none)
 pty_link: ''
+# trace each ping and reply on the harness's channel
+trace: false
 # simulated time at the start, s (UTC)
 sim_start_time_s: 1279216800.0
