@@ -604,6 +604,7 @@ class DepthSource(enum.StrEnum):
     ATTITUDE = "attitude"
     STATE = "state"
 
+
 _CTD_RANGES = {name: Range(low, high) for name, (low, high) in CTD_LIMITS.items()}
 
 
@@ -750,7 +751,7 @@ class NoiseConfig:
         "as they are). summary.json gives the values used.",
     )
     estimate_iterations: int = setting(
-        12,
+        6,
         "Most filter-and-smoother passes of that estimation (it stops earlier when no value "
         "changes by more than 5 %).",
         within=Range(1, 1000),

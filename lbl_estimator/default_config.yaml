@@ -97,7 +97,7 @@ noise:
   # Most filter-and-smoother passes of that estimation (it stops earlier when no value changes by
   # more than 5 %).
   # (in [1, 1000])
-  estimate_iterations: 12
+  estimate_iterations: 6
 
 # Rejection gates.
 gates:

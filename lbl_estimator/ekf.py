@@ -720,6 +720,7 @@ class HistoryBuffer:
         post: FilterState,
         transition: np.ndarray,
         kind: str,
+        *,
         update: UpdateResult | None = None,
     ) -> None:
         """One epoch; ``update`` (a scalar update's result) gives its H, innovation and
@@ -743,6 +744,14 @@ class HistoryBuffer:
         arrays = (a[:n].copy() for a in self._numeric)
         t, x_prior, P_prior, x_post, P_post, phi, h_row, innovation, variance = arrays
         return FilterHistory(
-            t, x_prior, P_prior, x_post, P_post, phi, self._kind[:n].copy(), h_row, innovation,
+            t,
+            x_prior,
+            P_prior,
+            x_post,
+            P_post,
+            phi,
+            self._kind[:n].copy(),
+            h_row,
+            innovation,
             variance,
         )

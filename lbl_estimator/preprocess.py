@@ -254,7 +254,9 @@ class RangePreprocessor:
         tracks = {k: v for k, v in self._difference.tracks.items() if k != node}
         self._difference = dataclasses.replace(self._difference, tracks=MappingProxyType(tracks))
 
-    def _screen(self, ping: Ping, attitude: _AttitudeSource) -> RangeMeasurement | Rejection:
+    def _screen(  # noqa: PLR0911 (one return per check, in order)
+        self, ping: Ping, attitude: _AttitudeSource
+    ) -> RangeMeasurement | Rejection:
         if ping.rtt_s is None:
             return Rejection.NO_RESPONSE
         sequence = self._check_sequence(ping)

@@ -528,10 +528,13 @@ class _RangeSet:
         velocity (n, 2)."""
         legs = self.beacon.shape[1]
         vehicle = position[None, None, :] + velocity[None, None, :] * self.lag[:, :, None]
-        delta = np.concatenate(
-            [vehicle + self.offset[:, :, :2], (self.depth + self.offset[:, :, 2])[:, :, None]],
-            axis=2,
-        ) - self.beacon
+        delta = (
+            np.concatenate(
+                [vehicle + self.offset[:, :, :2], (self.depth + self.offset[:, :, 2])[:, :, None]],
+                axis=2,
+            )
+            - self.beacon
+        )
         if not self.slant:
             delta[:, :, 2] = 0.0
         length = np.linalg.norm(delta, axis=2)
@@ -598,7 +601,7 @@ def motion_fix(
     for start in _starts(data, initial_ne):
         position = start.copy()
         try:
-            for iteration in range(1, max_iter + 1):
+            for iteration in range(1, max_iter + 1):  # noqa: B007 (iteration is reported)
                 predicted, by_position, _ = data.predict(position, velocity)
                 information = by_position.T @ (by_position * weights[:, None])
                 step = _solve_information(
@@ -652,7 +655,7 @@ def kinematic_fit(
     weights = 1.0 / data.variance
     start = motion_fix(ranges, time_s, depth_m=depth_m, initial_ne=initial_ne)
     theta = np.array([start.north_m, start.east_m, 0.0, 0.0])
-    for iteration in range(1, max_iter + 1):
+    for iteration in range(1, max_iter + 1):  # noqa: B007 (iteration is reported)
         predicted, by_position, by_velocity = data.predict(theta[:2], theta[2:])
         jacobian = np.hstack([by_position, by_velocity])
         information = jacobian.T @ (jacobian * weights[:, None])

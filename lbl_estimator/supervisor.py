@@ -413,9 +413,12 @@ class Starter:
         while m.time_s - self._ranges[0].time_s > 2.0 * self._window_s:
             self._ranges.pop(0)
 
-    def _fit(
-        self, ranges: list[RangeMeasurement], time_s: float
-    ) -> static_fix.KinematicFit | None:
+    def _fit(self, ranges: list[RangeMeasurement], time_s: float) -> static_fix.KinematicFit | None:
+        """The kinematic fit of ``ranges`` with up to ``_FIT_OUTLIERS`` of them left out (the
+        worst normalised residual first) until its residuals pass the chi-square gate; a fit
+        still failing it then (ranges biased alike, e.g. a sound speed off) is kept with its
+        covariance scaled by its residuals' variance factor, so that it claims no more than
+        its scatter supports; None when the fit fails or too few ranges remain."""
         for _ in range(_FIT_OUTLIERS + 1):
             try:
                 with np.errstate(all="ignore"):
@@ -423,14 +426,17 @@ class Starter:
             except EstimationError as err:
                 _LOG.debug("kinematic fit failed at %.3f s: %s", time_s, err)
                 return None
-            if self._gates.fit_consistent(fit.normalised_residual2, len(ranges) - 4):
+            dof = len(ranges) - 4
+            if self._gates.fit_consistent(fit.normalised_residual2, dof):
                 return fit
             variances = np.array([r.variance_m2 for r in ranges])
             worst = int(np.argmax(fit.residuals_m**2 / variances))
-            del ranges[worst]
-            if len(ranges) < _FIT_RANGES or len({r.beacon_id for r in ranges}) < _FIX_BEACONS:
-                return None
-        return None
+            fewer = ranges[:worst] + ranges[worst + 1 :]
+            if len(fewer) < _FIT_RANGES or len({r.beacon_id for r in fewer}) < _FIX_BEACONS:
+                break
+            ranges = fewer
+        factor = fit.normalised_residual2 / max(dof, 1)
+        return fit._replace(covariance=fit.covariance * max(factor, 1.0))
 
 
 class HealthWatch:
@@ -636,7 +642,9 @@ class TrackSupervisor:
         self._turn_rate_rps = float(rps)
         return None
 
-    def add_range(self, measurement: RangeMeasurement) -> Rejection | None:
+    def add_range(  # noqa: PLR0911 (one return per outcome)
+        self, measurement: RangeMeasurement
+    ) -> Rejection | None:
         """Filter one range (with its own variance; slant with its round trip, or in-plane);
         return the rejection or None."""
         m = measurement
@@ -819,7 +827,7 @@ class TrackSupervisor:
             return self._reject_step(
                 Rejection.NUMERICAL_FAILURE, f"{stream} update at {prior.time_s} s", stream
             )
-        self._history.append(prior.time_s, prior, result.state, phi, stream, result)
+        self._history.append(prior.time_s, prior, result.state, phi, stream, update=result)
         self._state = result.state
         self._watch.accepted(stream, result.nis)
         if stream in (_RANGE, _POSITION):
@@ -845,9 +853,7 @@ class TrackSupervisor:
         self._drop_state(StartCause.DIVERGENCE, cause)
         return cause
 
-    def _drop_state(
-        self, cause: StartCause, divergence: DivergenceCause | None = None
-    ) -> None:
+    def _drop_state(self, cause: StartCause, divergence: DivergenceCause | None = None) -> None:
         self._state = None
         self._watch.dropped(diverged=divergence is not None)
         self._starter.clear()
@@ -897,7 +903,9 @@ class TrackSupervisor:
             return
         self._start(state, start.method)
 
-    def _check_against_fix(self, m: RangeMeasurement, prior: ekf.FilterState) -> bool:
+    def _check_against_fix(  # noqa: PLR0911 (one return per outcome)
+        self, m: RangeMeasurement, prior: ekf.FilterState
+    ) -> bool:
         """Count cycles whose fix (referred to the prior's time with its ground velocity)
         disagrees with the prior; after health.max_fix_disagreements in a row, restart from
         that cycle's ranges. True when it restarted (the range is then consumed)."""

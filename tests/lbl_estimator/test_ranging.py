@@ -106,7 +106,11 @@ def test_ping_to_range_uses_effective_profile_speed():
         (make_ping(0.5, time_s=math.inf), 50.0, Rejection.NON_FINITE),
         (make_ping(0.5), math.nan, Rejection.NON_FINITE),
         (make_ping(0.5), None, Rejection.NO_DEPTH),
-        (make_ping(rtt_from_slant_range_s(99.0, 1480.0)), 100.0, Rejection.SLANT_SHORTER_THAN_DEPTH),
+        (
+            make_ping(rtt_from_slant_range_s(99.0, 1480.0)),
+            100.0,
+            Rejection.SLANT_SHORTER_THAN_DEPTH,
+        ),
         (make_ping(0.010), 0.0, Rejection.SLANT_SHORTER_THAN_DEPTH),
     ],
     ids=[
