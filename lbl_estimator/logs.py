@@ -3,11 +3,15 @@
 Formats (header line first, one record a line, blank lines skipped):
 
 * pings: ``time_s,beacon_id,beacon_north_m,beacon_east_m,beacon_depth_m,rtt_s``; an empty
-  ``rtt_s`` means the node got no response. Time non-decreasing.
+  ``rtt_s`` means the node got no response; optionally ``tat_s`` (that beacon's turn-around
+  time, s) and ``beacon_north_rx_m,beacon_east_rx_m`` (the beacon when the reply reached it).
+  Time non-decreasing.
 * attitude: ``time_s,depth_m,heading_deg`` and optionally ``roll_deg,pitch_deg,turn_rate_dps``
   (heading true, from north, clockwise; depth positive down). Time strictly increasing.
 * truth: ``time_s,north_m,east_m`` and optionally ``speed_mps,current_north_mps,current_east_mps``.
   Time strictly increasing.
+* position fixes: ``time_s,north_m,east_m,sigma_m`` (surface GPS fixes in the array's frame,
+  their stated accuracy per axis). Time strictly increasing.
 
 Every malformed value raises :class:`~lbl_estimator.errors.InputError` naming the file, the
 1-based line and the column. Units: s, m, degrees in the files; radians in the records.
@@ -24,12 +28,14 @@ from typing import NamedTuple, TypeVar
 import numpy as np
 
 from lbl_estimator.errors import InputError
-from lbl_estimator.types import AttitudeSample, Ping
+from lbl_estimator.types import AttitudeSample, Ping, PositionFix
 
 __all__ = [
     "ATTITUDE_COLUMNS",
     "ATTITUDE_OPTIONAL_COLUMNS",
     "PING_COLUMNS",
+    "PING_OPTIONAL_COLUMNS",
+    "POSITION_FIX_COLUMNS",
     "TRUTH_COLUMNS",
     "TRUTH_OPTIONAL_COLUMNS",
     "CsvRow",
@@ -39,13 +45,19 @@ __all__ = [
     "csv_rows",
     "read_attitude",
     "read_pings",
+    "read_position_fixes",
     "read_truth",
 ]
 
 PING_COLUMNS = ("time_s", "beacon_id", "beacon_north_m", "beacon_east_m", "beacon_depth_m", "rtt_s")
+#: Optional ping columns: the beacon's own turn-around time (s; empty: the configured tat_s) and
+#: where the beacon's transducer was when the reply reached it (m; empty: at ping time).
+PING_OPTIONAL_COLUMNS = ("tat_s", "beacon_north_rx_m", "beacon_east_rx_m")
 ATTITUDE_COLUMNS = ("time_s", "depth_m", "heading_deg")
 ATTITUDE_OPTIONAL_COLUMNS = ("roll_deg", "pitch_deg", "turn_rate_dps")
 TRUTH_COLUMNS = ("time_s", "north_m", "east_m")
+#: Columns of a position-fix CSV (surface GPS fixes in the local frame; sigma_m per axis).
+POSITION_FIX_COLUMNS = ("time_s", "north_m", "east_m", "sigma_m")
 TRUTH_OPTIONAL_COLUMNS = ("speed_mps", "current_north_mps", "current_east_mps")
 
 
@@ -231,7 +243,17 @@ def _parse_ping(path: Path, row: CsvRow) -> tuple[float, Ping]:
         beacon_east_m=cell_number(path, row, "beacon_east_m"),
         beacon_depth_m=cell_number(path, row, "beacon_depth_m"),
         rtt_s=rtt,
+        tat_s=_optional_number(path, row, "tat_s"),
+        beacon_north_rx_m=_optional_number(path, row, "beacon_north_rx_m"),
+        beacon_east_rx_m=_optional_number(path, row, "beacon_east_rx_m"),
     )
+    if ping.tat_s is not None and not 0.0 <= ping.tat_s < 10.0:
+        raise InputError(
+            str(path), row.line, "tat_s", f"turn-around time outside [0, 10) s: {ping.tat_s}"
+        )
+    if ping.tat_s is not None and rtt is not None and rtt < ping.tat_s:
+        reason = f"round-trip time {rtt} s shorter than the turn-around time {ping.tat_s} s"
+        raise InputError(str(path), row.line, "rtt_s", reason)
     return ping.time_s, ping
 
 
@@ -258,9 +280,24 @@ def _parse_truth(path: Path, row: CsvRow) -> tuple[float, tuple[float | None, ..
 
 
 def read_pings(path: str | Path) -> tuple[Ping, ...]:
-    """Read a pings CSV (one row per interrogation) into Ping records."""
-    rows = _read(Path(path), PING_COLUMNS, (), _parse_ping, strict_time=False)
+    """Read a pings CSV (one row per interrogation, :data:`PING_OPTIONAL_COLUMNS` optional)
+    into Ping records."""
+    rows = _read(Path(path), PING_COLUMNS, PING_OPTIONAL_COLUMNS, _parse_ping, strict_time=False)
     return tuple(ping for _, ping in rows)
+
+
+def _parse_position_fix(path: Path, row: CsvRow) -> tuple[float, PositionFix]:
+    time_s, north, east, sigma = (cell_number(path, row, c) for c in POSITION_FIX_COLUMNS)
+    if not sigma > 0.0:
+        raise InputError(str(path), row.line, "sigma_m", f"accuracy must be positive: {sigma}")
+    return time_s, PositionFix(time_s, north, east, sigma * sigma)
+
+
+def read_position_fixes(path: str | Path) -> tuple[PositionFix, ...]:
+    """Read a position-fix CSV (:data:`POSITION_FIX_COLUMNS`: time s, north and east m in the
+    array's frame, the stated accuracy per axis m) into PositionFix records."""
+    rows = _read(Path(path), POSITION_FIX_COLUMNS, (), _parse_position_fix, strict_time=True)
+    return tuple(fix for _, fix in rows)
 
 
 def read_attitude(path: str | Path) -> tuple[AttitudeSample, ...]:

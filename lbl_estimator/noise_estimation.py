@@ -31,8 +31,14 @@ from typing import NamedTuple
 import numpy as np
 
 from lbl_estimator.config import NoiseConfig
-from lbl_estimator.ekf import CURRENT_EAST, CURRENT_NORTH, HEADING, SPEED, FilterHistory
-from lbl_estimator.ekf import StateLayout
+from lbl_estimator.ekf import (
+    CURRENT_EAST,
+    CURRENT_NORTH,
+    HEADING,
+    SPEED,
+    FilterHistory,
+    StateLayout,
+)
 from lbl_estimator.smoother import SmoothedTrack, rts_smooth
 
 __all__ = [
@@ -89,9 +95,7 @@ def _increment_moments(
     return np.sum(mean**2 + var_next + var_propagated - 2.0 * covariance, axis=0)
 
 
-def _measurement_moment(
-    history: FilterHistory, smoothed: SmoothedTrack, kind: str
-) -> float | None:
+def _measurement_moment(history: FilterHistory, smoothed: SmoothedTrack, kind: str) -> float | None:
     """Mean over the epochs of ``kind`` of E[r²] at the smoothed state, or None without any."""
     epochs = np.nonzero((history.kind == kind) & np.isfinite(history.innovation))[0]
     if epochs.size == 0:
@@ -124,9 +128,13 @@ def em_noise_update(
         if layout.depth_index is not None:
             rows.append(layout.depth_index + 1)
             names.append("vertical_speed")
-        psd = dict(zip(names, np.maximum(_increment_moments(
-            history, smoothed, rows, links
-        ) / total_s, _MIN_PSD), strict=True))
+        psd = dict(
+            zip(
+                names,
+                np.maximum(_increment_moments(history, smoothed, rows, links) / total_s, _MIN_PSD),
+                strict=True,
+            )
+        )
         process = list(noise.process_noise_psd)
         for index, name in zip(rows[:4], names[:4], strict=True):
             process[index] = float(psd[name])

@@ -1,7 +1,7 @@
 """``lbl estimate``: filter and smooth logged ranges offline (CSV in, CSV/JSON/PNG out).
 
     lbl estimate --ranges R.csv --attitude A.csv [--config C.yaml] --out DIR [--plot]
-                 [--truth T.csv] [--tat S] [--sound-speed M_S] [--force]
+                 [--truth T.csv] [--fixes F.csv] [--tat S] [--sound-speed M_S] [--force]
     lbl estimate --print-config
 
 Input formats: :mod:`lbl_estimator.logs`; configuration: ``default_config.yaml``; outputs:
@@ -26,13 +26,16 @@ from lbl_estimator.logs import (
     ATTITUDE_COLUMNS,
     ATTITUDE_OPTIONAL_COLUMNS,
     PING_COLUMNS,
+    PING_OPTIONAL_COLUMNS,
+    POSITION_FIX_COLUMNS,
     TRUTH_COLUMNS,
     read_attitude,
     read_pings,
+    read_position_fixes,
     read_truth,
 )
 from lbl_estimator.outputs import write_result
-from lbl_estimator.pipeline import estimate
+from lbl_estimator.pipeline import estimate, surfacing_summary
 from lbl_estimator.plots import require_matplotlib
 
 __all__ = ["main", "summary_text"]
@@ -50,12 +53,16 @@ def _parser() -> argparse.ArgumentParser:
         "and replaced only on success. Errors: one line on stderr, exit status 2.",
     )
     files = (
-        ("--ranges", "R.csv", "pings CSV: " + ",".join(PING_COLUMNS) + " (empty rtt_s: no reply)"),
+        ("--ranges", "R.csv", "pings CSV: " + ",".join(PING_COLUMNS) + " [,"
+         + ",".join(PING_OPTIONAL_COLUMNS) + "] (empty rtt_s: no reply)"),
         ("--attitude", "A.csv", "attitude CSV: " + ",".join(ATTITUDE_COLUMNS) + " [,"
          + ",".join(ATTITUDE_OPTIONAL_COLUMNS) + "]"),
         ("--config", "C.yaml", "YAML configuration (see --print-config)"),
         ("--out", "DIR", "output folder (written atomically)"),
         ("--truth", "T.csv", "reference CSV: " + ",".join(TRUTH_COLUMNS)),
+        ("--fixes", "F.csv", "position fixes CSV (surface GPS, array frame): "
+         + ",".join(POSITION_FIX_COLUMNS) + "; used as measurements unless "
+         "position_fixes.use is false, and held out per surfacing for the surfacing check"),
     )  # fmt: skip
     for flag, metavar, text in files:
         parser.add_argument(flag, type=Path, metavar=metavar, help=text)
@@ -89,6 +96,12 @@ def summary_text(summary: dict[str, Any]) -> str:
         f"final smoothed: speed {final['speed_mps']:.3f} m/s, current north "
         f"{final['current_north_mps']:.3f} m/s, east {final['current_east_mps']:.3f} m/s",
     ]
+    check = summary.get("surfacing_check")
+    if check is not None:
+        lines.append(
+            f"surfacing check: {check['checked']} surfacings held out, median distance "
+            f"{_format(check['median_distance_m'], 'm')}"
+        )
     truth = summary.get("truth")
     if truth is not None:
         lines.append(
@@ -110,7 +123,11 @@ def _run(args: argparse.Namespace) -> None:
     pings = read_pings(args.ranges)
     attitude = read_attitude(args.attitude)
     truth = None if args.truth is None else read_truth(args.truth)
-    result = estimate(pings, attitude, config, truth)
+    fixes = () if args.fixes is None else read_position_fixes(args.fixes)
+    result = estimate(pings, attitude, config, truth, fixes)
+    if fixes:
+        assert result.config is not None
+        result.summary["surfacing_check"] = surfacing_summary(pings, attitude, fixes, result.config)
     write_result(result, args.out, plot=args.plot, force=args.force)
     print(summary_text(result.summary))
     print(f"wrote {args.out}")

@@ -44,7 +44,6 @@ from lbl_estimator.config import (
     nominal_sound_speed_mps,
     sound_speed_model,
     to_mapping,
-    with_settings,
 )
 from lbl_estimator.dead_reckoning import dead_reckon
 from lbl_estimator.ekf import FilterHistory, StateLayout, ground_velocity
@@ -73,6 +72,7 @@ from lbl_estimator.types import (
 )
 
 __all__ = [
+    "SURFACING_GAP_S",
     "TRACK_COLUMNS",
     "CycleFix",
     "EstimateResult",
@@ -84,6 +84,8 @@ __all__ = [
     "position_error_m",
     "static_fixes",
     "surfacing_check",
+    "surfacing_summary",
+    "surfacings",
     "track_rows",
 ]
 
@@ -203,9 +205,7 @@ def track_rows(track: Track) -> tuple[TrackRow, ...]:
     )
 
 
-def observed_epochs(
-    history: FilterHistory, span_s: float, *, smoothed: bool
-) -> np.ndarray:
+def observed_epochs(history: FilterHistory, span_s: float, *, smoothed: bool) -> np.ndarray:
     """Whether each epoch of ``history`` is observed: within ``span_s`` (s) after a range or a
     position fix of its own track segment (the filter), or within ``span_s`` of one on either
     side (the smoothed track, which also uses what comes later). An "init" epoch starts from
@@ -420,7 +420,21 @@ def _run(record: _Record, config: EstimatorConfig) -> _Pass:
     return _Pass(filt, ranges_used, rejections[2], rejections[0], fixes_used, rejections[1])
 
 
+def _with_range_variance(record: _Record, variance_m2: float | None) -> _Record:
+    """The record with every range's variance replaced by ``variance_m2`` (m²; None: as the
+    preprocessor gave it)."""
+    if variance_m2 is None:
+        return record
+    return _Record(
+        [
+            (t, kind, dataclasses.replace(item, variance_m2=variance_m2) if kind == 2 else item)
+            for t, kind, item in record.events
+        ]
+    )
+
+
 def _history(record: _Record, config: EstimatorConfig) -> FilterHistory:
+    record = _with_range_variance(record, config.noise.range_variance_m2)
     history = _run(record, config).supervisor.history()
     if len(history.time_s) == 0:
         raise EstimationError("nothing started the filter")
@@ -465,7 +479,7 @@ def _estimated_config(
             candidates[model.value] = {"failed": str(err)}
             continue
         chosen = dataclasses.replace(trial, noise=found.noise)
-        final = _run(record, chosen)
+        final = _run(_with_range_variance(record, found.noise.range_variance_m2), chosen)
         rejected = final.range_rejections.counts()[Rejection.INNOVATION_GATE]
         parameters = 4 + (layout.core == 7) + layout.bias + layout.depth + 2
         score = _score(final.supervisor.history(), rejected, gate, parameters)
@@ -512,9 +526,7 @@ def _counts(counter: RejectionCounter) -> dict[str, int]:
     return {reason.value: count for reason, count in counter.counts().items()}
 
 
-def _with_difference_bound(
-    pings: Sequence[Ping], config: EstimatorConfig
-) -> EstimatorConfig:
+def _with_difference_bound(pings: Sequence[Ping], config: EstimatorConfig) -> EstimatorConfig:
     """``config`` with the difference filter's bound widened to the record's own range rates
     (``gates.difference_from_data``)."""
     if not config.gates.difference_from_data:
@@ -523,7 +535,8 @@ def _with_difference_bound(
     from_data = difference_speed_from_data(pings, speed)
     if from_data is None or from_data <= config.gates.difference_max_speed_mps:
         return config
-    return with_settings(config, {"gates": {"difference_max_speed_mps": min(from_data, 100.0)}})
+    gates = dataclasses.replace(config.gates, difference_max_speed_mps=min(from_data, 100.0))
+    return dataclasses.replace(config, gates=gates)
 
 
 def _fixes_explained(
@@ -590,7 +603,10 @@ def estimate(
         config, noise_report = _estimated_config(record, config)
     except EstimationError:
         noise_report = {"estimated": False, "failed": "nothing started the filter"}
-    final = _run(record, config)
+    variance = config.noise.range_variance_m2
+    if variance is not None:
+        ranges = [dataclasses.replace(m, variance_m2=variance) for m in ranges]
+    final = _run(_with_range_variance(record, variance), config)
     filt = final.supervisor
     history = filt.history()
     if len(history.time_s) == 0:
@@ -741,9 +757,17 @@ def surfacing_check(
         if len(history.time_s) == 0 or rows.size == 0:
             results.append(
                 SurfacingCheck(
-                    target.time_s, target.north_m, target.east_m, sigma_fix,
-                    math.nan, math.nan, math.nan, math.nan, math.nan, False,
-                )  # fmt: skip
+                    target.time_s,
+                    target.north_m,
+                    target.east_m,
+                    sigma_fix,
+                    math.nan,
+                    math.nan,
+                    math.nan,
+                    math.nan,
+                    math.nan,
+                    False,
+                )
             )
             continue
         k = int(rows[-1])
@@ -769,3 +793,51 @@ def surfacing_check(
             )
         )
     return tuple(results)
+
+
+#: Position fixes farther apart than this belong to different surfacings, s (a Seaglider's
+#: surface interval lasts minutes; its dives last hours).
+SURFACING_GAP_S = 600.0
+
+
+def surfacings(
+    fixes: Sequence[PositionFix], gap_s: float = SURFACING_GAP_S
+) -> tuple[tuple[PositionFix, ...], ...]:
+    """Time-ordered fixes grouped into surfacings: a new group after a gap longer than
+    ``gap_s`` (s). The first fix of a group is the one a dive ends on."""
+    groups: list[list[PositionFix]] = []
+    for fix in sorted(fixes, key=lambda f: f.time_s):
+        if groups and fix.time_s - groups[-1][-1].time_s <= gap_s:
+            groups[-1].append(fix)
+        else:
+            groups.append([fix])
+    return tuple(tuple(group) for group in groups)
+
+
+def surfacing_summary(
+    pings: Sequence[Ping],
+    attitude: Sequence[AttitudeSample],
+    position_fixes: Sequence[PositionFix],
+    config: EstimatorConfig,
+    gap_s: float = SURFACING_GAP_S,
+) -> dict[str, Any]:
+    """The held-out surfacing check of a record, JSON-ready: for each surfacing after the
+    first (:func:`surfacings`), its first fix against the smoothed track computed without any
+    fix of that surfacing (:func:`surfacing_check`, ``withhold_s`` = ``gap_s``), and the median
+    distance over the surfacings the track reached. ``config``: the configuration the full run
+    used (``EstimateResult.config``)."""
+    groups = surfacings(position_fixes, gap_s)
+    checked = [group[0] for group in groups[1:]]
+    checks = surfacing_check(pings, attitude, position_fixes, config, checked, withhold_s=gap_s)
+    rows = [check._asdict() for check in checks]
+    for row in rows:
+        for key, value in row.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                row[key] = None
+    reached = [c.distance_m for c in checks if math.isfinite(c.distance_m)]
+    return {
+        "surfacings": len(groups),
+        "checked": len(checks),
+        "median_distance_m": float(np.median(reached)) if reached else None,
+        "checks": rows,
+    }

@@ -33,9 +33,9 @@ from lbl_estimator.logs import cell_number, csv_rows
 __all__ = [
     "CTD_COLUMNS",
     "CTD_LIMITS",
+    "MACKENZIE_VALIDITY",
     "SOUND_SPEED_TABLE_LIMITS_MPS",
     "SVP_COLUMNS",
-    "MACKENZIE_VALIDITY",
     "ConstantSoundSpeed",
     "SoundSpeedDomainError",
     "SoundSpeedEquation",

@@ -1,0 +1,148 @@
+"""Position fixes (surface GPS fixes) as measurements, and the held-out surfacing check, on the
+Section 5 scenario with fixes made from its truth."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lbl_estimator.config import config_from_mapping
+from lbl_estimator.errors import InputError
+from lbl_estimator.logs import read_position_fixes
+from lbl_estimator.offline_cli import main
+from lbl_estimator.pipeline import estimate, surfacing_check, surfacings
+from lbl_estimator.types import PositionFix
+from sim.section5 import simulate, write_csv
+
+SIGMA_M = 3.0
+
+
+@pytest.fixture(scope="module")
+def run():
+    return simulate(seed=5)
+
+
+def _fixes(run, times_s: list[float], seed: int = 1) -> list[PositionFix]:
+    """Fixes at the truth at ``times_s`` with SIGMA_M of seeded noise per axis."""
+    rng = np.random.default_rng(seed)
+    north = np.interp(times_s, run.truth_time_s, run.truth[:, 0])
+    east = np.interp(times_s, run.truth_time_s, run.truth[:, 1])
+    noise = rng.normal(0.0, SIGMA_M, (len(times_s), 2))
+    return [
+        PositionFix(t, float(n + dn), float(e + de), SIGMA_M**2)
+        for t, n, e, (dn, de) in zip(times_s, north, east, noise, strict=True)
+    ]
+
+
+FAST = {"noise": {"estimate": False}}
+
+
+def test_fixes_are_used_and_can_be_switched_off(run) -> None:
+    times = [float(t) for t in run.truth_time_s[50::150]]
+    fixes = _fixes(run, times)
+    used = estimate(run.pings, run.attitude, config_from_mapping(FAST), position_fixes=fixes)
+    off = estimate(
+        run.pings,
+        run.attitude,
+        config_from_mapping({**FAST, "position_fixes": {"use": False}}),
+        position_fixes=fixes,
+    )
+    assert used.summary["position_fixes"] == {
+        "given": len(fixes),
+        "used": len(fixes),
+        "rejected": {},
+    }
+    assert off.summary["position_fixes"]["used"] == 0
+    assert "position" in set(used.history.kind)
+    assert "position" not in set(off.history.kind)
+
+
+def test_a_fix_far_off_is_gated_not_used(run) -> None:
+    time_s = float(run.truth_time_s[200])
+    good = _fixes(run, [time_s])[0]
+    bad = PositionFix(time_s, good.north_m + 500.0, good.east_m, SIGMA_M**2)
+    result = estimate(run.pings, run.attitude, config_from_mapping(FAST), position_fixes=[bad])
+    assert result.summary["position_fixes"]["used"] == 0
+    assert sum(result.summary["position_fixes"]["rejected"].values()) == 1
+
+
+def test_surfacing_check_holds_the_fix_out(run) -> None:
+    """The check's track never saw the fix: its distance is the track's own error plus the
+    fix's noise, not the near-zero of a track pulled onto the fix."""
+    config = config_from_mapping(FAST)
+    times = [float(t) for t in run.truth_time_s[[100, 250]]]
+    fixes = _fixes(run, times)
+    checks = surfacing_check(run.pings, run.attitude, fixes, config, fixes[1:])
+    (check,) = checks
+    assert check.time_s == times[1]
+    truth_n = float(np.interp(times[1], run.truth_time_s, run.truth[:, 0]))
+    truth_e = float(np.interp(times[1], run.truth_time_s, run.truth[:, 1]))
+    track_error = math.hypot(check.north_m - truth_n, check.east_m - truth_e)
+    assert track_error < 3.0  # the Section 5 track is good to ~1 m
+    expected = math.hypot(fixes[1].north_m - check.north_m, fixes[1].east_m - check.east_m)
+    assert check.distance_m == pytest.approx(expected)
+    assert check.distance_m > 0.5  # the fix's own noise (3 m per axis) is there, not pulled in
+    assert check.observed
+    assert 0.0 < check.normalised_distance < 4.0
+
+
+def test_surfacings_split_at_gaps() -> None:
+    fixes = [PositionFix(t, 0.0, 0.0, 1.0) for t in (0.0, 60.0, 120.0, 5000.0, 5100.0, 9e3)]
+    groups = surfacings(fixes, gap_s=600.0)
+    assert [len(g) for g in groups] == [3, 2, 1]
+    assert [g[0].time_s for g in groups] == [0.0, 5000.0, 9e3]
+
+
+def _write_fixes(path: Path, rows: list[tuple]) -> Path:
+    lines = ["time_s,north_m,east_m,sigma_m", *(",".join(str(v) for v in row) for row in rows)]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_lbl_estimate_writes_the_surfacing_check(run, tmp_path: Path) -> None:
+    inputs = write_csv(run, tmp_path / "in")
+    times = [float(t) for t in run.truth_time_s[[60, 250]]]
+    fixes = _fixes(run, times)
+    path = _write_fixes(
+        tmp_path / "F.csv", [(f.time_s, f.north_m, f.east_m, SIGMA_M) for f in fixes]
+    )
+    assert read_position_fixes(path) == tuple(fixes)
+    config = tmp_path / "C.yaml"
+    config.write_text("noise:\n  estimate: false\n")
+    out = tmp_path / "out"
+    argv = ["--ranges", str(inputs["ranges"]), "--attitude", str(inputs["attitude"])]
+    argv += ["--fixes", str(path), "--config", str(config), "--out", str(out)]
+    assert main(argv) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    check = summary["surfacing_check"]
+    assert (check["surfacings"], check["checked"]) == (2, 1)
+    assert check["checks"][0]["time_s"] == times[1]
+    assert 0.0 < check["median_distance_m"] < 15.0
+    assert summary["position_fixes"]["used"] == 2
+
+
+@pytest.mark.parametrize(
+    ("row", "column"),
+    [((10.0, 1.0, 2.0, 0.0), "sigma_m"), ((10.0, "x", 2.0, 1.0), "north_m")],
+    ids=["zero-sigma", "bad-number"],
+)
+def test_bad_fix_file_exits_2_naming_line_and_column(
+    run,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    row: tuple,
+    column: str,
+) -> None:
+    inputs = write_csv(run, tmp_path / "in")
+    path = _write_fixes(tmp_path / "F.csv", [(5.0, 1.0, 2.0, 3.0), row])
+    with pytest.raises(InputError):
+        read_position_fixes(path)
+    out = tmp_path / "out"
+    argv = ["--ranges", str(inputs["ranges"]), "--attitude", str(inputs["attitude"])]
+    assert main([*argv, "--fixes", str(path), "--out", str(out)]) == 2
+    message = capsys.readouterr().err.strip()
+    assert len(message.splitlines()) == 1
+    assert f"{path}, line 3, column {column!r}" in message
+    assert not out.exists()
