@@ -744,7 +744,7 @@ class NoiseConfig:
         within=Range(0.0, 100.0),
     )
     estimate: bool = setting(
-        True,
+        False,
         "Offline (lbl estimate, lbl smooth): estimate the process noise W, the range variance "
         "and the compass variance from the record itself, by expectation-maximisation over the "
         "filter and the RTS smoother, starting from the values above (the live node uses them "
@@ -872,7 +872,7 @@ class InitialStateConfig:
         0.0, "Initial current, east (Sec. 5: 0).", unit="m/s", within=Range(-10.0, 10.0)
     )
     std: tuple[float, ...] = setting(
-        (10.0, 10.0, 0.1, 3.0, 0.5, 0.5, 0.02),
+        (10.0, 10.0, 0.1, 0.1, 0.2, 0.2, 0.02),
         "Initial standard deviations of (N, E, ψ, Va, Vx, Vy, ω) in m, m, rad, m/s, m/s, m/s, "
         "rad/s (ω: turn_rate_state only). The fix's covariance replaces N, E and the compass "
         "variance replaces ψ; a kinematic fit's ground velocity is split between Va and the "
@@ -881,7 +881,7 @@ class InitialStateConfig:
         length=7,
     )
     start: StartMethod = setting(
-        StartMethod.KINEMATIC_FIT,
+        StartMethod.STATIC_FIX,
         "How the filter starts and restarts: kinematic_fit (position and ground velocity "
         "fitted to the ranges of fit_window_s) or static_fix (the report: one cycle's static "
         "fix, with speed_mps and the current above).",
@@ -1087,7 +1087,7 @@ class EstimatorConfig:
         "random-walk state).",
     )
     range_model: RangeModel = setting(
-        RangeModel.SLANT,
+        RangeModel.IN_PLANE,
         "slant: each round trip as the mean of its two legs in 3-D (vehicle depth, lever arm, "
         "motion during the round trip, beacons above or below); in_plane: the report's "
         "in-plane range (Sec. 3.1), which needs the beacon above or below by less than the "

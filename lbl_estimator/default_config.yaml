@@ -92,7 +92,7 @@ noise:
   # compass variance from the record itself, by expectation-maximisation over the filter and the RTS
   # smoother, starting from the values above (the live node uses them as they are). summary.json
   # gives the values used.
-  estimate: true
+  estimate: false
 
   # Most filter-and-smoother passes of that estimation (it stops earlier when no value changes by
   # more than 5 %).
@@ -169,7 +169,7 @@ motion_model: report
 # the round trip, beacons above or below); in_plane: the report's in-plane range (Sec. 3.1), which
 # needs the beacon above or below by less than the slant range.
 # (one of slant | in_plane)
-range_model: slant
+range_model: in_plane
 
 # Whether the filter estimates a slowly varying slant-range bias (a random walk of
 # noise.range_bias_psd, from initial_state.range_bias_std_m) common to all beacons (slant range
@@ -236,13 +236,13 @@ initial_state:
   # kinematic fit's ground velocity is split between Va and the current in proportion to these
   # spreads (wide: any vehicle, from a glider to a ship).
   # (a list of 7 values; each in (0, 1e+06])
-  std: [10.0, 10.0, 0.1, 3.0, 0.5, 0.5, 0.02]
+  std: [10.0, 10.0, 0.1, 0.1, 0.2, 0.2, 0.02]
 
   # How the filter starts and restarts: kinematic_fit (position and ground velocity fitted to the
   # ranges of fit_window_s) or static_fix (the report: one cycle's static fix, with speed_mps and
   # the current above).
   # (one of kinematic_fit | static_fix)
-  start: kinematic_fit
+  start: static_fix
 
   # The kinematic fit's window: the ranges from the first one after a compass reading until this
   # long after it (at least 6 ranges of 3 beacons).

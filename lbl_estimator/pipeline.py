@@ -40,6 +40,7 @@ import numpy as np
 
 from lbl_estimator.config import (
     EstimatorConfig,
+    NoiseConfig,
     config_to_mapping,
     nominal_sound_speed_mps,
     sound_speed_model,
@@ -448,6 +449,22 @@ def _score(history: FilterHistory, rejected: int, gate_nis: float, parameters: i
     return innovation_log_likelihood(history) - penalty - parameters
 
 
+#: The expectation-maximisation starts from the configured process noise times this: from an
+#: over-estimate the filter follows the data and EM shrinks W in a few passes; from a glider's
+#: small defaults it grows W only slowly (on the GNSS-A ship, 6 passes from the defaults left
+#: the speed density at 1.4e-6 m²/s³ against the truth's 3e-4, and 45 restarts).
+EM_SEED_FACTOR = 1000.0
+
+
+def _em_seed(noise: NoiseConfig) -> NoiseConfig:
+    """The noise levels the estimation starts from (EM_SEED_FACTOR)."""
+    return dataclasses.replace(
+        noise,
+        process_noise_psd=tuple(EM_SEED_FACTOR * q for q in noise.process_noise_psd),
+        turn_rate_psd=EM_SEED_FACTOR * noise.turn_rate_psd,
+    )
+
+
 def _estimated_config(
     record: _Record, config: EstimatorConfig
 ) -> tuple[EstimatorConfig, dict[str, Any]]:
@@ -472,7 +489,7 @@ def _estimated_config(
                     record, dataclasses.replace(base, noise=noise)
                 ),
                 layout,
-                trial.noise,
+                _em_seed(trial.noise),
                 iterations=config.noise.estimate_iterations,
             )
         except EstimationError as err:

@@ -58,7 +58,13 @@ def test_summary_counts_are_consistent_and_errors_small(result_dir: Path) -> Non
     assert summary["ranges_used"] + sum(summary["ranges_rejected"].values()) == 300
     assert summary["no_response"] == summary["ranges_rejected"]["no_response"] == 0
     assert summary["fixes"] == 100
-    assert summary["config"] == config_to_mapping(load_config())
+    # the configuration used: the defaults, the difference filter's bound widened to the
+    # record's own range rates (gates.difference_from_data)
+    used, defaults = summary["config"], config_to_mapping(load_config())
+    widened = used["gates"].pop("difference_max_speed_mps")
+    assert widened >= defaults["gates"].pop("difference_max_speed_mps")
+    assert used == defaults
+    assert summary["noise_estimation"] == {"estimated": False}
     truth = summary["truth"]
     assert truth["rmse_fixes_m"] < 6.0
     assert truth["rmse_filter_m"] < 3.0

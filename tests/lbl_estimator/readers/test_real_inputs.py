@@ -128,7 +128,8 @@ def test_a_beacons_own_turn_around_time_from_real_shots(gnssa_dir: Path, tmp_pat
     assert [p.tat_s for p in pings] == pytest.approx([s.response_time_s for s in shots])
     assert pings[0].tat_s == pytest.approx(1.0615, abs=1e-4)  # RT − ST − TT of transponder M11
     config = config_from_mapping(
-        {"tat_s": 0.5, "sound_speed": {"constant_mps": 1500.0}, "vehicle": {"role": "interrogates"},
+        {"tat_s": 0.5, "sound_speed": {"constant_mps": 1500.0}, "range_model": "slant",
+         "vehicle": {"role": "interrogates"},
          "gates": {"difference_max_speed_mps": 100.0, "window_s": 10.0}}
     )  # fmt: skip
     preprocessor = RangePreprocessor(config)
