@@ -38,13 +38,15 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import functools
 import itertools
 import logging
 import math
 import re
+import time
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -52,6 +54,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import yaml
 
+from lbl_estimator.batch import BatchConfig, batch_map_smooth, build_record, initial_from_track
 from lbl_estimator.config import config_from_mapping
 from lbl_estimator.errors import EstimationError
 from lbl_estimator.logs import Truth
@@ -82,8 +85,6 @@ FIX_GROUP_S = 15.0
 VELOCITY_HALF_WINDOW_S = 10.0
 #: Lags at which velocity increments are turned into process-noise densities, s.
 NOISE_LAGS_S = (20.0, 60.0, 300.0)
-#: The default configuration's initial speed, m/s (a restarted filter starts with it).
-DEFAULT_INITIAL_SPEED_MPS = config_from_mapping().initial_state.speed_mps
 #: chi-square(2) 95 % quantile: inside the 2.45-sigma ellipse.
 CHI2_2DOF_95 = 5.991
 
@@ -100,15 +101,26 @@ class Campaign:
     beacon_enu: np.ndarray  # the shot's transponder, m
     profile: SoundSpeedProfile
     sound_speed_mps: float  # harmonic mean used as the estimator's constant
-    pings: tuple[Ping, ...]
+    pings: tuple[Ping, ...]  # phase-1 conversion (net TT, epoch shifted), for the diagnosis
+    shots_as_pings: tuple[Ping, ...]  # as recorded: ST, RT - ST, the response time as tat_s
+    svp_path: Path
     attitude: tuple[AttitudeSample, ...]
     truth: Truth
     skipped: Mapping[str, int]
 
     @property
     def config(self) -> dict[str, Any]:
-        """The configuration keys that describe this data (everything else: defaults)."""
-        return {"tat_s": 0.0, "sound_speed": {"constant_mps": self.sound_speed_mps}}
+        """The configuration keys that describe this data (everything else: defaults): the
+        sound-velocity table, the ship interrogating, a listening window for 1,350 m deep
+        transponders (round trips up to ~5.5 s with their 1.06 s response)."""
+        return {
+            "sound_speed": {"svp_path": str(self.svp_path)},
+            "vehicle": {"role": "interrogates"},
+            "range_model": "slant",
+            "noise": {"estimate": True},
+            "initial_state": {"start": "kinematic_fit", "std": [10, 10, 0.1, 3.0, 0.5, 0.5, 0.02]},
+            "gates": {"window_s": 10.0},
+        }
 
     @functools.cached_property
     def attitude_times(self) -> frozenset[float]:
@@ -141,6 +153,18 @@ def load_campaign(directory: Path, name: str) -> Campaign:
     profile = SoundSpeedProfile(table.depth_m, table.speed_mps)
     speed = profile.effective_speed_mps(
         float(np.mean(-transmit[:, 2])), float(np.mean(-beacons[:, 2]))
+    )
+    shots_as_pings = tuple(
+        Ping(
+            time_s=s.transmit_time_s,
+            beacon_id=int(s.transponder.lstrip("M")),
+            beacon_north_m=float(b[1]),
+            beacon_east_m=float(b[0]),
+            beacon_depth_m=float(-b[2]),
+            rtt_s=s.receive_time_s - s.transmit_time_s,
+            tat_s=s.response_time_s,
+        )
+        for s, b in zip(shots, beacons, strict=True)
     )
     pings = tuple(
         Ping(
@@ -183,6 +207,8 @@ def load_campaign(directory: Path, name: str) -> Campaign:
         profile,
         speed,
         pings,
+        shots_as_pings,
+        directory / f"SAGA.{name}-svp.csv",
         tuple(attitude),
         truth,
         dict(skipped),
@@ -194,7 +220,15 @@ def write_inputs(campaign: Campaign, folder: Path) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     tables = {
         "R.csv": (
-            ("time_s", "beacon_id", "beacon_north_m", "beacon_east_m", "beacon_depth_m", "rtt_s"),
+            (
+                "time_s",
+                "beacon_id",
+                "beacon_north_m",
+                "beacon_east_m",
+                "beacon_depth_m",
+                "rtt_s",
+                "tat_s",
+            ),
             [
                 (
                     p.time_s,
@@ -203,8 +237,9 @@ def write_inputs(campaign: Campaign, folder: Path) -> None:
                     p.beacon_east_m,
                     p.beacon_depth_m,
                     p.rtt_s,
+                    p.tat_s,
                 )
-                for p in campaign.pings
+                for p in campaign.shots_as_pings
             ],
         ),
         "A.csv": (
@@ -491,11 +526,11 @@ def range_residuals(bench: BenchRanges) -> list[str]:
 # -- static fixes --
 
 
-def bench_fixes(bench: BenchRanges, truth: Truth) -> tuple[list[str], float, float]:
+def bench_fixes(bench: BenchRanges, truth: Truth) -> tuple[list[str], float, float, np.ndarray]:
     """Least-squares fixes of the bench grouping (FIX_GROUP_S by transmit time), plain and with the
     ship's true motion within the group removed (the error left is range error and geometry).
 
-    Returns the printed rows and the two RMSEs, m.
+    Returns the printed rows, the two RMSEs (m) and the plain fixes' epochs (s).
     """
     ranges, transmit_s = bench.ranges, bench.transmit_s
     starts: list[int] = []
@@ -508,6 +543,7 @@ def bench_fixes(bench: BenchRanges, truth: Truth) -> tuple[list[str], float, flo
             starts.append(i)
     bounds = [*starts, len(ranges)]
     errors: dict[str, list[float]] = {"plain": [], "motion removed": []}
+    epochs: list[float] = []
     spans, distinct = [], Counter()
     for first, end in itertools.pairwise(bounds):
         group = list(ranges[first:end])
@@ -532,6 +568,8 @@ def bench_fixes(bench: BenchRanges, truth: Truth) -> tuple[list[str], float, flo
             except EstimationError:
                 continue
             errors[label].append(float(np.hypot(fix.north_m - true_ne[0], fix.east_m - true_ne[1])))
+            if label == "plain":
+                epochs.append(epoch)
     plain, moved = np.array(errors["plain"]), np.array(errors["motion removed"])
     rmse_plain, rmse_moved = (float(np.sqrt(np.mean(e**2))) for e in (plain, moved))
     rows = [
@@ -543,7 +581,7 @@ def bench_fixes(bench: BenchRanges, truth: Truth) -> tuple[list[str], float, flo
         f"{rmse_moved:.2f} m, median {np.median(moved):.2f} m, 95 % "
         f"{np.percentile(moved, 95):.1f} m",
     ]
-    return rows, rmse_plain, rmse_moved
+    return rows, rmse_plain, rmse_moved, np.array(epochs)
 
 
 # -- the estimator --
@@ -573,165 +611,111 @@ class _Divergences(logging.Handler):
             self.causes[found.group(1)] += 1
 
 
-def run_estimator(
-    c: Campaign, overrides: Mapping[str, Any] | None = None
-) -> tuple[EstimateResult, Counter[str]]:
-    """``pipeline.estimate`` on the defaults with the data's keys and ``overrides`` (dotted)."""
-    user: dict[str, Any] = {"tat_s": 0.0, "sound_speed": dict(c.config["sound_speed"])}
-    for dotted, value in (overrides or {}).items():
-        section, _, key = dotted.rpartition(".")
-        (user.setdefault(section, {}) if section else user)[key] = value
+def run_estimator(c: Campaign) -> tuple[EstimateResult, Counter[str]]:
+    """``pipeline.estimate`` on the shots as recorded, the defaults and the data's keys
+    (:attr:`Campaign.config`); the divergence causes from its log."""
     handler = _Divergences()
     logger = logging.getLogger("lbl_estimator")
     logger.addHandler(handler)
     level = logger.level
     logger.setLevel(logging.WARNING)
     try:
-        result = estimate(c.pings, c.attitude, config_from_mapping(user), c.truth)
+        result = estimate(c.shots_as_pings, c.attitude, config_from_mapping(c.config), c.truth)
     finally:
         logger.removeHandler(handler)
         logger.setLevel(level)
     return result, handler.causes
 
 
-def _epoch_kind(c: Campaign, track: Track, k: int) -> str:
-    """What made filter epoch ``k``: a restart (speed and current exactly the configured initial
-    values and no position-speed covariance yet, which no propagation leaves), a compass update
-    (its time is an attitude time) or a range update."""
-    x, P = track.x[k], track.P[k]
-    if x[3] == DEFAULT_INITIAL_SPEED_MPS and x[4] == x[5] == 0.0 and P[0, 3] == P[1, 3] == 0.0:
-        return "restart"
-    return "compass" if float(track.time_s[k]) in c.attitude_times else "range"
+class TrackFigures(NamedTuple):
+    """One track against the GNSS truth: horizontal RMSE over every epoch and at the bench
+    fixes' epochs (m), the share of epochs inside their 2.45σ ellipse, the mean NEES (2 dof),
+    and the two-leg slant residual of the shots (mean, std; m)."""
+
+    rmse_m: float
+    rmse_at_fixes_m: float
+    inside_95: float
+    nees_mean: float
+    slant_mean_m: float
+    slant_std_m: float
 
 
-def estimator_figures(c: Campaign, result: EstimateResult, causes: Counter[str]) -> dict[str, Any]:
-    """RMSE, restarts, gating, consistency, and the first epoch after each gap."""
-    summary = result.summary
-    rejected = summary["ranges_rejected"]
-    truth = summary["truth"]
-    fix_error = np.array(
-        [
-            np.hypot(*(np.array([f.fix.north_m, f.fix.east_m]) - _true_ne(c.truth, f.fix.time_s)))
-            for f in result.fixes
-        ]
+def track_figures(c: Campaign, track: Track, fix_epochs: np.ndarray) -> TrackFigures:
+    """:class:`TrackFigures` of ``track`` (its epochs within the truth's span)."""
+    inside = (track.time_s >= c.truth.time_s[0]) & (track.time_s <= c.truth.time_s[-1])
+    clipped = Track(track.time_s[inside], track.x[inside], track.P[inside])
+    error, nees, _ = _errors(clipped, c.truth)
+    at = np.column_stack(
+        [np.interp(fix_epochs, clipped.time_s, clipped.x[:, k]) for k in (0, 1)]
+    ) - np.array([_true_ne(c.truth, t) for t in fix_epochs])
+    legs = np.zeros(len(c.shots))
+    for times, position in (("transmit_time_s", c.transmit_enu), ("receive_time_s", c.receive_enu)):
+        t = c.column(times)
+        east = np.interp(t, clipped.time_s, clipped.x[:, 1])
+        north = np.interp(t, clipped.time_s, clipped.x[:, 0])
+        estimated = np.column_stack([east, north, position[:, 2]])
+        legs += 0.5 * np.linalg.norm(estimated - c.beacon_enu, axis=1)
+    slant = legs - c.column("travel_time_s") * c.sound_speed_mps / 2.0
+    return TrackFigures(
+        float(np.sqrt(np.mean(np.sum(error**2, axis=1)))),
+        float(np.sqrt(np.mean(np.sum(at**2, axis=1)))),
+        float(np.mean(nees <= CHI2_2DOF_95)),
+        float(np.mean(nees)),
+        float(slant.mean()),
+        float(slant.std()),
     )
-    figures: dict[str, Any] = {
-        "fixes": summary["fixes"],
-        "fix_median_m": float(np.median(fix_error)) if fix_error.size else math.nan,
-        "rmse_fixes_m": truth["rmse_fixes_m"] or math.nan,
-        "rmse_filter_m": truth["rmse_filter_m"],
-        "rmse_smoother_m": truth["rmse_smoother_m"],
-        "divergences": summary["filter_health"]["divergences"],
-        "reinitialisations": summary["filter_health"]["reinitialisations"],
-        "final_health": summary["filter_health"]["final"],
-        "causes": dict(causes),
-        "pings": summary["pings_total"],
-        "ranges_used": summary["ranges_used"],
-        "gated": rejected["innovation_gate"],
-        "difference_filter": rejected["difference_filter"],
-        "heading_spikes": summary["headings_rejected"].get("heading_spike", 0),
-    }
-    error, _, sigma = _errors(result.filter, c.truth)
-    restarts = [
-        k for k in range(len(result.filter.time_s)) if _epoch_kind(c, result.filter, k) == "restart"
-    ]
-    figures["restart_error_m"] = np.hypot(*error[restarts].T)
-    figures["restart_sigma_m"] = sigma[restarts]
-    for name, track in (("filter", result.filter), ("smoother", result.smoothed)):
-        error, nees, sigma = _errors(track, c.truth)
-        far = np.hypot(*error.T) > 100.0
-        figures[f"{name}_inside_95"] = float(np.mean(nees <= CHI2_2DOF_95))
-        figures[f"{name}_far"] = int(far.sum())
-        figures[f"{name}_far_sigma_m"] = float(np.median(sigma[far])) if far.any() else math.nan
-    transmit = c.column("transmit_time_s")
-    ends = transmit[1:][np.diff(transmit) > LINE_GAP_S]
-    after = []
-    for end in ends:
-        k = int(np.searchsorted(result.filter.time_s, end))
-        if k == len(result.filter.time_s):
-            continue
-        error, _, _ = _errors(Track(*(a[k : k + 1] for a in result.filter)), c.truth)
-        smoothed, _, _ = _errors(Track(*(a[k : k + 1] for a in result.smoothed)), c.truth)
-        after.append(
-            (
-                _epoch_kind(c, result.filter, k),
-                float(result.filter.time_s[k] - end),
-                float(np.hypot(*error[0])),
-                float(np.hypot(*smoothed[0])),
-            )
+
+
+def batch_track(c: Campaign, result: EstimateResult) -> tuple[Track | None, str]:
+    """The batch MAP smoother (in-plane ranges, constant-turn model) over the record, started
+    from the RTS track, with the noise the estimator chose; None and why if it fails."""
+    assert result.config is not None
+    noise = result.config.noise
+    ranges = []
+    depth_time = np.array([a.time_s for a in c.attitude])
+    depth = np.array([a.depth_m for a in c.attitude])
+    for ping in c.shots_as_pings:
+        assert ping.rtt_s is not None and ping.tat_s is not None
+        epoch = ping.time_s + ping.rtt_s / 2.0
+        measurement = ping_to_range(
+            ping,
+            float(np.interp(epoch, depth_time, depth)),
+            ConstantSoundSpeed(c.sound_speed_mps),
+            1e-8,
+            ping.tat_s,
         )
-    figures["after_gaps"] = after
-    return figures
+        if isinstance(measurement, RangeMeasurement):
+            ranges.append(dataclasses.replace(measurement, time_s=epoch))
+    psd = (1e-9, 1e-9, *(max(q, 1e-9) for q in noise.process_noise_psd[2:]), 1e-6)
+    config = BatchConfig(
+        psd=psd,
+        range_variance_m2=noise.range_variance_m2 or 1.0,
+        heading_variance_rad2=noise.heading_variance_rad2,
+    )
+    try:
+        record = build_record(ranges, c.attitude, config)
+        smoothed = result.smoothed
+        initial = initial_from_track(record, smoothed.time_s, smoothed.x[:, :6])
+        batch = batch_map_smooth(record, initial, config)
+    except EstimationError as err:
+        return None, f"failed: {err}"
+    return Track(batch.time_s, batch.x, batch.P), f"{batch.nfev} evaluations, {batch.message}"
 
 
-def _estimator_rows(f: Mapping[str, Any]) -> list[str]:
-    pings = f["pings"]
-    kinds = Counter(kind for kind, *_ in f["after_gaps"])
-    updated = [g for g in f["after_gaps"] if g[0] != "restart"]
-    return [
-        f"filter: {f['ranges_used']} of {pings} ranges used; innovation gate {f['gated']} "
-        f"({f['gated'] / pings:.0%} of pings), difference filter {f['difference_filter']} "
-        f"({f['difference_filter'] / pings:.0%}); compass readings rejected as spikes "
-        f"{f['heading_spikes']}",
-        f"  divergences {f['divergences']} {f['causes']}, re-initialisations "
-        f"{f['reinitialisations']}, final health {f['final_health']}",
-        f"RMSE: pipeline fixes ({f['fixes']}) {f['rmse_fixes_m']:.2f} m (median "
-        f"{f['fix_median_m']:.2f} m), EKF {f['rmse_filter_m']:.2f} m, RTS "
-        f"{f['rmse_smoother_m']:.2f} m",
-        f"restarts ({len(f['restart_error_m'])}, each from the filter's own static fix): error "
-        f"median {np.median(f['restart_error_m']):.1f} m, 95 % "
-        f"{np.percentile(f['restart_error_m'], 95):.1f} m, claimed σ (sqrt trace) median "
-        f"{np.median(f['restart_sigma_m']):.1f} m",
-        f"consistency: inside the 2.45σ ellipse EKF {f['filter_inside_95']:.0%}, RTS "
-        f"{f['smoother_inside_95']:.0%} (95 % expected); epochs > 100 m off: EKF "
-        f"{f['filter_far']} (median claimed σ {f['filter_far_sigma_m']:.0f} m), RTS "
-        f"{f['smoother_far']} (σ {f['smoother_far_sigma_m']:.0f} m)",
-        f"first filter epoch after each of the {len(f['after_gaps'])} gaps: {dict(kinds)}; "
-        "those updating the prediction across the gap (kind, s after, EKF error m, RTS error m): "
-        + (", ".join(f"({k}, {d:.0f}, {e:.0f}, {s:.0f})" for k, d, e, s in updated) or "none"),
-    ]
-
-
-#: Initial standard deviations with a speed prior wide enough for a ship (5 m/s instead of
-#: 0.1 m/s; the rest as the defaults), for the variants.
-WIDE_SPEED_PRIOR_STD = [10.0, 10.0, 0.1, 5.0, 0.2, 0.2, 0.02]
-
-
-def variants(
-    suggested_psd: Sequence[float], slant_std_m: float, sound_speed_mps: float
-) -> dict[str, dict[str, Any]]:
-    """Changes to the defaults, each added to the previous ones (a diagnosis: the values come
-    from the truth figures printed above, which a real run does not have)."""
-    rtt_variance = slant_std_m**2 / slant_variance_m2(1.0, sound_speed_mps)
-    steps = [
-        ("difference filter 5 m/s", {"gates.difference_max_speed_mps": 5.0}),
-        ("+ speed prior σ 5 m/s", {"initial_state.std": WIDE_SPEED_PRIOR_STD}),
-        ("+ W from the truth", {"noise.process_noise_psd": list(suggested_psd)}),
-        ("+ no static-fix check", {"health.max_fix_disagreements": None}),
-        (
-            "+ σ_RTT from the residuals",
-            {"noise.range_variance_m2": None, "noise.rtt_variance_s2": rtt_variance},
-        ),
-    ]
-    chosen: dict[str, dict[str, Any]] = {}
-    accumulated: dict[str, Any] = {}
-    for label, change in steps:
-        accumulated = {**accumulated, **change}
-        chosen[label] = accumulated
-    return chosen
-
-
-def _variant_row(label: str, f: Mapping[str, Any]) -> str:
+def _noise_text(result: EstimateResult) -> str:
+    assert result.config is not None
+    noise = result.config.noise
+    w = noise.process_noise_psd
     return (
-        f"  {label:30s} EKF {f['rmse_filter_m']:7.2f} m, RTS {f['rmse_smoother_m']:7.2f} m, "
-        f"divergences {f['divergences']:3d} {f['causes']}, gated {f['gated'] / f['pings']:.0%}, "
-        f"inside 2.45σ RTS {f['smoother_inside_95']:.0%}"
+        f"{result.config.motion_model.value}; σ_range {math.sqrt(noise.range_variance_m2 or 0):.2f}"
+        f" m, σ_compass {math.degrees(math.sqrt(noise.heading_variance_rad2)):.2f}°, W (ψ, Va, "
+        f"Vx, Vy) {w[2]:.1e}, {w[3]:.1e}, {w[4]:.1e}, {w[5]:.1e}"
     )
 
 
 TABLE_HEADER = (
-    "| campaign | pings | bench fixes | pipeline fixes (n) | EKF | RTS | slant residual "
-    "mean ± std | divergences | gated | final health |"
+    "| campaign | track | RMSE all epochs (m) | RMSE at the static fixes' epochs (m) | "
+    "slant residual mean ± std (m) | NEES mean | inside 2.45σ |"
 )
 
 
@@ -741,47 +725,63 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", type=Path, default=Path("out/gnssa_saga"), help="R, A, T, C go here"
     )
-    parser.add_argument("--no-variants", action="store_true", help="skip the diagnosis variants")
     args = parser.parse_args(argv)
-    table = []
+    table, notes = [], []
     for name in CAMPAIGNS:
         c = load_campaign(args.data, name)
         write_inputs(c, args.out / name)
         print(f"\n=== SAGA {name} (site file {c.site.date}); inputs written to {args.out / name}")
-        print(f"sound speed: the profile's harmonic mean {c.sound_speed_mps:.3f} m/s; tat_s 0")
+        print(f"sound speed (diagnosis): the profile's harmonic mean {c.sound_speed_mps:.3f} m/s")
         data_rows, suggested_psd = describe_data(c)
         residual = travel_time_residual_s(c)
         slant_std_m = float(residual.std() * c.sound_speed_mps / 2.0)
         bench = bench_ranges(c, slant_std_m)
-        fix_rows, rmse_fixes, _ = bench_fixes(bench, c.truth)
+        fix_rows, rmse_fixes, _, fix_epochs = bench_fixes(bench, c.truth)
         rows = data_rows + travel_time_rows(c, residual) + epoch_rows(c)
         for row in rows + range_residuals(bench) + fix_rows:
             print(row)
-        figures = estimator_figures(c, *run_estimator(c))
-        print("lbl_estimator.pipeline.estimate, default configuration:")
-        for row in _estimator_rows(figures):
-            print(row)
-        slant = residual * c.sound_speed_mps / 2.0
-        table.append(
-            f"| {name} | {figures['pings']} | {rmse_fixes:.1f} | {figures['rmse_fixes_m']:.1f} "
-            f"({figures['fixes']}) | {figures['rmse_filter_m']:.1f} | "
-            f"{figures['rmse_smoother_m']:.1f} | {slant.mean():+.2f} ± {slant.std():.2f} | "
-            f"{figures['divergences']} | {figures['gated'] / figures['pings']:.0%} | "
-            f"{figures['final_health']} |"
+        print(
+            "W from the truth (N, E, ψ, Va, Vx, Vy): "
+            + ", ".join(f"{w:.1e}" for w in suggested_psd)
         )
-        if not args.no_variants:
-            print(
-                "W from the truth (N, E, ψ, Va, Vx, Vy): "
-                + ", ".join(f"{w:.1e}" for w in suggested_psd)
+        started = time.process_time()
+        result, causes = run_estimator(c)
+        cpu_s = time.process_time() - started
+        summary = result.summary
+        starts = Counter(start["cause"] for start in summary["starts"])
+        print(f"pipeline.estimate ({cpu_s:.0f} s CPU), chosen noise: {_noise_text(result)}")
+        rejected = {k: v for k, v in summary["ranges_rejected"].items() if v}
+        print(
+            f"  ranges used {summary['ranges_used']} of {summary['pings_total']}, rejected "
+            f"{rejected}; starts {dict(starts)}, "
+            f"divergences {dict(causes)}; pipeline fixes {summary['fixes']} (RMSE "
+            f"{summary['truth']['rmse_fixes_m']:.2f} m, motion-compensated with the RTS velocity)"
+        )
+        batch, batch_note = batch_track(c, result)
+        print(f"  batch MAP smoother: {batch_note}")
+        tracks = {"EKF": result.filter, "RTS": result.smoothed}
+        if batch is not None:
+            tracks["batch"] = batch
+        table.append(f"| {name} | static fixes ({len(fix_epochs)}) | | {rmse_fixes:.2f} | | | |")
+        for label, track in tracks.items():
+            f = track_figures(c, track, fix_epochs)
+            table.append(
+                f"| {name} | {label} | {f.rmse_m:.2f} | {f.rmse_at_fixes_m:.2f} | "
+                f"{f.slant_mean_m:+.2f} ± {f.slant_std_m:.2f} | {f.nees_mean:.1f} | "
+                f"{f.inside_95:.0%} |"
             )
-            print("variants (each adds to the one above; a diagnosis, not a tuning):")
-            for label, overrides in variants(suggested_psd, slant_std_m, c.sound_speed_mps).items():
-                print(_variant_row(label, estimator_figures(c, *run_estimator(c, overrides))))
-    print("\nRMSE in m against GNSS truth of the transducer; slant residual in m; gated: of pings")
+        notes.append(f"{name}: {_noise_text(result)}; restarts {dict(starts)}")
+    print("\nHorizontal RMSE against the GNSS truth of the transducer; static fixes: one per")
+    print(
+        f"{FIX_GROUP_S:.0f} s group of shots (no motion compensation); NEES of the 2x2 covariance"
+    )
     print(TABLE_HEADER)
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     for row in table:
         print(row)
+    print("noise chosen by the estimator:")
+    for note in notes:
+        print(f"  {note}")
     return 0
 
 
