@@ -643,7 +643,9 @@ class TrackFigures(NamedTuple):
 def track_figures(c: Campaign, track: Track, fix_epochs: np.ndarray) -> TrackFigures:
     """:class:`TrackFigures` of ``track`` (its epochs within the truth's span)."""
     inside = (track.time_s >= c.truth.time_s[0]) & (track.time_s <= c.truth.time_s[-1])
-    clipped = Track(track.time_s[inside], track.x[inside], track.P[inside])
+    # a filter restart can be stamped before the epoch it follows: sort for the interpolation
+    order = np.argsort(track.time_s[inside], kind="stable")
+    clipped = Track(*(a[inside][order] for a in (track.time_s, track.x, track.P)))
     error, nees, _ = _errors(clipped, c.truth)
     at = np.column_stack(
         [np.interp(fix_epochs, clipped.time_s, clipped.x[:, k]) for k in (0, 1)]
