@@ -1,9 +1,13 @@
 """Recorder node: topics into rosbag2 MCAP folders with rosbags (no ``ros2 bag`` needed).
 
 Subscribes each configured topic with ``raw=True`` (reliable, ``queue_depth``) and writes the
-CDR bytes unchanged with ``rosbags.rosbag2.Writer(..., storage_plugin=StoragePlugin.MCAP)``;
-the lbl_msgs types are registered in the typestore from
+CDR bytes unchanged with :class:`~lbl_nodes.bagfiles.write.BagWriter` (rosbags' writer, MCAP
+storage, with every CRC of the format written: each chunk's as it goes to disk, the data
+section's and the summary's at close); the lbl_msgs types are registered in the typestore from
 :func:`lbl_msgs.definitions.message_definitions`, so the bags carry full definitions.
+
+Every split begins with one chunk that holds the definitions of every recorded topic, so a
+damaged data chunk later in the split orphans no message.
 
 Log time: the message's ``header.stamp`` (every default topic starts with a Header; read from
 the CDR bytes), else the node clock (simulated time with ``use_sim_time``).
@@ -53,11 +57,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2 import StoragePlugin, WriterError
 from std_msgs.msg import Header
 
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.bagfiles.typestore import lbl_typestore
+from lbl_nodes.bagfiles.write import BagWriter
 from lbl_nodes.diagnostics import key_values
 from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import TOPICS, RecorderConfig
@@ -98,7 +103,7 @@ class RecorderNode(Node):
         self.split_index = -1
         existing = [int(p.name[len("split_") :]) for p in self.out.glob("split_[0-9]*")]
         self.first_index = max(existing, default=-1) + 1
-        self.writer: Writer | None = None
+        self.writer: BagWriter | None = None
         self.connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
         self.bytes_written = 0
@@ -141,12 +146,17 @@ class RecorderNode(Node):
         return int(self.get_clock().now().nanoseconds)
 
     def _open_split(self, index: int) -> None:
+        """Open split ``index``: its first chunk holds every definition."""
         self._close_split()
         path = self.out / f"split_{index:04d}"
-        self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer = BagWriter(path, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.open()
         self.split_index = index
-        self.connections = {}
+        self.connections = {
+            topic: self.writer.add_connection(topic, msgtype, typestore=self.typestore)
+            for topic, msgtype in self.types.items()
+        }
+        self.writer.storage.close_chunk()
 
     def _close_split(self) -> None:
         if self.writer is not None:
@@ -174,13 +184,7 @@ class RecorderNode(Node):
         if self.writer is None or index > self.split_index:
             self._open_split(int(index))
         assert self.writer is not None
-        connection = self.connections.get(topic)
-        if connection is None:
-            connection = self.writer.add_connection(
-                topic, self.types[topic], typestore=self.typestore
-            )
-            self.connections[topic] = connection
-        self.writer.write(connection, log_ns, bytes(raw))
+        self.writer.write(self.connections[topic], log_ns, bytes(raw))
         if log_ns - self.flushed_ns >= self.flush_ns:
             self._flush(log_ns)
 

@@ -1,9 +1,11 @@
 """``lbl replay``: re-run a recorded day through a live estimator node, into a new bag.
 
-    lbl replay BAG --out OUT [--rate R] [--config estimator.yaml]
+    lbl replay BAG [BAG ...] --out OUT [--rate R] [--config estimator.yaml]
 
-The bag's ``/lbl/ranges`` and ``/lbl/glider/attitude`` (and ``/sim/glider/truth`` when the bag
-holds it, for ``lbl report``) are published again as their recorded CDR bytes (raw
+The bags' ``/lbl/ranges`` and ``/lbl/glider/attitude`` (and ``/sim/glider/truth`` when a bag
+holds it, for ``lbl report``; several bags of one day, e.g. one per field laptop, are read as one
+time-ordered day, as ``lbl smooth`` reads them, a message recorded by two laptops once) are
+published again as their recorded CDR bytes (raw
 publishers: byte-identical messages) into a live :class:`~lbl_nodes.estimator_node.EstimatorNode`
 configured by ``--config`` (the node YAML of ``lbl node estimator``; its ``estimator_config``
 key names the ``lbl estimate`` YAML, so a field day can be re-run with new filter settings).
@@ -56,7 +58,7 @@ from typing import Any, NamedTuple
 
 from lbl_estimator.errors import LblError
 from lbl_nodes.bagfiles import BagError
-from lbl_nodes.bagfiles.read import iter_messages, open_bag
+from lbl_nodes.bagfiles.read import BagPaths, day_of, iter_messages, open_bags, unique_messages
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
 from lbl_nodes.params import TOPICS, EstimatorNodeConfig, RecorderConfig, load_node_config
 
@@ -125,17 +127,20 @@ class _Message:
     data: bytes
 
 
-def _read_inputs(bag: str | Path) -> tuple[list[_Message], dict[str, str]]:
+def _read_inputs(bags: BagPaths) -> tuple[list[_Message], dict[str, str]]:
     """The replayed topics' messages in log-time order, and topic -> type."""
-    with open_bag(bag) as readers:
-        types = {c.topic: c.msgtype for r in readers for c in r.connections}
-        chosen = [t for t in REPLAYED_TOPICS if t in types]
-        messages = [
-            _Message(c.topic, log_ns, bytes(data))
-            for c, log_ns, data in iter_messages(readers, chosen)
-        ]
+    opened = open_bags(bags)
+    day_of(opened)  # refuses bags that do not belong together
+    files = [scan for bag in opened for scan in bag.files]
+    types = {c.topic: c.msgtype for scan in files for c in scan.channels.values()}
+    chosen = [t for t in REPLAYED_TOPICS if t in types]
+    messages = [
+        _Message(c.topic, log_ns, bytes(data))
+        for c, log_ns, data in unique_messages(iter_messages(files, chosen))
+    ]
     if not any(m.topic == TOPICS["ranges"] for m in messages):
-        raise BagError(f"{bag}: no {TOPICS['ranges']} messages to replay")
+        names = ", ".join(str(bag.path) for bag in opened)
+        raise BagError(f"{names}: no {TOPICS['ranges']} messages to replay")
     return messages, {t: types[t] for t in chosen}
 
 
@@ -292,7 +297,7 @@ def _discovery_on_loopback() -> None:
 
 
 def replay_bag(
-    bag: str | Path,
+    bags: BagPaths,
     out: str | Path,
     *,
     rate: float = 1.0,
@@ -300,10 +305,10 @@ def replay_bag(
     stop: threading.Event | None = None,
     timeout_s: float = 30.0,
 ) -> ReplayResult:
-    """Replay ``bag`` through a live estimator into the new bag ``out`` (module docstring).
+    """Replay ``bags`` through a live estimator into the new bag ``out`` (module docstring).
 
     Args:
-        bag: rosbag2 folder, folder of splits or .mcap file.
+        bags: rosbag2 folder, folder of splits or .mcap file; or several (one day).
         out: New output folder (must not exist).
         rate: Speed factor over the recording (1 = real time); 0 = as fast as possible.
         estimator_config: The estimator node's configuration (None: defaults).
@@ -325,7 +330,7 @@ def replay_bag(
         raise ReplayError(f"rate must be a finite number >= 0, got {rate}")
     if out.exists():
         raise BagError(f"{out} exists; choose a new output folder")
-    messages, types = _read_inputs(bag)
+    messages, types = _read_inputs(bags)
     _discovery_on_loopback()
     rclpy.init(
         args=[_PROG, "--ros-args", "-p", "use_sim_time:=true"],
@@ -366,7 +371,9 @@ def main(argv: list[str] | None = None) -> int:
         "its outputs with the inputs into a new bag.",
         epilog="Exit status: 0 done, 1 replay failed, 2 bad arguments or bag.",
     )
-    parser.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits, .mcap")
+    parser.add_argument(
+        "bags", metavar="BAG", nargs="+", help="rosbag2 folder, folder of splits, .mcap"
+    )
     parser.add_argument("--out", metavar="OUT", type=Path, required=True, help="new bag folder")
     parser.add_argument(
         "--rate",
@@ -388,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
         stop = threading.Event()
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, lambda *_: stop.set())
-        result = replay_bag(args.bag, args.out, rate=args.rate, estimator_config=config, stop=stop)
+        result = replay_bag(args.bags, args.out, rate=args.rate, estimator_config=config, stop=stop)
     except ReplayError as err:
         print(f"{_PROG}: {err}", file=sys.stderr)
         return 1

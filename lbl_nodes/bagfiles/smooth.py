@@ -1,11 +1,13 @@
-"""``lbl smooth``: filter and RTS-smooth a recorded day straight from its bag (no ROS graph).
+"""``lbl smooth``: filter and RTS-smooth a recorded day straight from its bags (no ROS graph).
 
-    lbl smooth BAG --out DIR [--config C.yaml] [--force]
+    lbl smooth BAG [BAG ...] --out DIR [--config C.yaml] [--force]
 
-Reads the pings, attitude and (simulated day) truth of BAG (:mod:`~lbl_nodes.bagfiles.read`),
-runs :func:`lbl_estimator.pipeline.estimate` (static fixes, EKF, RTS smoother, dead
-reckoning) and writes what ``lbl estimate`` writes (:mod:`lbl_estimator.outputs`: DIR/filter.csv,
-smoothed.csv, fixes.csv, summary.json, atomically) plus a new bag ``DIR/smoothed_bag/``:
+Reads the pings, attitude and (simulated day) truth of the BAGs (:mod:`~lbl_nodes.bagfiles.read`;
+several bags, e.g. one per field laptop, are read as one time-ordered day and refused when they
+do not belong together), runs :func:`lbl_estimator.pipeline.estimate` (static fixes, EKF, RTS
+smoother, dead reckoning) and writes what ``lbl estimate`` writes (:mod:`lbl_estimator.outputs`:
+DIR/filter.csv, smoothed.csv, fixes.csv, summary.json, atomically) plus a new bag
+``DIR/smoothed_bag/``:
 
 - ``/lbl/smoothed/pose`` geometry_msgs/PoseWithCovarianceStamped, one per filter epoch;
 - ``/lbl/smoothed/path`` nav_msgs/Path, once, stamped at the last epoch, all the poses.
@@ -37,7 +39,7 @@ from lbl_estimator.outputs import write_result
 from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.preprocess import AttitudeTrack
 from lbl_estimator.types import AttitudeSample, StateIndex
-from lbl_nodes.bagfiles.read import read_day
+from lbl_nodes.bagfiles.read import BagPaths, read_day
 from lbl_nodes.bagfiles.typestore import SMOOTHED_TOPICS, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, header, serialize, time_ns, write_bag
 
@@ -96,20 +98,23 @@ def smoothed_messages(
 
 
 def smooth_bag(
-    bag: str | Path, out_dir: str | Path, config_path: str | Path | None = None, force: bool = False
+    bags: BagPaths,
+    out_dir: str | Path,
+    config_path: str | Path | None = None,
+    force: bool = False,
 ) -> EstimateResult:
-    """Estimate from ``bag`` and write DIR (see the module docstring); returns the result.
+    """Estimate from ``bags`` (one or several) and write DIR (module docstring); the result.
 
     Raises:
-        LblError: unreadable bag or configuration, no fix to start the filter, DIR exists
-            (without ``force``).
+        LblError: unreadable bags or configuration, bags that do not belong together, no fix
+            to start the filter, DIR exists (without ``force``).
     """
     config = load_config(config_path)
-    day = read_day(bag)
+    day = read_day(bags)
     result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
     summary = {
         **result.summary,
-        "bag": str(bag),
+        "bags": [str(bag) for bag in ([bags] if isinstance(bags, str | Path) else bags)],
         "node_rejections": day.node_rejections(),
         "duplicates_dropped": day.duplicates_dropped,
     }
@@ -132,7 +137,9 @@ def _parser() -> argparse.ArgumentParser:
         f"DIR/{SMOOTHED_BAG}/ (/lbl/smoothed/pose, /lbl/smoothed/path; REP 103 ENU, map). "
         "Errors: one line on stderr, exit status 2.",
     )
-    parser.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits or .mcap")
+    parser.add_argument(
+        "bags", metavar="BAG", nargs="+", help="rosbag2 folder, folder of splits or .mcap"
+    )
     parser.add_argument("--out", metavar="DIR", required=True, help="output folder (new)")
     parser.add_argument("--config", metavar="C.yaml", help="estimator YAML (as lbl estimate)")
     parser.add_argument("--force", action="store_true", help="replace an existing DIR")
@@ -144,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     started = time.perf_counter()
     try:
-        result = smooth_bag(args.bag, args.out, args.config, args.force)
+        result = smooth_bag(args.bags, args.out, args.config, args.force)
     except LblError as err:
         print(f"{_PROG}: {err}", file=sys.stderr)
         return 2
@@ -156,5 +163,6 @@ def main(argv: list[str] | None = None) -> int:
     truth = summary.get("truth") or {}
     if truth.get("rmse_filter_m") is not None and truth.get("rmse_smoother_m") is not None:
         line += f"; RMSE EKF {truth['rmse_filter_m']:.2f} m, RTS {truth['rmse_smoother_m']:.2f} m"
-    print(f"{line}\nwrote {Path(args.out)}/ and {Path(args.out) / SMOOTHED_BAG}/")
+    print(line)
+    print(f"wrote {Path(args.out)}/ and {Path(args.out) / SMOOTHED_BAG}/")
     return 0

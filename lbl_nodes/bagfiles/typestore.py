@@ -7,7 +7,7 @@ are those the recorder writes into its bags.
 
 from __future__ import annotations
 
-from functools import cache
+from functools import cache, lru_cache
 
 from lbl_msgs.definitions import message_definitions
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -15,7 +15,7 @@ from rosbags.typesys.store import Typestore
 
 from lbl_nodes.params import RecorderConfig
 
-__all__ = ["SMOOTHED_TOPICS", "TOPIC_TYPES", "lbl_typestore", "type_problem"]
+__all__ = ["SMOOTHED_TOPICS", "TOPIC_TYPES", "known_hash", "lbl_typestore", "type_problem"]
 
 #: Topics written by ``lbl smooth`` and their types.
 SMOOTHED_TOPICS = {
@@ -39,6 +39,13 @@ def lbl_typestore() -> Typestore:
     return store
 
 
+@lru_cache(maxsize=256)
+def known_hash(msgtype: str) -> str | None:
+    """The RIHS01 hash of a type of :func:`lbl_typestore`, or None when it is not one."""
+    store = lbl_typestore()
+    return str(store.hash_rihs01(msgtype)) if msgtype in store.fielddefs else None
+
+
 def type_problem(topic: str, msgtype: str, digest: str) -> str | None:
     """What is wrong with ``msgtype`` (RIHS01 ``digest``) recorded on ``topic``, or None.
 
@@ -49,12 +56,10 @@ def type_problem(topic: str, msgtype: str, digest: str) -> str | None:
     expected = TOPIC_TYPES.get(topic)
     if expected is not None and msgtype != expected:
         return f"topic {topic} has type {msgtype}, expected {expected}"
-    store = lbl_typestore()
-    if digest and msgtype in store.fielddefs:
-        ours = store.hash_rihs01(msgtype)
-        if digest != ours:
-            return (
-                f"topic {topic}: {msgtype} was recorded with another definition "
-                f"(hash {digest}, installed {ours})"
-            )
+    ours = known_hash(msgtype)
+    if digest and ours is not None and digest != ours:
+        return (
+            f"topic {topic}: {msgtype} was recorded with another definition "
+            f"(hash {digest}, installed {ours})"
+        )
     return None

@@ -1,24 +1,82 @@
-"""Write a new rosbag2 MCAP bag (rosbags Writer, raw CDR) all at once, and build messages.
+"""Write rosbag2 MCAP bags with every CRC the format has, and build messages.
 
-The bag is written into a hidden staging folder beside the target and renamed into place when
-complete, so the target never holds a partial bag; an existing target is refused.
+:class:`BagWriter` is rosbags' ``Writer`` whose MCAP files carry the CRCs rosbags 0.11 leaves
+0 (pinned: it extends rosbags' MCAP storage writer): each chunk's CRC of its uncompressed
+records is written as the chunk goes to disk (so a file cut by a crash has it too), and the
+data-section CRC (DataEnd) and the summary CRC (footer) when the file is closed. The recorder
+and every command that writes a bag use it; ``lbl bag check`` then verifies every byte.
+
+:func:`write_bag` writes a new bag all at once, into a hidden staging folder beside the
+target renamed into place when complete, so the target never holds a partial bag; an existing
+target is refused.
 """
 
 from __future__ import annotations
 
 import shutil
+import struct
 import uuid
+import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.storage_mcap import McapWriter
 
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.typestore import lbl_typestore
 
-__all__ = ["TopicSpec", "header", "serialize", "time_ns", "write_bag"]
+__all__ = ["BagWriter", "TopicSpec", "header", "serialize", "time_ns", "write_bag"]
+
+_RECORD = struct.Struct("<BQ")  # opcode, length
+_CHUNK_CRC_AT = _RECORD.size + 24  # in a chunk record: after the start, end and size fields
+_FOOTER_SIZE = _RECORD.size + 20
+_DATA_END = (0x0F, 4)  # opcode, length
+
+
+def _seal(path: Path) -> None:
+    """Write the data-section and summary CRCs of the closed MCAP file ``path``."""
+    with path.open("r+b") as stream:
+        data = stream.read()
+        footer_at = len(data) - 8 - _FOOTER_SIZE
+        summary_start, _ = struct.unpack_from("<QQ", data, footer_at + _RECORD.size)
+        data_end_at = (summary_start or footer_at) - _RECORD.size - 4
+        if _RECORD.unpack_from(data, data_end_at) != _DATA_END:
+            raise WriterError(f"{path}: no DataEnd record where rosbags writes it")
+        stream.seek(data_end_at + _RECORD.size)
+        stream.write(zlib.crc32(data[:data_end_at]).to_bytes(4, "little"))
+        if summary_start:
+            covered = data[summary_start : footer_at + _RECORD.size + 16]
+            stream.seek(footer_at + _RECORD.size + 16)
+            stream.write(zlib.crc32(covered).to_bytes(4, "little"))
+
+
+class _McapStorage(McapWriter):
+    """rosbags' MCAP storage writer, with the CRCs it leaves 0 filled in."""
+
+    def close_chunk(self) -> None:
+        crc = zlib.crc32(self.chunk.bio.getvalue())
+        start = self.bio.tell()
+        super().close_chunk()
+        end = self.bio.tell()
+        self.bio.seek(start + _CHUNK_CRC_AT)
+        self.bio.write(crc.to_bytes(4, "little"))
+        self.bio.seek(end)
+
+    def close(self, version: int, metadata: str) -> None:
+        super().close(version, metadata)
+        _seal(self.path)
+
+
+class BagWriter(Writer):
+    """rosbags' rosbag2 ``Writer`` whose MCAP files carry all their CRCs (module docstring)."""
+
+    STORAGE_PLUGINS: ClassVar[Mapping[StoragePlugin, Any]] = {
+        **Writer.STORAGE_PLUGINS,
+        StoragePlugin.MCAP: _McapStorage,
+    }
 
 
 class TopicSpec(NamedTuple):
@@ -77,7 +135,7 @@ def write_bag(
     staging = _staging(target)
     counts = dict.fromkeys(topics, 0)
     try:
-        writer = Writer(staging / target.name, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer = BagWriter(staging / target.name, version=9, storage_plugin=StoragePlugin.MCAP)
         with writer:
             connections = {
                 topic: writer.add_connection(

@@ -1,6 +1,7 @@
-"""``lbl report BAG --out DIR``: the day at a glance, as one self-contained HTML page.
+"""``lbl report BAG [BAG ...] --out DIR``: the day at a glance, as one self-contained HTML page.
 
-Reads the bag (:mod:`lbl_nodes.bagfiles.read`), runs the offline estimator on it
+Reads the bags (:mod:`lbl_nodes.bagfiles.read`: several bags of one day, e.g. one per field
+laptop, read as one), runs the offline estimator on it
 (:func:`lbl_estimator.pipeline.estimate`, as ``lbl smooth`` does) and writes ``DIR/report.html``
 with every figure embedded as a base64 PNG (one file that opens anywhere, no network), after
 the report's figures (Techy, Morgansen, Woolsey 2010):
@@ -45,7 +46,7 @@ from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
 from lbl_estimator.types import Ping, Rejection, StateIndex
-from lbl_nodes.bagfiles.read import RecordedDay, read_day
+from lbl_nodes.bagfiles.read import BagPaths, RecordedDay, read_day
 
 __all__ = ["REPORT_FILE", "Report", "build_report", "main", "render_html", "write_report"]
 
@@ -365,15 +366,15 @@ def _headline(day: RecordedDay, result: EstimateResult | None, failure: str | No
     return text + "."
 
 
-def build_report(bag: str | Path, config_path: str | Path | None = None) -> Report:
-    """Read ``bag``, estimate, and draw the figures (see the module docstring).
+def build_report(bags: BagPaths, config_path: str | Path | None = None) -> Report:
+    """Read ``bags`` (one or several), estimate, and draw the figures (module docstring).
 
     Raises:
         LblError: unreadable bag or configuration. PlottingUnavailableError: no matplotlib.
     """
     require_matplotlib()
     config = load_config(config_path)
-    day = read_day(bag)
+    day = read_day(bags)
     result: EstimateResult | None = None
     failure: str | None = None
     if not day.attitude:
@@ -403,7 +404,7 @@ def build_report(bag: str | Path, config_path: str | Path | None = None) -> Repo
             figures.append(("Error against the truth (cf. Fig. 8b)", _error_figure(day, result)))
     start = _utc(day.start_s)
     return Report(
-        title=f"LBL day {start:%Y-%m-%d} ({Path(bag).name})",
+        title=f"LBL day {start:%Y-%m-%d} ({', '.join(Path(bag).name for bag in _listed(bags))})",
         headline=_headline(day, result, failure),
         figures=tuple(figures),
         table=tuple(_table(day, result)),
@@ -442,8 +443,12 @@ def render_html(report: Report) -> str:
     )
 
 
+def _listed(bags: BagPaths) -> list[str | Path]:
+    return [bags] if isinstance(bags, str | Path) else list(bags)
+
+
 def write_report(
-    bag: str | Path, out_dir: str | Path, config_path: str | Path | None = None, force: bool = False
+    bags: BagPaths, out_dir: str | Path, config_path: str | Path | None = None, force: bool = False
 ) -> Path:
     """Write ``out_dir/report.html`` (atomically: written beside, then renamed); its path.
 
@@ -453,7 +458,7 @@ def write_report(
     target = Path(out_dir) / REPORT_FILE
     if target.exists() and not force:
         raise LblError(f"{target} exists; use --force to replace it")
-    page = render_html(build_report(bag, config_path))
+    page = render_html(build_report(bags, config_path))
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = target.with_name(f".{REPORT_FILE}.{os.getpid()}.tmp")
     staging.write_text(page, encoding="utf-8")
@@ -468,13 +473,15 @@ def main(argv: list[str] | None = None) -> int:
         description="One self-contained HTML page of a recorded day (figures after the report).",
         epilog="Errors: one line on stderr, exit status 2.",
     )
-    parser.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits or .mcap")
+    parser.add_argument(
+        "bags", metavar="BAG", nargs="+", help="rosbag2 folder, folder of splits or .mcap"
+    )
     parser.add_argument("--out", metavar="DIR", required=True, help="folder for report.html")
     parser.add_argument("--config", metavar="C.yaml", help="estimator YAML (as lbl estimate)")
     parser.add_argument("--force", action="store_true", help="replace an existing report.html")
     args = parser.parse_args(argv)
     try:
-        path = write_report(args.bag, args.out, args.config, args.force)
+        path = write_report(args.bags, args.out, args.config, args.force)
     except LblError as err:
         print(f"{_PROG}: {err}", file=sys.stderr)
         return 2

@@ -1,4 +1,5 @@
-"""The recorder as its own process: raw CDR into split MCAP bags, closed cleanly on SIGTERM."""
+"""The recorder as its own process: raw CDR into split MCAP bags with every CRC, closed
+cleanly on SIGTERM; a SIGKILL loses at most the last flush."""
 
 from __future__ import annotations
 
@@ -22,6 +23,8 @@ from rosbags.highlevel import AnyReader
 from std_msgs.msg import Header
 
 from lbl_nodes.bagfiles import BagError
+from lbl_nodes.bagfiles.recover import check_bag, recover_bag
+from lbl_nodes.bagfiles.scan import scan_mcap
 from lbl_nodes.recorder import header_stamp_ns
 
 START_S = 1_279_216_800
@@ -34,7 +37,7 @@ def test_header_stamp_is_read_from_cdr() -> None:
     assert header_stamp_ns(serialize_message(message)) == START_S * 10**9 + 123
 
 
-def _start_recorder(tmp_path: Path, **settings: float) -> tuple[Path, subprocess.Popen[str]]:
+def _start_recorder(tmp_path: Path, **settings: Any) -> tuple[Path, subprocess.Popen[str]]:
     """The recorder in its own process, recording /lbl/ranges into tmp_path/bag; once READY."""
     out = tmp_path / "bag"
     config = tmp_path / "recorder.yaml"
@@ -91,17 +94,17 @@ def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
     assert [s.name for s in splits] == ["split_0000", "split_0001", "split_0002"]
     recorded = []
     with AnyReader(splits) as reader:  # rosbags opens every split: each one is complete
-        for connection, timestamp, raw in reader.messages():
+        ranges = [c for c in reader.connections if c.topic == "/lbl/ranges"]
+        for connection, timestamp, raw in reader.messages(connections=ranges):
             message = reader.deserialize(raw, connection.msgtype)
             assert timestamp == message.header.stamp.sec * 10**9
             recorded.append(message.ping_sequence)
     assert recorded == list(range(38))
+    assert check_bag(out).unverified == ()  # every chunk, data-section and summary CRC written
 
 
 def _flushed_messages(mcap: Path) -> int:
     """Messages of ``mcap`` on disk so far (0 while the recorder has not written its header)."""
-    from lbl_nodes.bagfiles.recover import scan_mcap  # noqa: PLC0415
-
     try:
         return len(scan_mcap(mcap).messages)
     except (FileNotFoundError, BagError):
@@ -110,8 +113,6 @@ def _flushed_messages(mcap: Path) -> int:
 
 def test_sigkill_loses_at_most_the_last_flush(tmp_path: Path) -> None:
     """A SIGKILLed recorder's open split is on disk up to its last flush: recover salvages it."""
-    from lbl_nodes.bagfiles.recover import recover_bag, scan_mcap  # noqa: PLC0415
-
     out, recorder = _start_recorder(tmp_path, split_minutes=60.0, flush_seconds=10.0)
     mcap = out / "split_0000" / "split_0000.mcap"
     try:
@@ -129,6 +130,7 @@ def test_sigkill_loses_at_most_the_last_flush(tmp_path: Path) -> None:
         recorder.communicate(timeout=30)
     scan = scan_mcap(mcap)
     assert not scan.complete  # killed: no summary, no footer
+    assert scan.unverified == ()  # each chunk on disk with its CRC
     report = recover_bag(out, tmp_path / "recovered")
     assert report.counts == {"/lbl/ranges": 37}  # pings 0..36; the one at 148 s is lost
     with AnyReader([tmp_path / "recovered"]) as reader:

@@ -17,8 +17,10 @@ from lbl_estimator.config import load_config
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.types import StateIndex
 from lbl_nodes.bagfiles import BagError
-from lbl_nodes.bagfiles.read import iter_messages, open_bag, read_day
+from lbl_nodes.bagfiles.read import iter_messages, open_bag, open_bags, read_day
 from lbl_nodes.bagfiles.simulated import SimulatedDay, write_simulated_day
+from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
+from lbl_nodes.bagfiles.write import TopicSpec, write_bag
 from lbl_nodes.diagnostics import node_of
 from lbl_nodes.params import TOPICS, EstimatorNodeConfig
 from lbl_nodes.replay import ReplayError, ReplayResult, main, replay_bag
@@ -82,8 +84,8 @@ def test_every_input_replayed_byte_for_byte(
     day_bag: Path, fast_replay: tuple[Path, ReplayResult]
 ) -> None:
     out, result = fast_replay
-    with open_bag(day_bag) as readers:
-        expected = {c.topic: c.msgcount for r in readers for c in r.connections}
+    (bag,) = open_bags([day_bag])
+    expected = dict(bag.counts)
     assert result.published == expected
     assert {topic: result.recorded[topic] for topic in INPUTS} == expected
     for topic in INPUTS:
@@ -185,3 +187,27 @@ def test_cli_refuses_bad_arguments(
         replay_bag(day_bag, tmp_path)
     with pytest.raises(ReplayError, match="rate"):
         replay_bag(day_bag, tmp_path / "o", rate=math.inf)
+
+
+def test_two_laptops_bags_replay_as_the_one_day(
+    tmp_path: Path, day_bag: Path, fast_replay: tuple[Path, ReplayResult]
+) -> None:
+    """The day split over two bags (node 1 with the attitude and truth; nodes 2 and 3), and the
+    ranges of node 2 recorded by both laptops: the replay is the one day's, each message once."""
+    ranges_type = TOPIC_TYPES[TOPICS["ranges"]]
+    with open_bag(day_bag) as files:
+        messages = [(c.topic, t, d) for c, t, d in iter_messages(files)]
+    node = {
+        d: lbl_typestore().deserialize_cdr(d, ranges_type).node_id
+        for topic, _, d in messages
+        if topic == TOPICS["ranges"]
+    }
+    first = [m for m in messages if node.get(m[2], 1) in (1, 2)]
+    second = [m for m in messages if node.get(m[2], 1) in (2, 3) and m[0] == TOPICS["ranges"]]
+    for name, own in (("laptop1", first), ("laptop2", second)):
+        write_bag(tmp_path / name, {t: TopicSpec(TOPIC_TYPES[t]) for t, _, _ in own}, own)
+    result = replay_bag([tmp_path / "laptop1", tmp_path / "laptop2"], tmp_path / "out", rate=0.0)
+    assert result.published == fast_replay[1].published
+    assert raw_messages(tmp_path / "out", TOPICS["ranges"]) == raw_messages(
+        day_bag, TOPICS["ranges"]
+    )

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from lbl_nodes.bagfiles.simulated import SimulatedDay, day_messages, write_simulated_day
-from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
+from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, write_bag
 from lbl_nodes.cli import main as lbl_main
 from lbl_nodes.params import TOPICS
@@ -76,3 +76,22 @@ def test_cli_report_refuses_to_overwrite(
     assert main([str(ranges_bag), "--out", out, "--force"]) == 0
     assert main([str(tmp_path / "none"), "--out", str(tmp_path / "o2")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_two_laptops_bags_give_the_one_days_page(tmp_path: Path, report: Report) -> None:
+    messages = day_messages(SimulatedDay(duration_s=1200.0, seed=5))
+    ranges_type = TOPIC_TYPES[TOPICS["ranges"]]
+
+    def on_laptop_1(topic: str, data: bytes) -> bool:  # node 1's ranges, attitude and truth
+        return (
+            topic != TOPICS["ranges"]
+            or lbl_typestore().deserialize_cdr(data, ranges_type).node_id == 1
+        )
+
+    first = [m for m in messages if on_laptop_1(m[0], m[2])]
+    second = [m for m in messages if not on_laptop_1(m[0], m[2])]
+    for name, own in (("laptop1", first), ("laptop2", second)):
+        write_bag(tmp_path / name, {t: TopicSpec(TOPIC_TYPES[t]) for t, _, _ in own}, own)
+    together = build_report([tmp_path / "laptop1", tmp_path / "laptop2"])
+    assert together.title.endswith("(laptop1, laptop2)")
+    assert together.table == report.table and together.headline == report.headline

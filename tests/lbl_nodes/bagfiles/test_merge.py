@@ -9,6 +9,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.merge import main, merge_bags
 from lbl_nodes.bagfiles.read import read_day
+from lbl_nodes.bagfiles.recover import check_bag
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
 from lbl_nodes.bagfiles.write import TopicSpec, write_bag
 from lbl_nodes.params import TOPICS
@@ -82,3 +83,27 @@ def test_a_type_with_two_definitions_is_refused(tmp_path: Path) -> None:
 def test_one_bag_is_not_a_merge(tmp_path: Path, day_bag: Path) -> None:
     with pytest.raises(BagError, match="at least two"):
         merge_bags([day_bag], tmp_path / "merged")
+
+
+def test_the_same_bag_twice_is_refused(
+    tmp_path: Path, day_bag: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "link").symlink_to(day_bag)
+    for twice in ([day_bag, day_bag], [day_bag, tmp_path / "link"]):
+        assert main([*map(str, twice), "--out", str(tmp_path / "merged")]) == 2
+        assert "one bag twice" in capsys.readouterr().err
+    assert not (tmp_path / "merged").exists()
+
+
+def test_three_laptops_bags_merge_into_the_one_day(
+    tmp_path: Path, day_bag: Path, laptop_bags: list[Path]
+) -> None:
+    counts = merge_bags(laptop_bags, tmp_path / "merged")
+    assert sum(counts.values()) == 900
+    assert _all_messages(tmp_path / "merged") == _all_messages(day_bag)
+    check_bag(tmp_path / "merged")
+
+
+def _all_messages(bag: Path) -> Messages:
+    with Reader(bag) as reader:
+        return sorted((c.topic, t, bytes(d)) for c, t, d in reader.messages())

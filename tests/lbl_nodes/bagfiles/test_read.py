@@ -1,19 +1,28 @@
 """Reading bags: counts, splits, the estimator's pose, and clear errors for bad bags."""
 
+import dataclasses
 import math
 import shutil
+import struct
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 
+from bench.fuzz.mcap import records
 from lbl_estimator.types import Rejection
 from lbl_nodes.bagfiles import BagError
-from lbl_nodes.bagfiles.read import read_day
+from lbl_nodes.bagfiles.read import iter_messages, open_bag, read_day
 from lbl_nodes.bagfiles.smooth import enu_pose
+from lbl_nodes.bagfiles.smooth import main as smooth_main
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
-from lbl_nodes.bagfiles.write import TopicSpec, header, serialize, time_ns, write_bag
+from lbl_nodes.bagfiles.write import BagWriter, TopicSpec, header, serialize, time_ns, write_bag
+from lbl_nodes.devices.nmea import LocalTangentPlane
 from lbl_nodes.params import TOPICS
+from lbl_nodes.replay import main as replay_main
+from lbl_nodes.report.html import main as report_main
 
 
 def _topics(*names: str) -> dict[str, TopicSpec]:
@@ -120,3 +129,129 @@ def test_nan_fields_become_none(tmp_path: Path) -> None:
     (sample,) = read_day(tmp_path / "att").attitude
     assert sample.roll_rad is None and sample.turn_rate_rps is None
     assert sample.pitch_rad == pytest.approx(-0.3)
+
+
+def _damaged(tmp_path: Path, day_bag: Path, how: str) -> Path:
+    """A copy of the day's bag damaged as the issue found bags damaged (issue 12)."""
+    bag = tmp_path / how
+    shutil.copytree(day_bag, bag)
+    (mcap,) = bag.glob("*.mcap")
+    data = bytearray(mcap.read_bytes())
+    (chunk,) = [r for r in records(bytes(data)) if r.opcode == 0x06]
+    if how == "zstd-chunk":  # a compressed chunk whose bytes are damaged
+        data = bytearray(_zstd_copy(tmp_path, day_bag))
+        (chunk,) = [r for r in records(bytes(data)) if r.opcode == 0x06]
+        data[chunk.end - 100 : chunk.end - 90] = bytes(10)
+    elif how == "chunk-crc":
+        data[chunk.offset + 500] ^= 0x01
+    elif how == "huge-length":
+        struct.pack_into("<Q", data, chunk.offset + 1, 2**63 + 5)
+    elif how == "only-magic":
+        data = data[:8]
+    elif how == "summary-byte":
+        data[-60] ^= 0x10
+    mcap.write_bytes(bytes(data))
+    return bag
+
+
+def _zstd_copy(tmp_path: Path, day_bag: Path) -> bytes:
+    writer = BagWriter(tmp_path / "zstd", version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    with open_bag(day_bag) as files, writer:
+        connections = {}
+        for channel, log_ns, data in iter_messages(files):
+            if channel.topic not in connections:
+                connections[channel.topic] = writer.add_connection(
+                    channel.topic, channel.msgtype, typestore=lbl_typestore()
+                )
+            writer.write(connections[channel.topic], log_ns, data)
+    (mcap,) = (tmp_path / "zstd").glob("*.mcap")
+    return mcap.read_bytes()
+
+
+DAMAGE = ["zstd-chunk", "chunk-crc", "huge-length", "only-magic", "summary-byte"]
+
+
+@pytest.mark.parametrize("how", DAMAGE)
+def test_a_damaged_bag_is_refused_in_one_line_pointing_at_recover(
+    tmp_path: Path, day_bag: Path, how: str
+) -> None:
+    with pytest.raises(BagError) as info:
+        read_day(_damaged(tmp_path, day_bag, how))
+    message = str(info.value)
+    assert "lbl bag recover" in message and "\n" not in message and len(message) < 250
+
+
+@pytest.mark.parametrize("how", ["chunk-crc", "only-magic"])
+def test_smooth_report_and_replay_say_a_bag_is_damaged_in_one_line(
+    tmp_path: Path, day_bag: Path, how: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bag = str(_damaged(tmp_path, day_bag, how))
+    for main, prog in ((smooth_main, "lbl smooth"), (report_main, "lbl report"),
+                       (replay_main, "lbl replay")):  # fmt: skip
+        assert main([bag, "--out", str(tmp_path / prog.split()[1])]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"{prog}: ") and err.count("\n") == 1 and "lbl bag recover" in err
+
+
+# -- several bags of one day --------------------------------------------------------------------
+def _relabelled(
+    messages: list[tuple[str, int, bytes]], change: Any
+) -> list[tuple[str, int, bytes]]:
+    """The messages, the ranges re-serialized after ``change(message)``."""
+    store = lbl_typestore()
+    return [
+        (topic, log_ns, data)
+        if topic != TOPICS["ranges"]
+        else (topic, log_ns, serialize(change(store.deserialize_cdr(data, TOPIC_TYPES[topic]))))
+        for topic, log_ns, data in messages
+    ]
+
+
+def test_three_laptops_bags_read_as_the_one_day(day_bag: Path, laptop_bags: list[Path]) -> None:
+    together = read_day(laptop_bags)
+    alone = read_day(day_bag)
+    assert together.pings == alone.pings and together.attitude == alone.attitude
+    assert together.message_counts == alone.message_counts
+
+
+def test_one_node_recorded_identically_by_two_laptops_is_kept_once(
+    tmp_path: Path, day_topic_messages: list[tuple[str, int, bytes]], laptop_bags: list[Path]
+) -> None:
+    a, b, c = laptop_bags
+    ranges_1 = [m for m in day_topic_messages if m[0] == TOPICS["ranges"]][::3]
+    write_bag(tmp_path / "with_copy", _topics("ranges"), ranges_1 + _messages_of(b))
+    day = read_day([a, tmp_path / "with_copy", c])
+    assert day.duplicates_dropped == len(ranges_1) and len(day.pings) == 300
+
+
+def _messages_of(bag: Path) -> list[tuple[str, int, bytes]]:
+    with open_bag(bag) as files:
+        return [(c.topic, t, d) for c, t, d in iter_messages(files)]
+
+
+def test_bags_that_do_not_belong_together_are_refused(
+    tmp_path: Path, day_bag: Path, laptop_bags: list[Path]
+) -> None:
+    a, b, c = laptop_bags
+    with pytest.raises(BagError, match="one bag twice"):
+        read_day([a, b, a])
+    two_as_node_2 = _relabelled(
+        _messages_of(c), lambda m: dataclasses.replace(m, node_id=2)
+    )  # laptop 3 configured as node 2 as well
+    write_bag(tmp_path / "also_2", _topics("ranges"), two_as_node_2)
+    with pytest.raises(BagError, match=r"two different pings of node 2 .* two nodes with one id"):
+        read_day([a, b, tmp_path / "also_2"])
+    elsewhere = LocalTangentPlane(48.2, -122.6)  # laptop 3 given another array origin
+    moved = _relabelled(_messages_of(c), lambda m: dataclasses.replace(
+        m, **dict(zip(("latitude_deg", "longitude_deg"),
+                      elsewhere.to_lat_lon(m.north_m, m.east_m), strict=True))))  # fmt: skip
+    write_bag(tmp_path / "moved", _topics("ranges"), moved)
+    with pytest.raises(BagError, match="different origins"):
+        read_day([a, b, tmp_path / "moved"])
+    later = [(t, log_ns + 86_400 * 10**9, d) for t, log_ns, d in _messages_of(c)]
+    write_bag(tmp_path / "next_day", _topics("ranges"), later)
+    with pytest.raises(BagError, match="do not overlap in time"):
+        read_day([a, b, tmp_path / "next_day"])
+    with pytest.raises(BagError, match="one bag twice"):
+        read_day([day_bag, day_bag.parent])  # a folder holding the bag, and the bag

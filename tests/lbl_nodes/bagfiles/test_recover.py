@@ -1,5 +1,12 @@
-"""lbl bag recover / check: salvage cut and corrupt MCAP files; name what is wrong with a bag."""
+"""lbl bag check / recover: what a bag's format lets us verify; salvage of damaged bags.
 
+The recovery guarantee (issue 12) is checked against an independent reader, the ``mcap``
+package's StreamReader with CRC validation, on a split the real recorder node wrote
+(``bench.fuzz.mcap.seed_bags``): closed, and as a SIGKILL leaves it. ``bench/bag_recovery.py``
+runs the same at every offset.
+"""
+
+import random
 import shutil
 import sqlite3
 import struct
@@ -8,9 +15,12 @@ from pathlib import Path
 import pytest
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
 
+from bench.bag_recovery import intact_before_damage, recovery_outcome, reference_messages
+from bench.fuzz.mcap import records, seed_bags
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.read import read_day
-from lbl_nodes.bagfiles.recover import check_bag, main, recover_bag, scan_mcap
+from lbl_nodes.bagfiles.recover import check_bag, main, recover_bag
+from lbl_nodes.bagfiles.scan import scan_bytes, scan_mcap
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, serialize, write_bag
 from lbl_nodes.params import TOPICS
@@ -23,47 +33,152 @@ def _mcap(bag: Path) -> Path:
     return file
 
 
-def _message_ends(data: bytes, messages: Messages) -> list[int]:
-    """File offset just past each message's bytes (uncompressed chunks keep them in order)."""
-    ends, position = [], 0
-    for _, _, payload in messages:
-        position = data.index(payload, position) + len(payload)
-        ends.append(position)
-    return ends
-
-
-def _original(bag: Path) -> Messages:
+def _messages(bag: Path) -> Messages:
     with Reader(bag) as reader:
         return [(c.topic, t, bytes(d)) for c, t, d in reader.messages()]
 
 
-def test_a_whole_bag_scans_completely_and_checks_out(day_bag: Path) -> None:
-    scan = scan_mcap(_mcap(day_bag))
-    assert scan.complete and scan.problem is None and len(scan.messages) == 900
+def _plain_rosbags_bag(path: Path, messages: Messages, compressed: bool = False) -> Path:
+    """A bag as rosbags 0.11 writes it on its own: no CRC anywhere."""
+    writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    if compressed:
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    with writer:
+        connections = {
+            topic: writer.add_connection(topic, TOPIC_TYPES[topic], typestore=lbl_typestore())
+            for topic in dict.fromkeys(topic for topic, _, _ in messages)
+        }
+        for topic, log_ns, data in messages:
+            writer.write(connections[topic], log_ns, data)
+    return path
+
+
+def _salvaged(data: bytes) -> Messages:
+    scan = scan_bytes(data, "damaged.mcap")
+    return [(scan.channels[c].topic, t, d) for c, t, d in scan.messages]
+
+
+def test_a_project_bag_is_verified_byte_for_byte(
+    day_bag: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     result = check_bag(day_bag)
     assert result.counts == {TOPICS["ranges"]: 300, TOPICS["attitude"]: 300, TOPICS["truth"]: 300}
+    assert result.unverified == ()
+    assert main(["check", str(day_bag)]) == 0
+    out = capsys.readouterr().out
+    assert "OK, 900 messages over " in out and "every byte CRC-checked" in out
 
 
-@pytest.mark.parametrize("fraction", [0.0004, 0.1, 0.37, 0.5, 0.8, 0.9999])
-def test_recover_salvages_every_message_before_the_cut(
-    tmp_path: Path, day_bag: Path, fraction: float
+def test_a_bag_without_crcs_says_what_could_not_be_verified(
+    tmp_path: Path, day_topic_messages: Messages, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    bag = _plain_rosbags_bag(tmp_path / "plain", day_topic_messages)
+    assert check_bag(bag).unverified == (
+        "chunk CRCs not written",
+        "data-section CRC not written",
+        "summary CRC not written",
+    )
+    assert main(["check", str(bag)]) == 0
+    assert "not verifiable: chunk CRCs not written" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("split", ["recorder", "recorder-killed"])
+def test_recover_salvages_what_the_independent_reader_reads_intact(split: str) -> None:
+    """Cut at and a byte damaged at every record boundary and at 500 seeded offsets: recover
+    keeps every message the independent reader reads intact before the damage, passes on no
+    damaged one, and check notices every damaged byte (every CRC is written)."""
+    data = seed_bags()[split]
+    original = reference_messages(data)
+    assert len(original) > 10 and len({r.offset for r in records(data) if r.opcode == 6}) > 3
+    rng = random.Random(12)
+    boundaries = {r.offset for r in records(data)} | {r.end for r in records(data)}
+    offsets = sorted(boundaries | {rng.randrange(len(data)) for _ in range(500)})
+    salvaged_total, reference_total = 0, 0
+    for offset in offsets:
+        flipped = bytearray(data)
+        flipped[offset % len(data)] ^= rng.randrange(1, 256)
+        for damaged in (data[:offset], bytes(flipped)):
+            if len(damaged) < 8:
+                continue
+            reference = intact_before_damage(damaged, original)
+            salvaged = _salvaged(damaged)
+            assert all(message in salvaged for message in original[:reference]), offset
+            assert all(message in original for message in salvaged), offset
+            salvaged_total += len(salvaged)
+            reference_total += reference
+        assert scan_bytes(bytes(flipped), "flipped.mcap").problems, offset
+    assert salvaged_total > reference_total  # it also reads on after the damage
+
+
+def test_recovered_bags_pass_check(tmp_path: Path) -> None:
+    """recover + check on 40 damaged copies of the recorded split (seeded)."""
+    data = seed_bags()["recorder"]
+    original = reference_messages(data)
+    rng = random.Random(7)
+    for _ in range(20):
+        offset = rng.randrange(8, len(data))
+        flipped = bytearray(data)
+        flipped[offset] ^= rng.randrange(1, 256)
+        for damaged in (data[:offset], bytes(flipped)):
+            outcome = recovery_outcome(damaged, original, tmp_path)
+            assert outcome.findings == (), offset
+            assert outcome.salvaged >= outcome.reference
+
+
+def test_damage_to_the_summary_loses_no_message(tmp_path: Path, day_bag: Path) -> None:
     data = _mcap(day_bag).read_bytes()
-    original = _original(day_bag)
-    in_file_order = [(t, d) for _, t, d in original]  # one chunk, written in time order
-    cut = int(len(data) * fraction)
-    expected = sum(end <= cut for end in _message_ends(data, original))
-    broken = tmp_path / "cut.mcap"
-    broken.write_bytes(data[:cut])
-    if expected == 0:
-        with pytest.raises(BagError, match="no readable message"):
-            recover_bag(broken, tmp_path / "recovered")
-        return
-    report = recover_bag(broken, tmp_path / "recovered")
-    ((_, salvaged, problem),) = report.files
-    assert salvaged == expected and "truncated" in problem
-    assert [(t, d) for _, t, d in _original(tmp_path / "recovered")] == in_file_order[:expected]
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]
+    for offset in range(summary_start, len(data) - 8, 97):
+        damaged = bytearray(data)
+        damaged[offset] ^= 0x40
+        (tmp_path / "bad.mcap").write_bytes(bytes(damaged))
+        with pytest.raises(BagError, match=r"(summary|footer).*lbl bag recover"):
+            check_bag(tmp_path / "bad.mcap")
+        assert len(_salvaged(bytes(damaged))) == 900
+
+
+def test_a_damaged_schema_name_is_never_passed_on(
+    tmp_path: Path, day_topic_messages: Messages
+) -> None:
+    bag = _plain_rosbags_bag(tmp_path / "plain", day_topic_messages)
+    data = bytearray(_mcap(bag).read_bytes())
+    at = data.index(b"lbl_msgs/msg/RangeMeasurement")  # the copy inside the chunk
+    data[at + 28] = ord("T")
+    (tmp_path / "bad.mcap").write_bytes(bytes(data))
+    with pytest.raises(BagError, match="schemas disagree with the data"):
+        check_bag(tmp_path / "bad.mcap")
+    recover_bag(tmp_path / "bad.mcap", tmp_path / "recovered")  # the summary's copy is known
+    assert len(read_day(tmp_path / "recovered").pings) == 300
     check_bag(tmp_path / "recovered")
+    del data[data.rindex(b"lbl_msgs/msg/RangeMeasurement") :]  # no summary to turn to
+    (tmp_path / "cut.mcap").write_bytes(bytes(data))
+    report = recover_bag(tmp_path / "cut.mcap", tmp_path / "without_ranges")
+    assert TOPICS["ranges"] not in report.counts and report.counts[TOPICS["attitude"]] == 300
+    check_bag(tmp_path / "without_ranges")
+
+
+def test_a_zero_filled_tail_message_is_left_out(
+    tmp_path: Path, day_topic_messages: Messages
+) -> None:
+    """A crash can leave a file's last blocks allocated but zero: the message running into
+    the zeros may be damaged and is not taken, those before it are."""
+    bag = _plain_rosbags_bag(tmp_path / "plain", day_topic_messages)
+    data = bytearray(_mcap(bag).read_bytes())
+    last = day_topic_messages[-1][2]
+    start = data.index(last) + len(last) - 40  # zeros from inside the last message on
+    data[start:] = bytes(len(data) - start)
+    report = recover_bag(_write(tmp_path / "zeros.mcap", data), tmp_path / "recovered")
+    ((_, salvaged, left_out, _, problem),) = report.files
+    assert (salvaged, left_out) == (899, 1) and "zero bytes" in problem
+    assert [m[2] for m in _messages(tmp_path / "recovered")] == [
+        m[2] for m in day_topic_messages[:-1]
+    ]
+    check_bag(tmp_path / "recovered")
+
+
+def _write(path: Path, data: bytes | bytearray) -> Path:
+    path.write_bytes(bytes(data))
+    return path
 
 
 def test_a_killed_recorder_split_is_recovered_whole(
@@ -80,55 +195,42 @@ def test_a_killed_recorder_split_is_recovered_whole(
     assert len(read_day(out).pings) == 300
 
 
+def test_a_wrong_metadata_yaml_is_named_and_recover_rewrites_it(
+    tmp_path: Path, day_bag: Path
+) -> None:
+    bag = tmp_path / "bag"
+    shutil.copytree(day_bag, bag)
+    metadata = bag / "metadata.yaml"
+    metadata.write_text(metadata.read_text().replace("message_count: 900", "message_count: 901"))
+    with pytest.raises(BagError, match=r"metadata\.yaml does not match .*message count"):
+        check_bag(bag)
+    with pytest.raises(BagError, match="lbl bag recover"):
+        read_day(bag)
+    recover_bag(bag, tmp_path / "recovered")
+    assert sum(check_bag(tmp_path / "recovered").counts.values()) == 900
+
+
 def test_zstd_chunks_cut_in_the_middle_are_salvaged(
     tmp_path: Path, day_topic_messages: Messages
 ) -> None:
-    bag = tmp_path / "zstd"
     hour = 3600 * 10**9  # three copies: a chunk of ~300 kB, more than one 128 KiB zstd block
     messages = [(topic, t + k * hour, d) for k in range(3) for topic, t, d in day_topic_messages]
-    writer = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
-    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-    with writer:
-        connections = {
-            topic: writer.add_connection(topic, msgtype, typestore=lbl_typestore())
-            for topic, msgtype in TOPIC_TYPES.items()
-            if topic in {m[0] for m in messages}
-        }
-        for topic, log_ns, data in messages:
-            writer.write(connections[topic], log_ns, data)
+    bag = _plain_rosbags_bag(tmp_path / "zstd", messages, compressed=True)
     data = _mcap(bag).read_bytes()
-    header_length = struct.unpack_from("<Q", data, 9)[0]  # magic, then the header record
-    chunk_at = 8 + 9 + header_length
-    opcode, chunk_length = struct.unpack_from("<BQ", data, chunk_at)
-    assert opcode == 0x06
-    (tmp_path / "cut.mcap").write_bytes(data[: chunk_at + 9 + chunk_length * 3 // 4])
-    scan = scan_mcap(tmp_path / "cut.mcap")
-    assert "chunk record" in scan.problem
+    (chunk,) = [r for r in records(data) if r.opcode == 0x06]
+    cut = data[: chunk.offset + 9 + chunk.length * 3 // 4]
+    scan = scan_bytes(cut, "cut.mcap")
+    assert "chunk record" in scan.first_problem()
     assert 0 < len(scan.messages) < len(messages)
     assert [d for _, _, d in scan.messages] == [d for _, _, d in messages][: len(scan.messages)]
 
 
 def test_check_names_a_truncated_file(tmp_path: Path, day_bag: Path) -> None:
     data = _mcap(day_bag).read_bytes()
-    (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
     with pytest.raises(BagError, match=r"cut\.mcap: truncated.*lbl bag recover"):
-        check_bag(tmp_path / "cut.mcap")
-
-
-def test_check_and_recover_stop_at_a_corrupt_record(tmp_path: Path, day_bag: Path) -> None:
-    data = bytearray(_mcap(day_bag).read_bytes())
-    middle = len(data) // 2
-    data[middle : middle + 4096] = b"\xff" * 4096
-    (tmp_path / "bad.mcap").write_bytes(bytes(data))
-    with pytest.raises(BagError, match="corrupt"):
-        check_bag(tmp_path / "bad.mcap")
-    original = _original(day_bag)
-    expected = sum(end <= middle for end in _message_ends(bytes(data), original[:100]))
-    report = recover_bag(tmp_path / "bad.mcap", tmp_path / "recovered")
-    ((_, salvaged, problem),) = report.files
-    assert "corrupt" in problem and expected <= salvaged < len(original)
-    recovered = _original(tmp_path / "recovered")
-    assert [d for _, _, d in recovered] == [d for _, _, d in original[:salvaged]]
+        check_bag(_write(tmp_path / "cut.mcap", data[: len(data) // 2]))
+    with pytest.raises(BagError, match="only the MCAP magic"):
+        check_bag(_write(tmp_path / "magic.mcap", data[:8]))
 
 
 def test_check_names_foreign_files(tmp_path: Path) -> None:
@@ -157,3 +259,4 @@ def test_check_cli(tmp_path: Path, day_bag: Path, capsys: pytest.CaptureFixture[
     (tmp_path / "x.mcap").write_bytes(b"junk")
     assert main(["check", str(tmp_path / "x.mcap")]) == 2
     assert "not an MCAP file" in capsys.readouterr().err
+    assert scan_mcap(_mcap(day_bag)).complete

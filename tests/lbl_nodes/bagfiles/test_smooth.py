@@ -60,3 +60,15 @@ def test_cli_smooth_and_its_errors(
     assert main([str(tmp_path / "no_bag"), "--out", str(tmp_path / "x")]) == 2
     assert "no such file" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_three_laptops_bags_smooth_to_the_one_days_track(
+    tmp_path: Path, day_bag: Path, laptop_bags: list[Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    alone = smooth_bag(day_bag, tmp_path / "alone")
+    assert main([*map(str, laptop_bags), "--out", str(tmp_path / "together")]) == 0
+    assert "RMSE EKF" in capsys.readouterr().out
+    summary = json.loads((tmp_path / "together" / "summary.json").read_text())
+    assert summary["bags"] == [str(bag) for bag in laptop_bags]
+    together = np.loadtxt(tmp_path / "together" / "smoothed.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(together[:, 1:3], alone.smoothed.x[:, :2])
