@@ -54,6 +54,7 @@ TOPICS = {
     "diagnostics": "/diagnostics",
     "track": "/lbl/track",
     "nodes": "/lbl/nodes",
+    "config": "/lbl/config",
     "truth": "/sim/glider/truth",
     "interrogations": "/sim/interrogations",
     "replies": "/sim/glider/replies",
@@ -222,6 +223,11 @@ class RecorderConfig:
     out_dir: str = _f("bags/record", "output directory; splits go to OUT/split_NNNN/")
     split_minutes: float = _f(5.0, "start a new split every this many minutes of record time")
     topics: tuple[str, ...] = _f(_DEFAULT_TOPICS, "'TOPIC TYPE' entries to record")
+    configs: tuple[str, ...] = _f(
+        (),
+        "'NAME PATH' entries: files stored on /lbl/config in every split "
+        "('estimator': the lbl estimate YAML)",
+    )
     queue_depth: int = _f(1000, "subscription queue depth (reliable), messages")
     drain_quiet_s: float = _f(0.5, "at shutdown, close once nothing arrived for this long, s")
     drain_max_s: float = _f(5.0, "at shutdown, close after this long at most, s")

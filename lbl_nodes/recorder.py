@@ -6,8 +6,11 @@ storage, with every CRC of the format written: each chunk's as it goes to disk, 
 section's and the summary's at close); the lbl_msgs types are registered in the typestore from
 :func:`lbl_msgs.definitions.message_definitions`, so the bags carry full definitions.
 
-Every split begins with one chunk that holds the definitions of every recorded topic, so a
-damaged data chunk later in the split orphans no message.
+Every split begins with one chunk that holds the definitions of every recorded topic and the
+day's configurations: one ``/lbl/config`` message per ``configs`` entry (``NAME PATH``; the
+name ``estimator`` is the ``lbl estimate`` YAML, stored resolved; see
+:mod:`lbl_nodes.bagfiles.configs`), stamped with the split's first message. The files are read
+once, at start (a bad one stops the recorder before it records).
 
 Log time: the message's ``header.stamp`` (every default topic starts with a Header; read from
 the CDR bytes), else the node clock (simulated time with ``use_sim_time``).
@@ -61,8 +64,9 @@ from rosbags.rosbag2 import StoragePlugin, WriterError
 from std_msgs.msg import Header
 
 from lbl_estimator.errors import ConfigError
+from lbl_nodes.bagfiles.configs import CONFIG_QOS, CONFIG_TYPE, load_entry
 from lbl_nodes.bagfiles.typestore import lbl_typestore
-from lbl_nodes.bagfiles.write import BagWriter
+from lbl_nodes.bagfiles.write import BagWriter, serialize
 from lbl_nodes.diagnostics import key_values
 from lbl_nodes.launcher import declare_config, run_node
 from lbl_nodes.params import TOPICS, RecorderConfig
@@ -104,6 +108,10 @@ class RecorderNode(Node):
         existing = [int(p.name[len("split_") :]) for p in self.out.glob("split_[0-9]*")]
         self.first_index = max(existing, default=-1) + 1
         self.writer: BagWriter | None = None
+        strings = self.typestore.types[CONFIG_TYPE]
+        self.config_messages = [
+            serialize(strings(data=text)) for _, text in map(load_entry, config.configs)
+        ]
         self.connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
         self.bytes_written = 0
@@ -145,8 +153,9 @@ class RecorderNode(Node):
             return header_stamp_ns(raw)
         return int(self.get_clock().now().nanoseconds)
 
-    def _open_split(self, index: int) -> None:
-        """Open split ``index``: its first chunk holds every definition."""
+    def _open_split(self, index: int, log_ns: int) -> None:
+        """Open split ``index``: its first chunk holds every definition and the configurations
+        (stamped ``log_ns``, the split's first message)."""
         self._close_split()
         path = self.out / f"split_{index:04d}"
         self.writer = BagWriter(path, version=9, storage_plugin=StoragePlugin.MCAP)
@@ -156,6 +165,15 @@ class RecorderNode(Node):
             topic: self.writer.add_connection(topic, msgtype, typestore=self.typestore)
             for topic, msgtype in self.types.items()
         }
+        if self.config_messages:
+            configs = self.writer.add_connection(
+                TOPICS["config"],
+                CONFIG_TYPE,
+                typestore=self.typestore,
+                offered_qos_profiles=[CONFIG_QOS],
+            )
+            for message in self.config_messages:
+                self.writer.write(configs, log_ns, message)
         self.writer.storage.close_chunk()
 
     def _close_split(self) -> None:
@@ -182,7 +200,7 @@ class RecorderNode(Node):
             self.first_ns = log_ns
         index = self.first_index + max(0, (log_ns - self.first_ns) // self.split_ns)
         if self.writer is None or index > self.split_index:
-            self._open_split(int(index))
+            self._open_split(int(index), log_ns)
         assert self.writer is not None
         self.writer.write(self.connections[topic], log_ns, bytes(raw))
         if log_ns - self.flushed_ns >= self.flush_ns:

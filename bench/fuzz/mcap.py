@@ -1,8 +1,8 @@
 """Structure-aware damage of real MCAP bags the project writes (issue 12), for the fuzz runner.
 
 Seed bags (built once per process, :func:`seed_bags`): a split written by the real recorder node
-(rclpy, in a spawned process: the ranging and attitude topics, flushed into several chunks with
-CRCs), the same split as a SIGKILL leaves it
+(rclpy, in a spawned process: the ranging and attitude topics, the day's estimator configuration
+on ``/lbl/config``, flushed into several chunks with CRCs), the same split as a SIGKILL leaves it
 (no summary), a simulated day and an ``lbl smooth`` output (the project's writer: one chunk,
 every CRC), a zstd-compressed bag, a bag as rosbags 0.11 writes it (no CRC at all), and an lz4
 bag of the ``mcap`` package's own writer (another layout of the same format).
@@ -395,7 +395,7 @@ def _undecodable_outside_the_day(problem: str) -> bool:
 # -- the seed bags ---------------------------------------------------------------------------------
 def recorded_split(folder: Path) -> tuple[bytes, bytes]:
     """A split the real recorder node writes (closed), and the same split as a SIGKILL leaves
-    it (copied before the close): ranges and attitude, flushed
+    it (copied before the close): ranges and attitude, the estimator configuration, flushed
     every 8 s of pings 4 s apart. Runs rclpy in this process (call it in a fresh one)."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
     import rclpy  # noqa: PLC0415 (ROS only where the recorder runs)
@@ -407,6 +407,8 @@ def recorded_split(folder: Path) -> tuple[bytes, bytes]:
 
     from lbl_nodes.recorder import RecorderNode  # noqa: PLC0415
 
+    estimator = folder / "estimator.yaml"
+    estimator.write_text("tat_s: 0.021\nsound_speed:\n  constant_mps: 1478.5\n", encoding="utf-8")
     topics = ("/lbl/ranges lbl_msgs/msg/RangeMeasurement",
               "/lbl/glider/attitude lbl_msgs/msg/GliderAttitude")  # fmt: skip
     config = RecorderConfig(
@@ -415,6 +417,7 @@ def recorded_split(folder: Path) -> tuple[bytes, bytes]:
         topics=topics,
         flush_seconds=8.0,
         drain_quiet_s=0.05,
+        configs=(f"estimator {estimator}",),
     )
     rclpy.init()
     try:

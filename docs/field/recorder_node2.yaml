@@ -12,3 +12,7 @@ split_minutes: 5.0
 topics:
 - /lbl/ranges lbl_msgs/msg/RangeMeasurement
 - /diagnostics diagnostic_msgs/msg/DiagnosticArray
+# the day's configuration files, stored on /lbl/config in every split ('NAME PATH'); the
+# laptop that runs the estimator adds 'estimator <its lbl estimate YAML>'
+configs:
+- ranging_2 ranging_node2.yaml

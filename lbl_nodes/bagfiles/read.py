@@ -1,4 +1,5 @@
-"""Open recorded bags and extract the day: pings, attitude, truth and the estimator's outputs.
+"""Open recorded bags and extract the day: pings, attitude, truth, the estimator's outputs and
+the configurations recorded with them.
 
 A bag is a rosbag2 folder (``metadata.yaml`` + ``.mcap``), a folder of such folders (the
 recorder's ``OUT/split_NNNN/``, read as one bag in time order) or a bare ``.mcap`` file. Every
@@ -16,6 +17,8 @@ at one stamp, or from two bags less than half a ranging cycle apart (:data:`MIN_
 two laptops running as one node); buoy positions in other local frames (the same
 latitude/longitude made into other north/east metres: another array origin, inferred from the
 pings, :data:`ORIGIN_TOLERANCE_M`). Identical records (recorded by two laptops) are kept once.
+Which estimator configuration a day uses is :func:`lbl_nodes.bagfiles.configs.estimator_config`
+(two different ones recorded are refused there, unless a command is given ``--config``).
 
 Units: s (header stamps, since the Unix epoch), m, rad, m/s. The estimator's REP 103 outputs
 (x = east, y = north, yaw = π/2 − heading) are turned back into north/east/heading.
@@ -41,6 +44,7 @@ import yaml
 from lbl_estimator.logs import Truth
 from lbl_estimator.types import AttitudeSample, Ping, Rejection
 from lbl_nodes.bagfiles import BagError
+from lbl_nodes.bagfiles.configs import config_name
 from lbl_nodes.bagfiles.scan import DECODE_ERRORS, ChannelInfo, McapScan, holds_nul, scan_mcap
 from lbl_nodes.bagfiles.typestore import lbl_typestore
 from lbl_nodes.devices.nmea import LocalTangentPlane
@@ -136,6 +140,8 @@ class RecordedDay:
         message_counts: Messages per topic in the bags.
         start_s, end_s: First and last record time (bag log time), s.
         duplicates_dropped: Identical records seen twice (e.g. recorded by two laptops).
+        configs: The configurations recorded on ``/lbl/config``: name -> the distinct YAML
+            texts, in time order (:mod:`lbl_nodes.bagfiles.configs`).
     """
 
     pings: tuple[RecordedPing, ...]
@@ -148,6 +154,7 @@ class RecordedDay:
     start_s: float
     end_s: float
     duplicates_dropped: int
+    configs: dict[str, tuple[str, ...]]
 
     def estimator_pings(self) -> tuple[Ping, ...]:
         """Pings for ``lbl_estimator``: the valid ones and those without a response.
@@ -512,7 +519,8 @@ def _columns(rows: list[tuple[float, ...]]) -> list[np.ndarray] | None:
 
 #: The topics :func:`read_day` reads (and decodes), and their short names.
 DAY_TOPICS = {
-    TOPICS[name]: name for name in ("ranges", "attitude", "truth", "pose", "odometry", "current")
+    TOPICS[name]: name
+    for name in ("ranges", "attitude", "truth", "pose", "odometry", "current", "config")
 }
 _CONVERT: dict[str, Callable[[Any], Any]] = {
     "ranges": _ping,
@@ -521,6 +529,7 @@ _CONVERT: dict[str, Callable[[Any], Any]] = {
     "pose": lambda msg: _pose_row(msg.header, msg.pose),
     "odometry": _odometry_row,
     "current": _current_row,
+    "config": lambda msg: str(msg.data),
 }
 
 
@@ -584,7 +593,7 @@ def _refuse_node_clashes(pings: list[tuple[RecordedPing, Path]]) -> None:
 
 
 def read_day(paths: BagPaths) -> RecordedDay:
-    """Read the pings, attitude, truth and estimator outputs of one bag or of
+    """Read the pings, attitude, truth, estimator outputs and configurations of one bag or of
     several bags of one day (see :class:`RecordedDay` and the module docstring).
 
     Raises:
@@ -598,7 +607,7 @@ def day_of(bags: Sequence[Bag]) -> RecordedDay:
 
     Raises:
         BagError: Undecodable messages; two different attitude records at one time; pings of
-            one node that clash; bags of different array origins.
+            one node that clash; bags of different array origins; a damaged ``/lbl/config``.
     """
     rows: dict[str, list[Any]] = {name: [] for name in DAY_TOPICS.values()}
     counts: Counter[str] = Counter()
@@ -633,6 +642,11 @@ def day_of(bags: Sequence[Bag]) -> RecordedDay:
                 f"(depth {before.depth_m:.1f} and {after.depth_m:.1f} m): damaged, or two sources?"
             )
     _refuse_other_origins(positions)
+    configs: dict[str, list[str]] = defaultdict(list)
+    for text in rows["config"]:
+        name = config_name(text)
+        if text not in configs[name]:
+            configs[name].append(text)
     truth = _columns(rows["truth"])
     pose = _columns(rows["pose"])
     odometry = _columns(rows["odometry"])
@@ -648,4 +662,5 @@ def day_of(bags: Sequence[Bag]) -> RecordedDay:
         start_s=min(bag.start_ns for bag in bags) * 1e-9,
         end_s=max(bag.end_ns for bag in bags) * 1e-9,
         duplicates_dropped=duplicates,
+        configs={name: tuple(texts) for name, texts in configs.items()},
     )

@@ -17,7 +17,10 @@ attitude depth at the epoch; variance 0.01 m², or z = 0 with variance 1e6 when 
 orientation yaw = π/2 − heading; the covariance holds x, y, yaw from the smoother
 (roll/pitch unknown: 1e6). Pings a node rejected for a reason other than no response are
 left out (their RTT is unusable) and listed in summary.json under ``node_rejections``.
-Errors print one line to stderr and exit with status 2.
+
+The estimator configuration is ``--config`` when given, else the one the recorder stored in the
+bags (:mod:`~lbl_nodes.bagfiles.configs`), else the defaults; summary.json says which
+(``config_source``). Errors print one line to stderr and exit with status 2.
 """
 
 from __future__ import annotations
@@ -33,12 +36,12 @@ from typing import Any
 
 import numpy as np
 
-from lbl_estimator.config import load_config
 from lbl_estimator.errors import LblError
 from lbl_estimator.outputs import write_result
 from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.preprocess import AttitudeTrack
 from lbl_estimator.types import AttitudeSample, StateIndex
+from lbl_nodes.bagfiles.configs import estimator_config
 from lbl_nodes.bagfiles.read import BagPaths, read_day
 from lbl_nodes.bagfiles.typestore import SMOOTHED_TOPICS, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, header, serialize, time_ns, write_bag
@@ -109,12 +112,13 @@ def smooth_bag(
         LblError: unreadable bags or configuration, bags that do not belong together, no fix
             to start the filter, DIR exists (without ``force``).
     """
-    config = load_config(config_path)
     day = read_day(bags)
+    config, config_source = estimator_config(day.configs, config_path)
     result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
     summary = {
         **result.summary,
         "bags": [str(bag) for bag in ([bags] if isinstance(bags, str | Path) else bags)],
+        "config_source": config_source,
         "node_rejections": day.node_rejections(),
         "duplicates_dropped": day.duplicates_dropped,
     }
@@ -141,7 +145,9 @@ def _parser() -> argparse.ArgumentParser:
         "bags", metavar="BAG", nargs="+", help="rosbag2 folder, folder of splits or .mcap"
     )
     parser.add_argument("--out", metavar="DIR", required=True, help="output folder (new)")
-    parser.add_argument("--config", metavar="C.yaml", help="estimator YAML (as lbl estimate)")
+    parser.add_argument(
+        "--config", metavar="C.yaml", help="estimator YAML (default: the one in the bags)"
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing DIR")
     return parser
 
@@ -163,6 +169,6 @@ def main(argv: list[str] | None = None) -> int:
     truth = summary.get("truth") or {}
     if truth.get("rmse_filter_m") is not None and truth.get("rmse_smoother_m") is not None:
         line += f"; RMSE EKF {truth['rmse_filter_m']:.2f} m, RTS {truth['rmse_smoother_m']:.2f} m"
-    print(line)
+    print(f"{line}\nestimator configuration: {summary['config_source']}")
     print(f"wrote {Path(args.out)}/ and {Path(args.out) / SMOOTHED_BAG}/")
     return 0

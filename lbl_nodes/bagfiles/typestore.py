@@ -13,7 +13,8 @@ from lbl_msgs.definitions import message_definitions
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from lbl_nodes.params import RecorderConfig
+from lbl_nodes.bagfiles.configs import CONFIG_TYPE
+from lbl_nodes.params import TOPICS, RecorderConfig
 
 __all__ = ["SMOOTHED_TOPICS", "TOPIC_TYPES", "known_hash", "lbl_typestore", "type_problem"]
 
@@ -26,6 +27,7 @@ SMOOTHED_TOPICS = {
 #: Topic -> type name of every topic the recorder and ``lbl smooth`` write.
 TOPIC_TYPES: dict[str, str] = {
     **dict(entry.split() for entry in RecorderConfig().topics),
+    TOPICS["config"]: CONFIG_TYPE,
     **SMOOTHED_TOPICS,
 }
 

@@ -18,6 +18,8 @@ topics:
 - /sim/glider/truth lbl_msgs/msg/GliderTruth
 - /sim/interrogations lbl_msgs/msg/Interrogation
 - /sim/glider/replies lbl_msgs/msg/TransponderReply
+# 'NAME PATH' entries: files stored on /lbl/config in every split ('estimator': the lbl estimate YAML)
+configs: []
 # subscription queue depth (reliable), messages
 queue_depth: 1000
 # at shutdown, close once nothing arrived for this long, s

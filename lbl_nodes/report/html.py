@@ -19,6 +19,8 @@ the report's figures (Techy, Morgansen, Woolsey 2010):
 then a table of the figures: pings, valid, rejected by reason, ranges used, fixes, RMSE of the
 EKF and the smoother (truth only), duration, messages per topic. Times are UTC clock times.
 If the estimator cannot start (no static fix), the page still shows figures 1-3 and says why.
+The estimator configuration is ``--config`` when given, else the one recorded in the bags
+(:mod:`lbl_nodes.bagfiles.configs`), else the defaults.
 
 A Foxglove layout is not part of this module (the bags open in Foxglove as they are).
 """
@@ -40,12 +42,13 @@ from typing import Any
 
 import numpy as np
 
-from lbl_estimator.config import EstimatorConfig, load_config
+from lbl_estimator.config import EstimatorConfig
 from lbl_estimator.errors import EstimationError, LblError
 from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
 from lbl_estimator.types import Ping, Rejection, StateIndex
+from lbl_nodes.bagfiles.configs import estimator_config
 from lbl_nodes.bagfiles.read import BagPaths, RecordedDay, read_day
 
 __all__ = ["REPORT_FILE", "Report", "build_report", "main", "render_html", "write_report"]
@@ -373,8 +376,8 @@ def build_report(bags: BagPaths, config_path: str | Path | None = None) -> Repor
         LblError: unreadable bag or configuration. PlottingUnavailableError: no matplotlib.
     """
     require_matplotlib()
-    config = load_config(config_path)
     day = read_day(bags)
+    config, _ = estimator_config(day.configs, config_path)
     result: EstimateResult | None = None
     failure: str | None = None
     if not day.attitude:
@@ -477,7 +480,9 @@ def main(argv: list[str] | None = None) -> int:
         "bags", metavar="BAG", nargs="+", help="rosbag2 folder, folder of splits or .mcap"
     )
     parser.add_argument("--out", metavar="DIR", required=True, help="folder for report.html")
-    parser.add_argument("--config", metavar="C.yaml", help="estimator YAML (as lbl estimate)")
+    parser.add_argument(
+        "--config", metavar="C.yaml", help="estimator YAML (default: the one in the bags)"
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing report.html")
     args = parser.parse_args(argv)
     try:

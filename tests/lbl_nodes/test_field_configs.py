@@ -8,6 +8,7 @@ import pytest
 import rclpy
 
 from lbl_estimator.errors import ConfigError
+from lbl_nodes.bagfiles.configs import load_entry, parse_document
 from lbl_nodes.params import RangingNodeConfig, RecorderConfig, load_node_config
 from lbl_nodes.recorder import RecorderNode
 
@@ -22,9 +23,14 @@ def test_field_ranging_config_is_node_2_on_by_id_ports() -> None:
     assert (config.gps_baud, config.clock_tolerance_s) == (4800, 0.5)
 
 
-def test_field_recorder_config_records_ranges_and_diagnostics() -> None:
+def test_field_recorder_config_records_ranges_and_diagnostics(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     config = load_node_config(RecorderConfig, FIELD / "recorder_node2.yaml")
     assert [entry.split()[0] for entry in config.topics] == ["/lbl/ranges", "/diagnostics"]
+    monkeypatch.chdir(FIELD)  # the recorder runs beside its YAML files, as docs/field.md says
+    ((name, text),) = [load_entry(entry) for entry in config.configs]
+    assert name == "ranging_2" and parse_document(text)[1]["node_id"] == 2
 
 
 def test_recorder_refuses_an_out_dir_that_holds_a_recording(tmp_path: Path) -> None:

@@ -1,5 +1,5 @@
-"""The recorder as its own process: raw CDR into split MCAP bags with every CRC, closed
-cleanly on SIGTERM; a SIGKILL loses at most the last flush."""
+"""The recorder as its own process: raw CDR into split MCAP bags with every CRC and the day's
+configuration, closed cleanly on SIGTERM; a SIGKILL loses at most the last flush."""
 
 from __future__ import annotations
 
@@ -17,12 +17,15 @@ import rclpy
 import yaml
 from builtin_interfaces.msg import Time
 from lbl_msgs.msg import RangeMeasurement
+from mcap_ros2.reader import read_ros2_messages
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from std_msgs.msg import Header
 
 from lbl_nodes.bagfiles import BagError
+from lbl_nodes.bagfiles.configs import ESTIMATOR, parse_document
+from lbl_nodes.bagfiles.read import read_day
 from lbl_nodes.bagfiles.recover import check_bag, recover_bag
 from lbl_nodes.bagfiles.scan import scan_mcap
 from lbl_nodes.recorder import header_stamp_ns
@@ -84,7 +87,9 @@ def _publish_pings(publisher: Any, count: int) -> None:
 
 
 def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
-    out, recorder = _start_recorder(tmp_path, split_minutes=1.0)
+    (tmp_path / "estimator.yaml").write_text("sound_speed:\n  constant_mps: 1475.0\n")
+    configs = [f"estimator {tmp_path / 'estimator.yaml'}"]
+    out, recorder = _start_recorder(tmp_path, split_minutes=1.0, configs=configs)
     with _ranges_publisher() as (publisher, _):
         _publish_pings(publisher, 38)  # 150 s of record time: three one-minute splits
     recorder.send_signal(signal.SIGTERM)
@@ -101,6 +106,19 @@ def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
             recorded.append(message.ping_sequence)
     assert recorded == list(range(38))
     assert check_bag(out).unverified == ()  # every chunk, data-section and summary CRC written
+    for split in splits:  # each split begins with the configuration (independent decoder)
+        (mcap,) = split.glob("*.mcap")
+        stamps, configs_found = [], []
+        for record in read_ros2_messages(str(mcap)):
+            if record.channel.topic == "/lbl/config":
+                configs_found.append((record.log_time_ns, record.ros_msg.data))
+            else:
+                stamps.append(record.log_time_ns)
+        ((log_ns, text),) = configs_found
+        assert log_ns == min(stamps)
+        name, mapping = parse_document(text)
+        assert (name, mapping["sound_speed"]["constant_mps"]) == (ESTIMATOR, 1475.0)
+    assert len(read_day(out).configs[ESTIMATOR]) == 1  # the same in every split
 
 
 def _flushed_messages(mcap: Path) -> int:

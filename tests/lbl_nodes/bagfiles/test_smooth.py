@@ -10,8 +10,12 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from lbl_nodes.bagfiles.configs import load_entry
 from lbl_nodes.bagfiles.smooth import SMOOTHED_BAG, main, smooth_bag
+from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
+from lbl_nodes.bagfiles.write import TopicSpec, serialize, write_bag
 from lbl_nodes.cli import main as lbl_main
+from lbl_nodes.params import TOPICS
 
 
 def test_smooth_writes_csv_and_a_bag_of_the_smoothed_track(tmp_path: Path, day_bag: Path) -> None:
@@ -67,8 +71,28 @@ def test_three_laptops_bags_smooth_to_the_one_days_track(
 ) -> None:
     alone = smooth_bag(day_bag, tmp_path / "alone")
     assert main([*map(str, laptop_bags), "--out", str(tmp_path / "together")]) == 0
-    assert "RMSE EKF" in capsys.readouterr().out
+    assert "estimator configuration: defaults" in capsys.readouterr().out
     summary = json.loads((tmp_path / "together" / "summary.json").read_text())
     assert summary["bags"] == [str(bag) for bag in laptop_bags]
     together = np.loadtxt(tmp_path / "together" / "smoothed.csv", delimiter=",", skiprows=1)
     np.testing.assert_array_equal(together[:, 1:3], alone.smoothed.x[:, :2])
+
+
+def test_the_bags_estimator_configuration_is_used_unless_config_is_given(
+    tmp_path: Path, day_topic_messages: list[tuple[str, int, bytes]]
+) -> None:
+    (tmp_path / "day.yaml").write_text("sound_speed:\n  constant_mps: 1490.0\ntat_s: 0.0205\n")
+    name, text = load_entry(f"estimator {tmp_path / 'day.yaml'}")
+    config = serialize(lbl_typestore().types["std_msgs/msg/String"](data=text))
+    messages = [(TOPICS["config"], day_topic_messages[0][1], config), *day_topic_messages]
+    topics = {topic: TopicSpec(TOPIC_TYPES[topic]) for topic, _, _ in messages}
+    write_bag(tmp_path / "bag", topics, messages)
+    recorded = smooth_bag(tmp_path / "bag", tmp_path / "recorded").summary
+    assert recorded["config_source"] == "recorded in the bag"
+    assert recorded["config"]["sound_speed"]["constant_mps"] == 1490.0
+    assert recorded["config"]["tat_s"] == 0.0205
+    (tmp_path / "given.yaml").write_text("tat_s: 0.02\n")
+    given = smooth_bag(tmp_path / "bag", tmp_path / "given", tmp_path / "given.yaml").summary
+    assert given["config_source"] == str(tmp_path / "given.yaml")
+    assert given["config"]["sound_speed"]["constant_mps"] != 1490.0  # the default's
+    assert name == "estimator"
