@@ -537,15 +537,16 @@ def _build_graph(day: FieldDay, out: Path) -> _Graph:
         if spun:
             executor.add_node(node)
 
+    estimator_yaml = out / "config" / "estimator_config.yaml"
+    _write_config(out, "estimator_config", estimator_mapping(day))
     recorder = RecorderConfig(
         out_dir=str(out / "bag"),
         split_minutes=day.split_minutes,
         drain_quiet_s=0.05,
         flush_seconds=day.recorder_flush_s,
         diagnostics_period_s=day.diagnostics_period_s,
+        configs=(f"estimator {estimator_yaml}",),  # the bag carries the day's estimator config
     )
-    estimator_yaml = out / "config" / "estimator_config.yaml"
-    _write_config(out, "estimator_config", estimator_mapping(day))
     estimator = EstimatorNodeConfig(
         estimator_config=str(estimator_yaml),
         release_period_s=day.estimator_release_period_s,

@@ -22,6 +22,7 @@ from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 
 from lbl_estimator.errors import ConfigError
+from lbl_nodes.bagfiles.smooth import smooth_bag
 from lbl_nodes.diagnostics import node_of, values_of
 from lbl_nodes.field_day import FieldDay, _logging_to, main, run_field_day
 from lbl_nodes.params import DEFAULT_SIM_START_S
@@ -238,3 +239,13 @@ def test_a_delivery_interval_the_estimator_latency_cannot_absorb_is_refused() ->
     with pytest.raises(ConfigError, match="delivery_interval_s"):
         FieldDay(3600.0, delivery_interval_s=7.5)
     assert FieldDay(3600.0, delivery_interval_s=6.5).delivery_interval_s == 6.5
+
+
+def test_the_bag_carries_the_days_estimator_configuration(
+    day_run: dict[str, Any], tmp_path: Path
+) -> None:
+    """``lbl smooth`` on the day's bag, without ``--config``, computes what the day printed:
+    the recorder stored the day's estimator configuration (its sound-speed cast) in the bag."""
+    result = smooth_bag(day_run["out"] / "bag", tmp_path / "smoothed")
+    assert result.summary["config_source"] == "recorded in the bag"
+    assert result.summary["truth"]["rmse_smoother_m"] == day_run["summary"]["rmse_m"]["smoother"]
