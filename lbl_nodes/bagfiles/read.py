@@ -314,7 +314,11 @@ def _same_files(bags: Sequence[Bag]) -> None:
 
 
 def _utc(time_ns: int) -> str:
-    return datetime.fromtimestamp(time_ns * 1e-9, UTC).isoformat(timespec="seconds")
+    """A log time as UTC clock time (as nanoseconds when no calendar holds it)."""
+    try:
+        return datetime.fromtimestamp(time_ns * 1e-9, UTC).isoformat(timespec="seconds")
+    except (OverflowError, ValueError, OSError):
+        return f"{time_ns} ns"
 
 
 def _check_overlap(bags: Sequence[Bag]) -> None:
@@ -556,10 +560,10 @@ def _origin_deg(position: _Position) -> tuple[float, float]:
 def _refuse_other_origins(positions: dict[Path, _Position]) -> None:
     """Refuse bags whose nodes placed themselves in different local frames."""
     origins = {}
-    for path, position in positions.items():
+    for path, position in positions.items() if len(positions) > 1 else ():
         try:
             origins[path] = _origin_deg(position)
-        except ValueError:
+        except (ValueError, ArithmeticError):
             continue  # a fix out of the plane's range: nothing to compare
     if len(origins) < 2:
         return

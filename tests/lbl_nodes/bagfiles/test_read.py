@@ -249,9 +249,10 @@ def test_bags_that_do_not_belong_together_are_refused(
     write_bag(tmp_path / "moved", _topics("ranges"), moved)
     with pytest.raises(BagError, match="different origins"):
         read_day([a, b, tmp_path / "moved"])
-    later = [(t, log_ns + 86_400 * 10**9, d) for t, log_ns, d in _messages_of(c)]
-    write_bag(tmp_path / "next_day", _topics("ranges"), later)
-    with pytest.raises(BagError, match="do not overlap in time"):
-        read_day([a, b, tmp_path / "next_day"])
+    for name, shift_ns in (("next_day", 86_400 * 10**9), ("no_calendar", 2**62)):
+        later = [(t, log_ns + shift_ns, d) for t, log_ns, d in _messages_of(c)]
+        write_bag(tmp_path / name, _topics("ranges"), later)
+        with pytest.raises(BagError, match="do not overlap in time"):
+            read_day([a, b, tmp_path / name])
     with pytest.raises(BagError, match="one bag twice"):
         read_day([day_bag, day_bag.parent])  # a folder holding the bag, and the bag
