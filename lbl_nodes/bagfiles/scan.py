@@ -48,6 +48,7 @@ from collections import Counter, defaultdict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
+from operator import attrgetter
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -371,29 +372,45 @@ def _message_records(records: bytes) -> int:
 
 
 @lru_cache(maxsize=512)
-def _string_fields(store: Any, msgtype: str) -> tuple[tuple[str, str | None, bool], ...]:
-    """The fields of ``msgtype`` that are or hold strings: (name, the nested type or None for a
-    string, whether it is an array or sequence)."""
-    found = []
-    for name, (field_node, field_spec) in store.fielddefs[msgtype][1]:
-        many = field_node in (Nodetype.ARRAY, Nodetype.SEQUENCE)
-        node, spec = field_spec[0] if many else (field_node, field_spec)
-        if node == Nodetype.BASE and spec[0] in ("string", "wstring"):
-            found.append((name, None, many))
-        elif node == Nodetype.NAME and _string_fields(store, spec):
-            found.append((name, spec, many))
-    return tuple(found)
+def _strings(store: Any, msgtype: str) -> tuple[Callable[[Any], Any] | None, tuple[Any, ...]]:
+    """Where ``msgtype`` holds strings: a getter of its strings outside arrays (through nested
+    messages), and (getter, element type or None for strings) of each array or sequence of
+    strings or of messages that hold strings."""
+    single: list[str] = []
+    many: list[tuple[Callable[[Any], Any], str | None]] = []
+
+    def walk(prefix: str, typename: str) -> None:
+        for name, (field_node, field_spec) in store.fielddefs[typename][1]:
+            is_many = field_node in (Nodetype.ARRAY, Nodetype.SEQUENCE)
+            node, spec = field_spec[0] if is_many else (field_node, field_spec)
+            path = prefix + name
+            if node == Nodetype.BASE and spec[0] in ("string", "wstring"):
+                if is_many:
+                    many.append((attrgetter(path), None))
+                else:
+                    single.append(path)
+            elif node == Nodetype.NAME and _strings(store, spec) != (None, ()):
+                if is_many:
+                    many.append((attrgetter(path), spec))
+                else:
+                    walk(path + ".", spec)
+
+    walk("", msgtype)
+    getter = attrgetter(*single) if len(single) > 1 else None
+    if len(single) == 1:
+        one = attrgetter(single[0])
+        getter = lambda message: (one(message),)  # noqa: E731 (attrgetter of one: no tuple)
+    return getter, tuple(many)
 
 
 def holds_nul(store: Any, msgtype: str, message: Any) -> bool:
     """Whether a deserialized message holds a NUL character in a string, at any depth."""
-    for name, nested, many in _string_fields(store, msgtype):
-        value = getattr(message, name)
-        for item in value if many else (value,):
-            if nested is None:
-                if "\x00" in item:
-                    return True
-            elif holds_nul(store, nested, item):
+    single, many = _strings(store, msgtype)
+    if single is not None and any("\x00" in text for text in single(message)):
+        return True
+    for items, nested in many:
+        for item in items(message):
+            if ("\x00" in item) if nested is None else holds_nul(store, nested, item):
                 return True
     return False
 
@@ -413,8 +430,7 @@ class _Scanner:
         self.unchecked_indexes = False  # the message indexes after a chunk that was left out
         self.metadata: list[tuple[int, int, str]] = []
         self.attachments = 0
-        self.record_counts: Counter[int] = Counter()  # message records per channel, all found
-        self.log_times: list[int] = []  # of every message record found
+        self.found: list[tuple[int, int]] = []  # (channel id, log time) of every message record
         self.left_out = 0
         self.data_end: int | None = None  # offset just past the DataEnd record
         self.complete = False
@@ -544,13 +560,18 @@ class _Scanner:
             fields.finish()
             self.channels[channel_id].append(_Definition(channel, at, vouched))
             return None
-        if fields.end - fields.position < _MESSAGE_FIXED.size:
-            raise fields.corrupt("shorter than its fixed fields")
-        channel_id, _, log_ns, _ = _MESSAGE_FIXED.unpack_from(fields.data, fields.position)
-        payload = fields.data[fields.position + _MESSAGE_FIXED.size : fields.end]
-        self.record_counts[channel_id] += 1
-        self.log_times.append(log_ns)
-        return _MessageRecord(channel_id, log_ns, payload, at, end, vouched)
+        return self._message(fields.data, fields.position, fields.end, at, end, vouched)
+
+    def _message(  # noqa: PLR0917 (the hot path: one call per message, no keywords)
+        self, data: bytes, start: int, end: int, at: int, in_file: int | None, vouched: bool
+    ) -> _MessageRecord:
+        """The message record whose body is ``data[start:end]`` (the hot path: no _Fields)."""
+        if end - start < _MESSAGE_FIXED.size:
+            raise _CorruptError(at, "corrupt message record (shorter than its fixed fields)")
+        channel_id, _, log_ns, _ = _MESSAGE_FIXED.unpack_from(data, start)
+        self.found.append((channel_id, log_ns))
+        payload = data[start + _MESSAGE_FIXED.size : end]
+        return _MessageRecord(channel_id, log_ns, payload, at, in_file, vouched)
 
     def _message_index(self, fields: _Fields) -> None:
         channel_id = fields.number("H")
@@ -672,9 +693,12 @@ class _Scanner:
         read_until = 0
         try:
             for opcode, start, end in _inner_records(records, offset, cut):
-                fields = _Fields(records, start, end, offset, _NAMES[opcode])
                 in_file = None if base is None else base + end
-                message = self._take_record(opcode, fields, offset, in_file, vouched)
+                if opcode == _MESSAGE:
+                    message = self._message(records, start, end, offset, in_file, vouched)
+                else:
+                    fields = _Fields(records, start, end, offset, _NAMES[opcode])
+                    message = self._take_record(opcode, fields, offset, in_file, vouched)
                 read_until = end
                 if message is not None:
                     taken.append((message, end))
@@ -837,9 +861,10 @@ class _Scanner:
         if summary.chunk_indexes != self.chunk_indexes:
             mismatches.append("chunk indexes")
         if summary.statistics is not None:
-            times = self.log_times or [summary.statistics[6], summary.statistics[7]]
+            times = [log_ns for _, log_ns in self.found]
+            times = times or [summary.statistics[6], summary.statistics[7]]
             found = (
-                len(self.log_times),
+                len(self.found),
                 len(self.schemas),
                 len(self.channels),
                 self.attachments,
@@ -847,7 +872,7 @@ class _Scanner:
                 len(self.chunk_indexes),
                 min(times),
                 max(times),
-                dict(self.record_counts),
+                dict(Counter(channel_id for channel_id, _ in self.found)),
             )
             if summary.statistics != found:
                 mismatches.append("statistics")
