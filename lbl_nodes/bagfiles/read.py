@@ -188,7 +188,7 @@ def _bag(path: Path, files: tuple[McapScan, ...]) -> Bag:
     times = [log_ns for scan in files for _, log_ns, _ in scan.messages]
     if not times:
         raise BagError(f"{path}: the bag holds no messages")
-    counts = Counter(scan.channels[cid].topic for scan in files for cid, _, _ in scan.messages)
+    counts = sum((scan.counts for scan in files), Counter[str]())
     return Bag(path, files, min(times), max(times), counts)
 
 
@@ -248,7 +248,7 @@ def _metadata(part: Path) -> dict[str, Any]:
 def check_metadata(part: Path, scans: Sequence[McapScan]) -> None:
     """Raise BagError unless the folder's metadata.yaml describes its MCAP files as read."""
     info = _metadata(part)
-    counts = Counter(s.channels[cid].topic for s in scans for cid, _, _ in s.messages)
+    counts = sum((scan.counts for scan in scans), Counter[str]())
     channels = {c.topic: c for s in scans for c in s.channels.values()}
     times = [t for s in scans for _, t, _ in s.messages]
     try:

@@ -123,7 +123,7 @@ def check_bag(path: str | Path) -> BagCheck:
                     f"{scan.path}: {scan.first_problem()}; {len(scan.messages)} sound "
                     f"messages: {_RECOVER}"
                 )
-            counts.update(scan.channels[cid].topic for cid, _, _ in scan.messages)
+            counts.update(scan.counts)
             times += [log_ns for _, log_ns, _ in scan.messages]
             files.append(scan.path)
             unverified.update(scan.unverified)

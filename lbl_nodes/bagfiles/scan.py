@@ -47,7 +47,7 @@ import zlib
 from collections import Counter, defaultdict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from operator import attrgetter
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -158,6 +158,11 @@ class McapScan:
     complete: bool
     unverified: tuple[str, ...]
     left_out: int
+
+    @cached_property
+    def counts(self) -> Counter[str]:
+        """Messages passed on, per topic."""
+        return Counter(self.channels[channel_id].topic for channel_id, _, _ in self.messages)
 
     def first_problem(self) -> str:
         """The first problem, its byte offset, and how many more there are."""
@@ -1011,14 +1016,14 @@ class _Scanner:
 
     def passed_on(self, channels: dict[int, ChannelInfo]) -> list[tuple[int, int, bytes]]:
         """The messages on trusted channels that (``verify_cdr``) decode cleanly."""
-        messages, orphans = [], []
-        for message in self.messages:
-            channel = channels.get(message.channel_id)
-            if channel is None:
-                orphans.append(message)
-                continue
+        orphans = [m for m in self.messages if m.channel_id not in channels]
+        trusted = (
+            [m for m in self.messages if m.channel_id in channels] if orphans else self.messages
+        )
+        messages = []
+        for message in trusted:
             if self.verify_cdr:
-                problem = self._cdr_problem(message.data, channel)
+                problem = self._cdr_problem(message.data, channels[message.channel_id])
                 if problem is not None:
                     self.problem(message.offset, problem)
                     self.left_out += 1
