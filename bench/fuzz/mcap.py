@@ -233,9 +233,10 @@ def _chunk_field(data: bytearray, layout: list[Record], rng: random.Random) -> s
     elif field == "compression":  # another name of the same length, or another length
         name_length = records_at - 8 - (body + 32)
         if name_length:
-            data[body + 32 : records_at - 8] = rng.choice((b"lz4", b"zstd", b"\xff\xfe\xfd\xfc"))[
-                :name_length
-            ].ljust(name_length, b"x")
+            names = (b"lz4", b"zstd", b"\xff\xfe\xfd\xfc")
+            current = bytes(data[body + 32 : records_at - 8])
+            others = [n[:name_length].ljust(name_length, b"x") for n in names]
+            data[body + 32 : records_at - 8] = rng.choice([n for n in others if n != current])
         else:
             struct.pack_into("<I", data, body + 28, rng.randrange(1, 9))
     elif field == "records-length":
