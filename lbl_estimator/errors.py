@@ -5,7 +5,14 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 
-__all__ = ["ConfigError", "EstimationError", "InputError", "LblError", "exit_status"]
+__all__ = [
+    "ConfigError",
+    "EstimationError",
+    "FileFormatError",
+    "InputError",
+    "LblError",
+    "exit_status",
+]
 
 
 class LblError(Exception):
@@ -23,13 +30,35 @@ class InputError(LblError):
         super().__init__(f"{path}, line {line}, column {column!r}: {reason}")
 
 
-class ConfigError(LblError):
-    """Invalid configuration value: names the key and what is wrong with it."""
+class FileFormatError(LblError):
+    """Malformed file that has no lines to name (HDF5/netCDF, or the file as a whole): names the
+    file, the place in it (a variable, an attribute, a byte offset, "file") and the problem."""
 
-    def __init__(self, key: str, reason: str) -> None:
+    def __init__(self, path: str, place: str, reason: str) -> None:
+        self.path = path
+        self.place = place
+        self.reason = reason
+        super().__init__(f"{path}, {place}: {reason}")
+
+
+class ConfigError(LblError):
+    """Invalid configuration value: names the key and what is wrong with it, and the file and
+    its 1-based line when it came from one (``key`` "" for the file as a whole)."""
+
+    def __init__(
+        self, key: str, reason: str, *, path: str | None = None, line: int | None = None
+    ) -> None:
         self.key = key
         self.reason = reason
-        super().__init__(f"configuration key {key!r}: {reason}")
+        self.path = path
+        self.line = line
+        if path is None and line is None:
+            what = f"option {key}" if key.startswith("--") else f"configuration key {key!r}"
+            super().__init__(f"{what}: {reason}")
+            return
+        where = [path or "configuration", *([f"line {line}"] if line is not None else [])]
+        where += [f"key {key!r}"] if key else []
+        super().__init__(f"{', '.join(where)}: {reason}")
 
 
 class EstimationError(LblError):

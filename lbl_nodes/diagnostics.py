@@ -1,4 +1,5 @@
-"""diagnostic_msgs helpers shared by the nodes (building statuses) and ``lbl monitor`` (reading).
+"""Room: lbl_nodes, shared by the nodes and the monitor. diagnostic_msgs helpers shared by the
+nodes (building statuses) and ``lbl monitor`` (reading).
 
 Convention of the project: a status is named ``"<node name>: <part>"`` (e.g.
 ``"ranging_2: GPS fix"``), and its values are ``KeyValue`` strings made with ``f"{value}"``.
@@ -12,6 +13,8 @@ from __future__ import annotations
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+from lbl_nodes.runtime import s_to_ns
 
 __all__ = ["LEVEL_NAMES", "key_values", "level_name", "next_due_ns", "node_of", "values_of"]
 
@@ -43,5 +46,5 @@ def node_of(status_name: str) -> str:
 
 def next_due_ns(time_ns: int, period_s: float) -> int:
     """The first whole multiple of ``period_s`` after ``time_ns`` (both since the epoch), ns."""
-    period_ns = max(1, round(period_s * 1e9))
+    period_ns = max(1, s_to_ns(period_s))
     return (time_ns // period_ns + 1) * period_ns

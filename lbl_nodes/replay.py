@@ -6,10 +6,10 @@ The bags' ``/lbl/ranges`` and ``/lbl/glider/attitude`` (and ``/sim/glider/truth`
 holds it, for ``lbl report``; several bags of one day, e.g. one per field laptop, are read as one
 time-ordered day, as ``lbl smooth`` reads them, a message recorded by two laptops once) are
 published again as their recorded CDR bytes (raw
-publishers: byte-identical messages) into a live :class:`~lbl_nodes.estimator_node.EstimatorNode`
+publishers: byte-identical messages) into a live :class:`~lbl_nodes.nodes.estimator.EstimatorNode`
 configured by ``--config`` (the node YAML of ``lbl node estimator``; its ``estimator_config``
 key names the ``lbl estimate`` YAML, so a field day can be re-run with new filter settings).
-The project's :class:`~lbl_nodes.recorder.RecorderNode` writes the replayed inputs and the
+The project's :class:`~lbl_nodes.nodes.recorder.RecorderNode` writes the replayed inputs and the
 estimator's outputs (``/lbl/pose``, ``/lbl/odometry``, ``/lbl/current``, ``/diagnostics``,
 ``/lbl/track``, ``/lbl/nodes``) into OUT (a new folder; one split, ``OUT/split_0000/``).
 
@@ -35,9 +35,11 @@ instead of guessing from acknowledgements, and the clock steps are lock-step (ac
 their 0.1-1.6 s discovery each. The price is one core for all three nodes. DDS stays on
 loopback: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (``OFF`` if the caller chose it), the
 caller's ``ROS_DOMAIN_ID`` is kept, so another graph on the same domain would see the replay.
-The nodes' own stdout lines (``READY``, ``TRACE``) are discarded.
+The nodes' own stdout lines are discarded.
 
 Exit status: 0 done, 1 the replay failed (stuck, or messages lost), 2 bad arguments or bag.
+
+Room: the command line (stays here until the command modules move to lbl_nodes/cli/).
 """
 
 from __future__ import annotations
@@ -56,11 +58,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+
 from lbl_estimator.errors import LblError
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.read import BagPaths, day_of, iter_messages, open_bags, unique_messages
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
-from lbl_nodes.params import TOPICS, EstimatorNodeConfig, RecorderConfig, load_node_config
+from lbl_nodes.nodes.estimator import EstimatorNode
+from lbl_nodes.nodes.recorder import RecorderNode
+from lbl_nodes.params import EstimatorNodeConfig, RecorderConfig, load_node_config
+from lbl_nodes.runtime import ns_to_s, s_to_ns, stamp_of_ns
+from lbl_nodes.topics import TOPICS
 
 __all__ = [
     "ESTIMATOR_OUTPUTS",
@@ -153,14 +166,6 @@ class _Replay:
     """The three nodes of one replay and the waits between them (see the module docstring)."""
 
     def __init__(self, out: Path, types: dict[str, str], estimator_config: Any) -> None:
-        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
-        from rclpy.node import Node  # noqa: PLC0415
-        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
-        from rosgraph_msgs.msg import Clock  # noqa: PLC0415
-
-        from lbl_nodes.estimator_node import EstimatorNode  # noqa: PLC0415
-        from lbl_nodes.recorder import RecorderNode  # noqa: PLC0415
-
         topics = (*types, *ESTIMATOR_OUTPUTS)
         self.recorder = RecorderNode(
             RecorderConfig(
@@ -234,12 +239,8 @@ class _Replay:
 
     def advance_clock(self, time_ns: int, timeout_s: float) -> None:
         """Publish /clock = ``time_ns`` (never backwards) until the estimator's clock reads it."""
-        from builtin_interfaces.msg import Time  # noqa: PLC0415
-
         self.clock_ns = max(self.clock_ns, time_ns)
-        message = self.clock_type(
-            clock=Time(sec=self.clock_ns // 10**9, nanosec=self.clock_ns % 10**9)
-        )
+        message = self.clock_type(clock=stamp_of_ns(self.clock_ns))
         clock = self.estimator.get_clock()
         deadline = time.monotonic() + timeout_s
         while True:
@@ -260,9 +261,9 @@ class _Replay:
         index = 0
         while index < len(messages) and not stop.is_set():
             if rate > 0:
-                due_wall = wall_start + (messages[index].log_ns - first_ns) * 1e-9 / rate
+                due_wall = wall_start + ns_to_s(messages[index].log_ns - first_ns) / rate
                 self._spin(stop.is_set, min(due_wall - time.monotonic(), _CLOCK_TICK_WALL_S))
-                up_to_ns = first_ns + round((time.monotonic() - wall_start) * rate * 1e9)
+                up_to_ns = first_ns + s_to_ns((time.monotonic() - wall_start) * rate)
             else:
                 up_to_ns = messages[min(index + _WINDOW, len(messages)) - 1].log_ns
             end = index
@@ -283,7 +284,7 @@ class _Replay:
         estimator = self.estimator
         config = estimator.config
         held_s = max((entry.time_s for entry in estimator.queue), default=0.0)
-        release_ns = round((held_s + config.latency_s + config.release_period_s) * 1e9)
+        release_ns = s_to_ns(held_s + config.latency_s + config.release_period_s)
         self.advance_clock(release_ns, timeout_s)
         self.spin_until(lambda: not estimator.queue, "the estimator releasing its queue", timeout_s)
         estimator.close(self.executor)
@@ -322,8 +323,6 @@ def replay_bag(
         BagError: The bag cannot be read or holds no ranges, or ``out`` exists.
         ReplayError: A bad rate, a stuck wait or lost messages.
     """
-    import rclpy  # noqa: PLC0415
-    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
 
     out = Path(out)
     if not (math.isfinite(rate) and rate >= 0):
@@ -359,7 +358,7 @@ def replay_bag(
         raise ReplayError(
             f"messages lost: (published, recorded) {lost}; estimator took {taken} of {sent}"
         )
-    span_s = (messages[-1].log_ns - messages[0].log_ns) * 1e-9
+    span_s = ns_to_s(messages[-1].log_ns - messages[0].log_ns)
     return ReplayResult(published, recorded, wall_s, span_s)
 
 

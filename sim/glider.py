@@ -1,4 +1,5 @@
-"""The simulated glider's true motion: the report's unicycle kinematics plus a dive profile.
+"""Room: simulation (ROS-free). The simulated glider's true motion: the report's unicycle
+kinematics plus a dive profile.
 
 Horizontal motion (Techy, Morgansen, Woolsey 2010, eqs 8–13, x north, y east):
     dN/dt = Va cos ψ + Vx(t, z),   dE/dt = Va sin ψ + Vy(t, z),   dψ/dt = u(t)
@@ -22,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from lbl_estimator.errors import ConfigError
+from lbl_estimator.readers.seaglider import DiveRecord
 from lbl_estimator.types import AttitudeSample
-from sim.seaglider_files import DiveRecord
 
 __all__ = [
     "M2_PERIOD_S",

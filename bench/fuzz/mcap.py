@@ -51,7 +51,8 @@ from lbl_nodes.bagfiles.simulated import SimulatedDay, day_messages, write_simul
 from lbl_nodes.bagfiles.smooth import SMOOTHED_BAG, smooth_bag
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import BagWriter
-from lbl_nodes.params import DEFAULT_SIM_START_S, RecorderConfig
+from lbl_nodes.params import RecorderConfig
+from lbl_nodes.topics import DEFAULT_SIM_START_S
 
 __all__ = ["FORMAT", "Record", "cases", "recorded_split", "records", "run", "seed_bags"]
 
@@ -406,7 +407,7 @@ def recorded_split(folder: Path) -> tuple[bytes, bytes]:
     from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
     from std_msgs.msg import Header  # noqa: PLC0415
 
-    from lbl_nodes.recorder import RecorderNode  # noqa: PLC0415
+    from lbl_nodes.nodes.recorder import RecorderNode  # noqa: PLC0415
 
     estimator = folder / "estimator.yaml"
     estimator.write_text("tat_s: 0.021\nsound_speed:\n  constant_mps: 1478.5\n", encoding="utf-8")

@@ -43,12 +43,13 @@ import yaml
 
 from lbl_estimator.logs import Truth
 from lbl_estimator.types import AttitudeSample, Ping, Rejection
+from lbl_nodes import runtime
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.configs import config_name
 from lbl_nodes.bagfiles.scan import DECODE_ERRORS, ChannelInfo, McapScan, holds_nul, scan_mcap
 from lbl_nodes.bagfiles.typestore import lbl_typestore
 from lbl_nodes.devices.nmea import LocalTangentPlane
-from lbl_nodes.params import TOPICS
+from lbl_nodes.topics import TOPICS
 
 __all__ = [
     "DAY_TOPICS",
@@ -444,7 +445,7 @@ def decode(connection: Any, log_time_ns: int, data: bytes) -> Any:
 
 def stamp_s(header: Any) -> float:
     """A std_msgs/Header stamp in seconds."""
-    return header.stamp.sec + header.stamp.nanosec * 1e-9
+    return runtime.stamp_s(header.stamp)
 
 
 def _optional(value: float) -> float | None:

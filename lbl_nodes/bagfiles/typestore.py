@@ -14,7 +14,8 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from lbl_nodes.bagfiles.configs import CONFIG_TYPE
-from lbl_nodes.params import TOPICS, RecorderConfig
+from lbl_nodes.params import RecorderConfig
+from lbl_nodes.topics import TOPICS
 
 __all__ = ["SMOOTHED_TOPICS", "TOPIC_TYPES", "known_hash", "lbl_typestore", "type_problem"]
 

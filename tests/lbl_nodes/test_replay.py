@@ -22,8 +22,9 @@ from lbl_nodes.bagfiles.simulated import SimulatedDay, write_simulated_day
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, write_bag
 from lbl_nodes.diagnostics import node_of
-from lbl_nodes.params import TOPICS, EstimatorNodeConfig
+from lbl_nodes.params import EstimatorNodeConfig
 from lbl_nodes.replay import ReplayError, ReplayResult, main, replay_bag
+from lbl_nodes.topics import TOPICS
 
 INPUTS = (TOPICS["ranges"], TOPICS["attitude"], TOPICS["truth"])
 

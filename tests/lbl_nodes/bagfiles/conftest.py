@@ -8,7 +8,7 @@ import pytest
 from lbl_nodes.bagfiles.simulated import SimulatedDay, day_messages, write_simulated_day
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, write_bag
-from lbl_nodes.params import TOPICS
+from lbl_nodes.topics import TOPICS
 
 DAY = SimulatedDay(duration_s=1200.0, seed=3)
 

@@ -12,7 +12,7 @@ from lbl_nodes.bagfiles.read import read_day
 from lbl_nodes.bagfiles.recover import check_bag
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
 from lbl_nodes.bagfiles.write import TopicSpec, write_bag
-from lbl_nodes.params import TOPICS
+from lbl_nodes.topics import TOPICS
 
 Messages = list[tuple[str, int, bytes]]
 

@@ -20,9 +20,9 @@ from lbl_nodes.bagfiles.smooth import main as smooth_main
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import BagWriter, TopicSpec, header, serialize, time_ns, write_bag
 from lbl_nodes.devices.nmea import LocalTangentPlane
-from lbl_nodes.params import TOPICS
 from lbl_nodes.replay import main as replay_main
 from lbl_nodes.report.html import main as report_main
+from lbl_nodes.topics import TOPICS
 
 
 def _topics(*names: str) -> dict[str, TopicSpec]:

@@ -15,7 +15,7 @@ from lbl_nodes.bagfiles.smooth import SMOOTHED_BAG, main, smooth_bag
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, serialize, write_bag
 from lbl_nodes.cli import main as lbl_main
-from lbl_nodes.params import TOPICS
+from lbl_nodes.topics import TOPICS
 
 
 def test_smooth_writes_csv_and_a_bag_of_the_smoothed_track(tmp_path: Path, day_bag: Path) -> None:
