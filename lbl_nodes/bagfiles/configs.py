@@ -50,6 +50,7 @@ __all__ = [
     "CONFIG_QOS",
     "CONFIG_TYPE",
     "ESTIMATOR",
+    "UNREADABLE",
     "config_document",
     "config_name",
     "estimator_config",
@@ -61,6 +62,8 @@ __all__ = [
 CONFIG_TYPE = "std_msgs/msg/String"
 #: The configuration name of the estimator's (``lbl estimate``) configuration.
 ESTIMATOR = "estimator"
+#: The name under which ``/lbl/config`` texts that are no configuration document are kept.
+UNREADABLE = "(unreadable)"
 #: Longest configuration document read from a bag or a file, characters.
 MAX_DOCUMENT_CHARS = 2**20
 _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's when PyYAML has it
@@ -118,8 +121,12 @@ def parse_document(text: str) -> tuple[str, dict[str, Any]]:
 
 
 def config_name(text: str) -> str:
-    """The name of a ``/lbl/config`` text (BagError when it is not one)."""
-    return parse_document(text)[0]
+    """The name of a ``/lbl/config`` text, or :data:`UNREADABLE` when it is not such a document
+    (kept, so that only a command that needs the configuration refuses the bag)."""
+    try:
+        return parse_document(text)[0]
+    except BagError:
+        return UNREADABLE
 
 
 def _inline_cast(config: EstimatorConfig) -> EstimatorConfig:
@@ -178,10 +185,16 @@ def estimator_config(
 
     Raises:
         LblError: An unreadable ``config_path``; bags that recorded different estimator
-            configurations, or one this version cannot read (give ``--config``).
+            configurations, one this version cannot read, or a ``/lbl/config`` message that
+            is not a configuration document (give ``--config``).
     """
     if config_path is not None:
         return load_config(config_path), str(config_path)
+    if recorded.get(UNREADABLE):
+        raise BagError(
+            f"{len(recorded[UNREADABLE])} /lbl/config message(s) of the bags are no "
+            "configuration document (damaged or edited): give --config"
+        )
     texts = recorded.get(ESTIMATOR, ())
     if not texts:
         return config_from_mapping(), "defaults (none recorded in the bag)"

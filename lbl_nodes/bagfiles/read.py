@@ -142,7 +142,8 @@ class RecordedDay:
         start_s, end_s: First and last record time (bag log time), s.
         duplicates_dropped: Identical records seen twice (e.g. recorded by two laptops).
         configs: The configurations recorded on ``/lbl/config``: name -> the distinct YAML
-            texts, in time order (:mod:`lbl_nodes.bagfiles.configs`).
+            texts, in time order (:mod:`lbl_nodes.bagfiles.configs`; texts that are no
+            configuration document under ``UNREADABLE``).
     """
 
     pings: tuple[RecordedPing, ...]
@@ -612,7 +613,7 @@ def day_of(bags: Sequence[Bag]) -> RecordedDay:
 
     Raises:
         BagError: Undecodable messages; two different attitude records at one time; pings of
-            one node that clash; bags of different array origins; a damaged ``/lbl/config``.
+            one node that clash; bags of different array origins.
     """
     rows: dict[str, list[Any]] = {name: [] for name in DAY_TOPICS.values()}
     counts: Counter[str] = Counter()

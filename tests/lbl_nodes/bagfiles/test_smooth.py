@@ -10,7 +10,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from lbl_nodes.bagfiles.configs import load_entry
+from lbl_nodes.bagfiles.configs import ESTIMATOR, config_document, load_entry
 from lbl_nodes.bagfiles.smooth import SMOOTHED_BAG, main, smooth_bag
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, serialize, write_bag
@@ -78,21 +78,58 @@ def test_three_laptops_bags_smooth_to_the_one_days_track(
     np.testing.assert_array_equal(together[:, 1:3], alone.smoothed.x[:, :2])
 
 
+def _bag_with_configs(
+    folder: Path, messages: list[tuple[str, int, bytes]], texts: list[str]
+) -> Path:
+    """A bag of ``messages`` with ``texts`` on /lbl/config (as the recorder stores them)."""
+    string = lbl_typestore().types["std_msgs/msg/String"]
+    configs = [(TOPICS["config"], messages[0][1], serialize(string(data=t))) for t in texts]
+    together = [*configs, *messages]
+    topics = {topic: TopicSpec(TOPIC_TYPES[topic]) for topic, _, _ in together}
+    write_bag(folder, topics, together)
+    return folder
+
+
 def test_the_bags_estimator_configuration_is_used_unless_config_is_given(
     tmp_path: Path, day_topic_messages: list[tuple[str, int, bytes]]
 ) -> None:
     (tmp_path / "day.yaml").write_text("sound_speed:\n  constant_mps: 1490.0\ntat_s: 0.0205\n")
     name, text = load_entry(f"estimator {tmp_path / 'day.yaml'}")
-    config = serialize(lbl_typestore().types["std_msgs/msg/String"](data=text))
-    messages = [(TOPICS["config"], day_topic_messages[0][1], config), *day_topic_messages]
-    topics = {topic: TopicSpec(TOPIC_TYPES[topic]) for topic, _, _ in messages}
-    write_bag(tmp_path / "bag", topics, messages)
-    recorded = smooth_bag(tmp_path / "bag", tmp_path / "recorded").summary
+    bag = _bag_with_configs(tmp_path / "bag", day_topic_messages, [text])
+    recorded = smooth_bag(bag, tmp_path / "recorded").summary
     assert recorded["config_source"] == "recorded in the bag"
     assert recorded["config"]["sound_speed"]["constant_mps"] == 1490.0
     assert recorded["config"]["tat_s"] == 0.0205
     (tmp_path / "given.yaml").write_text("tat_s: 0.02\n")
-    given = smooth_bag(tmp_path / "bag", tmp_path / "given", tmp_path / "given.yaml").summary
+    given = smooth_bag(bag, tmp_path / "given", tmp_path / "given.yaml").summary
     assert given["config_source"] == str(tmp_path / "given.yaml")
     assert given["config"]["sound_speed"]["constant_mps"] != 1490.0  # the default's
     assert name == "estimator"
+
+
+def test_a_bag_whose_configuration_is_removed_or_damaged(
+    tmp_path: Path,
+    day_topic_messages: list[tuple[str, int, bytes]],
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """No /lbl/config: the defaults, said so; a /lbl/config that is not a configuration (its
+    CRC intact: written so, or edited) or one this version cannot use: one line asking for
+    --config, and --config still works (a damaged chunk: see test_read, recover first)."""
+    removed = _bag_with_configs(tmp_path / "removed", day_topic_messages, [])
+    assert main([str(removed), "--out", str(tmp_path / "a")]) == 0
+    assert "estimator configuration: defaults (none recorded in the bag)" in capsys.readouterr().out
+    (tmp_path / "given.yaml").write_text("tat_s: 0.02\n")
+    unusable = {
+        "garbled": "name: estimator\nconfig: [1, 2\n",
+        "not-a-document": "just text",
+        "unknown-key": config_document(ESTIMATOR, {"no_such_key": 1}),
+    }
+    for label, text in unusable.items():
+        bag = _bag_with_configs(tmp_path / label, day_topic_messages, [text])
+        assert main([str(bag), "--out", str(tmp_path / f"{label}-out")]) == 2, label
+        err = capsys.readouterr().err
+        assert err.startswith("lbl smooth: ") and err.count("\n") == 1 and "--config" in err
+        assert not (tmp_path / f"{label}-out").exists()
+        given = ["--config", str(tmp_path / "given.yaml")]
+        assert main([str(bag), "--out", str(tmp_path / f"{label}-given"), *given]) == 0, label
+        assert f"estimator configuration: {tmp_path / 'given.yaml'}" in capsys.readouterr().out
