@@ -311,13 +311,16 @@ def _metres(value: float | None) -> str:
     return "—" if value is None else f"{value:.2f} m"
 
 
-def _table(day: RecordedDay, result: EstimateResult | None) -> list[tuple[str, str]]:
+def _table(
+    day: RecordedDay, result: EstimateResult | None, config_source: str
+) -> list[tuple[str, str]]:
     nodes = Counter(p.ping.beacon_id for p in day.pings)
     valid = Counter(p.ping.beacon_id for p in day.pings if p.valid)
     start, end = _utc(day.start_s), _utc(day.end_s)
     rows = [
         ("Recorded", f"{start:%Y-%m-%d %H:%M:%S} to {end:%H:%M:%S} UTC"),
         ("Duration", _duration(day.end_s - day.start_s)),
+        ("Estimator configuration", config_source),
         ("Pings", f"{len(day.pings)} (" + ", ".join(
             f"node {n}: {c}" for n, c in sorted(nodes.items())) + ")"),
         ("Valid responses", f"{sum(valid.values())} (" + ", ".join(
@@ -379,7 +382,7 @@ def build_report(bags: BagPaths, config_path: str | Path | None = None) -> Repor
     """
     require_matplotlib()
     day = read_day(bags)
-    config, _ = estimator_config(day.configs, config_path)
+    config, config_source = estimator_config(day.configs, config_path)
     result: EstimateResult | None = None
     failure: str | None = None
     if not day.attitude:
@@ -412,7 +415,7 @@ def build_report(bags: BagPaths, config_path: str | Path | None = None) -> Repor
         title=f"LBL day {start:%Y-%m-%d} ({', '.join(Path(bag).name for bag in _listed(bags))})",
         headline=_headline(day, result, failure),
         figures=tuple(figures),
-        table=tuple(_table(day, result)),
+        table=tuple(_table(day, result, config_source)),
     )
 
 

@@ -44,6 +44,7 @@ def test_report_table_figures(report: Report) -> None:
     table = dict(report.table)
     assert table["Pings"].startswith("300 (node 1: 100")
     assert table["Duration"] == "0 h 20 min"
+    assert table["Estimator configuration"] == "defaults (none recorded in the bag)"
     smoother = float(table["RMSE EKF + RTS smoother"].removesuffix(" m"))
     assert smoother < float(table["RMSE EKF"].removesuffix(" m")) < 5.0
     assert "pings answered" in report.headline and "RMS" in report.headline
@@ -95,3 +96,9 @@ def test_two_laptops_bags_give_the_one_days_page(tmp_path: Path, report: Report)
     together = build_report([tmp_path / "laptop1", tmp_path / "laptop2"])
     assert together.title.endswith("(laptop1, laptop2)")
     assert together.table == report.table and together.headline == report.headline
+
+
+def test_the_page_says_which_estimator_configuration_it_used(tmp_path: Path, day_bag: Path) -> None:
+    (tmp_path / "c.yaml").write_text("tat_s: 0.021\n")
+    given = build_report(day_bag, tmp_path / "c.yaml")
+    assert dict(given.table)["Estimator configuration"] == str(tmp_path / "c.yaml")
