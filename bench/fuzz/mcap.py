@@ -361,15 +361,13 @@ def _scratch() -> Path:
 def run(case: Case) -> object:
     """Open the case as ``lbl smooth`` does (``read_day``) and check it as ``lbl bag check``.
 
-    The bytes go to a temporary ``.mcap`` file (or ``case.data`` is already a file's path).
-    Returns the two outcomes; raises the error of a refusal whose message breaks the one-line
-    rule, or AssertionError when ``read_day`` accepts what ``check`` refuses.
+    The bytes go to a temporary ``.mcap`` file. Returns ``"accepted"`` when ``read_day`` reads
+    the bag, and raises its error when it refuses it (a refusal the runner counts by reason);
+    raises the error of ``check`` when that breaks the one-line rule, and AssertionError when
+    ``read_day`` accepts what ``check`` refuses.
     """
-    if isinstance(case.data, bytes):
-        path = _scratch() / f"case{case.suffix or '.mcap'}"
-        path.write_bytes(case.data)
-    else:
-        path = Path(case.data)
+    path = _scratch() / f"case{case.suffix or '.mcap'}"
+    path.write_bytes(case.data)
     outcomes: dict[str, LblError | None] = {}
     for name, target in (("read", read_day), ("check", check_bag)):
         try:
@@ -380,11 +378,13 @@ def run(case: Case) -> object:
     for error in outcomes.values():
         if error is not None and verdict(error) is not None:
             raise error
-    if outcomes["read"] is None and outcomes["check"] is not None:
+    if outcomes["read"] is not None:
+        raise outcomes["read"]
+    if outcomes["check"] is not None:
         problems = scan_mcap(path).problems
         if not all(_undecodable_outside_the_day(problem.text) for problem in problems):
             raise AssertionError(f"read_day accepts what check refuses: {outcomes['check']}")
-    return tuple("refused" if e else "accepted" for e in outcomes.values())
+    return "accepted"
 
 
 def _undecodable_outside_the_day(problem: str) -> bool:

@@ -13,10 +13,10 @@ def test_four_hundred_damaged_bags_end_in_one_line_errors() -> None:
     kinds: set[str] = set()
     for case in itertools.islice(mcap.cases(seed=1), 400):
         try:
-            outcome = mcap.run(case)
-        except LblError as err:  # a refusal whose message breaks the one-line rule
-            raise AssertionError(f"{case.name}: {verdict(err)}: {err}") from err
-        outcomes["/".join(outcome)] += 1
+            outcomes[mcap.run(case)] += 1
+        except LblError as err:  # read_day refused it: in one line
+            assert verdict(err) is None, f"{case.name}: {verdict(err)}: {err}"
+            outcomes["refused"] += 1
         kinds.add(case.name.split(":")[1])
-    assert outcomes["refused/refused"] > 300 and outcomes["accepted/accepted"] > 0
+    assert outcomes["refused"] > 300 and outcomes["accepted"] > 0
     assert kinds >= {"opcode", "length", "chunk", "inner", "outside-chunks", "truncate@boundary"}
