@@ -69,8 +69,8 @@ def reference_messages(data: bytes) -> list[Message_]:
             elif isinstance(record, Message):
                 topic = channels.get(record.channel_id, "")
                 found.append((topic, record.log_time, bytes(record.data)))
-    except Exception:
-        pass
+    except Exception:  # any error: the independent reader stops at the damage
+        return found  # what it read before it is the reference
     return found
 
 
