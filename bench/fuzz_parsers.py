@@ -25,7 +25,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from lbl_estimator.errors import InputError
-from lbl_estimator.logs import read_attitude, read_pings
+from lbl_estimator.readers.csv_logs import read_attitude, read_pings
 from lbl_nodes.devices.framing import LineFramer
 from lbl_nodes.devices.gps_emulator import nmea_sentence
 from lbl_nodes.devices.nmea import GpsFix, NmeaIgnored, parse_nmea_line

@@ -37,7 +37,7 @@ import yaml
 from scipy import stats
 
 from lbl_estimator.errors import EstimationError, InputError
-from lbl_estimator.logs import cell_number, csv_rows
+from lbl_estimator.readers.csv_logs import cell_number, csv_rows
 
 __all__ = [
     "HEADING_COLUMNS",

@@ -4,11 +4,11 @@
                  [--truth T.csv] [--tat S] [--sound-speed M_S] [--force]
     lbl estimate --print-config
 
-Input formats: :mod:`lbl_estimator.logs`; configuration: ``default_config.yaml``; outputs:
-:mod:`lbl_estimator.outputs`. DIR is written atomically: an existing DIR is refused unless
-``--force``, and then replaced only when the new result is complete. Any error (malformed
-input, bad configuration, existing DIR, missing matplotlib, no fix to start the filter) prints
-one line to stderr and exits with status 2, leaving DIR untouched.
+Input formats: :mod:`lbl_estimator.readers.csv_logs`; configuration: ``default_config.yaml``;
+outputs: :mod:`lbl_estimator.outputs`. DIR is written atomically: an existing DIR is refused
+unless ``--force``, and then replaced only when the new result is complete. Any error
+(malformed input, bad configuration, existing DIR, missing matplotlib, no fix to start the
+filter) prints one line to stderr and exits with status 2, leaving DIR untouched.
 """
 
 from __future__ import annotations
@@ -22,7 +22,10 @@ from typing import Any
 
 from lbl_estimator.config import default_config_text, load_config, with_overrides
 from lbl_estimator.errors import exit_status
-from lbl_estimator.logs import (
+from lbl_estimator.outputs import write_result
+from lbl_estimator.pipeline import estimate
+from lbl_estimator.plots import require_matplotlib
+from lbl_estimator.readers.csv_logs import (
     ATTITUDE_COLUMNS,
     ATTITUDE_OPTIONAL_COLUMNS,
     PING_COLUMNS,
@@ -31,9 +34,6 @@ from lbl_estimator.logs import (
     read_pings,
     read_truth,
 )
-from lbl_estimator.outputs import write_result
-from lbl_estimator.pipeline import estimate
-from lbl_estimator.plots import require_matplotlib
 
 __all__ = ["main", "summary_text"]
 

@@ -25,9 +25,9 @@ from lbl_estimator.config import EstimatorConfig, config_to_mapping
 from lbl_estimator.dead_reckoning import dead_reckon
 from lbl_estimator.ekf import EkfConfig, FilterHistory, MotionModel, TrackFilter
 from lbl_estimator.errors import EstimationError
-from lbl_estimator.logs import Truth
 from lbl_estimator.outliers import RejectionCounter
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
+from lbl_estimator.readers.csv_logs import Truth
 from lbl_estimator.smoother import rts_smooth
 from lbl_estimator.static_fix import StaticFix, fix_from_ranges, group_into_cycles
 from lbl_estimator.types import AttitudeSample, Ping, RangeMeasurement, Rejection, StateIndex

@@ -32,8 +32,8 @@ import numpy as np
 import numpy.typing as npt
 
 from lbl_estimator.errors import EstimationError, InputError
-from lbl_estimator.logs import cell_integer, cell_number, csv_rows
 from lbl_estimator.ranging import slant_range_m
+from lbl_estimator.readers.csv_logs import cell_integer, cell_number, csv_rows
 from lbl_estimator.static_fix import figure_of_merit_grid
 
 __all__ = [

@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from lbl_estimator.errors import ConfigError, InputError, LblError
-from lbl_estimator.logs import cell_number, csv_rows
+from lbl_estimator.readers.csv_logs import cell_number, csv_rows
 
 __all__ = [
     "CTD_COLUMNS",

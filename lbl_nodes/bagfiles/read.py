@@ -26,7 +26,7 @@ from rosbags.interfaces import Connection
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.serde import SerdeError
 
-from lbl_estimator.logs import Truth
+from lbl_estimator.readers.csv_logs import Truth
 from lbl_estimator.types import AttitudeSample, Ping, Rejection
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.typestore import lbl_typestore, type_problem

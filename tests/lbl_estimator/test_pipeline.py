@@ -8,9 +8,9 @@ import pytest
 
 from lbl_estimator.config import config_from_mapping, load_config, with_overrides
 from lbl_estimator.errors import EstimationError
-from lbl_estimator.logs import Truth
 from lbl_estimator.pipeline import TRACK_COLUMNS, EstimateResult, estimate, position_error_m
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
+from lbl_estimator.readers.csv_logs import Truth
 from lbl_estimator.types import AttitudeSample, Ping, RangeMeasurement, Rejection, StateIndex
 from sim.section5 import Section5Run, simulate
 

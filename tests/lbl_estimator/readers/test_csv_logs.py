@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from lbl_estimator.errors import InputError
-from lbl_estimator.logs import read_attitude, read_pings, read_truth
+from lbl_estimator.readers.csv_logs import read_attitude, read_pings, read_truth
 from lbl_estimator.types import Ping
 from sim.section5 import simulate, write_csv
 

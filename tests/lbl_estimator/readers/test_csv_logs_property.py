@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lbl_estimator.errors import InputError
-from lbl_estimator.logs import (
+from lbl_estimator.readers.csv_logs import (
     ATTITUDE_COLUMNS,
     PING_COLUMNS,
     TRUTH_COLUMNS,
