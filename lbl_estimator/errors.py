@@ -1,11 +1,49 @@
-"""The project's exceptions: one root, a few subclasses with structured fields."""
+"""The project's exceptions (one root, a few subclasses with structured fields) and how a
+command reports them: :func:`exit_status` prints an error as one short line and exit status 2,
+and each repeated warning once, with its count."""
 
 from __future__ import annotations
 
+import logging
 import sys
 from collections.abc import Callable
 
-__all__ = ["ConfigError", "EstimationError", "InputError", "LblError", "exit_status"]
+__all__ = [
+    "MAX_MESSAGE_CHARS",
+    "ConfigError",
+    "EstimationError",
+    "InputError",
+    "LblError",
+    "ReadError",
+    "WarningSummary",
+    "excerpt",
+    "exit_status",
+    "one_line",
+]
+
+#: Longest error or warning line a command prints, characters.
+MAX_MESSAGE_CHARS = 200
+
+#: Longest excerpt of the input an error message quotes, characters.
+EXCERPT_CHARS = 40
+
+
+def excerpt(value: str | bytes, limit: int = EXCERPT_CHARS) -> str:
+    """``repr`` of a piece of input, cut to about ``limit`` characters (its length said)."""
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}… ({len(value)} {'bytes' if isinstance(value, bytes) else 'chars'})"
+
+
+def one_line(message: str, limit: int = MAX_MESSAGE_CHARS) -> str:
+    """``message`` on one line, at most ``limit`` characters (the middle elided)."""
+    text = " ".join(message.split())
+    if len(text) <= limit:
+        return text
+    head = limit * 2 // 3
+    tail = limit - head - 3
+    return f"{text[:head]} … {text[-tail:]}"
 
 
 class LblError(Exception):
@@ -20,7 +58,23 @@ class InputError(LblError):
         self.line = line
         self.column = column
         self.reason = reason
-        super().__init__(f"{path}, line {line}, column {column!r}: {reason}")
+        super().__init__(f"{path}, line {line}, column {excerpt(column)}: {reason}")
+
+
+class ReadError(LblError):
+    """An input that cannot be read as its format: names the file or port, where (a 0-based
+    byte offset or a 1-based line, when known) and the problem."""
+
+    def __init__(
+        self, source: str, reason: str, *, offset: int | None = None, line: int | None = None
+    ) -> None:
+        self.source = source
+        self.reason = reason
+        self.offset = offset
+        self.line = line
+        where = "" if offset is None else f", byte {offset}"
+        where += "" if line is None else f", line {line}"
+        super().__init__(f"{source}{where}: {reason}")
 
 
 class ConfigError(LblError):
@@ -36,12 +90,50 @@ class EstimationError(LblError):
     """An estimator cannot produce a result (e.g. too few beacons for a fix)."""
 
 
+class WarningSummary(logging.Handler):
+    """Collects a command's warnings: each message (by its logging template) once, counted.
+
+    A degenerate situation met on every ranging cycle is then one line with a count instead of
+    hundreds of lines, whatever module warns about it.
+    """
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self._first: dict[tuple[str, int, str], tuple[str, int]] = {}
+
+    def emit(self, record: logging.LogRecord) -> None:
+        key = (record.name, record.levelno, str(record.msg))
+        first, count = self._first.get(key, (None, 0))
+        self._first[key] = (record.getMessage() if first is None else first, count + 1)
+
+    def lines(self, prog: str) -> list[str]:
+        """One line per distinct warning, in order of first appearance."""
+        lines = []
+        for (_, level, _), (message, count) in self._first.items():
+            times = f" ({count} times, the first shown)" if count > 1 else ""
+            name = logging.getLevelName(level).lower()
+            lines.append(f"{prog}: {name}: {one_line(message, MAX_MESSAGE_CHARS - 40)}{times}")
+        return lines
+
+
 def exit_status(prog: str, run: Callable[[], object]) -> int:
-    """Run a command's body: 0, or 2 after one line on stderr for a project or OS error."""
+    """Run a command's body: 0, or 2 after one line on stderr for a project or OS error.
+
+    Warnings logged meanwhile are printed at the end, each once with its count.
+    """
+    summary = WarningSummary()
+    root = logging.getLogger()
+    root.addHandler(summary)
     try:
         run()
     except (LblError, OSError) as err:
-        message = str(err).replace("\n", " ")
-        print(f"{prog}: error: {message}", file=sys.stderr)
-        return 2
-    return 0
+        status, error = 2, f"{prog}: error: {one_line(str(err))}"
+    else:
+        status, error = 0, None
+    finally:
+        root.removeHandler(summary)
+        for line in summary.lines(prog):
+            print(line, file=sys.stderr)
+    if error is not None:
+        print(error, file=sys.stderr)
+    return status

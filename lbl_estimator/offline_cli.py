@@ -14,7 +14,6 @@ filter) prints one line to stderr and exits with status 2, leaving DIR untouched
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -126,7 +125,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     missing = [f"--{name}" for name in ("ranges", "attitude", "out") if getattr(args, name) is None]
     if missing:
         parser.error(f"the following arguments are required: {', '.join(missing)}")
-    logging.basicConfig(level=logging.WARNING, format=f"{_PROG}: %(levelname)s: %(message)s")
     return exit_status(_PROG, lambda: _run(args))
 
 
