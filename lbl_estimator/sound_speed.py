@@ -286,8 +286,9 @@ class SoundSpeedProfile:
         Depths must be strictly increasing (bin a raw cast first).
 
         Raises:
-            InputError: Missing column, unparsable or non-finite value, non-increasing depth;
-                names the file, the 1-based line and the column.
+            InputError: Missing column, unparsable, non-finite or implausible value (see
+                ``readers.csv_logs.COLUMN_RANGES``), non-increasing depth; names the file, the
+                1-based line and the column. ReadError: the file cannot be read.
         """
         path = Path(path)
         table: list[tuple[float, ...]] = []

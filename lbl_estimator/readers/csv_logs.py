@@ -1,4 +1,5 @@
-"""Readers for the logged CSV files that ``lbl estimate`` takes.
+"""Readers for the logged CSV files that ``lbl estimate`` takes (readers room), and the CSV
+row helpers the other tables (CTD casts, beacons, calibration runs) are read with.
 
 Formats (header line first, one record a line, blank lines skipped):
 
@@ -10,12 +11,18 @@ Formats (header line first, one record a line, blank lines skipped):
   Time strictly increasing.
 
 Every malformed value raises :class:`~lbl_estimator.errors.InputError` naming the file, the
-1-based line and the column. Units: s, m, degrees in the files; radians in the records.
+1-based line and the column; so does a number outside its column's plausible range
+(:data:`COLUMN_RANGES`: a position of 1e308 m is a broken log, not a place). The file is read
+through :func:`~lbl_estimator.readers.text_input.read_bytes` (at most :data:`MAX_CSV_BYTES`, a
+FIFO or device waited on at most its timeout), whose failures are a
+:class:`~lbl_estimator.errors.ReadError`. Units: s, m, degrees in the files; radians in the
+records.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import math
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -23,12 +30,15 @@ from typing import NamedTuple, TypeVar
 
 import numpy as np
 
-from lbl_estimator.errors import InputError
+from lbl_estimator.errors import InputError, excerpt
+from lbl_estimator.readers.text_input import DEFAULT_MAX_BYTES, read_bytes
 from lbl_estimator.types import AttitudeSample, Ping
 
 __all__ = [
     "ATTITUDE_COLUMNS",
     "ATTITUDE_OPTIONAL_COLUMNS",
+    "COLUMN_RANGES",
+    "MAX_CSV_BYTES",
     "PING_COLUMNS",
     "TRUTH_COLUMNS",
     "TRUTH_OPTIONAL_COLUMNS",
@@ -47,6 +57,36 @@ ATTITUDE_COLUMNS = ("time_s", "depth_m", "heading_deg")
 ATTITUDE_OPTIONAL_COLUMNS = ("roll_deg", "pitch_deg", "turn_rate_dps")
 TRUTH_COLUMNS = ("time_s", "north_m", "east_m")
 TRUTH_OPTIONAL_COLUMNS = ("speed_mps", "current_north_mps", "current_east_mps")
+
+#: Largest CSV file read, bytes.
+MAX_CSV_BYTES = DEFAULT_MAX_BYTES
+
+_POSITION_M = (-1.0e7, 1.0e7)  # 10,000 km: beyond it a local frame is not local
+_DEPTH_M = (-1.0e3, 1.2e4)  # positive down; the deepest ocean is 11 km
+_SPEED_MPS = (-100.0, 100.0)
+#: Plausible (low, high) of every numeric column the project's CSV tables have, in the
+#: column's unit; a number outside is an InputError where it is read.
+COLUMN_RANGES: dict[str, tuple[float, float]] = {
+    "time_s": (-1.0e10, 1.0e10),  # ±317 years about the epoch: GPS times and relative times
+    "beacon_id": (0, 2**31 - 1),
+    "beacon_north_m": _POSITION_M,
+    "beacon_east_m": _POSITION_M,
+    "north_m": _POSITION_M,
+    "east_m": _POSITION_M,
+    "beacon_depth_m": _DEPTH_M,
+    "depth_m": _DEPTH_M,
+    "distance_m": (0.0, 1.0e6),
+    "rtt_s": (0.0, 3600.0),
+    "heading_deg": (-3600.0, 3600.0),  # ten turns either way; logs use 0..360 or ±180
+    "roll_deg": (-180.0, 180.0),
+    "pitch_deg": (-180.0, 180.0),
+    "turn_rate_dps": (-360.0, 360.0),
+    "speed_mps": _SPEED_MPS,
+    "current_north_mps": _SPEED_MPS,
+    "current_east_mps": _SPEED_MPS,
+    "temperature_c": (-5.0, 50.0),
+    "salinity_psu": (0.0, 60.0),
+}
 
 
 class Truth(NamedTuple):
@@ -107,7 +147,8 @@ def _check_header(
             raise InputError(name, line, column, "column appears twice")
     for column in required:
         if column not in columns:
-            raise InputError(name, line, column, f"missing column (header: {','.join(columns)})")
+            header = excerpt(",".join(columns), 80)
+            raise InputError(name, line, column, f"missing column (header: {header})")
 
 
 def csv_rows(
@@ -124,13 +165,14 @@ def csv_rows(
     starting with ``comment_prefix`` (when given) are skipped. Bytes that are not UTF-8 are kept
     as lone surrogates, so they fail the number check of their column (or the header check) with
     the exact line; a leading byte-order mark is skipped.
+
+    Raises:
+        ReadError: the file cannot be read, or is larger than :data:`MAX_CSV_BYTES`.
+        InputError: a malformed header or row.
     """
     name = str(path)
-    try:
-        stream = path.open(newline="", encoding="utf-8-sig", errors="surrogateescape")
-    except OSError as err:
-        raise InputError(name, 0, "", f"cannot open: {err.strerror}") from err
-    with stream:
+    data = read_bytes(path, max_bytes=MAX_CSV_BYTES)
+    with io.StringIO(data.decode("utf-8-sig", errors="surrogateescape"), newline="") as stream:
         reader = csv.reader(stream)
         records: Iterator[list[str]] = _records(name, reader, lambda: reader.line_num)
         if comment_prefix is not None:
@@ -163,15 +205,24 @@ def csv_rows(
             raise InputError(name, header_line + 1, "", "no data rows after the header")
 
 
+def _check_range(path: Path, row: CsvRow, column: str, value: float) -> None:
+    low, high = COLUMN_RANGES.get(column, (-math.inf, math.inf))
+    if not low <= value <= high:
+        reason = f"{value:g} outside the plausible range [{low:g}, {high:g}]"
+        raise InputError(str(path), row.line, column, reason)
+
+
 def cell_number(path: Path, row: CsvRow, column: str) -> float:
-    """The finite number in ``column`` of ``row``; InputError naming file, line and column."""
+    """The finite number in ``column`` of ``row``, within :data:`COLUMN_RANGES` for a column
+    listed there; InputError naming file, line and column."""
     text = row.cells[column]
     try:
         value = float(text)
     except ValueError as err:
-        raise InputError(str(path), row.line, column, f"not a number: {text!r}") from err
+        raise InputError(str(path), row.line, column, f"not a number: {excerpt(text)}") from err
     if not math.isfinite(value):
-        raise InputError(str(path), row.line, column, f"not a finite number: {text!r}")
+        raise InputError(str(path), row.line, column, f"not a finite number: {excerpt(text)}")
+    _check_range(path, row, column, value)
     return value
 
 
@@ -182,12 +233,17 @@ def _optional_number(path: Path, row: CsvRow, column: str) -> float | None:
 
 
 def cell_integer(path: Path, row: CsvRow, column: str) -> int:
-    """The integer in ``column`` of ``row``; InputError naming file, line and column."""
+    """The integer in ``column`` of ``row``, within :data:`COLUMN_RANGES` for a column listed
+    there; InputError naming file, line and column."""
     text = row.cells[column]
     try:
-        return int(text)
-    except ValueError as err:
-        raise InputError(str(path), row.line, column, f"not an integer: {text!r}") from err
+        value = int(text) if len(text) <= 20 else None
+    except ValueError:
+        value = None
+    if value is None:
+        raise InputError(str(path), row.line, column, f"not an integer: {excerpt(text)}")
+    _check_range(path, row, column, value)
+    return value
 
 
 def _check_time(

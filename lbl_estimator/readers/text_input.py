@@ -66,10 +66,10 @@ def _read_stream(name: str, fd: int, max_bytes: int, timeout_s: float) -> bytes:
 
 
 def read_bytes(
-    path: str | Path, *, max_bytes: int = DEFAULT_MAX_BYTES, timeout_s: float = DEFAULT_TIMEOUT_S
+    path: str | Path, *, max_bytes: int = DEFAULT_MAX_BYTES, timeout_s: float | None = None
 ) -> bytes:
     """All bytes of ``path`` (at most ``max_bytes``; a FIFO or device waited on at most
-    ``timeout_s`` at a time).
+    ``timeout_s`` at a time, None: :data:`DEFAULT_TIMEOUT_S`).
 
     Raises:
         ReadError: cannot open or read, a folder, too large, or no data in time.
@@ -84,7 +84,8 @@ def read_bytes(
         if stat.S_ISDIR(info.st_mode):
             raise ReadError(name, "is a folder, not a file")
         if not stat.S_ISREG(info.st_mode):
-            return _read_stream(name, fd, max_bytes, timeout_s)
+            wait_s = DEFAULT_TIMEOUT_S if timeout_s is None else timeout_s
+            return _read_stream(name, fd, max_bytes, wait_s)
         if info.st_size > max_bytes:
             raise ReadError(name, f"{info.st_size} bytes; more than {max_bytes} are refused")
         os.set_blocking(fd, True)
@@ -109,7 +110,7 @@ def decode_utf8(name: str, data: bytes) -> str:
 
 
 def read_text(
-    path: str | Path, *, max_bytes: int = DEFAULT_MAX_BYTES, timeout_s: float = DEFAULT_TIMEOUT_S
+    path: str | Path, *, max_bytes: int = DEFAULT_MAX_BYTES, timeout_s: float | None = None
 ) -> str:
     """:func:`read_bytes` decoded as UTF-8 (:func:`decode_utf8`)."""
     return decode_utf8(str(path), read_bytes(path, max_bytes=max_bytes, timeout_s=timeout_s))

@@ -19,7 +19,7 @@ from typing import Any
 import yaml
 
 from lbl_estimator.errors import ReadError, excerpt, one_line
-from lbl_estimator.readers.text_input import DEFAULT_TIMEOUT_S, read_text
+from lbl_estimator.readers.text_input import read_text
 
 __all__ = ["MAX_DEPTH", "MAX_YAML_BYTES", "load_yaml"]
 
@@ -121,7 +121,7 @@ def load_yaml(
     *,
     max_bytes: int = MAX_YAML_BYTES,
     max_depth: int = MAX_DEPTH,
-    timeout_s: float = DEFAULT_TIMEOUT_S,
+    timeout_s: float | None = None,
 ) -> Any:
     """The data of one YAML document (None for an empty file), read within the bounds above.
 

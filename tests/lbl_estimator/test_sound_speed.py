@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from lbl_estimator.errors import ConfigError, InputError
+from lbl_estimator.errors import ConfigError, InputError, ReadError
 from lbl_estimator.sound_speed import (
     ConstantSoundSpeed,
     SoundSpeedDomainError,
@@ -127,8 +127,10 @@ def test_from_csv_round_trip(tmp_path):
         ("depth_m,temperature_c,salinity_psu\n1,2,30\n1,2,30\n", 3, "depth_m"),
         ("depth_m,temperature_c,salinity_psu\n1,2\n", 2, "salinity_psu"),
         ("depth_m,temperature_c,salinity_psu\n1,nan,30\n", 2, "temperature_c"),
+        ("depth_m,temperature_c,salinity_psu\n1,1e308,30\n", 2, "temperature_c"),
+        ("depth_m,temperature_c,salinity_psu\n1e300,10,30\n", 2, "depth_m"),
     ],
-    ids=["missing-column", "not-a-number", "depth-not-increasing", "short-row", "nan"],
+    ids=["missing-column", "not-number", "depth-not-increasing", "short-row", "nan", "hot", "deep"],
 )
 def test_from_csv_errors_name_line_and_column(tmp_path, text, line, column):
     path = tmp_path / "bad.csv"
@@ -136,3 +138,9 @@ def test_from_csv_errors_name_line_and_column(tmp_path, text, line, column):
     with pytest.raises(InputError) as info:
         SoundSpeedProfile.from_csv(path)
     assert (info.value.path, info.value.line, info.value.column) == (str(path), line, column)
+
+
+def test_dev_zero_as_a_ctd_table_is_refused_at_the_size_limit(monkeypatch):
+    monkeypatch.setattr("lbl_estimator.readers.csv_logs.MAX_CSV_BYTES", 10**6)
+    with pytest.raises(ReadError, match="more than 1000000 bytes"):
+        SoundSpeedProfile.from_csv("/dev/zero")  # was MemoryError

@@ -1,12 +1,13 @@
 """The CSV readers accept the documented formats and name the line and column of bad input."""
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from lbl_estimator.errors import InputError
+from lbl_estimator.errors import MAX_MESSAGE_CHARS, InputError, ReadError
 from lbl_estimator.readers.csv_logs import read_attitude, read_pings, read_truth
 from lbl_estimator.types import Ping
 from sim.section5 import simulate, write_csv
@@ -95,6 +96,56 @@ def test_malformed_input_names_line_and_column(
     assert str(path) in str(caught.value)
 
 
-def test_missing_file_is_an_input_error(tmp_path: Path) -> None:
-    with pytest.raises(InputError, match="cannot open"):
+def test_missing_file_is_a_read_error(tmp_path: Path) -> None:
+    with pytest.raises(ReadError, match="cannot open"):
         read_pings(tmp_path / "absent.csv")
+
+
+def test_dev_zero_as_a_log_is_refused_at_the_size_limit(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("lbl_estimator.readers.csv_logs.MAX_CSV_BYTES", 10**6)
+    with pytest.raises(ReadError, match="more than 1000000 bytes") as caught:
+        read_attitude("/dev/zero")  # was MemoryError: a line without end, read whole
+    assert caught.value.source == "/dev/zero"
+
+
+@pytest.mark.timeout(30)
+def test_fifo_without_a_writer_is_an_error_not_a_hang(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr("lbl_estimator.readers.text_input.DEFAULT_TIMEOUT_S", 0.2)
+    fifo = tmp_path / "ranges.csv"
+    os.mkfifo(fifo)
+    with pytest.raises(ReadError, match=r"no data for 0\.2 s"):
+        read_pings(fifo)  # was: waits forever
+
+
+@pytest.mark.parametrize(
+    ("reader", "row", "column"),
+    [
+        (read_truth, "0,1e308,2", "north_m"),
+        (read_truth, "0,1,-2e7", "east_m"),
+        (read_pings, "0,1,1000,0,5,7200", "rtt_s"),
+        (read_pings, "0,1,1000,0,-5e3,1.3", "beacon_depth_m"),
+        (read_pings, "0,99999999999,1000,0,5,1.3", "beacon_id"),
+        (read_pings, "1e300,1,1000,0,5,1.3", "time_s"),
+        (read_attitude, "0,20,1e9", "heading_deg"),
+    ],
+    ids=["truth-1e308", "truth-far", "rtt-hour", "depth-above", "id", "time", "heading"],
+)
+def test_numbers_beyond_their_column_range_are_refused_where_read(
+    tmp_path: Path, reader, row: str, column: str
+) -> None:
+    header = {read_truth: "time_s,north_m,east_m", read_pings: PING_HEADER}.get(
+        reader, "time_s,depth_m,heading_deg"
+    )
+    path = write(tmp_path, f"{header}\n{row}\n")
+    with pytest.raises(InputError, match="outside the plausible range") as caught:
+        reader(path)
+    assert (caught.value.line, caught.value.column) == (2, column)
+
+
+def test_an_enormous_cell_is_quoted_shortened(tmp_path: Path) -> None:
+    path = write(tmp_path, f"{PING_HEADER}\n0,1,1000,0,5,{'7' * 5000}x\n")
+    with pytest.raises(InputError, match="not a number") as caught:
+        read_pings(path)
+    assert len(str(caught.value)) <= MAX_MESSAGE_CHARS

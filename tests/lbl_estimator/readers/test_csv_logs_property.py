@@ -155,7 +155,7 @@ def test_byte_order_mark_is_skipped(scratch):
         st.tuples(
             st.floats(min_value=0.0, max_value=1e6),
             st.integers(min_value=0, max_value=255),
-            st.floats(allow_nan=False, allow_infinity=False, width=32),
+            st.floats(min_value=-1e7, max_value=1e7, width=32),
             st.one_of(st.none(), st.floats(min_value=1e-3, max_value=4.0)),
         ),
         min_size=1,
