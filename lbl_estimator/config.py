@@ -17,6 +17,7 @@ from typing import Any
 import yaml
 
 from lbl_estimator.errors import ConfigError
+from lbl_estimator.readers.yaml_input import load_yaml
 from lbl_estimator.sound_speed import (
     ConstantSoundSpeed,
     SoundSpeedEquation,
@@ -357,7 +358,7 @@ def load_config(path: str | Path | None = None) -> EstimatorConfig:
         return config_from_mapping()
     path = Path(path)
     try:
-        user = yaml.safe_load(path.read_text(encoding="utf-8"))
+        user = load_yaml(path)
     except OSError as err:
         raise ConfigError(str(path), f"cannot read: {err.strerror}") from err
     except yaml.YAMLError as err:

@@ -83,7 +83,8 @@ class ConfigError(LblError):
     def __init__(self, key: str, reason: str) -> None:
         self.key = key
         self.reason = reason
-        super().__init__(f"configuration key {key!r}: {reason}")
+        # Both may quote the input (an unknown key, a wrong value): shortened.
+        super().__init__(f"configuration key {excerpt(key, 80)}: {one_line(reason, 100)}")
 
 
 class EstimationError(LblError):

@@ -51,6 +51,7 @@ from typing import Any, NamedTuple
 import yaml
 
 from lbl_estimator.errors import ConfigError, LblError
+from lbl_estimator.readers.yaml_input import load_yaml
 from lbl_estimator.types import Rejection
 
 __all__ = [
@@ -184,7 +185,7 @@ def parse_faults(data: Any, nodes: int = 3, source: str = "faults") -> tuple[Fau
 def load_faults(path: str | Path, nodes: int = 3) -> tuple[Fault, ...]:
     """Read FAULTS.yaml (see the module docstring). ConfigError names the bad entry."""
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        data = load_yaml(path)
     except (OSError, yaml.YAMLError) as err:
         raise ConfigError(str(path), f"cannot read: {err}") from err
     return parse_faults(data, nodes, str(path))

@@ -21,6 +21,7 @@ from typing import Any, TypeVar
 import yaml
 
 from lbl_estimator.errors import ConfigError
+from lbl_estimator.readers.yaml_input import load_yaml
 from lbl_nodes.ranging_schedule import ScheduleConfig, validate_schedule_config
 
 __all__ = [
@@ -305,7 +306,7 @@ def load_node_config(cls: type[C], path: str | Path | None) -> C:
     if path is None:
         return config_from_mapping(cls, {})
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        data = load_yaml(path)
     except (OSError, yaml.YAMLError) as err:
         raise ConfigError(str(path), f"cannot read: {err}") from err
     if data is not None and not isinstance(data, dict):

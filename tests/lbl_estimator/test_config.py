@@ -1,5 +1,6 @@
 """The configuration: documented defaults, YAML merging, validation naming the key."""
 
+import os
 from pathlib import Path
 
 import pytest
@@ -13,7 +14,7 @@ from lbl_estimator.config import (
     sound_speed_model,
     with_overrides,
 )
-from lbl_estimator.errors import ConfigError
+from lbl_estimator.errors import MAX_MESSAGE_CHARS, ConfigError, LblError, ReadError
 from lbl_estimator.sound_speed import ConstantSoundSpeed, SoundSpeedProfile
 
 
@@ -121,5 +122,56 @@ def test_invalid_values_name_the_key(user: dict, key: str) -> None:
 def test_bad_yaml_names_the_file(tmp_path: Path) -> None:
     path = tmp_path / "c.yaml"
     path.write_text("tat_s: [0.02\n")
-    with pytest.raises(ConfigError, match=r"c\.yaml"):
+    with pytest.raises(LblError, match=r"c\.yaml"):
         load_config(path)
+
+
+def _alias_bomb(levels: int) -> str:
+    lines = ["a0: &a0 [1, 1, 1, 1, 1, 1, 1, 1, 1]"]
+    lines += [f"a{k}: &a{k} [{', '.join([f'*a{k - 1}'] * 9)}]" for k in range(1, levels)]
+    return "\n".join(lines) + f"\ntat_s: *a{levels - 1}\n"
+
+
+@pytest.mark.parametrize(
+    ("content", "found"),
+    [
+        (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR", "byte 0: not UTF-8"),  # UnicodeDecodeError
+        (b"tat_s: " + b"9" * 400 + b"\n", "line 1: integer of 400 characters"),  # OverflowError
+        (b"tat_s: " + b"[" * 5000 + b"]" * 5000 + b"\n", "line 1: nested deeper"),  # Recursion
+        (_alias_bomb(4).encode(), "line 2: alias *a0 refused"),  # a 40 kB message (9 levels: 312 M)
+    ],
+    ids=["binary", "huge-integer", "deep-nesting", "alias-bomb"],
+)
+def test_hostile_yaml_is_one_short_error_naming_file_and_line(
+    tmp_path: Path, content: bytes, found: str
+) -> None:
+    path = tmp_path / "c.yaml"
+    path.write_bytes(content)
+    with pytest.raises(LblError) as caught:
+        load_config(path)
+    message = str(caught.value)
+    assert message.startswith(f"{path}, ") and found in message
+    assert len(message) <= MAX_MESSAGE_CHARS
+
+
+@pytest.mark.timeout(30)
+def test_a_fifo_without_a_writer_as_config_is_an_error_not_a_hang(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr("lbl_estimator.readers.text_input.DEFAULT_TIMEOUT_S", 0.2)
+    fifo = tmp_path / "c.yaml"
+    os.mkfifo(fifo)
+    with pytest.raises(ReadError, match="no data for"):
+        load_config(fifo)
+
+
+def test_exponent_without_a_dot_is_a_number(tmp_path: Path) -> None:
+    path = tmp_path / "c.yaml"
+    path.write_text("noise:\n  heading_variance_rad2: 1e-05\n")  # YAML 1.1: the string '1e-05'
+    assert load_config(path).noise.heading_variance_rad2 == 1e-05
+
+
+def test_a_wrong_value_is_quoted_shortened() -> None:
+    with pytest.raises(ConfigError) as caught:
+        config_from_mapping({"tat_s": list(range(100_000))})
+    assert caught.value.key == "tat_s" and len(str(caught.value)) <= MAX_MESSAGE_CHARS

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from lbl_estimator.errors import ConfigError
+from lbl_estimator.errors import ConfigError, ReadError
 from lbl_nodes import params
 
 CONFIG_FILES = {
@@ -78,10 +78,29 @@ def test_invalid_values_name_the_key(cls: type, values: dict, key: str) -> None:
     assert info.value.key == key
 
 
-def test_unreadable_file_is_a_config_error(tmp_path: Path) -> None:
+def test_unreadable_file_is_a_project_error(tmp_path: Path) -> None:
     path = tmp_path / "bad.yaml"
     path.write_text("- a list\n", encoding="utf-8")
     with pytest.raises(ConfigError):
         params.load_node_config(params.RecorderConfig, path)
-    with pytest.raises(ConfigError):
+    with pytest.raises(ReadError, match=r"missing\.yaml: cannot open"):
         params.load_node_config(params.RecorderConfig, tmp_path / "missing.yaml")
+
+
+@pytest.mark.parametrize(
+    ("content", "found"),
+    [
+        (b"node_id: 3\n\xff\xfe", "byte 11: not UTF-8"),
+        (b"node_id: &n 3\ndeck_box_threshold: *n\n", "line 2: alias *n refused"),
+        (b"node_id: " + b"9" * 400 + b"\n", "line 1: integer of 400 characters"),
+    ],
+    ids=["binary", "alias", "huge-integer"],
+)
+def test_hostile_node_yaml_is_a_read_error_naming_file_and_line(
+    tmp_path: Path, content: bytes, found: str
+) -> None:
+    path = tmp_path / "node.yaml"
+    path.write_bytes(content)
+    with pytest.raises(ReadError) as caught:
+        params.load_node_config(params.RangingNodeConfig, path)
+    assert str(caught.value).startswith(f"{path}, ") and found in str(caught.value)
