@@ -11,8 +11,6 @@ import time
 from collections import deque
 from typing import Protocol
 
-import serial
-
 from lbl_estimator.errors import LblError
 
 __all__ = [
@@ -111,8 +109,10 @@ class SerialPortLike(Protocol):
 class PortLineReader:
     """Complete lines from a serial port, waiting at most until a monotonic deadline.
 
-    Port errors become :class:`DeviceError` naming ``device``. Overlong lines are discarded by
-    the framer and counted in :attr:`overlong_lines` (cumulative).
+    Port errors become :class:`DeviceError` naming ``device``: pyserial's ``SerialException``
+    and the ``OSError`` it lets through unwrapped (``in_waiting`` on a pty whose other side is
+    gone raises ``EIO``). Overlong lines are discarded by the framer and counted in
+    :attr:`overlong_lines` (cumulative).
     """
 
     def __init__(
@@ -153,7 +153,7 @@ class PortLineReader:
                         return None
                     self.port.timeout = remaining
                     chunk = self.port.read(1)
-            except serial.SerialException as err:
+            except OSError as err:  # SerialException is one
                 raise DeviceError(self.device, f"read failed: {err}") from err
             self._lines.extend(self._framer.feed(chunk))
         return self._lines.popleft()
@@ -163,7 +163,7 @@ class PortLineReader:
         try:
             waiting = self.port.in_waiting
             stale = self.port.read(waiting) if waiting else b""
-        except serial.SerialException as err:
+        except OSError as err:  # SerialException is one
             raise DeviceError(self.device, f"read failed: {err}") from err
         dropped = len(stale) + len(self._framer.pending) + sum(map(len, self._lines))
         self._lines.clear()
@@ -175,5 +175,5 @@ class PortLineReader:
         try:
             self.port.write(data)
             self.port.flush()
-        except serial.SerialException as err:
+        except OSError as err:  # SerialException is one
             raise DeviceError(self.device, f"write failed: {err}", data) from err

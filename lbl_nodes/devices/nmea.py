@@ -3,9 +3,15 @@
 ``parse_nmea_line`` turns one line into a :class:`GpsFix` (from ``$--RMC`` or ``$--GGA``),
 an :class:`NmeaIgnored` (any other well-formed sentence: GSA, GSV, PGRMT, ...) or an
 :class:`NmeaRejection` (bad checksum, garbage, impossible field). It never raises.
-:class:`NmeaReader` frames lines from a port and keeps the counts. pynmea2 checks the
-checksum and identifies the sentence; the fields are converted and range-checked here because
-pynmea2 returns unconvertible fields unchanged instead of failing.
+:class:`NmeaReader` frames lines from a port and keeps the counts; a line the parser fails on
+(a defect, never expected) is a counted rejection too, so a GPS cannot stop its reader.
+
+The sentence syntax, the checksum and the address are checked here; pynmea2 gives only the
+RMC and GGA field layouts and its time-of-day conversion. Its parser is not used: it hands
+other sentences to per-maker constructors that index fields unchecked (``$PASHR*..`` raised
+``IndexError``) and trusts the ``sentence_type`` they set (``$PTNL,RMC,...`` came back as an
+"RMC" without RMC fields). The fields are converted and range-checked here because pynmea2
+returns unconvertible fields unchanged instead of failing.
 
 Times are UTC as NMEA reports them (GPS time minus the leap seconds), to the resolution the
 receiver sends (whole seconds on the 17x).
@@ -20,6 +26,7 @@ import enum
 import functools
 import logging
 import math
+import re
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -80,10 +87,11 @@ class NmeaFault(enum.Enum):
 
     NOT_ASCII = "not_ascii"
     CHECKSUM = "checksum"
-    GARBAGE = "garbage"  # pynmea2 ParseError: not a sentence at all
+    GARBAGE = "garbage"  # not a sentence at all
     BAD_FIELD = "bad_field"  # a sentence we use, with a missing or impossible field
     NO_DATE = "no_date"  # GGA before any RMC supplied the date
     OVERLONG = "overlong_line"
+    PARSER_FAILURE = "parser_failure"  # the parser raised (a defect): counted, logged, skipped
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,12 +130,23 @@ def _degrees(value: str, hemisphere: str, degree_digits: int, limit: float) -> f
     return -degrees if negative else degrees
 
 
-def _raw_fields(message: pynmea2.NMEASentence, *names: str) -> list[str]:
-    """The named fields' text as received ('' for a sentence too short for one). Read once
-    here: pynmea2's attribute access converts the field on every read, and returns the text
-    unchanged when its conversion fails."""
-    index, data = type(message).name_to_idx, message.data
-    return [str(data[i]) if (i := index[name]) < len(data) else "" for name in names]
+#: ``$``, the body (address, then comma-separated fields) and ``*`` with the checksum.
+_SENTENCE = re.compile(r"\$(?P<body>(?P<address>[A-Z0-9]{1,16})(?:,[^$*]*)?)(?:\*(?P<sum>.*))?")
+#: The sentences used: a two-letter talker (GP, GN, ...) and RMC or GGA.
+_USED_ADDRESS = re.compile(r"[A-Z]{2}(?P<type>RMC|GGA)")
+#: Field layouts (name -> index), pynmea2's.
+_LAYOUTS = {"RMC": pynmea2.RMC.name_to_idx, "GGA": pynmea2.GGA.name_to_idx}
+
+
+def _checksum(body: str) -> int:
+    """XOR of the characters between ``$`` and ``*``."""
+    return functools.reduce(lambda total, char: total ^ ord(char), body, 0)
+
+
+def _raw_fields(sentence_type: str, data: list[str], *names: str) -> list[str]:
+    """The named fields' text as received ('' for a sentence too short for one)."""
+    index = _LAYOUTS[sentence_type]
+    return [data[i] if (i := index[name]) < len(data) else "" for name in names]
 
 
 def _time_of_day(hhmmss: str) -> dt.time | None:
@@ -186,28 +205,28 @@ def parse_nmea_line(
         text = raw.decode("ascii")
     except UnicodeDecodeError:
         return NmeaRejection(NmeaFault.NOT_ASCII, raw, "bytes outside ASCII")
-    try:
-        message = pynmea2.parse(text, check=True)
-    except pynmea2.ChecksumError as err:
-        return NmeaRejection(NmeaFault.CHECKSUM, raw, str(err.args[0]))
-    except pynmea2.SentenceTypeError:
-        return NmeaIgnored(text.split(",", 1)[0].lstrip("$"), raw)
-    except pynmea2.ParseError as err:
-        return NmeaRejection(NmeaFault.GARBAGE, raw, str(err.args[0]))
-    sentence_type = getattr(message, "sentence_type", "")
-    if sentence_type not in ("RMC", "GGA"):
-        return NmeaIgnored(text.split(",", 1)[0].lstrip("$"), raw)
-    return _fix_from(message, sentence_type, raw, date)
+    sentence = _SENTENCE.fullmatch(text)
+    if sentence is None:
+        return NmeaRejection(NmeaFault.GARBAGE, raw, "not an NMEA sentence")
+    body, checksum = sentence["body"], sentence["sum"]
+    if checksum is None:
+        return NmeaRejection(NmeaFault.CHECKSUM, raw, "checksum missing")
+    if not re.fullmatch(r"[0-9A-Fa-f]{2}", checksum) or int(checksum, 16) != _checksum(body):
+        return NmeaRejection(NmeaFault.CHECKSUM, raw, f"checksum {checksum[:4]!r} does not match")
+    used = _USED_ADDRESS.fullmatch(sentence["address"])
+    if used is None:
+        return NmeaIgnored(sentence["address"], raw)
+    return _fix_from(used["type"], body.split(",")[1:], raw, date)
 
 
 def _fix_from(  # noqa: PLR0911 (one return per rejected field)
-    message: pynmea2.NMEASentence, sentence_type: str, raw: bytes, date: dt.date | None
+    sentence_type: str, data: list[str], raw: bytes, date: dt.date | None
 ) -> GpsFix | NmeaRejection:
     def bad(detail: str) -> NmeaRejection:
         return NmeaRejection(NmeaFault.BAD_FIELD, raw, f"{sentence_type}: {detail}")
 
     hhmmss, lat, lat_dir, lon, lon_dir = _raw_fields(
-        message, "timestamp", "lat", "lat_dir", "lon", "lon_dir"
+        sentence_type, data, "timestamp", "lat", "lat_dir", "lon", "lon_dir"
     )
     time_of_day = _time_of_day(hhmmss)
     if time_of_day is None:
@@ -215,7 +234,7 @@ def _fix_from(  # noqa: PLR0911 (one return per rejected field)
     num_satellites: int | None = None
     hdop: float | None = None
     if sentence_type == "RMC":
-        status, ddmmyy = _raw_fields(message, "status", "datestamp")
+        status, ddmmyy = _raw_fields(sentence_type, data, "status", "datestamp")
         if status not in ("A", "V"):
             return bad(f"status {status!r}")
         fix_valid = status == "A"
@@ -226,7 +245,7 @@ def _fix_from(  # noqa: PLR0911 (one return per rejected field)
         if date is None:
             return NmeaRejection(NmeaFault.NO_DATE, raw, "GGA before any RMC")
         gps_qual, num_sats, horizontal_dil = _raw_fields(
-            message, "gps_qual", "num_sats", "horizontal_dil"
+            sentence_type, data, "gps_qual", "num_sats", "horizontal_dil"
         )
         quality = _optional_number(gps_qual, int)
         if not isinstance(quality, int):
@@ -282,7 +301,12 @@ class NmeaReader:
                 self._reject(NmeaRejection(NmeaFault.OVERLONG, b"", "line too long"))
             if line is None:
                 return None
-            result = parse_nmea_line(line, date=self._date)
+            try:
+                result = parse_nmea_line(line, date=self._date)
+            except Exception as err:  # a parser defect: one lost line, never a stopped reader
+                failure = NmeaRejection(NmeaFault.PARSER_FAILURE, line, repr(err)[:80])
+                self._reject(failure, err)
+                continue
             if isinstance(result, NmeaRejection):
                 self._reject(result)
             elif isinstance(result, NmeaIgnored):
@@ -293,7 +317,9 @@ class NmeaReader:
                 self.fixes_read += 1
                 return result
 
-    def _reject(self, rejection: NmeaRejection) -> None:
+    def _reject(self, rejection: NmeaRejection, error: Exception | None = None) -> None:
+        """Count a rejection; log it the first time for its reason (with the traceback of a
+        parser failure), then at debug level."""
         self.rejection_counts[rejection.reason] += 1
         count = self.rejection_counts[rejection.reason]
         _log.log(
@@ -303,7 +329,8 @@ class NmeaReader:
             rejection.reason.value,
             rejection.detail,
             count,
-            rejection.raw,
+            rejection.raw[:120],
+            exc_info=error if count == 1 else None,
         )
 
     def close(self) -> None:

@@ -4,7 +4,9 @@ The port is any ``serial.Serial``-like object (``read``, ``write``, ``in_waiting
 ``timeout``), so the same driver runs on ``/dev/ttyUSB0``, on the slave side of the emulator's
 pty, or on ``loop://``. Framing is :class:`~lbl_nodes.devices.framing.LineFramer`'s job,
 parsing :func:`~lbl_nodes.devices.udb9000_dialect.parse_reply_line`'s; this module sequences
-commands and keeps the counts.
+commands and keeps the counts. Every line that is not a detection is a counted, logged failure
+(a line the parser fails on, a defect, too); a port failure is a :class:`DeviceError`, the only
+exception the read paths raise.
 
 ``ping()`` and ``read_reply()`` are separate so that a caller scheduling by GPS time can ping
 at a precise instant and then wait until its window ends. Not thread-safe: one caller at a time.
@@ -194,9 +196,14 @@ class DeckBoxDriver:
             if line in (self.dialect.ok_reply, ping_echo):
                 self.ignored_lines += 1
                 continue
-            parsed = parse_reply_line(
-                self.dialect, line, listen_timeout_s=self.settings.listen_timeout_s
-            )
+            try:
+                parsed = parse_reply_line(
+                    self.dialect, line, listen_timeout_s=self.settings.listen_timeout_s
+                )
+            except Exception as err:  # a parser defect: one lost line, never a stopped driver
+                failure = ParseFailure(ReplyFault.PARSER_FAILURE, line, repr(err)[:80])
+                self._record_failure(failure, failures, err)
+                continue
             if isinstance(parsed, DeckBoxReply) and parsed.rtt_s < self.settings.lockout_s:
                 parsed = ParseFailure(
                     ReplyFault.WITHIN_LOCKOUT,
@@ -210,7 +217,11 @@ class DeckBoxDriver:
         return PingResult(None, failures=tuple(failures))
 
     # -- port plumbing ------------------------------------------------------------------------
-    def _record_failure(self, failure: ParseFailure, failures: list[ParseFailure]) -> None:
+    def _record_failure(
+        self, failure: ParseFailure, failures: list[ParseFailure], error: Exception | None = None
+    ) -> None:
+        """Count a failure; log it the first time for its reason (with the traceback of a
+        parser failure), then at debug level."""
         failures.append(failure)
         self._failure_counts[failure.reason] += 1
         count = self._failure_counts[failure.reason]
@@ -222,7 +233,8 @@ class DeckBoxDriver:
             failure.reason.value,
             failure.detail,
             count,
-            failure.raw,
+            failure.raw[:120],
+            exc_info=error if count == 1 else None,
         )
 
     def _discard_stale_input(self) -> None:

@@ -237,6 +237,7 @@ class ReplyFault(enum.Enum):
     # Found by the driver, never by parse_reply_line:
     OVERLONG = "overlong_line"  # longer than the framer's limit, discarded unread
     WITHIN_LOCKOUT = "within_lockout"  # a detection earlier than the lockout time
+    PARSER_FAILURE = "parser_failure"  # the parser raised (a defect): counted, logged, skipped
 
 
 @dataclass(frozen=True, slots=True)

@@ -9,6 +9,8 @@ import serial
 from hypothesis import given
 from hypothesis import strategies as st
 
+from lbl_nodes.devices import nmea
+from lbl_nodes.devices.framing import DeviceError
 from lbl_nodes.devices.gps_emulator import GpsEmulator, drifting_buoy, nmea_sentence
 from lbl_nodes.devices.nmea import (
     WGS84_A_M,
@@ -226,3 +228,61 @@ def test_tangent_plane_inverse_is_exact(north, east):
     n, e = plane.to_north_east(*plane.to_lat_lon(north, east))
     assert n == pytest.approx(north, abs=1e-6)
     assert e == pytest.approx(east, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        "PASHR", "PASHR,", "PUBX", "PUBX,00", "PSXN", "PTNL", "PTNL,,RMC", "PGRM", "PKWD",
+        "PMGN", "PRDI", "PSRF", "PNOR", "PTNL,RMC,123519,A,4807.038,N,01131.000,E,0,0,230394,,",
+        "PASH,RMC,123519,A", "GPXYZ,1,2", "GP", "GPRMCX,1",
+    ],
+)  # fmt: skip
+def test_proprietary_truncated_and_unknown_sentences_are_ignored_never_raised(body):
+    """With valid checksums: pynmea2's maker constructors raised IndexError on these, and
+    ``$PTNL,RMC,...`` was taken for an RMC (KeyError on its missing fields)."""
+    result = parse_nmea_line(nmea_sentence(body))
+    assert isinstance(result, NmeaIgnored)
+    assert result.sentence == body.split(",")[0]
+
+
+@pytest.mark.parametrize("body", [RMC[1:-3].decode(), "GPGGA,123520,4807.038,N,01131.000,E,1,08"])
+def test_truncation_at_every_field_boundary_with_checksum_recomputed(body):
+    fields = body.split(",")
+    for count in range(1, len(fields) + 1):
+        result = parse_nmea_line(nmea_sentence(",".join(fields[:count])), date=dt.date(1994, 3, 23))
+        assert isinstance(result, GpsFix | NmeaRejection), count
+        if isinstance(result, NmeaRejection):
+            assert result.reason is NmeaFault.BAD_FIELD
+
+
+def test_reader_counts_a_line_its_parser_fails_on_and_reads_on(monkeypatch):
+    """A parser defect costs one counted line, never the reader (and the node's I/O loop)."""
+    real_parse = nmea.parse_nmea_line
+
+    def parse_with_a_defect(line, *, date=None):
+        if b"GPGSA" in line:
+            raise IndexError("list index out of range")
+        return real_parse(line, date=date)
+
+    monkeypatch.setattr(nmea, "parse_nmea_line", parse_with_a_defect)
+    with open_pty() as pty:
+        port = serial.serial_for_url(pty.slave_path, timeout=0)
+        reader = NmeaReader(port)
+        pty.write(nmea_sentence("GPGSA,A,3,02,05,07,,,,,,,,,,1.5,0.9,1.3") + RMC + b"\r\n")
+        fix = reader.read_fix(WAIT_S)
+        reader.close()
+    assert isinstance(fix, GpsFix) and fix.sentence_type == "RMC"
+    assert reader.rejection_counts == {NmeaFault.PARSER_FAILURE: 1}
+
+
+def test_a_vanished_port_reaches_the_reader_only_as_device_error():
+    with open_pty() as pty:
+        port = serial.serial_for_url(pty.slave_path, timeout=0)
+        reader = NmeaReader(port)
+        pty.write(RMC[:20])  # half a sentence, then the device is gone
+        assert reader.read_fix(0.1) is None
+        pty.close()
+        with pytest.raises(DeviceError):
+            reader.read_fix(WAIT_S)
+        port.close()

@@ -6,6 +6,7 @@ import time
 
 import pytest
 
+from lbl_nodes.devices import udb9000
 from lbl_nodes.devices.framing import DeviceError
 from lbl_nodes.devices.udb9000 import DeckBoxSettings, open_deck_box
 from lbl_nodes.devices.udb9000_dialect import (
@@ -178,3 +179,33 @@ def test_loop_url_runs_the_same_driver():
         with pytest.raises(DeviceError, match="no b'OK'"):
             drv.configure()
         assert drv.ignored_lines == 0  # the echo of the command is expected, not noise
+
+
+def test_a_line_the_parser_fails_on_is_counted_and_the_next_reply_read(
+    driver, emulator, monkeypatch
+):
+    """A parser defect costs one counted line, never the driver (and the node's I/O loop)."""
+    real_parse = udb9000.parse_reply_line
+
+    def parse_with_a_defect(dialect, line, *, listen_timeout_s):
+        if line.startswith(b"boom"):
+            raise IndexError("list index out of range")
+        return real_parse(dialect, line, listen_timeout_s=listen_timeout_s)
+
+    monkeypatch.setattr(udb9000, "parse_reply_line", parse_with_a_defect)
+    driver.ping()
+    emulator.pings.get(timeout=WAIT_S)
+    emulator.write_line(b"boom 1 2 3")
+    emulator.write_reply(0.9)
+    result = driver.read_reply(WAIT_S)
+    assert result.rtt_s == pytest.approx(0.9, abs=1e-4)
+    assert [failure.reason for failure in result.failures] == [ReplyFault.PARSER_FAILURE]
+    assert driver.failure_counts == {ReplyFault.PARSER_FAILURE: 1}
+
+
+def test_a_vanished_deck_box_reaches_the_caller_only_as_device_error(dialect):
+    emulator = DeckBoxEmulator(dialect)
+    with open_deck_box(emulator.slave_path, SETTINGS, dialect) as drv:
+        emulator.close()  # the USB adapter is pulled: its pty's other side is gone
+        with pytest.raises(DeviceError):
+            drv.read_reply(WAIT_S)
