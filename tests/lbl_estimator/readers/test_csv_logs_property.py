@@ -163,7 +163,7 @@ def test_byte_order_mark_is_skipped(scratch):
     )
 )
 def test_written_pings_read_back_exactly(scratch, rows):
-    rows = sorted(rows)
+    rows = sorted(rows, key=lambda row: row[0])  # time order (rtt may be None)
     body = "".join(
         f"{t!r},{node},{north!r},0,5,{'' if rtt is None else repr(rtt)}\n"
         for t, node, north, rtt in rows
