@@ -11,9 +11,11 @@ Appendix A, Fig. 14). LOG: a Seaglider ``.eng`` file (its magnetic ``head`` colu
 Each prints a summary and the estimator configuration the calibration implies (YAML, the
 format of ``lbl estimate --config``). With ``--out DIR`` it writes ``DIR/rtt_calibration.yaml``
 or ``DIR/compass_calibration.yaml`` instead (and the figure ``.png`` beside it with ``--plot``;
-matplotlib is the ``plot`` extra); existing files are refused unless ``--force``. The two
-fragments set different keys; merge them by hand into one configuration. Any error prints one
-line to stderr and exits with status 2.
+matplotlib is the ``plot`` extra). DIR is the calibration's own folder, written all or nothing
+(``outputs.write_output_folder``): an existing DIR is replaced only with ``--force`` and only if
+the same calibration wrote it, and DIR may not be or hold the input. The two fragments set
+different keys: write them to two folders and merge them by hand into one configuration. Any
+error prints one line to stderr and exits with status 2.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from lbl_estimator.calibration import (
     wrap_angle_rad,
 )
 from lbl_estimator.errors import LblError, exit_status
+from lbl_estimator.outputs import check_output_folder, write_output_folder
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.ranging import InPlaneVariance, in_plane_range, slant_variance_m2
 
@@ -92,7 +95,9 @@ def _parser() -> argparse.ArgumentParser:
     for sub in (rtt, compass):
         sub.add_argument("--out", type=Path, metavar="DIR", help="write the YAML (and PNG) here")
         sub.add_argument("--plot", action="store_true", help="also write a PNG figure (--out)")
-        sub.add_argument("--force", action="store_true", help="replace existing files")
+        sub.add_argument(
+            "--force", action="store_true", help="replace this calibration's earlier DIR"
+        )
     return parser
 
 
@@ -223,19 +228,25 @@ def _compass_figure(record: HeadingRecord, calibration: CompassCalibration) -> A
     return figure
 
 
+def _command(args: argparse.Namespace) -> str:
+    return f"{_PROG} {args.kind}"
+
+
+def _input(args: argparse.Namespace) -> Path:
+    return args.csv if args.kind == "rtt" else args.log
+
+
 def _write(args: argparse.Namespace, name: str, text: str, figure: Any | None) -> None:
-    args.out.mkdir(parents=True, exist_ok=True)
-    targets = [args.out / f"{name}.yaml"]
-    if figure is not None:
-        targets.append(args.out / f"{name}.png")
-    existing = [str(path) for path in targets if path.exists()]
-    if existing and not args.force:
-        raise FileExistsError(f"{', '.join(existing)} exists; use --force to replace")
-    targets[0].write_text(text, encoding="utf-8")
-    if figure is not None:
-        figure.savefig(targets[1], dpi=120)
-    for path in targets:
-        print(f"wrote {path}")
+    def write(folder: Path) -> None:
+        (folder / f"{name}.yaml").write_text(text, encoding="utf-8")
+        if figure is not None:
+            figure.savefig(folder / f"{name}.png", dpi=120)
+
+    out = write_output_folder(
+        args.out, [_input(args)], command=_command(args), force=args.force, write=write
+    )
+    for suffix in (".yaml", ".png") if figure is not None else (".yaml",):
+        print(f"wrote {out / name}{suffix}")
 
 
 def _run(args: argparse.Namespace) -> None:
@@ -243,6 +254,8 @@ def _run(args: argparse.Namespace) -> None:
         if args.out is None:
             raise LblError("--plot needs --out DIR")
         require_matplotlib()
+    if args.out is not None:
+        check_output_folder(args.out, [_input(args)], command=_command(args), force=args.force)
     if args.kind == "rtt":
         samples = read_rtt_calibration(args.csv)
         band = None if args.band_ms is None else args.band_ms * 1e-3

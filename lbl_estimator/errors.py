@@ -14,6 +14,7 @@ __all__ = [
     "EstimationError",
     "InputError",
     "LblError",
+    "OutputPathError",
     "ReadError",
     "WarningSummary",
     "excerpt",
@@ -75,6 +76,16 @@ class ReadError(LblError):
         where = "" if offset is None else f", byte {offset}"
         where += "" if line is None else f", line {line}"
         super().__init__(f"{source}{where}: {reason}")
+
+
+class OutputPathError(LblError):
+    """An output path a command refuses to write: names it and why (it is or holds an input,
+    it is a file, it holds something the command did not write)."""
+
+    def __init__(self, path: str, reason: str) -> None:
+        self.path = path
+        self.reason = reason
+        super().__init__(f"{path}: {reason}")
 
 
 class ConfigError(LblError):

@@ -5,10 +5,12 @@
     lbl estimate --print-config
 
 Input formats: :mod:`lbl_estimator.readers.csv_logs`; configuration: ``default_config.yaml``;
-outputs: :mod:`lbl_estimator.outputs`. DIR is written atomically: an existing DIR is refused
-unless ``--force``, and then replaced only when the new result is complete. Any error
-(malformed input, bad configuration, existing DIR, missing matplotlib, no fix to start the
-filter) prints one line to stderr and exits with status 2, leaving DIR untouched.
+outputs: :mod:`lbl_estimator.outputs`. DIR is written atomically and never over an input:
+an existing DIR is refused unless ``--force``, and then replaced only when it holds nothing
+but an earlier ``lbl estimate`` output and only when the new result is complete. Any error
+(malformed input, bad configuration, a refused DIR, missing matplotlib, no fix to start the
+filter) prints one line to stderr and exits with status 2, leaving DIR untouched; a warning
+repeated (a degenerate geometry on every cycle) is printed once with its count.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from typing import Any
 
 from lbl_estimator.config import default_config_text, load_config, with_overrides
 from lbl_estimator.errors import exit_status
-from lbl_estimator.outputs import write_result
+from lbl_estimator.outputs import ESTIMATE_COMMAND, check_output_folder, write_result
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.readers.csv_logs import (
@@ -36,7 +38,7 @@ from lbl_estimator.readers.csv_logs import (
 
 __all__ = ["main", "summary_text"]
 
-_PROG = "lbl estimate"
+_PROG = ESTIMATE_COMMAND
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -46,7 +48,8 @@ def _parser() -> argparse.ArgumentParser:
         "(Techy, Morgansen, Woolsey 2010).",
         epilog="Writes DIR/filter.csv, smoothed.csv, fixes.csv, summary.json (and PNGs with "
         "--plot) through a temporary sibling folder: an existing DIR is refused unless --force, "
-        "and replaced only on success. Errors: one line on stderr, exit status 2.",
+        "and replaced only on success and only if lbl estimate wrote it; DIR may not be or hold "
+        "an input. Errors: one line on stderr, exit status 2.",
     )
     files = (
         ("--ranges", "R.csv", "pings CSV: " + ",".join(PING_COLUMNS) + " (empty rtt_s: no reply)"),
@@ -63,7 +66,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--sound-speed", type=float, metavar="M_S", help="constant sound speed, m/s"
     )
-    parser.add_argument("--force", action="store_true", help="replace an existing --out folder")
+    parser.add_argument(
+        "--force", action="store_true", help="replace an earlier lbl estimate output at --out"
+    )
     parser.add_argument(
         "--print-config", action="store_true", help="print the documented defaults and exit"
     )
@@ -99,18 +104,19 @@ def summary_text(summary: dict[str, Any]) -> str:
 
 
 def _run(args: argparse.Namespace) -> None:
-    if args.out.exists() and not args.force:
-        raise FileExistsError(f"{args.out} exists; use --force to replace it")
+    inputs = [args.ranges, args.attitude, args.config, args.truth]
+    check_output_folder(args.out, inputs, command=_PROG, force=args.force)
     if args.plot:
         require_matplotlib()
     config = with_overrides(
         load_config(args.config), tat_s=args.tat, sound_speed_mps=args.sound_speed
     )
+    inputs.append(config.sound_speed.ctd_path)
     pings = read_pings(args.ranges)
     attitude = read_attitude(args.attitude)
     truth = None if args.truth is None else read_truth(args.truth)
     result = estimate(pings, attitude, config, truth)
-    write_result(result, args.out, plot=args.plot, force=args.force)
+    write_result(result, args.out, plot=args.plot, force=args.force, inputs=inputs)
     print(summary_text(result.summary))
     print(f"wrote {args.out}")
 

@@ -14,8 +14,10 @@ Prints a summary: the window's slant-range band, the share of the area where eve
 fits the window, |Cθ| and the static-fix error (DRMS, 1-σ ellipse) over the area and at the
 centroid, and the added buoy position that minimises the mean (or worst) |Cθ| over the area.
 With ``--out DIR``: also ``DIR/plan_summary.txt`` and ``DIR/plan.png`` (contour maps of |Cθ| and
-DRMS with the coverage outline and the suggested buoy; matplotlib, the ``plot`` extra).
-Existing files are refused unless ``--force``. Errors: one line on stderr, exit status 2.
+DRMS with the coverage outline and the suggested buoy; matplotlib, the ``plot`` extra), written
+all or nothing (``outputs.write_output_folder``): an existing DIR is replaced only with
+``--force`` and only if ``lbl plan`` wrote it, and DIR may not be or hold an input. Errors: one
+line on stderr, exit status 2.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import numpy as np
 
 from lbl_estimator.config import load_config, nominal_sound_speed_mps, sound_speed_model
 from lbl_estimator.errors import LblError, exit_status
+from lbl_estimator.outputs import check_output_folder, write_output_folder
 from lbl_estimator.planning import (
     BEACON_COLUMNS,
     Area,
@@ -85,7 +88,7 @@ def _parser() -> argparse.ArgumentParser:
         help="|Cθ| statistic over the area the added buoy minimises (mean)",
     )
     parser.add_argument("--out", type=Path, metavar="DIR", help="write plan_summary.txt, plan.png")
-    parser.add_argument("--force", action="store_true", help="replace existing files")
+    parser.add_argument("--force", action="store_true", help="replace lbl plan's earlier DIR")
     return parser
 
 
@@ -102,18 +105,20 @@ def _area(args: argparse.Namespace, beacons: Sequence[Beacon]) -> Area:
     return Area.around(beacons, args.margin, args.points)
 
 
-def _window_and_variance(args: argparse.Namespace) -> tuple[SlotWindow, float]:
+def _window_and_variance(args: argparse.Namespace) -> tuple[SlotWindow, float, str | None]:
+    """The slot window, the range variance (m²) and the CTD file the configuration names."""
     config = load_config(args.config)
+    ctd_path = config.sound_speed.ctd_path
     speed = nominal_sound_speed_mps(sound_speed_model(config.sound_speed))
     window = SlotWindow(config.gates.window_s, config.gates.lockout_s, config.tat_s, speed)
     if args.range_std is not None:
         if not (math.isfinite(args.range_std) and args.range_std > 0.0):
             raise LblError(f"--range-std must be a positive number, got {args.range_std}")
-        return window, args.range_std**2
+        return window, args.range_std**2, ctd_path
     if config.noise.range_variance_m2 is not None:
-        return window, config.noise.range_variance_m2
+        return window, config.noise.range_variance_m2, ctd_path
     assert config.noise.rtt_variance_s2 is not None  # the configuration gives exactly one
-    return window, slant_variance_m2(config.noise.rtt_variance_s2, speed)
+    return window, slant_variance_m2(config.noise.rtt_variance_s2, speed), ctd_path
 
 
 def _stats(values: np.ndarray, unit: str, digits: str) -> str:
@@ -201,14 +206,13 @@ def _map_figure(plan: _Plan) -> Any:
 
 
 def _run(args: argparse.Namespace) -> None:
+    inputs = [args.beacons, args.config]
     if args.out is not None:
         require_matplotlib()
-        targets = [args.out / "plan_summary.txt", args.out / "plan.png"]
-        existing = [str(path) for path in targets if path.exists()]
-        if existing and not args.force:
-            raise FileExistsError(f"{', '.join(existing)} exists; use --force to replace")
+        check_output_folder(args.out, inputs, command=_PROG, force=args.force)
     beacons = read_beacons(args.beacons)
-    window, variance = _window_and_variance(args)
+    window, variance, ctd_path = _window_and_variance(args)
+    inputs.append(ctd_path)
     area = _area(args, beacons)
     north, east = area.mesh()
     suggestion = suggest_buoy(
@@ -239,11 +243,14 @@ def _run(args: argparse.Namespace) -> None:
     lines = _summary_lines(plan)
     print("\n".join(lines))
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        targets[0].write_text("\n".join(lines) + "\n", encoding="utf-8")
-        _map_figure(plan).savefig(targets[1], dpi=120)
-        for path in targets:
-            print(f"wrote {path}")
+
+        def write(folder: Path) -> None:
+            (folder / "plan_summary.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
+            _map_figure(plan).savefig(folder / "plan.png", dpi=120)
+
+        out = write_output_folder(args.out, inputs, command=_PROG, force=args.force, write=write)
+        for name in ("plan_summary.txt", "plan.png"):
+            print(f"wrote {out / name}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

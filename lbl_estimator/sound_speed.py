@@ -34,6 +34,7 @@ from lbl_estimator.readers.csv_logs import cell_number, csv_rows
 __all__ = [
     "CTD_COLUMNS",
     "MACKENZIE_VALIDITY",
+    "PLAUSIBLE_SPEED_MPS",
     "ConstantSoundSpeed",
     "SoundSpeedDomainError",
     "SoundSpeedEquation",
@@ -55,6 +56,11 @@ MACKENZIE_VALIDITY = {
 
 #: Columns a CTD table must have (header line of the CSV file).
 CTD_COLUMNS = ("depth_m", "temperature_c", "salinity_psu")
+
+#: Speeds of sound a model accepts, m/s: water spans about 1400-1650 m/s (fresh at 0 °C to
+#: deep sea water); a speed outside this is a typo or a unit error, which downstream would
+#: divide by zero or overflow (σ² = (c/2)² σ²_RTT).
+PLAUSIBLE_SPEED_MPS = (1000.0, 2000.0)
 
 
 class SoundSpeedDomainError(LblError, ValueError):
@@ -186,14 +192,19 @@ class ConstantSoundSpeed:
     """A depth-independent speed of sound (the report's depth-averaged profile, Sec. 2.1).
 
     Attributes:
-        speed_mps: Speed of sound, m/s (finite, positive).
+        speed_mps: Speed of sound, m/s (within PLAUSIBLE_SPEED_MPS).
     """
 
     speed_mps: float
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.speed_mps) and self.speed_mps > 0.0):
-            raise ConfigError("speed_mps", f"must be finite and positive, got {self.speed_mps}")
+        low, high = PLAUSIBLE_SPEED_MPS
+        if not low <= self.speed_mps <= high:
+            raise ConfigError(
+                "speed_mps",
+                f"must be a speed of sound in water, {low:g} to {high:g} m/s, "
+                f"got {self.speed_mps:g}",
+            )
 
     def speed_at(self, depth_m: float) -> float:
         """Speed of sound, m/s, at any depth."""
@@ -229,8 +240,10 @@ class SoundSpeedProfile:
             raise ConfigError("depths_m/speeds_mps", "contain non-finite values")
         if np.any(np.diff(depths) <= 0.0):
             raise ConfigError("depths_m", "must be strictly increasing")
-        if np.any(speeds <= 0.0):
-            raise ConfigError("speeds_mps", "must be positive")
+        low, high = PLAUSIBLE_SPEED_MPS
+        if np.any((speeds < low) | (speeds > high)):
+            found = f"{speeds.min():.6g} to {speeds.max():.6g}"
+            raise ConfigError("speeds_mps", f"must be within {low:g} to {high:g} m/s, got {found}")
         # Cumulative ∫ dz / c from the first depth to each node, s/m · m = s per metre of depth.
         segment = _segment_slowness_integral(
             speeds[:-1], (speeds[1:] - speeds[:-1]) / np.diff(depths), np.diff(depths)

@@ -107,3 +107,23 @@ def test_compass_plot(tmp_path: Path) -> None:
     path = heading_csv(tmp_path, rng.normal(90.0, 0.5, 500))
     assert main(["compass", str(path), "--out", str(tmp_path / "c"), "--plot"]) == 0
     assert (tmp_path / "c" / "compass_calibration.png").stat().st_size > 10_000
+
+
+def test_out_holding_the_input_or_another_calibration_is_refused_even_with_force(
+    calibration_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = tmp_path / "data"
+    data.mkdir()
+    calib = data / "calib.csv"
+    calib.write_bytes(calibration_csv.read_bytes())
+    assert main(["rtt", str(calib), "--out", str(data), "--force"]) == 2
+    assert "contains the input" in capsys.readouterr().err
+    assert main(["rtt", str(calib), "--out", str(calib), "--force"]) == 2
+    assert "is the input" in capsys.readouterr().err
+    assert calib.read_bytes() == calibration_csv.read_bytes()
+    out = tmp_path / "cal"
+    assert main(["rtt", str(calib), "--out", str(out)]) == 0
+    headings = heading_csv(tmp_path, np.full(50, 10.0))
+    assert main(["compass", str(headings), "--out", str(out), "--force"]) == 2
+    assert "written by 'lbl calibrate rtt'" in capsys.readouterr().err
+    assert (out / "rtt_calibration.yaml").exists()

@@ -151,19 +151,34 @@ def test_malformed_input_exits_2_naming_line_and_column(
     assert not out.parent.exists() or not any(out.parent.iterdir())
 
 
+def earlier_result(inputs: dict[str, Path], out: Path) -> dict[str, bytes]:
+    """``out`` written by an earlier lbl estimate; returns its files' contents."""
+    assert main(arguments(inputs, out, "--tat", "0.021")) == 0
+    return {p.name: p.read_bytes() for p in out.iterdir()}
+
+
 def test_existing_dir_is_refused_without_force_and_replaced_with_it(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "result"
+    before = earlier_result(inputs, out)
+    assert main(arguments(inputs, out)) == 2
+    assert "--force" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert main(arguments(inputs, out, "--force")) == 0
+    assert (out / "summary.json").read_bytes() != before["summary.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["result"]  # no staging leftovers
+
+
+def test_force_never_replaces_a_folder_lbl_estimate_did_not_write(
     inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "result"
     out.mkdir()
     (out / "keep.txt").write_text("old")
-    assert main(arguments(inputs, out)) == 2
-    assert "--force" in capsys.readouterr().err
-    assert (out / "keep.txt").read_text() == "old"
-    assert main(arguments(inputs, out, "--force")) == 0
-    assert not (out / "keep.txt").exists()
-    assert (out / "summary.json").exists()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["result"]  # no staging leftovers
+    assert main(arguments(inputs, out, "--force")) == 2  # was: replaced
+    assert "not written by lbl estimate" in capsys.readouterr().err
+    assert [p.name for p in out.iterdir()] == ["keep.txt"]
 
 
 def test_failure_after_reading_leaves_an_existing_dir_untouched(
@@ -174,12 +189,11 @@ def test_failure_after_reading_leaves_an_existing_dir_untouched(
     with two_beacons.open("w", newline="") as stream:
         csv.writer(stream).writerows(rows)
     out = tmp_path / "result"
-    out.mkdir()
-    (out / "keep.txt").write_text("old")
+    before = earlier_result(inputs, out)
     bad = {**inputs, "ranges": two_beacons}
     assert main(arguments(bad, out, "--force")) == 2
     assert "no static fix" in capsys.readouterr().err
-    assert [p.name for p in out.iterdir()] == ["keep.txt"]
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
 def test_plot_without_matplotlib_is_a_clear_error(
@@ -229,11 +243,139 @@ def test_failure_while_writing_leaves_nothing_half_written(
         assert (folder / "filter.csv").exists()  # the CSV files were already written
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr("lbl_estimator.plots.write_plots", disk_full)
     out = tmp_path / "result"
-    out.mkdir()
-    (out / "keep.txt").write_text("old")
+    before = earlier_result(inputs, out)
+    monkeypatch.setattr("lbl_estimator.plots.write_plots", disk_full)
     assert main(arguments(inputs, out, "--plot", "--force")) == 2
     assert "No space left" in capsys.readouterr().err
-    assert [p.name for p in out.iterdir()] == ["keep.txt"]
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["result"]
+
+
+# --- hostile input and output paths (issue 12) --------------------------------------------------
+
+
+def one_error_line(capsys: pytest.CaptureFixture[str]) -> str:
+    """The last stderr line, which must be the command's one error line (no traceback)."""
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    last = err.splitlines()[-1]
+    assert last.startswith("lbl estimate: error: ") and len(last) <= 230
+    return last
+
+
+@pytest.mark.parametrize("speed", ["1e-300", "1e308", "10"])
+def test_absurd_sound_speed_is_one_error_line(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str], speed: str
+) -> None:
+    out = tmp_path / "result"
+    assert main(arguments(inputs, out, "--sound-speed", speed)) == 2  # ZeroDivision/Overflow
+    assert "speed" in one_error_line(capsys)
+    assert not out.exists()
+
+
+def test_truth_of_1e308_is_refused_where_read(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    truth = corrupt(inputs["truth"], tmp_path / "truth.csv", 3, 1, "1e308")
+    out = tmp_path / "result"
+    assert main(arguments(inputs, out, "--truth", str(truth))) == 2  # was a JSON ValueError
+    assert "line 3, column 'north_m'" in one_error_line(capsys)
+    assert not out.exists()
+
+
+def test_binary_config_is_one_error_line(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "c.yaml"
+    config.write_bytes(bytes(range(256)))
+    assert main(arguments(inputs, tmp_path / "result", "--config", str(config))) == 2
+    assert "not UTF-8" in one_error_line(capsys)
+
+
+def beacons_moved(inputs: dict[str, Path], target: Path, position) -> Path:
+    """The ranges with every beacon at ``position(beacon_id)`` (north, east)."""
+    rows = read_rows(inputs["ranges"])
+    for row in rows[1:]:
+        row[2], row[3] = (str(value) for value in position(int(row[1])))
+    with target.open("w", newline="") as stream:
+        csv.writer(stream).writerows(rows)
+    return target
+
+
+@pytest.mark.parametrize(
+    "position",
+    [lambda beacon: (500.0, 0.0), lambda beacon: (500.0 * beacon, 0.0)],
+    ids=["co-located", "collinear"],
+)
+def test_degenerate_geometry_is_one_warning_with_a_count_then_the_error(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str], position
+) -> None:
+    ranges = beacons_moved(inputs, tmp_path / "ranges.csv", position)
+    status = main([*arguments(inputs, tmp_path / "result"), "--ranges", str(ranges)])
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    lines = err.splitlines()
+    assert len(lines) <= 6, lines  # was 300 lines of warnings
+    if status == 2:
+        assert lines[-1].startswith("lbl estimate: error: ")
+    assert any("times, the first shown)" in line for line in lines)
+
+
+def test_out_that_is_an_input_is_refused_even_with_force(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    ranges = tmp_path / "R.csv"
+    ranges.write_bytes(inputs["ranges"].read_bytes())
+    status = main([*arguments(inputs, ranges, "--force"), "--ranges", str(ranges)])
+    assert status == 2  # was: the ranges file deleted
+    assert "is the input" in one_error_line(capsys)
+    assert ranges.read_bytes() == inputs["ranges"].read_bytes()
+
+
+def test_out_that_contains_an_input_is_refused_even_with_force(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = tmp_path / "day1"
+    data.mkdir()
+    copies = {name: data / path.name for name, path in inputs.items()}
+    for name, path in inputs.items():
+        copies[name].write_bytes(path.read_bytes())
+    assert main(arguments(copies, data, "--force")) == 2  # was: the day's files deleted
+    assert "contains the input" in one_error_line(capsys)
+    assert sorted(p.name for p in data.iterdir()) == sorted(p.name for p in copies.values())
+
+
+def test_out_dot_is_refused_and_leaves_nothing_behind(
+    inputs: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "notes.txt").write_text("mine")
+    assert main(arguments(inputs, Path("."), "--force")) == 2
+    assert "not written by lbl estimate" in one_error_line(capsys)
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]  # no staging folder left
+
+
+def test_a_regular_file_at_out_is_never_replaced(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "result"
+    out.write_text("someone's notes")
+    assert main(arguments(inputs, out, "--force")) == 2  # was: silently replaced by a folder
+    assert "is a file" in one_error_line(capsys)
+    assert out.read_text() == "someone's notes"
+
+
+def test_force_replaces_only_a_folder_lbl_estimate_wrote(
+    inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "result"
+    assert main(arguments(inputs, out)) == 0
+    assert main(arguments(inputs, out, "--force")) == 0  # its own earlier output: replaced
+    (out / "my_notes.txt").write_text("added by hand")
+    assert main(arguments(inputs, out, "--force")) == 2
+    assert "my_notes.txt" in one_error_line(capsys)
+    assert (out / "my_notes.txt").read_text() == "added by hand"

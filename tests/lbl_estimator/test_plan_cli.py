@@ -68,3 +68,19 @@ def test_bad_area_is_an_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     path = beacons_csv(tmp_path, TRIANGLE)
     assert main(["--beacons", str(path), "--area", "0", "0", "0", "1", *SMALL]) == 2
     assert "empty operating area" in capsys.readouterr().err
+
+
+def test_out_that_is_the_input_or_a_file_is_refused_even_with_force(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("matplotlib")
+    path = beacons_csv(tmp_path, TRIANGLE)
+    assert main(["--beacons", str(path), "--out", str(path), "--force", *SMALL]) == 2
+    assert "is the input" in capsys.readouterr().err
+    assert main(["--beacons", str(path), "--out", str(tmp_path), "--force", *SMALL]) == 2
+    assert "contains the input" in capsys.readouterr().err
+    notes = tmp_path / "notes.txt"
+    notes.write_text("mine")
+    assert main(["--beacons", str(path), "--out", str(notes), "--force", *SMALL]) == 2
+    assert "is a file" in capsys.readouterr().err
+    assert path.read_text() == TRIANGLE and notes.read_text() == "mine"
