@@ -34,6 +34,7 @@ from lbl_estimator.readers.csv_logs import cell_number, csv_rows
 __all__ = [
     "CTD_COLUMNS",
     "MACKENZIE_VALIDITY",
+    "MIN_DEPTH_STEP_M",
     "PLAUSIBLE_SPEED_MPS",
     "ConstantSoundSpeed",
     "SoundSpeedDomainError",
@@ -56,6 +57,10 @@ MACKENZIE_VALIDITY = {
 
 #: Columns a CTD table must have (header line of the CSV file).
 CTD_COLUMNS = ("depth_m", "temperature_c", "salinity_psu")
+
+#: Smallest depth step of a profile, m (a CTD cast is binned far coarser; a step of 1e-320 m
+#: made the sound-speed gradient infinite).
+MIN_DEPTH_STEP_M = 1e-3
 
 #: Speeds of sound a model accepts, m/s: water spans about 1400-1650 m/s (fresh at 0 °C to
 #: deep sea water); a speed outside this is a typo or a unit error, which downstream would
@@ -238,8 +243,8 @@ class SoundSpeedProfile:
             )
         if not (np.all(np.isfinite(depths)) and np.all(np.isfinite(speeds))):
             raise ConfigError("depths_m/speeds_mps", "contain non-finite values")
-        if np.any(np.diff(depths) <= 0.0):
-            raise ConfigError("depths_m", "must be strictly increasing")
+        if np.any(np.diff(depths) < MIN_DEPTH_STEP_M):
+            raise ConfigError("depths_m", f"must increase by at least {MIN_DEPTH_STEP_M} m a row")
         low, high = PLAUSIBLE_SPEED_MPS
         if np.any((speeds < low) | (speeds > high)):
             found = f"{speeds.min():.6g} to {speeds.max():.6g}"
@@ -296,7 +301,7 @@ class SoundSpeedProfile:
         """Read a CTD table (CSV with header ``depth_m,temperature_c,salinity_psu``).
 
         Blank lines and lines starting with ``#`` are skipped; other columns are ignored.
-        Depths must be strictly increasing (bin a raw cast first).
+        Depths must increase by at least ``MIN_DEPTH_STEP_M`` a row (bin a raw cast first).
 
         Raises:
             InputError: Missing column, unparsable, non-finite or implausible value (see
@@ -307,8 +312,8 @@ class SoundSpeedProfile:
         table: list[tuple[float, ...]] = []
         for row in csv_rows(path, CTD_COLUMNS, ignore_unknown=True, comment_prefix="#"):
             values = tuple(cell_number(path, row, column) for column in CTD_COLUMNS)
-            if table and values[0] <= table[-1][0]:
-                reason = "depth must increase strictly"
+            if table and values[0] < table[-1][0] + MIN_DEPTH_STEP_M:
+                reason = f"depth must increase by at least {MIN_DEPTH_STEP_M} m a row"
                 raise InputError(str(path), row.line, CTD_COLUMNS[0], reason)
             table.append(values)
         depth, temperature, salinity = np.array(table).T

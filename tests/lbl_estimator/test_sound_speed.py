@@ -90,7 +90,7 @@ def test_effective_speed_close_depths_tends_to_local_speed():
 
 
 def test_profile_rejects_bad_arrays():
-    with pytest.raises(ConfigError, match="increasing"):
+    with pytest.raises(ConfigError, match="must increase by at least"):
         SoundSpeedProfile(np.array([0.0, 0.0]), np.array([1500.0, 1500.0]))
     with pytest.raises(ConfigError):
         SoundSpeedProfile(np.array([0.0]), np.array([1500.0, 1500.0]))
@@ -129,8 +129,18 @@ def test_from_csv_round_trip(tmp_path):
         ("depth_m,temperature_c,salinity_psu\n1,nan,30\n", 2, "temperature_c"),
         ("depth_m,temperature_c,salinity_psu\n1,1e308,30\n", 2, "temperature_c"),
         ("depth_m,temperature_c,salinity_psu\n1e300,10,30\n", 2, "depth_m"),
+        ("depth_m,temperature_c,salinity_psu\n0,10,30\n1e-320,10,30\n", 3, "depth_m"),
     ],
-    ids=["missing-column", "not-number", "depth-not-increasing", "short-row", "nan", "hot", "deep"],
+    ids=[
+        "missing-column",
+        "not-number",
+        "depth-not-increasing",
+        "short-row",
+        "nan",
+        "hot",
+        "deep",
+        "tiny-step",
+    ],
 )
 def test_from_csv_errors_name_line_and_column(tmp_path, text, line, column):
     path = tmp_path / "bad.csv"
