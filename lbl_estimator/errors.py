@@ -20,6 +20,7 @@ __all__ = [
     "excerpt",
     "exit_status",
     "one_line",
+    "shown_path",
 ]
 
 #: Longest error or warning line a command prints, characters.
@@ -35,6 +36,12 @@ def excerpt(value: str | bytes, limit: int = EXCERPT_CHARS) -> str:
     if len(text) <= limit:
         return text
     return f"{text[:limit]}… ({len(value)} {'bytes' if isinstance(value, bytes) else 'chars'})"
+
+
+def shown_path(path: str) -> str:
+    """A file name as a message shows it: as it is, or quoted when it holds a newline or
+    another character that does not print (a name can hold any but ``/`` and NUL)."""
+    return path if path.isprintable() else repr(path)
 
 
 def one_line(message: str, limit: int = MAX_MESSAGE_CHARS) -> str:
@@ -59,7 +66,7 @@ class InputError(LblError):
         self.line = line
         self.column = column
         self.reason = reason
-        super().__init__(f"{path}, line {line}, column {excerpt(column)}: {reason}")
+        super().__init__(f"{shown_path(path)}, line {line}, column {excerpt(column)}: {reason}")
 
 
 class ReadError(LblError):
@@ -75,7 +82,7 @@ class ReadError(LblError):
         self.line = line
         where = "" if offset is None else f", byte {offset}"
         where += "" if line is None else f", line {line}"
-        super().__init__(f"{source}{where}: {reason}")
+        super().__init__(f"{shown_path(source)}{where}: {reason}")
 
 
 class OutputPathError(LblError):
@@ -85,7 +92,7 @@ class OutputPathError(LblError):
     def __init__(self, path: str, reason: str) -> None:
         self.path = path
         self.reason = reason
-        super().__init__(f"{path}: {reason}")
+        super().__init__(f"{shown_path(path)}: {reason}")
 
 
 class ConfigError(LblError):

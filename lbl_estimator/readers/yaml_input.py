@@ -5,7 +5,8 @@ aliases each) expands to hundreds of millions of nodes, deep nesting exhausts th
 limit, an integer of thousands of digits fails deep in the caller (``OverflowError`` when it
 becomes a float). Here the file is read through :func:`~lbl_estimator.readers.text_input.
 read_text` (size and wait bounded, UTF-8 checked), and the loader refuses aliases, nesting
-deeper than ``max_depth``, integers beyond ±2⁶³ and keys given twice in one mapping. Numbers
+deeper than ``max_depth``, integers beyond ±2⁶³, mapping keys that are not names (``1:``,
+``null:``) and keys given twice in one mapping. libyaml parses where PyYAML has it. Numbers
 written ``1e-05`` are floats, as in YAML 1.2 (YAML 1.1 reads them as strings). Every failure is
 a :class:`~lbl_estimator.errors.ReadError` naming the file and the 1-based line.
 """
@@ -45,26 +46,29 @@ class _Refused(yaml.MarkedYAMLError):
         super().__init__(problem=problem, problem_mark=mark)
 
 
-class _BoundedLoader(yaml.SafeLoader):
-    """SafeLoader without aliases, with a nesting limit, bounded integers, unique keys."""
+#: libyaml's parser where PyYAML was built with it (about 20 times faster), else PyYAML's own.
+_BASE_LOADER: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+_STR_TAG = "tag:yaml.org,2002:str"
+_MERGE_TAG = "tag:yaml.org,2002:merge"
 
-    max_depth = MAX_DEPTH
 
-    def __init__(self, stream: str) -> None:
-        super().__init__(stream)
-        self._depth = 0
-
-    def compose_node(self, parent: yaml.Node | None, index: object) -> yaml.Node:
-        event = self.peek_event()
+def _check_events(text: str, max_depth: int) -> None:
+    """Refuse aliases and nesting deeper than ``max_depth`` from the parser's events, before
+    anything is built (PyYAML composes recursively and expands every alias)."""
+    depth = 0
+    for event in yaml.parse(text, Loader=_BASE_LOADER):
         if isinstance(event, yaml.AliasEvent):
             raise _Refused(event.start_mark, f"alias *{event.anchor} refused (write the value)")
-        if self._depth >= self.max_depth:
-            raise _Refused(event.start_mark, f"nested deeper than {self.max_depth} levels")
-        self._depth += 1
-        try:
-            return super().compose_node(parent, index)  # type: ignore[no-any-return]
-        finally:
-            self._depth -= 1
+        if isinstance(event, yaml.CollectionStartEvent):
+            depth += 1
+            if depth > max_depth:
+                raise _Refused(event.start_mark, f"nested deeper than {max_depth} levels")
+        elif isinstance(event, yaml.CollectionEndEvent):
+            depth -= 1
+
+
+class _BoundedLoader(_BASE_LOADER):  # type: ignore[misc,valid-type]
+    """SafeLoader with bounded integers and mapping keys that are names, each given once."""
 
     def construct_object(self, node: yaml.Node, deep: bool = False) -> Any:
         try:
@@ -73,17 +77,24 @@ class _BoundedLoader(yaml.SafeLoader):
             raise _Refused(node.start_mark, f"{excerpt(str(node.value))}: {err}") from err
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
-        seen: dict[tuple[str, str], int] = {}
+        seen: dict[str, int] = {}
         for key_node, _ in node.value:
-            if isinstance(key_node, yaml.ScalarNode) and key_node.tag != "tag:yaml.org,2002:merge":
-                key = (key_node.tag, key_node.value)
-                if key in seen:
-                    line = seen[key] + 1
-                    raise _Refused(
-                        key_node.start_mark,
-                        f"key {excerpt(key_node.value)} given twice (first on line {line})",
-                    )
-                seen[key] = key_node.start_mark.line
+            if key_node.tag == _MERGE_TAG:
+                continue
+            if not (isinstance(key_node, yaml.ScalarNode) and key_node.tag == _STR_TAG):
+                shown = (
+                    excerpt(str(key_node.value))
+                    if isinstance(key_node, yaml.ScalarNode)
+                    else "a collection"
+                )
+                raise _Refused(key_node.start_mark, f"key {shown} is not a name")
+            if key_node.value in seen:
+                line = seen[key_node.value] + 1
+                raise _Refused(
+                    key_node.start_mark,
+                    f"key {excerpt(key_node.value)} given twice (first on line {line})",
+                )
+            seen[key_node.value] = key_node.start_mark.line
         return super().construct_mapping(node, deep)  # type: ignore[no-any-return]
 
     def construct_bounded_int(self, node: yaml.ScalarNode) -> int:
@@ -132,8 +143,8 @@ def load_yaml(
     name = str(path)
     text = read_text(path, max_bytes=max_bytes, timeout_s=timeout_s)
     try:
-        loader = _BoundedLoader(text)  # checks that every character is printable
-        loader.max_depth = max_depth
+        _check_events(text, max_depth)
+        loader = _BoundedLoader(text)
         try:
             return loader.get_single_data()
         finally:

@@ -1,6 +1,7 @@
 """The configuration: documented defaults, YAML merging, validation naming the key."""
 
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -137,8 +138,11 @@ def _alias_bomb(levels: int) -> str:
     [
         (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR", "byte 0: not UTF-8"),  # UnicodeDecodeError
         (b"tat_s: " + b"9" * 400 + b"\n", "line 1: integer of 400 characters"),  # OverflowError
-        (b"tat_s: " + b"[" * 5000 + b"]" * 5000 + b"\n", "line 1: nested deeper"),  # Recursion
-        (_alias_bomb(4).encode(), "line 2: alias *a0 refused"),  # a 40 kB message (9 levels: 312 M)
+        (b"tat_s: " + b"[" * 5000 + b"]" * 5000 + b"\n", "line 1: .*nest"),  # RecursionError
+        (
+            _alias_bomb(4).encode(),
+            r"line 2: alias \*a0 refused",
+        ),  # a 40 kB message (9 levels: 312 M)
     ],
     ids=["binary", "huge-integer", "deep-nesting", "alias-bomb"],
 )
@@ -150,7 +154,7 @@ def test_hostile_yaml_is_one_short_error_naming_file_and_line(
     with pytest.raises(LblError) as caught:
         load_config(path)
     message = str(caught.value)
-    assert message.startswith(f"{path}, ") and found in message
+    assert message.startswith(f"{path}, ") and re.search(found, message)
     assert len(message) <= MAX_MESSAGE_CHARS
 
 

@@ -30,6 +30,7 @@ def test_error_messages_name_where() -> None:
     assert str(ReadError("R.csv", "too large")) == "R.csv: too large"
     assert str(ReadError("/dev/ttyUSB0", "bad", offset=7)) == "/dev/ttyUSB0, byte 7: bad"
     assert str(ReadError("c.yaml", "alias refused", line=3)) == "c.yaml, line 3: alias refused"
+    assert str(ReadError("a\nb.csv", "cannot open")) == "'a\\nb.csv': cannot open"
     column = InputError("R.csv", 1, "x" * 1000, "unknown column")
     assert len(str(column)) < 100  # a header cell of the input is quoted, shortened
 

@@ -44,16 +44,18 @@ def test_plain_configuration_loads_with_exponent_floats_as_numbers(tmp_path: Pat
     [
         (ALIAS_BOMB, 2, "alias *a refused"),
         ("a: &x 1\nb: *x\n", 2, "alias *x refused"),
-        ("a: " + "[" * 100_000 + "]" * 100_000 + "\n", 1, "nested deeper than 20 levels"),
-        ("".join(" " * i + f"k{i}:\n" for i in range(40)) + " " * 40 + "v\n", 20, "nested deeper"),
+        ("a: " + "[" * 100_000 + "]" * 100_000 + "\n", 1, "nest"),  # libyaml's limit or ours
+        ("".join(" " * i + f"k{i}:\n" for i in range(40)) + " " * 40 + "v\n", 21, "nested deeper"),
         ("tat_s: " + "9" * 5000 + "\n", 1, "integer of 5000 characters refused"),
         ("tat_s: 0x" + "f" * 20 + "\n", 1, "beyond ±2**63"),
         ("tat_s: " + ":".join(["59"] * 2000) + "\n", 1, "characters refused"),  # base 60
         ("tat_s: 1\ncycle_s: 2\ntat_s: 3\n", 3, "key 'tat_s' given twice (first on line 1)"),
         ("start: 2024-13-45\n", 1, "month must be in 1..12"),
         ("a: [1, 2\n", 2, "invalid YAML"),
-        ("a: \x00\n", 1, "invalid YAML: special characters are not allowed"),
+        ("a: \x00\n", 1, "characters are not allowed"),
         ("a: !!python/object:os.system x\n", 1, "could not determine a constructor"),
+        ("tat_s: 1\n2: 3\n", 2, "key '2' is not a name"),
+        ("null: 1\n", 1, "key 'null' is not a name"),
     ],
     ids=[
         "alias-bomb",
@@ -68,6 +70,8 @@ def test_plain_configuration_loads_with_exponent_floats_as_numbers(tmp_path: Pat
         "unclosed",
         "nul",
         "python-tag",
+        "integer-key",
+        "null-key",
     ],
 )
 def test_refused_with_file_and_line(tmp_path: Path, text: str, line: int, reason: str) -> None:
