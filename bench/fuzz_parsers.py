@@ -1,247 +1,308 @@
-"""Seeded mutation fuzzing of every input parser; prints inputs, accepted, rejected by reason,
-unhandled exceptions (must be zero) and inputs per second.
+"""Structure-aware fuzzing of every reader of outside input (issue 12): runs each format module
+of ``bench/fuzz/`` and prints, per format, the cases, how many the reader accepted (by what it
+returned) and rejected (by reason), the failures (an exception other than the project's own, an
+error message over 200 characters or on several lines; the first reproductions shown), the
+hangs (a case over 10 s), the slowest case and the time taken; then the counts per mutation
+kind.
 
-Inputs are valid samples mutated (bit flips, byte insertions and deletions, splices of two
-samples, truncation, terminators, odd numbers such as ``nan`` or ``1e999``) plus 10 % random
-bytes. Parsers: the deck-box reply parser in both dialects, the NMEA parser, the line framer
-(with a well-formed sentinel line after every chunk of garbage, which must never be lost), the
-CSV ping and attitude readers (on a temporary file, rewritten for every input), and the
-Seaglider .eng start-line and data-row parsers.
+Each format runs in a worker process: a case is stopped by an alarm after the hang limit, and a
+worker stuck where the alarm cannot reach (inside C code) is killed and restarted after the
+case it was stuck on. Exit status 1 when any format has a failure or a hang.
 
-Usage: ``python bench/fuzz_parsers.py [--inputs N] [--file-inputs M] [--seed S]``
-(defaults 100000, 100000, 0; about 70 s on one core, most of it writing the CSV files).
+Usage: ``python bench/fuzz_parsers.py [--cases N] [--seed S] [--format NAME ...] [--list]``
+(defaults: 100,000 cases per format, seed 0, every format).
 """
 
 from __future__ import annotations
 
 import argparse
-import random
-import re
+import importlib
+import itertools
+import multiprocessing
+import pkgutil
+import signal
 import sys
 import tempfile
 import time
+import warnings
 from collections import Counter
-from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
+from typing import Any, NamedTuple
 
-from lbl_estimator.errors import InputError
-from lbl_estimator.readers.csv_logs import read_attitude, read_pings
-from lbl_nodes.devices.framing import LineFramer
-from lbl_nodes.devices.gps_emulator import nmea_sentence
-from lbl_nodes.devices.nmea import GpsFix, NmeaIgnored, parse_nmea_line
-from lbl_nodes.devices.udb9000_dialect import (
-    DS7000_DIALECT,
-    NATIVE_DIALECT,
-    DeckBoxReply,
-    format_reply,
-    parse_reply_line,
-)
-from sim.seaglider_files import _parse_eng_row, _parse_eng_start
+if __package__ in (None, ""):  # run as a script: the repository root holds the bench package
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-ODD_TOKENS = (b"nan", b"inf", b"-inf", b"1e999", b"-1", b"0", b"99999999999", b"", b",", b" ")
-TERMINATORS = (b"\r", b"\n", b"\r\n")
-ENG_COLUMNS = ("elaps_t", "depth", "head", "pitchAng", "rollAng", "GC_phase")
+import bench.fuzz
+from bench.fuzz import Case, kind_of, outcome, run_case
 
-#: One fuzz target: input bytes -> (accepted, reason if rejected).
-Target = Callable[[bytes], tuple[bool, str]]
+#: A case running longer than this is a hang, s.
+HANG_S = 10.0
+#: How long past the hang limit a silent worker is given before it is killed, s.
+WATCHDOG_SLACK_S = 10.0
+#: How often a worker reports its counts, s.
+_REPORT_EVERY_S = 1.0
+#: Reproductions kept per failure.
+_EXAMPLES = 3
 
 
-def mutate(rng: random.Random, samples: Sequence[bytes]) -> bytes:
-    """A random mutation of one of ``samples`` (10 %: random bytes)."""
-    if rng.random() < 0.1:
-        return rng.randbytes(rng.randrange(0, 120))
-    data = bytearray(rng.choice(samples))
-    for _ in range(rng.randrange(1, 5)):
-        at = rng.randrange(0, len(data) + 1)
-        operation = rng.randrange(7)
-        if operation == 0 and data:
-            data[min(at, len(data) - 1)] ^= 1 << rng.randrange(8)
-        elif operation == 1:
-            data[at:at] = rng.randbytes(rng.randrange(1, 4))
-        elif operation == 2:
-            del data[at : at + rng.randrange(1, 4)]
-        elif operation == 3:
-            other = rng.choice(samples)
-            data = data[:at] + other[rng.randrange(0, len(other) + 1) :]
-        elif operation == 4:
-            data = data[:at]
-        elif operation == 5:
-            data[at:at] = rng.choice(TERMINATORS)
+class _Hang(BaseException):
+    """Raised by the alarm inside a case that runs too long (not an Exception: readers that
+    catch Exception must not swallow it)."""
+
+
+@dataclass
+class Counts:
+    """What a run of cases found (mergeable: a worker sends its counts in parts)."""
+
+    cases: int = 0
+    accepted: Counter[str] = field(default_factory=Counter)
+    rejected: Counter[str] = field(default_factory=Counter)
+    failures: Counter[str] = field(default_factory=Counter)
+    examples: dict[str, list[str]] = field(default_factory=dict)
+    hangs: list[str] = field(default_factory=list)
+    kinds: dict[str, Counter[str]] = field(default_factory=dict)
+    slowest: tuple[float, str] = (0.0, "")
+    next_index: int = 0
+
+    def add(self, other: Counts) -> None:
+        """Merge ``other`` into these counts."""
+        self.cases += other.cases
+        self.accepted.update(other.accepted)
+        self.rejected.update(other.rejected)
+        self.failures.update(other.failures)
+        for key, examples in other.examples.items():
+            kept = self.examples.setdefault(key, [])
+            kept += examples[: _EXAMPLES - len(kept)]
+        self.hangs += other.hangs
+        for kind, counter in other.kinds.items():
+            self.kinds.setdefault(kind, Counter()).update(counter)
+        self.slowest = max(self.slowest, other.slowest)
+
+    def record(self, case: Case, status: str, detail: str, elapsed_s: float, error: Any) -> None:
+        """Count one case's outcome."""
+        self.cases += 1
+        self.kinds.setdefault(kind_of(case.name), Counter())[status] += 1
+        self.slowest = max(self.slowest, (elapsed_s, case.name))
+        if status == "accepted":
+            self.accepted[detail] += 1
+        elif status == "rejected":
+            self.rejected[detail] += 1
+        elif status == "hang":
+            self.hangs.append(case.name)
         else:
-            data[at:at] = rng.choice(ODD_TOKENS)
-    return bytes(data)
+            self.failures[detail] += 1
+            examples = self.examples.setdefault(detail, [])
+            if len(examples) < _EXAMPLES:
+                message = f"{type(error).__name__}: {error}"[:160] if error else ""
+                examples.append(f"{case.name}: {case.data[:100]!r} -> {message}")
 
 
-def deck_box_target(dialect) -> tuple[Target, list[bytes]]:
-    def target(line: bytes) -> tuple[bool, str]:
-        parsed = parse_reply_line(dialect, line, listen_timeout_s=4.0)
-        return (True, "") if isinstance(parsed, DeckBoxReply) else (False, parsed.reason.value)
-
-    samples = [
-        format_reply(dialect, f, t, sequence=s)
-        for f, t, s in ((12.0, 1.3, 1), (9.0, 0.45, 22), (15.5, 3.9, 999))
-    ]
-    return target, samples
-
-
-def nmea_target() -> tuple[Target, list[bytes]]:
-    def target(line: bytes) -> tuple[bool, str]:
-        parsed = parse_nmea_line(line)
-        if isinstance(parsed, GpsFix):
-            return True, ""
-        if isinstance(parsed, NmeaIgnored):
-            return False, "ignored_sentence"
-        return False, parsed.reason.value
-
-    bodies = (
-        "GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W",
-        "GPRMC,160000,V,,,,,,,150710,,",
-        "GPGGA,123520,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,",
-        "GPGSA,A,3,02,05,07,,,,,,,,,,1.5,0.9,1.3",
-        "PGRMT,GPS 17x,P,P,R,R,P,,25,R",
-    )
-    return target, [nmea_sentence(body) for body in bodies]
-
-
-def framer_target() -> tuple[Target, list[bytes]]:
-    framer = LineFramer(max_line_bytes=128)
-    sentinel = b"$SENTINEL*00"
-
-    def target(chunk: bytes) -> tuple[bool, str]:
-        before = framer.overlong_lines
-        lines = framer.feed(chunk + b"\n" + sentinel + b"\r\n")
-        if not lines or lines[-1] != sentinel:
-            return False, "SENTINEL_LOST"  # counted as a failure below
-        garbage_lines = len(lines) - 1
-        if framer.overlong_lines > before:
-            return False, "overlong_line"
-        return garbage_lines > 0, "" if garbage_lines else "no_line"
-
-    samples = [b"12.00 1 0 1300.0 0 0 0 0 0\r", nmea_sentence("GPGSA,A,3,,,,1.5,0.9,1.3")]
-    samples.append(b"x" * 200)
-    return target, samples
-
-
-_DIGITS = re.compile(r"[-+]?\d[\d.e+-]*")
-
-
-def _reason(err: InputError) -> str:
-    """A short category for an InputError: its reason without the quoted value and numbers."""
-    text = re.split(r"[:('\"]", err.reason, maxsplit=1)[0]
-    return _DIGITS.sub("N", text).strip()[:48] or "input_error"
-
-
-def csv_target(reader, header: bytes, rows: Sequence[bytes], path: Path) -> tuple[Target, list]:
-    def target(content: bytes) -> tuple[bool, str]:
-        path.write_bytes(content)
-        try:
-            reader(path)
-        except InputError as err:
-            return False, _reason(err)
-        return True, ""
-
-    samples = [b"\n".join(rows) + b"\n", b"\r\n".join(rows[:2]) + b"\r\n", rows[0]]
-    return target, samples
-
-
-def eng_start_target() -> tuple[Target, list[bytes]]:
-    def target(line: bytes) -> tuple[bool, str]:
-        try:
-            _parse_eng_start("fuzz.eng", 1, line.decode("ascii", errors="replace"))
-        except InputError as err:
-            return False, _reason(err)
-        return True, ""
-
-    return target, [b"07 15 110 16 00 00", b"01 02 120 03 04 05"]
-
-
-def eng_row_target() -> tuple[Target, list[bytes]]:
-    def target(line: bytes) -> tuple[bool, str]:
-        try:
-            _parse_eng_row("fuzz.eng", 1, ENG_COLUMNS, line.decode("ascii", errors="replace"))
-        except InputError as err:
-            return False, _reason(err)
-        return True, ""
-
-    return target, [b"0.0 0.12 281.3 -1.2 0.4 1", b"1234.5 512.3 12.0 -18.9 -3.2 NaN"]
-
-
-def fuzz(
-    name: str,
-    target: Target,
-    samples: Sequence[bytes],
-    count: int,
-    seed: int,
-    *,
-    header: bytes = b"",
-) -> int:
-    """Run ``count`` inputs; print the figures; return the number of failures.
-
-    With a ``header`` (CSV), 80 % of the inputs are the intact header and a mutated body, the
-    rest a mutation of the whole file.
-    """
-    rng = random.Random(f"{seed}:{name}")
-    accepted, rejected, unhandled = 0, Counter[str](), Counter[str]()
-    examples: dict[str, bytes] = {}
-    started = time.perf_counter()
-    for _ in range(count):
-        if header and rng.random() < 0.8:
-            data = header + b"\n" + mutate(rng, samples)
-        else:
-            data = mutate(rng, [header + b"\n" + sample for sample in samples])
-        try:
-            ok, reason = target(data)
-        except Exception as err:  # the point of a fuzz run: count what escapes
-            key = f"{type(err).__name__}: {err}"[:100]
-            unhandled[key] += 1
-            examples.setdefault(key, data)
+def format_modules() -> tuple[list[ModuleType], dict[str, str]]:
+    """Every format module of ``bench/fuzz/`` (names starting with ``_`` are helpers), and the
+    modules that could not be used (name -> why)."""
+    modules, broken = [], {}
+    for info in sorted(pkgutil.iter_modules(bench.fuzz.__path__), key=lambda m: m.name):
+        if info.name.startswith("_"):
             continue
-        if ok:
-            accepted += 1
+        try:
+            module = importlib.import_module(f"bench.fuzz.{info.name}")
+        except Exception as err:  # another author's module may not import on this branch
+            broken[info.name] = f"does not import: {type(err).__name__}: {err}"
+            continue
+        missing = [name for name in ("FORMAT", "cases", "run") if not hasattr(module, name)]
+        if missing:
+            broken[info.name] = f"lacks {', '.join(missing)}"
         else:
-            rejected[reason] += 1
-    elapsed = time.perf_counter() - started
-    failures = sum(unhandled.values()) + rejected.pop("SENTINEL_LOST", 0)
-    print(f"\n{name}: {count} inputs, {accepted} accepted, {sum(rejected.values())} rejected, "
-          f"{failures} unhandled/lost, {count / elapsed:,.0f} inputs/s")  # fmt: skip
-    for reason, n in rejected.most_common():
-        print(f"    {n:>8}  {reason}")
-    for key, n in unhandled.items():
-        print(f"    UNHANDLED {n} × {key}; e.g. {examples[key][:80]!r}")
-    return failures
+            modules.append(module)
+    return modules, broken
+
+
+def _on_alarm(signum: int, frame: object) -> None:
+    raise _Hang
+
+
+def run_cases(
+    module: ModuleType,
+    seed: int,
+    start: int,
+    stop: int,
+    *,
+    skip: frozenset[int] = frozenset(),
+    report: Any = None,
+    current: Any = None,
+    hang_s: float = HANG_S,
+) -> Counts:
+    """Run cases ``start`` to ``stop - 1`` of ``module.cases(seed)`` (but those in ``skip``);
+    returns the counts not yet reported. With ``report`` (a callable taking Counts), counts are
+    handed to it about every second; ``current`` (a shared integer) holds the index of the case
+    being run. ``Counts.next_index`` says where the counts handed over end. An alarm set before
+    (e.g. a test's timeout) is set again afterwards."""
+    counts = Counts(next_index=start)
+    previous = signal.signal(signal.SIGALRM, _on_alarm)
+    previous_alarm_s, _ = signal.getitimer(signal.ITIMER_REAL)
+    began = last_report = time.monotonic()
+    try:
+        with tempfile.TemporaryDirectory(prefix="fuzz-") as scratch:
+            stream = itertools.islice(module.cases(seed), start, stop)
+            for index, case in enumerate(stream, start):
+                if index in skip:
+                    continue
+                if current is not None:
+                    current.value = index
+                started = time.perf_counter()
+                signal.setitimer(signal.ITIMER_REAL, hang_s)
+                try:
+                    result, error = run_case(module.run, case, Path(scratch))
+                    status, detail = outcome(result, error)
+                except _Hang:
+                    error, status, detail = None, "hang", ""
+                finally:
+                    signal.setitimer(signal.ITIMER_REAL, 0)
+                elapsed = time.perf_counter() - started
+                if elapsed > hang_s:
+                    status, detail = "hang", ""
+                counts.record(case, status, detail, elapsed, error)
+                counts.next_index = index + 1
+                if report is not None and time.monotonic() - last_report > _REPORT_EVERY_S:
+                    report(counts)
+                    counts, last_report = Counts(next_index=index + 1), time.monotonic()
+    finally:
+        signal.signal(signal.SIGALRM, previous)
+        if previous_alarm_s > 0:
+            left_s = previous_alarm_s - (time.monotonic() - began)
+            signal.setitimer(signal.ITIMER_REAL, max(left_s, 1e-3))
+    return counts
+
+
+class _Job(NamedTuple):
+    """What a worker runs: cases ``start`` to ``stop - 1`` (but ``skip``) of a format module."""
+
+    module: str
+    seed: int
+    start: int
+    stop: int
+    skip: frozenset[int]
+    hang_s: float
+
+
+def _worker(job: _Job, pipe: Any, current: Any) -> None:
+    """Run ``job``, reporting on ``pipe``; ends with None, after the text of an error of the
+    format module itself if it failed."""
+    warnings.simplefilter("ignore")  # readers' warnings (e.g. Mackenzie's validity) are no verdict
+    try:
+        module = importlib.import_module(job.module)
+        counts = run_cases(
+            module, job.seed, job.start, job.stop, skip=job.skip, report=pipe.send,
+            current=current, hang_s=job.hang_s,
+        )  # fmt: skip
+        pipe.send(counts)
+    except Exception as err:  # a defect of the format module (its generator), not of a reader
+        pipe.send(f"the format module failed: {type(err).__name__}: {err}")
+    pipe.send(None)
+
+
+def fuzz_format(module: ModuleType, count: int, seed: int, hang_s: float = HANG_S) -> Counts:
+    """``count`` cases of one format in a worker process; a worker that stops answering (stuck
+    where the alarm cannot reach) is killed, its case counted as a hang, and a new worker goes
+    on after it. Returns the counts."""
+    context = multiprocessing.get_context("fork")
+    total = Counts()
+    start, skip = 0, frozenset[int]()
+    while True:
+        receiver, sender = context.Pipe(duplex=False)
+        current = context.Value("q", start)
+        job = _Job(module.__name__, seed, start, count, skip, hang_s)
+        worker = context.Process(target=_worker, args=(job, sender, current), daemon=True)
+        worker.start()
+        sender.close()
+        heard_at = time.monotonic()
+        finished = False
+        while not finished:
+            if receiver.poll(1.0):
+                try:
+                    message = receiver.recv()
+                except EOFError:  # the worker died (e.g. a segfault in a C extension)
+                    break
+                finished = message is None
+                if isinstance(message, str):
+                    total.failures[message] += 1
+                elif message is not None:
+                    total.add(message)
+                    start, heard_at = message.next_index, time.monotonic()
+            elif time.monotonic() - heard_at > hang_s + WATCHDOG_SLACK_S:
+                worker.kill()
+                break
+        worker.join()
+        receiver.close()
+        if finished:
+            return total
+        stuck = current.value
+        skip |= {stuck}  # every stuck case stays skipped: the next worker restarts before it
+        case = next(itertools.islice(module.cases(seed), stuck, None))
+        status = "hang" if worker.exitcode == -signal.SIGKILL else "failure"
+        total.record(case, status, f"worker died (exit {worker.exitcode})", hang_s, None)
+
+
+def print_counts(name: str, counts: Counts, elapsed_s: float) -> None:
+    """The figures of one format."""
+    rejected, failures = sum(counts.rejected.values()), sum(counts.failures.values())
+    accepted = sum(counts.accepted.values())
+    print(f"\n{name}: {counts.cases:,} cases in {elapsed_s:.1f} s; accepted {accepted:,}, "
+          f"rejected {rejected:,}, failures {failures:,}, hangs {len(counts.hangs)}; slowest "
+          f"{counts.slowest[0] * 1e3:.1f} ms ({counts.slowest[1]})")  # fmt: skip
+    print("  accepted as: " + ", ".join(f"{k} {n:,}" for k, n in counts.accepted.most_common()))
+    print("  rejected by reason:")
+    for reason, n in counts.rejected.most_common(25):
+        print(f"    {n:>9,}  {reason}")
+    if len(counts.rejected) > 25:
+        rest = sum(n for _, n in counts.rejected.most_common()[25:])
+        print(f"    {rest:>9,}  ({len(counts.rejected) - 25} other reasons)")
+    for problem, n in counts.failures.most_common():
+        print(f"  FAILURE {n:,} × {problem}")
+        for example in counts.examples.get(problem, []):
+            print(f"      e.g. {example}")
+    for case_name in counts.hangs[:_EXAMPLES]:
+        print(f"  HANG {case_name}")
+    print("  by mutation kind (cases / accepted / rejected / failures+hangs):")
+    for kind, counter in sorted(counts.kinds.items()):
+        bad = counter["failure"] + counter["hang"]
+        print(f"    {kind:<28} {sum(counter.values()):>8,} {counter['accepted']:>8,} "
+              f"{counter['rejected']:>8,} {bad:>6,}")  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--inputs", type=int, default=100_000, help="inputs per line parser")
-    parser.add_argument("--file-inputs", type=int, default=100_000, help="inputs per CSV reader")
+    parser.add_argument("--cases", type=int, default=100_000, help="cases per format")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--format", action="append", metavar="NAME", help="only these formats")
+    parser.add_argument("--list", action="store_true", help="list the formats and exit")
     args = parser.parse_args(argv)
-    failures = 0
-    with tempfile.TemporaryDirectory() as scratch:
-        ping_header = b"time_s,beacon_id,beacon_north_m,beacon_east_m,beacon_depth_m,rtt_s"
-        ping_rows = [b"0,1,1000,0,5,1.37", b"4,2,-500,866,5,", b"8,3,-500,-866,5,2.5"] * 3
-        attitude_header = b"time_s,depth_m,heading_deg,roll_deg,pitch_deg,turn_rate_dps"
-        attitude_rows = [b"%d,20,10,,," % t for t in range(0, 40, 4)]
-        line_targets = [
-            ("deck box reply (native)", *deck_box_target(NATIVE_DIALECT)),
-            ("deck box reply (DS-7000)", *deck_box_target(DS7000_DIALECT)),
-            ("NMEA line", *nmea_target()),
-            ("line framer (+sentinel)", *framer_target()),
-            ("Seaglider .eng %start", *eng_start_target()),
-            ("Seaglider .eng data row", *eng_row_target()),
-        ]
-        for name, target, samples in line_targets:
-            failures += fuzz(name, target, samples, args.inputs, args.seed)
-        file_targets = [
-            ("CSV pings", read_pings, ping_header, ping_rows),
-            ("CSV attitude", read_attitude, attitude_header, attitude_rows),
-        ]
-        for name, reader, header, rows in file_targets:
-            target, samples = csv_target(reader, header, rows, Path(scratch) / "fuzz.csv")
-            failures += fuzz(name, target, samples, args.file_inputs, args.seed, header=header)
-    print(f"\ntotal unhandled exceptions / lost lines: {failures}")
-    return 1 if failures else 0
+    modules, broken = format_modules()
+    for name, problem in broken.items():
+        print(f"FAILURE bench/fuzz/{name}.py {problem}")
+    if args.list:
+        print("\n".join(module.FORMAT for module in modules))
+        return 1 if broken else 0
+    if args.format:
+        unknown = set(args.format) - {module.FORMAT for module in modules}
+        if unknown:
+            parser.error(f"unknown format(s): {', '.join(sorted(unknown))}")
+        modules = [module for module in modules if module.FORMAT in args.format]
+    bad_formats = [f"{name}.py" for name in broken]
+    started = time.perf_counter()
+    for module in modules:
+        format_started = time.perf_counter()
+        counts = fuzz_format(module, args.cases, args.seed)
+        print_counts(module.FORMAT, counts, time.perf_counter() - format_started)
+        if counts.failures or counts.hangs:
+            bad_formats.append(module.FORMAT)
+    elapsed = time.perf_counter() - started
+    print(f"\n{len(modules)} formats, {args.cases:,} cases each, seed {args.seed}, "
+          f"{elapsed:.0f} s: " + (f"FAILURES in {', '.join(bad_formats)}" if bad_formats
+                                  else "no failure, no hang"))  # fmt: skip
+    return 1 if bad_formats else 0
 
 
 if __name__ == "__main__":
