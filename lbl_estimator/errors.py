@@ -143,16 +143,16 @@ def exit_status(prog: str, run: Callable[[], object]) -> int:
     summary = WarningSummary()
     root = logging.getLogger()
     root.addHandler(summary)
+    error: str | None = None
     try:
         run()
     except (LblError, OSError) as err:
-        status, error = 2, f"{prog}: error: {one_line(str(err))}"
-    else:
-        status, error = 0, None
+        error = f"{prog}: error: {one_line(str(err))}"
     finally:
         root.removeHandler(summary)
         for line in summary.lines(prog):
             print(line, file=sys.stderr)
-    if error is not None:
-        print(error, file=sys.stderr)
-    return status
+    if error is None:
+        return 0
+    print(error, file=sys.stderr)
+    return 2

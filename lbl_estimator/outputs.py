@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from lbl_estimator.errors import LblError, OutputPathError, excerpt
+from lbl_estimator.errors import LblError, OutputPathError, excerpt, shown_path
 from lbl_estimator.pipeline import TRACK_COLUMNS, CycleFix, EstimateResult, TrackRow
 from lbl_estimator.readers.text_input import read_bytes
 
@@ -164,22 +164,22 @@ def check_output_folder(
     for item in inputs:
         if item is None:
             continue
-        source = Path(item).resolve()
+        source, shown = Path(item).resolve(), shown_path(str(item))
         if source == target:
-            raise OutputPathError(str(out), f"is the input {item}; choose another folder")
+            raise OutputPathError(str(out), f"is the input {shown}; choose another folder")
         if target in source.parents:
-            raise OutputPathError(str(out), f"contains the input {item}; choose another folder")
+            raise OutputPathError(str(out), f"contains the input {shown}; choose another folder")
         if source in target.parents:
-            raise OutputPathError(str(out), f"lies inside the input {item}")
+            raise OutputPathError(str(out), f"lies inside the input {shown}")
     if not target.exists():
         return target
     if not target.is_dir():
         reason = f"is a file, not a folder {command} wrote; not replacing it"
         raise OutputPathError(str(out), reason)
     entries = _entries(target)
-    reason = _not_owned(target, entries, command)
-    if reason is not None:
-        reason = f"not written by {command} ({reason}); not replacing it, even with --force"
+    not_owned = _not_owned(target, entries, command)
+    if not_owned is not None:
+        reason = f"not written by {command} ({not_owned}); not replacing it, even with --force"
         raise OutputPathError(str(out), reason)
     if entries and not force:
         raise OutputPathError(str(out), "exists; use --force to replace it")

@@ -32,7 +32,8 @@ def _too_large(name: str, max_bytes: int) -> ReadError:
 
 
 def _read_regular(name: str, fd: int, max_bytes: int) -> bytes:
-    chunks, total = [], 0
+    chunks: list[bytes] = []
+    total = 0
     while chunk := os.read(fd, _CHUNK_BYTES):
         total += len(chunk)
         if total > max_bytes:  # the file grew while being read
@@ -45,7 +46,8 @@ def _read_stream(name: str, fd: int, max_bytes: int, timeout_s: float) -> bytes:
     """A FIFO's or a device's bytes up to end of file (the writer closed)."""
     poller = select.poll()
     poller.register(fd, select.POLLIN)
-    chunks, total = [], 0
+    chunks: list[bytes] = []
+    total = 0
     while True:
         if not poller.poll(timeout_s * 1000.0):
             raise ReadError(
