@@ -250,6 +250,9 @@ def write_result(
     plot: bool = False,
     force: bool = False,
     inputs: Iterable[str | Path | None] = (),
+    *,
+    command: str = ESTIMATE_COMMAND,
+    more: Callable[[Path], None] | None = None,
 ) -> Path:
     """Write the result files into ``out_dir`` atomically; returns ``out_dir`` (resolved).
 
@@ -257,18 +260,20 @@ def write_result(
         result: What ``pipeline.estimate`` returned.
         out_dir: Target folder; its parent is created if needed.
         plot: Also write the PNG figures (needs matplotlib: ``lbl-glider[plot]``).
-        force: Replace an earlier ``lbl estimate`` output at ``out_dir`` (only after the new
+        force: Replace an earlier output of ``command`` at ``out_dir`` (only after the new
             one is complete).
         inputs: The files the result was computed from (``out_dir`` may not be or hold one).
+        command: The command writing it, as the folder's marker records it.
+        more: Writes the command's further files into the folder being written.
 
     Raises:
         OutputPathError: ``out_dir`` may not be written (nothing is written).
         PlottingUnavailableError: ``plot`` without matplotlib (nothing is written).
     """
-    return write_output_folder(
-        out_dir,
-        inputs,
-        command=ESTIMATE_COMMAND,
-        force=force,
-        write=lambda folder: _write_all(result, folder, plot),
-    )
+
+    def write(folder: Path) -> None:
+        _write_all(result, folder, plot)
+        if more is not None:
+            more(folder)
+
+    return write_output_folder(out_dir, inputs, command=command, force=force, write=write)

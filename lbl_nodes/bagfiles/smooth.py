@@ -114,13 +114,12 @@ def smooth_bag(
         "duplicates_dropped": day.duplicates_dropped,
     }
     result = dataclasses.replace(result, summary=summary)
-    try:
-        target = write_result(result, out_dir, force=force)
-    except FileExistsError as err:
-        raise LblError(str(err)) from err
     topics = {topic: TopicSpec(msgtype) for topic, msgtype in SMOOTHED_TOPICS.items()}
     messages = smoothed_messages(result.smoothed, day.attitude, config.attitude_max_gap_s)
-    write_bag(target / SMOOTHED_BAG, topics, messages)
+    write_result(
+        result, out_dir, force=force, inputs=(bag, config_path), command=_PROG,
+        more=lambda folder: write_bag(folder / SMOOTHED_BAG, topics, messages),
+    )  # fmt: skip
     return result
 
 
