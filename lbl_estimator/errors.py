@@ -101,8 +101,11 @@ class ConfigError(LblError):
     def __init__(self, key: str, reason: str) -> None:
         self.key = key
         self.reason = reason
-        # Both may quote the input (an unknown key, a wrong value): shortened.
-        super().__init__(f"configuration key {excerpt(key, 80)}: {one_line(reason, 100)}")
+        # Both may quote the input (an unknown key, a wrong value): shortened to one line of
+        # at most MAX_MESSAGE_CHARS, the reason given all the room the key leaves.
+        shown = excerpt(key, 60)
+        room = MAX_MESSAGE_CHARS - len(f"configuration key {shown}: ")
+        super().__init__(f"configuration key {shown}: {one_line(reason, room)}")
 
 
 class EstimationError(LblError):

@@ -6,6 +6,7 @@ import pytest
 
 from lbl_estimator.errors import (
     MAX_MESSAGE_CHARS,
+    ConfigError,
     EstimationError,
     InputError,
     ReadError,
@@ -31,6 +32,12 @@ def test_error_messages_name_where() -> None:
     assert str(ReadError("/dev/ttyUSB0", "bad", offset=7)) == "/dev/ttyUSB0, byte 7: bad"
     assert str(ReadError("c.yaml", "alias refused", line=3)) == "c.yaml, line 3: alias refused"
     assert str(ReadError("a\nb.csv", "cannot open")) == "'a\\nb.csv': cannot open"
+    long_key = ConfigError("k" * 500, "must be a number, got " + "[1, " * 10_000)
+    assert len(str(long_key)) == MAX_MESSAGE_CHARS
+    path_reason = ConfigError(
+        "out_dir", "/a/folder/of/ninety/characters/" * 3 + " holds a recording"
+    )
+    assert str(path_reason).endswith("holds a recording")  # a path in a reason is kept whole
     column = InputError("R.csv", 1, "x" * 1000, "unknown column")
     assert len(str(column)) < 100  # a header cell of the input is quoted, shortened
 
