@@ -10,7 +10,8 @@ worker stuck where the alarm cannot reach (inside C code) is killed and restarte
 case it was stuck on. Exit status 1 when any format has a failure or a hang.
 
 Usage: ``python bench/fuzz_parsers.py [--cases N] [--seed S] [--format NAME ...] [--list]``
-(defaults: 100,000 cases per format, seed 0, every format).
+(defaults: 100,000 cases per format, seed 0, every format). A failure's reproduction starts with
+its case number: ``next(itertools.islice(module.cases(seed), number, None))`` is the case.
 """
 
 from __future__ import annotations
@@ -80,8 +81,11 @@ class Counts:
             self.kinds.setdefault(kind, Counter()).update(counter)
         self.slowest = max(self.slowest, other.slowest)
 
-    def record(self, case: Case, status: str, detail: str, elapsed_s: float, error: Any) -> None:
-        """Count one case's outcome."""
+    def record(
+        self, index: int, case: Case, ended: tuple[str, str], elapsed_s: float, error: Any
+    ) -> None:
+        """Count how case number ``index`` ended: (status, detail)."""
+        status, detail = ended
         self.cases += 1
         self.kinds.setdefault(kind_of(case.name), Counter())[status] += 1
         self.slowest = max(self.slowest, (elapsed_s, case.name))
@@ -96,7 +100,7 @@ class Counts:
             examples = self.examples.setdefault(detail, [])
             if len(examples) < _EXAMPLES:
                 message = f"{type(error).__name__}: {error}"[:160] if error else ""
-                examples.append(f"{case.name}: {case.data[:100]!r} -> {message}")
+                examples.append(f"#{index} {case.name}: {case.data[:100]!r} -> {message}")
 
 
 def format_modules() -> tuple[list[ModuleType], dict[str, str]]:
@@ -163,7 +167,7 @@ def run_cases(
                 elapsed = time.perf_counter() - started
                 if elapsed > hang_s:
                     status, detail = "hang", ""
-                counts.record(case, status, detail, elapsed, error)
+                counts.record(index, case, (status, detail), elapsed, error)
                 counts.next_index = index + 1
                 if report is not None and time.monotonic() - last_report > _REPORT_EVERY_S:
                     report(counts)
@@ -242,7 +246,7 @@ def fuzz_format(module: ModuleType, count: int, seed: int, hang_s: float = HANG_
         skip |= {stuck}  # every stuck case stays skipped: the next worker restarts before it
         case = next(itertools.islice(module.cases(seed), stuck, None))
         status = "hang" if worker.exitcode == -signal.SIGKILL else "failure"
-        total.record(case, status, f"worker died (exit {worker.exitcode})", hang_s, None)
+        total.record(stuck, case, (status, f"worker died (exit {worker.exitcode})"), hang_s, None)
 
 
 def print_counts(name: str, counts: Counts, elapsed_s: float) -> None:
