@@ -12,6 +12,7 @@ __all__ = [
     "MAX_MESSAGE_CHARS",
     "ConfigError",
     "EstimationError",
+    "FileFormatError",
     "InputError",
     "LblError",
     "OutputPathError",
@@ -95,17 +96,55 @@ class OutputPathError(LblError):
         super().__init__(f"{shown_path(path)}: {reason}")
 
 
-class ConfigError(LblError):
-    """Invalid configuration value: names the key and what is wrong with it."""
+class FileFormatError(LblError):
+    """Malformed file that has no lines to name (HDF5/netCDF, or the file as a whole): names the
+    file, the place in it (a variable, an attribute, a byte offset, "file") and the problem."""
 
-    def __init__(self, key: str, reason: str) -> None:
+    def __init__(self, path: str, place: str, reason: str) -> None:
+        self.path = path
+        self.place = place
+        self.reason = reason
+        super().__init__(f"{shown_path(path)}, {place}: {one_line(reason, 120)}")
+
+
+class ConfigError(LblError):
+    """Invalid configuration value: names the key and what is wrong with it, and the file and
+    its 1-based line (or byte offset) when it came from one (``key`` "" for the file as a
+    whole)."""
+
+    def __init__(
+        self,
+        key: str,
+        reason: str,
+        *,
+        path: str | None = None,
+        line: int | None = None,
+        offset: int | None = None,
+    ) -> None:
         self.key = key
         self.reason = reason
-        # Both may quote the input (an unknown key, a wrong value): shortened to one line of
-        # at most MAX_MESSAGE_CHARS, the reason given all the room the key leaves.
+        self.path = path
+        self.line = line
+        self.offset = offset
+        # The key and the reason may quote the input (an unknown key, a wrong value): the key
+        # cut to an excerpt, the reason to one line in the room the rest leaves of
+        # MAX_MESSAGE_CHARS (the file name is not cut: it is what the user must find).
         shown = excerpt(key, 60)
-        room = MAX_MESSAGE_CHARS - len(f"configuration key {shown}: ")
-        super().__init__(f"configuration key {shown}: {one_line(reason, room)}")
+        if path is None and line is None and offset is None:
+            where = f"option {key}" if key.startswith("--") else f"configuration key {shown}"
+        else:
+            parts = [shown_path(path) if path else "configuration"]
+            parts += [f"byte {offset}"] if offset is not None else []
+            parts += [f"line {line}"] if line is not None else []
+            parts += [f"key {shown}"] if key else []
+            where = ", ".join(parts)
+        room = max(MAX_MESSAGE_CHARS - len(where) - 2, 60)
+        super().__init__(f"{where}: {one_line(reason, room)}")
+
+    @classmethod
+    def unreadable(cls, err: ReadError) -> ConfigError:
+        """The configuration error of a file that could not be read or parsed (``err``)."""
+        return cls("", err.reason, path=err.source, line=err.line, offset=err.offset)
 
 
 class EstimationError(LblError):

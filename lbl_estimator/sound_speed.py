@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
-import gsw
 import numpy as np
 import numpy.typing as npt
 
@@ -33,6 +32,7 @@ from lbl_estimator.readers.csv_logs import cell_number, csv_rows
 
 __all__ = [
     "CTD_COLUMNS",
+    "CTD_LIMITS",
     "MACKENZIE_VALIDITY",
     "MIN_DEPTH_STEP_M",
     "PLAUSIBLE_SPEED_MPS",
@@ -62,10 +62,20 @@ CTD_COLUMNS = ("depth_m", "temperature_c", "salinity_psu")
 #: made the sound-speed gradient infinite).
 MIN_DEPTH_STEP_M = 1e-3
 
-#: Speeds of sound a model accepts, m/s: water spans about 1400-1650 m/s (fresh at 0 °C to
-#: deep sea water); a speed outside this is a typo or a unit error, which downstream would
-#: divide by zero or overflow (σ² = (c/2)² σ²_RTT).
-PLAUSIBLE_SPEED_MPS = (1000.0, 2000.0)
+#: Speeds of sound accepted anywhere (a constant, a profile's speeds, a survey's table), m/s:
+#: natural waters span about 1400-1650 m/s (fresh at 0 °C to the deep sea), and the bounds
+#: leave a wide margin; a speed outside is a fill value, a typo or a unit error, which downstream
+#: would divide by zero or overflow (σ² = (c/2)² σ²_RTT).
+PLAUSIBLE_SPEED_MPS = (1300.0, 1800.0)
+
+#: Physically possible values of a cast, (low, high) for depth m, temperature °C, salinity psu:
+#: the ocean's deepest point is about 11 km; seawater freezes near −2 °C; PSS-78 is defined up to
+#: 42. A value outside is a fill value or a wrong column, refused where it is read.
+CTD_LIMITS = {
+    "depth_m": (0.0, 11000.0),
+    "temperature_c": (-2.5, 40.0),
+    "salinity_psu": (0.0, 42.0),
+}
 
 
 class SoundSpeedDomainError(LblError, ValueError):
@@ -170,6 +180,8 @@ def teos10_mps(
     depth = np.asarray(depth_m, dtype=float)
     for name, values in (("practical_salinity", sp), ("temperature_c", t), ("depth_m", depth)):
         _require_finite(name, values)
+    import gsw  # noqa: PLC0415 (start-up: 0.3 s to import, needed for TEOS-10 casts only)
+
     pressure_dbar = gsw.p_from_z(-depth, latitude_deg)
     absolute_salinity = gsw.SA_from_SP(sp, pressure_dbar, longitude_deg, latitude_deg)
     conservative_temperature = gsw.CT_from_t(absolute_salinity, t, pressure_dbar)
@@ -304,14 +316,19 @@ class SoundSpeedProfile:
         Depths must increase by at least ``MIN_DEPTH_STEP_M`` a row (bin a raw cast first).
 
         Raises:
-            InputError: Missing column, unparsable, non-finite or implausible value (see
-                ``readers.csv_logs.COLUMN_RANGES``), non-increasing depth; names the file, the
-                1-based line and the column. ReadError: the file cannot be read.
+            InputError: Missing column, unparsable or non-finite value, a value outside
+                :data:`CTD_LIMITS`, depths not increasing by ``MIN_DEPTH_STEP_M``; names the
+                file, the 1-based line and the column. ReadError: the file cannot be read.
         """
         path = Path(path)
         table: list[tuple[float, ...]] = []
         for row in csv_rows(path, CTD_COLUMNS, ignore_unknown=True, comment_prefix="#"):
             values = tuple(cell_number(path, row, column) for column in CTD_COLUMNS)
+            for column, value in zip(CTD_COLUMNS, values, strict=True):
+                low, high = CTD_LIMITS[column]
+                if not low <= value <= high:
+                    reason = f"{value:g} is outside [{low:g}, {high:g}] (a fill value?)"
+                    raise InputError(str(path), row.line, column, reason)
             if table and values[0] < table[-1][0] + MIN_DEPTH_STEP_M:
                 reason = f"depth must increase by at least {MIN_DEPTH_STEP_M} m a row"
                 raise InputError(str(path), row.line, CTD_COLUMNS[0], reason)

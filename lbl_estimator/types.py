@@ -11,7 +11,9 @@ from dataclasses import dataclass
 __all__ = [
     "STATE_NAMES",
     "AttitudeSample",
+    "MotionModel",
     "Ping",
+    "PositionFix",
     "RangeMeasurement",
     "Rejection",
     "StateIndex",
@@ -30,6 +32,19 @@ class StateIndex(enum.IntEnum):
 
 
 STATE_NAMES = tuple(member.name.lower() for member in StateIndex)
+
+
+class MotionModel(enum.StrEnum):
+    """The filter's process model (its value is the configuration's ``motion_model``).
+
+    REPORT: the report's six states (N, E, ψ, Va, Vx, Vy); the turn rate is an input u
+        (0 when unknown, as in the report's Section 5).
+    TURN_RATE_STATE: seven states, the turn rate ω appended as a random walk; a turn-rate
+        input, when given, is ignored (ω is estimated).
+    """
+
+    REPORT = "report"
+    TURN_RATE_STATE = "turn_rate_state"
 
 
 class Rejection(enum.Enum):
@@ -112,3 +127,20 @@ class AttitudeSample:
     roll_rad: float | None = None
     pitch_rad: float | None = None
     turn_rate_rps: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class PositionFix:
+    """A direct horizontal position measurement (the glider's surface GPS fix) in the local
+    frame.
+
+    Attributes:
+        time_s: Fix time, s (UTC).
+        north_m, east_m: Position, m.
+        variance_m2: Variance of each of north and east, m² (isotropic, uncorrelated).
+    """
+
+    time_s: float
+    north_m: float
+    east_m: float
+    variance_m2: float

@@ -1,4 +1,5 @@
-"""Typed configuration of every node: one frozen dataclass per node, pure validation, YAML I/O.
+"""Room: lbl_nodes (ROS-free), the nodes' and the harness's configuration. Typed configuration of
+every node: one frozen dataclass per node, pure validation, YAML I/O.
 
 Each field carries its description (with unit) in ``metadata["help"]``; nodes declare one ROS
 parameter per field with that description, take the values of ``--config FILE`` as parameter
@@ -18,15 +19,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-import yaml
-
-from lbl_estimator.errors import ConfigError
+from lbl_estimator.errors import ConfigError, ReadError
 from lbl_estimator.readers.yaml_input import load_yaml
-from lbl_nodes.ranging_schedule import ScheduleConfig, validate_schedule_config
+from lbl_nodes.devices.ranging_schedule import ScheduleConfig, validate_schedule_config
+from lbl_nodes.topics import DEFAULT_SIM_START_S
 
 __all__ = [
     "CONFIG_DIR",
-    "TOPICS",
     "BuoyConfig",
     "DeckBoxEmulatorConfig",
     "EstimatorNodeConfig",
@@ -35,6 +34,7 @@ __all__ = [
     "RangingNodeConfig",
     "RecorderConfig",
     "SimClockConfig",
+    "SteppedRangingConfig",
     "config_from_mapping",
     "config_to_mapping",
     "field_help",
@@ -44,28 +44,6 @@ __all__ = [
 ]
 
 CONFIG_DIR = Path(__file__).parent / "config"
-
-#: Topic and service names of the graph.
-TOPICS = {
-    "ranges": "/lbl/ranges",
-    "attitude": "/lbl/glider/attitude",
-    "pose": "/lbl/pose",
-    "odometry": "/lbl/odometry",
-    "current": "/lbl/current",
-    "diagnostics": "/diagnostics",
-    "track": "/lbl/track",
-    "nodes": "/lbl/nodes",
-    "truth": "/sim/glider/truth",
-    "interrogations": "/sim/interrogations",
-    "replies": "/sim/glider/replies",
-    "interrogate": "/sim/interrogate",
-    "step": "/sim/step",
-    "ack": "/sim/ack",
-    "clock": "/clock",
-}
-
-#: 2010-07-15 18:00:00 UTC, the day of the report's field data (Sec. 2.1, Fig. 2).
-DEFAULT_SIM_START_S = 1_279_216_800.0
 
 
 def _f(default: Any, help_text: str) -> Any:
@@ -102,13 +80,6 @@ class RangingNodeConfig:
     )
     selfcheck_gps_s: float = _f(5.0, "start-up self-check (field): listen to the GPS at most, s")
     clock_tolerance_s: float = _f(0.5, "start-up self-check: largest |laptop clock - GPS time|, s")
-    sim_sync: bool = _f(False, "simulation: act only on /sim/step (see lbl_nodes.sim_clock)")
-    sim_participant: str = _f("", "simulation: participant name ('' = ranging_<node_id>)")
-    sim_gps_peer: str = _f("", "simulation: GPS emulator's name ('' = gps_emulator_<id>)")
-    sim_deck_box_peer: str = _f("", "simulation: deck box emulator ('' = deck_box_emulator_<id>)")
-    sim_ready_subscribers: int = _f(
-        1, "simulation: join once this many subscribers of /lbl/ranges are matched"
-    )
 
 
 @dataclass(frozen=True)
@@ -125,7 +96,9 @@ class BuoyConfig:
     swing_period_s: float = _f(600.0, "period of the buoy's swing about the anchor, s")
     buoy_seed: int = _f(1, "seed of the swing's bearing, amplitude and phases")
     sim_participant: str = _f("", "participant name ('' = <node kind>_<node_id>)")
-    faults: tuple[str, ...] = _f((), "injected faults 'KIND START END JUMP', s (lbl_nodes.faults)")
+    faults: tuple[str, ...] = _f(
+        (), "injected faults 'KIND START END JUMP', s (lbl_nodes.nodes.simulated.faults)"
+    )
     diagnostics_period_s: float = _f(10.0, "period of /diagnostics, s (simulated time)")
 
 
@@ -143,6 +116,7 @@ class DeckBoxEmulatorConfig(BuoyConfig):
     reply_khz: float = _f(12.0, "frequency written in reply lines, kHz")
     listen_window_s: float = _f(4.0, "how long the node listens after a ping, s")
     pty_link: str = _f("", "stable path linked to the pty, re-pointed on replug ('' = none)")
+    trace: bool = _f(False, "trace each ping and reply on the harness's channel")
     sim_start_time_s: float = _f(DEFAULT_SIM_START_S, "simulated time at the start, s (UTC)")
 
 
@@ -199,6 +173,7 @@ class EstimatorNodeConfig:
     state_file: str = _f("", "save the filter state (time, x, P) here; loaded at start ('' = no)")
     state_every: int = _f(10, "write the state file every this many filter updates")
     state_max_age_s: float = _f(300.0, "use a saved state only this long before the first input, s")
+    trace: bool = _f(False, "trace each range and pose on the harness's channel (simulation)")
 
 
 _DEFAULT_TOPICS = (
@@ -234,6 +209,19 @@ class RecorderConfig:
     min_free_disk_mb: float = _f(
         1000.0, "/diagnostics WARN below this much free disk at out_dir, MB (field only)"
     )
+
+
+@dataclass(frozen=True)
+class SteppedRangingConfig:
+    """The harness's part of a ranging node in step with the simulation
+    (:mod:`lbl_nodes.harness.stepped_ranging`; the node itself reads a RangingNodeConfig)."""
+
+    participant: str = _f("", "participant name in the step protocol ('' = ranging_<node_id>)")
+    gps_peer: str = _f("", "participant writing its GPS port ('' = gps_emulator_<node_id>)")
+    deck_box_peer: str = _f(
+        "", "participant writing its deck box port ('' = deck_box_emulator_<node_id>)"
+    )
+    ready_subscribers: int = _f(1, "join once this many subscribers of /lbl/ranges are matched")
 
 
 @dataclass(frozen=True)
@@ -307,11 +295,14 @@ def load_node_config(cls: type[C], path: str | Path | None) -> C:
         return config_from_mapping(cls, {})
     try:
         data = load_yaml(path)
-    except (OSError, yaml.YAMLError) as err:
-        raise ConfigError(str(path), f"cannot read: {err}") from err
+    except ReadError as err:
+        raise ConfigError.unreadable(err) from err
     if data is not None and not isinstance(data, dict):
-        raise ConfigError(str(path), "must be a mapping of key: value")
-    return config_from_mapping(cls, data)
+        raise ConfigError("", "must be a mapping of key: value", path=str(path))
+    try:
+        return config_from_mapping(cls, data)
+    except ConfigError as err:
+        raise ConfigError(err.key, err.reason, path=str(path)) from None
 
 
 def _require(ok: bool, key: str, reason: str) -> None:
@@ -333,7 +324,6 @@ def _validate_ranging(c: RangingNodeConfig) -> None:
     _require(c.diagnostics_period_s > 0, "diagnostics_period_s", "must be > 0 s")
     _require(c.selfcheck_gps_s >= 3.0, "selfcheck_gps_s", "must be >= 3 s (two GPS seconds)")
     _require(c.clock_tolerance_s > 0, "clock_tolerance_s", "must be > 0 s")
-    _require(c.sim_ready_subscribers >= 1, "sim_ready_subscribers", "must be >= 1")
     _require(
         0 <= c.deck_box_lockout_s < c.slot_length_s,
         "deck_box_lockout_s",
@@ -393,6 +383,10 @@ def _validate_recorder(c: RecorderConfig) -> None:
         )
 
 
+def _validate_stepped_ranging(c: SteppedRangingConfig) -> None:
+    _require(c.ready_subscribers >= 1, "ready_subscribers", "must be >= 1")
+
+
 def _validate_sim_clock(c: SimClockConfig) -> None:
     _require(len(set(c.participants)) == len(c.participants), "participants", "duplicates")
     _require(c.duration_s > 0, "duration_s", "must be > 0 s")
@@ -408,6 +402,7 @@ _VALIDATORS: dict[type, Any] = {
     GliderNodeConfig: _validate_glider,
     EstimatorNodeConfig: _validate_estimator,
     RecorderConfig: _validate_recorder,
+    SteppedRangingConfig: _validate_stepped_ranging,
     SimClockConfig: _validate_sim_clock,
 }
 

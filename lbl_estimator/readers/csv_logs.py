@@ -65,7 +65,8 @@ _POSITION_M = (-1.0e7, 1.0e7)  # 10,000 km: beyond it a local frame is not local
 _DEPTH_M = (-1.0e3, 1.2e4)  # positive down; the deepest ocean is 11 km
 _SPEED_MPS = (-100.0, 100.0)
 #: Plausible (low, high) of every numeric column the project's CSV tables have, in the
-#: column's unit; a number outside is an InputError where it is read.
+#: column's unit; a number outside is an InputError where it is read (a CTD table's
+#: temperature and salinity: ``sound_speed.CTD_LIMITS``).
 COLUMN_RANGES: dict[str, tuple[float, float]] = {
     "time_s": (-1.0e10, 1.0e10),  # ±317 years about the epoch: GPS times and relative times
     "beacon_id": (0, 2**31 - 1),
@@ -84,8 +85,6 @@ COLUMN_RANGES: dict[str, tuple[float, float]] = {
     "speed_mps": _SPEED_MPS,
     "current_north_mps": _SPEED_MPS,
     "current_east_mps": _SPEED_MPS,
-    "temperature_c": (-5.0, 50.0),
-    "salinity_psu": (0.0, 60.0),
 }
 
 

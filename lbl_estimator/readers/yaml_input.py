@@ -1,14 +1,18 @@
-"""Bounded YAML loading for configuration files (readers room): :func:`load_yaml`.
+"""Bounded YAML reading for configuration files (readers room): :func:`load_yaml` (plain data)
+and :func:`compose_yaml` / :func:`construct` (the node tree, for a reader that wants each key's
+line, as ``lbl_estimator.config`` does).
 
 PyYAML's ``safe_load`` builds whatever a file describes: an alias bomb (nine anchors of nine
 aliases each) expands to hundreds of millions of nodes, deep nesting exhausts the recursion
 limit, an integer of thousands of digits fails deep in the caller (``OverflowError`` when it
 becomes a float). Here the file is read through :func:`~lbl_estimator.readers.text_input.
 read_text` (size and wait bounded, UTF-8 checked), and the loader refuses aliases, nesting
-deeper than ``max_depth``, integers beyond ±2⁶³, mapping keys that are not names (``1:``,
-``null:``) and keys given twice in one mapping. libyaml parses where PyYAML has it. Numbers
-written ``1e-05`` are floats, as in YAML 1.2 (YAML 1.1 reads them as strings). Every failure is
-a :class:`~lbl_estimator.errors.ReadError` naming the file and the 1-based line.
+deeper than ``max_depth``, integers written in more than ``MAX_INTEGER_CHARS`` characters,
+and (:func:`load_yaml`, whose data no declaration checks further) integers beyond ±2⁶³, mapping
+keys that are not names (``1:``, ``null:``) and keys given twice in one mapping. libyaml parses
+where PyYAML has it. Numbers written ``1e-05`` are floats, as in YAML 1.2 (YAML 1.1 reads them
+as strings). Every failure is a :class:`~lbl_estimator.errors.ReadError` naming the file and the
+1-based line.
 """
 
 from __future__ import annotations
@@ -22,7 +26,14 @@ import yaml
 from lbl_estimator.errors import ReadError, excerpt, one_line
 from lbl_estimator.readers.text_input import read_text
 
-__all__ = ["MAX_DEPTH", "MAX_YAML_BYTES", "load_yaml"]
+__all__ = [
+    "MAX_DEPTH",
+    "MAX_YAML_BYTES",
+    "compose_yaml",
+    "construct",
+    "load_yaml",
+    "load_yaml_text",
+]
 
 #: Largest configuration file, bytes.
 MAX_YAML_BYTES = 2**20
@@ -30,8 +41,9 @@ MAX_YAML_BYTES = 2**20
 MAX_DEPTH = 20
 #: Largest integer magnitude accepted (a 64-bit integer).
 MAX_INTEGER = 2**63
-#: Longest text of an integer, characters (base-60 integers cost quadratic time in PyYAML).
-_MAX_INTEGER_CHARS = 40
+#: Longest text of an integer, characters (base-60 integers cost quadratic time in PyYAML, and
+#: Python refuses to parse more than 4300 digits with a ValueError).
+MAX_INTEGER_CHARS = 1000
 #: Longest reason quoted from PyYAML's own messages, characters.
 _MAX_PROBLEM_CHARS = 120
 
@@ -67,14 +79,28 @@ def _check_events(text: str, max_depth: int) -> None:
             depth -= 1
 
 
-class _BoundedLoader(_BASE_LOADER):  # type: ignore[misc,valid-type]
-    """SafeLoader with bounded integers and mapping keys that are names, each given once."""
+class _BoundedConstructor(yaml.constructor.SafeConstructor):
+    """SafeConstructor whose integers are bounded in length and whose failures are marked."""
 
     def construct_object(self, node: yaml.Node, deep: bool = False) -> Any:
         try:
             return super().construct_object(node, deep)
         except (ValueError, OverflowError, TypeError) as err:  # e.g. a timestamp 2024-13-45
             raise _Refused(node.start_mark, f"{excerpt(str(node.value))}: {err}") from err
+
+    def construct_bounded_int(self, node: yaml.ScalarNode) -> int:
+        if len(node.value) > MAX_INTEGER_CHARS:
+            raise _Refused(node.start_mark, f"integer of {len(node.value)} characters refused")
+        return self.construct_yaml_int(node)  # type: ignore[no-any-return]
+
+
+_BoundedConstructor.add_constructor(
+    "tag:yaml.org,2002:int", _BoundedConstructor.construct_bounded_int
+)
+
+
+class _PlainConstructor(_BoundedConstructor):
+    """For plain data: also integers within ±2⁶³ and mapping keys that are names, each once."""
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
         seen: dict[str, int] = {}
@@ -98,18 +124,20 @@ class _BoundedLoader(_BASE_LOADER):  # type: ignore[misc,valid-type]
         return super().construct_mapping(node, deep)  # type: ignore[no-any-return]
 
     def construct_bounded_int(self, node: yaml.ScalarNode) -> int:
-        if len(node.value) > _MAX_INTEGER_CHARS:
-            raise _Refused(node.start_mark, f"integer of {len(node.value)} characters refused")
-        value: int = self.construct_yaml_int(node)
+        value = super().construct_bounded_int(node)
         if abs(value) > MAX_INTEGER:
             raise _Refused(node.start_mark, f"integer {excerpt(node.value)} beyond ±2**63")
         return value
 
 
-_BoundedLoader.add_constructor("tag:yaml.org,2002:int", _BoundedLoader.construct_bounded_int)
-_BoundedLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float", _EXPONENT_FLOAT, list("-+0123456789")
-)
+_PlainConstructor.add_constructor("tag:yaml.org,2002:int", _PlainConstructor.construct_bounded_int)
+
+
+class _Composer(_BASE_LOADER):  # type: ignore[misc,valid-type]
+    """The parser and resolver (``1e-05`` a float); nodes are built by the constructors above."""
+
+
+_Composer.add_implicit_resolver("tag:yaml.org,2002:float", _EXPONENT_FLOAT, list("-+0123456789"))
 
 
 def _line_of(err: yaml.YAMLError, text: str) -> int | None:
@@ -127,6 +155,66 @@ def _problem(err: yaml.YAMLError) -> str:
     return one_line(str(text), _MAX_PROBLEM_CHARS)
 
 
+def _refusal(name: str, err: yaml.YAMLError, text: str) -> ReadError:
+    reason = _problem(err) if isinstance(err, _Refused) else f"invalid YAML: {_problem(err)}"
+    return ReadError(name, reason, line=_line_of(err, text))
+
+
+def _compose_text(text: str, name: str, max_depth: int) -> yaml.Node | None:
+    try:
+        _check_events(text, max_depth)
+        composer = _Composer(text)
+        try:
+            return composer.get_single_node()
+        finally:
+            composer.dispose()
+    except yaml.YAMLError as err:
+        raise _refusal(name, err, text) from err
+
+
+def compose_yaml(
+    path: str | Path,
+    *,
+    max_bytes: int = MAX_YAML_BYTES,
+    max_depth: int = MAX_DEPTH,
+    timeout_s: float | None = None,
+) -> yaml.Node | None:
+    """The node tree of one YAML document (None for an empty file), read and parsed within the
+    bounds above; build values from it with :func:`construct`.
+
+    Raises:
+        ReadError: unreadable, too large, not UTF-8, invalid YAML, an alias, too deep; names the
+            file and, where known, the line.
+    """
+    name = str(path)
+    return _compose_text(read_text(path, max_bytes=max_bytes, timeout_s=timeout_s), name, max_depth)
+
+
+def construct(node: yaml.Node, source: str) -> Any:
+    """The value of a node of :func:`compose_yaml` (integers bounded in length).
+
+    Raises:
+        ReadError: a value its tag cannot build (an integer too long, a timestamp 2024-13-45, an
+            unknown tag); names ``source`` and the line.
+    """
+    try:
+        return _BoundedConstructor().construct_object(node, deep=True)
+    except yaml.YAMLError as err:
+        raise _refusal(source, err, "") from err
+
+
+def load_yaml_text(text: str, name: str, *, max_depth: int = MAX_DEPTH) -> Any:
+    """The plain data of one YAML document given as text (None when empty); see
+    :func:`load_yaml`. ``name`` is what errors call the text."""
+    node = _compose_text(text, name, max_depth)
+    if node is None:
+        return None
+    try:
+        return _PlainConstructor().construct_document(node)
+    except yaml.YAMLError as err:
+        raise _refusal(name, err, text) from err
+
+
 def load_yaml(
     path: str | Path,
     *,
@@ -134,21 +222,11 @@ def load_yaml(
     max_depth: int = MAX_DEPTH,
     timeout_s: float | None = None,
 ) -> Any:
-    """The data of one YAML document (None for an empty file), read within the bounds above.
+    """The plain data of one YAML document (None for an empty file), read within the bounds above.
 
     Raises:
         ReadError: unreadable, too large, not UTF-8, invalid YAML, an alias, too deep, a huge
             integer or a repeated key; names the file and, where known, the line.
     """
-    name = str(path)
     text = read_text(path, max_bytes=max_bytes, timeout_s=timeout_s)
-    try:
-        _check_events(text, max_depth)
-        loader = _BoundedLoader(text)
-        try:
-            return loader.get_single_data()
-        finally:
-            loader.dispose()
-    except yaml.YAMLError as err:
-        reason = _problem(err) if isinstance(err, _Refused) else f"invalid YAML: {_problem(err)}"
-        raise ReadError(name, reason, line=_line_of(err, text)) from err
+    return load_yaml_text(text, str(path), max_depth=max_depth)

@@ -1,4 +1,5 @@
-"""``lbl report BAG --out DIR``: the day at a glance, as one self-contained HTML page.
+"""Room: report. ``lbl report BAG --out DIR``: the day at a glance, as one self-contained HTML
+page.
 
 Reads the bag (:mod:`lbl_nodes.bagfiles.read`), runs the offline estimator on it
 (:func:`lbl_estimator.pipeline.estimate`, as ``lbl smooth`` does) and writes ``DIR/report.html``
@@ -40,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from lbl_estimator.config import EstimatorConfig, load_config
+from lbl_estimator.constants import SURFACE_LOSS_DEPTH_M
 from lbl_estimator.errors import EstimationError, LblError
 from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
@@ -52,7 +54,7 @@ __all__ = ["REPORT_FILE", "Report", "build_report", "main", "render_html", "writ
 #: Name of the page written into DIR.
 REPORT_FILE = "report.html"
 #: Glider depth above which acoustic replies are poor (report Sec. 2.1), m.
-SHALLOW_DEPTH_M = 20.0
+SHALLOW_DEPTH_M = SURFACE_LOSS_DEPTH_M
 
 _PROG = "lbl report"
 _EKF = {"color": "tab:blue", "linestyle": "-", "label": "EKF"}
@@ -92,7 +94,7 @@ def _figure(rows: int = 1, columns: int = 1, height: float = 4.0, **kwargs: Any)
 
 
 def _clock_axis(axes: Any) -> None:
-    from matplotlib.dates import AutoDateLocator, DateFormatter  # noqa: PLC0415
+    from matplotlib.dates import AutoDateLocator, DateFormatter  # noqa: PLC0415 (optional extra)
 
     axes.xaxis.set_major_locator(AutoDateLocator(minticks=4, maxticks=9))
     axes.xaxis.set_major_formatter(DateFormatter("%H:%M", tz=UTC))

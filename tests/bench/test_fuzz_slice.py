@@ -28,7 +28,7 @@ def test_every_format_module_imports_and_the_issue_12_formats_are_there() -> Non
     assert BROKEN == {}
     expected = {
         "nmea", "udb9000-native", "udb9000-ds7000", "line-framer", "csv-pings", "csv-attitude",
-        "csv-truth", "ctd-table", "estimator-config", "node-config",
+        "csv-truth", "ctd-table", "estimator-config", "node-config", "seaglider",
     }  # fmt: skip
     assert expected <= {module.FORMAT for module in MODULES}
 
@@ -41,7 +41,9 @@ def test_a_seeded_slice_has_no_failure_and_no_hang(module: types.ModuleType) -> 
     examples = [example for found in counts.examples.values() for example in found]
     assert not counts.failures, examples
     assert not counts.hangs
-    assert len(counts.kinds) >= 5  # the slice samples several mutation kinds
+    # The slice samples several mutation kinds (the Seaglider module names its cases by file
+    # first: .eng, .log, .nc, each with its own mutations).
+    assert len(counts.kinds) >= (3 if module.FORMAT == "seaglider" else 5)
 
 
 def test_the_cases_are_the_same_for_a_seed() -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from lbl_estimator.errors import ConfigError, ReadError
+from lbl_estimator.errors import ConfigError
 from lbl_nodes import params
 
 CONFIG_FILES = {
@@ -19,6 +19,7 @@ CONFIG_FILES = {
     "estimator.yaml": params.EstimatorNodeConfig,
     "recorder.yaml": params.RecorderConfig,
     "sim_clock.yaml": params.SimClockConfig,
+    "stepped_ranging.yaml": params.SteppedRangingConfig,
 }
 
 
@@ -70,6 +71,7 @@ def test_int_accepted_for_float_but_not_bool_for_int() -> None:
         (params.RecorderConfig, {"topics": "/a b/msg/C"}, "topics"),
         (params.RecorderConfig, {"drain_quiet_s": 9.0}, "drain_quiet_s"),
         (params.SimClockConfig, {"participants": ["a", "a"]}, "participants"),
+        (params.SteppedRangingConfig, {"ready_subscribers": 0}, "ready_subscribers"),
     ],
 )
 def test_invalid_values_name_the_key(cls: type, values: dict, key: str) -> None:
@@ -83,7 +85,7 @@ def test_unreadable_file_is_a_project_error(tmp_path: Path) -> None:
     path.write_text("- a list\n", encoding="utf-8")
     with pytest.raises(ConfigError):
         params.load_node_config(params.RecorderConfig, path)
-    with pytest.raises(ReadError, match=r"missing\.yaml: cannot open"):
+    with pytest.raises(ConfigError, match=r"missing\.yaml: cannot open"):
         params.load_node_config(params.RecorderConfig, tmp_path / "missing.yaml")
 
 
@@ -92,15 +94,15 @@ def test_unreadable_file_is_a_project_error(tmp_path: Path) -> None:
     [
         (b"node_id: 3\n\xff\xfe", "byte 11: not UTF-8"),
         (b"node_id: &n 3\ndeck_box_threshold: *n\n", "line 2: alias *n refused"),
-        (b"node_id: " + b"9" * 400 + b"\n", "line 1: integer of 400 characters"),
+        (b"node_id: " + b"9" * 400 + b"\n", "line 1: integer '9999"),
     ],
     ids=["binary", "alias", "huge-integer"],
 )
-def test_hostile_node_yaml_is_a_read_error_naming_file_and_line(
+def test_hostile_node_yaml_is_a_config_error_naming_file_and_line(
     tmp_path: Path, content: bytes, found: str
 ) -> None:
     path = tmp_path / "node.yaml"
     path.write_bytes(content)
-    with pytest.raises(ReadError) as caught:
+    with pytest.raises(ConfigError) as caught:
         params.load_node_config(params.RangingNodeConfig, path)
     assert str(caught.value).startswith(f"{path}, ") and found in str(caught.value)
