@@ -8,7 +8,9 @@ nothing but what the same command wrote there before: each written folder carrie
 (:data:`OUTPUT_MARKER`) naming the command and every entry it wrote. An empty folder is taken
 as it is. :func:`write_output_folder` writes into a temporary sibling folder that is renamed into
 place at the end, so the target never holds a partial result, and an existing target is
-replaced only once the new one is complete.
+replaced only once the new one is complete. A command whose output is written by another
+process as it runs (``lbl replay``'s recorder, ``lbl field-day``'s graph) uses
+:func:`clear_output_folder` before and :func:`mark_output_folder` after instead.
 
 ``write_result`` files: ``filter.csv`` and ``smoothed.csv`` (columns ``pipeline.TRACK_COLUMNS``,
 one row per measurement epoch), ``fixes.csv`` (``FIX_COLUMNS``), ``summary.json`` (a number
@@ -37,6 +39,8 @@ __all__ = [
     "FIX_COLUMNS",
     "OUTPUT_MARKER",
     "check_output_folder",
+    "clear_output_folder",
+    "mark_output_folder",
     "write_output_folder",
     "write_result",
 ]
@@ -186,6 +190,30 @@ def check_output_folder(
     return target
 
 
+def clear_output_folder(
+    out: str | Path, inputs: Iterable[str | Path | None], *, command: str, force: bool
+) -> Path:
+    """Apply the output rule to ``out`` and remove what may be replaced (with ``force``, an
+    earlier output of ``command``; an empty folder), so the command can write ``out`` anew;
+    returns it resolved. Call :func:`mark_output_folder` once written.
+
+    Raises:
+        OutputPathError: ``out`` may not be written (nothing is removed).
+    """
+    target = check_output_folder(out, inputs, command=command, force=force)
+    if target.exists():
+        shutil.rmtree(target)
+    return target
+
+
+def mark_output_folder(folder: str | Path, command: str) -> None:
+    """Record in ``folder`` that ``command`` wrote everything it now holds (the marker that
+    lets a later ``--force`` replace it)."""
+    folder = Path(folder)
+    marker = {"command": command, "entries": sorted(_entries(folder))}
+    (folder / OUTPUT_MARKER).write_text(json.dumps(marker, indent=1) + "\n", "utf-8")
+
+
 def _sibling(target: Path, tag: str) -> Path:
     """A new empty hidden folder next to ``target`` (permissions from the umask)."""
     folder = target.parent / f".{target.name}.{uuid.uuid4().hex[:12]}.{tag}"
@@ -235,8 +263,7 @@ def write_output_folder(
     staging = _sibling(target, "tmp")
     try:
         write(staging)
-        marker = {"command": command, "entries": sorted(_entries(staging))}
-        (staging / OUTPUT_MARKER).write_text(json.dumps(marker, indent=1) + "\n", "utf-8")
+        mark_output_folder(staging, command)
         _swap_into_place(staging, target)
     finally:
         if staging.exists():

@@ -1,6 +1,6 @@
 """``lbl replay``: re-run a recorded day through a live estimator node, into a new bag.
 
-    lbl replay BAG --out OUT [--rate R] [--config estimator.yaml]
+    lbl replay BAG --out OUT [--rate R] [--config estimator.yaml] [--force]
 
 The bag's ``/lbl/ranges`` and ``/lbl/glider/attitude`` (and ``/sim/glider/truth`` when the bag
 holds it, for ``lbl report``) are published again as their recorded CDR bytes (raw
@@ -9,7 +9,9 @@ configured by ``--config`` (the node YAML of ``lbl node estimator``; its ``estim
 key names the ``lbl estimate`` YAML, so a field day can be re-run with new filter settings).
 The project's :class:`~lbl_nodes.nodes.recorder.RecorderNode` writes the replayed inputs and the
 estimator's outputs (``/lbl/pose``, ``/lbl/odometry``, ``/lbl/current``, ``/diagnostics``,
-``/lbl/track``, ``/lbl/nodes``) into OUT (a new folder; one split, ``OUT/split_0000/``).
+``/lbl/track``, ``/lbl/nodes``) into OUT (one split, ``OUT/split_0000/``): a new folder, or
+with ``--force`` an earlier ``lbl replay`` output (the rule of :mod:`lbl_estimator.outputs`;
+never the input bag).
 
 Timing: the bag's log time is the timeline. The estimator runs on simulated time
 (``use_sim_time``) and this command publishes ``/clock`` from that timeline. ``--rate R``
@@ -63,7 +65,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from lbl_estimator.errors import LblError
+from lbl_estimator.errors import LblError, one_line
+from lbl_estimator.outputs import clear_output_folder, mark_output_folder
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.read import iter_messages, open_bag
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
@@ -300,30 +303,33 @@ def replay_bag(
     estimator_config: EstimatorNodeConfig | None = None,
     stop: threading.Event | None = None,
     timeout_s: float = 30.0,
+    force: bool = False,
 ) -> ReplayResult:
     """Replay ``bag`` through a live estimator into the new bag ``out`` (module docstring).
 
     Args:
         bag: rosbag2 folder, folder of splits or .mcap file.
-        out: New output folder (must not exist).
+        out: Output folder: new, or with ``force`` an earlier ``lbl replay`` output (the rule
+            of :mod:`lbl_estimator.outputs`; never an input, never inside one).
         rate: Speed factor over the recording (1 = real time); 0 = as fast as possible.
         estimator_config: The estimator node's configuration (None: defaults).
         stop: When set (e.g. by SIGINT), publishing stops and OUT is closed with what was sent.
         timeout_s: Wall time any one wait may take without progress, s.
+        force: Replace an earlier output of ``lbl replay`` at ``out``.
 
     Runs in its own rclpy context (``rclpy.init`` of the default context: call it where rclpy
     is not initialised).
 
     Raises:
-        BagError: The bag cannot be read or holds no ranges, or ``out`` exists.
+        BagError: The bag cannot be read or holds no ranges. OutputPathError: ``out`` may
+            not be written (checked before anything is read).
         ReplayError: A bad rate, a stuck wait or lost messages.
     """
 
     out = Path(out)
     if not (math.isfinite(rate) and rate >= 0):
         raise ReplayError(f"rate must be a finite number >= 0, got {rate}")
-    if out.exists():
-        raise BagError(f"{out} exists; choose a new output folder")
+    clear_output_folder(out, (bag,), command=_PROG, force=force)
     messages, types = _read_inputs(bag)
     _discovery_on_loopback()
     rclpy.init(
@@ -347,6 +353,8 @@ def replay_bag(
         if replay is not None:
             replay.destroy()
         rclpy.try_shutdown()
+        if out.is_dir():  # all of it this run's, even cut short: a later --force may replace it
+            mark_output_folder(out, _PROG)
     lost = {t: (n, recorded.get(t, 0)) for t, n in published.items() if recorded.get(t, 0) != n}
     sent = sum(n for t, n in published.items() if t in _ESTIMATOR_INPUTS)
     if lost or taken != sent:
@@ -367,6 +375,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits, .mcap")
     parser.add_argument("--out", metavar="OUT", type=Path, required=True, help="new bag folder")
+    parser.add_argument("--force", action="store_true", help="replace an earlier lbl replay OUT")
     parser.add_argument(
         "--rate",
         type=float,
@@ -380,19 +389,20 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not (math.isfinite(args.rate) and args.rate >= 0):
         parser.error("--rate must be >= 0 (0: as fast as possible)")
-    if args.out.exists():
-        parser.error(f"{args.out} exists; choose a new output folder")
     try:
         config = load_node_config(EstimatorNodeConfig, args.config)
         stop = threading.Event()
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, lambda *_: stop.set())
-        result = replay_bag(args.bag, args.out, rate=args.rate, estimator_config=config, stop=stop)
+        result = replay_bag(
+            args.bag, args.out, rate=args.rate, estimator_config=config, stop=stop,
+            force=args.force,
+        )  # fmt: skip
     except ReplayError as err:
-        print(f"{_PROG}: {err}", file=sys.stderr)
+        print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 1
     except LblError as err:
-        print(f"{_PROG}: {err}", file=sys.stderr)
+        print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2
     print(
         f"wrote {args.out}: {sum(result.recorded.values())} messages; replayed "

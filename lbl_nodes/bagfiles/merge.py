@@ -1,13 +1,15 @@
 """``lbl merge``: one time-ordered bag from the bags each field laptop recorded on its own.
 
-    lbl merge BAG BAG [BAG ...] --out OUT
+    lbl merge BAG BAG [BAG ...] --out OUT [--force]
 
 Each BAG is a rosbag2 folder, a folder of splits or an .mcap file. Before writing, the bags
 are checked to belong together: their time spans (first to last message) must overlap into
 one continuous span (sorted by start, each bag starts before all earlier ones have ended), and
 a topic must have the same type in every bag, and a type the same definition (RIHS01 hash and
 text) everywhere. OUT is a new rosbag2 MCAP folder with every message, in log-time order, the
-CDR bytes unchanged. Errors print one line to stderr and exit with status 2.
+CDR bytes unchanged; the output rule of :mod:`lbl_estimator.outputs` holds (OUT is refused,
+even with ``--force``, when it is, holds or lies in a BAG; ``--force`` replaces only an earlier
+``lbl merge`` output). Errors print one line to stderr and exit with status 2.
 """
 
 from __future__ import annotations
@@ -23,9 +25,11 @@ from typing import NamedTuple
 from rosbags.interfaces import Connection, ConnectionExtRosbag2
 from rosbags.rosbag2 import Reader
 
+from lbl_estimator.errors import LblError, one_line
+from lbl_estimator.outputs import check_output_folder
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.read import iter_messages, open_bag
-from lbl_nodes.bagfiles.write import TopicSpec, write_bag
+from lbl_nodes.bagfiles.write import TopicSpec, write_bag_output
 
 __all__ = ["BagSpan", "check_compatible", "check_overlap", "main", "merge_bags"]
 
@@ -108,15 +112,17 @@ def check_compatible(spans: Sequence[BagSpan]) -> dict[str, TopicSpec]:
     return specs
 
 
-def merge_bags(bags: Sequence[str | Path], out: str | Path) -> dict[str, int]:
-    """Merge ``bags`` into the new bag ``out`` (see the module docstring); counts per topic.
+def merge_bags(bags: Sequence[str | Path], out: str | Path, force: bool = False) -> dict[str, int]:
+    """Merge ``bags`` into the bag ``out`` (see the module docstring); counts per topic.
 
     Raises:
         BagError: Fewer than two bags, an unreadable or empty bag, bags that do not overlap in
-            time or disagree on types, or ``out`` exists.
+            time or disagree on types. OutputPathError: ``out`` may not be written (checked
+            before any bag is read).
     """
     if len(bags) < 2:
         raise BagError("give at least two bags to merge")
+    check_output_folder(out, bags, command=_PROG, force=force)
     with ExitStack() as stack:
         spans, readers = [], []
         for bag in bags:
@@ -126,7 +132,7 @@ def merge_bags(bags: Sequence[str | Path], out: str | Path) -> dict[str, int]:
         check_overlap(spans)
         topics = check_compatible(spans)
         messages = ((c.topic, log_ns, data) for c, log_ns, data in iter_messages(readers))
-        return write_bag(out, topics, messages)
+        return write_bag_output(out, bags, topics, messages, command=_PROG, force=force)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -139,11 +145,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("bags", metavar="BAG", nargs="+", help="rosbag2 folder, splits, .mcap")
     parser.add_argument("--out", metavar="OUT", required=True, help="new bag folder")
+    parser.add_argument("--force", action="store_true", help="replace an earlier lbl merge OUT")
     args = parser.parse_args(argv)
     try:
-        counts = merge_bags(args.bags, args.out)
-    except BagError as err:
-        print(f"{_PROG}: {err}", file=sys.stderr)
+        counts = merge_bags(args.bags, args.out, args.force)
+    except LblError as err:
+        print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2
     print(f"wrote {args.out}: {sum(counts.values())} messages")
     for topic, count in sorted(counts.items()):

@@ -1,6 +1,6 @@
 """``lbl bag recover`` and ``lbl bag check``: salvage and diagnose damaged MCAP bags.
 
-    lbl bag recover BAG --out OUT
+    lbl bag recover BAG --out OUT [--force]
     lbl bag check BAG
 
 A SIGKILLed recorder leaves an MCAP file without summary, footer or ``metadata.yaml``;
@@ -14,10 +14,12 @@ chunk CRCs when written, and decodes every message's CDR with the file's own sch
 cleanly at the first record that is cut or corrupt and says why and where (byte offset).
 
 ``recover`` writes every message read before that point, from every part of BAG (a rosbag2
-folder, a folder of splits or an .mcap file) in order, into the new bag OUT with the original
-definitions and QoS. ``check`` raises :class:`~lbl_nodes.bagfiles.BagError` naming what is wrong:
-not an MCAP file (foreign: SQLite, ROS 1, other), a non-ROS 2 MCAP, truncated, corrupt,
-``metadata.yaml`` missing or not matching the file, or a graph topic with the wrong type.
+folder, a folder of splits or an .mcap file) in order, into the bag OUT with the original
+definitions and QoS (the output rule of :mod:`lbl_estimator.outputs`: OUT never is, holds or
+lies in BAG; ``--force`` replaces only an earlier ``lbl bag recover`` output). ``check`` raises
+:class:`~lbl_nodes.bagfiles.BagError` naming what is wrong: not an MCAP file (foreign: SQLite,
+ROS 1, other), a non-ROS 2 MCAP, truncated, corrupt, ``metadata.yaml`` missing or not matching
+the file, or a graph topic with the wrong type.
 
 Limits: rosbags writes chunk CRCs as 0 (not computed), so damage that only alters the bytes of
 a message's numbers, leaving the record framing and the CDR decodable, cannot be detected.
@@ -49,10 +51,12 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
 from rosbags.typesys import get_typestore as new_typestore
 
+from lbl_estimator.errors import LblError, one_line
+from lbl_estimator.outputs import check_output_folder
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.read import bag_parts
 from lbl_nodes.bagfiles.typestore import type_problem
-from lbl_nodes.bagfiles.write import TopicSpec, write_bag
+from lbl_nodes.bagfiles.write import TopicSpec, write_bag_output
 
 __all__ = [
     "BagCheck",
@@ -77,6 +81,8 @@ _FOREIGN_STARTS = {
 }
 _DECODE_ERRORS = (SerdeError, struct.error, ValueError, IndexError, KeyError, UnicodeDecodeError)
 _RECOVER = "run 'lbl bag recover' to salvage the messages"
+#: The command as the marker of its output folder names it.
+_RECOVER_COMMAND = "lbl bag recover"
 
 
 class ChannelInfo(NamedTuple):
@@ -364,13 +370,14 @@ def _topics(scans: list[McapScan]) -> dict[str, TopicSpec]:
     return topics
 
 
-def recover_bag(bag: str | Path, out: str | Path) -> RecoverReport:
-    """Salvage every readable message of ``bag`` into the new bag ``out``.
+def recover_bag(bag: str | Path, out: str | Path, force: bool = False) -> RecoverReport:
+    """Salvage every readable message of ``bag`` into the bag ``out``.
 
     Raises:
-        BagError: No bag or not MCAP, nothing readable, parts that disagree on types, or
-            ``out`` exists.
+        BagError: No bag or not MCAP, nothing readable, parts that disagree on types.
+        OutputPathError: ``out`` may not be written (checked before ``bag`` is read).
     """
+    check_output_folder(out, (bag,), command=_RECOVER_COMMAND, force=force)
     scans = [scan_mcap(file) for part in bag_parts(bag) for file in mcap_files(part)]
     if not any(scan.messages for scan in scans):
         problems = "; ".join(f"{s.path}: {s.problem}" for s in scans if s.problem)
@@ -381,7 +388,7 @@ def recover_bag(bag: str | Path, out: str | Path) -> RecoverReport:
         for scan in scans
         for channel_id, log_ns, data in scan.messages
     )
-    counts = write_bag(out, topics, messages)
+    counts = write_bag_output(out, (bag,), topics, messages, command=_RECOVER_COMMAND, force=force)
     files = tuple((scan.path, len(scan.messages), scan.problem) for scan in scans)
     return RecoverReport(files, counts)
 
@@ -447,12 +454,15 @@ def main(argv: list[str] | None = None) -> int:
     recover = commands.add_parser("recover", help="salvage a truncated or corrupt MCAP bag")
     recover.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits, .mcap")
     recover.add_argument("--out", metavar="OUT", required=True, help="new bag folder")
+    recover.add_argument(
+        "--force", action="store_true", help="replace an earlier lbl bag recover OUT"
+    )
     check = commands.add_parser("check", help="say what is wrong with a bag, if anything")
     check.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits, .mcap")
     args = parser.parse_args(argv)
     try:
         if args.command == "recover":
-            report = recover_bag(args.bag, args.out)
+            report = recover_bag(args.bag, args.out, args.force)
             for file, count, problem in report.files:
                 print(f"{file}: {count} messages" + (f" (stopped: {problem})" if problem else ""))
             print(f"wrote {args.out}: {sum(report.counts.values())} messages salvaged")
@@ -460,7 +470,7 @@ def main(argv: list[str] | None = None) -> int:
             result = check_bag(args.bag)
             span_s = (result.end_ns - result.start_ns) * 1e-9
             print(f"{args.bag}: OK, {sum(result.counts.values())} messages over {span_s:.0f} s")
-    except BagError as err:
-        print(f"lbl bag {args.command}: {err}", file=sys.stderr)
+    except LblError as err:
+        print(f"lbl bag {args.command}: {one_line(str(err))}", file=sys.stderr)
         return 2
     return 0

@@ -15,7 +15,9 @@ attitude depth at the epoch; variance 0.01 m², or z = 0 with variance 1e6 when 
 orientation yaw = π/2 − heading; the covariance holds x, y, yaw from the smoother
 (roll/pitch unknown: 1e6). Pings a node rejected for a reason other than no response are
 left out (their RTT is unusable) and listed in summary.json under ``node_rejections``.
-Errors print one line to stderr and exit with status 2.
+DIR follows the output rule of :mod:`lbl_estimator.outputs`, checked before anything is
+computed: never BAG or the configuration, nor inside them; ``--force`` replaces only an earlier
+``lbl smooth`` output. Errors print one line to stderr and exit with status 2.
 """
 
 from __future__ import annotations
@@ -31,8 +33,8 @@ from typing import Any
 import numpy as np
 
 from lbl_estimator.config import load_config
-from lbl_estimator.errors import LblError
-from lbl_estimator.outputs import write_result
+from lbl_estimator.errors import LblError, one_line
+from lbl_estimator.outputs import check_output_folder, write_result
 from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.preprocess import AttitudeTrack
 from lbl_estimator.types import AttitudeSample
@@ -88,9 +90,11 @@ def smooth_bag(
     """Estimate from ``bag`` and write DIR (see the module docstring); returns the result.
 
     Raises:
-        LblError: unreadable bag or configuration, no fix to start the filter, DIR exists
-            (without ``force``).
+        LblError: unreadable bag or configuration, no fix to start the filter.
+        OutputPathError: DIR may not be written (the rule of ``lbl_estimator.outputs``;
+            checked before anything is computed).
     """
+    check_output_folder(out_dir, (bag, config_path), command=_PROG, force=force)
     config = load_config(config_path)
     day = read_day(bag)
     result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
@@ -132,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = smooth_bag(args.bag, args.out, args.config, args.force)
     except LblError as err:
-        print(f"{_PROG}: {err}", file=sys.stderr)
+        print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2
     summary = result.summary
     line = (

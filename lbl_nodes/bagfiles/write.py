@@ -1,7 +1,10 @@
 """Write a new rosbag2 MCAP bag (rosbags Writer, raw CDR) all at once, and build messages.
 
 The bag is written into a hidden staging folder beside the target and renamed into place when
-complete, so the target never holds a partial bag; an existing target is refused.
+complete, so the target never holds a partial bag; an existing target is refused. A command's
+output bag is written by :func:`write_bag_output`, under the output rule of
+:mod:`lbl_estimator.outputs` (never over an input; ``--force`` replaces only the command's own
+earlier bag).
 """
 
 from __future__ import annotations
@@ -15,11 +18,12 @@ from typing import Any, NamedTuple
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 
+from lbl_estimator.outputs import write_output_folder
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.typestore import lbl_typestore
 from lbl_nodes.runtime import s_to_ns as time_ns  # seconds to ns, the one conversion
 
-__all__ = ["TopicSpec", "header", "serialize", "time_ns", "write_bag"]
+__all__ = ["TopicSpec", "header", "serialize", "time_ns", "write_bag", "write_bag_output"]
 
 
 class TopicSpec(NamedTuple):
@@ -96,4 +100,30 @@ def write_bag(
         raise BagError(f"{target}: cannot write the bag: {err}") from err
     finally:
         shutil.rmtree(staging)
+    return counts
+
+
+def write_bag_output(
+    out: str | Path,
+    inputs: Iterable[str | Path | None],
+    topics: Mapping[str, TopicSpec],
+    messages: Iterable[tuple[str, int, bytes]],
+    *,
+    command: str,
+    force: bool,
+) -> dict[str, int]:
+    """:func:`write_bag` as a command's output folder ``out`` (the output rule of
+    :func:`lbl_estimator.outputs.write_output_folder`: refused when it is, holds or lies in an
+    input; an earlier bag of ``command`` replaced with ``force``); counts per topic.
+
+    Raises:
+        OutputPathError: ``out`` may not be written. BagError: as :func:`write_bag`.
+    """
+    counts: dict[str, int] = {}
+
+    def write(folder: Path) -> None:
+        folder.rmdir()  # the staging folder given: write_bag makes the bag folder itself
+        counts.update(write_bag(folder, topics, messages))
+
+    write_output_folder(out, inputs, command=command, force=force, write=write)
     return counts

@@ -1,15 +1,16 @@
 """Room: the command line. ``lbl field-day``: a whole simulated field day through the real node
 graph, in one process.
 
-    lbl field-day [--hours H] [--dives N] [--glider-log FILE.eng] [--seed S] --out DIR
+    lbl field-day [--hours H] [--dives N] [--glider-log FILE.eng] [--seed S] --out DIR [--force]
 
 The day is :class:`lbl_nodes.harness.day.FieldDay` (the report's Port Susan setting). Length:
 ``--dives N`` dive cycles (default 3); ``--hours H`` sets the length instead (the glider keeps
 diving as long as the day lasts). With ``--glider-log`` the glider flies a real Seaglider dive
 (``.eng`` with its ``.log``) and the day lasts as long as the record (or ``--hours``, if
 shorter). It runs in this process (:func:`lbl_nodes.harness.in_process.run_field_day`; outputs
-in DIR: the bag, ``report/report.html``, ``summary.json``, ``config/``, ``logs/``); a previous
-DIR is replaced with ``--force``. A progress line on stderr shows simulated time, pings and the
+in DIR: the bag, ``report/report.html``, ``summary.json``, ``config/``, ``logs/``); DIR follows
+the output rule of :mod:`lbl_estimator.outputs` (never an input; ``--force`` replaces only an
+earlier ``lbl field-day`` output). A progress line on stderr shows simulated time, pings and the
 current estimate; the summary (pings, rejections by reason, RMSE of the EKF and the smoother
 against the truth, wall time, speed-up) is printed at the end.
 """
@@ -17,11 +18,11 @@ against the truth, wall time, speed-up) is printed at the end.
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 from pathlib import Path
 
-from lbl_estimator.errors import LblError
+from lbl_estimator.errors import LblError, one_line
+from lbl_estimator.outputs import clear_output_folder, mark_output_folder
 from lbl_nodes.harness.day import field_day_from_args
 from lbl_nodes.harness.in_process import run_field_day
 from lbl_nodes.harness.launch import launch_sim
@@ -64,7 +65,7 @@ def day_of(args: argparse.Namespace) -> FieldDay:
     return field_day_from_args(args.hours, args.dives, args.glider_log, args.seed)
 
 
-def main(argv: list[str] | None = None) -> int:  # noqa: PLR0911 (one return per outcome)
+def main(argv: list[str] | None = None) -> int:
     """``lbl field-day``; returns the exit status."""
     args = _parser().parse_args(argv)
     if args.hours is not None and not args.hours > 0:
@@ -74,12 +75,11 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0911 (one return per
         print(f"{_PROG}: --dives must be >= 1", file=sys.stderr)
         return 2
     out: Path = args.out
-    if out.exists() and any(out.iterdir()):
-        if not args.force:
-            print(f"{_PROG}: {out} exists and is not empty; use --force", file=sys.stderr)
-            return 2
-        shutil.rmtree(out)
+    inputs = (args.glider_log, args.faults)
+    ours = False  # whether DIR is this run's to mark at the end
     try:
+        clear_output_folder(out, inputs, command=_PROG, force=args.force)
+        ours = True
         day = day_of(args)
         if args.hours is not None and args.glider_log is None and args.dives != 3:
             print(f"{_PROG}: --hours sets the length; --dives {args.dives} is ignored")
@@ -87,11 +87,14 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0911 (one return per
             return launch_sim(day, out, args.faults)
         summary = run_field_day(day, out, progress=sys.stderr, report=not args.no_report)
     except LblError as err:
-        print(f"\n{_PROG}: {err}", file=sys.stderr)
+        print(f"\n{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"\n{_PROG}: interrupted; the bag in {out / 'bag'} is closed", file=sys.stderr)
         return 130
+    finally:
+        if ours and out.is_dir():  # all of it this run's, even cut short
+            mark_output_folder(out, _PROG)
     print(summary_text(summary))
     print(f"wrote {out / 'bag'}/, {out / 'report' / 'report.html'}, {out / 'summary.json'}")
     return 0

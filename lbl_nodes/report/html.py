@@ -42,7 +42,7 @@ import numpy as np
 
 from lbl_estimator.config import EstimatorConfig, load_config
 from lbl_estimator.constants import SURFACE_LOSS_DEPTH_M
-from lbl_estimator.errors import EstimationError, LblError
+from lbl_estimator.errors import EstimationError, LblError, one_line
 from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
@@ -478,7 +478,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         path = write_report(args.bag, args.out, args.config, args.force)
     except LblError as err:
-        print(f"{_PROG}: {err}", file=sys.stderr)
+        print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2
     print(f"wrote {path}")
     return 0
