@@ -133,6 +133,13 @@ def _degrees(value: str, hemisphere: str, degree_digits: int, limit: float) -> f
 #: ``$``, the body (address, then comma-separated fields) and ``*`` with the checksum.
 _SENTENCE = re.compile(r"\$(?P<body>(?P<address>[A-Z0-9]{1,16})(?:,[^$*]*)?)(?:\*(?P<sum>.*))?")
 #: The sentences used: a two-letter talker (GP, GN, ...) and RMC or GGA.
+#: Largest GGA fix quality (NMEA 0183: 0 invalid ... 8 simulation), satellites in use (a
+#: two-digit field) and horizontal dilution of precision (99.99: receivers' "no fix" value).
+_MAX_QUALITY = 9
+_MAX_SATELLITES = 99
+_MAX_HDOP = 99.99
+#: Longest number field read, characters (a GGA field is at most a few).
+_MAX_NUMBER_CHARS = 12
 _USED_ADDRESS = re.compile(r"[A-Z]{2}(?P<type>RMC|GGA)")
 #: Field layouts (name -> index), pynmea2's.
 _LAYOUTS = {"RMC": pynmea2.RMC.name_to_idx, "GGA": pynmea2.GGA.name_to_idx}
@@ -180,14 +187,19 @@ def _position(
     return latitude, longitude
 
 
-def _optional_number(text: str, kind: type[int] | type[float]) -> int | float | str | None:
+def _optional_number(
+    text: str, kind: type[int] | type[float], high: float
+) -> int | float | str | None:
+    """The number in a field (None when empty), or why it is not one in [0, ``high``]."""
     if text == "":
         return None
+    if len(text) > _MAX_NUMBER_CHARS:
+        return f"{len(text)} characters"
     try:
         value = kind(text)
     except ValueError:
-        return f"{text!r} is not {kind.__name__}"
-    return value if math.isfinite(value) and value >= 0 else f"{text!r} out of range"
+        return f"{text[:12]!r} is not {kind.__name__}"
+    return value if math.isfinite(value) and 0 <= value <= high else f"{text!r} out of range"
 
 
 def parse_nmea_line(
@@ -247,12 +259,12 @@ def _fix_from(  # noqa: PLR0911 (one return per rejected field)
         gps_qual, num_sats, horizontal_dil = _raw_fields(
             sentence_type, data, "gps_qual", "num_sats", "horizontal_dil"
         )
-        quality = _optional_number(gps_qual, int)
+        quality = _optional_number(gps_qual, int, _MAX_QUALITY)
         if not isinstance(quality, int):
             return bad(f"quality {gps_qual!r}")
         fix_valid = quality > 0
-        satellites = _optional_number(num_sats, int)
-        dilution = _optional_number(horizontal_dil, float)
+        satellites = _optional_number(num_sats, int, _MAX_SATELLITES)
+        dilution = _optional_number(horizontal_dil, float, _MAX_HDOP)
         if isinstance(satellites, str) or isinstance(dilution, str):
             return bad(f"satellites {num_sats!r} / hdop {horizontal_dil!r}")
         num_satellites = None if satellites is None else int(satellites)

@@ -56,6 +56,21 @@ def test_gga_needs_a_date_and_gives_satellites_and_hdop():
 
 
 @pytest.mark.parametrize(
+    ("quality", "satellites", "hdop"),
+    [("1", "9" * 30, "0.9"), ("1", "100", "0.9"), ("1", "08", "1e308"), ("12", "08", "0.9")],
+    ids=["satellites-huge", "satellites-100", "hdop-1e308", "quality-12"],
+)
+def test_gga_numbers_out_of_their_range_are_a_bad_field(
+    quality: str, satellites: str, hdop: str
+) -> None:
+    """Were accepted: a running node's self-check reported a fix of 10^30 satellites."""
+    body = f"GPGGA,235959,4805.9899,N,12224.0123,W,{quality},{satellites},{hdop},2.0,M,-18.6,M,,"
+    rejection = parse_nmea_line(nmea_sentence(body), date=dt.date(2010, 7, 15))
+    assert isinstance(rejection, NmeaRejection) and rejection.reason is NmeaFault.BAD_FIELD
+    assert len(str(rejection.detail)) < 80
+
+
+@pytest.mark.parametrize(
     ("line", "expected"),
     [
         (RMC[:-2] + b"6B", NmeaFault.CHECKSUM),
