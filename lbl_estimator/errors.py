@@ -4,9 +4,10 @@ and each repeated warning once, with its count."""
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 __all__ = [
     "MAX_MESSAGE_CHARS",
@@ -22,6 +23,7 @@ __all__ = [
     "exit_status",
     "one_line",
     "shown_path",
+    "warnings_summarised",
 ]
 
 #: Longest error or warning line a command prints, characters.
@@ -177,23 +179,32 @@ class WarningSummary(logging.Handler):
         return lines
 
 
+@contextlib.contextmanager
+def warnings_summarised(prog: str) -> Iterator[None]:
+    """Collect the warnings logged inside the block and print them at its end, each once with
+    its count (:class:`WarningSummary`), as ``prog: warning: ...`` lines on stderr."""
+    summary = WarningSummary()
+    root = logging.getLogger()
+    root.addHandler(summary)
+    try:
+        yield
+    finally:
+        root.removeHandler(summary)
+        for line in summary.lines(prog):
+            print(line, file=sys.stderr)
+
+
 def exit_status(prog: str, run: Callable[[], object]) -> int:
     """Run a command's body: 0, or 2 after one line on stderr for a project or OS error.
 
     Warnings logged meanwhile are printed at the end, each once with its count.
     """
-    summary = WarningSummary()
-    root = logging.getLogger()
-    root.addHandler(summary)
     error: str | None = None
-    try:
-        run()
-    except (LblError, OSError) as err:
-        error = f"{prog}: error: {one_line(str(err))}"
-    finally:
-        root.removeHandler(summary)
-        for line in summary.lines(prog):
-            print(line, file=sys.stderr)
+    with warnings_summarised(prog):
+        try:
+            run()
+        except (LblError, OSError) as err:
+            error = f"{prog}: error: {one_line(str(err))}"
     if error is None:
         return 0
     print(error, file=sys.stderr)

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from lbl_estimator.config import load_config
-from lbl_estimator.errors import LblError, one_line
+from lbl_estimator.errors import LblError, one_line, warnings_summarised
 from lbl_estimator.outputs import check_output_folder, write_result
 from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.preprocess import AttitudeTrack
@@ -134,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     started = time.perf_counter()
     try:
-        result = smooth_bag(args.bag, args.out, args.config, args.force)
+        with warnings_summarised(_PROG):  # a degenerate cycle repeated: one line, counted
+            result = smooth_bag(args.bag, args.out, args.config, args.force)
     except LblError as err:
         print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2

@@ -42,7 +42,7 @@ import numpy as np
 
 from lbl_estimator.config import EstimatorConfig, load_config
 from lbl_estimator.constants import SURFACE_LOSS_DEPTH_M
-from lbl_estimator.errors import EstimationError, LblError, one_line
+from lbl_estimator.errors import EstimationError, LblError, one_line, warnings_summarised
 from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
@@ -476,7 +476,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--force", action="store_true", help="replace an existing report.html")
     args = parser.parse_args(argv)
     try:
-        path = write_report(args.bag, args.out, args.config, args.force)
+        with warnings_summarised(_PROG):  # a degenerate cycle repeated: one line, counted
+            path = write_report(args.bag, args.out, args.config, args.force)
     except LblError as err:
         print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2

@@ -11,7 +11,10 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from lbl_nodes.bagfiles.smooth import SMOOTHED_BAG, main, smooth_bag
+from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
+from lbl_nodes.bagfiles.write import TopicSpec, write_bag
 from lbl_nodes.cli import main as lbl_main
+from lbl_nodes.topics import TOPICS
 
 
 def test_smooth_writes_csv_and_a_bag_of_the_smoothed_track(tmp_path: Path, day_bag: Path) -> None:
@@ -60,3 +63,30 @@ def test_cli_smooth_and_its_errors(
     assert main([str(tmp_path / "no_bag"), "--out", str(tmp_path / "x")]) == 2
     assert "no such file" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_degenerate_geometry_is_one_warning_with_a_count(
+    tmp_path: Path,
+    day_topic_messages: list[tuple[str, int, bytes]],
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Every node at one place: each cycle's static fix fails the same way; lbl smooth says so
+    once with the count (was one line per cycle), then its one error line."""
+    store = lbl_typestore()
+    moved = []
+    for topic, log_ns, data in day_topic_messages:
+        if topic != TOPICS["ranges"]:
+            moved.append((topic, log_ns, data))
+            continue
+        message = store.deserialize_cdr(data, TOPIC_TYPES[topic])
+        message.north_m, message.east_m = 500.0, 0.0
+        moved.append((topic, log_ns, bytes(store.serialize_cdr(message, TOPIC_TYPES[topic]))))
+    bag = tmp_path / "co-located"
+    write_bag(bag, {t: TopicSpec(TOPIC_TYPES[t]) for t, _, _ in moved}, moved)
+    status = main([str(bag), "--out", str(tmp_path / "out")])
+    lines = capsys.readouterr().err.splitlines()
+    assert "Traceback" not in "\n".join(lines)
+    assert len(lines) <= 6, lines
+    assert any("times, the first shown)" in line for line in lines), lines
+    if status == 2:
+        assert lines[-1].startswith("lbl smooth: ")
