@@ -45,7 +45,7 @@ from rich.table import Table
 
 from lbl_estimator.config import load_config, nominal_sound_speed_mps, sound_speed_model
 from lbl_estimator.constants import SOUND_SPEED_MPS, TAT_S
-from lbl_estimator.errors import LblError
+from lbl_estimator.errors import LblError, one_line
 from lbl_estimator.ranging import slant_range_m
 from lbl_nodes.diagnostics import LEVEL_NAMES, level_name, node_of, values_of
 from lbl_nodes.runtime import stamp_s
@@ -350,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sound_speed, tat = _range_constants(args.estimator_config)
     except LblError as err:
-        print(f"lbl monitor: {err}", file=sys.stderr)
+        print(f"lbl monitor: {one_line(str(err))}", file=sys.stderr)
         return 2
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 

@@ -43,7 +43,7 @@ from typing import Any, NamedTuple, TypeVar
 import numpy as np
 from builtin_interfaces.msg import Time
 
-from lbl_estimator.errors import LblError
+from lbl_estimator.errors import LblError, one_line
 from lbl_estimator.types import StateIndex
 from lbl_nodes.params import config_from_mapping, config_to_mapping, field_help, load_node_config
 
@@ -308,7 +308,7 @@ def run_node(
     try:
         config = load_node_config(cls, args.config)
     except LblError as err:
-        print(f"{prog}: {err}", file=sys.stderr)
+        print(f"{prog}: {one_line(str(err))}", file=sys.stderr)
         return 2
     stop = threading.Event()
     rclpy.init(args=[prog, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
@@ -325,7 +325,7 @@ def run_node(
         node.close(executor)
         return int(getattr(node, "exit_code", 0))
     except LblError as err:
-        print(f"{prog}: {err}", file=sys.stderr)
+        print(f"{prog}: {one_line(str(err))}", file=sys.stderr)
         return 1
     finally:
         if node is not None:
@@ -356,7 +356,7 @@ def run_plain(prog: str, cls: type[C], body: Callable[[C], int], argv: Sequence[
     try:
         config = load_node_config(cls, args.config)
     except LblError as err:
-        print(f"{prog}: {err}", file=sys.stderr)
+        print(f"{prog}: {one_line(str(err))}", file=sys.stderr)
         return 2
     rclpy.init(args=[prog, *ros_args])
     try:

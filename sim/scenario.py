@@ -25,10 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import yaml
-
 from lbl_estimator.constants import TRANSPONDER_DEPTH_M
-from lbl_estimator.errors import ConfigError
+from lbl_estimator.errors import ConfigError, ReadError
+from lbl_estimator.readers.yaml_input import load_yaml
 from lbl_estimator.sound_speed import SoundSpeedProfile
 from lbl_nodes.topics import DEFAULT_SIM_START_S
 from sim.glider import GliderParams, TidalCurrent
@@ -159,9 +158,9 @@ def load_field_day(path: str | Path) -> FieldDay:
     """The day saved in a YAML file (:meth:`FieldDay.to_mapping`); ConfigError names what is
     wrong."""
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as err:
-        raise ConfigError(str(path), f"cannot read: {err}") from err
+        data = load_yaml(path)
+    except ReadError as err:
+        raise ConfigError.unreadable(err) from err
     return FieldDay.from_mapping(data, str(path))
 
 

@@ -48,6 +48,7 @@ import numpy.typing as npt
 
 from lbl_estimator.errors import InputError
 from lbl_estimator.readers.csv_logs import CsvRow, cell_number, csv_rows
+from lbl_estimator.readers.text_input import read_bytes
 from lbl_estimator.sound_speed import PLAUSIBLE_SPEED_MPS
 
 __all__ = [
@@ -83,6 +84,9 @@ OBS_COLUMNS = (
     "pitch1",
     "roll1",
 )
+
+#: Largest ``initcfg.ini`` read, bytes (a real one is about 2 kB).
+MAX_INI_BYTES = 2**20
 
 #: Columns of ``*-svp.csv``.
 SVP_COLUMNS = ("depth", "speed")
@@ -249,10 +253,7 @@ def read_sound_velocity_table(path: str | Path) -> SoundVelocityTable:
 def _ini_entries(path: Path) -> dict[tuple[str, str], tuple[int, str]]:
     """(section, key) -> (line, value text) of an ``.ini`` file; ``#``/``;`` lines skipped."""
     name = str(path)
-    try:
-        text = path.read_text(encoding="utf-8", errors="surrogateescape")
-    except OSError as err:
-        raise InputError(name, 0, "", f"cannot open: {err.strerror}") from err
+    text = read_bytes(path, max_bytes=MAX_INI_BYTES).decode("utf-8", errors="surrogateescape")
     entries: dict[tuple[str, str], tuple[int, str]] = {}
     section = ""
     for number, raw in enumerate(text.splitlines(), start=1):

@@ -78,7 +78,9 @@ from std_msgs.msg import Header
 
 from lbl_estimator.config import EstimatorConfig, load_config
 from lbl_estimator.ekf import FilterState
+from lbl_estimator.errors import LblError, one_line
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor, reply_time_s
+from lbl_estimator.readers.text_input import read_bytes
 from lbl_estimator.supervisor import TrackSupervisor
 from lbl_estimator.types import AttitudeSample, Ping, Rejection, StateIndex
 from lbl_nodes.diagnostics import key_values
@@ -98,6 +100,9 @@ from lbl_nodes.runtime import (
 from lbl_nodes.topics import TOPICS
 
 __all__ = ["EstimatorNode", "enu_pose", "main"]
+
+#: Largest state file read at start, bytes (a 7-state x and P take about 2 kB).
+_MAX_STATE_BYTES = 2**20
 
 
 class _Queued(NamedTuple):
@@ -401,16 +406,20 @@ def _save_state(path: str, state: FilterState) -> None:
 
 def _load_state(path: str) -> FilterState | None:
     """The state saved by :func:`_save_state`, or None if there is no usable file."""
-    try:
-        with open(path, encoding="utf-8") as file:
-            record = json.load(file)
-        return FilterState(
-            float(record["time_s"]), np.array(record["x"], float), np.array(record["P"], float)
-        )
-    except FileNotFoundError:
+    if not os.path.exists(path):
         return None
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        print(f"estimator: state file {path} unusable ({err}): ignored", flush=True)
+    try:
+        record = json.loads(read_bytes(path, max_bytes=_MAX_STATE_BYTES))
+        x, p = np.array(record["x"], float), np.array(record["P"], float)
+        state = FilterState(float(record["time_s"]), x, p)
+        if x.ndim != 1 or p.shape != (x.size, x.size):
+            raise ValueError(f"x of shape {x.shape} with P of shape {p.shape}")
+        if not (math.isfinite(state.time_s) and np.isfinite(x).all() and np.isfinite(p).all()):
+            raise ValueError("a value is not finite")
+        return state
+    except (LblError, ValueError, KeyError, TypeError, OverflowError, RecursionError) as err:
+        reason = one_line(str(err), 120)
+        print(f"estimator: state file {path} unusable ({reason}): ignored", flush=True)
         return None
 
 

@@ -16,9 +16,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from lbl_estimator.config import load_config
+from lbl_estimator.ekf import FilterState
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.types import StateIndex
-from lbl_nodes.nodes.estimator import EstimatorNode, enu_pose
+from lbl_nodes.nodes.estimator import EstimatorNode, _load_state, _save_state, enu_pose
 from lbl_nodes.params import EstimatorNodeConfig
 from lbl_nodes.topics import TOPICS
 from sim.section5 import Section5Config, simulate
@@ -117,3 +118,38 @@ def test_shuffled_input_gives_the_offline_track(ros: None) -> None:
     assert last.pose.position.x == pytest.approx(state.x[StateIndex.EAST])
     assert last.pose.position.y == pytest.approx(state.x[StateIndex.NORTH])
     assert list(last.covariance) == pytest.approx(list(expected.covariance))
+
+
+@pytest.mark.parametrize(
+    "content",
+    [
+        b"",
+        b"\xff\xfe{",
+        b'{"time_s": 1.0, "x": [1, 2], "P": [[1]]}',
+        b'{"time_s": NaN, "x": [1], "P": [[1]]}',
+        b'{"time_s": 1.0, "x": [1e999], "P": [[1]]}',
+        b'{"time_s": 1.0, "x": "abc", "P": [[1]]}',
+        b'{"time_s": 1' + b"0" * 5000 + b', "x": [1], "P": [[1]]}',
+        b"[" * 100_000,
+        b" " * (2**20 + 1),
+    ],
+    ids=["empty", "binary", "shapes", "nan-time", "inf-x", "text-x", "huge-int", "deep", "large"],
+)
+def test_an_unusable_state_file_is_ignored_with_one_line(
+    tmp_path, capsys: pytest.CaptureFixture[str], content: bytes
+) -> None:
+    path = tmp_path / "state.json"
+    path.write_bytes(content)
+    assert _load_state(str(path)) is None
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1 and "unusable" in out and len(out) < 250 + len(str(path))
+
+
+def test_a_saved_state_reads_back(tmp_path) -> None:
+    path = str(tmp_path / "state.json")
+    assert _load_state(path) is None  # none yet: silently
+    x, p = np.arange(6.0), np.eye(6)
+    _save_state(path, FilterState(12.5, x, p))
+    state = _load_state(path)
+    assert state is not None and state.time_s == 12.5
+    assert np.array_equal(state.x, x) and np.array_equal(state.P, p)
