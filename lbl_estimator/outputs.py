@@ -38,6 +38,7 @@ __all__ = [
     "ESTIMATE_COMMAND",
     "FIX_COLUMNS",
     "OUTPUT_MARKER",
+    "check_apart_from_inputs",
     "check_output_folder",
     "clear_output_folder",
     "mark_output_folder",
@@ -148,19 +149,12 @@ def _not_owned(folder: Path, entries: set[str], command: str) -> str | None:
     return None
 
 
-def check_output_folder(
-    out: str | Path, inputs: Iterable[str | Path | None], *, command: str, force: bool
-) -> Path:
-    """Apply the output rule (module docstring) to ``out``; returns it resolved.
-
-    Args:
-        out: The folder the command is about to write.
-        inputs: Every file or folder the command reads (None entries are skipped).
-        command: The command's name as its marker records it, e.g. ``"lbl estimate"``.
-        force: The user allows replacing the command's own earlier output.
+def check_apart_from_inputs(out: str | Path, inputs: Iterable[str | Path | None]) -> Path:
+    """The first half of the output rule: ``out`` is not the root folder, not an input, does not
+    contain one and does not lie inside one (None inputs skipped); returns it resolved.
 
     Raises:
-        OutputPathError: ``out`` may not be written.
+        OutputPathError: naming ``out`` and the input.
     """
     target = Path(out).resolve()
     if target.parent == target:
@@ -175,6 +169,24 @@ def check_output_folder(
             raise OutputPathError(str(out), f"contains the input {shown}; choose another folder")
         if source in target.parents:
             raise OutputPathError(str(out), f"lies inside the input {shown}")
+    return target
+
+
+def check_output_folder(
+    out: str | Path, inputs: Iterable[str | Path | None], *, command: str, force: bool
+) -> Path:
+    """Apply the output rule (module docstring) to ``out``; returns it resolved.
+
+    Args:
+        out: The folder the command is about to write.
+        inputs: Every file or folder the command reads (None entries are skipped).
+        command: The command's name as its marker records it, e.g. ``"lbl estimate"``.
+        force: The user allows replacing the command's own earlier output.
+
+    Raises:
+        OutputPathError: ``out`` may not be written.
+    """
+    target = check_apart_from_inputs(out, inputs)
     if not target.exists():
         return target
     if not target.is_dir():

@@ -42,7 +42,14 @@ import numpy as np
 
 from lbl_estimator.config import EstimatorConfig, load_config
 from lbl_estimator.constants import SURFACE_LOSS_DEPTH_M
-from lbl_estimator.errors import EstimationError, LblError, one_line, warnings_summarised
+from lbl_estimator.errors import (
+    EstimationError,
+    LblError,
+    OutputPathError,
+    one_line,
+    warnings_summarised,
+)
+from lbl_estimator.outputs import check_apart_from_inputs
 from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
@@ -451,8 +458,12 @@ def write_report(
 
     Raises:
         LblError: as :func:`build_report`, or the page exists and ``force`` is False.
+        OutputPathError: ``out_dir`` is, holds or lies inside the bag or the configuration
+            (even with ``force``), or the page's name is taken by a folder (checked first).
     """
-    target = Path(out_dir) / REPORT_FILE
+    target = check_apart_from_inputs(out_dir, (bag, config_path)) / REPORT_FILE
+    if target.exists() and not target.is_file():
+        raise OutputPathError(str(target), "is not a file; not replacing it")
     if target.exists() and not force:
         raise LblError(f"{target} exists; use --force to replace it")
     page = render_html(build_report(bag, config_path))

@@ -1,7 +1,7 @@
 """The output rule on every bag command that writes (lbl merge, lbl bag recover, lbl smooth,
-lbl replay, lbl field-day): the same --force, an output that is, holds or lies inside an input
-refused even with --force, --force replacing only the command's own earlier output, and the
-refusal made before any input is read."""
+lbl replay, lbl field-day; lbl report's page never inside its bag): the same --force, an output
+that is, holds or lies inside an input refused even with --force, --force replacing only the
+command's own earlier output, and the refusal made before any input is read."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from lbl_nodes.bagfiles.write import TopicSpec, write_bag
 from lbl_nodes.cli import field_day
 from lbl_nodes.replay import main as replay_main
 from lbl_nodes.replay import replay_bag
+from lbl_nodes.report.html import main as report_main
 from lbl_nodes.topics import TOPICS
 
 Messages = list[tuple[str, int, bytes]]
@@ -143,3 +144,13 @@ def test_field_day_force_never_deletes_a_folder_it_did_not_write(
     assert field_day.main(["--hours", "0.01", "--out", str(tmp_path), "--force"]) == 2
     assert "not written by lbl field-day" in _error(capsys)
     assert (tmp_path / "keep.txt").read_text() == "precious"
+
+
+def test_report_is_never_written_into_its_bag(
+    bags: list[Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    before = _tree(bags[0])
+    for out, words in ((bags[0], "is the input"), (bags[0] / "report", "lies inside the input")):
+        assert report_main([str(bags[0]), "--out", str(out), "--force"]) == 2
+        assert words in _error(capsys)
+    assert _tree(bags[0]) == before
