@@ -14,9 +14,9 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from lbl_estimator.config import load_config
+from lbl_estimator.errors import OutputPathError
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.types import StateIndex
-from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.read import iter_messages, open_bag, read_day
 from lbl_nodes.bagfiles.simulated import SimulatedDay, write_simulated_day
 from lbl_nodes.diagnostics import node_of
@@ -174,15 +174,14 @@ def test_cli_refuses_bad_arguments(
         with pytest.raises(SystemExit) as info:
             main([str(day_bag), "--out", str(tmp_path / "o"), "--rate", rate])
         assert info.value.code == 2
-    with pytest.raises(SystemExit) as info:
-        main([str(day_bag), "--out", str(tmp_path)])
-    assert info.value.code == 2
-    assert "exists" in capsys.readouterr().err
+    (tmp_path / "notes.txt").write_text("mine")  # OUT holds what lbl replay did not write
+    assert main([str(day_bag), "--out", str(tmp_path), "--force"]) == 2
+    assert "not written by lbl replay" in capsys.readouterr().err
     bad = tmp_path / "bad.yaml"
     bad.write_text(json.dumps({"latency_s": 0}))
     assert main([str(day_bag), "--out", str(tmp_path / "o"), "--config", str(bad)]) == 2
     assert "latency_s" in capsys.readouterr().err
-    with pytest.raises(BagError, match="exists"):
+    with pytest.raises(OutputPathError, match="not written by lbl replay"):
         replay_bag(day_bag, tmp_path)
     with pytest.raises(ReplayError, match="rate"):
         replay_bag(day_bag, tmp_path / "o", rate=math.inf)
