@@ -19,9 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-import yaml
-
-from lbl_estimator.errors import ConfigError
+from lbl_estimator.errors import ConfigError, ReadError
+from lbl_estimator.readers.yaml_input import load_yaml
 from lbl_nodes.devices.ranging_schedule import ScheduleConfig, validate_schedule_config
 from lbl_nodes.topics import DEFAULT_SIM_START_S
 
@@ -300,12 +299,15 @@ def load_node_config(cls: type[C], path: str | Path | None) -> C:
     if path is None:
         return config_from_mapping(cls, {})
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as err:
-        raise ConfigError(str(path), f"cannot read: {err}") from err
+        data = load_yaml(path)
+    except ReadError as err:
+        raise ConfigError.unreadable(err) from err
     if data is not None and not isinstance(data, dict):
-        raise ConfigError(str(path), "must be a mapping of key: value")
-    return config_from_mapping(cls, data)
+        raise ConfigError("", "must be a mapping of key: value", path=str(path))
+    try:
+        return config_from_mapping(cls, data)
+    except ConfigError as err:
+        raise ConfigError(err.key, err.reason, path=str(path)) from None
 
 
 def _require(ok: bool, key: str, reason: str) -> None:

@@ -42,7 +42,7 @@ from lbl_estimator.config import (
     load_config,
 )
 from lbl_estimator.errors import ConfigError, LblError
-from lbl_estimator.logs import cell_number, csv_rows
+from lbl_estimator.readers.csv_logs import cell_number, csv_rows
 from lbl_estimator.sound_speed import CTD_COLUMNS, SoundSpeedProfile
 from lbl_nodes.bagfiles import BagError
 

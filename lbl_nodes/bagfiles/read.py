@@ -41,7 +41,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import yaml
 
-from lbl_estimator.logs import Truth
+from lbl_estimator.readers.csv_logs import Truth
 from lbl_estimator.types import AttitudeSample, Ping, Rejection
 from lbl_nodes import runtime
 from lbl_nodes.bagfiles import BagError

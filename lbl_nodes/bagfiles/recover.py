@@ -1,7 +1,7 @@
 """``lbl bag check`` and ``lbl bag recover``: say what is wrong with a bag; salvage what is sound.
 
     lbl bag check BAG
-    lbl bag recover BAG --out OUT
+    lbl bag recover BAG --out OUT [--force]
 
 BAG is a rosbag2 folder, a folder of splits or an .mcap file. Every file is read by
 :func:`~lbl_nodes.bagfiles.scan.scan_mcap` with every message decoded.
@@ -19,10 +19,12 @@ byte offset) and pointing at ``recover``.
 ``recover`` writes every message whose bytes are vouched for (see :mod:`.scan`: a CRC where
 written, else the framing and the decoding) from every part of BAG, in order, into the new bag
 OUT with the original definitions and QoS, through the project's writer (every CRC written), so
-OUT always passes ``check``. Damage to the summary, an index or ``metadata.yaml`` loses no
-message; damage inside a chunk loses that chunk's messages at most (all of them when its CRC
-does not match); after damage the reading resumes at the next whole chunk. A topic whose
-definition differs from the one of an earlier part is left out of the later part (said so).
+OUT always passes ``check`` (the output rule of :mod:`lbl_estimator.outputs`: OUT never is,
+holds or lies in BAG; ``--force`` replaces only an earlier ``lbl bag recover`` output). Damage
+to the summary, an index or ``metadata.yaml`` loses no message; damage inside a chunk loses
+that chunk's messages at most (all of them when its CRC does not match); after damage the
+reading resumes at the next whole chunk. A topic whose definition differs from the one of an
+earlier part is left out of the later part (said so).
 """
 
 from __future__ import annotations
@@ -33,14 +35,18 @@ from collections import Counter
 from pathlib import Path
 from typing import NamedTuple
 
+from lbl_estimator.errors import LblError, one_line
+from lbl_estimator.outputs import check_output_folder
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.read import bag_parts, check_metadata, mcap_files
 from lbl_nodes.bagfiles.scan import McapScan, scan_mcap
-from lbl_nodes.bagfiles.write import TopicSpec, write_bag
+from lbl_nodes.bagfiles.write import TopicSpec, write_bag_output
 
 __all__ = ["BagCheck", "RecoverReport", "check_bag", "main", "recover_bag"]
 
 _RECOVER = "run 'lbl bag recover'"
+#: The command as the marker of its output folder names it.
+_RECOVER_COMMAND = "lbl bag recover"
 
 
 class RecoveredFile(NamedTuple):
@@ -64,12 +70,14 @@ def _scans(bag: str | Path) -> list[McapScan]:
     return [scan_mcap(file) for part in bag_parts(bag) for file in mcap_files(part)]
 
 
-def recover_bag(bag: str | Path, out: str | Path) -> RecoverReport:
-    """Salvage every sound message of ``bag`` into the new bag ``out`` (module docstring).
+def recover_bag(bag: str | Path, out: str | Path, force: bool = False) -> RecoverReport:
+    """Salvage every sound message of ``bag`` into the bag ``out`` (module docstring).
 
     Raises:
-        BagError: No bag or not MCAP, nothing salvageable, or ``out`` exists.
+        BagError: No bag or not MCAP, nothing salvageable.
+        OutputPathError: ``out`` may not be written (checked before ``bag`` is read).
     """
+    check_output_folder(out, (bag,), command=_RECOVER_COMMAND, force=force)
     scans = _scans(bag)
     if not any(scan.messages for scan in scans):
         problems = "; ".join(f"{s.path.name}: {s.first_problem()}" for s in scans if s.problems)
@@ -93,7 +101,7 @@ def recover_bag(bag: str | Path, out: str | Path) -> RecoverReport:
         salvaged = len(scan.messages) - sum(dropped.values())
         left_out = scan.left_out + sum(dropped.values())
         files.append(RecoveredFile(scan.path, salvaged, left_out, len(scan.problems), first))
-    counts = write_bag(out, topics, messages)
+    counts = write_bag_output(out, (bag,), topics, messages, command=_RECOVER_COMMAND, force=force)
     return RecoverReport(tuple(files), counts)
 
 
@@ -152,12 +160,15 @@ def main(argv: list[str] | None = None) -> int:
     recover = commands.add_parser("recover", help="salvage the sound messages of a damaged bag")
     recover.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits, .mcap")
     recover.add_argument("--out", metavar="OUT", required=True, help="new bag folder")
+    recover.add_argument(
+        "--force", action="store_true", help="replace an earlier lbl bag recover OUT"
+    )
     check = commands.add_parser("check", help="say what is wrong with a bag, if anything")
     check.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits, .mcap")
     args = parser.parse_args(argv)
     try:
         if args.command == "recover":
-            report = recover_bag(args.bag, args.out)
+            report = recover_bag(args.bag, args.out, args.force)
             for file in report.files:
                 line = f"{file.path}: {file.salvaged} messages salvaged"
                 if file.problems or file.left_out:
@@ -170,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
             span_s = (result.end_ns - result.start_ns) * 1e-9
             print(f"{args.bag}: OK, {sum(result.counts.values())} messages over {span_s:.0f} s")
             print(f"  {_verified(result)}")
-    except BagError as err:
-        print(f"lbl bag {args.command}: {err}", file=sys.stderr)
+    except LblError as err:
+        print(f"lbl bag {args.command}: {one_line(str(err))}", file=sys.stderr)
         return 2
     return 0

@@ -20,7 +20,9 @@ left out (their RTT is unusable) and listed in summary.json under ``node_rejecti
 
 The estimator configuration is ``--config`` when given, else the one the recorder stored in the
 bags (:mod:`~lbl_nodes.bagfiles.configs`), else the defaults; summary.json says which
-(``config_source``). Errors print one line to stderr and exit with status 2.
+(``config_source``). DIR follows the output rule of :mod:`lbl_estimator.outputs`, checked before
+anything is computed: never a BAG or the configuration, nor inside them; ``--force`` replaces
+only an earlier ``lbl smooth`` output. Errors print one line to stderr and exit with status 2.
 """
 
 from __future__ import annotations
@@ -35,8 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from lbl_estimator.errors import LblError
-from lbl_estimator.outputs import write_result
+from lbl_estimator.errors import LblError, one_line, warnings_summarised
+from lbl_estimator.outputs import check_output_folder, write_result
 from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.preprocess import AttitudeTrack
 from lbl_estimator.types import AttitudeSample
@@ -97,26 +99,29 @@ def smooth_bag(
 
     Raises:
         LblError: unreadable bags or configuration, bags that do not belong together, no fix
-            to start the filter, DIR exists (without ``force``).
+            to start the filter.
+        OutputPathError: DIR may not be written (the rule of ``lbl_estimator.outputs``;
+            checked before anything is computed).
     """
-    day = read_day(bags)
+    given = [bags] if isinstance(bags, str | Path) else list(bags)
+    check_output_folder(out_dir, (*given, config_path), command=_PROG, force=force)
+    day = read_day(given)
     config, config_source = estimator_config(day.configs, config_path)
     result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
     summary = {
         **result.summary,
-        "bags": [str(bag) for bag in ([bags] if isinstance(bags, str | Path) else bags)],
+        "bags": [str(bag) for bag in given],
         "config_source": config_source,
         "node_rejections": day.node_rejections(),
         "duplicates_dropped": day.duplicates_dropped,
     }
     result = dataclasses.replace(result, summary=summary)
-    try:
-        target = write_result(result, out_dir, force=force)
-    except FileExistsError as err:
-        raise LblError(str(err)) from err
     topics = {topic: TopicSpec(msgtype) for topic, msgtype in SMOOTHED_TOPICS.items()}
     messages = smoothed_messages(result.smoothed, day.attitude, config.attitude_max_gap_s)
-    write_bag(target / SMOOTHED_BAG, topics, messages)
+    write_result(
+        result, out_dir, force=force, inputs=(*given, config_path), command=_PROG,
+        more=lambda folder: write_bag(folder / SMOOTHED_BAG, topics, messages),
+    )  # fmt: skip
     return result
 
 
@@ -144,9 +149,10 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     started = time.perf_counter()
     try:
-        result = smooth_bag(args.bags, args.out, args.config, args.force)
+        with warnings_summarised(_PROG):  # a degenerate cycle repeated: one line, counted
+            result = smooth_bag(args.bags, args.out, args.config, args.force)
     except LblError as err:
-        print(f"{_PROG}: {err}", file=sys.stderr)
+        print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2
     summary = result.summary
     line = (

@@ -133,3 +133,30 @@ def test_a_bag_whose_configuration_is_removed_or_damaged(
         given = ["--config", str(tmp_path / "given.yaml")]
         assert main([str(bag), "--out", str(tmp_path / f"{label}-given"), *given]) == 0, label
         assert f"estimator configuration: {tmp_path / 'given.yaml'}" in capsys.readouterr().out
+
+
+def test_degenerate_geometry_is_one_warning_with_a_count(
+    tmp_path: Path,
+    day_topic_messages: list[tuple[str, int, bytes]],
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Every node at one place: each cycle's static fix fails the same way; lbl smooth says so
+    once with the count (was one line per cycle), then its one error line."""
+    store = lbl_typestore()
+    moved = []
+    for topic, log_ns, data in day_topic_messages:
+        if topic != TOPICS["ranges"]:
+            moved.append((topic, log_ns, data))
+            continue
+        message = store.deserialize_cdr(data, TOPIC_TYPES[topic])
+        message.north_m, message.east_m = 500.0, 0.0
+        moved.append((topic, log_ns, bytes(store.serialize_cdr(message, TOPIC_TYPES[topic]))))
+    bag = tmp_path / "co-located"
+    write_bag(bag, {t: TopicSpec(TOPIC_TYPES[t]) for t, _, _ in moved}, moved)
+    status = main([str(bag), "--out", str(tmp_path / "out")])
+    lines = capsys.readouterr().err.splitlines()
+    assert "Traceback" not in "\n".join(lines)
+    assert len(lines) <= 6, lines
+    assert any("times, the first shown)" in line for line in lines), lines
+    if status == 2:
+        assert lines[-1].startswith("lbl smooth: ")
