@@ -1,9 +1,11 @@
 """``lbl replay``: re-run a recorded day through a live estimator node, into a new bag.
 
-    lbl replay BAG --out OUT [--rate R] [--config estimator.yaml] [--force]
+    lbl replay BAG [BAG ...] --out OUT [--rate R] [--config estimator.yaml] [--force]
 
-The bag's ``/lbl/ranges`` and ``/lbl/glider/attitude`` (and ``/sim/glider/truth`` when the bag
-holds it, for ``lbl report``) are published again as their recorded CDR bytes (raw
+The bags' ``/lbl/ranges`` and ``/lbl/glider/attitude`` (and ``/sim/glider/truth`` when a bag
+holds it, for ``lbl report``; several bags of one day, e.g. one per field laptop, are read as one
+time-ordered day, as ``lbl smooth`` reads them, a message recorded by two laptops once) are
+published again as their recorded CDR bytes (raw
 publishers: byte-identical messages) into a live :class:`~lbl_nodes.nodes.estimator.EstimatorNode`
 configured by ``--config`` (the node YAML of ``lbl node estimator``; its ``estimator_config``
 key names the ``lbl estimate`` YAML, so a field day can be re-run with new filter settings).
@@ -68,7 +70,7 @@ from rosgraph_msgs.msg import Clock
 from lbl_estimator.errors import LblError, one_line
 from lbl_estimator.outputs import clear_output_folder, mark_output_folder
 from lbl_nodes.bagfiles import BagError
-from lbl_nodes.bagfiles.read import iter_messages, open_bag
+from lbl_nodes.bagfiles.read import BagPaths, day_of, iter_messages, open_bags, unique_messages
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
 from lbl_nodes.nodes.estimator import EstimatorNode
 from lbl_nodes.nodes.recorder import RecorderNode
@@ -141,17 +143,20 @@ class _Message:
     data: bytes
 
 
-def _read_inputs(bag: str | Path) -> tuple[list[_Message], dict[str, str]]:
+def _read_inputs(bags: BagPaths) -> tuple[list[_Message], dict[str, str]]:
     """The replayed topics' messages in log-time order, and topic -> type."""
-    with open_bag(bag) as readers:
-        types = {c.topic: c.msgtype for r in readers for c in r.connections}
-        chosen = [t for t in REPLAYED_TOPICS if t in types]
-        messages = [
-            _Message(c.topic, log_ns, bytes(data))
-            for c, log_ns, data in iter_messages(readers, chosen)
-        ]
+    opened = open_bags(bags)
+    day_of(opened)  # refuses bags that do not belong together
+    files = [scan for bag in opened for scan in bag.files]
+    types = {c.topic: c.msgtype for scan in files for c in scan.channels.values()}
+    chosen = [t for t in REPLAYED_TOPICS if t in types]
+    messages = [
+        _Message(c.topic, log_ns, bytes(data))
+        for c, log_ns, data in unique_messages(iter_messages(files, chosen))
+    ]
     if not any(m.topic == TOPICS["ranges"] for m in messages):
-        raise BagError(f"{bag}: no {TOPICS['ranges']} messages to replay")
+        names = ", ".join(str(bag.path) for bag in opened)
+        raise BagError(f"{names}: no {TOPICS['ranges']} messages to replay")
     return messages, {t: types[t] for t in chosen}
 
 
@@ -296,7 +301,7 @@ def _discovery_on_loopback() -> None:
 
 
 def replay_bag(
-    bag: str | Path,
+    bags: BagPaths,
     out: str | Path,
     *,
     rate: float = 1.0,
@@ -305,10 +310,10 @@ def replay_bag(
     timeout_s: float = 30.0,
     force: bool = False,
 ) -> ReplayResult:
-    """Replay ``bag`` through a live estimator into the new bag ``out`` (module docstring).
+    """Replay ``bags`` through a live estimator into the new bag ``out`` (module docstring).
 
     Args:
-        bag: rosbag2 folder, folder of splits or .mcap file.
+        bags: rosbag2 folder, folder of splits or .mcap file; or several (one day).
         out: Output folder: new, or with ``force`` an earlier ``lbl replay`` output (the rule
             of :mod:`lbl_estimator.outputs`; never an input, never inside one).
         rate: Speed factor over the recording (1 = real time); 0 = as fast as possible.
@@ -329,8 +334,9 @@ def replay_bag(
     out = Path(out)
     if not (math.isfinite(rate) and rate >= 0):
         raise ReplayError(f"rate must be a finite number >= 0, got {rate}")
-    clear_output_folder(out, (bag,), command=_PROG, force=force)
-    messages, types = _read_inputs(bag)
+    given = [bags] if isinstance(bags, str | Path) else list(bags)
+    clear_output_folder(out, given, command=_PROG, force=force)
+    messages, types = _read_inputs(given)
     _discovery_on_loopback()
     rclpy.init(
         args=[_PROG, "--ros-args", "-p", "use_sim_time:=true"],
@@ -373,7 +379,9 @@ def main(argv: list[str] | None = None) -> int:
         "its outputs with the inputs into a new bag.",
         epilog="Exit status: 0 done, 1 replay failed, 2 bad arguments or bag.",
     )
-    parser.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits, .mcap")
+    parser.add_argument(
+        "bags", metavar="BAG", nargs="+", help="rosbag2 folder, folder of splits, .mcap"
+    )
     parser.add_argument("--out", metavar="OUT", type=Path, required=True, help="new bag folder")
     parser.add_argument("--force", action="store_true", help="replace an earlier lbl replay OUT")
     parser.add_argument(
@@ -395,7 +403,7 @@ def main(argv: list[str] | None = None) -> int:
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, lambda *_: stop.set())
         result = replay_bag(
-            args.bag, args.out, rate=args.rate, estimator_config=config, stop=stop,
+            args.bags, args.out, rate=args.rate, estimator_config=config, stop=stop,
             force=args.force,
         )  # fmt: skip
     except ReplayError as err:
