@@ -21,7 +21,7 @@ sound_speed:
   # (text; or null)
   ctd_path: null
 
-  # Or a sound-velocity table instead of a cast: CSV with the header depth_m,speed_mps (or
+  # Or a sound-velocity table instead of a cast: CSV with the header depth_m,sound_speed_mps (or
   # depth,speed as GARPOS writes it), depth strictly increasing. A relative path is relative to the
   # configuration file. null: none.
   # (text; or null)

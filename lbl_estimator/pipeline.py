@@ -49,10 +49,10 @@ from lbl_estimator.config import (
 from lbl_estimator.dead_reckoning import dead_reckon
 from lbl_estimator.ekf import FilterHistory, StateLayout, ground_velocity
 from lbl_estimator.errors import EstimationError
-from lbl_estimator.logs import Truth
 from lbl_estimator.noise_estimation import estimate_noise, innovation_log_likelihood
 from lbl_estimator.outliers import RejectionCounter
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor, difference_speed_from_data
+from lbl_estimator.readers.csv_logs import Truth
 from lbl_estimator.smoother import rts_smooth
 from lbl_estimator.static_fix import (
     StaticFix,

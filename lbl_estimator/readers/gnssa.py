@@ -47,12 +47,12 @@ import numpy as np
 import numpy.typing as npt
 
 from lbl_estimator.errors import InputError
-from lbl_estimator.logs import CsvRow, cell_number, csv_rows
-from lbl_estimator.sound_speed import SOUND_SPEED_TABLE_LIMITS_MPS, SoundSpeedProfile
+from lbl_estimator.readers.csv_logs import CsvRow, cell_number, csv_rows
+from lbl_estimator.readers.text_input import read_bytes
+from lbl_estimator.sound_speed import PLAUSIBLE_SPEED_MPS
 
 __all__ = [
     "OBS_COLUMNS",
-    "SOUND_SPEED_BOUNDS_MPS",
     "SVP_COLUMNS",
     "GnssaShot",
     "GnssaSite",
@@ -85,11 +85,11 @@ OBS_COLUMNS = (
     "roll1",
 )
 
+#: Largest ``initcfg.ini`` read, bytes (a real one is about 2 kB).
+MAX_INI_BYTES = 2**20
+
 #: Columns of ``*-svp.csv``.
 SVP_COLUMNS = ("depth", "speed")
-
-#: Speeds of sound outside these bounds (m/s) are taken for fill values or typing errors.
-SOUND_SPEED_BOUNDS_MPS = SOUND_SPEED_TABLE_LIMITS_MPS
 
 _FLAG_VALUES = {"true": True, "false": False}
 
@@ -229,19 +229,32 @@ def read_sound_velocity_table(path: str | Path) -> SoundVelocityTable:
 
     Raises:
         InputError: Missing column, unparsable or non-finite number, negative or
-            non-increasing depth, a speed outside :data:`SOUND_SPEED_BOUNDS_MPS`.
+            non-increasing depth, a speed outside ``sound_speed.PLAUSIBLE_SPEED_MPS``.
     """
-    profile = SoundSpeedProfile.from_table_csv(path)
-    return SoundVelocityTable(profile.depths_m, profile.speeds_mps)
+    path = Path(path)
+    low, high = PLAUSIBLE_SPEED_MPS
+    depths: list[float] = []
+    speeds: list[float] = []
+    for row in csv_rows(path, SVP_COLUMNS, ignore_unknown=True, comment_prefix="#"):
+        depth, speed = (cell_number(path, row, column) for column in SVP_COLUMNS)
+        if depth < 0.0 or (depths and depth <= depths[-1]):
+            reason = f"depth must be >= 0 and increase strictly: {depth}"
+            raise InputError(str(path), row.line, "depth", reason)
+        if not low <= speed <= high:
+            reason = f"sound speed {speed} m/s outside [{low}, {high}]"
+            raise InputError(str(path), row.line, "speed", reason)
+        depths.append(depth)
+        speeds.append(speed)
+    depth_array, speed_array = np.array(depths), np.array(speeds)
+    depth_array.setflags(write=False)
+    speed_array.setflags(write=False)
+    return SoundVelocityTable(depth_array, speed_array)
 
 
 def _ini_entries(path: Path) -> dict[tuple[str, str], tuple[int, str]]:
     """(section, key) -> (line, value text) of an ``.ini`` file; ``#``/``;`` lines skipped."""
     name = str(path)
-    try:
-        text = path.read_text(encoding="utf-8", errors="surrogateescape")
-    except OSError as err:
-        raise InputError(name, 0, "", f"cannot open: {err.strerror}") from err
+    text = read_bytes(path, max_bytes=MAX_INI_BYTES).decode("utf-8", errors="surrogateescape")
     entries: dict[tuple[str, str], tuple[int, str]] = {}
     section = ""
     for number, raw in enumerate(text.splitlines(), start=1):

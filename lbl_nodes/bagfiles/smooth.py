@@ -1,11 +1,13 @@
-"""``lbl smooth``: filter and RTS-smooth a recorded day straight from its bag (no ROS graph).
+"""``lbl smooth``: filter and RTS-smooth a recorded day straight from its bags (no ROS graph).
 
-    lbl smooth BAG --out DIR [--config C.yaml] [--force]
+    lbl smooth BAG [BAG ...] --out DIR [--config C.yaml] [--force]
 
-Reads the pings, attitude and (simulated day) truth of BAG (:mod:`~lbl_nodes.bagfiles.read`),
-runs :func:`lbl_estimator.pipeline.estimate` (static fixes, EKF, RTS smoother, dead
-reckoning) and writes what ``lbl estimate`` writes (:mod:`lbl_estimator.outputs`: DIR/filter.csv,
-smoothed.csv, fixes.csv, summary.json, atomically) plus a new bag ``DIR/smoothed_bag/``:
+Reads the pings, attitude and (simulated day) truth of the BAGs (:mod:`~lbl_nodes.bagfiles.read`;
+several bags, e.g. one per field laptop, are read as one time-ordered day and refused when they
+do not belong together), runs :func:`lbl_estimator.pipeline.estimate` (static fixes, EKF, RTS
+smoother, dead reckoning) and writes what ``lbl estimate`` writes (:mod:`lbl_estimator.outputs`:
+DIR/filter.csv, smoothed.csv, fixes.csv, summary.json, atomically) plus a new bag
+``DIR/smoothed_bag/``:
 
 - ``/lbl/smoothed/pose`` geometry_msgs/PoseWithCovarianceStamped, one per filter epoch;
 - ``/lbl/smoothed/path`` nav_msgs/Path, once, stamped at the last epoch, all the poses.
@@ -15,7 +17,12 @@ attitude depth at the epoch; variance 0.01 m², or z = 0 with variance 1e6 when 
 orientation yaw = π/2 − heading; the covariance holds x, y, yaw from the smoother
 (roll/pitch unknown: 1e6). Pings a node rejected for a reason other than no response are
 left out (their RTT is unusable) and listed in summary.json under ``node_rejections``.
-Errors print one line to stderr and exit with status 2.
+
+The estimator configuration is ``--config`` when given, else the one the recorder stored in the
+bags (:mod:`~lbl_nodes.bagfiles.configs`), else the defaults; summary.json says which
+(``config_source``). DIR follows the output rule of :mod:`lbl_estimator.outputs`, checked before
+anything is computed: never a BAG or the configuration, nor inside them; ``--force`` replaces
+only an earlier ``lbl smooth`` output. Errors print one line to stderr and exit with status 2.
 """
 
 from __future__ import annotations
@@ -30,13 +37,13 @@ from typing import Any
 
 import numpy as np
 
-from lbl_estimator.config import load_config
-from lbl_estimator.errors import LblError
-from lbl_estimator.outputs import write_result
+from lbl_estimator.errors import LblError, one_line, warnings_summarised
+from lbl_estimator.outputs import check_output_folder, write_result
 from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.preprocess import AttitudeTrack
 from lbl_estimator.types import AttitudeSample
-from lbl_nodes.bagfiles.read import read_day
+from lbl_nodes.bagfiles.configs import estimator_config
+from lbl_nodes.bagfiles.read import BagPaths, read_day
 from lbl_nodes.bagfiles.typestore import SMOOTHED_TOPICS, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, header, serialize, time_ns, write_bag
 from lbl_nodes.runtime import enu_pose_covariance
@@ -83,31 +90,38 @@ def smoothed_messages(
 
 
 def smooth_bag(
-    bag: str | Path, out_dir: str | Path, config_path: str | Path | None = None, force: bool = False
+    bags: BagPaths,
+    out_dir: str | Path,
+    config_path: str | Path | None = None,
+    force: bool = False,
 ) -> EstimateResult:
-    """Estimate from ``bag`` and write DIR (see the module docstring); returns the result.
+    """Estimate from ``bags`` (one or several) and write DIR (module docstring); the result.
 
     Raises:
-        LblError: unreadable bag or configuration, no fix to start the filter, DIR exists
-            (without ``force``).
+        LblError: unreadable bags or configuration, bags that do not belong together, no fix
+            to start the filter.
+        OutputPathError: DIR may not be written (the rule of ``lbl_estimator.outputs``;
+            checked before anything is computed).
     """
-    config = load_config(config_path)
-    day = read_day(bag)
+    given = [bags] if isinstance(bags, str | Path) else list(bags)
+    check_output_folder(out_dir, (*given, config_path), command=_PROG, force=force)
+    day = read_day(given)
+    config, config_source = estimator_config(day.configs, config_path)
     result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
     summary = {
         **result.summary,
-        "bag": str(bag),
+        "bags": [str(bag) for bag in given],
+        "config_source": config_source,
         "node_rejections": day.node_rejections(),
         "duplicates_dropped": day.duplicates_dropped,
     }
     result = dataclasses.replace(result, summary=summary)
-    try:
-        target = write_result(result, out_dir, force=force)
-    except FileExistsError as err:
-        raise LblError(str(err)) from err
     topics = {topic: TopicSpec(msgtype) for topic, msgtype in SMOOTHED_TOPICS.items()}
     messages = smoothed_messages(result.smoothed, day.attitude, config.attitude_max_gap_s)
-    write_bag(target / SMOOTHED_BAG, topics, messages)
+    write_result(
+        result, out_dir, force=force, inputs=(*given, config_path), command=_PROG,
+        more=lambda folder: write_bag(folder / SMOOTHED_BAG, topics, messages),
+    )  # fmt: skip
     return result
 
 
@@ -119,9 +133,13 @@ def _parser() -> argparse.ArgumentParser:
         f"DIR/{SMOOTHED_BAG}/ (/lbl/smoothed/pose, /lbl/smoothed/path; REP 103 ENU, map). "
         "Errors: one line on stderr, exit status 2.",
     )
-    parser.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits or .mcap")
+    parser.add_argument(
+        "bags", metavar="BAG", nargs="+", help="rosbag2 folder, folder of splits or .mcap"
+    )
     parser.add_argument("--out", metavar="DIR", required=True, help="output folder (new)")
-    parser.add_argument("--config", metavar="C.yaml", help="estimator YAML (as lbl estimate)")
+    parser.add_argument(
+        "--config", metavar="C.yaml", help="estimator YAML (default: the one in the bags)"
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing DIR")
     return parser
 
@@ -131,9 +149,10 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     started = time.perf_counter()
     try:
-        result = smooth_bag(args.bag, args.out, args.config, args.force)
+        with warnings_summarised(_PROG):  # a degenerate cycle repeated: one line, counted
+            result = smooth_bag(args.bags, args.out, args.config, args.force)
     except LblError as err:
-        print(f"{_PROG}: {err}", file=sys.stderr)
+        print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2
     summary = result.summary
     line = (
@@ -143,5 +162,6 @@ def main(argv: list[str] | None = None) -> int:
     truth = summary.get("truth") or {}
     if truth.get("rmse_filter_m") is not None and truth.get("rmse_smoother_m") is not None:
         line += f"; RMSE EKF {truth['rmse_filter_m']:.2f} m, RTS {truth['rmse_smoother_m']:.2f} m"
-    print(f"{line}\nwrote {Path(args.out)}/ and {Path(args.out) / SMOOTHED_BAG}/")
+    print(f"{line}\nestimator configuration: {summary['config_source']}")
+    print(f"wrote {Path(args.out)}/ and {Path(args.out) / SMOOTHED_BAG}/")
     return 0

@@ -1,7 +1,8 @@
-"""Room: report. ``lbl report BAG --out DIR``: the day at a glance, as one self-contained HTML
-page.
+"""Room: report. ``lbl report BAG [BAG ...] --out DIR``: the day at a glance, as one
+self-contained HTML page.
 
-Reads the bag (:mod:`lbl_nodes.bagfiles.read`), runs the offline estimator on it
+Reads the bags (:mod:`lbl_nodes.bagfiles.read`: several bags of one day, e.g. one per field
+laptop, read as one), runs the offline estimator on it
 (:func:`lbl_estimator.pipeline.estimate`, as ``lbl smooth`` does) and writes ``DIR/report.html``
 with every figure embedded as a base64 PNG (one file that opens anywhere, no network), after
 the report's figures (Techy, Morgansen, Woolsey 2010):
@@ -19,6 +20,8 @@ the report's figures (Techy, Morgansen, Woolsey 2010):
 then a table of the figures: pings, valid, rejected by reason, ranges used, fixes, RMSE of the
 EKF and the smoother (truth only), duration, messages per topic. Times are UTC clock times.
 If the estimator cannot start (no static fix), the page still shows figures 1-3 and says why.
+The estimator configuration is ``--config`` when given, else the one recorded in the bags
+(:mod:`lbl_nodes.bagfiles.configs`), else the defaults.
 
 A Foxglove layout is not part of this module (the bags open in Foxglove as they are).
 """
@@ -40,14 +43,22 @@ from typing import Any
 
 import numpy as np
 
-from lbl_estimator.config import EstimatorConfig, load_config
+from lbl_estimator.config import EstimatorConfig
 from lbl_estimator.constants import SURFACE_LOSS_DEPTH_M
-from lbl_estimator.errors import EstimationError, LblError
+from lbl_estimator.errors import (
+    EstimationError,
+    LblError,
+    OutputPathError,
+    one_line,
+    warnings_summarised,
+)
+from lbl_estimator.outputs import check_apart_from_inputs
 from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
 from lbl_estimator.types import Ping, Rejection, StateIndex
-from lbl_nodes.bagfiles.read import RecordedDay, read_day
+from lbl_nodes.bagfiles.configs import estimator_config
+from lbl_nodes.bagfiles.read import BagPaths, RecordedDay, read_day
 
 __all__ = ["REPORT_FILE", "Report", "build_report", "main", "render_html", "write_report"]
 
@@ -307,13 +318,16 @@ def _metres(value: float | None) -> str:
     return "—" if value is None else f"{value:.2f} m"
 
 
-def _table(day: RecordedDay, result: EstimateResult | None) -> list[tuple[str, str]]:
+def _table(
+    day: RecordedDay, result: EstimateResult | None, config_source: str
+) -> list[tuple[str, str]]:
     nodes = Counter(p.ping.beacon_id for p in day.pings)
     valid = Counter(p.ping.beacon_id for p in day.pings if p.valid)
     start, end = _utc(day.start_s), _utc(day.end_s)
     rows = [
         ("Recorded", f"{start:%Y-%m-%d %H:%M:%S} to {end:%H:%M:%S} UTC"),
         ("Duration", _duration(day.end_s - day.start_s)),
+        ("Estimator configuration", config_source),
         ("Pings", f"{len(day.pings)} (" + ", ".join(
             f"node {n}: {c}" for n, c in sorted(nodes.items())) + ")"),
         ("Valid responses", f"{sum(valid.values())} (" + ", ".join(
@@ -367,15 +381,15 @@ def _headline(day: RecordedDay, result: EstimateResult | None, failure: str | No
     return text + "."
 
 
-def build_report(bag: str | Path, config_path: str | Path | None = None) -> Report:
-    """Read ``bag``, estimate, and draw the figures (see the module docstring).
+def build_report(bags: BagPaths, config_path: str | Path | None = None) -> Report:
+    """Read ``bags`` (one or several), estimate, and draw the figures (module docstring).
 
     Raises:
         LblError: unreadable bag or configuration. PlottingUnavailableError: no matplotlib.
     """
     require_matplotlib()
-    config = load_config(config_path)
-    day = read_day(bag)
+    day = read_day(bags)
+    config, config_source = estimator_config(day.configs, config_path)
     result: EstimateResult | None = None
     failure: str | None = None
     if not day.attitude:
@@ -405,10 +419,10 @@ def build_report(bag: str | Path, config_path: str | Path | None = None) -> Repo
             figures.append(("Error against the truth (cf. Fig. 8b)", _error_figure(day, result)))
     start = _utc(day.start_s)
     return Report(
-        title=f"LBL day {start:%Y-%m-%d} ({Path(bag).name})",
+        title=f"LBL day {start:%Y-%m-%d} ({', '.join(Path(bag).name for bag in _listed(bags))})",
         headline=_headline(day, result, failure),
         figures=tuple(figures),
-        table=tuple(_table(day, result)),
+        table=tuple(_table(day, result, config_source)),
     )
 
 
@@ -444,18 +458,26 @@ def render_html(report: Report) -> str:
     )
 
 
+def _listed(bags: BagPaths) -> list[str | Path]:
+    return [bags] if isinstance(bags, str | Path) else list(bags)
+
+
 def write_report(
-    bag: str | Path, out_dir: str | Path, config_path: str | Path | None = None, force: bool = False
+    bags: BagPaths, out_dir: str | Path, config_path: str | Path | None = None, force: bool = False
 ) -> Path:
     """Write ``out_dir/report.html`` (atomically: written beside, then renamed); its path.
 
     Raises:
         LblError: as :func:`build_report`, or the page exists and ``force`` is False.
+        OutputPathError: ``out_dir`` is, holds or lies inside a bag or the configuration
+            (even with ``force``), or the page's name is taken by a folder (checked first).
     """
-    target = Path(out_dir) / REPORT_FILE
+    target = check_apart_from_inputs(out_dir, (*_listed(bags), config_path)) / REPORT_FILE
+    if target.exists() and not target.is_file():
+        raise OutputPathError(str(target), "is not a file; not replacing it")
     if target.exists() and not force:
         raise LblError(f"{target} exists; use --force to replace it")
-    page = render_html(build_report(bag, config_path))
+    page = render_html(build_report(bags, config_path))
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = target.with_name(f".{REPORT_FILE}.{os.getpid()}.tmp")
     staging.write_text(page, encoding="utf-8")
@@ -470,15 +492,20 @@ def main(argv: list[str] | None = None) -> int:
         description="One self-contained HTML page of a recorded day (figures after the report).",
         epilog="Errors: one line on stderr, exit status 2.",
     )
-    parser.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits or .mcap")
+    parser.add_argument(
+        "bags", metavar="BAG", nargs="+", help="rosbag2 folder, folder of splits or .mcap"
+    )
     parser.add_argument("--out", metavar="DIR", required=True, help="folder for report.html")
-    parser.add_argument("--config", metavar="C.yaml", help="estimator YAML (as lbl estimate)")
+    parser.add_argument(
+        "--config", metavar="C.yaml", help="estimator YAML (default: the one in the bags)"
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing report.html")
     args = parser.parse_args(argv)
     try:
-        path = write_report(args.bag, args.out, args.config, args.force)
+        with warnings_summarised(_PROG):  # a degenerate cycle repeated: one line, counted
+            path = write_report(args.bags, args.out, args.config, args.force)
     except LblError as err:
-        print(f"{_PROG}: {err}", file=sys.stderr)
+        print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2
     print(f"wrote {path}")
     return 0

@@ -10,9 +10,9 @@ import pytest
 
 from lbl_estimator.config import config_from_mapping
 from lbl_estimator.errors import InputError
-from lbl_estimator.logs import read_position_fixes
 from lbl_estimator.offline_cli import main
 from lbl_estimator.pipeline import estimate, surfacing_check, surfacings
+from lbl_estimator.readers.csv_logs import read_position_fixes
 from lbl_estimator.types import PositionFix
 from sim.section5 import simulate, write_csv
 

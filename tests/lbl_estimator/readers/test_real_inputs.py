@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from lbl_estimator.config import config_from_mapping, sound_speed_model
-from lbl_estimator.logs import read_pings
 from lbl_estimator.offline_cli import main
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
+from lbl_estimator.readers.csv_logs import read_pings
 from lbl_estimator.readers.gnssa import read_gnssa_shots, read_gnssa_site
 from lbl_estimator.types import AttitudeSample, RangeMeasurement
 from sim.section5 import simulate, write_csv
@@ -40,7 +40,7 @@ def test_sound_velocity_table_from_real_lines(gnssa_dir: Path, tmp_path: Path) -
     assert profile.speed_at(15.0) == pytest.approx(0.5 * (1510.308 + 1509.928))
     # the project's own header names give the same table
     renamed = tmp_path / "svp_named.csv"
-    renamed.write_text(table.read_text().replace("depth,speed", "depth_m,speed_mps", 1))
+    renamed.write_text(table.read_text().replace("depth,speed", "depth_m,sound_speed_mps", 1))
     named = sound_speed_model(
         config_from_mapping({"sound_speed": {"svp_path": str(renamed)}}).sound_speed
     )
