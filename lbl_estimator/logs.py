@@ -24,6 +24,13 @@ from typing import NamedTuple, TypeVar
 import numpy as np
 
 from lbl_estimator.errors import InputError
+from lbl_estimator.readers.csv_columns import (
+    ATTITUDE_COLUMNS,
+    ATTITUDE_OPTIONAL_COLUMNS,
+    PING_COLUMNS,
+    TRUTH_COLUMNS,
+    TRUTH_OPTIONAL_COLUMNS,
+)
 from lbl_estimator.types import AttitudeSample, Ping
 
 __all__ = [
@@ -41,12 +48,6 @@ __all__ = [
     "read_pings",
     "read_truth",
 ]
-
-PING_COLUMNS = ("time_s", "beacon_id", "beacon_north_m", "beacon_east_m", "beacon_depth_m", "rtt_s")
-ATTITUDE_COLUMNS = ("time_s", "depth_m", "heading_deg")
-ATTITUDE_OPTIONAL_COLUMNS = ("roll_deg", "pitch_deg", "turn_rate_dps")
-TRUTH_COLUMNS = ("time_s", "north_m", "east_m")
-TRUTH_OPTIONAL_COLUMNS = ("speed_mps", "current_north_mps", "current_east_mps")
 
 
 class Truth(NamedTuple):

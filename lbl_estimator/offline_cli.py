@@ -8,7 +8,8 @@ Input formats: :mod:`lbl_estimator.logs`; configuration: ``default_config.yaml``
 :mod:`lbl_estimator.outputs`. DIR is written atomically: an existing DIR is refused unless
 ``--force``, and then replaced only when the new result is complete. Any error (malformed
 input, bad configuration, existing DIR, missing matplotlib, no fix to start the filter) prints
-one line to stderr and exits with status 2, leaving DIR untouched.
+one line to stderr and exits with status 2, leaving DIR untouched. The estimator's modules
+(numpy, yaml) are imported only once the arguments are parsed: ``--help`` prints at once.
 """
 
 from __future__ import annotations
@@ -20,20 +21,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from lbl_estimator.config import default_config_text, load_config, with_overrides
 from lbl_estimator.errors import exit_status
-from lbl_estimator.logs import (
+from lbl_estimator.readers.csv_columns import (
     ATTITUDE_COLUMNS,
     ATTITUDE_OPTIONAL_COLUMNS,
     PING_COLUMNS,
     TRUTH_COLUMNS,
-    read_attitude,
-    read_pings,
-    read_truth,
 )
-from lbl_estimator.outputs import write_result
-from lbl_estimator.pipeline import estimate
-from lbl_estimator.plots import require_matplotlib
 
 __all__ = ["main", "summary_text"]
 
@@ -100,6 +94,13 @@ def summary_text(summary: dict[str, Any]) -> str:
 
 
 def _run(args: argparse.Namespace) -> None:
+    # Start-up: the estimator's modules (numpy, yaml) load only for a run, not for --help.
+    from lbl_estimator.config import load_config, with_overrides  # noqa: PLC0415
+    from lbl_estimator.logs import read_attitude, read_pings, read_truth  # noqa: PLC0415
+    from lbl_estimator.outputs import write_result  # noqa: PLC0415
+    from lbl_estimator.pipeline import estimate  # noqa: PLC0415
+    from lbl_estimator.plots import require_matplotlib  # noqa: PLC0415
+
     if args.out.exists() and not args.force:
         raise FileExistsError(f"{args.out} exists; use --force to replace it")
     if args.plot:
@@ -121,6 +122,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     if args.print_config:
+        from lbl_estimator.config import default_config_text  # noqa: PLC0415 (as in _run)
+
         print(default_config_text(), end="")
         return 0
     missing = [f"--{name}" for name in ("ranges", "attitude", "out") if getattr(args, name) is None]

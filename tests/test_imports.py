@@ -20,8 +20,14 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("lbl_nodes", "lbl_estimator", "sim")
 
+#: Why ``lbl estimate`` imports the estimator inside its functions.
+_ESTIMATE_HELP = "start-up: --help and usage errors print without loading numpy and yaml"
 #: (importing module, imported module or package) -> why the import is inside a function.
 FUNCTION_IMPORTS = {
+    **{
+        ("lbl_estimator.offline_cli", f"lbl_estimator.{module}"): _ESTIMATE_HELP
+        for module in ("config", "logs", "outputs", "pipeline", "plots")
+    },
     ("lbl_nodes.runtime", "rclpy"): "ROS only where a node starts: the bag tools use the "
     "conversions of runtime and start without loading ROS",
     ("lbl_nodes.runtime", "rcl_interfaces"): "ROS only where a node starts (as rclpy)",
