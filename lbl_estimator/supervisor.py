@@ -113,7 +113,12 @@ _RANGE, _HEADING, _TIME = "range", "heading", "time"
 
 @functools.cache
 def _chi2_quantile(probability: float, dof: int) -> float:
-    """Chi-square quantile (cached: scipy's costs ~0.1 ms a call)."""
+    """Chi-square quantile: closed forms for 1 and 2 degrees of freedom (fixes of three and
+    four beacons; scipy's within 2e-14), else scipy's (cached: it costs ~0.1 ms a call)."""
+    if dof == 1:
+        return ekf.gate_threshold(probability)
+    if dof == 2:
+        return -2.0 * math.log1p(-probability)
     from scipy.stats import chi2  # noqa: PLC0415 (start-up: scipy.stats takes ~1.5 s to import)
 
     return float(chi2.ppf(probability, dof))
