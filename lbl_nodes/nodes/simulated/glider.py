@@ -192,44 +192,54 @@ class GliderNode(Node):
     def _on_step(self, request: StepRequest) -> int:
         elapsed = request.time_ns - self.start_ns
         if request.phase == Phase.DEVICES_WRITE and elapsed >= 0:
-            state = self.trajectory.state_at(
-                self.config.trajectory_offset_s + self._relative_s(request.time_ns)
-            )
-            header = Header(stamp=stamp_of(request.time_s), frame_id="map")
-            if elapsed % self.truth_ns == 0:
-                self.truth_pub.publish(
-                    GliderTruth(
-                        header=header,
-                        north_m=state.north_m,
-                        east_m=state.east_m,
-                        depth_m=state.depth_m,
-                        heading_rad=state.heading_rad,
-                        speed_mps=state.speed_mps,
-                        current_north_mps=state.current_north_mps,
-                        current_east_mps=state.current_east_mps,
-                    )
-                )
-                self.truth_records += 1
-            if elapsed % self.attitude_ns == 0:
-                noise = self.compass_rng.normal(0.0, self.config.compass_noise_rad)
-                self.attitude_pub.publish(
-                    GliderAttitude(
-                        header=Header(stamp=header.stamp, frame_id="base_link"),
-                        depth_m=state.depth_m,
-                        heading_rad=(state.heading_rad + noise) % (2.0 * math.pi),
-                        pitch_rad=state.pitch_rad,
-                        roll_rad=state.roll_rad,
-                        turn_rate_rps=state.turn_rate_rps,
-                    )
-                )
-                self.attitude_records += 1
-            if request.time_ns >= self.diagnostics_due_ns:
-                self._publish_diagnostics(request, state)
+            self._publish_records(request, elapsed)
         following = [
             self.start_ns + (max(elapsed, -1) // interval + 1) * interval
             for interval in (self.truth_ns, self.attitude_ns)
         ]
         return min(following)
+
+    def _publish_records(self, request: StepRequest, elapsed_ns: int) -> None:
+        """The truth, attitude and diagnostics due at ``elapsed_ns`` after the start, if any
+        (the state is computed only then: most steps are other participants' events)."""
+        truth_due = elapsed_ns % self.truth_ns == 0
+        attitude_due = elapsed_ns % self.attitude_ns == 0
+        diagnostics_due = request.time_ns >= self.diagnostics_due_ns
+        if not (truth_due or attitude_due or diagnostics_due):
+            return
+        state = self.trajectory.state_at(
+            self.config.trajectory_offset_s + self._relative_s(request.time_ns)
+        )
+        header = Header(stamp=stamp_of(request.time_s), frame_id="map")
+        if truth_due:
+            self.truth_pub.publish(
+                GliderTruth(
+                    header=header,
+                    north_m=state.north_m,
+                    east_m=state.east_m,
+                    depth_m=state.depth_m,
+                    heading_rad=state.heading_rad,
+                    speed_mps=state.speed_mps,
+                    current_north_mps=state.current_north_mps,
+                    current_east_mps=state.current_east_mps,
+                )
+            )
+            self.truth_records += 1
+        if attitude_due:
+            noise = self.compass_rng.normal(0.0, self.config.compass_noise_rad)
+            self.attitude_pub.publish(
+                GliderAttitude(
+                    header=Header(stamp=header.stamp, frame_id="base_link"),
+                    depth_m=state.depth_m,
+                    heading_rad=(state.heading_rad + noise) % (2.0 * math.pi),
+                    pitch_rad=state.pitch_rad,
+                    roll_rad=state.roll_rad,
+                    turn_rate_rps=state.turn_rate_rps,
+                )
+            )
+            self.attitude_records += 1
+        if diagnostics_due:
+            self._publish_diagnostics(request, state)
 
     def _on_interrogate(self, request: Any, response: Any) -> Any:
         ping = request.interrogation
