@@ -37,6 +37,8 @@ def _inq(fd: int) -> int:
 
 def wait_until_received(fd: int, already_read: int, target: int, timeout_s: float) -> bool:
     """Wait until ``already_read`` + bytes waiting on ``fd`` >= ``target``; False on timeout."""
+    if already_read >= target:  # nothing announced is missing (most steps): no system call
+        return True
     deadline = time.monotonic() + timeout_s
     while already_read + _inq(fd) < target:
         remaining = deadline - time.monotonic()
