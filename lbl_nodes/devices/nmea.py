@@ -103,6 +103,12 @@ class NmeaIgnored:
     raw: bytes
 
 
+#: Lines that parse to :class:`NmeaIgnored`, by their bytes: a receiver sends the same GSA and
+#: PGRMT bytes second after second, and their verdict depends on nothing else (at most
+#: ``_IGNORED_LINES_KEPT`` of them are kept).
+_IGNORED_LINES: dict[bytes, NmeaIgnored] = {}
+_IGNORED_LINES_KEPT = 64
+
 #: Hemisphere letter -> whether its coordinates are negative.
 _NEGATIVE_HEMISPHERE = {"N": False, "E": False, "S": True, "W": True}
 
@@ -182,6 +188,11 @@ def parse_nmea_line(
             date of the latest RMC).
     """
     raw = line.strip()
+    ignored = _IGNORED_LINES.get(raw)
+    return ignored if ignored is not None else _parse(raw, date)
+
+
+def _parse(raw: bytes, date: dt.date | None) -> GpsFix | NmeaIgnored | NmeaRejection:
     try:
         text = raw.decode("ascii")
     except UnicodeDecodeError:
@@ -191,13 +202,21 @@ def parse_nmea_line(
     except pynmea2.ChecksumError as err:
         return NmeaRejection(NmeaFault.CHECKSUM, raw, str(err.args[0]))
     except pynmea2.SentenceTypeError:
-        return NmeaIgnored(text.split(",", 1)[0].lstrip("$"), raw)
+        return _ignore(text, raw)
     except pynmea2.ParseError as err:
         return NmeaRejection(NmeaFault.GARBAGE, raw, str(err.args[0]))
     sentence_type = getattr(message, "sentence_type", "")
     if sentence_type not in ("RMC", "GGA"):
-        return NmeaIgnored(text.split(",", 1)[0].lstrip("$"), raw)
+        return _ignore(text, raw)
     return _fix_from(message, sentence_type, raw, date)
+
+
+def _ignore(text: str, raw: bytes) -> NmeaIgnored:
+    """The verdict on a well-formed sentence not used, remembered for its bytes."""
+    ignored = NmeaIgnored(text.split(",", 1)[0].lstrip("$"), raw)
+    if len(_IGNORED_LINES) < _IGNORED_LINES_KEPT:
+        _IGNORED_LINES[raw] = ignored
+    return ignored
 
 
 def _fix_from(  # noqa: PLR0911 (one return per rejected field)
