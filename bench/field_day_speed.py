@@ -1,14 +1,18 @@
 """Speed of ``lbl field-day``: wall time and × real time of simulated days, and ``lbl smooth``.
 
 Targets (2-core machine): an 8-hour day through the real node graph in at most 60 s of wall time
-(≥ 480× real time), and ``lbl smooth`` on that day's bag in at most 5 s. Runs a 1-hour and an
-8-hour default day (``lbl_nodes.harness.in_process``, no HTML report), prints for each the load
-average before it (the machine is shared: a loaded machine gives a slower figure), the wall time
-of the stepping and of the whole run (start-up, stepping, closing, reading the bag and smoothing
-for the summary), × real time, and where the stepping time went by component (the master's own
-wall-time counters: each kind of participant, deferred pings, executor drains, the rest is the
-stepping itself), then times ``lbl smooth`` on the last bag. ``--profile H`` also runs an H-hour
-day under cProfile and prints its most expensive functions.
+(≥ 480× real time), and within 4.5× the wall time of ``bench/filter_speed.py``'s Euler reference
+filter over 8 h, timed in the same run (issue 13; the ratio is what travels between machines and
+loads); ``lbl smooth`` on that day's bag in at most 5 s. Runs a 1-hour and an 8-hour default day
+(``lbl_nodes.harness.in_process``, no HTML report), prints for each the load average before it
+(the machine is shared: a loaded machine gives a slower figure), the wall time and the CPU time
+of the process (all its threads) of the stepping, the wall time of the whole run (start-up,
+stepping, closing, reading the bag and smoothing for the summary), × real time, and where the
+stepping time went by component (the master's own wall-time counters: each kind of participant,
+deferred pings, executor drains, the rest is the stepping itself); then times the Euler
+reference (wall and CPU) and prints each day's ratio to it over the same simulated time, and
+times ``lbl smooth`` on the last bag. ``--profile H`` also runs an H-hour day under cProfile and
+prints its most expensive functions.
 
     python bench/field_day_speed.py [--hours 1 8] [--out out/bench_field_day] [--profile 2]
 """
@@ -25,11 +29,15 @@ import time
 from pathlib import Path
 from typing import Any
 
+from filter_speed import EIGHT_HOURS_S, euler_reference
+
 from lbl_nodes.bagfiles.smooth import main as smooth_main
 from lbl_nodes.harness.in_process import run_field_day, run_graph
 from sim.scenario import FieldDay
 
 TARGET_8H_WALL_S = 60.0
+#: Goal: the stepping of a day at most this many times the Euler reference over the same time.
+TARGET_EULER_RATIO = 4.5
 TARGET_SMOOTH_S = 5.0
 
 #: Labels of the components: what each participant kind does in its steps.
@@ -54,14 +62,18 @@ def _breakdown(summary: dict[str, Any]) -> None:
         print(f"    {_KINDS.get(name, name):<50} {seconds:6.2f} s  {100 * seconds / total:4.0f} %")
 
 
-def _run(hours: float, out: Path) -> Path:
+def _load() -> str:
+    return ", ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def _run(hours: float, out: Path) -> dict[str, Any]:
     shutil.rmtree(out, ignore_errors=True)
-    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    load = _load()
     summary = run_field_day(_day(hours), out, report=False)
     simulated, rmse = summary["simulated_s"], summary["rmse_m"]
     print(
         f"{hours:g} h day (load average before: {load}): "
-        f"stepping {summary['graph_wall_s']:.1f} s wall "
+        f"stepping {summary['graph_wall_s']:.1f} s wall, {summary['graph_cpu_s']:.1f} s CPU "
         f"({summary['speedup_graph']:.0f}x real time, {summary['steps']} steps, "
         f"{summary['executor_drains']} executor drains); whole run {summary['wall_s']:.1f} s "
         f"({simulated / summary['wall_s']:.0f}x)\n  RMSE below 20 m: EKF "
@@ -73,7 +85,27 @@ def _run(hours: float, out: Path) -> Path:
         print(f"  {verdict} the 8 h target of {TARGET_8H_WALL_S:.0f} s wall")
     print("  stepping wall time by component:")
     _breakdown(summary)
-    return out / "bag"
+    return summary
+
+
+def _euler_ratios(days: dict[float, dict[str, Any]]) -> None:
+    """Time the Euler reference and print each day's stepping against it over the same time."""
+    load = _load()
+    euler = euler_reference()
+    print(
+        f"Euler reference filter (bench/filter_speed.py, load average before: {load}): "
+        f"{euler.wall_8h_s:.1f} s wall, {euler.cpu_8h_s:.1f} s CPU over 8 h "
+        f"(scaled from {euler.measurements} measurements)"
+    )
+    for hours, summary in days.items():
+        share = 3600.0 * hours / EIGHT_HOURS_S
+        wall = summary["graph_wall_s"] / (euler.wall_8h_s * share)
+        cpu = summary["graph_cpu_s"] / (euler.cpu_8h_s * share)
+        verdict = "meets" if wall <= TARGET_EULER_RATIO else "MISSES"
+        print(
+            f"  {hours:g} h day / Euler reference over {hours:g} h: {wall:.2f}x wall "
+            f"({verdict} {TARGET_EULER_RATIO}x), {cpu:.2f}x CPU"
+        )
 
 
 def _smooth(bag: Path, out: Path) -> None:
@@ -102,11 +134,10 @@ def main() -> int:
     parser.add_argument("--profile", type=float, metavar="H", help="profile an H-hour day too")
     args = parser.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 99))
-    bag = None
-    for hours in args.hours:
-        bag = _run(hours, args.out / f"{hours:g}h")
-    if bag is not None:
-        _smooth(bag, args.out / "smoothed")
+    days = {hours: _run(hours, args.out / f"{hours:g}h") for hours in args.hours}
+    if days:
+        _euler_ratios(days)
+        _smooth(args.out / f"{args.hours[-1]:g}h" / "bag", args.out / "smoothed")
     if args.profile:
         _profile(args.profile, args.out / "profile")
     return 0

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -67,8 +68,8 @@ def _euler_predict(
     return FilterState(time_s, x, P), phi
 
 
-def _euler_filter(events, config: EstimatorConfig, step_s: float) -> tuple[float, int]:
-    """Seconds and number of measurements for the Euler reference loop."""
+def _euler_filter(events, config: EstimatorConfig, step_s: float) -> tuple[float, float, int]:
+    """Wall seconds, CPU seconds and number of measurements for the Euler reference loop."""
     w = np.diag(config.noise.process_noise_psd)
     gate = ekf.gate_threshold(config.gates.innovation_gate_probability)
     track = TrackSupervisor(config)  # only to initialise exactly as the real filter does
@@ -81,7 +82,7 @@ def _euler_filter(events, config: EstimatorConfig, step_s: float) -> tuple[float
             track.add_heading(item.time_s, item.heading_rad)
         index += 1
     state = track.state
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     for time_s, kind, item in events[index:]:
         prior, _ = _euler_predict(state, time_s, w, step_s)
         if kind == 0:
@@ -90,7 +91,27 @@ def _euler_filter(events, config: EstimatorConfig, step_s: float) -> tuple[float
             result = ekf.update_heading(prior, item.heading_rad, config.noise.heading_variance_rad2)
         if result.accepted:
             state = result.state
-    return time.perf_counter() - start, len(events) - index
+    return time.perf_counter() - start, time.process_time() - start_cpu, len(events) - index
+
+
+class EulerTiming(NamedTuple):
+    """The Euler reference filter on a short record: wall and CPU seconds, the measurements
+    it filtered, and the wall and CPU seconds scaled to the 8-hour record."""
+
+    wall_s: float
+    cpu_s: float
+    measurements: int
+    wall_8h_s: float
+    cpu_8h_s: float
+
+
+def euler_reference(minutes: float = 20.0, step_s: float = 0.05) -> EulerTiming:
+    """Time the Euler reference filter (``step_s`` steps) on a ``minutes`` record of the same
+    scenario and scale it to the 8-hour record (the same measurements per second)."""
+    short = _events(simulate(Section5Config(duration_s=60.0 * minutes), seed=0))
+    wall_s, cpu_s, n_short = _euler_filter(short, filter_config(), step_s)
+    scale = len(short) * (EIGHT_HOURS_S / (60.0 * minutes)) / n_short
+    return EulerTiming(wall_s, cpu_s, n_short, wall_s * scale, cpu_s * scale)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -119,12 +140,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  with the static-fix check of each cycle (lbl estimate default): {checked_s:.3f} s, "
           f"{EIGHT_HOURS_S / checked_s:,.0f}x real time")  # fmt: skip
 
-    short = _events(simulate(Section5Config(duration_s=60.0 * args.euler_minutes), seed=0))
-    euler_s, n_short = _euler_filter(short, config, args.euler_step)
-    per_update = euler_s / n_short
-    scaled_s = per_update * n_measurements
-    print(f"Euler {1e3 * args.euler_step:.0f} ms reference filter: {euler_s:.3f} s for "
-          f"{n_short} measurements ({args.euler_minutes:.0f} min), "
+    euler = euler_reference(args.euler_minutes, args.euler_step)
+    per_update = euler.wall_s / euler.measurements
+    scaled_s = euler.wall_8h_s
+    print(f"Euler {1e3 * args.euler_step:.0f} ms reference filter: {euler.wall_s:.3f} s for "
+          f"{euler.measurements} measurements ({args.euler_minutes:.0f} min), "
           f"{1e6 * per_update:.0f} us per update")  # fmt: skip
     print(f"  scaled to 8 h: {scaled_s:.1f} s, {EIGHT_HOURS_S / scaled_s:,.0f}x real time; "
           f"exact filter alone is {scaled_s / filter_s:.0f}x faster")  # fmt: skip

@@ -453,8 +453,9 @@ def _close_graph(graph: _InProcessGraph) -> None:
 
 def _step_through(
     master: InProcessMaster, graph: _InProcessGraph, day: FieldDay, progress: TextIO | None
-) -> tuple[int, float]:
-    """Run every step of the day; the steps run and their wall time, s."""
+) -> tuple[int, float, float]:
+    """Run every step of the day; the steps run, their wall time and the CPU time of this
+    process (every thread: DDS's too) meanwhile, s."""
     start_ns = s_to_ns(day.start_time_s)
     end_ns = start_ns + s_to_ns(day.duration_s)
     bar = _Progress(graph, day, progress) if progress is not None else None
@@ -464,25 +465,28 @@ def _step_through(
         if bar is not None:
             bar.update(time_ns)
 
-    started = time.monotonic()
+    started, started_cpu = time.monotonic(), time.process_time()
     names = [p.name for p in graph.participants]
     steps = run_steps(names, start_ns, end_ns, master.run_phase, before_step)
     master.drain()
-    wall_s = time.monotonic() - started
+    wall_s, cpu_s = time.monotonic() - started, time.process_time() - started_cpu
     if bar is not None and progress is not None:
         bar.update(end_ns, force=True)
         progress.write("\n")
-    return steps, wall_s
+    return steps, wall_s, cpu_s
 
 
 class GraphRun(NamedTuple):
     """What running the graph took: steps, executor drains, wall time (s) of the stepping and
-    of each component (:attr:`InProcessMaster.wall_s`; the rest is the stepping itself)."""
+    of each component (:attr:`InProcessMaster.wall_s`; the rest is the stepping itself), and
+    the CPU time of the process during the stepping (s; on a loaded machine the wall time
+    grows, the CPU time much less)."""
 
     steps: int
     drains: int
     wall_s: float
     component_wall_s: dict[str, float]
+    cpu_s: float
 
 
 def run_graph(
@@ -509,10 +513,10 @@ def run_graph(
                 master.set_time(start_ns)
                 master.hello(start_ns, timeout_s=30.0)
                 with _idle_entities_set_aside(graph.executor.get_nodes()):
-                    steps, wall_s = _step_through(master, graph, day, progress)
+                    steps, wall_s, cpu_s = _step_through(master, graph, day, progress)
             finally:
                 _close_graph(graph)
-        return GraphRun(steps, master.drains, wall_s, dict(master.wall_s))
+        return GraphRun(steps, master.drains, wall_s, dict(master.wall_s), cpu_s)
     finally:
         rclpy.try_shutdown()
 
@@ -543,6 +547,7 @@ def run_field_day(
         "steps": run.steps,
         "executor_drains": run.drains,
         "graph_wall_s": run.wall_s,
+        "graph_cpu_s": run.cpu_s,
         "component_wall_s": run.component_wall_s,
         "speedup_graph": day.duration_s / run.wall_s,
         "wall_s": wall_s,

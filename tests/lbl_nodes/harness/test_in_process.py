@@ -105,6 +105,7 @@ def test_outputs_summary_and_report(day_run: dict[str, Any]) -> None:
     components = summary["component_wall_s"]
     assert {"ranging", "gps_emulator", "deck_box_emulator", "glider"} <= set(components)
     assert 0.0 < sum(components.values()) <= summary["graph_wall_s"]
+    assert summary["graph_cpu_s"] > 0.0
     assert (out / "logs" / "summary.log").is_file()
 
 
