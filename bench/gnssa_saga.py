@@ -54,9 +54,9 @@ import yaml
 
 from lbl_estimator.config import config_from_mapping
 from lbl_estimator.errors import EstimationError
-from lbl_estimator.logs import Truth
 from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.ranging import ping_to_range, slant_variance_m2
+from lbl_estimator.readers.csv_logs import Truth
 from lbl_estimator.readers.gnssa import (
     GnssaShot,
     GnssaSite,

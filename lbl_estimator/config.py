@@ -39,9 +39,11 @@ from typing import Any, NamedTuple, TypeVar
 import yaml
 
 from lbl_estimator import constants
-from lbl_estimator.errors import ConfigError
+from lbl_estimator.errors import ConfigError, ReadError
+from lbl_estimator.readers.yaml_input import compose_yaml, construct, load_yaml_text
 from lbl_estimator.sound_speed import (
     CTD_LIMITS,
+    PLAUSIBLE_SPEED_MPS,
     ConstantSoundSpeed,
     SoundSpeedEquation,
     SoundSpeedModel,
@@ -369,47 +371,18 @@ def to_mapping(instance: Any) -> dict[str, Any]:
 # --- YAML: read, locate, render -----------------------------------------------------------------
 
 
-class _Loader(yaml.SafeLoader):
-    """SafeLoader whose numbers follow the YAML 1.2 core schema: ``1e-05``, ``1E5`` are floats."""
-
-
-_FLOAT_TAG = "tag:yaml.org,2002:float"
-_Loader.yaml_implicit_resolvers = {
-    first: [(tag, regexp) for tag, regexp in resolvers if tag != _FLOAT_TAG]
-    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
-}
-_Loader.add_implicit_resolver(
-    _FLOAT_TAG,
-    re.compile(
-        r"^(?:[-+]?(?:\.[0-9]+|[0-9][0-9_]*(?:\.[0-9_]*)?)(?:[eE][-+]?[0-9]+)?"
-        r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"
-    ),
-    list("-+0123456789."),
-)
-
-
 def read_yaml(path: Path) -> yaml.Node | None:
-    """Read and parse one YAML file into its node tree (None: empty). The only place a
-    configuration file is read: a bounded reader replaces this one function.
+    """Read and parse one YAML file into its node tree (None: empty), through the bounded
+    reader (size, wait, nesting, aliases refused; ``1e-05`` a float). The only place a
+    configuration file is read.
 
     Raises:
-        ConfigError: Unreadable file, not UTF-8, invalid YAML (with its line).
+        ConfigError: Unreadable, too large, not UTF-8, invalid or refused YAML (with its line).
     """
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise ConfigError("", f"cannot read: {err.strerror}", path=str(path)) from err
-    except UnicodeDecodeError as err:
-        raise ConfigError("", f"not UTF-8 text (byte {err.start})", path=str(path)) from err
-    try:
-        return yaml.compose(text, Loader=_Loader)
-    except yaml.MarkedYAMLError as err:
-        mark = err.problem_mark or err.context_mark
-        line = None if mark is None else mark.line + 1
-        reason = f"invalid YAML: {err.problem or err.context}"
-        raise ConfigError("", reason, path=str(path), line=line) from err
-    except yaml.YAMLError as err:
-        raise ConfigError("", f"invalid YAML: {err}", path=str(path)) from err
+        return compose_yaml(path)
+    except ReadError as err:
+        raise ConfigError.unreadable(err) from err
 
 
 @dataclass(frozen=True)
@@ -422,13 +395,11 @@ class _Unread:
         return self.shape
 
 
-def _node_data(
-    node: yaml.Node, cls: type, prefix: str, lines: dict[str, int], constructor: Any
-) -> Any:
+def _node_data(node: yaml.Node, cls: type, prefix: str, lines: dict[str, int], source: str) -> Any:
     """The plain data of a section's node as far as declared (sections, scalars, flat lists),
     and the 1-based line of every dotted key in ``lines``."""
     if not isinstance(node, yaml.MappingNode):
-        return _leaf(node, prefix.rstrip("."), lines, constructor)
+        return _leaf(node, prefix.rstrip("."), lines, source)
     declared = {d.name: d for d in _declarations(cls)}
     data: dict[str, Any] = {}
     for key_node, value_node in node.value:
@@ -439,23 +410,26 @@ def _node_data(
             raise ConfigError(dotted, "given twice", line=lines[dotted])
         d = declared.get(key)
         if d is not None and d.setting is None:
-            data[key] = _node_data(value_node, d.kind, f"{dotted}.", lines, constructor)
+            data[key] = _node_data(value_node, d.kind, f"{dotted}.", lines, source)
         elif d is not None:
-            data[key] = _leaf(value_node, dotted, lines, constructor)
+            data[key] = _leaf(value_node, dotted, lines, source)
         else:
             data[key] = _Unread("an unknown key's value")
     return data
 
 
-def _leaf(node: yaml.Node, key: str, lines: dict[str, int], constructor: Any) -> Any:
-    if isinstance(node, yaml.ScalarNode):
-        return constructor.construct_object(node)
-    if isinstance(node, yaml.SequenceNode):
-        if all(isinstance(item, yaml.ScalarNode) for item in node.value):
-            for index, item in enumerate(node.value):
-                lines[f"{key}[{index}]"] = item.start_mark.line + 1
-            return [constructor.construct_object(item) for item in node.value]
-        return _Unread("a list of lists or mappings")
+def _leaf(node: yaml.Node, key: str, lines: dict[str, int], source: str) -> Any:
+    try:
+        if isinstance(node, yaml.ScalarNode):
+            return construct(node, source)
+        if isinstance(node, yaml.SequenceNode):
+            if all(isinstance(item, yaml.ScalarNode) for item in node.value):
+                for index, item in enumerate(node.value):
+                    lines[f"{key}[{index}]"] = item.start_mark.line + 1
+                return [construct(item, source) for item in node.value]
+            return _Unread("a list of lists or mappings")
+    except ReadError as err:  # a value its tag cannot build (an integer too long, a bad date)
+        raise ConfigError(key, err.reason, line=err.line) from None
     return _Unread("a mapping")
 
 
@@ -481,7 +455,7 @@ def load(cls: type[T], path: str | Path) -> T:
     try:
         if node is None:
             return from_mapping(cls, None)
-        data = _node_data(node, cls, "", lines, yaml.constructor.SafeConstructor())
+        data = _node_data(node, cls, "", lines, str(path))
         return from_mapping(cls, data)
     except ConfigError as err:
         line = err.line if err.line is not None else _line_of(err.key, lines)
@@ -501,7 +475,7 @@ def _yaml_value(value: Any) -> str:
         return f"[{', '.join(_yaml_value(item) for item in value)}]"
     if isinstance(value, str):
         plain = re.fullmatch(r"[A-Za-z_][A-Za-z0-9_./-]*", value)
-        loaded = yaml.load(value, Loader=_Loader) if plain else None
+        loaded = load_yaml_text(value, "a default") if plain else None
         return value if plain and loaded == value else '"' + value.replace('"', '\\"') + '"'
     return repr(value)
 
@@ -573,7 +547,7 @@ class SoundSpeedConfig:
         "Depth-averaged speed of sound, used when no profile is given (Sec. 2.1; Appendix A: "
         "1480 m/s in Port Susan). `--sound-speed M_S` sets it and ignores any profile below.",
         unit="m/s",
-        within=Range(1300.0, 1800.0),
+        within=Range(*PLAUSIBLE_SPEED_MPS),
     )
     ctd_path: str | None = setting(
         None,

@@ -1,18 +1,60 @@
-"""The project's exceptions: one root, a few subclasses with structured fields."""
+"""The project's exceptions (one root, a few subclasses with structured fields) and how a
+command reports them: :func:`exit_status` prints an error as one short line and exit status 2,
+and each repeated warning once, with its count."""
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 __all__ = [
+    "MAX_MESSAGE_CHARS",
     "ConfigError",
     "EstimationError",
     "FileFormatError",
     "InputError",
     "LblError",
+    "OutputPathError",
+    "ReadError",
+    "WarningSummary",
+    "excerpt",
     "exit_status",
+    "one_line",
+    "shown_path",
+    "warnings_summarised",
 ]
+
+#: Longest error or warning line a command prints, characters.
+MAX_MESSAGE_CHARS = 200
+
+#: Longest excerpt of the input an error message quotes, characters.
+EXCERPT_CHARS = 40
+
+
+def excerpt(value: str | bytes, limit: int = EXCERPT_CHARS) -> str:
+    """``repr`` of a piece of input, cut to about ``limit`` characters (its length said)."""
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}… ({len(value)} {'bytes' if isinstance(value, bytes) else 'chars'})"
+
+
+def shown_path(path: str) -> str:
+    """A file name as a message shows it: as it is, or quoted when it holds a newline or
+    another character that does not print (a name can hold any but ``/`` and NUL)."""
+    return path if path.isprintable() else repr(path)
+
+
+def one_line(message: str, limit: int = MAX_MESSAGE_CHARS) -> str:
+    """``message`` on one line, at most ``limit`` characters (the middle elided)."""
+    text = " ".join(message.split())
+    if len(text) <= limit:
+        return text
+    head = limit * 2 // 3
+    tail = limit - head - 3
+    return f"{text[:head]} … {text[-tail:]}"
 
 
 class LblError(Exception):
@@ -27,7 +69,33 @@ class InputError(LblError):
         self.line = line
         self.column = column
         self.reason = reason
-        super().__init__(f"{path}, line {line}, column {column!r}: {reason}")
+        super().__init__(f"{shown_path(path)}, line {line}, column {excerpt(column)}: {reason}")
+
+
+class ReadError(LblError):
+    """An input that cannot be read as its format: names the file or port, where (a 0-based
+    byte offset or a 1-based line, when known) and the problem."""
+
+    def __init__(
+        self, source: str, reason: str, *, offset: int | None = None, line: int | None = None
+    ) -> None:
+        self.source = source
+        self.reason = reason
+        self.offset = offset
+        self.line = line
+        where = "" if offset is None else f", byte {offset}"
+        where += "" if line is None else f", line {line}"
+        super().__init__(f"{shown_path(source)}{where}: {reason}")
+
+
+class OutputPathError(LblError):
+    """An output path a command refuses to write: names it and why (it is or holds an input,
+    it is a file, it holds something the command did not write)."""
+
+    def __init__(self, path: str, reason: str) -> None:
+        self.path = path
+        self.reason = reason
+        super().__init__(f"{shown_path(path)}: {reason}")
 
 
 class FileFormatError(LblError):
@@ -38,39 +106,106 @@ class FileFormatError(LblError):
         self.path = path
         self.place = place
         self.reason = reason
-        super().__init__(f"{path}, {place}: {reason}")
+        super().__init__(f"{shown_path(path)}, {place}: {one_line(reason, 120)}")
 
 
 class ConfigError(LblError):
     """Invalid configuration value: names the key and what is wrong with it, and the file and
-    its 1-based line when it came from one (``key`` "" for the file as a whole)."""
+    its 1-based line (or byte offset) when it came from one (``key`` "" for the file as a
+    whole)."""
 
     def __init__(
-        self, key: str, reason: str, *, path: str | None = None, line: int | None = None
+        self,
+        key: str,
+        reason: str,
+        *,
+        path: str | None = None,
+        line: int | None = None,
+        offset: int | None = None,
     ) -> None:
         self.key = key
         self.reason = reason
         self.path = path
         self.line = line
-        if path is None and line is None:
-            what = f"option {key}" if key.startswith("--") else f"configuration key {key!r}"
-            super().__init__(f"{what}: {reason}")
-            return
-        where = [path or "configuration", *([f"line {line}"] if line is not None else [])]
-        where += [f"key {key!r}"] if key else []
-        super().__init__(f"{', '.join(where)}: {reason}")
+        self.offset = offset
+        # The key and the reason may quote the input (an unknown key, a wrong value): the key
+        # cut to an excerpt, the reason to one line in the room the rest leaves of
+        # MAX_MESSAGE_CHARS (the file name is not cut: it is what the user must find).
+        shown = excerpt(key, 60)
+        if path is None and line is None and offset is None:
+            where = f"option {key}" if key.startswith("--") else f"configuration key {shown}"
+        else:
+            parts = [shown_path(path) if path else "configuration"]
+            parts += [f"byte {offset}"] if offset is not None else []
+            parts += [f"line {line}"] if line is not None else []
+            parts += [f"key {shown}"] if key else []
+            where = ", ".join(parts)
+        room = max(MAX_MESSAGE_CHARS - len(where) - 2, 60)
+        super().__init__(f"{where}: {one_line(reason, room)}")
+
+    @classmethod
+    def unreadable(cls, err: ReadError) -> ConfigError:
+        """The configuration error of a file that could not be read or parsed (``err``)."""
+        return cls("", err.reason, path=err.source, line=err.line, offset=err.offset)
 
 
 class EstimationError(LblError):
     """An estimator cannot produce a result (e.g. too few beacons for a fix)."""
 
 
-def exit_status(prog: str, run: Callable[[], object]) -> int:
-    """Run a command's body: 0, or 2 after one line on stderr for a project or OS error."""
+class WarningSummary(logging.Handler):
+    """Collects a command's warnings: each message (by its logging template) once, counted.
+
+    A degenerate situation met on every ranging cycle is then one line with a count instead of
+    hundreds of lines, whatever module warns about it.
+    """
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self._first: dict[tuple[str, int, str], tuple[str, int]] = {}
+
+    def emit(self, record: logging.LogRecord) -> None:
+        key = (record.name, record.levelno, str(record.msg))
+        first, count = self._first.get(key, (None, 0))
+        self._first[key] = (record.getMessage() if first is None else first, count + 1)
+
+    def lines(self, prog: str) -> list[str]:
+        """One line per distinct warning, in order of first appearance."""
+        lines = []
+        for (_, level, _), (message, count) in self._first.items():
+            times = f" ({count} times, the first shown)" if count > 1 else ""
+            name = logging.getLevelName(level).lower()
+            lines.append(f"{prog}: {name}: {one_line(message, MAX_MESSAGE_CHARS - 40)}{times}")
+        return lines
+
+
+@contextlib.contextmanager
+def warnings_summarised(prog: str) -> Iterator[None]:
+    """Collect the warnings logged inside the block and print them at its end, each once with
+    its count (:class:`WarningSummary`), as ``prog: warning: ...`` lines on stderr."""
+    summary = WarningSummary()
+    root = logging.getLogger()
+    root.addHandler(summary)
     try:
-        run()
-    except (LblError, OSError) as err:
-        message = str(err).replace("\n", " ")
-        print(f"{prog}: error: {message}", file=sys.stderr)
-        return 2
-    return 0
+        yield
+    finally:
+        root.removeHandler(summary)
+        for line in summary.lines(prog):
+            print(line, file=sys.stderr)
+
+
+def exit_status(prog: str, run: Callable[[], object]) -> int:
+    """Run a command's body: 0, or 2 after one line on stderr for a project or OS error.
+
+    Warnings logged meanwhile are printed at the end, each once with its count.
+    """
+    error: str | None = None
+    with warnings_summarised(prog):
+        try:
+            run()
+        except (LblError, OSError) as err:
+            error = f"{prog}: error: {one_line(str(err))}"
+    if error is None:
+        return 0
+    print(error, file=sys.stderr)
+    return 2

@@ -4,18 +4,20 @@
                  [--truth T.csv] [--tat S] [--sound-speed M_S] [--force]
     lbl estimate --print-config
 
-Input formats: :mod:`lbl_estimator.logs`; configuration: ``default_config.yaml``; outputs:
-:mod:`lbl_estimator.outputs`. DIR is written atomically: an existing DIR is refused unless
-``--force``, and then replaced only when the new result is complete. Any error (malformed
-input, bad configuration, existing DIR, missing matplotlib, no fix to start the filter) prints
-one line to stderr and exits with status 2, leaving DIR untouched. The estimator's modules
-(numpy, yaml) are imported only once the arguments are parsed: ``--help`` prints at once.
+Input formats: :mod:`lbl_estimator.readers.csv_logs`; configuration: ``default_config.yaml``;
+outputs: :mod:`lbl_estimator.outputs`. DIR is written atomically and never over an input:
+an existing DIR is refused unless ``--force``, and then replaced only when it holds nothing
+but an earlier ``lbl estimate`` output and only when the new result is complete. Any error
+(malformed input, bad configuration, a refused DIR, missing matplotlib, no fix to start the
+filter) prints one line to stderr and exits with status 2, leaving DIR untouched; a warning
+repeated (a degenerate geometry on every cycle) is printed once with its count.
+The estimator's modules (numpy, yaml) are imported only once the arguments are parsed:
+``--help`` prints at once.
 """
 
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,6 +33,8 @@ from lbl_estimator.readers.csv_columns import (
 
 __all__ = ["main", "summary_text"]
 
+#: The command's name (outputs.ESTIMATE_COMMAND, which marks its output folders; written out
+#: here because importing outputs loads numpy, and --help must not).
 _PROG = "lbl estimate"
 
 
@@ -41,7 +45,8 @@ def _parser() -> argparse.ArgumentParser:
         "(Techy, Morgansen, Woolsey 2010).",
         epilog="Writes DIR/filter.csv, smoothed.csv, fixes.csv, summary.json (and PNGs with "
         "--plot) through a temporary sibling folder: an existing DIR is refused unless --force, "
-        "and replaced only on success. Errors: one line on stderr, exit status 2.",
+        "and replaced only on success and only if lbl estimate wrote it; DIR may not be or hold "
+        "an input. Errors: one line on stderr, exit status 2.",
     )
     files = (
         ("--ranges", "R.csv", "pings CSV: " + ",".join(PING_COLUMNS) + " (empty rtt_s: no reply)"),
@@ -58,7 +63,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--sound-speed", type=float, metavar="M_S", help="constant sound speed, m/s"
     )
-    parser.add_argument("--force", action="store_true", help="replace an existing --out folder")
+    parser.add_argument(
+        "--force", action="store_true", help="replace an earlier lbl estimate output at --out"
+    )
     parser.add_argument(
         "--print-config", action="store_true", help="print the documented defaults and exit"
     )
@@ -96,23 +103,28 @@ def summary_text(summary: dict[str, Any]) -> str:
 def _run(args: argparse.Namespace) -> None:
     # Start-up: the estimator's modules (numpy, yaml) load only for a run, not for --help.
     from lbl_estimator.config import load_config, with_overrides  # noqa: PLC0415
-    from lbl_estimator.logs import read_attitude, read_pings, read_truth  # noqa: PLC0415
-    from lbl_estimator.outputs import write_result  # noqa: PLC0415
+    from lbl_estimator.outputs import check_output_folder, write_result  # noqa: PLC0415
     from lbl_estimator.pipeline import estimate  # noqa: PLC0415
     from lbl_estimator.plots import require_matplotlib  # noqa: PLC0415
+    from lbl_estimator.readers.csv_logs import (  # noqa: PLC0415
+        read_attitude,
+        read_pings,
+        read_truth,
+    )
 
-    if args.out.exists() and not args.force:
-        raise FileExistsError(f"{args.out} exists; use --force to replace it")
+    inputs = [args.ranges, args.attitude, args.config, args.truth]
+    check_output_folder(args.out, inputs, command=_PROG, force=args.force)
     if args.plot:
         require_matplotlib()
     config = with_overrides(
         load_config(args.config), tat_s=args.tat, sound_speed_mps=args.sound_speed
     )
+    inputs.append(config.sound_speed.ctd_path)
     pings = read_pings(args.ranges)
     attitude = read_attitude(args.attitude)
     truth = None if args.truth is None else read_truth(args.truth)
     result = estimate(pings, attitude, config, truth)
-    write_result(result, args.out, plot=args.plot, force=args.force)
+    write_result(result, args.out, plot=args.plot, force=args.force, inputs=inputs)
     print(summary_text(result.summary))
     print(f"wrote {args.out}")
 
@@ -129,7 +141,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     missing = [f"--{name}" for name in ("ranges", "attitude", "out") if getattr(args, name) is None]
     if missing:
         parser.error(f"the following arguments are required: {', '.join(missing)}")
-    logging.basicConfig(level=logging.WARNING, format=f"{_PROG}: %(levelname)s: %(message)s")
     return exit_status(_PROG, lambda: _run(args))
 
 

@@ -1,6 +1,6 @@
 """The columns of the CSV files ``lbl estimate`` reads (readers room), in their own module
 without numpy, so that ``lbl estimate --help`` names them without loading the readers
-(:mod:`lbl_estimator.logs`)."""
+(:mod:`lbl_estimator.readers.csv_logs`)."""
 
 from __future__ import annotations
 
