@@ -185,7 +185,7 @@ class DayConfigs(NamedTuple):
 def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
     """Every node's configuration for running ``day`` into ``out`` with ``settings``: the bag
     goes to ``out/bag``, the estimator reads ``out/config/estimator_config.yaml``
-    (:func:`write_day_files`)."""
+    (:func:`write_day_files`), which the recorder also stores in the bag (``/lbl/config``)."""
     gps, deck = [], []
     for node_id, (north, east) in zip(NODE_IDS, day.anchors_ne(), strict=True):
         buoy = {
@@ -213,6 +213,8 @@ def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
             drain_quiet_s=settings.recorder_drain_quiet_s,
             flush_seconds=settings.recorder_flush_s,
             diagnostics_period_s=settings.recorder_diagnostics_period_s,
+            # the bag carries the day's estimator configuration (its sound-speed cast)
+            configs=(f"estimator {out / 'config' / ESTIMATOR_FILE}",),
         ),
         estimator=EstimatorNodeConfig(
             estimator_config=str(out / "config" / ESTIMATOR_FILE),

@@ -1,4 +1,5 @@
-"""The recorder as its own process: raw CDR into split MCAP bags, closed cleanly on SIGTERM."""
+"""The recorder as its own process: raw CDR into split MCAP bags with every CRC and the day's
+configuration, closed cleanly on SIGTERM; a SIGKILL loses at most the last flush."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import rclpy
 import yaml
 from builtin_interfaces.msg import Time
 from lbl_msgs.msg import RangeMeasurement
+from mcap_ros2.reader import read_ros2_messages
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
@@ -24,7 +26,10 @@ from rosbags.highlevel import AnyReader
 from std_msgs.msg import Header
 
 from lbl_nodes.bagfiles import BagError
-from lbl_nodes.bagfiles.recover import recover_bag, scan_mcap
+from lbl_nodes.bagfiles.configs import ESTIMATOR, parse_document
+from lbl_nodes.bagfiles.read import read_day
+from lbl_nodes.bagfiles.recover import check_bag, recover_bag
+from lbl_nodes.bagfiles.scan import scan_mcap
 from lbl_nodes.harness.channel import ChannelPipe, parse_event
 from lbl_nodes.nodes.recorder import header_stamp_ns
 from lbl_nodes.runtime import Ready
@@ -37,7 +42,7 @@ def test_header_stamp_is_read_from_cdr() -> None:
     assert header_stamp_ns(serialize_message(message)) == START_S * 10**9 + 123
 
 
-def _start_recorder(tmp_path: Path, **settings: float) -> tuple[Path, subprocess.Popen[str]]:
+def _start_recorder(tmp_path: Path, **settings: Any) -> tuple[Path, subprocess.Popen[str]]:
     """The recorder in its own process, recording /lbl/ranges into tmp_path/bag; once it said
     it is ready on its coordination channel (the rest of which a thread reads until it ends)."""
     out = tmp_path / "bag"
@@ -90,7 +95,9 @@ def _publish_pings(publisher: Any, count: int) -> None:
 
 
 def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
-    out, recorder = _start_recorder(tmp_path, split_minutes=1.0)
+    (tmp_path / "estimator.yaml").write_text("sound_speed:\n  constant_mps: 1475.0\n")
+    configs = [f"estimator {tmp_path / 'estimator.yaml'}"]
+    out, recorder = _start_recorder(tmp_path, split_minutes=1.0, configs=configs)
     with _ranges_publisher() as (publisher, _):
         _publish_pings(publisher, 38)  # 150 s of record time: three one-minute splits
     recorder.send_signal(signal.SIGTERM)
@@ -100,11 +107,26 @@ def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
     assert [s.name for s in splits] == ["split_0000", "split_0001", "split_0002"]
     recorded = []
     with AnyReader(splits) as reader:  # rosbags opens every split: each one is complete
-        for connection, timestamp, raw in reader.messages():
+        ranges = [c for c in reader.connections if c.topic == "/lbl/ranges"]
+        for connection, timestamp, raw in reader.messages(connections=ranges):
             message = reader.deserialize(raw, connection.msgtype)
             assert timestamp == message.header.stamp.sec * 10**9
             recorded.append(message.ping_sequence)
     assert recorded == list(range(38))
+    assert check_bag(out).unverified == ()  # every chunk, data-section and summary CRC written
+    for split in splits:  # each split begins with the configuration (independent decoder)
+        (mcap,) = split.glob("*.mcap")
+        stamps, configs_found = [], []
+        for record in read_ros2_messages(str(mcap)):
+            if record.channel.topic == "/lbl/config":
+                configs_found.append((record.log_time_ns, record.ros_msg.data))
+            else:
+                stamps.append(record.log_time_ns)
+        ((log_ns, text),) = configs_found
+        assert log_ns == min(stamps)
+        name, mapping = parse_document(text)
+        assert (name, mapping["sound_speed"]["constant_mps"]) == (ESTIMATOR, 1475.0)
+    assert len(read_day(out).configs[ESTIMATOR]) == 1  # the same in every split
 
 
 def _flushed_messages(mcap: Path) -> int:
@@ -134,6 +156,7 @@ def test_sigkill_loses_at_most_the_last_flush(tmp_path: Path) -> None:
         recorder.communicate(timeout=30)
     scan = scan_mcap(mcap)
     assert not scan.complete  # killed: no summary, no footer
+    assert scan.unverified == ()  # each chunk on disk with its CRC
     report = recover_bag(out, tmp_path / "recovered")
     assert report.counts == {"/lbl/ranges": 37}  # pings 0..36; the one at 148 s is lost
     with AnyReader([tmp_path / "recovered"]) as reader:
