@@ -11,6 +11,8 @@ but an earlier ``lbl estimate`` output and only when the new result is complete.
 (malformed input, bad configuration, a refused DIR, missing matplotlib, no fix to start the
 filter) prints one line to stderr and exits with status 2, leaving DIR untouched; a warning
 repeated (a degenerate geometry on every cycle) is printed once with its count.
+The estimator's modules (numpy, yaml) are imported only once the arguments are parsed:
+``--help`` prints at once.
 """
 
 from __future__ import annotations
@@ -21,27 +23,21 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from lbl_estimator.config import default_config_text, load_config, with_overrides
 from lbl_estimator.errors import exit_status
-from lbl_estimator.outputs import ESTIMATE_COMMAND, check_output_folder, write_result
-from lbl_estimator.pipeline import estimate, surfacing_summary
-from lbl_estimator.plots import require_matplotlib
-from lbl_estimator.readers.csv_logs import (
+from lbl_estimator.readers.csv_columns import (
     ATTITUDE_COLUMNS,
     ATTITUDE_OPTIONAL_COLUMNS,
     PING_COLUMNS,
     PING_OPTIONAL_COLUMNS,
     POSITION_FIX_COLUMNS,
     TRUTH_COLUMNS,
-    read_attitude,
-    read_pings,
-    read_position_fixes,
-    read_truth,
 )
 
 __all__ = ["main", "summary_text"]
 
-_PROG = ESTIMATE_COMMAND
+#: The command's name (outputs.ESTIMATE_COMMAND, which marks its output folders; written out
+#: here because importing outputs loads numpy, and --help must not).
+_PROG = "lbl estimate"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -117,14 +113,26 @@ def summary_text(summary: dict[str, Any]) -> str:
 
 
 def _run(args: argparse.Namespace) -> None:
-    inputs = [args.ranges, args.attitude, args.config, args.truth]
+    # Start-up: the estimator's modules (numpy, yaml) load only for a run, not for --help.
+    from lbl_estimator.config import load_config, with_overrides  # noqa: PLC0415
+    from lbl_estimator.outputs import check_output_folder, write_result  # noqa: PLC0415
+    from lbl_estimator.pipeline import estimate, surfacing_summary  # noqa: PLC0415
+    from lbl_estimator.plots import require_matplotlib  # noqa: PLC0415
+    from lbl_estimator.readers.csv_logs import (  # noqa: PLC0415
+        read_attitude,
+        read_pings,
+        read_position_fixes,
+        read_truth,
+    )
+
+    inputs = [args.ranges, args.attitude, args.config, args.truth, args.fixes]
     check_output_folder(args.out, inputs, command=_PROG, force=args.force)
     if args.plot:
         require_matplotlib()
     config = with_overrides(
         load_config(args.config), tat_s=args.tat, sound_speed_mps=args.sound_speed
     )
-    inputs.append(config.sound_speed.ctd_path)
+    inputs += [config.sound_speed.ctd_path, config.sound_speed.svp_path]
     pings = read_pings(args.ranges)
     attitude = read_attitude(args.attitude)
     truth = None if args.truth is None else read_truth(args.truth)
@@ -143,6 +151,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     if args.print_config:
+        from lbl_estimator.config import default_config_text  # noqa: PLC0415 (as in _run)
+
         print(default_config_text(), end="")
         return 0
     missing = [f"--{name}" for name in ("ranges", "attitude", "out") if getattr(args, name) is None]

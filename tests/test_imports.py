@@ -20,8 +20,14 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("lbl_nodes", "lbl_estimator", "sim")
 
+#: Why ``lbl estimate`` imports the estimator inside its functions.
+_ESTIMATE_HELP = "start-up: --help and usage errors print without loading numpy and yaml"
 #: (importing module, imported module or package) -> why the import is inside a function.
 FUNCTION_IMPORTS = {
+    **{
+        ("lbl_estimator.offline_cli", f"lbl_estimator.{module}"): _ESTIMATE_HELP
+        for module in ("config", "outputs", "pipeline", "plots", "readers.csv_logs")
+    },
     ("lbl_nodes.runtime", "rclpy"): "ROS only where a node starts: the bag tools use the "
     "conversions of runtime and start without loading ROS",
     ("lbl_nodes.runtime", "rcl_interfaces"): "ROS only where a node starts (as rclpy)",
@@ -32,7 +38,8 @@ FUNCTION_IMPORTS = {
     ("lbl_estimator.outputs", "lbl_estimator.plots"): "matplotlib, optional: only with --plot",
     ("lbl_estimator.calibrate_cli", "lbl_estimator.readers.seaglider"): "only for .eng input",
     ("lbl_estimator.readers.seaglider", "h5py"): "start-up: h5py for .nc input only",
-    ("lbl_estimator.supervisor", "scipy.stats"): "start-up: scipy.stats takes ~1.5 s to import",
+    ("lbl_estimator.supervisor", "scipy.stats"): "start-up: scipy.stats takes ~1.5 s to import; "
+    "only a static fix of five or more beacons needs it",
     ("lbl_estimator.sound_speed", "gsw"): "start-up: gsw for TEOS-10 casts only",
 }
 FIELD_NODES = ("lbl_nodes.nodes.ranging", "lbl_nodes.nodes.estimator", "lbl_nodes.nodes.recorder")
