@@ -1,7 +1,7 @@
 """``lbl estimate``: filter and smooth logged ranges offline (CSV in, CSV/JSON/PNG out).
 
     lbl estimate --ranges R.csv --attitude A.csv [--config C.yaml] --out DIR [--plot]
-                 [--truth T.csv] [--tat S] [--sound-speed M_S] [--force]
+                 [--truth T.csv] [--fixes F.csv] [--tat S] [--sound-speed M_S] [--force]
     lbl estimate --print-config
 
 Input formats: :mod:`lbl_estimator.readers.csv_logs`; configuration: ``default_config.yaml``;
@@ -28,6 +28,8 @@ from lbl_estimator.readers.csv_columns import (
     ATTITUDE_COLUMNS,
     ATTITUDE_OPTIONAL_COLUMNS,
     PING_COLUMNS,
+    PING_OPTIONAL_COLUMNS,
+    POSITION_FIX_COLUMNS,
     TRUTH_COLUMNS,
 )
 
@@ -49,12 +51,16 @@ def _parser() -> argparse.ArgumentParser:
         "an input. Errors: one line on stderr, exit status 2.",
     )
     files = (
-        ("--ranges", "R.csv", "pings CSV: " + ",".join(PING_COLUMNS) + " (empty rtt_s: no reply)"),
+        ("--ranges", "R.csv", "pings CSV: " + ",".join(PING_COLUMNS) + " [,"
+         + ",".join(PING_OPTIONAL_COLUMNS) + "] (empty rtt_s: no reply)"),
         ("--attitude", "A.csv", "attitude CSV: " + ",".join(ATTITUDE_COLUMNS) + " [,"
          + ",".join(ATTITUDE_OPTIONAL_COLUMNS) + "]"),
         ("--config", "C.yaml", "YAML configuration (see --print-config)"),
         ("--out", "DIR", "output folder (written atomically)"),
         ("--truth", "T.csv", "reference CSV: " + ",".join(TRUTH_COLUMNS)),
+        ("--fixes", "F.csv", "position fixes CSV (surface GPS, array frame): "
+         + ",".join(POSITION_FIX_COLUMNS) + "; used as measurements unless "
+         "position_fixes.use is false, and held out per surfacing for the surfacing check"),
     )  # fmt: skip
     for flag, metavar, text in files:
         parser.add_argument(flag, type=Path, metavar=metavar, help=text)
@@ -90,6 +96,12 @@ def summary_text(summary: dict[str, Any]) -> str:
         f"final smoothed: speed {final['speed_mps']:.3f} m/s, current north "
         f"{final['current_north_mps']:.3f} m/s, east {final['current_east_mps']:.3f} m/s",
     ]
+    check = summary.get("surfacing_check")
+    if check is not None:
+        lines.append(
+            f"surfacing check: {check['checked']} surfacings held out, median distance "
+            f"{_format(check['median_distance_m'], 'm')}"
+        )
     truth = summary.get("truth")
     if truth is not None:
         lines.append(
@@ -104,26 +116,31 @@ def _run(args: argparse.Namespace) -> None:
     # Start-up: the estimator's modules (numpy, yaml) load only for a run, not for --help.
     from lbl_estimator.config import load_config, with_overrides  # noqa: PLC0415
     from lbl_estimator.outputs import check_output_folder, write_result  # noqa: PLC0415
-    from lbl_estimator.pipeline import estimate  # noqa: PLC0415
+    from lbl_estimator.pipeline import estimate, surfacing_summary  # noqa: PLC0415
     from lbl_estimator.plots import require_matplotlib  # noqa: PLC0415
     from lbl_estimator.readers.csv_logs import (  # noqa: PLC0415
         read_attitude,
         read_pings,
+        read_position_fixes,
         read_truth,
     )
 
-    inputs = [args.ranges, args.attitude, args.config, args.truth]
+    inputs = [args.ranges, args.attitude, args.config, args.truth, args.fixes]
     check_output_folder(args.out, inputs, command=_PROG, force=args.force)
     if args.plot:
         require_matplotlib()
     config = with_overrides(
         load_config(args.config), tat_s=args.tat, sound_speed_mps=args.sound_speed
     )
-    inputs.append(config.sound_speed.ctd_path)
+    inputs += [config.sound_speed.ctd_path, config.sound_speed.svp_path]
     pings = read_pings(args.ranges)
     attitude = read_attitude(args.attitude)
     truth = None if args.truth is None else read_truth(args.truth)
-    result = estimate(pings, attitude, config, truth)
+    fixes = () if args.fixes is None else read_position_fixes(args.fixes)
+    result = estimate(pings, attitude, config, truth, fixes)
+    if fixes:
+        assert result.config is not None
+        result.summary["surfacing_check"] = surfacing_summary(pings, attitude, fixes, result.config)
     write_result(result, args.out, plot=args.plot, force=args.force, inputs=inputs)
     print(summary_text(result.summary))
     print(f"wrote {args.out}")

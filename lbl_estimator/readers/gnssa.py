@@ -224,7 +224,8 @@ def read_gnssa_shots(path: str | Path) -> tuple[GnssaShot, ...]:
 
 
 def read_sound_velocity_table(path: str | Path) -> SoundVelocityTable:
-    """Read a GARPOS ``*-svp.csv`` profile (header ``depth,speed``; ``#`` lines skipped).
+    """Read a GARPOS ``*-svp.csv`` profile (header ``depth,speed``; ``#`` lines skipped): the
+    estimator's table reader, :meth:`SoundSpeedProfile.from_table_csv`.
 
     Raises:
         InputError: Missing column, unparsable or non-finite number, negative or
