@@ -28,6 +28,7 @@ report``) use this module's conversions and start without loading ROS.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import functools
 import importlib
 import json
@@ -310,6 +311,7 @@ def run_node(
     except LblError as err:
         print(f"{prog}: {err}", file=sys.stderr)
         return 2
+    _stacks_on_sigusr1()
     stop = threading.Event()
     rclpy.init(args=[prog, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -332,6 +334,13 @@ def run_node(
             executor.remove_node(node)
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _stacks_on_sigusr1() -> None:
+    """SIGUSR1 writes every thread's stack to stderr and the process goes on: the launcher sends
+    it to a node that does not stop in time, before SIGKILL, so its log says where it hung."""
+    if hasattr(signal, "SIGUSR1"):
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
 
 
 def _announce_when_ready(node: Any) -> None:
@@ -358,6 +367,7 @@ def run_plain(prog: str, cls: type[C], body: Callable[[C], int], argv: Sequence[
     except LblError as err:
         print(f"{prog}: {err}", file=sys.stderr)
         return 2
+    _stacks_on_sigusr1()
     rclpy.init(args=[prog, *ros_args])
     try:
         return body(config)

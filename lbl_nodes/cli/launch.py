@@ -1,12 +1,16 @@
 """Room: the command line. ``lbl launch sim``: the whole simulated graph as separate processes.
 
-    lbl launch sim [--minutes M] [--seed S] [--eng DIVE.eng] [--out DIR] [--faults FAULTS.yaml]
-    lbl launch sim --day FIELD_DAY.yaml [--out DIR] [--faults FAULTS.yaml]
+    lbl launch sim [--minutes M] [--seed S] [--eng DIVE...] [--out DIR] [--faults FAULTS.yaml]
+                   [--stop-timeout S]
+    lbl launch sim --day FIELD_DAY.yaml [--out DIR] [--faults FAULTS.yaml] [--stop-timeout S]
 
 The day is :class:`sim.scenario.FieldDay`, the one ``lbl field-day`` runs: ``--minutes`` of
 it (10), or all of a saved day (the ``config/field_day.yaml`` that every run writes), run by
-:func:`lbl_nodes.harness.launch.launch_sim`. A node name as the first argument runs that node
-instead, as ``lbl node NAME`` does.
+:func:`lbl_nodes.harness.launch.launch_sim`. The glider's files of ``--eng`` are read here,
+before any node starts, so a missing or damaged one is one line and exit status 2. SIGINT
+(Ctrl-C) and SIGTERM stop the nodes in order (exit status 130 and 143); a node still running
+``--stop-timeout`` seconds after its SIGINT gets SIGKILL. A node name as the first argument
+runs that node instead, as ``lbl node NAME`` does.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from pathlib import Path
 
 from lbl_estimator.errors import LblError
 from lbl_nodes.harness.day import field_day_from_args
-from lbl_nodes.harness.launch import launch_sim
+from lbl_nodes.harness.launch import STOP_TIMEOUT_S, launch_sim
 from lbl_nodes.runtime import NODE_MODULES, node_main
 from sim.scenario import FieldDay, load_field_day
 
@@ -38,9 +42,22 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--minutes", type=float, help=f"simulated minutes ({_DEFAULT_MINUTES:g})")
     sim.add_argument("--out", type=Path, default=Path("out/sim"), help="output dir (out/sim)")
     sim.add_argument("--seed", type=int, help="seed of the simulation (0)")
-    sim.add_argument("--eng", default=None, help="fly a real Seaglider dive (.eng, .log beside it)")
+    sim.add_argument(
+        "--eng",
+        nargs="+",
+        default=None,
+        metavar="DIVE",
+        help="fly real Seaglider dives: .eng (its .log beside it), .nc, or folders of them",
+    )
     sim.add_argument("--day", metavar="FIELD_DAY.yaml", help="run this saved day (all of it)")
     sim.add_argument("--faults", default=None, help="inject the faults of FAULTS.yaml")
+    sim.add_argument(
+        "--stop-timeout",
+        type=float,
+        default=STOP_TIMEOUT_S,
+        metavar="S",
+        help=f"s a node has to stop after SIGINT before SIGKILL ({STOP_TIMEOUT_S:g})",
+    )
     return parser
 
 
@@ -54,7 +71,7 @@ def day_of(args: argparse.Namespace) -> FieldDay:
         return load_field_day(args.day)
     minutes = _DEFAULT_MINUTES if args.minutes is None else args.minutes
     seed = 0 if args.seed is None else args.seed
-    return field_day_from_args(minutes / 60.0, 1, args.eng, seed)
+    return field_day_from_args(minutes / 60.0, 1, args.eng or (), seed)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -66,6 +83,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parsed = parser.parse_args(args)
     if parsed.minutes is not None and not parsed.minutes > 0:
         parser.error("--minutes must be > 0")
+    if not parsed.stop_timeout > 0:
+        parser.error("--stop-timeout must be > 0")
     if parsed.day is not None and (parsed.minutes, parsed.seed, parsed.eng) != (None, None, None):
         parser.error("--day sets the length, the seed and the glider: no --minutes/--seed/--eng")
     try:
@@ -73,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except LblError as err:
         print(f"{_PROG}: {err}", file=sys.stderr)
         return 2
-    return launch_sim(day, parsed.out, parsed.faults)
+    return launch_sim(day, parsed.out, parsed.faults, stop_timeout_s=parsed.stop_timeout)
 
 
 if __name__ == "__main__":
