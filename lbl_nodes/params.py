@@ -125,8 +125,10 @@ class DeckBoxEmulatorConfig(BuoyConfig):
 class GliderNodeConfig:
     """Simulated glider: trajectory, attitude log, transponder on the acoustic channel."""
 
-    trajectory: str = _f("profile", "profile (sim.glider dive profile) | seaglider (.eng file)")
-    eng_path: str = _f("", "Seaglider .eng file (trajectory: seaglider), .log beside it")
+    trajectory: str = _f("profile", "profile (sim.glider dive profile) | seaglider (its files)")
+    glider_files: tuple[str, ...] = _f(
+        (), "Seaglider dives to fly (trajectory: seaglider): .eng (.log beside it), .nc, folders"
+    )
     trajectory_offset_s: float = _f(600.0, "trajectory time at the simulation start, s")
     duration_s: float = _f(7200.0, "length of trajectory simulated after the offset, s")
     start_north_m: float = _f(0.0, "glider position north of the origin at trajectory t=0, m")
@@ -343,7 +345,9 @@ def _validate_buoy(c: BuoyConfig) -> None:
 
 def _validate_glider(c: GliderNodeConfig) -> None:
     _require(c.trajectory in ("profile", "seaglider"), "trajectory", "profile | seaglider")
-    _require(c.trajectory != "seaglider" or bool(c.eng_path), "eng_path", "needed for seaglider")
+    _require(
+        c.trajectory != "seaglider" or bool(c.glider_files), "glider_files", "needed for seaglider"
+    )
     for key in (
         "duration_s",
         "attitude_interval_s",

@@ -17,7 +17,7 @@ import enum
 import functools
 import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -390,7 +390,7 @@ def _turn_rate(params: GliderParams, time_s: np.ndarray, seed: int) -> np.ndarra
 
 
 def trajectory_from_dive(
-    dive: DiveRecord,
+    dive: DiveRecord | Sequence[DiveRecord],
     current_at: CurrentField,
     *,
     start_ne_m: tuple[float, float] = (0.0, 0.0),
@@ -398,19 +398,26 @@ def trajectory_from_dive(
     min_pitch_rad: float = math.radians(5.0),
     max_speed_mps: float = 0.6,
 ) -> GliderTrajectory:
-    """The glider flying a real dive: depth, true heading, pitch and roll from the record.
+    """The glider flying a real dive, or several in time order: depth, true heading, pitch and
+    roll from the records.
 
-    Time is s since the dive start (the record's time_s). Between two records the glider has
+    Time is s since the (first) dive's start (the record's time_s; a later dive's samples at
+    its own start minus the first's, plus its time_s). Between two records the glider has
     the vertical speed w = Δdepth/Δt and the mean pitch θ of the pair; its flow-relative
     horizontal speed follows the glide slope, speed = |w| / tan(max(|θ|, min_pitch_rad)),
     capped at max_speed_mps, and is 0 when w and θ disagree in sign (e.g. pitched down while
     rising at the surface). Heading is interpolated the short way round, depth and attitude
     linearly, on a grid of step ≤ dt_s that contains every record time.
     """
-    record_t = dive.time_s
-    heading = np.unwrap(np.radians(dive.heading_true_deg))
-    pitch = np.radians(dive.pitch_deg)
-    w = np.diff(dive.depth_m) / np.diff(record_t)
+    dives = (dive,) if isinstance(dive, DiveRecord) else tuple(dive)
+    record_t = np.concatenate([d.start_s - dives[0].start_s + d.time_s for d in dives])
+    if np.any(np.diff(record_t) <= 0.0):
+        raise ConfigError("glider_files", "the dives overlap or are not in time order")
+    depth_m = np.concatenate([d.depth_m for d in dives])
+    heading = np.unwrap(np.radians(np.concatenate([d.heading_true_deg for d in dives])))
+    pitch = np.radians(np.concatenate([d.pitch_deg for d in dives]))
+    roll = np.radians(np.concatenate([d.roll_deg for d in dives]))
+    w = np.diff(depth_m) / np.diff(record_t)
     pitch_mid = 0.5 * (pitch[1:] + pitch[:-1])
     glide_speed = np.minimum(
         np.abs(w) / np.tan(np.maximum(np.abs(pitch_mid), min_pitch_rad)), max_speed_mps
@@ -420,11 +427,11 @@ def trajectory_from_dive(
     interval = np.clip(np.searchsorted(record_t, time_s, side="right") - 1, 0, w.size - 1)
     return GliderTrajectory.from_attitude(
         time_s,
-        depth_m=np.interp(time_s, record_t, dive.depth_m),
+        depth_m=np.interp(time_s, record_t, depth_m),
         heading_rad=np.interp(time_s, record_t, heading),
         speed_mps=interval_speed[interval],
         pitch_rad=np.interp(time_s, record_t, pitch),
-        roll_rad=np.interp(time_s, record_t, np.radians(dive.roll_deg)),
+        roll_rad=np.interp(time_s, record_t, roll),
         current_at=current_at,
         start_ne_m=start_ne_m,
     )

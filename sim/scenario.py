@@ -74,7 +74,8 @@ class FieldDay:
         duration_s: Simulated length, s (the last step is at start + duration).
         seed: Seed of everything random (channel, compass, buoy swings, turn noise).
         start_time_s: Simulated UTC time of the first step, s since the epoch.
-        eng_path: A Seaglider .eng (with its .log beside it) to fly, or None (dive profile).
+        glider_files: Seaglider dives to fly, joined in time order (files or folders: a .eng
+            with its .log beside it, or a basestation .nc); empty: the dive profile.
         glider_offset_s: Trajectory time at the start, s (profile: 0 = start of a dive).
         dive_depth_m, surface_s, speed_mps, turn_rate_dps: Dive profile (50-minute dives at
             the default 0.068 m/s vertical speed, report Sec. 6; 0.3 m/s, Sec. 2.2).
@@ -87,7 +88,7 @@ class FieldDay:
     duration_s: float
     seed: int = 0
     start_time_s: float = DEFAULT_SIM_START_S
-    eng_path: str | None = None
+    glider_files: tuple[str, ...] = ()
     glider_offset_s: float = 0.0
     dive_depth_m: float = 100.0
     surface_s: float = 600.0
@@ -121,6 +122,7 @@ class FieldDay:
         """The day as plain data (YAML): the tide and the cast as mappings, tuples as lists."""
         mapping = dataclasses.asdict(self)
         mapping["tide"] = dataclasses.asdict(self.tide)
+        mapping["glider_files"] = list(self.glider_files)
         mapping["cast"] = {key: list(values) for key, values in self.cast._asdict().items()}
         return mapping
 
@@ -146,10 +148,12 @@ class FieldDay:
                 if isinstance(value, bool) or not isinstance(value, int):
                     raise ConfigError(key, f"must be an integer, got {value!r}")
                 values[name] = value
-            elif name == "eng_path":
-                if value is not None and not isinstance(value, str):
-                    raise ConfigError(key, f"must be a file name or null, got {value!r}")
-                values[name] = value
+            elif name == "glider_files":
+                if not isinstance(value, list | tuple) or not all(
+                    isinstance(path, str) for path in value
+                ):
+                    raise ConfigError(key, f"must be a list of file names, got {value!r}")
+                values[name] = tuple(value)
             else:
                 values[name] = _number(value, key)
         return cls(**values)

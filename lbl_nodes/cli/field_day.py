@@ -1,12 +1,13 @@
 """Room: the command line. ``lbl field-day``: a whole simulated field day through the real node
 graph, in one process.
 
-    lbl field-day [--hours H] [--dives N] [--glider-log FILE.eng] [--seed S] --out DIR
+    lbl field-day [--hours H] [--dives N] [--glider-log DIVE...] [--seed S] --out DIR
 
 The day is :class:`lbl_nodes.harness.day.FieldDay` (the report's Port Susan setting). Length:
 ``--dives N`` dive cycles (default 3); ``--hours H`` sets the length instead (the glider keeps
-diving as long as the day lasts). With ``--glider-log`` the glider flies a real Seaglider dive
-(``.eng`` with its ``.log``) and the day lasts as long as the record (or ``--hours``, if
+diving as long as the day lasts). With ``--glider-log`` the glider flies real Seaglider dives
+(``.eng`` with its ``.log`` beside it, the basestation's ``.nc``, or folders of them; several
+dives are joined in time order) and the day lasts as long as the record (or ``--hours``, if
 shorter). It runs in this process (:func:`lbl_nodes.harness.in_process.run_field_day`; outputs
 in DIR: the bag, ``report/report.html``, ``summary.json``, ``config/``, ``logs/``); a previous
 DIR is replaced with ``--force``. A progress line on stderr shows simulated time, pings and the
@@ -39,12 +40,18 @@ def _parser() -> argparse.ArgumentParser:
         description="A simulated field day through the whole node graph, in one process.",
         epilog="Length: --dives N dive cycles of 50 min + 10 min at the surface (default 3); "
         "--hours H sets the length instead (the glider keeps diving). With --glider-log the "
-        "day lasts as long as the record, or --hours if shorter. Errors: one line on stderr, "
-        "exit status 2.",
+        "day lasts as long as the record of its dives, or --hours if shorter. Errors: one line "
+        "on stderr, exit status 2.",
     )
     parser.add_argument("--hours", type=float, default=None, help="simulated hours")
     parser.add_argument("--dives", type=int, default=3, help="dive cycles (3)")
-    parser.add_argument("--glider-log", metavar="FILE.eng", help="fly a real Seaglider dive")
+    parser.add_argument(
+        "--glider-log",
+        nargs="+",
+        default=[],
+        metavar="DIVE",
+        help="fly real Seaglider dives: .eng (its .log beside it), .nc, or folders of them",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulation (0)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--force", action="store_true", help="replace an existing DIR")
@@ -81,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0911 (one return per
         shutil.rmtree(out)
     try:
         day = day_of(args)
-        if args.hours is not None and args.glider_log is None and args.dives != 3:
+        if args.hours is not None and not args.glider_log and args.dives != 3:
             print(f"{_PROG}: --hours sets the length; --dives {args.dives} is ignored")
         if args.faults is not None:
             return launch_sim(day, out, args.faults)

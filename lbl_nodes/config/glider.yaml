@@ -1,10 +1,10 @@
 # Glider transponder node (simulation): trajectory, attitude log, acoustic channel.
 # Every key with its unit and default; a file needs only the keys it changes.
 
-# profile (sim.glider dive profile) | seaglider (.eng file)
+# profile (sim.glider dive profile) | seaglider (its files)
 trajectory: profile
-# Seaglider .eng file (trajectory: seaglider), .log beside it
-eng_path: ''
+# Seaglider dives to fly (trajectory: seaglider): .eng (.log beside it), .nc, folders
+glider_files: []
 # trajectory time at the simulation start, s
 trajectory_offset_s: 600.0
 # length of trajectory simulated after the offset, s

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 import yaml
 
 from lbl_estimator.errors import ConfigError
-from lbl_estimator.readers.seaglider import load_dive
+from lbl_estimator.glider_dives import read_glider_files
 from lbl_nodes.params import (
     BuoyConfig,
     DeckBoxEmulatorConfig,
@@ -38,6 +38,7 @@ __all__ = [
     "NODE_IDS",
     "DayConfigs",
     "RunSettings",
+    "duration_text",
     "estimator_mapping",
     "field_day_from_args",
     "multi_process_settings",
@@ -188,7 +189,7 @@ def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
     (:func:`write_day_files`)."""
     gps, deck = [], []
     for node_id, (north, east) in zip(NODE_IDS, day.anchors_ne(), strict=True):
-        buoy = {
+        buoy: dict[str, Any] = {
             "node_id": node_id,
             "anchor_north_m": north,
             "anchor_east_m": east,
@@ -222,8 +223,8 @@ def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
         ),
         estimator_mapping=estimator_mapping(day),
         glider=GliderNodeConfig(
-            trajectory="seaglider" if day.eng_path else "profile",
-            eng_path=day.eng_path or "",
+            trajectory="seaglider" if day.glider_files else "profile",
+            glider_files=day.glider_files,
             trajectory_offset_s=day.glider_offset_s,
             duration_s=day.duration_s + 60.0,
             speed_mps=day.speed_mps,
@@ -269,18 +270,43 @@ def write_day_files(configs: DayConfigs, out: Path) -> Path:
 
 
 def field_day_from_args(
-    hours: float | None, dives: int, glider_log: str | None, seed: int
+    hours: float | None, dives: int, glider_files: Sequence[str], seed: int
 ) -> FieldDay:
     """The day of the command line: ``hours`` (if given) sets the length, else ``dives``
-    cycles of the profile, or the whole ``glider_log`` record (``hours`` may shorten it)."""
-    if glider_log is not None:
-        dive = load_dive(glider_log)
-        offset = math.ceil(float(dive.time_s[0]))
-        available = math.floor(float(dive.time_s[-1])) - offset
+    cycles of the profile, or the whole record of the Seaglider dives ``glider_files`` (files
+    or folders, :func:`~lbl_estimator.glider_dives.read_glider_files`; ``hours`` may shorten
+    it).
+
+    Raises:
+        LblError: a glider file missing or unreadable (naming it), or ``hours`` longer than
+            the glider's record (giving its length).
+    """
+    if glider_files:
+        flown = read_glider_files(glider_files).dives
+        first, last = flown[0], flown[-1]
+        offset = math.ceil(float(first.time_s[0]))
+        end = last.start_s - first.start_s + float(last.time_s[-1])
+        available = math.floor(end) - offset
         duration = available if hours is None else hours * 3600.0
         if duration > available:
-            raise ConfigError("--hours", f"{glider_log} covers {available:.0f} s of flight only")
-        return FieldDay(duration, seed, eng_path=glider_log, glider_offset_s=float(offset))
+            dives_text = f"{len(flown)} dive{'s' if len(flown) > 1 else ''}"
+            raise ConfigError(
+                "--hours",
+                f"{hours:g} h is longer than the glider's record ({dives_text}, "
+                f"{duration_text(available)})",
+            )
+        return FieldDay(
+            duration, seed, glider_files=tuple(glider_files), glider_offset_s=float(offset)
+        )
     day = FieldDay(1.0, seed)
     duration = hours * 3600.0 if hours is not None else dives * day.dive_cycle_s()
     return dataclasses.replace(day, duration_s=duration)
+
+
+def duration_text(seconds: float) -> str:
+    """A duration as people say it: ``1 h 52 min``, ``12 min 5 s``, ``40 s``."""
+    whole = round(seconds)
+    hours, minutes, secs = whole // 3600, whole % 3600 // 60, whole % 60
+    if hours:
+        return f"{hours} h {minutes} min"
+    return f"{minutes} min {secs} s" if minutes else f"{secs} s"

@@ -87,7 +87,7 @@ def evaluate_day(day: FieldDay, bag: Path, config: EstimatorConfig) -> dict[str,
     return {
         "simulated_s": day.duration_s,
         "seed": day.seed,
-        "glider": day.eng_path or "dive profile",
+        "glider": ", ".join(day.glider_files) or "dive profile",
         "pings_sent": interrogations,
         "pings_measured": len(recorded.pings),
         "valid": sum(p.valid for p in recorded.pings),

@@ -64,7 +64,7 @@ def test_int_accepted_for_float_but_not_bool_for_int() -> None:
         (params.RangingNodeConfig, {"gps_url": ""}, "gps_url"),
         (params.DeckBoxEmulatorConfig, {"listen_window_s": 0}, "listen_window_s"),
         (params.GpsEmulatorConfig, {"swing_period_s": -1}, "swing_period_s"),
-        (params.GliderNodeConfig, {"trajectory": "seaglider"}, "eng_path"),
+        (params.GliderNodeConfig, {"trajectory": "seaglider"}, "glider_files"),
         (params.GliderNodeConfig, {"attitude_interval_s": 0}, "attitude_interval_s"),
         (params.EstimatorNodeConfig, {"latency_s": 0}, "latency_s"),
         (params.RecorderConfig, {"topics": ["/a"]}, "topics"),

@@ -44,7 +44,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from lbl_estimator.errors import ConfigError
-from lbl_estimator.readers.seaglider import load_dive
+from lbl_estimator.glider_dives import read_glider_files
 from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.harness.protocol import Phase, SimParticipant, StepRequest
 from lbl_nodes.params import GliderNodeConfig
@@ -99,14 +99,16 @@ def build_trajectory(
         current = constant_current(config.current_north_mps, config.current_east_mps)
     start = (config.start_north_m, config.start_east_m)
     if config.trajectory == "seaglider":
-        trajectory = trajectory_from_dive(load_dive(config.eng_path), current, start_ne_m=start)
+        dives = read_glider_files(config.glider_files).dives
+        trajectory = trajectory_from_dive(dives, current, start_ne_m=start)
         needed = (config.trajectory_offset_s, config.trajectory_offset_s + config.duration_s)
         covered = (float(trajectory.time_s[0]), float(trajectory.time_s[-1]))
         if needed[0] < covered[0] or needed[1] > covered[1]:
             raise ConfigError(
                 "trajectory_offset_s",
-                f"{config.eng_path} covers {covered[0]:.0f}-{covered[1]:.0f} s of the dive; "
-                f"the run needs {needed[0]:.0f}-{needed[1]:.0f} s (offset + duration_s)",
+                f"{', '.join(config.glider_files)} cover {covered[0]:.0f}-{covered[1]:.0f} s "
+                f"of flight; the run needs {needed[0]:.0f}-{needed[1]:.0f} s "
+                "(offset + duration_s)",
             )
         return trajectory
     params = GliderParams(

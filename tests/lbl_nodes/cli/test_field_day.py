@@ -1,5 +1,6 @@
-"""``lbl field-day`` on the command line: a real Seaglider dive flown (when the shared files are
-there), and an existing output folder refused without ``--force``."""
+"""``lbl field-day`` on the command line: a real Seaglider dive flown from its `.eng` and from a
+basestation `.nc` (when the shared files are there), and an existing output folder refused
+without ``--force``."""
 
 from __future__ import annotations
 
@@ -40,6 +41,20 @@ def test_cli_flies_a_real_seaglider_dive(
     depths = [m.depth_m for m in truth]
     assert len(truth) == 360 // 5 + 1
     assert 0.0 <= min(depths) < max(depths) <= 100.0  # sg561 dive 2 went to 99 m
+
+
+def test_cli_flies_a_basestation_nc(
+    seaglider_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    nc = seaglider_dir / "p2360003.nc"
+    out = tmp_path / "sg236"
+    status = main(["--glider-log", str(nc), "--hours", "0.05", "--out", str(out), "--no-report"])
+    assert status == 0, capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["glider"] == str(nc)
+    depths = [m.depth_m for m in _truth(out)]
+    assert len(depths) == 180 // 5 + 1
+    assert max(depths) > min(depths) >= 0.0  # it flies the record: the depth changes
 
 
 def test_cli_refuses_an_existing_output_without_force(tmp_path: Path) -> None:

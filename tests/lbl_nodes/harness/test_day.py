@@ -151,7 +151,7 @@ def test_faults_change_only_what_the_fault_run_needs(tmp_path: Path) -> None:
 
 
 def test_a_day_round_trips_through_its_file(tmp_path: Path) -> None:
-    day = dataclasses.replace(DAY, eng_path="dive.eng", glider_offset_s=12.0)
+    day = dataclasses.replace(DAY, glider_files=("dive.eng",), glider_offset_s=12.0)
     path = tmp_path / "day.yaml"
     path.write_text(yaml.safe_dump(day.to_mapping()), encoding="utf-8")
     loaded = load_field_day(path)
