@@ -5,10 +5,10 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
-# DDS stays on this machine (shared/notes/ros2-jazzy-from-pypi.md).
+# DDS stays on this machine (docs/ros2-from-wheels.md).
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: venv test lint demo bench clean
+.PHONY: venv test test-fast lint demo bench clean
 
 venv: $(STAMP)
 
@@ -22,9 +22,14 @@ $(STAMP): pyproject.toml $(wildcard lbl_msgs_py/pyproject.toml lbl_msgs_py/CMake
 lint: venv
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy
 
 test: lint
 	$(BIN)/python -m pytest
+
+# The quick tier: no DDS (tests marked graph) and no long runs (marked slow); see README.
+test-fast: venv
+	$(BIN)/python -m pytest -q -m "not graph and not slow"
 
 # One simulated hour of the Port Susan day through the whole node graph (lbl field-day):
 # bags/demo/bag/ (MCAP), bags/demo/report/report.html, bags/demo/summary.json.

@@ -81,6 +81,7 @@ def _euler_filter(events, config: EstimatorConfig, step_s: float) -> tuple[float
             track.add_heading(item.time_s, item.heading_rad)
         index += 1
     state = track.state
+    assert state is not None  # the record's first ranges started the filter
     start = time.perf_counter()
     for time_s, kind, item in events[index:]:
         prior, _ = _euler_predict(state, time_s, w, step_s)

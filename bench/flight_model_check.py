@@ -89,6 +89,8 @@ def compare(path: str | Path = DEFAULT_NC) -> Comparison:
 
     dive = read_nc(path)
     params = dive.flight_model
+    if params is None:
+        raise SystemExit(f"{path}: no flight-model constants in the file")
     with h5py.File(path, "r") as nc:
         var = {name: np.asarray(nc[name][()], dtype=float) for name in (
             "ctd_time", "time", "eng_pitchAng", "eng_vbdCC", "buoyancy", "speed", "horz_speed",

@@ -192,7 +192,7 @@ def load_campaign(directory: Path, name: str) -> Campaign:
 def write_inputs(campaign: Campaign, folder: Path) -> None:
     """``R.csv``, ``A.csv``, ``T.csv`` in the formats ``lbl estimate`` reads, and ``C.yaml``."""
     folder.mkdir(parents=True, exist_ok=True)
-    tables = {
+    tables: dict[str, tuple[tuple[str, ...], list[tuple[Any, ...]]]] = {
         "R.csv": (
             ("time_s", "beacon_id", "beacon_north_m", "beacon_east_m", "beacon_depth_m", "rtt_s"),
             [
@@ -447,6 +447,8 @@ def bench_ranges(c: Campaign, slant_std_m: float) -> BenchRanges:
     time_s, transducer, _, _ = _samples(c)
     ranges, transmit, truth = [], [], []
     for ping, shot in zip(c.pings, c.shots, strict=True):
+        if ping.rtt_s is None:  # no reply: nothing to project
+            continue
         epoch = ping.time_s + ping.rtt_s / 2.0
         depth = float(np.interp(epoch, time_s, -transducer[:, 2]))
         measurement = ping_to_range(ping, depth, sound, rtt_variance, tat_s=0.0)
@@ -508,7 +510,8 @@ def bench_fixes(bench: BenchRanges, truth: Truth) -> tuple[list[str], float, flo
             starts.append(i)
     bounds = [*starts, len(ranges)]
     errors: dict[str, list[float]] = {"plain": [], "motion removed": []}
-    spans, distinct = [], Counter()
+    spans: list[float] = []
+    distinct: Counter[int] = Counter()
     for first, end in itertools.pairwise(bounds):
         group = list(ranges[first:end])
         beacons = {m.beacon_id for m in group}
@@ -703,7 +706,7 @@ def variants(
     """Changes to the defaults, each added to the previous ones (a diagnosis: the values come
     from the truth figures printed above, which a real run does not have)."""
     rtt_variance = slant_std_m**2 / slant_variance_m2(1.0, sound_speed_mps)
-    steps = [
+    steps: list[tuple[str, dict[str, Any]]] = [
         ("difference filter 5 m/s", {"gates.difference_max_speed_mps": 5.0}),
         ("+ speed prior σ 5 m/s", {"initial_state.std": WIDE_SPEED_PRIOR_STD}),
         ("+ W from the truth", {"noise.process_noise_psd": list(suggested_psd)}),

@@ -182,14 +182,14 @@ def simulate(config: Section5Config = Section5Config(), seed: int = 0) -> Sectio
         true_range = float(np.hypot(*(truth_state(config, heard)[:2] - beacons[beacon_id])))
         measured = true_range + sigma_r * rng.standard_normal()
         rtt = config.tat_s + 2.0 * measured / c
-        pings.append(
-            Ping(ping_time, beacon_id + 1, *beacons[beacon_id], config.beacon_depth_m, rtt)
-        )
+        north, east = (float(v) for v in beacons[beacon_id])
+        pings.append(Ping(ping_time, beacon_id + 1, north, east, config.beacon_depth_m, rtt))
         ranges.append(
             RangeMeasurement(
                 heard,
                 beacon_id + 1,
-                *beacons[beacon_id],
+                north,
+                east,
                 measured,
                 config.range_variance_m2,
                 measured,

@@ -1,8 +1,13 @@
 """Test-wide settings (DDS discovery on loopback, one ROS domain per test process, seeded
-property tests) and the fixture that finds the real Seaglider files."""
+property tests), the check that every test starting DDS is marked ``graph``, and the fixture
+that finds the real Seaglider files."""
 
+import contextlib
 import os
+import subprocess
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -30,3 +35,64 @@ def seaglider_dir() -> Path:
     if not (directory / "p5610002.eng").is_file():
         pytest.skip(f"real Seaglider files not found in {directory} (set LBL_SEAGLIDER_DATA)")
     return directory
+
+
+#: What a command line that starts ROS nodes (DDS) contains: a node module, the stepped
+#: ranging node, a console script of a node, or an ``lbl`` command that runs nodes.
+_NODE_COMMANDS = (
+    "lbl_nodes.nodes.",
+    "lbl_nodes.harness.stepped_ranging",
+    "lbl_nodes.harness.master",
+    "lbl-",
+)
+_DDS_SUBCOMMANDS = ("launch", "node", "field-day", "replay", "monitor")
+
+
+def _starts_nodes(command: Any) -> bool:
+    words = [str(word) for word in command] if isinstance(command, list | tuple) else [command]
+    if any(marker in word for word in words for marker in _NODE_COMMANDS):
+        return True
+    runs_lbl = any(word.endswith(("lbl", "lbl_nodes.cli")) for word in words)
+    return runs_lbl and any(word in _DDS_SUBCOMMANDS for word in words)
+
+
+@contextlib.contextmanager
+def _no_dds(item: pytest.Item) -> Iterator[None]:
+    """Inside: rclpy.init and a subprocess running nodes fail the test, which is not marked
+    ``graph`` (the tier ``make test-fast`` runs without DDS)."""
+    import rclpy  # noqa: PLC0415 (only once a test is collected: the fast tier stays light)
+
+    where = f"{item.nodeid} starts DDS but is not marked @pytest.mark.graph"
+    real_init, real_popen_init = rclpy.init, subprocess.Popen.__init__
+
+    def refuse_init(*args: Any, **kwargs: Any) -> None:
+        pytest.fail(f"{where} (rclpy.init)", pytrace=False)
+
+    def checked_popen_init(self: Any, args: Any, *rest: Any, **kwargs: Any) -> None:
+        if _starts_nodes(args):
+            pytest.fail(f"{where} (a node process: {args!r})", pytrace=False)
+        real_popen_init(self, args, *rest, **kwargs)
+
+    rclpy.init = refuse_init
+    subprocess.Popen.__init__ = checked_popen_init  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        rclpy.init = real_init
+        subprocess.Popen.__init__ = real_popen_init  # type: ignore[method-assign]
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_setup(item: pytest.Item) -> Any:
+    if item.get_closest_marker("graph") is not None:
+        return (yield)
+    with _no_dds(item):
+        return (yield)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_call(item: pytest.Item) -> Any:
+    if item.get_closest_marker("graph") is not None:
+        return (yield)
+    with _no_dds(item):
+        return (yield)

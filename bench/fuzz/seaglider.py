@@ -33,6 +33,7 @@ import re
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -264,6 +265,13 @@ def _with_h5py(mutate: Callable[[object], None]) -> bytes:
     return buffer.getvalue()
 
 
+def _delete_variable(name: str) -> Callable[[Any], None]:
+    def mutate(nc: Any) -> None:
+        del nc[name]
+
+    return mutate
+
+
 def _replace_variable(name: str, values) -> Callable[[object], None]:
     def mutate(nc) -> None:
         units = nc[name].attrs.get("units")
@@ -281,15 +289,14 @@ def _variable_case(rng: random.Random) -> Case:
     integer = original.dtype.kind in "iu"
     operation = rng.randrange(8)
     if operation <= 1:
-        values = original.copy().reshape(-1)
+        flat = original.copy().reshape(-1)
         odd = rng.choice(ODD_INTS if integer else ODD_FLOATS)
-        where = rng.randrange(values.size) if operation == 0 else slice(None)
-        values[where] = odd
-        values = values.reshape(original.shape)
+        where = rng.randrange(flat.size) if operation == 0 else slice(None)
+        flat[where] = odd
         label = f"value@{where if operation == 0 else 'all'}={odd!r}"
-        mutate = _replace_variable(name, values)
+        mutate = _replace_variable(name, flat.reshape(original.shape))
     elif operation == 2:
-        label, mutate = "deleted", lambda nc: nc.__delitem__(name)
+        label, mutate = "deleted", _delete_variable(name)
     elif operation == 3:
         label, mutate = "text", _replace_variable(name, np.full(original.shape, b"12.5"))
     elif operation == 4:
@@ -339,7 +346,7 @@ def _variable_values(name: str) -> np.ndarray:
 @functools.cache
 def _structure_offsets() -> tuple[int, ...]:
     data = _originals()[(NC_STEM, ".nc")]
-    offsets = set()
+    offsets: set[int] = set()
     for signature in HDF5_SIGNATURES:
         offsets.update(m.start() for m in re.finditer(re.escape(signature), data))
     return tuple(sorted(offsets))

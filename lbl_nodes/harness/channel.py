@@ -9,7 +9,6 @@ turns one line into its typed record (:data:`lbl_nodes.runtime.CHANNEL_EVENTS`),
 
 from __future__ import annotations
 
-import functools
 import json
 import os
 import typing
@@ -37,9 +36,10 @@ def _check(value: Any, kind: Any) -> bool:
     return kind is type(None) and value is None
 
 
-@functools.cache
-def _fields(record: type) -> dict[str, Any]:
-    return typing.get_type_hints(record)
+#: Event name -> its record's fields and their types.
+_FIELDS: dict[str, dict[str, Any]] = {
+    name: typing.get_type_hints(record) for name, record in CHANNEL_EVENTS.items()
+}
 
 
 def parse_event(line: str) -> ChannelEvent:
@@ -54,8 +54,8 @@ def parse_event(line: str) -> ChannelEvent:
         raise ChannelError(f"channel line is not JSON ({err}): {line!r}") from None
     if not isinstance(data, dict) or data.get("event") not in CHANNEL_EVENTS:
         raise ChannelError(f"channel line is no known event: {line!r}")
-    record = CHANNEL_EVENTS[data.pop("event")]
-    hints = _fields(record)
+    event = data.pop("event")
+    record, hints = CHANNEL_EVENTS[event], _FIELDS[event]
     unknown = sorted(set(data) - set(hints))
     if unknown:
         raise ChannelError(f"channel line has unknown fields {unknown}: {line!r}")

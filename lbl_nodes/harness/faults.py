@@ -203,7 +203,7 @@ def device_fault_entries(
 class _Action(NamedTuple):
     time_ns: int
     restart: bool  # False: kill
-    index: int  # fault index
+    fault_index: int
 
 
 class FaultTarget(Protocol):
@@ -299,13 +299,13 @@ class FaultInjector:
         return self.actions[0].time_ns if self.actions else None
 
     def _act(self, action: _Action, time_ns: int) -> None:
-        fault = self.faults[action.index]
+        fault = self.faults[action.fault_index]
         name = fault.process
         if not action.restart:
             matched = self._kill(name)
             self.records.append(
                 {
-                    "fault": action.index,
+                    "fault": action.fault_index,
                     "process": name,
                     "killed_ns": time_ns,
                     "restarted_ns": None,
@@ -313,7 +313,7 @@ class FaultInjector:
                 }
             )
             return
-        record = next(r for r in self.records if r["fault"] == action.index)
+        record = next(r for r in self.records if r["fault"] == action.fault_index)
         try:
             self.graph.restart(name, self.ready_timeout_s)
             if name == "recorder":

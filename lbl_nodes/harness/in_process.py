@@ -31,7 +31,7 @@ import os
 import re
 import threading
 import time
-from collections import Counter
+from collections import defaultdict
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple, TextIO
@@ -170,7 +170,7 @@ class InProcessMaster:
         self.last_drain_ns = -math.inf
         self.drains = 0
         #: Wall time (s) of each component: participants by kind, deferred pings, drains.
-        self.wall_s: Counter[str] = Counter()
+        self.wall_s: dict[str, float] = defaultdict(float)
         self.components = [_component(p.name) for p in participants]
         for participant in participants:
             for publisher in participant.node.publishers:

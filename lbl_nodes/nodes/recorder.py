@@ -41,6 +41,7 @@ latest write failed), WARN below ``min_free_disk_mb`` free, else OK.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import math
 import os
@@ -55,6 +56,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.storage_mcap import McapWriter
 from std_msgs.msg import Header
 
 from lbl_estimator.errors import ConfigError
@@ -131,7 +133,7 @@ class RecorderNode(Node):
                 _STAMPED_FIRST_FIELDS
             )
             self.subscriptions_by_topic[topic] = self.create_subscription(
-                cls, topic, lambda raw, topic=topic: self._on_message(topic, raw), qos, raw=True
+                cls, topic, functools.partial(self._on_message, topic), qos, raw=True
             )
             self.counts[topic] = 0
         self.in_field = not self.get_parameter("use_sim_time").value
@@ -199,6 +201,7 @@ class RecorderNode(Node):
         """Put the pending chunk of the open split on disk (see the module docstring)."""
         assert self.writer is not None
         storage = self.writer.storage
+        assert isinstance(storage, McapWriter)  # the storage plugin this recorder opens
         storage.close_chunk()
         storage.bio.flush()
         os.fsync(storage.bio.fileno())

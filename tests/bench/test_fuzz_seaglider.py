@@ -18,6 +18,7 @@ def _outcome(case: Case) -> str | None:
     return None
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_seeded_slice_has_no_failure(seaglider_dir: Path, seed: int) -> None:
     cases = list(itertools.islice(seaglider.cases(seed), 150))

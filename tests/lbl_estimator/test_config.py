@@ -349,6 +349,7 @@ def _reading_tracked(instance: object, prefix: str, reads: set[str]) -> object:
     return tracked(**values)
 
 
+@pytest.mark.slow
 def test_every_declared_key_reaches_the_code_that_uses_it() -> None:
     """Each key is read by the preprocessor, the supervisor, the filter or the pipeline
     themselves (no second mapping in between that could drop one): three runs of lbl

@@ -141,6 +141,7 @@ def test_transition_is_the_jacobian_of_the_flow(model):
         np.testing.assert_allclose(phi[:, j], column, atol=1e-7)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS, ids=lambda m: m.name)
 def test_exact_filter_equals_fine_step_integration_over_a_section5_run(model):
     """Same updates, propagation by RK4 at 50 ms: every posterior agrees (1 mm, 0.1 %)."""
@@ -306,6 +307,7 @@ def test_out_of_order_and_non_finite_are_counted_not_fatal():
     assert track.state is before
 
 
+@pytest.mark.slow
 def test_joseph_form_keeps_covariance_symmetric_positive_definite_over_a_long_run():
     run = simulate(Section5Config(duration_s=4 * 3600.0), seed=6)
     history = _run_filter(run, filter_config()).history()

@@ -30,6 +30,7 @@ def test_field_recorder_config_records_ranges_and_diagnostics() -> None:
     assert [entry.split()[0] for entry in config.topics] == ["/lbl/ranges", "/diagnostics"]
 
 
+@pytest.mark.graph
 def test_recorder_refuses_an_out_dir_that_holds_a_recording(tmp_path: Path) -> None:
     (tmp_path / "split_0000").mkdir()
     rclpy.init()

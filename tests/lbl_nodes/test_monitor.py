@@ -136,6 +136,7 @@ def test_render_shows_every_row_and_the_estimate() -> None:
     assert "120.0" in text and "-35.5" in text and "+0.30" in text
 
 
+@pytest.mark.graph
 def test_monitor_once_shows_the_nodes_publishing_on_loopback() -> None:
     rclpy.init()
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)

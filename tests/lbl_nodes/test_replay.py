@@ -79,6 +79,7 @@ def fast_replay(day_bag: Path) -> tuple[Path, ReplayResult]:
     return out, replay_bag(day_bag, out, rate=0.0)
 
 
+@pytest.mark.graph
 def test_every_input_replayed_byte_for_byte(
     day_bag: Path, fast_replay: tuple[Path, ReplayResult]
 ) -> None:
@@ -91,6 +92,7 @@ def test_every_input_replayed_byte_for_byte(
         assert raw_messages(out, topic) == raw_messages(day_bag, topic), topic
 
 
+@pytest.mark.graph
 def test_fast_replay_gives_the_offline_filter(
     day_bag: Path, fast_replay: tuple[Path, ReplayResult]
 ) -> None:
@@ -109,6 +111,7 @@ def test_fast_replay_gives_the_offline_filter(
     assert values["queued"] == "0"
 
 
+@pytest.mark.graph
 def test_track_and_nodes_decode_with_mcap_ros2(fast_replay: tuple[Path, ReplayResult]) -> None:
     out, result = fast_replay
     messages = decoded(out)
@@ -137,6 +140,7 @@ def test_track_and_nodes_decode_with_mcap_ros2(fast_replay: tuple[Path, ReplayRe
         assert position == pytest.approx((ping.east_m, ping.north_m, -ping.transponder_depth_m))
 
 
+@pytest.mark.graph
 def test_paced_replay_keeps_the_rate(tmp_path: Path) -> None:
     bag, out = tmp_path / "day", tmp_path / "out"
     write_simulated_day(bag, SimulatedDay(duration_s=300.0, seed=5))
@@ -148,6 +152,7 @@ def test_paced_replay_keeps_the_rate(tmp_path: Path) -> None:
     assert raw_messages(out, TOPICS["ranges"]) == raw_messages(bag, TOPICS["ranges"])
 
 
+@pytest.mark.graph
 def test_cli_replays_with_new_estimator_settings(
     day_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -13,6 +13,9 @@ from lbl_nodes.cli import main as lbl_main
 from lbl_nodes.report.html import REPORT_FILE, Report, build_report, main, render_html
 from lbl_nodes.topics import TOPICS
 
+#: Each module fixture simulates and renders a day (tens of seconds).
+pytestmark = pytest.mark.slow
+
 PNG = b"\x89PNG\r\n\x1a\n"
 
 

@@ -269,6 +269,7 @@ def test_clock_offset_is_the_least_delayed_valid_fix_and_its_sign_is_told() -> N
     assert clock_offset_s(samples[2:]) is None
 
 
+@pytest.mark.graph
 def test_node_exits_with_the_first_findings_code(tmp_path: Path) -> None:
     """``lbl node ranging`` with a silent deck box: exit 10, told in plain words."""
     with open_pty() as deck_box, open_pty() as gps_pty:

@@ -5,12 +5,15 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
 import rclpy
 from lbl_msgs.msg import SimAck, SimStep
 
 from lbl_nodes.harness.master import _Master
 from lbl_nodes.harness.protocol import Phase, SimParticipant, StepRequest
 from lbl_nodes.params import SimClockConfig
+
+pytestmark = pytest.mark.graph
 
 
 class _Published(list[Any]):

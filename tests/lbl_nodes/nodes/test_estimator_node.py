@@ -23,6 +23,8 @@ from lbl_nodes.params import EstimatorNodeConfig
 from lbl_nodes.topics import TOPICS
 from sim.section5 import Section5Config, simulate
 
+pytestmark = pytest.mark.graph
+
 
 def _stamp(time_s: float) -> Header:
     ns = round(time_s * 1e9)

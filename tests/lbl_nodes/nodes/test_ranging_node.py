@@ -19,6 +19,8 @@ from lbl_nodes.nodes.ranging import RangingNode
 from lbl_nodes.params import RangingNodeConfig
 from lbl_nodes.topics import TOPICS
 
+pytestmark = pytest.mark.graph
+
 RTT_S = 0.5
 POSITION = (48.1501, -122.4210)
 

@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import pytest
 import rclpy
 import yaml
 from builtin_interfaces.msg import Time
@@ -89,6 +90,7 @@ def _publish_pings(publisher: Any, count: int) -> None:
     publisher.wait_for_all_acked()
 
 
+@pytest.mark.graph
 def test_records_splits_and_closes_on_sigterm(tmp_path: Path) -> None:
     out, recorder = _start_recorder(tmp_path, split_minutes=1.0)
     with _ranges_publisher() as (publisher, _):
@@ -115,6 +117,7 @@ def _flushed_messages(mcap: Path) -> int:
         return 0
 
 
+@pytest.mark.graph
 def test_sigkill_loses_at_most_the_last_flush(tmp_path: Path) -> None:
     """A SIGKILLed recorder's open split is on disk up to its last flush: recover salvages it."""
     out, recorder = _start_recorder(tmp_path, split_minutes=60.0, flush_seconds=10.0)
