@@ -2,7 +2,7 @@
 
 No complete public manual of the UDB-9000 (or of the AT-440 transponder) exists to check this
 against. What is here is pieced together from public driver code and one page of the UDB-9000
-manual (M-270-10 Rev B); see ``/work/shared/notes/devices.md``. Every string is therefore a
+manual (M-270-10 Rev B), collected in ``docs/devices.md``. Every string is therefore a
 *default* of :class:`DeckBoxDialect` that a user can override in configuration. Where each one
 comes from:
 

@@ -17,7 +17,7 @@ from lbl_estimator.sound_speed import (
 
 
 def test_mackenzie_check_value():
-    # Mackenzie (1981) check value, shared/notes/devices.md.
+    # Mackenzie (1981) check value (docs/devices.md).
     assert float(mackenzie_mps(10.0, 35.0, 1000.0)) == pytest.approx(1506.264, abs=5e-4)
 
 
