@@ -2,28 +2,52 @@
 # Every key with its unit and default; a file needs only the keys it changes.
 
 # lbl_estimator YAML (as for `lbl estimate`); '' = defaults
-estimator_config: ''
+# (text)
+estimator_config: ""
+
 # hold input this long (node clock) to sort it by stamp, s
+# (in (0, 3600])
 latency_s: 8.0
+
 # attitude records kept for depth lookup, s
+# (in (0, inf])
 attitude_history_s: 600.0
+
 # how often the queue is checked, s (node clock)
+# (in (0, 3600])
 release_period_s: 0.5
+
 # period of /diagnostics, s (node clock)
+# (in (0, 86400])
 diagnostics_period_s: 1.0
+
 # frame of the outputs: REP 103 ENU, x east, y north
+# (text)
 frame_id: map
+
 # body frame of the odometry
+# (text)
 child_frame_id: base_link
+
 # every this many pose updates one pose joins /lbl/track, updates
+# (in [1, inf])
 track_every: 10
+
 # poses kept in /lbl/track (the newest), poses
+# (in [1, inf])
 track_length: 1000
+
 # save the filter state (time, x, P) here; loaded at start ('' = no)
-state_file: ''
+# (text)
+state_file: ""
+
 # write the state file every this many filter updates
+# (in [1, inf])
 state_every: 10
+
 # use a saved state only this long before the first input, s
+# (in (0, inf])
 state_max_age_s: 300.0
+
 # trace each range and pose on the harness's channel (simulation)
 trace: false

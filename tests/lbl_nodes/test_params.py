@@ -1,15 +1,20 @@
-"""Node configuration: the shipped YAML files agree with the dataclasses; validation names keys."""
+"""Node configuration: declared once (lbl_estimator.config's helper), the shipped YAML files are
+the declarations rendered, every key survives YAML and ROS parameters, validation names keys."""
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
+import rclpy
 import yaml
 
 from lbl_estimator.errors import ConfigError
 from lbl_nodes import params
+from lbl_nodes.runtime import declare_config
 
 CONFIG_FILES = {
     "ranging.yaml": params.RangingNodeConfig,
@@ -21,18 +26,83 @@ CONFIG_FILES = {
     "sim_clock.yaml": params.SimClockConfig,
     "stepped_ranging.yaml": params.SteppedRangingConfig,
 }
+#: The parameters every rclpy node declares itself.
+RCLPY_OWN_PARAMETERS = {"use_sim_time", "start_type_description_service"}
+CLASSES = sorted(set(CONFIG_FILES.values()), key=lambda cls: cls.__name__)
+
+
+def _candidates(value: Any) -> list[Any]:
+    """Values other than ``value`` of its type, to try in turn."""
+    if isinstance(value, bool):
+        return [not value]
+    if isinstance(value, int):
+        return [value + 1, value - 1]
+    if isinstance(value, float):
+        return [value + 0.25, value * 0.5, value - 0.25, 1.0]
+    if isinstance(value, tuple):
+        return [("/x lbl_msgs/msg/X",), ("a",)]
+    return {"native": ["ds7000"], "profile": []}.get(value, [f"{value}x"])
+
+
+def _each_key_changed(cls: type) -> Iterator[tuple[str, Any]]:
+    """(key, a valid config of ``cls`` differing from the defaults in that key only)."""
+    default = cls()
+    for key in params.config_to_mapping(default):
+        for candidate in _candidates(getattr(default, key)):
+            try:
+                yield key, dataclasses.replace(default, **{key: candidate})
+                break
+            except ConfigError:
+                continue
+
+
+def _changed_keys(cls: type) -> set[str]:
+    return {key for key, _ in _each_key_changed(cls)}
+
+
+@pytest.mark.parametrize("cls", CLASSES, ids=lambda cls: cls.__name__)
+def test_every_key_survives_a_yaml_file(cls: type, tmp_path: Path) -> None:
+    """A key dropped between the dataclass, its plain data and the file reader fails here."""
+    keys = set(params.field_help(cls))
+    assert _changed_keys(cls) >= keys - {"trajectory"}  # seaglider needs files: tested below
+    for key, config in _each_key_changed(cls):
+        path = tmp_path / f"{key}.yaml"
+        path.write_text(yaml.safe_dump(params.config_to_mapping(config)), encoding="utf-8")
+        loaded = params.load_node_config(cls, path)
+        assert loaded == config, key
+        assert getattr(loaded, key) != getattr(cls(), key), key
+
+
+@pytest.mark.graph
+def test_every_key_survives_the_ros_parameters() -> None:
+    """declare_config: one parameter per key, with its description; a key dropped on the way
+    from the dataclass to the parameters and back fails here."""
+    rclpy.init()
+    try:
+        for cls in CLASSES:
+            for key, config in _each_key_changed(cls):
+                node = rclpy.create_node(f"params_{key}")
+                try:
+                    assert declare_config(node, config) == config, f"{cls.__name__}.{key}"
+                    declared = set(node.get_parameters_by_prefix("")) - RCLPY_OWN_PARAMETERS
+                    assert declared == set(params.field_help(cls)), cls.__name__
+                    descriptor = node.describe_parameter(key)
+                    assert descriptor.description == params.field_help(cls)[key]
+                finally:
+                    node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
 
 
 @pytest.mark.parametrize(("name", "cls"), CONFIG_FILES.items(), ids=list(CONFIG_FILES))
-def test_shipped_yaml_lists_every_key_with_its_default(name: str, cls: type) -> None:
+def test_shipped_yaml_is_the_declarations_rendered(name: str, cls: type) -> None:
     path = params.CONFIG_DIR / name
-    data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    assert set(data) == {f.name for f in dataclasses.fields(cls)}
-    assert params.load_node_config(cls, path) == cls()
     text = path.read_text(encoding="utf-8")
-    for key, help_text in params.field_help(cls).items():
-        assert help_text, key
-        assert f"# {help_text}\n{key}:" in text
+    opening = text.split("\n\n", 1)[0]  # the file's own comment, above the first key's
+    header = "\n".join(line.removeprefix("#").removeprefix(" ") for line in opening.splitlines())
+    assert text == params.render_node_yaml(cls, header)
+    assert params.load_node_config(cls, path) == cls()
+    assert all(params.field_help(cls).values())
 
 
 def test_partial_file_overrides_only_its_keys(tmp_path: Path) -> None:
@@ -45,7 +115,7 @@ def test_partial_file_overrides_only_its_keys(tmp_path: Path) -> None:
 
 def test_int_accepted_for_float_but_not_bool_for_int() -> None:
     config = params.config_from_mapping(params.RangingNodeConfig, {"holdover_s": 20})
-    assert config.holdover_s == 20.0
+    assert config.holdover_s == 20.0 and isinstance(config.holdover_s, float)
     with pytest.raises(ConfigError) as info:
         params.config_from_mapping(params.RangingNodeConfig, {"node_id": True})
     assert info.value.key == "node_id"
@@ -80,10 +150,14 @@ def test_invalid_values_name_the_key(cls: type, values: dict, key: str) -> None:
     assert info.value.key == key
 
 
-def test_unreadable_file_is_a_config_error(tmp_path: Path) -> None:
+def test_a_bad_file_names_the_file_and_line(tmp_path: Path) -> None:
     path = tmp_path / "bad.yaml"
     path.write_text("- a list\n", encoding="utf-8")
     with pytest.raises(ConfigError):
         params.load_node_config(params.RecorderConfig, path)
     with pytest.raises(ConfigError):
         params.load_node_config(params.RecorderConfig, tmp_path / "missing.yaml")
+    path.write_text("split_minutes: 5.0\nqueue_depth: -3\n", encoding="utf-8")
+    with pytest.raises(ConfigError) as info:
+        params.load_node_config(params.RecorderConfig, path)
+    assert (info.value.path, info.value.line, info.value.key) == (str(path), 2, "queue_depth")
