@@ -40,6 +40,7 @@ import numpy as np
 from lbl_estimator import ekf, static_fix
 from lbl_estimator.config import EstimatorConfig
 from lbl_estimator.errors import ConfigError, EstimationError
+from lbl_estimator.times import time_text
 from lbl_estimator.types import RangeMeasurement, Rejection
 
 __all__ = [
@@ -199,11 +200,11 @@ class InputScreen:
         if not (math.isfinite(time_s) and math.isfinite(heading_rad)) or (
             turn_rate_rps is not None and not math.isfinite(turn_rate_rps)
         ):
-            return Rejection.NON_FINITE, f"heading {heading_rad} at {time_s}"
+            return Rejection.NON_FINITE, f"heading {heading_rad} at {time_text(time_s)}"
         if turn_rate_rps is not None and abs(turn_rate_rps) > self._max_turn_rate_rps:
             return Rejection.OUT_OF_RANGE, f"turn rate {turn_rate_rps} rad/s"
         if self._last_compass == (time_s, heading_rad):
-            return Rejection.DUPLICATE, f"heading {heading_rad} at {time_s}"
+            return Rejection.DUPLICATE, f"heading {heading_rad} at {time_text(time_s)}"
         self._last_compass = (time_s, heading_rad)
         return None
 
@@ -258,7 +259,7 @@ class CycleFixes:
                     time_s=float(np.mean([r.time_s for r in ranges])),
                 )
         except EstimationError as err:
-            _LOG.warning("static fix failed at %.3f s: %s", m.time_s, err)
+            _LOG.warning("static fix failed at %s: %s", time_text(m.time_s), err)
             return None
         candidates.clear()  # the next fix uses the next cycle's ranges
         self._last_fix_ne, self._last_fix_s = (fix.north_m, fix.east_m), m.time_s
@@ -514,7 +515,7 @@ class TrackSupervisor:
         if spike is not None and abs(innovation) > spike:
             return self._reject_step(
                 Rejection.HEADING_SPIKE,
-                f"heading at {time_s} s, innovation {innovation:.3f} rad",
+                f"heading at {time_text(time_s)}, innovation {innovation:.3f} rad",
                 _HEADING,
             )
         result = ekf.update_heading(
@@ -545,7 +546,7 @@ class TrackSupervisor:
         if dt < 0.0:
             return self._reject_step(
                 Rejection.OUT_OF_ORDER,
-                f"time {time_s} s before state {self._state.time_s} s",
+                f"{time_text(time_s)} is before the state's {time_text(self._state.time_s)}",
                 _TIME,
             )
         max_gap = self._config.health.max_gap_s
@@ -575,7 +576,9 @@ class TrackSupervisor:
             return self._reject_step(Rejection.NUMERICAL_FAILURE, str(err), stream)
         if not (ekf.is_finite(prior) and np.isfinite(phi).all()):
             return self._reject_step(
-                Rejection.NUMERICAL_FAILURE, f"prediction to {time_s} s is not finite", stream
+                Rejection.NUMERICAL_FAILURE,
+                f"prediction to {time_text(time_s)} is not finite",
+                stream,
             )
         return prior, phi
 
@@ -585,13 +588,13 @@ class TrackSupervisor:
         if not result.accepted:
             return self._reject_step(
                 Rejection.INNOVATION_GATE,
-                f"{stream} at {prior.time_s} s, innovation {result.innovation:.4g}, "
+                f"{stream} at {time_text(prior.time_s)}, innovation {result.innovation:.4g}, "
                 f"NIS {result.nis:.4g}",
                 stream,
             )
         if not (ekf.is_finite(result.state) and math.isfinite(result.nis)):
             return self._reject_step(
-                Rejection.NUMERICAL_FAILURE, f"{stream} update at {prior.time_s} s", stream
+                Rejection.NUMERICAL_FAILURE, f"{stream} update at {time_text(prior.time_s)}", stream
             )
         self._history.append(prior.time_s, prior, result.state, phi, stream)
         self._state = result.state
@@ -609,10 +612,10 @@ class TrackSupervisor:
             return
         cause, fraction = divergence
         _LOG.warning(
-            "divergence #%d at %.3f s (%s at %.3g × its limit): re-initialising from the next "
+            "divergence #%d at %s (%s at %.3g × its limit): re-initialising from the next "
             "static fix",
             self._watch.divergences,
-            self._state.time_s,
+            time_text(self._state.time_s),
             cause.value,
             fraction,
         )
@@ -650,7 +653,7 @@ class TrackSupervisor:
             heading_variance_rad2=self._noise.heading_variance_rad2,
         )
         if not ekf.is_finite(state):
-            self._reject(Rejection.NUMERICAL_FAILURE, f"static fix at {time_s} s")
+            self._reject(Rejection.NUMERICAL_FAILURE, f"static fix at {time_text(time_s)}")
             return
         self._start(state)
 

@@ -10,10 +10,12 @@ latest position (ENU ``map``: east, north) with its standard deviations and corr
 ``c (RTT - TAT) / 2`` with the TAT and nominal sound speed of the estimator configuration
 (``--estimator-config``, default: the packaged defaults).
 
-``--once`` prints one snapshot and exits: it waits until every node publishing ``/diagnostics``
-has been heard from, and a pose and a range of every ranging node if they are published, at
-most ``--wait`` s (a node pings once per 12 s cycle); exit status 1 when no node was seen at
-all. DDS: ``ROS_AUTOMATIC_DISCOVERY_RANGE`` defaults to LOCALHOST, as for ``lbl node``.
+``--once`` prints one snapshot and exits: it waits until the nodes on the graph have stayed
+the same for a second (discovery takes up to about 1.6 s), every node publishing
+``/diagnostics`` has been heard from, and a pose and a range of every ranging node if they are
+published, at most ``--wait`` s (a node pings once per 12 s cycle); with no node seen at all it
+says "no LBL nodes seen" and exits with status 1. DDS: ``ROS_AUTOMATIC_DISCOVERY_RANGE``
+defaults to LOCALHOST, as for ``lbl node``.
 
 :func:`table_model` (pure) turns the latest messages into :class:`MonitorModel`;
 :func:`render` draws it with rich.
@@ -54,6 +56,9 @@ from lbl_nodes.topics import TOPICS
 __all__ = ["EstimateView", "MonitorModel", "NodeRow", "Snapshot", "main", "render", "table_model"]
 
 _LEVELS = {name: number for number, name in LEVEL_NAMES.items()}
+#: --once: the nodes on the graph must stay the same this long before the snapshot, s (DDS
+#: discovery takes 0.1-1.6 s here, docs/ros2-from-wheels.md).
+_DISCOVERY_QUIET_S = 1.0
 _STYLES = {"OK": "green", "WARN": "yellow", "ERROR": "bold red", "STALE": "dim", "-": "dim"}
 
 
@@ -291,6 +296,8 @@ class _Monitor:
         self.node.create_subscription(PoseWithCovarianceStamped, TOPICS["pose"], self._on_pose, qos)
         self.diagnostics_topic = TOPICS["diagnostics"]
         self.ranges_topic, self.pose_topic = TOPICS["ranges"], TOPICS["pose"]
+        self._names: tuple[str, ...] = ()
+        self._names_since = time.monotonic()
 
     def _on_diagnostics(self, array: Any) -> None:
         now = time.monotonic()
@@ -308,6 +315,13 @@ class _Monitor:
     def graph_nodes(self) -> tuple[str, ...]:
         own = self.node.get_name()
         return tuple(sorted(n for n in set(self.node.get_node_names()) if n != own))
+
+    def settled(self, quiet_s: float) -> bool:
+        """True once the nodes on the graph have not changed for ``quiet_s`` (wall time)."""
+        names, now = self.graph_nodes(), time.monotonic()
+        if names != self._names:
+            self._names, self._names_since = names, now
+        return now - self._names_since >= quiet_s
 
     def all_heard(self) -> bool:
         """True once every publisher of /diagnostics has been heard from (and one exists), and,
@@ -367,12 +381,17 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.once:
             deadline = time.monotonic() + args.wait
-            while not monitor.all_heard() and time.monotonic() < deadline:
+            while time.monotonic() < deadline and not (
+                monitor.settled(_DISCOVERY_QUIET_S) and monitor.all_heard()
+            ):
                 executor.spin_once(timeout_sec=0.05)
             snapshot_model = model()
+            if not snapshot_model.rows:
+                print(f"lbl monitor: no LBL nodes seen within {args.wait:g} s", file=sys.stderr)
+                return 1
             console = Console(width=None if sys.stdout.isatty() else 200)
             console.print(render(snapshot_model))
-            return 0 if snapshot_model.rows else 1
+            return 0
         with Live(render(model()), refresh_per_second=2, screen=False) as live:
             next_draw = time.monotonic()
             while True:

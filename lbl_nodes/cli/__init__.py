@@ -2,11 +2,14 @@
 
 Each subcommand module exposes ``main(argv: list[str] | None) -> int`` with its own argparse
 parser, and is imported only when its subcommand runs, so ``lbl estimate`` never loads ROS.
+Warnings of the library code that no command sends elsewhere are printed on stderr with the
+command's name (``lbl smooth: WARNING: ...``).
 """
 
 from __future__ import annotations
 
 import importlib
+import logging
 import sys
 
 __all__ = ["COMMANDS", "main"]
@@ -52,6 +55,10 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         print(f"lbl: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return 2
+    if logging.lastResort is not None:  # the handler of records no handler takes
+        logging.lastResort.setFormatter(
+            logging.Formatter(f"lbl {name}: %(levelname)s: %(message)s")
+        )
     module = importlib.import_module(COMMANDS[name][0])
     return int(module.main(rest) or 0)
 

@@ -10,9 +10,10 @@ diving as long as the day lasts). With ``--glider-log`` the glider flies real Se
 dives are joined in time order) and the day lasts as long as the record (or ``--hours``, if
 shorter). It runs in this process (:func:`lbl_nodes.harness.in_process.run_field_day`; outputs
 in DIR: the bag, ``report/report.html``, ``summary.json``, ``config/``, ``logs/``); a previous
-DIR is replaced with ``--force``. A progress line on stderr shows simulated time, pings and the
-current estimate; the summary (pings, rejections by reason, RMSE of the EKF and the smoother
-against the truth, wall time, speed-up) is printed at the end.
+DIR is replaced with ``--force``. On a terminal, a progress line on stderr shows simulated time,
+pings and the current estimate (not in a pipe or a log file); the summary (pings, rejections by
+reason, RMSE of the EKF and the smoother against the truth, wall time, speed-up) is printed at
+the end.
 """
 
 from __future__ import annotations
@@ -92,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0911 (one return per
             print(f"{_PROG}: --hours sets the length; --dives {args.dives} is ignored")
         if args.faults is not None:
             return launch_sim(day, out, args.faults)
-        summary = run_field_day(day, out, progress=sys.stderr, report=not args.no_report)
+        progress = sys.stderr if sys.stderr.isatty() else None
+        summary = run_field_day(day, out, progress=progress, report=not args.no_report)
     except LblError as err:
         print(f"\n{_PROG}: {err}", file=sys.stderr)
         return 2

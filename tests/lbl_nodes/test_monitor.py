@@ -187,3 +187,20 @@ def test_monitor_once_shows_the_nodes_publishing_on_loopback() -> None:
     assert "holdover, fix, 8 sats" in out
     assert "1.5000" in out  # the last RTT
     assert "321.5" in out and "654.2" in out  # the estimator's position
+
+
+@pytest.mark.graph
+def test_monitor_once_says_when_it_sees_no_node() -> None:
+    # A domain of its own, so that nodes of tests running beside it are not seen.
+    domain = str(1 + (int(os.environ.get("ROS_DOMAIN_ID", "0")) + 50) % 99)
+    result = subprocess.run(
+        [sys.executable, "-m", "lbl_nodes.cli", "monitor", "--once", "--wait", "2"],
+        env=dict(os.environ, ROS_DOMAIN_ID=domain),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert result.returncode == 1
+    assert result.stderr.strip() == "lbl monitor: no LBL nodes seen within 2 s"
+    assert result.stdout == ""

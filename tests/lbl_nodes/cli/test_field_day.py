@@ -32,7 +32,7 @@ def test_cli_flies_a_real_seaglider_dive(
     status = main(["--glider-log", str(eng), "--hours", "0.1", "--out", str(out), "--no-report"])
     captured = capsys.readouterr()
     assert status == 0, captured.err
-    assert "\r" in captured.err and "pings" in captured.err  # the progress line
+    assert "\r" not in captured.err  # no progress line: stderr is not a terminal here
     assert "RMSE to truth" in captured.out
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["glider"] == str(eng)
