@@ -48,13 +48,14 @@ def test_cli_flies_a_basestation_nc(
 ) -> None:
     nc = seaglider_dir / "p2360003.nc"
     out = tmp_path / "sg236"
-    status = main(["--glider-log", str(nc), "--hours", "0.05", "--out", str(out), "--no-report"])
+    # 12 minutes: sg236 dive 3 is below the 20 m surface-loss depth from its 4th minute on.
+    status = main(["--glider-log", str(nc), "--hours", "0.2", "--out", str(out), "--no-report"])
     assert status == 0, capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["glider"] == str(nc)
     depths = [m.depth_m for m in _truth(out)]
-    assert len(depths) == 180 // 5 + 1
-    assert max(depths) > min(depths) >= 0.0  # it flies the record: the depth changes
+    assert len(depths) == 720 // 5 + 1
+    assert min(depths) < 20.0 and 60.0 < max(depths) < 70.0  # its descent: 1 m to 68 m
 
 
 def test_cli_refuses_an_existing_output_without_force(tmp_path: Path) -> None:
