@@ -48,12 +48,12 @@ from pathlib import Path
 from typing import Any, NamedTuple, Protocol
 
 import rclpy
-import yaml
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 from lbl_estimator.constants import WINDOW_S, WINDOWS_PER_CYCLE
-from lbl_estimator.errors import ConfigError, LblError
+from lbl_estimator.errors import ConfigError, LblError, ReadError
+from lbl_estimator.readers.yaml_input import load_yaml
 from lbl_estimator.types import Rejection
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.recover import recover_bag
@@ -178,9 +178,9 @@ def parse_faults(data: Any, nodes: int = 3, source: str = "faults") -> tuple[Fau
 def load_faults(path: str | Path, nodes: int = 3) -> tuple[Fault, ...]:
     """Read FAULTS.yaml (see the module docstring). ConfigError names the bad entry."""
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as err:
-        raise ConfigError(str(path), f"cannot read: {err}") from err
+        data = load_yaml(path)
+    except ReadError as err:
+        raise ConfigError.unreadable(err) from err
     return parse_faults(data, nodes, str(path))
 
 

@@ -155,9 +155,28 @@ def test_a_bad_file_names_the_file_and_line(tmp_path: Path) -> None:
     path.write_text("- a list\n", encoding="utf-8")
     with pytest.raises(ConfigError):
         params.load_node_config(params.RecorderConfig, path)
-    with pytest.raises(ConfigError):
+    with pytest.raises(ConfigError, match=r"missing\.yaml: cannot open"):
         params.load_node_config(params.RecorderConfig, tmp_path / "missing.yaml")
     path.write_text("split_minutes: 5.0\nqueue_depth: -3\n", encoding="utf-8")
     with pytest.raises(ConfigError) as info:
         params.load_node_config(params.RecorderConfig, path)
     assert (info.value.path, info.value.line, info.value.key) == (str(path), 2, "queue_depth")
+
+
+@pytest.mark.parametrize(
+    ("content", "found"),
+    [
+        (b"node_id: 3\n\xff\xfe", "byte 11: not UTF-8"),
+        (b"node_id: &n 3\ndeck_box_threshold: *n\n", "line 2: alias *n refused"),
+        (b"node_id: " + b"9" * 400 + b"\n", "line 1, key 'node_id': must be in [1, 255], got an"),
+    ],
+    ids=["binary", "alias", "huge-integer"],
+)
+def test_hostile_node_yaml_is_a_config_error_naming_file_and_line(
+    tmp_path: Path, content: bytes, found: str
+) -> None:
+    path = tmp_path / "node.yaml"
+    path.write_bytes(content)
+    with pytest.raises(ConfigError) as caught:
+        params.load_node_config(params.RangingNodeConfig, path)
+    assert str(caught.value).startswith(f"{path}, ") and found in str(caught.value)
