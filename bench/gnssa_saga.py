@@ -218,7 +218,7 @@ def load_campaign(directory: Path, name: str) -> Campaign:
 def write_inputs(campaign: Campaign, folder: Path) -> None:
     """``R.csv``, ``A.csv``, ``T.csv`` in the formats ``lbl estimate`` reads, and ``C.yaml``."""
     folder.mkdir(parents=True, exist_ok=True)
-    tables = {
+    tables: dict[str, tuple[tuple[str, ...], list[tuple[Any, ...]]]] = {
         "R.csv": (
             (
                 "time_s",
@@ -482,6 +482,8 @@ def bench_ranges(c: Campaign, slant_std_m: float) -> BenchRanges:
     time_s, transducer, _, _ = _samples(c)
     ranges, transmit, truth = [], [], []
     for ping, shot in zip(c.pings, c.shots, strict=True):
+        if ping.rtt_s is None:  # no reply: nothing to project
+            continue
         epoch = ping.time_s + ping.rtt_s / 2.0
         depth = float(np.interp(epoch, time_s, -transducer[:, 2]))
         measurement = ping_to_range(ping, depth, sound, rtt_variance, tat_s=0.0)
@@ -544,7 +546,8 @@ def bench_fixes(bench: BenchRanges, truth: Truth) -> tuple[list[str], float, flo
     bounds = [*starts, len(ranges)]
     errors: dict[str, list[float]] = {"plain": [], "motion removed": []}
     epochs: list[float] = []
-    spans, distinct = [], Counter()
+    spans: list[float] = []
+    distinct: Counter[int] = Counter()
     for first, end in itertools.pairwise(bounds):
         group = list(ranges[first:end])
         beacons = {m.beacon_id for m in group}

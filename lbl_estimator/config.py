@@ -273,7 +273,9 @@ def _check_range(key: str, number: float, meta: Setting) -> None:
     if meta.within is None:
         raise TypeError(f"{key}: a number declared without its range")
     if not meta.within.contains(number):
-        raise ConfigError(key, f"must be in {_interval(meta)}, got {number:g}")
+        bits = number.bit_length() if isinstance(number, int) else 0
+        shown = f"an integer of {bits} bits" if bits > 53 else f"{number:g}"  # beyond a float
+        raise ConfigError(key, f"must be in {_interval(meta)}, got {shown}")
 
 
 def _interval(meta: Setting) -> str:

@@ -291,7 +291,7 @@ def write_result(
     inputs: Iterable[str | Path | None] = (),
     *,
     command: str = ESTIMATE_COMMAND,
-    more: Callable[[Path], None] | None = None,
+    more: Callable[[Path], object] | None = None,
 ) -> Path:
     """Write the result files into ``out_dir`` atomically; returns ``out_dir`` (resolved).
 

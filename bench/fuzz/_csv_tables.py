@@ -145,6 +145,7 @@ def cases(
     )
 
 
-def run(reader: Callable[[object], object], case: Case) -> object:
+def run(reader: Callable[[Path], object], case: Case) -> object:
     """The case's file through ``reader``."""
+    assert case.path is not None  # run_case wrote the case's bytes to this file
     return reader(case.path)

@@ -36,6 +36,7 @@ def test_field_recorder_config_records_ranges_and_diagnostics(
     assert name == "ranging_2" and parse_document(text)[1]["node_id"] == 2
 
 
+@pytest.mark.graph
 def test_recorder_refuses_an_out_dir_that_holds_a_recording(tmp_path: Path) -> None:
     (tmp_path / "split_0000").mkdir()
     rclpy.init()

@@ -1,5 +1,6 @@
-"""``lbl field-day`` on the command line: a real Seaglider dive flown (when the shared files are
-there), and an existing output folder refused without ``--force``."""
+"""``lbl field-day`` on the command line: a real Seaglider dive flown from its `.eng` and from a
+basestation `.nc` (when the shared files are there), and an existing output folder refused
+without ``--force``."""
 
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ def test_cli_flies_a_real_seaglider_dive(
     status = main(["--glider-log", str(eng), "--hours", "0.1", "--out", str(out), "--no-report"])
     captured = capsys.readouterr()
     assert status == 0, captured.err
-    assert "\r" in captured.err and "pings" in captured.err  # the progress line
+    assert "\r" not in captured.err  # no progress line: stderr is not a terminal here
     assert "RMSE to truth" in captured.out
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["glider"] == str(eng)
@@ -40,6 +41,21 @@ def test_cli_flies_a_real_seaglider_dive(
     depths = [m.depth_m for m in truth]
     assert len(truth) == 360 // 5 + 1
     assert 0.0 <= min(depths) < max(depths) <= 100.0  # sg561 dive 2 went to 99 m
+
+
+def test_cli_flies_a_basestation_nc(
+    seaglider_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    nc = seaglider_dir / "p2360003.nc"
+    out = tmp_path / "sg236"
+    # 12 minutes: sg236 dive 3 is below the 20 m surface-loss depth from its 4th minute on.
+    status = main(["--glider-log", str(nc), "--hours", "0.2", "--out", str(out), "--no-report"])
+    assert status == 0, capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["glider"] == str(nc)
+    depths = [m.depth_m for m in _truth(out)]
+    assert len(depths) == 720 // 5 + 1
+    assert min(depths) < 20.0 and 60.0 < max(depths) < 70.0  # its descent: 1 m to 68 m
 
 
 def test_cli_refuses_an_existing_output_without_force(tmp_path: Path) -> None:
