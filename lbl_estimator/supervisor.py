@@ -391,6 +391,7 @@ class TrackSupervisor:
         self._state: ekf.FilterState | None = None
         self._turn_rate_rps = 0.0
         self._last_heading_rad: float | None = None
+        self._start_heading_variance_rad2 = config.noise.heading_variance_rad2
         self._last_range_time_s = -math.inf
         self._next_fix_check_s = -math.inf
         self._rejections: dict[Rejection, int] = {}
@@ -497,11 +498,28 @@ class TrackSupervisor:
         if self._state is None:
             if rejection is None:
                 self._last_heading_rad = heading_rad
+                self._start_heading_variance_rad2 = self._noise.heading_variance_rad2
         elif rejection is None:
             rejection = self._filter_heading(time_s, heading_rad)
         if turn_rate_rps is not None and rejection is not Rejection.OUT_OF_ORDER:
             self._turn_rate_rps = float(turn_rate_rps)
         return rejection
+
+    def add_start_course(self, course_rad: float, variance_rad2: float) -> bool:
+        """Without a compass (ranges only): the heading (rad, variance rad²) to start from at
+        the next static fix, if the filter is not running and no compass reading was seen
+        since it stopped; whether it was taken."""
+        if self._state is not None or not (
+            math.isfinite(course_rad) and math.isfinite(variance_rad2) and variance_rad2 > 0.0
+        ):
+            return False
+        if self._last_heading_rad is not None and self._start_heading_variance_rad2 == (
+            self._noise.heading_variance_rad2
+        ):
+            return False  # a compass reading is better
+        self._last_heading_rad = course_rad
+        self._start_heading_variance_rad2 = variance_rad2
+        return True
 
     # -- internals --
 
@@ -647,7 +665,7 @@ class TrackSupervisor:
             heading,
             model=self._model,
             initial=self._config.initial_state,
-            heading_variance_rad2=self._noise.heading_variance_rad2,
+            heading_variance_rad2=self._start_heading_variance_rad2,
         )
         if not ekf.is_finite(state):
             self._reject(Rejection.NUMERICAL_FAILURE, f"static fix at {time_s} s")

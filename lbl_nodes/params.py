@@ -138,7 +138,18 @@ class GliderNodeConfig:
     surface_s: float = _f(600.0, "time at the surface between dives (profile), s")
     current_north_mps: float = _f(0.05, "current, north component, m/s")
     current_east_mps: float = _f(-0.1, "current, east component, m/s")
-    attitude_interval_s: float = _f(5.0, "interval of GliderAttitude records, s")
+    live_attitude: bool = _f(
+        False, "publish GliderAttitude live (no real glider can under water; tests of that path)"
+    )
+    attitude_interval_s: float = _f(5.0, "interval of live GliderAttitude records, s")
+    files_dir: str = _f("", "write each dive's .eng + .log here at its surfacing ('' = none)")
+    glider_id: int = _f(561, "Seaglider serial number in the files (%glider, $ID)")
+    glider_clock_offset_s: float = _f(0.0, "the glider's clock ahead of UTC in its files, s")
+    magnetic_variation_deg: float = _f(
+        16.0, "magnetic variation written in the files, deg east (Puget Sound: about 16)"
+    )
+    origin_latitude_deg: float = _f(48.15, "array origin latitude, WGS-84 degrees north")
+    origin_longitude_deg: float = _f(-122.42, "array origin longitude, WGS-84 degrees east")
     truth_interval_s: float = _f(1.0, "interval of GliderTruth on /sim/glider/truth, s")
     compass_noise_rad: float = _f(0.0087, "std of the compass noise, rad (√7.6e-5)")
     tat_s: float = _f(0.020, "transponder turn-around time, s (report: 20 ms)")
@@ -175,6 +186,12 @@ class EstimatorNodeConfig:
     state_every: int = _f(10, "write the state file every this many filter updates")
     state_max_age_s: float = _f(300.0, "use a saved state only this long before the first input, s")
     trace: bool = _f(False, "trace each range and pose on the harness's channel (simulation)")
+    ranges_only_depth_m: float = _f(
+        50.0, "no attitude: glider depth assumed until the ranges give one, m"
+    )
+    ranges_only_course_std_deg: float = _f(
+        20.0, "no attitude: std of the course over ground the filter starts from as heading, deg"
+    )
 
 
 _DEFAULT_TOPICS = (
@@ -354,9 +371,16 @@ def _validate_glider(c: GliderNodeConfig) -> None:
         _require(getattr(c, key) > 0, key, "must be > 0")
     _require(c.trajectory_offset_s >= 0, "trajectory_offset_s", "must be >= 0 s")
     _require(c.compass_noise_rad >= 0, "compass_noise_rad", "must be >= 0 rad")
+    _require(1 <= c.glider_id <= 999, "glider_id", f"must be 1..999, got {c.glider_id}")
+    _require(abs(c.origin_latitude_deg) < 89, "origin_latitude_deg", "must be within ±89°")
+    _require(abs(c.magnetic_variation_deg) < 90, "magnetic_variation_deg", "must be within ±90°")
 
 
 def _validate_estimator(c: EstimatorNodeConfig) -> None:
+    _require(c.ranges_only_depth_m >= 0, "ranges_only_depth_m", "must be >= 0 m")
+    _require(
+        0 < c.ranges_only_course_std_deg <= 180, "ranges_only_course_std_deg", "must be in (0, 180]"
+    )
     for key in ("latency_s", "attitude_history_s", "release_period_s", "diagnostics_period_s"):
         _require(getattr(c, key) > 0, key, "must be > 0 s")
     _require(bool(c.frame_id), "frame_id", "must not be empty")

@@ -82,6 +82,9 @@ class FieldDay:
         transponder_depth_m: Depth of the node transducers, m (report Sec. 6: 20 m).
         tide: The current (m/s) at time t since the start.
         cast: The CTD cast for the sound-speed profile (channel and estimator).
+        glider_live_attitude: The glider publishes its attitude live under water, which no
+            real glider can (for the tests of that path); by default it is silent and writes
+            each dive's files at its surfacing, as a real one.
     """
 
     duration_s: float
@@ -97,6 +100,7 @@ class FieldDay:
     transponder_depth_m: float = TRANSPONDER_DEPTH_M
     tide: TidalCurrent = PORT_SUSAN_TIDE
     cast: CtdCast = PORT_SUSAN_CAST
+    glider_live_attitude: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration_s) and self.duration_s > 0):
@@ -145,6 +149,10 @@ class FieldDay:
             elif name == "seed":
                 if isinstance(value, bool) or not isinstance(value, int):
                     raise ConfigError(key, f"must be an integer, got {value!r}")
+                values[name] = value
+            elif name == "glider_live_attitude":
+                if not isinstance(value, bool):
+                    raise ConfigError(key, f"must be true or false, got {value!r}")
                 values[name] = value
             elif name == "eng_path":
                 if value is not None and not isinstance(value, str):

@@ -56,6 +56,7 @@ __all__ = [
     "GliderFileSpec",
     "SamplingPlan",
     "SimulatedDive",
+    "dives_of",
     "sample_times",
     "write_dive_files",
 ]
@@ -154,6 +155,24 @@ class SimulatedDive:
         grid = self.trajectory.time_s
         if not grid[0] <= self.start_s < self.end_s <= grid[-1]:
             raise ConfigError("start_s/end_s", f"need {grid[0]} ≤ start < end ≤ {grid[-1]} s")
+
+
+def dives_of(trajectory: GliderTrajectory, surface_depth_m: float = 1.0) -> list[SimulatedDive]:
+    """The complete dives of a trajectory, numbered from 1: each from the last grid time at or
+    above ``surface_depth_m`` (m) before it goes deeper to the first grid time back at or above
+    it. A dive under way at the trajectory's start or end is not one (no surfacing to time)."""
+    under = trajectory.depth_m > surface_depth_m
+    steps = np.diff(under.astype(int))
+    starts = np.flatnonzero(steps == 1)
+    ends = np.flatnonzero(steps == -1) + 1
+    dives = []
+    for start in starts:
+        later = ends[ends > start]
+        if later.size:
+            dive_start_s = float(trajectory.time_s[start])
+            dive_end_s = float(trajectory.time_s[later[0]])
+            dives.append(SimulatedDive(trajectory, len(dives) + 1, dive_start_s, dive_end_s))
+    return dives
 
 
 def sample_times(dive: SimulatedDive, plan: SamplingPlan, rng: np.random.Generator) -> np.ndarray:

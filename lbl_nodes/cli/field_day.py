@@ -1,15 +1,19 @@
 """Room: the command line. ``lbl field-day``: a whole simulated field day through the real node
 graph, in one process.
 
-    lbl field-day [--hours H] [--dives N] [--glider-log FILE.eng] [--seed S] --out DIR
+    lbl field-day [--hours H] [--dives N] [--glider-log FILE.eng] [--seed S] [--live-attitude]
+                  --out DIR
 
 The day is :class:`lbl_nodes.harness.day.FieldDay` (the report's Port Susan setting). Length:
 ``--dives N`` dive cycles (default 3); ``--hours H`` sets the length instead (the glider keeps
 diving as long as the day lasts). With ``--glider-log`` the glider flies a real Seaglider dive
 (``.eng`` with its ``.log``) and the day lasts as long as the record (or ``--hours``, if
 shorter). It runs in this process (:func:`lbl_nodes.harness.in_process.run_field_day`; outputs
-in DIR: the bag, ``report/report.html``, ``summary.json``, ``config/``, ``logs/``); a previous
-DIR is replaced with ``--force``. A progress line on stderr shows simulated time, pings and the
+in DIR: the bag, ``glider/`` (the glider's dive files, written at each surfacing: under water
+it is silent unless ``--live-attitude``), ``report/report.html`` and ``summary.json`` (from the
+bag and ``glider/``, as a field team would post-process the day), ``config/``, ``logs/``); a
+previous DIR is replaced with ``--force``. A progress line on stderr shows simulated time,
+pings and the
 current estimate; the summary (pings, rejections by reason, RMSE of the EKF and the smoother
 against the truth, wall time, speed-up) is printed at the end.
 """
@@ -17,6 +21,7 @@ against the truth, wall time, speed-up) is printed at the end.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shutil
 import sys
 from pathlib import Path
@@ -50,6 +55,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--force", action="store_true", help="replace an existing DIR")
     parser.add_argument("--no-report", action="store_true", help="skip the HTML report")
     parser.add_argument(
+        "--live-attitude",
+        action="store_true",
+        help="the glider publishes its attitude live under water (no real glider can); by "
+        "default it is silent and writes its dive files into DIR/glider/ at each surfacing",
+    )
+    parser.add_argument(
         "--faults",
         metavar="FAULTS.yaml",
         help="inject the faults of FAULTS.yaml: runs the same day as the multi-process graph "
@@ -61,7 +72,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def day_of(args: argparse.Namespace) -> FieldDay:
     """The day of ``lbl field-day``'s parsed arguments (the same with ``--faults``)."""
-    return field_day_from_args(args.hours, args.dives, args.glider_log, args.seed)
+    day = field_day_from_args(args.hours, args.dives, args.glider_log, args.seed)
+    return dataclasses.replace(day, glider_live_attitude=args.live_attitude)
 
 
 def main(argv: list[str] | None = None) -> int:  # noqa: PLR0911 (one return per outcome)

@@ -27,3 +27,7 @@ state_every: 10
 state_max_age_s: 300.0
 # trace each range and pose on the harness's channel (simulation)
 trace: false
+# no attitude: glider depth assumed until the ranges give one, m
+ranges_only_depth_m: 50.0
+# no attitude: std of the course over ground the filter starts from as heading, deg
+ranges_only_course_std_deg: 20.0

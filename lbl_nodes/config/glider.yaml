@@ -27,8 +27,22 @@ surface_s: 600.0
 current_north_mps: 0.05
 # current, east component, m/s
 current_east_mps: -0.1
-# interval of GliderAttitude records, s
+# publish GliderAttitude live (no real glider can under water; tests of that path)
+live_attitude: false
+# interval of live GliderAttitude records, s
 attitude_interval_s: 5.0
+# write each dive's .eng + .log here at its surfacing ('' = none)
+files_dir: ''
+# Seaglider serial number in the files (%glider, $ID)
+glider_id: 561
+# the glider's clock ahead of UTC in its files, s
+glider_clock_offset_s: 0.0
+# magnetic variation written in the files, deg east (Puget Sound: about 16)
+magnetic_variation_deg: 16.0
+# array origin latitude, WGS-84 degrees north
+origin_latitude_deg: 48.15
+# array origin longitude, WGS-84 degrees east
+origin_longitude_deg: -122.42
 # interval of GliderTruth on /sim/glider/truth, s
 truth_interval_s: 1.0
 # std of the compass noise, rad (√7.6e-5)

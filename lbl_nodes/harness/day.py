@@ -34,6 +34,7 @@ from lbl_nodes.params import (
 from sim.scenario import FieldDay
 
 __all__ = [
+    "GLIDER_FILES_DIR",
     "IN_PROCESS",
     "NODE_IDS",
     "DayConfigs",
@@ -45,6 +46,8 @@ __all__ = [
     "write_day_files",
 ]
 
+#: Where the simulated glider writes its dive files in a run's OUT folder.
+GLIDER_FILES_DIR = "glider"
 #: The surface nodes of a day.
 NODE_IDS = (1, 2, 3)
 #: The files of a run's day in OUT/config/: the day itself, the estimator's configuration, the
@@ -184,7 +187,8 @@ class DayConfigs(NamedTuple):
 
 def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
     """Every node's configuration for running ``day`` into ``out`` with ``settings``: the bag
-    goes to ``out/bag``, the estimator reads ``out/config/estimator_config.yaml``
+    goes to ``out/bag``, the glider's dive files to ``out/glider``, the estimator reads
+    ``out/config/estimator_config.yaml``
     (:func:`write_day_files`)."""
     gps, deck = [], []
     for node_id, (north, east) in zip(NODE_IDS, day.anchors_ne(), strict=True):
@@ -230,6 +234,8 @@ def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
             dive_depth_m=day.dive_depth_m,
             surface_s=day.surface_s,
             turn_rate_dps=day.turn_rate_dps,
+            live_attitude=day.glider_live_attitude,
+            files_dir=str(out / GLIDER_FILES_DIR),
             truth_interval_s=settings.truth_interval_s,
             seed=day.seed,
             diagnostics_period_s=settings.device_diagnostics_period_s,

@@ -14,7 +14,8 @@ could not reach them anyway): each would lengthen every executor wait. The maste
 wall time of each component (``component_wall_s`` in ``summary.json``).
 
 Outputs of :func:`run_field_day` in DIR: ``bag/split_NNNN/`` (rosbag2 MCAP, log time = header
-stamps), ``report/report.html`` (:func:`lbl_nodes.report.html.write_report`), ``summary.json``
+stamps), ``glider/`` (the glider's dive files, written at each surfacing), ``report/report.html``
+(:func:`lbl_nodes.report.html.write_report`, from the bag and ``glider/``), ``summary.json``
 (:func:`lbl_nodes.report.field_day.evaluate_day` and the run's figures), ``config/`` (every
 node's YAML and the estimator's), ``logs/nodes.log`` (what the nodes print and log),
 ``logs/summary.log`` (what the report and the summary's own estimate log, e.g. the EKF's first
@@ -45,8 +46,10 @@ from rclpy.time import Time
 
 from lbl_estimator.config import config_from_mapping as estimator_config_from_mapping
 from lbl_estimator.errors import LblError
+from lbl_nodes.bagfiles.glider_files import GliderFiles
 from lbl_nodes.harness.day import (
     ESTIMATOR_FILE,
+    GLIDER_FILES_DIR,
     IN_PROCESS,
     NODE_IDS,
     DayConfigs,
@@ -517,6 +520,15 @@ def run_graph(
         rclpy.try_shutdown()
 
 
+def _glider_files(day: FieldDay, out: Path) -> GliderFiles | None:
+    """The glider's dive files the run wrote (OUT/glider/), as a field team gets them; None
+    when its attitude was live or no dive surfaced."""
+    folder = out / GLIDER_FILES_DIR
+    if day.glider_live_attitude or not any(folder.glob("*.eng")):
+        return None
+    return GliderFiles((str(folder),))
+
+
 def run_field_day(
     day: FieldDay,
     out: Path,
@@ -533,11 +545,13 @@ def run_field_day(
     started = time.monotonic()
     (out / "config").mkdir(parents=True, exist_ok=True)
     run = run_graph(day, out, progress, settings)
+    glider = _glider_files(day, out)
     with _logging_to(out / "logs" / "summary.log"):  # e.g. the EKF's first rejections
         if report:
-            write_report(out / "bag", out / "report", out / "config" / ESTIMATOR_FILE, force=True)
+            config_path = out / "config" / ESTIMATOR_FILE
+            write_report(out / "bag", out / "report", config_path, force=True, glider=glider)
         config = estimator_config_from_mapping(estimator_mapping(day))
-        summary = evaluate_day(day, out / "bag", config)
+        summary = evaluate_day(day, out / "bag", config, glider)
     wall_s = time.monotonic() - started
     summary |= {
         "steps": run.steps,

@@ -37,6 +37,16 @@ harness turns it on for its latency figures) each range is traced on the coordin
 stamp and the wall time, and once it updated the filter as ``pose``. It is ready
 (:meth:`EstimatorNode.ready`) once every output has a subscriber.
 
+Ranges only (no attitude on the graph: the glider is silent under water, as a real one is):
+a ping whose reply time no attitude record covers takes its glider depth from the ranges
+themselves (:class:`~lbl_estimator.range_depth.RangeDepth`: each cycle's depth from the slant
+ranges of three nodes whose transducers hang at one depth, a line through the last 3 minutes of
+them; ``ranges_only_depth_m`` until there are three cycles), its in-plane variance increased by
+(δz/R)² σ_z² for that depth's spread σ_z. Without a compass the filter starts from a static fix
+with the course over ground of the same cycles as its heading (std
+``ranges_only_course_std_deg``); after that the ranges alone steer it (turn-rate input 0).
+The pose's z is then −(the ranges' depth).
+
 Restart: with ``state_file`` set, the filter state (time, x, P) is written there (atomically)
 every ``state_every`` filter updates, and read at start. The saved state is used if the first
 input processed after the start is no later than ``state_max_age_s`` after the state's time
@@ -46,6 +56,7 @@ filter initialises again from a static fix of the next ranges, as at the start o
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import itertools
 import json
@@ -79,8 +90,10 @@ from std_msgs.msg import Header
 from lbl_estimator.config import EstimatorConfig, load_config
 from lbl_estimator.ekf import FilterState
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor, reply_time_s
+from lbl_estimator.range_depth import RangeDepth
 from lbl_estimator.supervisor import TrackSupervisor
 from lbl_estimator.types import AttitudeSample, Ping, Rejection, StateIndex
+from lbl_estimator.types import RangeMeasurement as InPlaneRange
 from lbl_nodes.diagnostics import key_values
 from lbl_nodes.params import EstimatorNodeConfig
 from lbl_nodes.runtime import (
@@ -151,6 +164,8 @@ class EstimatorNode(Node):
         self.estimator_config = estimator
         self.preprocessor = RangePreprocessor(estimator)
         self.filter = TrackSupervisor(estimator)
+        self.range_depth = RangeDepth(estimator.cycle_s)
+        self.ranges_only_used = 0  # ranges whose glider depth came from the ranges
         self.saved_state = _load_state(config.state_file) if config.state_file else None
         self.updates_since_save = 0
         self.queue: list[_Queued] = []
@@ -283,12 +298,22 @@ class EstimatorNode(Node):
         position = (ping.beacon_north_m, ping.beacon_east_m, ping.beacon_depth_m)
         self.node_positions[ping.beacon_id] = position
         track = self._attitude_track()
-        if track is None:
-            outcome = self.preprocessor.process(ping, None)
-        else:
-            outcome = self.preprocessor.process_with_track(ping, track)
+        heard_s = None if ping.rtt_s is None else reply_time_s(ping, self.estimator_config.tat_s)
+        depth = None if track is None or heard_s is None else track.depth_at(heard_s)
+        depth_std = 0.0
+        if depth is None and heard_s is not None:
+            estimate = self.range_depth.depth_at(heard_s)
+            depth, depth_std = estimate or (self.config.ranges_only_depth_m, math.inf)
+        outcome = self.preprocessor.process(ping, depth)
         if isinstance(outcome, Rejection):
             return
+        self.range_depth.add(
+            outcome.time_s, ping.beacon_id, position[:2], ping.beacon_depth_m, outcome.slant_range_m
+        )
+        if depth_std > 0.0:
+            outcome = self._ranges_only(outcome, depth, depth_std, ping.beacon_depth_m)
+            if outcome is None:
+                return
         reason = self.filter.add_range(outcome)
         if reason is not None:
             self.filter_rejections[reason.value] += 1
@@ -299,6 +324,22 @@ class EstimatorNode(Node):
             if self.config.trace:
                 ping_ns = s_to_ns(ping.time_s)
                 channel().send(Trace("pose", ping.beacon_id, ping_ns, time.time_ns()))
+
+    def _ranges_only(
+        self, m: InPlaneRange, depth_m: float, depth_std_m: float, transducer_depth_m: float
+    ) -> InPlaneRange | None:
+        """A range whose depth came from the ranges: its variance with the depth's spread
+        added, and the course as the starting heading; None before the ranges give a depth."""
+        if not math.isfinite(depth_std_m):
+            return None  # the assumed depth screens the pings, it does not steer the filter
+        self.ranges_only_used += 1
+        if not self.filter.initialised:
+            course = self.range_depth.course_rad(m.time_s)
+            if course is not None:
+                std = math.radians(self.config.ranges_only_course_std_deg)
+                self.filter.add_start_course(course, std**2)
+        slope = (depth_m - transducer_depth_m) / max(m.range_m, 1.0)
+        return dataclasses.replace(m, variance_m2=m.variance_m2 + (slope * depth_std_m) ** 2)
 
     def _restore(self, first_input_s: float) -> None:
         """Continue from the saved state if it is fresh for the first input (module docstring)."""
@@ -322,6 +363,9 @@ class EstimatorNode(Node):
             self.updates_since_save = 0
         track = self._attitude_track()
         depth = track.depth_at(state.time_s) if track is not None else None
+        if depth is None:
+            estimate = self.range_depth.depth_at(state.time_s)
+            depth = None if estimate is None else estimate[0]
         header = Header(stamp=stamp_of(state.time_s), frame_id=self.config.frame_id)
         pose = enu_pose(state, depth)
         self.pose_pub.publish(PoseWithCovarianceStamped(header=header, pose=pose))
@@ -366,6 +410,7 @@ class EstimatorNode(Node):
         rejected.update(self.filter_rejections)
         values = {
             "ranges_used": self.ranges_used,
+            "ranges_only_used": self.ranges_only_used,
             "headings_used": self.headings_used,
             "ranges_accepted_by_preprocessor": self.preprocessor.accepted,
             "queued": len(self.queue),

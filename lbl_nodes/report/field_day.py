@@ -1,9 +1,12 @@
 """Room: report. The figures of a simulated field day from its bag, and the one-screen summary.
 
 :func:`evaluate_day` reads the bag of a run (pings sent and measured, rejections by the nodes and
-by the estimator, poses) and estimates it again offline (static fixes, EKF, RTS smoother) for
-the RMSE of the live EKF and of the smoother against the truth, all day and below
-:data:`DEEP_M` as the report evaluates its dives (Sec. 6). :func:`summary_text` prints a
+by the estimator, poses) and estimates it again offline (static fixes, EKF, RTS smoother) from
+the bag and the glider's dive files, as a field team would, for the RMSE of the live EKF and of
+the post-dive smoother against the truth, all day and while the glider is deeper than
+:data:`DEEP_M` (its files' depth), as the report evaluates its dives (Sec. 6). Without any
+attitude (no dive surfaced yet) there is no post-dive track: its figures are None.
+:func:`summary_text` prints a
 summary on one screen.
 """
 
@@ -17,6 +20,7 @@ import numpy as np
 from lbl_estimator.config import EstimatorConfig
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.types import StateIndex
+from lbl_nodes.bagfiles.glider_files import GliderFiles
 from lbl_nodes.bagfiles.read import decode, iter_messages, open_bag, read_day
 from lbl_nodes.topics import TOPICS
 from sim.scenario import FieldDay
@@ -63,10 +67,13 @@ def _rmse_m(
     return float(np.sqrt(np.mean(d_north**2 + d_east**2)))
 
 
-def _rmses(recorded: Any, smoothed: Any) -> dict[str, float | None]:
-    """RMSE of the live EKF (its poses) and of the RTS smoother, all day and below 20 m."""
-    north, east = smoothed.x[:, StateIndex.NORTH], smoothed.x[:, StateIndex.EAST]
-    tracks = {"smoother": (smoothed.time_s, north, east)}
+def _rmses(recorded: Any, smoothed: Any | None) -> dict[str, float | None]:
+    """RMSE of the live EKF (its poses) and of the RTS smoother (None: no post-dive track),
+    all day and below 20 m."""
+    tracks = {}
+    if smoothed is not None:
+        north, east = smoothed.x[:, StateIndex.NORTH], smoothed.x[:, StateIndex.EAST]
+        tracks["smoother"] = (smoothed.time_s, north, east)
     if recorded.pose is not None:
         pose = recorded.pose
         tracks["ekf"] = (pose.time_s, pose.north_m, pose.east_m)
@@ -78,11 +85,18 @@ def _rmses(recorded: Any, smoothed: Any) -> dict[str, float | None]:
     return figures
 
 
-def evaluate_day(day: FieldDay, bag: Path, config: EstimatorConfig) -> dict[str, Any]:
-    """The day's figures from its bag (see the module docstring), the offline estimate
-    configured by ``config`` (the estimator node's)."""
+def evaluate_day(
+    day: FieldDay, bag: Path, config: EstimatorConfig, glider: GliderFiles | None = None
+) -> dict[str, Any]:
+    """The day's figures from its bag and the glider's files (see the module docstring), the
+    offline estimate configured by ``config`` (the estimator node's)."""
     recorded = read_day(bag)
-    result = estimate(recorded.estimator_pings(), recorded.attitude, config, recorded.truth)
+    if glider is not None:
+        recorded, _ = glider.attach(recorded)
+    smoothed = None
+    if recorded.attitude:
+        pings = recorded.estimator_pings()
+        smoothed = estimate(pings, recorded.attitude, config, recorded.truth).smoothed
     interrogations = recorded.message_counts.get("/sim/interrogations", 0)
     return {
         "simulated_s": day.duration_s,
@@ -94,7 +108,7 @@ def evaluate_day(day: FieldDay, bag: Path, config: EstimatorConfig) -> dict[str,
         "rejected_by_node": dict(sorted(recorded.node_rejections().items())),
         "rejected_by_estimator": dict(sorted(_estimator_rejections(bag).items())),
         "poses": len(recorded.pose.time_s) if recorded.pose is not None else 0,
-        "rmse_m": _rmses(recorded, result.smoothed),
+        "rmse_m": _rmses(recorded, smoothed),
         "messages": recorded.message_counts,
     }
 

@@ -1,7 +1,8 @@
 """Room: report. ``lbl report BAG --out DIR``: the day at a glance, as one self-contained HTML
 page.
 
-Reads the bag (:mod:`lbl_nodes.bagfiles.read`), runs the offline estimator on it
+Reads the bag (:mod:`lbl_nodes.bagfiles.read`; with ``--glider PATH...`` the attitude from the
+glider's own dive files, :mod:`lbl_nodes.bagfiles.glider_files`), runs the offline estimator on it
 (:func:`lbl_estimator.pipeline.estimate`, as ``lbl smooth`` does) and writes ``DIR/report.html``
 with every figure embedded as a base64 PNG (one file that opens anywhere, no network), after
 the report's figures (Techy, Morgansen, Woolsey 2010):
@@ -47,6 +48,7 @@ from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
 from lbl_estimator.types import Ping, Rejection, StateIndex
+from lbl_nodes.bagfiles.glider_files import HINT, GliderFiles, add_glider_arguments
 from lbl_nodes.bagfiles.read import RecordedDay, read_day
 
 __all__ = ["REPORT_FILE", "Report", "build_report", "main", "render_html", "write_report"]
@@ -367,19 +369,25 @@ def _headline(day: RecordedDay, result: EstimateResult | None, failure: str | No
     return text + "."
 
 
-def build_report(bag: str | Path, config_path: str | Path | None = None) -> Report:
-    """Read ``bag``, estimate, and draw the figures (see the module docstring).
+def build_report(
+    bag: str | Path, config_path: str | Path | None = None, glider: GliderFiles | None = None
+) -> Report:
+    """Read ``bag`` (and the glider's files, when given: their attitude instead of the bag's),
+    estimate, and draw the figures (see the module docstring).
 
     Raises:
-        LblError: unreadable bag or configuration. PlottingUnavailableError: no matplotlib.
+        LblError: unreadable bag, glider file or configuration, glider files not overlapping
+            the pings. PlottingUnavailableError: no matplotlib.
     """
     require_matplotlib()
     config = load_config(config_path)
     day = read_day(bag)
+    if glider is not None:
+        day, _ = glider.attach(day)
     result: EstimateResult | None = None
     failure: str | None = None
     if not day.attitude:
-        failure = "the bag has no glider attitude (depth, compass) records"
+        failure = f"the bag has no glider attitude (depth, compass) records; give {HINT}"
     else:
         try:
             result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
@@ -445,7 +453,11 @@ def render_html(report: Report) -> str:
 
 
 def write_report(
-    bag: str | Path, out_dir: str | Path, config_path: str | Path | None = None, force: bool = False
+    bag: str | Path,
+    out_dir: str | Path,
+    config_path: str | Path | None = None,
+    force: bool = False,
+    glider: GliderFiles | None = None,
 ) -> Path:
     """Write ``out_dir/report.html`` (atomically: written beside, then renamed); its path.
 
@@ -455,7 +467,7 @@ def write_report(
     target = Path(out_dir) / REPORT_FILE
     if target.exists() and not force:
         raise LblError(f"{target} exists; use --force to replace it")
-    page = render_html(build_report(bag, config_path))
+    page = render_html(build_report(bag, config_path, glider))
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = target.with_name(f".{REPORT_FILE}.{os.getpid()}.tmp")
     staging.write_text(page, encoding="utf-8")
@@ -474,9 +486,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", metavar="DIR", required=True, help="folder for report.html")
     parser.add_argument("--config", metavar="C.yaml", help="estimator YAML (as lbl estimate)")
     parser.add_argument("--force", action="store_true", help="replace an existing report.html")
+    add_glider_arguments(parser)
     args = parser.parse_args(argv)
     try:
-        path = write_report(args.bag, args.out, args.config, args.force)
+        path = write_report(args.bag, args.out, args.config, args.force, GliderFiles.of(args))
     except LblError as err:
         print(f"{_PROG}: {err}", file=sys.stderr)
         return 2

@@ -142,7 +142,8 @@ class _DeckBench:
         start_s = START_NS / _S
         unplug = f"unplug_deck_box {start_s + 30} {start_s + 90} 0"
         self.glider = GliderNode(
-            GliderNodeConfig(sim_start_time_s=start_s, duration_s=600.0), in_process=True
+            GliderNodeConfig(sim_start_time_s=start_s, duration_s=600.0, live_attitude=True),
+            in_process=True,
         )
         self.deck = DeckBoxEmulatorNode(
             DeckBoxEmulatorConfig(sim_start_time_s=start_s, faults=(unplug,)), in_process=True

@@ -17,6 +17,7 @@ from sim.seaglider_writer import (
     SG561_SAMPLING,
     GliderFileSpec,
     SimulatedDive,
+    dives_of,
     write_dive_files,
 )
 
@@ -142,3 +143,14 @@ def test_files_are_deterministic_for_a_seed(tmp_path: Path, dive: SimulatedDive)
     again = [p.read_bytes() for p in _write(tmp_path / "b", dive, seed=5)]
     other = [p.read_bytes() for p in _write(tmp_path / "c", dive, seed=6)]
     assert first == again and first != other
+
+
+def test_dives_of_finds_each_complete_dive_of_a_day() -> None:
+    params = GliderParams()
+    current = TidalCurrent(amplitude_mps=0.05, direction_rad=0.0)
+    trajectory = GliderTrajectory.simulate(params, current, 2.5 * params.cycle_s, seed=0)
+    dives = dives_of(trajectory)
+    assert [d.dive_number for d in dives] == [1, 2]  # the third is still under water at the end
+    for number, found in enumerate(dives):
+        assert found.start_s == pytest.approx(number * params.cycle_s, abs=1.0)
+        assert found.end_s == pytest.approx(number * params.cycle_s + params.dive_s, abs=1.0)

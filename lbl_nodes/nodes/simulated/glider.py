@@ -11,10 +11,19 @@ trajectory time ``t - sim_start_time_s + trajectory_offset_s``. It answers the
 ``/sim/interrogate`` service through :class:`sim.channel.AcousticChannel` (20 ms TAT, both
 lockouts, timing noise, multipath, losses near the surface and beyond the window), and
 publishes each delivered reply on ``/sim/glider/replies`` (with its multipath flag, for
-tests). In phase 1 of the steps at its record times it publishes ``lbl_msgs/GliderAttitude``
-on ``/lbl/glider/attitude`` (every ``attitude_interval_s``, compass noise added, as the glider
-log would hold it) and the true state ``lbl_msgs/GliderTruth`` on ``/sim/glider/truth``
-(every ``truth_interval_s``).
+tests). In phase 1 of the steps at its record times it publishes the true state
+``lbl_msgs/GliderTruth`` on ``/sim/glider/truth`` (every ``truth_interval_s``).
+
+Under water it is silent, as a real Seaglider is: its attitude reaches the team only in its own
+files. With ``files_dir`` set, at the first step :data:`FILES_AFTER_SURFACING_S` after each
+dive's surfacing (its last surface GPS fix is taken by then) it writes that dive's
+``pNNNDDDD.eng`` + ``.log`` there (:func:`sim.seaglider_writer.write_dive_files`: sampled as
+sg561 samples, on the glider's clock ``glider_clock_offset_s`` ahead of UTC, compass minus
+``magnetic_variation_deg``, noisy surface fixes), dated with the simulated day's date (trajectory
+time 0 is UTC ``sim_start_time_s - trajectory_offset_s``). Dives that surfaced before the run
+started or after it ended are not written. Only with ``live_attitude`` (for the tests of that
+path) does it also publish ``lbl_msgs/GliderAttitude`` on ``/lbl/glider/attitude`` every
+``attitude_interval_s`` (compass noise added).
 
 ``/diagnostics`` in phase 1 of the first step at or after each multiple of
 ``diagnostics_period_s`` of simulated time (stamped with it), status ``glider: simulated
@@ -23,7 +32,8 @@ glider``: the true ``depth_m``, ``heading_deg``, ``north_m``, ``east_m``, the ``
 ``vertical_speed_mps``; ``pings`` (interrogations answered by the channel),
 ``replies_delivered``, ``replies_lost`` and ``lost_<reason>`` for each
 :class:`~sim.channel.LossReason`, ``multipath_replies``, ``response_rate`` (delivered / pings),
-``attitude_records`` and ``truth_records`` published. Level OK (the glider is simulated; the
+``attitude_records`` and ``truth_records`` published, ``dive_files_written``. Level OK (the
+glider is simulated; the
 channel's losses are its physics, not a fault).
 """
 
@@ -32,7 +42,8 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections import Counter
+from collections import Counter, deque
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -45,6 +56,7 @@ from std_msgs.msg import Header
 
 from lbl_estimator.errors import ConfigError
 from lbl_estimator.readers.seaglider import load_dive
+from lbl_nodes.devices.nmea import LocalTangentPlane
 from lbl_nodes.diagnostics import key_values, next_due_ns
 from lbl_nodes.harness.protocol import Phase, SimParticipant, StepRequest
 from lbl_nodes.params import GliderNodeConfig
@@ -67,8 +79,13 @@ from sim.glider import (
     trajectory_from_dive,
 )
 from sim.scenario import load_field_day
+from sim.seaglider_writer import GliderFileSpec, SimulatedDive, dives_of, write_dive_files
 
-__all__ = ["GliderNode", "build_trajectory", "flight_phase", "main"]
+__all__ = ["FILES_AFTER_SURFACING_S", "GliderNode", "build_trajectory", "flight_phase", "main"]
+
+#: A dive's files are written this long after it surfaced, s: its last fix (``$GPS``, 30-120 s
+#: after the surfacing, :mod:`sim.seaglider_writer`) is in them.
+FILES_AFTER_SURFACING_S = 120.0
 
 #: Shallower than this the glider is at the surface, m.
 _SURFACE_DEPTH_M = 1.0
@@ -172,14 +189,48 @@ class GliderNode(Node):
         self.create_service(Interrogate, TOPICS["interrogate"], self._on_interrogate)
         self.attitude_ns = s_to_ns(config.attitude_interval_s)
         self.truth_ns = s_to_ns(config.truth_interval_s)
+        self.dives_to_write: deque[SimulatedDive] = deque(
+            dive
+            for dive in (dives_of(self.trajectory, _SURFACE_DEPTH_M) if config.files_dir else ())
+            if dive.end_s >= config.trajectory_offset_s
+        )
+        self.dive_files_written = 0
         self.participant = SimParticipant(
             self, config.sim_participant, self._on_step, ready=self.ready, in_process=in_process
         )
 
     def ready(self) -> bool:
-        """Its attitude, truth and replies are heard."""
-        publishers = (self.attitude_pub, self.truth_pub, self.reply_pub)
+        """Its truth and replies are heard (and its attitude, when live)."""
+        publishers = [self.truth_pub, self.reply_pub]
+        if self.config.live_attitude:
+            publishers.append(self.attitude_pub)
         return all(p.get_subscription_count() > 0 for p in publishers)
+
+    def _write_surfaced_dives(self, trajectory_s: float) -> None:
+        """Write the files of every dive that surfaced FILES_AFTER_SURFACING_S ago."""
+        config = self.config
+        while self.dives_to_write and (
+            trajectory_s >= self.dives_to_write[0].end_s + FILES_AFTER_SURFACING_S
+        ):
+            dive = self.dives_to_write.popleft()
+            folder = Path(config.files_dir)
+            folder.mkdir(parents=True, exist_ok=True)
+            plane = LocalTangentPlane(config.origin_latitude_deg, config.origin_longitude_deg)
+            spec = GliderFileSpec(
+                glider_id=config.glider_id,
+                clock_offset_s=config.glider_clock_offset_s,
+                magnetic_variation_deg=config.magnetic_variation_deg,
+            )
+            eng, _ = write_dive_files(
+                folder,
+                dive,
+                epoch_s=config.sim_start_time_s - config.trajectory_offset_s,
+                to_lat_lon=plane.to_lat_lon,
+                spec=spec,
+                seed=config.seed * 1000 + dive.dive_number,
+            )
+            self.dive_files_written += 1
+            self.get_logger().info(f"dive {dive.dive_number} surfaced: wrote {eng} and .log")
 
     def _relative_s(self, time_ns: int) -> float:
         """Simulated time since the start, s."""
@@ -192,9 +243,9 @@ class GliderNode(Node):
     def _on_step(self, request: StepRequest) -> int:
         elapsed = request.time_ns - self.start_ns
         if request.phase == Phase.DEVICES_WRITE and elapsed >= 0:
-            state = self.trajectory.state_at(
-                self.config.trajectory_offset_s + self._relative_s(request.time_ns)
-            )
+            trajectory_s = self.config.trajectory_offset_s + self._relative_s(request.time_ns)
+            state = self.trajectory.state_at(trajectory_s)
+            self._write_surfaced_dives(trajectory_s)
             header = Header(stamp=stamp_of(request.time_s), frame_id="map")
             if elapsed % self.truth_ns == 0:
                 self.truth_pub.publish(
@@ -210,7 +261,7 @@ class GliderNode(Node):
                     )
                 )
                 self.truth_records += 1
-            if elapsed % self.attitude_ns == 0:
+            if self.config.live_attitude and elapsed % self.attitude_ns == 0:
                 noise = self.compass_rng.normal(0.0, self.config.compass_noise_rad)
                 self.attitude_pub.publish(
                     GliderAttitude(
@@ -225,9 +276,9 @@ class GliderNode(Node):
                 self.attitude_records += 1
             if request.time_ns >= self.diagnostics_due_ns:
                 self._publish_diagnostics(request, state)
+        intervals = [self.truth_ns] + ([self.attitude_ns] if self.config.live_attitude else [])
         following = [
-            self.start_ns + (max(elapsed, -1) // interval + 1) * interval
-            for interval in (self.truth_ns, self.attitude_ns)
+            self.start_ns + (max(elapsed, -1) // interval + 1) * interval for interval in intervals
         ]
         return min(following)
 
@@ -292,6 +343,7 @@ class GliderNode(Node):
                 response_rate=self.replies_delivered / self.pings if self.pings else 0.0,
                 attitude_records=self.attitude_records,
                 truth_records=self.truth_records,
+                dive_files_written=self.dive_files_written,
             ),
         )
         header = Header(stamp=stamp_of(request.time_s))

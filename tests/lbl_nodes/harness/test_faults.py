@@ -48,7 +48,7 @@ from lbl_nodes.topics import DEFAULT_SIM_START_S
 from sim.scenario import FieldDay
 
 MINUTES = 9.5
-DAY = FieldDay(MINUTES * 60.0, seed=0, glider_offset_s=600.0)
+DAY = FieldDay(MINUTES * 60.0, seed=0, glider_offset_s=600.0, glider_live_attitude=True)
 FAULTS = [
     {"at_min": 4.0, "fault": "gps_silent", "node": 3, "duration_s": 20},
     {"at_min": 4.5, "fault": "unplug_deck_box", "node": 2, "duration_s": 30},

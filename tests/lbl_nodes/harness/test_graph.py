@@ -34,7 +34,7 @@ from sim.scenario import FieldDay
 pytestmark = pytest.mark.graph
 
 MINUTES = 10.0
-DAY = FieldDay(MINUTES * 60.0, seed=0, glider_offset_s=600.0)
+DAY = FieldDay(MINUTES * 60.0, seed=0, glider_offset_s=600.0, glider_live_attitude=True)
 START_S = DEFAULT_SIM_START_S
 END_S = START_S + MINUTES * 60.0
 SLOT_S = 4.0

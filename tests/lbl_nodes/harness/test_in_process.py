@@ -36,11 +36,13 @@ SLOT_S = 4.0
 #: 60 m dives (882 s down at 0.068 m/s, 60 s apogee, 882 s up), started 300 s into the dive:
 #: the glider is below 20 m from the first step to the last.
 SHORT_DIVES = {"dive_depth_m": 60.0, "glider_offset_s": 300.0}
+#: This module tests the path of live attitude (the glider's attitude on the graph).
+LIVE_ATTITUDE = {"glider_live_attitude": True}
 CONVERGED_AFTER_S = 120.0
 
 
 def _day(seed: int, duration_s: float = DURATION_S) -> FieldDay:
-    return FieldDay(duration_s, seed, **SHORT_DIVES)  # type: ignore[arg-type]
+    return FieldDay(duration_s, seed, **SHORT_DIVES, **LIVE_ATTITUDE)  # type: ignore[arg-type]
 
 
 def _stamp(message: Any) -> float:

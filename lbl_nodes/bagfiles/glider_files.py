@@ -1,0 +1,130 @@
+"""Room: bagfiles (ROS-free). The glider's own dive files beside a day's bag: ``--glider``.
+
+In the field the glider is silent under water; its depth, heading, pitch and roll reach the
+team in its files after each surfacing (``pNNNDDDD.eng`` + ``.log``, or the basestation's
+``pNNNDDDD.nc``). ``lbl smooth``, ``lbl report`` and ``lbl replay`` take them with
+``--glider PATH...`` (files or folders, any number of dives;
+:func:`lbl_estimator.glider_dives.read_glider_files`): their samples replace the bag's attitude
+records, on the bag's GPS/UTC time line once ``--glider-clock-offset`` (how far the glider's
+clock was ahead of UTC, s) is taken off; the compass is turned to true north with each dive's
+magnetic variation from its files, else ``--magnetic-variation``. Files whose samples do not
+overlap the pings stop the command with one line saying both spans.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from lbl_estimator.errors import LblError
+from lbl_estimator.glider_dives import GliderRecord, coverage_problem, read_glider_files
+from lbl_estimator.types import AttitudeSample
+from lbl_nodes.bagfiles.read import RecordedDay
+from lbl_nodes.bagfiles.typestore import lbl_typestore
+from lbl_nodes.bagfiles.write import header, serialize, time_ns
+
+__all__ = ["HINT", "GliderFiles", "add_glider_arguments", "attitude_messages"]
+
+#: What to do when a bag has no attitude (a real day's bag never has).
+HINT = "--glider PATH... (their .eng + .log or .nc files, or the folder of them)"
+
+
+def add_glider_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--glider PATH...``, ``--glider-clock-offset S``, ``--magnetic-variation DEG``."""
+    parser.add_argument(
+        "--glider",
+        nargs="+",
+        metavar="PATH",
+        help="the glider's dive files or folders (.eng + .log pairs and/or .nc): its attitude "
+        "instead of the bag's",
+    )
+    parser.add_argument(
+        "--glider-clock-offset",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="how far the glider's clock was ahead of UTC, s (0)",
+    )
+    parser.add_argument(
+        "--magnetic-variation",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="magnetic variation, deg east, for dives whose files carry none",
+    )
+
+
+@dataclass(frozen=True)
+class GliderFiles:
+    """The glider's files of a command line: paths (files or folders), the glider clock's lead
+    over UTC (s), the magnetic variation for dives whose files carry none (deg east)."""
+
+    paths: tuple[str, ...]
+    clock_offset_s: float = 0.0
+    magnetic_variation_deg: float | None = None
+
+    @classmethod
+    def of(cls, args: argparse.Namespace) -> GliderFiles | None:
+        """From the options of :func:`add_glider_arguments`; None without ``--glider``."""
+        if not args.glider:
+            return None
+        return cls(tuple(args.glider), args.glider_clock_offset, args.magnetic_variation)
+
+    def read(self, first_ping_s: float | None, last_ping_s: float | None) -> GliderRecord:
+        """The files' dives, attitude and fixes, checked against the pings' span (UTC s; None:
+        no pings).
+
+        Raises:
+            LblError: a damaged file (naming it and the problem), or samples that do not
+                overlap the pings.
+        """
+        record = read_glider_files(
+            self.paths,
+            clock_offset_s=self.clock_offset_s,
+            magnetic_variation_deg=self.magnetic_variation_deg,
+        )
+        if first_ping_s is not None and last_ping_s is not None:
+            problem = coverage_problem(record, first_ping_s, last_ping_s)
+            if problem is not None:
+                raise LblError(f"--glider {' '.join(self.paths)}: {problem}")
+        return record
+
+    def attach(self, day: RecordedDay) -> tuple[RecordedDay, GliderRecord]:
+        """The day with the attitude of the files (module docstring) and the files' record.
+
+        Raises:
+            LblError: a damaged file (naming it and the problem), or samples that do not
+                overlap the pings.
+        """
+        times = [p.ping.time_s for p in day.pings]
+        record = self.read(min(times, default=None), max(times, default=None))
+        return dataclasses.replace(day, attitude=record.attitude), record
+
+
+def attitude_messages(samples: Iterable[AttitudeSample]) -> list[tuple[int, bytes]]:
+    """(stamp ns, CDR) of ``lbl_msgs/GliderAttitude`` for each sample (NaN where unknown), as
+    ``lbl replay`` publishes the glider's files."""
+    message_type = lbl_typestore().types["lbl_msgs/msg/GliderAttitude"]
+
+    def known(value: float | None) -> float:
+        return math.nan if value is None else value
+
+    return [
+        (
+            time_ns(sample.time_s),
+            serialize(
+                message_type(
+                    header=header(sample.time_s, "base_link"),
+                    depth_m=sample.depth_m,
+                    heading_rad=sample.heading_rad,
+                    pitch_rad=known(sample.pitch_rad),
+                    roll_rad=known(sample.roll_rad),
+                    turn_rate_rps=known(sample.turn_rate_rps),
+                )
+            ),
+        )
+        for sample in samples
+    ]
