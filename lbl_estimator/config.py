@@ -917,10 +917,13 @@ class EstimatorConfig:
         within=Range(0.0, 3600.0, open_low=True),
     )
     attitude_max_gap_s: float = setting(
-        30.0,
+        90.0,
         "Depth and heading are interpolated from the attitude file at each reply time; across "
         "a gap longer than this (or this far beyond the first or last record) the ping is "
-        "rejected as no_glider_depth.",
+        "rejected as no_glider_depth. A Seaglider logs every 5-60 s, a few s longer across "
+        "motor moves and apogee (sg561: 30 s, at most 33.3 s; sg236: 5-10 s, at most 17.9 s); "
+        "its depth and heading change steadily between samples. The gap between two dives' "
+        "files (the surface interval, minutes) stays a gap.",
         unit="s",
         within=Range(0.0, 86400.0, open_low=True),
     )

@@ -159,9 +159,12 @@ initial_state:
 cycle_s: 12.0
 
 # Depth and heading are interpolated from the attitude file at each reply time; across a gap longer
-# than this (or this far beyond the first or last record) the ping is rejected as no_glider_depth.
+# than this (or this far beyond the first or last record) the ping is rejected as no_glider_depth. A
+# Seaglider logs every 5-60 s, a few s longer across motor moves and apogee (sg561: 30 s, at most
+# 33.3 s; sg236: 5-10 s, at most 17.9 s); its depth and heading change steadily between samples. The
+# gap between two dives' files (the surface interval, minutes) stays a gap.
 # (s; in (0, 86400])
-attitude_max_gap_s: 30.0
+attitude_max_gap_s: 90.0
 
 # Supervision of the filter. When one of the divergence bounds is passed the filter counts a
 # divergence, drops its track and starts again from the next static fix (past degraded_fraction of a
