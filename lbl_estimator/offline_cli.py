@@ -2,7 +2,16 @@
 
     lbl estimate --ranges R.csv --attitude A.csv [--config C.yaml] --out DIR [--plot]
                  [--truth T.csv] [--tat S] [--sound-speed M_S] [--force]
+    lbl estimate --ranges R.csv --attitude PATH... [--glider-clock-offset S]
+                 [--magnetic-variation DEG] --out DIR ...
     lbl estimate --print-config
+
+``--attitude`` takes an attitude CSV or, in its place, the glider's own dive files (files or
+folders: ``.eng`` + ``.log`` pairs and/or ``.nc``, any number of dives;
+:func:`lbl_estimator.glider_dives.read_glider_files`), their times on UTC once the glider
+clock's lead (``--glider-clock-offset``) is taken off, their compass turned to true north with
+each dive's variation from its files (else ``--magnetic-variation``); files whose samples do not
+overlap the pings stop it with one line saying both spans.
 
 Input formats: :mod:`lbl_estimator.logs`; configuration: ``default_config.yaml``; outputs:
 :mod:`lbl_estimator.outputs`. DIR is written atomically: an existing DIR is refused unless
@@ -21,7 +30,8 @@ from pathlib import Path
 from typing import Any
 
 from lbl_estimator.config import default_config_text, load_config, with_overrides
-from lbl_estimator.errors import exit_status
+from lbl_estimator.errors import LblError, exit_status
+from lbl_estimator.glider_dives import coverage_problem, read_glider_files
 from lbl_estimator.logs import (
     ATTITUDE_COLUMNS,
     ATTITUDE_OPTIONAL_COLUMNS,
@@ -34,6 +44,7 @@ from lbl_estimator.logs import (
 from lbl_estimator.outputs import write_result
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.plots import require_matplotlib
+from lbl_estimator.types import AttitudeSample, Ping
 
 __all__ = ["main", "summary_text"]
 
@@ -51,14 +62,35 @@ def _parser() -> argparse.ArgumentParser:
     )
     files = (
         ("--ranges", "R.csv", "pings CSV: " + ",".join(PING_COLUMNS) + " (empty rtt_s: no reply)"),
-        ("--attitude", "A.csv", "attitude CSV: " + ",".join(ATTITUDE_COLUMNS) + " [,"
-         + ",".join(ATTITUDE_OPTIONAL_COLUMNS) + "]"),
         ("--config", "C.yaml", "YAML configuration (see --print-config)"),
         ("--out", "DIR", "output folder (written atomically)"),
         ("--truth", "T.csv", "reference CSV: " + ",".join(TRUTH_COLUMNS)),
     )  # fmt: skip
     for flag, metavar, text in files:
         parser.add_argument(flag, type=Path, metavar=metavar, help=text)
+    parser.add_argument(
+        "--attitude",
+        type=Path,
+        nargs="+",
+        metavar="A.csv|PATH",
+        help="attitude CSV: "
+        + ",".join(ATTITUDE_COLUMNS)
+        + " [,"
+        + ",".join(ATTITUDE_OPTIONAL_COLUMNS)
+        + "], or the glider's dive files or folders "
+        "(.eng + .log, .nc)",
+    )
+    parser.add_argument(
+        "--glider-clock-offset",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="dive files: how far the glider's clock was ahead of UTC, s (0)",
+    )
+    parser.add_argument(
+        "--magnetic-variation", type=float, default=None, metavar="DEG",
+        help="dive files: magnetic variation, deg east, for dives whose files carry none",
+    )  # fmt: skip
     parser.add_argument("--plot", action="store_true", help="also write PNG figures")
     parser.add_argument("--tat", type=float, metavar="S", help="turn-around time, s")
     parser.add_argument(
@@ -99,6 +131,24 @@ def summary_text(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _attitude(args: argparse.Namespace, pings: Sequence[Ping]) -> Sequence[AttitudeSample]:
+    """The attitude CSV, or the glider's dive files on the pings' time line."""
+    paths: list[Path] = args.attitude
+    if len(paths) == 1 and paths[0].suffix.lower() == ".csv":
+        return read_attitude(paths[0])
+    record = read_glider_files(
+        paths,
+        clock_offset_s=args.glider_clock_offset,
+        magnetic_variation_deg=args.magnetic_variation,
+    )
+    if pings:
+        times = [ping.time_s for ping in pings]
+        problem = coverage_problem(record, min(times), max(times))
+        if problem is not None:
+            raise LblError(f"--attitude {' '.join(str(p) for p in paths)}: {problem}")
+    return record.attitude
+
+
 def _run(args: argparse.Namespace) -> None:
     if args.out.exists() and not args.force:
         raise FileExistsError(f"{args.out} exists; use --force to replace it")
@@ -108,7 +158,7 @@ def _run(args: argparse.Namespace) -> None:
         load_config(args.config), tat_s=args.tat, sound_speed_mps=args.sound_speed
     )
     pings = read_pings(args.ranges)
-    attitude = read_attitude(args.attitude)
+    attitude = _attitude(args, pings)
     truth = None if args.truth is None else read_truth(args.truth)
     result = estimate(pings, attitude, config, truth)
     write_result(result, args.out, plot=args.plot, force=args.force)

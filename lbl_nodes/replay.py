@@ -1,10 +1,13 @@
 """``lbl replay``: re-run a recorded day through a live estimator node, into a new bag.
 
     lbl replay BAG --out OUT [--rate R] [--config estimator.yaml]
+                [--glider PATH... [--glider-clock-offset S] [--magnetic-variation DEG]]
 
 The bag's ``/lbl/ranges`` and ``/lbl/glider/attitude`` (and ``/sim/glider/truth`` when the bag
 holds it, for ``lbl report``) are published again as their recorded CDR bytes (raw
-publishers: byte-identical messages) into a live :class:`~lbl_nodes.nodes.estimator.EstimatorNode`
+publishers: byte-identical messages; with ``--glider`` the attitude is the glider's own dive
+files' instead, :mod:`lbl_nodes.bagfiles.glider_files`, at their sample times) into a live
+:class:`~lbl_nodes.nodes.estimator.EstimatorNode`
 configured by ``--config`` (the node YAML of ``lbl node estimator``; its ``estimator_config``
 key names the ``lbl estimate`` YAML, so a field day can be re-run with new filter settings).
 The project's :class:`~lbl_nodes.nodes.recorder.RecorderNode` writes the replayed inputs and the
@@ -65,6 +68,7 @@ from rosgraph_msgs.msg import Clock
 
 from lbl_estimator.errors import LblError
 from lbl_nodes.bagfiles import BagError
+from lbl_nodes.bagfiles.glider_files import GliderFiles, add_glider_arguments, attitude_messages
 from lbl_nodes.bagfiles.read import iter_messages, open_bag
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
 from lbl_nodes.nodes.estimator import EstimatorNode
@@ -138,17 +142,29 @@ class _Message:
     data: bytes
 
 
-def _read_inputs(bag: str | Path) -> tuple[list[_Message], dict[str, str]]:
-    """The replayed topics' messages in log-time order, and topic -> type."""
+def _read_inputs(
+    bag: str | Path, glider: GliderFiles | None = None
+) -> tuple[list[_Message], dict[str, str]]:
+    """The replayed topics' messages in log-time order (the attitude of the glider's files
+    instead of the bag's, when given), and topic -> type."""
     with open_bag(bag) as readers:
         types = {c.topic: c.msgtype for r in readers for c in r.connections}
         chosen = [t for t in REPLAYED_TOPICS if t in types]
+        if glider is not None:
+            chosen = [t for t in chosen if t != TOPICS["attitude"]]
         messages = [
             _Message(c.topic, log_ns, bytes(data))
             for c, log_ns, data in iter_messages(readers, chosen)
         ]
-    if not any(m.topic == TOPICS["ranges"] for m in messages):
+    ranges = [m.log_ns for m in messages if m.topic == TOPICS["ranges"]]
+    if not ranges:
         raise BagError(f"{bag}: no {TOPICS['ranges']} messages to replay")
+    if glider is not None:
+        record = glider.read(ns_to_s(ranges[0]), ns_to_s(ranges[-1]))
+        topic = TOPICS["attitude"]
+        attitude = [_Message(topic, ns, cdr) for ns, cdr in attitude_messages(record.attitude)]
+        messages = sorted(messages + attitude, key=lambda m: m.log_ns)
+        types[topic], chosen = TOPIC_TYPES[topic], [*chosen, topic]
     return messages, {t: types[t] for t in chosen}
 
 
@@ -300,6 +316,7 @@ def replay_bag(
     estimator_config: EstimatorNodeConfig | None = None,
     stop: threading.Event | None = None,
     timeout_s: float = 30.0,
+    glider: GliderFiles | None = None,
 ) -> ReplayResult:
     """Replay ``bag`` through a live estimator into the new bag ``out`` (module docstring).
 
@@ -310,6 +327,7 @@ def replay_bag(
         estimator_config: The estimator node's configuration (None: defaults).
         stop: When set (e.g. by SIGINT), publishing stops and OUT is closed with what was sent.
         timeout_s: Wall time any one wait may take without progress, s.
+        glider: The glider's dive files, whose attitude replaces the bag's.
 
     Runs in its own rclpy context (``rclpy.init`` of the default context: call it where rclpy
     is not initialised).
@@ -324,7 +342,7 @@ def replay_bag(
         raise ReplayError(f"rate must be a finite number >= 0, got {rate}")
     if out.exists():
         raise BagError(f"{out} exists; choose a new output folder")
-    messages, types = _read_inputs(bag)
+    messages, types = _read_inputs(bag, glider)
     _discovery_on_loopback()
     rclpy.init(
         args=[_PROG, "--ros-args", "-p", "use_sim_time:=true"],
@@ -377,6 +395,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--config", metavar="YAML", help="estimator node YAML (as for lbl node estimator)"
     )
+    add_glider_arguments(parser)
     args = parser.parse_args(argv)
     if not (math.isfinite(args.rate) and args.rate >= 0):
         parser.error("--rate must be >= 0 (0: as fast as possible)")
@@ -387,7 +406,14 @@ def main(argv: list[str] | None = None) -> int:
         stop = threading.Event()
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, lambda *_: stop.set())
-        result = replay_bag(args.bag, args.out, rate=args.rate, estimator_config=config, stop=stop)
+        result = replay_bag(
+            args.bag,
+            args.out,
+            rate=args.rate,
+            estimator_config=config,
+            stop=stop,
+            glider=GliderFiles.of(args),
+        )
     except ReplayError as err:
         print(f"{_PROG}: {err}", file=sys.stderr)
         return 1

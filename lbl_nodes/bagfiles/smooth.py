@@ -1,8 +1,11 @@
 """``lbl smooth``: filter and RTS-smooth a recorded day straight from its bag (no ROS graph).
 
     lbl smooth BAG --out DIR [--config C.yaml] [--force]
+               [--glider PATH... [--glider-clock-offset S] [--magnetic-variation DEG]]
 
-Reads the pings, attitude and (simulated day) truth of BAG (:mod:`~lbl_nodes.bagfiles.read`),
+Reads the pings, attitude and (simulated day) truth of BAG (:mod:`~lbl_nodes.bagfiles.read`);
+with ``--glider`` the attitude comes from the glider's own dive files instead
+(:mod:`~lbl_nodes.bagfiles.glider_files`), as on a real day, when the bag has none. It
 runs :func:`lbl_estimator.pipeline.estimate` (static fixes, EKF, RTS smoother, dead
 reckoning) and writes what ``lbl estimate`` writes (:mod:`lbl_estimator.outputs`: DIR/filter.csv,
 smoothed.csv, fixes.csv, summary.json, atomically) plus a new bag ``DIR/smoothed_bag/``:
@@ -36,6 +39,7 @@ from lbl_estimator.outputs import write_result
 from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.preprocess import AttitudeTrack
 from lbl_estimator.types import AttitudeSample
+from lbl_nodes.bagfiles.glider_files import HINT, GliderFiles, add_glider_arguments
 from lbl_nodes.bagfiles.read import read_day
 from lbl_nodes.bagfiles.typestore import SMOOTHED_TOPICS, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, header, serialize, time_ns, write_bag
@@ -83,16 +87,26 @@ def smoothed_messages(
 
 
 def smooth_bag(
-    bag: str | Path, out_dir: str | Path, config_path: str | Path | None = None, force: bool = False
+    bag: str | Path,
+    out_dir: str | Path,
+    config_path: str | Path | None = None,
+    force: bool = False,
+    glider: GliderFiles | None = None,
 ) -> EstimateResult:
-    """Estimate from ``bag`` and write DIR (see the module docstring); returns the result.
+    """Estimate from ``bag`` (and the glider's files, when given) and write DIR (see the
+    module docstring); returns the result.
 
     Raises:
-        LblError: unreadable bag or configuration, no fix to start the filter, DIR exists
-            (without ``force``).
+        LblError: unreadable bag, glider file or configuration, glider files not overlapping
+            the pings, no attitude at all, no fix to start the filter, DIR exists (without
+            ``force``).
     """
     config = load_config(config_path)
     day = read_day(bag)
+    if glider is not None:
+        day, _ = glider.attach(day)
+    if not day.attitude:
+        raise LblError(f"{bag}: no glider attitude in the bag; give the glider's files: {HINT}")
     result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
     summary = {
         **result.summary,
@@ -123,6 +137,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", metavar="DIR", required=True, help="output folder (new)")
     parser.add_argument("--config", metavar="C.yaml", help="estimator YAML (as lbl estimate)")
     parser.add_argument("--force", action="store_true", help="replace an existing DIR")
+    add_glider_arguments(parser)
     return parser
 
 
@@ -131,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     started = time.perf_counter()
     try:
-        result = smooth_bag(args.bag, args.out, args.config, args.force)
+        result = smooth_bag(args.bag, args.out, args.config, args.force, GliderFiles.of(args))
     except LblError as err:
         print(f"{_PROG}: {err}", file=sys.stderr)
         return 2

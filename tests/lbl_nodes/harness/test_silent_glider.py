@@ -8,8 +8,11 @@ One 25-minute day on a 40 m dive profile (one whole dive, its surfacing and the 
 
 from __future__ import annotations
 
+import json
+import shutil
 from collections import defaultdict
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,8 +20,18 @@ import pytest
 from mcap_ros2.reader import read_ros2_messages
 
 from lbl_estimator.glider_dives import read_glider_files
+from lbl_estimator.logs import PING_COLUMNS
+from lbl_estimator.offline_cli import main as estimate_main
+from lbl_nodes.bagfiles.glider_files import GliderFiles
+from lbl_nodes.bagfiles.laptops import laptop_bags
+from lbl_nodes.bagfiles.merge import main as merge_main
+from lbl_nodes.bagfiles.read import read_day
+from lbl_nodes.bagfiles.smooth import main as smooth_main
+from lbl_nodes.harness.day import NODE_IDS
 from lbl_nodes.harness.in_process import run_field_day
 from lbl_nodes.nodes.simulated.glider import FILES_AFTER_SURFACING_S
+from lbl_nodes.replay import replay_bag
+from lbl_nodes.report.html import main as report_main
 from sim.glider import GliderParams
 from sim.scenario import FieldDay
 
@@ -108,3 +121,137 @@ def test_the_post_dive_track_comes_from_the_bag_and_the_files(day_run: dict[str,
     rmse = day_run["summary"]["rmse_m"]
     assert rmse["smoother_below_20m"] is not None
     assert rmse["smoother_below_20m"] < 3.0, rmse
+
+
+# -- the commands a field team runs on the day's bag and the glider's files (issue 10 item 1) --
+
+
+def test_smooth_without_the_files_says_to_give_them(
+    day_run: dict[str, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "smoothed"
+    assert smooth_main([str(day_run["out"] / "bag"), "--out", str(out)]) == 2
+    error = capsys.readouterr().err.strip()
+    assert "no glider attitude" in error and "--glider" in error and "\n" not in error
+    assert not out.exists()
+
+
+def test_smooth_and_report_from_the_bag_and_the_files(
+    day_run: dict[str, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bag, files = str(day_run["out"] / "bag"), str(day_run["out"] / "glider")
+    assert smooth_main([bag, "--out", str(tmp_path / "smoothed"), "--glider", files]) == 0
+    summary = json.loads((tmp_path / "smoothed" / "summary.json").read_text(encoding="utf-8"))
+    assert summary["ranges_used"] > 100
+    assert summary["truth"]["rmse_smoother_m"] is not None
+    assert report_main([bag, "--out", str(tmp_path / "report"), "--glider", files]) == 0
+    page = (tmp_path / "report" / "report.html").read_text(encoding="utf-8")
+    assert "Planar track" in page
+    capsys.readouterr()
+
+
+def test_estimate_takes_the_glider_files_as_attitude(
+    day_run: dict[str, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    ranges = tmp_path / "ranges.csv"
+    rows = [",".join(PING_COLUMNS)]
+    for ping in read_day(day_run["out"] / "bag").estimator_pings():
+        rtt = "" if ping.rtt_s is None else repr(ping.rtt_s)
+        rows.append(
+            f"{ping.time_s!r},{ping.beacon_id},{ping.beacon_north_m!r},{ping.beacon_east_m!r},"
+            f"{ping.beacon_depth_m!r},{rtt}"
+        )
+    ranges.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    files = str(day_run["out"] / "glider")
+    out = tmp_path / "estimate"
+    status = estimate_main(["--ranges", str(ranges), "--attitude", files, "--out", str(out)])
+    assert status == 0, capsys.readouterr().err
+    assert (out / "smoothed.csv").exists()
+
+
+def _bad_copy(source: Path, folder: Path, damage: str) -> Path:
+    """The dive's files copied into ``folder`` and damaged as ``damage`` says."""
+    folder.mkdir()
+    for path in source.iterdir():
+        shutil.copy(path, folder / path.name)
+    eng = folder / "p5610001.eng"
+    lines = eng.read_text(encoding="ascii").splitlines()
+    if damage == "truncated":
+        text = "\n".join(lines[: len(lines) // 2]) + "\n" + lines[len(lines) // 2][:7]
+        eng.write_text(text, encoding="ascii")
+    elif damage == "column missing":
+        eng.write_text(
+            "\n".join(
+                line.replace(",depth,", ",") if line.startswith("%columns") else line
+                for line in lines
+            )
+            + "\n",
+            encoding="ascii",
+        )
+    return folder
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        ("truncated", [], "p5610001.eng"),
+        ("column missing", [], "p5610001.eng"),
+        ("none", ["--glider-clock-offset", "86400"], "no overlap"),
+    ],
+    ids=["truncated", "column-missing", "times-not-overlapping"],
+)
+def test_bad_glider_files_one_line_exit_2_nothing_written(
+    day_run: dict[str, Any],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    case: tuple[str, list[str], str],
+) -> None:
+    damage, extra, says = case
+    files = _bad_copy(day_run["out"] / "glider", tmp_path / "files", damage)
+    bag = str(day_run["out"] / "bag")
+    for command, out in ((smooth_main, tmp_path / "smoothed"), (report_main, tmp_path / "page")):
+        status = command([bag, "--out", str(out), "--glider", str(files), *extra])
+        error = capsys.readouterr().err.strip()
+        assert status == 2, error
+        assert says in error and "\n" not in error and "Traceback" not in error
+        assert not out.exists()
+
+
+def test_three_laptop_bags_and_the_files_give_the_days_post_dive_track(
+    day_run: dict[str, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """As after a real day: each laptop's bag holds its node's ranges and diagnostics only;
+    merged and smoothed with the glider's files they give the day's own post-dive track."""
+    laptops = laptop_bags(day_run["out"] / "bag", tmp_path, NODE_IDS)
+    for node_id, laptop in zip(NODE_IDS, laptops, strict=True):
+        recorded = read_day(laptop)
+        assert {p.ping.beacon_id for p in recorded.pings} == {node_id}
+        assert recorded.truth is None and not recorded.attitude and recorded.pose is None
+    merged = tmp_path / "merged"
+    assert merge_main([*map(str, laptops), "--out", str(merged)]) == 0
+    files = str(day_run["out"] / "glider")
+    out = tmp_path / "smoothed"
+    assert smooth_main([str(merged), "--out", str(out), "--glider", files]) == 0
+    assert report_main([str(merged), "--out", str(tmp_path / "page"), "--glider", files]) == 0
+    capsys.readouterr()
+    laptop_track = np.loadtxt(out / "smoothed.csv", delimiter=",", skiprows=1)
+    assert (
+        smooth_main(
+            [str(day_run["out"] / "bag"), "--out", str(tmp_path / "day"), "--glider", files]
+        )
+        == 0
+    )
+    day_track = np.loadtxt(tmp_path / "day" / "smoothed.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(laptop_track[:, :3], day_track[:, :3], atol=1e-9)
+
+
+def test_replay_publishes_the_glider_files_as_attitude(
+    day_run: dict[str, Any], tmp_path: Path
+) -> None:
+    files = GliderFiles((str(day_run["out"] / "glider"),))
+    samples = len(read_glider_files(files.paths).attitude)
+    result = replay_bag(day_run["out"] / "bag", tmp_path / "replayed", rate=0.0, glider=files)
+    assert result.published["/lbl/glider/attitude"] == samples
+    replayed = read_day(tmp_path / "replayed")
+    assert len(replayed.attitude) == samples
+    assert replayed.pose is not None and len(replayed.pose.time_s) > 50

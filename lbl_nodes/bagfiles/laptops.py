@@ -1,0 +1,57 @@
+"""Room: bagfiles (ROS-free). The laptops' own bags of a simulated day, as a field team brings
+them back: each laptop recorded its own ranging node's ``/lbl/ranges`` and ``/diagnostics``
+and nothing else (no truth, no glider attitude, no estimator outputs).
+
+:func:`laptop_bags` cuts them out of a simulated day's bag (the one recorder of the graph heard
+everything) with each message's own bytes, definition and log time, so the post-dive chain
+(``lbl merge``/``lbl smooth``/``lbl report`` with the glider's files) can be rehearsed exactly
+as after a real day.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from lbl_nodes.bagfiles.merge import BagSpan, check_compatible
+from lbl_nodes.bagfiles.read import decode, iter_messages, open_bag
+from lbl_nodes.bagfiles.write import write_bag
+from lbl_nodes.topics import TOPICS
+
+__all__ = ["laptop_bags"]
+
+_RECORDED = (TOPICS["ranges"], TOPICS["diagnostics"])
+
+
+def _node_of(connection: Any, log_ns: int, data: bytes) -> int | None:
+    """The ranging node a /lbl/ranges or /diagnostics message comes from (None: another
+    node's diagnostics, e.g. the estimator's or an emulator's)."""
+    message = decode(connection, log_ns, data)
+    if connection.topic == TOPICS["ranges"]:
+        return int(message.node_id)
+    names = {status.name.split(":")[0] for status in message.status}
+    if len(names) == 1 and (name := names.pop()).startswith("ranging_"):
+        return int(name.removeprefix("ranging_"))
+    return None
+
+
+def laptop_bags(day_bag: str | Path, out: str | Path, node_ids: tuple[int, ...]) -> list[Path]:
+    """Write ``out/laptop_<id>/`` for each node id: its ranges and its diagnostics from
+    ``day_bag`` (module docstring); the bags' paths.
+
+    Raises:
+        BagError: an unreadable day bag, or an output bag exists.
+    """
+    paths = [Path(out) / f"laptop_{node_id}" for node_id in node_ids]
+    with open_bag(day_bag) as readers:
+        connections = tuple(c for reader in readers for c in reader.connections)
+        specs = check_compatible([BagSpan(Path(day_bag), 0, 0, connections)])
+        topics = {topic: specs[topic] for topic in _RECORDED if topic in specs}
+        by_node: dict[int, list[tuple[str, int, bytes]]] = {n: [] for n in node_ids}
+        for connection, log_ns, data in iter_messages(readers, set(topics)):
+            node = _node_of(connection, log_ns, data)
+            if node in by_node:
+                by_node[node].append((connection.topic, log_ns, bytes(data)))
+    for node_id, path in zip(node_ids, paths, strict=True):
+        write_bag(path, topics, by_node[node_id])
+    return paths
