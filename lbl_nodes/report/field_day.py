@@ -25,7 +25,7 @@ from lbl_nodes.bagfiles.read import decode, iter_messages, open_bag, read_day
 from lbl_nodes.topics import TOPICS
 from sim.scenario import FieldDay
 
-__all__ = ["DEEP_M", "evaluate_day", "hms", "summary_text"]
+__all__ = ["DEEP_M", "evaluate_day", "hms", "summary_text", "track_rmse_m"]
 
 #: The report evaluates the dives below this depth (poor returns above it, Secs. 2.1 and 6), m.
 DEEP_M = 20.0
@@ -46,7 +46,7 @@ def _estimator_rejections(bag: Path) -> dict[str, int]:
     return last
 
 
-def _rmse_m(
+def track_rmse_m(
     recorded: Any, time_s: np.ndarray, north_m: np.ndarray, east_m: np.ndarray, deep: bool
 ) -> float | None:
     """RMS horizontal distance of a track to the truth, m; ``deep``: only while the glider is
@@ -80,8 +80,8 @@ def _rmses(recorded: Any, smoothed: Any | None) -> dict[str, float | None]:
     figures: dict[str, float | None] = {"ekf": None, "smoother": None}
     figures |= {f"{name}_below_20m": None for name in figures}
     for name, track in tracks.items():
-        figures[name] = _rmse_m(recorded, *track, deep=False)
-        figures[f"{name}_below_20m"] = _rmse_m(recorded, *track, deep=True)
+        figures[name] = track_rmse_m(recorded, *track, deep=False)
+        figures[f"{name}_below_20m"] = track_rmse_m(recorded, *track, deep=True)
     return figures
 
 

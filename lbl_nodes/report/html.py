@@ -19,6 +19,14 @@ the report's figures (Techy, Morgansen, Woolsey 2010):
 
 then a table of the figures: pings, valid, rejected by reason, ranges used, fixes, RMSE of the
 EKF and the smoother (truth only), duration, messages per topic. Times are UTC clock times.
+
+It tells the truth at a glance: an estimate is *observed* when a valid response lies within
+:data:`OBSERVED_WITHIN_S` of it; elsewhere (at the surface, between dives) the filter coasts on
+its model, and the page says so: the smoother's error is given where ranges exist, with the
+glider deeper than 20 m, and apart where there are none (never one figure over both); the
+coasting parts of the track are drawn grey and dotted, the unobserved spans shaded in the
+error and covariance figures. On a day without truth the headline gives the surfacing check
+(when the estimate has one) and the smoother's covariance where ranges exist.
 If the estimator cannot start (no static fix), the page still shows figures 1-3 and says why.
 
 A Foxglove layout is not part of this module (the bags open in Foxglove as they are).
@@ -37,12 +45,12 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from lbl_estimator.config import EstimatorConfig, load_config
-from lbl_estimator.constants import SURFACE_LOSS_DEPTH_M
+from lbl_estimator.constants import CYCLE_S, SURFACE_LOSS_DEPTH_M
 from lbl_estimator.errors import EstimationError, LblError
 from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
@@ -51,12 +59,26 @@ from lbl_estimator.types import Ping, Rejection, StateIndex
 from lbl_nodes.bagfiles.glider_files import HINT, GliderFiles, add_glider_arguments
 from lbl_nodes.bagfiles.read import RecordedDay, read_day
 
-__all__ = ["REPORT_FILE", "Report", "build_report", "main", "render_html", "write_report"]
+__all__ = [
+    "OBSERVED_WITHIN_S",
+    "REPORT_FILE",
+    "Report",
+    "SmootherErrors",
+    "build_report",
+    "main",
+    "observed",
+    "render_html",
+    "smoother_errors",
+    "write_report",
+]
 
 #: Name of the page written into DIR.
 REPORT_FILE = "report.html"
 #: Glider depth above which acoustic replies are poor (report Sec. 2.1), m.
 SHALLOW_DEPTH_M = SURFACE_LOSS_DEPTH_M
+#: An estimate is observed when a valid response is at most this far from it in time, s (three
+#: ranging cycles); elsewhere (at the surface, between dives) the filter coasts on its model.
+OBSERVED_WITHIN_S = 3.0 * CYCLE_S
 
 _PROG = "lbl report"
 _EKF = {"color": "tab:blue", "linestyle": "-", "label": "EKF"}
@@ -159,13 +181,44 @@ def _depth_at_pings(day: RecordedDay) -> np.ndarray | None:
     return np.interp([p.ping.time_s for p in day.pings], times, depths)
 
 
+def observed(day: RecordedDay, time_s: np.ndarray) -> np.ndarray:
+    """Which of ``time_s`` are observed: a valid response within OBSERVED_WITHIN_S."""
+    answered = sorted(p.ping.time_s for p in day.pings if p.valid)
+    padded = np.array([-np.inf, *answered, np.inf])
+    time_s = np.asarray(time_s, dtype=float)
+    k = np.searchsorted(padded, time_s)
+    nearest = np.minimum(time_s - padded[k - 1], padded[k] - time_s)
+    return nearest <= OBSERVED_WITHIN_S
+
+
+def _unobserved_spans(day: RecordedDay, time_s: np.ndarray) -> list[tuple[float, float]]:
+    """(start, end) s of the runs of ``time_s`` that are not observed."""
+    seen = observed(day, time_s)
+    spans, start = [], None
+    for t, known in zip(time_s, seen, strict=True):
+        if not known and start is None:
+            start = float(t)
+        elif known and start is not None:
+            spans.append((start, float(t)))
+            start = None
+    if start is not None:
+        spans.append((start, float(time_s[-1])))
+    return spans
+
+
+def _shade_unobserved(ax: Any, day: RecordedDay, time_s: np.ndarray) -> None:
+    for k, (start, end) in enumerate(_unobserved_spans(day, time_s)):
+        label = "no ranges: the estimate coasts" if k == 0 else None
+        ax.axvspan(*_dates([start, end]), color="tab:gray", alpha=0.2, label=label)
+
+
 def _response_figure(day: RecordedDay) -> bytes:
     depth = _depth_at_pings(day)
     figure, axes = _figure(1, 2, height=3.6, sharey=True)
     nodes = sorted({p.ping.beacon_id for p in day.pings})
     panels = [("All depths", np.ones(len(day.pings), dtype=bool))]
     if depth is not None:
-        panels.append((f"Glider below {SHALLOW_DEPTH_M:.0f} m", depth >= SHALLOW_DEPTH_M))
+        panels.append((f"Glider deeper than {SHALLOW_DEPTH_M:.0f} m", depth > SHALLOW_DEPTH_M))
     kinds = (
         ("valid response", "tab:green", lambda p: p.valid),
         ("no response", "tab:gray", lambda p: p.rejection_reason == Rejection.NO_RESPONSE.value),
@@ -214,10 +267,14 @@ def _track_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     overview, zoom = axes[0]
     n, e = StateIndex.NORTH, StateIndex.EAST
     fixes = result.fixes
+    seen = observed(day, result.smoothed.time_s)
     for ax in (overview, zoom):
         if day.truth is not None:
             ax.plot(day.truth.east_m, day.truth.north_m, **_TRUTH)
-        ax.plot(result.smoothed.x[:, e], result.smoothed.x[:, n], **_RTS)
+        ax.plot(*_split(result.smoothed, seen), **_RTS)
+        if not seen.all():
+            unseen = _split(result.smoothed, ~seen)
+            ax.plot(*unseen, color="tab:gray", linestyle=":", label="no ranges: coasting")
     zoom.plot([f.fix.east_m for f in fixes], [f.fix.north_m for f in fixes], **_FIXES)
     zoom.plot(result.filter.x[:, e], result.filter.x[:, n], **_EKF)
     if len(result.dead_reckoning):
@@ -241,11 +298,19 @@ def _track_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     return _png(figure)
 
 
-def _covariance_figure(result: EstimateResult) -> bytes:
+def _split(track: Any, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """East and north of ``track`` where ``keep``, NaN elsewhere (a broken line)."""
+    east = np.where(keep, track.x[:, StateIndex.EAST], np.nan)
+    north = np.where(keep, track.x[:, StateIndex.NORTH], np.nan)
+    return east, north
+
+
+def _covariance_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     figure, axes = _figure(height=3.4)
     ax = axes[0, 0]
     for track, style in ((result.filter, _EKF), (result.smoothed, _RTS)):
         ax.semilogy(_dates(track.time_s), np.trace(track.P, axis1=1, axis2=2), **style)
+    _shade_unobserved(ax, day, result.smoothed.time_s)
     ax.set(ylabel="tr(P)", title="Trace of the state covariance")
     _clock_axis(ax)
     ax.grid(True, which="both", alpha=0.3)
@@ -280,6 +345,7 @@ def _error_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     assert day.truth is not None
     figure, axes = _figure(height=3.4)
     ax = axes[0, 0]
+    _shade_unobserved(ax, day, result.smoothed.time_s)
     n, e = StateIndex.NORTH, StateIndex.EAST
     fixes = result.fixes
     t, error = position_error_m(
@@ -307,6 +373,58 @@ def _duration(seconds: float) -> str:
 
 def _metres(value: float | None) -> str:
     return "—" if value is None else f"{value:.2f} m"
+
+
+class SmootherErrors(NamedTuple):
+    """RMS planar error of the smoother against the truth, m (None: no such epoch): where
+    ranges exist, there while the glider is deeper than 20 m, and where there are none (at
+    the surface, between dives: the estimate coasts)."""
+
+    observed: float | None
+    deep: float | None
+    unobserved: float | None
+
+
+def smoother_errors(day: RecordedDay, result: EstimateResult) -> SmootherErrors | None:
+    """The smoother's errors split as :class:`SmootherErrors` says; None without truth."""
+    if day.truth is None:
+        return None
+    track = result.smoothed
+    t, error = position_error_m(
+        day.truth, track.time_s, track.x[:, StateIndex.NORTH], track.x[:, StateIndex.EAST]
+    )
+    seen = observed(day, t)
+    deep = seen.copy()
+    if day.attitude:
+        times = np.array([a.time_s for a in day.attitude])
+        deep &= np.interp(t, times, [a.depth_m for a in day.attitude]) > SHALLOW_DEPTH_M
+    else:
+        deep[:] = False
+
+    def rms(keep: np.ndarray) -> float | None:
+        return float(np.sqrt(np.mean(error[keep] ** 2))) if keep.any() else None
+
+    return SmootherErrors(rms(seen), rms(deep), rms(~seen))
+
+
+def _surfacing_text(summary: dict[str, Any]) -> str | None:
+    """The surfacing check's median, when the estimate has one (summary ``surfacing_check``)."""
+    check = summary.get("surfacing_check") or {}
+    errors = [dive["error_m"] for dive in check.get("dives", []) if "error_m" in dive]
+    if not errors:
+        return None
+    return f"surfacing check median {float(np.median(errors)):.1f} m over {len(errors)} dives"
+
+
+def _covariance_text(day: RecordedDay, result: EstimateResult) -> str | None:
+    """The smoother's median 1-sigma position (sqrt of P_NN + P_EE) where ranges exist."""
+    track = result.smoothed
+    seen = observed(day, track.time_s)
+    if not seen.any():
+        return None
+    sigma = np.sqrt(track.P[seen, StateIndex.NORTH, StateIndex.NORTH]
+                    + track.P[seen, StateIndex.EAST, StateIndex.EAST])  # fmt: skip
+    return f"smoother 1-sigma {float(np.median(sigma)):.1f} m (median, where ranges exist)"
 
 
 def _table(day: RecordedDay, result: EstimateResult | None) -> list[tuple[str, str]]:
@@ -340,12 +458,22 @@ def _table(day: RecordedDay, result: EstimateResult | None) -> list[tuple[str, s
                      f"{final['current_north_mps']:.3f} m/s, east "
                      f"{final['current_east_mps']:.3f} m/s"))  # fmt: skip
         truth = summary.get("truth")
-        if truth is not None:
+        errors = smoother_errors(day, result)
+        if truth is not None and errors is not None:
             rows += [
-                ("RMSE static fixes", _metres(truth["rmse_fixes_m"])),
-                ("RMSE EKF", _metres(truth["rmse_filter_m"])),
-                ("RMSE EKF + RTS smoother", _metres(truth["rmse_smoother_m"])),
-            ]
+                ("RMSE static fixes (where ranges exist by definition)",
+                 _metres(truth["rmse_fixes_m"])),
+                ("RMSE EKF + RTS smoother, where ranges exist", _metres(errors.observed)),
+                (f"RMSE EKF + RTS smoother, glider deeper than {SHALLOW_DEPTH_M:.0f} m",
+                 _metres(errors.deep)),
+                ("RMSE EKF + RTS smoother, no ranges (surface, coasting)",
+                 _metres(errors.unobserved)),
+                ("RMSE EKF, all epochs", _metres(truth["rmse_filter_m"])),
+            ]  # fmt: skip
+        for text in (_surfacing_text(summary), _covariance_text(day, result)):
+            if text is not None:
+                name, _, value = text.partition(" ")
+                rows.append((name.capitalize(), value))
     if day.duplicates_dropped:
         rows.append(("Duplicate records ignored", str(day.duplicates_dropped)))
     rows += [(f"Messages on {topic}", str(count))
@@ -363,9 +491,16 @@ def _headline(day: RecordedDay, result: EstimateResult | None, failure: str | No
     )
     if result is None:
         return f"{text}. No estimate: {failure}"
-    truth = result.summary.get("truth")
-    if truth is not None and truth["rmse_smoother_m"] is not None:
-        text += f", smoother error {truth['rmse_smoother_m']:.1f} m RMS against the truth"
+    errors = smoother_errors(day, result)
+    if errors is not None and errors.observed is not None:
+        text += f"; smoother error {errors.observed:.1f} m RMS where ranges exist"
+        if errors.deep is not None:
+            text += f" ({errors.deep:.1f} m with the glider deeper than {SHALLOW_DEPTH_M:.0f} m)"
+        if errors.unobserved is not None:
+            text += f", {errors.unobserved:.1f} m apart where there are none (the track coasts)"
+    else:
+        others = [_surfacing_text(result.summary), _covariance_text(day, result)]
+        text += "".join(f"; {other}" for other in others if other is not None)
     return text + "."
 
 
@@ -406,11 +541,17 @@ def build_report(
         figures += [
             ("Planar track: LS fixes, EKF, smoother, dead reckoning (cf. Fig. 12a-c)",
              _track_figure(day, result)),
-            ("Trace of the covariance (cf. Fig. 12d)", _covariance_figure(result)),
+            ("Trace of the covariance (cf. Fig. 12d); grey: no ranges",
+             _covariance_figure(day, result)),
             ("Speed through the water and current (cf. Fig. 12e)", _velocity_figure(day, result)),
         ]  # fmt: skip
         if day.truth is not None:
-            figures.append(("Error against the truth (cf. Fig. 8b)", _error_figure(day, result)))
+            figures.append(
+                (
+                    "Error against the truth (cf. Fig. 8b); grey: no ranges, the estimate coasts",
+                    _error_figure(day, result),
+                )
+            )
     start = _utc(day.start_s)
     return Report(
         title=f"LBL day {start:%Y-%m-%d} ({Path(bag).name})",

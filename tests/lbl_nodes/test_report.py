@@ -44,9 +44,11 @@ def test_report_table_figures(report: Report) -> None:
     table = dict(report.table)
     assert table["Pings"].startswith("300 (node 1: 100")
     assert table["Duration"] == "0 h 20 min"
-    smoother = float(table["RMSE EKF + RTS smoother"].removesuffix(" m"))
-    assert smoother < float(table["RMSE EKF"].removesuffix(" m")) < 5.0
-    assert "pings answered" in report.headline and "RMS" in report.headline
+    smoother = float(table["RMSE EKF + RTS smoother, where ranges exist"].removesuffix(" m"))
+    assert smoother < float(table["RMSE EKF, all epochs"].removesuffix(" m")) < 5.0
+    assert "RMSE EKF + RTS smoother, glider deeper than 20 m" in table
+    assert "pings answered" in report.headline and "where ranges exist" in report.headline
+    assert "below 20 m" not in render_html(report)
 
 
 @pytest.fixture(scope="module")

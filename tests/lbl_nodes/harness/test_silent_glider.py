@@ -19,9 +19,11 @@ import numpy as np
 import pytest
 from mcap_ros2.reader import read_ros2_messages
 
+from lbl_estimator.config import load_config
 from lbl_estimator.glider_dives import read_glider_files
 from lbl_estimator.logs import PING_COLUMNS
 from lbl_estimator.offline_cli import main as estimate_main
+from lbl_estimator.pipeline import estimate
 from lbl_nodes.bagfiles.glider_files import GliderFiles
 from lbl_nodes.bagfiles.laptops import laptop_bags
 from lbl_nodes.bagfiles.merge import main as merge_main
@@ -31,6 +33,7 @@ from lbl_nodes.harness.day import NODE_IDS
 from lbl_nodes.harness.in_process import run_field_day
 from lbl_nodes.nodes.simulated.glider import FILES_AFTER_SURFACING_S
 from lbl_nodes.replay import replay_bag
+from lbl_nodes.report.html import build_report, observed, smoother_errors
 from lbl_nodes.report.html import main as report_main
 from sim.glider import GliderParams
 from sim.scenario import FieldDay
@@ -255,3 +258,21 @@ def test_replay_publishes_the_glider_files_as_attitude(
     replayed = read_day(tmp_path / "replayed")
     assert len(replayed.attitude) == samples
     assert replayed.pose is not None and len(replayed.pose.time_s) > 50
+
+
+def test_the_report_headlines_errors_where_ranges_exist_and_the_surface_apart(
+    day_run: dict[str, Any],
+) -> None:
+    """The day ends 4 minutes after the glider surfaced: its track there is not observed."""
+    glider = GliderFiles((str(day_run["out"] / "glider"),))
+    report = build_report(day_run["out"] / "bag", glider=glider)
+    day, _ = glider.attach(read_day(day_run["out"] / "bag"))
+    result = estimate(day.estimator_pings(), day.attitude, load_config(None), day.truth)
+    errors = smoother_errors(day, result)
+    assert errors is not None and errors.observed is not None and errors.unobserved is not None
+    assert f"{errors.observed:.1f} m RMS where ranges exist" in report.headline
+    assert "apart where there are none" in report.headline
+    assert errors.observed < errors.unobserved
+    seen = observed(day, result.smoothed.time_s)
+    assert seen.any() and not seen.all()
+    assert any("glider deeper than 20 m" in name for name, _ in report.table)
