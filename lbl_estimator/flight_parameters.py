@@ -40,10 +40,13 @@ from lbl_estimator.readers.seaglider import DiveRecord, FlightModelParams
 __all__ = [
     "ROLL_BIN_DEG",
     "TRACK_MAX_GAP_S",
+    "DiveFlight",
     "FlightParameters",
     "TurnRateBin",
+    "by_dive",
     "flight_parameters",
     "turn_rate_by_roll",
+    "write_by_dive_csv",
     "write_flight_parameters_csv",
     "write_turn_rate_table_csv",
 ]
@@ -103,6 +106,50 @@ class TurnRateBin:
     roll_mean_deg: float
     turn_rate_mean_dps: float
     turn_rate_std_dps: float
+
+
+@dataclass(frozen=True, slots=True)
+class DiveFlight:
+    """One dive's flight parameters in brief: means over its samples with both the track's and
+    the model's values, and their RMS differences (m/s, deg; glide angles as magnitudes)."""
+
+    dive: int
+    samples: int
+    track_speed_mps: float
+    model_speed_mps: float
+    speed_rms_difference_mps: float
+    track_glide_angle_deg: float
+    model_glide_angle_deg: float
+    glide_angle_rms_difference_deg: float
+
+
+def by_dive(params: FlightParameters) -> tuple[DiveFlight, ...]:
+    """Per dive (in dive order): the track against the flight model (see DiveFlight)."""
+    both = np.isfinite(params.track_speed_mps) & np.isfinite(params.model_speed_mps)
+    both &= np.isfinite(params.track_glide_angle_deg) & np.isfinite(params.model_glide_angle_deg)
+    rows = []
+    for dive in np.unique(params.dive):
+        use = both & (params.dive == dive)
+        if not use.any():
+            continue
+        track_angle = np.abs(params.track_glide_angle_deg[use])
+        model_angle = np.abs(params.model_glide_angle_deg[use])
+        speed_difference = params.track_speed_mps[use] - params.model_speed_mps[use]
+        rows.append(
+            DiveFlight(
+                dive=int(dive),
+                samples=int(use.sum()),
+                track_speed_mps=float(np.mean(params.track_speed_mps[use])),
+                model_speed_mps=float(np.mean(params.model_speed_mps[use])),
+                speed_rms_difference_mps=float(np.sqrt(np.mean(speed_difference**2))),
+                track_glide_angle_deg=float(np.mean(track_angle)),
+                model_glide_angle_deg=float(np.mean(model_angle)),
+                glide_angle_rms_difference_deg=float(
+                    np.sqrt(np.mean((track_angle - model_angle) ** 2))
+                ),
+            )
+        )
+    return tuple(rows)
 
 
 def _checked_track(columns: dict[str, np.ndarray]) -> None:
@@ -260,3 +307,9 @@ def write_turn_rate_table_csv(path: str | Path, bins: Sequence[TurnRateBin]) -> 
     """The turn-rate lookup table, one row per phase and roll bin (NaN left empty)."""
     names = [field.name for field in fields(TurnRateBin)]
     _write_csv(path, names, ([getattr(b, name) for name in names] for b in bins))
+
+
+def write_by_dive_csv(path: str | Path, dives: Sequence[DiveFlight]) -> None:
+    """One row per dive (see DiveFlight)."""
+    names = [field.name for field in fields(DiveFlight)]
+    _write_csv(path, names, ([getattr(d, name) for name in names] for d in dives))

@@ -18,16 +18,38 @@ import dataclasses
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
 
 from lbl_estimator.errors import LblError
+from lbl_estimator.flight_parameters import (
+    FlightParameters,
+    by_dive,
+    flight_parameters,
+    turn_rate_by_roll,
+    write_by_dive_csv,
+    write_flight_parameters_csv,
+    write_turn_rate_table_csv,
+)
 from lbl_estimator.glider_dives import GliderRecord, coverage_problem, read_glider_files
-from lbl_estimator.types import AttitudeSample
+from lbl_estimator.pipeline import Track
+from lbl_estimator.types import AttitudeSample, StateIndex
 from lbl_nodes.bagfiles.read import RecordedDay
 from lbl_nodes.bagfiles.typestore import lbl_typestore
 from lbl_nodes.bagfiles.write import header, serialize, time_ns
 
-__all__ = ["HINT", "GliderFiles", "add_glider_arguments", "attitude_messages"]
+__all__ = [
+    "FLIGHT_FILES",
+    "HINT",
+    "GliderFiles",
+    "add_glider_arguments",
+    "attitude_messages",
+    "track_flight",
+    "write_flight_files",
+]
 
+#: The flight-parameter files ``lbl smooth --glider`` writes into DIR: one row per glider
+#: sample, one per dive, the turn-rate table by roll (descents and climbs apart).
+FLIGHT_FILES = ("flight_parameters.csv", "flight_by_dive.csv", "turn_rate_by_roll.csv")
 #: What to do when a bag has no attitude (a real day's bag never has).
 HINT = "--glider PATH... (their .eng + .log or .nc files, or the folder of them)"
 
@@ -128,3 +150,26 @@ def attitude_messages(samples: Iterable[AttitudeSample]) -> list[tuple[int, byte
         )
         for sample in samples
     ]
+
+
+def track_flight(record: GliderRecord, track: Track) -> FlightParameters:
+    """The flight parameters of the glider's samples along a smoothed track (its velocity
+    through the water: over ground minus its current estimate; :mod:`lbl_estimator.
+    flight_parameters`)."""
+    x = track.x
+    return flight_parameters(
+        record,
+        track.time_s,
+        x[:, StateIndex.NORTH],
+        x[:, StateIndex.EAST],
+        current_north_mps=x[:, StateIndex.CURRENT_NORTH],
+        current_east_mps=x[:, StateIndex.CURRENT_EAST],
+    )
+
+
+def write_flight_files(folder: str | Path, params: FlightParameters) -> None:
+    """Write :data:`FLIGHT_FILES` into ``folder``."""
+    per_sample, per_dive, by_roll = (Path(folder) / name for name in FLIGHT_FILES)
+    write_flight_parameters_csv(per_sample, params)
+    write_by_dive_csv(per_dive, by_dive(params))
+    write_turn_rate_table_csv(by_roll, turn_rate_by_roll(params))

@@ -11,7 +11,13 @@ reckoning) and writes what ``lbl estimate`` writes (:mod:`lbl_estimator.outputs`
 smoothed.csv, fixes.csv, summary.json, atomically) plus a new bag ``DIR/smoothed_bag/``:
 
 - ``/lbl/smoothed/pose`` geometry_msgs/PoseWithCovarianceStamped, one per filter epoch;
-- ``/lbl/smoothed/path`` nav_msgs/Path, once, stamped at the last epoch, all the poses.
+- ``/lbl/smoothed/path`` nav_msgs/Path, once, stamped at the last epoch, all the poses;
+
+and with ``--glider`` the glider's flight parameters along the smoothed track
+(:data:`~lbl_nodes.bagfiles.glider_files.FLIGHT_FILES`: speed through the water and glide-path
+angle from the track against the Seaglider flight model from pitch, vertical speed and the
+dive's ``$HD_A``/``$HD_B``/``$HD_C``/``$RHO``, per sample and per dive; the compass turn rate
+binned by roll for descents and climbs; report Secs. 1, 6, 7, Fig. 12f).
 
 Frames as the estimator node's: ``map`` is REP 103 ENU, x = east, y = north, z = −depth (the
 attitude depth at the epoch; variance 0.01 m², or z = 0 with variance 1e6 when unknown),
@@ -39,7 +45,13 @@ from lbl_estimator.outputs import write_result
 from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.preprocess import AttitudeTrack
 from lbl_estimator.types import AttitudeSample
-from lbl_nodes.bagfiles.glider_files import HINT, GliderFiles, add_glider_arguments
+from lbl_nodes.bagfiles.glider_files import (
+    HINT,
+    GliderFiles,
+    add_glider_arguments,
+    track_flight,
+    write_flight_files,
+)
 from lbl_nodes.bagfiles.read import read_day
 from lbl_nodes.bagfiles.typestore import SMOOTHED_TOPICS, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, header, serialize, time_ns, write_bag
@@ -103,8 +115,9 @@ def smooth_bag(
     """
     config = load_config(config_path)
     day = read_day(bag)
+    record = None
     if glider is not None:
-        day, _ = glider.attach(day)
+        day, record = glider.attach(day)
     if not day.attitude:
         raise LblError(f"{bag}: no glider attitude in the bag; give the glider's files: {HINT}")
     result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
@@ -115,10 +128,13 @@ def smooth_bag(
         "duplicates_dropped": day.duplicates_dropped,
     }
     result = dataclasses.replace(result, summary=summary)
+    flight = None if record is None else track_flight(record, result.smoothed)
     try:
         target = write_result(result, out_dir, force=force)
     except FileExistsError as err:
         raise LblError(str(err)) from err
+    if flight is not None:
+        write_flight_files(target, flight)
     topics = {topic: TopicSpec(msgtype) for topic, msgtype in SMOOTHED_TOPICS.items()}
     messages = smoothed_messages(result.smoothed, day.attitude, config.attitude_max_gap_s)
     write_bag(target / SMOOTHED_BAG, topics, messages)

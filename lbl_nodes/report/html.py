@@ -15,7 +15,10 @@ the report's figures (Techy, Morgansen, Woolsey 2010):
    estimator's ``/lbl/pose`` and the truth when recorded (Fig. 12a-c);
 5. tr(P) of the EKF and the smoother (Fig. 12d);
 6. flow-relative speed and current estimates (Fig. 12e);
-7. planar error against the truth, simulated days only (Fig. 8b);
+7. with the glider's files: its flight parameters along the smoothed track, speed through the
+   water and glide-path angle against the Seaglider flight model, turn rate against roll
+   (Fig. 12f; per dive in the table);
+8. planar error against the truth, simulated days only (Fig. 8b);
 
 then a table of the figures: pings, valid, rejected by reason, ranges used, fixes, RMSE of the
 EKF and the smoother (truth only), duration, messages per topic. Times are UTC clock times.
@@ -52,11 +55,17 @@ import numpy as np
 from lbl_estimator.config import EstimatorConfig, load_config
 from lbl_estimator.constants import CYCLE_S, SURFACE_LOSS_DEPTH_M
 from lbl_estimator.errors import EstimationError, LblError
+from lbl_estimator.flight_parameters import (
+    DiveFlight,
+    FlightParameters,
+    by_dive,
+    turn_rate_by_roll,
+)
 from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
 from lbl_estimator.types import Ping, Rejection, StateIndex
-from lbl_nodes.bagfiles.glider_files import HINT, GliderFiles, add_glider_arguments
+from lbl_nodes.bagfiles.glider_files import HINT, GliderFiles, add_glider_arguments, track_flight
 from lbl_nodes.bagfiles.read import RecordedDay, read_day
 
 __all__ = [
@@ -341,6 +350,36 @@ def _velocity_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     return _png(figure)
 
 
+def _flight_figure(flight: FlightParameters) -> bytes:
+    """Speed through the water and glide-path angle (track and model) over time; the compass
+    turn rate against roll, descents and climbs apart, with the table's bin means."""
+    figure, axes = _figure(1, 3, height=3.8)
+    speed, angle, turn = axes[0]
+    times = _dates(flight.time_s)
+    speed.plot(times, flight.track_speed_mps, ".", color="tab:red", ms=3, label="track")
+    speed.plot(times, flight.model_speed_mps, ".", color="tab:blue", ms=3, label="flight model")
+    speed.set(ylabel="speed through the water (m/s)", title="Speed")
+    angle.plot(times, flight.track_glide_angle_deg, ".", color="tab:red", ms=3, label="track")
+    angle.plot(times, flight.model_glide_angle_deg, ".", color="tab:blue", ms=3,
+               label="flight model")  # fmt: skip
+    angle.set(ylabel="glide-path angle (deg, climbing +)", title="Glide-path angle")
+    for ax in (speed, angle):
+        _clock_axis(ax)
+    bins = turn_rate_by_roll(flight)
+    for phase, color in (("descent", "tab:green"), ("climb", "tab:orange")):
+        mine = [b for b in bins if b.phase == phase]
+        if mine:
+            turn.plot([b.roll_mean_deg for b in mine], [b.turn_rate_mean_dps for b in mine],
+                      "o-", color=color, label=f"{phase} (bin means)")  # fmt: skip
+    turn.plot(flight.roll_deg, flight.turn_rate_dps, ".", color="tab:gray", ms=2, label="samples")
+    turn.set(xlabel="roll (deg, starboard down +)", ylabel="turn rate (deg/s)",
+             title="Turn rate against roll")  # fmt: skip
+    for ax in (speed, angle, turn):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize="small")
+    return _png(figure)
+
+
 def _error_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     assert day.truth is not None
     figure, axes = _figure(height=3.4)
@@ -517,10 +556,12 @@ def build_report(
     require_matplotlib()
     config = load_config(config_path)
     day = read_day(bag)
+    record = None
     if glider is not None:
-        day, _ = glider.attach(day)
+        day, record = glider.attach(day)
     result: EstimateResult | None = None
     failure: str | None = None
+    flight_rows: tuple[DiveFlight, ...] = ()
     if not day.attitude:
         failure = f"the bag has no glider attitude (depth, compass) records; give {HINT}"
     else:
@@ -545,6 +586,12 @@ def build_report(
              _covariance_figure(day, result)),
             ("Speed through the water and current (cf. Fig. 12e)", _velocity_figure(day, result)),
         ]  # fmt: skip
+        if record is not None:
+            flight = track_flight(record, result.smoothed)
+            figures.append(("The glider's flight: speed through the water and glide-path angle "
+                            "from the track against the flight model; turn rate against roll "
+                            "(cf. Fig. 12f)", _flight_figure(flight)))  # fmt: skip
+            flight_rows = by_dive(flight)
         if day.truth is not None:
             figures.append(
                 (
@@ -553,11 +600,25 @@ def build_report(
                 )
             )
     start = _utc(day.start_s)
+    table = _table(day, result)
+    for dive in flight_rows:
+        table.append(
+            (
+                f"Dive {dive.dive}: speed through the water, track / model",
+                f"{dive.track_speed_mps:.3f} / {dive.model_speed_mps:.3f} m/s (RMS difference "
+                f"{dive.speed_rms_difference_mps:.3f} m/s, {dive.samples} samples)",
+            )
+        )
+        table.append((
+            f"Dive {dive.dive}: glide-path angle, track / model",
+            f"{dive.track_glide_angle_deg:.1f} / {dive.model_glide_angle_deg:.1f} deg (RMS "
+            f"difference {dive.glide_angle_rms_difference_deg:.1f} deg)",
+        ))  # fmt: skip
     return Report(
         title=f"LBL day {start:%Y-%m-%d} ({Path(bag).name})",
         headline=_headline(day, result, failure),
         figures=tuple(figures),
-        table=tuple(_table(day, result)),
+        table=tuple(table),
     )
 
 

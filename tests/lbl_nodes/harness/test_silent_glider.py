@@ -8,6 +8,7 @@ One 25-minute day on a 40 m dive profile (one whole dive, its surfacing and the 
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 from collections import defaultdict
@@ -24,7 +25,7 @@ from lbl_estimator.glider_dives import read_glider_files
 from lbl_estimator.logs import PING_COLUMNS
 from lbl_estimator.offline_cli import main as estimate_main
 from lbl_estimator.pipeline import estimate
-from lbl_nodes.bagfiles.glider_files import GliderFiles
+from lbl_nodes.bagfiles.glider_files import FLIGHT_FILES, GliderFiles
 from lbl_nodes.bagfiles.laptops import laptop_bags
 from lbl_nodes.bagfiles.merge import main as merge_main
 from lbl_nodes.bagfiles.read import read_day
@@ -276,3 +277,28 @@ def test_the_report_headlines_errors_where_ranges_exist_and_the_surface_apart(
     seen = observed(day, result.smoothed.time_s)
     assert seen.any() and not seen.all()
     assert any("glider deeper than 20 m" in name for name, _ in report.table)
+
+
+def test_flight_parameters_per_dive_as_csv_and_in_the_report(
+    day_run: dict[str, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The simulated glider flies at 0.3 m/s through the water horizontally (its profile) and
+    descends at 0.068 m/s: the track's speed through the water is about sqrt(0.3² + 0.068²)."""
+    bag, files = str(day_run["out"] / "bag"), str(day_run["out"] / "glider")
+    out = tmp_path / "smoothed"
+    assert smooth_main([bag, "--out", str(out), "--glider", files]) == 0
+    capsys.readouterr()
+    assert all((out / name).exists() for name in FLIGHT_FILES)
+    with (out / "flight_by_dive.csv").open(encoding="utf-8") as handle:
+        (dive,) = list(csv.DictReader(handle))
+    assert dive["dive"] == "1" and int(dive["samples"]) > 10
+    expected = float(np.hypot(DIVE.speed_mps, DIVE.descent_rate_mps))
+    assert float(dive["track_speed_mps"]) == pytest.approx(expected, abs=0.05)
+    glide_deg = float(np.degrees(np.arctan2(DIVE.descent_rate_mps, DIVE.speed_mps)))
+    assert float(dive["track_glide_angle_deg"]) == pytest.approx(glide_deg, abs=3.0)
+    with (out / "turn_rate_by_roll.csv").open(encoding="utf-8") as handle:
+        phases = {row["phase"] for row in csv.DictReader(handle)}
+    assert phases == {"descent", "climb"}
+    report = build_report(bag, glider=GliderFiles((files,)))
+    assert any("Fig. 12f" in caption for caption, _ in report.figures)
+    assert any(name.startswith("Dive 1: speed through the water") for name, _ in report.table)
