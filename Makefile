@@ -27,9 +27,18 @@ test: lint
 	$(BIN)/python -m pytest
 
 # One simulated hour of the Port Susan day through the whole node graph (lbl field-day):
-# bags/demo/bag/ (MCAP), bags/demo/report/report.html, bags/demo/summary.json.
+# bags/demo/bag/ (MCAP), bags/demo/glider/ (the glider's dive files, written at its surfacing),
+# bags/demo/report/report.html, bags/demo/summary.json; it prints the live estimate (ranges
+# only: the glider is silent under water) and the post-dive track (bag + glider files). Then
+# the day post-processed as a field team would: the three laptops' bags (ranges and
+# diagnostics only), merged, smoothed and reported with the glider's files.
+DEMO := bags/demo
 demo: venv
-	$(BIN)/lbl field-day --hours 1 --seed 0 --out bags/demo --force
+	$(BIN)/lbl field-day --hours 1 --seed 0 --out $(DEMO) --force
+	$(BIN)/python -m lbl_nodes.bagfiles.laptops $(DEMO)/bag --out $(DEMO)/laptops
+	$(BIN)/lbl merge $(DEMO)/laptops/laptop_1 $(DEMO)/laptops/laptop_2 $(DEMO)/laptops/laptop_3 --out $(DEMO)/merged
+	$(BIN)/lbl smooth $(DEMO)/merged --glider $(DEMO)/glider --config $(DEMO)/config/estimator_config.yaml --out $(DEMO)/post_dive
+	$(BIN)/lbl report $(DEMO)/merged --glider $(DEMO)/glider --config $(DEMO)/config/estimator_config.yaml --out $(DEMO)/post_dive
 
 bench: venv
 	for script in bench/*.py; do $(BIN)/python $$script || exit 1; done

@@ -10,15 +10,18 @@ as after a real day.
 
 from __future__ import annotations
 
+import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
+from lbl_estimator.errors import LblError
 from lbl_nodes.bagfiles.merge import BagSpan, check_compatible
 from lbl_nodes.bagfiles.read import decode, iter_messages, open_bag
 from lbl_nodes.bagfiles.write import write_bag
 from lbl_nodes.topics import TOPICS
 
-__all__ = ["laptop_bags"]
+__all__ = ["laptop_bags", "main"]
 
 _RECORDED = (TOPICS["ranges"], TOPICS["diagnostics"])
 
@@ -55,3 +58,28 @@ def laptop_bags(day_bag: str | Path, out: str | Path, node_ids: tuple[int, ...])
     for node_id, path in zip(node_ids, paths, strict=True):
         write_bag(path, topics, by_node[node_id])
     return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m lbl_nodes.bagfiles.laptops DAY_BAG --out DIR``: the three laptops' bags."""
+    parser = argparse.ArgumentParser(
+        prog="lbl_nodes.bagfiles.laptops",
+        description="Cut each laptop's own bag (its node's /lbl/ranges and /diagnostics) out "
+        "of a simulated day's bag, as a field team brings them back.",
+        epilog="Writes DIR/laptop_1/, laptop_2/, laptop_3/. Errors: one line, exit status 2.",
+    )
+    parser.add_argument("bag", metavar="DAY_BAG", help="the simulated day's bag")
+    parser.add_argument("--out", metavar="DIR", required=True, help="folder of the new bags")
+    parser.add_argument("--nodes", type=int, nargs="+", default=[1, 2, 3], help="node ids")
+    args = parser.parse_args(argv)
+    try:
+        paths = laptop_bags(args.bag, args.out, tuple(args.nodes))
+    except LblError as err:
+        print(f"{parser.prog}: {err}", file=sys.stderr)
+        return 2
+    print("wrote " + ", ".join(f"{path}/" for path in paths))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
