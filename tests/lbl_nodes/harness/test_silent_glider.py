@@ -16,6 +16,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import h5py
 import numpy as np
 import pytest
 from mcap_ros2.reader import read_ros2_messages
@@ -176,6 +177,10 @@ def test_estimate_takes_the_glider_files_as_attitude(
 def _bad_copy(source: Path, folder: Path, damage: str) -> Path:
     """The dive's files copied into ``folder`` and damaged as ``damage`` says."""
     folder.mkdir()
+    if damage == "nc without the variables":
+        with h5py.File(folder / "p5610001.nc", "w") as nc:
+            nc.create_dataset("temperature", data=np.zeros(3))
+        return folder
     for path in source.iterdir():
         shutil.copy(path, folder / path.name)
     eng = folder / "p5610001.eng"
@@ -201,8 +206,9 @@ def _bad_copy(source: Path, folder: Path, damage: str) -> Path:
         ("truncated", [], "p5610001.eng"),
         ("column missing", [], "p5610001.eng"),
         ("none", ["--glider-clock-offset", "86400"], "no overlap"),
+        ("nc without the variables", [], "p5610001.nc"),
     ],
-    ids=["truncated", "column-missing", "times-not-overlapping"],
+    ids=["truncated", "column-missing", "times-not-overlapping", "nc-without-variables"],
 )
 def test_bad_glider_files_one_line_exit_2_nothing_written(
     day_run: dict[str, Any],
