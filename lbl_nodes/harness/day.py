@@ -278,7 +278,8 @@ def field_day_from_args(
     hours: float | None, dives: int, glider_log: str | None, seed: int
 ) -> FieldDay:
     """The day of the command line: ``hours`` (if given) sets the length, else ``dives``
-    cycles of the profile, or the whole ``glider_log`` record (``hours`` may shorten it)."""
+    cycles of the profile, or the whole ``glider_log`` record (``hours`` may shorten it),
+    dated with the record's own date (its ``%start`` on UTC, the glider clock taken as UTC)."""
     if glider_log is not None:
         dive = load_dive(glider_log)
         offset = math.ceil(float(dive.time_s[0]))
@@ -286,7 +287,8 @@ def field_day_from_args(
         duration = available if hours is None else hours * 3600.0
         if duration > available:
             raise ConfigError("--hours", f"{glider_log} covers {available:.0f} s of flight only")
-        return FieldDay(duration, seed, eng_path=glider_log, glider_offset_s=float(offset))
+        start_s = dive.start_utc.timestamp() + offset  # the dive's own date
+        return FieldDay(duration, seed, start_s, eng_path=glider_log, glider_offset_s=float(offset))
     day = FieldDay(1.0, seed)
     duration = hours * 3600.0 if hours is not None else dives * day.dive_cycle_s()
     return dataclasses.replace(day, duration_s=duration)

@@ -21,7 +21,9 @@ dive's surfacing (its last surface GPS fix is taken by then) it writes that dive
 sg561 samples, on the glider's clock ``glider_clock_offset_s`` ahead of UTC, compass minus
 ``magnetic_variation_deg``, noisy surface fixes), dated with the simulated day's date (trajectory
 time 0 is UTC ``sim_start_time_s - trajectory_offset_s``). Dives that surfaced before the run
-started or after it ended are not written. Only with ``live_attitude`` (for the tests of that
+started or after it ended are not written. A flown real dive (``trajectory: seaglider``) keeps
+its own files: its ``.eng`` and ``.log`` are copied there when the run reaches the record's end
+(the surfacing), as they are. Only with ``live_attitude`` (for the tests of that
 path) does it also publish ``lbl_msgs/GliderAttitude`` on ``/lbl/glider/attitude`` every
 ``attitude_interval_s`` (compass noise added).
 
@@ -41,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import shutil
 import sys
 from collections import Counter, deque
 from pathlib import Path
@@ -189,11 +192,13 @@ class GliderNode(Node):
         self.create_service(Interrogate, TOPICS["interrogate"], self._on_interrogate)
         self.attitude_ns = s_to_ns(config.attitude_interval_s)
         self.truth_ns = s_to_ns(config.truth_interval_s)
+        real = config.trajectory == "seaglider"
         self.dives_to_write: deque[SimulatedDive] = deque(
             dive
             for dive in (dives_of(self.trajectory, _SURFACE_DEPTH_M) if config.files_dir else ())
-            if dive.end_s >= config.trajectory_offset_s
+            if dive.end_s >= config.trajectory_offset_s and not real
         )
+        self.real_files_due = real and bool(config.files_dir)
         self.dive_files_written = 0
         self.participant = SimParticipant(
             self, config.sim_participant, self._on_step, ready=self.ready, in_process=in_process
@@ -209,6 +214,15 @@ class GliderNode(Node):
     def _write_surfaced_dives(self, trajectory_s: float) -> None:
         """Write the files of every dive that surfaced FILES_AFTER_SURFACING_S ago."""
         config = self.config
+        if self.real_files_due and trajectory_s >= float(self.trajectory.time_s[-1]) - 1.0:
+            self.real_files_due = False
+            folder = Path(config.files_dir)
+            folder.mkdir(parents=True, exist_ok=True)
+            eng = Path(config.eng_path)
+            for path in (eng, eng.with_suffix(".log")):
+                if path.exists():
+                    shutil.copy(path, folder / path.name)
+            self.dive_files_written += 1
         while self.dives_to_write and (
             trajectory_s >= self.dives_to_write[0].end_s + FILES_AFTER_SURFACING_S
         ):

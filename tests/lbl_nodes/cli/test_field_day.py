@@ -4,11 +4,13 @@ there), and an existing output folder refused without ``--force``."""
 from __future__ import annotations
 
 import json
+from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
 from mcap_ros2.reader import read_ros2_messages
 
+from lbl_estimator.readers.seaglider import load_dive
 from lbl_nodes.cli.field_day import main
 
 pytestmark = pytest.mark.graph
@@ -40,6 +42,11 @@ def test_cli_flies_a_real_seaglider_dive(
     depths = [m.depth_m for m in truth]
     assert len(truth) == 360 // 5 + 1
     assert 0.0 <= min(depths) < max(depths) <= 100.0  # sg561 dive 2 went to 99 m
+    start = load_dive(eng).start_utc
+    first = truth[0].header.stamp.sec  # type: ignore[attr-defined]
+    assert datetime.fromtimestamp(first, UTC).date() == start.date()  # the dive's own date
+    assert 0.0 <= first - start.timestamp() < 60.0
+    assert not any((out / "glider").glob("*"))  # still under water when the day ended
 
 
 def test_cli_refuses_an_existing_output_without_force(tmp_path: Path) -> None:
