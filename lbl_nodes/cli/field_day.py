@@ -13,9 +13,8 @@ in DIR: the bag, ``glider/`` (the glider's dive files, written at each surfacing
 it is silent unless ``--live-attitude``), ``report/report.html`` and ``summary.json`` (from the
 bag and ``glider/``, as a field team would post-process the day), ``config/``, ``logs/``); a
 previous DIR is replaced with ``--force``. A progress line on stderr shows simulated time,
-pings and the
-current estimate; the summary (pings, rejections by reason, RMSE of the EKF and the smoother
-against the truth, wall time, speed-up) is printed at the end.
+pings and the current estimate; the summary (pings, rejections by reason, RMSE of the live EKF
+and of the post-dive smoother against the truth, wall time, speed-up) is printed at the end.
 """
 
 from __future__ import annotations

@@ -6,8 +6,7 @@ the bag and the glider's dive files, as a field team would, for the RMSE of the 
 the post-dive smoother against the truth, all day and while the glider is deeper than
 :data:`DEEP_M` (its files' depth), as the report evaluates its dives (Sec. 6). Without any
 attitude (no dive surfaced yet) there is no post-dive track: its figures are None.
-:func:`summary_text` prints a
-summary on one screen.
+:func:`summary_text` prints a summary on one screen.
 """
 
 from __future__ import annotations
@@ -69,7 +68,7 @@ def track_rmse_m(
 
 def _rmses(recorded: Any, smoothed: Any | None) -> dict[str, float | None]:
     """RMSE of the live EKF (its poses) and of the RTS smoother (None: no post-dive track),
-    all day and below 20 m."""
+    all day and with the glider deeper than 20 m."""
     tracks = {}
     if smoothed is not None:
         north, east = smoothed.x[:, StateIndex.NORTH], smoothed.x[:, StateIndex.EAST]
@@ -128,9 +127,9 @@ def summary_text(summary: dict[str, Any]) -> str:
         "  rejected by node " + _reasons(summary["rejected_by_node"]),
         "  rejected by est. " + _reasons(summary["rejected_by_estimator"]),
         f"  poses            {summary['poses']}",
-        f"  RMSE to truth    EKF (live) {_metres(rmse['ekf'])}, smoother "
-        f"{_metres(rmse['smoother'])}; below 20 m: EKF {_metres(rmse['ekf_below_20m'])}, "
-        f"smoother {_metres(rmse['smoother_below_20m'])}",
+        f"  RMSE to truth    live EKF {_metres(rmse['ekf'])} (glider deeper than 20 m "
+        f"{_metres(rmse['ekf_below_20m'])}); post-dive smoother (bag + glider files) "
+        f"{_metres(rmse['smoother'])} (deeper than 20 m {_metres(rmse['smoother_below_20m'])})",
         f"  wall time        {summary['wall_s']:.1f} s ({summary['speedup']:.0f}x real time); "
         f"graph {summary['graph_wall_s']:.1f} s ({summary['speedup_graph']:.0f}x), "
         f"{summary['steps']} steps",

@@ -9,7 +9,7 @@ the report's figures (Techy, Morgansen, Woolsey 2010):
 
 1. round-trip times per node, raw and after the screens (lockout, window, difference
    filter) (Fig. 2);
-2. valid responses and no responses per node, all depths and below 20 m (Fig. 10);
+2. valid responses and no responses per node, all depths and glider deeper than 20 m (Fig. 10);
 3. glider depth over time (Fig. 11b);
 4. planar track: static LS fixes, EKF, EKF + RTS, dead reckoning, the nodes, the live
    estimator's ``/lbl/pose`` and the truth when recorded (Fig. 12a-c);
