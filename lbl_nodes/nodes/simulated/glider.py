@@ -22,10 +22,12 @@ sg561 samples, on the glider's clock ``glider_clock_offset_s`` ahead of UTC, com
 ``magnetic_variation_deg``, noisy surface fixes), dated with the simulated day's date (trajectory
 time 0 is UTC ``sim_start_time_s - trajectory_offset_s``). Dives that surfaced before the run
 started or after it ended are not written. A flown real dive (``trajectory: seaglider``) keeps
-its own files: its ``.eng`` and ``.log`` are copied there when the run reaches the record's end
-(the surfacing), as they are. Only with ``live_attitude`` (for the tests of that
-path) does it also publish ``lbl_msgs/GliderAttitude`` on ``/lbl/glider/attitude`` every
-``attitude_interval_s`` (compass noise added).
+its own files: its ``.eng`` and ``.log`` are copied there, as they are, when the run reaches
+the record's end (the surfacing). The harness keeps 60 s of trajectory beyond a run, so a run
+of a whole record stops that much short of it today and no file is copied: post-process such
+a day with the dive's own files (``--glider p5610002.eng p5610002.log``). Only with
+``live_attitude`` (for the tests of that path) does it also publish ``lbl_msgs/GliderAttitude``
+on ``/lbl/glider/attitude`` every ``attitude_interval_s`` (compass noise added).
 
 ``/diagnostics`` in phase 1 of the first step at or after each multiple of
 ``diagnostics_period_s`` of simulated time (stamped with it), status ``glider: simulated
