@@ -151,6 +151,9 @@ def test_dives_of_finds_each_complete_dive_of_a_day() -> None:
     trajectory = GliderTrajectory.simulate(params, current, 2.5 * params.cycle_s, seed=0)
     dives = dives_of(trajectory)
     assert [d.dive_number for d in dives] == [1, 2]  # the third is still under water at the end
+    below_1m_s = 1.0 / params.descent_rate_mps  # a dive starts where the glider passes 1 m
     for number, found in enumerate(dives):
-        assert found.start_s == pytest.approx(number * params.cycle_s, abs=1.0)
-        assert found.end_s == pytest.approx(number * params.cycle_s + params.dive_s, abs=1.0)
+        assert found.start_s == pytest.approx(number * params.cycle_s + below_1m_s, abs=1.0)
+        assert found.end_s == pytest.approx(
+            number * params.cycle_s + params.dive_s - below_1m_s, abs=1.0
+        )
