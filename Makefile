@@ -33,12 +33,14 @@ test: lint
 # the day post-processed as a field team would: the three laptops' bags (ranges and
 # diagnostics only), merged, smoothed and reported with the glider's files.
 DEMO := bags/demo
+FIELD_TEAM := bags/demo_field_team
 demo: venv
 	$(BIN)/lbl field-day --hours 1 --seed 0 --out $(DEMO) --force
-	$(BIN)/python -m lbl_nodes.bagfiles.laptops $(DEMO)/bag --out $(DEMO)/laptops
-	$(BIN)/lbl merge $(DEMO)/laptops/laptop_1 $(DEMO)/laptops/laptop_2 $(DEMO)/laptops/laptop_3 --out $(DEMO)/merged
-	$(BIN)/lbl smooth $(DEMO)/merged --glider $(DEMO)/glider --config $(DEMO)/config/estimator_config.yaml --out $(DEMO)/post_dive
-	$(BIN)/lbl report $(DEMO)/merged --glider $(DEMO)/glider --config $(DEMO)/config/estimator_config.yaml --out $(DEMO)/post_dive
+	rm -rf $(FIELD_TEAM)
+	$(BIN)/python -m lbl_nodes.bagfiles.laptops $(DEMO)/bag --out $(FIELD_TEAM)/laptops
+	$(BIN)/lbl merge $(FIELD_TEAM)/laptops/laptop_1 $(FIELD_TEAM)/laptops/laptop_2 $(FIELD_TEAM)/laptops/laptop_3 --out $(FIELD_TEAM)/merged
+	$(BIN)/lbl smooth $(FIELD_TEAM)/merged --glider $(DEMO)/glider --config $(DEMO)/config/estimator_config.yaml --out $(FIELD_TEAM)/post_dive
+	$(BIN)/lbl report $(FIELD_TEAM)/merged --glider $(DEMO)/glider --config $(DEMO)/config/estimator_config.yaml --out $(FIELD_TEAM)/post_dive
 
 bench: venv
 	for script in bench/*.py; do $(BIN)/python $$script || exit 1; done

@@ -28,12 +28,14 @@ import numpy as np
 import numpy.typing as npt
 
 from lbl_estimator.errors import ConfigError, InputError, LblError
-from lbl_estimator.logs import cell_number, csv_rows
+from lbl_estimator.readers.csv_logs import cell_number, csv_rows
 
 __all__ = [
     "CTD_COLUMNS",
     "CTD_LIMITS",
     "MACKENZIE_VALIDITY",
+    "MIN_DEPTH_STEP_M",
+    "PLAUSIBLE_SPEED_MPS",
     "ConstantSoundSpeed",
     "SoundSpeedDomainError",
     "SoundSpeedEquation",
@@ -55,6 +57,16 @@ MACKENZIE_VALIDITY = {
 
 #: Columns a CTD table must have (header line of the CSV file).
 CTD_COLUMNS = ("depth_m", "temperature_c", "salinity_psu")
+
+#: Smallest depth step of a profile, m (a CTD cast is binned far coarser; a step of 1e-320 m
+#: made the sound-speed gradient infinite).
+MIN_DEPTH_STEP_M = 1e-3
+
+#: Speeds of sound accepted anywhere (a constant, a profile's speeds, a survey's table), m/s:
+#: natural waters span about 1400-1650 m/s (fresh at 0 °C to the deep sea), and the bounds
+#: leave a wide margin; a speed outside is a fill value, a typo or a unit error, which downstream
+#: would divide by zero or overflow (σ² = (c/2)² σ²_RTT).
+PLAUSIBLE_SPEED_MPS = (1300.0, 1800.0)
 
 #: Physically possible values of a cast, (low, high) for depth m, temperature °C, salinity psu:
 #: the ocean's deepest point is about 11 km; seawater freezes near −2 °C; PSS-78 is defined up to
@@ -197,14 +209,19 @@ class ConstantSoundSpeed:
     """A depth-independent speed of sound (the report's depth-averaged profile, Sec. 2.1).
 
     Attributes:
-        speed_mps: Speed of sound, m/s (finite, positive).
+        speed_mps: Speed of sound, m/s (within PLAUSIBLE_SPEED_MPS).
     """
 
     speed_mps: float
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.speed_mps) and self.speed_mps > 0.0):
-            raise ConfigError("speed_mps", f"must be finite and positive, got {self.speed_mps}")
+        low, high = PLAUSIBLE_SPEED_MPS
+        if not low <= self.speed_mps <= high:
+            raise ConfigError(
+                "speed_mps",
+                f"must be a speed of sound in water, {low:g} to {high:g} m/s, "
+                f"got {self.speed_mps:g}",
+            )
 
     def speed_at(self, depth_m: float) -> float:
         """Speed of sound, m/s, at any depth."""
@@ -238,10 +255,12 @@ class SoundSpeedProfile:
             )
         if not (np.all(np.isfinite(depths)) and np.all(np.isfinite(speeds))):
             raise ConfigError("depths_m/speeds_mps", "contain non-finite values")
-        if np.any(np.diff(depths) <= 0.0):
-            raise ConfigError("depths_m", "must be strictly increasing")
-        if np.any(speeds <= 0.0):
-            raise ConfigError("speeds_mps", "must be positive")
+        if np.any(np.diff(depths) < MIN_DEPTH_STEP_M):
+            raise ConfigError("depths_m", f"must increase by at least {MIN_DEPTH_STEP_M} m a row")
+        low, high = PLAUSIBLE_SPEED_MPS
+        if np.any((speeds < low) | (speeds > high)):
+            found = f"{speeds.min():.6g} to {speeds.max():.6g}"
+            raise ConfigError("speeds_mps", f"must be within {low:g} to {high:g} m/s, got {found}")
         # Cumulative ∫ dz / c from the first depth to each node, s/m · m = s per metre of depth.
         segment = _segment_slowness_integral(
             speeds[:-1], (speeds[1:] - speeds[:-1]) / np.diff(depths), np.diff(depths)
@@ -294,12 +313,12 @@ class SoundSpeedProfile:
         """Read a CTD table (CSV with header ``depth_m,temperature_c,salinity_psu``).
 
         Blank lines and lines starting with ``#`` are skipped; other columns are ignored.
-        Depths must be strictly increasing (bin a raw cast first).
+        Depths must increase by at least ``MIN_DEPTH_STEP_M`` a row (bin a raw cast first).
 
         Raises:
             InputError: Missing column, unparsable or non-finite value, a value outside
-                :data:`CTD_LIMITS`, non-increasing depth; names the file, the 1-based line and
-                the column.
+                :data:`CTD_LIMITS`, depths not increasing by ``MIN_DEPTH_STEP_M``; names the
+                file, the 1-based line and the column. ReadError: the file cannot be read.
         """
         path = Path(path)
         table: list[tuple[float, ...]] = []
@@ -310,8 +329,8 @@ class SoundSpeedProfile:
                 if not low <= value <= high:
                     reason = f"{value:g} is outside [{low:g}, {high:g}] (a fill value?)"
                     raise InputError(str(path), row.line, column, reason)
-            if table and values[0] <= table[-1][0]:
-                reason = "depth must increase strictly"
+            if table and values[0] < table[-1][0] + MIN_DEPTH_STEP_M:
+                reason = f"depth must increase by at least {MIN_DEPTH_STEP_M} m a row"
                 raise InputError(str(path), row.line, CTD_COLUMNS[0], reason)
             table.append(values)
         depth, temperature, salinity = np.array(table).T

@@ -47,11 +47,12 @@ import numpy as np
 import numpy.typing as npt
 
 from lbl_estimator.errors import InputError
-from lbl_estimator.logs import CsvRow, cell_number, csv_rows
+from lbl_estimator.readers.csv_logs import CsvRow, cell_number, csv_rows
+from lbl_estimator.readers.text_input import read_bytes
+from lbl_estimator.sound_speed import PLAUSIBLE_SPEED_MPS
 
 __all__ = [
     "OBS_COLUMNS",
-    "SOUND_SPEED_BOUNDS_MPS",
     "SVP_COLUMNS",
     "GnssaShot",
     "GnssaSite",
@@ -84,12 +85,11 @@ OBS_COLUMNS = (
     "roll1",
 )
 
+#: Largest ``initcfg.ini`` read, bytes (a real one is about 2 kB).
+MAX_INI_BYTES = 2**20
+
 #: Columns of ``*-svp.csv``.
 SVP_COLUMNS = ("depth", "speed")
-
-#: Speeds of sound outside these bounds (m/s) are taken for fill values or typing errors: natural
-#: waters lie within about 1400-1600 m/s; the bounds leave a wide margin.
-SOUND_SPEED_BOUNDS_MPS = (1300.0, 1800.0)
 
 _FLAG_VALUES = {"true": True, "false": False}
 
@@ -228,10 +228,10 @@ def read_sound_velocity_table(path: str | Path) -> SoundVelocityTable:
 
     Raises:
         InputError: Missing column, unparsable or non-finite number, negative or
-            non-increasing depth, a speed outside :data:`SOUND_SPEED_BOUNDS_MPS`.
+            non-increasing depth, a speed outside ``sound_speed.PLAUSIBLE_SPEED_MPS``.
     """
     path = Path(path)
-    low, high = SOUND_SPEED_BOUNDS_MPS
+    low, high = PLAUSIBLE_SPEED_MPS
     depths: list[float] = []
     speeds: list[float] = []
     for row in csv_rows(path, SVP_COLUMNS, ignore_unknown=True, comment_prefix="#"):
@@ -253,10 +253,7 @@ def read_sound_velocity_table(path: str | Path) -> SoundVelocityTable:
 def _ini_entries(path: Path) -> dict[tuple[str, str], tuple[int, str]]:
     """(section, key) -> (line, value text) of an ``.ini`` file; ``#``/``;`` lines skipped."""
     name = str(path)
-    try:
-        text = path.read_text(encoding="utf-8", errors="surrogateescape")
-    except OSError as err:
-        raise InputError(name, 0, "", f"cannot open: {err.strerror}") from err
+    text = read_bytes(path, max_bytes=MAX_INI_BYTES).decode("utf-8", errors="surrogateescape")
     entries: dict[tuple[str, str], tuple[int, str]] = {}
     section = ""
     for number, raw in enumerate(text.splitlines(), start=1):

@@ -24,7 +24,9 @@ attitude depth at the epoch; variance 0.01 m², or z = 0 with variance 1e6 when 
 orientation yaw = π/2 − heading; the covariance holds x, y, yaw from the smoother
 (roll/pitch unknown: 1e6). Pings a node rejected for a reason other than no response are
 left out (their RTT is unusable) and listed in summary.json under ``node_rejections``.
-Errors print one line to stderr and exit with status 2.
+DIR follows the output rule of :mod:`lbl_estimator.outputs`, checked before anything is
+computed: never BAG or the configuration, nor inside them; ``--force`` replaces only an earlier
+``lbl smooth`` output. Errors print one line to stderr and exit with status 2.
 """
 
 from __future__ import annotations
@@ -40,8 +42,8 @@ from typing import Any
 import numpy as np
 
 from lbl_estimator.config import load_config
-from lbl_estimator.errors import LblError
-from lbl_estimator.outputs import write_result
+from lbl_estimator.errors import LblError, one_line, warnings_summarised
+from lbl_estimator.outputs import check_output_folder, write_result
 from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.preprocess import AttitudeTrack
 from lbl_estimator.types import AttitudeSample
@@ -110,9 +112,12 @@ def smooth_bag(
 
     Raises:
         LblError: unreadable bag, glider file or configuration, glider files not overlapping
-            the pings, no attitude at all, no fix to start the filter, DIR exists (without
-            ``force``).
+            the pings, no attitude at all, no fix to start the filter.
+        OutputPathError: DIR may not be written (the rule of ``lbl_estimator.outputs``;
+            checked before anything is computed).
     """
+    inputs = (bag, config_path, *(glider.paths if glider is not None else ()))
+    check_output_folder(out_dir, inputs, command=_PROG, force=force)
     config = load_config(config_path)
     day = read_day(bag)
     record = None
@@ -129,15 +134,15 @@ def smooth_bag(
     }
     result = dataclasses.replace(result, summary=summary)
     flight = None if record is None else track_flight(record, result.smoothed)
-    try:
-        target = write_result(result, out_dir, force=force)
-    except FileExistsError as err:
-        raise LblError(str(err)) from err
-    if flight is not None:
-        write_flight_files(target, flight)
     topics = {topic: TopicSpec(msgtype) for topic, msgtype in SMOOTHED_TOPICS.items()}
     messages = smoothed_messages(result.smoothed, day.attitude, config.attitude_max_gap_s)
-    write_bag(target / SMOOTHED_BAG, topics, messages)
+
+    def more(folder: Path) -> None:
+        write_bag(folder / SMOOTHED_BAG, topics, messages)
+        if flight is not None:
+            write_flight_files(folder, flight)
+
+    write_result(result, out_dir, force=force, inputs=inputs, command=_PROG, more=more)
     return result
 
 
@@ -162,9 +167,11 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     started = time.perf_counter()
     try:
-        result = smooth_bag(args.bag, args.out, args.config, args.force, GliderFiles.of(args))
+        with warnings_summarised(_PROG):  # a degenerate cycle repeated: one line, counted
+            glider = GliderFiles.of(args)
+            result = smooth_bag(args.bag, args.out, args.config, args.force, glider)
     except LblError as err:
-        print(f"{_PROG}: {err}", file=sys.stderr)
+        print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2
     summary = result.summary
     line = (

@@ -54,13 +54,20 @@ import numpy as np
 
 from lbl_estimator.config import EstimatorConfig, load_config
 from lbl_estimator.constants import CYCLE_S, SURFACE_LOSS_DEPTH_M
-from lbl_estimator.errors import EstimationError, LblError
+from lbl_estimator.errors import (
+    EstimationError,
+    LblError,
+    OutputPathError,
+    one_line,
+    warnings_summarised,
+)
 from lbl_estimator.flight_parameters import (
     DiveFlight,
     FlightParameters,
     by_dive,
     turn_rate_by_roll,
 )
+from lbl_estimator.outputs import check_apart_from_inputs
 from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
@@ -665,8 +672,13 @@ def write_report(
 
     Raises:
         LblError: as :func:`build_report`, or the page exists and ``force`` is False.
+        OutputPathError: ``out_dir`` is, holds or lies inside the bag or the configuration
+            (even with ``force``), or the page's name is taken by a folder (checked first).
     """
-    target = Path(out_dir) / REPORT_FILE
+    inputs = (bag, config_path, *(glider.paths if glider is not None else ()))
+    target = check_apart_from_inputs(out_dir, inputs) / REPORT_FILE
+    if target.exists() and not target.is_file():
+        raise OutputPathError(str(target), "is not a file; not replacing it")
     if target.exists() and not force:
         raise LblError(f"{target} exists; use --force to replace it")
     page = render_html(build_report(bag, config_path, glider))
@@ -691,9 +703,11 @@ def main(argv: list[str] | None = None) -> int:
     add_glider_arguments(parser)
     args = parser.parse_args(argv)
     try:
-        path = write_report(args.bag, args.out, args.config, args.force, GliderFiles.of(args))
+        with warnings_summarised(_PROG):  # a degenerate cycle repeated: one line, counted
+            glider = GliderFiles.of(args)
+            path = write_report(args.bag, args.out, args.config, args.force, glider)
     except LblError as err:
-        print(f"{_PROG}: {err}", file=sys.stderr)
+        print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2
     print(f"wrote {path}")
     return 0

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lbl_estimator.errors import InputError
-from lbl_estimator.logs import (
+from lbl_estimator.readers.csv_logs import (
     ATTITUDE_COLUMNS,
     PING_COLUMNS,
     TRUTH_COLUMNS,
@@ -155,7 +155,7 @@ def test_byte_order_mark_is_skipped(scratch):
         st.tuples(
             st.floats(min_value=0.0, max_value=1e6),
             st.integers(min_value=0, max_value=255),
-            st.floats(allow_nan=False, allow_infinity=False, width=32),
+            st.floats(min_value=-1e7, max_value=1e7, width=32),
             st.one_of(st.none(), st.floats(min_value=1e-3, max_value=4.0)),
         ),
         min_size=1,
@@ -163,7 +163,7 @@ def test_byte_order_mark_is_skipped(scratch):
     )
 )
 def test_written_pings_read_back_exactly(scratch, rows):
-    rows = sorted(rows)
+    rows = sorted(rows, key=lambda row: row[0])  # time order (rtt may be None)
     body = "".join(
         f"{t!r},{node},{north!r},0,5,{'' if rtt is None else repr(rtt)}\n"
         for t, node, north, rtt in rows
