@@ -23,9 +23,9 @@ from mcap_ros2.reader import read_ros2_messages
 
 from lbl_estimator.config import load_config
 from lbl_estimator.glider_dives import read_glider_files
-from lbl_estimator.logs import PING_COLUMNS
 from lbl_estimator.offline_cli import main as estimate_main
 from lbl_estimator.pipeline import estimate
+from lbl_estimator.readers.csv_logs import PING_COLUMNS
 from lbl_nodes.bagfiles.glider_files import FLIGHT_FILES, GliderFiles
 from lbl_nodes.bagfiles.laptops import laptop_bags
 from lbl_nodes.bagfiles.merge import main as merge_main
