@@ -1,12 +1,14 @@
 """``lbl replay``: re-run a recorded day through a live estimator node, into a new bag.
 
-    lbl replay BAG --out OUT [--rate R] [--config estimator.yaml] [--force]
+    lbl replay BAG [BAG ...] --out OUT [--rate R] [--config estimator.yaml] [--force]
                 [--glider PATH... [--glider-clock-offset S] [--magnetic-variation DEG]]
 
-The bag's ``/lbl/ranges`` and ``/lbl/glider/attitude`` (and ``/sim/glider/truth`` when the bag
-holds it, for ``lbl report``) are published again as their recorded CDR bytes (raw
-publishers: byte-identical messages; with ``--glider`` the attitude is the glider's own dive
-files' instead, :mod:`lbl_nodes.bagfiles.glider_files`, at their sample times) into a live
+The bags' ``/lbl/ranges`` and ``/lbl/glider/attitude`` (and ``/sim/glider/truth`` when a bag
+holds it, for ``lbl report``; several bags of one day, e.g. one per field laptop, are read as one
+time-ordered day, as ``lbl smooth`` reads them, a message recorded by two laptops once) are
+published again as their recorded CDR bytes (raw publishers: byte-identical messages; with
+``--glider`` the attitude is the glider's own dive files' instead,
+:mod:`lbl_nodes.bagfiles.glider_files`, at their sample times) into a live
 :class:`~lbl_nodes.nodes.estimator.EstimatorNode`
 configured by ``--config`` (the node YAML of ``lbl node estimator``; its ``estimator_config``
 key names the ``lbl estimate`` YAML, so a field day can be re-run with new filter settings).
@@ -72,7 +74,7 @@ from lbl_estimator.errors import LblError, one_line
 from lbl_estimator.outputs import clear_output_folder, mark_output_folder
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.glider_files import GliderFiles, add_glider_arguments, attitude_messages
-from lbl_nodes.bagfiles.read import iter_messages, open_bag
+from lbl_nodes.bagfiles.read import BagPaths, day_of, iter_messages, open_bags, unique_messages
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
 from lbl_nodes.nodes.estimator import EstimatorNode
 from lbl_nodes.nodes.recorder import RecorderNode
@@ -146,22 +148,25 @@ class _Message:
 
 
 def _read_inputs(
-    bag: str | Path, glider: GliderFiles | None = None
+    bags: BagPaths, glider: GliderFiles | None = None
 ) -> tuple[list[_Message], dict[str, str]]:
     """The replayed topics' messages in log-time order (the attitude of the glider's files
-    instead of the bag's, when given), and topic -> type."""
-    with open_bag(bag) as readers:
-        types = {c.topic: c.msgtype for r in readers for c in r.connections}
-        chosen = [t for t in REPLAYED_TOPICS if t in types]
-        if glider is not None:
-            chosen = [t for t in chosen if t != TOPICS["attitude"]]
-        messages = [
-            _Message(c.topic, log_ns, bytes(data))
-            for c, log_ns, data in iter_messages(readers, chosen)
-        ]
+    instead of the bags', when given), and topic -> type."""
+    opened = open_bags(bags)
+    day_of(opened)  # refuses bags that do not belong together
+    files = [scan for bag in opened for scan in bag.files]
+    types = {c.topic: c.msgtype for scan in files for c in scan.channels.values()}
+    chosen = [t for t in REPLAYED_TOPICS if t in types]
+    if glider is not None:
+        chosen = [t for t in chosen if t != TOPICS["attitude"]]
+    messages = [
+        _Message(c.topic, log_ns, bytes(data))
+        for c, log_ns, data in unique_messages(iter_messages(files, chosen))
+    ]
     ranges = [m.log_ns for m in messages if m.topic == TOPICS["ranges"]]
     if not ranges:
-        raise BagError(f"{bag}: no {TOPICS['ranges']} messages to replay")
+        names = ", ".join(str(bag.path) for bag in opened)
+        raise BagError(f"{names}: no {TOPICS['ranges']} messages to replay")
     if glider is not None:
         record = glider.read(ns_to_s(ranges[0]), ns_to_s(ranges[-1]))
         topic = TOPICS["attitude"]
@@ -312,7 +317,7 @@ def _discovery_on_loopback() -> None:
 
 
 def replay_bag(
-    bag: str | Path,
+    bags: BagPaths,
     out: str | Path,
     *,
     rate: float = 1.0,
@@ -322,10 +327,10 @@ def replay_bag(
     glider: GliderFiles | None = None,
     force: bool = False,
 ) -> ReplayResult:
-    """Replay ``bag`` through a live estimator into the new bag ``out`` (module docstring).
+    """Replay ``bags`` through a live estimator into the new bag ``out`` (module docstring).
 
     Args:
-        bag: rosbag2 folder, folder of splits or .mcap file.
+        bags: rosbag2 folder, folder of splits or .mcap file; or several (one day).
         out: Output folder: new, or with ``force`` an earlier ``lbl replay`` output (the rule
             of :mod:`lbl_estimator.outputs`; never an input, never inside one).
         rate: Speed factor over the recording (1 = real time); 0 = as fast as possible.
@@ -347,9 +352,10 @@ def replay_bag(
     out = Path(out)
     if not (math.isfinite(rate) and rate >= 0):
         raise ReplayError(f"rate must be a finite number >= 0, got {rate}")
-    inputs = (bag, *(glider.paths if glider is not None else ()))
+    given = [bags] if isinstance(bags, str | Path) else list(bags)
+    inputs = (*given, *(glider.paths if glider is not None else ()))
     clear_output_folder(out, inputs, command=_PROG, force=force)
-    messages, types = _read_inputs(bag, glider)
+    messages, types = _read_inputs(given, glider)
     _discovery_on_loopback()
     rclpy.init(
         args=[_PROG, "--ros-args", "-p", "use_sim_time:=true"],
@@ -392,7 +398,9 @@ def main(argv: list[str] | None = None) -> int:
         "its outputs with the inputs into a new bag.",
         epilog="Exit status: 0 done, 1 replay failed, 2 bad arguments or bag.",
     )
-    parser.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits, .mcap")
+    parser.add_argument(
+        "bags", metavar="BAG", nargs="+", help="rosbag2 folder, folder of splits, .mcap"
+    )
     parser.add_argument("--out", metavar="OUT", type=Path, required=True, help="new bag folder")
     parser.add_argument("--force", action="store_true", help="replace an earlier lbl replay OUT")
     parser.add_argument(
@@ -415,7 +423,7 @@ def main(argv: list[str] | None = None) -> int:
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, lambda *_: stop.set())
         result = replay_bag(
-            args.bag, args.out, rate=args.rate, estimator_config=config, stop=stop,
+            args.bags, args.out, rate=args.rate, estimator_config=config, stop=stop,
             force=args.force, glider=GliderFiles.of(args),
         )  # fmt: skip
     except ReplayError as err:

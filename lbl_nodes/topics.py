@@ -15,6 +15,7 @@ TOPICS = {
     "diagnostics": "/diagnostics",
     "track": "/lbl/track",
     "nodes": "/lbl/nodes",
+    "config": "/lbl/config",
     "truth": "/sim/glider/truth",
     "interrogations": "/sim/interrogations",
     "replies": "/sim/glider/replies",

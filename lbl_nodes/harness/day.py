@@ -188,8 +188,8 @@ class DayConfigs(NamedTuple):
 def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
     """Every node's configuration for running ``day`` into ``out`` with ``settings``: the bag
     goes to ``out/bag``, the glider's dive files to ``out/glider``, the estimator reads
-    ``out/config/estimator_config.yaml``
-    (:func:`write_day_files`)."""
+    ``out/config/estimator_config.yaml`` (:func:`write_day_files`), which the recorder also
+    stores in the bag (``/lbl/config``)."""
     gps, deck = [], []
     for node_id, (north, east) in zip(NODE_IDS, day.anchors_ne(), strict=True):
         buoy = {
@@ -217,6 +217,8 @@ def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
             drain_quiet_s=settings.recorder_drain_quiet_s,
             flush_seconds=settings.recorder_flush_s,
             diagnostics_period_s=settings.recorder_diagnostics_period_s,
+            # the bag carries the day's estimator configuration (its sound-speed cast)
+            configs=(f"estimator {out / 'config' / ESTIMATOR_FILE}",),
         ),
         estimator=EstimatorNodeConfig(
             estimator_config=str(out / "config" / ESTIMATOR_FILE),

@@ -1,8 +1,9 @@
-"""Room: report. ``lbl report BAG --out DIR``: the day at a glance, as one self-contained HTML
-page.
+"""Room: report. ``lbl report BAG [BAG ...] --out DIR``: the day at a glance, as one
+self-contained HTML page.
 
-Reads the bag (:mod:`lbl_nodes.bagfiles.read`; with ``--glider PATH...`` the attitude from the
-glider's own dive files, :mod:`lbl_nodes.bagfiles.glider_files`), runs the offline estimator on it
+Reads the bags (:mod:`lbl_nodes.bagfiles.read`: several bags of one day, e.g. one per field
+laptop, read as one; with ``--glider PATH...`` the attitude from the glider's own dive files,
+:mod:`lbl_nodes.bagfiles.glider_files`), runs the offline estimator on it
 (:func:`lbl_estimator.pipeline.estimate`, as ``lbl smooth`` does) and writes ``DIR/report.html``
 with every figure embedded as a base64 PNG (one file that opens anywhere, no network), after
 the report's figures (Techy, Morgansen, Woolsey 2010):
@@ -31,6 +32,8 @@ coasting parts of the track are drawn grey and dotted, the unobserved spans shad
 error and covariance figures. On a day without truth the headline gives the surfacing check
 (when the estimate has one) and the smoother's covariance where ranges exist.
 If the estimator cannot start (no static fix), the page still shows figures 1-3 and says why.
+The estimator configuration is ``--config`` when given, else the one recorded in the bags
+(:mod:`lbl_nodes.bagfiles.configs`), else the defaults.
 
 A Foxglove layout is not part of this module (the bags open in Foxglove as they are).
 """
@@ -52,7 +55,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from lbl_estimator.config import EstimatorConfig, load_config
+from lbl_estimator.config import EstimatorConfig
 from lbl_estimator.constants import CYCLE_S, SURFACE_LOSS_DEPTH_M
 from lbl_estimator.errors import (
     EstimationError,
@@ -72,8 +75,9 @@ from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
 from lbl_estimator.types import Ping, Rejection, StateIndex
+from lbl_nodes.bagfiles.configs import estimator_config
 from lbl_nodes.bagfiles.glider_files import HINT, GliderFiles, add_glider_arguments, track_flight
-from lbl_nodes.bagfiles.read import RecordedDay, read_day
+from lbl_nodes.bagfiles.read import BagPaths, RecordedDay, read_day
 
 __all__ = [
     "OBSERVED_WITHIN_S",
@@ -473,13 +477,16 @@ def _covariance_text(day: RecordedDay, result: EstimateResult) -> str | None:
     return f"smoother 1-sigma {float(np.median(sigma)):.1f} m (median, where ranges exist)"
 
 
-def _table(day: RecordedDay, result: EstimateResult | None) -> list[tuple[str, str]]:
+def _table(
+    day: RecordedDay, result: EstimateResult | None, config_source: str
+) -> list[tuple[str, str]]:
     nodes = Counter(p.ping.beacon_id for p in day.pings)
     valid = Counter(p.ping.beacon_id for p in day.pings if p.valid)
     start, end = _utc(day.start_s), _utc(day.end_s)
     rows = [
         ("Recorded", f"{start:%Y-%m-%d %H:%M:%S} to {end:%H:%M:%S} UTC"),
         ("Duration", _duration(day.end_s - day.start_s)),
+        ("Estimator configuration", config_source),
         ("Pings", f"{len(day.pings)} (" + ", ".join(
             f"node {n}: {c}" for n, c in sorted(nodes.items())) + ")"),
         ("Valid responses", f"{sum(valid.values())} (" + ", ".join(
@@ -551,18 +558,18 @@ def _headline(day: RecordedDay, result: EstimateResult | None, failure: str | No
 
 
 def build_report(
-    bag: str | Path, config_path: str | Path | None = None, glider: GliderFiles | None = None
+    bags: BagPaths, config_path: str | Path | None = None, glider: GliderFiles | None = None
 ) -> Report:
-    """Read ``bag`` (and the glider's files, when given: their attitude instead of the bag's),
-    estimate, and draw the figures (see the module docstring).
+    """Read ``bags`` (one or several; and the glider's files, when given: their attitude
+    instead of the bags'), estimate, and draw the figures (module docstring).
 
     Raises:
         LblError: unreadable bag, glider file or configuration, glider files not overlapping
             the pings. PlottingUnavailableError: no matplotlib.
     """
     require_matplotlib()
-    config = load_config(config_path)
-    day = read_day(bag)
+    day = read_day(bags)
+    config, config_source = estimator_config(day.configs, config_path)
     record = None
     if glider is not None:
         day, record = glider.attach(day)
@@ -607,7 +614,7 @@ def build_report(
                 )
             )
     start = _utc(day.start_s)
-    table = _table(day, result)
+    table = _table(day, result, config_source)
     for dive in flight_rows:
         table.append(
             (
@@ -622,7 +629,7 @@ def build_report(
             f"difference {dive.glide_angle_rms_difference_deg:.1f} deg)",
         ))  # fmt: skip
     return Report(
-        title=f"LBL day {start:%Y-%m-%d} ({Path(bag).name})",
+        title=f"LBL day {start:%Y-%m-%d} ({', '.join(Path(bag).name for bag in _listed(bags))})",
         headline=_headline(day, result, failure),
         figures=tuple(figures),
         table=tuple(table),
@@ -661,8 +668,12 @@ def render_html(report: Report) -> str:
     )
 
 
+def _listed(bags: BagPaths) -> list[str | Path]:
+    return [bags] if isinstance(bags, str | Path) else list(bags)
+
+
 def write_report(
-    bag: str | Path,
+    bags: BagPaths,
     out_dir: str | Path,
     config_path: str | Path | None = None,
     force: bool = False,
@@ -672,16 +683,16 @@ def write_report(
 
     Raises:
         LblError: as :func:`build_report`, or the page exists and ``force`` is False.
-        OutputPathError: ``out_dir`` is, holds or lies inside the bag or the configuration
+        OutputPathError: ``out_dir`` is, holds or lies inside a bag or the configuration
             (even with ``force``), or the page's name is taken by a folder (checked first).
     """
-    inputs = (bag, config_path, *(glider.paths if glider is not None else ()))
+    inputs = (*_listed(bags), config_path, *(glider.paths if glider is not None else ()))
     target = check_apart_from_inputs(out_dir, inputs) / REPORT_FILE
     if target.exists() and not target.is_file():
         raise OutputPathError(str(target), "is not a file; not replacing it")
     if target.exists() and not force:
         raise LblError(f"{target} exists; use --force to replace it")
-    page = render_html(build_report(bag, config_path, glider))
+    page = render_html(build_report(bags, config_path, glider))
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = target.with_name(f".{REPORT_FILE}.{os.getpid()}.tmp")
     staging.write_text(page, encoding="utf-8")
@@ -696,16 +707,20 @@ def main(argv: list[str] | None = None) -> int:
         description="One self-contained HTML page of a recorded day (figures after the report).",
         epilog="Errors: one line on stderr, exit status 2.",
     )
-    parser.add_argument("bag", metavar="BAG", help="rosbag2 folder, folder of splits or .mcap")
+    parser.add_argument(
+        "bags", metavar="BAG", nargs="+", help="rosbag2 folder, folder of splits or .mcap"
+    )
     parser.add_argument("--out", metavar="DIR", required=True, help="folder for report.html")
-    parser.add_argument("--config", metavar="C.yaml", help="estimator YAML (as lbl estimate)")
+    parser.add_argument(
+        "--config", metavar="C.yaml", help="estimator YAML (default: the one in the bags)"
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing report.html")
     add_glider_arguments(parser)
     args = parser.parse_args(argv)
     try:
         with warnings_summarised(_PROG):  # a degenerate cycle repeated: one line, counted
             glider = GliderFiles.of(args)
-            path = write_report(args.bag, args.out, args.config, args.force, glider)
+            path = write_report(args.bags, args.out, args.config, args.force, glider)
     except LblError as err:
         print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2
