@@ -16,9 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from lbl_estimator.errors import LblError
-from lbl_nodes.bagfiles.merge import BagSpan, check_compatible
-from lbl_nodes.bagfiles.read import decode, iter_messages, open_bag
-from lbl_nodes.bagfiles.write import write_bag
+from lbl_nodes.bagfiles.read import decode, iter_messages, open_bags, topics_of
+from lbl_nodes.bagfiles.write import TopicSpec, write_bag
 from lbl_nodes.topics import TOPICS
 
 __all__ = ["laptop_bags", "main"]
@@ -46,15 +45,19 @@ def laptop_bags(day_bag: str | Path, out: str | Path, node_ids: tuple[int, ...])
         BagError: an unreadable day bag, or an output bag exists.
     """
     paths = [Path(out) / f"laptop_{node_id}" for node_id in node_ids]
-    with open_bag(day_bag) as readers:
-        connections = tuple(c for reader in readers for c in reader.connections)
-        specs = check_compatible([BagSpan(Path(day_bag), 0, 0, connections)])
-        topics = {topic: specs[topic] for topic in _RECORDED if topic in specs}
-        by_node: dict[int, list[tuple[str, int, bytes]]] = {n: [] for n in node_ids}
-        for connection, log_ns, data in iter_messages(readers, set(topics)):
-            node = _node_of(connection, log_ns, data)
-            if node in by_node:
-                by_node[node].append((connection.topic, log_ns, bytes(data)))
+    opened = open_bags([day_bag])
+    channels = topics_of(opened)
+    topics = {
+        topic: TopicSpec(c.msgtype, c.msgdef, c.digest, c.qos)
+        for topic, c in channels.items()
+        if topic in _RECORDED
+    }
+    files = [scan for bag in opened for scan in bag.files]
+    by_node: dict[int, list[tuple[str, int, bytes]]] = {n: [] for n in node_ids}
+    for connection, log_ns, data in iter_messages(files, list(topics)):
+        node = _node_of(connection, log_ns, data)
+        if node in by_node:
+            by_node[node].append((connection.topic, log_ns, bytes(data)))
     for node_id, path in zip(node_ids, paths, strict=True):
         write_bag(path, topics, by_node[node_id])
     return paths

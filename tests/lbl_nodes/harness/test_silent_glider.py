@@ -240,14 +240,23 @@ def test_three_laptop_bags_and_the_files_give_the_days_post_dive_track(
     merged = tmp_path / "merged"
     assert merge_main([*map(str, laptops), "--out", str(merged)]) == 0
     files = str(day_run["out"] / "glider")
+    # the laptops recorded no configuration: the day's own is given, as make demo does
+    config = ["--config", str(day_run["out"] / "config" / "estimator_config.yaml")]
     out = tmp_path / "smoothed"
-    assert smooth_main([str(merged), "--out", str(out), "--glider", files]) == 0
+    assert smooth_main([str(merged), "--out", str(out), "--glider", files, *config]) == 0
     assert report_main([str(merged), "--out", str(tmp_path / "page"), "--glider", files]) == 0
     capsys.readouterr()
     laptop_track = np.loadtxt(out / "smoothed.csv", delimiter=",", skiprows=1)
     assert (
         smooth_main(
-            [str(day_run["out"] / "bag"), "--out", str(tmp_path / "day"), "--glider", files]
+            [
+                str(day_run["out"] / "bag"),
+                "--out",
+                str(tmp_path / "day"),
+                "--glider",
+                files,
+                *config,
+            ]
         )
         == 0
     )
@@ -274,7 +283,8 @@ def test_the_report_headlines_errors_where_ranges_exist_and_the_surface_apart(
     glider = GliderFiles((str(day_run["out"] / "glider"),))
     report = build_report(day_run["out"] / "bag", glider=glider)
     day, _ = glider.attach(read_day(day_run["out"] / "bag"))
-    result = estimate(day.estimator_pings(), day.attitude, load_config(None), day.truth)
+    config = load_config(day_run["out"] / "config" / "estimator_config.yaml")  # the bag's own
+    result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
     errors = smoother_errors(day, result)
     assert errors is not None and errors.observed is not None and errors.unobserved is not None
     assert f"{errors.observed:.1f} m RMS where ranges exist" in report.headline
