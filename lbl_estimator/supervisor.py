@@ -575,6 +575,7 @@ class TrackSupervisor:
         self._state: ekf.FilterState | None = None
         self._turn_rate_rps = 0.0
         self._last_heading_rad: float | None = None
+        self._start_heading_variance_rad2 = config.noise.heading_variance_rad2
         self._last_observation_s = -math.inf
         self._next_fix_check_s = -math.inf
         self._rejections: dict[Rejection, int] = {}
@@ -695,6 +696,7 @@ class TrackSupervisor:
         if self._state is None:
             if rejection is None:
                 self._last_heading_rad = heading_rad
+                self._start_heading_variance_rad2 = self._noise.heading_variance_rad2
         elif rejection is None:
             rejection = self._filter_heading(time_s, heading_rad)
         if turn_rate_rps is not None and rejection is not Rejection.OUT_OF_ORDER:
@@ -742,6 +744,22 @@ class TrackSupervisor:
         self._history.append(time_s, prior[0], prior[0], prior[1], "epoch")
         self._state = prior[0]
         return None
+
+    def add_start_course(self, course_rad: float, variance_rad2: float) -> bool:
+        """Without a compass (ranges only): the heading (rad, variance rad²) to start from at
+        the next static fix, if the filter is not running and no compass reading was seen
+        since it stopped; whether it was taken."""
+        if self._state is not None or not (
+            math.isfinite(course_rad) and math.isfinite(variance_rad2) and variance_rad2 > 0.0
+        ):
+            return False
+        if self._last_heading_rad is not None and self._start_heading_variance_rad2 == (
+            self._noise.heading_variance_rad2
+        ):
+            return False  # a compass reading is better
+        self._last_heading_rad = course_rad
+        self._start_heading_variance_rad2 = variance_rad2
+        return True
 
     # -- internals --
 
@@ -890,7 +908,7 @@ class TrackSupervisor:
         config = self._config
         common: dict[str, Any] = {
             "initial": config.initial_state,
-            "heading_variance_rad2": self._noise.heading_variance_rad2,
+            "heading_variance_rad2": self._start_heading_variance_rad2,
             "layout": self._layout,
             "depth_m": 0.0 if self._depth_m is None else self._depth_m,
         }

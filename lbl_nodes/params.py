@@ -247,8 +247,31 @@ class GliderNodeConfig:
     )
     current_north_mps: float = setting(0.05, "current, north component, m/s", within=Range(-10, 10))
     current_east_mps: float = setting(-0.1, "current, east component, m/s", within=Range(-10, 10))
+    live_attitude: bool = setting(
+        False, "publish GliderAttitude live (no real glider can under water; tests of that path)"
+    )
     attitude_interval_s: float = setting(
-        5.0, "interval of GliderAttitude records, s", within=_POSITIVE
+        5.0, "interval of live GliderAttitude records, s", within=_POSITIVE
+    )
+    files_dir: str = setting("", "write each dive's .eng + .log here at its surfacing ('' = none)")
+    glider_id: int = setting(
+        561, "Seaglider serial number in the files (%glider, $ID)", within=Range(1, 999)
+    )
+    glider_clock_offset_s: float = setting(
+        0.0, "the glider's clock ahead of UTC in its files, s", within=_ANY
+    )
+    magnetic_variation_deg: float = setting(
+        16.0,
+        "magnetic variation written in the files, deg east (Puget Sound: about 16)",
+        within=Range(-90, 90, open_low=True, open_high=True),
+    )
+    origin_latitude_deg: float = setting(
+        48.15,
+        "array origin latitude, WGS-84 degrees north",
+        within=Range(-89, 89, open_low=True, open_high=True),
+    )
+    origin_longitude_deg: float = setting(
+        -122.42, "array origin longitude, WGS-84 degrees east", within=Range(-180, 180)
     )
     truth_interval_s: float = setting(
         1.0, "interval of GliderTruth on /sim/glider/truth, s", within=_POSITIVE
@@ -346,6 +369,16 @@ class EstimatorNodeConfig:
         within=_POSITIVE,
     )
     trace: bool = setting(False, "trace each range and pose on the harness's channel (simulation)")
+    ranges_only_depth_m: float = setting(
+        50.0,
+        "no attitude: glider depth assumed until the ranges give one, m",
+        within=Range(0, 11000),
+    )
+    ranges_only_course_std_deg: float = setting(
+        20.0,
+        "no attitude: std of the course over ground the filter starts from as heading, deg",
+        within=Range(0, 180, open_low=True),
+    )
 
     def __post_init__(self) -> None:
         settle(self)

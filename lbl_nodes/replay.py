@@ -1,12 +1,15 @@
 """``lbl replay``: re-run a recorded day through a live estimator node, into a new bag.
 
     lbl replay BAG [BAG ...] --out OUT [--rate R] [--config estimator.yaml] [--force]
+                [--glider PATH... [--glider-clock-offset S] [--magnetic-variation DEG]]
 
 The bags' ``/lbl/ranges`` and ``/lbl/glider/attitude`` (and ``/sim/glider/truth`` when a bag
 holds it, for ``lbl report``; several bags of one day, e.g. one per field laptop, are read as one
 time-ordered day, as ``lbl smooth`` reads them, a message recorded by two laptops once) are
-published again as their recorded CDR bytes (raw
-publishers: byte-identical messages) into a live :class:`~lbl_nodes.nodes.estimator.EstimatorNode`
+published again as their recorded CDR bytes (raw publishers: byte-identical messages; with
+``--glider`` the attitude is the glider's own dive files' instead,
+:mod:`lbl_nodes.bagfiles.glider_files`, at their sample times) into a live
+:class:`~lbl_nodes.nodes.estimator.EstimatorNode`
 configured by ``--config`` (the node YAML of ``lbl node estimator``; its ``estimator_config``
 key names the ``lbl estimate`` YAML, so a field day can be re-run with new filter settings).
 The project's :class:`~lbl_nodes.nodes.recorder.RecorderNode` writes the replayed inputs and the
@@ -70,6 +73,7 @@ from rosgraph_msgs.msg import Clock
 from lbl_estimator.errors import LblError, one_line
 from lbl_estimator.outputs import clear_output_folder, mark_output_folder
 from lbl_nodes.bagfiles import BagError
+from lbl_nodes.bagfiles.glider_files import GliderFiles, add_glider_arguments, attitude_messages
 from lbl_nodes.bagfiles.read import BagPaths, day_of, iter_messages, open_bags, unique_messages
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
 from lbl_nodes.nodes.estimator import EstimatorNode
@@ -143,20 +147,32 @@ class _Message:
     data: bytes
 
 
-def _read_inputs(bags: BagPaths) -> tuple[list[_Message], dict[str, str]]:
-    """The replayed topics' messages in log-time order, and topic -> type."""
+def _read_inputs(
+    bags: BagPaths, glider: GliderFiles | None = None
+) -> tuple[list[_Message], dict[str, str]]:
+    """The replayed topics' messages in log-time order (the attitude of the glider's files
+    instead of the bags', when given), and topic -> type."""
     opened = open_bags(bags)
     day_of(opened)  # refuses bags that do not belong together
     files = [scan for bag in opened for scan in bag.files]
     types = {c.topic: c.msgtype for scan in files for c in scan.channels.values()}
     chosen = [t for t in REPLAYED_TOPICS if t in types]
+    if glider is not None:
+        chosen = [t for t in chosen if t != TOPICS["attitude"]]
     messages = [
         _Message(c.topic, log_ns, bytes(data))
         for c, log_ns, data in unique_messages(iter_messages(files, chosen))
     ]
-    if not any(m.topic == TOPICS["ranges"] for m in messages):
+    ranges = [m.log_ns for m in messages if m.topic == TOPICS["ranges"]]
+    if not ranges:
         names = ", ".join(str(bag.path) for bag in opened)
         raise BagError(f"{names}: no {TOPICS['ranges']} messages to replay")
+    if glider is not None:
+        record = glider.read(ns_to_s(ranges[0]), ns_to_s(ranges[-1]))
+        topic = TOPICS["attitude"]
+        attitude = [_Message(topic, ns, cdr) for ns, cdr in attitude_messages(record.attitude)]
+        messages = sorted(messages + attitude, key=lambda m: m.log_ns)
+        types[topic], chosen = TOPIC_TYPES[topic], [*chosen, topic]
     return messages, {t: types[t] for t in chosen}
 
 
@@ -308,6 +324,7 @@ def replay_bag(
     estimator_config: EstimatorNodeConfig | None = None,
     stop: threading.Event | None = None,
     timeout_s: float = 30.0,
+    glider: GliderFiles | None = None,
     force: bool = False,
 ) -> ReplayResult:
     """Replay ``bags`` through a live estimator into the new bag ``out`` (module docstring).
@@ -320,6 +337,7 @@ def replay_bag(
         estimator_config: The estimator node's configuration (None: defaults).
         stop: When set (e.g. by SIGINT), publishing stops and OUT is closed with what was sent.
         timeout_s: Wall time any one wait may take without progress, s.
+        glider: The glider's dive files, whose attitude replaces the bag's.
         force: Replace an earlier output of ``lbl replay`` at ``out``.
 
     Runs in its own rclpy context (``rclpy.init`` of the default context: call it where rclpy
@@ -335,8 +353,9 @@ def replay_bag(
     if not (math.isfinite(rate) and rate >= 0):
         raise ReplayError(f"rate must be a finite number >= 0, got {rate}")
     given = [bags] if isinstance(bags, str | Path) else list(bags)
-    clear_output_folder(out, given, command=_PROG, force=force)
-    messages, types = _read_inputs(given)
+    inputs = (*given, *(glider.paths if glider is not None else ()))
+    clear_output_folder(out, inputs, command=_PROG, force=force)
+    messages, types = _read_inputs(given, glider)
     _discovery_on_loopback()
     rclpy.init(
         args=[_PROG, "--ros-args", "-p", "use_sim_time:=true"],
@@ -394,6 +413,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--config", metavar="YAML", help="estimator node YAML (as for lbl node estimator)"
     )
+    add_glider_arguments(parser)
     args = parser.parse_args(argv)
     if not (math.isfinite(args.rate) and args.rate >= 0):
         parser.error("--rate must be >= 0 (0: as fast as possible)")
@@ -404,7 +424,7 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signum, lambda *_: stop.set())
         result = replay_bag(
             args.bags, args.out, rate=args.rate, estimator_config=config, stop=stop,
-            force=args.force,
+            force=args.force, glider=GliderFiles.of(args),
         )  # fmt: skip
     except ReplayError as err:
         print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)

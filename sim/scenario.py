@@ -82,6 +82,9 @@ class FieldDay:
         transponder_depth_m: Depth of the node transducers, m (report Sec. 6: 20 m).
         tide: The current (m/s) at time t since the start.
         cast: The CTD cast for the sound-speed profile (channel and estimator).
+        glider_live_attitude: The glider publishes its attitude live under water, which no
+            real glider can (for the tests of that path); by default it is silent and writes
+            each dive's files at its surfacing, as a real one.
     """
 
     duration_s: float
@@ -97,6 +100,7 @@ class FieldDay:
     transponder_depth_m: float = TRANSPONDER_DEPTH_M
     tide: TidalCurrent = PORT_SUSAN_TIDE
     cast: CtdCast = PORT_SUSAN_CAST
+    glider_live_attitude: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration_s) and self.duration_s > 0):
@@ -153,6 +157,10 @@ class FieldDay:
                 ):
                     raise ConfigError(key, f"must be a list of file names, got {value!r}")
                 values[name] = tuple(value)
+            elif name == "glider_live_attitude":
+                if not isinstance(value, bool):
+                    raise ConfigError(key, f"must be true or false, got {value!r}")
+                values[name] = value
             else:
                 values[name] = _number(value, key)
         return cls(**values)

@@ -26,7 +26,7 @@ _ESTIMATE_HELP = "start-up: --help and usage errors print without loading numpy 
 FUNCTION_IMPORTS = {
     **{
         ("lbl_estimator.offline_cli", f"lbl_estimator.{module}"): _ESTIMATE_HELP
-        for module in ("config", "outputs", "pipeline", "plots", "readers.csv_logs")
+        for module in ("config", "glider_dives", "outputs", "pipeline", "plots", "readers.csv_logs")
     },
     ("lbl_nodes.runtime", "rclpy"): "ROS only where a node starts: the bag tools use the "
     "conversions of runtime and start without loading ROS",

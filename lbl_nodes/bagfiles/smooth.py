@@ -1,16 +1,24 @@
 """``lbl smooth``: filter and RTS-smooth a recorded day straight from its bags (no ROS graph).
 
     lbl smooth BAG [BAG ...] --out DIR [--config C.yaml] [--force]
+               [--glider PATH... [--glider-clock-offset S] [--magnetic-variation DEG]]
 
 Reads the pings, attitude and (simulated day) truth of the BAGs (:mod:`~lbl_nodes.bagfiles.read`;
 several bags, e.g. one per field laptop, are read as one time-ordered day and refused when they
-do not belong together), runs :func:`lbl_estimator.pipeline.estimate` (static fixes, EKF, RTS
-smoother, dead reckoning) and writes what ``lbl estimate`` writes (:mod:`lbl_estimator.outputs`:
-DIR/filter.csv, smoothed.csv, fixes.csv, summary.json, atomically) plus a new bag
-``DIR/smoothed_bag/``:
+do not belong together); with ``--glider`` the attitude comes from the glider's own dive files
+instead (:mod:`~lbl_nodes.bagfiles.glider_files`), as on a real day, when the bags have none. It
+runs :func:`lbl_estimator.pipeline.estimate` (static fixes, EKF, RTS smoother, dead reckoning)
+and writes what ``lbl estimate`` writes (:mod:`lbl_estimator.outputs`: DIR/filter.csv,
+smoothed.csv, fixes.csv, summary.json, atomically) plus a new bag ``DIR/smoothed_bag/``:
 
 - ``/lbl/smoothed/pose`` geometry_msgs/PoseWithCovarianceStamped, one per filter epoch;
-- ``/lbl/smoothed/path`` nav_msgs/Path, once, stamped at the last epoch, all the poses.
+- ``/lbl/smoothed/path`` nav_msgs/Path, once, stamped at the last epoch, all the poses;
+
+and with ``--glider`` the glider's flight parameters along the smoothed track
+(:data:`~lbl_nodes.bagfiles.glider_files.FLIGHT_FILES`: speed through the water and glide-path
+angle from the track against the Seaglider flight model from pitch, vertical speed and the
+dive's ``$HD_A``/``$HD_B``/``$HD_C``/``$RHO``, per sample and per dive; the compass turn rate
+binned by roll for descents and climbs; report Secs. 1, 6, 7, Fig. 12f).
 
 Frames as the estimator node's: ``map`` is REP 103 ENU, x = east, y = north, z = −depth (the
 attitude depth at the epoch; variance 0.01 m², or z = 0 with variance 1e6 when unknown),
@@ -43,6 +51,13 @@ from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.preprocess import AttitudeTrack
 from lbl_estimator.types import AttitudeSample
 from lbl_nodes.bagfiles.configs import estimator_config
+from lbl_nodes.bagfiles.glider_files import (
+    HINT,
+    GliderFiles,
+    add_glider_arguments,
+    track_flight,
+    write_flight_files,
+)
 from lbl_nodes.bagfiles.read import BagPaths, read_day
 from lbl_nodes.bagfiles.typestore import SMOOTHED_TOPICS, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, header, serialize, time_ns, write_bag
@@ -94,19 +109,29 @@ def smooth_bag(
     out_dir: str | Path,
     config_path: str | Path | None = None,
     force: bool = False,
+    glider: GliderFiles | None = None,
 ) -> EstimateResult:
-    """Estimate from ``bags`` (one or several) and write DIR (module docstring); the result.
+    """Estimate from ``bags`` (one or several; and the glider's files, when given) and write
+    DIR (module docstring); the result.
 
     Raises:
-        LblError: unreadable bags or configuration, bags that do not belong together, no fix
-            to start the filter.
+        LblError: unreadable bags, glider file or configuration, bags that do not belong
+            together, glider files not overlapping the pings, no attitude at all, no fix to
+            start the filter.
         OutputPathError: DIR may not be written (the rule of ``lbl_estimator.outputs``;
             checked before anything is computed).
     """
     given = [bags] if isinstance(bags, str | Path) else list(bags)
-    check_output_folder(out_dir, (*given, config_path), command=_PROG, force=force)
+    inputs = (*given, config_path, *(glider.paths if glider is not None else ()))
+    check_output_folder(out_dir, inputs, command=_PROG, force=force)
     day = read_day(given)
     config, config_source = estimator_config(day.configs, config_path)
+    record = None
+    if glider is not None:
+        day, record = glider.attach(day)
+    if not day.attitude:
+        names = " ".join(str(bag) for bag in given)
+        raise LblError(f"{names}: no glider attitude in the bag; give the glider's files: {HINT}")
     result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
     summary = {
         **result.summary,
@@ -116,12 +141,16 @@ def smooth_bag(
         "duplicates_dropped": day.duplicates_dropped,
     }
     result = dataclasses.replace(result, summary=summary)
+    flight = None if record is None else track_flight(record, result.smoothed)
     topics = {topic: TopicSpec(msgtype) for topic, msgtype in SMOOTHED_TOPICS.items()}
     messages = smoothed_messages(result.smoothed, day.attitude, config.attitude_max_gap_s)
-    write_result(
-        result, out_dir, force=force, inputs=(*given, config_path), command=_PROG,
-        more=lambda folder: write_bag(folder / SMOOTHED_BAG, topics, messages),
-    )  # fmt: skip
+
+    def more(folder: Path) -> None:
+        write_bag(folder / SMOOTHED_BAG, topics, messages)
+        if flight is not None:
+            write_flight_files(folder, flight)
+
+    write_result(result, out_dir, force=force, inputs=inputs, command=_PROG, more=more)
     return result
 
 
@@ -141,6 +170,7 @@ def _parser() -> argparse.ArgumentParser:
         "--config", metavar="C.yaml", help="estimator YAML (default: the one in the bags)"
     )
     parser.add_argument("--force", action="store_true", help="replace an existing DIR")
+    add_glider_arguments(parser)
     return parser
 
 
@@ -150,7 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     try:
         with warnings_summarised(_PROG):  # a degenerate cycle repeated: one line, counted
-            result = smooth_bag(args.bags, args.out, args.config, args.force)
+            glider = GliderFiles.of(args)
+            result = smooth_bag(args.bags, args.out, args.config, args.force, glider)
     except LblError as err:
         print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2

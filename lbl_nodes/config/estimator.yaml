@@ -51,3 +51,11 @@ state_max_age_s: 300.0
 
 # trace each range and pose on the harness's channel (simulation)
 trace: false
+
+# no attitude: glider depth assumed until the ranges give one, m
+# (in [0, 11000])
+ranges_only_depth_m: 50.0
+
+# no attitude: std of the course over ground the filter starts from as heading, deg
+# (in (0, 180])
+ranges_only_course_std_deg: 20.0

@@ -53,9 +53,36 @@ current_north_mps: 0.05
 # (in [-10, 10])
 current_east_mps: -0.1
 
-# interval of GliderAttitude records, s
+# publish GliderAttitude live (no real glider can under water; tests of that path)
+live_attitude: false
+
+# interval of live GliderAttitude records, s
 # (in (0, inf])
 attitude_interval_s: 5.0
+
+# write each dive's .eng + .log here at its surfacing ('' = none)
+# (text)
+files_dir: ""
+
+# Seaglider serial number in the files (%glider, $ID)
+# (in [1, 999])
+glider_id: 561
+
+# the glider's clock ahead of UTC in its files, s
+# (in [-inf, inf])
+glider_clock_offset_s: 0.0
+
+# magnetic variation written in the files, deg east (Puget Sound: about 16)
+# (in (-90, 90))
+magnetic_variation_deg: 16.0
+
+# array origin latitude, WGS-84 degrees north
+# (in (-89, 89))
+origin_latitude_deg: 48.15
+
+# array origin longitude, WGS-84 degrees east
+# (in [-180, 180])
+origin_longitude_deg: -122.42
 
 # interval of GliderTruth on /sim/glider/truth, s
 # (in (0, inf])

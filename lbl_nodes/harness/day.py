@@ -34,6 +34,7 @@ from lbl_nodes.params import (
 from sim.scenario import FieldDay
 
 __all__ = [
+    "GLIDER_FILES_DIR",
     "IN_PROCESS",
     "NODE_IDS",
     "DayConfigs",
@@ -46,6 +47,8 @@ __all__ = [
     "write_day_files",
 ]
 
+#: Where the simulated glider writes its dive files in a run's OUT folder.
+GLIDER_FILES_DIR = "glider"
 #: The surface nodes of a day.
 NODE_IDS = (1, 2, 3)
 #: The files of a run's day in OUT/config/: the day itself, the estimator's configuration, the
@@ -185,8 +188,9 @@ class DayConfigs(NamedTuple):
 
 def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
     """Every node's configuration for running ``day`` into ``out`` with ``settings``: the bag
-    goes to ``out/bag``, the estimator reads ``out/config/estimator_config.yaml``
-    (:func:`write_day_files`), which the recorder also stores in the bag (``/lbl/config``)."""
+    goes to ``out/bag``, the glider's dive files to ``out/glider``, the estimator reads
+    ``out/config/estimator_config.yaml`` (:func:`write_day_files`), which the recorder also
+    stores in the bag (``/lbl/config``)."""
     gps, deck = [], []
     for node_id, (north, east) in zip(NODE_IDS, day.anchors_ne(), strict=True):
         buoy: dict[str, Any] = {
@@ -233,6 +237,8 @@ def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
             dive_depth_m=day.dive_depth_m,
             surface_s=day.surface_s,
             turn_rate_dps=day.turn_rate_dps,
+            live_attitude=day.glider_live_attitude,
+            files_dir=str(out / GLIDER_FILES_DIR),
             truth_interval_s=settings.truth_interval_s,
             seed=day.seed,
             diagnostics_period_s=settings.device_diagnostics_period_s,
@@ -277,7 +283,8 @@ def field_day_from_args(
     """The day of the command line: ``hours`` (if given) sets the length, else ``dives``
     cycles of the profile, or the whole record of the Seaglider dives ``glider_files`` (files
     or folders, :func:`~lbl_estimator.glider_dives.read_glider_files`; ``hours`` may shorten
-    it).
+    it), dated with the record's own date (its first ``%start`` on UTC, the glider clock
+    taken as UTC).
 
     Raises:
         LblError: a glider file missing or unreadable (naming it), or ``hours`` longer than
@@ -297,8 +304,13 @@ def field_day_from_args(
                 f"{hours:g} h is longer than the glider's record ({dives_text}, "
                 f"{duration_text(available)})",
             )
+        start_s = first.start_s + offset  # the dive's own date
         return FieldDay(
-            duration, seed, glider_files=tuple(glider_files), glider_offset_s=float(offset)
+            duration,
+            seed,
+            start_s,
+            glider_files=tuple(glider_files),
+            glider_offset_s=float(offset),
         )
     day = FieldDay(1.0, seed)
     duration = hours * 3600.0 if hours is not None else dives * day.dive_cycle_s()

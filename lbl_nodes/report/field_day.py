@@ -1,10 +1,12 @@
 """Room: report. The figures of a simulated field day from its bag, and the one-screen summary.
 
 :func:`evaluate_day` reads the bag of a run (pings sent and measured, rejections by the nodes and
-by the estimator, poses) and estimates it again offline (static fixes, EKF, RTS smoother) for
-the RMSE of the live EKF and of the smoother against the truth, all day and below
-:data:`DEEP_M` as the report evaluates its dives (Sec. 6). :func:`summary_text` prints a
-summary on one screen.
+by the estimator, poses) and estimates it again offline (static fixes, EKF, RTS smoother) from
+the bag and the glider's dive files, as a field team would, for the RMSE of the live EKF and of
+the post-dive smoother against the truth, all day and while the glider is deeper than
+:data:`DEEP_M` (its files' depth), as the report evaluates its dives (Sec. 6). Without any
+attitude (no dive surfaced yet) there is no post-dive track: its figures are None.
+:func:`summary_text` prints a summary on one screen.
 """
 
 from __future__ import annotations
@@ -17,11 +19,12 @@ import numpy as np
 from lbl_estimator.config import EstimatorConfig
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.types import StateIndex
+from lbl_nodes.bagfiles.glider_files import GliderFiles
 from lbl_nodes.bagfiles.read import decode, iter_messages, open_bag, read_day
 from lbl_nodes.topics import TOPICS
 from sim.scenario import FieldDay
 
-__all__ = ["DEEP_M", "evaluate_day", "hms", "summary_text"]
+__all__ = ["DEEP_M", "evaluate_day", "hms", "summary_text", "track_rmse_m"]
 
 #: The report evaluates the dives below this depth (poor returns above it, Secs. 2.1 and 6), m.
 DEEP_M = 20.0
@@ -42,7 +45,7 @@ def _estimator_rejections(bag: Path) -> dict[str, int]:
     return last
 
 
-def _rmse_m(
+def track_rmse_m(
     recorded: Any, time_s: np.ndarray, north_m: np.ndarray, east_m: np.ndarray, deep: bool
 ) -> float | None:
     """RMS horizontal distance of a track to the truth, m; ``deep``: only while the glider is
@@ -63,26 +66,36 @@ def _rmse_m(
     return float(np.sqrt(np.mean(d_north**2 + d_east**2)))
 
 
-def _rmses(recorded: Any, smoothed: Any) -> dict[str, float | None]:
-    """RMSE of the live EKF (its poses) and of the RTS smoother, all day and below 20 m."""
-    north, east = smoothed.x[:, StateIndex.NORTH], smoothed.x[:, StateIndex.EAST]
-    tracks = {"smoother": (smoothed.time_s, north, east)}
+def _rmses(recorded: Any, smoothed: Any | None) -> dict[str, float | None]:
+    """RMSE of the live EKF (its poses) and of the RTS smoother (None: no post-dive track),
+    all day and with the glider deeper than 20 m."""
+    tracks = {}
+    if smoothed is not None:
+        north, east = smoothed.x[:, StateIndex.NORTH], smoothed.x[:, StateIndex.EAST]
+        tracks["smoother"] = (smoothed.time_s, north, east)
     if recorded.pose is not None:
         pose = recorded.pose
         tracks["ekf"] = (pose.time_s, pose.north_m, pose.east_m)
     figures: dict[str, float | None] = {"ekf": None, "smoother": None}
     figures |= {f"{name}_below_20m": None for name in figures}
     for name, track in tracks.items():
-        figures[name] = _rmse_m(recorded, *track, deep=False)
-        figures[f"{name}_below_20m"] = _rmse_m(recorded, *track, deep=True)
+        figures[name] = track_rmse_m(recorded, *track, deep=False)
+        figures[f"{name}_below_20m"] = track_rmse_m(recorded, *track, deep=True)
     return figures
 
 
-def evaluate_day(day: FieldDay, bag: Path, config: EstimatorConfig) -> dict[str, Any]:
-    """The day's figures from its bag (see the module docstring), the offline estimate
-    configured by ``config`` (the estimator node's)."""
+def evaluate_day(
+    day: FieldDay, bag: Path, config: EstimatorConfig, glider: GliderFiles | None = None
+) -> dict[str, Any]:
+    """The day's figures from its bag and the glider's files (see the module docstring), the
+    offline estimate configured by ``config`` (the estimator node's)."""
     recorded = read_day(bag)
-    result = estimate(recorded.estimator_pings(), recorded.attitude, config, recorded.truth)
+    if glider is not None:
+        recorded, _ = glider.attach(recorded)
+    smoothed = None
+    if recorded.attitude:
+        pings = recorded.estimator_pings()
+        smoothed = estimate(pings, recorded.attitude, config, recorded.truth).smoothed
     interrogations = recorded.message_counts.get("/sim/interrogations", 0)
     return {
         "simulated_s": day.duration_s,
@@ -94,7 +107,7 @@ def evaluate_day(day: FieldDay, bag: Path, config: EstimatorConfig) -> dict[str,
         "rejected_by_node": dict(sorted(recorded.node_rejections().items())),
         "rejected_by_estimator": dict(sorted(_estimator_rejections(bag).items())),
         "poses": len(recorded.pose.time_s) if recorded.pose is not None else 0,
-        "rmse_m": _rmses(recorded, result.smoothed),
+        "rmse_m": _rmses(recorded, smoothed),
         "messages": recorded.message_counts,
     }
 
@@ -114,9 +127,9 @@ def summary_text(summary: dict[str, Any]) -> str:
         "  rejected by node " + _reasons(summary["rejected_by_node"]),
         "  rejected by est. " + _reasons(summary["rejected_by_estimator"]),
         f"  poses            {summary['poses']}",
-        f"  RMSE to truth    EKF (live) {_metres(rmse['ekf'])}, smoother "
-        f"{_metres(rmse['smoother'])}; below 20 m: EKF {_metres(rmse['ekf_below_20m'])}, "
-        f"smoother {_metres(rmse['smoother_below_20m'])}",
+        f"  RMSE to truth    live EKF {_metres(rmse['ekf'])} (glider deeper than 20 m "
+        f"{_metres(rmse['ekf_below_20m'])}); post-dive smoother (bag + glider files) "
+        f"{_metres(rmse['smoother'])} (deeper than 20 m {_metres(rmse['smoother_below_20m'])})",
         f"  wall time        {summary['wall_s']:.1f} s ({summary['speedup']:.0f}x real time); "
         f"graph {summary['graph_wall_s']:.1f} s ({summary['speedup_graph']:.0f}x), "
         f"{summary['steps']} steps",

@@ -2,23 +2,35 @@
 self-contained HTML page.
 
 Reads the bags (:mod:`lbl_nodes.bagfiles.read`: several bags of one day, e.g. one per field
-laptop, read as one), runs the offline estimator on it
+laptop, read as one; with ``--glider PATH...`` the attitude from the glider's own dive files,
+:mod:`lbl_nodes.bagfiles.glider_files`), runs the offline estimator on it
 (:func:`lbl_estimator.pipeline.estimate`, as ``lbl smooth`` does) and writes ``DIR/report.html``
 with every figure embedded as a base64 PNG (one file that opens anywhere, no network), after
 the report's figures (Techy, Morgansen, Woolsey 2010):
 
 1. round-trip times per node, raw and after the screens (lockout, window, difference
    filter) (Fig. 2);
-2. valid responses and no responses per node, all depths and below 20 m (Fig. 10);
+2. valid responses and no responses per node, all depths and glider deeper than 20 m (Fig. 10);
 3. glider depth over time (Fig. 11b);
 4. planar track: static LS fixes, EKF, EKF + RTS, dead reckoning, the nodes, the live
    estimator's ``/lbl/pose`` and the truth when recorded (Fig. 12a-c);
 5. tr(P) of the EKF and the smoother (Fig. 12d);
 6. flow-relative speed and current estimates (Fig. 12e);
-7. planar error against the truth, simulated days only (Fig. 8b);
+7. with the glider's files: its flight parameters along the smoothed track, speed through the
+   water and glide-path angle against the Seaglider flight model, turn rate against roll
+   (Fig. 12f; per dive in the table);
+8. planar error against the truth, simulated days only (Fig. 8b);
 
 then a table of the figures: pings, valid, rejected by reason, ranges used, fixes, RMSE of the
 EKF and the smoother (truth only), duration, messages per topic. Times are UTC clock times.
+
+It tells the truth at a glance: an estimate is *observed* when a valid response lies within
+:data:`OBSERVED_WITHIN_S` of it; elsewhere (at the surface, between dives) the filter coasts on
+its model, and the page says so: the smoother's error is given where ranges exist, with the
+glider deeper than 20 m, and apart where there are none (never one figure over both); the
+coasting parts of the track are drawn grey and dotted, the unobserved spans shaded in the
+error and covariance figures. On a day without truth the headline gives the surfacing check
+(when the estimate has one) and the smoother's covariance where ranges exist.
 If the estimator cannot start (no static fix), the page still shows figures 1-3 and says why.
 The estimator configuration is ``--config`` when given, else the one recorded in the bags
 (:mod:`lbl_nodes.bagfiles.configs`), else the defaults.
@@ -39,12 +51,12 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from lbl_estimator.config import EstimatorConfig
-from lbl_estimator.constants import SURFACE_LOSS_DEPTH_M
+from lbl_estimator.constants import CYCLE_S, SURFACE_LOSS_DEPTH_M
 from lbl_estimator.errors import (
     EstimationError,
     LblError,
@@ -52,20 +64,41 @@ from lbl_estimator.errors import (
     one_line,
     warnings_summarised,
 )
+from lbl_estimator.flight_parameters import (
+    DiveFlight,
+    FlightParameters,
+    by_dive,
+    turn_rate_by_roll,
+)
 from lbl_estimator.outputs import check_apart_from_inputs
 from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
 from lbl_estimator.types import Ping, Rejection, StateIndex
 from lbl_nodes.bagfiles.configs import estimator_config
+from lbl_nodes.bagfiles.glider_files import HINT, GliderFiles, add_glider_arguments, track_flight
 from lbl_nodes.bagfiles.read import BagPaths, RecordedDay, read_day
 
-__all__ = ["REPORT_FILE", "Report", "build_report", "main", "render_html", "write_report"]
+__all__ = [
+    "OBSERVED_WITHIN_S",
+    "REPORT_FILE",
+    "Report",
+    "SmootherErrors",
+    "build_report",
+    "main",
+    "observed",
+    "render_html",
+    "smoother_errors",
+    "write_report",
+]
 
 #: Name of the page written into DIR.
 REPORT_FILE = "report.html"
 #: Glider depth above which acoustic replies are poor (report Sec. 2.1), m.
 SHALLOW_DEPTH_M = SURFACE_LOSS_DEPTH_M
+#: An estimate is observed when a valid response is at most this far from it in time, s (three
+#: ranging cycles); elsewhere (at the surface, between dives) the filter coasts on its model.
+OBSERVED_WITHIN_S = 3.0 * CYCLE_S
 
 _PROG = "lbl report"
 _EKF = {"color": "tab:blue", "linestyle": "-", "label": "EKF"}
@@ -168,13 +201,44 @@ def _depth_at_pings(day: RecordedDay) -> np.ndarray | None:
     return np.interp([p.ping.time_s for p in day.pings], times, depths)
 
 
+def observed(day: RecordedDay, time_s: np.ndarray) -> np.ndarray:
+    """Which of ``time_s`` are observed: a valid response within OBSERVED_WITHIN_S."""
+    answered = sorted(p.ping.time_s for p in day.pings if p.valid)
+    padded = np.array([-np.inf, *answered, np.inf])
+    time_s = np.asarray(time_s, dtype=float)
+    k = np.searchsorted(padded, time_s)
+    nearest = np.minimum(time_s - padded[k - 1], padded[k] - time_s)
+    return nearest <= OBSERVED_WITHIN_S
+
+
+def _unobserved_spans(day: RecordedDay, time_s: np.ndarray) -> list[tuple[float, float]]:
+    """(start, end) s of the runs of ``time_s`` that are not observed."""
+    seen = observed(day, time_s)
+    spans, start = [], None
+    for t, known in zip(time_s, seen, strict=True):
+        if not known and start is None:
+            start = float(t)
+        elif known and start is not None:
+            spans.append((start, float(t)))
+            start = None
+    if start is not None:
+        spans.append((start, float(time_s[-1])))
+    return spans
+
+
+def _shade_unobserved(ax: Any, day: RecordedDay, time_s: np.ndarray) -> None:
+    for k, (start, end) in enumerate(_unobserved_spans(day, time_s)):
+        label = "no ranges: the estimate coasts" if k == 0 else None
+        ax.axvspan(*_dates([start, end]), color="tab:gray", alpha=0.2, label=label)
+
+
 def _response_figure(day: RecordedDay) -> bytes:
     depth = _depth_at_pings(day)
     figure, axes = _figure(1, 2, height=3.6, sharey=True)
     nodes = sorted({p.ping.beacon_id for p in day.pings})
     panels = [("All depths", np.ones(len(day.pings), dtype=bool))]
     if depth is not None:
-        panels.append((f"Glider below {SHALLOW_DEPTH_M:.0f} m", depth >= SHALLOW_DEPTH_M))
+        panels.append((f"Glider deeper than {SHALLOW_DEPTH_M:.0f} m", depth > SHALLOW_DEPTH_M))
     kinds = (
         ("valid response", "tab:green", lambda p: p.valid),
         ("no response", "tab:gray", lambda p: p.rejection_reason == Rejection.NO_RESPONSE.value),
@@ -223,10 +287,14 @@ def _track_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     overview, zoom = axes[0]
     n, e = StateIndex.NORTH, StateIndex.EAST
     fixes = result.fixes
+    seen = observed(day, result.smoothed.time_s)
     for ax in (overview, zoom):
         if day.truth is not None:
             ax.plot(day.truth.east_m, day.truth.north_m, **_TRUTH)
-        ax.plot(result.smoothed.x[:, e], result.smoothed.x[:, n], **_RTS)
+        ax.plot(*_split(result.smoothed, seen), **_RTS)
+        if not seen.all():
+            unseen = _split(result.smoothed, ~seen)
+            ax.plot(*unseen, color="tab:gray", linestyle=":", label="no ranges: coasting")
     zoom.plot([f.fix.east_m for f in fixes], [f.fix.north_m for f in fixes], **_FIXES)
     zoom.plot(result.filter.x[:, e], result.filter.x[:, n], **_EKF)
     if len(result.dead_reckoning):
@@ -250,11 +318,19 @@ def _track_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     return _png(figure)
 
 
-def _covariance_figure(result: EstimateResult) -> bytes:
+def _split(track: Any, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """East and north of ``track`` where ``keep``, NaN elsewhere (a broken line)."""
+    east = np.where(keep, track.x[:, StateIndex.EAST], np.nan)
+    north = np.where(keep, track.x[:, StateIndex.NORTH], np.nan)
+    return east, north
+
+
+def _covariance_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     figure, axes = _figure(height=3.4)
     ax = axes[0, 0]
     for track, style in ((result.filter, _EKF), (result.smoothed, _RTS)):
         ax.semilogy(_dates(track.time_s), np.trace(track.P, axis1=1, axis2=2), **style)
+    _shade_unobserved(ax, day, result.smoothed.time_s)
     ax.set(ylabel="tr(P)", title="Trace of the state covariance")
     _clock_axis(ax)
     ax.grid(True, which="both", alpha=0.3)
@@ -285,10 +361,41 @@ def _velocity_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     return _png(figure)
 
 
+def _flight_figure(flight: FlightParameters) -> bytes:
+    """Speed through the water and glide-path angle (track and model) over time; the compass
+    turn rate against roll, descents and climbs apart, with the table's bin means."""
+    figure, axes = _figure(1, 3, height=3.8)
+    speed, angle, turn = axes[0]
+    times = _dates(flight.time_s)
+    speed.plot(times, flight.track_speed_mps, ".", color="tab:red", ms=3, label="track")
+    speed.plot(times, flight.model_speed_mps, ".", color="tab:blue", ms=3, label="flight model")
+    speed.set(ylabel="speed through the water (m/s)", title="Speed")
+    angle.plot(times, flight.track_glide_angle_deg, ".", color="tab:red", ms=3, label="track")
+    angle.plot(times, flight.model_glide_angle_deg, ".", color="tab:blue", ms=3,
+               label="flight model")  # fmt: skip
+    angle.set(ylabel="glide-path angle (deg, climbing +)", title="Glide-path angle")
+    for ax in (speed, angle):
+        _clock_axis(ax)
+    bins = turn_rate_by_roll(flight)
+    for phase, color in (("descent", "tab:green"), ("climb", "tab:orange")):
+        mine = [b for b in bins if b.phase == phase]
+        if mine:
+            turn.plot([b.roll_mean_deg for b in mine], [b.turn_rate_mean_dps for b in mine],
+                      "o-", color=color, label=f"{phase} (bin means)")  # fmt: skip
+    turn.plot(flight.roll_deg, flight.turn_rate_dps, ".", color="tab:gray", ms=2, label="samples")
+    turn.set(xlabel="roll (deg, starboard down +)", ylabel="turn rate (deg/s)",
+             title="Turn rate against roll")  # fmt: skip
+    for ax in (speed, angle, turn):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize="small")
+    return _png(figure)
+
+
 def _error_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     assert day.truth is not None
     figure, axes = _figure(height=3.4)
     ax = axes[0, 0]
+    _shade_unobserved(ax, day, result.smoothed.time_s)
     n, e = StateIndex.NORTH, StateIndex.EAST
     fixes = result.fixes
     t, error = position_error_m(
@@ -316,6 +423,58 @@ def _duration(seconds: float) -> str:
 
 def _metres(value: float | None) -> str:
     return "—" if value is None else f"{value:.2f} m"
+
+
+class SmootherErrors(NamedTuple):
+    """RMS planar error of the smoother against the truth, m (None: no such epoch): where
+    ranges exist, there while the glider is deeper than 20 m, and where there are none (at
+    the surface, between dives: the estimate coasts)."""
+
+    observed: float | None
+    deep: float | None
+    unobserved: float | None
+
+
+def smoother_errors(day: RecordedDay, result: EstimateResult) -> SmootherErrors | None:
+    """The smoother's errors split as :class:`SmootherErrors` says; None without truth."""
+    if day.truth is None:
+        return None
+    track = result.smoothed
+    t, error = position_error_m(
+        day.truth, track.time_s, track.x[:, StateIndex.NORTH], track.x[:, StateIndex.EAST]
+    )
+    seen = observed(day, t)
+    deep = seen.copy()
+    if day.attitude:
+        times = np.array([a.time_s for a in day.attitude])
+        deep &= np.interp(t, times, [a.depth_m for a in day.attitude]) > SHALLOW_DEPTH_M
+    else:
+        deep[:] = False
+
+    def rms(keep: np.ndarray) -> float | None:
+        return float(np.sqrt(np.mean(error[keep] ** 2))) if keep.any() else None
+
+    return SmootherErrors(rms(seen), rms(deep), rms(~seen))
+
+
+def _surfacing_text(summary: dict[str, Any]) -> str | None:
+    """The surfacing check's median, when the estimate has one (summary ``surfacing_check``)."""
+    check = summary.get("surfacing_check") or {}
+    errors = [dive["error_m"] for dive in check.get("dives", []) if "error_m" in dive]
+    if not errors:
+        return None
+    return f"surfacing check median {float(np.median(errors)):.1f} m over {len(errors)} dives"
+
+
+def _covariance_text(day: RecordedDay, result: EstimateResult) -> str | None:
+    """The smoother's median 1-sigma position (sqrt of P_NN + P_EE) where ranges exist."""
+    track = result.smoothed
+    seen = observed(day, track.time_s)
+    if not seen.any():
+        return None
+    sigma = np.sqrt(track.P[seen, StateIndex.NORTH, StateIndex.NORTH]
+                    + track.P[seen, StateIndex.EAST, StateIndex.EAST])  # fmt: skip
+    return f"smoother 1-sigma {float(np.median(sigma)):.1f} m (median, where ranges exist)"
 
 
 def _table(
@@ -352,12 +511,22 @@ def _table(
                      f"{final['current_north_mps']:.3f} m/s, east "
                      f"{final['current_east_mps']:.3f} m/s"))  # fmt: skip
         truth = summary.get("truth")
-        if truth is not None:
+        errors = smoother_errors(day, result)
+        if truth is not None and errors is not None:
             rows += [
-                ("RMSE static fixes", _metres(truth["rmse_fixes_m"])),
-                ("RMSE EKF", _metres(truth["rmse_filter_m"])),
-                ("RMSE EKF + RTS smoother", _metres(truth["rmse_smoother_m"])),
-            ]
+                ("RMSE static fixes (where ranges exist by definition)",
+                 _metres(truth["rmse_fixes_m"])),
+                ("RMSE EKF + RTS smoother, where ranges exist", _metres(errors.observed)),
+                (f"RMSE EKF + RTS smoother, glider deeper than {SHALLOW_DEPTH_M:.0f} m",
+                 _metres(errors.deep)),
+                ("RMSE EKF + RTS smoother, no ranges (surface, coasting)",
+                 _metres(errors.unobserved)),
+                ("RMSE EKF, all epochs", _metres(truth["rmse_filter_m"])),
+            ]  # fmt: skip
+        for text in (_surfacing_text(summary), _covariance_text(day, result)):
+            if text is not None:
+                name, _, value = text.partition(" ")
+                rows.append((name.capitalize(), value))
     if day.duplicates_dropped:
         rows.append(("Duplicate records ignored", str(day.duplicates_dropped)))
     rows += [(f"Messages on {topic}", str(count))
@@ -375,25 +544,40 @@ def _headline(day: RecordedDay, result: EstimateResult | None, failure: str | No
     )
     if result is None:
         return f"{text}. No estimate: {failure}"
-    truth = result.summary.get("truth")
-    if truth is not None and truth["rmse_smoother_m"] is not None:
-        text += f", smoother error {truth['rmse_smoother_m']:.1f} m RMS against the truth"
+    errors = smoother_errors(day, result)
+    if errors is not None and errors.observed is not None:
+        text += f"; smoother error {errors.observed:.1f} m RMS where ranges exist"
+        if errors.deep is not None:
+            text += f" ({errors.deep:.1f} m with the glider deeper than {SHALLOW_DEPTH_M:.0f} m)"
+        if errors.unobserved is not None:
+            text += f", {errors.unobserved:.1f} m apart where there are none (the track coasts)"
+    else:
+        others = [_surfacing_text(result.summary), _covariance_text(day, result)]
+        text += "".join(f"; {other}" for other in others if other is not None)
     return text + "."
 
 
-def build_report(bags: BagPaths, config_path: str | Path | None = None) -> Report:
-    """Read ``bags`` (one or several), estimate, and draw the figures (module docstring).
+def build_report(
+    bags: BagPaths, config_path: str | Path | None = None, glider: GliderFiles | None = None
+) -> Report:
+    """Read ``bags`` (one or several; and the glider's files, when given: their attitude
+    instead of the bags'), estimate, and draw the figures (module docstring).
 
     Raises:
-        LblError: unreadable bag or configuration. PlottingUnavailableError: no matplotlib.
+        LblError: unreadable bag, glider file or configuration, glider files not overlapping
+            the pings. PlottingUnavailableError: no matplotlib.
     """
     require_matplotlib()
     day = read_day(bags)
     config, config_source = estimator_config(day.configs, config_path)
+    record = None
+    if glider is not None:
+        day, record = glider.attach(day)
     result: EstimateResult | None = None
     failure: str | None = None
+    flight_rows: tuple[DiveFlight, ...] = ()
     if not day.attitude:
-        failure = "the bag has no glider attitude (depth, compass) records"
+        failure = f"the bag has no glider attitude (depth, compass) records; give {HINT}"
     else:
         try:
             result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
@@ -412,17 +596,43 @@ def build_report(bags: BagPaths, config_path: str | Path | None = None) -> Repor
         figures += [
             ("Planar track: LS fixes, EKF, smoother, dead reckoning (cf. Fig. 12a-c)",
              _track_figure(day, result)),
-            ("Trace of the covariance (cf. Fig. 12d)", _covariance_figure(result)),
+            ("Trace of the covariance (cf. Fig. 12d); grey: no ranges",
+             _covariance_figure(day, result)),
             ("Speed through the water and current (cf. Fig. 12e)", _velocity_figure(day, result)),
         ]  # fmt: skip
+        if record is not None:
+            flight = track_flight(record, result.smoothed)
+            figures.append(("The glider's flight: speed through the water and glide-path angle "
+                            "from the track against the flight model; turn rate against roll "
+                            "(cf. Fig. 12f)", _flight_figure(flight)))  # fmt: skip
+            flight_rows = by_dive(flight)
         if day.truth is not None:
-            figures.append(("Error against the truth (cf. Fig. 8b)", _error_figure(day, result)))
+            figures.append(
+                (
+                    "Error against the truth (cf. Fig. 8b); grey: no ranges, the estimate coasts",
+                    _error_figure(day, result),
+                )
+            )
     start = _utc(day.start_s)
+    table = _table(day, result, config_source)
+    for dive in flight_rows:
+        table.append(
+            (
+                f"Dive {dive.dive}: speed through the water, track / model",
+                f"{dive.track_speed_mps:.3f} / {dive.model_speed_mps:.3f} m/s (RMS difference "
+                f"{dive.speed_rms_difference_mps:.3f} m/s, {dive.samples} samples)",
+            )
+        )
+        table.append((
+            f"Dive {dive.dive}: glide-path angle, track / model",
+            f"{dive.track_glide_angle_deg:.1f} / {dive.model_glide_angle_deg:.1f} deg (RMS "
+            f"difference {dive.glide_angle_rms_difference_deg:.1f} deg)",
+        ))  # fmt: skip
     return Report(
         title=f"LBL day {start:%Y-%m-%d} ({', '.join(Path(bag).name for bag in _listed(bags))})",
         headline=_headline(day, result, failure),
         figures=tuple(figures),
-        table=tuple(_table(day, result, config_source)),
+        table=tuple(table),
     )
 
 
@@ -463,7 +673,11 @@ def _listed(bags: BagPaths) -> list[str | Path]:
 
 
 def write_report(
-    bags: BagPaths, out_dir: str | Path, config_path: str | Path | None = None, force: bool = False
+    bags: BagPaths,
+    out_dir: str | Path,
+    config_path: str | Path | None = None,
+    force: bool = False,
+    glider: GliderFiles | None = None,
 ) -> Path:
     """Write ``out_dir/report.html`` (atomically: written beside, then renamed); its path.
 
@@ -472,12 +686,13 @@ def write_report(
         OutputPathError: ``out_dir`` is, holds or lies inside a bag or the configuration
             (even with ``force``), or the page's name is taken by a folder (checked first).
     """
-    target = check_apart_from_inputs(out_dir, (*_listed(bags), config_path)) / REPORT_FILE
+    inputs = (*_listed(bags), config_path, *(glider.paths if glider is not None else ()))
+    target = check_apart_from_inputs(out_dir, inputs) / REPORT_FILE
     if target.exists() and not target.is_file():
         raise OutputPathError(str(target), "is not a file; not replacing it")
     if target.exists() and not force:
         raise LblError(f"{target} exists; use --force to replace it")
-    page = render_html(build_report(bags, config_path))
+    page = render_html(build_report(bags, config_path, glider))
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = target.with_name(f".{REPORT_FILE}.{os.getpid()}.tmp")
     staging.write_text(page, encoding="utf-8")
@@ -500,10 +715,12 @@ def main(argv: list[str] | None = None) -> int:
         "--config", metavar="C.yaml", help="estimator YAML (default: the one in the bags)"
     )
     parser.add_argument("--force", action="store_true", help="replace an existing report.html")
+    add_glider_arguments(parser)
     args = parser.parse_args(argv)
     try:
         with warnings_summarised(_PROG):  # a degenerate cycle repeated: one line, counted
-            path = write_report(args.bags, args.out, args.config, args.force)
+            glider = GliderFiles.of(args)
+            path = write_report(args.bags, args.out, args.config, args.force, glider)
     except LblError as err:
         print(f"{_PROG}: {one_line(str(err))}", file=sys.stderr)
         return 2
