@@ -1138,7 +1138,7 @@ def _relative_to(config: EstimatorConfig, base_dir: Path | None) -> EstimatorCon
     """A relative ``sound_speed.ctd_path`` or ``svp_path`` made relative to ``base_dir``."""
     if base_dir is None:
         return config
-    changes = {
+    changes: dict[str, Any] = {
         key: str(base_dir / path)
         for key in ("ctd_path", "svp_path")
         if (path := getattr(config.sound_speed, key)) is not None and not Path(path).is_absolute()

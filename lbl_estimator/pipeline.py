@@ -34,7 +34,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 
@@ -201,9 +201,15 @@ def track_rows(track: Track) -> tuple[TrackRow, ...]:
         P[:, n, e],
     )
     return tuple(
-        TrackRow(*map(float, values), int(flag))
+        TrackRow._make([*map(float, values), int(flag)])
         for *values, flag in zip(*columns, observed, strict=True)
     )
+
+
+def _observed_count(track: Track) -> int:
+    """How many epochs of ``track`` are observed."""
+    assert track.observed is not None  # estimate() computes it for both of its tracks
+    return int(np.sum(track.observed))
 
 
 def observed_epochs(history: FilterHistory, span_s: float, *, smoothed: bool) -> np.ndarray:
@@ -428,7 +434,13 @@ def _with_range_variance(record: _Record, variance_m2: float | None) -> _Record:
         return record
     return _Record(
         [
-            (t, kind, dataclasses.replace(item, variance_m2=variance_m2) if kind == 2 else item)
+            (
+                t,
+                kind,
+                dataclasses.replace(cast(RangeMeasurement, item), variance_m2=variance_m2)
+                if kind == 2
+                else item,
+            )
             for t, kind, item in record.events
         ]
     )
@@ -677,8 +689,8 @@ def estimate(
         ],
         "epochs": len(filtered.time_s),
         "epochs_observed": {
-            "filter": int(np.sum(filtered.observed)),
-            "smoother": int(np.sum(smoothed.observed)),
+            "filter": _observed_count(filtered),
+            "smoother": _observed_count(smoothed),
         },
         "final_smoothed": {
             "speed_mps": float(last[StateIndex.SPEED]),

@@ -102,7 +102,7 @@ def difference_speed_from_data(pings: Sequence[Ping], sound_speed_mps: float) ->
     for ping in sorted((p for p in pings if p.rtt_s is not None), key=lambda p: p.time_s):
         previous = last.get(ping.beacon_id)
         last[ping.beacon_id] = ping
-        if previous is None or previous.rtt_s is None:
+        if previous is None or previous.rtt_s is None or ping.rtt_s is None:
             continue
         dt = ping.time_s - previous.time_s
         if 0.0 < dt <= 120.0:

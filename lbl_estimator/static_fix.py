@@ -610,7 +610,9 @@ def motion_fix(
                     "ranges give no 2-D information",
                 )
                 position = position + step
-                if np.linalg.norm(step) <= rel_tol * max(np.linalg.norm(position), length_scale):
+                if np.linalg.norm(step) <= rel_tol * max(
+                    float(np.linalg.norm(position)), length_scale
+                ):
                     break
             else:
                 raise EstimationError(f"Gauss–Newton did not converge in {max_iter} iterations")
@@ -665,7 +667,7 @@ def kinematic_fit(
             "ranges give no position and velocity (too short a window?)",
         )
         theta = theta + step
-        if np.linalg.norm(step[:2]) <= rel_tol * max(np.linalg.norm(theta[:2]), 1.0):
+        if np.linalg.norm(step[:2]) <= rel_tol * max(float(np.linalg.norm(theta[:2])), 1.0):
             break
     else:
         raise EstimationError(f"kinematic fit did not converge in {max_iter} iterations")

@@ -165,7 +165,7 @@ def dives_of(trajectory: GliderTrajectory, surface_depth_m: float = 1.0) -> list
     steps = np.diff(under.astype(int))
     starts = np.flatnonzero(steps == 1)
     ends = np.flatnonzero(steps == -1) + 1
-    dives = []
+    dives: list[SimulatedDive] = []
     for start in starts:
         later = ends[ends > start]
         if later.size:

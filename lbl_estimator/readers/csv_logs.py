@@ -151,7 +151,8 @@ def _check_header(
     for column in columns:
         if optional is not None and column not in required and column not in optional:
             allowed = ",".join((*required, *optional))
-            raise InputError(name, line, column, f"unknown column; allowed: {allowed}")
+            shown = allowed if len(allowed) <= 90 else "the format's columns (see --help)"
+            raise InputError(name, line, column, f"unknown column; allowed: {shown}")
         if columns.count(column) > 1:
             raise InputError(name, line, column, "column appears twice")
     for column in required:

@@ -419,7 +419,8 @@ def unique_messages(
     messages: Iterable[tuple[ChannelInfo, int, bytes]],
 ) -> Iterator[tuple[ChannelInfo, int, bytes]]:
     """The messages (in log-time order) without repeats of one (topic, log time, bytes)."""
-    seen_at, seen = None, set()
+    seen_at: int | None = None
+    seen: set[tuple[str, bytes]] = set()
     for channel, log_ns, data in messages:
         if log_ns != seen_at:
             seen_at, seen = log_ns, set()

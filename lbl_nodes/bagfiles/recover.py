@@ -122,7 +122,8 @@ def check_bag(path: str | Path) -> BagCheck:
     Raises:
         BagError: The first problem, naming the file and the byte offset.
     """
-    files, counts, times, unverified = [], Counter[str](), [], set()
+    files, counts, times = [], Counter[str](), []
+    unverified: set[str] = set()
     for part in bag_parts(path):
         scans = [scan_mcap(file) for file in mcap_files(part)]
         for scan in scans:

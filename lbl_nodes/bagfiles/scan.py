@@ -267,7 +267,7 @@ class _Summary:
 
     schemas: dict[int, _SchemaRecord] = field(default_factory=dict)
     channels: dict[int, _ChannelRecord] = field(default_factory=dict)
-    chunk_indexes: list[tuple[Any, ...]] = field(default_factory=list)
+    chunk_indexes: list[list[Any]] = field(default_factory=list)
     statistics: tuple[Any, ...] | None = None
     metadata_indexes: list[tuple[int, int, str]] = field(default_factory=list)
     attachment_indexes: int = 0
@@ -330,7 +330,8 @@ def _inflate(compression: str, stored: bytes, cut: bool) -> bytes:
                 return b""
             raise ValueError(str(err)) from err
     reader = zstandard.ZstdDecompressor().stream_reader(stored)
-    parts, total = [], 0
+    parts: list[bytes] = []
+    total = 0
     while total < limit:
         try:
             part = reader.read(limit - total)
@@ -401,7 +402,9 @@ def _strings(store: Any, msgtype: str) -> tuple[Callable[[Any], Any] | None, tup
                     walk(path + ".", spec)
 
     walk("", msgtype)
-    getter = attrgetter(*single) if len(single) > 1 else None
+    getter: Callable[[Any], tuple[Any, ...]] | None = (
+        attrgetter(*single) if len(single) > 1 else None
+    )
     if len(single) == 1:
         one = attrgetter(single[0])
         getter = lambda message: (one(message),)  # noqa: E731 (attrgetter of one: no tuple)
@@ -699,6 +702,7 @@ class _Scanner:
         try:
             for opcode, start, end in _inner_records(records, offset, cut):
                 in_file = None if base is None else base + end
+                message: _MessageRecord | None
                 if opcode == _MESSAGE:
                     message = self._message(records, start, end, offset, in_file, vouched)
                 else:
@@ -829,7 +833,9 @@ class _Scanner:
             summary.channels[channel_id] = channel
         elif opcode == _CHUNK_INDEX:
             head = [fields.number("Q") for _ in range(4)]
-            index_offsets = dict(fields.array("HQ"))
+            index_offsets: dict[int, int] = {
+                channel: offset for channel, offset in fields.array("HQ")
+            }
             index_length, compression = fields.number("Q"), fields.text()
             sizes = [fields.number("Q"), fields.number("Q")]
             summary.chunk_indexes.append([*head, index_offsets, index_length, compression, *sizes])

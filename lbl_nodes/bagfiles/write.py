@@ -21,7 +21,7 @@ import uuid
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, NamedTuple
 
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
@@ -85,7 +85,7 @@ class _McapStorage(McapWriter):
 class BagWriter(Writer):
     """rosbags' rosbag2 ``Writer`` whose MCAP files carry all their CRCs (module docstring)."""
 
-    STORAGE_PLUGINS: ClassVar[Mapping[StoragePlugin, Any]] = {
+    STORAGE_PLUGINS: Mapping[StoragePlugin, Any] = {
         **Writer.STORAGE_PLUGINS,
         StoragePlugin.MCAP: _McapStorage,
     }

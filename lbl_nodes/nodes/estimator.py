@@ -316,9 +316,11 @@ class EstimatorNode(Node):
             outcome.time_s, ping.beacon_id, position[:2], ping.beacon_depth_m, outcome.slant_range_m
         )
         if depth_std > 0.0:
-            outcome = self._ranges_only(outcome, depth, depth_std, ping.beacon_depth_m)
-            if outcome is None:
+            assert depth is not None  # the ranges' depth or ranges_only_depth_m
+            widened = self._ranges_only(outcome, depth, depth_std, ping.beacon_depth_m)
+            if widened is None:
                 return
+            outcome = widened
         reason = self.filter.add_range(outcome)
         if reason is not None:
             self.filter_rejections[reason.value] += 1

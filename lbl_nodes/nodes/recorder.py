@@ -187,7 +187,9 @@ class RecorderNode(Node):
             )
             for message in self.config_messages:
                 self.writer.write(configs, log_ns, message)
-        self.writer.storage.close_chunk()
+        storage = self.writer.storage
+        assert isinstance(storage, McapWriter)  # the storage plugin this recorder opens
+        storage.close_chunk()
 
     def _close_split(self) -> None:
         if self.writer is not None:

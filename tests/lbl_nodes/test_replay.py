@@ -194,6 +194,7 @@ def test_cli_refuses_bad_arguments(
         replay_bag(day_bag, tmp_path / "o", rate=math.inf)
 
 
+@pytest.mark.graph
 def test_two_laptops_bags_replay_as_the_one_day(
     tmp_path: Path, day_bag: Path, fast_replay: tuple[Path, ReplayResult]
 ) -> None:
