@@ -338,7 +338,7 @@ class EstimatorNodeConfig:
     latency_s: float = setting(
         8.0,
         "hold input this long (node clock) to sort it by stamp, s",
-        within=Range(0, 3600, open_low=True),
+        within=_POSITIVE,
     )
     attitude_history_s: float = setting(
         600.0, "attitude records kept for depth lookup, s", within=_POSITIVE

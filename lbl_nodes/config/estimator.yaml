@@ -6,7 +6,7 @@
 estimator_config: ""
 
 # hold input this long (node clock) to sort it by stamp, s
-# (in (0, 3600])
+# (in (0, inf])
 latency_s: 8.0
 
 # attitude records kept for depth lookup, s

@@ -23,10 +23,10 @@ from lbl_msgs.msg import Interrogation, RangeMeasurement
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
-from rosbags.rosbag2 import Writer
 from std_msgs.msg import Header
 
 import lbl_nodes.nodes.recorder as recorder_module
+from lbl_nodes.bagfiles.write import BagWriter
 from lbl_nodes.diagnostics import level_name, next_due_ns, values_of
 from lbl_nodes.harness.protocol import DEFER, Phase, StepRequest
 from lbl_nodes.monitor import Snapshot, table_model
@@ -340,8 +340,8 @@ def test_recorder_reports_what_it_wrote_and_low_disk(
     assert level_name(status) == "WARN" and "MB free" in status.message
 
 
-class _FullDiskWriter(Writer):
-    """A rosbags Writer on a full disk: every message write fails (ENOSPC)."""
+class _FullDiskWriter(BagWriter):
+    """The recorder's bag writer on a full disk: every message write fails (ENOSPC)."""
 
     def write(self, *args: Any, **kwargs: Any) -> None:
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
@@ -350,7 +350,7 @@ class _FullDiskWriter(Writer):
 def test_recorder_reports_failed_writes_as_error(
     executor: SingleThreadedExecutor, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(recorder_module, "Writer", _FullDiskWriter)
+    monkeypatch.setattr(recorder_module, "BagWriter", _FullDiskWriter)
     recorder = RecorderNode(_recorder_config(tmp_path, min_free_disk_mb=0.0))
     executor.add_node(recorder)
     listener = _Listener(executor)
