@@ -1,6 +1,6 @@
 # The lbl_msgs ROS 2 Jazzy interfaces, built by scikit-build-core from `pip install`.
 # Build tools and ROS packages come from the ros-* wheels in the build environment;
-# see shared/notes/ros2-jazzy-from-pypi.md for the pitfalls handled below.
+# see docs/ros2-from-wheels.md for the pitfalls handled below.
 cmake_minimum_required(VERSION 3.21)  # 3.21: DIRECTORY property IMPORTED_TARGETS
 project(lbl_msgs C CXX)
 
