@@ -59,6 +59,7 @@ from lbl_estimator.config import config_from_mapping
 from lbl_estimator.errors import EstimationError
 from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.ranging import ping_to_range, slant_variance_m2
+from lbl_estimator.readers.csv_columns import PING_COLUMNS
 from lbl_estimator.readers.csv_logs import Truth
 from lbl_estimator.readers.gnssa import (
     GnssaShot,
@@ -220,15 +221,7 @@ def write_inputs(campaign: Campaign, folder: Path) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     tables: dict[str, tuple[tuple[str, ...], list[tuple[Any, ...]]]] = {
         "R.csv": (
-            (
-                "time_s",
-                "beacon_id",
-                "beacon_north_m",
-                "beacon_east_m",
-                "beacon_depth_m",
-                "rtt_s",
-                "tat_s",
-            ),
+            (*PING_COLUMNS, "tat_s"),
             [
                 (
                     p.time_s,
