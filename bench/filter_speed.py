@@ -5,6 +5,11 @@ The record is the report's Section 5 scenario stretched to 8 h: 7,200 ranges eve
 For comparison, a straightforward loop that Euler-integrates eqs. 17-18 (mean, covariance and
 transition) in 50 ms steps runs on a shorter record and is scaled to 8 h.
 
+The same record is then written as CSV and run through the ``lbl estimate`` command in a fresh
+interpreter (start-up, reading, the static-fix check of every cycle, filter, smoother, static
+fixes, writing; the default configuration), and its wall and CPU time are compared with the
+Euler reference's, both from this one run (issue 11: at least 14x).
+
 Run: ``.venv/bin/python bench/filter_speed.py [--repeat 5] [--euler-minutes 20]``
 """
 
@@ -12,7 +17,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import resource
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -22,7 +32,7 @@ from lbl_estimator.config import EstimatorConfig, with_settings
 from lbl_estimator.ekf import FilterState
 from lbl_estimator.smoother import rts_smooth
 from lbl_estimator.supervisor import TrackSupervisor
-from sim.section5 import Section5Config, filter_config, simulate
+from sim.section5 import Section5Config, Section5Run, filter_config, simulate, write_csv
 
 EIGHT_HOURS_S = 8 * 3600.0
 
@@ -115,6 +125,25 @@ def euler_reference(minutes: float = 20.0, step_s: float = 0.05) -> EulerTiming:
     return EulerTiming(wall_s, cpu_s, n_short, wall_s * scale, cpu_s * scale)
 
 
+def _children_cpu_s() -> float:
+    """User + system CPU of the finished child processes so far, s."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def estimate_command(run: Section5Run) -> tuple[float, float]:
+    """Wall and CPU seconds of ``lbl estimate`` on ``run`` written as CSV (a fresh interpreter,
+    the default configuration, outputs written into a temporary folder)."""
+    with tempfile.TemporaryDirectory() as folder:
+        paths = write_csv(run, Path(folder) / "inputs")
+        command = [sys.executable, "-m", "lbl_nodes.cli", "estimate"]
+        command += ["--ranges", str(paths["ranges"]), "--attitude", str(paths["attitude"])]
+        command += ["--out", str(Path(folder) / "result")]
+        cpu_before, wall_before = _children_cpu_s(), time.perf_counter()
+        subprocess.run(command, check=True, capture_output=True)
+        return time.perf_counter() - wall_before, _children_cpu_s() - cpu_before
+
+
 def main(argv: list[str] | None = None) -> int:
     """Print the timings."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -124,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     config = filter_config()
 
-    events = _events(simulate(Section5Config(duration_s=EIGHT_HOURS_S), seed=0))
+    run = simulate(Section5Config(duration_s=EIGHT_HOURS_S), seed=0)
+    events = _events(run)
     n_measurements = len(events)
     runs = [_filter_and_smooth(events, config) for _ in range(args.repeat)]
     filter_s, smoother_s, n_epochs = min(runs, key=lambda r: r[0] + r[1])
@@ -149,6 +179,12 @@ def main(argv: list[str] | None = None) -> int:
           f"{1e6 * per_update:.0f} us per update")  # fmt: skip
     print(f"  scaled to 8 h: {scaled_s:.1f} s, {EIGHT_HOURS_S / scaled_s:,.0f}x real time; "
           f"exact filter alone is {scaled_s / filter_s:.0f}x faster")  # fmt: skip
+    wall_s, cpu_s = estimate_command(run)
+    print(f"lbl estimate on the 8 h record (start-up, static-fix check, smoother, outputs): "
+          f"{wall_s:.2f} s wall, {cpu_s:.2f} s CPU")  # fmt: skip
+    print(f"  Euler reference over 8 h {euler.wall_8h_s:.1f} s wall, {euler.cpu_8h_s:.1f} s CPU: "
+          f"lbl estimate is {euler.wall_8h_s / wall_s:.1f}x faster in wall time, "
+          f"{euler.cpu_8h_s / cpu_s:.1f}x in CPU time (goal: 14x)")  # fmt: skip
     return 0
 
 
