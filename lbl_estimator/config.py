@@ -62,6 +62,7 @@ __all__ = [
     "NoiseConfig",
     "PositionFixConfig",
     "Range",
+    "RangeBias",
     "RangeModel",
     "Setting",
     "SoundSpeedConfig",
@@ -556,6 +557,19 @@ class RangeModel(enum.StrEnum):
     IN_PLANE = "in_plane"
 
 
+class RangeBias(enum.StrEnum):
+    """Which slant-range bias states the filter carries (the configuration's ``range_bias``).
+
+    NONE: none; the range noise is white.
+    COMMON: one bias added to every range.
+    PER_BEACON: one bias per beacon (the beacons of the record, offline).
+    """
+
+    NONE = "none"
+    COMMON = "common"
+    PER_BEACON = "per_beacon"
+
+
 class StartMethod(enum.StrEnum):
     """How the filter (re)starts (``initial_state.start``).
 
@@ -706,12 +720,20 @@ class NoiseConfig:
         unit="rad²/s³",
         within=Range(0.0, 1.0),
     )
-    range_bias_psd: float = setting(
-        1.0e-5,
-        "Spectral density of the slant-range bias random walk (range_bias true only): a sound "
-        "speed or a turn-around time slightly off, drifting slowly.",
-        unit="m²/s",
-        within=Range(0.0, 100.0),
+    range_bias_std_m: float = setting(
+        0.3,
+        "Stationary standard deviation of each slant-range bias (range_bias common or "
+        "per_beacon): a first-order Gauss-Markov error (a sound speed or a ray path slightly "
+        "off, drifting), with range_bias_time_s; a start takes the bias at 0 with this spread.",
+        unit="m",
+        within=Range(0.0, 1.0e3, open_low=True),
+    )
+    range_bias_time_s: float = setting(
+        300.0,
+        "Correlation time of the slant-range biases (first-order Gauss-Markov: the correlation "
+        "of one bias over a lag t is exp(-t / range_bias_time_s)).",
+        unit="s",
+        within=Range(0.1, 1.0e6),
     )
     vertical_speed_psd: float = setting(
         1.0e-4,
@@ -868,12 +890,6 @@ class InitialStateConfig:
         "until this long after it (at least 6 ranges of 3 beacons).",
         unit="s",
         within=Range(0.0, 3600.0, open_low=True),
-    )
-    range_bias_std_m: float = setting(
-        1.0,
-        "Initial standard deviation of the slant-range bias (range_bias true only).",
-        unit="m",
-        within=Range(0.0, 1.0e4, open_low=True),
     )
     depth_std_m: float = setting(
         30.0,
@@ -1069,11 +1085,12 @@ class EstimatorConfig:
         "in-plane range (Sec. 3.1), which needs the beacon above or below by less than the "
         "slant range.",
     )
-    range_bias: bool = setting(
-        False,
-        "Whether the filter estimates a slowly varying slant-range bias (a random walk of "
-        "noise.range_bias_psd, from initial_state.range_bias_std_m) common to all beacons "
-        "(slant range model).",
+    range_bias: RangeBias = setting(
+        RangeBias.NONE,
+        "Slant-range errors correlated in time (slant range model): none (white range noise "
+        "only), common (one bias state added to every range) or per_beacon (one bias state per "
+        "beacon, offline only: the beacons come from the record); each bias a first-order "
+        "Gauss-Markov process of noise.range_bias_std_m and noise.range_bias_time_s.",
     )
     vehicle: VehicleConfig = section(VehicleConfig, "The tracked vehicle.")
     position_fixes: PositionFixConfig = section(

@@ -79,10 +79,16 @@ noise:
   # (rad²/s³; in [0, 1])
   turn_rate_psd: 1e-09
 
-  # Spectral density of the slant-range bias random walk (range_bias true only): a sound speed or a
-  # turn-around time slightly off, drifting slowly.
-  # (m²/s; in [0, 100])
-  range_bias_psd: 1e-05
+  # Stationary standard deviation of each slant-range bias (range_bias common or per_beacon): a
+  # first-order Gauss-Markov error (a sound speed or a ray path slightly off, drifting), with
+  # range_bias_time_s; a start takes the bias at 0 with this spread.
+  # (m; in (0, 1000])
+  range_bias_std_m: 0.3
+
+  # Correlation time of the slant-range biases (first-order Gauss-Markov: the correlation of one
+  # bias over a lag t is exp(-t / range_bias_time_s)).
+  # (s; in [0.1, 1e+06])
+  range_bias_time_s: 300.0
 
   # Spectral density of the random walk of the vertical speed (vehicle.depth state only).
   # (m²/s³; in [0, 100])
@@ -171,10 +177,12 @@ motion_model: report
 # (one of slant | in_plane)
 range_model: in_plane
 
-# Whether the filter estimates a slowly varying slant-range bias (a random walk of
-# noise.range_bias_psd, from initial_state.range_bias_std_m) common to all beacons (slant range
-# model).
-range_bias: false
+# Slant-range errors correlated in time (slant range model): none (white range noise only), common
+# (one bias state added to every range) or per_beacon (one bias state per beacon, offline only: the
+# beacons come from the record); each bias a first-order Gauss-Markov process of
+# noise.range_bias_std_m and noise.range_bias_time_s.
+# (one of none | common | per_beacon)
+range_bias: none
 
 # The tracked vehicle.
 vehicle:
@@ -248,10 +256,6 @@ initial_state:
   # long after it (at least 6 ranges of 3 beacons).
   # (s; in (0, 3600])
   fit_window_s: 60.0
-
-  # Initial standard deviation of the slant-range bias (range_bias true only).
-  # (m; in (0, 10000])
-  range_bias_std_m: 1.0
 
   # Initial standard deviation of the depth state about vehicle.nominal_depth_m (vehicle.depth state
   # only).

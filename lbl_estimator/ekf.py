@@ -22,13 +22,20 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from statistics import NormalDist
 from typing import NamedTuple
 
 import numpy as np
 
-from lbl_estimator.config import DepthSource, EstimatorConfig, InitialStateConfig, NoiseConfig
-from lbl_estimator.errors import EstimationError
+from lbl_estimator.config import (
+    DepthSource,
+    EstimatorConfig,
+    InitialStateConfig,
+    NoiseConfig,
+    RangeBias,
+)
+from lbl_estimator.errors import ConfigError, EstimationError
 from lbl_estimator.types import MotionModel, PositionFix, RangeMeasurement
 
 __all__ = [
@@ -65,20 +72,32 @@ def state_dimension(model: MotionModel) -> int:
 
 class StateLayout(NamedTuple):
     """The states a filter carries: the kinematic core of ``model`` (6 or 7: N, E, ψ, Va, Vx,
-    Vy and, for TURN_RATE_STATE, ω), then a slant-range bias b (m, a random walk) if ``bias``,
-    then the depth z (m, positive down) and its rate w (m/s, a random walk) if ``depth``."""
+    Vy and, for TURN_RATE_STATE, ω), then the slant-range biases (m, first-order Gauss-Markov;
+    ``bias``: none, one common to every beacon, or one per beacon of ``beacons``), then the
+    depth z (m, positive down) and its rate w (m/s, a random walk) if ``depth``."""
 
     model: MotionModel
-    bias: bool = False
+    bias: RangeBias = RangeBias.NONE
     depth: bool = False
+    beacons: tuple[int, ...] = ()
 
     @classmethod
-    def from_config(cls, config: EstimatorConfig) -> StateLayout:
-        """The states ``config`` asks for (``motion_model``, ``range_bias``, ``vehicle.depth``)."""
+    def from_config(cls, config: EstimatorConfig, beacons: Sequence[int] = ()) -> StateLayout:
+        """The states ``config`` asks for (``motion_model``, ``range_bias``, ``vehicle.depth``);
+        ``beacons``: the beacon ids of the record, for per-beacon biases.
+
+        Raises:
+            ConfigError: Per-beacon biases without the beacons.
+        """
+        if config.range_bias is RangeBias.PER_BEACON and not beacons:
+            raise ConfigError("range_bias", "per_beacon needs the record's beacons (offline)")
         return cls(
             config.motion_model,
             bias=config.range_bias,
             depth=config.vehicle.depth is DepthSource.STATE,
+            beacons=tuple(sorted(set(beacons)))
+            if config.range_bias is RangeBias.PER_BEACON
+            else (),
         )
 
     @property
@@ -87,19 +106,40 @@ class StateLayout(NamedTuple):
         return state_dimension(self.model)
 
     @property
-    def dimension(self) -> int:
-        """Number of states."""
-        return self.core + int(self.bias) + 2 * int(self.depth)
+    def biases(self) -> int:
+        """Number of range-bias states."""
+        if self.bias is RangeBias.PER_BEACON:
+            return len(self.beacons)
+        return int(self.bias is RangeBias.COMMON)
 
     @property
-    def bias_index(self) -> int | None:
-        """Index of the range bias, or None."""
-        return self.core if self.bias else None
+    def dimension(self) -> int:
+        """Number of states."""
+        return self.core + self.biases + 2 * int(self.depth)
+
+    @property
+    def bias_indices(self) -> range:
+        """Indices of the range biases (empty without)."""
+        return range(self.core, self.core + self.biases)
+
+    def bias_index(self, beacon_id: int) -> int | None:
+        """Index of the bias of ``beacon_id``'s ranges, or None without biases.
+
+        Raises:
+            EstimationError: Per-beacon biases and a beacon not among :attr:`beacons`.
+        """
+        if self.bias is RangeBias.COMMON:
+            return self.core
+        if self.bias is RangeBias.NONE:
+            return None
+        if beacon_id not in self.beacons:
+            raise EstimationError(f"beacon {beacon_id} has no range-bias state")
+        return self.core + self.beacons.index(beacon_id)
 
     @property
     def depth_index(self) -> int | None:
         """Index of the depth (its rate follows), or None."""
-        return self.core + int(self.bias) if self.depth else None
+        return self.core + self.biases if self.depth else None
 
 
 @functools.lru_cache(maxsize=16)
@@ -190,7 +230,14 @@ def _series_table() -> np.ndarray:
 _SERIES = _series_table()
 _SERIES_AT_ZERO = _SERIES[:, 0].copy()
 _POWERS = np.arange(_SERIES_TERMS)
-_IDENTITY = {d: np.eye(d) for d in range(6, 11)}
+
+
+@functools.cache
+def _identity(d: int) -> np.ndarray:
+    """The d×d identity, made once per dimension (read-only: copy before writing)."""
+    eye = np.eye(d)
+    eye.setflags(write=False)
+    return eye
 
 
 def _series_values(theta: float) -> np.ndarray:
@@ -220,7 +267,7 @@ def _exact_step(
     x_new[EAST] += va * dz0.imag + x[CURRENT_EAST] * h
     x_new[HEADING] = wrap_angle(psi0 + omega * h)
 
-    phi = _IDENTITY[d].copy()
+    phi = _identity(d).copy()
     phi[NORTH, HEADING], phi[EAST, HEADING] = -va * dz0.imag, va * dz0.real
     phi[NORTH, SPEED], phi[EAST, SPEED] = dz0.real, dz0.imag
     phi[NORTH, CURRENT_NORTH] = phi[EAST, CURRENT_EAST] = h
@@ -297,17 +344,27 @@ def _noise_psd(noise: NoiseConfig, core: int) -> tuple[float, ...]:
     return noise.process_noise_psd
 
 
+def bias_step(noise: NoiseConfig, h: float) -> tuple[float, float]:
+    """Transition a = exp(−h/τ) and process variance σ² (1 − a²) (m²) of one range bias over
+    h (s): a first-order Gauss-Markov process of stationary σ = ``noise.range_bias_std_m`` and
+    correlation time τ = ``noise.range_bias_time_s``."""
+    a = math.exp(-h / noise.range_bias_time_s)
+    return a, noise.range_bias_std_m**2 * -math.expm1(-2.0 * h / noise.range_bias_time_s)
+
+
 def _auxiliary_step(
     layout: StateLayout, noise: NoiseConfig, h: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Φ and Qd over h (s) of the states after the kinematic core: the range bias (a random
-    walk) and the depth with its rate (a random walk on the rate, noise-free depth)."""
+    """Φ and Qd over h (s) of the states after the kinematic core: the range biases
+    (:func:`bias_step`) and the depth with its rate (a random walk on the rate, noise-free
+    depth)."""
     n = layout.dimension - layout.core
     phi, q = np.eye(n), np.zeros((n, n))
-    k = 0
-    if layout.bias:
-        q[k, k] = noise.range_bias_psd * h
-        k += 1
+    k = layout.biases
+    if k:
+        a, variance = bias_step(noise, h)
+        phi[range(k), range(k)] = a
+        q[range(k), range(k)] = variance
     if layout.depth:
         w = noise.vertical_speed_psd
         phi[k, k + 1] = h
@@ -406,7 +463,7 @@ def _scalar_update(
     if math.isfinite(x[HEADING]):  # a non-finite result is the caller's to reject
         x[HEADING] = wrap_angle(float(x[HEADING]))
     column = gain[:, None]
-    a = _IDENTITY[len(x)] - column * h_row
+    a = _identity(len(x)) - column * h_row
     P_new = a @ P @ a.T + (variance * column) * gain
     return UpdateResult(
         FilterState(state.time_s, x, 0.5 * (P_new + P_new.T)),
@@ -507,9 +564,10 @@ def update_slant(
         if trip.vehicle_depth_m is None and depth_index is not None:
             h_row[depth_index] += uz
             h_row[depth_index + 1] += delay * uz
-    if layout.bias_index is not None:
-        predicted += float(x[layout.bias_index])
-        h_row[layout.bias_index] = 1.0
+    bias = layout.bias_index(measurement.beacon_id)
+    if bias is not None:
+        predicted += float(x[bias])
+        h_row[bias] = 1.0
     return _scalar_update(
         state, h_row, measurement.range_m - predicted, measurement.variance_m2, nis_limit
     )
@@ -536,7 +594,7 @@ def update_position(
     x_new = x + gain @ innovation
     if math.isfinite(x_new[HEADING]):
         x_new[HEADING] = wrap_angle(float(x_new[HEADING]))
-    a = _IDENTITY[len(x)].copy()
+    a = _identity(len(x)).copy()
     a[:, :2] -= gain
     P_new = a @ P @ a.T + fix.variance_m2 * (gain @ gain.T)
     return UpdateResult(
@@ -571,13 +629,15 @@ def start_state(
     model: MotionModel | None = None,
     layout: StateLayout | None = None,
     depth_m: float = 0.0,
+    bias_std_m: float = math.nan,
 ) -> FilterState:
     """The state a filter starts from at a static fix (position m, its 2x2 covariance m²) and a
     compass heading (rad): speed and current from ``initial``, their spread from
     ``initial.std``; the fix's covariance (when finite and positive definite) and the compass
     variance replace the position's and the heading's. The states after the core (``layout``;
-    None: the core of ``model``) start at bias 0 and at ``depth_m`` (m) with rate 0, with the
-    spreads of ``initial``."""
+    None: the core of ``model``) start at bias 0 with ``bias_std_m`` (m, the biases' stationary
+    spread; needed when there are biases) and at ``depth_m`` (m) with rate 0, with the spreads
+    of ``initial``."""
     layout = layout if layout is not None else StateLayout(model or MotionModel.REPORT)
     core = layout.core
     P = np.zeros((layout.dimension, layout.dimension))
@@ -590,7 +650,7 @@ def start_state(
     x[NORTH], x[EAST], x[HEADING] = north_east_m[0], north_east_m[1], heading_rad
     x[SPEED] = initial.speed_mps
     x[CURRENT_NORTH], x[CURRENT_EAST] = initial.current_north_mps, initial.current_east_mps
-    _start_auxiliary(x, P, layout, initial, depth_m)
+    _start_auxiliary(x, P, layout, initial, depth_m=depth_m, bias_std_m=bias_std_m)
     return FilterState(time_s, x, P)
 
 
@@ -604,6 +664,7 @@ def start_from_motion(
     initial: InitialStateConfig,
     heading_variance_rad2: float,
     depth_m: float = 0.0,
+    bias_std_m: float = math.nan,
 ) -> FilterState:
     """The state a filter starts from at a kinematic fit: position and ground velocity (north,
     east, v_north, v_east; m, m/s) with their 4x4 covariance, and a compass heading (rad).
@@ -622,6 +683,7 @@ def start_from_motion(
         heading_variance_rad2=heading_variance_rad2,
         layout=layout,
         depth_m=depth_m,
+        bias_std_m=bias_std_m,
     )
     x, P = state.x.copy(), state.P.copy()
     unknowns = [NORTH, EAST, SPEED, CURRENT_NORTH, CURRENT_EAST]
@@ -647,10 +709,16 @@ def start_from_motion(
 
 
 def _start_auxiliary(
-    x: np.ndarray, P: np.ndarray, layout: StateLayout, initial: InitialStateConfig, depth_m: float
+    x: np.ndarray,
+    P: np.ndarray,
+    layout: StateLayout,
+    initial: InitialStateConfig,
+    *,
+    depth_m: float,
+    bias_std_m: float,
 ) -> None:
-    if layout.bias_index is not None:
-        P[layout.bias_index, layout.bias_index] = initial.range_bias_std_m**2
+    for k in layout.bias_indices:
+        P[k, k] = bias_std_m**2
     if layout.depth_index is not None:
         k = layout.depth_index
         x[k] = depth_m

@@ -6,10 +6,12 @@ smoothing and forecasting using the EM algorithm*, J. Time Series Anal. 3(4): ea
 filter and the Rauch-Tung-Striebel smoother with the current noise levels; the M-step sets each
 level to the expectation, under the smoothed distribution, of the squared residual it explains:
 
-* a random-walk state i (ψ, Va, Vx, Vy, ω, the range bias, the vertical speed): its increment
+* a random-walk state i (ψ, Va, Vx, Vy, ω, the vertical speed): its increment
   over an interval, e = x_{k+1,i} − Φ_{k+1,i}·x_k, has E[e²] = (m_{k+1,i} − Φ_i m_k)² + P_{k+1,ii}
   + Φ_i P_k Φ_iᵀ − 2 Φ_i C_{k,k+1}[:, i] with the lag-one covariance C_{k,k+1} = G_k P_{k+1};
   the density is Σ E[e²] / Σ Δt (the positions stay noise-free, as in the report's model);
+* the range biases (first-order Gauss-Markov, every bias state pooled): their stationary σ and
+  correlation time τ from the same smoothed moments (:func:`_bias_levels`);
 * the range variance (one for all ranges) and the compass variance: the mean over their epochs
   of E[r²] = (ν − H (m − x⁻))² + H P Hᵀ, ν the filter's innovation at the prior x⁻ and m, P the
   smoothed state.
@@ -53,6 +55,8 @@ __all__ = [
 _MIN_PSD = 1.0e-12
 #: Smallest measurement variance (m² or rad²).
 _MIN_VARIANCE = 1.0e-8
+#: Correlation times the range biases' estimate chooses from, s (ratio 1.1, 1 s to 10⁵ s).
+_BIAS_TIMES_S = np.geomspace(1.0, 1.0e5, 121)
 
 
 class NoiseEstimate(NamedTuple):
@@ -95,6 +99,33 @@ def _increment_moments(
     return np.sum(mean**2 + var_next + var_propagated - 2.0 * covariance, axis=0)
 
 
+def _bias_levels(
+    history: FilterHistory, smoothed: SmoothedTrack, rows: list[int], links: np.ndarray
+) -> tuple[float, float]:
+    """The range biases' stationary σ (m) and correlation time τ (s) that maximise the expected
+    log-likelihood of their smoothed transitions (module docstring), every bias state pooled.
+
+    Over a link of h seconds a bias moves as b' = a b + e, a = exp(−h/τ), e ~ N(0, σ²(1 − a²)).
+    With the smoothed moments S00 = E[b²], S11 = E[b'²], S01 = E[b b'] the expected
+    −2 log-likelihood is Σ ln(σ²(1 − a²)) + (S11 − 2a S01 + a² S00) / (σ²(1 − a²)); σ² has a
+    closed form for each τ, and τ is the best of a logarithmic grid (:data:`_BIAS_TIMES_S`).
+    """
+    m_now, m_next = smoothed.x[links][:, rows], smoothed.x[links + 1][:, rows]
+    var_now = smoothed.P[links][:, rows, rows]
+    var_next = smoothed.P[links + 1][:, rows, rows]
+    cross = (smoothed.gains[links] @ smoothed.P[links + 1])[:, rows, rows]
+    s00, s11, s01 = m_now**2 + var_now, m_next**2 + var_next, m_now * m_next + cross
+    h = np.diff(history.time_s)[links][:, None, None]
+    a = np.exp(-h / _BIAS_TIMES_S)  # (links, 1, times)
+    spread = -np.expm1(-2.0 * h / _BIAS_TIMES_S)
+    e2 = s11[:, :, None] - 2.0 * a * s01[:, :, None] + a**2 * s00[:, :, None]
+    count = e2.shape[0] * e2.shape[1]
+    variance = np.sum(e2 / spread, axis=(0, 1)) / count
+    cost = np.sum(np.log(spread), axis=(0, 1)) + count * np.log(variance)
+    best = int(np.argmin(cost))
+    return float(math.sqrt(max(variance[best], _MIN_VARIANCE))), float(_BIAS_TIMES_S[best])
+
+
 def _measurement_moment(history: FilterHistory, smoothed: SmoothedTrack, kind: str) -> float | None:
     """Mean over the epochs of ``kind`` of E[r²] at the smoothed state, or None without any."""
     epochs = np.nonzero((history.kind == kind) & np.isfinite(history.innovation))[0]
@@ -122,9 +153,6 @@ def em_noise_update(
         if layout.core == 7:
             rows.append(6)
             names.append("turn_rate")
-        if layout.bias_index is not None:
-            rows.append(layout.bias_index)
-            names.append("bias")
         if layout.depth_index is not None:
             rows.append(layout.depth_index + 1)
             names.append("vertical_speed")
@@ -141,8 +169,9 @@ def em_noise_update(
         changes["process_noise_psd"] = tuple(process)
         if "turn_rate" in psd:
             changes["turn_rate_psd"] = float(psd["turn_rate"])
-        if "bias" in psd:
-            changes["range_bias_psd"] = float(psd["bias"])
+        if layout.biases:
+            std_m, time_s = _bias_levels(history, smoothed, list(layout.bias_indices), links)
+            changes["range_bias_std_m"], changes["range_bias_time_s"] = std_m, time_s
         if "vertical_speed" in psd:
             changes["vertical_speed_psd"] = float(psd["vertical_speed"])
     range_variance = _measurement_moment(history, smoothed, "range")
@@ -170,7 +199,8 @@ def _levels(noise: NoiseConfig) -> np.ndarray:
         [
             *noise.process_noise_psd,
             noise.turn_rate_psd,
-            noise.range_bias_psd,
+            noise.range_bias_std_m,
+            noise.range_bias_time_s,
             noise.vertical_speed_psd,
             noise.range_variance_m2 or 0.0,
             noise.heading_variance_rad2,

@@ -373,9 +373,11 @@ def _truth_summary(
 
 
 class _Record(NamedTuple):
-    """The measurements of a record, time-ordered, as the supervisor takes them."""
+    """The measurements of a record, time-ordered, as the supervisor takes them, and the ids
+    of the beacons its ranges come from."""
 
     events: list[tuple[float, int, RangeMeasurement | AttitudeSample | PositionFix]]
+    beacons: tuple[int, ...]
 
 
 def _record(
@@ -390,7 +392,7 @@ def _record(
     events += [(m.time_s, 2, m) for m in ranges]
     events += [(t, 3, t) for t in epochs_s]
     events.sort(key=lambda event: (event[0], event[1]))
-    return _Record(events)
+    return _Record(events, tuple(sorted({m.beacon_id for m in ranges})))
 
 
 class _Pass(NamedTuple):
@@ -404,7 +406,7 @@ class _Pass(NamedTuple):
 
 def _run(record: _Record, config: EstimatorConfig) -> _Pass:
     """One filter pass over the record; counts used and rejected of each kind."""
-    filt = TrackSupervisor(config)
+    filt = TrackSupervisor(config, beacons=record.beacons)
     ranges_used = fixes_used = 0
     rejections = {kind: RejectionCounter() for kind in (0, 1, 2)}
     for _, kind, item in record.events:
@@ -442,7 +444,8 @@ def _with_range_variance(record: _Record, variance_m2: float | None) -> _Record:
                 else item,
             )
             for t, kind, item in record.events
-        ]
+        ],
+        record.beacons,
     )
 
 
@@ -494,7 +497,7 @@ def _estimated_config(
     best: tuple[float, EstimatorConfig] | None = None
     for model in models:
         trial = dataclasses.replace(config, motion_model=model)
-        layout = StateLayout.from_config(trial)
+        layout = StateLayout.from_config(trial, record.beacons)
         try:
             found = estimate_noise(
                 lambda noise, base=trial: _history(  # type: ignore[misc]
@@ -510,7 +513,7 @@ def _estimated_config(
         chosen = dataclasses.replace(trial, noise=found.noise)
         final = _run(_with_range_variance(record, found.noise.range_variance_m2), chosen)
         rejected = final.range_rejections.counts()[Rejection.INNOVATION_GATE]
-        parameters = 4 + (layout.core == 7) + layout.bias + layout.depth + 2
+        parameters = 4 + (layout.core == 7) + 2 * bool(layout.biases) + layout.depth + 2
         score = _score(final.supervisor.history(), rejected, gate, parameters)
         candidates[model.value] = {
             "score": score,

@@ -9,15 +9,18 @@ Room: the streaming estimator around the pure filter of :mod:`lbl_estimator.ekf`
 - *gates* the filter's updates (:class:`Gates`): INNOVATION_GATE, HEADING_SPIKE;
 - *starts* the filter (:class:`Starter`, once a compass heading has been seen): from a kinematic
   fit of position and ground velocity to the ranges of ``initial_state.fit_window_s`` (any
-  vehicle), or from the static fix of one ``cycle_s`` (the report); or from a position fix;
+  vehicle; the velocity's covariance includes how far the motion model lets it wander from the
+  window's mean), or from the static fix of one ``cycle_s`` (the report); or from a position fix;
 - *cross-checks* it against the fix of each later cycle, referred to the filter's time with the
   filter's own velocity (``health.max_fix_disagreements``);
 - *restarts* it (:class:`HealthWatch`): after an input gap (``health.max_gap_s``), when an input
   comes more than ``health.max_range_gap_s`` after the last range or position fix (an
   observation gap: the prediction across it is dropped, and the next compass reading seeds the
-  heading again), and on divergence (position variance, a run of rejections, the windowed mean
-  NIS, fixes disagreeing cycle after cycle). Every start is listed with its cause
-  (:attr:`TrackSupervisor.starts`).
+  heading again), when a compass reading beyond the heading-spike bound comes more than
+  ``health.unobserved_after_s`` after the last one (the vehicle turned unobserved: a shorter
+  observation gap; the reading seeds the heading), and on divergence (position variance, a
+  run of rejections, the windowed mean NIS, fixes disagreeing cycle after cycle). Every start
+  is listed with its cause (:attr:`TrackSupervisor.starts`).
 
 Ranges with a round trip (the slant-range model) update the filter through ``ekf.update_slant``,
 in-plane ranges through ``ekf.update_range``; position fixes through ``ekf.update_position``.
@@ -41,6 +44,7 @@ import functools
 import logging
 import math
 from collections import deque
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -103,7 +107,9 @@ class StartCause(enum.Enum):
     """Why the filter (re)started. Values are stable strings."""
 
     FIRST = "first"  # the record's first start
-    OBSERVATION_GAP = "observation_gap"  # no range or position fix for health.max_range_gap_s
+    # no range or position fix for health.max_range_gap_s, or a compass reading beyond the
+    # heading-spike bound after more than health.unobserved_after_s without one (a turn unseen)
+    OBSERVATION_GAP = "observation_gap"
     INPUT_GAP = "input_gap"  # no input at all for health.max_gap_s
     DIVERGENCE = "divergence"  # a divergence (its cause in FilterStart.divergence)
     SAVED_STATE = "saved_state"  # continued from a saved state
@@ -371,6 +377,7 @@ class Starter:
 
     def __init__(self, config: EstimatorConfig, gates: Gates, depth_m: float | None) -> None:
         self._kinematic = config.initial_state.start is StartMethod.KINEMATIC_FIT
+        self._psd = config.noise.process_noise_psd
         self._window_s = config.initial_state.fit_window_s
         self._fixes = CycleFixes(config.cycle_s)
         self._gates = gates
@@ -389,8 +396,9 @@ class Starter:
         else:
             self._fixes.collect(m)
 
-    def add(self, m: RangeMeasurement) -> StartPoint | None:
-        """Collect ``m``; where to start once the ranges allow it, else None."""
+    def add(self, m: RangeMeasurement, heading_rad: float) -> StartPoint | None:
+        """Collect ``m``; where to start once the ranges allow it, else None. ``heading_rad``:
+        the vehicle's heading (rad), for the kinematic fit's motion noise."""
         if not self._kinematic:
             cycle = self._fixes.add(m, depth_m=self._depth_m)
             if cycle is None:
@@ -411,8 +419,25 @@ class Starter:
         if fit is None:
             ranges.pop(0)  # slide the window
             return None
+        span_s = m.time_s - ranges[0].time_s
         ranges.clear()
-        return StartPoint(fit.time_s, fit.state, fit.covariance, "kinematic_fit")
+        covariance = fit.covariance.copy()
+        covariance[2:, 2:] += self._velocity_wander(fit.state[2:], heading_rad, span_s)
+        return StartPoint(fit.time_s, fit.state, covariance, "kinematic_fit")
+
+    def _velocity_wander(
+        self, velocity_ne: np.ndarray, heading_rad: float, span_s: float
+    ) -> np.ndarray:
+        """Covariance (m²/s²) of the ground velocity at the end of a fit window of ``span_s``
+        (s) about the window's mean velocity, which is what a constant-velocity fit measures:
+        the motion model's random walks on ψ, Va, Vx, Vy over the window, q·T/3 for a Wiener
+        process (Var[v(T) − mean of v over T] = qT/3), carried onto the ground velocity
+        v = Va (cos ψ, sin ψ) + (Vx, Vy) at Va = the fitted velocity along ``heading_rad``."""
+        cos_psi, sin_psi = math.cos(heading_rad), math.sin(heading_rad)
+        va = float(velocity_ne[0] * cos_psi + velocity_ne[1] * sin_psi)
+        jacobian = np.array([[-va * sin_psi, cos_psi, 1.0, 0.0], [va * cos_psi, sin_psi, 0.0, 1.0]])
+        density = np.diag(self._psd[ekf.HEADING : ekf.CURRENT_EAST + 1])
+        return jacobian @ density @ jacobian.T * (span_s / 3.0)
 
     def _append(self, m: RangeMeasurement) -> None:
         self._ranges.append(m)
@@ -553,15 +578,22 @@ class TrackSupervisor:
 
     Without ``initial`` the filter starts (:class:`Starter`) once a compass heading has been
     seen; ranges before that only feed the start. With ``initial`` (a saved state of the
-    configured states, :attr:`layout`) it continues from there.
+    configured states, :attr:`layout`) it continues from there. ``beacons``: the record's
+    beacon ids, for ``range_bias: per_beacon``.
 
     Raises:
-        ConfigError: ``initial`` of the wrong dimension or not finite.
+        ConfigError: ``initial`` of the wrong dimension or not finite; per-beacon biases
+            without ``beacons``.
     """
 
-    def __init__(self, config: EstimatorConfig, initial: ekf.FilterState | None = None) -> None:
+    def __init__(
+        self,
+        config: EstimatorConfig,
+        initial: ekf.FilterState | None = None,
+        beacons: Sequence[int] = (),
+    ) -> None:
         self._config = config
-        self._layout = ekf.StateLayout.from_config(config)
+        self._layout = ekf.StateLayout.from_config(config, beacons)
         self._dim = self._layout.dimension
         self._noise = config.noise
         self._gates = Gates.from_config(config)
@@ -770,6 +802,20 @@ class TrackSupervisor:
         spike = self._gates.heading_spike_rad
         innovation = ekf.wrap_angle(heading_rad - float(prior[0].x[ekf.HEADING]))
         if spike is not None and abs(innovation) > spike:
+            unobserved_s = time_s - self._last_observation_s
+            if unobserved_s > self._config.health.unobserved_after_s:
+                # Nothing observed the vehicle meanwhile: it turned, the prediction is wrong.
+                _LOG.info(
+                    "heading at %s %.0f° from a prediction over %.0f s without ranges: "
+                    "re-initialising",
+                    time_text(time_s),
+                    math.degrees(innovation),
+                    unobserved_s,
+                )
+                self._drop_state(StartCause.OBSERVATION_GAP)
+                self._last_heading_rad = heading_rad
+                self._start_heading_variance_rad2 = self._noise.heading_variance_rad2
+                return None
             return self._reject_step(
                 Rejection.HEADING_SPIKE,
                 f"heading at {time_text(time_s)}, innovation {innovation:.3f} rad",
@@ -900,7 +946,7 @@ class TrackSupervisor:
         if self._last_heading_rad is None:
             self._starter.collect(m)
             return
-        start = self._starter.add(m)
+        start = self._starter.add(m, self._last_heading_rad)
         if start is not None:
             self._start_at(start, self._last_heading_rad)
 
@@ -911,6 +957,7 @@ class TrackSupervisor:
             "heading_variance_rad2": self._start_heading_variance_rad2,
             "layout": self._layout,
             "depth_m": 0.0 if self._depth_m is None else self._depth_m,
+            "bias_std_m": self._noise.range_bias_std_m,
         }
         try:
             with np.errstate(all="ignore"):

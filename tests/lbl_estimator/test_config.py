@@ -416,7 +416,7 @@ def test_every_declared_key_reaches_the_code_that_uses_it() -> None:
             "noise": {"rtt_variance_s2": 1.868e-6, "range_variance_m2": None},
             "initial_state": {"start": "kinematic_fit"},
         },
-        {"range_model": "slant", "range_bias": True, "vehicle": {"depth": "state"}},
+        {"range_model": "slant", "range_bias": "per_beacon", "vehicle": {"depth": "state"}},
     )
     reads: set[str] = set()
     for user in users:
