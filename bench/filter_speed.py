@@ -7,7 +7,9 @@ transition) in 50 ms steps runs on a shorter record and is scaled to 8 h.
 
 The same record is then written as CSV and run through the ``lbl estimate`` command in a fresh
 interpreter (start-up, reading, the static-fix check of every cycle, filter, smoother, static
-fixes, writing; the default configuration), and its wall and CPU time are compared with the
+fixes, writing; the default configuration but a listening window of 60 s, since over 8 h the
+scenario's current carries the glider kilometres from the beacons and the default 4 s window
+would reject more than half of the replies), and its wall and CPU time are compared with the
 Euler reference's, both from this one run (issue 11: at least 14x).
 
 Run: ``.venv/bin/python bench/filter_speed.py [--repeat 5] [--euler-minutes 20]``
@@ -133,10 +135,12 @@ def _children_cpu_s() -> float:
 
 def estimate_command(run: Section5Run) -> tuple[float, float]:
     """Wall and CPU seconds of ``lbl estimate`` on ``run`` written as CSV (a fresh interpreter,
-    the default configuration, outputs written into a temporary folder)."""
+    the default configuration with a 60 s window, outputs written into a temporary folder)."""
     with tempfile.TemporaryDirectory() as folder:
         paths = write_csv(run, Path(folder) / "inputs")
-        command = [sys.executable, "-m", "lbl_nodes.cli", "estimate"]
+        config = Path(folder) / "inputs" / "config.yaml"
+        config.write_text("gates:\n  window_s: 60.0\n", encoding="utf-8")
+        command = [sys.executable, "-m", "lbl_nodes.cli", "estimate", "--config", str(config)]
         command += ["--ranges", str(paths["ranges"]), "--attitude", str(paths["attitude"])]
         command += ["--out", str(Path(folder) / "result")]
         cpu_before, wall_before = _children_cpu_s(), time.perf_counter()

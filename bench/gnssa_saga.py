@@ -55,7 +55,7 @@ import numpy as np
 import yaml
 
 from lbl_estimator.batch import BatchConfig, batch_map_smooth, build_record, initial_from_track
-from lbl_estimator.config import config_from_mapping
+from lbl_estimator.config import RangeBias, config_from_mapping
 from lbl_estimator.errors import EstimationError
 from lbl_estimator.pipeline import EstimateResult, Track, estimate
 from lbl_estimator.ranging import ping_to_range, slant_variance_m2
@@ -86,6 +86,10 @@ FIX_GROUP_S = 15.0
 VELOCITY_HALF_WINDOW_S = 10.0
 #: Lags at which velocity increments are turned into process-noise densities, s.
 NOISE_LAGS_S = (20.0, 60.0, 300.0)
+#: Evaluations the batch smoother may take: from the RTS track on these 6 h records its
+#: Levenberg-Marquardt needs a few hundred to meet its own criterion (a χ² decrease below 0.01);
+#: the library's default of 50 stopped it early.
+BATCH_MAX_EVALUATIONS = 2000
 #: chi-square(2) 95 % quantile: inside the 2.45-sigma ellipse.
 CHI2_2DOF_95 = 5.991
 
@@ -113,11 +117,14 @@ class Campaign:
     def config(self) -> dict[str, Any]:
         """The configuration keys that describe this data (everything else: defaults): the
         sound-velocity table, the ship interrogating, a listening window for 1,350 m deep
-        transponders (round trips up to ~5.5 s with their 1.06 s response)."""
+        transponders (round trips up to ~5.5 s with their 1.06 s response), and a range bias
+        common to every transponder (the travel-time errors are correlated in time: lag-1
+        0.88 / 0.79; GARPOS models them as one sound-speed perturbation in time)."""
         return {
             "sound_speed": {"svp_path": str(self.svp_path)},
             "vehicle": {"role": "interrogates"},
             "range_model": "slant",
+            "range_bias": "common",
             "noise": {"estimate": True},
             "initial_state": {"start": "kinematic_fit", "std": [10, 10, 0.1, 3.0, 0.5, 0.5, 0.02]},
             "gates": {"window_s": 10.0},
@@ -521,11 +528,18 @@ def range_residuals(bench: BenchRanges) -> list[str]:
 # -- static fixes --
 
 
-def bench_fixes(bench: BenchRanges, truth: Truth) -> tuple[list[str], float, float, np.ndarray]:
+class BenchFixes(NamedTuple):
+    """The plain bench fixes: their epochs (s) and errors against the truth (m)."""
+
+    epochs_s: np.ndarray
+    errors_m: np.ndarray
+
+
+def bench_fixes(bench: BenchRanges, truth: Truth) -> tuple[list[str], float, float, BenchFixes]:
     """Least-squares fixes of the bench grouping (FIX_GROUP_S by transmit time), plain and with the
     ship's true motion within the group removed (the error left is range error and geometry).
 
-    Returns the printed rows, the two RMSEs (m) and the plain fixes' epochs (s).
+    Returns the printed rows, the two RMSEs (m) and the plain fixes.
     """
     ranges, transmit_s = bench.ranges, bench.transmit_s
     starts: list[int] = []
@@ -577,7 +591,7 @@ def bench_fixes(bench: BenchRanges, truth: Truth) -> tuple[list[str], float, flo
         f"{rmse_moved:.2f} m, median {np.median(moved):.2f} m, 95 % "
         f"{np.percentile(moved, 95):.1f} m",
     ]
-    return rows, rmse_plain, rmse_moved, np.array(epochs)
+    return rows, rmse_plain, rmse_moved, BenchFixes(np.array(epochs), plain)
 
 
 # -- the estimator --
@@ -595,7 +609,9 @@ def _errors(track: Track, truth: Truth) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 
 class _Divergences(logging.Handler):
-    """Collects the filter's divergence causes from its log."""
+    """Collects the filter's divergence causes from its log: of every pass of the estimate
+    (the EM passes and both motion models' runs), not only the final one, whose restarts are
+    ``summary["starts"]``."""
 
     def __init__(self) -> None:
         super().__init__(logging.WARNING)
@@ -624,39 +640,60 @@ def run_estimator(c: Campaign) -> tuple[EstimateResult, Counter[str]]:
 
 
 class TrackFigures(NamedTuple):
-    """One track against the GNSS truth: horizontal RMSE over every epoch and at the bench
-    fixes' epochs (m), the share of epochs inside their 2.45σ ellipse, the mean NEES (2 dof),
-    and the two-leg slant residual of the shots (mean, std; m)."""
+    """One track against the GNSS truth: horizontal RMSE over every epoch, and at the bench
+    fixes' epochs the track covers (m) with the static fixes' own RMSE there and how many
+    fixes that is; the share of epochs inside their 2.45σ ellipse, the mean NEES (2 dof), and
+    the two-leg slant residual of the shots the track covers (mean, std; m)."""
 
     rmse_m: float
     rmse_at_fixes_m: float
+    static_at_fixes_m: float
+    fixes_covered: int
     inside_95: float
     nees_mean: float
     slant_mean_m: float
     slant_std_m: float
 
 
-def track_figures(c: Campaign, track: Track, fix_epochs: np.ndarray) -> TrackFigures:
+def _covered(track_s: np.ndarray, time_s: np.ndarray) -> np.ndarray:
+    """Whether each of ``time_s`` lies between two epochs of the (sorted) track at most
+    FIX_GROUP_S apart: not in a data gap, nor in the fit window before a (re)start, where
+    the track has nothing to interpolate."""
+    after = np.clip(np.searchsorted(track_s, time_s), 1, len(track_s) - 1)
+    return (
+        (time_s >= track_s[0])
+        & (time_s <= track_s[-1])
+        & (track_s[after] - track_s[after - 1] <= FIX_GROUP_S)
+    )
+
+
+def track_figures(c: Campaign, track: Track, fixes: BenchFixes) -> TrackFigures:
     """:class:`TrackFigures` of ``track`` (its epochs within the truth's span)."""
     inside = (track.time_s >= c.truth.time_s[0]) & (track.time_s <= c.truth.time_s[-1])
     # a filter restart can be stamped before the epoch it follows: sort for the interpolation
     order = np.argsort(track.time_s[inside], kind="stable")
     clipped = Track(*(a[inside][order] for a in (track.time_s, track.x, track.P)))
     error, nees, _ = _errors(clipped, c.truth)
+    covered = _covered(clipped.time_s, fixes.epochs_s)
+    epochs = fixes.epochs_s[covered]
     at = np.column_stack(
-        [np.interp(fix_epochs, clipped.time_s, clipped.x[:, k]) for k in (0, 1)]
-    ) - np.array([_true_ne(c.truth, t) for t in fix_epochs])
+        [np.interp(epochs, clipped.time_s, clipped.x[:, k]) for k in (0, 1)]
+    ) - np.array([_true_ne(c.truth, t) for t in epochs])
     legs = np.zeros(len(c.shots))
+    shots = np.ones(len(c.shots), dtype=bool)
     for times, position in (("transmit_time_s", c.transmit_enu), ("receive_time_s", c.receive_enu)):
         t = c.column(times)
+        shots &= _covered(clipped.time_s, t)
         east = np.interp(t, clipped.time_s, clipped.x[:, 1])
         north = np.interp(t, clipped.time_s, clipped.x[:, 0])
         estimated = np.column_stack([east, north, position[:, 2]])
         legs += 0.5 * np.linalg.norm(estimated - c.beacon_enu, axis=1)
-    slant = legs - c.column("travel_time_s") * c.sound_speed_mps / 2.0
+    slant = (legs - c.column("travel_time_s") * c.sound_speed_mps / 2.0)[shots]
     return TrackFigures(
         float(np.sqrt(np.mean(np.sum(error**2, axis=1)))),
         float(np.sqrt(np.mean(np.sum(at**2, axis=1)))),
+        float(np.sqrt(np.mean(fixes.errors_m[covered] ** 2))),
+        int(covered.sum()),
         float(np.mean(nees <= CHI2_2DOF_95)),
         float(np.mean(nees)),
         float(slant.mean()),
@@ -666,7 +703,9 @@ def track_figures(c: Campaign, track: Track, fix_epochs: np.ndarray) -> TrackFig
 
 def batch_track(c: Campaign, result: EstimateResult) -> tuple[Track | None, str]:
     """The batch MAP smoother (in-plane ranges, constant-turn model) over the record, started
-    from the RTS track, with the noise the estimator chose; None and why if it fails."""
+    from the RTS track, with the noise the estimator chose (it has no bias state: each range
+    gets the white variance plus the bias's stationary variance, its marginal variance);
+    None and why if it fails."""
     assert result.config is not None
     noise = result.config.noise
     ranges = []
@@ -685,10 +724,12 @@ def batch_track(c: Campaign, result: EstimateResult) -> tuple[Track | None, str]
         if isinstance(measurement, RangeMeasurement):
             ranges.append(dataclasses.replace(measurement, time_s=epoch))
     psd = (1e-9, 1e-9, *(max(q, 1e-9) for q in noise.process_noise_psd[2:]), 1e-6)
+    bias_variance = noise.range_bias_std_m**2 if result.config.range_bias != RangeBias.NONE else 0.0
     config = BatchConfig(
         psd=psd,
-        range_variance_m2=noise.range_variance_m2 or 1.0,
+        range_variance_m2=(noise.range_variance_m2 or 1.0) + bias_variance,
         heading_variance_rad2=noise.heading_variance_rad2,
+        max_nfev=BATCH_MAX_EVALUATIONS,
     )
     try:
         record = build_record(ranges, c.attitude, config)
@@ -707,13 +748,14 @@ def _noise_text(result: EstimateResult) -> str:
     return (
         f"{result.config.motion_model.value}; σ_range {math.sqrt(noise.range_variance_m2 or 0):.2f}"
         f" m, σ_compass {math.degrees(math.sqrt(noise.heading_variance_rad2)):.2f}°, W (ψ, Va, "
-        f"Vx, Vy) {w[2]:.1e}, {w[3]:.1e}, {w[4]:.1e}, {w[5]:.1e}"
+        f"Vx, Vy) {w[2]:.1e}, {w[3]:.1e}, {w[4]:.1e}, {w[5]:.1e}; range bias σ "
+        f"{noise.range_bias_std_m:.2f} m, τ {noise.range_bias_time_s:.0f} s"
     )
 
 
 TABLE_HEADER = (
-    "| campaign | track | RMSE all epochs (m) | RMSE at the static fixes' epochs (m) | "
-    "slant residual mean ± std (m) | NEES mean | inside 2.45σ |"
+    "| campaign | track | RMSE all epochs (m) | RMSE at the static fixes' epochs it covers (m) | "
+    "static fixes there (m, fixes) | slant residual mean ± std (m) | NEES mean | inside 2.45σ |"
 )
 
 
@@ -734,7 +776,7 @@ def main(argv: list[str] | None = None) -> int:
         residual = travel_time_residual_s(c)
         slant_std_m = float(residual.std() * c.sound_speed_mps / 2.0)
         bench = bench_ranges(c, slant_std_m)
-        fix_rows, rmse_fixes, _, fix_epochs = bench_fixes(bench, c.truth)
+        fix_rows, rmse_fixes, _, fixes = bench_fixes(bench, c.truth)
         rows = data_rows + travel_time_rows(c, residual) + epoch_rows(c)
         for row in rows + range_residuals(bench) + fix_rows:
             print(row)
@@ -752,7 +794,7 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"  ranges used {summary['ranges_used']} of {summary['pings_total']}, rejected "
             f"{rejected}; starts {dict(starts)}, "
-            f"divergences {dict(causes)}; pipeline fixes {summary['fixes']} (RMSE "
+            f"divergences in any pass {dict(causes)}; pipeline fixes {summary['fixes']} (RMSE "
             f"{summary['truth']['rmse_fixes_m']:.2f} m, motion-compensated with the RTS velocity)"
         )
         batch, batch_note = batch_track(c, result)
@@ -760,11 +802,14 @@ def main(argv: list[str] | None = None) -> int:
         tracks = {"EKF": result.filter, "RTS": result.smoothed}
         if batch is not None:
             tracks["batch"] = batch
-        table.append(f"| {name} | static fixes ({len(fix_epochs)}) | | {rmse_fixes:.2f} | | | |")
+        table.append(
+            f"| {name} | static fixes | | | {rmse_fixes:.2f}, {len(fixes.epochs_s)} | | | |"
+        )
         for label, track in tracks.items():
-            f = track_figures(c, track, fix_epochs)
+            f = track_figures(c, track, fixes)
             table.append(
                 f"| {name} | {label} | {f.rmse_m:.2f} | {f.rmse_at_fixes_m:.2f} | "
+                f"{f.static_at_fixes_m:.2f}, {f.fixes_covered} | "
                 f"{f.slant_mean_m:+.2f} ± {f.slant_std_m:.2f} | {f.nees_mean:.1f} | "
                 f"{f.inside_95:.0%} |"
             )
@@ -774,7 +819,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{FIX_GROUP_S:.0f} s group of shots (no motion compensation); NEES of the 2x2 covariance"
     )
     print(TABLE_HEADER)
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for row in table:
         print(row)
     print("noise chosen by the estimator:")
