@@ -88,6 +88,8 @@ _STACK_DUMP_S = 1.0
 _WATCHDOG = (sys.executable, "-m", "lbl_nodes.harness.watchdog")
 #: Lines of a node's log shown when it fails to start.
 _LOG_TAIL_LINES = 8
+#: Lines of a stuck node's log (its threads' stacks) printed before it is killed.
+_STUCK_LOG_TAIL_LINES = 60
 
 #: A ranging node joins the simulation only once both subscribers of /lbl/ranges in the graph
 #: (estimator, recorder) hear it, also one restarted mid-run, so no range is missed.
@@ -298,9 +300,13 @@ class ProcessGraph:
             ending = "sent SIGKILL"
         reason = (
             f"{process.name} did not stop within {waited_s:g} s of SIGINT (the stop timeout); "
-            f"SIGUSR1 had it write its threads' stacks above; {ending}"
+            f"SIGUSR1 had it write its threads' stacks to its log; {ending}"
         )
-        print(f"lbl launch sim: {reason}", file=sys.stderr)
+        print(
+            f"lbl launch sim: {reason}; the end of logs/{process.name}.log:\n"
+            f"{process.log_tail(_STUCK_LOG_TAIL_LINES)}",
+            file=sys.stderr,
+        )
         process.note(reason)
 
     def stop(self, names: list[str], timeout_s: float | None = None) -> None:

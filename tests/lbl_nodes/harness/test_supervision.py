@@ -124,7 +124,9 @@ def test_a_node_that_fails_to_start_is_reported_at_once_with_its_log(tmp_path: P
         graph.close()
 
 
-def test_a_node_that_needs_sigkill_says_why_in_its_log(tmp_path: Path) -> None:
+def test_a_node_that_needs_sigkill_says_why_in_its_log(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     graph = ProcessGraph(tmp_path, dict(os.environ), stop_timeout_s=5.0)
     try:
         config = RecorderConfig(out_dir=str(tmp_path / "bag"))
@@ -136,5 +138,7 @@ def test_a_node_that_needs_sigkill_says_why_in_its_log(tmp_path: Path) -> None:
         assert "thread 0x" in log and "(most recent call first)" in log  # its stacks (SIGUSR1)
         assert "recorder did not stop within 0 s of SIGINT" in log
         assert log.rstrip().endswith("sent SIGKILL")
+        printed = capsys.readouterr().err  # the stacks where the user sees them, not only the log
+        assert "recorder did not stop" in printed and "(most recent call first)" in printed
     finally:
         graph.close()
