@@ -54,6 +54,7 @@ __all__ = [
     "DEPTH_VARIANCE_M2",
     "NODE_MODULES",
     "NS_PER_S",
+    "TEARDOWN_TIMEOUT_S",
     "UNKNOWN_VARIANCE",
     "Channel",
     "ChannelEvent",
@@ -62,6 +63,7 @@ __all__ = [
     "Pty",
     "Ready",
     "Trace",
+    "bounded_teardown",
     "channel",
     "declare_config",
     "enu_pose_covariance",
@@ -295,7 +297,8 @@ def declare_config(node: Any, config: C) -> C:
 def run_node(
     prog: str, cls: type[C], factory: Callable[[C], Any], argv: Sequence[str] | None
 ) -> int:
-    """Run one node until SIGINT/SIGTERM; the node's ``close()`` runs before shutdown.
+    """Run one node until SIGINT/SIGTERM; the node's ``close()`` runs before shutdown, which is
+    bounded (:func:`bounded_teardown`).
 
     ``factory(config)`` returns an rclpy Node (created after rclpy.init) with ``close()``.
     Once the node's ``ready()`` (if it has one) is true, it logs ``ready`` and sends
@@ -318,6 +321,7 @@ def run_node(
         signal.signal(signum, lambda *_: stop.set())
     node = None
     executor = SingleThreadedExecutor()
+    code = 1
     try:
         node = factory(config)
         executor.add_node(node)
@@ -325,15 +329,54 @@ def run_node(
         while not stop.is_set() and not getattr(node, "done", False):
             executor.spin_once(timeout_sec=0.1)
         node.close(executor)
-        return int(getattr(node, "exit_code", 0))
+        code = int(getattr(node, "exit_code", 0))
     except LblError as err:
         print(f"{prog}: {one_line(str(err))}", file=sys.stderr)
-        return 1
     finally:
-        if node is not None:
-            executor.remove_node(node)
-            node.destroy_node()
-        rclpy.try_shutdown()
+
+        def teardown() -> None:
+            if node is not None:
+                executor.remove_node(node)
+                node.destroy_node()
+            rclpy.try_shutdown()
+
+        bounded_teardown(prog, code, teardown)
+    return code
+
+
+#: Wall time the middleware's teardown (node and context) may take after the node closed, s.
+TEARDOWN_TIMEOUT_S = 5.0
+
+
+def bounded_teardown(
+    prog: str, code: int, teardown: Callable[[], None], timeout_s: float = TEARDOWN_TIMEOUT_S
+) -> None:
+    """Run ``teardown``; if it has not returned within ``timeout_s``, write every thread's
+    stack to stderr and end the process with ``code`` at once.
+
+    The node's own work is done and closed by then (its files, its ports); what is left is the
+    middleware's. A stalled teardown (seen: an emulator at 100 % CPU that did not stop within
+    20 s of SIGINT, after nodes of its domain had been killed) must not keep a field node, or
+    the processes waiting for it, from stopping.
+    """
+    finished = threading.Event()
+
+    def watch() -> None:
+        if finished.wait(timeout_s):
+            return
+        print(
+            f"{prog}: the middleware's teardown did not finish within {timeout_s:g} s; "
+            "every thread's stack follows; exiting without it",
+            file=sys.stderr,
+            flush=True,
+        )
+        faulthandler.dump_traceback(all_threads=True)
+        sys.stdout.flush()
+        os._exit(code)
+
+    threading.Thread(target=watch, name="teardown-watchdog", daemon=True).start()
+    teardown()
+    finished.set()
 
 
 def _stacks_on_sigusr1() -> None:

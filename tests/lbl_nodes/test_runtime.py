@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -72,3 +74,31 @@ def test_enu_pose_swaps_north_east_and_negates_the_heading_covariance() -> None:
     np.testing.assert_array_equal(cov, cov.T)
     (_, _, unknown_z), _, unknown = enu_pose_covariance(x, P, None)
     assert unknown_z == 0.0 and unknown[2 * 6 + 2] == UNKNOWN_VARIANCE
+
+
+def _run_teardown(body: str) -> subprocess.CompletedProcess[str]:
+    script = (
+        "import sys, time\n"
+        "from lbl_nodes.runtime import bounded_teardown\n"
+        f"bounded_teardown('a-node', 3, lambda: {body}, timeout_s=0.2)\n"
+        "print('returned', flush=True)\n"
+    )
+    return subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60, check=False
+    )
+
+
+def test_a_stalled_teardown_ends_the_process_with_the_nodes_code_and_its_stacks() -> None:
+    completed = _run_teardown("time.sleep(600)")
+    assert completed.returncode == 3
+    assert "returned" not in completed.stdout
+    assert "a-node: the middleware's teardown did not finish within 0.2 s" in (
+        completed.stderr
+    )
+    assert "(most recent call first)" in completed.stderr
+
+
+def test_a_teardown_in_time_returns_as_usual() -> None:
+    completed = _run_teardown("None")
+    assert completed.returncode == 0 and completed.stdout == "returned\n", completed.stderr
+    assert completed.stderr == ""
