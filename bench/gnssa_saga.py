@@ -29,7 +29,8 @@ consistency, what happens after each gap), and a few one-change-at-a-time varian
 diagnosis (not a tuning: the values come from the truth).
 
 Run: ``.venv/bin/python bench/gnssa_saga.py [--data DIR] [--out DIR] [--no-variants]``
-(1-2 minutes here: 12 estimator runs of 6-8 s each). Writes ``R.csv``, ``A.csv``, ``T.csv``
+(about 4 minutes of CPU: per campaign the noise estimation's EM for both motion models, the
+final pass, and the batch smoother run to its criterion). Writes ``R.csv``, ``A.csv``, ``T.csv``
 and ``C.yaml`` per campaign under ``--out`` (default ``out/gnssa_saga``); ``lbl estimate`` on
 them gives the same figures as the default run here.
 """
