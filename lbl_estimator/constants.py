@@ -13,6 +13,7 @@ import math
 
 __all__ = [
     "CYCLE_S",
+    "DEFAULT_SIM_START_S",
     "GLIDER_LOCKOUT_S",
     "HEADING_VARIANCE_RAD2",
     "INITIAL_SPEED_MPS",
@@ -61,6 +62,9 @@ TRANSPONDER_DEPTH_M = 20.0
 #: Above this depth the glider's replies are mostly lost, m (Sec. 2.1: data restricted to
 #: depths below 20 m; Sec. 6, Fig. 10).
 SURFACE_LOSS_DEPTH_M = 20.0
+#: 2010-07-15 18:00:00 UTC, the day of the report's field data (Sec. 2.1, Fig. 2), s since the
+#: epoch: a simulated day starts then unless told otherwise.
+DEFAULT_SIM_START_S = 1_279_216_800.0
 
 # --- calibration (Appendix A) -------------------------------------------------------------------
 

@@ -24,9 +24,9 @@ from typing import Any, TypeVar
 
 from lbl_estimator import config as declared
 from lbl_estimator.config import Range, setting, settle
+from lbl_estimator.constants import DEFAULT_SIM_START_S
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.devices.ranging_schedule import ScheduleConfig, validate_schedule_config
-from lbl_nodes.topics import DEFAULT_SIM_START_S
 
 __all__ = [
     "CONFIG_DIR",

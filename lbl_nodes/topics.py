@@ -1,9 +1,8 @@
-"""Room: the node graph's names (ROS-free). Topic and service names, and the simulated day's
-start date that the simulated nodes' configurations default to."""
+"""Room: the node graph's names (ROS-free): topic and service names."""
 
 from __future__ import annotations
 
-__all__ = ["DEFAULT_SIM_START_S", "TOPICS"]
+__all__ = ["TOPICS"]
 
 #: Topic and service names of the graph.
 TOPICS = {
@@ -24,6 +23,3 @@ TOPICS = {
     "ack": "/sim/ack",
     "clock": "/clock",
 }
-
-#: 2010-07-15 18:00:00 UTC, the day of the report's field data (Sec. 2.1, Fig. 2).
-DEFAULT_SIM_START_S = 1_279_216_800.0

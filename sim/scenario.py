@@ -12,8 +12,8 @@ and 6): three nodes 1 km apart with transponders at 20 m, a glider doing 50-minu
 Susan-like CTD cast with a fresh surface lens (Fig. 3 shows the real one; only its shape is
 imitated here). The acoustic channel uses the cast's sound-speed profile (harmonic mean along
 each path), the estimator the same cast through its effective speed. The day starts at
-:data:`~lbl_nodes.topics.DEFAULT_SIM_START_S`, the date the simulated nodes' configurations
-default to (the one import of this package from ``lbl_nodes``: a constant of a ROS-free module).
+:data:`~lbl_estimator.constants.DEFAULT_SIM_START_S`, the date of the report's field data, which
+the simulated nodes' configurations default to too.
 """
 
 from __future__ import annotations
@@ -25,11 +25,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from lbl_estimator.constants import TRANSPONDER_DEPTH_M
+from lbl_estimator.constants import DEFAULT_SIM_START_S, TRANSPONDER_DEPTH_M
 from lbl_estimator.errors import ConfigError, ReadError
 from lbl_estimator.readers.yaml_input import load_yaml
 from lbl_estimator.sound_speed import SoundSpeedProfile
-from lbl_nodes.topics import DEFAULT_SIM_START_S
 from sim.glider import GliderParams, TidalCurrent
 
 __all__ = [

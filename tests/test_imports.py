@@ -4,6 +4,9 @@
   ``import a.b.c`` running the ``__init__`` of ``a`` and ``a.b`` too; nor one closed by an import
   inside a function, as sim_clock -> launcher -> faults -> sim_clock was);
 - no import inside a function but those of :data:`FUNCTION_IMPORTS`, each with its reason;
+- the layers import only downward (:data:`LAYERS`, ARCHITECTURE.md): ``lbl_estimator`` nothing
+  of ``sim`` or ``lbl_nodes``, ``sim`` nothing of ``lbl_nodes`` (simulation may use field code,
+  field code never simulation), inside functions neither;
 - the field nodes (ranging, estimator, recorder) import nothing of the simulation, not even
   through another module: nothing of ``lbl_nodes.harness``, ``lbl_nodes.nodes.simulated`` or
   ``sim``.
@@ -19,6 +22,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("lbl_nodes", "lbl_estimator", "sim")
+#: The layers, lowest first: a module imports only from its own layer and the ones before it.
+LAYERS = ("lbl_estimator", "sim", "lbl_nodes")
 
 #: Why ``lbl estimate`` imports the estimator inside its functions.
 _ESTIMATE_HELP = "start-up: --help and usage errors print without loading numpy and yaml"
@@ -197,6 +202,26 @@ def test_imports_inside_functions_only_where_allowed() -> None:
     assert set(FUNCTION_IMPORTS) <= used, "allowed but no longer there: remove from the list"
 
 
+def _layer(module: str) -> int | None:
+    return next((i for i, layer in enumerate(LAYERS) if _within(module, layer)), None)
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    """Every import of ``graph`` from a lower layer into a higher one, as text."""
+    return sorted(
+        f"{importer} imports {imported}"
+        for importer, targets in graph.items()
+        for imported in targets
+        if (low := _layer(importer)) is not None
+        and (high := _layer(imported)) is not None
+        and high > low
+    )
+
+
+def test_layers_import_only_downward() -> None:
+    assert upward_imports(_with_function_imports(GRAPH)) == []
+
+
 @pytest.mark.parametrize("node", FIELD_NODES)
 def test_field_nodes_import_nothing_of_the_simulation(node: str) -> None:
     path = reaching(_with_function_imports(GRAPH), node, SIMULATION)  # these count too
@@ -238,3 +263,12 @@ def test_the_walk_finds_a_cycle_through_an_init_and_imports_inside_functions(
     cycle = find_cycle(graph)
     assert cycle is not None and cycle[0] == cycle[-1] and {"pkg.a", "pkg.sub.b"} <= set(cycle)
     assert reaching(graph, "pkg.sub.c", ["pkg.a"]) == ["pkg.sub.c", "pkg.sub.b", "pkg.a"]
+
+
+def test_an_import_up_the_layers_is_found() -> None:
+    graph = {
+        "sim.scenario": {"lbl_estimator.constants", "lbl_nodes.topics", "sim.glider"},
+        "lbl_nodes.params": {"lbl_estimator.config", "sim.scenario"},
+        "lbl_estimator.config": {"lbl_estimator.errors", "yaml"},
+    }
+    assert upward_imports(graph) == ["sim.scenario imports lbl_nodes.topics"]

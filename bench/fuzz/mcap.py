@@ -43,6 +43,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2 import Writer as PlainWriter
 
 from bench.fuzz import Case, verdict
+from lbl_estimator.constants import DEFAULT_SIM_START_S
 from lbl_estimator.errors import LblError
 from lbl_nodes.bagfiles.read import DAY_TOPICS, read_day
 from lbl_nodes.bagfiles.recover import check_bag
@@ -52,7 +53,6 @@ from lbl_nodes.bagfiles.smooth import SMOOTHED_BAG, smooth_bag
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import BagWriter
 from lbl_nodes.params import RecorderConfig
-from lbl_nodes.topics import DEFAULT_SIM_START_S
 
 __all__ = ["FORMAT", "Record", "cases", "recorded_split", "records", "run", "seed_bags"]
 

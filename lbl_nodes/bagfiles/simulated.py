@@ -26,12 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from lbl_estimator.constants import SURFACE_LOSS_DEPTH_M
+from lbl_estimator.constants import DEFAULT_SIM_START_S, SURFACE_LOSS_DEPTH_M
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, header, serialize, time_ns, write_bag
 from lbl_nodes.devices.nmea import LocalTangentPlane
 from lbl_nodes.params import RangingNodeConfig
-from lbl_nodes.topics import DEFAULT_SIM_START_S, TOPICS
+from lbl_nodes.topics import TOPICS
 from sim.section5 import Section5Config, Section5Run, simulate
 
 __all__ = ["SimulatedDay", "day_messages", "dive_depth_m", "main", "write_simulated_day"]

@@ -22,6 +22,7 @@ import pytest
 import yaml
 from mcap_ros2.reader import read_ros2_messages
 
+from lbl_estimator.constants import DEFAULT_SIM_START_S
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.devices.ranging_schedule import (
     GpsTime,
@@ -44,7 +45,6 @@ from lbl_nodes.harness.faults import (
 from lbl_nodes.harness.launch import process_specs
 from lbl_nodes.nodes.simulated.faults import FaultKind, active_fault, parse_device_faults
 from lbl_nodes.params import CONFIG_DIR, config_to_mapping
-from lbl_nodes.topics import DEFAULT_SIM_START_S
 from sim.scenario import FieldDay
 
 MINUTES = 9.5

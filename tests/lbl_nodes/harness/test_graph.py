@@ -23,12 +23,12 @@ import pytest
 import yaml
 from mcap_ros2.reader import read_ros2_messages
 
+from lbl_estimator.constants import DEFAULT_SIM_START_S
 from lbl_nodes.harness.channel import read_events
 from lbl_nodes.harness.day import multi_process_settings, node_configs
 from lbl_nodes.harness.launch import process_specs
 from lbl_nodes.params import GliderNodeConfig, config_to_mapping
 from lbl_nodes.runtime import Trace
-from lbl_nodes.topics import DEFAULT_SIM_START_S
 from sim.scenario import FieldDay
 
 pytestmark = pytest.mark.graph

@@ -22,12 +22,12 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 
+from lbl_estimator.constants import DEFAULT_SIM_START_S
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.bagfiles.smooth import smooth_bag
 from lbl_nodes.diagnostics import node_of, values_of
 from lbl_nodes.harness.day import IN_PROCESS
 from lbl_nodes.harness.in_process import _logging_to, run_field_day
-from lbl_nodes.topics import DEFAULT_SIM_START_S
 from sim.scenario import FieldDay
 
 pytestmark = pytest.mark.graph
