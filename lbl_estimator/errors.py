@@ -13,7 +13,6 @@ __all__ = [
     "MAX_MESSAGE_CHARS",
     "ConfigError",
     "EstimationError",
-    "FileFormatError",
     "InputError",
     "LblError",
     "OutputPathError",
@@ -73,19 +72,32 @@ class InputError(LblError):
 
 
 class ReadError(LblError):
-    """An input that cannot be read as its format: names the file or port, where (a 0-based
-    byte offset or a 1-based line, when known) and the problem."""
+    """An input that cannot be read as its format: names the file, folder or port, where (a
+    0-based byte offset, a 1-based line, or a ``place`` such as a netCDF variable, an attribute,
+    "file" or "folder", when known) and the problem.
+
+    A reason given with a place is often a library's own text (HDF5's): the message cuts it to
+    one line of 120 characters."""
 
     def __init__(
-        self, source: str, reason: str, *, offset: int | None = None, line: int | None = None
+        self,
+        source: str,
+        reason: str,
+        *,
+        offset: int | None = None,
+        line: int | None = None,
+        place: str | None = None,
     ) -> None:
         self.source = source
         self.reason = reason
         self.offset = offset
         self.line = line
+        self.place = place
         where = "" if offset is None else f", byte {offset}"
         where += "" if line is None else f", line {line}"
-        super().__init__(f"{shown_path(source)}{where}: {reason}")
+        where += "" if place is None else f", {place}"
+        shown = reason if place is None else one_line(reason, 120)
+        super().__init__(f"{shown_path(source)}{where}: {shown}")
 
 
 class OutputPathError(LblError):
@@ -96,17 +108,6 @@ class OutputPathError(LblError):
         self.path = path
         self.reason = reason
         super().__init__(f"{shown_path(path)}: {reason}")
-
-
-class FileFormatError(LblError):
-    """Malformed file that has no lines to name (HDF5/netCDF, or the file as a whole): names the
-    file, the place in it (a variable, an attribute, a byte offset, "file") and the problem."""
-
-    def __init__(self, path: str, place: str, reason: str) -> None:
-        self.path = path
-        self.place = place
-        self.reason = reason
-        super().__init__(f"{shown_path(path)}, {place}: {one_line(reason, 120)}")
 
 
 class ConfigError(LblError):

@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lbl_estimator.errors import FileFormatError, InputError
+from lbl_estimator.errors import InputError, ReadError
 from lbl_estimator.readers.seaglider import DiveRecord, load_dive, read_nc
 from lbl_estimator.types import AttitudeSample, PositionFix
 
@@ -211,10 +211,10 @@ def _dive_file_sets_in(folder: Path) -> list[tuple[Path, Path | None]]:
             sets.append((files[".nc"], None))
         elif ".eng" in files:
             if ".log" not in files:
-                raise FileFormatError(str(files[".eng"]), "file", f"no {stem}.log beside it")
+                raise ReadError(str(files[".eng"]), f"no {stem}.log beside it", place="file")
             sets.append((files[".eng"], files[".log"]))
     if not sets:
-        raise FileFormatError(str(folder), "folder", "no .eng + .log or .nc dive files in it")
+        raise ReadError(str(folder), "no .eng + .log or .nc dive files in it", place="folder")
     return sets
 
 
@@ -231,21 +231,21 @@ def dive_files(paths: Sequence[str | Path]) -> list[tuple[Path, Path | None]]:
         if path.is_dir():
             sets.extend(_dive_file_sets_in(path))
         elif not path.exists():
-            raise FileFormatError(str(path), "file", "no such file or folder")
+            raise ReadError(str(path), "no such file or folder", place="file")
         elif suffix == ".nc":
             sets.append((path, None))
         elif suffix == ".eng":
             log = logs.pop(path.with_suffix(""), path.with_suffix(".log"))
             if not log.is_file():
-                raise FileFormatError(str(path), "file", f"no {log.name} beside it")
+                raise ReadError(str(path), f"no {log.name} beside it", place="file")
             sets.append((path, log))
         elif suffix != ".log":
-            raise FileFormatError(str(path), "file", "not a Seaglider .eng, .log or .nc")
+            raise ReadError(str(path), "not a Seaglider .eng, .log or .nc", place="file")
     if logs:
         path = next(iter(logs.values()))
-        raise FileFormatError(str(path), "file", "a .log needs its .eng (the samples are there)")
+        raise ReadError(str(path), "a .log needs its .eng (the samples are there)", place="file")
     if not sets:
-        raise FileFormatError(", ".join(map(str, given))[:80], "file", "no dive files given")
+        raise ReadError(", ".join(map(str, given))[:80], "no dive files given", place="file")
     return sets
 
 
@@ -282,7 +282,7 @@ def read_glider_files(
     clock_offset_s: how far the glider's clock is ahead of UTC, s (subtracted from its sample
     times, not from GPS fix times). magnetic_variation_deg: used for a dive whose files carry
     no variation (deg, positive east). Raises the project's errors (InputError /
-    FileFormatError) naming the file and the problem."""
+    ReadError) naming the file and the problem."""
     if not (math.isfinite(clock_offset_s) and abs(clock_offset_s) <= 86_400.0 * 366):
         raise InputError("glider clock offset", 0, "clock_offset_s", f"{clock_offset_s!r}")
     dives = []

@@ -20,7 +20,7 @@ Conventions, checked against the real files in shared/data/seaglider:
 
 Hostile input: every reader returns values or raises the project's own error
 (:class:`~lbl_estimator.errors.InputError` naming file, line and column for the text files,
-:class:`~lbl_estimator.errors.FileFormatError` naming file and variable / attribute for the
+:class:`~lbl_estimator.errors.ReadError` naming file and variable / attribute for the
 `.nc`, or the file as a whole), with a one-line message. Files are bounded in size
 (``MAX_TEXT_BYTES``, ``MAX_NC_BYTES``) and lines in length (``MAX_LINE_CHARS``); only regular
 files are opened, never blocking on a FIFO or a device; numbers are range-checked where read.
@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lbl_estimator.errors import FileFormatError, InputError, LblError
+from lbl_estimator.errors import InputError, LblError, ReadError
 
 __all__ = [
     "MAX_LINE_CHARS",
@@ -110,28 +110,28 @@ def _readonly(values: np.ndarray) -> np.ndarray:
 
 
 def _read_bounded(path: str, max_bytes: int) -> bytes:
-    """The bytes of a regular file of at most max_bytes; FileFormatError otherwise.
+    """The bytes of a regular file of at most max_bytes; ReadError otherwise.
 
     The file is opened non-blocking and checked to be regular before it is read, so a FIFO or a
     device (/dev/zero) is refused instead of hanging or filling memory."""
     try:
         descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except OSError as err:
-        raise FileFormatError(path, "file", err.strerror or type(err).__name__) from err
+        raise ReadError(path, err.strerror or type(err).__name__, place="file") from err
     try:
         info = os.fstat(descriptor)
         if not stat.S_ISREG(info.st_mode):
-            raise FileFormatError(path, "file", "not a regular file")
+            raise ReadError(path, "not a regular file", place="file")
         if info.st_size > max_bytes:
-            raise FileFormatError(path, "file", f"{info.st_size} bytes, more than {max_bytes}")
+            raise ReadError(path, f"{info.st_size} bytes, more than {max_bytes}", place="file")
         with os.fdopen(descriptor, "rb", closefd=False) as handle:
             data = handle.read(max_bytes + 1)
     except OSError as err:
-        raise FileFormatError(path, "file", err.strerror or type(err).__name__) from err
+        raise ReadError(path, err.strerror or type(err).__name__, place="file") from err
     finally:
         os.close(descriptor)
     if len(data) > max_bytes:
-        raise FileFormatError(path, "file", f"more than {max_bytes} bytes")
+        raise ReadError(path, f"more than {max_bytes} bytes", place="file")
     return data
 
 
@@ -804,14 +804,14 @@ def _h5_reason(err: BaseException) -> str:
 
 class _NcFile:
     """Checked access to the variables of an open basestation netCDF-4 file: every failure is a
-    FileFormatError naming the variable."""
+    ReadError naming the variable."""
 
     def __init__(self, source: str, handle) -> None:
         self.source = source
         self.handle = handle
 
-    def fail(self, place: str, reason: str) -> FileFormatError:
-        return FileFormatError(self.source, place, reason)
+    def fail(self, place: str, reason: str) -> ReadError:
+        return ReadError(self.source, reason, place=place)
 
     def has(self, name: str) -> bool:
         try:
@@ -984,18 +984,18 @@ def read_nc(path: str | Path, *, magnetic_variation_deg: float | None = None) ->
     eng_rollAng, log_ID, log_DIVE, the global attribute start_time; if present the
     `log_gps_*` fixes, magnetic_variation (else `magnetic_variation_deg`, deg positive east),
     depth_avg_curr_north/east, ctd_time/ctd_depth/temperature/salinity/sound_velocity and the
-    flight-model constants. Raises FileFormatError naming the variable on a damaged file.
+    flight-model constants. Raises ReadError naming the variable on a damaged file.
     """
     import h5py  # noqa: PLC0415 (h5py takes ~0.1 s to import; only .nc input needs it)
 
     source = str(path)
     data = _read_bounded(source, MAX_NC_BYTES)
     if data[:8] != b"\x89HDF\r\n\x1a\n":
-        raise FileFormatError(source, "file", "not a netCDF-4 (HDF5) file")
+        raise ReadError(source, "not a netCDF-4 (HDF5) file", place="file")
     try:
         handle = h5py.File(source, "r")
     except _H5_ERRORS as err:
-        raise FileFormatError(source, "file", f"damaged HDF5: {_h5_reason(err)}") from err
+        raise ReadError(source, f"damaged HDF5: {_h5_reason(err)}", place="file") from err
     with handle:
         nc = _NcFile(source, handle)
         start_epoch_s = nc.start_s()

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lbl_estimator.errors import FileFormatError, InputError
+from lbl_estimator.errors import InputError, ReadError
 from lbl_estimator.glider_dives import (
     GPS_HDOP_FLOOR,
     GPS_UERE_M,
@@ -80,7 +80,7 @@ def test_a_folder_reads_every_dive_and_prefers_the_nc(seaglider_dir: Path, tmp_p
 def test_bad_sets_of_files_are_one_clear_error(
     seaglider_dir: Path, paths: list[str], message: str
 ) -> None:
-    with pytest.raises((InputError, FileFormatError), match=message) as info:
+    with pytest.raises((InputError, ReadError), match=message) as info:
         read_glider_files([seaglider_dir / p for p in paths])
     assert len(str(info.value)) <= 200 + len(str(seaglider_dir)) * 2
 
@@ -97,7 +97,7 @@ def test_overlapping_dives_are_refused(seaglider_dir: Path, tmp_path: Path) -> N
 
 def test_missing_log_is_named(seaglider_dir: Path, tmp_path: Path) -> None:
     folder = _copy(seaglider_dir, tmp_path / "sg561", SG561[:1], suffixes=(".eng",))
-    with pytest.raises(FileFormatError, match=r"no p5610002\.log beside it"):
+    with pytest.raises(ReadError, match=r"no p5610002\.log beside it"):
         read_glider_files([folder])
 
 

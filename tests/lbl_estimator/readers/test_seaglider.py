@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 import pytest
 
-from lbl_estimator.errors import FileFormatError, InputError, LblError
+from lbl_estimator.errors import InputError, LblError, ReadError
 from lbl_estimator.readers.seaglider import (
     MAX_LINE_CHARS,
     MAX_TEXT_BYTES,
@@ -344,14 +344,14 @@ def test_eng_values_are_checked(
 def test_files_are_bounded_and_never_block(seaglider_dir: Path, tmp_path: Path) -> None:
     fifo = tmp_path / "fifo.eng"
     os.mkfifo(fifo)  # no writer: opening it for reading would block
-    with pytest.raises(FileFormatError, match="not a regular file"):
+    with pytest.raises(ReadError, match="not a regular file"):
         read_eng(fifo)
     huge = tmp_path / "huge.log"
     with open(huge, "wb") as handle:
         handle.truncate(MAX_TEXT_BYTES + 1)  # sparse: no disk used
-    with pytest.raises(FileFormatError, match="bytes, more than"):
+    with pytest.raises(ReadError, match="bytes, more than"):
         read_log(huge)
-    with pytest.raises(FileFormatError, match="No such file"):
+    with pytest.raises(ReadError, match="No such file"):
         read_nc(tmp_path / "missing.nc")
     text = (seaglider_dir / "p5610002.log").read_text()
     long_line = tmp_path / "long.log"
@@ -411,7 +411,7 @@ def _replace(name: str, values) -> object:
 def test_nc_variables_are_checked(
     seaglider_dir: Path, tmp_path: Path, damage, place: str, reason: str
 ) -> None:
-    with pytest.raises(FileFormatError) as info:
+    with pytest.raises(ReadError) as info:
         read_nc(_damaged_nc(seaglider_dir, tmp_path, damage))
     assert place in info.value.place and reason in info.value.reason
     _one_line(info.value)
@@ -429,6 +429,6 @@ def test_nc_without_variation_takes_the_configured_one(seaglider_dir: Path, tmp_
 def test_truncated_nc_is_a_project_error(seaglider_dir: Path, tmp_path: Path, keep: int) -> None:
     path = tmp_path / "truncated.nc"
     path.write_bytes((seaglider_dir / "p2360003.nc").read_bytes()[:keep])
-    with pytest.raises(FileFormatError) as info:
+    with pytest.raises(ReadError) as info:
         read_nc(path)
     _one_line(info.value)
