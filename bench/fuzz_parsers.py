@@ -7,7 +7,9 @@ kind.
 
 Each format runs in a worker process: a case is stopped by an alarm after the hang limit, and a
 worker stuck where the alarm cannot reach (inside C code) is killed and restarted after the
-case it was stuck on. Exit status 1 when any format has a failure or a hang.
+case it was stuck on. A format's seeds are built first (its ``prepare()``), in this process and
+untimed, before the worker and its watchdog start (the workers are forked: they have them).
+Exit status 1 when any format has a failure or a hang.
 
 Usage: ``python bench/fuzz_parsers.py [--cases N] [--seed S] [--format NAME ...] [--list]``
 (defaults: 100,000 cases per format, seed 0, every format). A failure's reproduction starts with
@@ -36,7 +38,7 @@ if __package__ in (None, ""):  # run as a script: the repository root holds the 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import bench.fuzz
-from bench.fuzz import Case, kind_of, outcome, run_case
+from bench.fuzz import Case, kind_of, outcome, prepare, run_case
 
 #: A case running longer than this is a hang, s.
 HANG_S = 10.0
@@ -141,8 +143,10 @@ def run_cases(
     """Run cases ``start`` to ``stop - 1`` of ``module.cases(seed)`` (but those in ``skip``);
     returns the counts not yet reported. With ``report`` (a callable taking Counts), counts are
     handed to it about every second; ``current`` (a shared integer) holds the index of the case
-    being run. ``Counts.next_index`` says where the counts handed over end. An alarm set before
+    being run. ``Counts.next_index`` says where the counts handed over end. The module's seeds
+    are built (:func:`bench.fuzz.prepare`) before the first case is timed. An alarm set before
     (e.g. a test's timeout) is set again afterwards."""
+    prepare(module)
     counts = Counts(next_index=start)
     previous = signal.signal(signal.SIGALRM, _on_alarm)
     previous_alarm_s, _ = signal.getitimer(signal.ITIMER_REAL)
@@ -210,7 +214,9 @@ def _worker(job: _Job, pipe: Any, current: Any) -> None:
 def fuzz_format(module: ModuleType, count: int, seed: int, hang_s: float = HANG_S) -> Counts:
     """``count`` cases of one format in a worker process; a worker that stops answering (stuck
     where the alarm cannot reach) is killed, its case counted as a hang, and a new worker goes
-    on after it. Returns the counts."""
+    on after it. The module's seeds are built here first, before any worker and its watchdog
+    start (a forked worker inherits them). Returns the counts."""
+    prepare(module)
     context = multiprocessing.get_context("fork")
     total = Counts()
     start, skip = 0, frozenset[int]()

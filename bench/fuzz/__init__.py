@@ -5,7 +5,10 @@ this file (modules whose name starts with ``_`` are helpers, not formats), run b
 
 Each format module defines ``FORMAT`` (its name), ``cases(seed) -> Iterator[Case]`` (endless,
 deterministic for a seed: valid real inputs with one thing mutated at a time) and
-``run(case) -> object`` (one case through the project's real reader).
+``run(case) -> object`` (one case through the project's real reader). A module whose seeds take
+long to build (a bag recorded by a real node, real files read) also defines ``prepare()``, which
+builds and caches them: the runner calls it (:func:`prepare`) before any case is timed and
+before its watchdog starts, so the first case is not judged by the time the seeds took.
 
 A case's ``name`` starts with its mutation kind, up to the first ``:`` or ``@``
 (``field-inf:GGA:7``, ``truncate@37``, ``chunk-crc-flip``): the runner counts by it. ``run``
@@ -20,6 +23,7 @@ import random
 import re
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from types import ModuleType
 from typing import NamedTuple
 
 from lbl_estimator.errors import MAX_MESSAGE_CHARS, LblError
@@ -32,6 +36,7 @@ __all__ = [
     "kind_of",
     "mixed",
     "outcome",
+    "prepare",
     "run_case",
     "verdict",
 ]
@@ -104,6 +109,13 @@ def mixed(
         yield random_case(rng)
     while True:
         yield random_case(rng)
+
+
+def prepare(module: ModuleType) -> None:
+    """Build what the format module's cases start from (its ``prepare()``, when it has one)."""
+    step = getattr(module, "prepare", None)
+    if step is not None:
+        step()
 
 
 def run_case(

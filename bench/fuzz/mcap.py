@@ -54,7 +54,16 @@ from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import BagWriter
 from lbl_nodes.params import RecorderConfig
 
-__all__ = ["FORMAT", "Record", "cases", "recorded_split", "records", "run", "seed_bags"]
+__all__ = [
+    "FORMAT",
+    "Record",
+    "cases",
+    "prepare",
+    "recorded_split",
+    "records",
+    "run",
+    "seed_bags",
+]
 
 FORMAT = "mcap"
 
@@ -334,6 +343,12 @@ _MUTATIONS: tuple[tuple[Mutation, int], ...] = (
     (_zero_tail, 1),
     (_bytes, 3),
 )
+
+
+def prepare() -> None:
+    """Build the seed bags (a real recorder node in a fresh process: seconds, a minute under
+    load) before the runner times any case."""
+    seed_bags()
 
 
 def cases(seed: int) -> Iterator[Case]:

@@ -41,7 +41,7 @@ from bench.fuzz import Case
 from lbl_estimator.glider_dives import read_glider_files
 from lbl_estimator.readers.seaglider import read_log
 
-__all__ = ["FORMAT", "cases", "run"]
+__all__ = ["FORMAT", "cases", "prepare", "run"]
 
 FORMAT = "seaglider"
 
@@ -369,6 +369,11 @@ def _structure_case(rng: random.Random) -> Case:
 
 
 # -- the interface ---------------------------------------------------------------------------
+
+
+def prepare() -> None:
+    """Read the real files and find the HDF5 structures of the `.nc` before any case is timed."""
+    _structure_offsets()
 
 
 def cases(seed: int) -> Iterator[Case]:

@@ -91,3 +91,31 @@ def test_a_worker_stuck_where_the_alarm_cannot_reach_is_killed_and_the_run_goes_
     assert counts.cases == 4
     assert counts.hangs == ["slow:1", "slow:1"]
     assert counts.accepted == {"NoneType": 2}
+
+
+@pytest.mark.timeout(60)
+def test_a_slow_prepare_is_not_a_hang_and_the_workers_have_its_seeds(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    seeds: dict[str, bytes] = {}
+    prepared: list[float] = []
+
+    def prepare() -> None:  # cached, as every format module's: built once per process
+        if seeds:
+            return
+        time.sleep(2.0)  # as the MCAP recorder node under load: over hang limit + slack
+        seeds["seed"] = b"y"
+        prepared.append(time.monotonic())
+
+    def cases(seed: int) -> Iterator[Case]:
+        while True:
+            yield Case("seeded:1", seeds["seed"])  # KeyError in a worker without the seeds
+
+    module = _format_module("seeded", lambda case: None)
+    module.cases, module.prepare = cases, prepare
+    monkeypatch.setitem(sys.modules, "seeded", module)
+    monkeypatch.setattr(fuzz_parsers, "WATCHDOG_SLACK_S", 1.0)
+    counts = fuzz_parsers.fuzz_format(module, count=3, seed=0, hang_s=0.5)
+    assert len(prepared) == 1  # here, before the worker: not once per worker
+    assert (counts.cases, counts.hangs, dict(counts.failures)) == (3, [], {})
+    assert counts.accepted == {"NoneType": 3}
