@@ -6,6 +6,7 @@ pure Python (no rclpy).
 - :mod:`.nmea`: GPS (NMEA 0183) reader and local tangent plane; :mod:`.gps_emulator`: an
   emulated Garmin GPS 17x.
 - :mod:`.framing`: line framing and port plumbing shared by the drivers; :mod:`.pty`: ptys.
+- :mod:`.closing`: the ``with`` block of the objects that hold a port or a pty.
 - :mod:`.ports`: the port strategy a node is given (plain serial ports in the field).
 - :mod:`.ranging_schedule`: the ranging node's window schedule, a pure state machine;
   :mod:`.selfcheck`: its start-up self-check; :mod:`.reconnect`: when to reopen a lost device.

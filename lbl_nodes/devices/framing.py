@@ -1,15 +1,18 @@
 """Line framing shared by the serial device drivers: bytes in, complete lines out.
 
-Also the port plumbing both drivers share (:class:`PortLineReader`) and their error type.
+Also the port plumbing both drivers share (:class:`PortLineReader`), their error type and how
+they count and log a rejected line (:func:`count_rejection`).
 
 Framing lives here and only here; parsing is the job of each device's own module.
 """
 
 from __future__ import annotations
 
+import enum
+import logging
 import time
-from collections import deque
-from typing import Protocol
+from collections import Counter, deque
+from typing import Any, Protocol
 
 from lbl_estimator.errors import LblError
 
@@ -19,12 +22,47 @@ __all__ = [
     "LineFramer",
     "PortLineReader",
     "SerialPortLike",
+    "count_rejection",
 ]
 
 #: Longest line accepted by default, bytes (terminator excluded). NMEA caps a sentence at 82
 #: characters and the deck box lines are ~20-60, so 256 leaves room without letting a stuck
 #: port grow the buffer without bound.
 DEFAULT_MAX_LINE_BYTES = 256
+
+
+class RejectedLine(Protocol):
+    """A line a driver refused: why (an enum member), the bytes and a short detail."""
+
+    @property
+    def reason(self) -> enum.Enum: ...
+    @property
+    def raw(self) -> bytes: ...
+    @property
+    def detail(self) -> str: ...
+
+
+def count_rejection(
+    log: logging.Logger,
+    device_name: str,
+    counts: Counter[Any],
+    rejection: RejectedLine,
+    error: Exception | None = None,
+) -> None:
+    """Count a rejected line by its reason in ``counts``; log it the first time for that reason
+    (with the traceback of a parser failure, ``error``), then at debug level."""
+    counts[rejection.reason] += 1
+    count = counts[rejection.reason]
+    log.log(
+        logging.WARNING if count == 1 else logging.DEBUG,
+        "%s: rejected line (%s, %s; %d so far): %r",
+        device_name,
+        rejection.reason.value,
+        rejection.detail,
+        count,
+        rejection.raw[:120],
+        exc_info=error if count == 1 else None,
+    )
 
 
 class LineFramer:

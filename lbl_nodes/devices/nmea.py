@@ -33,7 +33,12 @@ from dataclasses import dataclass
 
 import pynmea2
 
-from lbl_nodes.devices.framing import DEFAULT_MAX_LINE_BYTES, PortLineReader, SerialPortLike
+from lbl_nodes.devices.framing import (
+    DEFAULT_MAX_LINE_BYTES,
+    PortLineReader,
+    SerialPortLike,
+    count_rejection,
+)
 
 __all__ = [
     "WGS84_A_M",
@@ -330,20 +335,8 @@ class NmeaReader:
                 return result
 
     def _reject(self, rejection: NmeaRejection, error: Exception | None = None) -> None:
-        """Count a rejection; log it the first time for its reason (with the traceback of a
-        parser failure), then at debug level."""
-        self.rejection_counts[rejection.reason] += 1
-        count = self.rejection_counts[rejection.reason]
-        _log.log(
-            logging.WARNING if count == 1 else logging.DEBUG,
-            "%s: rejected line (%s, %s; %d so far): %r",
-            self.device_name,
-            rejection.reason.value,
-            rejection.detail,
-            count,
-            rejection.raw[:120],
-            exc_info=error if count == 1 else None,
-        )
+        """Count a rejection and log it (:func:`~lbl_nodes.devices.framing.count_rejection`)."""
+        count_rejection(_log, self.device_name, self.rejection_counts, rejection, error)
 
     def close(self) -> None:
         """Close the port."""

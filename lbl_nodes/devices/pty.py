@@ -13,14 +13,15 @@ import os
 import select
 import time
 import tty
-from types import TracebackType
+
+from lbl_nodes.devices.closing import ClosedOnExit
 
 __all__ = ["PtyFullError", "PtyPair", "open_pty"]
 
 _READ_CHUNK = 4096
 
 
-class PtyPair:
+class PtyPair(ClosedOnExit):
     """A raw-mode pty: non-blocking master file descriptor plus the slave's device path."""
 
     def __init__(self, master_fd: int, slave_fd: int) -> None:
@@ -75,17 +76,6 @@ class PtyPair:
             self.closed = True
             os.close(self.master_fd)
             os.close(self._slave_fd)
-
-    def __enter__(self) -> PtyPair:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 class PtyFullError(TimeoutError):

@@ -19,17 +19,18 @@ import math
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from types import TracebackType
 
 import serial
 
 from lbl_estimator.constants import NODE_LOCKOUT_S, WINDOW_S
 from lbl_estimator.errors import ConfigError
+from lbl_nodes.devices.closing import ClosedOnExit
 from lbl_nodes.devices.framing import (
     DEFAULT_MAX_LINE_BYTES,
     DeviceError,
     PortLineReader,
     SerialPortLike,
+    count_rejection,
 )
 from lbl_nodes.devices.udb9000_dialect import (
     NATIVE_DIALECT,
@@ -106,7 +107,7 @@ class PingResult:
         return self.rtt_s is not None
 
 
-class DeckBoxDriver:
+class DeckBoxDriver(ClosedOnExit):
     """Configure the deck box, send interrogations, collect detections."""
 
     device_name = "UDB-9000"
@@ -221,22 +222,9 @@ class DeckBoxDriver:
     def _record_failure(
         self, failure: ParseFailure, failures: list[ParseFailure], error: Exception | None = None
     ) -> None:
-        """Count a failure; log it the first time for its reason (with the traceback of a
-        parser failure), then at debug level."""
+        """Keep a failure, count and log it (:func:`~lbl_nodes.devices.framing.count_rejection`)."""
         failures.append(failure)
-        self._failure_counts[failure.reason] += 1
-        count = self._failure_counts[failure.reason]
-        level = logging.WARNING if count == 1 else logging.DEBUG
-        _log.log(
-            level,
-            "%s: rejected line (%s, %s; %d so far): %r",
-            self.device_name,
-            failure.reason.value,
-            failure.detail,
-            count,
-            failure.raw[:120],
-            exc_info=error if count == 1 else None,
-        )
+        count_rejection(_log, self.device_name, self._failure_counts, failure, error)
 
     def _discard_stale_input(self) -> None:
         dropped = self._reader.discard_pending()
@@ -259,17 +247,6 @@ class DeckBoxDriver:
     def close(self) -> None:
         """Close the port."""
         self.port.close()
-
-    def __enter__(self) -> DeckBoxDriver:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def open_deck_box(

@@ -25,8 +25,8 @@ import select
 import threading
 import time
 from collections.abc import Callable
-from types import TracebackType
 
+from lbl_nodes.devices.closing import ClosedOnExit
 from lbl_nodes.devices.framing import LineFramer
 from lbl_nodes.devices.pty import PtyPair, open_pty
 from lbl_nodes.devices.udb9000_dialect import NATIVE_DIALECT, DeckBoxDialect, format_reply
@@ -41,7 +41,7 @@ ReplySource = Callable[[float], float | None]
 _MAX_IDLE_WAIT_S = 0.5
 
 
-class DeckBoxEmulator:
+class DeckBoxEmulator(ClosedOnExit):
     """A deck box answering on a pty in the exact bytes of ``dialect``.
 
     Args:
@@ -190,14 +190,3 @@ class DeckBoxEmulator:
         os.close(self._wake_write)
         self._wake_read = self._wake_write = -1
         self.pty.close()
-
-    def __enter__(self) -> DeckBoxEmulator:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
