@@ -42,6 +42,7 @@ __all__ = [
     "check_output_folder",
     "clear_output_folder",
     "mark_output_folder",
+    "sibling_folder",
     "write_output_folder",
     "write_result",
 ]
@@ -226,8 +227,9 @@ def mark_output_folder(folder: str | Path, command: str) -> None:
     (folder / OUTPUT_MARKER).write_text(json.dumps(marker, indent=1) + "\n", "utf-8")
 
 
-def _sibling(target: Path, tag: str) -> Path:
-    """A new empty hidden folder next to ``target`` (permissions from the umask)."""
+def sibling_folder(target: Path, tag: str) -> Path:
+    """A new empty hidden folder next to ``target``, ``.NAME.RANDOM.TAG`` (permissions from the
+    umask): where an output is staged before it is renamed into place."""
     folder = target.parent / f".{target.name}.{uuid.uuid4().hex[:12]}.{tag}"
     folder.mkdir()
     return folder
@@ -238,7 +240,7 @@ def _swap_into_place(staging: Path, target: Path) -> None:
     if not target.exists():
         staging.rename(target)
         return
-    retired = _sibling(target, "old")
+    retired = sibling_folder(target, "old")
     try:
         target.rename(retired / target.name)
     except OSError:
@@ -272,7 +274,7 @@ def write_output_folder(
     inputs = tuple(inputs)
     target = check_output_folder(out, inputs, command=command, force=force)
     target.parent.mkdir(parents=True, exist_ok=True)
-    staging = _sibling(target, "tmp")
+    staging = sibling_folder(target, "tmp")
     try:
         write(staging)
         mark_output_folder(staging, command)

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import shutil
 import struct
-import uuid
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -27,7 +26,7 @@ from rosbags.interfaces import Qos
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.storage_mcap import McapWriter
 
-from lbl_estimator.outputs import write_output_folder
+from lbl_estimator.outputs import sibling_folder, write_output_folder
 from lbl_nodes.bagfiles import BagError
 from lbl_nodes.bagfiles.typestore import lbl_typestore
 from lbl_nodes.runtime import s_to_ns as time_ns  # seconds to ns, the one conversion
@@ -117,12 +116,6 @@ def serialize(message: Any) -> bytes:
     return bytes(lbl_typestore().serialize_cdr(message, message.__msgtype__))
 
 
-def _staging(target: Path) -> Path:
-    folder = target.parent / f".{target.name}.{uuid.uuid4().hex[:12]}.tmp"
-    folder.mkdir()
-    return folder
-
-
 def write_bag(
     path: str | Path,
     topics: Mapping[str, TopicSpec],
@@ -139,7 +132,7 @@ def write_bag(
     if target.exists():
         raise BagError(f"{target} exists; choose a new output folder")
     target.parent.mkdir(parents=True, exist_ok=True)
-    staging = _staging(target)
+    staging = sibling_folder(target, "tmp")
     counts = dict.fromkeys(topics, 0)
     try:
         writer = BagWriter(staging / target.name, version=9, storage_plugin=StoragePlugin.MCAP)
