@@ -99,6 +99,28 @@ def in_plane_range(
     return range_m, slant_variance_m2 * cos_gamma_sq
 
 
+def _measured(
+    ping: Ping,
+    time_s: float,
+    range_m: float,
+    variance_m2: float,
+    slant_m: float,
+    *,
+    round_trip: RoundTrip | None = None,
+) -> RangeMeasurement:
+    """The range of ``ping``'s beacon at ``time_s`` (m, m², s)."""
+    return RangeMeasurement(
+        time_s=time_s,
+        beacon_id=ping.beacon_id,
+        beacon_north_m=ping.beacon_north_m,
+        beacon_east_m=ping.beacon_east_m,
+        range_m=range_m,
+        variance_m2=variance_m2,
+        slant_range_m=slant_m,
+        round_trip=round_trip,
+    )
+
+
 def ping_to_range(
     ping: Ping,
     glider_depth_m: float | None,
@@ -161,15 +183,7 @@ def ping_to_range(
     )
     if not (math.isfinite(range_m) and math.isfinite(variance)):
         return Rejection.NON_FINITE
-    return RangeMeasurement(
-        time_s=ping.time_s + (ping.rtt_s - tat_s) / 2.0,
-        beacon_id=ping.beacon_id,
-        beacon_north_m=ping.beacon_north_m,
-        beacon_east_m=ping.beacon_east_m,
-        range_m=range_m,
-        variance_m2=variance,
-        slant_range_m=slant,
-    )
+    return _measured(ping, ping.time_s + (ping.rtt_s - tat_s) / 2.0, range_m, variance, slant)
 
 
 def lever_arm_ned(
@@ -239,18 +253,10 @@ def round_trip_range(
         return Rejection.NON_FINITE
     if slant < 0.0:
         return Rejection.OUT_OF_RANGE
-    return RangeMeasurement(
-        time_s=epoch_s,
-        beacon_id=ping.beacon_id,
-        beacon_north_m=ping.beacon_north_m,
-        beacon_east_m=ping.beacon_east_m,
-        range_m=slant,
-        variance_m2=variance,
-        slant_range_m=slant,
-        round_trip=RoundTrip(
-            beacon_ned_m=(beacon_out, beacon_back),
-            vehicle_offset_ned_m=offsets_ned_m,
-            vehicle_delay_s=delays_s,
-            vehicle_depth_m=vehicle_depths_m,
-        ),
+    round_trip = RoundTrip(
+        beacon_ned_m=(beacon_out, beacon_back),
+        vehicle_offset_ned_m=offsets_ned_m,
+        vehicle_delay_s=delays_s,
+        vehicle_depth_m=vehicle_depths_m,
     )
+    return _measured(ping, epoch_s, slant, variance, slant, round_trip=round_trip)

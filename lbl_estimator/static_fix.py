@@ -128,15 +128,23 @@ def _range_jacobian(beacons: FloatArray, position: FloatArray) -> FloatArray:
     return np.asarray(offsets / distances[:, None], dtype=float)
 
 
+def _range_covariance(
+    beacons: FloatArray, position: npt.ArrayLike, variances_m2: FloatArray, what: str
+) -> FloatArray:
+    """(Hᵀ V⁻¹ H)⁻¹ for ranges to ``beacons`` (one row each, 2-D or 3-D) at ``position``, m²."""
+    dims = beacons.shape[1]
+    H = _range_jacobian(beacons, np.asarray(position, dtype=float).reshape(dims))
+    information = H.T @ (H / variances_m2[:, None])
+    return _solve_information(information, np.eye(dims), what)
+
+
 def least_squares_covariance(
     beacons_ne: npt.ArrayLike, position_ne: npt.ArrayLike, variances_m2: npt.ArrayLike
 ) -> FloatArray:
     """Cθ = (Hᵀ V⁻¹ H)⁻¹ for in-plane ranges at a position, m² (report eqs. 3–4)."""
     beacons = _as_points("beacons_ne", beacons_ne, 2)
     variances = _as_vector("variances_m2", variances_m2, len(beacons), positive=True)
-    H = _range_jacobian(beacons, np.asarray(position_ne, dtype=float).reshape(2))
-    information = H.T @ (H / variances[:, None])
-    return _solve_information(information, np.eye(2), "ranges give no 2-D information")
+    return _range_covariance(beacons, position_ne, variances, "ranges give no 2-D information")
 
 
 def slant_fix_covariance(
@@ -149,9 +157,9 @@ def slant_fix_covariance(
     """
     beacons = _as_points("beacons_ned", beacons_ned, 3)
     variances = _as_vector("slant_variances_m2", slant_variances_m2, len(beacons), positive=True)
-    H = _range_jacobian(beacons, np.asarray(position_ned, dtype=float).reshape(3))
-    information = H.T @ (H / variances[:, None])
-    return _solve_information(information, np.eye(3), "slant ranges give no 3-D information")
+    return _range_covariance(
+        beacons, position_ned, variances, "slant ranges give no 3-D information"
+    )
 
 
 def _planar_linear_solution(
