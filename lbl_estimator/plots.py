@@ -19,9 +19,16 @@ import numpy as np
 
 from lbl_estimator.errors import LblError
 from lbl_estimator.pipeline import EstimateResult, position_error_m
+from lbl_estimator.readers.csv_logs import Truth
 from lbl_estimator.types import StateIndex
 
-__all__ = ["PLOT_FILES", "PlottingUnavailableError", "require_matplotlib", "write_plots"]
+__all__ = [
+    "PLOT_FILES",
+    "PlottingUnavailableError",
+    "position_errors_m",
+    "require_matplotlib",
+    "write_plots",
+]
 
 #: Figure files written by write_plots (error.png only with a truth track).
 PLOT_FILES = ("track.png", "covariance_trace.png", "velocities.png", "error.png")
@@ -106,22 +113,32 @@ def _velocity_figure(result: EstimateResult) -> Any:
     return figure
 
 
+def position_errors_m(
+    truth: Truth, result: EstimateResult
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Planar errors against ``truth`` of the static fixes, the filter and the smoother
+    ("fixes", "filter", "smoothed"): (times s, errors m) each, inside the truth's span."""
+    n, e = StateIndex.NORTH, StateIndex.EAST
+    fixes = result.fixes
+    errors = {
+        "fixes": position_error_m(
+            truth,
+            np.array([f.fix.time_s for f in fixes]),
+            np.array([f.fix.north_m for f in fixes]),
+            np.array([f.fix.east_m for f in fixes]),
+        )
+    }
+    for name, track in (("filter", result.filter), ("smoothed", result.smoothed)):
+        errors[name] = position_error_m(truth, track.time_s, track.x[:, n], track.x[:, e])
+    return errors
+
+
 def _error_figure(result: EstimateResult) -> Any:
     assert result.truth is not None
     figure, (axes,) = _new_figure()
-    n, e = StateIndex.NORTH, StateIndex.EAST
-    fixes = result.fixes
-    t, error = position_error_m(
-        result.truth,
-        np.array([f.fix.time_s for f in fixes]),
-        np.array([f.fix.north_m for f in fixes]),
-        np.array([f.fix.east_m for f in fixes]),
-    )
-    axes.plot(t, error, **_FIXES)
-    for track, style in ((result.filter, _EKF), (result.smoothed, _RTS)):
-        axes.plot(
-            *position_error_m(result.truth, track.time_s, track.x[:, n], track.x[:, e]), **style
-        )
+    errors = position_errors_m(result.truth, result)
+    for name, style in (("fixes", _FIXES), ("filter", _EKF), ("smoothed", _RTS)):
+        axes.plot(*errors[name], **style)
     axes.set(xlabel="time (s)", ylabel="‖e‖ (m)", title="Planar position error (cf. Fig. 8b)")
     axes.set_ylim(bottom=0.0)
     axes.grid(True, alpha=0.3)

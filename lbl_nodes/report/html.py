@@ -72,7 +72,7 @@ from lbl_estimator.flight_parameters import (
 )
 from lbl_estimator.outputs import check_apart_from_inputs
 from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
-from lbl_estimator.plots import require_matplotlib
+from lbl_estimator.plots import position_errors_m, require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
 from lbl_estimator.types import Ping, Rejection, StateIndex
 from lbl_nodes.bagfiles.configs import estimator_config
@@ -396,17 +396,9 @@ def _error_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     figure, axes = _figure(height=3.4)
     ax = axes[0, 0]
     _shade_unobserved(ax, day, result.smoothed.time_s)
-    n, e = StateIndex.NORTH, StateIndex.EAST
-    fixes = result.fixes
-    t, error = position_error_m(
-        day.truth,
-        np.array([f.fix.time_s for f in fixes]),
-        np.array([f.fix.north_m for f in fixes]),
-        np.array([f.fix.east_m for f in fixes]),
-    )
-    ax.plot(_dates(t), error, **_FIXES)
-    for track, style in ((result.filter, _EKF), (result.smoothed, _RTS)):
-        t, error = position_error_m(day.truth, track.time_s, track.x[:, n], track.x[:, e])
+    errors = position_errors_m(day.truth, result)
+    for name, style in (("fixes", _FIXES), ("filter", _EKF), ("smoothed", _RTS)):
+        t, error = errors[name]
         ax.plot(_dates(t), error, **style)
     ax.set(ylabel="‖error‖ (m)", title="Planar position error against the truth")
     ax.set_ylim(bottom=0.0)
