@@ -1,6 +1,6 @@
 """Test-wide settings (DDS discovery on loopback, one ROS domain per test process, seeded
-property tests), the check that every test starting DDS is marked ``graph``, and the fixture
-that finds the real Seaglider files."""
+property tests), the check that every test starting DDS is marked ``graph``, and the fixtures
+that find the real Seaglider and GNSS-A files."""
 
 import contextlib
 import os
@@ -26,15 +26,27 @@ settings.register_profile("project", derandomize=True, deadline=None, print_blob
 settings.load_profile("project")
 
 
+def _shared_data(folder: str, variable: str, probe: str, what: str) -> Path:
+    """$``variable`` or <repo>/../shared/data/``folder`` (read in place), if it holds
+    ``probe``; else the test is skipped."""
+    default = Path(__file__).resolve().parents[2] / "shared" / "data" / folder
+    directory = Path(os.environ.get(variable, default))
+    if not (directory / probe).is_file():
+        pytest.skip(f"real {what} files not found in {directory} (set {variable})")
+    return directory
+
+
 @pytest.fixture(scope="session")
 def seaglider_dir() -> Path:
-    """Directory of the real dive files: $LBL_SEAGLIDER_DATA or <repo>/../shared/data/seaglider
-    (read in place; the test is skipped without them)."""
-    default = Path(__file__).resolve().parents[2] / "shared" / "data" / "seaglider"
-    directory = Path(os.environ.get("LBL_SEAGLIDER_DATA", default))
-    if not (directory / "p5610002.eng").is_file():
-        pytest.skip(f"real Seaglider files not found in {directory} (set LBL_SEAGLIDER_DATA)")
-    return directory
+    """Directory of the real dive files (the test is skipped without them)."""
+    return _shared_data("seaglider", "LBL_SEAGLIDER_DATA", "p5610002.eng", "Seaglider")
+
+
+@pytest.fixture(scope="session")
+def gnssa_dir() -> Path:
+    """Directory of the real GNSS-A survey files, GARPOS sample data of site SAGA (the test is
+    skipped without them)."""
+    return _shared_data("gnssa_saga", "LBL_GNSSA_DATA", "SAGA.1903.kaiyo_k4-obs.csv", "GNSS-A")
 
 
 #: What a command line that starts ROS nodes (DDS) contains: a node module, the stepped
