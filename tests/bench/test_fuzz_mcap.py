@@ -4,10 +4,13 @@ anything but a one-line project error, and ``read_day`` refuses what ``check`` r
 import itertools
 from collections import Counter
 
+import pytest
+
 from bench.fuzz import mcap, verdict
 from lbl_estimator.errors import LblError
 
 
+@pytest.mark.slow
 def test_four_hundred_damaged_bags_end_in_one_line_errors() -> None:
     outcomes: Counter[str] = Counter()
     kinds: set[str] = set()

@@ -33,8 +33,19 @@ def test_every_format_module_imports_and_the_issue_12_formats_are_there() -> Non
     assert expected <= {module.FORMAT for module in MODULES}
 
 
+#: Formats whose slice takes seconds (a real recorder node, HDF5 files, the estimator's whole
+#: configuration per case): with ``make test``, not in the quick tier.
+SLOW_FORMATS = {"mcap", "seaglider", "node-config", "estimator-config"}
+
+
 @pytest.mark.filterwarnings("ignore::lbl_estimator.sound_speed.SoundSpeedRangeWarning")
-@pytest.mark.parametrize("module", MODULES, ids=[module.FORMAT for module in MODULES])
+@pytest.mark.parametrize(
+    "module",
+    [
+        pytest.param(m, id=m.FORMAT, marks=[pytest.mark.slow] if m.FORMAT in SLOW_FORMATS else [])
+        for m in MODULES
+    ],
+)
 def test_a_seeded_slice_has_no_failure_and_no_hang(module: types.ModuleType) -> None:
     counts = fuzz_parsers.run_cases(module, seed=0, start=0, stop=SLICE)
     assert counts.cases == SLICE
@@ -74,6 +85,7 @@ def test_a_case_over_the_hang_limit_is_stopped_by_the_alarm_and_counted() -> Non
     assert counts.accepted == {"NoneType": 2}
 
 
+@pytest.mark.slow
 def test_a_worker_stuck_where_the_alarm_cannot_reach_is_killed_and_the_run_goes_on(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -93,6 +105,7 @@ def test_a_worker_stuck_where_the_alarm_cannot_reach_is_killed_and_the_run_goes_
     assert counts.accepted == {"NoneType": 2}
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(60)
 def test_a_slow_prepare_is_not_a_hang_and_the_workers_have_its_seeds(
     monkeypatch: pytest.MonkeyPatch,

@@ -132,6 +132,7 @@ def test_batch_map_on_section5_is_whitened_and_inside_its_covariance() -> None:
     assert np.sqrt(np.mean(np.sum(errors[:, :2] ** 2, axis=1))) < 1.0
 
 
+@pytest.mark.slow
 def test_batch_map_rmse_within_1_3_of_the_true_model_crb() -> None:
     config = Section5Config()
     batch_config = BatchConfig()

@@ -44,6 +44,7 @@ def test_rtt_writes_a_config_that_load_config_accepts(
     assert config.noise.range_variance_m2 is None
 
 
+@pytest.mark.slow
 def test_rtt_without_out_prints_the_fragment_and_plot_needs_matplotlib_and_out(
     calibration_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -101,6 +102,7 @@ def test_compass_on_a_real_eng_file_through_lbl(
     assert math.isfinite(variance) and variance > 0.0
 
 
+@pytest.mark.slow
 def test_compass_plot(tmp_path: Path) -> None:
     pytest.importorskip("matplotlib")
     rng = np.random.default_rng(5)

@@ -73,6 +73,7 @@ def test_recovers_tat_and_speed_within_the_interval() -> None:
     assert calibration.sound_speed_std_mps < 1.0
 
 
+@pytest.mark.slow
 def test_95_percent_intervals_cover_the_truth_about_95_percent_of_the_time() -> None:
     runs = 400
     covered_tat = covered_speed = 0

@@ -40,6 +40,7 @@ def result_dir(inputs: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
     return out
 
 
+@pytest.mark.slow
 def test_writes_the_documented_files(result_dir: Path) -> None:
     for name in ("filter.csv", "smoothed.csv"):
         rows = read_rows(result_dir / name)
@@ -52,6 +53,7 @@ def test_writes_the_documented_files(result_dir: Path) -> None:
     assert {row[-1] for row in fixes[1:]} == {"3"}
 
 
+@pytest.mark.slow
 def test_summary_counts_are_consistent_and_errors_small(result_dir: Path) -> None:
     summary = json.loads((result_dir / "summary.json").read_text())
     assert summary["pings_total"] == 300
@@ -72,6 +74,7 @@ def test_summary_counts_are_consistent_and_errors_small(result_dir: Path) -> Non
     assert summary["runtime_s"] > 0.0
 
 
+@pytest.mark.slow
 def test_plot_writes_the_figures(result_dir: Path) -> None:
     for name in ("track.png", "covariance_trace.png", "velocities.png", "error.png"):
         data = (result_dir / name).read_bytes()
@@ -88,6 +91,7 @@ def test_dispatcher_runs_estimate_and_prints_the_summary(
     assert not (out / "track.png").exists()
 
 
+@pytest.mark.slow
 def test_overrides_reach_the_ranges(inputs: dict[str, Path], tmp_path: Path) -> None:
     def fixes(out: Path, *extra: str) -> list[list[str]]:
         assert main(arguments(inputs, out, *extra)) == 0
@@ -163,6 +167,7 @@ def earlier_result(inputs: dict[str, Path], out: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in out.iterdir()}
 
 
+@pytest.mark.slow
 def test_existing_dir_is_refused_without_force_and_replaced_with_it(
     inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -239,6 +244,7 @@ def test_bad_config_exits_2(
     assert not (tmp_path / "result").exists()
 
 
+@pytest.mark.slow
 def test_failure_while_writing_leaves_nothing_half_written(
     inputs: dict[str, Path],
     tmp_path: Path,
@@ -375,6 +381,7 @@ def test_a_regular_file_at_out_is_never_replaced(
     assert out.read_text() == "someone's notes"
 
 
+@pytest.mark.slow
 def test_force_replaces_only_a_folder_lbl_estimate_wrote(
     inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -24,6 +24,7 @@ from sim.section5 import simulate
 GPS_EPOCH_S = 1_279_216_800.0  # 2010-07-15 18:00 UTC
 
 
+@pytest.mark.slow
 def test_epoch_times_and_positions_read_back_exactly(tmp_path) -> None:
     run = simulate(seed=2)
     pings = [dataclasses.replace(p, time_s=p.time_s + GPS_EPOCH_S) for p in run.pings]
@@ -39,6 +40,7 @@ def test_epoch_times_and_positions_read_back_exactly(tmp_path) -> None:
     assert np.any(times % 1.0 > 1e-3)  # sub-second times, not rounded to whole seconds
 
 
+@pytest.mark.slow
 def test_non_finite_summary_numbers_are_written_as_null(tmp_path) -> None:
     result = estimate(simulate(seed=2).pings, simulate(seed=2).attitude, load_config())
     summary = {**result.summary, "odd": [math.inf, {"x": math.nan}], "fine": 1.5}

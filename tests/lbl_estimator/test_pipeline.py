@@ -141,6 +141,7 @@ def test_dead_reckoning_drifts_without_current(result: EstimateResult) -> None:
     assert error[-1] > 100.0  # 0.22 m/s of current ignored for 20 min
 
 
+@pytest.mark.slow
 def test_outliers_and_silences_are_rejected_and_counted(run: Section5Run) -> None:
     rng = np.random.default_rng(5)
     pings = list(run.pings)
@@ -163,6 +164,7 @@ def test_outliers_and_silences_are_rejected_and_counted(run: Section5Run) -> Non
     )
 
 
+@pytest.mark.slow
 def test_turn_rate_input_helps_the_report_model(run: Section5Run) -> None:
     rate = run.config.turn_rate_rps
     with_rate = [dataclasses.replace(a, turn_rate_rps=rate) for a in run.attitude]
@@ -172,6 +174,7 @@ def test_turn_rate_input_helps_the_report_model(run: Section5Run) -> None:
     assert informed["rmse_filter_m"] < blind["rmse_filter_m"]
 
 
+@pytest.mark.slow
 def test_turn_rate_state_model_runs(run: Section5Run) -> None:
     config = config_from_mapping({"motion_model": "turn_rate_state"})
     result = estimate(run.pings, run.attitude, config, full_truth(run))

@@ -39,6 +39,7 @@ def test_noise_comes_from_the_configuration(
     assert "range σ 1.011 m (σ² 1.02292 m²)" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_writes_the_map_and_summary_through_lbl(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

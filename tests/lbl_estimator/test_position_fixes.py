@@ -39,6 +39,7 @@ def _fixes(run, times_s: list[float], seed: int = 1) -> list[PositionFix]:
 FAST = {"noise": {"estimate": False}}
 
 
+@pytest.mark.slow
 def test_fixes_are_used_and_can_be_switched_off(run) -> None:
     times = [float(t) for t in run.truth_time_s[50::150]]
     fixes = _fixes(run, times)
@@ -101,6 +102,7 @@ def _write_fixes(path: Path, rows: list[tuple]) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_lbl_estimate_writes_the_surfacing_check(run, tmp_path: Path) -> None:
     inputs = write_csv(run, tmp_path / "in")
     times = [float(t) for t in run.truth_time_s[[60, 250]]]

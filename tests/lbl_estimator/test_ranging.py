@@ -132,6 +132,7 @@ def test_ping_to_range_refuses_bad_variance():
         ping_to_range(make_ping(0.5), 10.0, C, -1.0)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(
     rtt=st.one_of(st.none(), st.floats(allow_nan=True, allow_infinity=True), st.floats(-1.0, 10.0)),

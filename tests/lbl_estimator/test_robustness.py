@@ -357,6 +357,7 @@ def test_supervision_settings_are_validated() -> None:
             filter_config(changes)
 
 
+@pytest.mark.slow
 def test_pipeline_survives_faulty_logs_and_counts_every_fault() -> None:
     run = simulate(seed=12)
     pings = list(run.pings)
@@ -411,6 +412,7 @@ def _apply(track: TrackSupervisor, event) -> Rejection | None:
     return track.set_turn_rate(event[1])
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(
     events=st.lists(st.one_of(_RANGE_EVENT, _HEADING_EVENT, _TURN_EVENT), max_size=60),

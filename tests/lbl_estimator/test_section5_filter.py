@@ -18,6 +18,9 @@ from lbl_estimator.types import MotionModel
 from sim.section5 import filter_config, simulate, truth_state
 
 SEEDS = (0, 1, 2, 3, 4, 5)
+#: The seeds as test parameters: seed 0 in the quick tier, the others with ``make test`` (a run
+#: of the filter and smoother over Section 5 is about a second each).
+SEED_PARAMS = [0, *(pytest.param(seed, marks=pytest.mark.slow) for seed in SEEDS[1:])]
 SETTLE_S = 180.0  # RMSE over the run after the first 3 minutes
 TRUE_VELOCITIES = (0.3, 0.1, -0.2)  # Va, Vx, Vy
 
@@ -70,13 +73,14 @@ MODELS = [MotionModel.REPORT, MotionModel.TURN_RATE_STATE]
 
 
 @pytest.mark.parametrize("model", MODELS, ids=lambda m: m.name)
-@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("seed", SEED_PARAMS)
 def test_ls_worse_than_ekf_worse_than_ekf_rts(seed, model):
     result = _section5(seed, model)
     assert result["ekf"] <= 0.65 * result["ls"]
     assert result["rts"] <= 0.8 * result["ekf"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS, ids=lambda m: m.name)
 def test_mean_rmse_ordering_over_seeds(model):
     mean = {k: np.mean([_section5(s, model)[k] for s in SEEDS]) for k in ("ls", "ekf", "rts")}
@@ -86,14 +90,14 @@ def test_mean_rmse_ordering_over_seeds(model):
 
 
 @pytest.mark.parametrize("model", MODELS, ids=lambda m: m.name)
-@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("seed", SEED_PARAMS)
 def test_velocities_converge_within_3_cm_per_s(seed, model):
     result = _section5(seed, model)
     assert (result["final_velocity_error"] < 0.03).all()
     assert (result["smoothed_velocity_error"] < 0.03).all()
 
 
-@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("seed", SEED_PARAMS)
 def test_ekf_error_decreases_after_convergence(seed):
     result = _section5(seed, MotionModel.REPORT)
     t, error = result["time_s"], result["ekf_error"]

@@ -55,6 +55,7 @@ def test_heading_random_walk_smoothing_equals_batch_gaussian_posterior():
     np.testing.assert_allclose(smoothed.P[:, 2, 2], variance, rtol=1e-8)
 
 
+@pytest.mark.slow
 def test_smoother_wraps_heading_through_a_section5_run():
     """The Section 5 turn crosses ±π three times; smoothed heading follows it without 2π jumps."""
     run = simulate(seed=12)

@@ -69,6 +69,7 @@ def test_first_real_shot_and_offset(gnssa_dir: Path) -> None:
     assert offset == (1.5547, -1.269, 23.7295)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("campaign", sorted(CAMPAIGNS))
 def test_real_travel_times_fit_the_transducer_geometry(gnssa_dir: Path, campaign: str) -> None:
     """Straight rays at the harmonic-mean speed from the transducer at ST to the transponder

@@ -87,7 +87,13 @@ def test_an_output_that_is_or_lies_in_an_input_is_refused_even_with_force(
     assert _tree(moved) == before
 
 
-@pytest.mark.parametrize("command", COMMANDS.values(), ids=COMMANDS.keys())
+@pytest.mark.parametrize(
+    "command",
+    [  # lbl smooth runs the filter and the smoother over the day: with make test
+        pytest.param(c, id=n, marks=[pytest.mark.slow] if n == "smooth" else [])
+        for n, c in COMMANDS.items()
+    ],
+)
 def test_force_replaces_only_the_commands_own_output(
     command: Command, bags: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -230,6 +230,7 @@ def _messages_of(bag: Path) -> list[tuple[str, int, bytes]]:
         return [(c.topic, t, d) for c, t, d in iter_messages(files)]
 
 
+@pytest.mark.slow
 def test_bags_that_do_not_belong_together_are_refused(
     tmp_path: Path, day_bag: Path, laptop_bags: list[Path]
 ) -> None:

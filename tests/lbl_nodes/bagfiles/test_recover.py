@@ -82,6 +82,7 @@ def test_a_bag_without_crcs_says_what_could_not_be_verified(
     assert "not verifiable: chunk CRCs not written" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("split", ["recorder", "recorder-killed"])
 def test_recover_salvages_what_the_independent_reader_reads_intact(split: str) -> None:
     """Cut at and a byte damaged at every record boundary and at 500 seeded offsets: recover
@@ -110,6 +111,7 @@ def test_recover_salvages_what_the_independent_reader_reads_intact(split: str) -
     assert salvaged_total > reference_total  # it also reads on after the damage
 
 
+@pytest.mark.slow
 def test_recovered_bags_pass_check(tmp_path: Path) -> None:
     """recover + check on 40 damaged copies of the recorded split (seeded)."""
     data = seed_bags()["recorder"]
@@ -125,6 +127,7 @@ def test_recovered_bags_pass_check(tmp_path: Path) -> None:
             assert outcome.salvaged >= outcome.reference
 
 
+@pytest.mark.slow
 def test_damage_to_the_summary_loses_no_message(tmp_path: Path, day_bag: Path) -> None:
     data = _mcap(day_bag).read_bytes()
     summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]

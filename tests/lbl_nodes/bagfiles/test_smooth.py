@@ -18,6 +18,7 @@ from lbl_nodes.cli import main as lbl_main
 from lbl_nodes.topics import TOPICS
 
 
+@pytest.mark.slow
 def test_smooth_writes_csv_and_a_bag_of_the_smoothed_track(tmp_path: Path, day_bag: Path) -> None:
     out = tmp_path / "smoothed"
     result = smooth_bag(day_bag, out)
@@ -66,6 +67,7 @@ def test_cli_smooth_and_its_errors(
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_three_laptops_bags_smooth_to_the_one_days_track(
     tmp_path: Path, day_bag: Path, laptop_bags: list[Path], capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -90,6 +92,7 @@ def _bag_with_configs(
     return folder
 
 
+@pytest.mark.slow
 def test_the_bags_estimator_configuration_is_used_unless_config_is_given(
     tmp_path: Path, day_topic_messages: list[tuple[str, int, bytes]]
 ) -> None:
@@ -107,6 +110,7 @@ def test_the_bags_estimator_configuration_is_used_unless_config_is_given(
     assert name == "estimator"
 
 
+@pytest.mark.slow
 def test_a_bag_whose_configuration_is_removed_or_damaged(
     tmp_path: Path,
     day_topic_messages: list[tuple[str, int, bytes]],

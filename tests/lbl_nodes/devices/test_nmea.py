@@ -117,11 +117,13 @@ def test_fix_loss_sentences_parse_as_invalid_without_position():
     emulator.sink.close()
 
 
+@pytest.mark.slow
 @given(line=st.binary(max_size=100))
 def test_random_bytes_never_raise(line):
     assert isinstance(parse_nmea_line(line), GpsFix | NmeaIgnored | NmeaRejection)
 
 
+@pytest.mark.slow
 @given(body=st.text(alphabet="GPRMCGA0123456789.,NSEWAV-", max_size=80))
 def test_checksummed_near_sentences_never_raise(body):
     assert isinstance(parse_nmea_line(nmea_sentence(body)), GpsFix | NmeaIgnored | NmeaRejection)
@@ -215,6 +217,7 @@ def _enu_north_east(lat0, lon0, lat, lon):
     return north, east
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("radius_m", "position_bound_m", "distance_bound_m"), [(1000.0, 0.09, 0.07), (3000.0, 0.8, 0.6)]
 )

@@ -53,6 +53,7 @@ def _mutate(data: st.DataObject, line: bytes) -> bytes:
 # --- deck box ---------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @DIALECTS
 @settings(max_examples=200)
 @given(data=st.data(), rtt_s=st.floats(min_value=0.0, max_value=3.99))
@@ -77,6 +78,7 @@ def test_any_line_ending_gives_the_same_detection(dialect, rtt_s, ending):
     assert isinstance(parsed, DeckBoxReply)
 
 
+@pytest.mark.slow
 @DIALECTS
 @given(
     frequency_khz=st.one_of(st.floats(0.01, 6.99), st.floats(16.01, 1e6)),
@@ -99,6 +101,7 @@ def test_travel_time_beyond_the_listen_timeout_is_its_reason(dialect, rtt_s):
     assert parsed.reason is ReplyFault.BEYOND_LISTEN_TIMEOUT
 
 
+@pytest.mark.slow
 @DIALECTS
 @given(data=st.data())
 def test_wrong_field_count_is_its_reason(dialect, data):
@@ -114,6 +117,7 @@ def test_wrong_field_count_is_its_reason(dialect, data):
 # --- NMEA -------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @settings(max_examples=300)
 @given(data=st.data(), body=st.sampled_from([RMC_BODY, GGA_BODY]))
 def test_mutated_sentences_never_raise_and_a_fix_is_in_range(data, body):
@@ -159,6 +163,7 @@ def test_impossible_latitude_is_a_bad_field(latitude, hemisphere):
 # --- framer -----------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @settings(max_examples=200)
 @given(
     garbage=st.binary(max_size=600),

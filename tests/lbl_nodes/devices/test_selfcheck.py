@@ -222,6 +222,7 @@ def test_gps_time_far_from_the_laptop_clock(good_deck_box: DeckBoxEmulator) -> N
     assert re.search(r"time\.time\(\) -(99|100)\.\d{3}\)", message)  # steps the clock back
 
 
+@pytest.mark.slow
 def test_silent_gps_and_gps_at_the_wrong_baud_rate(good_deck_box: DeckBoxEmulator) -> None:
     with open_pty() as silent:
         report = _check(None, silent.slave_path, listen_s=SHORT_LISTEN_S)
