@@ -42,6 +42,7 @@ __all__ = [
     "HINT",
     "GliderFiles",
     "add_glider_arguments",
+    "add_post_dive_arguments",
     "attitude_messages",
     "track_flight",
     "write_flight_files",
@@ -52,6 +53,23 @@ __all__ = [
 FLIGHT_FILES = ("flight_parameters.csv", "flight_by_dive.csv", "turn_rate_by_roll.csv")
 #: What to do when a bag has no attitude (a real day's bag never has).
 HINT = "--glider PATH... (their .eng + .log or .nc files, or the folder of them)"
+
+
+def add_post_dive_arguments(
+    parser: argparse.ArgumentParser, *, out_help: str, force_help: str
+) -> None:
+    """The arguments of a command run on a day's bags after the dive (``lbl smooth``, ``lbl
+    report``): ``BAG...``, ``--out DIR``, ``--config C.yaml``, ``--force`` and the glider's
+    files (:func:`add_glider_arguments`)."""
+    parser.add_argument(
+        "bags", metavar="BAG", nargs="+", help="rosbag2 folder, folder of splits or .mcap"
+    )
+    parser.add_argument("--out", metavar="DIR", required=True, help=out_help)
+    parser.add_argument(
+        "--config", metavar="C.yaml", help="estimator YAML (default: the one in the bags)"
+    )
+    parser.add_argument("--force", action="store_true", help=force_help)
+    add_glider_arguments(parser)
 
 
 def add_glider_arguments(parser: argparse.ArgumentParser) -> None:

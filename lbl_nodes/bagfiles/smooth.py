@@ -54,7 +54,7 @@ from lbl_nodes.bagfiles.configs import estimator_config
 from lbl_nodes.bagfiles.glider_files import (
     HINT,
     GliderFiles,
-    add_glider_arguments,
+    add_post_dive_arguments,
     track_flight,
     write_flight_files,
 )
@@ -162,15 +162,9 @@ def _parser() -> argparse.ArgumentParser:
         f"DIR/{SMOOTHED_BAG}/ (/lbl/smoothed/pose, /lbl/smoothed/path; REP 103 ENU, map). "
         "Errors: one line on stderr, exit status 2.",
     )
-    parser.add_argument(
-        "bags", metavar="BAG", nargs="+", help="rosbag2 folder, folder of splits or .mcap"
+    add_post_dive_arguments(
+        parser, out_help="output folder (new)", force_help="replace an existing DIR"
     )
-    parser.add_argument("--out", metavar="DIR", required=True, help="output folder (new)")
-    parser.add_argument(
-        "--config", metavar="C.yaml", help="estimator YAML (default: the one in the bags)"
-    )
-    parser.add_argument("--force", action="store_true", help="replace an existing DIR")
-    add_glider_arguments(parser)
     return parser
 
 

@@ -76,7 +76,12 @@ from lbl_estimator.plots import position_errors_m, require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
 from lbl_estimator.types import Ping, Rejection, StateIndex
 from lbl_nodes.bagfiles.configs import estimator_config
-from lbl_nodes.bagfiles.glider_files import HINT, GliderFiles, add_glider_arguments, track_flight
+from lbl_nodes.bagfiles.glider_files import (
+    HINT,
+    GliderFiles,
+    add_post_dive_arguments,
+    track_flight,
+)
 from lbl_nodes.bagfiles.read import BagPaths, RecordedDay, read_day
 
 __all__ = [
@@ -699,15 +704,9 @@ def main(argv: list[str] | None = None) -> int:
         description="One self-contained HTML page of a recorded day (figures after the report).",
         epilog="Errors: one line on stderr, exit status 2.",
     )
-    parser.add_argument(
-        "bags", metavar="BAG", nargs="+", help="rosbag2 folder, folder of splits or .mcap"
+    add_post_dive_arguments(
+        parser, out_help="folder for report.html", force_help="replace an existing report.html"
     )
-    parser.add_argument("--out", metavar="DIR", required=True, help="folder for report.html")
-    parser.add_argument(
-        "--config", metavar="C.yaml", help="estimator YAML (default: the one in the bags)"
-    )
-    parser.add_argument("--force", action="store_true", help="replace an existing report.html")
-    add_glider_arguments(parser)
     args = parser.parse_args(argv)
     try:
         with warnings_summarised(_PROG):  # a degenerate cycle repeated: one line, counted
