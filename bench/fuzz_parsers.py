@@ -214,8 +214,9 @@ def _worker(job: _Job, pipe: Any, current: Any) -> None:
 def fuzz_format(module: ModuleType, count: int, seed: int, hang_s: float = HANG_S) -> Counts:
     """``count`` cases of one format in a worker process; a worker that stops answering (stuck
     where the alarm cannot reach) is killed, its case counted as a hang, and a new worker goes
-    on after it. The module's seeds are built here first, before any worker and its watchdog
-    start (a forked worker inherits them). Returns the counts."""
+    on after it (a worker that dies twice at the same case, before any case of its own, ends
+    the format with a failure). The module's seeds are built here first, before any worker and
+    its watchdog start (a forked worker inherits them). Returns the counts."""
     prepare(module)
     context = multiprocessing.get_context("fork")
     total = Counts()
@@ -249,6 +250,9 @@ def fuzz_format(module: ModuleType, count: int, seed: int, hang_s: float = HANG_
         if finished:
             return total
         stuck = current.value
+        if stuck in skip:  # died again before reaching a new case: its start-up is what hangs
+            total.failures["the format module's worker stalls before its first case"] += 1
+            return total
         skip |= {stuck}  # every stuck case stays skipped: the next worker restarts before it
         case = next(itertools.islice(module.cases(seed), stuck, None))
         status = "hang" if worker.exitcode == -signal.SIGKILL else "failure"

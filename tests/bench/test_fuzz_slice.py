@@ -5,6 +5,7 @@ project's own, messages of one short line, no case over the hang limit). The ful
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -132,3 +133,25 @@ def test_a_slow_prepare_is_not_a_hang_and_the_workers_have_its_seeds(
     assert len(prepared) == 1  # here, before the worker: not once per worker
     assert (counts.cases, counts.hangs, dict(counts.failures)) == (3, [], {})
     assert counts.accepted == {"NoneType": 3}
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(60)
+def test_a_worker_that_stalls_before_its_first_case_ends_the_format_with_a_failure(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    runner = os.getpid()
+
+    def cases(seed: int) -> Iterator[Case]:
+        if os.getpid() != runner:  # as a library that deadlocks in a forked worker
+            time.sleep(60)
+        yield Case("never:1", b"x")
+
+    module = _format_module("stalled", lambda case: None)
+    module.cases = cases
+    monkeypatch.setitem(sys.modules, "stalled", module)
+    monkeypatch.setattr(fuzz_parsers, "WATCHDOG_SLACK_S", 1.0)
+    started = time.monotonic()
+    counts = fuzz_parsers.fuzz_format(module, count=3, seed=0, hang_s=0.5)
+    assert time.monotonic() - started < 30.0  # two workers killed, not one per case forever
+    assert counts.failures == {"the format module's worker stalls before its first case": 1}
