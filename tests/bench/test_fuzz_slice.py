@@ -86,6 +86,14 @@ def test_a_case_over_the_hang_limit_is_stopped_by_the_alarm_and_counted() -> Non
     assert counts.accepted == {"NoneType": 2}
 
 
+def _watched(monkeypatch: pytest.MonkeyPatch, module: types.ModuleType, count: int):
+    """``count`` cases of ``module`` through the runner's workers and watchdog, with a 0.5 s
+    hang limit and 1 s of slack (the worker imports the module by its name)."""
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    monkeypatch.setattr(fuzz_parsers, "WATCHDOG_SLACK_S", 1.0)
+    return fuzz_parsers.fuzz_format(module, count=count, seed=0, hang_s=0.5)
+
+
 @pytest.mark.slow
 def test_a_worker_stuck_where_the_alarm_cannot_reach_is_killed_and_the_run_goes_on(
     monkeypatch: pytest.MonkeyPatch,
@@ -95,11 +103,8 @@ def test_a_worker_stuck_where_the_alarm_cannot_reach_is_killed_and_the_run_goes_
             signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGALRM])  # as inside C code
             time.sleep(60)
 
-    module = _format_module("stuck", blocked)
-    monkeypatch.setitem(sys.modules, "stuck", module)
-    monkeypatch.setattr(fuzz_parsers, "WATCHDOG_SLACK_S", 1.0)
     started = time.monotonic()
-    counts = fuzz_parsers.fuzz_format(module, count=4, seed=0, hang_s=0.5)
+    counts = _watched(monkeypatch, _format_module("stuck", blocked), 4)
     assert time.monotonic() - started < 30.0
     assert counts.cases == 4
     assert counts.hangs == ["slow:1", "slow:1"]
@@ -127,9 +132,7 @@ def test_a_slow_prepare_is_not_a_hang_and_the_workers_have_its_seeds(
 
     module = _format_module("seeded", lambda case: None)
     module.cases, module.prepare = cases, prepare
-    monkeypatch.setitem(sys.modules, "seeded", module)
-    monkeypatch.setattr(fuzz_parsers, "WATCHDOG_SLACK_S", 1.0)
-    counts = fuzz_parsers.fuzz_format(module, count=3, seed=0, hang_s=0.5)
+    counts = _watched(monkeypatch, module, 3)
     assert len(prepared) == 1  # here, before the worker: not once per worker
     assert (counts.cases, counts.hangs, dict(counts.failures)) == (3, [], {})
     assert counts.accepted == {"NoneType": 3}
@@ -149,9 +152,7 @@ def test_a_worker_that_stalls_before_its_first_case_ends_the_format_with_a_failu
 
     module = _format_module("stalled", lambda case: None)
     module.cases = cases
-    monkeypatch.setitem(sys.modules, "stalled", module)
-    monkeypatch.setattr(fuzz_parsers, "WATCHDOG_SLACK_S", 1.0)
     started = time.monotonic()
-    counts = fuzz_parsers.fuzz_format(module, count=3, seed=0, hang_s=0.5)
+    counts = _watched(monkeypatch, module, 3)
     assert time.monotonic() - started < 30.0  # two workers killed, not one per case forever
     assert counts.failures == {"the format module's worker stalls before its first case": 1}
