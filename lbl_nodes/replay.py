@@ -12,6 +12,9 @@ published again as their recorded CDR bytes (raw publishers: byte-identical mess
 :class:`~lbl_nodes.nodes.estimator.EstimatorNode`
 configured by ``--config`` (the node YAML of ``lbl node estimator``; its ``estimator_config``
 key names the ``lbl estimate`` YAML, so a field day can be re-run with new filter settings).
+Without ``--config`` the node runs with its defaults and the estimator configuration recorded
+in the bags (:func:`lbl_nodes.bagfiles.configs.estimator_config`, as ``lbl smooth`` uses it;
+the defaults when none is recorded); ``--config`` wins. The command says which it used.
 The project's :class:`~lbl_nodes.nodes.recorder.RecorderNode` writes the replayed inputs and the
 estimator's outputs (``/lbl/pose``, ``/lbl/odometry``, ``/lbl/current``, ``/diagnostics``,
 ``/lbl/track``, ``/lbl/nodes``) into OUT (one split, ``OUT/split_0000/``): a new folder, or
@@ -70,11 +73,20 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
+from lbl_estimator.config import EstimatorConfig
 from lbl_estimator.errors import LblError, one_line
 from lbl_estimator.outputs import clear_output_folder, mark_output_folder
 from lbl_nodes.bagfiles import BagError
+from lbl_nodes.bagfiles.configs import estimator_config as recorded_estimator_config
 from lbl_nodes.bagfiles.glider_files import GliderFiles, add_glider_arguments, attitude_messages
-from lbl_nodes.bagfiles.read import BagPaths, day_of, iter_messages, open_bags, unique_messages
+from lbl_nodes.bagfiles.read import (
+    BagPaths,
+    RecordedDay,
+    day_of,
+    iter_messages,
+    open_bags,
+    unique_messages,
+)
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES
 from lbl_nodes.nodes.estimator import EstimatorNode
 from lbl_nodes.nodes.recorder import RecorderNode
@@ -122,12 +134,15 @@ class ReplayResult(NamedTuple):
         recorded: Messages written into OUT per topic.
         wall_s: Wall time from the nodes made (matching included) to OUT closed, s.
         span_s: The bag's timeline replayed (first to last message), s.
+        config_source: Where the estimator configuration came from (``--config``'s file, the
+            bags, the defaults).
     """
 
     published: dict[str, int]
     recorded: dict[str, int]
     wall_s: float
     span_s: float
+    config_source: str
 
     @property
     def messages_per_s(self) -> float:
@@ -149,11 +164,11 @@ class _Message:
 
 def _read_inputs(
     bags: BagPaths, glider: GliderFiles | None = None
-) -> tuple[list[_Message], dict[str, str]]:
+) -> tuple[list[_Message], dict[str, str], RecordedDay]:
     """The replayed topics' messages in log-time order (the attitude of the glider's files
-    instead of the bags', when given), and topic -> type."""
+    instead of the bags', when given), topic -> type, and the bags' day."""
     opened = open_bags(bags)
-    day_of(opened)  # refuses bags that do not belong together
+    day = day_of(opened)  # refuses bags that do not belong together
     files = [scan for bag in opened for scan in bag.files]
     types = {c.topic: c.msgtype for scan in files for c in scan.channels.values()}
     chosen = [t for t in REPLAYED_TOPICS if t in types]
@@ -173,7 +188,7 @@ def _read_inputs(
         attitude = [_Message(topic, ns, cdr) for ns, cdr in attitude_messages(record.attitude)]
         messages = sorted(messages + attitude, key=lambda m: m.log_ns)
         types[topic], chosen = TOPIC_TYPES[topic], [*chosen, topic]
-    return messages, {t: types[t] for t in chosen}
+    return messages, {t: types[t] for t in chosen}, day
 
 
 def _message_class(msgtype: str) -> Any:
@@ -184,7 +199,13 @@ def _message_class(msgtype: str) -> Any:
 class _Replay:
     """The three nodes of one replay and the waits between them (see the module docstring)."""
 
-    def __init__(self, out: Path, types: dict[str, str], estimator_config: Any) -> None:
+    def __init__(
+        self,
+        out: Path,
+        types: dict[str, str],
+        node_config: EstimatorNodeConfig,
+        estimator: EstimatorConfig | None,
+    ) -> None:
         topics = (*types, *ESTIMATOR_OUTPUTS)
         self.recorder = RecorderNode(
             RecorderConfig(
@@ -194,7 +215,7 @@ class _Replay:
                 queue_depth=_QUEUE_DEPTH,
             )
         )
-        self.estimator = EstimatorNode(estimator_config)
+        self.estimator = EstimatorNode(node_config, estimator)
         self.node = Node("replay")
         qos = QoSProfile(depth=_QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
         self.publishers = {
@@ -334,7 +355,8 @@ def replay_bag(
         out: Output folder: new, or with ``force`` an earlier ``lbl replay`` output (the rule
             of :mod:`lbl_estimator.outputs`; never an input, never inside one).
         rate: Speed factor over the recording (1 = real time); 0 = as fast as possible.
-        estimator_config: The estimator node's configuration (None: defaults).
+        estimator_config: The estimator node's configuration (None: the node's defaults and
+            the estimator configuration recorded in the bags, else the defaults).
         stop: When set (e.g. by SIGINT), publishing stops and OUT is closed with what was sent.
         timeout_s: Wall time any one wait may take without progress, s.
         glider: The glider's dive files, whose attitude replaces the bag's.
@@ -355,7 +377,11 @@ def replay_bag(
     given = [bags] if isinstance(bags, str | Path) else list(bags)
     inputs = (*given, *(glider.paths if glider is not None else ()))
     clear_output_folder(out, inputs, command=_PROG, force=force)
-    messages, types = _read_inputs(given, glider)
+    messages, types, day = _read_inputs(given, glider)
+    if estimator_config is None:
+        estimator, config_source = recorded_estimator_config(day.configs, None)
+    else:
+        estimator, config_source = None, estimator_config.estimator_config or "defaults"
     _discovery_on_loopback()
     rclpy.init(
         args=[_PROG, "--ros-args", "-p", "use_sim_time:=true"],
@@ -367,7 +393,7 @@ def replay_bag(
             open(os.devnull, "w", encoding="utf-8") as devnull,
             contextlib.redirect_stdout(devnull),
         ):
-            replay = _Replay(out, types, estimator_config or EstimatorNodeConfig())
+            replay = _Replay(out, types, estimator_config or EstimatorNodeConfig(), estimator)
             started = time.monotonic()
             replay.run(messages, rate, stop or threading.Event(), timeout_s)
             wall_s = time.monotonic() - started
@@ -387,7 +413,7 @@ def replay_bag(
             f"messages lost: (published, recorded) {lost}; estimator took {taken} of {sent}"
         )
     span_s = ns_to_s(messages[-1].log_ns - messages[0].log_ns)
-    return ReplayResult(published, recorded, wall_s, span_s)
+    return ReplayResult(published, recorded, wall_s, span_s, config_source)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -411,14 +437,17 @@ def main(argv: list[str] | None = None) -> int:
         "possible (default 1)",
     )
     parser.add_argument(
-        "--config", metavar="YAML", help="estimator node YAML (as for lbl node estimator)"
+        "--config",
+        metavar="YAML",
+        help="estimator node YAML (as for lbl node estimator; default: the node's defaults and "
+        "the estimator configuration in the bags)",
     )
     add_glider_arguments(parser)
     args = parser.parse_args(argv)
     if not (math.isfinite(args.rate) and args.rate >= 0):
         parser.error("--rate must be >= 0 (0: as fast as possible)")
     try:
-        config = load_node_config(EstimatorNodeConfig, args.config)
+        config = None if args.config is None else load_node_config(EstimatorNodeConfig, args.config)
         stop = threading.Event()
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, lambda *_: stop.set())
@@ -437,6 +466,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{sum(result.published.values())} in {result.wall_s:.1f} s "
         f"({result.messages_per_s:.0f} msg/s, {result.speedup:.1f}x real time)"
     )
+    print(f"estimator configuration: {result.config_source}")
     for topic, count in sorted(result.recorded.items()):
         print(f"  {topic}: {count}")
     return 0

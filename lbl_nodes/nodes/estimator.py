@@ -162,10 +162,15 @@ def _twist_covariance(block: np.ndarray) -> list[float]:
 class EstimatorNode(Node):
     """See the module docstring."""
 
-    def __init__(self, config: EstimatorNodeConfig) -> None:
+    def __init__(
+        self, config: EstimatorNodeConfig, estimator: EstimatorConfig | None = None
+    ) -> None:
+        """``estimator``: the lbl_estimator configuration to run instead of the one named by
+        ``config.estimator_config`` (``lbl replay``: the one recorded in the bag)."""
         super().__init__("estimator")
         self.config = config = declare_config(self, config)
-        estimator: EstimatorConfig = load_config(config.estimator_config or None)
+        if estimator is None:
+            estimator = load_config(config.estimator_config or None)
         self.estimator_config = estimator
         self.preprocessor = RangePreprocessor(estimator)
         self.filter = TrackSupervisor(estimator)

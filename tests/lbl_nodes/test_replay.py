@@ -17,10 +17,11 @@ from lbl_estimator.config import load_config
 from lbl_estimator.errors import OutputPathError
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.types import StateIndex
+from lbl_nodes.bagfiles.configs import load_entry
 from lbl_nodes.bagfiles.read import iter_messages, open_bag, open_bags, read_day
 from lbl_nodes.bagfiles.simulated import SimulatedDay, write_simulated_day
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
-from lbl_nodes.bagfiles.write import TopicSpec, write_bag
+from lbl_nodes.bagfiles.write import TopicSpec, serialize, write_bag
 from lbl_nodes.diagnostics import node_of
 from lbl_nodes.params import EstimatorNodeConfig
 from lbl_nodes.replay import ReplayError, ReplayResult, main, replay_bag
@@ -170,6 +171,32 @@ def test_cli_replays_with_new_estimator_settings(
     default = estimate(day.estimator_pings(), day.attitude, load_config())
     assert not np.allclose(changed.filter.x[-1], default.filter.x[-1], rtol=0, atol=1e-3)
     assert_filter_equal(out, changed)
+
+
+@pytest.mark.graph
+def test_replay_uses_the_estimator_configuration_recorded_in_the_bag(
+    day_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Without --config the bag's own estimator configuration (as lbl smooth); --config wins."""
+    recorded_yaml = tmp_path / "day.yaml"
+    recorded_yaml.write_text(yaml.safe_dump({"noise": {"heading_variance_rad2": 1e-3}}))
+    _, text = load_entry(f"estimator {recorded_yaml}")
+    with open_bag(day_bag) as files:
+        messages = [(c.topic, t, bytes(d)) for c, t, d in iter_messages(files)]
+    string = lbl_typestore().types["std_msgs/msg/String"]
+    together = [(TOPICS["config"], messages[0][1], serialize(string(data=text))), *messages]
+    bag = tmp_path / "bag"
+    write_bag(bag, {topic: TopicSpec(TOPIC_TYPES[topic]) for topic, _, _ in together}, together)
+    day = read_day(bag)
+    for config, says, used in (
+        ([], "recorded in the bag", load_config(recorded_yaml)),
+        (["--config", str(tmp_path / "node.yaml")], "defaults", load_config()),
+    ):
+        (tmp_path / "node.yaml").write_text("latency_s: 8.0\n")
+        out = tmp_path / f"out{len(config)}"
+        assert main([str(bag), "--out", str(out), "--rate", "0", *config]) == 0
+        assert f"estimator configuration: {says}" in capsys.readouterr().out
+        assert_filter_equal(out, estimate(day.estimator_pings(), day.attitude, used))
 
 
 def test_cli_refuses_bad_arguments(
