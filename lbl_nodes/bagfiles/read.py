@@ -144,6 +144,8 @@ class RecordedDay:
         configs: The configurations recorded on ``/lbl/config``: name -> the distinct YAML
             texts, in time order (:mod:`lbl_nodes.bagfiles.configs`; texts that are no
             configuration document under ``UNREADABLE``).
+        origin_deg: The array origin (lat, lon, deg) of the local frame the nodes made their
+            north/east in, inferred from their fixes; None when no ping has a finite fix.
     """
 
     pings: tuple[RecordedPing, ...]
@@ -157,6 +159,7 @@ class RecordedDay:
     end_s: float
     duplicates_dropped: int
     configs: dict[str, tuple[str, ...]]
+    origin_deg: tuple[float, float] | None
 
     def estimator_pings(self) -> tuple[Ping, ...]:
         """Pings for ``lbl_estimator``: the valid ones and those without a response.
@@ -560,16 +563,17 @@ def _origin_deg(position: _Position) -> tuple[float, float]:
     return origin
 
 
-def _refuse_other_origins(positions: dict[Path, _Position]) -> None:
-    """Refuse bags whose nodes placed themselves in different local frames."""
+def _array_origin(positions: dict[Path, _Position]) -> tuple[float, float] | None:
+    """The array origin (lat, lon, deg) of the bags' nodes, None without a usable fix; refuses
+    bags whose nodes placed themselves in different local frames."""
     origins = {}
-    for path, position in positions.items() if len(positions) > 1 else ():
+    for path, position in positions.items():
         try:
             origins[path] = _origin_deg(position)
         except (ValueError, ArithmeticError):
             continue  # a fix out of the plane's range: nothing to compare
-    if len(origins) < 2:
-        return
+    if not origins:
+        return None
     (first, reference), *others = origins.items()
     plane = LocalTangentPlane(*reference)
     for path, origin in others:
@@ -580,6 +584,7 @@ def _refuse_other_origins(positions: dict[Path, _Position]) -> None:
                 f"(array origins {origin[0]:.6f}, {origin[1]:.6f} and {reference[0]:.6f}, "
                 f"{reference[1]:.6f}): configured with different origins"
             )
+    return reference
 
 
 def _refuse_node_clashes(pings: list[tuple[RecordedPing, Path]]) -> None:
@@ -648,7 +653,7 @@ def day_of(bags: Sequence[Bag]) -> RecordedDay:
                 f"two different attitude records at {_utc(round(before.time_s * 1e9))} "
                 f"(depth {before.depth_m:.1f} and {after.depth_m:.1f} m): damaged, or two sources?"
             )
-    _refuse_other_origins(positions)
+    origin_deg = _array_origin(positions)
     configs: dict[str, list[str]] = defaultdict(list)
     for text in rows["config"]:
         name = config_name(text)
@@ -670,4 +675,5 @@ def day_of(bags: Sequence[Bag]) -> RecordedDay:
         end_s=max(bag.end_ns for bag in bags) * 1e-9,
         duplicates_dropped=duplicates,
         configs={name: tuple(texts) for name, texts in configs.items()},
+        origin_deg=origin_deg,
     )
