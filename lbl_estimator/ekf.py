@@ -49,6 +49,7 @@ __all__ = [
     "update_position",
     "update_range",
     "update_slant",
+    "update_speed",
     "wrap_angle",
 ]
 
@@ -542,6 +543,17 @@ def update_position(
     return UpdateResult(
         FilterState(state.time_s, x_new, 0.5 * (P_new + P_new.T)), distance, nis, True
     )
+
+
+def update_speed(
+    state: FilterState, speed_mps: float, variance_m2s2: float, nis_limit: float = math.inf
+) -> UpdateResult:
+    """Update with a measurement of the speed through the water Va (m/s, variance (m/s)²; e.g.
+    0 at the surface, where the glider does not fly); refused when its NIS exceeds
+    ``nis_limit``."""
+    h_row = np.zeros(len(state.x))
+    h_row[SPEED] = 1.0
+    return _scalar_update(state, h_row, speed_mps - float(state.x[SPEED]), variance_m2s2, nis_limit)
 
 
 def update_heading(

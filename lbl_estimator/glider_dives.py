@@ -52,6 +52,7 @@ from lbl_estimator.types import AttitudeSample, PositionFix
 __all__ = [
     "GPS_HDOP_FLOOR",
     "GPS_UERE_M",
+    "SURFACE_EXTRAPOLATION_MAX_S",
     "TURN_RATE_MAX_GAP_S",
     "GliderRecord",
     "SurfaceFix",
@@ -69,6 +70,9 @@ GPS_UERE_M = 5.0
 GPS_HDOP_FLOOR = 0.8
 #: Longest interval between two samples that the turn rate is differenced over, s.
 TURN_RATE_MAX_GAP_S = 120.0
+#: Longest a dive's first or last sample is extended to the surface, s (sg561 logs every 30 s,
+#: its first sample 42.6 s into the dive).
+SURFACE_EXTRAPOLATION_MAX_S = 120.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +117,26 @@ class GliderRecord:
         """(first, last) sample time of one of the dives, UTC epoch s."""
         start = dive.start_s - self.clock_offset_s
         return start + float(dive.time_s[0]), start + float(dive.time_s[-1])
+
+    def flying_span_s(self, dive: DiveRecord) -> tuple[float, float]:
+        """(left the surface, reached it) of one of the dives, UTC epoch s: its first and last
+        samples extended to depth 0 at the vertical speed of its first two and last two
+        samples, by at most ``SURFACE_EXTRAPOLATION_MAX_S`` (a Seaglider's first sample comes
+        some seconds into the dive, its last shortly before it surfaces)."""
+        first_s, last_s = self.dive_span_s(dive)
+        t, z = dive.time_s, dive.depth_m
+        if t.size < 2:
+            return first_s, last_s
+
+        def to_surface_s(depth_m: float, dz_m: float, dt_s: float) -> float:
+            rate = dz_m / dt_s if dt_s > 0.0 else 0.0
+            if rate <= 0.0 or depth_m <= 0.0:
+                return 0.0
+            return min(depth_m / rate, SURFACE_EXTRAPOLATION_MAX_S)
+
+        before = to_surface_s(float(z[0]), float(z[1] - z[0]), float(t[1] - t[0]))
+        after = to_surface_s(float(z[-1]), float(z[-2] - z[-1]), float(t[-1] - t[-2]))
+        return first_s - before, last_s + after
 
     @property
     def span_s(self) -> tuple[float, float]:

@@ -375,7 +375,7 @@ def _truth_summary(
 class _Record(NamedTuple):
     """The measurements of a record, time-ordered, as the supervisor takes them."""
 
-    events: list[tuple[float, int, RangeMeasurement | AttitudeSample | PositionFix]]
+    events: list[tuple[float, int, RangeMeasurement | AttitudeSample | PositionFix | float | bool]]
 
 
 def _record(
@@ -383,12 +383,16 @@ def _record(
     attitude: Sequence[AttitudeSample],
     fixes: Sequence[PositionFix],
     epochs_s: Sequence[float] = (),
+    dive_spans_s: Sequence[tuple[float, float]] = (),
 ) -> _Record:
-    """Compass readings first at equal times, then position fixes, then ranges, then epochs."""
+    """Compass readings first at equal times, then position fixes, then ranges, then epochs,
+    then each dive's start (the glider leaves the surface) and end (it surfaces)."""
     events: list[tuple[float, int, Any]] = [(a.time_s, 0, a) for a in attitude]
     events += [(f.time_s, 1, f) for f in fixes]
     events += [(m.time_s, 2, m) for m in ranges]
     events += [(t, 3, t) for t in epochs_s]
+    for start_s, end_s in dive_spans_s:
+        events += [(start_s, 4, False), (end_s, 4, True)]
     events.sort(key=lambda event: (event[0], event[1]))
     return _Record(events)
 
@@ -407,9 +411,12 @@ def _run(record: _Record, config: EstimatorConfig) -> _Pass:
     filt = TrackSupervisor(config)
     ranges_used = fixes_used = 0
     rejections = {kind: RejectionCounter() for kind in (0, 1, 2)}
-    for _, kind, item in record.events:
+    for t, kind, item in record.events:
         if kind == 3:
             filt.add_epoch(item)  # type: ignore[arg-type]
+            continue
+        if kind == 4:
+            filt.add_surfacing(t, surfaced=bool(item))
             continue
         if kind == 2:
             reason = filt.add_range(item)  # type: ignore[arg-type]
@@ -604,6 +611,8 @@ def estimate(
     config: EstimatorConfig,
     truth: Truth | None = None,
     position_fixes: Sequence[PositionFix] = (),
+    *,
+    dive_spans_s: Sequence[tuple[float, float]] = (),
 ) -> EstimateResult:
     """Run the whole offline estimation (see the module docstring).
 
@@ -614,6 +623,9 @@ def estimate(
         truth: Optional reference track for the error figures.
         position_fixes: Direct position measurements (surface GPS fixes), used when
             ``position_fixes.use``.
+        dive_spans_s: (first, last sample time) of each of the glider's dives, s (its files):
+            outside them it is at the surface and does not fly
+            (:meth:`~lbl_estimator.supervisor.TrackSupervisor.add_surfacing`).
 
     Raises:
         EstimationError: Nothing could start the filter.
@@ -627,7 +639,7 @@ def estimate(
         (m for m in outcomes if isinstance(m, RangeMeasurement)), key=lambda m: m.time_s
     )
     fixes_in = tuple(position_fixes) if config.position_fixes.use else ()
-    record = _record(ranges, attitude, fixes_in)
+    record = _record(ranges, attitude, fixes_in, (), dive_spans_s)
     try:
         config, noise_report = _estimated_config(record, config)
     except EstimationError:
@@ -752,12 +764,14 @@ def surfacing_check(
     checked: Sequence[PositionFix],
     *,
     withhold_s: float = 0.0,
+    dive_spans_s: Sequence[tuple[float, float]] = (),
 ) -> tuple[SurfacingCheck, ...]:
     """For each fix of ``checked`` (e.g. each dive's first fix at its surfacing): the position
     of the smoothed track at its time computed WITHOUT it (and without every fix within
-    ``withhold_s`` of it), against the fix. One filter-and-smoother pass per checked fix, with
+    ``withhold_s`` of it; without any fix when ``position_fixes.use`` is false), against the
+    fix. One filter-and-smoother pass per checked fix, with
     ``config`` as it is (give it the configuration the full run chose, ``EstimateResult.config``,
-    so no noise is re-estimated).
+    so no noise is re-estimated; ``dive_spans_s`` as given to :func:`estimate`).
 
     Raises:
         EstimationError: Nothing starts the filter.
@@ -776,10 +790,11 @@ def surfacing_check(
         ),
         key=lambda m: m.time_s,
     )
+    used = position_fixes if config.position_fixes.use else ()
     results = []
     for target in checked:
-        kept = [f for f in position_fixes if abs(f.time_s - target.time_s) > withhold_s]
-        record = _record(ranges, attitude, kept, (target.time_s,))
+        kept = [f for f in used if abs(f.time_s - target.time_s) > withhold_s]
+        record = _record(ranges, attitude, kept, (target.time_s,), dive_spans_s)
         history = _run(record, config).supervisor.history()
         sigma_fix = math.sqrt(target.variance_m2)
         rows = np.nonzero((history.kind == "epoch") & (history.time_s == target.time_s))[0]
@@ -849,15 +864,20 @@ def surfacing_summary(
     position_fixes: Sequence[PositionFix],
     config: EstimatorConfig,
     gap_s: float = SURFACING_GAP_S,
+    *,
+    dive_spans_s: Sequence[tuple[float, float]] = (),
 ) -> dict[str, Any]:
     """The held-out surfacing check of a record, JSON-ready: for each surfacing after the
     first (:func:`surfacings`), its first fix against the smoothed track computed without any
     fix of that surfacing (:func:`surfacing_check`, ``withhold_s`` = ``gap_s``), and the median
     distance over the surfacings the track reached. ``config``: the configuration the full run
-    used (``EstimateResult.config``)."""
+    used (``EstimateResult.config``); ``dive_spans_s`` as given to :func:`estimate`."""
     groups = surfacings(position_fixes, gap_s)
     checked = [group[0] for group in groups[1:]]
-    checks = surfacing_check(pings, attitude, position_fixes, config, checked, withhold_s=gap_s)
+    spans = dive_spans_s
+    checks = surfacing_check(
+        pings, attitude, position_fixes, config, checked, withhold_s=gap_s, dive_spans_s=spans
+    )
     rows = [check._asdict() for check in checks]
     for row in rows:
         for key, value in row.items():

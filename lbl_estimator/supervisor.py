@@ -52,6 +52,7 @@ from lbl_estimator.times import time_text
 from lbl_estimator.types import PositionFix, RangeMeasurement, Rejection
 
 __all__ = [
+    "SURFACE_SPEED_STD_MPS",
     "CycleFix",
     "CycleFixes",
     "DivergenceCause",
@@ -141,6 +142,10 @@ class FilterStatus(NamedTuple):
     nis_mean: float | None
     position_variance_m2: float | None
 
+
+#: Speed through the water of a glider at the surface (1σ), m/s: it does not fly there; wind and
+#: waves move it a little through the water.
+SURFACE_SPEED_STD_MPS = 0.02
 
 # Runs of consecutive rejections are counted per stream; OUT_OF_ORDER counts in its own run.
 # The range and heading streams are named as the history's epochs ("range", "heading").
@@ -729,6 +734,34 @@ class TrackSupervisor:
         except EstimationError as err:
             return self._reject_step(Rejection.NUMERICAL_FAILURE, str(err), _POSITION)
         return self._accept(*prior, result, _POSITION)
+
+    def add_surfacing(self, time_s: float, surfaced: bool) -> Rejection | None:
+        """The glider's files say it reached the surface (``surfaced``) or left it at
+        ``time_s`` (s). Either way its speed through the water changes (it stops, or starts
+        flying from rest): Va's variance grows by its initial spread (``initial_state.std``),
+        process noise at that epoch, so the smoother stays consistent. At the surface it does
+        not fly: then Va = 0 is applied as a measurement (σ :data:`SURFACE_SPEED_STD_MPS`), so
+        the track drifts with the current instead of flying on. No state: nothing added."""
+        if self._state is None:
+            return None
+        rejection = self._check_time(time_s)
+        if rejection is not None or self._state is None:
+            return rejection
+        prior = self._predict(time_s, _TIME)
+        if isinstance(prior, Rejection):
+            return prior
+        state, phi = prior
+        P = state.P.copy()
+        P[ekf.SPEED, ekf.SPEED] += self._config.initial_state.std[ekf.SPEED] ** 2
+        state = ekf.FilterState(time_s, state.x, P)
+        if not surfaced:
+            self._history.append(time_s, state, state, phi, "dived")
+            self._state = state
+            return None
+        result = ekf.update_speed(state, 0.0, SURFACE_SPEED_STD_MPS**2)
+        self._history.append(time_s, state, result.state, phi, "surfaced", update=result)
+        self._state = result.state
+        return None
 
     def add_epoch(self, time_s: float) -> Rejection | None:
         """Add an epoch without a measurement at ``time_s`` (s): the filter's prediction there,

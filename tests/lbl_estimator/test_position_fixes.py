@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 
 from lbl_estimator.config import config_from_mapping
+from lbl_estimator.ekf import FilterState
 from lbl_estimator.errors import InputError
 from lbl_estimator.offline_cli import main
 from lbl_estimator.pipeline import estimate, surfacing_check, surfacings
 from lbl_estimator.readers.csv_logs import read_position_fixes
+from lbl_estimator.supervisor import SURFACE_SPEED_STD_MPS, TrackSupervisor
 from lbl_estimator.types import PositionFix
 from sim.section5 import simulate, write_csv
 
@@ -146,3 +148,23 @@ def test_bad_fix_file_exits_2_naming_line_and_column(
     assert len(message.splitlines()) == 1
     assert f"{path}, line 3, column {column!r}" in message
     assert not out.exists()
+
+
+def test_at_the_surface_the_glider_drifts_with_the_current_and_flies_again_from_rest() -> None:
+    """Between its dives the glider does not fly: once its files say it surfaced, the track
+    moves with the current only; when it leaves the surface its speed is unknown again."""
+    config = config_from_mapping(FAST)
+    x = np.array([0.0, 0.0, 0.0, 0.3, 0.05, -0.02])  # heading north at 0.3 m/s, current
+    P = np.diag([1.0, 1.0, 1e-3, 1e-4, 1e-4, 1e-4])
+    track = TrackSupervisor(config, initial=FilterState(0.0, x, P))
+    assert track.add_surfacing(10.0, surfaced=True) is None
+    assert track.state is not None and abs(track.state.x[3]) < 3.0 * SURFACE_SPEED_STD_MPS
+    (north, east), speed = track.state.x[:2], track.state.x[3]
+    assert track.add_epoch(110.0) is None  # 100 s later: the current's 5 m north, 2 m west
+    assert track.state.x[0] - north == pytest.approx(100.0 * (0.05 + speed), abs=0.1)  # not 30 m
+    assert track.state.x[1] - east == pytest.approx(-2.0, abs=0.1)
+    variance = track.state.P[3, 3]
+    assert track.add_surfacing(200.0, surfaced=False) is None
+    grown = track.state.P[3, 3] - variance
+    assert grown == pytest.approx(config.initial_state.std[3] ** 2, rel=0.05)
+    assert list(track.history().kind[-3:]) == ["surfaced", "epoch", "dived"]
