@@ -10,8 +10,9 @@ against the simulated truth, while the glider is deeper than 20 m by its files' 
 
 - post-dive RMSE (EKF + RTS smoother; target at most 0.5 m);
 - the live estimator's RMSE from ranges alone (its ``/lbl/pose``), and over every pose;
-- the surfacing check's median (target at most 3 m) when the estimator computes it
-  (``surfacing_check`` in ``summary.json``), else says it is not there.
+- the surfacing check's median (target at most 3 m; ``surfacing_check`` in ``summary.json``:
+  each surfacing's GPS fix against the track computed without that surfacing's fixes), and
+  each check, with the track's and the fix's own distance from the truth at the fix.
 
     python bench/field_day_rehearsal.py [--hours 1] [--seed 0] [--out out/bench_rehearsal]
 """
@@ -30,7 +31,7 @@ from lbl_estimator.types import StateIndex
 from lbl_nodes.bagfiles.glider_files import GliderFiles
 from lbl_nodes.bagfiles.laptops import laptop_bags
 from lbl_nodes.bagfiles.merge import merge_bags
-from lbl_nodes.bagfiles.read import read_day
+from lbl_nodes.bagfiles.read import RecordedDay, read_day
 from lbl_nodes.bagfiles.smooth import smooth_bag
 from lbl_nodes.harness.day import ESTIMATOR_FILE, GLIDER_FILES_DIR, NODE_IDS
 from lbl_nodes.harness.in_process import run_field_day
@@ -43,6 +44,19 @@ TARGET_SURFACING_M = 3.0
 
 def _metres(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.2f} m"
+
+
+def _off_truth(
+    day: RecordedDay, time_s: float, north_m: float | None, east_m: float | None
+) -> float | None:
+    """Horizontal distance of a position at ``time_s`` from the simulated truth, m."""
+    if day.truth is None or north_m is None or east_m is None:
+        return None
+    truth = day.truth
+    true_north = np.interp(time_s, truth.time_s, truth.north_m)
+    return float(
+        np.hypot(north_m - true_north, east_m - np.interp(time_s, truth.time_s, truth.east_m))
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -72,9 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         pose = (day.pose.time_s, day.pose.north_m, day.pose.east_m)
         live_deep = track_rmse_m(day, *pose, deep=True)
         live_all = track_rmse_m(day, *pose, deep=False)
-    check = result.summary.get("surfacing_check")
-    errors = [] if not check else [d["error_m"] for d in check.get("dives", [])]
-    surfacing = float(np.median(errors)) if errors else None
+    check = result.summary.get("surfacing_check") or {}
+    surfacing = check.get("median_distance_m")
 
     print(f"  laptops' bags  {', '.join(p.name for p in laptops)} merged, + {len(day.attitude)} "
           f"glider samples from {glider.paths[0]}")  # fmt: skip
@@ -82,13 +95,17 @@ def main(argv: list[str] | None = None) -> int:
           f"{TARGET_POST_DIVE_M} m)")  # fmt: skip
     print(f"  live, ranges only, deeper than 20 m {_metres(live_deep)}; all poses "
           f"{_metres(live_all)}")  # fmt: skip
-    if surfacing is None:
-        print("  surfacing check  not computed (needs the estimator's surfacing_check)")
-    else:
-        print(f"  surfacing check median {surfacing:.2f} m over {len(errors)} dives "
-              f"(target <= {TARGET_SURFACING_M} m)")  # fmt: skip
+    print(f"  surfacing check median {_metres(surfacing)} over {check.get('checked', 0)} "
+          f"surfacings (target <= {TARGET_SURFACING_M} m)")  # fmt: skip
+    for row in check.get("checks", ()):
+        track, fix = _metres(row["sigma_m"]), _metres(row["fix_sigma_m"])
+        track_off = _off_truth(day, row["time_s"], row["north_m"], row["east_m"])
+        fix_off = _off_truth(day, row["time_s"], row["fix_north_m"], row["fix_east_m"])
+        print(f"    fix at {row['time_s']:.0f} s: {_metres(row['distance_m'])} from the track "
+              f"(sigma: track {track}, fix {fix}); from the truth: the track "
+              f"{_metres(track_off)}, the fix {_metres(fix_off)}")  # fmt: skip
     missed = post_dive is None or post_dive > TARGET_POST_DIVE_M
-    missed |= surfacing is not None and surfacing > TARGET_SURFACING_M
+    missed |= surfacing is None or surfacing > TARGET_SURFACING_M
     return 1 if missed else 0
 
 

@@ -9,6 +9,14 @@ records, on the bag's GPS/UTC time line once ``--glider-clock-offset`` (how far 
 clock was ahead of UTC, s) is taken off; the compass is turned to true north with each dive's
 magnetic variation from its files, else ``--magnetic-variation``. Files whose samples do not
 overlap the pings stop the command with one line saying both spans.
+
+The files' surface GPS fixes (``$GPS1``/``$GPS2``/``$GPS``, ``.nc`` ``log_gps_*``) are placed in
+the day's local frame (the array origin the nodes used, :attr:`RecordedDay.origin_deg`) and
+:func:`estimate_day` gives them to the estimator as position measurements at the surfacings,
+each with its stated accuracy (DRMS from its HDOP, :mod:`lbl_estimator.glider_dives`; used
+unless the estimator configuration says ``position_fixes.use: false``), and adds the held-out
+surfacing check to the summary (``surfacing_check``, :func:`lbl_estimator.pipeline.
+surfacing_summary`).
 """
 
 from __future__ import annotations
@@ -20,6 +28,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from lbl_estimator.config import EstimatorConfig
 from lbl_estimator.errors import LblError
 from lbl_estimator.flight_parameters import (
     FlightParameters,
@@ -30,12 +39,18 @@ from lbl_estimator.flight_parameters import (
     write_flight_parameters_csv,
     write_turn_rate_table_csv,
 )
-from lbl_estimator.glider_dives import GliderRecord, coverage_problem, read_glider_files
-from lbl_estimator.pipeline import Track
-from lbl_estimator.types import AttitudeSample, StateIndex
+from lbl_estimator.glider_dives import (
+    GliderRecord,
+    coverage_problem,
+    fixes_north_east,
+    read_glider_files,
+)
+from lbl_estimator.pipeline import EstimateResult, Track, estimate, surfacing_summary
+from lbl_estimator.types import AttitudeSample, PositionFix, StateIndex
 from lbl_nodes.bagfiles.read import RecordedDay
 from lbl_nodes.bagfiles.typestore import lbl_typestore
 from lbl_nodes.bagfiles.write import header, serialize, time_ns
+from lbl_nodes.devices.nmea import LocalTangentPlane
 
 __all__ = [
     "FLIGHT_FILES",
@@ -43,6 +58,8 @@ __all__ = [
     "GliderFiles",
     "add_glider_arguments",
     "attitude_messages",
+    "estimate_day",
+    "surface_fixes",
     "track_flight",
     "write_flight_files",
 ]
@@ -124,6 +141,47 @@ class GliderFiles:
         times = [p.ping.time_s for p in day.pings]
         record = self.read(min(times, default=None), max(times, default=None))
         return dataclasses.replace(day, attitude=record.attitude), record
+
+
+def surface_fixes(record: GliderRecord, day: RecordedDay) -> tuple[PositionFix, ...]:
+    """The glider's surface GPS fixes in the day's local frame (north/east m from the array
+    origin the nodes used; variance DRMS²/2 per axis, :func:`~lbl_estimator.glider_dives.
+    fixes_north_east`).
+
+    Raises:
+        LblError: fixes, but no node position in the bags to place them by.
+    """
+    if not record.fixes:
+        return ()
+    if day.origin_deg is None:
+        raise LblError(
+            "the bags hold no node GPS position, so the glider's GPS fixes cannot be placed "
+            "in the array's frame"
+        )
+    return fixes_north_east(record.fixes, LocalTangentPlane(*day.origin_deg).to_north_east)
+
+
+def estimate_day(
+    day: RecordedDay, config: EstimatorConfig, record: GliderRecord | None = None
+) -> EstimateResult:
+    """:func:`~lbl_estimator.pipeline.estimate` of a recorded day (its attitude already the
+    files', :meth:`GliderFiles.attach`); with the glider's files their surface fixes as
+    position measurements, the glider not flying between its dives (its dives' spans:
+    :func:`~lbl_estimator.pipeline.estimate`), and ``summary["surfacing_check"]`` (module
+    docstring).
+
+    Raises:
+        EstimationError: nothing starts the filter. LblError: as :func:`surface_fixes`.
+    """
+    fixes = () if record is None else surface_fixes(record, day)
+    spans = () if record is None else tuple(record.flying_span_s(dive) for dive in record.dives)
+    pings = day.estimator_pings()
+    result = estimate(pings, day.attitude, config, day.truth, fixes, dive_spans_s=spans)
+    if fixes:
+        assert result.config is not None
+        check = surfacing_summary(pings, day.attitude, fixes, result.config, dive_spans_s=spans)
+        result = dataclasses.replace(result, summary={**result.summary, "surfacing_check": check})
+    return result
 
 
 def attitude_messages(samples: Iterable[AttitudeSample]) -> list[tuple[int, bytes]]:

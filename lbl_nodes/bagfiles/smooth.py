@@ -47,7 +47,7 @@ import numpy as np
 
 from lbl_estimator.errors import LblError, one_line, warnings_summarised
 from lbl_estimator.outputs import check_output_folder, write_result
-from lbl_estimator.pipeline import EstimateResult, Track, estimate
+from lbl_estimator.pipeline import EstimateResult, Track
 from lbl_estimator.preprocess import AttitudeTrack
 from lbl_estimator.types import AttitudeSample
 from lbl_nodes.bagfiles.configs import estimator_config
@@ -55,6 +55,7 @@ from lbl_nodes.bagfiles.glider_files import (
     HINT,
     GliderFiles,
     add_glider_arguments,
+    estimate_day,
     track_flight,
     write_flight_files,
 )
@@ -132,7 +133,7 @@ def smooth_bag(
     if not day.attitude:
         names = " ".join(str(bag) for bag in given)
         raise LblError(f"{names}: no glider attitude in the bag; give the glider's files: {HINT}")
-    result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
+    result = estimate_day(day, config, record)
     summary = {
         **result.summary,
         "bags": [str(bag) for bag in given],
@@ -193,6 +194,13 @@ def main(argv: list[str] | None = None) -> int:
     truth = summary.get("truth") or {}
     if truth.get("rmse_filter_m") is not None and truth.get("rmse_smoother_m") is not None:
         line += f"; RMSE EKF {truth['rmse_filter_m']:.2f} m, RTS {truth['rmse_smoother_m']:.2f} m"
+    check = summary.get("surfacing_check")
+    if check is not None:
+        median = check["median_distance_m"]
+        line += (
+            f"; surfacing check median {'n/a' if median is None else f'{median:.2f} m'} over "
+            f"{check['checked']} surfacings"
+        )
     print(f"{line}\nestimator configuration: {summary['config_source']}")
     print(f"wrote {Path(args.out)}/ and {Path(args.out) / SMOOTHED_BAG}/")
     return 0

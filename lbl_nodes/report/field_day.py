@@ -4,7 +4,8 @@
 by the estimator, poses) and estimates it again offline (static fixes, EKF, RTS smoother) from
 the bag and the glider's dive files, as a field team would, for the RMSE of the live EKF and of
 the post-dive smoother against the truth, all day and while the glider is deeper than
-:data:`DEEP_M` (its files' depth), as the report evaluates its dives (Sec. 6). Without any
+:data:`DEEP_M` (its files' depth), as the report evaluates its dives (Sec. 6), and the held-out
+surfacing check of the glider's GPS fixes (``surfacing_check``). Without any
 attitude (no dive surfaced yet) there is no post-dive track: its figures are None.
 :func:`summary_text` prints a summary on one screen.
 """
@@ -17,9 +18,8 @@ from typing import Any
 import numpy as np
 
 from lbl_estimator.config import EstimatorConfig
-from lbl_estimator.pipeline import estimate
 from lbl_estimator.types import StateIndex
-from lbl_nodes.bagfiles.glider_files import GliderFiles
+from lbl_nodes.bagfiles.glider_files import GliderFiles, estimate_day
 from lbl_nodes.bagfiles.read import decode, iter_messages, open_bag, read_day
 from lbl_nodes.topics import TOPICS
 from sim.scenario import FieldDay
@@ -90,12 +90,13 @@ def evaluate_day(
     """The day's figures from its bag and the glider's files (see the module docstring), the
     offline estimate configured by ``config`` (the estimator node's)."""
     recorded = read_day(bag)
+    record = None
     if glider is not None:
-        recorded, _ = glider.attach(recorded)
-    smoothed = None
+        recorded, record = glider.attach(recorded)
+    post_dive = None
     if recorded.attitude:
-        pings = recorded.estimator_pings()
-        smoothed = estimate(pings, recorded.attitude, config, recorded.truth).smoothed
+        post_dive = estimate_day(recorded, config, record)
+    smoothed = None if post_dive is None else post_dive.smoothed
     interrogations = recorded.message_counts.get("/sim/interrogations", 0)
     return {
         "simulated_s": day.duration_s,
@@ -108,6 +109,7 @@ def evaluate_day(
         "rejected_by_estimator": dict(sorted(_estimator_rejections(bag).items())),
         "poses": len(recorded.pose.time_s) if recorded.pose is not None else 0,
         "rmse_m": _rmses(recorded, smoothed),
+        "surfacing_check": None if post_dive is None else post_dive.summary.get("surfacing_check"),
         "messages": recorded.message_counts,
     }
 
@@ -130,11 +132,22 @@ def summary_text(summary: dict[str, Any]) -> str:
         f"  RMSE to truth    live EKF {_metres(rmse['ekf'])} (glider deeper than 20 m "
         f"{_metres(rmse['ekf_below_20m'])}); post-dive smoother (bag + glider files) "
         f"{_metres(rmse['smoother'])} (deeper than 20 m {_metres(rmse['smoother_below_20m'])})",
+        f"  surfacing check  {_surfacing(summary.get('surfacing_check'))}",
         f"  wall time        {summary['wall_s']:.1f} s ({summary['speedup']:.0f}x real time); "
         f"graph {summary['graph_wall_s']:.1f} s ({summary['speedup_graph']:.0f}x), "
         f"{summary['steps']} steps",
     ]
     return "\n".join(lines)
+
+
+def _surfacing(check: dict[str, Any] | None) -> str:
+    """The surfacing check's median and count (summary ``surfacing_check``), or why not."""
+    if not check:
+        return "n/a (no glider GPS fixes)"
+    return (
+        f"median {_metres(check['median_distance_m'])} over {check['checked']} surfacings "
+        "(the glider's GPS fix against the post-dive track without it)"
+    )
 
 
 def _reasons(counts: dict[str, int]) -> str:

@@ -71,12 +71,18 @@ from lbl_estimator.flight_parameters import (
     turn_rate_by_roll,
 )
 from lbl_estimator.outputs import check_apart_from_inputs
-from lbl_estimator.pipeline import EstimateResult, estimate, position_error_m
+from lbl_estimator.pipeline import EstimateResult, position_error_m
 from lbl_estimator.plots import require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
 from lbl_estimator.types import Ping, Rejection, StateIndex
 from lbl_nodes.bagfiles.configs import estimator_config
-from lbl_nodes.bagfiles.glider_files import HINT, GliderFiles, add_glider_arguments, track_flight
+from lbl_nodes.bagfiles.glider_files import (
+    HINT,
+    GliderFiles,
+    add_glider_arguments,
+    estimate_day,
+    track_flight,
+)
 from lbl_nodes.bagfiles.read import BagPaths, RecordedDay, read_day
 
 __all__ = [
@@ -457,24 +463,37 @@ def smoother_errors(day: RecordedDay, result: EstimateResult) -> SmootherErrors 
     return SmootherErrors(rms(seen), rms(deep), rms(~seen))
 
 
-def _surfacing_text(summary: dict[str, Any]) -> str | None:
-    """The surfacing check's median, when the estimate has one (summary ``surfacing_check``)."""
+def _surfacing_row(summary: dict[str, Any]) -> tuple[str, str] | None:
+    """(name, value) of the held-out surfacing check's median, when the estimate has one
+    (summary ``surfacing_check``, :func:`lbl_estimator.pipeline.surfacing_summary`)."""
     check = summary.get("surfacing_check") or {}
-    errors = [dive["error_m"] for dive in check.get("dives", []) if "error_m" in dive]
-    if not errors:
+    reached = [c for c in check.get("checks", ()) if c["distance_m"] is not None]
+    if check.get("median_distance_m") is None or not reached:
         return None
-    return f"surfacing check median {float(np.median(errors)):.1f} m over {len(errors)} dives"
+    surfacings = "surfacing" if len(reached) == 1 else "surfacings"
+    return (
+        "surfacing check",
+        f"median {check['median_distance_m']:.1f} m over {len(reached)} {surfacings} "
+        "(the glider's GPS fix against the track without it)",
+    )
 
 
-def _covariance_text(day: RecordedDay, result: EstimateResult) -> str | None:
-    """The smoother's median 1-sigma position (sqrt of P_NN + P_EE) where ranges exist."""
+def _covariance_row(day: RecordedDay, result: EstimateResult) -> tuple[str, str] | None:
+    """(name, value) of the smoother's median 1-sigma position (sqrt of P_NN + P_EE, m) where
+    ranges exist."""
     track = result.smoothed
     seen = observed(day, track.time_s)
     if not seen.any():
         return None
     sigma = np.sqrt(track.P[seen, StateIndex.NORTH, StateIndex.NORTH]
                     + track.P[seen, StateIndex.EAST, StateIndex.EAST])  # fmt: skip
-    return f"smoother 1-sigma {float(np.median(sigma)):.1f} m (median, where ranges exist)"
+    return "smoother 1-sigma", f"{float(np.median(sigma)):.1f} m (median, where ranges exist)"
+
+
+def _rows_without_truth(day: RecordedDay, result: EstimateResult) -> list[tuple[str, str]]:
+    """What a day without truth is judged by: the surfacing check and the covariance."""
+    rows = (_surfacing_row(result.summary), _covariance_row(day, result))
+    return [row for row in rows if row is not None]
 
 
 def _table(
@@ -523,10 +542,7 @@ def _table(
                  _metres(errors.unobserved)),
                 ("RMSE EKF, all epochs", _metres(truth["rmse_filter_m"])),
             ]  # fmt: skip
-        for text in (_surfacing_text(summary), _covariance_text(day, result)):
-            if text is not None:
-                name, _, value = text.partition(" ")
-                rows.append((name.capitalize(), value))
+        rows += [(name.capitalize(), value) for name, value in _rows_without_truth(day, result)]
     if day.duplicates_dropped:
         rows.append(("Duplicate records ignored", str(day.duplicates_dropped)))
     rows += [(f"Messages on {topic}", str(count))
@@ -552,8 +568,7 @@ def _headline(day: RecordedDay, result: EstimateResult | None, failure: str | No
         if errors.unobserved is not None:
             text += f", {errors.unobserved:.1f} m apart where there are none (the track coasts)"
     else:
-        others = [_surfacing_text(result.summary), _covariance_text(day, result)]
-        text += "".join(f"; {other}" for other in others if other is not None)
+        text += "".join(f"; {name} {value}" for name, value in _rows_without_truth(day, result))
     return text + "."
 
 
@@ -580,7 +595,7 @@ def build_report(
         failure = f"the bag has no glider attitude (depth, compass) records; give {HINT}"
     else:
         try:
-            result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
+            result = estimate_day(day, config, record)
         except EstimationError as err:
             failure = str(err)
     figures = [

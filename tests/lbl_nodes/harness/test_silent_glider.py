@@ -24,11 +24,9 @@ from mcap_ros2.reader import read_ros2_messages
 from lbl_estimator.config import load_config
 from lbl_estimator.glider_dives import read_glider_files
 from lbl_estimator.offline_cli import main as estimate_main
-from lbl_estimator.pipeline import estimate
 from lbl_estimator.readers.csv_logs import PING_COLUMNS
-from lbl_nodes.bagfiles.glider_files import FLIGHT_FILES, GliderFiles
+from lbl_nodes.bagfiles.glider_files import FLIGHT_FILES, GliderFiles, estimate_day
 from lbl_nodes.bagfiles.laptops import laptop_bags
-from lbl_nodes.bagfiles.merge import main as merge_main
 from lbl_nodes.bagfiles.read import read_day
 from lbl_nodes.bagfiles.smooth import main as smooth_main
 from lbl_nodes.harness.day import NODE_IDS
@@ -100,6 +98,18 @@ def test_the_dive_files_are_written_at_the_surfacing_on_the_days_date(
     ]
     assert diagnostics[0]["dive_files_written"] == "0"
     assert min(written_at) >= DAY.start_time_s + DIVE.dive_s + FILES_AFTER_SURFACING_S
+
+
+def test_the_files_dive_ends_where_the_glider_surfaced(day_run: dict[str, Any]) -> None:
+    """The files' last sample comes up to 30 s before the surfacing: extended to depth 0 at its
+    climb rate it is within 10 s of the true surfacing (where the glider stops flying)."""
+    record = read_glider_files([day_run["out"] / "glider"])
+    (dive,) = record.dives
+    truth = sorted(day_run["messages"]["/sim/glider/truth"], key=_stamp)
+    under = [_stamp(m) for m in truth if m.depth_m > 0.0]
+    last_sample_s = record.dive_span_s(dive)[1]
+    surfaced_s = record.flying_span_s(dive)[1]
+    assert last_sample_s < surfaced_s == pytest.approx(max(under), abs=10.0)
 
 
 def test_the_live_estimator_tracks_from_ranges_alone(day_run: dict[str, Any]) -> None:
@@ -231,36 +241,45 @@ def test_three_laptop_bags_and_the_files_give_the_days_post_dive_track(
     day_run: dict[str, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """As after a real day: each laptop's bag holds its node's ranges and diagnostics only;
-    merged and smoothed with the glider's files they give the day's own post-dive track."""
+    given together with the glider's files to lbl smooth and lbl report they give the day's
+    own post-dive track, the glider's GPS fixes used and held out for the surfacing check,
+    and a page that headlines that check and the covariance (no truth in the laptops' bags)."""
     laptops = laptop_bags(day_run["out"] / "bag", tmp_path, NODE_IDS)
     for node_id, laptop in zip(NODE_IDS, laptops, strict=True):
         recorded = read_day(laptop)
         assert {p.ping.beacon_id for p in recorded.pings} == {node_id}
         assert recorded.truth is None and not recorded.attitude and recorded.pose is None
-    merged = tmp_path / "merged"
-    assert merge_main([*map(str, laptops), "--out", str(merged)]) == 0
     files = str(day_run["out"] / "glider")
+    fixes = read_glider_files([files]).fixes
+    assert [fix.name for fix in fixes] == ["GPS1", "GPS2", "GPS"]  # one dive, two surfacings
     # the laptops recorded no configuration: the day's own is given, as make demo does
     config = ["--config", str(day_run["out"] / "config" / "estimator_config.yaml")]
     out = tmp_path / "smoothed"
-    assert smooth_main([str(merged), "--out", str(out), "--glider", files, *config]) == 0
-    assert report_main([str(merged), "--out", str(tmp_path / "page"), "--glider", files]) == 0
+    assert smooth_main([*map(str, laptops), "--out", str(out), "--glider", files, *config]) == 0
+    assert "surfacing check median" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["position_fixes"] == {"given": 3, "used": 3, "rejected": {}}
+    check = summary["surfacing_check"]
+    assert (check["surfacings"], check["checked"]) == (2, 1)
+    (row,) = check["checks"]
+    assert row["time_s"] == fixes[-1].time_s and row["distance_m"] == check["median_distance_m"]
+    assert row["distance_m"] < 4.0 * np.hypot(row["sigma_m"], row["fix_sigma_m"]), row
+    page = tmp_path / "page"
+    assert report_main([*map(str, laptops), "--out", str(page), "--glider", files, *config]) == 0
     capsys.readouterr()
-    laptop_track = np.loadtxt(out / "smoothed.csv", delimiter=",", skiprows=1)
-    assert (
-        smooth_main(
-            [
-                str(day_run["out"] / "bag"),
-                "--out",
-                str(tmp_path / "day"),
-                "--glider",
-                files,
-                *config,
-            ]
-        )
-        == 0
+    assert f"<tr><td>Surfacing check</td><td>median {row['distance_m']:.1f} m" in (
+        page / "report.html"
+    ).read_text(encoding="utf-8")
+    report = build_report(laptops, config[1], GliderFiles((files,)))
+    assert f"; surfacing check median {row['distance_m']:.1f} m over 1 surfacing " in (
+        report.headline
     )
-    day_track = np.loadtxt(tmp_path / "day" / "smoothed.csv", delimiter=",", skiprows=1)
+    assert "; smoother 1-sigma " in report.headline and "RMS" not in report.headline
+    laptop_track = np.loadtxt(out / "smoothed.csv", delimiter=",", skiprows=1)
+    day_out = tmp_path / "day"
+    day_bag = str(day_run["out"] / "bag")
+    assert smooth_main([day_bag, "--out", str(day_out), "--glider", files, *config]) == 0
+    day_track = np.loadtxt(day_out / "smoothed.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(laptop_track[:, :3], day_track[:, :3], atol=1e-9)
 
 
@@ -282,9 +301,9 @@ def test_the_report_headlines_errors_where_ranges_exist_and_the_surface_apart(
     """The day ends 4 minutes after the glider surfaced: its track there is not observed."""
     glider = GliderFiles((str(day_run["out"] / "glider"),))
     report = build_report(day_run["out"] / "bag", glider=glider)
-    day, _ = glider.attach(read_day(day_run["out"] / "bag"))
+    day, record = glider.attach(read_day(day_run["out"] / "bag"))
     config = load_config(day_run["out"] / "config" / "estimator_config.yaml")  # the bag's own
-    result = estimate(day.estimator_pings(), day.attitude, config, day.truth)
+    result = estimate_day(day, config, record)
     errors = smoother_errors(day, result)
     assert errors is not None and errors.observed is not None and errors.unobserved is not None
     assert f"{errors.observed:.1f} m RMS where ranges exist" in report.headline
