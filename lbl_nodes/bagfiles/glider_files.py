@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -53,6 +54,7 @@ from lbl_nodes.bagfiles.write import header, serialize, time_ns
 from lbl_nodes.devices.nmea import LocalTangentPlane
 
 __all__ = [
+    "FIX_MAX_DISTANCE_M",
     "FLIGHT_FILES",
     "HINT",
     "GliderFiles",
@@ -67,6 +69,10 @@ __all__ = [
 #: The flight-parameter files ``lbl smooth --glider`` writes into DIR: one row per glider
 #: sample, one per dive, the turn-rate table by roll (descents and climbs apart).
 FLIGHT_FILES = ("flight_parameters.csv", "flight_by_dive.csv", "turn_rate_by_roll.csv")
+_LOG = logging.getLogger(__name__)
+#: A glider GPS fix farther than this from the array origin belongs to another place, m (a
+#: Seaglider covers about 20 km a day; an LBL array tracks it within a few km).
+FIX_MAX_DISTANCE_M = 50_000.0
 #: What to do when a bag has no attitude (a real day's bag never has).
 HINT = "--glider PATH... (their .eng + .log or .nc files, or the folder of them)"
 
@@ -148,6 +154,8 @@ def surface_fixes(record: GliderRecord, day: RecordedDay) -> tuple[PositionFix, 
     origin the nodes used; variance DRMS²/2 per axis, :func:`~lbl_estimator.glider_dives.
     fixes_north_east`).
 
+    Fixes farther than :data:`FIX_MAX_DISTANCE_M` from the array are left out, with a warning.
+
     Raises:
         LblError: fixes, but no node position in the bags to place them by.
     """
@@ -158,7 +166,19 @@ def surface_fixes(record: GliderRecord, day: RecordedDay) -> tuple[PositionFix, 
             "the bags hold no node GPS position, so the glider's GPS fixes cannot be placed "
             "in the array's frame"
         )
-    return fixes_north_east(record.fixes, LocalTangentPlane(*day.origin_deg).to_north_east)
+    fixes = fixes_north_east(record.fixes, LocalTangentPlane(*day.origin_deg).to_north_east)
+    distance_m = [math.hypot(fix.north_m, fix.east_m) for fix in fixes]
+    near = tuple(fix for fix, d in zip(fixes, distance_m, strict=True) if d <= FIX_MAX_DISTANCE_M)
+    if len(near) < len(fixes):
+        _LOG.warning(
+            "%d of the glider's %d GPS fixes lie more than %.0f km from the array (up to "
+            "%.0f km): left out (another place's files?)",
+            len(fixes) - len(near),
+            len(fixes),
+            FIX_MAX_DISTANCE_M / 1e3,
+            max(distance_m) / 1e3,
+        )
+    return near
 
 
 def estimate_day(

@@ -9,6 +9,7 @@ One 25-minute day on a 40 m dive profile (one whole dive, its surfacing and the 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import shutil
 from collections import defaultdict
@@ -25,7 +26,12 @@ from lbl_estimator.config import load_config
 from lbl_estimator.glider_dives import read_glider_files
 from lbl_estimator.offline_cli import main as estimate_main
 from lbl_estimator.readers.csv_logs import PING_COLUMNS
-from lbl_nodes.bagfiles.glider_files import FLIGHT_FILES, GliderFiles, estimate_day
+from lbl_nodes.bagfiles.glider_files import (
+    FLIGHT_FILES,
+    GliderFiles,
+    estimate_day,
+    surface_fixes,
+)
 from lbl_nodes.bagfiles.laptops import laptop_bags
 from lbl_nodes.bagfiles.read import read_day
 from lbl_nodes.bagfiles.smooth import main as smooth_main
@@ -281,6 +287,19 @@ def test_three_laptop_bags_and_the_files_give_the_days_post_dive_track(
     assert smooth_main([day_bag, "--out", str(day_out), "--glider", files, *config]) == 0
     day_track = np.loadtxt(day_out / "smoothed.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(laptop_track[:, :3], day_track[:, :3], atol=1e-9)
+
+
+def test_glider_fixes_far_from_the_array_are_left_out_with_a_warning(
+    day_run: dict[str, Any], caplog: pytest.LogCaptureFixture
+) -> None:
+    """A real dive flown in a simulated day brings its own place's fixes (sg561: Lofoten)."""
+    glider = GliderFiles((str(day_run["out"] / "glider"),))
+    day, record = glider.attach(read_day(day_run["out"] / "bag"))
+    assert len(surface_fixes(record, day)) == len(record.fixes) == 3
+    assert day.origin_deg is not None
+    elsewhere = dataclasses.replace(day, origin_deg=(day.origin_deg[0] + 1.0, day.origin_deg[1]))
+    assert surface_fixes(record, elsewhere) == ()
+    assert "3 of the glider's 3 GPS fixes lie more than 50 km from the array" in caplog.text
 
 
 def test_replay_publishes_the_glider_files_as_attitude(
