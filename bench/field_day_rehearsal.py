@@ -95,8 +95,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{TARGET_POST_DIVE_M} m)")  # fmt: skip
     print(f"  live, ranges only, deeper than 20 m {_metres(live_deep)}; all poses "
           f"{_metres(live_all)}")  # fmt: skip
-    print(f"  surfacing check median {_metres(surfacing)} over {check.get('checked', 0)} "
-          f"surfacings (target <= {TARGET_SURFACING_M} m)")  # fmt: skip
+    print(f"  surfacing check median {_metres(surfacing)} (target <= {TARGET_SURFACING_M} m), "
+          f"surfacings checked: {check.get('checked', 0)}")  # fmt: skip
     for row in check.get("checks", ()):
         track, fix = _metres(row["sigma_m"]), _metres(row["fix_sigma_m"])
         track_off = _off_truth(day, row["time_s"], row["north_m"], row["east_m"])

@@ -196,11 +196,10 @@ def main(argv: list[str] | None = None) -> int:
         line += f"; RMSE EKF {truth['rmse_filter_m']:.2f} m, RTS {truth['rmse_smoother_m']:.2f} m"
     check = summary.get("surfacing_check")
     if check is not None:
-        median = check["median_distance_m"]
-        line += (
-            f"; surfacing check median {'n/a' if median is None else f'{median:.2f} m'} over "
-            f"{check['checked']} surfacings"
+        median = (
+            "n/a" if check["median_distance_m"] is None else f"{check['median_distance_m']:.2f} m"
         )
+        line += f"; surfacing check median {median} (surfacings checked: {check['checked']})"
     print(f"{line}\nestimator configuration: {summary['config_source']}")
     print(f"wrote {Path(args.out)}/ and {Path(args.out) / SMOOTHED_BAG}/")
     return 0

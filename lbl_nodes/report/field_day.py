@@ -145,7 +145,7 @@ def _surfacing(check: dict[str, Any] | None) -> str:
     if not check:
         return "n/a (no glider GPS fixes)"
     return (
-        f"median {_metres(check['median_distance_m'])} over {check['checked']} surfacings "
+        f"median {_metres(check['median_distance_m'])}, surfacings checked: {check['checked']} "
         "(the glider's GPS fix against the post-dive track without it)"
     )
 
