@@ -143,14 +143,17 @@ def summary_text(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _attitude(args: argparse.Namespace, pings: Sequence[Ping]) -> Sequence[AttitudeSample]:
-    """The attitude CSV, or the glider's dive files on the pings' time line."""
+def _attitude(
+    args: argparse.Namespace, pings: Sequence[Ping]
+) -> tuple[Sequence[AttitudeSample], tuple[tuple[float, float], ...]]:
+    """The attitude CSV, or the glider's dive files on the pings' time line; and the dives'
+    flying spans (UTC s; none from a CSV): between them the glider is at the surface."""
     from lbl_estimator.glider_dives import coverage_problem, read_glider_files  # noqa: PLC0415
     from lbl_estimator.readers.csv_logs import read_attitude  # noqa: PLC0415 (as in _run)
 
     paths: list[Path] = args.attitude
     if len(paths) == 1 and paths[0].suffix.lower() == ".csv":
-        return read_attitude(paths[0])
+        return read_attitude(paths[0]), ()
     record = read_glider_files(
         paths,
         clock_offset_s=args.glider_clock_offset,
@@ -161,7 +164,7 @@ def _attitude(args: argparse.Namespace, pings: Sequence[Ping]) -> Sequence[Attit
         problem = coverage_problem(record, min(times), max(times))
         if problem is not None:
             raise LblError(f"--attitude {' '.join(str(p) for p in paths)}: {problem}")
-    return record.attitude
+    return record.attitude, tuple(record.flying_span_s(dive) for dive in record.dives)
 
 
 def _run(args: argparse.Namespace) -> None:
@@ -185,13 +188,15 @@ def _run(args: argparse.Namespace) -> None:
     )
     inputs += [config.sound_speed.ctd_path, config.sound_speed.svp_path]
     pings = read_pings(args.ranges)
-    attitude = _attitude(args, pings)
+    attitude, spans = _attitude(args, pings)
     truth = None if args.truth is None else read_truth(args.truth)
     fixes = () if args.fixes is None else read_position_fixes(args.fixes)
-    result = estimate(pings, attitude, config, truth, fixes)
+    result = estimate(pings, attitude, config, truth, fixes, dive_spans_s=spans)
     if fixes:
         assert result.config is not None
-        result.summary["surfacing_check"] = surfacing_summary(pings, attitude, fixes, result.config)
+        result.summary["surfacing_check"] = surfacing_summary(
+            pings, attitude, fixes, result.config, dive_spans_s=spans
+        )
     write_result(result, args.out, plot=args.plot, force=args.force, inputs=inputs)
     print(summary_text(result.summary))
     print(f"wrote {args.out}")

@@ -25,6 +25,7 @@ from mcap_ros2.reader import read_ros2_messages
 from lbl_estimator.config import load_config
 from lbl_estimator.glider_dives import read_glider_files
 from lbl_estimator.offline_cli import main as estimate_main
+from lbl_estimator.pipeline import estimate
 from lbl_estimator.readers.csv_logs import PING_COLUMNS
 from lbl_nodes.bagfiles.glider_files import (
     FLIGHT_FILES,
@@ -187,7 +188,15 @@ def test_estimate_takes_the_glider_files_as_attitude(
     out = tmp_path / "estimate"
     status = estimate_main(["--ranges", str(ranges), "--attitude", files, "--out", str(out)])
     assert status == 0, capsys.readouterr().err
-    assert (out / "smoothed.csv").exists()
+    smoothed = np.loadtxt(out / "smoothed.csv", delimiter=",", skiprows=1)[:, 1:3]
+    # the files' dives give the surface rule too: the glider does not fly between them
+    record = read_glider_files([files])
+    spans = tuple(record.flying_span_s(dive) for dive in record.dives)
+    pings = read_day(day_run["out"] / "bag").estimator_pings()
+    expected = estimate(pings, record.attitude, load_config(), dive_spans_s=spans)
+    np.testing.assert_allclose(smoothed, expected.smoothed.x[:, :2], rtol=0, atol=1e-3)
+    flying_on = estimate(pings, record.attitude, load_config()).smoothed.x[-1, :2]
+    assert np.hypot(*(smoothed[-1] - flying_on)) > 1.0  # at the day's end, at the surface
 
 
 def _bad_copy(source: Path, folder: Path, damage: str) -> Path:
