@@ -92,9 +92,7 @@ def test_a_stalled_teardown_ends_the_process_with_the_nodes_code_and_its_stacks(
     completed = _run_teardown("time.sleep(600)")
     assert completed.returncode == 3
     assert "returned" not in completed.stdout
-    assert "a-node: the middleware's teardown did not finish within 0.2 s" in (
-        completed.stderr
-    )
+    assert "a-node: the middleware's teardown did not finish within 0.2 s" in (completed.stderr)
     assert "(most recent call first)" in completed.stderr
 
 
