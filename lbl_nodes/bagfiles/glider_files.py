@@ -9,17 +9,27 @@ records, on the bag's GPS/UTC time line once ``--glider-clock-offset`` (how far 
 clock was ahead of UTC, s) is taken off; the compass is turned to true north with each dive's
 magnetic variation from its files, else ``--magnetic-variation``. Files whose samples do not
 overlap the pings stop the command with one line saying both spans.
+
+The files' surface GPS fixes (``$GPS1``/``$GPS2``/``$GPS``, ``.nc`` ``log_gps_*``) are placed in
+the day's local frame (the array origin the nodes used, :attr:`RecordedDay.origin_deg`) and
+:func:`estimate_day` gives them to the estimator as position measurements at the surfacings,
+each with its stated accuracy (DRMS from its HDOP, :mod:`lbl_estimator.glider_dives`; used
+unless the estimator configuration says ``position_fixes.use: false``), and adds the held-out
+surfacing check to the summary (``surfacing_check``, :func:`lbl_estimator.pipeline.
+surfacing_summary`).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from lbl_estimator.config import EstimatorConfig
 from lbl_estimator.errors import LblError
 from lbl_estimator.flight_parameters import (
     FlightParameters,
@@ -30,20 +40,29 @@ from lbl_estimator.flight_parameters import (
     write_flight_parameters_csv,
     write_turn_rate_table_csv,
 )
-from lbl_estimator.glider_dives import GliderRecord, coverage_problem, read_glider_files
-from lbl_estimator.pipeline import Track
-from lbl_estimator.types import AttitudeSample, StateIndex
+from lbl_estimator.glider_dives import (
+    GliderRecord,
+    coverage_problem,
+    fixes_north_east,
+    read_glider_files,
+)
+from lbl_estimator.pipeline import EstimateResult, Track, estimate, surfacing_summary
+from lbl_estimator.types import AttitudeSample, PositionFix, StateIndex
 from lbl_nodes.bagfiles.read import RecordedDay
 from lbl_nodes.bagfiles.typestore import lbl_typestore
 from lbl_nodes.bagfiles.write import header, serialize, time_ns
+from lbl_nodes.devices.nmea import LocalTangentPlane
 
 __all__ = [
+    "FIX_MAX_DISTANCE_M",
     "FLIGHT_FILES",
     "HINT",
     "GliderFiles",
     "add_glider_arguments",
     "add_post_dive_arguments",
     "attitude_messages",
+    "estimate_day",
+    "surface_fixes",
     "track_flight",
     "write_flight_files",
 ]
@@ -51,6 +70,10 @@ __all__ = [
 #: The flight-parameter files ``lbl smooth --glider`` writes into DIR: one row per glider
 #: sample, one per dive, the turn-rate table by roll (descents and climbs apart).
 FLIGHT_FILES = ("flight_parameters.csv", "flight_by_dive.csv", "turn_rate_by_roll.csv")
+_LOG = logging.getLogger(__name__)
+#: A glider GPS fix farther than this from the array origin belongs to another place, m (a
+#: Seaglider covers about 20 km a day; an LBL array tracks it within a few km).
+FIX_MAX_DISTANCE_M = 50_000.0
 #: What to do when a bag has no attitude (a real day's bag never has).
 HINT = "--glider PATH... (their .eng + .log or .nc files, or the folder of them)"
 
@@ -142,6 +165,61 @@ class GliderFiles:
         times = [p.ping.time_s for p in day.pings]
         record = self.read(min(times, default=None), max(times, default=None))
         return dataclasses.replace(day, attitude=record.attitude), record
+
+
+def surface_fixes(record: GliderRecord, day: RecordedDay) -> tuple[PositionFix, ...]:
+    """The glider's surface GPS fixes in the day's local frame (north/east m from the array
+    origin the nodes used; variance DRMS²/2 per axis, :func:`~lbl_estimator.glider_dives.
+    fixes_north_east`).
+
+    Fixes farther than :data:`FIX_MAX_DISTANCE_M` from the array are left out, with a warning.
+
+    Raises:
+        LblError: fixes, but no node position in the bags to place them by.
+    """
+    if not record.fixes:
+        return ()
+    if day.origin_deg is None:
+        raise LblError(
+            "the bags hold no node GPS position, so the glider's GPS fixes cannot be placed "
+            "in the array's frame"
+        )
+    fixes = fixes_north_east(record.fixes, LocalTangentPlane(*day.origin_deg).to_north_east)
+    distance_m = [math.hypot(fix.north_m, fix.east_m) for fix in fixes]
+    near = tuple(fix for fix, d in zip(fixes, distance_m, strict=True) if d <= FIX_MAX_DISTANCE_M)
+    if len(near) < len(fixes):
+        _LOG.warning(
+            "%d of the glider's %d GPS fixes lie more than %.0f km from the array (up to "
+            "%.0f km): left out (another place's files?)",
+            len(fixes) - len(near),
+            len(fixes),
+            FIX_MAX_DISTANCE_M / 1e3,
+            max(distance_m) / 1e3,
+        )
+    return near
+
+
+def estimate_day(
+    day: RecordedDay, config: EstimatorConfig, record: GliderRecord | None = None
+) -> EstimateResult:
+    """:func:`~lbl_estimator.pipeline.estimate` of a recorded day (its attitude already the
+    files', :meth:`GliderFiles.attach`); with the glider's files their surface fixes as
+    position measurements, the glider not flying between its dives (its dives' spans:
+    :func:`~lbl_estimator.pipeline.estimate`), and ``summary["surfacing_check"]`` (module
+    docstring).
+
+    Raises:
+        EstimationError: nothing starts the filter. LblError: as :func:`surface_fixes`.
+    """
+    fixes = () if record is None else surface_fixes(record, day)
+    spans = () if record is None else tuple(record.flying_span_s(dive) for dive in record.dives)
+    pings = day.estimator_pings()
+    result = estimate(pings, day.attitude, config, day.truth, fixes, dive_spans_s=spans)
+    if fixes:
+        assert result.config is not None
+        check = surfacing_summary(pings, day.attitude, fixes, result.config, dive_spans_s=spans)
+        result = dataclasses.replace(result, summary={**result.summary, "surfacing_check": check})
+    return result
 
 
 def attitude_messages(samples: Iterable[AttitudeSample]) -> list[tuple[int, bytes]]:
