@@ -308,13 +308,10 @@ def run_node(
     from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 (ROS only in a node)
     from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415 (ROS only in a node)
 
-    args, ros_args = _split_args(prog, argv)
-    try:
-        config = load_node_config(cls, args.config)
-    except LblError as err:
-        print(f"{prog}: {one_line(str(err))}", file=sys.stderr)
+    started = _start_process(prog, cls, argv)
+    if started is None:
         return 2
-    _stacks_on_sigusr1()
+    config, ros_args = started
     stop = threading.Event()
     rclpy.init(args=[prog, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -379,6 +376,21 @@ def bounded_teardown(
     finished.set()
 
 
+def _start_process(
+    prog: str, cls: type[C], argv: Sequence[str] | None
+) -> tuple[C, list[str]] | None:
+    """The process's configuration (``--config``) and ROS arguments, with its stacks on
+    SIGUSR1; None (after one line on stderr) when the configuration is unusable."""
+    args, ros_args = _split_args(prog, argv)
+    try:
+        config = load_node_config(cls, args.config)
+    except LblError as err:
+        print(f"{prog}: {one_line(str(err))}", file=sys.stderr)
+        return None
+    _stacks_on_sigusr1()
+    return config, ros_args
+
+
 def _stacks_on_sigusr1() -> None:
     """SIGUSR1 writes every thread's stack to stderr and the process goes on: the launcher sends
     it to a node that does not stop in time, before SIGKILL, so its log says where it hung."""
@@ -404,13 +416,10 @@ def run_plain(prog: str, cls: type[C], body: Callable[[C], int], argv: Sequence[
     """Run ``body(config)`` inside an rclpy context (for the step master); SIGINT ends it."""
     import rclpy  # noqa: PLC0415 (ROS only in a node)
 
-    args, ros_args = _split_args(prog, argv)
-    try:
-        config = load_node_config(cls, args.config)
-    except LblError as err:
-        print(f"{prog}: {one_line(str(err))}", file=sys.stderr)
+    started = _start_process(prog, cls, argv)
+    if started is None:
         return 2
-    _stacks_on_sigusr1()
+    config, ros_args = started
     rclpy.init(args=[prog, *ros_args])
     try:
         return body(config)

@@ -5,18 +5,23 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 
 from lbl_estimator.types import StateIndex
+from lbl_nodes.params import RecorderConfig
 from lbl_nodes.runtime import (
     DEPTH_VARIANCE_M2,
     UNKNOWN_VARIANCE,
     enu_pose_covariance,
     enu_yaw_quaternion,
     ns_to_s,
+    run_node,
+    run_plain,
     s_to_ns,
     stamp_ns,
     stamp_of,
@@ -100,3 +105,21 @@ def test_a_teardown_in_time_returns_as_usual() -> None:
     completed = _run_teardown("None")
     assert completed.returncode == 0 and completed.stdout == "returned\n", completed.stderr
     assert completed.stderr == ""
+
+
+@pytest.mark.parametrize("runner", [run_node, run_plain])
+def test_an_unusable_node_configuration_is_one_line_and_exit_2_before_ros(
+    runner: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "recorder.yaml"
+    bad.write_text("split_minutes: soon\n", encoding="utf-8")
+    never = {"called": False}
+
+    def body(config: Any) -> Any:
+        never["called"] = True
+        return 0
+
+    assert runner("lbl-recorder-node", RecorderConfig, body, ["--config", str(bad)]) == 2
+    assert not never["called"]
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("lbl-recorder-node: ") and "split_minutes" in line
