@@ -31,21 +31,22 @@ test: lint
 test-fast: venv
 	$(BIN)/python -m pytest -q -m "not graph and not slow"
 
-# One simulated hour of the Port Susan day through the whole node graph (lbl field-day):
-# bags/demo/bag/ (MCAP), bags/demo/glider/ (the glider's dive files, written at its surfacing),
+# Three simulated hours (three dives) of the Port Susan day through the whole node graph
+# (lbl field-day): bags/demo/bag/ (MCAP), bags/demo/glider/ (the glider's dive files, written
+# at each surfacing),
 # bags/demo/report/report.html, bags/demo/summary.json; it prints the live estimate (ranges
 # only: the glider is silent under water) and the post-dive track (bag + glider files). Then
 # the day post-processed as a field team would: the three laptops' bags (ranges and
-# diagnostics only), merged, smoothed and reported with the glider's files.
+# diagnostics only), given together to lbl smooth and lbl report with the glider's files.
 DEMO := bags/demo
 FIELD_TEAM := bags/demo_field_team
+LAPTOP_BAGS := $(FIELD_TEAM)/laptops/laptop_1 $(FIELD_TEAM)/laptops/laptop_2 $(FIELD_TEAM)/laptops/laptop_3
 demo: venv
-	$(BIN)/lbl field-day --hours 1 --seed 0 --out $(DEMO) --force
+	$(BIN)/lbl field-day --hours 3 --seed 0 --out $(DEMO) --force
 	rm -rf $(FIELD_TEAM)
 	$(BIN)/python -m lbl_nodes.bagfiles.laptops $(DEMO)/bag --out $(FIELD_TEAM)/laptops
-	$(BIN)/lbl merge $(FIELD_TEAM)/laptops/laptop_1 $(FIELD_TEAM)/laptops/laptop_2 $(FIELD_TEAM)/laptops/laptop_3 --out $(FIELD_TEAM)/merged
-	$(BIN)/lbl smooth $(FIELD_TEAM)/merged --glider $(DEMO)/glider --config $(DEMO)/config/estimator_config.yaml --out $(FIELD_TEAM)/post_dive
-	$(BIN)/lbl report $(FIELD_TEAM)/merged --glider $(DEMO)/glider --config $(DEMO)/config/estimator_config.yaml --out $(FIELD_TEAM)/post_dive
+	$(BIN)/lbl smooth $(LAPTOP_BAGS) --glider $(DEMO)/glider --config $(DEMO)/config/estimator_config.yaml --out $(FIELD_TEAM)/post_dive
+	$(BIN)/lbl report $(LAPTOP_BAGS) --glider $(DEMO)/glider --config $(DEMO)/config/estimator_config.yaml --out $(FIELD_TEAM)/post_dive
 
 bench: venv
 	for script in bench/*.py; do $(BIN)/python $$script || exit 1; done
