@@ -45,13 +45,14 @@ from pathlib import Path
 
 import numpy as np
 
-from lbl_estimator.errors import FileFormatError, InputError
+from lbl_estimator.errors import InputError, ReadError
 from lbl_estimator.readers.seaglider import DiveRecord, load_dive, read_nc
 from lbl_estimator.types import AttitudeSample, PositionFix
 
 __all__ = [
     "GPS_HDOP_FLOOR",
     "GPS_UERE_M",
+    "SURFACE_EXTRAPOLATION_MAX_S",
     "TURN_RATE_MAX_GAP_S",
     "GliderRecord",
     "SurfaceFix",
@@ -69,6 +70,9 @@ GPS_UERE_M = 5.0
 GPS_HDOP_FLOOR = 0.8
 #: Longest interval between two samples that the turn rate is differenced over, s.
 TURN_RATE_MAX_GAP_S = 120.0
+#: Longest a dive's first or last sample is extended to the surface, s (sg561 logs every 30 s,
+#: its first sample 42.6 s into the dive).
+SURFACE_EXTRAPOLATION_MAX_S = 120.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +117,26 @@ class GliderRecord:
         """(first, last) sample time of one of the dives, UTC epoch s."""
         start = dive.start_s - self.clock_offset_s
         return start + float(dive.time_s[0]), start + float(dive.time_s[-1])
+
+    def flying_span_s(self, dive: DiveRecord) -> tuple[float, float]:
+        """(left the surface, reached it) of one of the dives, UTC epoch s: its first and last
+        samples extended to depth 0 at the vertical speed of its first two and last two
+        samples, by at most ``SURFACE_EXTRAPOLATION_MAX_S`` (a Seaglider's first sample comes
+        some seconds into the dive, its last shortly before it surfaces)."""
+        first_s, last_s = self.dive_span_s(dive)
+        t, z = dive.time_s, dive.depth_m
+        if t.size < 2:
+            return first_s, last_s
+
+        def to_surface_s(depth_m: float, dz_m: float, dt_s: float) -> float:
+            rate = dz_m / dt_s if dt_s > 0.0 else 0.0
+            if rate <= 0.0 or depth_m <= 0.0:
+                return 0.0
+            return min(depth_m / rate, SURFACE_EXTRAPOLATION_MAX_S)
+
+        before = to_surface_s(float(z[0]), float(z[1] - z[0]), float(t[1] - t[0]))
+        after = to_surface_s(float(z[-1]), float(z[-2] - z[-1]), float(t[-1] - t[-2]))
+        return first_s - before, last_s + after
 
     @property
     def span_s(self) -> tuple[float, float]:
@@ -211,10 +235,10 @@ def _dive_file_sets_in(folder: Path) -> list[tuple[Path, Path | None]]:
             sets.append((files[".nc"], None))
         elif ".eng" in files:
             if ".log" not in files:
-                raise FileFormatError(str(files[".eng"]), "file", f"no {stem}.log beside it")
+                raise ReadError(str(files[".eng"]), f"no {stem}.log beside it", place="file")
             sets.append((files[".eng"], files[".log"]))
     if not sets:
-        raise FileFormatError(str(folder), "folder", "no .eng + .log or .nc dive files in it")
+        raise ReadError(str(folder), "no .eng + .log or .nc dive files in it", place="folder")
     return sets
 
 
@@ -231,21 +255,21 @@ def dive_files(paths: Sequence[str | Path]) -> list[tuple[Path, Path | None]]:
         if path.is_dir():
             sets.extend(_dive_file_sets_in(path))
         elif not path.exists():
-            raise FileFormatError(str(path), "file", "no such file or folder")
+            raise ReadError(str(path), "no such file or folder", place="file")
         elif suffix == ".nc":
             sets.append((path, None))
         elif suffix == ".eng":
             log = logs.pop(path.with_suffix(""), path.with_suffix(".log"))
             if not log.is_file():
-                raise FileFormatError(str(path), "file", f"no {log.name} beside it")
+                raise ReadError(str(path), f"no {log.name} beside it", place="file")
             sets.append((path, log))
         elif suffix != ".log":
-            raise FileFormatError(str(path), "file", "not a Seaglider .eng, .log or .nc")
+            raise ReadError(str(path), "not a Seaglider .eng, .log or .nc", place="file")
     if logs:
         path = next(iter(logs.values()))
-        raise FileFormatError(str(path), "file", "a .log needs its .eng (the samples are there)")
+        raise ReadError(str(path), "a .log needs its .eng (the samples are there)", place="file")
     if not sets:
-        raise FileFormatError(", ".join(map(str, given))[:80], "file", "no dive files given")
+        raise ReadError(", ".join(map(str, given))[:80], "no dive files given", place="file")
     return sets
 
 
@@ -282,7 +306,7 @@ def read_glider_files(
     clock_offset_s: how far the glider's clock is ahead of UTC, s (subtracted from its sample
     times, not from GPS fix times). magnetic_variation_deg: used for a dive whose files carry
     no variation (deg, positive east). Raises the project's errors (InputError /
-    FileFormatError) naming the file and the problem."""
+    ReadError) naming the file and the problem."""
     if not (math.isfinite(clock_offset_s) and abs(clock_offset_s) <= 86_400.0 * 366):
         raise InputError("glider clock offset", 0, "clock_offset_s", f"{clock_offset_s!r}")
     dives = []

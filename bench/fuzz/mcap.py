@@ -43,6 +43,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2 import Writer as PlainWriter
 
 from bench.fuzz import Case, verdict
+from lbl_estimator.constants import DEFAULT_SIM_START_S
 from lbl_estimator.errors import LblError
 from lbl_nodes.bagfiles.read import DAY_TOPICS, read_day
 from lbl_nodes.bagfiles.recover import check_bag
@@ -52,9 +53,17 @@ from lbl_nodes.bagfiles.smooth import SMOOTHED_BAG, smooth_bag
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import BagWriter
 from lbl_nodes.params import RecorderConfig
-from lbl_nodes.topics import DEFAULT_SIM_START_S
 
-__all__ = ["FORMAT", "Record", "cases", "recorded_split", "records", "run", "seed_bags"]
+__all__ = [
+    "FORMAT",
+    "Record",
+    "cases",
+    "prepare",
+    "recorded_split",
+    "records",
+    "run",
+    "seed_bags",
+]
 
 FORMAT = "mcap"
 
@@ -334,6 +343,12 @@ _MUTATIONS: tuple[tuple[Mutation, int], ...] = (
     (_zero_tail, 1),
     (_bytes, 3),
 )
+
+
+def prepare() -> None:
+    """Build the seed bags (a real recorder node in a fresh process: seconds, a minute under
+    load) before the runner times any case."""
+    seed_bags()
 
 
 def cases(seed: int) -> Iterator[Case]:
