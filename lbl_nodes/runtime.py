@@ -19,7 +19,9 @@
   emulator opened), ``matched`` (``publishers``: how many the recorder hears), ``trace``
   (``what``: ``ping``, ``reply``, ``range``, ``pose``; ``node``; ``ping_ns``; ``wall_ns`` or
   null: when it happened, wall clock), ``fault`` (``kind``, ``edge``: ``begin`` or ``end``,
-  ``time_ns``: simulated time). The one parser is :mod:`lbl_nodes.harness.channel`.
+  ``time_ns``: simulated time), ``closed`` (``exit_code``: the node closed its files and ports
+  and will exit with it once the middleware is torn down; :func:`run_node` sends it). The one
+  parser is :mod:`lbl_nodes.harness.channel`.
 
 rclpy is imported inside the start-up functions only: the bag tools (``lbl smooth``, ``lbl
 report``) use this module's conversions and start without loading ROS.
@@ -54,10 +56,12 @@ __all__ = [
     "DEPTH_VARIANCE_M2",
     "NODE_MODULES",
     "NS_PER_S",
+    "TEARDOWN_STALLED_EXIT",
     "TEARDOWN_TIMEOUT_S",
     "UNKNOWN_VARIANCE",
     "Channel",
     "ChannelEvent",
+    "Closed",
     "FaultEdge",
     "Matched",
     "Pty",
@@ -200,7 +204,14 @@ class FaultEdge(NamedTuple):
     time_ns: int
 
 
-ChannelEvent = Ready | Pty | Matched | Trace | FaultEdge
+class Closed(NamedTuple):
+    """The node closed (its files, its ports); it exits with ``exit_code`` after the
+    middleware's teardown (which :func:`bounded_teardown` bounds)."""
+
+    exit_code: int
+
+
+ChannelEvent = Ready | Pty | Matched | Trace | FaultEdge | Closed
 #: Event name on the channel -> its record.
 CHANNEL_EVENTS: dict[str, type[ChannelEvent]] = {
     "ready": Ready,
@@ -208,6 +219,7 @@ CHANNEL_EVENTS: dict[str, type[ChannelEvent]] = {
     "matched": Matched,
     "trace": Trace,
     "fault": FaultEdge,
+    "closed": Closed,
 }
 _EVENT_NAMES = {record: name for name, record in CHANNEL_EVENTS.items()}
 
@@ -327,6 +339,7 @@ def run_node(
             executor.spin_once(timeout_sec=0.1)
         node.close(executor)
         code = int(getattr(node, "exit_code", 0))
+        channel().send(Closed(code))
     except LblError as err:
         print(f"{prog}: {one_line(str(err))}", file=sys.stderr)
     finally:
@@ -337,43 +350,33 @@ def run_node(
                 node.destroy_node()
             rclpy.try_shutdown()
 
-        bounded_teardown(prog, code, teardown)
+        bounded_teardown(teardown)
     return code
 
 
 #: Wall time the middleware's teardown (node and context) may take after the node closed, s.
 TEARDOWN_TIMEOUT_S = 5.0
+#: Exit status of a process whose middleware teardown did not finish in time (faulthandler's).
+TEARDOWN_STALLED_EXIT = 1
 
 
-def bounded_teardown(
-    prog: str, code: int, teardown: Callable[[], None], timeout_s: float = TEARDOWN_TIMEOUT_S
-) -> None:
+def bounded_teardown(teardown: Callable[[], None], timeout_s: float = TEARDOWN_TIMEOUT_S) -> None:
     """Run ``teardown``; if it has not returned within ``timeout_s``, write every thread's
-    stack to stderr and end the process with ``code`` at once.
+    stack to stderr (after faulthandler's ``Timeout`` line) and end the process (status
+    :data:`TEARDOWN_STALLED_EXIT`); a harness knows it by the :class:`Closed` event before.
 
     The node's own work is done and closed by then (its files, its ports); what is left is the
-    middleware's. A stalled teardown (seen: an emulator at 100 % CPU that did not stop within
-    20 s of SIGINT, after nodes of its domain had been killed) must not keep a field node, or
-    the processes waiting for it, from stopping.
+    middleware's. Seen: after nodes of its domain were killed (SIGKILL), an emulator's
+    ``destroy_node`` at 100 % CPU past the launcher's 20 s stop timeout, holding the GIL (Fast
+    DDS's shared-memory transport, which the LOCALHOST discovery range always adds, keeps a
+    killed process's ports). A Python thread cannot run then: the bound is faulthandler's own
+    thread, which needs no GIL.
     """
-    finished = threading.Event()
-
-    def watch() -> None:
-        if finished.wait(timeout_s):
-            return
-        print(
-            f"{prog}: the middleware's teardown did not finish within {timeout_s:g} s; "
-            "every thread's stack follows; exiting without it",
-            file=sys.stderr,
-            flush=True,
-        )
-        faulthandler.dump_traceback(all_threads=True)
-        sys.stdout.flush()
-        os._exit(code)
-
-    threading.Thread(target=watch, name="teardown-watchdog", daemon=True).start()
-    teardown()
-    finished.set()
+    faulthandler.dump_traceback_later(timeout_s, exit=True)
+    try:
+        teardown()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
 
 
 def _start_process(

@@ -68,7 +68,7 @@ from lbl_nodes.harness.faults import (
     load_faults,
 )
 from lbl_nodes.params import SimClockConfig, SteppedRangingConfig, config_to_mapping
-from lbl_nodes.runtime import NODE_MODULES, ChannelEvent, Matched, Pty, Ready
+from lbl_nodes.runtime import NODE_MODULES, ChannelEvent, Closed, Matched, Pty, Ready
 from sim.scenario import FieldDay
 
 __all__ = [
@@ -114,6 +114,15 @@ class ChildProcess:
     def pty(self) -> str | None:
         """The pty it opened (an emulator), or None before it said."""
         return next((e.path for e in self.events if isinstance(e, Pty)), None)
+
+    def closed_code(self) -> int | None:
+        """The exit status it said it closed with (:class:`Closed`), or None before it said."""
+        return next((e.exit_code for e in self.events if isinstance(e, Closed)), None)
+
+    def stalled_in_teardown(self) -> bool:
+        """It closed with status 0 and then ended otherwise: its middleware's teardown did not
+        finish (see :func:`lbl_nodes.runtime.bounded_teardown`), after its work was done."""
+        return self.closed_code() == 0 and self.returncode not in (0, None)
 
     def matched(self) -> int:
         """The publishers it last said it hears (the recorder; 0 before it said)."""
@@ -446,12 +455,14 @@ def launch_sim(
             if injector is not None:
                 injector.stop()
             graph.close()
+    stalled, failed = _stalled_and_failed(graph)
     exit_codes = {n: p.returncode for n, p in graph.processes.items()}
     summary = {
         "simulated_s": day.duration_s,
         "sim_wall_s": sim_wall_s,
         "total_wall_s": time.monotonic() - wall_start,
         "exit_codes": exit_codes,
+        "teardown_stalled": stalled,
         "cpu_s": {n: p.cpu_s() for n, p in graph.processes.items()},
         "ros_domain_id": env.get("ROS_DOMAIN_ID", "0"),
     }
@@ -459,16 +470,30 @@ def launch_sim(
     if injector is not None:
         recorder = process_specs(configs, out, schedule)["recorder"].config
         print(_fault_table(injector, out, recorder.split_minutes * 60.0))
-    failed = {
-        n: c
-        for n, c in exit_codes.items()
-        if c not in (0, None) and ".killed" not in n  # killed on purpose by the fault injector
-    }
     if failed:
         print(f"lbl launch sim: processes failed: {failed}", file=sys.stderr)
         status = status or 1
     print(json.dumps(summary, indent=2))
     return status
+
+
+def _stalled_and_failed(graph: ProcessGraph) -> tuple[list[str], dict[str, int]]:
+    """The processes that closed and then stalled in the middleware's teardown (each said in one
+    line; not failures: their work was done), and those that failed: a non-zero exit but these
+    and those the fault injector killed on purpose."""
+    stalled = [name for name, process in graph.processes.items() if process.stalled_in_teardown()]
+    for name in stalled:
+        print(
+            f"lbl launch sim: {name} closed, then the middleware's teardown did not finish (exit "
+            f"{graph.processes[name].returncode}); its threads' stacks are in logs/{name}.log",
+            file=sys.stderr,
+        )
+    failed = {
+        name: process.returncode
+        for name, process in graph.processes.items()
+        if process.returncode and ".killed" not in name and name not in stalled
+    }
+    return stalled, failed
 
 
 def _start_nodes(

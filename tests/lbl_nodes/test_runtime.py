@@ -16,6 +16,7 @@ from lbl_estimator.types import StateIndex
 from lbl_nodes.params import RecorderConfig
 from lbl_nodes.runtime import (
     DEPTH_VARIANCE_M2,
+    TEARDOWN_STALLED_EXIT,
     UNKNOWN_VARIANCE,
     enu_pose_covariance,
     enu_yaw_quaternion,
@@ -85,7 +86,7 @@ def _run_teardown(body: str) -> subprocess.CompletedProcess[str]:
     script = (
         "import sys, time\n"
         "from lbl_nodes.runtime import bounded_teardown\n"
-        f"bounded_teardown('a-node', 3, lambda: {body}, timeout_s=0.2)\n"
+        f"bounded_teardown(lambda: {body}, timeout_s=0.2)\n"
         "print('returned', flush=True)\n"
     )
     return subprocess.run(
@@ -93,12 +94,16 @@ def _run_teardown(body: str) -> subprocess.CompletedProcess[str]:
     )
 
 
-def test_a_stalled_teardown_ends_the_process_with_the_nodes_code_and_its_stacks() -> None:
+def test_a_stalled_teardown_ends_the_process_with_its_stacks() -> None:
+    """A teardown that holds the GIL (time.sleep releases it; a C loop would not) still ends:
+    the bound is faulthandler's thread."""
     completed = _run_teardown("time.sleep(600)")
-    assert completed.returncode == 3
+    assert completed.returncode == TEARDOWN_STALLED_EXIT
     assert "returned" not in completed.stdout
-    assert "a-node: the middleware's teardown did not finish within 0.2 s" in (completed.stderr)
-    assert "(most recent call first)" in completed.stderr
+    assert completed.stderr.startswith("Timeout (0:00:00.200000)!")
+    assert "(most recent call first)" in completed.stderr and "line 3 in <lambda>" in (
+        completed.stderr
+    )
 
 
 def test_a_teardown_in_time_returns_as_usual() -> None:

@@ -8,10 +8,12 @@ from pathlib import Path
 import pytest
 
 from lbl_nodes.harness.channel import ChannelError, ChannelPipe, parse_event, read_events
+from lbl_nodes.harness.launch import ChildProcess
 from lbl_nodes.runtime import (
     CHANNEL_EVENTS,
     CHANNEL_FD_ENV,
     Channel,
+    Closed,
     FaultEdge,
     Matched,
     Pty,
@@ -26,6 +28,7 @@ EVENTS = [
     Trace("ping", 2, 1_279_216_804_000_000_000),
     Trace("reply", 2, 1_279_216_804_000_000_000, 1_797_531_475_474_871_213),
     FaultEdge("unplug_deck_box", "begin", 1_279_216_890_000_000_000),
+    Closed(0),
 ]
 
 
@@ -78,3 +81,22 @@ def test_a_trace_without_wall_time_and_an_events_file(tmp_path: Path) -> None:
     path.write_text('{"event": "ready"}\n{"event": "pty"}\n', encoding="utf-8")
     with pytest.raises(ChannelError, match=r"deck_box_emulator_1\.events\.jsonl:2: "):
         read_events(path)
+
+
+@pytest.mark.parametrize(
+    ("events", "returncode", "stalled"),
+    [
+        ([Ready(), Closed(0)], 1, True),  # closed, then faulthandler ended the teardown
+        ([Ready(), Closed(0)], -9, True),  # closed, then SIGKILL at the stop timeout
+        ([Ready(), Closed(0)], 0, False),
+        ([Ready()], 1, False),  # never closed: a failure
+        ([Ready(), Closed(3)], 3, False),  # its own non-zero status: a failure
+    ],
+)
+def test_a_stalled_teardown_is_told_apart_from_a_failure(
+    events: list[object], returncode: int, stalled: bool, tmp_path: Path
+) -> None:
+    process = ChildProcess("deck_box_emulator_1", None, tmp_path / "log")  # type: ignore[arg-type]
+    process.events.extend(events)  # type: ignore[arg-type]
+    process.returncode = returncode
+    assert process.stalled_in_teardown() is stalled

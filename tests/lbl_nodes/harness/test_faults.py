@@ -10,7 +10,6 @@ it is checked from the emulators' logs and the salvaged bag
 from __future__ import annotations
 
 import json
-import math
 import os
 import subprocess
 import sys
@@ -20,7 +19,6 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from mcap_ros2.reader import read_ros2_messages
 
 from lbl_estimator.constants import DEFAULT_SIM_START_S
 from lbl_estimator.errors import ConfigError
@@ -46,6 +44,7 @@ from lbl_nodes.harness.launch import process_specs
 from lbl_nodes.nodes.simulated.faults import FaultKind, active_fault, parse_device_faults
 from lbl_nodes.params import CONFIG_DIR, config_to_mapping
 from sim.scenario import FieldDay
+from tests.lbl_nodes.harness.recorded import MAHALANOBIS_3SIGMA, decoded, pose_mahalanobis, stamp
 
 MINUTES = 9.5
 DAY = FieldDay(MINUTES * 60.0, seed=0, glider_offset_s=600.0, glider_live_attitude=True)
@@ -60,7 +59,6 @@ FAULTS = [
 ]
 RECOVERED_AFTER_S = DEFAULT_SIM_START_S + 8.0 * 60  # 30 s after the estimator's restart
 SPLIT_S = 60.0  # the fault run records one-minute splits
-MAHALANOBIS_3SIGMA = math.sqrt(11.829)  # 2-D, 99.73 %
 POSITION = NodePosition(48.15, -122.42, 0.0, 0.0)
 
 
@@ -223,38 +221,19 @@ def test_no_ping_outside_its_window_or_twice(run: dict[str, Any]) -> None:
     assert run["report"].double_pings == ()
 
 
-def _stamp(message: Any) -> float:
-    return message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
-
-
 @pytest.mark.graph
 def test_deck_box_outage_flagged_and_estimator_recovered(run: dict[str, Any]) -> None:
     out: Path = run["out"]
-    messages: dict[str, list[Any]] = {}
     intact = [
         p for p in sorted(out.glob("bag/split_*/*.mcap")) if (p.parent / "metadata.yaml").exists()
     ]
-    for path in intact + sorted(out.glob("recovered/*/*.mcap")):  # killed splits: recovered/
-        for record in read_ros2_messages(str(path)):
-            messages.setdefault(record.channel.topic, []).append(record.ros_msg)
+    messages = decoded(intact + sorted(out.glob("recovered/*/*.mcap")))  # killed: recovered/
     lost = [r for r in messages["/lbl/ranges"] if r.rejection_reason == "deck_box_lost"]
     assert lost and all(r.node_id == 2 and not r.valid for r in lost)
-    truth = sorted(messages["/sim/glider/truth"], key=_stamp)
-    t = np.array([_stamp(m) for m in truth])
-    north, east = np.array([m.north_m for m in truth]), np.array([m.east_m for m in truth])
-    distances = []
-    for pose in (p for p in messages["/lbl/pose"] if _stamp(p) > RECOVERED_AFTER_S):
-        time_s = _stamp(pose)
-        error = np.array(
-            [
-                pose.pose.pose.position.x - np.interp(time_s, t, east),
-                pose.pose.pose.position.y - np.interp(time_s, t, north),
-            ]
-        )
-        covariance = np.array(pose.pose.covariance).reshape(6, 6)[:2, :2]
-        distances.append(math.sqrt(error @ np.linalg.solve(covariance, error)))
+    recovered = [p for p in messages["/lbl/pose"] if stamp(p) > RECOVERED_AFTER_S]
+    distances = pose_mahalanobis(recovered, messages["/sim/glider/truth"])
     assert len(distances) > 10
-    assert np.mean(np.array(distances) <= MAHALANOBIS_3SIGMA) >= 0.95, sorted(distances)[-5:]
+    assert np.mean(distances <= MAHALANOBIS_3SIGMA) >= 0.95, sorted(distances)[-5:]
     assert (out / "estimator_state.json").is_file()
     log = (out / "logs/estimator.log").read_text()
     assert "continuing from the state saved" in log

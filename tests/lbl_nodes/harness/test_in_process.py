@@ -13,7 +13,7 @@ import json
 import logging
 import math
 import re
-from collections import Counter, defaultdict
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -29,11 +29,17 @@ from lbl_nodes.diagnostics import node_of, values_of
 from lbl_nodes.harness.day import IN_PROCESS
 from lbl_nodes.harness.in_process import _logging_to, run_field_day
 from sim.scenario import FieldDay
+from tests.lbl_nodes.harness.recorded import (
+    SLOT_S,
+    assert_pings_in_their_windows,
+    decoded,
+    pose_errors_m,
+    stamp,
+)
 
 pytestmark = pytest.mark.graph
 
 DURATION_S = 1200.0
-SLOT_S = 4.0
 #: 60 m dives (882 s down at 0.068 m/s, 60 s apogee, 882 s up), started 300 s into the dive:
 #: the glider is below 20 m from the first step to the last.
 SHORT_DIVES = {"dive_depth_m": 60.0, "glider_offset_s": 300.0}
@@ -46,16 +52,8 @@ def _day(seed: int, duration_s: float = DURATION_S) -> FieldDay:
     return FieldDay(duration_s, seed, **SHORT_DIVES, **LIVE_ATTITUDE)  # type: ignore[arg-type]
 
 
-def _stamp(message: Any) -> float:
-    return message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
-
-
 def _decoded(out: Path) -> dict[str, list[Any]]:
-    messages: dict[str, list[Any]] = defaultdict(list)
-    for path in sorted(out.glob("bag/split_*/*.mcap")):
-        for record in read_ros2_messages(str(path)):
-            messages[record.channel.topic].append(record.ros_msg)
-    return messages
+    return decoded(sorted(out.glob("bag/split_*/*.mcap")))
 
 
 def _raw(out: Path, topics: set[str]) -> list[tuple[str, int, bytes]]:
@@ -128,9 +126,9 @@ def test_recorded_counts_per_topic(day_run: dict[str, Any]) -> None:
     interrogations = messages["/sim/interrogations"]
     # Every window but the one at the first step (GPS time is confirmed by the second sentence).
     assert len(interrogations) == int(DURATION_S / SLOT_S)
-    closed = [i for i in interrogations if _stamp(i) + SLOT_S <= end_s]
-    assert sorted((r.node_id, _stamp(r)) for r in messages["/lbl/ranges"]) == sorted(
-        (i.node_id, _stamp(i)) for i in closed
+    closed = [i for i in interrogations if stamp(i) + SLOT_S <= end_s]
+    assert sorted((r.node_id, stamp(r)) for r in messages["/lbl/ranges"]) == sorted(
+        (i.node_id, stamp(i)) for i in closed
     )
     records = int(DURATION_S / IN_PROCESS.truth_interval_s) + 1
     assert len(messages["/sim/glider/truth"]) == records
@@ -162,35 +160,20 @@ def test_recorded_counts_per_topic(day_run: dict[str, Any]) -> None:
 
 
 def test_pings_in_their_windows(day_run: dict[str, Any]) -> None:
-    for topic in ("/lbl/ranges", "/sim/interrogations"):
-        windows: dict[int, set[int]] = defaultdict(set)
-        for message in day_run["messages"][topic]:
-            since_start = _stamp(message) - DEFAULT_SIM_START_S
-            window = round(since_start / SLOT_S)
-            assert abs(since_start - window * SLOT_S) <= 0.050, (topic, message)
-            assert window % 3 == message.node_id - 1, (topic, message)
-            windows[window].add(message.node_id)
-        assert all(len(nodes) == 1 for nodes in windows.values()), topic
+    assert_pings_in_their_windows(day_run["messages"], DEFAULT_SIM_START_S)
 
 
 def test_poses_finite_and_within_metres_of_the_truth(day_run: dict[str, Any]) -> None:
     messages = day_run["messages"]
-    truth = sorted(messages["/sim/glider/truth"], key=_stamp)
-    t = np.array([_stamp(m) for m in truth])
-    poses = sorted(messages["/lbl/pose"], key=_stamp)
+    truth = messages["/sim/glider/truth"]
+    poses = sorted(messages["/lbl/pose"], key=stamp)
     for pose in poses:
         position = pose.pose.pose.position
         values = [position.x, position.y, position.z, *pose.pose.covariance]
         assert all(math.isfinite(v) for v in values), pose
-    converged = [p for p in poses if _stamp(p) >= _stamp(poses[0]) + CONVERGED_AFTER_S]
+    converged = [p for p in poses if stamp(p) >= stamp(poses[0]) + CONVERGED_AFTER_S]
     assert len(converged) > 100
-    times = np.array([_stamp(p) for p in converged])
-    east_error = np.array([p.pose.pose.position.x for p in converged]) - np.interp(
-        times, t, [m.east_m for m in truth]
-    )
-    north_error = np.array([p.pose.pose.position.y for p in converged]) - np.interp(
-        times, t, [m.north_m for m in truth]
-    )
+    east_error, north_error = pose_errors_m(converged, truth).T
     rmse = math.sqrt(float(np.mean(east_error**2 + north_error**2)))
     assert rmse < 5.0
     smoother = day_run["summary"]["rmse_m"]["smoother"]

@@ -12,7 +12,6 @@ import csv
 import dataclasses
 import json
 import shutil
-from collections import defaultdict
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,6 @@ from typing import Any
 import h5py
 import numpy as np
 import pytest
-from mcap_ros2.reader import read_ros2_messages
 
 from lbl_estimator.config import load_config
 from lbl_estimator.glider_dives import read_glider_files
@@ -44,6 +42,7 @@ from lbl_nodes.report.html import build_report, observed, smoother_errors
 from lbl_nodes.report.html import main as report_main
 from sim.glider import GliderParams
 from sim.scenario import FieldDay
+from tests.lbl_nodes.harness.recorded import decoded, pose_errors_m, stamp, truth_at
 
 pytestmark = pytest.mark.graph
 
@@ -52,18 +51,11 @@ DAY = FieldDay(1500.0, seed=2, dive_depth_m=40.0, surface_s=300.0)
 DEEP_M = 20.0
 
 
-def _stamp(message: Any) -> float:
-    return message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
-
-
 @pytest.fixture(scope="module")
 def day_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("silent") / "day"
     summary = run_field_day(DAY, out, report=False)
-    messages: dict[str, list[Any]] = defaultdict(list)
-    for path in sorted(out.glob("bag/split_*/*.mcap")):
-        for record in read_ros2_messages(str(path)):
-            messages[record.channel.topic].append(record.ros_msg)
+    messages = decoded(sorted(out.glob("bag/split_*/*.mcap")))
     return {"out": out, "summary": summary, "messages": messages}
 
 
@@ -97,7 +89,7 @@ def test_the_dive_files_are_written_at_the_surfacing_on_the_days_date(
         if status.name.startswith("glider")
     ]
     written_at = [
-        _stamp(array)
+        stamp(array)
         for array in day_run["messages"]["/diagnostics"]
         for status in array.status
         if status.name.startswith("glider")
@@ -112,8 +104,8 @@ def test_the_files_dive_ends_where_the_glider_surfaced(day_run: dict[str, Any]) 
     climb rate it is within 10 s of the true surfacing (where the glider stops flying)."""
     record = read_glider_files([day_run["out"] / "glider"])
     (dive,) = record.dives
-    truth = sorted(day_run["messages"]["/sim/glider/truth"], key=_stamp)
-    under = [_stamp(m) for m in truth if m.depth_m > 0.0]
+    truth = sorted(day_run["messages"]["/sim/glider/truth"], key=stamp)
+    under = [stamp(m) for m in truth if m.depth_m > 0.0]
     last_sample_s = record.dive_span_s(dive)[1]
     surfaced_s = record.flying_span_s(dive)[1]
     assert last_sample_s < surfaced_s == pytest.approx(max(under), abs=10.0)
@@ -121,19 +113,13 @@ def test_the_files_dive_ends_where_the_glider_surfaced(day_run: dict[str, Any]) 
 
 def test_the_live_estimator_tracks_from_ranges_alone(day_run: dict[str, Any]) -> None:
     messages = day_run["messages"]
-    truth = sorted(messages["/sim/glider/truth"], key=_stamp)
-    t = np.array([_stamp(m) for m in truth])
-    poses = sorted(messages["/lbl/pose"], key=_stamp)
+    truth = messages["/sim/glider/truth"]
+    poses = sorted(messages["/lbl/pose"], key=stamp)
     assert len(poses) > 50
-    errors = []
     for pose in poses:
-        when = _stamp(pose)
-        if np.interp(when, t, [m.depth_m for m in truth]) > DEEP_M:
-            north = np.interp(when, t, [m.north_m for m in truth])
-            east = np.interp(when, t, [m.east_m for m in truth])
-            position = pose.pose.pose.position
-            errors.append(np.hypot(position.y - north, position.x - east))
-            assert np.isfinite(position.z)
+        assert np.isfinite(pose.pose.pose.position.z)
+    deep = truth_at(truth, np.array([stamp(p) for p in poses]), "depth_m") > DEEP_M
+    errors = np.hypot(*pose_errors_m(poses, truth)[deep].T)
     assert len(errors) > 50
     rmse = float(np.sqrt(np.mean(np.square(errors))))
     assert rmse < 10.0, rmse
