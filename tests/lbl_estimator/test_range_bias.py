@@ -46,6 +46,7 @@ def _biased_pings(seed: int) -> tuple[list, list, float]:
     return pings, list(run.attitude), float(np.sqrt(np.mean(np.square(biases))))
 
 
+@pytest.mark.slow  # an EM over a 2 h record: 30 s
 def test_the_estimated_bias_matches_the_simulated_one() -> None:
     """EM recovers the bias's spread to 25 % of what the record realised (0.77 m for the
     1 m process over 2 h: about 24 correlation times) and its correlation time within a
