@@ -109,10 +109,13 @@ def _euler_ratios(days: dict[float, dict[str, Any]]) -> None:
 
 
 def _smooth(bag: Path, out: Path) -> None:
+    """``lbl smooth`` of the day's bag with the glider's files, as a field team runs it (the
+    simulated glider is silent under water: its attitude is only in its files)."""
+    glider = bag.parent / "glider"
     started = time.perf_counter()
-    status = smooth_main([str(bag), "--out", str(out), "--force"])
+    status = smooth_main([str(bag), "--glider", str(glider), "--out", str(out), "--force"])
     wall_s = time.perf_counter() - started
-    verdict = "meets" if wall_s <= TARGET_SMOOTH_S else "MISSES"
+    verdict = "meets" if wall_s <= TARGET_SMOOTH_S and status == 0 else "MISSES"
     print(f"lbl smooth on {bag}: {wall_s:.2f} s (status {status}; {verdict} {TARGET_SMOOTH_S} s)")
 
 
