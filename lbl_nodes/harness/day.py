@@ -35,6 +35,7 @@ from sim.scenario import FieldDay
 
 __all__ = [
     "GLIDER_FILES_DIR",
+    "GLIDER_RUN_ON_S",
     "IN_PROCESS",
     "NODE_IDS",
     "DayConfigs",
@@ -46,6 +47,10 @@ __all__ = [
     "node_configs",
     "write_day_files",
 ]
+
+#: The simulated glider's trajectory runs this much past the end of the day, s: the replies to
+#: the day's last pings come after it. A flown record must cover it too.
+GLIDER_RUN_ON_S = 60.0
 
 #: Where the simulated glider writes its dive files in a run's OUT folder.
 GLIDER_FILES_DIR = "glider"
@@ -232,7 +237,7 @@ def node_configs(day: FieldDay, settings: RunSettings, out: Path) -> DayConfigs:
             trajectory="seaglider" if day.glider_files else "profile",
             glider_files=day.glider_files,
             trajectory_offset_s=day.glider_offset_s,
-            duration_s=day.duration_s + 60.0,
+            duration_s=day.duration_s + GLIDER_RUN_ON_S,
             speed_mps=day.speed_mps,
             dive_depth_m=day.dive_depth_m,
             surface_s=day.surface_s,
@@ -295,7 +300,7 @@ def field_day_from_args(
         first, last = flown[0], flown[-1]
         offset = math.ceil(float(first.time_s[0]))
         end = last.start_s - first.start_s + float(last.time_s[-1])
-        available = math.floor(end) - offset
+        available = math.floor(end) - offset - GLIDER_RUN_ON_S
         duration = available if hours is None else hours * 3600.0
         if duration > available:
             dives_text = f"{len(flown)} dive{'s' if len(flown) > 1 else ''}"

@@ -9,7 +9,13 @@ from pathlib import Path
 import pytest
 
 from lbl_nodes.cli import field_day, launch
-from lbl_nodes.harness.day import duration_text, field_day_from_args
+from lbl_nodes.harness.day import (
+    duration_text,
+    field_day_from_args,
+    multi_process_settings,
+    node_configs,
+)
+from lbl_nodes.nodes.simulated.glider import build_trajectory
 
 
 def test_several_dives_make_one_day_as_long_as_their_record(seaglider_dir: Path) -> None:
@@ -22,6 +28,17 @@ def test_several_dives_make_one_day_as_long_as_their_record(seaglider_dir: Path)
     assert two.duration_s > 2 * one.duration_s  # dive 3, and the surface time between
 
 
+@pytest.mark.parametrize("name", ["p5610003.eng", "p5610004.eng", "p2360003.nc"])
+def test_a_whole_record_flies_without_hours(name: str, seaglider_dir: Path, tmp_path: Path) -> None:
+    """The day of a whole record leaves the glider the trajectory it runs on past the day's
+    end (before, it ended there and the glider's configuration was refused)."""
+    day = field_day_from_args(None, 1, [str(seaglider_dir / name)], seed=0)
+    glider = node_configs(day, multi_process_settings(day), tmp_path).glider
+    trajectory = build_trajectory(glider)
+    assert trajectory.time_s[-1] - 1.0 < day.glider_offset_s + glider.duration_s
+    assert glider.duration_s > day.duration_s
+
+
 def test_a_basestation_nc_is_read_as_nc(seaglider_dir: Path) -> None:
     day = field_day_from_args(None, 1, [str(seaglider_dir / "p2360003.nc")], seed=0)
     assert day.duration_s > 3600.0  # sg236 dive 3: more than an hour of flight
@@ -31,7 +48,7 @@ def test_a_basestation_nc_is_read_as_nc(seaglider_dir: Path) -> None:
     ("argv", "expected"),
     [
         (["--glider-log", "missing.eng"], "missing.eng, file: no such file or folder"),
-        (["--hours", "9", "--glider-log", "{dir}/p5610002.eng"], "(1 dive, 26 min 30 s)"),
+        (["--hours", "9", "--glider-log", "{dir}/p5610002.eng"], "(1 dive, 25 min 30 s)"),
     ],
     ids=["missing-file", "hours-beyond-the-record"],
 )
