@@ -29,6 +29,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from lbl_estimator.config import EstimatorConfig
 from lbl_estimator.errors import LblError
 from lbl_estimator.flight_parameters import (
@@ -251,11 +253,13 @@ def attitude_messages(samples: Iterable[AttitudeSample]) -> list[tuple[int, byte
 def track_flight(record: GliderRecord, track: Track) -> FlightParameters:
     """The flight parameters of the glider's samples along a smoothed track (its velocity
     through the water: over ground minus its current estimate; :mod:`lbl_estimator.
-    flight_parameters`)."""
-    x = track.x
+    flight_parameters`). An epoch the track holds twice (a restart, or a surfacing, at the time
+    of an estimate) counts once, with its later row."""
+    later = np.append(np.diff(track.time_s) != 0.0, True)
+    x = track.x[later]
     return flight_parameters(
         record,
-        track.time_s,
+        track.time_s[later],
         x[:, StateIndex.NORTH],
         x[:, StateIndex.EAST],
         current_north_mps=x[:, StateIndex.CURRENT_NORTH],

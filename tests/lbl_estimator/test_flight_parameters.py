@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lbl_estimator.errors import InputError
 from lbl_estimator.flight_model import steady_flight_from_buoyancy
 from lbl_estimator.flight_parameters import (
     flight_parameters,
@@ -18,7 +19,10 @@ from lbl_estimator.flight_parameters import (
     write_turn_rate_table_csv,
 )
 from lbl_estimator.glider_dives import GliderRecord
+from lbl_estimator.pipeline import Track
 from lbl_estimator.readers.seaglider import DiveRecord, FlightModelParams
+from lbl_estimator.types import StateIndex
+from lbl_nodes.bagfiles.glider_files import track_flight
 
 PARAMS = FlightModelParams(
     hd_a=0.0038360001, hd_b=0.010078, hd_c=9.8500004e-06, mass_kg=53.425, rho_kg_m3=1028.0
@@ -162,3 +166,22 @@ def test_csv_files_read_back(tmp_path: Path) -> None:
         read = list(csv.DictReader(handle))
     assert [row["phase"] for row in read] == [b.phase for b in table]
     assert [int(row["samples"]) for row in read] == [b.samples for b in table]
+
+
+def test_a_track_with_an_epoch_given_twice_counts_it_once() -> None:
+    """A smoothed track holds an epoch twice at a restart or a surfacing (seen on sg236 dive 3):
+    the track's flight counts it once, with its later row, as the same track without it."""
+    record, track_t, north, east, _ = _flown_dive()
+    n = track_t.size
+    x = np.zeros((n, StateIndex.CURRENT_EAST + 1))
+    x[:, StateIndex.NORTH], x[:, StateIndex.EAST] = north, east
+    x[:, StateIndex.CURRENT_NORTH], x[:, StateIndex.CURRENT_EAST] = CURRENT
+    twice = n // 2
+    doubled = np.insert(x, twice, x[twice] + 50.0, axis=0)  # an earlier row at the same time
+    time_doubled = np.insert(track_t, twice, track_t[twice])
+    with pytest.raises(InputError, match="not strictly increasing"):
+        flight_parameters(record, time_doubled, doubled[:, 0], doubled[:, 1])
+    empty = np.zeros((len(time_doubled), 0, 0))
+    once = track_flight(record, Track(time_doubled, doubled, empty))
+    plain = track_flight(record, Track(track_t, x, np.zeros((n, 0, 0))))
+    np.testing.assert_array_equal(once.track_speed_mps, plain.track_speed_mps)
