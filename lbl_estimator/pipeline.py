@@ -799,47 +799,40 @@ def surfacing_check(
         kept = [f for f in used if abs(f.time_s - target.time_s) > withhold_s]
         record = _record(ranges, attitude, kept, (target.time_s,), dive_spans_s)
         history = _run(record, config).supervisor.history()
-        sigma_fix = math.sqrt(target.variance_m2)
         rows = np.nonzero((history.kind == "epoch") & (history.time_s == target.time_s))[0]
         if len(history.time_s) == 0 or rows.size == 0:
-            results.append(
-                SurfacingCheck(
-                    target.time_s,
-                    target.north_m,
-                    target.east_m,
-                    sigma_fix,
-                    math.nan,
-                    math.nan,
-                    math.nan,
-                    math.nan,
-                    math.nan,
-                    False,
-                )
-            )
+            results.append(_against_track(target, np.full(2, math.nan), np.full((2, 2), math.nan)))
             continue
         k = int(rows[-1])
         smoothed = rts_smooth(history)
         observed = observed_epochs(history, config.health.unobserved_after_s, smoothed=True)
-        estimate_ne = smoothed.x[k, :2]
-        offset = np.array([target.north_m, target.east_m]) - estimate_ne
-        distance = float(np.hypot(*offset))
-        direction = offset / distance if distance > 0.0 else np.array([1.0, 0.0])
-        sigma = math.sqrt(float(direction @ smoothed.P[k, :2, :2] @ direction))
         results.append(
-            SurfacingCheck(
-                target.time_s,
-                target.north_m,
-                target.east_m,
-                sigma_fix,
-                float(estimate_ne[0]),
-                float(estimate_ne[1]),
-                distance,
-                sigma,
-                distance / math.sqrt(sigma**2 + target.variance_m2),
-                bool(observed[k]),
-            )
+            _against_track(target, smoothed.x[k, :2], smoothed.P[k, :2, :2], bool(observed[k]))
         )
     return tuple(results)
+
+
+def _against_track(
+    fix: PositionFix, track_ne_m: np.ndarray, covariance_m2: np.ndarray, observed: bool = False
+) -> SurfacingCheck:
+    """``fix`` against the track's (north, east) there, m, with its covariance, m² (NaN: no
+    track there, every figure NaN)."""
+    offset = np.array([fix.north_m, fix.east_m]) - track_ne_m
+    distance = float(np.hypot(*offset))
+    direction = offset / distance if distance > 0.0 else np.array([1.0, 0.0])
+    sigma = math.sqrt(float(direction @ covariance_m2 @ direction))
+    return SurfacingCheck(
+        fix.time_s,
+        fix.north_m,
+        fix.east_m,
+        math.sqrt(fix.variance_m2),
+        float(track_ne_m[0]),
+        float(track_ne_m[1]),
+        distance,
+        sigma,
+        distance / math.sqrt(sigma**2 + fix.variance_m2),
+        observed,
+    )
 
 
 #: Position fixes farther apart than this belong to different surfacings, s (a Seaglider's

@@ -91,6 +91,18 @@ def test_surfacing_check_holds_the_fix_out(run) -> None:
     assert 0.0 < check.normalised_distance < 4.0
 
 
+def test_a_fix_where_no_track_exists_is_checked_as_nan(run) -> None:
+    """A fix before the first ping (the filter has not started) has no track to compare: every
+    figure NaN, not observed, and the fix itself kept."""
+    early = PositionFix(float(run.pings[0].time_s) - 600.0, 10.0, -20.0, SIGMA_M**2)
+    (check,) = surfacing_check(run.pings, run.attitude, [early], config_from_mapping(FAST), [early])
+    assert (check.time_s, check.fix_north_m, check.fix_east_m) == (early.time_s, 10.0, -20.0)
+    assert check.fix_sigma_m == SIGMA_M
+    figures = (check.north_m, check.east_m, check.distance_m, check.sigma_m)
+    assert all(math.isnan(v) for v in (*figures, check.normalised_distance))
+    assert not check.observed
+
+
 def test_surfacings_split_at_gaps() -> None:
     fixes = [PositionFix(t, 0.0, 0.0, 1.0) for t in (0.0, 60.0, 120.0, 5000.0, 5100.0, 9e3)]
     groups = surfacings(fixes, gap_s=600.0)
