@@ -367,10 +367,10 @@ def bounded_teardown(teardown: Callable[[], None], timeout_s: float = TEARDOWN_T
 
     The node's own work is done and closed by then (its files, its ports); what is left is the
     middleware's. Seen: after nodes of its domain were killed (SIGKILL), an emulator's
-    ``destroy_node`` at 100 % CPU past the launcher's 20 s stop timeout, holding the GIL (Fast
-    DDS's shared-memory transport, which the LOCALHOST discovery range always adds, keeps a
-    killed process's ports). A Python thread cannot run then: the bound is faulthandler's own
-    thread, which needs no GIL.
+    ``destroy_node`` at 100 % CPU past the launcher's 20 s stop timeout, holding the GIL; the
+    likely cause is Fast DDS's shared-memory transport (which the LOCALHOST discovery range
+    always adds) and the ports a killed process leaves in /dev/shm. A Python thread cannot run
+    then: the bound is faulthandler's own thread, which needs no GIL.
     """
     faulthandler.dump_traceback_later(timeout_s, exit=True)
     try:
