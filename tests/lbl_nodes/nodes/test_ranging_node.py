@@ -16,13 +16,12 @@ from lbl_nodes.devices.gps_emulator import GpsEmulator
 from lbl_nodes.devices.pty import open_pty
 from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
 from lbl_nodes.nodes.ranging import RangingNode
-from lbl_nodes.params import RangingNodeConfig
 from lbl_nodes.topics import TOPICS
+from tests.lbl_nodes.nodes.field_rig import POSITION, lone_node_config
 
 pytestmark = pytest.mark.graph
 
 RTT_S = 0.5
-POSITION = (48.1501, -122.4210)
 
 
 @pytest.fixture
@@ -37,17 +36,7 @@ def test_field_mode_pings_on_gps_seconds_and_publishes_replies(ros: None) -> Non
     with DeckBoxEmulator(reply_source=lambda _t: RTT_S) as deck_box, open_pty() as gps_pty:
         deck_box.start()
         gps = GpsEmulator(gps_pty, lambda _t: POSITION).start()
-        config = RangingNodeConfig(
-            node_id=1,
-            slot_index=0,
-            slot_count=1,
-            slot_length_s=2.0,
-            deck_box_url=deck_box.slave_path,
-            gps_url=gps_pty.slave_path,
-            pre_ping_pause_s=0.0,
-            origin_latitude_deg=POSITION[0],
-            origin_longitude_deg=POSITION[1],
-        )
+        config = lone_node_config(deck_box.slave_path, gps_pty.slave_path, 2.0)
         node = RangingNode(config)
         listener = rclpy.create_node("listener")
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -89,17 +78,8 @@ def test_field_mode_holds_over_then_stops_when_gps_goes_quiet(ros: None) -> None
     with DeckBoxEmulator(reply_source=lambda _t: RTT_S) as deck_box, open_pty() as gps_pty:
         deck_box.start()
         gps = GpsEmulator(gps_pty, lambda _t: POSITION).start()
-        config = RangingNodeConfig(
-            node_id=2,
-            slot_index=0,
-            slot_count=1,
-            slot_length_s=2.0,
-            holdover_s=3.5,
-            deck_box_url=deck_box.slave_path,
-            gps_url=gps_pty.slave_path,
-            pre_ping_pause_s=0.0,
-            origin_latitude_deg=POSITION[0],
-            origin_longitude_deg=POSITION[1],
+        config = lone_node_config(
+            deck_box.slave_path, gps_pty.slave_path, 2.0, node_id=2, holdover_s=3.5
         )
         node = RangingNode(config)
         listener = rclpy.create_node("listener")

@@ -34,13 +34,12 @@ from lbl_nodes.devices.udb9000_dialect import (
 )
 from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
 from lbl_nodes.nodes.ranging import RangingNode
-from lbl_nodes.params import RangingNodeConfig
 from lbl_nodes.topics import TOPICS
+from tests.lbl_nodes.nodes.field_rig import POSITION, lone_node_config
 
 pytestmark = pytest.mark.graph
 
 RTT_S = 0.5
-POSITION = (48.1501, -122.4210)
 SLOT_S = 2.0
 PINGS = 4
 #: Index of the travel time among a detection line's fields (both dialects).
@@ -163,17 +162,8 @@ def test_the_node_keeps_its_windows_through_every_malformed_line(
         deck_box.start()
         sink = InjectingSink(gps_pty)
         gps = GpsEmulator(sink, lambda _t: POSITION).start()
-        config = RangingNodeConfig(
-            node_id=1,
-            slot_index=0,
-            slot_count=1,
-            slot_length_s=SLOT_S,
-            deck_box_dialect=dialect_name,
-            deck_box_url=deck_box.slave_path,
-            gps_url=gps_pty.slave_path,
-            pre_ping_pause_s=0.0,
-            origin_latitude_deg=POSITION[0],
-            origin_longitude_deg=POSITION[1],
+        config = lone_node_config(
+            deck_box.slave_path, gps_pty.slave_path, SLOT_S, deck_box_dialect=dialect_name
         )
         node = RangingNode(config)
         listener = rclpy.create_node("listener")
