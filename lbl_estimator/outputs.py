@@ -20,7 +20,6 @@ that is not finite is written ``null``) and, with ``plot``, the PNG figures of
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -66,25 +65,20 @@ FIX_COLUMNS = (
 )
 
 
-def _number(value: float | int) -> str:
-    """Shortest text that reads back as the same number (GPS epoch times need 13+ digits)."""
-    return repr(int(value)) if isinstance(value, int) else repr(float(value))
-
-
 def _write_csv(path: Path, columns: Sequence[str], rows: Iterable[Sequence[float | int]]) -> None:
-    with path.open("w", newline="", encoding="utf-8") as stream:
-        writer = csv.writer(stream, lineterminator="\n")
-        writer.writerow(columns)
-        writer.writerows([_number(value) for value in row] for row in rows)
+    """A header and one line per row of Python floats and ints, each written as its repr: the
+    shortest text that reads back as the same number (GPS epoch times need 13+ digits)."""
+    lines = [",".join(columns), *(",".join(map(repr, row)) for row in rows)]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8", newline="")
 
 
 def _fix_row(cycle_fix: CycleFix) -> tuple[float | int, ...]:
     fix = cycle_fix.fix
     covariance = fix.covariance
     return (
-        fix.time_s,
-        fix.north_m,
-        fix.east_m,
+        float(fix.time_s),
+        float(fix.north_m),
+        float(fix.east_m),
         float(covariance[0, 0]),
         float(covariance[1, 1]),
         float(covariance[0, 1]),

@@ -200,10 +200,8 @@ def track_rows(track: Track) -> tuple[TrackRow, ...]:
         P[:, e, e],
         P[:, n, e],
     )
-    return tuple(
-        TrackRow._make([*map(float, values), int(flag)])
-        for *values, flag in zip(*columns, observed, strict=True)
-    )
+    rows = zip(*(column.tolist() for column in columns), observed.tolist(), strict=True)
+    return tuple(TrackRow._make([*values, int(flag)]) for *values, flag in rows)
 
 
 def _observed_count(track: Track) -> int:

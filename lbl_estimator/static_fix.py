@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -105,10 +105,10 @@ def _as_vector(name: str, values: npt.ArrayLike, n: int, *, positive: bool) -> F
 
 def _solve_information(information: FloatArray, rhs: FloatArray, what: str) -> FloatArray:
     """Solve a symmetric information system, refusing a (numerically) singular geometry."""
-    if not (np.all(np.isfinite(information)) and np.all(np.isfinite(rhs))):
+    if not (np.isfinite(information).all() and np.isfinite(rhs).all()):
         raise EstimationError(f"non-finite normal equations: {what}")
     if information.shape == (2, 2):  # the planar fix: closed form, ~20x cheaper than LAPACK
-        (a, b), (_, c) = information
+        (a, b), (_, c) = information.tolist()
         half_trace, spread = (a + c) / 2.0, math.hypot((a - c) / 2.0, b)
         if half_trace - spread < _RCOND_LIMIT * (half_trace + spread):
             raise EstimationError(f"singular geometry: {what}")
@@ -119,13 +119,19 @@ def _solve_information(information: FloatArray, rhs: FloatArray, what: str) -> F
     return np.asarray(np.linalg.solve(information, rhs), dtype=float)
 
 
-def _range_jacobian(beacons: FloatArray, position: FloatArray) -> FloatArray:
-    """Rows (x − sᵢ)ᵀ / ‖x − sᵢ‖ (report eq. 3 for in-plane ranges; also 3-D)."""
+def _range_jacobian(beacons: FloatArray, position: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Rows (x − sᵢ)ᵀ / ‖x − sᵢ‖ (report eq. 3 for in-plane ranges; also 3-D), and the
+    distances ‖x − sᵢ‖ (m)."""
     offsets = position - beacons
-    distances = np.linalg.norm(offsets, axis=1)
-    if np.any(distances == 0.0):
+    distances = np.sqrt(np.add.reduce(offsets * offsets, axis=1))  # np.linalg.norm's sum
+    if (distances == 0.0).any():
         raise EstimationError("position coincides with a beacon: range direction undefined")
-    return np.asarray(offsets / distances[:, None], dtype=float)
+    return offsets / distances[:, None], distances
+
+
+def _norm(vector: FloatArray) -> float:
+    """‖v‖ of a 1-D vector (as np.linalg.norm computes it, without its overhead)."""
+    return math.sqrt(float(vector @ vector))
 
 
 def _range_covariance(
@@ -133,7 +139,7 @@ def _range_covariance(
 ) -> FloatArray:
     """(Hᵀ V⁻¹ H)⁻¹ for ranges to ``beacons`` (one row each, 2-D or 3-D) at ``position``, m²."""
     dims = beacons.shape[1]
-    H = _range_jacobian(beacons, np.asarray(position, dtype=float).reshape(dims))
+    H, _ = _range_jacobian(beacons, np.asarray(position, dtype=float).reshape(dims))
     information = H.T @ (H / variances_m2[:, None])
     return _solve_information(information, np.eye(dims), what)
 
@@ -201,14 +207,13 @@ def _gauss_newton(
 ) -> tuple[FloatArray, int]:
     position = start.copy()
     for iteration in range(1, max_iter + 1):
-        H = _range_jacobian(beacons, position)
-        predicted = np.linalg.norm(position - beacons, axis=1)
+        H, predicted = _range_jacobian(beacons, position)
         information = H.T @ (H * weights[:, None])
         step = _solve_information(
             information, H.T @ (weights * (ranges - predicted)), "ranges give no 2-D information"
         )
         position = position + step
-        if np.linalg.norm(step) <= rel_tol * max(float(np.linalg.norm(position)), length_scale):
+        if _norm(step) <= rel_tol * max(_norm(position), length_scale):
             return position, iteration
     raise EstimationError(f"Gauss–Newton did not converge in {max_iter} iterations")
 
@@ -277,7 +282,9 @@ def least_squares_fix(
                 max_iter=max_iter,
                 length_scale=length_scale,
             )
-            covariance = least_squares_covariance(beacons, position, variances)
+            covariance = _range_covariance(
+                beacons, position, variances, "ranges give no 2-D information"
+            )
         except EstimationError as err:
             failures.append(f"{label}: {err}")
             continue
@@ -534,6 +541,13 @@ class _RangeSet:
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Predicted ranges (n,), and their derivatives by position (n, 2) and by ground
         velocity (n, 2)."""
+        if not self.slant:  # one leg in the plane: the same numbers without the 3-D frame
+            planar = position + velocity * self.lag - self.beacon[:, 0, :2]
+            distance = np.sqrt(np.add.reduce(planar * planar, axis=1))
+            if (distance == 0.0).any():
+                raise EstimationError("position coincides with a beacon: range direction undefined")
+            direction = planar / distance[:, None]
+            return distance, direction, direction * self.lag
         legs = self.beacon.shape[1]
         vehicle = position[None, None, :] + velocity[None, None, :] * self.lag[:, :, None]
         delta = (
@@ -543,8 +557,6 @@ class _RangeSet:
             )
             - self.beacon
         )
-        if not self.slant:
-            delta[:, :, 2] = 0.0
         length = np.linalg.norm(delta, axis=2)
         if np.any(length == 0.0):
             raise EstimationError("position coincides with a beacon: range direction undefined")
@@ -569,13 +581,14 @@ class _RangeSet:
             return None
 
 
-def _starts(ranges: _RangeSet, initial_ne: npt.ArrayLike | None) -> list[FloatArray]:
-    starts = [] if initial_ne is None else [np.asarray(initial_ne, dtype=float).reshape(2)]
+def _starts(ranges: _RangeSet, initial_ne: npt.ArrayLike | None) -> Iterator[FloatArray]:
+    """The Gauss-Newton starts in turn, each computed only if the one before failed."""
+    if initial_ne is not None:
+        yield np.asarray(initial_ne, dtype=float).reshape(2)
     planar = ranges.planar_start()
     if planar is not None:
-        starts.append(planar)
-    starts.append(ranges.beacon[:, 0, :2].mean(axis=0))
-    return starts
+        yield planar
+    yield ranges.beacon[:, 0, :2].mean(axis=0)
 
 
 def motion_fix(
@@ -618,9 +631,7 @@ def motion_fix(
                     "ranges give no 2-D information",
                 )
                 position = position + step
-                if np.linalg.norm(step) <= rel_tol * max(
-                    float(np.linalg.norm(position)), length_scale
-                ):
+                if _norm(step) <= rel_tol * max(_norm(position), length_scale):
                     break
             else:
                 raise EstimationError(f"Gauss–Newton did not converge in {max_iter} iterations")
