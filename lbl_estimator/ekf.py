@@ -229,7 +229,7 @@ def _series_table() -> np.ndarray:
 
 
 _SERIES = _series_table()
-_SERIES_AT_ZERO = _SERIES[:, 0].copy()
+_SERIES_AT_ZERO: list[complex] = _SERIES[:, 0].tolist()
 _POWERS = np.arange(_SERIES_TERMS)
 
 
@@ -241,10 +241,13 @@ def _identity(d: int) -> np.ndarray:
     return eye
 
 
-def _series_values(theta: float) -> np.ndarray:
+def _series_values(theta: float) -> list[complex]:
+    """The ten series at θ (rad) as Python numbers: the scalar arithmetic of a step on them
+    costs a fraction of numpy scalars' (and gives the same IEEE results)."""
     if theta == 0.0:
         return _SERIES_AT_ZERO
-    return _SERIES @ np.power(1j * theta, _POWERS)
+    values: list[complex] = (_SERIES @ np.power(1j * theta, _POWERS)).tolist()
+    return values
 
 
 def _exact_step(
@@ -282,7 +285,7 @@ def _exact_step(
 
 
 def _discrete_process_noise(
-    h: float, c: complex, va: float, series: np.ndarray, w_psd: tuple[float, ...]
+    h: float, c: complex, va: float, series: list[complex], w_psd: tuple[float, ...]
 ) -> np.ndarray:
     """Qd = ∫_0^h Φ(h, s) W Φ(h, s)ᵀ ds in closed form (c = e^{iψ0}, Va in m/s; the state
     dimension is len(w_psd))."""
