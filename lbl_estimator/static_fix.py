@@ -51,6 +51,8 @@ FloatArray = npt.NDArray[np.float64]
 
 # Information matrices whose reciprocal condition number falls below this are singular.
 _RCOND_LIMIT = 1e-10
+#: Why a planar fix fails when its ranges do not fix both coordinates.
+_NO_2D_INFORMATION = "ranges give no 2-D information"
 
 
 class FixMethod(enum.Enum):
@@ -103,16 +105,22 @@ def _as_vector(name: str, values: npt.ArrayLike, n: int, *, positive: bool) -> F
     return array
 
 
+def _planar_determinant(a: float, b: float, c: float, what: str) -> float:
+    """The determinant of the 2×2 information matrix [[a, b], [b, c]], refusing a (numerically)
+    singular geometry."""
+    half_trace, spread = (a + c) / 2.0, math.hypot((a - c) / 2.0, b)
+    if half_trace - spread < _RCOND_LIMIT * (half_trace + spread):
+        raise EstimationError(f"singular geometry: {what}")
+    return a * c - b * b
+
+
 def _solve_information(information: FloatArray, rhs: FloatArray, what: str) -> FloatArray:
     """Solve a symmetric information system, refusing a (numerically) singular geometry."""
     if not (np.isfinite(information).all() and np.isfinite(rhs).all()):
         raise EstimationError(f"non-finite normal equations: {what}")
     if information.shape == (2, 2):  # the planar fix: closed form, ~20x cheaper than LAPACK
         (a, b), (_, c) = information.tolist()
-        half_trace, spread = (a + c) / 2.0, math.hypot((a - c) / 2.0, b)
-        if half_trace - spread < _RCOND_LIMIT * (half_trace + spread):
-            raise EstimationError(f"singular geometry: {what}")
-        det = a * c - b * b
+        det = _planar_determinant(a, b, c, what)
         return np.array([c * rhs[0] - b * rhs[1], a * rhs[1] - b * rhs[0]]) / det
     if 1.0 / np.linalg.cond(information) < _RCOND_LIMIT:
         raise EstimationError(f"singular geometry: {what}")
@@ -150,7 +158,7 @@ def least_squares_covariance(
     """Cθ = (Hᵀ V⁻¹ H)⁻¹ for in-plane ranges at a position, m² (report eqs. 3–4)."""
     beacons = _as_points("beacons_ne", beacons_ne, 2)
     variances = _as_vector("variances_m2", variances_m2, len(beacons), positive=True)
-    return _range_covariance(beacons, position_ne, variances, "ranges give no 2-D information")
+    return _range_covariance(beacons, position_ne, variances, _NO_2D_INFORMATION)
 
 
 def slant_fix_covariance(
@@ -195,6 +203,42 @@ def _closed_form_ne(beacons: FloatArray, ranges: FloatArray, weights: FloatArray
     return np.asarray(centroid + a[:2], dtype=float)
 
 
+class _PlanarSolution(NamedTuple):
+    """A planar Gauss-Newton fix: position (2,) m, iterations, covariance (2, 2) m² at the
+    solution, residuals (n,) m (measured minus predicted range)."""
+
+    position: FloatArray
+    iterations: int
+    covariance: FloatArray
+    residuals_m: FloatArray
+
+
+def _normal_equations(
+    terms: Sequence[tuple[float, float, float, float]], north: float, east: float
+) -> tuple[tuple[float, float, float], tuple[float, float], list[float]]:
+    """At (north, east), m, for ranges given as (beacon north, beacon east, range, weight): the
+    information HᵀV⁻¹H as (nn, ne, ee), the gradient HᵀV⁻¹r as (n, e) and the residuals r, m.
+    Scalar arithmetic: with a handful of beacons, numpy's cost per call would dominate."""
+    nn = ne = ee = gradient_n = gradient_e = 0.0
+    residuals = []
+    for beacon_n, beacon_e, measured, weight in terms:
+        dn, de = north - beacon_n, east - beacon_e
+        distance = math.sqrt(dn * dn + de * de)
+        if distance == 0.0:
+            raise EstimationError("position coincides with a beacon: range direction undefined")
+        un, ue = dn / distance, de / distance
+        residual = measured - distance
+        nn, ne, ee = nn + weight * un * un, ne + weight * un * ue, ee + weight * ue * ue
+        gradient_n, gradient_e = (
+            gradient_n + weight * un * residual,
+            gradient_e + weight * ue * residual,
+        )
+        residuals.append(residual)
+    if not all(map(math.isfinite, (nn, ne, ee, gradient_n, gradient_e))):
+        raise EstimationError(f"non-finite normal equations: {_NO_2D_INFORMATION}")
+    return (nn, ne, ee), (gradient_n, gradient_e), residuals
+
+
 def _gauss_newton(
     beacons: FloatArray,
     ranges: FloatArray,
@@ -204,17 +248,24 @@ def _gauss_newton(
     rel_tol: float,
     max_iter: int,
     length_scale: float,
-) -> tuple[FloatArray, int]:
-    position = start.copy()
+) -> _PlanarSolution:
+    """Gauss-Newton of a planar fix from ``start`` with the stopping rule of
+    :func:`least_squares_fix`, and its covariance (HᵀV⁻¹H)⁻¹ at the solution."""
+    terms = list(zip(*(column.tolist() for column in (*beacons.T, ranges, weights)), strict=True))
+    north, east = (float(v) for v in start)
     for iteration in range(1, max_iter + 1):
-        H, predicted = _range_jacobian(beacons, position)
-        information = H.T @ (H * weights[:, None])
-        step = _solve_information(
-            information, H.T @ (weights * (ranges - predicted)), "ranges give no 2-D information"
-        )
-        position = position + step
-        if _norm(step) <= rel_tol * max(_norm(position), length_scale):
-            return position, iteration
+        (nn, ne, ee), (gradient_n, gradient_e), _ = _normal_equations(terms, north, east)
+        det = _planar_determinant(nn, ne, ee, _NO_2D_INFORMATION)
+        step_n = (ee * gradient_n - ne * gradient_e) / det
+        step_e = (nn * gradient_e - ne * gradient_n) / det
+        north, east = north + step_n, east + step_e
+        if math.hypot(step_n, step_e) <= rel_tol * max(math.hypot(north, east), length_scale):
+            (nn, ne, ee), _, residuals = _normal_equations(terms, north, east)
+            det = _planar_determinant(nn, ne, ee, _NO_2D_INFORMATION)
+            covariance = np.array([[ee, -ne], [-ne, nn]]) / det
+            return _PlanarSolution(
+                np.array([north, east]), iteration, covariance, np.array(residuals)
+            )
     raise EstimationError(f"Gauss–Newton did not converge in {max_iter} iterations")
 
 
@@ -273,7 +324,7 @@ def least_squares_fix(
                 start = _closed_form_ne(beacons, ranges, weights)
             else:
                 start = first_start
-            position, iterations = _gauss_newton(
+            solution = _gauss_newton(
                 beacons,
                 ranges,
                 weights,
@@ -282,19 +333,16 @@ def least_squares_fix(
                 max_iter=max_iter,
                 length_scale=length_scale,
             )
-            covariance = _range_covariance(
-                beacons, position, variances, "ranges give no 2-D information"
-            )
         except EstimationError as err:
             failures.append(f"{label}: {err}")
             continue
         return StaticFix(
             time_s=time_s,
-            north_m=float(position[0]),
-            east_m=float(position[1]),
-            covariance=covariance,
-            iterations=iterations,
-            residuals_m=ranges - np.linalg.norm(position - beacons, axis=1),
+            north_m=float(solution.position[0]),
+            east_m=float(solution.position[1]),
+            covariance=solution.covariance,
+            iterations=solution.iterations,
+            residuals_m=solution.residuals_m,
             method=FixMethod.LEAST_SQUARES,
         )
     raise EstimationError("least-squares fix failed; " + "; ".join(failures))
@@ -591,6 +639,34 @@ def _starts(ranges: _RangeSet, initial_ne: npt.ArrayLike | None) -> Iterator[Flo
     yield ranges.beacon[:, 0, :2].mean(axis=0)
 
 
+def _slant_gauss_newton(
+    data: _RangeSet,
+    velocity: FloatArray,
+    weights: FloatArray,
+    start: FloatArray,
+    *,
+    rel_tol: float,
+    max_iter: int,
+    length_scale: float,
+) -> _PlanarSolution:
+    """Gauss-Newton of a motion fix from slant ranges with the stopping rule of
+    :func:`least_squares_fix`, and its covariance (HᵀV⁻¹H)⁻¹ at the solution."""
+    position = start.copy()
+    for iteration in range(1, max_iter + 1):
+        predicted, by_position, _ = data.predict(position, velocity)
+        information = by_position.T @ (by_position * weights[:, None])
+        step = _solve_information(
+            information, by_position.T @ (weights * (data.measured - predicted)), _NO_2D_INFORMATION
+        )
+        position = position + step
+        if _norm(step) <= rel_tol * max(_norm(position), length_scale):
+            predicted, by_position, _ = data.predict(position, velocity)
+            information = by_position.T @ (by_position * weights[:, None])
+            covariance = _solve_information(information, np.eye(2), _NO_2D_INFORMATION)
+            return _PlanarSolution(position, iteration, covariance, data.measured - predicted)
+    raise EstimationError(f"Gauss–Newton did not converge in {max_iter} iterations")
+
+
 def motion_fix(
     ranges: Sequence[RangeMeasurement],
     time_s: float,
@@ -620,34 +696,37 @@ def motion_fix(
     length_scale = max(float(np.sqrt(np.mean(np.sum((beacons - beacons.mean(0)) ** 2, 1)))), 1.0)
     failures = []
     for start in _starts(data, initial_ne):
-        position = start.copy()
         try:
-            for iteration in range(1, max_iter + 1):  # noqa: B007 (iteration is reported)
-                predicted, by_position, _ = data.predict(position, velocity)
-                information = by_position.T @ (by_position * weights[:, None])
-                step = _solve_information(
-                    information,
-                    by_position.T @ (weights * (data.measured - predicted)),
-                    "ranges give no 2-D information",
+            if data.slant:
+                solution = _slant_gauss_newton(
+                    data,
+                    velocity,
+                    weights,
+                    start,
+                    rel_tol=rel_tol,
+                    max_iter=max_iter,
+                    length_scale=length_scale,
                 )
-                position = position + step
-                if _norm(step) <= rel_tol * max(_norm(position), length_scale):
-                    break
-            else:
-                raise EstimationError(f"Gauss–Newton did not converge in {max_iter} iterations")
-            predicted, by_position, _ = data.predict(position, velocity)
-            information = by_position.T @ (by_position * weights[:, None])
-            covariance = _solve_information(information, np.eye(2), "no 2-D information")
+            else:  # each range from where the vehicle was then: the beacon moved back instead
+                solution = _gauss_newton(
+                    beacons - velocity * data.lag,
+                    data.measured,
+                    weights,
+                    start,
+                    rel_tol=rel_tol,
+                    max_iter=max_iter,
+                    length_scale=length_scale,
+                )
         except EstimationError as err:
             failures.append(str(err))
             continue
         return StaticFix(
             time_s=time_s,
-            north_m=float(position[0]),
-            east_m=float(position[1]),
-            covariance=covariance,
-            iterations=iteration,
-            residuals_m=data.measured - predicted,
+            north_m=float(solution.position[0]),
+            east_m=float(solution.position[1]),
+            covariance=solution.covariance,
+            iterations=solution.iterations,
+            residuals_m=solution.residuals_m,
             method=FixMethod.MOTION_LEAST_SQUARES,
         )
     raise EstimationError("motion fix failed; " + "; ".join(failures))
