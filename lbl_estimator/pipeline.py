@@ -279,10 +279,22 @@ def static_fixes(
     return tuple(fixes), inconsistent
 
 
+def _nearest_epoch(times_s: np.ndarray, time_s: float) -> int:
+    """Index of the epoch nearest ``time_s`` in the time-ordered ``times_s`` (s; not empty): of
+    equally near ones the first, as ``argmin(|times_s − time_s|)`` picks it."""
+    after = int(np.searchsorted(times_s, time_s))
+    if after == 0:
+        return 0
+    before = int(np.searchsorted(times_s, times_s[after - 1]))  # the first of equal times
+    if after == len(times_s) or time_s - times_s[before] <= times_s[after] - time_s:
+        return before
+    return after
+
+
 def _velocity_at(track: Track, time_s: float, within_s: float) -> tuple[float, float]:
     """Ground velocity of the track's epoch nearest ``time_s`` (m/s); 0 if none within
     ``within_s`` (s)."""
-    k = int(np.argmin(np.abs(track.time_s - time_s))) if len(track.time_s) else -1
+    k = _nearest_epoch(track.time_s, time_s) if len(track.time_s) else -1
     if k < 0 or abs(float(track.time_s[k]) - time_s) > within_s:
         return 0.0, 0.0
     return ground_velocity(track.x[k])
@@ -588,7 +600,7 @@ def _fixes_explained(
     excess = []
     for cycle in fixes:
         fix = cycle.fix
-        k = int(np.argmin(np.abs(smoothed.time_s - fix.time_s)))
+        k = _nearest_epoch(smoothed.time_s, fix.time_s)
         offset = smoothed.x[k, :2] - np.array([fix.north_m, fix.east_m])
         lag = fix.time_s - float(smoothed.time_s[k])
         offset += np.array(ground_velocity(smoothed.x[k])) * lag

@@ -89,7 +89,7 @@ def _as_points(name: str, points: npt.ArrayLike, dim: int) -> FloatArray:
     array = np.asarray(points, dtype=float)
     if array.ndim != 2 or array.shape[1] != dim:
         raise EstimationError(f"{name} must have shape (n, {dim}), got {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         raise EstimationError(f"{name} contains non-finite values")
     return array
 
@@ -98,9 +98,9 @@ def _as_vector(name: str, values: npt.ArrayLike, n: int, *, positive: bool) -> F
     array = np.asarray(values, dtype=float).reshape(-1)
     if array.shape != (n,):
         raise EstimationError(f"{name} must have {n} values, got {array.size}")
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         raise EstimationError(f"{name} contains non-finite values")
-    if np.any(array <= 0.0) if positive else np.any(array < 0.0):
+    if (array <= 0.0).any() if positive else (array < 0.0).any():
         raise EstimationError(f"{name} must be {'positive' if positive else 'non-negative'}")
     return array
 

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from lbl_estimator import pipeline
 from lbl_estimator.config import config_from_mapping, load_config, with_overrides
 from lbl_estimator.errors import EstimationError
 from lbl_estimator.pipeline import TRACK_COLUMNS, EstimateResult, estimate, position_error_m
@@ -186,3 +187,14 @@ def test_two_beacons_cannot_start_the_filter(run: Section5Run) -> None:
     pings = [p for p in run.pings if p.beacon_id != 3]
     with pytest.raises(EstimationError, match="no static fix"):
         estimate(pings, run.attitude, load_config())
+
+
+def test_nearest_epoch_is_argmin_of_the_distance():
+    """The nearest epoch by bisection is the one argmin(|t_k − t|) picks, the first of equally
+    near ones, also among repeated epoch times and at either end."""
+    rng = np.random.default_rng(3)
+    times = np.sort(np.repeat(rng.integers(0, 40, 60).astype(float), rng.integers(1, 4, 60)))
+    queries = np.concatenate([rng.uniform(-5.0, 45.0, 400), times, (times[:-1] + times[1:]) / 2])
+    for query in queries:
+        expected = int(np.argmin(np.abs(times - query)))
+        assert pipeline._nearest_epoch(times, float(query)) == expected, query
