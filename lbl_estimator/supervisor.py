@@ -1033,15 +1033,16 @@ class TrackSupervisor:
         self._next_fix_check_s = prior.time_s + health.fix_check_interval_s
         if not self._gates.fix_consistent(cycle.residual2, cycle.beacons):
             return False  # the cycle's ranges disagree with each other (an outlier): no verdict
-        lag_s = float(np.mean([prior.time_s - r.time_s for r in cycle_ranges]))
-        velocity_variance = float(np.trace(_ground_velocity_covariance(prior))) / 2.0
-        allowance_m2 = health.fix_slack_m**2 + velocity_variance * lag_s**2
-        combined = prior.P[:2, :2] + np.asarray(fix.covariance) + np.eye(2) * allowance_m2
-        offset = prior.x[:2] - np.array([fix.north_m, fix.east_m])
-        try:
-            distance2 = float(offset @ np.linalg.solve(combined, offset))
-        except np.linalg.LinAlgError:
+        lag_s = sum(prior.time_s - r.time_s for r in cycle_ranges) / len(cycle_ranges)
+        allowance_m2 = health.fix_slack_m**2 + _ground_velocity_variance(prior) * lag_s**2
+        (p_nn, p_ne), (_, p_ee) = prior.P[:2, :2].tolist()
+        (f_nn, f_ne), (_, f_ee) = np.asarray(fix.covariance).tolist()
+        nn, ne, ee = p_nn + f_nn + allowance_m2, p_ne + f_ne, p_ee + f_ee + allowance_m2
+        det = nn * ee - ne * ne
+        if det == 0.0:
             return False
+        d_north, d_east = float(prior.x[0]) - fix.north_m, float(prior.x[1]) - fix.east_m
+        distance2 = (ee * d_north**2 - 2.0 * ne * d_north * d_east + nn * d_east**2) / det
         if not (math.isfinite(distance2) and distance2 > self._gates.fix_distance2):
             self._watch.fix_agrees()
             return False
@@ -1058,12 +1059,15 @@ class TrackSupervisor:
         return True
 
 
-def _ground_velocity_covariance(state: ekf.FilterState) -> np.ndarray:
-    """2x2 covariance of the ground velocity Va (cos ψ, sin ψ) + (Vx, Vy) of a state."""
-    x, P = state.x, state.P
-    psi, va = float(x[ekf.HEADING]), float(x[ekf.SPEED])
-    jacobian = np.zeros((2, len(x)))
-    jacobian[0, ekf.HEADING], jacobian[1, ekf.HEADING] = -va * math.sin(psi), va * math.cos(psi)
-    jacobian[0, ekf.SPEED], jacobian[1, ekf.SPEED] = math.cos(psi), math.sin(psi)
-    jacobian[0, ekf.CURRENT_NORTH] = jacobian[1, ekf.CURRENT_EAST] = 1.0
-    return jacobian @ P @ jacobian.T
+def _ground_velocity_variance(state: ekf.FilterState) -> float:
+    """Mean variance per axis (half the trace of the 2x2 covariance) of the ground velocity
+    Va (cos ψ, sin ψ) + (Vx, Vy) of a state, m²/s²."""
+    P = state.P.tolist()
+    psi, va = float(state.x[ekf.HEADING]), float(state.x[ekf.SPEED])
+    cos_psi, sin_psi = math.cos(psi), math.sin(psi)
+    rows = (
+        ((ekf.HEADING, -va * sin_psi), (ekf.SPEED, cos_psi), (ekf.CURRENT_NORTH, 1.0)),
+        ((ekf.HEADING, va * cos_psi), (ekf.SPEED, sin_psi), (ekf.CURRENT_EAST, 1.0)),
+    )
+    variances = (sum(a * b * P[i][j] for i, a in row for j, b in row) for row in rows)
+    return sum(variances) / 2.0

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from lbl_estimator import supervisor
 from lbl_estimator.config import EstimatorConfig, config_from_mapping, load_config
 from lbl_estimator.ekf import FilterState
 from lbl_estimator.errors import ConfigError
@@ -434,3 +435,19 @@ def test_random_input_never_raises_and_the_state_stays_finite(events, started):
         assert status.nis_mean is None or math.isfinite(status.nis_mean)
     history = track.history()
     assert np.isfinite(history.x_post).all() and np.isfinite(history.P_post).all()
+
+
+def test_ground_velocity_variance_is_half_the_trace_of_its_covariance():
+    """The fix check's velocity allowance: half the trace of J P Jᵀ, J the Jacobian of
+    Va (cos ψ, sin ψ) + (Vx, Vy) by the state."""
+    rng = np.random.default_rng(5)
+    for psi in (0.3, 2.5, -1.2):
+        root = rng.normal(size=(6, 6))
+        x = np.array([10.0, -4.0, psi, 0.35, 0.1, -0.2])
+        state = FilterState(0.0, x, root @ root.T)
+        jacobian = np.zeros((2, 6))
+        jacobian[:, 2] = (-x[3] * math.sin(psi), x[3] * math.cos(psi))
+        jacobian[:, 3] = (math.cos(psi), math.sin(psi))
+        jacobian[0, 4] = jacobian[1, 5] = 1.0
+        expected = np.trace(jacobian @ state.P @ jacobian.T) / 2.0
+        assert supervisor._ground_velocity_variance(state) == pytest.approx(expected, rel=1e-12)
