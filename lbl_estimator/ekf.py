@@ -304,19 +304,19 @@ def _discrete_process_noise(
     cross_psi = 1j * va * w_psi * cz1
     cross_va = w_va * cz1
 
-    q = np.zeros((d, d))
-    q[NORTH, NORTH], q[EAST, EAST] = q_nn, q_ee
-    q[NORTH, EAST] = q[EAST, NORTH] = q_ne
-    q[NORTH, HEADING] = q[HEADING, NORTH] = cross_psi.real
-    q[EAST, HEADING] = q[HEADING, EAST] = cross_psi.imag
-    q[NORTH, SPEED] = q[SPEED, NORTH] = cross_va.real
-    q[EAST, SPEED] = q[SPEED, EAST] = cross_va.imag
-    q[NORTH, CURRENT_NORTH] = q[CURRENT_NORTH, NORTH] = 0.5 * w_vx * h2
-    q[EAST, CURRENT_EAST] = q[CURRENT_EAST, EAST] = 0.5 * w_vy * h2
-    q[HEADING, HEADING] = w_psi * h
-    q[SPEED, SPEED] = w_va * h
-    q[CURRENT_NORTH, CURRENT_NORTH] = w_vx * h
-    q[CURRENT_EAST, CURRENT_EAST] = w_vy * h
+    q = [[0.0] * d for _ in range(d)]  # filled as Python numbers: far cheaper than numpy's items
+    q[NORTH][NORTH], q[EAST][EAST] = q_nn, q_ee
+    q[NORTH][EAST] = q[EAST][NORTH] = q_ne
+    q[NORTH][HEADING] = q[HEADING][NORTH] = cross_psi.real
+    q[EAST][HEADING] = q[HEADING][EAST] = cross_psi.imag
+    q[NORTH][SPEED] = q[SPEED][NORTH] = cross_va.real
+    q[EAST][SPEED] = q[SPEED][EAST] = cross_va.imag
+    q[NORTH][CURRENT_NORTH] = q[CURRENT_NORTH][NORTH] = 0.5 * w_vx * h2
+    q[EAST][CURRENT_EAST] = q[CURRENT_EAST][EAST] = 0.5 * w_vy * h2
+    q[HEADING][HEADING] = w_psi * h
+    q[SPEED][SPEED] = w_va * h
+    q[CURRENT_NORTH][CURRENT_NORTH] = w_vx * h
+    q[CURRENT_EAST][CURRENT_EAST] = w_vy * h
 
     if d == 7:
         w_omega = w_psd[TURN_RATE]
@@ -327,19 +327,19 @@ def _discrete_process_noise(
         i_va_c = 1j * va * c
         cross_tau = w_omega * i_va_c * (h4 * series[_YT])
         cross_one = w_omega * i_va_c * (h3 * series[_Y1])
-        q[NORTH, NORTH] += 0.5 * (absq + sq.real)
-        q[EAST, EAST] += 0.5 * (absq - sq.real)
-        q[NORTH, EAST] += 0.5 * sq.imag
-        q[EAST, NORTH] = q[NORTH, EAST]
-        q[NORTH, HEADING] += cross_tau.real
-        q[EAST, HEADING] += cross_tau.imag
-        q[HEADING, NORTH], q[HEADING, EAST] = q[NORTH, HEADING], q[EAST, HEADING]
-        q[NORTH, TURN_RATE] = q[TURN_RATE, NORTH] = cross_one.real
-        q[EAST, TURN_RATE] = q[TURN_RATE, EAST] = cross_one.imag
-        q[HEADING, HEADING] += w_omega * h3 / 3.0
-        q[HEADING, TURN_RATE] = q[TURN_RATE, HEADING] = 0.5 * w_omega * h2
-        q[TURN_RATE, TURN_RATE] = w_omega * h
-    return q
+        q[NORTH][NORTH] += 0.5 * (absq + sq.real)
+        q[EAST][EAST] += 0.5 * (absq - sq.real)
+        q[NORTH][EAST] += 0.5 * sq.imag
+        q[EAST][NORTH] = q[NORTH][EAST]
+        q[NORTH][HEADING] += cross_tau.real
+        q[EAST][HEADING] += cross_tau.imag
+        q[HEADING][NORTH], q[HEADING][EAST] = q[NORTH][HEADING], q[EAST][HEADING]
+        q[NORTH][TURN_RATE] = q[TURN_RATE][NORTH] = cross_one.real
+        q[EAST][TURN_RATE] = q[TURN_RATE][EAST] = cross_one.imag
+        q[HEADING][HEADING] += w_omega * h3 / 3.0
+        q[HEADING][TURN_RATE] = q[TURN_RATE][HEADING] = 0.5 * w_omega * h2
+        q[TURN_RATE][TURN_RATE] = w_omega * h
+    return np.array(q)
 
 
 def _noise_psd(noise: NoiseConfig, core: int) -> tuple[float, ...]:
