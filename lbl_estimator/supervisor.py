@@ -541,36 +541,39 @@ class HealthWatch:
             return None
         return math.fsum(self._nis) / len(self._nis)
 
-    def indicators(self, state: ekf.FilterState) -> dict[DivergenceCause, float]:
-        """Each divergence indicator as a fraction of its limit (>= 1: diverged)."""
+    def indicators(self, state: ekf.FilterState) -> tuple[tuple[DivergenceCause, float], ...]:
+        """Each divergence indicator with its fraction of its limit (>= 1: diverged), in the
+        order of :class:`DivergenceCause` (pairs, not a dict: this runs at every epoch)."""
         nis_mean = self.nis_mean()
         limit = self._max_fix_disagreements
-        return {
-            DivergenceCause.POSITION_VARIANCE: ekf.position_variance_m2(state)
-            / self._max_position_variance_m2,
-            DivergenceCause.REJECTION_RUN: self.rejection_run / self._max_rejections,
-            DivergenceCause.NIS: 0.0 if nis_mean is None else nis_mean / self._nis_mean_limit,
-            DivergenceCause.FIX_DISAGREEMENT: 0.0
-            if limit is None
-            else self.fix_disagreements / limit,
-        }
+        return (
+            (
+                DivergenceCause.POSITION_VARIANCE,
+                ekf.position_variance_m2(state) / self._max_position_variance_m2,
+            ),
+            (DivergenceCause.REJECTION_RUN, self.rejection_run / self._max_rejections),
+            (DivergenceCause.NIS, 0.0 if nis_mean is None else nis_mean / self._nis_mean_limit),
+            (
+                DivergenceCause.FIX_DISAGREEMENT,
+                0.0 if limit is None else self.fix_disagreements / limit,
+            ),
+        )
 
     def divergence(self, state: ekf.FilterState) -> tuple[DivergenceCause, float] | None:
         """The indicator at or past its limit (the largest; the first of equals) with its
         fraction, or None."""
-        indicators = self.indicators(state)
-        cause = max(indicators, key=indicators.__getitem__)
-        if indicators[cause] < 1.0:
+        cause, fraction = max(self.indicators(state), key=lambda indicator: indicator[1])
+        if fraction < 1.0:
             return None
         self.divergences += 1
         self.last_divergence = cause
-        return cause, indicators[cause]
+        return cause, fraction
 
     def health(self, state: ekf.FilterState | None) -> FilterHealth:
         """The condition to report (see :class:`FilterHealth`)."""
         if state is None:
             return FilterHealth.DIVERGED if self.diverged else FilterHealth.UNINITIALISED
-        if max(self.indicators(state).values()) >= self._degraded_fraction:
+        if max(fraction for _, fraction in self.indicators(state)) >= self._degraded_fraction:
             return FilterHealth.DEGRADED
         if self.starts > 1 and self.ranges_since_start < self._nis_window:
             return FilterHealth.REINITIALISED
