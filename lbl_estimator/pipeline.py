@@ -456,9 +456,7 @@ def _with_range_variance(record: _Record, variance_m2: float | None) -> _Record:
             (
                 t,
                 kind,
-                dataclasses.replace(cast(RangeMeasurement, item), variance_m2=variance_m2)
-                if kind == 2
-                else item,
+                cast(RangeMeasurement, item).with_variance(variance_m2) if kind == 2 else item,
             )
             for t, kind, item in record.events
         ],
@@ -659,7 +657,7 @@ def estimate(
         noise_report = {"estimated": False, "failed": "nothing started the filter"}
     variance = config.noise.range_variance_m2
     if variance is not None:
-        ranges = [dataclasses.replace(m, variance_m2=variance) for m in ranges]
+        ranges = [m.with_variance(variance) for m in ranges]
     final = _run(_with_range_variance(record, variance), config)
     filt = final.supervisor
     history = filt.history()

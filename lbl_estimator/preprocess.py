@@ -281,7 +281,7 @@ class RangePreprocessor:
         )
         if isinstance(measurement, Rejection) or self.config.noise.range_variance_m2 is None:
             return measurement
-        return dataclasses.replace(measurement, variance_m2=self.config.noise.range_variance_m2)
+        return measurement.with_variance(self.config.noise.range_variance_m2)
 
     def _round_trip(
         self, ping: Ping, tat_s: float, attitude: _AttitudeSource

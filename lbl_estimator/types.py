@@ -5,6 +5,7 @@ Units: seconds, metres, radians; north/east/depth with depth positive down.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass
 
@@ -166,6 +167,13 @@ class RangeMeasurement:
     variance_m2: float
     slant_range_m: float
     round_trip: RoundTrip | None = None
+
+    def with_variance(self, variance_m2: float) -> RangeMeasurement:
+        """This range with variance ``variance_m2`` (m²): itself when it already has it (the
+        filter passes set the configured variance on every range, usually the one it has)."""
+        if self.variance_m2 == variance_m2:
+            return self
+        return dataclasses.replace(self, variance_m2=variance_m2)
 
 
 @dataclass(frozen=True, slots=True)
