@@ -45,6 +45,7 @@ __all__ = [
     "HistoryBuffer",
     "StateLayout",
     "UpdateResult",
+    "all_finite",
     "gate_threshold",
     "ground_velocity",
     "is_finite",
@@ -741,14 +742,15 @@ def _start_auxiliary(
         P[k + 1, k + 1] = initial.vertical_speed_std_mps**2
 
 
+def all_finite(a: np.ndarray) -> bool:
+    """No NaN or inf in ``a`` (one anywhere makes the sum non-finite; on a filter's small arrays
+    summing the Python list is several times cheaper than numpy's element-wise test or sum)."""
+    return math.isfinite(sum(a.ravel().tolist()))
+
+
 def is_finite(state: FilterState) -> bool:
-    """Mean and covariance finite, variances >= 0 (a NaN or inf anywhere makes a sum non-finite;
-    one reduction each is several times cheaper than an element-wise test)."""
-    return (
-        math.isfinite(float(state.x.sum()))
-        and math.isfinite(float(state.P.sum()))
-        and float(state.P.diagonal().min()) >= 0.0
-    )
+    """Mean and covariance finite (:func:`all_finite`), variances >= 0."""
+    return all_finite(state.x) and all_finite(state.P) and min(state.P.diagonal().tolist()) >= 0.0
 
 
 def position_variance_m2(state: FilterState) -> float:

@@ -913,7 +913,7 @@ class TrackSupervisor:
                 )
         except EstimationError as err:
             return self._reject_step(Rejection.NUMERICAL_FAILURE, str(err), stream)
-        if not (ekf.is_finite(prior) and np.isfinite(phi).all()):
+        if not (ekf.is_finite(prior) and ekf.all_finite(phi)):
             return self._reject_step(
                 Rejection.NUMERICAL_FAILURE,
                 f"prediction to {time_text(time_s)} is not finite",

@@ -232,6 +232,29 @@ def test_config_validation_names_the_key():
     assert ekf.gate_threshold(1.0) == math.inf
 
 
+@pytest.mark.parametrize(
+    ("where", "value", "finite"),
+    [
+        (None, 0.0, True),
+        ("x", math.nan, False),
+        ("x", -math.inf, False),
+        ("P_off_diagonal", math.inf, False),
+        ("P_off_diagonal", math.nan, False),
+        ("P_diagonal", -1e-3, False),
+    ],
+)
+def test_is_finite_refuses_nan_inf_and_negative_variance(where, value, finite):
+    x, P = np.arange(6.0), np.eye(6)
+    if where == "x":
+        x[3] = value
+    elif where == "P_off_diagonal":
+        P[1, 4] = value
+    elif where == "P_diagonal":
+        P[2, 2] = value
+    assert ekf.is_finite(FilterState(0.0, x, P)) is finite
+    assert ekf.all_finite(P) is (where != "P_off_diagonal")
+
+
 def test_predict_backwards_raises():
     state = _random_state(np.random.default_rng(5), 6)
     with pytest.raises(EstimationError):
