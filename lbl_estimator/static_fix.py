@@ -17,6 +17,7 @@ Frames: north/east (and depth, positive down) in metres.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -269,6 +270,20 @@ def _gauss_newton(
     raise EstimationError(f"Gauss–Newton did not converge in {max_iter} iterations")
 
 
+def _length_scale(beacons: FloatArray) -> float:
+    """L of the stopping rule of :func:`least_squares_fix`: the RMS distance (m) of the beacons
+    (n, 2) from their centroid, at least 1 m."""
+    return _length_scale_of(tuple(map(tuple, beacons.tolist())))
+
+
+@functools.lru_cache(maxsize=256)
+def _length_scale_of(beacons_ne: tuple[tuple[float, ...], ...]) -> float:
+    """:func:`_length_scale` of beacons given as numbers (cached: the cycles of a record keep
+    ranging the same beacons, and numpy's cost per call on a few points is most of it)."""
+    beacons = np.array(beacons_ne)
+    return max(float(np.sqrt(np.mean(np.sum((beacons - beacons.mean(axis=0)) ** 2, axis=1)))), 1.0)
+
+
 def least_squares_fix(
     beacons_ne: npt.ArrayLike,
     ranges_m: npt.ArrayLike,
@@ -310,7 +325,7 @@ def least_squares_fix(
     variances = _as_vector("variances_m2", variances_m2, len(beacons), positive=True)
     weights = 1.0 / variances
     centroid = beacons.mean(axis=0)
-    length_scale = max(float(np.sqrt(np.mean(np.sum((beacons - centroid) ** 2, axis=1)))), 1.0)
+    length_scale = _length_scale(beacons)
     first_start = centroid if initial_ne is None else np.asarray(initial_ne, dtype=float)
     if first_start.shape != (2,) or not np.all(np.isfinite(first_start)):
         raise EstimationError(f"initial_ne must be 2 finite numbers, got {initial_ne!r}")
@@ -554,10 +569,10 @@ class _RangeSet:
     ) -> None:
         if not ranges:
             raise EstimationError("a fix needs ranges")
+        if not all(math.isfinite(m.range_m) and m.variance_m2 > 0.0 for m in ranges):
+            raise EstimationError("ranges and their variances must be finite and positive")
         self.measured = np.array([m.range_m for m in ranges], dtype=float)
         self.variance = np.array([m.variance_m2 for m in ranges], dtype=float)
-        if not (np.all(np.isfinite(self.measured)) and np.all(self.variance > 0.0)):
-            raise EstimationError("ranges and their variances must be finite and positive")
         trips = [m.round_trip for m in ranges]
         self.slant = trips[0] is not None
         if any((trip is not None) != self.slant for trip in trips):
@@ -693,7 +708,7 @@ def motion_fix(
     velocity = np.asarray(velocity_ne, dtype=float).reshape(2)
     weights = 1.0 / data.variance
     beacons = data.beacon[:, 0, :2]
-    length_scale = max(float(np.sqrt(np.mean(np.sum((beacons - beacons.mean(0)) ** 2, 1)))), 1.0)
+    length_scale = _length_scale(beacons)
     failures = []
     for start in _starts(data, initial_ne):
         try:
