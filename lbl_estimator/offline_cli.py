@@ -148,12 +148,14 @@ def _attitude(
 ) -> tuple[Sequence[AttitudeSample], tuple[tuple[float, float], ...]]:
     """The attitude CSV, or the glider's dive files on the pings' time line; and the dives'
     flying spans (UTC s; none from a CSV): between them the glider is at the surface."""
-    from lbl_estimator.glider_dives import coverage_problem, read_glider_files  # noqa: PLC0415
     from lbl_estimator.readers.csv_logs import read_attitude  # noqa: PLC0415 (as in _run)
 
     paths: list[Path] = args.attitude
     if len(paths) == 1 and paths[0].suffix.lower() == ".csv":
         return read_attitude(paths[0]), ()
+    # the dive-file readers only for dive files (~70 ms of start-up here for a CSV otherwise)
+    from lbl_estimator.glider_dives import coverage_problem, read_glider_files  # noqa: PLC0415
+
     record = read_glider_files(
         paths,
         clock_offset_s=args.glider_clock_offset,
