@@ -24,7 +24,16 @@ from typing import Any, TypeVar
 
 from lbl_estimator import config as declared
 from lbl_estimator.config import Range, setting, settle
-from lbl_estimator.constants import DEFAULT_SIM_START_S
+from lbl_estimator.constants import (
+    DEFAULT_SIM_START_S,
+    GLIDER_LOCKOUT_S,
+    NODE_LOCKOUT_S,
+    SOUND_SPEED_MPS,
+    SURFACE_LOSS_DEPTH_M,
+    TAT_S,
+    WINDOW_S,
+    WINDOWS_PER_CYCLE,
+)
 from lbl_estimator.errors import ConfigError
 from lbl_nodes.devices.ranging_schedule import ScheduleConfig, validate_schedule_config
 
@@ -67,10 +76,12 @@ class RangingNodeConfig:
         0, "this node's window in the ranging cycle, 0-based", within=Range(0, 254)
     )
     slot_length_s: float = setting(
-        4.0, "window length, s (report Sec. 2.3: 4 s)", within=Range(0, 60, open_low=True)
+        WINDOW_S, "window length, s (report Sec. 2.3: 4 s)", within=Range(0, 60, open_low=True)
     )
     slot_count: int = setting(
-        3, "windows per ranging cycle, one per node (report: 3)", within=Range(1, 255)
+        WINDOWS_PER_CYCLE,
+        "windows per ranging cycle, one per node (report: 3)",
+        within=Range(1, 255),
     )
     gps_timeout_s: float = setting(
         1.5,
@@ -101,7 +112,7 @@ class RangingNodeConfig:
         12.0, "reply frequency (glider XPDR_REP), kHz", within=Range(0, 100, open_low=True)
     )
     deck_box_lockout_s: float = setting(
-        0.4, "replies earlier than this after the ping dropped, s", within=Range(0, 60)
+        NODE_LOCKOUT_S, "replies earlier than this after the ping dropped, s", within=Range(0, 60)
     )
     pre_ping_pause_s: float = setting(
         0.3, "pause between the bare CR and the ping command, s", within=Range(0, 10)
@@ -197,7 +208,7 @@ class DeckBoxEmulatorConfig(BuoyConfig):
         12.0, "frequency written in reply lines, kHz", within=Range(0, 100, open_low=True)
     )
     listen_window_s: float = setting(
-        4.0, "how long the node listens after a ping, s", within=Range(0, 60, open_low=True)
+        WINDOW_S, "how long the node listens after a ping, s", within=Range(0, 60, open_low=True)
     )
     pty_link: str = setting("", "stable path linked to the pty, re-pointed on replug ('' = none)")
     trace: bool = setting(False, "trace each ping and reply on the harness's channel")
@@ -280,10 +291,12 @@ class GliderNodeConfig:
         0.0087, "std of the compass noise, rad (√7.6e-5)", within=Range(0, 3.15)
     )
     tat_s: float = setting(
-        0.020, "transponder turn-around time, s (report: 20 ms)", within=Range(0, 10)
+        TAT_S, "transponder turn-around time, s (report: 20 ms)", within=Range(0, 10)
     )
     sound_speed_mps: float = setting(
-        1480.0, "speed of sound, m/s (report App. A)", within=Range(0, 10000.0, open_low=True)
+        SOUND_SPEED_MPS,
+        "speed of sound, m/s (report App. A)",
+        within=Range(0, 10000.0, open_low=True),
     )
     timing_noise_s: float = setting(
         0.0013668, "std of the RTT noise, s (√1.868e-6, App. A)", within=Range(0, 1)
@@ -295,7 +308,7 @@ class GliderNodeConfig:
         0.1, "mean extra delay of a reflected arrival, s", within=Range(0, 10)
     )
     surface_loss_depth_m: float = setting(
-        20.0, "glider shallower than this loses replies, m", within=Range(0, 11000)
+        SURFACE_LOSS_DEPTH_M, "glider shallower than this loses replies, m", within=Range(0, 11000)
     )
     surface_loss_probability: float = setting(
         0.9, "chance of losing a reply while shallower", within=Range(0, 1)
@@ -304,13 +317,13 @@ class GliderNodeConfig:
         0.0, "chance of losing a reply at any depth", within=Range(0, 1)
     )
     node_lockout_s: float = setting(
-        0.4, "node ignores detections earlier than this, s", within=Range(0, 60)
+        NODE_LOCKOUT_S, "node ignores detections earlier than this, s", within=Range(0, 60)
     )
     glider_lockout_s: float = setting(
-        3.5, "glider ignores pings within this of the last, s", within=Range(0, 60)
+        GLIDER_LOCKOUT_S, "glider ignores pings within this of the last, s", within=Range(0, 60)
     )
     window_s: float = setting(
-        4.0,
+        WINDOW_S,
         "replies later than this after the ping are lost, s",
         within=Range(0, 60, open_low=True),
     )
