@@ -3,7 +3,13 @@
 The unknowns are the 7-state x = (N, E, ψ, Va, Vx, Vy, ω) at every measurement epoch (m, m, rad,
 m/s, m/s, m/s, rad/s). Between epochs the state follows the exact constant-turn solution of the
 report's unicycle (eqs. 8-13 with ψ̇ = ω) plus white noise of power spectral density ``psd`` on ψ,
-Va, Vx, Vy and ω (random walks; N and E are noise-free kinematics, as in the report). The cost is
+Va, Vx, Vy and ω (random walks; N and E are noise-free kinematics, as in the report). With
+``range_bias_std_m`` > 0 an eighth state b (m) is a slant-range bias common to all ranges, a
+first-order Gauss-Markov process (stationary σ ``range_bias_std_m``, correlation time
+``range_bias_time_s``, as the filter's ``range_bias: common``): b_{k+1} = a_k b_k + w_k with
+a_k = exp(−Δt_k/τ) and var w_k = σ²(1 − a_k²), b_0 ~ N(0, σ²); an in-plane range measures
+|p − beacon| + g b with g = ∂R/∂R3D = R3D/R. Without it, time-correlated range errors would be
+treated as white and the covariance would claim far too much. The cost is
 
     |L0⁻¹ (x_0 − x̄_0)|² + Σ_k |Q_k^{-1/2} (x_{k+1} − f(x_k, Δt_k))|² + Σ ranges + Σ headings,
 
@@ -35,6 +41,7 @@ from lbl_estimator.errors import ConfigError, EstimationError
 from lbl_estimator.types import AttitudeSample, RangeMeasurement
 
 __all__ = [
+    "BIAS_INDEX",
     "STATE_DIM",
     "BatchConfig",
     "BatchResult",
@@ -51,6 +58,8 @@ __all__ = [
 
 STATE_DIM = 7
 """Size of the constant-turn state (N, E, ψ, Va, Vx, Vy, ω)."""
+BIAS_INDEX = STATE_DIM
+"""Index of the range-bias state in the solver's state (after the constant-turn state)."""
 
 _COST_TOLERANCE = 1e-2  # χ² decrease (absolute) below which Levenberg-Marquardt stops
 _GAUSS_NODES = 8  # Gauss-Legendre nodes for the process-noise integral over one interval
@@ -73,6 +82,9 @@ class BatchConfig:
         prior_std: Standard deviations of the prior on the first state (N, E, ψ, Va, Vx, Vy, ω).
         merge_tolerance_s: Measurements closer than this in time share one epoch, s.
         max_nfev: Cap on the solver's function evaluations.
+        range_bias_std_m: Stationary standard deviation of the common slant-range bias, m;
+            0 carries no bias state (ranges' errors white).
+        range_bias_time_s: Its correlation time τ, s.
     """
 
     psd: tuple[float, ...] = (1e-4, 1e-4, 1e-8, 1e-8, 1e-8, 1e-8, 1e-10)
@@ -81,6 +93,13 @@ class BatchConfig:
     prior_std: tuple[float, ...] = (30.0, 30.0, 0.2, 0.2, 0.3, 0.3, 0.02)
     merge_tolerance_s: float = 1e-3
     max_nfev: int = 50
+    range_bias_std_m: float = 0.0
+    range_bias_time_s: float = 300.0
+
+    @property
+    def dim(self) -> int:
+        """Size of the solver's state at one epoch: 7, or 8 with the range bias."""
+        return STATE_DIM + (self.range_bias_std_m > 0.0)
 
 
 def validate_batch_config(config: BatchConfig) -> BatchConfig:
@@ -97,6 +116,10 @@ def validate_batch_config(config: BatchConfig) -> BatchConfig:
         raise ConfigError("merge_tolerance_s", "must be non-negative")
     if config.max_nfev < 1:
         raise ConfigError("max_nfev", "must be at least 1")
+    if not (math.isfinite(config.range_bias_std_m) and config.range_bias_std_m >= 0.0):
+        raise ConfigError("range_bias_std_m", "must be finite and non-negative")
+    if not (math.isfinite(config.range_bias_time_s) and config.range_bias_time_s > 0.0):
+        raise ConfigError("range_bias_time_s", "must be finite and positive")
     return config
 
 
@@ -109,6 +132,7 @@ class MeasurementRecord(NamedTuple):
         range_m: In-plane ranges, m, shape (r,).
         range_variance_m2: Their variances, m², shape (r,).
         beacon_ne: Transponder (north, east) of each range, m, shape (r, 2).
+        range_bias_gain: ∂range/∂(slant bias) of each range, R3D/R, shape (r,).
         heading_epoch: Epoch index of each compass reading, shape (h,).
         heading_rad: Compass headings, rad, shape (h,).
         heading_variance_rad2: Their variances, rad², shape (h,).
@@ -119,6 +143,7 @@ class MeasurementRecord(NamedTuple):
     range_m: np.ndarray
     range_variance_m2: np.ndarray
     beacon_ne: np.ndarray
+    range_bias_gain: np.ndarray
     heading_epoch: np.ndarray
     heading_rad: np.ndarray
     heading_variance_rad2: np.ndarray
@@ -133,6 +158,7 @@ def build_record(
     config = validate_batch_config(config)
     range_t = np.array([m.time_s for m in ranges], dtype=float)
     range_m = np.array([m.range_m for m in ranges], dtype=float)
+    slant_m = np.array([m.slant_range_m for m in ranges], dtype=float)
     beacon_ne = np.array([(m.beacon_north_m, m.beacon_east_m) for m in ranges], dtype=float)
     beacon_ne = beacon_ne.reshape(-1, 2)
     if config.range_variance_m2 is None:
@@ -144,6 +170,7 @@ def build_record(
     for name, values in (
         ("range time", range_t),
         ("range", range_m),
+        ("slant range", slant_m),
         ("beacon position", beacon_ne),
         ("range variance", range_var),
         ("compass time", heading_t),
@@ -153,6 +180,8 @@ def build_record(
             raise EstimationError(f"non-finite {name} in the record")
     if not np.all(range_var > 0.0):
         raise EstimationError("a range variance is not positive")
+    if not np.all(range_m > 0.0):
+        raise EstimationError("a range is not positive")
     if len(ranges) == 0:
         raise EstimationError("the record holds no ranges")
 
@@ -170,6 +199,7 @@ def build_record(
         range_m=range_m,
         range_variance_m2=range_var,
         beacon_ne=beacon_ne,
+        range_bias_gain=slant_m / range_m,
         heading_epoch=epoch[n_r:],
         heading_rad=heading,
         heading_variance_rad2=np.full(len(heading_t), config.heading_variance_rad2),
@@ -324,7 +354,10 @@ class BatchResult(NamedTuple):
     Attributes:
         time_s: Epoch times, s, shape (n,).
         x: Smoothed states (N, E, ψ, Va, Vx, Vy, ω), shape (n, 7); ψ unwrapped.
-        P: Marginal covariances from the Gauss-Newton information, shape (n, 7, 7).
+        P: Their marginal covariances from the Gauss-Newton information (the range bias
+            marginalised out), shape (n, 7, 7).
+        range_bias_m: Smoothed common slant-range bias, m, shape (n,); zeros without a bias state.
+        range_bias_variance_m2: Its marginal variance, m², shape (n,); zeros without one.
         cost: Sum of squared whitened residuals at the solution (χ²-like).
         n_residuals: Number of residuals (prior + process + measurements).
         n_measurements: Number of ranges plus compass readings.
@@ -336,6 +369,8 @@ class BatchResult(NamedTuple):
     time_s: np.ndarray
     x: np.ndarray
     P: np.ndarray
+    range_bias_m: np.ndarray
+    range_bias_variance_m2: np.ndarray
     cost: float
     n_residuals: int
     n_measurements: int
@@ -346,47 +381,90 @@ class BatchResult(NamedTuple):
 
 @dataclass(frozen=True)
 class _Problem:
-    """Fixed pieces of the least-squares problem: whitening factors and sparsity pattern."""
+    """Fixed pieces of the least-squares problem: whitening factors and sparsity pattern.
+
+    The solver's state at one epoch is the constant-turn state, then the range bias if any
+    (``bias_decay`` not None: its Gauss-Markov factors a_k, shape (n-1,)).
+    """
 
     record: MeasurementRecord
     dt: np.ndarray  # (n-1,)
-    process_whitening: np.ndarray  # (n-1, 7, 7): Q_k^{-1/2}
-    prior_mean: np.ndarray  # (7,)
-    prior_whitening: np.ndarray  # (7, 7)
+    bias_decay: np.ndarray | None
+    process_whitening: np.ndarray  # (n-1, d, d): Q_k^{-1/2}
+    prior_mean: np.ndarray  # (d,)
+    prior_whitening: np.ndarray  # (d, d)
     range_sigma: np.ndarray
     heading_sigma: np.ndarray
     rows: np.ndarray
     cols: np.ndarray
     shape: tuple[int, int]
 
-    def residuals(self, z: np.ndarray) -> np.ndarray:
-        x = z.reshape(-1, STATE_DIM)
+    @property
+    def dim(self) -> int:
+        return len(self.prior_mean)
+
+    @property
+    def range_columns(self) -> np.ndarray:
+        """State components a range depends on: N, E (and the bias)."""
+        return np.array([0, 1] if self.bias_decay is None else [0, 1, BIAS_INDEX])
+
+    def transition(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted states (n-1, d) from x_k and the Jacobians ∂x_{k+1}/∂x_k (n-1, d, d)."""
+        if self.bias_decay is None:
+            return turn_transition(x[:-1], self.dt)
+        turned, turn_phi = turn_transition(x[:-1, :STATE_DIM], self.dt)
+        predicted = np.column_stack([turned, self.bias_decay * x[:-1, BIAS_INDEX]])
+        phi = np.zeros((len(self.dt), self.dim, self.dim))
+        phi[:, :STATE_DIM, :STATE_DIM] = turn_phi
+        phi[:, BIAS_INDEX, BIAS_INDEX] = self.bias_decay
+        return predicted, phi
+
+    def range_model(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted ranges (r,), m, and their derivatives along ``range_columns`` (r, 2 or 3)."""
         rec = self.record
-        predicted, _ = turn_transition(x[:-1], self.dt)
-        process = np.einsum("kij,kj->ki", self.process_whitening, x[1:] - predicted)
         delta = x[rec.range_epoch, :2] - rec.beacon_ne
-        ranges = (np.hypot(delta[:, 0], delta[:, 1]) - rec.range_m) / self.range_sigma
+        distance = np.hypot(delta[:, 0], delta[:, 1])
+        unit = delta / distance[:, None]
+        if self.bias_decay is None:
+            return distance, unit
+        bias = rec.range_bias_gain * x[rec.range_epoch, BIAS_INDEX]
+        return distance + bias, np.column_stack([unit, rec.range_bias_gain])
+
+    def residuals(self, z: np.ndarray) -> np.ndarray:
+        x = z.reshape(-1, self.dim)
+        rec = self.record
+        predicted, _ = self.transition(x)
+        process = np.einsum("kij,kj->ki", self.process_whitening, x[1:] - predicted)
+        ranges = (self.range_model(x)[0] - rec.range_m) / self.range_sigma
         headings = wrap_angle(x[rec.heading_epoch, 2] - rec.heading_rad) / self.heading_sigma
         prior = self.prior_whitening @ (x[0] - self.prior_mean)
         return np.concatenate([prior, process.reshape(-1), ranges, headings])
 
     def jacobian(self, z: np.ndarray) -> sp.csr_matrix:
-        x = z.reshape(-1, STATE_DIM)
-        rec = self.record
-        _, phi = turn_transition(x[:-1], self.dt)
+        x = z.reshape(-1, self.dim)
+        _, phi = self.transition(x)
         left = -self.process_whitening @ phi  # ∂r_k/∂x_k
         right = self.process_whitening  # ∂r_k/∂x_{k+1}
-        delta = x[rec.range_epoch, :2] - rec.beacon_ne
-        unit = delta / np.hypot(delta[:, 0], delta[:, 1])[:, None]
+        _, slope = self.range_model(x)
         values = np.concatenate(
             [
                 self.prior_whitening.reshape(-1),
                 np.concatenate([left, right], axis=2).reshape(-1),
-                (unit / self.range_sigma[:, None]).reshape(-1),
+                (slope / self.range_sigma[:, None]).reshape(-1),
                 1.0 / self.heading_sigma,
             ]
         )
         return sp.csr_matrix((values, (self.rows, self.cols)), shape=self.shape)
+
+
+def _bias_terms(dt: np.ndarray, config: BatchConfig) -> tuple[np.ndarray | None, np.ndarray, float]:
+    """Gauss-Markov factors a_k (None without a bias), their process variances σ²(1 − a_k²), m²,
+    and the bias's prior variance σ², m²."""
+    if config.range_bias_std_m == 0.0:
+        return None, np.zeros(0), 0.0
+    variance = config.range_bias_std_m**2
+    decay = np.exp(-dt / config.range_bias_time_s)
+    return decay, variance * -np.expm1(-2.0 * dt / config.range_bias_time_s), variance
 
 
 def _make_problem(
@@ -396,25 +474,33 @@ def _make_problem(
     prior_mean: np.ndarray,
 ) -> _Problem:
     n = len(record.time_s)
-    d = STATE_DIM
+    d = config.dim
     dt = np.diff(record.time_s)
-    q = turn_process_noise(guess[:-1], dt, config.psd)
+    q = turn_process_noise(guess[:-1, :STATE_DIM], dt, config.psd)
+    decay, bias_process, bias_prior = _bias_terms(dt, config)
     # Q_k^{-1/2} as the inverse of its Cholesky factor (residual L⁻¹ e has unit covariance).
-    chol = np.linalg.cholesky(q)
-    whitening = np.linalg.inv(chol)
-    prior_whitening = np.diag(1.0 / np.asarray(config.prior_std, dtype=float))
+    whitening = np.zeros((n - 1, d, d))
+    whitening[:, :STATE_DIM, :STATE_DIM] = np.linalg.inv(np.linalg.cholesky(q))
+    prior_std = np.asarray(config.prior_std, dtype=float)
+    if decay is not None:
+        whitening[:, BIAS_INDEX, BIAS_INDEX] = 1.0 / np.sqrt(bias_process)
+        prior_std = np.append(prior_std, math.sqrt(bias_prior))
+        prior_mean = np.append(prior_mean, 0.0)
+    prior_whitening = np.diag(1.0 / prior_std)
     n_r, n_h = len(record.range_m), len(record.heading_rad)
+    range_columns = 2 if decay is None else 3
 
     prior_rows, prior_cols = np.divmod(np.arange(d * d), d)
     k = np.arange(n - 1)
-    # Process block k: rows 7 + 7k + i, columns 7k + j for j in 0..13 (x_k then x_{k+1}).
+    # Process block k: rows d + d k + i, columns d k + j for j in 0..2d-1 (x_k then x_{k+1}).
     i_idx = np.arange(d)[:, None]
     j_idx = np.arange(2 * d)[None, :]
     proc_rows = (d + d * k[:, None, None] + i_idx[None]) + 0 * j_idx[None]
     proc_cols = (d * k[:, None, None] + j_idx[None]) + 0 * i_idx[None]
     base = d + d * (n - 1)
-    range_rows = np.repeat(base + np.arange(n_r), 2)
-    range_cols = (d * record.range_epoch[:, None] + np.arange(2)[None, :]).reshape(-1)
+    range_rows = np.repeat(base + np.arange(n_r), range_columns)
+    local = np.array([0, 1, BIAS_INDEX][:range_columns])
+    range_cols = (d * record.range_epoch[:, None] + local[None, :]).reshape(-1)
     heading_rows = base + n_r + np.arange(n_h)
     heading_cols = d * record.heading_epoch + 2
     rows = np.concatenate([prior_rows, proc_rows.reshape(-1), range_rows, heading_rows])
@@ -422,6 +508,7 @@ def _make_problem(
     return _Problem(
         record=record,
         dt=dt,
+        bias_decay=decay,
         process_whitening=whitening,
         prior_mean=prior_mean,
         prior_whitening=prior_whitening,
@@ -434,10 +521,10 @@ def _make_problem(
 
 
 def _information_blocks(problem: _Problem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Diagonal (n, 7, 7) and upper off-diagonal (n-1, 7, 7) blocks of JᵀJ at ``x``."""
+    """Diagonal (n, d, d) and upper off-diagonal (n-1, d, d) blocks of JᵀJ at ``x``."""
     rec = problem.record
     n, d = x.shape
-    _, phi = turn_transition(x[:-1], problem.dt)
+    _, phi = problem.transition(x)
     left = -problem.process_whitening @ phi
     right = problem.process_whitening
     diag = np.zeros((n, d, d))
@@ -445,10 +532,13 @@ def _information_blocks(problem: _Problem, x: np.ndarray) -> tuple[np.ndarray, n
     diag[:-1] += np.swapaxes(left, 1, 2) @ left
     diag[1:] += np.swapaxes(right, 1, 2) @ right
     upper = np.swapaxes(left, 1, 2) @ right
-    delta = x[rec.range_epoch, :2] - rec.beacon_ne
-    unit = delta / np.hypot(delta[:, 0], delta[:, 1])[:, None]
-    outer = unit[:, :, None] * unit[:, None, :] / rec.range_variance_m2[:, None, None]
-    np.add.at(diag[:, :2, :2], rec.range_epoch, outer)  # views: adds into diag
+    _, slope = problem.range_model(x)
+    columns = problem.range_columns
+    outer = np.zeros((len(slope), d, d))
+    outer[:, columns[:, None], columns[None, :]] = (
+        slope[:, :, None] * slope[:, None, :] / rec.range_variance_m2[:, None, None]
+    )
+    np.add.at(diag, rec.range_epoch, outer)
     np.add.at(diag[:, 2, 2], rec.heading_epoch, 1.0 / rec.heading_variance_rad2)
     return diag, upper
 
@@ -491,7 +581,7 @@ def _levenberg_marquardt(
 ) -> tuple[np.ndarray, float, int, str]:
     """Minimise the whitened cost by Levenberg-Marquardt with exact banded normal equations.
 
-    Returns the solution (n, 7), its cost, the number of residual evaluations and a message.
+    Returns the solution (n, d), its cost, the number of residual evaluations and a message.
     The normal matrix JᵀJ + λ diag(JᵀJ) is block tridiagonal, so each step is one banded
     Cholesky solve: O(n) and exact, however stiff the process model makes the problem.
     """
@@ -505,7 +595,7 @@ def _levenberg_marquardt(
         scale = np.einsum("kii->ki", diag).copy()
         while evaluations < max_evaluations:
             damped = diag.copy()
-            damped[:, np.arange(STATE_DIM), np.arange(STATE_DIM)] += damping * scale
+            damped[:, np.arange(problem.dim), np.arange(problem.dim)] += damping * scale
             try:
                 factor = cholesky_banded(_banded_upper(damped, upper))
             except np.linalg.LinAlgError as error:
@@ -537,7 +627,8 @@ def batch_map_smooth(
     """MAP estimate of the states at all epochs of ``record``, started from ``initial`` (n, 7).
 
     ``prior_mean`` is the mean of the prior on the first state (default: ``initial[0]``), with
-    covariance diag(prior_std²). Raises EstimationError on a malformed guess or a failed solve.
+    covariance diag(prior_std²); a range bias starts at 0 with its stationary spread. Raises
+    EstimationError on a malformed guess or a failed solve.
     """
     config = validate_batch_config(config)
     n = len(record.time_s)
@@ -548,14 +639,19 @@ def batch_map_smooth(
         raise EstimationError("the batch smoother needs at least two epochs")
     mean = initial[0] if prior_mean is None else np.asarray(prior_mean, dtype=float)
     problem = _make_problem(record, initial, config, mean)
+    start_state = np.zeros((n, problem.dim))
+    start_state[:, :STATE_DIM] = initial
     start = time.perf_counter()
-    x, cost, n_evaluations, message = _levenberg_marquardt(problem, initial, config.max_nfev)
+    x, cost, n_evaluations, message = _levenberg_marquardt(problem, start_state, config.max_nfev)
     elapsed = time.perf_counter() - start
     covariance = block_tridiagonal_marginals(*_information_blocks(problem, x))
+    with_bias = problem.bias_decay is not None
     return BatchResult(
         time_s=record.time_s.copy(),
-        x=x,
-        P=covariance,
+        x=x[:, :STATE_DIM],
+        P=covariance[:, :STATE_DIM, :STATE_DIM],
+        range_bias_m=x[:, BIAS_INDEX] if with_bias else np.zeros(n),
+        range_bias_variance_m2=covariance[:, BIAS_INDEX, BIAS_INDEX] if with_bias else np.zeros(n),
         cost=cost,
         n_residuals=problem.shape[0],
         n_measurements=len(record.range_m) + len(record.heading_rad),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -91,11 +92,12 @@ def test_block_tridiagonal_marginals_match_the_dense_inverse() -> None:
 def test_build_record_merges_equal_times_and_rejects_non_finite_values() -> None:
     ranges = [
         RangeMeasurement(8.0, 2, 0.0, 1000.0, 900.0, 10.0, 900.0),
-        RangeMeasurement(4.0, 1, 1000.0, 0.0, 950.0, 10.0, 950.0),
+        RangeMeasurement(4.0, 1, 1000.0, 0.0, 950.0, 10.0, 1900.0),
     ]
     attitude = [AttitudeSample(4.0, 20.0, 0.1), AttitudeSample(6.0, 20.0, 0.2)]
     record = build_record(ranges, attitude, BatchConfig(range_variance_m2=None))
     np.testing.assert_array_equal(record.time_s, [4.0, 6.0, 8.0])
+    np.testing.assert_array_equal(record.range_bias_gain, [1.0, 2.0])  # R3D / R
     np.testing.assert_array_equal(record.range_epoch, [2, 0])
     np.testing.assert_array_equal(record.heading_epoch, [0, 1])
     bad = [*ranges, RangeMeasurement(9.0, 3, 0.0, 0.0, math.nan, 10.0, math.nan)]
@@ -198,3 +200,61 @@ def test_batch_map_follows_a_variable_turn_with_gaps() -> None:
     np.testing.assert_allclose(result.x[:, 3:6].mean(axis=0), [0.3, 0.1, -0.2], atol=0.01)
     true_omega = np.interp(result.time_s, t, omega)
     assert np.sqrt(np.mean((result.x[:, 6] - true_omega) ** 2)) < np.radians(0.15)
+
+
+BIAS_STD_M = 1.0
+BIAS_TIME_S = 300.0
+
+
+def _record_with_a_correlated_range_error(seed: int) -> tuple[list, list, np.ndarray]:
+    """A 2-hour Section 5 record (0.3 m white range noise) whose ranges all carry one
+    first-order Gauss-Markov error of BIAS_STD_M and BIAS_TIME_S; with that error, m."""
+    run = simulate(Section5Config(duration_s=7200.0, range_variance_m2=0.09), seed=seed)
+    rng = np.random.default_rng(seed + 100)
+    bias, last_s, ranges, biases = BIAS_STD_M * rng.standard_normal(), None, [], []
+    for m in run.ranges:
+        if last_s is not None:
+            a = math.exp(-(m.time_s - last_s) / BIAS_TIME_S)
+            bias = a * bias + BIAS_STD_M * math.sqrt(1.0 - a * a) * rng.standard_normal()
+        last_s = m.time_s
+        biases.append(bias)
+        ranges.append(
+            dataclasses.replace(m, range_m=m.range_m + bias, slant_range_m=m.slant_range_m + bias)
+        )
+    return ranges, list(run.attitude), np.array(biases)
+
+
+def _planar_nees(config: BatchConfig, seeds: range) -> tuple[np.ndarray, np.ndarray]:
+    """Planar NEES at every epoch of the records of ``seeds``, and the bias's normalised error
+    at every range (zeros without a bias state)."""
+    nees, bias_errors = [], []
+    for seed in seeds:
+        ranges, attitude, biases = _record_with_a_correlated_range_error(seed)
+        record = build_record(ranges, attitude, config)
+        result = batch_map_smooth(record, initial_from_fixes(record, *_fixes(ranges)), config)
+        errors = result.x[:, :2] - truth_state(Section5Config(), result.time_s)[:, :2]
+        nees.append(np.einsum("ni,nij,nj->n", errors, np.linalg.inv(result.P[:, :2, :2]), errors))
+        spread = np.sqrt(result.range_bias_variance_m2[record.range_epoch])
+        bias_errors.append(
+            (result.range_bias_m[record.range_epoch] - biases) / np.where(spread > 0, spread, 1)
+        )
+    return np.concatenate(nees), np.concatenate(bias_errors)
+
+
+@pytest.mark.slow  # six batch solves of 2 h records
+def test_a_correlated_range_error_is_carried_by_the_bias_state_and_the_covariance_holds() -> None:
+    """With the Gauss-Markov bias state, the planar NEES over three 2 h records has its χ²(2)
+    mean (2) within [1, 3] and 90-100 % of the epochs inside the 95 % ellipse, and the bias's
+    own normalised error has unit spread; treating the same error as white noise of the same
+    marginal variance (what the smoother did before it had the state) claims far too much."""
+    seeds = range(3)
+    honest = BatchConfig(
+        range_variance_m2=0.09, range_bias_std_m=BIAS_STD_M, range_bias_time_s=BIAS_TIME_S
+    )
+    nees, bias_errors = _planar_nees(honest, seeds)
+    assert 1.0 < nees.mean() < 3.0
+    assert 0.90 <= np.mean(nees < chi2.ppf(0.95, 2)) <= 1.0
+    assert 0.6 < bias_errors.std() < 1.5
+    white, _ = _planar_nees(BatchConfig(range_variance_m2=0.09 + BIAS_STD_M**2), seeds)
+    assert white.mean() > 10.0
+    assert np.mean(white < chi2.ppf(0.95, 2)) < 0.6
