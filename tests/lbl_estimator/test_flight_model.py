@@ -16,11 +16,7 @@ from lbl_estimator.flight_model import (
     steady_flight_from_buoyancy,
     steady_flight_from_vertical_speed,
 )
-from lbl_estimator.readers.seaglider import FlightModelParams
-
-SG561 = FlightModelParams(
-    hd_a=0.0038360001, hd_b=0.010078, hd_c=9.8500004e-06, mass_kg=53.425, rho_kg_m3=1028.0
-)
+from sim.seaglider_writer import SG561_FLIGHT_MODEL as SG561
 
 
 def _grid() -> tuple[np.ndarray, np.ndarray]:

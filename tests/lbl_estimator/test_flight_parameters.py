@@ -20,13 +20,11 @@ from lbl_estimator.flight_parameters import (
 )
 from lbl_estimator.glider_dives import GliderRecord
 from lbl_estimator.pipeline import Track
-from lbl_estimator.readers.seaglider import DiveRecord, FlightModelParams
+from lbl_estimator.readers.seaglider import DiveRecord
 from lbl_estimator.types import StateIndex
 from lbl_nodes.bagfiles.glider_files import track_flight
+from sim.seaglider_writer import SG561_FLIGHT_MODEL as PARAMS
 
-PARAMS = FlightModelParams(
-    hd_a=0.0038360001, hd_b=0.010078, hd_c=9.8500004e-06, mass_kg=53.425, rho_kg_m3=1028.0
-)
 START = datetime(2010, 7, 15, 18, 0, 0, tzinfo=UTC)
 CURRENT = (0.05, -0.08)  # north, east, m/s
 
