@@ -22,12 +22,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lbl_estimator.constants import SECTION5_SPEED_MPS
 from lbl_estimator.errors import ConfigError
 from lbl_estimator.readers.seaglider import DiveRecord
 from lbl_estimator.types import AttitudeSample
 
 __all__ = [
+    "DIVE_DEPTH_M",
     "M2_PERIOD_S",
+    "SURFACE_S",
     "CurrentField",
     "DivePhase",
     "GliderParams",
@@ -85,6 +88,12 @@ class TidalCurrent:
         )
 
 
+#: Depth of the simulated glider's dives, m (Port Susan, report Sec. 6: 100 m).
+DIVE_DEPTH_M = 100.0
+#: Time at the surface between two dives (GPS, communications), s.
+SURFACE_S = 600.0
+
+
 class DivePhase(enum.IntEnum):
     """Part of the dive cycle the glider is in."""
 
@@ -118,12 +127,12 @@ class GliderParams:
         max_roll_rad: Roll limit, rad.
     """
 
-    speed_mps: float = 0.3
+    speed_mps: float = SECTION5_SPEED_MPS
     descent_rate_mps: float = 0.068
     climb_rate_mps: float = 0.068
-    dive_depth_m: float = 100.0
+    dive_depth_m: float = DIVE_DEPTH_M
     apogee_s: float = 60.0
-    surface_s: float = 600.0
+    surface_s: float = SURFACE_S
     turn_schedule: tuple[tuple[float, float], ...] = ((0.0, 0.0),)
     turn_noise_rps: float = 0.0
     turn_noise_interval_s: float = 300.0

@@ -25,11 +25,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from lbl_estimator.constants import DEFAULT_SIM_START_S, TRANSPONDER_DEPTH_M
+from lbl_estimator.constants import (
+    DEFAULT_SIM_START_S,
+    SECTION5_SPEED_MPS,
+    TRANSPONDER_DEPTH_M,
+)
 from lbl_estimator.errors import ConfigError, ReadError
 from lbl_estimator.readers.yaml_input import load_yaml
 from lbl_estimator.sound_speed import SoundSpeedProfile
-from sim.glider import GliderParams, TidalCurrent
+from sim.glider import DIVE_DEPTH_M, SURFACE_S, GliderParams, TidalCurrent
 
 __all__ = [
     "PORT_SUSAN_CAST",
@@ -91,9 +95,9 @@ class FieldDay:
     start_time_s: float = DEFAULT_SIM_START_S
     glider_files: tuple[str, ...] = ()
     glider_offset_s: float = 0.0
-    dive_depth_m: float = 100.0
-    surface_s: float = 600.0
-    speed_mps: float = 0.3
+    dive_depth_m: float = DIVE_DEPTH_M
+    surface_s: float = SURFACE_S
+    speed_mps: float = SECTION5_SPEED_MPS
     turn_rate_dps: float = 0.1
     node_spacing_m: float = 1000.0
     transponder_depth_m: float = TRANSPONDER_DEPTH_M

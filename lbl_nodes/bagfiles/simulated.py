@@ -26,12 +26,19 @@ from pathlib import Path
 
 import numpy as np
 
-from lbl_estimator.constants import DEFAULT_SIM_START_S, SURFACE_LOSS_DEPTH_M
+from lbl_estimator.constants import (
+    DEFAULT_SIM_START_S,
+    SECTION5_CURRENT_EAST_MPS,
+    SECTION5_CURRENT_NORTH_MPS,
+    SECTION5_DURATION_S,
+    SURFACE_LOSS_DEPTH_M,
+)
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, header, serialize, time_ns, write_bag
 from lbl_nodes.devices.nmea import LocalTangentPlane
 from lbl_nodes.params import RangingNodeConfig
 from lbl_nodes.topics import TOPICS
+from sim.glider import DIVE_DEPTH_M
 from sim.section5 import Section5Config, Section5Run, simulate
 
 __all__ = ["SimulatedDay", "day_messages", "dive_depth_m", "main", "write_simulated_day"]
@@ -48,17 +55,17 @@ class SimulatedDay:
     give a weaker current for long days.
     """
 
-    duration_s: float = 1200.0
+    duration_s: float = SECTION5_DURATION_S
     seed: int = 0
     start_s: float = DEFAULT_SIM_START_S
     dive_period_s: float = 3000.0
     surface_depth_m: float = 2.0
-    dive_depth_m: float = 100.0
+    dive_depth_m: float = DIVE_DEPTH_M
     shallow_loss_probability: float = 0.8
     loss_probability: float = 0.05
     multipath_probability: float = 0.03
-    current_north_mps: float = 0.1
-    current_east_mps: float = -0.2
+    current_north_mps: float = SECTION5_CURRENT_NORTH_MPS
+    current_east_mps: float = SECTION5_CURRENT_EAST_MPS
 
 
 def dive_depth_m(day: SimulatedDay, time_s: np.ndarray | float) -> np.ndarray:
