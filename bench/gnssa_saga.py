@@ -316,6 +316,24 @@ def _increment_psd(time_s: np.ndarray, values: np.ndarray, lag_s: float) -> np.n
     return np.mean(increments**2, axis=0) / lag_s
 
 
+def sway_en_m(c: Campaign) -> np.ndarray:
+    """The transducer's horizontal (east, north) motion from pitch and roll alone (the lever arm
+    swung by the ship's attitude) at every transmit and receive sample, m, shape (2 shots, 2)."""
+    _, transducer, antenna, attitude = _samples(c)
+    level = transducer_offset_enu(c.site.antenna_to_transducer_frd_m, attitude[:, 0], 0.0, 0.0)
+    return (transducer - antenna - level)[:, :2]
+
+
+def with_sway(c: Campaign, track: Track) -> Track:
+    """``track`` with the sway's variance (:func:`sway_en_m`) added to its N and E variances:
+    what a smooth path's covariance lacks for the instantaneous transducer position."""
+    east_var, north_var = np.var(sway_en_m(c), axis=0)
+    covariance = track.P.copy()
+    covariance[:, 0, 0] += north_var
+    covariance[:, 1, 1] += east_var
+    return Track(track.time_s, track.x, covariance)
+
+
 def describe_data(c: Campaign) -> tuple[list[str], list[float]]:
     """Shots, schedule, gaps, speed, turn rate, and the process noise the truth suggests.
 
@@ -325,7 +343,7 @@ def describe_data(c: Campaign) -> tuple[list[str], list[float]]:
     transmit = c.column("transmit_time_s")
     spacing = np.diff(transmit)
     gaps = spacing > LINE_GAP_S
-    time_s, transducer, antenna, attitude = _samples(c)
+    time_s, transducer, _, attitude = _samples(c)
     heading = np.unwrap(attitude[:, 0])
     velocity = _velocity(time_s, transducer[:, :2])
     speed = np.hypot(*velocity.T)
@@ -356,10 +374,8 @@ def describe_data(c: Campaign) -> tuple[list[str], list[float]]:
         f"deep; closest horizontal approach "
         f"{np.min(np.hypot(*(c.transmit_enu - c.beacon_enu)[:, :2].T)):.1f} m",
     ]
-    # Lever-arm sway: the transducer's horizontal motion from pitch and roll alone.
     offset = c.site.antenna_to_transducer_frd_m
-    level = transducer_offset_enu(offset, attitude[:, 0], 0.0, 0.0)
-    sway = (transducer - antenna - level)[:, :2]
+    sway = sway_en_m(c)
     rows.append(
         f"lever arm {offset} m (forward, right, down): pitch/roll sway of the transducer "
         f"{np.std(sway[:, 0]):.2f} m east, {np.std(sway[:, 1]):.2f} m north (std)"
@@ -704,14 +720,15 @@ def track_figures(c: Campaign, track: Track, fixes: BenchFixes) -> TrackFigures:
 
 def batch_track(c: Campaign, result: EstimateResult) -> tuple[Track | None, str]:
     """The batch MAP smoother (in-plane ranges, constant-turn model) over the record, started
-    from the RTS track, with the noise the estimator chose (it has no bias state: each range
-    gets the white variance plus the bias's stationary variance, its marginal variance);
-    None and why if it fails."""
+    from the RTS track, with the noise the estimator chose: each in-plane range's variance the
+    first-order projection of the white slant variance, and the estimator's range bias as the
+    batch's common Gauss-Markov bias state (same σ and τ); None and why if it fails."""
     assert result.config is not None
     noise = result.config.noise
     ranges = []
     depth_time = np.array([a.time_s for a in c.attitude])
     depth = np.array([a.depth_m for a in c.attitude])
+    rtt_variance_s2 = (noise.range_variance_m2 or 1.0) / (c.sound_speed_mps / 2.0) ** 2
     for ping in c.shots_as_pings:
         assert ping.rtt_s is not None and ping.tat_s is not None
         epoch = ping.time_s + ping.rtt_s / 2.0
@@ -719,18 +736,20 @@ def batch_track(c: Campaign, result: EstimateResult) -> tuple[Track | None, str]
             ping,
             float(np.interp(epoch, depth_time, depth)),
             ConstantSoundSpeed(c.sound_speed_mps),
-            1e-8,
+            rtt_variance_s2,
             ping.tat_s,
         )
         if isinstance(measurement, RangeMeasurement):
             ranges.append(dataclasses.replace(measurement, time_s=epoch))
     psd = (1e-9, 1e-9, *(max(q, 1e-9) for q in noise.process_noise_psd[2:]), 1e-6)
-    bias_variance = noise.range_bias_std_m**2 if result.config.range_bias != RangeBias.NONE else 0.0
+    with_bias = result.config.range_bias != RangeBias.NONE
     config = BatchConfig(
         psd=psd,
-        range_variance_m2=(noise.range_variance_m2 or 1.0) + bias_variance,
+        range_variance_m2=None,
         heading_variance_rad2=noise.heading_variance_rad2,
         max_nfev=BATCH_MAX_EVALUATIONS,
+        range_bias_std_m=noise.range_bias_std_m if with_bias else 0.0,
+        range_bias_time_s=noise.range_bias_time_s,
     )
     try:
         record = build_record(ranges, c.attitude, config)
@@ -800,6 +819,12 @@ def main(argv: list[str] | None = None) -> int:
         )
         batch, batch_note = batch_track(c, result)
         print(f"  batch MAP smoother: {batch_note}")
+        if batch is not None:
+            swayed = track_figures(c, with_sway(c, batch), fixes)
+            print(
+                "  batch with the transducer's pitch/roll sway variance added to its covariance "
+                f"(diagnosis): inside 2.45σ {swayed.inside_95:.0%}, NEES {swayed.nees_mean:.1f}"
+            )
         tracks = {"EKF": result.filter, "RTS": result.smoothed}
         if batch is not None:
             tracks["batch"] = batch
