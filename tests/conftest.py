@@ -5,7 +5,7 @@ that find the real Seaglider and GNSS-A files."""
 import contextlib
 import os
 import subprocess
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +47,20 @@ def gnssa_dir() -> Path:
     """Directory of the real GNSS-A survey files, GARPOS sample data of site SAGA (the test is
     skipped without them)."""
     return _shared_data("gnssa_saga", "LBL_GNSSA_DATA", "SAGA.1903.kaiyo_k4-obs.csv", "GNSS-A")
+
+
+@pytest.fixture
+def silent_fifo(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Callable[[str], Path]:
+    """Makes a FIFO of the given name in ``tmp_path`` that no one writes to, with the text
+    readers' wait for data cut to 0.2 s."""
+    monkeypatch.setattr("lbl_estimator.readers.text_input.DEFAULT_TIMEOUT_S", 0.2)
+
+    def make(name: str) -> Path:
+        fifo = tmp_path / name
+        os.mkfifo(fifo)
+        return fifo
+
+    return make
 
 
 #: What a command line that starts ROS nodes (DDS) contains: a node module, the stepped

@@ -3,9 +3,9 @@ line and key, range checks."""
 
 import dataclasses
 import enum
-import os
 import re
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -177,11 +177,9 @@ def test_hostile_yaml_is_one_short_error_naming_file_and_line(
 
 @pytest.mark.timeout(30)
 def test_a_fifo_without_a_writer_as_config_is_an_error_not_a_hang(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    silent_fifo: Callable[[str], Path],
 ) -> None:
-    monkeypatch.setattr("lbl_estimator.readers.text_input.DEFAULT_TIMEOUT_S", 0.2)
-    fifo = tmp_path / "c.yaml"
-    os.mkfifo(fifo)
+    fifo = silent_fifo("c.yaml")
     with pytest.raises(ConfigError, match="no data for"):
         load_config(fifo)
 

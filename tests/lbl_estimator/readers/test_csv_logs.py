@@ -1,7 +1,7 @@
 """The CSV readers accept the documented formats and name the line and column of bad input."""
 
 import math
-import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -109,12 +109,8 @@ def test_dev_zero_as_a_log_is_refused_at_the_size_limit(monkeypatch: pytest.Monk
 
 
 @pytest.mark.timeout(30)
-def test_fifo_without_a_writer_is_an_error_not_a_hang(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    monkeypatch.setattr("lbl_estimator.readers.text_input.DEFAULT_TIMEOUT_S", 0.2)
-    fifo = tmp_path / "ranges.csv"
-    os.mkfifo(fifo)
+def test_fifo_without_a_writer_is_an_error_not_a_hang(silent_fifo: Callable[[str], Path]) -> None:
+    fifo = silent_fifo("ranges.csv")
     with pytest.raises(ReadError, match=r"no data for 0\.2 s"):
         read_pings(fifo)  # was: waits forever
 
