@@ -65,6 +65,21 @@ _AT_LEAST_ONE = Range(1, math.inf)
 _ANY = Range(-math.inf, math.inf)
 
 
+def _origin_latitude_deg() -> Any:
+    """The array origin's latitude: one declaration for every node that converts positions
+    between WGS-84 and the local frame (they must agree on it)."""
+    return setting(
+        48.15,
+        "array origin latitude, WGS-84 degrees north",
+        within=Range(-89, 89, open_low=True, open_high=True),
+    )
+
+
+def _origin_longitude_deg() -> Any:
+    """The array origin's longitude (see :func:`_origin_latitude_deg`)."""
+    return setting(-122.42, "array origin longitude, WGS-84 degrees east", within=Range(-180, 180))
+
+
 @dataclass(frozen=True)
 class RangingNodeConfig:
     """One surface node: deck box + GPS on serial ports, pinging in its GPS-timed window."""
@@ -124,14 +139,8 @@ class RangingNodeConfig:
     transponder_depth_m: float = setting(
         2.0, "depth of the node's transducer, m, positive down", within=Range(0, 11000)
     )
-    origin_latitude_deg: float = setting(
-        48.15,
-        "array origin latitude, WGS-84 degrees north",
-        within=Range(-89, 89, open_low=True, open_high=True),
-    )
-    origin_longitude_deg: float = setting(
-        -122.42, "array origin longitude, WGS-84 degrees east", within=Range(-180, 180)
-    )
+    origin_latitude_deg: float = _origin_latitude_deg()
+    origin_longitude_deg: float = _origin_longitude_deg()
     diagnostics_period_s: float = setting(
         1.0,
         "period of /diagnostics, s (simulation: after a measurement, at most this often)",
@@ -157,14 +166,8 @@ class BuoyConfig:
     share."""
 
     node_id: int = setting(1, "surface node identifier", within=Range(1, 255))
-    origin_latitude_deg: float = setting(
-        48.15,
-        "array origin latitude, WGS-84 degrees north",
-        within=Range(-89, 89, open_low=True, open_high=True),
-    )
-    origin_longitude_deg: float = setting(
-        -122.42, "array origin longitude, WGS-84 degrees east", within=Range(-180, 180)
-    )
+    origin_latitude_deg: float = _origin_latitude_deg()
+    origin_longitude_deg: float = _origin_longitude_deg()
     anchor_north_m: float = setting(
         1000.0, "anchor position north of the array origin, m", within=_ANY
     )
@@ -276,14 +279,8 @@ class GliderNodeConfig:
         "magnetic variation written in the files, deg east (Puget Sound: about 16)",
         within=Range(-90, 90, open_low=True, open_high=True),
     )
-    origin_latitude_deg: float = setting(
-        48.15,
-        "array origin latitude, WGS-84 degrees north",
-        within=Range(-89, 89, open_low=True, open_high=True),
-    )
-    origin_longitude_deg: float = setting(
-        -122.42, "array origin longitude, WGS-84 degrees east", within=Range(-180, 180)
-    )
+    origin_latitude_deg: float = _origin_latitude_deg()
+    origin_longitude_deg: float = _origin_longitude_deg()
     truth_interval_s: float = setting(
         1.0, "interval of GliderTruth on /sim/glider/truth, s", within=_POSITIVE
     )
