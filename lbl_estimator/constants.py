@@ -1,4 +1,5 @@
-"""The report's numbers, each with the section it comes from; every other module imports them.
+"""The report's numbers, each with the section it comes from, and the simulated channel's
+defaults; every other module imports them.
 
 Techy, Morgansen, Woolsey (2010), *Long-Baseline Ranging System for Acoustic Underwater
 Localization of the Seaglider Underwater Glider*, UWAATR-2010-0001 ("the report"). These are
@@ -14,9 +15,12 @@ import math
 __all__ = [
     "CYCLE_S",
     "DEFAULT_SIM_START_S",
+    "DROPOUT_PROBABILITY",
     "GLIDER_LOCKOUT_S",
     "HEADING_VARIANCE_RAD2",
     "INITIAL_SPEED_MPS",
+    "MULTIPATH_MEAN_DELAY_S",
+    "MULTIPATH_PROBABILITY",
     "NODE_LOCKOUT_S",
     "PROCESS_NOISE_PSD",
     "RANGE_VARIANCE_M2",
@@ -30,6 +34,7 @@ __all__ = [
     "SECTION5_TURN_RATE_RPS",
     "SOUND_SPEED_MPS",
     "SURFACE_LOSS_DEPTH_M",
+    "SURFACE_LOSS_PROBABILITY",
     "TAT_S",
     "TRANSPONDER_DEPTH_M",
     "WINDOWS_PER_CYCLE",
@@ -65,6 +70,17 @@ SURFACE_LOSS_DEPTH_M = 20.0
 #: 2010-07-15 18:00:00 UTC, the day of the report's field data (Sec. 2.1, Fig. 2), s since the
 #: epoch: a simulated day starts then unless told otherwise.
 DEFAULT_SIM_START_S = 1_279_216_800.0
+
+# --- the simulated channel (this project's choice: the report gives no figures) ---------------
+
+#: Chance that the detected reply is a reflected arrival instead of the direct one.
+MULTIPATH_PROBABILITY = 0.03
+#: Mean extra delay of a reflected arrival (exponential), s.
+MULTIPATH_MEAN_DELAY_S = 0.1
+#: Chance of losing a reply while the glider is shallower than SURFACE_LOSS_DEPTH_M.
+SURFACE_LOSS_PROBABILITY = 0.9
+#: Chance of losing a reply at any depth.
+DROPOUT_PROBABILITY = 0.0
 
 # --- calibration (Appendix A) -------------------------------------------------------------------
 

@@ -26,10 +26,14 @@ from lbl_estimator import config as declared
 from lbl_estimator.config import Range, setting, settle
 from lbl_estimator.constants import (
     DEFAULT_SIM_START_S,
+    DROPOUT_PROBABILITY,
     GLIDER_LOCKOUT_S,
+    MULTIPATH_MEAN_DELAY_S,
+    MULTIPATH_PROBABILITY,
     NODE_LOCKOUT_S,
     SOUND_SPEED_MPS,
     SURFACE_LOSS_DEPTH_M,
+    SURFACE_LOSS_PROBABILITY,
     TAT_S,
     WINDOW_S,
     WINDOWS_PER_CYCLE,
@@ -299,19 +303,19 @@ class GliderNodeConfig:
         0.0013668, "std of the RTT noise, s (√1.868e-6, App. A)", within=Range(0, 1)
     )
     multipath_probability: float = setting(
-        0.03, "chance a detected reply is a reflected arrival", within=Range(0, 1)
+        MULTIPATH_PROBABILITY, "chance a detected reply is a reflected arrival", within=Range(0, 1)
     )
     multipath_mean_delay_s: float = setting(
-        0.1, "mean extra delay of a reflected arrival, s", within=Range(0, 10)
+        MULTIPATH_MEAN_DELAY_S, "mean extra delay of a reflected arrival, s", within=Range(0, 10)
     )
     surface_loss_depth_m: float = setting(
         SURFACE_LOSS_DEPTH_M, "glider shallower than this loses replies, m", within=Range(0, 11000)
     )
     surface_loss_probability: float = setting(
-        0.9, "chance of losing a reply while shallower", within=Range(0, 1)
+        SURFACE_LOSS_PROBABILITY, "chance of losing a reply while shallower", within=Range(0, 1)
     )
     dropout_probability: float = setting(
-        0.0, "chance of losing a reply at any depth", within=Range(0, 1)
+        DROPOUT_PROBABILITY, "chance of losing a reply at any depth", within=Range(0, 1)
     )
     node_lockout_s: float = setting(
         NODE_LOCKOUT_S, "node ignores detections earlier than this, s", within=Range(0, 60)

@@ -23,11 +23,15 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from lbl_estimator.constants import (
+    DROPOUT_PROBABILITY,
     GLIDER_LOCKOUT_S,
+    MULTIPATH_MEAN_DELAY_S,
+    MULTIPATH_PROBABILITY,
     NODE_LOCKOUT_S,
     RTT_VARIANCE_S2,
     SOUND_SPEED_MPS,
     SURFACE_LOSS_DEPTH_M,
+    SURFACE_LOSS_PROBABILITY,
     TAT_S,
     WINDOW_S,
 )
@@ -81,11 +85,11 @@ class ChannelConfig:
     tat_s: float = TAT_S
     sound_speed: float | SoundSpeedModel = SOUND_SPEED_MPS
     timing_noise_s: float = math.sqrt(RTT_VARIANCE_S2)
-    multipath_probability: float = 0.03
-    multipath_mean_delay_s: float = 0.1
+    multipath_probability: float = MULTIPATH_PROBABILITY
+    multipath_mean_delay_s: float = MULTIPATH_MEAN_DELAY_S
     surface_loss_depth_m: float = SURFACE_LOSS_DEPTH_M
-    surface_loss_probability: float = 0.9
-    dropout_probability: float = 0.0
+    surface_loss_probability: float = SURFACE_LOSS_PROBABILITY
+    dropout_probability: float = DROPOUT_PROBABILITY
     node_lockout_s: float = NODE_LOCKOUT_S
     glider_lockout_s: float = GLIDER_LOCKOUT_S
     window_s: float = WINDOW_S
