@@ -1,6 +1,7 @@
 """What the tests of recorded simulated days share (the multi-process graph, the in-process
 day, the fault run, the silent glider): the bag's messages decoded by the independent reader
-(mcap_ros2), message times, the ranging windows, and the poses against the truth."""
+(mcap_ros2), message times, the ranging windows, the poses against the truth, and the
+configurations the launcher wrote."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 from mcap_ros2.reader import read_ros2_messages
 
 from lbl_nodes.runtime import stamp_s
@@ -33,6 +35,21 @@ def decoded(paths: Iterable[Path]) -> dict[str, list[Any]]:
         for record in read_ros2_messages(str(path)):
             messages[record.channel.topic].append(record.ros_msg)
     return messages
+
+
+def written_configs(out: Path) -> tuple[dict[str, Any], dict[str, str]]:
+    """The configurations a multi-process run wrote under ``out/config`` (file stem -> mapping),
+    and the ptys its ranging nodes were given (emulator process name -> pty path)."""
+    written = {
+        path.stem: yaml.safe_load(path.read_text(encoding="utf-8"))
+        for path in (out / "config").glob("*.yaml")
+    }
+    ptys = {}
+    for node_id in (1, 2, 3):
+        ranging = written[f"ranging_{node_id}"]
+        ptys[f"deck_box_emulator_{node_id}"] = ranging["deck_box_url"]
+        ptys[f"gps_emulator_{node_id}"] = ranging["gps_url"]
+    return written, ptys
 
 
 def assert_pings_in_their_windows(messages: dict[str, list[Any]], start_s: float) -> None:

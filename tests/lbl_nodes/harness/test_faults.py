@@ -44,7 +44,13 @@ from lbl_nodes.harness.launch import process_specs
 from lbl_nodes.nodes.simulated.faults import FaultKind, active_fault, parse_device_faults
 from lbl_nodes.params import CONFIG_DIR, config_to_mapping
 from sim.scenario import FieldDay
-from tests.lbl_nodes.harness.recorded import MAHALANOBIS_3SIGMA, decoded, pose_mahalanobis, stamp
+from tests.lbl_nodes.harness.recorded import (
+    MAHALANOBIS_3SIGMA,
+    decoded,
+    pose_mahalanobis,
+    stamp,
+    written_configs,
+)
 
 MINUTES = 9.5
 DAY = FieldDay(MINUTES * 60.0, seed=0, glider_offset_s=600.0, glider_live_attitude=True)
@@ -242,14 +248,7 @@ def test_deck_box_outage_flagged_and_estimator_recovered(run: dict[str, Any]) ->
 @pytest.mark.graph
 def test_the_fault_run_ran_the_day_with_the_fault_changes_only(run: dict[str, Any]) -> None:
     out: Path = run["out"]
-    written = {
-        p.stem: yaml.safe_load(p.read_text("utf-8")) for p in (out / "config").glob("*.yaml")
-    }
-    ptys = {}
-    for node_id in (1, 2, 3):
-        ranging = written[f"ranging_{node_id}"]
-        ptys[f"deck_box_emulator_{node_id}"] = ranging["deck_box_url"]
-        ptys[f"gps_emulator_{node_id}"] = ranging["gps_url"]
+    written, ptys = written_configs(out)
     configs = node_configs(DAY, multi_process_settings(DAY), out)
     faulted = process_specs(configs, out, parse_faults(FAULTS), ptys)
     plain = process_specs(configs, out, (), ptys)

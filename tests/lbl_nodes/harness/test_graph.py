@@ -35,6 +35,7 @@ from tests.lbl_nodes.harness.recorded import (
     decoded,
     pose_mahalanobis,
     stamp,
+    written_configs,
 )
 
 pytestmark = pytest.mark.graph
@@ -201,15 +202,7 @@ def test_every_node_ran_the_configuration_of_the_day(run: dict[str, Any]) -> Non
     """What the launcher wrote for each node is what the day gives (harness/day.py), the ranging
     nodes on the ptys the emulators printed; the estimator on the day's cast."""
     out: Path = run["out"]
-    written = {
-        path.stem: yaml.safe_load(path.read_text(encoding="utf-8"))
-        for path in (out / "config").glob("*.yaml")
-    }
-    ptys = {}
-    for node_id in (1, 2, 3):
-        ranging = written[f"ranging_{node_id}"]
-        ptys[f"deck_box_emulator_{node_id}"] = ranging["deck_box_url"]
-        ptys[f"gps_emulator_{node_id}"] = ranging["gps_url"]
+    written, ptys = written_configs(out)
     configs = node_configs(DAY, multi_process_settings(DAY), out)
     for name, spec in process_specs(configs, out, ptys=ptys).items():
         assert written[name] == config_to_mapping(spec.config), name
