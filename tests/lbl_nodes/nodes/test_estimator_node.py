@@ -39,13 +39,6 @@ def spin_until(executor: SingleThreadedExecutor, done, timeout_s: float = 10.0) 
         executor.spin_once(timeout_sec=0.05)
 
 
-@pytest.fixture
-def ros():
-    rclpy.init()
-    yield
-    rclpy.try_shutdown()
-
-
 def test_shuffled_input_gives_the_offline_track(ros: None) -> None:
     run = simulate(Section5Config(duration_s=300.0), seed=3)
     offline = estimate(run.pings, run.attitude, load_config())

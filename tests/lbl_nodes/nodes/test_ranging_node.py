@@ -3,32 +3,19 @@
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from lbl_msgs.msg import RangeMeasurement
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from lbl_nodes.devices.gps_emulator import GpsEmulator
 from lbl_nodes.devices.pty import open_pty
 from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
-from lbl_nodes.nodes.ranging import RangingNode
 from lbl_nodes.topics import TOPICS
-from tests.lbl_nodes.nodes.field_rig import POSITION, lone_node_config
+from tests.lbl_nodes.nodes.field_rig import LISTENER_QOS, POSITION, lone_node_config, ranging_rig
 
 pytestmark = pytest.mark.graph
 
 RTT_S = 0.5
-
-
-@pytest.fixture
-def ros():
-    rclpy.init()
-    yield
-    rclpy.try_shutdown()
 
 
 def test_field_mode_pings_on_gps_seconds_and_publishes_replies(ros: None) -> None:
@@ -37,28 +24,14 @@ def test_field_mode_pings_on_gps_seconds_and_publishes_replies(ros: None) -> Non
         deck_box.start()
         gps = GpsEmulator(gps_pty, lambda _t: POSITION).start()
         config = lone_node_config(deck_box.slave_path, gps_pty.slave_path, 2.0)
-        node = RangingNode(config)
-        listener = rclpy.create_node("listener")
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        ranges: list[RangeMeasurement] = []
         diagnostics: list[DiagnosticArray] = []
-        listener.create_subscription(RangeMeasurement, TOPICS["ranges"], ranges.append, qos)
-        listener.create_subscription(
-            DiagnosticArray, TOPICS["diagnostics"], diagnostics.append, qos
-        )
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.add_node(listener)
-        deadline = time.monotonic() + 15.0
-        try:
-            while len(ranges) < 2 and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.1)
-            node.close(executor)
-        finally:
-            gps.stop()
-            executor.shutdown()
-            node.destroy_node()
-            listener.destroy_node()
+        with ranging_rig(config, gps) as rig:
+            rig.listener.create_subscription(
+                DiagnosticArray, TOPICS["diagnostics"], diagnostics.append, LISTENER_QOS
+            )
+            rig.spin_until(lambda: len(rig.ranges) >= 2, 15.0)
+            rig.node.close(rig.executor)
+    ranges = rig.ranges
     assert len(ranges) >= 2
     assert deck_box.commands_received[:2] == ["+++", "ats15=6"]  # configured at start
     for measurement in ranges:
@@ -81,46 +54,27 @@ def test_field_mode_holds_over_then_stops_when_gps_goes_quiet(ros: None) -> None
         config = lone_node_config(
             deck_box.slave_path, gps_pty.slave_path, 2.0, node_id=2, holdover_s=3.5
         )
-        node = RangingNode(config)
-        listener = rclpy.create_node("listener")
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        ranges: list[RangeMeasurement] = []
         sources: list[str] = []
-        listener.create_subscription(RangeMeasurement, TOPICS["ranges"], ranges.append, qos)
-        listener.create_subscription(
-            DiagnosticArray,
-            TOPICS["diagnostics"],
-            lambda array: sources.extend(
-                s.message for s in array.status if s.name == "ranging_2: GPS fix"
-            ),
-            qos,
-        )
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.add_node(listener)
-
-        def spin_until(done, timeout_s: float) -> bool:
-            deadline = time.monotonic() + timeout_s
-            while not done() and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.1)
-            return bool(done())
-
-        try:
-            assert spin_until(lambda: any(m.valid for m in ranges), 10.0)
+        with ranging_rig(config, gps) as rig:
+            rig.listener.create_subscription(
+                DiagnosticArray,
+                TOPICS["diagnostics"],
+                lambda array: sources.extend(
+                    s.message for s in array.status if s.name == "ranging_2: GPS fix"
+                ),
+                LISTENER_QOS,
+            )
+            ranges, node = rig.ranges, rig.node
+            assert rig.spin_until(lambda: any(m.valid for m in ranges), 10.0)
             gps.stop()
-            assert spin_until(lambda: any(m.gps_time_degraded for m in ranges), 10.0)
-            assert spin_until(lambda: "time source lost" in sources, 10.0)
+            assert rig.spin_until(lambda: any(m.gps_time_degraded for m in ranges), 10.0)
+            assert rig.spin_until(lambda: "time source lost" in sources, 10.0)
             pings_when_lost = node.state.counts.pings
             # Once lost, no more pings: the next diagnostics still report the same count.
             seen = len(sources)
-            assert spin_until(lambda: len(sources) > seen + 1, 5.0)
+            assert rig.spin_until(lambda: len(sources) > seen + 1, 5.0)
             assert node.state.counts.pings == pings_when_lost
-            node.close(executor)
-        finally:
-            gps.stop()
-            executor.shutdown()
-            node.destroy_node()
-            listener.destroy_node()
+            node.close(rig.executor)
     degraded = [m for m in ranges if m.gps_time_degraded]
     assert "time source holdover" in sources
     assert degraded

@@ -11,14 +11,9 @@ from __future__ import annotations
 import functools
 import itertools
 import operator
-import time
 from collections.abc import Iterator
 
 import pytest
-import rclpy
-from lbl_msgs.msg import RangeMeasurement
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from lbl_nodes.devices.gps_emulator import GpsEmulator
 from lbl_nodes.devices.nmea import GpsFix, NmeaFault, parse_nmea_line
@@ -33,9 +28,7 @@ from lbl_nodes.devices.udb9000_dialect import (
     parse_reply_line,
 )
 from lbl_nodes.devices.udb9000_emulator import DeckBoxEmulator
-from lbl_nodes.nodes.ranging import RangingNode
-from lbl_nodes.topics import TOPICS
-from tests.lbl_nodes.nodes.field_rig import POSITION, lone_node_config
+from tests.lbl_nodes.nodes.field_rig import POSITION, lone_node_config, ranging_rig
 
 pytestmark = pytest.mark.graph
 
@@ -131,13 +124,6 @@ def _reply_variants(dialect: DeckBoxDialect, sequence: int) -> list[bytes]:
     return lines
 
 
-@pytest.fixture
-def ros():
-    rclpy.init()
-    yield
-    rclpy.try_shutdown()
-
-
 @pytest.mark.parametrize(
     ("dialect_name", "dialect"), [("native", NATIVE_DIALECT), ("ds7000", DS7000_DIALECT)]
 )
@@ -165,24 +151,10 @@ def test_the_node_keeps_its_windows_through_every_malformed_line(
         config = lone_node_config(
             deck_box.slave_path, gps_pty.slave_path, SLOT_S, deck_box_dialect=dialect_name
         )
-        node = RangingNode(config)
-        listener = rclpy.create_node("listener")
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        ranges: list[RangeMeasurement] = []
-        listener.create_subscription(RangeMeasurement, TOPICS["ranges"], ranges.append, qos)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.add_node(listener)
-        deadline = time.monotonic() + 10.0 + PINGS * SLOT_S * 3
-        try:
-            while len(ranges) < PINGS and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.1)
-            node.close(executor)
-        finally:
-            gps.stop()
-            executor.shutdown()
-            node.destroy_node()
-            listener.destroy_node()
+        with ranging_rig(config, gps) as rig:
+            rig.spin_until(lambda: len(rig.ranges) >= PINGS, 10.0 + PINGS * SLOT_S * 3)
+            rig.node.close(rig.executor)
+    node, ranges = rig.node, rig.ranges
     gps_rejected = {reason: n for reason, n in node.gps.rejection_counts.items() if n}
     deck_rejected = {reason: n for reason, n in node.deck_box.failure_counts.items() if n}
     assert len(ranges) >= PINGS, (gps_rejected, deck_rejected)
