@@ -26,6 +26,7 @@ from lbl_nodes.diagnostics import node_of
 from lbl_nodes.params import EstimatorNodeConfig
 from lbl_nodes.replay import ReplayError, ReplayResult, main, replay_bag
 from lbl_nodes.topics import TOPICS
+from tests.lbl_nodes.day_bag import day_bag_fixture
 
 INPUTS = (TOPICS["ranges"], TOPICS["attitude"], TOPICS["truth"])
 
@@ -53,6 +54,13 @@ def pose_values(stamp: Any, pose: Any) -> tuple[float, ...]:
     return (stamp.sec, stamp.nanosec, p.x, p.y, p.z, q.x, q.y, q.z, q.w)
 
 
+def changed_filter_yaml(path: Path) -> Path:
+    """``path``, written with an estimator configuration that changes the filter's track (a
+    heading variance of 1e-3 rad²)."""
+    path.write_text(yaml.safe_dump({"noise": {"heading_variance_rad2": 1e-3}}))
+    return path
+
+
 def assert_filter_equal(out: Path, offline: Any) -> None:
     """The recorded poses and currents are the offline filter's, epoch for epoch."""
     day = read_day(out)
@@ -69,11 +77,7 @@ def assert_filter_equal(out: Path, offline: Any) -> None:
     np.testing.assert_allclose(day.current.north_mps, north_current, rtol=0, atol=1e-5)
 
 
-@pytest.fixture(scope="module")
-def day_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    bag = tmp_path_factory.mktemp("replay") / "day"
-    write_simulated_day(bag, SimulatedDay(duration_s=1200.0, seed=4))
-    return bag
+day_bag = day_bag_fixture(SimulatedDay(duration_s=1200.0, seed=4), "replay")
 
 
 @pytest.fixture(scope="module")
@@ -159,8 +163,7 @@ def test_paced_replay_keeps_the_rate(tmp_path: Path) -> None:
 def test_cli_replays_with_new_estimator_settings(
     day_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    estimator_yaml = tmp_path / "filter.yaml"
-    estimator_yaml.write_text(yaml.safe_dump({"noise": {"heading_variance_rad2": 1e-3}}))
+    estimator_yaml = changed_filter_yaml(tmp_path / "filter.yaml")
     node_yaml = tmp_path / "estimator.yaml"
     node_yaml.write_text(yaml.safe_dump({"estimator_config": str(estimator_yaml)}))
     out = tmp_path / "out"
@@ -178,8 +181,7 @@ def test_replay_uses_the_estimator_configuration_recorded_in_the_bag(
     day_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Without --config the bag's own estimator configuration (as lbl smooth); --config wins."""
-    recorded_yaml = tmp_path / "day.yaml"
-    recorded_yaml.write_text(yaml.safe_dump({"noise": {"heading_variance_rad2": 1e-3}}))
+    recorded_yaml = changed_filter_yaml(tmp_path / "day.yaml")
     _, text = load_entry(f"estimator {recorded_yaml}")
     with open_bag(day_bag) as files:
         messages = [(c.topic, t, bytes(d)) for c, t, d in iter_messages(files)]

@@ -6,12 +6,13 @@ from pathlib import Path
 
 import pytest
 
-from lbl_nodes.bagfiles.simulated import SimulatedDay, day_messages, write_simulated_day
+from lbl_nodes.bagfiles.simulated import SimulatedDay, day_messages
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, write_bag
 from lbl_nodes.cli import main as lbl_main
 from lbl_nodes.report.html import REPORT_FILE, Report, build_report, main, render_html
 from lbl_nodes.topics import TOPICS
+from tests.lbl_nodes.day_bag import day_bag_fixture
 
 #: Each module fixture simulates and renders a day (tens of seconds).
 pytestmark = pytest.mark.slow
@@ -19,11 +20,7 @@ pytestmark = pytest.mark.slow
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.fixture(scope="module")
-def day_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("report") / "day"
-    write_simulated_day(path, SimulatedDay(duration_s=1200.0, seed=5))
-    return path
+day_bag = day_bag_fixture(SimulatedDay(duration_s=1200.0, seed=5), "report")
 
 
 @pytest.fixture(scope="module")

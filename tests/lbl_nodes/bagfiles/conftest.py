@@ -5,20 +5,17 @@ from pathlib import Path
 
 import pytest
 
-from lbl_nodes.bagfiles.simulated import SimulatedDay, day_messages, write_simulated_day
+from lbl_nodes.bagfiles.simulated import SimulatedDay, day_messages
 from lbl_nodes.bagfiles.typestore import TOPIC_TYPES, lbl_typestore
 from lbl_nodes.bagfiles.write import TopicSpec, write_bag
 from lbl_nodes.topics import TOPICS
+from tests.lbl_nodes.day_bag import day_bag_fixture
 
 DAY = SimulatedDay(duration_s=1200.0, seed=3)
 
 
-@pytest.fixture(scope="session")
-def day_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A rosbag2 MCAP folder of DAY: ranges, attitude and truth."""
-    path = tmp_path_factory.mktemp("bags") / "day"
-    write_simulated_day(path, DAY)
-    return path
+#: A rosbag2 MCAP folder of DAY: ranges, attitude and truth.
+day_bag = day_bag_fixture(DAY, "bags", scope="session")
 
 
 @pytest.fixture(scope="session")
