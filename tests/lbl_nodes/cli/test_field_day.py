@@ -26,18 +26,29 @@ def _truth(out: Path) -> list[object]:
     ]
 
 
+def _fly(
+    glider_log: Path, hours: str, out: Path, capsys: pytest.CaptureFixture[str]
+) -> tuple[dict[str, object], str, str]:
+    """``lbl field-day`` flying ``glider_log`` for ``hours`` into ``out``, no report; asserted
+    to succeed and to name the log in its summary. The summary, its stdout and its stderr."""
+    status = main(
+        ["--glider-log", str(glider_log), "--hours", hours, "--out", str(out), "--no-report"]
+    )
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["glider"] == str(glider_log)
+    return summary, captured.out, captured.err
+
+
 def test_cli_flies_a_real_seaglider_dive(
     seaglider_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     eng = seaglider_dir / "p5610002.eng"
     out = tmp_path / "sg561"
-    status = main(["--glider-log", str(eng), "--hours", "0.1", "--out", str(out), "--no-report"])
-    captured = capsys.readouterr()
-    assert status == 0, captured.err
-    assert "\r" not in captured.err  # no progress line: stderr is not a terminal here
-    assert "RMSE to truth" in captured.out
-    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    assert summary["glider"] == str(eng)
+    summary, printed, err = _fly(eng, "0.1", out, capsys)
+    assert "\r" not in err  # no progress line: stderr is not a terminal here
+    assert "RMSE to truth" in printed
     assert summary["simulated_s"] == pytest.approx(360.0)
     truth = _truth(out)
     depths = [m.depth_m for m in truth]
@@ -56,10 +67,7 @@ def test_cli_flies_a_basestation_nc(
     nc = seaglider_dir / "p2360003.nc"
     out = tmp_path / "sg236"
     # 12 minutes: sg236 dive 3 is below the 20 m surface-loss depth from its 4th minute on.
-    status = main(["--glider-log", str(nc), "--hours", "0.2", "--out", str(out), "--no-report"])
-    assert status == 0, capsys.readouterr().err
-    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    assert summary["glider"] == str(nc)
+    _fly(nc, "0.2", out, capsys)
     depths = [m.depth_m for m in _truth(out)]
     assert len(depths) == 720 // 5 + 1
     assert min(depths) < 20.0 and 60.0 < max(depths) < 70.0  # its descent: 1 m to 68 m
