@@ -18,7 +18,7 @@ from typing import Protocol
 
 import numpy as np
 
-from lbl_nodes.devices.nmea import LocalTangentPlane
+from lbl_nodes.devices.nmea import LocalTangentPlane, nmea_checksum
 
 __all__ = [
     "GARMIN_17X_BAUDRATE",
@@ -47,10 +47,7 @@ class ByteSink(Protocol):
 
 def nmea_sentence(body: str) -> bytes:
     """``$<body>*<checksum>\\r\\n`` for a sentence body without ``$`` and checksum."""
-    checksum = 0
-    for char in body.encode("ascii"):
-        checksum ^= char
-    return f"${body}*{checksum:02X}\r\n".encode("ascii")
+    return f"${body}*{nmea_checksum(body):02X}\r\n".encode("ascii")
 
 
 def _coordinate(value_deg: float, degree_digits: int, hemispheres: str) -> str:

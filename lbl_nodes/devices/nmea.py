@@ -26,6 +26,7 @@ import enum
 import functools
 import logging
 import math
+import operator
 import re
 import time
 from collections import Counter
@@ -49,6 +50,7 @@ __all__ = [
     "NmeaIgnored",
     "NmeaReader",
     "NmeaRejection",
+    "nmea_checksum",
     "parse_nmea_line",
 ]
 
@@ -150,9 +152,9 @@ _USED_ADDRESS = re.compile(r"[A-Z]{2}(?P<type>RMC|GGA)")
 _LAYOUTS = {"RMC": pynmea2.RMC.name_to_idx, "GGA": pynmea2.GGA.name_to_idx}
 
 
-def _checksum(body: str) -> int:
-    """XOR of the characters between ``$`` and ``*``."""
-    return functools.reduce(lambda total, char: total ^ ord(char), body, 0)
+def nmea_checksum(body: str) -> int:
+    """A sentence's checksum: the XOR of the (ASCII) characters between ``$`` and ``*``."""
+    return functools.reduce(operator.xor, body.encode("ascii"), 0)
 
 
 def _raw_fields(sentence_type: str, data: list[str], *names: str) -> list[str]:
@@ -228,7 +230,7 @@ def parse_nmea_line(
     body, checksum = sentence["body"], sentence["sum"]
     if checksum is None:
         return NmeaRejection(NmeaFault.CHECKSUM, raw, "checksum missing")
-    if not re.fullmatch(r"[0-9A-Fa-f]{2}", checksum) or int(checksum, 16) != _checksum(body):
+    if not re.fullmatch(r"[0-9A-Fa-f]{2}", checksum) or int(checksum, 16) != nmea_checksum(body):
         return NmeaRejection(NmeaFault.CHECKSUM, raw, f"checksum {checksum[:4]!r} does not match")
     used = _USED_ADDRESS.fullmatch(sentence["address"])
     if used is None:
