@@ -130,8 +130,9 @@ def drain_executor(executor: Any, nodes: list[Any] | None = None) -> int:
 class InProcessMaster:
     """Steps participants that live in this process (see the module docstring).
 
-    ``run_phase`` is the phase runner of :func:`~lbl_nodes.harness.master.run_steps`: it calls each
-    participant's handler in a fixed order (a deferred one is completed before the next is
+    ``run_phase`` is the phase runner of :func:`~lbl_nodes.harness.master.run_steps`: it calls the
+    handler of each participant that acts in the phase (its ``phases``; the step master keeps
+    the others' last answers) in a fixed order (a deferred one is completed before the next is
     called, by spinning its node and the ``servers``, the nodes whose services it calls: the
     glider), and after the last phase of a step drains the other nodes of the executor (the
     estimator, the recorder) if a participant published or a simulated-time timer is due, and
@@ -174,7 +175,15 @@ class InProcessMaster:
         self.drains = 0
         #: Wall time (s) of each component: participants by kind, deferred pings, drains.
         self.wall_s: dict[str, float] = defaultdict(float)
-        self.components = [_component(p.name) for p in participants]
+        #: phase -> (participant, its component) of those that act in it, in order
+        self.acting = {
+            phase: [
+                (p, _component(p.name))
+                for p in participants
+                if phase == Phase.HELLO or phase in p.phases
+            ]
+            for phase in Phase
+        }
         for participant in participants:
             for publisher in participant.node.publishers:
                 self._watch(publisher)
@@ -232,9 +241,10 @@ class InProcessMaster:
         self.run_phase(StepRequest(start_ns, 0, Phase.HELLO, {}))
 
     def run_phase(self, request: StepRequest) -> dict[str, Ack]:
-        """Every participant's answer to one phase (see the class docstring)."""
+        """The answers to one phase of every participant that acts in it (see the class
+        docstring)."""
         acks = {}
-        for participant, component in zip(self.participants, self.components, strict=True):
+        for participant, component in self.acting[request.phase]:
             started = time.perf_counter()
             answer = participant.handle(request)
             handled = time.perf_counter()

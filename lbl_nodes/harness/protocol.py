@@ -27,6 +27,8 @@ the master waits for it in, and a hello lost before DDS matched the two is simpl
 :class:`SimParticipant` takes part on behalf of one node: over DDS (``lbl launch sim``), or,
 created with ``in_process=True``, driven directly by the in-process master of ``lbl field-day``
 (:mod:`.in_process`) instead of subscribing to ``/sim/step``; whoever creates the node decides.
+Each participant names the phases it acts in (a GPS emulator only phase 1): the in-process
+master calls it only in those, the others would change nothing and answer the same.
 """
 
 from __future__ import annotations
@@ -105,8 +107,10 @@ class SimParticipant:
     event time (ns) or None, or :data:`DEFER` and later calls :meth:`complete`. ``ready()``
     gates the hello answer (e.g. until the node's publishers are matched).
     ``bytes_written()`` returns the total bytes written to the node's serial ports.
-    Over DDS it answers ``/sim/step`` on ``/sim/ack``; ``in_process``: it is driven through
-    :meth:`handle` by an in-process master instead and creates no DDS entities.
+    ``phases``: the step phases it acts in; in the others its handler changes nothing and
+    answers as in the last one it acted in. Over DDS it answers ``/sim/step`` on ``/sim/ack``
+    in every phase; ``in_process``: it is driven through :meth:`handle` by an in-process
+    master instead, which calls it only in its ``phases``, and creates no DDS entities.
     """
 
     def __init__(
@@ -117,17 +121,18 @@ class SimParticipant:
         *,
         bytes_written: Callable[[], int] = lambda: 0,
         ready: Callable[[], bool] = lambda: True,
+        phases: tuple[Phase, ...] = STEP_PHASES,
         in_process: bool = False,
     ) -> None:
         self.name = name
         self.node = node
         self.ready = ready
+        self.phases = phases
         self._handler = handler
         self._bytes_written = bytes_written
         self._pending: StepRequest | None = None
         self.completed: Ack | None = None  # in-process: the answer to a deferred step
         self.finished = False
-        self.last_time_ns: int | None = None
         self.in_process = in_process
         if in_process:
             return
@@ -142,7 +147,6 @@ class SimParticipant:
 
     def handle(self, request: StepRequest) -> object:
         """Run the handler for one (step, phase): its :class:`Ack`, or :data:`DEFER`."""
-        self.last_time_ns = request.time_ns if request.phase != Phase.HELLO else None
         result = self._handler(request)
         if result is DEFER:
             self._pending = request

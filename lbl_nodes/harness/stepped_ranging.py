@@ -61,6 +61,7 @@ class SteppedRanging:
             self._on_step,
             bytes_written=self.ports.bytes_written,
             ready=self.node.ready,
+            phases=(Phase.RANGING_ACT,),
             in_process=in_process,
         )
         self.join_step: int | None = None  # the step it joined a running simulation at

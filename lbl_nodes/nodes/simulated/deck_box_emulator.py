@@ -120,6 +120,7 @@ class DeckBoxEmulatorNode(Node):
             self._on_step,
             bytes_written=lambda: self.pty.bytes_written,
             ready=self.ready,
+            phases=(Phase.DEVICES_WRITE, Phase.DECK_BOX_READ),
             in_process=in_process,
         )
         self.peer = f"ranging_{config.node_id}"

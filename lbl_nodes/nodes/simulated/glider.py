@@ -205,7 +205,12 @@ class GliderNode(Node):
         self.real_files_due = real and bool(config.files_dir)
         self.dive_files_written = 0
         self.participant = SimParticipant(
-            self, config.sim_participant, self._on_step, ready=self.ready, in_process=in_process
+            self,
+            config.sim_participant,
+            self._on_step,
+            ready=self.ready,
+            phases=(Phase.DEVICES_WRITE,),
+            in_process=in_process,
         )
 
     def ready(self) -> bool:

@@ -94,6 +94,7 @@ class GpsEmulatorNode(Node):
             config.sim_participant or f"gps_emulator_{config.node_id}",
             self._on_step,
             bytes_written=lambda: self.pty.bytes_written,
+            phases=(Phase.DEVICES_WRITE,),
             in_process=in_process,
         )
         channel().send(Pty(self.pty.slave_path))
