@@ -36,7 +36,6 @@ PositionSource = Callable[[float], tuple[float, float]]
 
 _MPS_TO_KNOTS = 3600.0 / 1852.0
 _SATELLITES = ("02", "05", "07", "09", "13", "16", "20", "23", "26", "29", "30", "31")
-_PGRMT = "PGRMT,GPS 17x Software Version 3.00 (emulated),P,P,R,R,P,,25,R"
 
 
 class ByteSink(Protocol):
@@ -48,6 +47,10 @@ class ByteSink(Protocol):
 def nmea_sentence(body: str) -> bytes:
     """``$<body>*<checksum>\\r\\n`` for a sentence body without ``$`` and checksum."""
     return f"${body}*{nmea_checksum(body):02X}\r\n".encode("ascii")
+
+
+_PGRMT = nmea_sentence("PGRMT,GPS 17x Software Version 3.00 (emulated),P,P,R,R,P,,25,R")
+_GSA_NO_FIX = nmea_sentence("GPGSA,A,1" + "," * 12 + ",,,")
 
 
 def _coordinate(value_deg: float, degree_digits: int, hemispheres: str) -> str:
@@ -87,6 +90,13 @@ class GpsEmulator:
         self.num_satellites = num_satellites
         self.hdop = hdop
         self.altitude_m = altitude_m
+        used = [*_SATELLITES[:num_satellites], *[""] * (len(_SATELLITES) - num_satellites)]
+        vdop = 1.4 * hdop
+        pdop = math.hypot(hdop, vdop)
+        # The GSA sentence of a fix does not change from second to second: formatted once.
+        self._gsa_fix = nmea_sentence(
+            f"GPGSA,A,3,{','.join(used)},{pdop:.1f},{hdop:.1f},{vdop:.1f}"
+        )
         self.bursts_written = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -100,29 +110,24 @@ class GpsEmulator:
         ddmmyy = f"{utc.tm_mday:02d}{utc.tm_mon:02d}{utc.tm_year % 100:02d}"
         lost = self.fix_lost is not None and self.fix_lost(t)
         if lost:
-            sentences = [
-                f"GPRMC,{hhmmss},V,,,,,,,{ddmmyy},,,N",
-                f"GPGGA,{hhmmss},,,,,0,00,,,M,,M,,",
-                "GPGSA,A,1" + "," * 12 + ",,,",
-            ]
+            rmc = f"GPRMC,{hhmmss},V,,,,,,,{ddmmyy},,,N"
+            gga = f"GPGGA,{hhmmss},,,,,0,00,,,M,,M,,"
+            gsa = _GSA_NO_FIX
         else:
             lat, lon = self.position_source(t)
             position = f"{_coordinate(lat, 2, 'NS')},{_coordinate(lon, 3, 'EW')}"
             speed_knots, course_deg = self._velocity(t, lat, lon)
-            used = list(_SATELLITES[: self.num_satellites])
-            used += [""] * (len(_SATELLITES) - len(used))
-            vdop = 1.4 * self.hdop
-            pdop = math.hypot(self.hdop, vdop)
-            sentences = [
+            rmc = (
                 f"GPRMC,{hhmmss},A,{position},{speed_knots:05.1f},{course_deg:05.1f},{ddmmyy},"
-                "015.6,E,A",
+                "015.6,E,A"
+            )
+            gga = (
                 f"GPGGA,{hhmmss},{position},1,{self.num_satellites:02d},{self.hdop:.1f},"
-                f"{self.altitude_m:.1f},M,-18.6,M,,",
-                f"GPGSA,A,3,{','.join(used)},{pdop:.1f},{self.hdop:.1f},{vdop:.1f}",
-            ]
-        if int(t) % 60 == 0:
-            sentences.append(_PGRMT)
-        return b"".join(nmea_sentence(body) for body in sentences)
+                f"{self.altitude_m:.1f},M,-18.6,M,,"
+            )
+            gsa = self._gsa_fix
+        pgrmt = _PGRMT if int(t) % 60 == 0 else b""
+        return nmea_sentence(rmc) + nmea_sentence(gga) + gsa + pgrmt
 
     def _velocity(self, t: float, lat: float, lon: float) -> tuple[float, float]:
         """Speed over ground (knots) and course (deg true) from the last second's motion."""
