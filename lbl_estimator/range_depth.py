@@ -92,6 +92,8 @@ class RangeDepth:
         self.min_course_m = min_course_m
         self._latest: dict[int, tuple[float, float, float, float, float]] = {}
         self.cycles: deque[CycleDepth] = deque()
+        #: The last depth_at: (time_s, its answer), until the cycles change.
+        self._last_depth: tuple[float, tuple[float, float] | None] | None = None
 
     def add(
         self,
@@ -114,6 +116,7 @@ class RangeDepth:
             return None
         cycle = CycleDepth(float(rows[:, 0].mean()), *solved)
         self.cycles.append(cycle)
+        self._last_depth = None
         self._latest = {k: v for k, v in self._latest.items() if k == node_id}
         while self.cycles and time_s - self.cycles[0].time_s > self.window_s:
             self.cycles.popleft()
@@ -138,12 +141,17 @@ class RangeDepth:
 
     def depth_at(self, time_s: float) -> tuple[float, float] | None:
         """(depth m, its std m) at ``time_s`` from the fit, or None (fewer than 3 cycles in the
-        window before it)."""
+        window before it). Asked again at the same time with the same cycles (the live
+        estimator asks for a range and then for the pose it gave), the answer is remembered."""
+        if self._last_depth is not None and self._last_depth[0] == time_s:
+            return self._last_depth[1]
         fitted = self._fit(np.array([[c.depth_m] for c in self.cycles]), time_s)
-        if fitted is None:
-            return None
-        coefficients, std = fitted
-        return float(coefficients[1, 0]), max(float(std[0]), self.min_std_m)
+        depth = None
+        if fitted is not None:
+            coefficients, std = fitted
+            depth = float(coefficients[1, 0]), max(float(std[0]), self.min_std_m)
+        self._last_depth = (time_s, depth)
+        return depth
 
     def course_rad(self, time_s: float) -> float | None:
         """Course over ground (rad from north, clockwise) of the window's cycles, or None."""
