@@ -10,11 +10,11 @@ runs, so that a ranging node can configure the box again after a restart or a re
 steps with :mod:`lbl_nodes.harness.protocol`:
 
 - phase 1: writes the reply lines whose arrival time is the step time;
-- phase 3: reads the port; for each ping it publishes the ``lbl_msgs/Interrogation`` on
-  ``/sim/interrogations`` (stamp: the time the ping command was received, the test's check of
-  the ranging windows), asks the glider through the ``/sim/interrogate`` service, and
-  schedules the reply (if any) at ping time + RTT. The step is acknowledged once every
-  service call of the step has returned.
+- phase 3: reads the port (when its ranging node announced bytes not read yet); for each ping
+  it publishes the ``lbl_msgs/Interrogation`` on ``/sim/interrogations`` (stamp: the time the
+  ping command was received, the test's check of the ranging windows), asks the glider through
+  the ``/sim/interrogate`` service, and schedules the reply (if any) at ping time + RTT. The
+  step is acknowledged once every service call of the step has returned.
 
 Faults (``faults`` entries ``unplug_deck_box``, :mod:`lbl_nodes.nodes.simulated.faults`): in
 phase 1 of the first step inside the outage the pty is closed and the link removed; in phase 1
@@ -183,6 +183,9 @@ class DeckBoxEmulatorNode(Node):
                 self._publish_diagnostics(request)
         elif request.phase == Phase.DECK_BOX_READ:
             target = request.bytes_written.get(self.peer, 0)
+            nothing_new = self.emulator.plugged and self.pty.bytes_read >= target
+            if nothing_new and self.emulator.pings.empty():
+                return self._next_event_ns()  # no ping written, none read by the wall-clock poll
             if self.emulator.plugged and not wait_until_received(
                 self.pty.master_fd, self.pty.bytes_read, target, _BYTES_TIMEOUT_S
             ):
