@@ -541,36 +541,39 @@ class HealthWatch:
             return None
         return math.fsum(self._nis) / len(self._nis)
 
-    def indicators(self, state: ekf.FilterState) -> dict[DivergenceCause, float]:
-        """Each divergence indicator as a fraction of its limit (>= 1: diverged)."""
+    def indicators(self, state: ekf.FilterState) -> tuple[tuple[DivergenceCause, float], ...]:
+        """Each divergence indicator with its fraction of its limit (>= 1: diverged), in the
+        order of :class:`DivergenceCause` (pairs, not a dict: this runs at every epoch)."""
         nis_mean = self.nis_mean()
         limit = self._max_fix_disagreements
-        return {
-            DivergenceCause.POSITION_VARIANCE: ekf.position_variance_m2(state)
-            / self._max_position_variance_m2,
-            DivergenceCause.REJECTION_RUN: self.rejection_run / self._max_rejections,
-            DivergenceCause.NIS: 0.0 if nis_mean is None else nis_mean / self._nis_mean_limit,
-            DivergenceCause.FIX_DISAGREEMENT: 0.0
-            if limit is None
-            else self.fix_disagreements / limit,
-        }
+        return (
+            (
+                DivergenceCause.POSITION_VARIANCE,
+                ekf.position_variance_m2(state) / self._max_position_variance_m2,
+            ),
+            (DivergenceCause.REJECTION_RUN, self.rejection_run / self._max_rejections),
+            (DivergenceCause.NIS, 0.0 if nis_mean is None else nis_mean / self._nis_mean_limit),
+            (
+                DivergenceCause.FIX_DISAGREEMENT,
+                0.0 if limit is None else self.fix_disagreements / limit,
+            ),
+        )
 
     def divergence(self, state: ekf.FilterState) -> tuple[DivergenceCause, float] | None:
         """The indicator at or past its limit (the largest; the first of equals) with its
         fraction, or None."""
-        indicators = self.indicators(state)
-        cause = max(indicators, key=indicators.__getitem__)
-        if indicators[cause] < 1.0:
+        cause, fraction = max(self.indicators(state), key=lambda indicator: indicator[1])
+        if fraction < 1.0:
             return None
         self.divergences += 1
         self.last_divergence = cause
-        return cause, indicators[cause]
+        return cause, fraction
 
     def health(self, state: ekf.FilterState | None) -> FilterHealth:
         """The condition to report (see :class:`FilterHealth`)."""
         if state is None:
             return FilterHealth.DIVERGED if self.diverged else FilterHealth.UNINITIALISED
-        if max(self.indicators(state).values()) >= self._degraded_fraction:
+        if max(fraction for _, fraction in self.indicators(state)) >= self._degraded_fraction:
             return FilterHealth.DEGRADED
         if self.starts > 1 and self.ranges_since_start < self._nis_window:
             return FilterHealth.REINITIALISED
@@ -1033,15 +1036,16 @@ class TrackSupervisor:
         self._next_fix_check_s = prior.time_s + health.fix_check_interval_s
         if not self._gates.fix_consistent(cycle.residual2, cycle.beacons):
             return False  # the cycle's ranges disagree with each other (an outlier): no verdict
-        lag_s = float(np.mean([prior.time_s - r.time_s for r in cycle_ranges]))
-        velocity_variance = float(np.trace(_ground_velocity_covariance(prior))) / 2.0
-        allowance_m2 = health.fix_slack_m**2 + velocity_variance * lag_s**2
-        combined = prior.P[:2, :2] + np.asarray(fix.covariance) + np.eye(2) * allowance_m2
-        offset = prior.x[:2] - np.array([fix.north_m, fix.east_m])
-        try:
-            distance2 = float(offset @ np.linalg.solve(combined, offset))
-        except np.linalg.LinAlgError:
+        lag_s = sum(prior.time_s - r.time_s for r in cycle_ranges) / len(cycle_ranges)
+        allowance_m2 = health.fix_slack_m**2 + _ground_velocity_variance(prior) * lag_s**2
+        (p_nn, p_ne), (_, p_ee) = prior.P[:2, :2].tolist()
+        (f_nn, f_ne), (_, f_ee) = np.asarray(fix.covariance).tolist()
+        nn, ne, ee = p_nn + f_nn + allowance_m2, p_ne + f_ne, p_ee + f_ee + allowance_m2
+        det = nn * ee - ne * ne
+        if det == 0.0:
             return False
+        d_north, d_east = float(prior.x[0]) - fix.north_m, float(prior.x[1]) - fix.east_m
+        distance2 = (ee * d_north**2 - 2.0 * ne * d_north * d_east + nn * d_east**2) / det
         if not (math.isfinite(distance2) and distance2 > self._gates.fix_distance2):
             self._watch.fix_agrees()
             return False
@@ -1058,12 +1062,15 @@ class TrackSupervisor:
         return True
 
 
-def _ground_velocity_covariance(state: ekf.FilterState) -> np.ndarray:
-    """2x2 covariance of the ground velocity Va (cos ψ, sin ψ) + (Vx, Vy) of a state."""
-    x, P = state.x, state.P
-    psi, va = float(x[ekf.HEADING]), float(x[ekf.SPEED])
-    jacobian = np.zeros((2, len(x)))
-    jacobian[0, ekf.HEADING], jacobian[1, ekf.HEADING] = -va * math.sin(psi), va * math.cos(psi)
-    jacobian[0, ekf.SPEED], jacobian[1, ekf.SPEED] = math.cos(psi), math.sin(psi)
-    jacobian[0, ekf.CURRENT_NORTH] = jacobian[1, ekf.CURRENT_EAST] = 1.0
-    return jacobian @ P @ jacobian.T
+def _ground_velocity_variance(state: ekf.FilterState) -> float:
+    """Mean variance per axis (half the trace of the 2x2 covariance) of the ground velocity
+    Va (cos ψ, sin ψ) + (Vx, Vy) of a state, m²/s²."""
+    P = state.P.tolist()
+    psi, va = float(state.x[ekf.HEADING]), float(state.x[ekf.SPEED])
+    cos_psi, sin_psi = math.cos(psi), math.sin(psi)
+    rows = (
+        ((ekf.HEADING, -va * sin_psi), (ekf.SPEED, cos_psi), (ekf.CURRENT_NORTH, 1.0)),
+        ((ekf.HEADING, va * cos_psi), (ekf.SPEED, sin_psi), (ekf.CURRENT_EAST, 1.0)),
+    )
+    variances = (sum(a * b * P[i][j] for i, a in row for j, b in row) for row in rows)
+    return sum(variances) / 2.0
