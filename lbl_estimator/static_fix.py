@@ -213,6 +213,18 @@ class _PlanarSolution(NamedTuple):
     covariance: FloatArray
     residuals_m: FloatArray
 
+    def fix(self, time_s: float, method: FixMethod) -> StaticFix:
+        """This solution as the static fix at ``time_s``, s, made by ``method``."""
+        return StaticFix(
+            time_s=time_s,
+            north_m=float(self.position[0]),
+            east_m=float(self.position[1]),
+            covariance=self.covariance,
+            iterations=self.iterations,
+            residuals_m=self.residuals_m,
+            method=method,
+        )
+
 
 def _normal_equations(
     terms: Sequence[tuple[float, float, float, float]], north: float, east: float
@@ -351,15 +363,7 @@ def least_squares_fix(
         except EstimationError as err:
             failures.append(f"{label}: {err}")
             continue
-        return StaticFix(
-            time_s=time_s,
-            north_m=float(solution.position[0]),
-            east_m=float(solution.position[1]),
-            covariance=solution.covariance,
-            iterations=solution.iterations,
-            residuals_m=solution.residuals_m,
-            method=FixMethod.LEAST_SQUARES,
-        )
+        return solution.fix(time_s, FixMethod.LEAST_SQUARES)
     raise EstimationError("least-squares fix failed; " + "; ".join(failures))
 
 
@@ -735,15 +739,7 @@ def motion_fix(
         except EstimationError as err:
             failures.append(str(err))
             continue
-        return StaticFix(
-            time_s=time_s,
-            north_m=float(solution.position[0]),
-            east_m=float(solution.position[1]),
-            covariance=solution.covariance,
-            iterations=solution.iterations,
-            residuals_m=solution.residuals_m,
-            method=FixMethod.MOTION_LEAST_SQUARES,
-        )
+        return solution.fix(time_s, FixMethod.MOTION_LEAST_SQUARES)
     raise EstimationError("motion fix failed; " + "; ".join(failures))
 
 
