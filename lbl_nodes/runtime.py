@@ -8,6 +8,8 @@
 - Time: seconds and integer nanoseconds since the epoch (:func:`s_to_ns`, :func:`ns_to_s`),
   ``builtin_interfaces/Time`` stamps (:func:`stamp_of`, :func:`stamp_of_ns`, :func:`stamp_s`,
   :func:`stamp_ns`; any object with ``sec`` and ``nanosec``: rclpy, rosbags or mcap messages).
+- Messages: a ``lbl_msgs/GliderAttitude`` as the estimator's record (:func:`attitude_sample`),
+  for the estimator node and the bag reader alike.
 - Frames: the filter's north/east/heading state as a REP 103 ENU pose (x = east, y = north,
   z = up = −depth, yaw = π/2 − heading) with its covariance (:func:`enu_pose_covariance`),
   shared by the estimator node and ``lbl smooth``.
@@ -47,7 +49,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 
 from lbl_estimator.errors import LblError, one_line
-from lbl_estimator.types import StateIndex
+from lbl_estimator.types import AttitudeSample, StateIndex
 from lbl_nodes.params import config_from_mapping, config_to_mapping, field_help, load_node_config
 
 __all__ = [
@@ -67,6 +69,7 @@ __all__ = [
     "Pty",
     "Ready",
     "Trace",
+    "attitude_sample",
     "bounded_teardown",
     "channel",
     "declare_config",
@@ -137,6 +140,24 @@ def stamp_ns(stamp: Any) -> int:
 def stamp_s(stamp: Any) -> float:
     """A stamp (``sec``, ``nanosec``) as seconds since the epoch."""
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+# -- messages -----------------------------------------------------------------------------------
+def attitude_sample(msg: Any) -> AttitudeSample:
+    """A ``lbl_msgs/GliderAttitude`` (rclpy or decoded from a bag) as an attitude record: roll,
+    pitch and turn rate None where the message gives no finite value (NaN: unknown)."""
+
+    def known(value: float) -> float | None:
+        return float(value) if math.isfinite(value) else None
+
+    return AttitudeSample(
+        time_s=stamp_s(msg.header.stamp),
+        depth_m=float(msg.depth_m),
+        heading_rad=float(msg.heading_rad),
+        roll_rad=known(msg.roll_rad),
+        pitch_rad=known(msg.pitch_rad),
+        turn_rate_rps=known(msg.turn_rate_rps),
+    )
 
 
 # -- frames -------------------------------------------------------------------------------------

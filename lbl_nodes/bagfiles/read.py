@@ -476,17 +476,6 @@ def _ping(msg: Any) -> RecordedPing:
     return RecordedPing(ping, int(msg.ping_sequence), bool(msg.valid), str(msg.rejection_reason))
 
 
-def _attitude(msg: Any) -> AttitudeSample:
-    return AttitudeSample(
-        time_s=stamp_s(msg.header),
-        depth_m=float(msg.depth_m),
-        heading_rad=float(msg.heading_rad),
-        roll_rad=_optional(msg.roll_rad),
-        pitch_rad=_optional(msg.pitch_rad),
-        turn_rate_rps=_optional(msg.turn_rate_rps),
-    )
-
-
 def _truth_row(msg: Any) -> tuple[float, ...]:
     return (
         stamp_s(msg.header),
@@ -534,7 +523,7 @@ DAY_TOPICS = {
 }
 _CONVERT: dict[str, Callable[[Any], Any]] = {
     "ranges": _ping,
-    "attitude": _attitude,
+    "attitude": runtime.attitude_sample,
     "truth": _truth_row,
     "pose": lambda msg: _pose_row(msg.header, msg.pose),
     "odometry": _odometry_row,

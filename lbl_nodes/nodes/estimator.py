@@ -101,6 +101,7 @@ from lbl_nodes.params import EstimatorNodeConfig
 from lbl_nodes.runtime import (
     UNKNOWN_VARIANCE,
     Trace,
+    attitude_sample,
     channel,
     declare_config,
     enu_pose_covariance,
@@ -240,20 +241,8 @@ class EstimatorNode(Node):
 
     def _on_attitude(self, msg: GliderAttitude) -> None:
         self.inputs_received += 1
-        time_s = stamp_s(msg.header.stamp)
-
-        def optional(value: float) -> float | None:
-            return float(value) if math.isfinite(value) else None
-
-        sample = AttitudeSample(
-            time_s=time_s,
-            depth_m=float(msg.depth_m),
-            heading_rad=float(msg.heading_rad),
-            roll_rad=optional(msg.roll_rad),
-            pitch_rad=optional(msg.pitch_rad),
-            turn_rate_rps=optional(msg.turn_rate_rps),
-        )
-        self._push(time_s, 0, 0, sample)
+        sample = attitude_sample(msg)
+        self._push(sample.time_s, 0, 0, sample)
 
     # -- processing -------------------------------------------------------------------------------
     def _now_s(self) -> float:

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
+from lbl_msgs.msg import GliderAttitude
 
 from lbl_estimator.types import StateIndex
 from lbl_nodes.params import RecorderConfig
@@ -18,6 +19,7 @@ from lbl_nodes.runtime import (
     DEPTH_VARIANCE_M2,
     TEARDOWN_STALLED_EXIT,
     UNKNOWN_VARIANCE,
+    attitude_sample,
     enu_pose_covariance,
     enu_yaw_quaternion,
     ns_to_s,
@@ -128,3 +130,15 @@ def test_an_unusable_node_configuration_is_one_line_and_exit_2_before_ros(
     assert not never["called"]
     (line,) = capsys.readouterr().err.splitlines()
     assert line.startswith("lbl-recorder-node: ") and "split_minutes" in line
+
+
+@pytest.mark.parametrize("unknown", [math.nan, math.inf, -math.inf])
+def test_an_attitude_message_gives_none_for_each_value_it_does_not_know(unknown: float) -> None:
+    msg = GliderAttitude()
+    msg.header.stamp = stamp_of(1279216804.25)
+    msg.depth_m, msg.heading_rad = 42.5, 1.25
+    msg.roll_rad, msg.pitch_rad, msg.turn_rate_rps = 0.1, unknown, unknown
+    sample = attitude_sample(msg)
+    assert sample.time_s == pytest.approx(1279216804.25, abs=1e-6)
+    assert (sample.depth_m, sample.heading_rad, sample.roll_rad) == (42.5, 1.25, 0.1)
+    assert sample.pitch_rad is None and sample.turn_rate_rps is None
