@@ -147,7 +147,6 @@ class InProcessMaster:
     def __init__(
         self,
         executor: Any,
-        nodes: list[Any],
         participants: list[SimParticipant],
         *,
         servers: list[Any] = (),  # type: ignore[assignment]
@@ -162,10 +161,12 @@ class InProcessMaster:
         stepped = {id(p.node) for p in participants}
         self.servers = list(servers)
         self.data_nodes = [node for node in spun if id(node) not in stepped]
-        self.clocks = [node.get_clock() for node in nodes]
+        # Only the drained nodes read simulated time (their timers, stamps, latencies): each
+        # participant is handed its step's time, its ROS clock is never read.
+        self.clocks = [node.get_clock() for node in self.data_nodes]
         self.sim_timers = [
             timer
-            for node in executor.get_nodes()
+            for node in self.data_nodes
             for timer in node.timers
             if timer.clock.clock_type == ClockType.ROS_TIME
         ]
@@ -198,7 +199,7 @@ class InProcessMaster:
         publisher.publish = watched
 
     def set_time(self, time_ns: int) -> None:
-        """Every node's clock reads ``time_ns`` (simulated time, ns since the epoch)."""
+        """The drained nodes' clocks read ``time_ns`` (simulated time, ns since the epoch)."""
         now = Time(nanoseconds=time_ns)
         for clock in self.clocks:
             clock.set_ros_time_override(now)
@@ -518,7 +519,6 @@ def run_graph(
             try:
                 master = InProcessMaster(
                     graph.executor,
-                    list(graph.nodes.values()),
                     graph.participants,
                     servers=[graph.nodes["glider"]],
                     delivery_interval_s=settings.delivery_interval_s,
