@@ -147,6 +147,9 @@ _MAX_SATELLITES = 99
 _MAX_HDOP = 99.99
 #: Longest number field read, characters (a GGA field is at most a few).
 _MAX_NUMBER_CHARS = 12
+#: Distinct ignored lines a reader remembers (a receiver repeats a handful; one sending ever
+#: new ones, e.g. GSV with changing satellites, fills it and the rest are parsed each time).
+_IGNORED_LINES_KEPT = 32
 _USED_ADDRESS = re.compile(r"[A-Z]{2}(?P<type>RMC|GGA)")
 #: Field layouts (name -> index), pynmea2's.
 _LAYOUTS = {"RMC": pynmea2.RMC.name_to_idx, "GGA": pynmea2.GGA.name_to_idx}
@@ -309,6 +312,9 @@ class NmeaReader:
         self.ignored_counts: Counter[str] = Counter()
         self.fixes_read = 0
         self._date: dt.date | None = None
+        #: Lines ignored so far -> their sentence name: a receiver repeats them byte for byte
+        #: (a 17x's GSA every second), and the parse of a line is a function of its bytes.
+        self._ignored_lines: dict[bytes, str] = {}
 
     def read_fix(self, timeout_s: float) -> GpsFix | None:
         """The next RMC or GGA fix within ``timeout_s``, else None."""
@@ -320,6 +326,9 @@ class NmeaReader:
                 self._reject(NmeaRejection(NmeaFault.OVERLONG, b"", "line too long"))
             if line is None:
                 return None
+            if (ignored := self._ignored_lines.get(line)) is not None:
+                self.ignored_counts[ignored] += 1
+                continue
             try:
                 result = parse_nmea_line(line, date=self._date)
             except Exception as err:  # a parser defect: one lost line, never a stopped reader
@@ -330,6 +339,8 @@ class NmeaReader:
                 self._reject(result)
             elif isinstance(result, NmeaIgnored):
                 self.ignored_counts[result.sentence] += 1
+                if len(self._ignored_lines) < _IGNORED_LINES_KEPT:
+                    self._ignored_lines[line] = result.sentence
             else:
                 if result.sentence_type == "RMC":
                     self._date = result.gps_time.date()

@@ -294,6 +294,30 @@ def test_reader_counts_a_line_its_parser_fails_on_and_reads_on(monkeypatch):
     assert reader.rejection_counts == {NmeaFault.PARSER_FAILURE: 1}
 
 
+def test_reader_counts_every_repeated_ignored_line_and_parses_it_once(monkeypatch):
+    """A receiver repeats its unused sentences byte for byte: each repeat is counted as
+    before, without being parsed again; a line that differs is parsed."""
+    parsed = []
+    real_parse = nmea.parse_nmea_line
+
+    def counting_parse(line, *, date=None):
+        parsed.append(line)
+        return real_parse(line, date=date)
+
+    monkeypatch.setattr(nmea, "parse_nmea_line", counting_parse)
+    gsa = nmea_sentence("GPGSA,A,3,02,05,07,,,,,,,,,,1.5,0.9,1.3")
+    other_gsa = nmea_sentence("GPGSA,A,1,,,,,,,,,,,,,,,")
+    with open_pty() as pty:
+        port = serial.serial_for_url(pty.slave_path, timeout=0)
+        reader = NmeaReader(port)
+        pty.write(gsa + gsa + other_gsa + gsa + RMC + b"\r\n")
+        fix = reader.read_fix(WAIT_S)
+        reader.close()
+    assert isinstance(fix, GpsFix) and fix.sentence_type == "RMC"
+    assert reader.ignored_counts == {"GPGSA": 4}
+    assert parsed == [gsa.strip(), other_gsa.strip(), RMC]
+
+
 def test_a_vanished_port_reaches_the_reader_only_as_device_error():
     with open_pty() as pty:
         port = serial.serial_for_url(pty.slave_path, timeout=0)
