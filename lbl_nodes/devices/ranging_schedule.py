@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 from lbl_estimator.constants import WINDOW_S, WINDOWS_PER_CYCLE
@@ -271,9 +271,10 @@ class _TimeReference(NamedTuple):
     confirmed: bool  # the sentence before it (of another second) agreed with the system clock
 
 
-@dataclass(frozen=True)
-class ScheduleState:
-    """Everything the machine remembers between events."""
+class ScheduleState(NamedTuple):
+    """Everything the machine remembers between events (immutable; each event makes the next
+    one with ``_replace``: one per GPS sentence, ~1 µs, where a frozen dataclass's
+    ``dataclasses.replace`` took ~12 µs)."""
 
     reference: _TimeReference | None = None  # last GPS sentence
     position: NodePosition | None = None  # last valid GPS position
@@ -281,7 +282,7 @@ class ScheduleState:
     last_window_start_s: float = -math.inf  # window start of the last ping
     last_ping_local_s: float = -math.inf  # system time of the last ping
     next_sequence: int = 0
-    counts: ScheduleCounts = field(default_factory=ScheduleCounts)
+    counts: ScheduleCounts = ScheduleCounts()  # immutable, so one default serves all
 
 
 class Transition(NamedTuple):
@@ -353,7 +354,7 @@ def _close(
         if valid
         else state.counts.with_rejection(reason)
     )
-    return Transition(replace(state, open_ping=None, counts=counts), (PublishMeasurement(outcome),))
+    return Transition(state._replace(open_ping=None, counts=counts), (PublishMeasurement(outcome),))
 
 
 def _maybe_ping(
@@ -379,8 +380,7 @@ def _maybe_ping(
         pings=state.counts.pings + 1,
         degraded_pings=state.counts.degraded_pings + int(degraded),
     )
-    new_state = replace(
-        state,
+    new_state = state._replace(
         open_ping=ping,
         last_window_start_s=start,
         last_ping_local_s=local_time_s,
@@ -420,7 +420,7 @@ def _on_reply(config: ScheduleConfig, state: ScheduleState, event: DeckBoxReply)
         )
     if state.open_ping is None or source in (TimeSource.NONE, TimeSource.LOST):
         counts = replace(state.counts, stray_replies=state.counts.stray_replies + 1)
-        return Transition(replace(state, counts=counts), actions)
+        return Transition(state._replace(counts=counts), actions)
     return _close(
         config, state, event.rtt_s, event.raw_line, degraded=source is TimeSource.HOLDOVER
     )
@@ -430,12 +430,12 @@ def step(config: ScheduleConfig, state: ScheduleState, event: Event) -> Transiti
     """Advance the machine by one event; pure (returns the new state and the actions)."""
     if isinstance(event, GpsTime) and _is_time_jump(config, state, event):
         counts = replace(state.counts, gps_time_jumps=state.counts.gps_time_jumps + 1)
-        return step(config, replace(state, counts=counts), Tick(event.local_time_s))
+        return step(config, state._replace(counts=counts), Tick(event.local_time_s))
     if isinstance(event, GpsTime):
         if time_source(config, state, event.local_time_s) is TimeSource.LOST:
-            state = replace(state, last_window_start_s=-math.inf)  # a new time base
+            state = state._replace(last_window_start_s=-math.inf)  # a new time base
         position = event.position if event.position is not None else state.position
-        state = replace(state, reference=_new_reference(config, state, event), position=position)
+        state = state._replace(reference=_new_reference(config, state, event), position=position)
         return _on_time(config, state, event.gps_time_s, event.local_time_s, degraded=False)
     if isinstance(event, DeckBoxReply):
         return _on_reply(config, state, event)
