@@ -13,8 +13,9 @@ computed once (truncation error < 1e-13 relative for |θ| ≤ 0.5 rad; longer tu
 panels and composed, which is exact too). Then P⁻ = Φ P Φᵀ + Qd solves eq. 18 exactly.
 
 Measurements are scalar updates (eqs. 20-24): an in-plane range (H of eqs. 21-22) or a compass
-heading (innovation wrapped to (−π, π]), with the Joseph-form covariance update and a limit on
-the normalised innovation squared (the gate; the caller chooses it, see :func:`gate_threshold`).
+heading (innovation wrapped to (−π, π]), with the symmetric rank-one covariance update
+P − K S Kᵀ (2-D position fixes: the Joseph form) and a limit on the normalised innovation
+squared (the gate; the caller chooses it, see :func:`gate_threshold`).
 Settings come straight from the configuration's sections (:mod:`lbl_estimator.config`).
 """
 
@@ -456,20 +457,27 @@ def _scalar_update(
     variance: float,
     threshold: float,
 ) -> UpdateResult:
-    """Scalar EKF update (eqs. 20, 23) with the Joseph-form covariance."""
+    """Scalar EKF update (eqs. 20, 23) in the symmetric rank-one form P − K S Kᵀ.
+
+    With u = P Hᵀ / √S (S = H P Hᵀ + R) the gain is K = u / √S and the update is x + K·ν,
+    P − u uᵀ: uᵢuⱼ = uⱼuᵢ exactly, so P − u uᵀ is as symmetric as P, and the result is
+    symmetrised once against the prediction's rounding. With the optimal gain used here this
+    equals the Joseph form (I − K H) P (I − K H)ᵀ + K R Kᵀ in exact arithmetic, at a fifth of
+    its numpy calls; its diagonal could only turn negative for R below ~1e-15 H P Hᵀ, and the
+    caller refuses any state with a negative variance (:func:`is_finite`).
+    """
     P = state.P
     ph = P @ h_row
     s = float(h_row @ ph) + variance
     nis = innovation * innovation / s
     if nis > threshold:
         return UpdateResult(state, innovation, nis, False, h_row, variance)
-    gain = ph / s
-    x = state.x + gain * innovation
+    root_s = math.sqrt(s)
+    u = ph / root_s
+    x = state.x + u * (innovation / root_s)
     if math.isfinite(x[HEADING]):  # a non-finite result is the caller's to reject
         x[HEADING] = wrap_angle(float(x[HEADING]))
-    column = gain[:, None]
-    a = _identity(len(x)) - column * h_row
-    P_new = a @ P @ a.T + (variance * column) * gain
+    P_new = P - u[:, None] * u
     return UpdateResult(
         FilterState(state.time_s, x, 0.5 * (P_new + P_new.T)),
         innovation,

@@ -202,7 +202,7 @@ def test_heading_update_wraps_innovation_and_state_across_pi():
     assert turned.x[2] == pytest.approx(-math.pi + 0.09)
 
 
-def test_joseph_update_equals_optimal_gain_form():
+def test_range_update_equals_joseph_form():
     rng = np.random.default_rng(4)
     state = _random_state(rng, 6)
     m = RangeMeasurement(5.0, 1, 1000.0, 0.0, 880.0, 10.0, 880.0)
@@ -211,8 +211,11 @@ def test_joseph_update_equals_optimal_gain_form():
     delta = state.x[:2] - (1000.0, 0.0)
     h[:2] = delta / np.hypot(*delta)
     b = state.P @ h
-    expected = state.P - np.outer(b, b) / (h @ b + 10.0)
+    gain = b / (h @ b + 10.0)
+    a = np.eye(6) - np.outer(gain, h)
+    expected = a @ state.P @ a.T + 10.0 * np.outer(gain, gain)
     np.testing.assert_allclose(result.state.P, expected, atol=1e-12)
+    np.testing.assert_allclose(result.state.x, state.x + gain * (880.0 - np.hypot(*delta)))
     assert result.innovation == pytest.approx(880.0 - np.hypot(*delta))
 
 
@@ -331,7 +334,7 @@ def test_out_of_order_and_non_finite_are_counted_not_fatal():
 
 
 @pytest.mark.slow
-def test_joseph_form_keeps_covariance_symmetric_positive_definite_over_a_long_run():
+def test_update_keeps_covariance_symmetric_positive_definite_over_a_long_run():
     run = simulate(Section5Config(duration_s=4 * 3600.0), seed=6)
     history = _run_filter(run, filter_config()).history()
     assert len(history.time_s) > 7000
