@@ -456,8 +456,13 @@ def _scalar_update(
     innovation: float,
     variance: float,
     threshold: float,
+    *,
+    state_index: int | None = None,
 ) -> UpdateResult:
     """Scalar EKF update (eqs. 20, 23) in the symmetric rank-one form P − K S Kᵀ.
+
+    ``state_index``: the one state a measurement with H = e_k observes (compass, speed); P Hᵀ is
+    then P's column k and H P Hᵀ its diagonal entry, read instead of multiplied.
 
     With u = P Hᵀ / √S (S = H P Hᵀ + R) the gain is K = u / √S and the update is x + K·ν,
     P − u uᵀ: uᵢuⱼ = uⱼuᵢ exactly, so P − u uᵀ is as symmetric as P, and the result is
@@ -467,8 +472,12 @@ def _scalar_update(
     caller refuses any state with a negative variance (:func:`is_finite`).
     """
     P = state.P
-    ph = P @ h_row
-    s = float(h_row @ ph) + variance
+    if state_index is None:
+        ph = P @ h_row
+        s = float(h_row @ ph) + variance
+    else:
+        ph = P[:, state_index]
+        s = float(P[state_index, state_index]) + variance
     nis = innovation * innovation / s
     if nis > threshold:
         return UpdateResult(state, innovation, nis, False, h_row, variance)
@@ -623,7 +632,9 @@ def update_speed(
     ``nis_limit``."""
     h_row = np.zeros(len(state.x))
     h_row[SPEED] = 1.0
-    return _scalar_update(state, h_row, speed_mps - float(state.x[SPEED]), variance_m2s2, nis_limit)
+    return _scalar_update(
+        state, h_row, speed_mps - float(state.x[SPEED]), variance_m2s2, nis_limit, state_index=SPEED
+    )
 
 
 def update_heading(
@@ -639,6 +650,7 @@ def update_heading(
         wrap_angle(heading_rad - float(state.x[HEADING])),
         variance_rad2,
         nis_limit,
+        state_index=HEADING,
     )
 
 

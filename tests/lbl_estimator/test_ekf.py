@@ -219,6 +219,19 @@ def test_range_update_equals_joseph_form():
     assert result.innovation == pytest.approx(880.0 - np.hypot(*delta))
 
 
+def test_heading_update_equals_joseph_form():
+    rng = np.random.default_rng(5)
+    state = _random_state(rng, 7)
+    result = ekf.update_heading(state, float(state.x[2]) + 0.05, 1e-3)  # no gate
+    h = np.zeros(7)
+    h[2] = 1.0
+    gain = state.P @ h / (state.P[2, 2] + 1e-3)
+    a = np.eye(7) - np.outer(gain, h)
+    expected = a @ state.P @ a.T + 1e-3 * np.outer(gain, gain)
+    np.testing.assert_allclose(result.state.P, expected, atol=1e-12)
+    assert result.state.x[3] == pytest.approx(state.x[3] + gain[3] * 0.05, abs=1e-12)
+
+
 def test_config_validation_names_the_key():
     with pytest.raises(ConfigError, match=r"gates\.innovation_gate_probability"):
         filter_config({"gates": {"innovation_gate_probability": 0.0}})
