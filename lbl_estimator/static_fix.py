@@ -19,7 +19,7 @@ from __future__ import annotations
 import enum
 import functools
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -252,19 +252,25 @@ def _normal_equations(
     return (nn, ne, ee), (gradient_n, gradient_e), residuals
 
 
+def _range_terms(
+    beacons: FloatArray, ranges: FloatArray, weights: FloatArray
+) -> list[tuple[float, float, float, float]]:
+    """Ranges given as arrays (beacons (n, 2), ranges and weights (n,)) as the (beacon north,
+    beacon east, range, weight) numbers of :func:`_normal_equations`."""
+    return list(zip(*(column.tolist() for column in (*beacons.T, ranges, weights)), strict=True))
+
+
 def _gauss_newton(
-    beacons: FloatArray,
-    ranges: FloatArray,
-    weights: FloatArray,
+    terms: Sequence[tuple[float, float, float, float]],
     start: FloatArray,
     *,
     rel_tol: float,
     max_iter: int,
     length_scale: float,
 ) -> _PlanarSolution:
-    """Gauss-Newton of a planar fix from ``start`` with the stopping rule of
-    :func:`least_squares_fix`, and its covariance (HᵀV⁻¹H)⁻¹ at the solution."""
-    terms = list(zip(*(column.tolist() for column in (*beacons.T, ranges, weights)), strict=True))
+    """Gauss-Newton of a planar fix to ranges given as (beacon north, beacon east, range,
+    weight) from ``start`` with the stopping rule of :func:`least_squares_fix`, and its
+    covariance (HᵀV⁻¹H)⁻¹ at the solution."""
     north, east = (float(v) for v in start)
     for iteration in range(1, max_iter + 1):
         (nn, ne, ee), (gradient_n, gradient_e), _ = _normal_equations(terms, north, east)
@@ -341,6 +347,7 @@ def least_squares_fix(
     first_start = centroid if initial_ne is None else np.asarray(initial_ne, dtype=float)
     if first_start.shape != (2,) or not np.all(np.isfinite(first_start)):
         raise EstimationError(f"initial_ne must be 2 finite numbers, got {initial_ne!r}")
+    terms = _range_terms(beacons, ranges, weights)
     failures: list[str] = []
     for label in ("initial guess" if initial_ne is not None else "centroid", "closed form"):
         try:
@@ -352,9 +359,7 @@ def least_squares_fix(
             else:
                 start = first_start
             solution = _gauss_newton(
-                beacons,
-                ranges,
-                weights,
+                terms,
                 start,
                 rel_tol=rel_tol,
                 max_iter=max_iter,
@@ -563,6 +568,22 @@ class KinematicFit(NamedTuple):
     iterations: int
 
 
+def _are_slant(ranges: Sequence[RangeMeasurement]) -> bool:
+    """Whether the ranges of a fix are slant ranges (with their round trips), not in-plane.
+
+    Raises:
+        EstimationError: No ranges, a range or variance not finite and positive, or a mix.
+    """
+    if not ranges:
+        raise EstimationError("a fix needs ranges")
+    if not all(math.isfinite(m.range_m) and m.variance_m2 > 0.0 for m in ranges):
+        raise EstimationError("ranges and their variances must be finite and positive")
+    slant = ranges[0].round_trip is not None
+    if any((m.round_trip is not None) != slant for m in ranges):
+        raise EstimationError("a fix cannot mix slant and in-plane ranges")
+    return slant
+
+
 class _RangeSet:
     """The ranges of one fix as arrays, and their predicted values for a vehicle at position p
     and ground velocity v at time t0: in 3-D along both legs of each round trip (slant ranges),
@@ -571,16 +592,10 @@ class _RangeSet:
     def __init__(
         self, ranges: Sequence[RangeMeasurement], time_s: float, depth_m: float | None
     ) -> None:
-        if not ranges:
-            raise EstimationError("a fix needs ranges")
-        if not all(math.isfinite(m.range_m) and m.variance_m2 > 0.0 for m in ranges):
-            raise EstimationError("ranges and their variances must be finite and positive")
+        self.slant = _are_slant(ranges)
         self.measured = np.array([m.range_m for m in ranges], dtype=float)
         self.variance = np.array([m.variance_m2 for m in ranges], dtype=float)
         trips = [m.round_trip for m in ranges]
-        self.slant = trips[0] is not None
-        if any((trip is not None) != self.slant for trip in trips):
-            raise EstimationError("a fix cannot mix slant and in-plane ranges")
         lag = np.array([m.time_s - time_s for m in ranges], dtype=float)
         if not self.slant:
             self.beacon = np.array([[(m.beacon_north_m, m.beacon_east_m, 0.0)] for m in ranges])
@@ -648,10 +663,14 @@ class _RangeSet:
             return None
 
 
-def _starts(ranges: _RangeSet, initial_ne: npt.ArrayLike | None) -> Iterator[FloatArray]:
-    """The Gauss-Newton starts in turn, each computed only if the one before failed."""
+def _starts(
+    range_set: Callable[[], _RangeSet], initial_ne: npt.ArrayLike | None
+) -> Iterator[FloatArray]:
+    """The Gauss-Newton starts in turn, each computed only if the one before failed (the
+    ranges' arrays, ``range_set()``, only after ``initial_ne``)."""
     if initial_ne is not None:
         yield np.asarray(initial_ne, dtype=float).reshape(2)
+    ranges = range_set()
     planar = ranges.planar_start()
     if planar is not None:
         yield planar
@@ -708,15 +727,30 @@ def motion_fix(
     """
     if len(ranges) < 2:
         raise EstimationError(f"a fix needs at least 2 ranges, got {len(ranges)}")
-    data = _RangeSet(ranges, time_s, depth_m)
+    slant = _are_slant(ranges)
     velocity = np.asarray(velocity_ne, dtype=float).reshape(2)
-    weights = 1.0 / data.variance
-    beacons = data.beacon[:, 0, :2]
-    length_scale = _length_scale(beacons)
+    length_scale = _length_scale_of(tuple((m.beacon_north_m, m.beacon_east_m) for m in ranges))
+    if slant:
+        data = _RangeSet(ranges, time_s, depth_m)
+        weights = 1.0 / data.variance
+        range_set: Callable[[], _RangeSet] = lambda: data  # noqa: E731 (the arrays exist already)
+    else:  # each range from where the vehicle was then: the beacon moved back instead; in
+        # Python numbers, as the arrays of _RangeSet are needed only if the first start fails
+        v_north, v_east = velocity.tolist()
+        terms = [
+            (
+                m.beacon_north_m - v_north * (m.time_s - time_s),
+                m.beacon_east_m - v_east * (m.time_s - time_s),
+                m.range_m,
+                1.0 / m.variance_m2,
+            )
+            for m in ranges
+        ]
+        range_set = functools.partial(_RangeSet, ranges, time_s, depth_m)
     failures = []
-    for start in _starts(data, initial_ne):
+    for start in _starts(range_set, initial_ne):
         try:
-            if data.slant:
+            if slant:
                 solution = _slant_gauss_newton(
                     data,
                     velocity,
@@ -726,15 +760,9 @@ def motion_fix(
                     max_iter=max_iter,
                     length_scale=length_scale,
                 )
-            else:  # each range from where the vehicle was then: the beacon moved back instead
+            else:
                 solution = _gauss_newton(
-                    beacons - velocity * data.lag,
-                    data.measured,
-                    weights,
-                    start,
-                    rel_tol=rel_tol,
-                    max_iter=max_iter,
-                    length_scale=length_scale,
+                    terms, start, rel_tol=rel_tol, max_iter=max_iter, length_scale=length_scale
                 )
         except EstimationError as err:
             failures.append(str(err))
