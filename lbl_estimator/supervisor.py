@@ -359,7 +359,8 @@ class CycleFixes:
             return None
         candidates.clear()  # the next fix uses the next cycle's ranges
         self._last_fix_ne, self._last_fix_s = (fix.north_m, fix.east_m), m.time_s
-        residual2 = float(np.sum(np.asarray(fix.residuals_m) ** 2 / np.asarray(variances)))
+        residuals = np.asarray(fix.residuals_m).tolist()  # a few: Python numbers are cheaper
+        residual2 = sum(r * r / v for r, v in zip(residuals, variances, strict=True))
         return CycleFix(fix, residual2, len(ranges))
 
 
