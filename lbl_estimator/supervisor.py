@@ -439,9 +439,11 @@ class Starter:
         the motion model's random walks on ψ, Va, Vx, Vy over the window, q·T/3 for a Wiener
         process (Var[v(T) − mean of v over T] = qT/3), carried onto the ground velocity
         v = Va (cos ψ, sin ψ) + (Vx, Vy) at Va = the fitted velocity along ``heading_rad``."""
-        cos_psi, sin_psi = math.cos(heading_rad), math.sin(heading_rad)
-        va = float(velocity_ne[0] * cos_psi + velocity_ne[1] * sin_psi)
-        jacobian = np.array([[-va * sin_psi, cos_psi, 1.0, 0.0], [va * cos_psi, sin_psi, 0.0, 1.0]])
+        va = float(velocity_ne[0] * math.cos(heading_rad) + velocity_ne[1] * math.sin(heading_rad))
+        jacobian = np.zeros((2, 4))  # by ψ, Va, Vx, Vy
+        for axis, row in enumerate(_ground_velocity_rows(heading_rad, va)):
+            for index, coefficient in row:
+                jacobian[axis, index - ekf.HEADING] = coefficient
         density = np.diag(self._psd[ekf.HEADING : ekf.CURRENT_EAST + 1])
         return jacobian @ density @ jacobian.T * (span_s / 3.0)
 
@@ -1063,15 +1065,22 @@ class TrackSupervisor:
         return True
 
 
+def _ground_velocity_rows(
+    heading_rad: float, speed_mps: float
+) -> tuple[tuple[tuple[int, float], ...], ...]:
+    """The Jacobian of the ground velocity Va (cos ψ, sin ψ) + (Vx, Vy) by the state at ψ, Va
+    (rad, m/s): its north and east rows as (state index, coefficient) pairs (the rest is 0)."""
+    cos_psi, sin_psi = math.cos(heading_rad), math.sin(heading_rad)
+    return (
+        ((ekf.HEADING, -speed_mps * sin_psi), (ekf.SPEED, cos_psi), (ekf.CURRENT_NORTH, 1.0)),
+        ((ekf.HEADING, speed_mps * cos_psi), (ekf.SPEED, sin_psi), (ekf.CURRENT_EAST, 1.0)),
+    )
+
+
 def _ground_velocity_variance(state: ekf.FilterState) -> float:
     """Mean variance per axis (half the trace of the 2x2 covariance) of the ground velocity
     Va (cos ψ, sin ψ) + (Vx, Vy) of a state, m²/s²."""
     P = state.P.tolist()
-    psi, va = float(state.x[ekf.HEADING]), float(state.x[ekf.SPEED])
-    cos_psi, sin_psi = math.cos(psi), math.sin(psi)
-    rows = (
-        ((ekf.HEADING, -va * sin_psi), (ekf.SPEED, cos_psi), (ekf.CURRENT_NORTH, 1.0)),
-        ((ekf.HEADING, va * cos_psi), (ekf.SPEED, sin_psi), (ekf.CURRENT_EAST, 1.0)),
-    )
+    rows = _ground_velocity_rows(float(state.x[ekf.HEADING]), float(state.x[ekf.SPEED]))
     variances = (sum(a * b * P[i][j] for i, a in row for j, b in row) for row in rows)
     return sum(variances) / 2.0
