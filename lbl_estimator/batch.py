@@ -37,6 +37,7 @@ import scipy.sparse as sp
 from scipy.linalg import cho_solve_banded, cholesky_banded
 
 from lbl_estimator.constants import HEADING_VARIANCE_RAD2, RANGE_VARIANCE_M2
+from lbl_estimator.ekf import bias_step
 from lbl_estimator.errors import ConfigError, EstimationError
 from lbl_estimator.types import AttitudeSample, RangeMeasurement
 
@@ -462,9 +463,9 @@ def _bias_terms(dt: np.ndarray, config: BatchConfig) -> tuple[np.ndarray | None,
     and the bias's prior variance σ², m²."""
     if config.range_bias_std_m == 0.0:
         return None, np.zeros(0), 0.0
-    variance = config.range_bias_std_m**2
-    decay = np.exp(-dt / config.range_bias_time_s)
-    return decay, variance * -np.expm1(-2.0 * dt / config.range_bias_time_s), variance
+    std, tau = config.range_bias_std_m, config.range_bias_time_s
+    decay, process = np.array([bias_step(std, tau, h) for h in dt.tolist()]).reshape(-1, 2).T
+    return decay, process, std**2
 
 
 def _make_problem(

@@ -350,12 +350,12 @@ def _noise_psd(noise: NoiseConfig, core: int) -> tuple[float, ...]:
     return noise.process_noise_psd
 
 
-def bias_step(noise: NoiseConfig, h: float) -> tuple[float, float]:
+def bias_step(std_m: float, time_s: float, h: float) -> tuple[float, float]:
     """Transition a = exp(−h/τ) and process variance σ² (1 − a²) (m²) of one range bias over
-    h (s): a first-order Gauss-Markov process of stationary σ = ``noise.range_bias_std_m`` and
-    correlation time τ = ``noise.range_bias_time_s``."""
-    a = math.exp(-h / noise.range_bias_time_s)
-    return a, noise.range_bias_std_m**2 * -math.expm1(-2.0 * h / noise.range_bias_time_s)
+    h (s): a first-order Gauss-Markov process of stationary σ = ``std_m`` (m) and correlation
+    time τ = ``time_s`` (s) (the filter's ``noise.range_bias_*``; the batch smoother's too)."""
+    a = math.exp(-h / time_s)
+    return a, std_m**2 * -math.expm1(-2.0 * h / time_s)
 
 
 def _auxiliary_step(
@@ -368,7 +368,7 @@ def _auxiliary_step(
     phi, q = np.eye(n), np.zeros((n, n))
     k = layout.biases
     if k:
-        a, variance = bias_step(noise, h)
+        a, variance = bias_step(noise.range_bias_std_m, noise.range_bias_time_s, h)
         phi[range(k), range(k)] = a
         q[range(k), range(k)] = variance
     if layout.depth:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from lbl_estimator import ekf
-from lbl_estimator.config import NoiseConfig, config_from_mapping
+from lbl_estimator.config import config_from_mapping
 from lbl_estimator.pipeline import estimate
 from sim.section5 import Section5Config, simulate
 
@@ -19,9 +19,8 @@ BIAS_TIME_S = 300.0
 
 
 def test_bias_step_keeps_the_stationary_variance() -> None:
-    noise = NoiseConfig(range_bias_std_m=0.5, range_bias_time_s=200.0)
     for h in (0.01, 4.0, 200.0, 1e5):
-        a, q = ekf.bias_step(noise, h)
+        a, q = ekf.bias_step(0.5, 200.0, h)
         assert a == pytest.approx(math.exp(-h / 200.0))
         assert a * a * 0.25 + q == pytest.approx(0.25)
 
