@@ -722,7 +722,8 @@ def batch_track(c: Campaign, result: EstimateResult) -> tuple[Track | None, str]
     """The batch MAP smoother (in-plane ranges, constant-turn model) over the record, started
     from the RTS track, with the noise the estimator chose: each in-plane range's variance the
     first-order projection of the white slant variance, and the estimator's range bias as the
-    batch's common Gauss-Markov bias state (same σ and τ); None and why if it fails."""
+    batch's common Gauss-Markov bias state (same σ and τ); its robust loss at the default
+    threshold. None and why if it fails."""
     assert result.config is not None
     noise = result.config.noise
     ranges = []
@@ -758,7 +759,12 @@ def batch_track(c: Campaign, result: EstimateResult) -> tuple[Track | None, str]
         batch = batch_map_smooth(record, initial, config)
     except EstimationError as err:
         return None, f"failed: {err}"
-    return Track(batch.time_s, batch.x, batch.P), f"{batch.nfev} evaluations, {batch.message}"
+    weighted = batch.range_weight < 1.0
+    return Track(batch.time_s, batch.x, batch.P), (
+        f"{batch.nfev} evaluations, {batch.message}; robust loss beyond "
+        f"{config.robust_threshold_sigma} σ: {weighted.sum()} of {len(weighted)} ranges "
+        f"down-weighted, {np.sum(batch.range_weight < 0.5)} below half weight"
+    )
 
 
 def _noise_text(result: EstimateResult) -> str:

@@ -11,17 +11,26 @@ a_k = exp(−Δt_k/τ) and var w_k = σ²(1 − a_k²), b_0 ~ N(0, σ²); an in-
 |p − beacon| + g b with g = ∂R/∂R3D = R3D/R. Without it, time-correlated range errors would be
 treated as white and the covariance would claim far too much. The cost is
 
-    |L0⁻¹ (x_0 − x̄_0)|² + Σ_k |Q_k^{-1/2} (x_{k+1} − f(x_k, Δt_k))|² + Σ ranges + Σ headings,
+    |L0⁻¹ (x_0 − x̄_0)|² + Σ_k |Q_k^{-1/2} (x_{k+1} − f(x_k, Δt_k))|² + Σ ρ(ranges) + Σ headings,
 
 each measurement residual divided by its standard deviation, Q_k the discretised process noise
-(fixed at the initial guess). It is minimised by Levenberg-Marquardt whose normal equations are
-block tridiagonal and solved exactly by a banded Cholesky factorisation, O(n) per step.
+(fixed at the initial guess). ρ is a robust loss on the whitened range residual r: plain
+least squares r² for |r| ≤ c, and beyond c Cauchy's logarithmic tail c² (1 + 2 ln(|r|/c)),
+continuous with its slope at c (c = ``robust_threshold_sigma``; None gives ρ(r) = r²). A
+Gaussian range is untouched (99.7 % lie inside 3σ), while a multipath range k σ long pulls with
+c²/k σ instead of k σ: its influence falls off, where Huber's loss (2c|r| − c² beyond c) would
+keep pulling with c σ. It enters by iterative reweighting: at every Levenberg-Marquardt step a
+range has the weight w = ρ'(r)/(2r) = min(1, c²/r²) in the gradient and the normal matrix, and
+a step is accepted when it lowers the robust cost itself. The cost is minimised by
+Levenberg-Marquardt whose normal equations are block tridiagonal and solved exactly by a
+banded Cholesky factorisation, O(n) per step.
 ``scipy.optimize.least_squares`` was tried first: with a sparse Jacobian it only offers the
 iterative 'lsmr' trust-region solver, which does not converge on this stiff chain (noise-free
 positions give whitening weights ~1e5) — 50 evaluations and 13 s for a 20-minute record without
 reaching the minimum — and its exact solvers need a dense Jacobian. The covariance returned is
 the inverse of the Gauss-Newton information at the solution (its diagonal 7×7 blocks, by a
-block-tridiagonal recursion).
+block-tridiagonal recursion), with each range's information w Jᵀ J / σ² at its final weight: a
+down-weighted range counts as one of variance σ²/w.
 """
 
 from __future__ import annotations
@@ -86,6 +95,8 @@ class BatchConfig:
         range_bias_std_m: Stationary standard deviation of the common slant-range bias, m;
             0 carries no bias state (ranges' errors white).
         range_bias_time_s: Its correlation time τ, s.
+        robust_threshold_sigma: Whitened range residual c, in σ, beyond which the robust
+            loss's logarithmic tail takes over from least squares; None for plain least squares.
     """
 
     psd: tuple[float, ...] = (1e-4, 1e-4, 1e-8, 1e-8, 1e-8, 1e-8, 1e-10)
@@ -96,6 +107,7 @@ class BatchConfig:
     max_nfev: int = 50
     range_bias_std_m: float = 0.0
     range_bias_time_s: float = 300.0
+    robust_threshold_sigma: float | None = 3.0
 
     @property
     def dim(self) -> int:
@@ -121,6 +133,9 @@ def validate_batch_config(config: BatchConfig) -> BatchConfig:
         raise ConfigError("range_bias_std_m", "must be finite and non-negative")
     if not (math.isfinite(config.range_bias_time_s) and config.range_bias_time_s > 0.0):
         raise ConfigError("range_bias_time_s", "must be finite and positive")
+    threshold = config.robust_threshold_sigma
+    if threshold is not None and not (math.isfinite(threshold) and threshold > 0.0):
+        raise ConfigError("robust_threshold_sigma", "must be finite and positive, or None")
     return config
 
 
@@ -359,7 +374,9 @@ class BatchResult(NamedTuple):
             marginalised out), shape (n, 7, 7).
         range_bias_m: Smoothed common slant-range bias, m, shape (n,); zeros without a bias state.
         range_bias_variance_m2: Its marginal variance, m², shape (n,); zeros without one.
-        cost: Sum of squared whitened residuals at the solution (χ²-like).
+        range_weight: Each range's final weight min(1, c²/r²), shape (r,); ones for plain least
+            squares.
+        cost: The cost at the solution: squared whitened residuals, the robust ρ for ranges.
         n_residuals: Number of residuals (prior + process + measurements).
         n_measurements: Number of ranges plus compass readings.
         nfev: Residual evaluations used.
@@ -372,6 +389,7 @@ class BatchResult(NamedTuple):
     P: np.ndarray
     range_bias_m: np.ndarray
     range_bias_variance_m2: np.ndarray
+    range_weight: np.ndarray
     cost: float
     n_residuals: int
     n_measurements: int
@@ -396,6 +414,8 @@ class _Problem:
     prior_whitening: np.ndarray  # (d, d)
     range_sigma: np.ndarray
     heading_sigma: np.ndarray
+    robust_threshold: float | None
+    range_rows: slice  # the range residuals' place in the residual vector
     rows: np.ndarray
     cols: np.ndarray
     shape: tuple[int, int]
@@ -440,6 +460,24 @@ class _Problem:
         headings = wrap_angle(x[rec.heading_epoch, 2] - rec.heading_rad) / self.heading_sigma
         prior = self.prior_whitening @ (x[0] - self.prior_mean)
         return np.concatenate([prior, process.reshape(-1), ranges, headings])
+
+    def range_weights(self, residuals: np.ndarray) -> np.ndarray:
+        """Weights min(1, c²/r²) of the whitened range residuals r in ``residuals``."""
+        ranges = np.abs(residuals[self.range_rows])
+        if self.robust_threshold is None:
+            return np.ones_like(ranges)
+        return np.minimum(1.0, (self.robust_threshold / np.maximum(ranges, 1e-300)) ** 2)
+
+    def cost(self, residuals: np.ndarray) -> float:
+        """Squared residuals, with the robust ρ for the ranges: r² inside c, c² (1 + 2 ln(|r|/c))
+        beyond."""
+        total = float(np.sum(residuals**2))
+        if self.robust_threshold is None:
+            return total
+        c = self.robust_threshold
+        ranges = np.abs(residuals[self.range_rows])
+        beyond = ranges[ranges > c]
+        return total - float(np.sum(beyond**2 - c**2 * (1.0 + 2.0 * np.log(beyond / c))))
 
     def jacobian(self, z: np.ndarray) -> sp.csr_matrix:
         x = z.reshape(-1, self.dim)
@@ -515,14 +553,19 @@ def _make_problem(
         prior_whitening=prior_whitening,
         range_sigma=np.sqrt(record.range_variance_m2),
         heading_sigma=np.sqrt(record.heading_variance_rad2),
+        robust_threshold=config.robust_threshold_sigma,
+        range_rows=slice(base, base + n_r),
         rows=rows,
         cols=cols,
         shape=(base + n_r + n_h, d * n),
     )
 
 
-def _information_blocks(problem: _Problem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Diagonal (n, d, d) and upper off-diagonal (n-1, d, d) blocks of JᵀJ at ``x``."""
+def _information_blocks(
+    problem: _Problem, x: np.ndarray, range_weight: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Diagonal (n, d, d) and upper off-diagonal (n-1, d, d) blocks of Jᵀ W J at ``x``, W the
+    ranges' weights ``range_weight`` (r,) (1 for every other residual)."""
     rec = problem.record
     n, d = x.shape
     _, phi = problem.transition(x)
@@ -537,7 +580,9 @@ def _information_blocks(problem: _Problem, x: np.ndarray) -> tuple[np.ndarray, n
     columns = problem.range_columns
     outer = np.zeros((len(slope), d, d))
     outer[:, columns[:, None], columns[None, :]] = (
-        slope[:, :, None] * slope[:, None, :] / rec.range_variance_m2[:, None, None]
+        slope[:, :, None]
+        * slope[:, None, :]
+        * (range_weight / rec.range_variance_m2)[:, None, None]
     )
     np.add.at(diag, rec.range_epoch, outer)
     np.add.at(diag[:, 2, 2], rec.heading_epoch, 1.0 / rec.heading_variance_rad2)
@@ -583,16 +628,21 @@ def _levenberg_marquardt(
     """Minimise the whitened cost by Levenberg-Marquardt with exact banded normal equations.
 
     Returns the solution (n, d), its cost, the number of residual evaluations and a message.
-    The normal matrix JᵀJ + λ diag(JᵀJ) is block tridiagonal, so each step is one banded
-    Cholesky solve: O(n) and exact, however stiff the process model makes the problem.
+    The normal matrix Jᵀ W J + λ diag(Jᵀ W J) is block tridiagonal, so each step is one banded
+    Cholesky solve: O(n) and exact, however stiff the process model makes the problem. W holds
+    the ranges' robust weights at the current residuals (iteratively reweighted; all ones for
+    plain least squares), and a step is accepted when it lowers the robust cost.
     """
     x = initial.copy()
     residuals = problem.residuals(x.reshape(-1))
-    cost = float(np.sum(residuals**2))
+    cost = problem.cost(residuals)
     damping, evaluations = 1e-6, 1
     while evaluations < max_evaluations:
-        gradient = problem.jacobian(x.reshape(-1)).T @ residuals
-        diag, upper = _information_blocks(problem, x)
+        range_weight = problem.range_weights(residuals)
+        weighted = residuals.copy()
+        weighted[problem.range_rows] *= range_weight
+        gradient = problem.jacobian(x.reshape(-1)).T @ weighted
+        diag, upper = _information_blocks(problem, x, range_weight)
         scale = np.einsum("kii->ki", diag).copy()
         while evaluations < max_evaluations:
             damped = diag.copy()
@@ -604,7 +654,7 @@ def _levenberg_marquardt(
             step = -cho_solve_banded((factor, False), gradient).reshape(x.shape)
             trial = x + step
             trial_residuals = problem.residuals(trial.reshape(-1))
-            trial_cost = float(np.sum(trial_residuals**2))
+            trial_cost = problem.cost(trial_residuals)
             evaluations += 1
             if np.isfinite(trial_cost) and trial_cost <= cost:
                 break
@@ -645,7 +695,8 @@ def batch_map_smooth(
     start = time.perf_counter()
     x, cost, n_evaluations, message = _levenberg_marquardt(problem, start_state, config.max_nfev)
     elapsed = time.perf_counter() - start
-    covariance = block_tridiagonal_marginals(*_information_blocks(problem, x))
+    range_weight = problem.range_weights(problem.residuals(x.reshape(-1)))
+    covariance = block_tridiagonal_marginals(*_information_blocks(problem, x, range_weight))
     with_bias = problem.bias_decay is not None
     return BatchResult(
         time_s=record.time_s.copy(),
@@ -653,6 +704,7 @@ def batch_map_smooth(
         P=covariance[:, :STATE_DIM, :STATE_DIM],
         range_bias_m=x[:, BIAS_INDEX] if with_bias else np.zeros(n),
         range_bias_variance_m2=covariance[:, BIAS_INDEX, BIAS_INDEX] if with_bias else np.zeros(n),
+        range_weight=range_weight,
         cost=cost,
         n_residuals=problem.shape[0],
         n_measurements=len(record.range_m) + len(record.heading_rad),

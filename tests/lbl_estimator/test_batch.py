@@ -110,6 +110,9 @@ def test_config_and_guess_are_validated() -> None:
         validate_batch_config(BatchConfig(psd=(1e-4,) * 6))
     with pytest.raises(ConfigError, match="prior_std"):
         validate_batch_config(BatchConfig(prior_std=(1.0,) * 6))
+    for threshold in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ConfigError, match="robust_threshold_sigma"):
+            validate_batch_config(BatchConfig(robust_threshold_sigma=threshold))
     run = simulate(Section5Config(duration_s=60.0), seed=0)
     record = build_record(run.ranges, run.attitude)
     with pytest.raises(EstimationError, match="shape"):
@@ -258,3 +261,75 @@ def test_a_correlated_range_error_is_carried_by_the_bias_state_and_the_covarianc
     white, _ = _planar_nees(BatchConfig(range_variance_m2=0.09 + BIAS_STD_M**2), seeds)
     assert white.mean() > 10.0
     assert np.mean(white < chi2.ppf(0.95, 2)) < 0.6
+
+
+PLAIN = BatchConfig(robust_threshold_sigma=None)
+
+
+def _with_multipath(ranges: list, seed: int) -> tuple[list, np.ndarray]:
+    """``ranges`` with 5 % of them long by 5-50 m (multipath: a reflected path is longer), and
+    the mask of those. With σ = √10 m the lengths are 1.6-16 σ; those below 3σ (9.5 m) pass
+    any 3σ innovation gate, whose innovation spread is at least the range's own."""
+    rng = np.random.default_rng(seed + 1000)
+    hit = rng.uniform(size=len(ranges)) < 0.05
+    extra = np.where(hit, rng.uniform(5.0, 50.0, size=len(ranges)), 0.0)
+    longer = [
+        dataclasses.replace(m, range_m=m.range_m + e, slant_range_m=m.slant_range_m + e)
+        for m, e in zip(ranges, extra.tolist(), strict=True)
+    ]
+    return longer, hit
+
+
+def _solve(ranges: list, attitude: list, config: BatchConfig):
+    record = build_record(ranges, attitude, config)
+    return batch_map_smooth(record, initial_from_fixes(record, *_fixes(ranges)), config)
+
+
+def _squared_errors(result) -> np.ndarray:
+    truth = truth_state(Section5Config(), result.time_s)[:, :2]
+    return np.sum((result.x[:, :2] - truth) ** 2, axis=1)
+
+
+def test_the_robust_loss_leaves_a_clean_record_as_least_squares_has_it() -> None:
+    """Gaussian ranges: the few beyond 3σ are barely down-weighted; track and covariance stay
+    those of plain least squares to a small fraction of their σ."""
+    run = simulate(Section5Config(), seed=4)
+    robust = _solve(run.ranges, run.attitude, BatchConfig())
+    plain = _solve(run.ranges, run.attitude, PLAIN)
+    assert np.all(plain.range_weight == 1.0)
+    assert np.mean(robust.range_weight < 1.0) < 0.01
+    sigma = np.sqrt(np.einsum("nii->ni", plain.P[:, :2, :2]))
+    assert np.max(np.abs(robust.x[:, :2] - plain.x[:, :2]) / sigma) < 0.1
+    change = (robust.P[:, :2, :2] - plain.P[:, :2, :2]) / (sigma[:, :, None] * sigma[:, None, :])
+    assert np.max(np.abs(change)) < 0.05
+
+
+@pytest.mark.slow  # nine batch solves of 2 h records
+def test_the_robust_loss_gives_multipath_ranges_next_to_no_weight() -> None:
+    """Three 2 h Section 5 records with 5 % of the ranges long by 5-50 m: the robust batch's
+    RMSE stays near the clean records' and far below plain least squares', its covariance
+    near its χ²(2) mean (2) where least squares' claims far too much, and the ranges more than
+    30 m long (over 9σ) keep less than a fifth of their weight (a tenth on average)."""
+    squared = {"clean": [], "robust": [], "plain": []}
+    nees = {"robust": [], "plain": []}
+    for seed in range(3):
+        run = simulate(Section5Config(duration_s=7200.0), seed=seed)
+        ranges, hit = _with_multipath(run.ranges, seed)
+        squared["clean"].append(_squared_errors(_solve(run.ranges, run.attitude, BatchConfig())))
+        for name, config in (("robust", BatchConfig()), ("plain", PLAIN)):
+            result = _solve(ranges, run.attitude, config)
+            squared[name].append(_squared_errors(result))
+            e = result.x[:, :2] - truth_state(Section5Config(), result.time_s)[:, :2]
+            nees[name].append(np.einsum("ni,nij,nj->n", e, np.linalg.inv(result.P[:, :2, :2]), e))
+            if name == "robust":
+                extra = np.array(
+                    [a.range_m - b.range_m for a, b in zip(ranges, run.ranges, strict=True)]
+                )
+                far = result.range_weight[extra > 30.0]
+                assert np.all(far < 0.2) and np.mean(far) < 0.1
+                assert np.mean(result.range_weight[~hit] == 1.0) > 0.99
+    rmse = {name: math.sqrt(np.mean(np.concatenate(v))) for name, v in squared.items()}
+    assert rmse["robust"] < 1.25 * rmse["clean"]
+    assert rmse["plain"] > 2.0 * rmse["robust"]
+    assert np.mean(np.concatenate(nees["robust"])) < 4.0
+    assert np.mean(np.concatenate(nees["plain"])) > 10.0
