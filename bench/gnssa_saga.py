@@ -718,19 +718,38 @@ def track_figures(c: Campaign, track: Track, fixes: BenchFixes) -> TrackFigures:
     )
 
 
-def batch_track(c: Campaign, result: EstimateResult) -> tuple[Track | None, str]:
+def antenna_truth(c: Campaign) -> Truth:
+    """The GNSS antenna's own track at every ST and RT (the first sample of a repeated time)."""
+    time_s, _, antenna, _ = _samples(c)
+    _, first = np.unique(time_s, return_index=True)
+    return Truth(time_s[first], antenna[first, 1], antenna[first, 0])
+
+
+def lever_arm_ne(c: Campaign) -> np.ndarray:
+    """Per shot, the horizontal (north, east) offset from the antenna to the transducer (the
+    lever arm rotated by the attitude), the mean of transmit and receive, m, shape (shots, 2)."""
+    transmit = c.transmit_enu - c.column("antenna_transmit_enu_m")
+    receive = c.receive_enu - c.column("antenna_receive_enu_m")
+    return 0.5 * (transmit + receive)[:, [1, 0]]
+
+
+def batch_track(
+    c: Campaign, result: EstimateResult, lever_arm: bool = False
+) -> tuple[Track | None, str]:
     """The batch MAP smoother (in-plane ranges, constant-turn model) over the record, started
     from the RTS track, with the noise the estimator chose: each in-plane range's variance the
     first-order projection of the white slant variance, and the estimator's range bias as the
     batch's common Gauss-Markov bias state (same σ and τ); its robust loss at the default
-    threshold. None and why if it fails."""
+    threshold. With ``lever_arm`` its path is the antenna's, each range predicted from it plus
+    :func:`lever_arm_ne` (the transducer's sway is then in the model). None and why if it
+    fails."""
     assert result.config is not None
     noise = result.config.noise
-    ranges = []
+    ranges, offsets = [], []
     depth_time = np.array([a.time_s for a in c.attitude])
     depth = np.array([a.depth_m for a in c.attitude])
     rtt_variance_s2 = (noise.range_variance_m2 or 1.0) / (c.sound_speed_mps / 2.0) ** 2
-    for ping in c.shots_as_pings:
+    for ping, offset in zip(c.shots_as_pings, lever_arm_ne(c), strict=True):
         assert ping.rtt_s is not None and ping.tat_s is not None
         epoch = ping.time_s + ping.rtt_s / 2.0
         measurement = ping_to_range(
@@ -742,6 +761,7 @@ def batch_track(c: Campaign, result: EstimateResult) -> tuple[Track | None, str]
         )
         if isinstance(measurement, RangeMeasurement):
             ranges.append(dataclasses.replace(measurement, time_s=epoch))
+            offsets.append(offset)
     psd = (1e-9, 1e-9, *(max(q, 1e-9) for q in noise.process_noise_psd[2:]), 1e-6)
     with_bias = result.config.range_bias != RangeBias.NONE
     config = BatchConfig(
@@ -753,7 +773,7 @@ def batch_track(c: Campaign, result: EstimateResult) -> tuple[Track | None, str]
         range_bias_time_s=noise.range_bias_time_s,
     )
     try:
-        record = build_record(ranges, c.attitude, config)
+        record = build_record(ranges, c.attitude, config, np.array(offsets) if lever_arm else None)
         smoothed = result.smoothed
         initial = initial_from_track(record, smoothed.time_s, smoothed.x[:, :6])
         batch = batch_map_smooth(record, initial, config)
@@ -830,6 +850,15 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 "  batch with the transducer's pitch/roll sway variance added to its covariance "
                 f"(diagnosis): inside 2.45σ {swayed.inside_95:.0%}, NEES {swayed.nees_mean:.1f}"
+            )
+        antenna, antenna_note = batch_track(c, result, lever_arm=True)
+        print(f"  batch with the lever arm in its range model: {antenna_note}")
+        if antenna is not None:
+            f = track_figures(dataclasses.replace(c, truth=antenna_truth(c)), antenna, fixes)
+            print(
+                "    its antenna path against the antenna's GNSS truth: RMSE "
+                f"{f.rmse_m:.2f} m (at the fixes {f.rmse_at_fixes_m:.2f} m), inside 2.45σ "
+                f"{f.inside_95:.0%}, NEES {f.nees_mean:.1f}"
             )
         tracks = {"EKF": result.filter, "RTS": result.smoothed}
         if batch is not None:

@@ -8,8 +8,12 @@ Va, Vx, Vy and ω (random walks; N and E are noise-free kinematics, as in the re
 first-order Gauss-Markov process (stationary σ ``range_bias_std_m``, correlation time
 ``range_bias_time_s``, as the filter's ``range_bias: common``): b_{k+1} = a_k b_k + w_k with
 a_k = exp(−Δt_k/τ) and var w_k = σ²(1 − a_k²), b_0 ~ N(0, σ²); an in-plane range measures
-|p − beacon| + g b with g = ∂R/∂R3D = R3D/R. Without it, time-correlated range errors would be
-treated as white and the covariance would claim far too much. The cost is
+|p + o − beacon| + g b with g = ∂R/∂R3D = R3D/R. Without it, time-correlated range errors would
+be treated as white and the covariance would claim far too much. o is the range's known offset
+from the estimated point p to the transducer (``MeasurementRecord.transducer_offset_ne``; zero
+unless given), e.g. a ship's lever arm from its GNSS antenna rotated by the measured attitude:
+p is then the antenna's smooth path, and the transducer's sway with the ship's pitch and roll
+is in the model instead of in the errors. The cost is
 
     |L0⁻¹ (x_0 − x̄_0)|² + Σ_k |Q_k^{-1/2} (x_{k+1} − f(x_k, Δt_k))|² + Σ ρ(ranges) + Σ headings,
 
@@ -148,6 +152,9 @@ class MeasurementRecord(NamedTuple):
         range_m: In-plane ranges, m, shape (r,).
         range_variance_m2: Their variances, m², shape (r,).
         beacon_ne: Transponder (north, east) of each range, m, shape (r, 2).
+        transducer_offset_ne: Known (north, east) offset of each range from the estimated
+            point to the transducer that ranged, m, shape (r, 2); zeros when the state is the
+            transducer itself.
         range_bias_gain: ∂range/∂(slant bias) of each range, R3D/R, shape (r,).
         heading_epoch: Epoch index of each compass reading, shape (h,).
         heading_rad: Compass headings, rad, shape (h,).
@@ -159,6 +166,7 @@ class MeasurementRecord(NamedTuple):
     range_m: np.ndarray
     range_variance_m2: np.ndarray
     beacon_ne: np.ndarray
+    transducer_offset_ne: np.ndarray
     range_bias_gain: np.ndarray
     heading_epoch: np.ndarray
     heading_rad: np.ndarray
@@ -169,8 +177,15 @@ def build_record(
     ranges: Sequence[RangeMeasurement],
     attitude: Sequence[AttitudeSample],
     config: BatchConfig = BatchConfig(),
+    transducer_offset_ne: np.ndarray | None = None,
 ) -> MeasurementRecord:
-    """Put ranges and compass readings on common epochs (one epoch per distinct time)."""
+    """Put ranges and compass readings on common epochs (one epoch per distinct time).
+
+    ``transducer_offset_ne`` (r, 2), m: per range, the known horizontal offset (north, east)
+    from the point to estimate to the transducer, e.g. a GNSS antenna's lever arm rotated by
+    the attitude measured at the range. The smoother then estimates that point's smooth path
+    and predicts each range from the point plus its offset. None: no offset.
+    """
     config = validate_batch_config(config)
     range_t = np.array([m.time_s for m in ranges], dtype=float)
     range_m = np.array([m.range_m for m in ranges], dtype=float)
@@ -181,6 +196,12 @@ def build_record(
         range_var = np.array([m.variance_m2 for m in ranges], dtype=float)
     else:
         range_var = np.full(len(ranges), config.range_variance_m2)
+    if transducer_offset_ne is None:
+        offset_ne = np.zeros((len(ranges), 2))
+    else:
+        offset_ne = np.asarray(transducer_offset_ne, dtype=float)
+        if offset_ne.shape != (len(ranges), 2):
+            raise EstimationError(f"the transducer offsets need shape ({len(ranges)}, 2)")
     heading_t = np.array([a.time_s for a in attitude], dtype=float)
     heading = np.array([a.heading_rad for a in attitude], dtype=float)
     for name, values in (
@@ -188,6 +209,7 @@ def build_record(
         ("range", range_m),
         ("slant range", slant_m),
         ("beacon position", beacon_ne),
+        ("transducer offset", offset_ne),
         ("range variance", range_var),
         ("compass time", heading_t),
         ("heading", heading),
@@ -215,6 +237,7 @@ def build_record(
         range_m=range_m,
         range_variance_m2=range_var,
         beacon_ne=beacon_ne,
+        transducer_offset_ne=offset_ne,
         range_bias_gain=slant_m / range_m,
         heading_epoch=epoch[n_r:],
         heading_rad=heading,
@@ -443,7 +466,7 @@ class _Problem:
     def range_model(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Predicted ranges (r,), m, and their derivatives along ``range_columns`` (r, 2 or 3)."""
         rec = self.record
-        delta = x[rec.range_epoch, :2] - rec.beacon_ne
+        delta = x[rec.range_epoch, :2] + rec.transducer_offset_ne - rec.beacon_ne
         distance = np.hypot(delta[:, 0], delta[:, 1])
         unit = delta / distance[:, None]
         if self.bias_decay is None:

@@ -100,9 +100,14 @@ def test_build_record_merges_equal_times_and_rejects_non_finite_values() -> None
     np.testing.assert_array_equal(record.range_bias_gain, [1.0, 2.0])  # R3D / R
     np.testing.assert_array_equal(record.range_epoch, [2, 0])
     np.testing.assert_array_equal(record.heading_epoch, [0, 1])
+    np.testing.assert_array_equal(record.transducer_offset_ne, np.zeros((2, 2)))
     bad = [*ranges, RangeMeasurement(9.0, 3, 0.0, 0.0, math.nan, 10.0, math.nan)]
     with pytest.raises(EstimationError, match="non-finite range"):
         build_record(bad, attitude)
+    with pytest.raises(EstimationError, match="offsets need shape"):
+        build_record(ranges, attitude, transducer_offset_ne=np.zeros((3, 2)))
+    with pytest.raises(EstimationError, match="non-finite transducer offset"):
+        build_record(ranges, attitude, transducer_offset_ne=np.array([[0.0, 1.0], [math.inf, 0.0]]))
 
 
 def test_config_and_guess_are_validated() -> None:
@@ -333,3 +338,28 @@ def test_the_robust_loss_gives_multipath_ranges_next_to_no_weight() -> None:
     assert rmse["plain"] > 2.0 * rmse["robust"]
     assert np.mean(np.concatenate(nees["robust"])) < 4.0
     assert np.mean(np.concatenate(nees["plain"])) > 10.0
+
+
+def test_a_known_transducer_offset_in_the_range_model_gives_the_reference_point_s_path() -> None:
+    """Ranges from a transducer 2 m ahead of and 1 m beside the point the state follows, swaying
+    ±1 m: given each range's offset, the batch's path is the point's, as good as from ranges
+    of the point itself (same noise); without it the path is metres off."""
+    config = Section5Config(duration_s=3600.0)
+    run = simulate(config, seed=2)
+    time_s = np.array([m.time_s for m in run.ranges])
+    offset = np.column_stack([2.0 + np.sin(2.0 * np.pi * time_s / 8.0), np.full_like(time_s, -1.0)])
+    point = truth_state(config, time_s)[:, :2]
+    ranges = []
+    for m, p, o in zip(run.ranges, point, offset, strict=True):
+        beacon = np.array([m.beacon_north_m, m.beacon_east_m])
+        noise = m.range_m - float(np.hypot(*(p - beacon)))
+        measured = float(np.hypot(*(p + o - beacon))) + noise
+        ranges.append(dataclasses.replace(m, range_m=measured, slant_range_m=measured))
+    reference = math.sqrt(np.mean(_squared_errors(_solve(run.ranges, run.attitude, PLAIN))))
+    record = build_record(ranges, run.attitude, PLAIN, transducer_offset_ne=offset)
+    fixes = _fixes(run.ranges)  # the point's own fixes start both solves alike
+    with_offset = batch_map_smooth(record, initial_from_fixes(record, *fixes), PLAIN)
+    record = build_record(ranges, run.attitude, PLAIN)
+    without = batch_map_smooth(record, initial_from_fixes(record, *fixes), PLAIN)
+    assert math.sqrt(np.mean(_squared_errors(with_offset))) < 1.05 * reference
+    assert math.sqrt(np.mean(_squared_errors(without))) > 1.5
