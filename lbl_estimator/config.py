@@ -65,6 +65,8 @@ __all__ = [
     "RangeBias",
     "RangeModel",
     "Setting",
+    "SmootherConfig",
+    "SmootherMethod",
     "SoundSpeedConfig",
     "StartMethod",
     "VehicleConfig",
@@ -595,6 +597,18 @@ class DepthSource(enum.StrEnum):
     STATE = "state"
 
 
+class SmootherMethod(enum.StrEnum):
+    """Which smoother writes the offline smoothed track (``smoother.method``).
+
+    RTS: the Rauch-Tung-Striebel smoother over the filter's history.
+    BATCH: the batch MAP smoother over the whole record (``lbl_estimator.batch``), started from
+        the RTS track, with the noise levels the filter used.
+    """
+
+    RTS = "rts"
+    BATCH = "batch"
+
+
 _CTD_RANGES = {name: Range(low, high) for name, (low, high) in CTD_LIMITS.items()}
 
 
@@ -1059,6 +1073,46 @@ class PositionFixConfig:
 
 
 @dataclass(frozen=True)
+class SmootherConfig:
+    """The offline smoother: the RTS, or the batch MAP smoother and its own numbers."""
+
+    method: SmootherMethod = setting(
+        SmootherMethod.RTS,
+        "rts: the Rauch-Tung-Striebel smoother over the filter's history; batch: the batch "
+        "maximum-a-posteriori smoother over the whole record (constant-turn model with the turn "
+        "rate a state, a robust range loss, range_bias common as its Gauss-Markov bias state), "
+        "started from the RTS track, with the noise levels the filter used (estimated ones "
+        "with noise.estimate). batch needs range_model in_plane and range_bias none or common.",
+    )
+    robust_threshold_sigma: float | None = setting(
+        3.0,
+        "batch: whitened range residual, in standard deviations, beyond which a range's loss "
+        "grows only logarithmically (Cauchy's tail) instead of quadratically, so that a "
+        "multipath range pulls less the longer it is; null: plain least squares.",
+        within=Range(0.0, 1000.0, open_low=True),
+    )
+    max_evaluations: int = setting(
+        2000,
+        "batch: most cost evaluations of its Levenberg-Marquardt solver (summary.json gives "
+        "the number used and whether it converged).",
+        within=Range(1, 1000000),
+    )
+
+    def __post_init__(self) -> None:
+        settle(self)
+
+
+def _check_smoother(config: EstimatorConfig) -> None:
+    """ConfigError when ``smoother.method`` batch meets a range model it does not have."""
+    if config.smoother.method is not SmootherMethod.BATCH:
+        return
+    if config.range_model is not RangeModel.IN_PLANE:
+        raise ConfigError("smoother.method", "batch needs range_model in_plane")
+    if config.range_bias is RangeBias.PER_BEACON:
+        raise ConfigError("smoother.method", "batch carries range_bias none or common only")
+
+
+@dataclass(frozen=True)
 class EstimatorConfig:
     """Everything ``lbl estimate``, ``lbl smooth`` and the estimator node need."""
 
@@ -1130,8 +1184,13 @@ class EstimatorConfig:
         "degraded_fraction of a bound it reports itself degraded).",
     )
 
+    smoother: SmootherConfig = section(
+        SmootherConfig, "The offline smoother that writes smoothed.csv (lbl estimate)."
+    )
+
     def __post_init__(self) -> None:
         settle(self)
+        _check_smoother(self)
 
 
 _DEFAULT_HEADER = """\

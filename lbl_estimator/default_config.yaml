@@ -343,3 +343,24 @@ health:
   # Past this fraction of any divergence bound above, the filter reports itself degraded.
   # (in (0, 1])
   degraded_fraction: 0.5
+
+# The offline smoother that writes smoothed.csv (lbl estimate).
+smoother:
+  # rts: the Rauch-Tung-Striebel smoother over the filter's history; batch: the batch maximum-a-
+  # posteriori smoother over the whole record (constant-turn model with the turn rate a state, a
+  # robust range loss, range_bias common as its Gauss-Markov bias state), started from the RTS
+  # track, with the noise levels the filter used (estimated ones with noise.estimate). batch needs
+  # range_model in_plane and range_bias none or common.
+  # (one of rts | batch)
+  method: rts
+
+  # batch: whitened range residual, in standard deviations, beyond which a range's loss grows only
+  # logarithmically (Cauchy's tail) instead of quadratically, so that a multipath range pulls less
+  # the longer it is; null: plain least squares.
+  # (in (0, 1000]; or null)
+  robust_threshold_sigma: 3.0
+
+  # batch: most cost evaluations of its Levenberg-Marquardt solver (summary.json gives the number
+  # used and whether it converged).
+  # (in [1, 1e+06])
+  max_evaluations: 2000

@@ -133,12 +133,13 @@ def summary_text(summary: dict[str, Any]) -> str:
             f"surfacing check: {check['checked']} surfacings held out, median distance "
             f"{_format(check['median_distance_m'], 'm')}"
         )
+    batch = summary.get("smoother", {}).get("method") == "batch"
     truth = summary.get("truth")
     if truth is not None:
         lines.append(
             f"RMSE vs truth: fixes {_format(truth['rmse_fixes_m'], 'm')}, "
             f"EKF {_format(truth['rmse_filter_m'], 'm')}, "
-            f"EKF+RTS {_format(truth['rmse_smoother_m'], 'm')}"
+            f"{'batch' if batch else 'EKF+RTS'} {_format(truth['rmse_smoother_m'], 'm')}"
         )
     return "\n".join(lines)
 

@@ -34,13 +34,15 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple, cast
+from typing import TYPE_CHECKING, Any, NamedTuple, cast
 
 import numpy as np
 
 from lbl_estimator.config import (
     EstimatorConfig,
     NoiseConfig,
+    RangeBias,
+    SmootherMethod,
     config_to_mapping,
     nominal_sound_speed_mps,
     sound_speed_model,
@@ -71,6 +73,9 @@ from lbl_estimator.types import (
     Rejection,
     StateIndex,
 )
+
+if TYPE_CHECKING:
+    from lbl_estimator import batch
 
 __all__ = [
     "SURFACING_GAP_S",
@@ -616,6 +621,80 @@ def _fixes_explained(
     }
 
 
+#: The batch smoother needs every process-noise density positive; the filter's N and E
+#: densities are 0 by default (noise-free kinematics, as in the report), and so is any the EM
+#: drove to 0. Such a density enters the batch as this, per second.
+BATCH_PSD_FLOOR = 1e-9
+
+
+def _batch_config(config: EstimatorConfig) -> batch.BatchConfig:
+    """The batch smoother's noise: the filter's (as it used them, estimated or configured):
+    W of (N, E, ψ, Va, Vx, Vy) floored at BATCH_PSD_FLOOR, ``noise.turn_rate_psd`` for ω, each
+    range's own variance, the compass variance, and ``range_bias: common`` as its Gauss-Markov
+    bias state of the same σ and τ."""
+    from lbl_estimator.batch import BatchConfig  # noqa: PLC0415 (start-up: see _batch_smoothed)
+
+    noise = config.noise
+    psd = (*noise.process_noise_psd, noise.turn_rate_psd)
+    with_bias = config.range_bias is RangeBias.COMMON
+    return BatchConfig(
+        psd=tuple(max(q, BATCH_PSD_FLOOR) for q in psd),
+        range_variance_m2=None,
+        heading_variance_rad2=noise.heading_variance_rad2,
+        max_nfev=config.smoother.max_evaluations,
+        range_bias_std_m=noise.range_bias_std_m if with_bias else 0.0,
+        range_bias_time_s=noise.range_bias_time_s,
+        robust_threshold_sigma=config.smoother.robust_threshold_sigma,
+    )
+
+
+def _batch_smoothed(
+    ranges: Sequence[RangeMeasurement],
+    attitude: Sequence[AttitudeSample],
+    config: EstimatorConfig,
+    rts: Track,
+) -> tuple[Track, dict[str, Any]]:
+    """``smoother.method`` batch: the batch MAP smoother over all ranges and compass readings,
+    started from the RTS track ``rts``, interpolated onto the RTS track's epochs (its observed
+    flags kept), and the report of it for summary.json. On a failed solve: ``rts`` and why."""
+    # start-up: the batch module's scipy.sparse and scipy.linalg take about 0.5 s to import
+    from lbl_estimator.batch import (  # noqa: PLC0415
+        batch_map_smooth,
+        build_record,
+        initial_from_track,
+    )
+
+    batch_config = _batch_config(config)
+    try:
+        record = build_record(ranges, attitude, batch_config)
+        initial = initial_from_track(record, rts.time_s, rts.x[:, : len(StateIndex)])
+        batch = batch_map_smooth(record, initial, batch_config)
+    except EstimationError as err:
+        return rts, {"method": SmootherMethod.RTS.value, "batch_failed": str(err)}
+    times = rts.time_s
+    x = np.column_stack([np.interp(times, batch.time_s, column) for column in batch.x.T])
+    flat = batch.P.reshape(len(batch.time_s), -1)
+    P = np.column_stack([np.interp(times, batch.time_s, column) for column in flat.T])
+    report = {
+        "method": SmootherMethod.BATCH.value,
+        "psd": list(batch_config.psd),
+        "heading_variance_rad2": batch_config.heading_variance_rad2,
+        "range_bias_std_m": batch_config.range_bias_std_m,
+        "range_bias_time_s": batch_config.range_bias_time_s,
+        "robust_threshold_sigma": batch_config.robust_threshold_sigma,
+        "max_evaluations": batch_config.max_nfev,
+        "evaluations": batch.nfev,
+        "converged": batch.message.startswith("converged"),
+        "message": batch.message,
+        "ranges": len(batch.range_weight),
+        "ranges_down_weighted": int(np.sum(batch.range_weight < 1.0)),
+        "ranges_below_half_weight": int(np.sum(batch.range_weight < 0.5)),
+        "epochs": len(batch.time_s),
+        "solve_time_s": batch.solve_time_s,
+    }
+    return Track(times, x, P.reshape(len(times), *batch.P.shape[1:]), rts.observed), report
+
+
 def estimate(
     pings: Sequence[Ping],
     attitude: Sequence[AttitudeSample],
@@ -676,6 +755,9 @@ def estimate(
         smoothed_track.P,
         observed_epochs(history, span, smoothed=True),
     )
+    smoother_report: dict[str, Any] = {"method": SmootherMethod.RTS.value}
+    if config.smoother.method is SmootherMethod.BATCH:
+        smoothed, smoother_report = _batch_smoothed(ranges, attitude, config, smoothed)
     fixes, inconsistent = static_fixes(ranges, config.cycle_s, smoothed, Gates.from_config(config))
     range_rejections = preprocessor.rejections.merged(final.range_rejections)
     last = smoothed.x[-1]
@@ -721,6 +803,7 @@ def estimate(
             "current_east_mps": float(last[StateIndex.CURRENT_EAST]),
         },
         "noise_estimation": noise_report,
+        "smoother": smoother_report,
         "smoother_vs_fixes": _fixes_explained(fixes, ranges, smoothed),
         "config": config_to_mapping(config),
     }

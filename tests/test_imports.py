@@ -45,6 +45,8 @@ FUNCTION_IMPORTS = {
     ("lbl_estimator.readers.seaglider", "h5py"): "start-up: h5py for .nc input only",
     ("lbl_estimator.supervisor", "scipy.stats"): "start-up: scipy.stats takes ~1.5 s to import; "
     "only a static fix of five or more beacons needs it",
+    ("lbl_estimator.pipeline", "lbl_estimator.batch"): "start-up: scipy.sparse and "
+    "scipy.linalg take ~0.5 s to import; only smoother.method batch needs them",
     ("lbl_estimator.sound_speed", "gsw"): "start-up: gsw for TEOS-10 casts only",
 }
 FIELD_NODES = ("lbl_nodes.nodes.ranging", "lbl_nodes.nodes.estimator", "lbl_nodes.nodes.recorder")

@@ -403,12 +403,17 @@ def test_every_declared_key_reaches_the_code_that_uses_it() -> None:
     themselves (no second mapping in between that could drop one): four runs of lbl
     estimate's pipeline that take every branch of the configuration (constant sound speed and
     a TEOS-10 cast, range and RTT variance, both motion models, the report's in-plane range
-    and the slant range with the kinematic start, the range-bias and depth states)."""
+    and the slant range with the kinematic start, the range-bias and depth states, both
+    smoothers)."""
     run = simulate(seed=2)
     cast = {"depth_m": [0, 50, 100], "temperature_c": [12, 10, 9], "salinity_psu": [29, 30, 30]}
     users = (
         None,
-        {"motion_model": "turn_rate_state", "noise": {"estimate": True}},
+        {
+            "motion_model": "turn_rate_state",
+            "noise": {"estimate": True},
+            "smoother": {"method": "batch"},
+        },
         {
             "sound_speed": {**cast, "equation": "teos10"},
             "noise": {"rtt_variance_s2": 1.868e-6, "range_variance_m2": None},

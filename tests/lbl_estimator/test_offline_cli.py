@@ -426,3 +426,107 @@ def test_bad_config_values_exit_2_naming_file_and_line(
     assert len(message.splitlines()) == 1 and len(message) <= 200 + len(str(tmp_path))
     assert where in message
     assert not out.exists()
+
+
+@pytest.fixture(scope="module")
+def batch_dir(inputs: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``lbl estimate`` with the batch smoother, its two numbers away from their defaults."""
+    folder = tmp_path_factory.mktemp("batch")
+    config = folder / "batch.yaml"
+    config.write_text(
+        "smoother:\n  method: batch\n  robust_threshold_sigma: 4.0\n  max_evaluations: 500\n"
+    )
+    out = folder / "result"
+    arguments_ = arguments(inputs, out, "--truth", str(inputs["truth"]), "--config", str(config))
+    assert main(arguments_) == 0
+    return out
+
+
+@pytest.mark.slow
+def test_batch_smoother_writes_its_track_where_the_smoothed_track_goes(
+    batch_dir: Path, result_dir: Path
+) -> None:
+    batch, rts = read_rows(batch_dir / "smoothed.csv"), read_rows(result_dir / "smoothed.csv")
+    assert tuple(batch[0]) == TRACK_COLUMNS
+    # the RTS track's epochs and observed flags, the batch's own values
+    assert [(row[0], row[-1]) for row in batch] == [(row[0], row[-1]) for row in rts]
+    assert sum(b[1:3] != r[1:3] for b, r in zip(batch[1:], rts[1:], strict=True)) > 0.9 * len(rts)
+    assert (batch_dir / "filter.csv").read_bytes() == (result_dir / "filter.csv").read_bytes()
+    summary = json.loads((batch_dir / "summary.json").read_text())
+    rts_truth = json.loads((result_dir / "summary.json").read_text())["truth"]
+    truth = summary["truth"]
+    # measured (seed 4): batch 0.99 m, RTS 1.01 m, static fixes 3.76 m
+    assert truth["rmse_smoother_m"] < 1.5
+    assert truth["rmse_smoother_m"] < 1.05 * rts_truth["rmse_smoother_m"]
+    assert truth["rmse_smoother_m"] < 0.5 * truth["rmse_fixes_m"]
+    assert 1.0 <= truth["smoother"]["nees_mean"] <= 3.0  # 2 dof; measured 2.0
+    assert summary["smoother_vs_fixes"]["track_worse_than_fixes"] is False
+
+
+@pytest.mark.slow
+def test_summary_names_the_batch_smoother_and_its_values(batch_dir: Path) -> None:
+    summary = json.loads((batch_dir / "summary.json").read_text())
+    assert summary["config"]["smoother"] == {
+        "method": "batch",
+        "robust_threshold_sigma": 4.0,
+        "max_evaluations": 500,
+    }
+    smoother = summary["smoother"]
+    assert smoother["method"] == "batch" and "batch_failed" not in smoother
+    assert smoother["robust_threshold_sigma"] == 4.0 and smoother["max_evaluations"] == 500
+    assert 1 <= smoother["evaluations"] <= 500 and smoother["converged"] is True
+    # the filter's noise: W of (N, E, ψ, Va, Vx, Vy), its zeros floored, then ω's density
+    noise = summary["config"]["noise"]
+    expected_psd = [max(q, 1e-9) for q in (*noise["process_noise_psd"], noise["turn_rate_psd"])]
+    assert smoother["psd"] == expected_psd
+    assert smoother["heading_variance_rad2"] == noise["heading_variance_rad2"]
+    assert smoother["range_bias_std_m"] == 0.0  # range_bias none: no bias state
+    assert smoother["ranges"] >= summary["ranges_used"]
+    assert 0 <= smoother["ranges_down_weighted"] <= 0.05 * smoother["ranges"]
+
+
+@pytest.mark.slow
+def test_the_batch_settings_leave_the_rts_run_unchanged(
+    inputs: dict[str, Path], result_dir: Path, tmp_path: Path
+) -> None:
+    """smoother.method rts (the default) ignores the batch's numbers: the same files."""
+    config = tmp_path / "c.yaml"
+    config.write_text("smoother:\n  method: rts\n  robust_threshold_sigma: 5.0\n")
+    out = tmp_path / "result"
+    assert main(arguments(inputs, out, "--config", str(config))) == 0
+    for name in ("filter.csv", "smoothed.csv", "fixes.csv"):
+        assert (out / name).read_bytes() == (result_dir / name).read_bytes(), name
+    assert json.loads((out / "summary.json").read_text())["smoother"] == {"method": "rts"}
+
+
+@pytest.mark.parametrize(
+    ("config_text", "where"),
+    [
+        ("smoother:\n  method: bach\n", "line 2, key 'smoother.method': must be one of rts"),
+        ("smoother:\n  robust_threshold_sigma: 0\n", "'smoother.robust_threshold_sigma'"),
+        ("smoother:\n  max_evaluations: 0\n", "'smoother.max_evaluations'"),
+        (
+            "range_model: slant\nsmoother:\n  method: batch\n",
+            "'smoother.method': batch needs range_model in_plane",
+        ),
+        (
+            "range_bias: per_beacon\nsmoother:\n  method: batch\n",
+            "'smoother.method': batch carries range_bias none or common only",
+        ),
+    ],
+    ids=["unknown-method", "zero-threshold", "zero-evaluations", "slant", "per-beacon"],
+)
+def test_bad_smoother_values_are_one_line_and_exit_2(
+    inputs: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    config_text: str,
+    where: str,
+) -> None:
+    (tmp_path / "c.yaml").write_text(config_text)
+    out = tmp_path / "result"
+    assert main(arguments(inputs, out, "--config", str(tmp_path / "c.yaml"))) == 2
+    message = capsys.readouterr().err.strip()
+    assert len(message.splitlines()) == 1
+    assert where in message and "c.yaml" in message
+    assert not out.exists()
