@@ -1082,7 +1082,9 @@ class SmootherConfig:
         "maximum-a-posteriori smoother over the whole record (constant-turn model with the turn "
         "rate a state, a robust range loss, range_bias common as its Gauss-Markov bias state), "
         "started from the RTS track, with the noise levels the filter used (estimated ones "
-        "with noise.estimate). batch needs range_model in_plane and range_bias none or common.",
+        "with noise.estimate); with range_model slant it takes each round trip as an in-plane "
+        "range from the vehicle's mean transducer position. batch needs range_bias none or "
+        "common and, with range_model slant, vehicle.depth attitude.",
     )
     robust_threshold_sigma: float | None = setting(
         3.0,
@@ -1106,8 +1108,8 @@ def _check_smoother(config: EstimatorConfig) -> None:
     """ConfigError when ``smoother.method`` batch meets a range model it does not have."""
     if config.smoother.method is not SmootherMethod.BATCH:
         return
-    if config.range_model is not RangeModel.IN_PLANE:
-        raise ConfigError("smoother.method", "batch needs range_model in_plane")
+    if config.range_model is RangeModel.SLANT and config.vehicle.depth is DepthSource.STATE:
+        raise ConfigError("smoother.method", "batch needs vehicle.depth attitude")
     if config.range_bias is RangeBias.PER_BEACON:
         raise ConfigError("smoother.method", "batch carries range_bias none or common only")
 

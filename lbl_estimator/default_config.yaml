@@ -349,8 +349,10 @@ smoother:
   # rts: the Rauch-Tung-Striebel smoother over the filter's history; batch: the batch maximum-a-
   # posteriori smoother over the whole record (constant-turn model with the turn rate a state, a
   # robust range loss, range_bias common as its Gauss-Markov bias state), started from the RTS
-  # track, with the noise levels the filter used (estimated ones with noise.estimate). batch needs
-  # range_model in_plane and range_bias none or common.
+  # track, with the noise levels the filter used (estimated ones with noise.estimate); with
+  # range_model slant it takes each round trip as an in-plane range from the vehicle's mean
+  # transducer position. batch needs range_bias none or common and, with range_model slant,
+  # vehicle.depth attitude.
   # (one of rts | batch)
   method: rts
 

@@ -54,6 +54,7 @@ from lbl_estimator.errors import EstimationError
 from lbl_estimator.noise_estimation import estimate_noise, innovation_log_likelihood
 from lbl_estimator.outliers import RejectionCounter
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor, difference_speed_from_data
+from lbl_estimator.ranging import in_plane_range
 from lbl_estimator.readers.csv_logs import Truth
 from lbl_estimator.smoother import rts_smooth
 from lbl_estimator.static_fix import (
@@ -648,6 +649,49 @@ def _batch_config(config: EstimatorConfig) -> batch.BatchConfig:
     )
 
 
+def _batch_ranges(
+    ranges: Sequence[RangeMeasurement],
+) -> tuple[list[RangeMeasurement], np.ndarray, int]:
+    """The batch smoother's in-plane ranges: an in-plane range as it is; a slant-model round
+    trip (``round_trip``) as the in-plane range between the means of its two legs' beacon and
+    vehicle transducer positions, at the mean of the legs' times, its variance carried onto
+    the plane to first order, with the
+    vehicle transducer's mean horizontal offset from the tracked point (its lever arm). Also the
+    offsets (r, 2), m, and how many round trips had no in-plane range (slant ≤ depth
+    difference) and were left out."""
+    kept: list[RangeMeasurement] = []
+    offsets: list[tuple[float, float]] = []
+    for m in ranges:
+        trip = m.round_trip
+        if trip is None:
+            kept.append(m)
+            offsets.append((0.0, 0.0))
+            continue
+        assert trip.vehicle_depth_m is not None  # config: vehicle.depth attitude with batch
+        beacon = np.mean(trip.beacon_ned_m, axis=0)
+        offset = np.mean(trip.vehicle_offset_ned_m, axis=0)
+        vehicle_depth_m = float(np.mean(trip.vehicle_depth_m)) + float(offset[2])
+        try:
+            range_m, variance_m2 = in_plane_range(
+                m.range_m, vehicle_depth_m, float(beacon[2]), m.variance_m2
+            )
+        except EstimationError:
+            continue
+        kept.append(
+            RangeMeasurement(
+                m.time_s + float(np.mean(trip.vehicle_delay_s)),
+                m.beacon_id,
+                float(beacon[0]),
+                float(beacon[1]),
+                range_m,
+                variance_m2,
+                m.range_m,
+            )
+        )
+        offsets.append((float(offset[0]), float(offset[1])))
+    return kept, np.array(offsets).reshape(-1, 2), len(ranges) - len(kept)
+
+
 def _batch_smoothed(
     ranges: Sequence[RangeMeasurement],
     attitude: Sequence[AttitudeSample],
@@ -665,8 +709,9 @@ def _batch_smoothed(
     )
 
     batch_config = _batch_config(config)
+    in_plane, offsets, not_projected = _batch_ranges(ranges)
     try:
-        record = build_record(ranges, attitude, batch_config)
+        record = build_record(in_plane, attitude, batch_config, offsets)
         initial = initial_from_track(record, rts.time_s, rts.x[:, : len(StateIndex)])
         batch = batch_map_smooth(record, initial, batch_config)
     except EstimationError as err:
@@ -689,6 +734,7 @@ def _batch_smoothed(
         "ranges": len(batch.range_weight),
         "ranges_down_weighted": int(np.sum(batch.range_weight < 1.0)),
         "ranges_below_half_weight": int(np.sum(batch.range_weight < 0.5)),
+        "round_trips_without_in_plane_range": not_projected,
         "epochs": len(batch.time_s),
         "solve_time_s": batch.solve_time_s,
     }

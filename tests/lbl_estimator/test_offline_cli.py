@@ -499,6 +499,36 @@ def test_the_batch_settings_leave_the_rts_run_unchanged(
     assert json.loads((out / "summary.json").read_text())["smoother"] == {"method": "rts"}
 
 
+@pytest.mark.slow
+def test_batch_smoother_on_slant_ranges_with_the_common_range_bias(
+    inputs: dict[str, Path], tmp_path: Path
+) -> None:
+    """range_model slant: the batch takes each round trip as an in-plane range, and the
+    filter's range_bias common as its own bias state (same σ and τ)."""
+    rmse = {}
+    for method in ("rts", "batch"):
+        config = tmp_path / f"{method}.yaml"
+        config.write_text(
+            f"range_model: slant\nrange_bias: common\nsmoother:\n  method: {method}\n"
+        )
+        out = tmp_path / method
+        assert (
+            main(arguments(inputs, out, "--truth", str(inputs["truth"]), "--config", str(config)))
+            == 0
+        )
+        summary = json.loads((out / "summary.json").read_text())
+        rmse[method] = summary["truth"]["rmse_smoother_m"]
+    smoother, noise = summary["smoother"], summary["config"]["noise"]
+    assert smoother["method"] == "batch"
+    assert smoother["range_bias_std_m"] == noise["range_bias_std_m"] > 0.0
+    assert smoother["range_bias_time_s"] == noise["range_bias_time_s"]
+    assert smoother["round_trips_without_in_plane_range"] == 0
+    assert smoother["ranges"] >= summary["ranges_used"]
+    # measured (seed 4): batch 1.02 m, RTS 1.05 m, static fixes 3.24 m
+    assert rmse["batch"] < 1.5 and rmse["batch"] < 1.05 * rmse["rts"]
+    assert 1.0 <= summary["truth"]["smoother"]["nees_mean"] <= 3.0
+
+
 @pytest.mark.parametrize(
     ("config_text", "where"),
     [
@@ -506,8 +536,8 @@ def test_the_batch_settings_leave_the_rts_run_unchanged(
         ("smoother:\n  robust_threshold_sigma: 0\n", "'smoother.robust_threshold_sigma'"),
         ("smoother:\n  max_evaluations: 0\n", "'smoother.max_evaluations'"),
         (
-            "range_model: slant\nsmoother:\n  method: batch\n",
-            "'smoother.method': batch needs range_model in_plane",
+            "range_model: slant\nvehicle:\n  depth: state\nsmoother:\n  method: batch\n",
+            "'smoother.method': batch needs vehicle.depth attitude",
         ),
         (
             "range_bias: per_beacon\nsmoother:\n  method: batch\n",
