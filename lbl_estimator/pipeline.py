@@ -655,10 +655,9 @@ def _batch_ranges(
     """The batch smoother's in-plane ranges: an in-plane range as it is; a slant-model round
     trip (``round_trip``) as the in-plane range between the means of its two legs' beacon and
     vehicle transducer positions, at the mean of the legs' times, its variance carried onto
-    the plane to first order, with the
-    vehicle transducer's mean horizontal offset from the tracked point (its lever arm). Also the
-    offsets (r, 2), m, and how many round trips had no in-plane range (slant ≤ depth
-    difference) and were left out."""
+    the plane to first order, with the vehicle transducer's mean horizontal offset from the
+    tracked point (its lever arm). Also the offsets (r, 2), m, and how many round trips had no
+    in-plane range (slant ≤ depth difference) and were left out."""
     kept: list[RangeMeasurement] = []
     offsets: list[tuple[float, float]] = []
     for m in ranges:

@@ -198,3 +198,15 @@ def test_nearest_epoch_is_argmin_of_the_distance():
     for query in queries:
         expected = int(np.argmin(np.abs(times - query)))
         assert pipeline._nearest_epoch(times, float(query)) == expected, query
+
+
+def test_a_failed_batch_solve_keeps_the_rts_track_and_says_why() -> None:
+    """smoother.method batch: when the batch cannot be solved (here: no range at all), the
+    RTS track stays the smoothed track and summary.json's smoother says why."""
+    config = config_from_mapping({"smoother": {"method": "batch"}})
+    times = np.array([0.0, 10.0])
+    rts = pipeline.Track(times, np.zeros((2, 6)), np.tile(np.eye(6), (2, 1, 1)), np.ones(2, bool))
+    attitude = [AttitudeSample(t, 100.0, 0.0) for t in times]
+    track, report = pipeline._batch_smoothed([], attitude, config, rts)
+    assert track is rts
+    assert report == {"method": "rts", "batch_failed": "the record holds no ranges"}
