@@ -29,8 +29,9 @@ consistency, what happens after each gap), and a few one-change-at-a-time varian
 diagnosis (not a tuning: the values come from the truth).
 
 Run: ``.venv/bin/python bench/gnssa_saga.py [--data DIR] [--out DIR] [--no-variants]``
-(about 4 minutes of CPU: per campaign the noise estimation's EM for both motion models, the
-final pass, and the batch smoother run to its criterion). Writes ``R.csv``, ``A.csv``, ``T.csv``
+(about 6 minutes of CPU: per campaign the noise estimation's EM for both motion models, the
+final pass, and the batch smoother run to its criterion; then ``pipeline.estimate`` once more
+with ``smoother.method: batch``). Writes ``R.csv``, ``A.csv``, ``T.csv``
 and ``C.yaml`` per campaign under ``--out`` (default ``out/gnssa_saga``); ``lbl estimate`` on
 them gives the same figures as the default run here.
 """
@@ -640,16 +641,20 @@ class _Divergences(logging.Handler):
             self.causes[found.group(1)] += 1
 
 
-def run_estimator(c: Campaign) -> tuple[EstimateResult, Counter[str]]:
+def run_estimator(
+    c: Campaign, changes: Mapping[str, Any] | None = None
+) -> tuple[EstimateResult, Counter[str]]:
     """``pipeline.estimate`` on the shots as recorded, the defaults and the data's keys
-    (:attr:`Campaign.config`); the divergence causes from its log."""
+    (:attr:`Campaign.config`) with ``changes`` (top-level keys) over them; the divergence
+    causes from its log."""
     handler = _Divergences()
     logger = logging.getLogger("lbl_estimator")
     logger.addHandler(handler)
     level = logger.level
     logger.setLevel(logging.WARNING)
     try:
-        result = estimate(c.shots_as_pings, c.attitude, config_from_mapping(c.config), c.truth)
+        config = config_from_mapping({**c.config, **(changes or {})})
+        result = estimate(c.shots_as_pings, c.attitude, config, c.truth)
     finally:
         logger.removeHandler(handler)
         logger.setLevel(level)
@@ -787,6 +792,21 @@ def batch_track(
     )
 
 
+def estimator_batch(c: Campaign) -> Track:
+    """The smoothed track of ``pipeline.estimate`` with ``smoother.method: batch`` (its own
+    slant ranges taken onto the plane, the filter's noise), after printing its summary line."""
+    started = time.process_time()
+    result, _ = run_estimator(c, {"smoother": {"method": "batch"}})
+    report = result.summary["smoother"]
+    print(
+        f"lbl estimate's own batch (smoother.method batch; {time.process_time() - started:.0f}"
+        f" s CPU): {report.get('evaluations')} evaluations, {report.get('message')}; "
+        f"{report.get('ranges_down_weighted')} of {report.get('ranges')} ranges down-weighted"
+        f"{'; failed: ' + report['batch_failed'] if 'batch_failed' in report else ''}"
+    )
+    return result.smoothed
+
+
 def _noise_text(result: EstimateResult) -> str:
     assert result.config is not None
     noise = result.config.noise
@@ -863,6 +883,7 @@ def main(argv: list[str] | None = None) -> int:
         tracks = {"EKF": result.filter, "RTS": result.smoothed}
         if batch is not None:
             tracks["batch"] = batch
+        tracks["lbl estimate, smoother.method batch"] = estimator_batch(c)
         table.append(
             f"| {name} | static fixes | | | {rmse_fixes:.2f}, {len(fixes.epochs_s)} | | | |"
         )
