@@ -166,8 +166,10 @@ def _raw_fields(sentence_type: str, data: list[str], *names: str) -> list[str]:
     return [data[i] if (i := index[name]) < len(data) else "" for name in names]
 
 
+@functools.lru_cache(maxsize=8)
 def _time_of_day(hhmmss: str) -> dt.time | None:
-    """``hhmmss[.ss]`` -> time of day (pynmea2's conversion), or None if it is not one."""
+    """``hhmmss[.ss]`` -> time of day (pynmea2's conversion), or None if it is not one. Cached
+    (a receiver's RMC and GGA of one second carry the same time)."""
     try:
         return pynmea2.nmea_utils.timestamp(hhmmss).replace(tzinfo=None)
     except (ValueError, TypeError, IndexError, ArithmeticError):  # e.g. "1.2e9" as seconds
@@ -185,9 +187,12 @@ def _utc_date(ddmmyy: str) -> dt.date | None:
         return None
 
 
+@functools.lru_cache(maxsize=8)
 def _position(
     lat: str, lat_dir: str, lon: str, lon_dir: str, fix_valid: bool
 ) -> tuple[float | None, float | None] | str:
+    """(latitude, longitude) in degrees (None, None without a fix), or what is wrong. Cached
+    (a receiver's RMC and GGA of one second carry the same position)."""
     if not lat and not lon and not fix_valid:
         return None, None
     latitude = _degrees(lat, lat_dir, 2, 90.0)

@@ -138,6 +138,7 @@ class RangingNode(Node):
         self.range_pub = self.create_publisher(RangeMeasurement, TOPICS["ranges"], qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], qos)
         self.last_fix: GpsFix | None = None
+        self.last_position: NodePosition | None = None  # of the last valid fix
         self.stale_gps_sentences = 0
         self.last_timing_error_s = math.nan
         self.diagnostics_due_ns = 0  # stepped: the next measurement from then on reports
@@ -226,8 +227,11 @@ class RangingNode(Node):
         self.last_fix = fix
         position = None
         if fix.fix_valid and fix.latitude_deg is not None and fix.longitude_deg is not None:
-            north, east = self.plane.to_north_east(fix.latitude_deg, fix.longitude_deg)
-            position = NodePosition(fix.latitude_deg, fix.longitude_deg, north, east)
+            position = self.last_position  # converted once for a second's RMC and GGA
+            if position is None or position[:2] != (fix.latitude_deg, fix.longitude_deg):
+                north, east = self.plane.to_north_east(fix.latitude_deg, fix.longitude_deg)
+                position = NodePosition(fix.latitude_deg, fix.longitude_deg, north, east)
+                self.last_position = position
         return GpsTime(local_time_s, fix.gps_time_s, position)
 
     def _drain_ports(self, now: Callable[[], float]) -> None:
