@@ -34,6 +34,8 @@ __all__ = ["CycleDepth", "RangeDepth", "cycle_position"]
 _SAME_DEPTH_M = 0.5
 #: Scale of the median absolute deviation to a standard deviation (Gaussian).
 _MAD_TO_STD = 1.4826
+#: Machine epsilon: np.polyfit's default rcond is the number of points times it.
+_EPS = float(np.finfo(float).eps)
 
 
 class CycleDepth(NamedTuple):
@@ -43,6 +45,26 @@ class CycleDepth(NamedTuple):
     north_m: float
     east_m: float
     depth_m: float
+
+
+def _line_fit(t: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``np.polyfit(t, values, 1)`` (row 0 the slopes, row 1 the intercepts of the columns of
+    ``values``) by its own steps (the Vandermonde matrix [t, 1] scaled to unit columns, lstsq,
+    unscaled), without its argument checks: the same numbers at half the cost (the live
+    estimator fits at every range)."""
+    lhs = np.stack((t, np.ones_like(t)), axis=1)
+    scale = np.sqrt((lhs * lhs).sum(axis=0))
+    lhs /= scale
+    coefficients = np.linalg.lstsq(lhs, values, t.size * _EPS)[0]
+    return (coefficients.T / scale).T
+
+
+def _median(values: np.ndarray) -> float:
+    """``np.median`` of a 1-D array of finite numbers (the mean of the two middle ones for an
+    even count), from a sort: the same number at a tenth of the cost for a window's cycles."""
+    ordered = np.sort(values)
+    half = ordered.size // 2
+    return ordered[half] if ordered.size % 2 else (ordered[half - 1] + ordered[half]) / 2.0
 
 
 def cycle_position(
@@ -130,9 +152,9 @@ class RangeDepth:
             return None
         keep = np.ones(t.size, dtype=bool)
         for _ in range(2):
-            coefficients = np.polyfit(t[keep], values[keep], 1)
+            coefficients = _line_fit(t[keep], values[keep])
             residuals = values - (np.outer(t, coefficients[0]) + coefficients[1])
-            spread = _MAD_TO_STD * np.median(np.abs(residuals[keep, 0]))
+            spread = _MAD_TO_STD * _median(np.abs(residuals[keep, 0]))
             keep = np.abs(residuals[:, 0]) <= max(3.0 * spread, 1e-9)
             if keep.sum() < 3:
                 return None
