@@ -173,6 +173,10 @@ class InProcessMaster:
         self.published = False
         self.delivery_interval_ns = s_to_ns(delivery_interval_s)
         self.last_drain_ns = -math.inf
+        self.time_ns = 0  # the step being run (simulated, ns since the epoch)
+        #: When a simulated-time timer falls due next (ns; -inf: now), as of the last drain: a
+        #: timer's next call moves only when it runs, and time only moves forward.
+        self.next_timer_ns = -math.inf
         self.drains = 0
         #: Wall time (s) of each component: participants by kind, deferred pings, drains.
         self.wall_s: dict[str, float] = defaultdict(float)
@@ -205,12 +209,23 @@ class InProcessMaster:
             clock.set_ros_time_override(now)
 
     def drain(self) -> int:
-        """Run callbacks until a round of the executor finds no work; the number run."""
+        """Run callbacks until a round of the executor finds no work, the drained nodes'
+        clocks at the step's time (they read no other); the number run."""
         started = time.perf_counter()
         self.drains += 1
+        self.set_time(self.time_ns)
         ran = drain_executor(self.executor, self.data_nodes)
+        self.next_timer_ns = self._next_timer_ns()
         self.wall_s[_DRAINS] += time.perf_counter() - started
         return ran
+
+    def _next_timer_ns(self) -> float:
+        """When the earliest simulated-time timer falls due (ns; -inf: one is cancelled, as
+        such it counts as due at every step)."""
+        untils = [timer.time_until_next_call() for timer in self.sim_timers]
+        if None in untils:
+            return -math.inf
+        return self.time_ns + min(untils, default=math.inf)
 
     def spin_until(self, nodes: list[Any], done: Any, what: str) -> None:
         """Run the callbacks of ``nodes`` until ``done()``; SimulationError after
@@ -245,6 +260,7 @@ class InProcessMaster:
         """The answers to one phase of every participant that acts in it (see the class
         docstring)."""
         acks = {}
+        self.time_ns = request.time_ns
         for participant, component in self.acting[request.phase]:
             started = time.perf_counter()
             answer = participant.handle(request)
@@ -261,15 +277,12 @@ class InProcessMaster:
             acks[participant.name] = answer
         if (
             request.phase == Phase.DECK_BOX_READ
-            and (self.published or self._timer_due())
+            and (self.published or request.time_ns >= self.next_timer_ns)
             and request.time_ns - self.last_drain_ns >= self.delivery_interval_ns
         ):
             self.published, self.last_drain_ns = False, request.time_ns
             self.drain()
         return acks  # type: ignore[return-value]
-
-    def _timer_due(self) -> bool:
-        return any((t.time_until_next_call() or 0) <= 0 for t in self.sim_timers)
 
 
 # -- the run ------------------------------------------------------------------------------------
@@ -475,7 +488,6 @@ def _step_through(
     bar = _Progress(graph, day, progress) if progress is not None else None
 
     def before_step(time_ns: int) -> None:
-        master.set_time(time_ns)
         if bar is not None:
             bar.update(time_ns)
 
