@@ -53,7 +53,14 @@ def rts_smooth(history: FilterHistory) -> SmoothedTrack:
     except np.linalg.LinAlgError as err:
         raise EstimationError(f"singular prior covariance in the filter history: {err}") from err
     gains = gains.transpose(0, 2, 1)
-    starts_segment = history.kind[1:] == "init"
+    starts_segment = (history.kind[1:] == "init").tolist()
+    # What a backward step needs of the forward pass alone, for all steps at once: with
+    # b_k = x⁺_k − G_k x⁻_{k+1} and C_k = P⁺_k − G_k P⁻_{k+1} G_kᵀ, the step is
+    # x^s_k = b_k + G_k x^s_{k+1} (with the heading difference wrapped) and
+    # P^s_k = C_k + G_k P^s_{k+1} G_kᵀ.
+    offsets = x_post[:-1] - np.einsum("kij,kj->ki", gains, x_prior[1:])
+    constants = P_post[:-1] - gains @ P_prior[1:] @ gains.transpose(0, 2, 1)
+    prior_heading = x_prior[:, _HEADING].tolist()
 
     x_s = np.empty_like(x_post)
     P_s = np.empty_like(P_post)
@@ -65,10 +72,12 @@ def rts_smooth(history: FilterHistory) -> SmoothedTrack:
             x_next, P_next = x_post[k], P_post[k]
         else:
             gain = gains[k]
-            diff = x_next - x_prior[k + 1]
-            diff[_HEADING] = math.remainder(diff[_HEADING], two_pi)
-            x_next = x_post[k] + gain @ diff
+            heading_diff = float(x_next[_HEADING]) - prior_heading[k + 1]
+            turns = heading_diff - math.remainder(heading_diff, two_pi)  # 0 unless across ±π
+            x_next = offsets[k] + gain @ x_next
+            if turns != 0.0:
+                x_next -= turns * gain[:, _HEADING]
             x_next[_HEADING] = math.remainder(x_next[_HEADING], two_pi)
-            P_next = P_post[k] + gain @ (P_next - P_prior[k + 1]) @ gain.T
+            P_next = constants[k] + gain @ P_next @ gain.T
         x_s[k], P_s[k] = x_next, P_next
     return SmoothedTrack(history.time_s.copy(), x_s, P_s, gains)
