@@ -104,6 +104,9 @@ class DivergenceCause(enum.Enum):
     FIX_DISAGREEMENT = "static_fix_disagreement"
 
 
+_DIVERGENCE_CAUSES = tuple(DivergenceCause)
+
+
 class StartCause(enum.Enum):
     """Why the filter (re)started. Values are stable strings."""
 
@@ -481,7 +484,7 @@ class Starter:
 class HealthWatch:
     """The restart policy's indicators: runs of consecutive rejections per stream, the window
     of accepted ranges' NIS, consecutive static fixes disagreeing with the filter; and the
-    counts of starts and divergences. :meth:`indicators` gives each as a fraction of its limit
+    counts of starts and divergences. :meth:`fractions` gives each as a fraction of its limit
     (``config.health``); at 1 the filter has diverged."""
 
     def __init__(self, config: EstimatorConfig) -> None:
@@ -544,30 +547,26 @@ class HealthWatch:
             return None
         return math.fsum(self._nis) / len(self._nis)
 
-    def indicators(self, state: ekf.FilterState) -> tuple[tuple[DivergenceCause, float], ...]:
-        """Each divergence indicator with its fraction of its limit (>= 1: diverged), in the
-        order of :class:`DivergenceCause` (pairs, not a dict: this runs at every epoch)."""
+    def fractions(self, state: ekf.FilterState) -> list[float]:
+        """Each divergence indicator's fraction of its limit (>= 1: diverged), in the order of
+        :class:`DivergenceCause` (plain numbers: this runs at every epoch)."""
         nis_mean = self.nis_mean()
         limit = self._max_fix_disagreements
-        return (
-            (
-                DivergenceCause.POSITION_VARIANCE,
-                ekf.position_variance_m2(state) / self._max_position_variance_m2,
-            ),
-            (DivergenceCause.REJECTION_RUN, self.rejection_run / self._max_rejections),
-            (DivergenceCause.NIS, 0.0 if nis_mean is None else nis_mean / self._nis_mean_limit),
-            (
-                DivergenceCause.FIX_DISAGREEMENT,
-                0.0 if limit is None else self.fix_disagreements / limit,
-            ),
-        )
+        return [
+            ekf.position_variance_m2(state) / self._max_position_variance_m2,
+            self.rejection_run / self._max_rejections,
+            0.0 if nis_mean is None else nis_mean / self._nis_mean_limit,
+            0.0 if limit is None else self.fix_disagreements / limit,
+        ]
 
     def divergence(self, state: ekf.FilterState) -> tuple[DivergenceCause, float] | None:
         """The indicator at or past its limit (the largest; the first of equals) with its
         fraction, or None."""
-        cause, fraction = max(self.indicators(state), key=lambda indicator: indicator[1])
+        fractions = self.fractions(state)
+        fraction = max(fractions)
         if fraction < 1.0:
             return None
+        cause = _DIVERGENCE_CAUSES[fractions.index(fraction)]
         self.divergences += 1
         self.last_divergence = cause
         return cause, fraction
@@ -576,7 +575,7 @@ class HealthWatch:
         """The condition to report (see :class:`FilterHealth`)."""
         if state is None:
             return FilterHealth.DIVERGED if self.diverged else FilterHealth.UNINITIALISED
-        if max(fraction for _, fraction in self.indicators(state)) >= self._degraded_fraction:
+        if max(self.fractions(state)) >= self._degraded_fraction:
             return FilterHealth.DEGRADED
         if self.starts > 1 and self.ranges_since_start < self._nis_window:
             return FilterHealth.REINITIALISED
