@@ -23,6 +23,7 @@ Units: s, m, rad.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import logging
 import math
@@ -139,40 +140,63 @@ class AttitudeTrack:
         self.max_gap_s = max_gap_s
         for array in (self.time_s, self.depth_m, self.heading_rad, self.pitch_rad, self.roll_rad):
             array.setflags(write=False)
+        # The lookups work on Python numbers: one per ping, where numpy's cost per call on a
+        # scalar query would be most of the time.
+        self._times: list[float] = self.time_s.tolist()
+        self._depths: list[float] = self.depth_m.tolist()
+        self._headings: list[float] = self.heading_rad.tolist()
+        self._pitches: list[float] = self.pitch_rad.tolist()
+        self._rolls: list[float] = self.roll_rad.tolist()
 
-    def _covered(self, time_s: float) -> bool:
+    def _bracket(self, time_s: float) -> int | None:
+        """Index k of the first sample at or after ``time_s`` (len after the last), or None if
+        no sample is close enough."""
+        times = self._times
         if not math.isfinite(time_s):
-            return False
-        times = self.time_s
+            return None
         if time_s <= times[0]:
-            return times[0] - time_s <= self.max_gap_s
+            return 0 if times[0] - time_s <= self.max_gap_s else None
         if time_s >= times[-1]:
-            return time_s - times[-1] <= self.max_gap_s
-        k = int(np.searchsorted(times, time_s))
-        return bool(times[k] - times[k - 1] <= self.max_gap_s)
+            return len(times) if time_s - times[-1] <= self.max_gap_s else None
+        k = bisect.bisect_left(times, time_s)
+        return k if times[k] - times[k - 1] <= self.max_gap_s else None
+
+    def _value(self, values: list[float], time_s: float, k: int) -> float:
+        """``values`` linearly interpolated at ``time_s`` between samples k − 1 and k of
+        :meth:`_bracket`, the end value held outside (numpy.interp's arithmetic)."""
+        if k == 0:
+            return values[0]
+        if k == len(values):
+            return values[-1]
+        t0, t1 = self._times[k - 1], self._times[k]
+        if time_s == t1:
+            return values[k]
+        v0, v1 = values[k - 1], values[k]
+        return (v1 - v0) / (t1 - t0) * (time_s - t0) + v0
 
     def depth_at(self, time_s: float) -> float | None:
         """Depth, m, at ``time_s``, or None if no sample is close enough."""
-        if not self._covered(time_s):
-            return None
-        return float(np.interp(time_s, self.time_s, self.depth_m))
+        k = self._bracket(time_s)
+        return None if k is None else self._value(self._depths, time_s, k)
 
     def orientation_at(self, time_s: float) -> tuple[float, float, float] | None:
         """Heading, pitch and roll, rad, at ``time_s`` (pitch and roll 0 where not logged), or
         None if no sample is close enough."""
-        if not self._covered(time_s):
+        k = self._bracket(time_s)
+        if k is None:
             return None
         return (
-            float(np.interp(time_s, self.time_s, self.heading_rad)),
-            float(np.interp(time_s, self.time_s, self.pitch_rad)),
-            float(np.interp(time_s, self.time_s, self.roll_rad)),
+            self._value(self._headings, time_s, k),
+            self._value(self._pitches, time_s, k),
+            self._value(self._rolls, time_s, k),
         )
 
     def heading_at(self, time_s: float) -> float | None:
         """Heading, rad in (−π, π], at ``time_s``, or None if no sample is close enough."""
-        if not self._covered(time_s):
+        k = self._bracket(time_s)
+        if k is None:
             return None
-        unwrapped = float(np.interp(time_s, self.time_s, self.heading_rad))
+        unwrapped = self._value(self._headings, time_s, k)
         return math.atan2(math.sin(unwrapped), math.cos(unwrapped))
 
 
