@@ -53,6 +53,34 @@ def test_attitude_track_unwraps_heading_and_refuses_gaps() -> None:
     assert track.heading_at(math.nan) is None
 
 
+def test_attitude_track_lookups_equal_numpy_interp() -> None:
+    """The scalar lookups give numpy.interp's values exactly, and None at a gap on either side
+    of the query (also at a sample time just after a gap)."""
+    rng = np.random.default_rng(3)
+    times = np.concatenate([np.cumsum(rng.uniform(0.5, 8.0, 300)), [3000.0, 3004.0]])
+    samples = [
+        AttitudeSample(t, rng.uniform(0.0, 200.0), rng.uniform(-3.0, 3.0), rng.uniform(-0.5, 0.5))
+        for t in times
+    ]
+    track = AttitudeTrack(samples, max_gap_s=30.0)
+    queries = [*rng.uniform(times[0] - 40.0, times[-1] + 40.0, 2000), *times, times[-1] + 30.0]
+    for t in queries:
+        k = int(np.searchsorted(times, t))
+        inside = 0 < k < len(times)
+        covered = times[k] - times[k - 1] <= 30.0 if inside else min(abs(t - times[[0, -1]])) <= 30
+        expected = float(np.interp(t, track.time_s, track.depth_m)) if covered else None
+        assert track.depth_at(t) == expected
+        orientation = track.orientation_at(t)
+        if covered:
+            assert orientation == tuple(
+                float(np.interp(t, track.time_s, values))
+                for values in (track.heading_rad, track.pitch_rad, track.roll_rad)
+            )
+        else:
+            assert orientation is None
+    assert track.depth_at(3000.0) is None  # a sample time, 30+ s after the one before
+
+
 def ping(time_s: float, beacon_id: int, rtt_s: float | None) -> Ping:
     return Ping(time_s, beacon_id, 1000.0, 0.0, 20.0, rtt_s)
 
