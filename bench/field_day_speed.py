@@ -9,8 +9,9 @@ loads); ``lbl smooth`` on that day's bag in at most 5 s. Runs a 1-hour and an 8-
 of the process (all its threads) of the stepping, the wall time of the whole run (start-up,
 stepping, closing, reading the bag and smoothing for the summary), × real time, and where the
 stepping time went by component (the master's own wall-time counters: each kind of participant,
-deferred pings, executor drains, the rest is the stepping itself); then times the Euler
-reference (wall and CPU) and prints each day's ratio to it over the same simulated time, and
+deferred pings, executor drains, the rest is the stepping itself); times the Euler reference
+(wall and CPU) before the days and after them and prints each day's ratio to their mean over the
+same simulated time, and
 times ``lbl smooth`` on the last bag. ``--profile H`` also runs an H-hour day under cProfile and
 prints its most expensive functions.
 
@@ -29,7 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from filter_speed import EIGHT_HOURS_S, euler_reference
+from filter_speed import EIGHT_HOURS_S, EulerTiming, euler_reference
 
 from lbl_nodes.bagfiles.smooth import main as smooth_main
 from lbl_nodes.harness.in_process import run_field_day, run_graph
@@ -88,14 +89,16 @@ def _run(hours: float, out: Path) -> dict[str, Any]:
     return summary
 
 
-def _euler_ratios(days: dict[float, dict[str, Any]]) -> None:
-    """Time the Euler reference and print each day's stepping against it over the same time."""
+def _euler_ratios(days: dict[float, dict[str, Any]], euler_before: EulerTiming) -> None:
+    """Time the Euler reference again and print each day's stepping against the mean of that
+    and ``euler_before`` (timed before the days), over the same simulated time."""
     load = _load()
-    euler = euler_reference()
+    euler = euler_before.mean_with(euler_reference())
     print(
-        f"Euler reference filter (bench/filter_speed.py, load average before: {load}): "
-        f"{euler.wall_8h_s:.1f} s wall, {euler.cpu_8h_s:.1f} s CPU over 8 h "
-        f"(scaled from {euler.measurements} measurements)"
+        f"Euler reference filter (bench/filter_speed.py; the mean of before the days and after "
+        f"them, load average before the second: {load}): {euler.wall_8h_s:.1f} s wall, "
+        f"{euler.cpu_8h_s:.1f} s CPU over 8 h (before: {euler_before.cpu_8h_s:.1f} s CPU; "
+        f"scaled from {euler.measurements} measurements)"
     )
     for hours, summary in days.items():
         share = 3600.0 * hours / EIGHT_HOURS_S
@@ -137,9 +140,10 @@ def main() -> int:
     parser.add_argument("--profile", type=float, metavar="H", help="profile an H-hour day too")
     args = parser.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 99))
+    euler_before = euler_reference()
     days = {hours: _run(hours, args.out / f"{hours:g}h") for hours in args.hours}
     if days:
-        _euler_ratios(days)
+        _euler_ratios(days, euler_before)
         _smooth(args.out / f"{args.hours[-1]:g}h" / "bag", args.out / "smoothed")
     if args.profile:
         _profile(args.profile, args.out / "profile")

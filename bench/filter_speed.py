@@ -3,16 +3,17 @@
 The record is the report's Section 5 scenario stretched to 8 h: 7,200 ranges every 4 s and
 7,200 compass readings. Filter and smoother are timed together (best of ``--repeat`` runs).
 For comparison, a straightforward loop that Euler-integrates eqs. 17-18 (mean, covariance and
-transition) in 50 ms steps runs on a shorter record and is scaled to 8 h.
+transition) in 50 ms steps runs on a 1 h record and is scaled to 8 h.
 
 The same record is then written as CSV and run through the ``lbl estimate`` command in a fresh
 interpreter (start-up, reading, the static-fix check of every cycle, filter, smoother, static
 fixes, writing; the default configuration but a listening window of 60 s, since over 8 h the
 scenario's current carries the glider kilometres from the beacons and the default 4 s window
 would reject more than half of the replies), and its wall and CPU time are compared with the
-Euler reference's, both from this one run (issue 11: at least 14x).
+Euler reference's, both from this one run (issue 11: at least 14x); the reference is timed
+just before and just after the command, and their mean is the one compared.
 
-Run: ``.venv/bin/python bench/filter_speed.py [--repeat 5] [--euler-minutes 20]``
+Run: ``.venv/bin/python bench/filter_speed.py [--repeat 5] [--euler-minutes 60]``
 """
 
 from __future__ import annotations
@@ -117,8 +118,19 @@ class EulerTiming(NamedTuple):
     wall_8h_s: float
     cpu_8h_s: float
 
+    def mean_with(self, other: EulerTiming) -> EulerTiming:
+        """The mean of this timing and ``other`` (the reference timed before and after what it
+        is compared with: the machine's speed drifts by tens of per cent within minutes)."""
+        return EulerTiming(
+            (self.wall_s + other.wall_s) / 2.0,
+            (self.cpu_s + other.cpu_s) / 2.0,
+            self.measurements,
+            (self.wall_8h_s + other.wall_8h_s) / 2.0,
+            (self.cpu_8h_s + other.cpu_8h_s) / 2.0,
+        )
 
-def euler_reference(minutes: float = 20.0, step_s: float = 0.05) -> EulerTiming:
+
+def euler_reference(minutes: float = 60.0, step_s: float = 0.05) -> EulerTiming:
     """Time the Euler reference filter (``step_s`` steps) on a ``minutes`` record of the same
     scenario and scale it to the 8-hour record (the same measurements per second)."""
     short = _events(simulate(Section5Config(duration_s=60.0 * minutes), seed=0))
@@ -152,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     """Print the timings."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5, help="timed runs (best is reported)")
-    parser.add_argument("--euler-minutes", type=float, default=20.0, help="Euler record length")
+    parser.add_argument("--euler-minutes", type=float, default=60.0, help="Euler record length")
     parser.add_argument("--euler-step", type=float, default=0.05, help="Euler step, s")
     args = parser.parse_args(argv)
     config = filter_config()
@@ -175,15 +187,19 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  with the static-fix check of each cycle (lbl estimate default): {checked_s:.3f} s, "
           f"{EIGHT_HOURS_S / checked_s:,.0f}x real time")  # fmt: skip
 
-    euler = euler_reference(args.euler_minutes, args.euler_step)
+    euler_before = euler_reference(args.euler_minutes, args.euler_step)
+    wall_s, cpu_s = estimate_command(run)
+    euler_after = euler_reference(args.euler_minutes, args.euler_step)
+    euler = euler_before.mean_with(euler_after)
     per_update = euler.wall_s / euler.measurements
     scaled_s = euler.wall_8h_s
     print(f"Euler {1e3 * args.euler_step:.0f} ms reference filter: {euler.wall_s:.3f} s for "
           f"{euler.measurements} measurements ({args.euler_minutes:.0f} min), "
-          f"{1e6 * per_update:.0f} us per update")  # fmt: skip
+          f"{1e6 * per_update:.0f} us per update (the mean of before and after lbl estimate: "
+          f"{euler_before.cpu_8h_s:.1f} and {euler_after.cpu_8h_s:.1f} s CPU "
+          "over 8 h)")  # fmt: skip
     print(f"  scaled to 8 h: {scaled_s:.1f} s, {EIGHT_HOURS_S / scaled_s:,.0f}x real time; "
           f"exact filter alone is {scaled_s / filter_s:.0f}x faster")  # fmt: skip
-    wall_s, cpu_s = estimate_command(run)
     print(f"lbl estimate on the 8 h record (start-up, static-fix check, smoother, outputs): "
           f"{wall_s:.2f} s wall, {cpu_s:.2f} s CPU")  # fmt: skip
     print(f"  Euler reference over 8 h {euler.wall_8h_s:.1f} s wall, {euler.cpu_8h_s:.1f} s CPU: "
