@@ -8,20 +8,33 @@ Va, Vx, Vy and ω (random walks; N and E are noise-free kinematics, as in the re
 first-order Gauss-Markov process (stationary σ ``range_bias_std_m``, correlation time
 ``range_bias_time_s``, as the filter's ``range_bias: common``): b_{k+1} = a_k b_k + w_k with
 a_k = exp(−Δt_k/τ) and var w_k = σ²(1 − a_k²), b_0 ~ N(0, σ²); an in-plane range measures
-|p − beacon| + g b with g = ∂R/∂R3D = R3D/R. Without it, time-correlated range errors would be
-treated as white and the covariance would claim far too much. The cost is
+|p + o − beacon| + g b with g = ∂R/∂R3D = R3D/R. Without it, time-correlated range errors would
+be treated as white and the covariance would claim far too much. o is the range's known offset
+from the estimated point p to the transducer (``MeasurementRecord.transducer_offset_ne``; zero
+unless given), e.g. a ship's lever arm from its GNSS antenna rotated by the measured attitude:
+p is then the antenna's smooth path, and the transducer's sway with the ship's pitch and roll
+is in the model instead of in the errors. The cost is
 
-    |L0⁻¹ (x_0 − x̄_0)|² + Σ_k |Q_k^{-1/2} (x_{k+1} − f(x_k, Δt_k))|² + Σ ranges + Σ headings,
+    |L0⁻¹ (x_0 − x̄_0)|² + Σ_k |Q_k^{-1/2} (x_{k+1} − f(x_k, Δt_k))|² + Σ ρ(ranges) + Σ headings,
 
 each measurement residual divided by its standard deviation, Q_k the discretised process noise
-(fixed at the initial guess). It is minimised by Levenberg-Marquardt whose normal equations are
-block tridiagonal and solved exactly by a banded Cholesky factorisation, O(n) per step.
+(fixed at the initial guess). ρ is a robust loss on the whitened range residual r: plain
+least squares r² for |r| ≤ c, and beyond c Cauchy's logarithmic tail c² (1 + 2 ln(|r|/c)),
+continuous with its slope at c (c = ``robust_threshold_sigma``; None gives ρ(r) = r²). A
+Gaussian range is untouched (99.7 % lie inside 3σ), while a multipath range k σ long pulls with
+c²/k σ instead of k σ: its influence falls off, where Huber's loss (2c|r| − c² beyond c) would
+keep pulling with c σ. It enters by iterative reweighting: at every Levenberg-Marquardt step a
+range has the weight w = ρ'(r)/(2r) = min(1, c²/r²) in the gradient and the normal matrix, and
+a step is accepted when it lowers the robust cost itself. The cost is minimised by
+Levenberg-Marquardt whose normal equations are block tridiagonal and solved exactly by a
+banded Cholesky factorisation, O(n) per step.
 ``scipy.optimize.least_squares`` was tried first: with a sparse Jacobian it only offers the
 iterative 'lsmr' trust-region solver, which does not converge on this stiff chain (noise-free
 positions give whitening weights ~1e5) — 50 evaluations and 13 s for a 20-minute record without
 reaching the minimum — and its exact solvers need a dense Jacobian. The covariance returned is
 the inverse of the Gauss-Newton information at the solution (its diagonal 7×7 blocks, by a
-block-tridiagonal recursion).
+block-tridiagonal recursion), with each range's information w Jᵀ J / σ² at its final weight: a
+down-weighted range counts as one of variance σ²/w.
 """
 
 from __future__ import annotations
@@ -86,6 +99,8 @@ class BatchConfig:
         range_bias_std_m: Stationary standard deviation of the common slant-range bias, m;
             0 carries no bias state (ranges' errors white).
         range_bias_time_s: Its correlation time τ, s.
+        robust_threshold_sigma: Whitened range residual c, in σ, beyond which the robust
+            loss's logarithmic tail takes over from least squares; None for plain least squares.
     """
 
     psd: tuple[float, ...] = (1e-4, 1e-4, 1e-8, 1e-8, 1e-8, 1e-8, 1e-10)
@@ -96,6 +111,7 @@ class BatchConfig:
     max_nfev: int = 50
     range_bias_std_m: float = 0.0
     range_bias_time_s: float = 300.0
+    robust_threshold_sigma: float | None = 3.0
 
     @property
     def dim(self) -> int:
@@ -121,6 +137,9 @@ def validate_batch_config(config: BatchConfig) -> BatchConfig:
         raise ConfigError("range_bias_std_m", "must be finite and non-negative")
     if not (math.isfinite(config.range_bias_time_s) and config.range_bias_time_s > 0.0):
         raise ConfigError("range_bias_time_s", "must be finite and positive")
+    threshold = config.robust_threshold_sigma
+    if threshold is not None and not (math.isfinite(threshold) and threshold > 0.0):
+        raise ConfigError("robust_threshold_sigma", "must be finite and positive, or None")
     return config
 
 
@@ -133,6 +152,9 @@ class MeasurementRecord(NamedTuple):
         range_m: In-plane ranges, m, shape (r,).
         range_variance_m2: Their variances, m², shape (r,).
         beacon_ne: Transponder (north, east) of each range, m, shape (r, 2).
+        transducer_offset_ne: Known (north, east) offset of each range from the estimated
+            point to the transducer that ranged, m, shape (r, 2); zeros when the state is the
+            transducer itself.
         range_bias_gain: ∂range/∂(slant bias) of each range, R3D/R, shape (r,).
         heading_epoch: Epoch index of each compass reading, shape (h,).
         heading_rad: Compass headings, rad, shape (h,).
@@ -144,6 +166,7 @@ class MeasurementRecord(NamedTuple):
     range_m: np.ndarray
     range_variance_m2: np.ndarray
     beacon_ne: np.ndarray
+    transducer_offset_ne: np.ndarray
     range_bias_gain: np.ndarray
     heading_epoch: np.ndarray
     heading_rad: np.ndarray
@@ -154,8 +177,15 @@ def build_record(
     ranges: Sequence[RangeMeasurement],
     attitude: Sequence[AttitudeSample],
     config: BatchConfig = BatchConfig(),
+    transducer_offset_ne: np.ndarray | None = None,
 ) -> MeasurementRecord:
-    """Put ranges and compass readings on common epochs (one epoch per distinct time)."""
+    """Put ranges and compass readings on common epochs (one epoch per distinct time).
+
+    ``transducer_offset_ne`` (r, 2), m: per range, the known horizontal offset (north, east)
+    from the point to estimate to the transducer, e.g. a GNSS antenna's lever arm rotated by
+    the attitude measured at the range. The smoother then estimates that point's smooth path
+    and predicts each range from the point plus its offset. None: no offset.
+    """
     config = validate_batch_config(config)
     range_t = np.array([m.time_s for m in ranges], dtype=float)
     range_m = np.array([m.range_m for m in ranges], dtype=float)
@@ -166,6 +196,12 @@ def build_record(
         range_var = np.array([m.variance_m2 for m in ranges], dtype=float)
     else:
         range_var = np.full(len(ranges), config.range_variance_m2)
+    if transducer_offset_ne is None:
+        offset_ne = np.zeros((len(ranges), 2))
+    else:
+        offset_ne = np.asarray(transducer_offset_ne, dtype=float)
+        if offset_ne.shape != (len(ranges), 2):
+            raise EstimationError(f"the transducer offsets need shape ({len(ranges)}, 2)")
     heading_t = np.array([a.time_s for a in attitude], dtype=float)
     heading = np.array([a.heading_rad for a in attitude], dtype=float)
     for name, values in (
@@ -173,6 +209,7 @@ def build_record(
         ("range", range_m),
         ("slant range", slant_m),
         ("beacon position", beacon_ne),
+        ("transducer offset", offset_ne),
         ("range variance", range_var),
         ("compass time", heading_t),
         ("heading", heading),
@@ -200,6 +237,7 @@ def build_record(
         range_m=range_m,
         range_variance_m2=range_var,
         beacon_ne=beacon_ne,
+        transducer_offset_ne=offset_ne,
         range_bias_gain=slant_m / range_m,
         heading_epoch=epoch[n_r:],
         heading_rad=heading,
@@ -359,7 +397,9 @@ class BatchResult(NamedTuple):
             marginalised out), shape (n, 7, 7).
         range_bias_m: Smoothed common slant-range bias, m, shape (n,); zeros without a bias state.
         range_bias_variance_m2: Its marginal variance, m², shape (n,); zeros without one.
-        cost: Sum of squared whitened residuals at the solution (χ²-like).
+        range_weight: Each range's final weight min(1, c²/r²), shape (r,); ones for plain least
+            squares.
+        cost: The cost at the solution: squared whitened residuals, the robust ρ for ranges.
         n_residuals: Number of residuals (prior + process + measurements).
         n_measurements: Number of ranges plus compass readings.
         nfev: Residual evaluations used.
@@ -372,6 +412,7 @@ class BatchResult(NamedTuple):
     P: np.ndarray
     range_bias_m: np.ndarray
     range_bias_variance_m2: np.ndarray
+    range_weight: np.ndarray
     cost: float
     n_residuals: int
     n_measurements: int
@@ -396,6 +437,8 @@ class _Problem:
     prior_whitening: np.ndarray  # (d, d)
     range_sigma: np.ndarray
     heading_sigma: np.ndarray
+    robust_threshold: float | None
+    range_rows: slice  # the range residuals' place in the residual vector
     rows: np.ndarray
     cols: np.ndarray
     shape: tuple[int, int]
@@ -423,7 +466,7 @@ class _Problem:
     def range_model(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Predicted ranges (r,), m, and their derivatives along ``range_columns`` (r, 2 or 3)."""
         rec = self.record
-        delta = x[rec.range_epoch, :2] - rec.beacon_ne
+        delta = x[rec.range_epoch, :2] + rec.transducer_offset_ne - rec.beacon_ne
         distance = np.hypot(delta[:, 0], delta[:, 1])
         unit = delta / distance[:, None]
         if self.bias_decay is None:
@@ -440,6 +483,24 @@ class _Problem:
         headings = wrap_angle(x[rec.heading_epoch, 2] - rec.heading_rad) / self.heading_sigma
         prior = self.prior_whitening @ (x[0] - self.prior_mean)
         return np.concatenate([prior, process.reshape(-1), ranges, headings])
+
+    def range_weights(self, residuals: np.ndarray) -> np.ndarray:
+        """Weights min(1, c²/r²) of the whitened range residuals r in ``residuals``."""
+        ranges = np.abs(residuals[self.range_rows])
+        if self.robust_threshold is None:
+            return np.ones_like(ranges)
+        return np.minimum(1.0, (self.robust_threshold / np.maximum(ranges, 1e-300)) ** 2)
+
+    def cost(self, residuals: np.ndarray) -> float:
+        """Squared residuals, with the robust ρ for the ranges: r² inside c, c² (1 + 2 ln(|r|/c))
+        beyond."""
+        total = float(np.sum(residuals**2))
+        if self.robust_threshold is None:
+            return total
+        c = self.robust_threshold
+        ranges = np.abs(residuals[self.range_rows])
+        beyond = ranges[ranges > c]
+        return total - float(np.sum(beyond**2 - c**2 * (1.0 + 2.0 * np.log(beyond / c))))
 
     def jacobian(self, z: np.ndarray) -> sp.csr_matrix:
         x = z.reshape(-1, self.dim)
@@ -515,14 +576,19 @@ def _make_problem(
         prior_whitening=prior_whitening,
         range_sigma=np.sqrt(record.range_variance_m2),
         heading_sigma=np.sqrt(record.heading_variance_rad2),
+        robust_threshold=config.robust_threshold_sigma,
+        range_rows=slice(base, base + n_r),
         rows=rows,
         cols=cols,
         shape=(base + n_r + n_h, d * n),
     )
 
 
-def _information_blocks(problem: _Problem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Diagonal (n, d, d) and upper off-diagonal (n-1, d, d) blocks of JᵀJ at ``x``."""
+def _information_blocks(
+    problem: _Problem, x: np.ndarray, range_weight: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Diagonal (n, d, d) and upper off-diagonal (n-1, d, d) blocks of Jᵀ W J at ``x``, W the
+    ranges' weights ``range_weight`` (r,) (1 for every other residual)."""
     rec = problem.record
     n, d = x.shape
     _, phi = problem.transition(x)
@@ -537,7 +603,9 @@ def _information_blocks(problem: _Problem, x: np.ndarray) -> tuple[np.ndarray, n
     columns = problem.range_columns
     outer = np.zeros((len(slope), d, d))
     outer[:, columns[:, None], columns[None, :]] = (
-        slope[:, :, None] * slope[:, None, :] / rec.range_variance_m2[:, None, None]
+        slope[:, :, None]
+        * slope[:, None, :]
+        * (range_weight / rec.range_variance_m2)[:, None, None]
     )
     np.add.at(diag, rec.range_epoch, outer)
     np.add.at(diag[:, 2, 2], rec.heading_epoch, 1.0 / rec.heading_variance_rad2)
@@ -583,16 +651,21 @@ def _levenberg_marquardt(
     """Minimise the whitened cost by Levenberg-Marquardt with exact banded normal equations.
 
     Returns the solution (n, d), its cost, the number of residual evaluations and a message.
-    The normal matrix JᵀJ + λ diag(JᵀJ) is block tridiagonal, so each step is one banded
-    Cholesky solve: O(n) and exact, however stiff the process model makes the problem.
+    The normal matrix Jᵀ W J + λ diag(Jᵀ W J) is block tridiagonal, so each step is one banded
+    Cholesky solve: O(n) and exact, however stiff the process model makes the problem. W holds
+    the ranges' robust weights at the current residuals (iteratively reweighted; all ones for
+    plain least squares), and a step is accepted when it lowers the robust cost.
     """
     x = initial.copy()
     residuals = problem.residuals(x.reshape(-1))
-    cost = float(np.sum(residuals**2))
+    cost = problem.cost(residuals)
     damping, evaluations = 1e-6, 1
     while evaluations < max_evaluations:
-        gradient = problem.jacobian(x.reshape(-1)).T @ residuals
-        diag, upper = _information_blocks(problem, x)
+        range_weight = problem.range_weights(residuals)
+        weighted = residuals.copy()
+        weighted[problem.range_rows] *= range_weight
+        gradient = problem.jacobian(x.reshape(-1)).T @ weighted
+        diag, upper = _information_blocks(problem, x, range_weight)
         scale = np.einsum("kii->ki", diag).copy()
         while evaluations < max_evaluations:
             damped = diag.copy()
@@ -604,7 +677,7 @@ def _levenberg_marquardt(
             step = -cho_solve_banded((factor, False), gradient).reshape(x.shape)
             trial = x + step
             trial_residuals = problem.residuals(trial.reshape(-1))
-            trial_cost = float(np.sum(trial_residuals**2))
+            trial_cost = problem.cost(trial_residuals)
             evaluations += 1
             if np.isfinite(trial_cost) and trial_cost <= cost:
                 break
@@ -645,7 +718,8 @@ def batch_map_smooth(
     start = time.perf_counter()
     x, cost, n_evaluations, message = _levenberg_marquardt(problem, start_state, config.max_nfev)
     elapsed = time.perf_counter() - start
-    covariance = block_tridiagonal_marginals(*_information_blocks(problem, x))
+    range_weight = problem.range_weights(problem.residuals(x.reshape(-1)))
+    covariance = block_tridiagonal_marginals(*_information_blocks(problem, x, range_weight))
     with_bias = problem.bias_decay is not None
     return BatchResult(
         time_s=record.time_s.copy(),
@@ -653,6 +727,7 @@ def batch_map_smooth(
         P=covariance[:, :STATE_DIM, :STATE_DIM],
         range_bias_m=x[:, BIAS_INDEX] if with_bias else np.zeros(n),
         range_bias_variance_m2=covariance[:, BIAS_INDEX, BIAS_INDEX] if with_bias else np.zeros(n),
+        range_weight=range_weight,
         cost=cost,
         n_residuals=problem.shape[0],
         n_measurements=len(record.range_m) + len(record.heading_rad),
