@@ -59,6 +59,7 @@ from lbl_estimator.readers.csv_logs import Truth
 from lbl_estimator.smoother import rts_smooth
 from lbl_estimator.static_fix import (
     StaticFix,
+    common_bias_shift_ne,
     fix_from_ranges,
     fix_groups,
     group_into_cycles,
@@ -146,10 +147,13 @@ class TrackRow(NamedTuple):
 
 
 class CycleFix(NamedTuple):
-    """A static least-squares fix and the beacons of the ranging cycle it came from."""
+    """A static least-squares fix, the beacons of the ranging cycle it came from, and how far
+    a range bias common to the cycle's ranges moves it, (north, east) m per m
+    (:func:`static_fix.common_bias_shift_ne`)."""
 
     fix: StaticFix
     beacon_ids: tuple[int, ...]
+    bias_shift_ne: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -265,13 +269,16 @@ def static_fixes(
     for cycle in groups:
         if len({m.beacon_id for m in cycle}) < 3:
             continue
+        velocity = (0.0, 0.0)
         try:
             if slant:
                 time_s = float(np.mean([m.time_s for m in cycle]))
-                velocity = (0.0, 0.0) if track is None else _velocity_at(track, time_s, cycle_s)
+                if track is not None:
+                    velocity = _velocity_at(track, time_s, cycle_s)
                 fix = motion_fix(cycle, time_s, velocity, initial_ne=previous)
             else:
                 fix = fix_from_ranges(cycle, initial_ne=previous)
+            shift_north, shift_east = common_bias_shift_ne(cycle, fix, velocity).tolist()
         except EstimationError:
             continue
         if slant and gates is not None:
@@ -281,7 +288,7 @@ def static_fixes(
                 inconsistent += 1
                 continue
         previous = (fix.north_m, fix.east_m)
-        fixes.append(CycleFix(fix, tuple(m.beacon_id for m in cycle)))
+        fixes.append(CycleFix(fix, tuple(m.beacon_id for m in cycle), (shift_north, shift_east)))
     return tuple(fixes), inconsistent
 
 
@@ -593,12 +600,15 @@ def _with_difference_bound(pings: Sequence[Ping], config: EstimatorConfig) -> Es
 
 
 def _fixes_explained(
-    fixes: Sequence[CycleFix], ranges: Sequence[RangeMeasurement], smoothed: Track
+    fixes: Sequence[CycleFix], smoothed: Track, bias_std_m: float = 0.0
 ) -> dict[str, Any]:
     """How well the smoothed track explains each fix's own ranges, against the fix itself: the
-    Mahalanobis distance² of the track from the fix by the fix's covariance is the extra
-    normalised squared range residual the track leaves (chi-square, 2 dof, if both are right).
-    A share beyond its 99 % quantile far above 1 % says the track is worse than the fixes."""
+    Mahalanobis distance² of the track from the fix is the extra normalised squared range
+    residual the track leaves (chi-square, 2 dof, if both are right). The fix's covariance
+    here holds, besides its white range noise, a range bias common to its ranges of
+    ``bias_std_m`` (m; ``range_bias: common``), which moves the fix by its ``bias_shift_ne``
+    per metre while the track estimates it. A share beyond the 99 % quantile far above 1 %
+    says the track is worse than the fixes."""
     if not fixes or not len(smoothed.time_s):
         return {"fixes": 0}
     excess = []
@@ -608,8 +618,10 @@ def _fixes_explained(
         offset = smoothed.x[k, :2] - np.array([fix.north_m, fix.east_m])
         lag = fix.time_s - float(smoothed.time_s[k])
         offset += np.array(ground_velocity(smoothed.x[k])) * lag
+        shift = np.array(cycle.bias_shift_ne)
+        covariance = fix.covariance + bias_std_m**2 * np.outer(shift, shift)
         try:
-            excess.append(float(offset @ np.linalg.solve(fix.covariance, offset)))
+            excess.append(float(offset @ np.linalg.solve(covariance, offset)))
         except np.linalg.LinAlgError:
             continue
     values = np.array(excess)
@@ -849,7 +861,11 @@ def estimate(
         },
         "noise_estimation": noise_report,
         "smoother": smoother_report,
-        "smoother_vs_fixes": _fixes_explained(fixes, ranges, smoothed),
+        "smoother_vs_fixes": _fixes_explained(
+            fixes,
+            smoothed,
+            config.noise.range_bias_std_m if config.range_bias is RangeBias.COMMON else 0.0,
+        ),
         "config": config_to_mapping(config),
     }
     if truth is not None:

@@ -36,6 +36,7 @@ __all__ = [
     "StaticFix",
     "bancroft_fix",
     "choose_physical_root",
+    "common_bias_shift_ne",
     "figure_of_merit_grid",
     "fix_from_ranges",
     "fix_groups",
@@ -769,6 +770,30 @@ def motion_fix(
             continue
         return solution.fix(time_s, FixMethod.MOTION_LEAST_SQUARES)
     raise EstimationError("motion fix failed; " + "; ".join(failures))
+
+
+def common_bias_shift_ne(
+    ranges: Sequence[RangeMeasurement],
+    fix: StaticFix,
+    velocity_ne: npt.ArrayLike = (0.0, 0.0),
+    *,
+    depth_m: float | None = None,
+) -> FloatArray:
+    """How far one bias added to every range of ``ranges`` (as ``range_bias: common`` adds it
+    to each predicted range) moves their least-squares ``fix`` (of :func:`motion_fix` with
+    ``velocity_ne`` m/s and ``depth_m``, or of :func:`fix_from_ranges` at velocity 0):
+    (north, east), m per m of bias, (HᵀV⁻¹H)⁻¹HᵀV⁻¹·1 with H the ranges' derivatives by
+    position at the fix and V their variances.
+
+    Raises:
+        EstimationError: The fix on a beacon (H undefined), or a slant range without depth.
+    """
+    data = _RangeSet(ranges, fix.time_s, depth_m)
+    position = np.array([fix.north_m, fix.east_m])
+    velocity = np.asarray(velocity_ne, dtype=float).reshape(2)
+    _, by_position, _ = data.predict(position, velocity)
+    shift: FloatArray = fix.covariance @ (by_position.T @ (1.0 / data.variance))
+    return shift
 
 
 def kinematic_fit(

@@ -9,10 +9,12 @@ import math
 import numpy as np
 import pytest
 
-from lbl_estimator import ekf
+from lbl_estimator import ekf, pipeline
 from lbl_estimator.config import config_from_mapping
 from lbl_estimator.pipeline import estimate
-from sim.section5 import Section5Config, simulate
+from lbl_estimator.readers.csv_logs import Truth
+from lbl_estimator.types import StateIndex
+from sim.section5 import Section5Config, Section5Run, simulate
 
 BIAS_STD_M = 1.0
 BIAS_TIME_S = 300.0
@@ -25,10 +27,14 @@ def test_bias_step_keeps_the_stationary_variance() -> None:
         assert a * a * 0.25 + q == pytest.approx(0.25)
 
 
-def _biased_pings(seed: int) -> tuple[list, list, float]:
-    """A 2-hour Section 5 record (0.3 m white range noise) whose round trips all carry one
-    Gauss-Markov range error of BIAS_STD_M and BIAS_TIME_S; with the error's realised RMS, m."""
-    config = Section5Config(duration_s=7200.0, range_variance_m2=0.09)
+#: The 2-hour Section 5 record with 0.3 m white range noise.
+TWO_HOURS = Section5Config(duration_s=7200.0, range_variance_m2=0.09)
+
+
+def _biased_run(seed: int, config: Section5Config = TWO_HOURS) -> tuple[Section5Run, list, float]:
+    """A Section 5 record (by default 2 hours, 0.3 m white range noise) whose round trips all
+    carry one Gauss-Markov range error of BIAS_STD_M and BIAS_TIME_S: the run as simulated,
+    the biased pings, and the error's realised RMS, m."""
     run = simulate(config, seed=seed)
     rng = np.random.default_rng(seed + 100)
     bias, last_s, pings, biases = 0.0, None, [], []
@@ -42,7 +48,7 @@ def _biased_pings(seed: int) -> tuple[list, list, float]:
         biases.append(bias)
         rtt = None if ping.rtt_s is None else ping.rtt_s + 2.0 * bias / config.sound_speed_mps
         pings.append(dataclasses.replace(ping, rtt_s=rtt))
-    return pings, list(run.attitude), float(np.sqrt(np.mean(np.square(biases))))
+    return run, pings, float(np.sqrt(np.mean(np.square(biases))))
 
 
 @pytest.mark.slow  # an EM over a 2 h record: 30 s
@@ -51,7 +57,7 @@ def test_the_estimated_bias_matches_the_simulated_one() -> None:
     1 m process over 2 h: about 24 correlation times) and its correlation time within a
     factor 4 (EM approaches τ slowly from above: 1,100 s after 8 passes, 750 s after 20), and
     the white range noise to 35 %."""
-    pings, attitude, realised_m = _biased_pings(seed=3)
+    run, pings, realised_m = _biased_run(seed=3)
     config = config_from_mapping(
         {
             "range_model": "slant",
@@ -60,7 +66,36 @@ def test_the_estimated_bias_matches_the_simulated_one() -> None:
             "noise": {"estimate": True, "estimate_iterations": 8},
         }
     )
-    noise = estimate(pings, attitude, config).config.noise
+    noise = estimate(pings, run.attitude, config).config.noise
     assert noise.range_bias_std_m == pytest.approx(realised_m, rel=0.25)
     assert BIAS_TIME_S / 4.0 < noise.range_bias_time_s < BIAS_TIME_S * 4.0
     assert math.sqrt(noise.range_variance_m2) == pytest.approx(0.3, rel=0.35)
+
+
+def test_a_good_track_is_not_worse_than_fixes_moved_by_the_common_bias() -> None:
+    """Outside the beacon triangle one bias on every range moves a fix by ~1.2 m per m, which
+    the fix's covariance from the 0.3 m white noise alone does not hold: the track (0.47 m
+    RMSE against the fixes' 0.83 m, seed 3) was called worse than the fixes (57 % of them
+    beyond the 99 % quantile, median excess 12.3); with the bias in the fix's covariance 1 %
+    and 0.98. The same track moved 2 m east is worse, and said so."""
+    config = Section5Config(duration_s=1200.0, range_variance_m2=0.09, start_north_m=-1500.0)
+    run, pings, _ = _biased_run(seed=3, config=config)
+    states = run.truth
+    truth = Truth(run.truth_time_s, states[:, StateIndex.NORTH], states[:, StateIndex.EAST])
+    noise = {
+        "range_variance_m2": 0.09,
+        "range_bias_std_m": BIAS_STD_M,
+        "range_bias_time_s": BIAS_TIME_S,
+    }
+    estimator = {"range_model": "slant", "range_bias": "common", "noise": noise}
+    result = estimate(pings, run.attitude, config_from_mapping(estimator), truth)
+    errors = result.summary["truth"]
+    assert errors["rmse_smoother_m"] < 0.7 * errors["rmse_fixes_m"]
+    explained = result.summary["smoother_vs_fixes"]
+    assert explained["fixes"] > 80
+    assert explained["share_beyond_99"] < 0.05
+    assert explained["track_worse_than_fixes"] is False
+    x = result.smoothed.x.copy()
+    x[:, StateIndex.EAST] += 2.0
+    moved = result.smoothed._replace(x=x)
+    assert pipeline._fixes_explained(result.fixes, moved, BIAS_STD_M)["track_worse_than_fixes"]

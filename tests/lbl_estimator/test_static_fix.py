@@ -12,6 +12,7 @@ from lbl_estimator.static_fix import (
     FixMethod,
     bancroft_fix,
     choose_physical_root,
+    common_bias_shift_ne,
     figure_of_merit_grid,
     fix_from_ranges,
     geometry_figure_of_merit,
@@ -173,6 +174,25 @@ def test_fix_from_ranges_stamps_mean_time():
     fix = fix_from_ranges(ranges)
     assert fix.time_s == pytest.approx(4.0)
     np.testing.assert_allclose([fix.north_m, fix.east_m], truth, atol=1e-6)
+
+
+@pytest.mark.parametrize("truth", [(0.0, 300.0), (-1500.0, 2500.0)], ids=str)
+def test_common_bias_shift_is_how_far_one_bias_on_every_range_moves_the_fix(truth):
+    """Inside and outside the nodes, unequal variances: the shift per metre is the fix's own
+    move when 1 cm is added to every range (here 1.33 and 1.02 m per m)."""
+    variances = [1.0, 4.0, 0.25]
+
+    def cycle(bias_m):
+        return [
+            RangeMeasurement(4.0 * i, i, *NODES_NE[i], float(r) + bias_m, v, float(r))
+            for i, (r, v) in enumerate(zip(in_plane_ranges(truth), variances, strict=True))
+        ]
+
+    fix, moved = fix_from_ranges(cycle(0.0)), fix_from_ranges(cycle(0.01))
+    shift = common_bias_shift_ne(cycle(0.0), fix)
+    measured = np.array([moved.north_m - fix.north_m, moved.east_m - fix.east_m]) / 0.01
+    np.testing.assert_allclose(shift, measured, rtol=1e-3, atol=1e-4)
+    assert np.linalg.norm(shift) > 0.5
 
 
 def section_3_3_run(seed=33, duration_s=120.0):
