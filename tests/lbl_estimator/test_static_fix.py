@@ -19,9 +19,10 @@ from lbl_estimator.static_fix import (
     group_into_cycles,
     least_squares_covariance,
     least_squares_fix,
+    motion_fix,
     slant_fix_covariance,
 )
-from lbl_estimator.types import RangeMeasurement
+from lbl_estimator.types import RangeMeasurement, RoundTrip
 
 # Report Sec. 3.3 nodes, north/east/depth (the report's z axis points up; its nodes are at z=0).
 NODES_NED = np.array([[-500.0, 0.0, 0.0], [500.0, 0.0, 0.0], [0.0, 1000.0, 0.0]])
@@ -176,21 +177,40 @@ def test_fix_from_ranges_stamps_mean_time():
     np.testing.assert_allclose([fix.north_m, fix.east_m], truth, atol=1e-6)
 
 
+@pytest.mark.parametrize("slant", [False, True], ids=["in-plane", "slant"])
 @pytest.mark.parametrize("truth", [(0.0, 300.0), (-1500.0, 2500.0)], ids=str)
-def test_common_bias_shift_is_how_far_one_bias_on_every_range_moves_the_fix(truth):
-    """Inside and outside the nodes, unequal variances: the shift per metre is the fix's own
-    move when 1 cm is added to every range (here 1.33 and 1.02 m per m)."""
+def test_common_bias_shift_is_how_far_one_bias_on_every_range_moves_the_fix(truth, slant):
+    """Inside and outside the nodes, unequal variances, in-plane ranges or round trips to nodes
+    1,300 m below: the shift per metre is the fix's own move when 1 cm is added to every range
+    (in the plane 1.32 and 1.02 m per m; slant 3.01 and 1.17)."""
     variances = [1.0, 4.0, 0.25]
+    depth_m = 1300.0 if slant else 0.0
 
     def cycle(bias_m):
-        return [
-            RangeMeasurement(4.0 * i, i, *NODES_NE[i], float(r) + bias_m, v, float(r))
-            for i, (r, v) in enumerate(zip(in_plane_ranges(truth), variances, strict=True))
-        ]
+        ranges = []
+        for i, variance in enumerate(variances):
+            node = (*NODES_NE[i], depth_m)
+            trip = RoundTrip((node, node), ((0.0,) * 3,) * 2, (0.0, 0.0), (0.0, 0.0))
+            length = float(np.linalg.norm(np.subtract(node, (*truth, 0.0))))
+            ranges.append(
+                RangeMeasurement(
+                    4.0 * i,
+                    i,
+                    *NODES_NE[i],
+                    length + bias_m,
+                    variance,
+                    length,
+                    round_trip=trip if slant else None,
+                )
+            )
+        return ranges
 
-    fix, moved = fix_from_ranges(cycle(0.0)), fix_from_ranges(cycle(0.01))
-    shift = common_bias_shift_ne(cycle(0.0), fix)
-    measured = np.array([moved.north_m - fix.north_m, moved.east_m - fix.east_m]) / 0.01
+    def fix(ranges):
+        return motion_fix(ranges, 4.0) if slant else fix_from_ranges(ranges)
+
+    at, moved = fix(cycle(0.0)), fix(cycle(0.01))
+    shift = common_bias_shift_ne(cycle(0.0), at)
+    measured = np.array([moved.north_m - at.north_m, moved.east_m - at.east_m]) / 0.01
     np.testing.assert_allclose(shift, measured, rtol=1e-3, atol=1e-4)
     assert np.linalg.norm(shift) > 0.5
 
