@@ -12,15 +12,17 @@ from lbl_estimator.static_fix import (
     FixMethod,
     bancroft_fix,
     choose_physical_root,
+    common_bias_shift_ne,
     figure_of_merit_grid,
     fix_from_ranges,
     geometry_figure_of_merit,
     group_into_cycles,
     least_squares_covariance,
     least_squares_fix,
+    motion_fix,
     slant_fix_covariance,
 )
-from lbl_estimator.types import RangeMeasurement
+from lbl_estimator.types import RangeMeasurement, RoundTrip
 
 # Report Sec. 3.3 nodes, north/east/depth (the report's z axis points up; its nodes are at z=0).
 NODES_NED = np.array([[-500.0, 0.0, 0.0], [500.0, 0.0, 0.0], [0.0, 1000.0, 0.0]])
@@ -173,6 +175,44 @@ def test_fix_from_ranges_stamps_mean_time():
     fix = fix_from_ranges(ranges)
     assert fix.time_s == pytest.approx(4.0)
     np.testing.assert_allclose([fix.north_m, fix.east_m], truth, atol=1e-6)
+
+
+@pytest.mark.parametrize("slant", [False, True], ids=["in-plane", "slant"])
+@pytest.mark.parametrize("truth", [(0.0, 300.0), (-1500.0, 2500.0)], ids=str)
+def test_common_bias_shift_is_how_far_one_bias_on_every_range_moves_the_fix(truth, slant):
+    """Inside and outside the nodes, unequal variances, in-plane ranges or round trips to nodes
+    1,300 m below: the shift per metre is the fix's own move when 1 cm is added to every range
+    (in the plane 1.32 and 1.02 m per m; slant 3.01 and 1.17)."""
+    variances = [1.0, 4.0, 0.25]
+    depth_m = 1300.0 if slant else 0.0
+
+    def cycle(bias_m):
+        ranges = []
+        for i, variance in enumerate(variances):
+            node = (*NODES_NE[i], depth_m)
+            trip = RoundTrip((node, node), ((0.0,) * 3,) * 2, (0.0, 0.0), (0.0, 0.0))
+            length = float(np.linalg.norm(np.subtract(node, (*truth, 0.0))))
+            ranges.append(
+                RangeMeasurement(
+                    4.0 * i,
+                    i,
+                    *NODES_NE[i],
+                    length + bias_m,
+                    variance,
+                    length,
+                    round_trip=trip if slant else None,
+                )
+            )
+        return ranges
+
+    def fix(ranges):
+        return motion_fix(ranges, 4.0) if slant else fix_from_ranges(ranges)
+
+    at, moved = fix(cycle(0.0)), fix(cycle(0.01))
+    shift = common_bias_shift_ne(cycle(0.0), at)
+    measured = np.array([moved.north_m - at.north_m, moved.east_m - at.east_m]) / 0.01
+    np.testing.assert_allclose(shift, measured, rtol=1e-3, atol=1e-4)
+    assert np.linalg.norm(shift) > 0.5
 
 
 def section_3_3_run(seed=33, duration_s=120.0):
