@@ -27,9 +27,10 @@ lint: venv
 test: lint
 	$(BIN)/python -m pytest
 
-# The quick tier: no DDS (tests marked graph) and no long runs (marked slow); see README.
+# The quick tier: no DDS (tests marked graph) and no long runs (marked slow), spread over one
+# worker process per core (nothing in it shares a port, a file or a ROS domain); see README.
 test-fast: venv
-	$(BIN)/python -m pytest -q -m "not graph and not slow"
+	$(BIN)/python -m pytest -q -n auto -m "not graph and not slow"
 
 # Three simulated hours (three dives) of the Port Susan day through the whole node graph
 # (lbl field-day): bags/demo/bag/ (MCAP), bags/demo/glider/ (the glider's dive files, written
