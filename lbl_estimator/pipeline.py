@@ -250,9 +250,13 @@ def static_fixes(
     cycle_s: float,
     track: Track | None = None,
     gates: Gates | None = None,
+    *,
+    bias_shifts: bool = False,
 ) -> tuple[tuple[CycleFix, ...], int]:
     """One least-squares fix per ranging cycle with >= 3 distinct beacons (report Sec. 3.1);
-    with the number of cycles left out because their ranges disagree with each other.
+    with the number of cycles left out because their ranges disagree with each other. With
+    ``bias_shifts`` each fix carries how far a common range bias moves it (``bias_shift_ne``;
+    (0, 0) otherwise, and the work, ~0.2 ms a fix, is saved).
 
     In-plane ranges: the report's cycles (one range per beacon), each fix starting from the
     previous one. Slant ranges: every range of the cycle (a beacon may repeat), each referred to
@@ -278,7 +282,7 @@ def static_fixes(
                 fix = motion_fix(cycle, time_s, velocity, initial_ne=previous)
             else:
                 fix = fix_from_ranges(cycle, initial_ne=previous)
-            shift_north, shift_east = common_bias_shift_ne(cycle, fix, velocity).tolist()
+            shift_ne = common_bias_shift_ne(cycle, fix, velocity) if bias_shifts else (0.0, 0.0)
         except EstimationError:
             continue
         if slant and gates is not None:
@@ -288,6 +292,7 @@ def static_fixes(
                 inconsistent += 1
                 continue
         previous = (fix.north_m, fix.east_m)
+        shift_north, shift_east = (float(value) for value in shift_ne)
         fixes.append(CycleFix(fix, tuple(m.beacon_id for m in cycle), (shift_north, shift_east)))
     return tuple(fixes), inconsistent
 
@@ -634,6 +639,12 @@ def _fixes_explained(
     }
 
 
+def _common_bias_std_m(config: EstimatorConfig) -> float:
+    """σ of the range bias common to all ranges, m: ``noise.range_bias_std_m`` with
+    ``range_bias: common``, else 0."""
+    return config.noise.range_bias_std_m if config.range_bias is RangeBias.COMMON else 0.0
+
+
 #: The batch smoother needs every process-noise density positive; the filter's N and E
 #: densities are 0 by default (noise-free kinematics, as in the report), and so is any the EM
 #: drove to 0. Such a density enters the batch as this, per second.
@@ -649,13 +660,12 @@ def _batch_config(config: EstimatorConfig) -> batch.BatchConfig:
 
     noise = config.noise
     psd = (*noise.process_noise_psd, noise.turn_rate_psd)
-    with_bias = config.range_bias is RangeBias.COMMON
     return BatchConfig(
         psd=tuple(max(q, BATCH_PSD_FLOOR) for q in psd),
         range_variance_m2=None,
         heading_variance_rad2=noise.heading_variance_rad2,
         max_nfev=config.smoother.max_evaluations,
-        range_bias_std_m=noise.range_bias_std_m if with_bias else 0.0,
+        range_bias_std_m=_common_bias_std_m(config),
         range_bias_time_s=noise.range_bias_time_s,
         robust_threshold_sigma=config.smoother.robust_threshold_sigma,
     )
@@ -815,7 +825,10 @@ def estimate(
     smoother_report: dict[str, Any] = {"method": SmootherMethod.RTS.value}
     if config.smoother.method is SmootherMethod.BATCH:
         smoothed, smoother_report = _batch_smoothed(ranges, attitude, config, smoothed)
-    fixes, inconsistent = static_fixes(ranges, config.cycle_s, smoothed, Gates.from_config(config))
+    bias_std_m = _common_bias_std_m(config)
+    fixes, inconsistent = static_fixes(
+        ranges, config.cycle_s, smoothed, Gates.from_config(config), bias_shifts=bias_std_m > 0.0
+    )
     range_rejections = preprocessor.rejections.merged(final.range_rejections)
     last = smoothed.x[-1]
     status = filt.status
@@ -861,11 +874,7 @@ def estimate(
         },
         "noise_estimation": noise_report,
         "smoother": smoother_report,
-        "smoother_vs_fixes": _fixes_explained(
-            fixes,
-            smoothed,
-            config.noise.range_bias_std_m if config.range_bias is RangeBias.COMMON else 0.0,
-        ),
+        "smoother_vs_fixes": _fixes_explained(fixes, smoothed, bias_std_m),
         "config": config_to_mapping(config),
     }
     if truth is not None:
