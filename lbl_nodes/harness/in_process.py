@@ -1,14 +1,18 @@
 """Room: harness. ``lbl field-day``'s run: the whole node graph of a day in one process.
 
 The same node classes as ``lbl launch sim`` (3 GPS emulators, 3 deck-box emulators, 3 ranging
-nodes, glider, estimator, recorder) run as real rclpy nodes in this process, on one
-``SingleThreadedExecutor`` (DDS discovery OFF unless set otherwise), the drivers and the
-emulators talking over real ptys. Instead of the DDS step barrier an in-process master calls
-each participant's step handler directly, in phase order
-(:func:`lbl_nodes.harness.master.run_steps`, the stepping core ``lbl launch sim`` uses too),
-jumps from event to event and drains the executor (until a round finds no work) only after a
-step in which something was published or a simulated-time timer fell due. Time never waits for
-the wall clock; the same seed gives the same measurements and estimates. Once the run starts the
+nodes, glider, estimator, recorder) run as real rclpy nodes in this process (DDS discovery OFF
+unless set otherwise), the drivers and the emulators talking over real ptys. Instead of the DDS
+step barrier an in-process master calls each participant's step handler directly, in phase
+order (:func:`lbl_nodes.harness.master.run_steps`, the stepping core ``lbl launch sim`` uses
+too), and jumps from event to event. Two executors run the nodes' callbacks. The estimator and
+the recorder are on a ``SingleThreadedExecutor``, drained (until a round finds no work) only
+after a step in which something was published or a simulated-time timer fell due; the order in
+which it runs their timers and messages is what the bag holds (see :class:`InProcessMaster`).
+The glider and the deck-box emulators, whose deferred pings are the glider's service calls, are
+on rclpy's C++ ``EventsExecutor``, about ten times cheaper a callback. The GPS emulators and the
+ranging nodes are on neither: they are only stepped. Time never waits for the wall clock; the
+same seed gives the same measurements and estimates. Once the run starts the
 nodes have no parameter services, type-description services or wall-clock timers (``ros2 param``
 could not reach them anyway): each would lengthen every executor wait. The master counts the
 wall time of each component (``component_wall_s`` in ``summary.json``).
@@ -30,6 +34,7 @@ import logging
 import math
 import os
 import re
+import sys
 import threading
 import time
 from collections import defaultdict
@@ -42,6 +47,7 @@ import yaml
 from rclpy.clock_type import ClockType
 from rclpy.event_handler import EventHandler
 from rclpy.executors import SingleThreadedExecutor, TimeoutException
+from rclpy.experimental import EventsExecutor
 from rclpy.time import Time
 
 from lbl_estimator.config import config_from_mapping as estimator_config_from_mapping
@@ -132,10 +138,15 @@ class InProcessMaster:
 
     ``run_phase`` is the phase runner of :func:`~lbl_nodes.harness.master.run_steps`: it calls the
     handler of each participant that acts in the phase (its ``phases``; the step master keeps
-    the others' last answers) in a fixed order (a deferred one is completed before the next is
-    called, by spinning its node and the ``servers``, the nodes whose services it calls: the
-    glider), and after the last phase of a step drains the other nodes of the executor (the
-    estimator, the recorder) if a participant published or a simulated-time timer is due, and
+    the others' last answers) in a fixed order. A deferred one is completed before the next is
+    called, by spinning the ``deferred`` executor: an ``EventsExecutor`` with the deferred
+    participants' nodes and the nodes whose services they call (the glider). It runs callbacks in
+    the order their events were queued, and every event is queued in this thread, by the call
+    that caused it (a request or reply written is delivered, and its callback queued, before the
+    write returns; a done future queues its callbacks as tasks). So the pings run the same way
+    every time; a reply another deck box's client reads is dropped at its take. After the last
+    phase of a step the master drains the ``drained`` executor (the estimator, the recorder) if
+    a participant published or a simulated-time timer is due, and
     the last drain is ``delivery_interval_s`` (simulated) old (a due timer runs that much late
     at most: the estimator's queue release and its and the recorder's diagnostics). Each wait
     covers only the nodes that can have work, which keeps it short. Delivery later than
@@ -146,21 +157,19 @@ class InProcessMaster:
 
     def __init__(
         self,
-        executor: Any,
+        drained: Any,
+        deferred: Any,
         participants: list[SimParticipant],
         *,
-        servers: list[Any] = (),  # type: ignore[assignment]
         delivery_interval_s: float = 0.0,
         ack_timeout_s: float = 10.0,
     ) -> None:
 
-        self.executor = executor
+        self.drained = drained
+        self.deferred = deferred
         self.participants = participants
         self.ack_timeout_s = ack_timeout_s
-        spun = executor.get_nodes()
-        stepped = {id(p.node) for p in participants}
-        self.servers = list(servers)
-        self.data_nodes = [node for node in spun if id(node) not in stepped]
+        self.data_nodes = drained.get_nodes()
         # Only the drained nodes read simulated time (their timers, stamps, latencies): each
         # participant is handed its step's time, its ROS clock is never read.
         self.clocks = [node.get_clock() for node in self.data_nodes]
@@ -214,7 +223,7 @@ class InProcessMaster:
         started = time.perf_counter()
         self.drains += 1
         self.set_time(self.time_ns)
-        ran = drain_executor(self.executor, self.data_nodes)
+        ran = drain_executor(self.drained, self.data_nodes)
         self.next_timer_ns = self._next_timer_ns()
         self.wall_s[_DRAINS] += time.perf_counter() - started
         return ran
@@ -227,24 +236,15 @@ class InProcessMaster:
             return -math.inf
         return self.time_ns + min(untils, default=math.inf)
 
-    def spin_until(self, nodes: list[Any], done: Any, what: str) -> None:
-        """Run the callbacks of ``nodes`` until ``done()``; SimulationError after
+    def spin_until(self, done: Any, what: str) -> None:
+        """Run the deferred executor's callbacks until ``done()``; SimulationError after
         ``ack_timeout_s`` (wall)."""
 
         deadline = time.monotonic() + self.ack_timeout_s
         while not done():
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
+            if time.monotonic() >= deadline:
                 raise SimulationError(f"{what}: not done within {self.ack_timeout_s} s")
-            try:  # the same arguments every time: the executor keeps yielding from one wait
-                handler, _, _ = self.executor.wait_for_ready_callbacks(
-                    timeout_sec=_SPIN_TIMEOUT_S, nodes=nodes
-                )
-            except TimeoutException:
-                continue
-            handler()
-            if handler.exception() is not None:
-                raise handler.exception()
+            self.deferred.spin_once(timeout_sec=_SPIN_TIMEOUT_S)
 
     def hello(self, start_ns: int, timeout_s: float) -> None:
         """Wait (spinning) until every participant is ready, then run the hello phase."""
@@ -253,7 +253,7 @@ class InProcessMaster:
             if time.monotonic() > deadline:
                 late = [p.name for p in self.participants if not p.ready()]
                 raise SimulationError(f"participants never ready: {', '.join(late)}")
-            self.executor.spin_once(timeout_sec=0.05)
+            _spin_once((self.drained, self.deferred), timeout_s=0.05)
         self.run_phase(StepRequest(start_ns, 0, Phase.HELLO, {}))
 
     def run_phase(self, request: StepRequest) -> dict[str, Ack]:
@@ -268,7 +268,6 @@ class InProcessMaster:
             self.wall_s[component] += handled - started
             if answer is DEFER:
                 self.spin_until(
-                    [participant.node, *self.servers],
                     lambda p=participant: p.completed is not None,
                     f"{participant.name} at step {request.step} phase {request.phase.name}",
                 )
@@ -285,9 +284,27 @@ class InProcessMaster:
         return acks  # type: ignore[return-value]
 
 
+def _spin_once(executors: tuple[Any, ...], timeout_s: float) -> None:
+    """Spin each of ``executors`` once, waiting up to ``timeout_s`` (wall) in all."""
+    for executor in executors:
+        executor.spin_once(timeout_sec=timeout_s / len(executors))
+
+
+def _settle(executor: Any, timeout_s: float = 10.0) -> None:
+    """Run what ``executor`` (an ``EventsExecutor``) has queued, e.g. the update after a node's
+    timers or services were destroyed, which stops their callbacks: it runs its queue in order,
+    so once a task queued last is done, so is everything queued before it. SimulationError
+    after ``timeout_s`` (wall)."""
+    marker = executor.create_task(lambda: None)
+    executor.spin_until_future_complete(marker, timeout_sec=timeout_s)
+    if not marker.done():
+        raise SimulationError(f"the executor's queue did not run within {timeout_s} s")
+
+
 # -- the run ------------------------------------------------------------------------------------
 class _InProcessGraph(NamedTuple):
-    executor: Any
+    drained: Any  # SingleThreadedExecutor: the estimator, the recorder
+    deferred: Any  # EventsExecutor: the glider, the deck-box emulators
     nodes: dict[str, Any]
     participants: list[SimParticipant]
 
@@ -298,9 +315,9 @@ def _write_config(out: Path, name: str, config: Any) -> None:
     path.write_text(yaml.safe_dump(mapping, sort_keys=False), encoding="utf-8")
 
 
-def _construct_while_spinning(executor: Any, factory: Any, timeout_s: float) -> Any:
-    """Build a node in a helper thread while this thread spins (its driver's start-up talks
-    to an emulator that answers from the executor)."""
+def _construct_while_spinning(executors: tuple[Any, ...], factory: Any, timeout_s: float) -> Any:
+    """Build a node in a helper thread while this thread spins ``executors`` (its driver's
+    start-up talks to an emulator that answers from one)."""
     result: dict[str, Any] = {}
 
     def build() -> None:
@@ -315,7 +332,7 @@ def _construct_while_spinning(executor: Any, factory: Any, timeout_s: float) -> 
     while worker.is_alive():
         if time.monotonic() > deadline:
             raise SimulationError(f"a node did not start within {timeout_s} s")
-        executor.spin_once(timeout_sec=0.01)
+        _spin_once(executors, timeout_s=0.01)
     if "error" in result:
         raise result["error"]
     return result["node"]
@@ -327,14 +344,22 @@ def graph_configs(configs: DayConfigs, ptys: Mapping[str, str] | None = None) ->
     return configs.named(ptys)
 
 
+def _events_executor() -> Any:
+    """rclpy's ``EventsExecutor``. Making one turns ``faulthandler`` on for ``sys.stderr``, which
+    needs a file descriptor: under a redirect (or pytest's capture) it has none, the process's
+    original stream has."""
+    with contextlib.redirect_stderr(sys.__stderr__):
+        return EventsExecutor()
+
+
 def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessGraph:
     """Every node of the day, in this process (call inside an rclpy context)."""
-    executor = SingleThreadedExecutor()
+    drained, deferred = SingleThreadedExecutor(), _events_executor()
     nodes: dict[str, Any] = {}
 
-    def add(name: str, node: Any, spun: bool) -> None:
+    def add(name: str, node: Any, executor: Any) -> None:
         nodes[name] = node
-        if spun:
+        if executor is not None:
             executor.add_node(node)
 
     day_configs = node_configs(day, settings, out)
@@ -343,17 +368,17 @@ def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessG
     for name in ("recorder", "estimator", "glider"):
         _write_config(out, name, configs[name])
     participants: list[SimParticipant] = []
-    add("recorder", RecorderNode(configs["recorder"]), spun=True)
-    add("estimator", EstimatorNode(configs["estimator"]), spun=True)
+    add("recorder", RecorderNode(configs["recorder"]), drained)
+    add("estimator", EstimatorNode(configs["estimator"]), drained)
     glider = GliderNode(
         configs["glider"], current=day.tide, sound_speed=day.sound_speed(), in_process=True
     )
-    add("glider", glider, spun=True)
+    add("glider", glider, deferred)
     participants.append(glider.participant)
     for node_id in NODE_IDS:
         gps, deck = f"gps_emulator_{node_id}", f"deck_box_emulator_{node_id}"
-        add(gps, GpsEmulatorNode(configs[gps], in_process=True), spun=False)
-        add(deck, DeckBoxEmulatorNode(configs[deck], in_process=True), spun=True)
+        add(gps, GpsEmulatorNode(configs[gps], in_process=True), None)
+        add(deck, DeckBoxEmulatorNode(configs[deck], in_process=True), deferred)
         participants += [nodes[gps].participant, nodes[deck].participant]
         _write_config(out, gps, configs[gps])
         _write_config(out, deck, configs[deck])
@@ -363,13 +388,13 @@ def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessG
         ranging = configs[f"ranging_{node_id}"]
         _write_config(out, f"ranging_{node_id}", ranging)
         stepped = _construct_while_spinning(
-            executor,
+            (drained, deferred),
             lambda c=ranging: SteppedRanging(c, SteppedRangingConfig(), in_process=True),
             30.0,
         )
-        add(f"ranging_{node_id}", stepped.node, spun=False)
+        add(f"ranging_{node_id}", stepped.node, None)
         participants.append(stepped.participant)
-    return _InProcessGraph(executor, nodes, participants)
+    return _InProcessGraph(drained, deferred, nodes, participants)
 
 
 class _Progress:
@@ -466,15 +491,16 @@ def _node_output(out: Path) -> Iterator[None]:
 
 def _close_graph(graph: _InProcessGraph) -> None:
     """Flush the estimator and the recorder, close the ports, destroy the nodes."""
-    nodes, executor = graph.nodes, graph.executor
+    nodes, drained = graph.nodes, graph.drained
     order = ["estimator", "recorder"] + [n for n in nodes if n not in ("estimator", "recorder")]
     for name in order:
-        nodes[name].close(executor)
+        nodes[name].close(drained)
         if name == "estimator":
-            drain_executor(executor)  # its last outputs reach the recorder
+            drain_executor(drained)  # its last outputs reach the recorder
+    for node in drained.get_nodes():
+        drained.remove_node(node)
+    graph.deferred.shutdown()  # lets go of its nodes' entities, which destroy_node then frees
     for node in nodes.values():
-        if node in executor.get_nodes():
-            executor.remove_node(node)
         node.destroy_node()
 
 
@@ -530,14 +556,16 @@ def run_graph(
             graph = _build_graph(day, settings, out)
             try:
                 master = InProcessMaster(
-                    graph.executor,
+                    graph.drained,
+                    graph.deferred,
                     graph.participants,
-                    servers=[graph.nodes["glider"]],
                     delivery_interval_s=settings.delivery_interval_s,
                 )
                 master.set_time(start_ns)
                 master.hello(start_ns, timeout_s=30.0)
-                with _idle_entities_set_aside(graph.executor.get_nodes()):
+                spun = graph.drained.get_nodes() + graph.deferred.get_nodes()
+                with _idle_entities_set_aside(spun):
+                    _settle(graph.deferred)  # no deck-box poll timer fires in the stepping
                     steps, wall_s, cpu_s = _step_through(master, graph, day, progress)
             finally:
                 _close_graph(graph)
