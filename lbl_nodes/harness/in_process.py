@@ -7,15 +7,16 @@ step barrier an in-process master calls each participant's step handler directly
 order (:func:`lbl_nodes.harness.master.run_steps`, the stepping core ``lbl launch sim`` uses
 too), and jumps from event to event. Two executors run the nodes' callbacks. The estimator and
 the recorder are on a ``SingleThreadedExecutor``, drained (until a round finds no work) only
-after a step in which something was published or a simulated-time timer fell due; the order in
-which it runs their timers and messages is what the bag holds (see :class:`InProcessMaster`).
-The glider and the deck-box emulators, whose deferred pings are the glider's service calls, are
-on rclpy's C++ ``EventsExecutor``, about ten times cheaper a callback. The GPS emulators and the
-ranging nodes are on neither: they are only stepped. Time never waits for the wall clock; the
-same seed gives the same measurements and estimates. Once the run starts the
-nodes have no parameter services, type-description services or wall-clock timers (``ros2 param``
-could not reach them anyway): each would lengthen every executor wait. The master counts the
-wall time of each component (``component_wall_s`` in ``summary.json``).
+after a step in which something was published or a simulated-time timer fell due: what their
+diagnostics count follows the order in which it runs their timers and messages, which rclpy's
+C++ ``EventsExecutor`` does not keep. The glider and the deck-box
+emulators, whose deferred pings are the glider's service calls, are on an ``EventsExecutor``,
+several times cheaper a callback. The GPS emulators and the ranging nodes are on neither: they
+are only stepped. Time never waits for the wall clock; the same seed gives the same
+measurements and estimates. Once the run starts the nodes have no parameter services,
+type-description services or wall-clock timers (``ros2 param`` could not reach them anyway):
+each would lengthen every executor wait. The master counts the wall time of each component
+(``component_wall_s`` in ``summary.json``).
 
 Outputs of :func:`run_field_day` in DIR: ``bag/split_NNNN/`` (rosbag2 MCAP, log time = header
 stamps), ``glider/`` (the glider's dive files, written at each surfacing), ``report/report.html``
