@@ -5,15 +5,15 @@ nodes, glider, estimator, recorder) run as real rclpy nodes in this process (DDS
 unless set otherwise), the drivers and the emulators talking over real ptys. Instead of the DDS
 step barrier an in-process master calls each participant's step handler directly, in phase
 order (:func:`lbl_nodes.harness.master.run_steps`, the stepping core ``lbl launch sim`` uses
-too), and jumps from event to event. Two executors run the nodes' callbacks. The estimator and
-the recorder are on a ``SingleThreadedExecutor``, drained (until a round finds no work) only
-after a step in which something was published or a simulated-time timer fell due: what their
-diagnostics count follows the order in which it runs their timers and messages, which rclpy's
-C++ ``EventsExecutor`` does not keep. The glider and the deck-box
-emulators, whose deferred pings are the glider's service calls, are on an ``EventsExecutor``,
-several times cheaper a callback. The GPS emulators and the ranging nodes are on neither: they
-are only stepped. Time never waits for the wall clock; the same seed gives the same
-measurements and estimates. Once the run starts the nodes have no parameter services,
+too), and jumps from event to event. Three executors run the nodes' callbacks. The estimator
+is on a ``SingleThreadedExecutor`` and the recorder on rclpy's C++ ``EventsExecutor`` (several
+times cheaper a callback); both are drained only after a step in which something was published
+or a simulated-time timer fell due. The estimator stays on the Python executor: the C++ one
+runs the timers of one clock in the order of a hash map, and the estimator's two timers often
+fall due together. The glider and the deck-box emulators, whose deferred pings are the glider's
+service calls, are on a second ``EventsExecutor``. The GPS emulators and the ranging nodes are
+on neither: they are only stepped. Time never waits for the wall clock; the same seed gives the
+same measurements and estimates. Once the run starts the nodes have no parameter services,
 type-description services or wall-clock timers (``ros2 param`` could not reach them anyway):
 each would lengthen every executor wait. The master counts the wall time of each component
 (``component_wall_s`` in ``summary.json``).
@@ -39,7 +39,7 @@ import sys
 import threading
 import time
 from collections import defaultdict
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple, TextIO
 
@@ -145,20 +145,26 @@ class InProcessMaster:
     the order their events were queued, and every event is queued in this thread, by the call
     that caused it (a request or reply written is delivered, and its callback queued, before the
     write returns; a done future queues its callbacks as tasks). So the pings run the same way
-    every time; a reply another deck box's client reads is dropped at its take. After the last
-    phase of a step the master drains the ``drained`` executor (the estimator, the recorder) if
-    a participant published or a simulated-time timer is due, and
-    the last drain is ``delivery_interval_s`` (simulated) old (a due timer runs that much late
-    at most: the estimator's queue release and its and the recorder's diagnostics). Each wait
-    covers only the nodes that can have work, which keeps it short. Delivery later than
-    publication changes nothing recorded (log time = stamp) or estimated (the estimator holds
-    its input ``latency_s``, 8 s, and sorts it), as long as the interval plus the longest gap
-    between steps (1 s) stays below that latency (checked by :class:`FieldDay`).
+    every time; a reply another deck box's client reads is dropped at its take.
+
+    After the last phase of a step the master drains the estimator (``drained``) and the
+    recorder (``recorded``, an ``EventsExecutor``) if a participant published or a
+    simulated-time timer is due, and the last drain is ``delivery_interval_s`` (simulated) old
+    (a due timer runs that much late at most: the estimator's queue release and its and the
+    recorder's diagnostics). What the participants publish is held and sent at the drain, in the
+    order it was published: so the recorder's timer, which runs when its clock is set, runs
+    before the messages, as a wait-set executor runs a node's timers first and as the Python
+    drain did. Then the estimator is drained (until a round finds no work) and the recorder runs
+    what is queued, until the estimator finds nothing. Delivery later than publication changes
+    nothing recorded (log time = stamp) or estimated (the estimator holds its input
+    ``latency_s``, 8 s, and sorts it), as long as the interval plus the longest gap between
+    steps (1 s) stays below that latency (checked by :class:`FieldDay`).
     """
 
     def __init__(
         self,
         drained: Any,
+        recorded: Any,
         deferred: Any,
         participants: list[SimParticipant],
         *,
@@ -167,20 +173,25 @@ class InProcessMaster:
     ) -> None:
 
         self.drained = drained
+        self.recorded = recorded
         self.deferred = deferred
         self.participants = participants
         self.ack_timeout_s = ack_timeout_s
         self.data_nodes = drained.get_nodes()
         # Only the drained nodes read simulated time (their timers, stamps, latencies): each
         # participant is handed its step's time, its ROS clock is never read.
-        self.clocks = [node.get_clock() for node in self.data_nodes]
+        drained_nodes = self.data_nodes + recorded.get_nodes()
+        self.clocks = [node.get_clock() for node in drained_nodes]
         self.sim_timers = [
             timer
-            for node in self.data_nodes
+            for node in drained_nodes
             for timer in node.timers
             if timer.clock.clock_type == ClockType.ROS_TIME
         ]
-        self.published = False
+        #: What the participants published since the last drain: (publish, message); each
+        #: message is built anew for its publish and not touched after. (Serializing it here
+        #: would not do: ``serialize_message`` leaves the CDR padding bytes uninitialised.)
+        self.held: list[tuple[Callable[[Any], None], Any]] = []
         self.delivery_interval_ns = s_to_ns(delivery_interval_s)
         self.last_drain_ns = -math.inf
         self.time_ns = 0  # the step being run (simulated, ns since the epoch)
@@ -206,11 +217,10 @@ class InProcessMaster:
     def _watch(self, publisher: Any) -> None:
         publish = publisher.publish
 
-        def watched(msg: Any) -> None:
-            self.published = True
-            publish(msg)
+        def held(msg: Any) -> None:
+            self.held.append((publish, msg))
 
-        publisher.publish = watched
+        publisher.publish = held
 
     def set_time(self, time_ns: int) -> None:
         """The drained nodes' clocks read ``time_ns`` (simulated time, ns since the epoch)."""
@@ -219,12 +229,23 @@ class InProcessMaster:
             clock.set_ros_time_override(now)
 
     def drain(self) -> int:
-        """Run callbacks until a round of the executor finds no work, the drained nodes'
-        clocks at the step's time (they read no other); the number run."""
+        """Send what the participants published and run the estimator's and the recorder's
+        callbacks until the estimator finds no work (see the class docstring), their clocks at
+        the step's time (they read no other); the number of the estimator's callbacks run."""
         started = time.perf_counter()
         self.drains += 1
         self.set_time(self.time_ns)
-        ran = drain_executor(self.drained, self.data_nodes)
+        _settle(self.recorded)  # its timer, due now, before the messages
+        held, self.held = self.held, []
+        for publish, message in held:
+            publish(message)
+        ran = 0
+        while True:
+            more = drain_executor(self.drained, self.data_nodes)
+            _settle(self.recorded)
+            if more == 0:
+                break
+            ran += more
         self.next_timer_ns = self._next_timer_ns()
         self.wall_s[_DRAINS] += time.perf_counter() - started
         return ran
@@ -254,7 +275,7 @@ class InProcessMaster:
             if time.monotonic() > deadline:
                 late = [p.name for p in self.participants if not p.ready()]
                 raise SimulationError(f"participants never ready: {', '.join(late)}")
-            _spin_once((self.drained, self.deferred), timeout_s=0.05)
+            _spin_once((self.drained, self.recorded, self.deferred), timeout_s=0.05)
         self.run_phase(StepRequest(start_ns, 0, Phase.HELLO, {}))
 
     def run_phase(self, request: StepRequest) -> dict[str, Ack]:
@@ -277,10 +298,10 @@ class InProcessMaster:
             acks[participant.name] = answer
         if (
             request.phase == Phase.DECK_BOX_READ
-            and (self.published or request.time_ns >= self.next_timer_ns)
+            and (self.held or request.time_ns >= self.next_timer_ns)
             and request.time_ns - self.last_drain_ns >= self.delivery_interval_ns
         ):
-            self.published, self.last_drain_ns = False, request.time_ns
+            self.last_drain_ns = request.time_ns
             self.drain()
         return acks  # type: ignore[return-value]
 
@@ -304,7 +325,8 @@ def _settle(executor: Any, timeout_s: float = 10.0) -> None:
 
 # -- the run ------------------------------------------------------------------------------------
 class _InProcessGraph(NamedTuple):
-    drained: Any  # SingleThreadedExecutor: the estimator, the recorder
+    drained: Any  # SingleThreadedExecutor: the estimator
+    recorded: Any  # EventsExecutor: the recorder
     deferred: Any  # EventsExecutor: the glider, the deck-box emulators
     nodes: dict[str, Any]
     participants: list[SimParticipant]
@@ -355,7 +377,7 @@ def _events_executor() -> Any:
 
 def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessGraph:
     """Every node of the day, in this process (call inside an rclpy context)."""
-    drained, deferred = SingleThreadedExecutor(), _events_executor()
+    drained, recorded, deferred = SingleThreadedExecutor(), _events_executor(), _events_executor()
     nodes: dict[str, Any] = {}
 
     def add(name: str, node: Any, executor: Any) -> None:
@@ -369,7 +391,7 @@ def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessG
     for name in ("recorder", "estimator", "glider"):
         _write_config(out, name, configs[name])
     participants: list[SimParticipant] = []
-    add("recorder", RecorderNode(configs["recorder"]), drained)
+    add("recorder", RecorderNode(configs["recorder"]), recorded)
     add("estimator", EstimatorNode(configs["estimator"]), drained)
     glider = GliderNode(
         configs["glider"], current=day.tide, sound_speed=day.sound_speed(), in_process=True
@@ -389,13 +411,13 @@ def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessG
         ranging = configs[f"ranging_{node_id}"]
         _write_config(out, f"ranging_{node_id}", ranging)
         stepped = _construct_while_spinning(
-            (drained, deferred),
+            (drained, recorded, deferred),
             lambda c=ranging: SteppedRanging(c, SteppedRangingConfig(), in_process=True),
             30.0,
         )
         add(f"ranging_{node_id}", stepped.node, None)
         participants.append(stepped.participant)
-    return _InProcessGraph(drained, deferred, nodes, participants)
+    return _InProcessGraph(drained, recorded, deferred, nodes, participants)
 
 
 class _Progress:
@@ -493,14 +515,15 @@ def _node_output(out: Path) -> Iterator[None]:
 def _close_graph(graph: _InProcessGraph) -> None:
     """Flush the estimator and the recorder, close the ports, destroy the nodes."""
     nodes, drained = graph.nodes, graph.drained
-    order = ["estimator", "recorder"] + [n for n in nodes if n not in ("estimator", "recorder")]
-    for name in order:
+    nodes["estimator"].close(drained)
+    drain_executor(drained)  # its last outputs reach the recorder
+    nodes["recorder"].close(graph.recorded)
+    for name in [n for n in nodes if n not in ("estimator", "recorder")]:
         nodes[name].close(drained)
-        if name == "estimator":
-            drain_executor(drained)  # its last outputs reach the recorder
     for node in drained.get_nodes():
         drained.remove_node(node)
-    graph.deferred.shutdown()  # lets go of its nodes' entities, which destroy_node then frees
+    for executor in (graph.recorded, graph.deferred):
+        executor.shutdown()  # lets go of its nodes' entities, which destroy_node then frees
     for node in nodes.values():
         node.destroy_node()
 
@@ -558,14 +581,15 @@ def run_graph(
             try:
                 master = InProcessMaster(
                     graph.drained,
+                    graph.recorded,
                     graph.deferred,
                     graph.participants,
                     delivery_interval_s=settings.delivery_interval_s,
                 )
                 master.set_time(start_ns)
                 master.hello(start_ns, timeout_s=30.0)
-                spun = graph.drained.get_nodes() + graph.deferred.get_nodes()
-                with _idle_entities_set_aside(spun):
+                executors = (graph.drained, graph.recorded, graph.deferred)
+                with _idle_entities_set_aside([n for e in executors for n in e.get_nodes()]):
                     _settle(graph.deferred)  # no deck-box poll timer fires in the stepping
                     steps, wall_s, cpu_s = _step_through(master, graph, day, progress)
             finally:
