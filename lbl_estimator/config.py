@@ -1143,10 +1143,11 @@ class EstimatorConfig:
     )
     range_bias: RangeBias = setting(
         RangeBias.NONE,
-        "Slant-range errors correlated in time (slant range model): none (white range noise "
-        "only), common (one bias state added to every range) or per_beacon (one bias state per "
-        "beacon, offline only: the beacons come from the record); each bias a first-order "
-        "Gauss-Markov process of noise.range_bias_std_m and noise.range_bias_time_s.",
+        "Slant-range errors correlated in time: none (white range noise only), common (one "
+        "bias state added to every slant range) or per_beacon (one bias state per beacon, "
+        "offline only: the beacons come from the record); each bias a first-order Gauss-Markov "
+        "process of noise.range_bias_std_m and noise.range_bias_time_s. With range_model "
+        "in_plane the bias is added to the slant range before its projection onto the plane.",
     )
     vehicle: VehicleConfig = section(VehicleConfig, "The tracked vehicle.")
     position_fixes: PositionFixConfig = section(

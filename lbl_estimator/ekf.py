@@ -498,14 +498,23 @@ def _scalar_update(
 
 
 def update_range(
-    state: FilterState, measurement: RangeMeasurement, nis_limit: float = math.inf
+    state: FilterState,
+    measurement: RangeMeasurement,
+    nis_limit: float = math.inf,
+    layout: StateLayout | None = None,
 ) -> UpdateResult:
     """Update with one in-plane range (eqs. 20-24, H of eqs. 21-22) at the state's time, with
     the measurement's own variance; refused (state unchanged) when its NIS exceeds
     ``nis_limit``.
 
+    With a range bias b in ``layout`` (a slant-range bias, as for :func:`update_slant`) the
+    prediction is the in-plane range of the biased slant range, sqrt((R3D + b)² − δz²), with
+    R3D = sqrt(p² + δz²) from the horizontal distance p and the depth difference
+    δz² = R3D_meas² − R_meas² the measurement was projected with; ∂/∂b = (R3D + b) / R.
+
     Raises:
-        EstimationError: The predicted position is on the beacon (H undefined).
+        EstimationError: The predicted position is on the beacon (H undefined), or the biased
+            slant range is not longer than the depth difference (no in-plane range).
     """
     dn = float(state.x[NORTH]) - measurement.beacon_north_m
     de = float(state.x[EAST]) - measurement.beacon_east_m
@@ -516,7 +525,23 @@ def update_range(
             "range Jacobian undefined"
         )
     h_row = np.zeros(len(state.x))
-    h_row[NORTH], h_row[EAST] = dn / predicted, de / predicted
+    bias = None if layout is None else layout.bias_index(measurement.beacon_id)
+    if bias is None:
+        h_row[NORTH], h_row[EAST] = dn / predicted, de / predicted
+    else:
+        slant, in_plane = measurement.slant_range_m, measurement.range_m
+        depth_sq = max((slant - in_plane) * (slant + in_plane), 0.0)
+        slant_predicted = math.sqrt(predicted * predicted + depth_sq)
+        biased = slant_predicted + float(state.x[bias])
+        if not biased * biased > depth_sq:
+            raise EstimationError(
+                f"biased slant range {biased} m to beacon {measurement.beacon_id} is not "
+                "longer than the depth difference"
+            )
+        predicted = math.sqrt(biased * biased - depth_sq)
+        by_distance = biased / (predicted * slant_predicted)
+        h_row[NORTH], h_row[EAST] = dn * by_distance, de * by_distance
+        h_row[bias] = biased / predicted
     return _scalar_update(
         state, h_row, measurement.range_m - predicted, measurement.variance_m2, nis_limit
     )

@@ -779,11 +779,12 @@ def common_bias_shift_ne(
     *,
     depth_m: float | None = None,
 ) -> FloatArray:
-    """How far one bias added to every range of ``ranges`` (as ``range_bias: common`` adds it
-    to each predicted range) moves their least-squares ``fix`` (of :func:`motion_fix` with
-    ``velocity_ne`` m/s and ``depth_m``, or of :func:`fix_from_ranges` at velocity 0):
-    (north, east), m per m of bias, (HᵀV⁻¹H)⁻¹HᵀV⁻¹·1 with H the ranges' derivatives by
-    position at the fix and V their variances.
+    """How far one slant-range bias common to every range of ``ranges`` (``range_bias:
+    common``) moves their least-squares ``fix`` (of :func:`motion_fix` with ``velocity_ne`` m/s
+    and ``depth_m``, or of :func:`fix_from_ranges` at velocity 0): (north, east), m per m of
+    bias, (HᵀV⁻¹H)⁻¹HᵀV⁻¹·g with H the ranges' derivatives by position at the fix, V their
+    variances and g each range's move per metre of bias: 1 for a slant range, R3D/R for an
+    in-plane one (R = sqrt(R3D² − δz²)).
 
     Raises:
         EstimationError: The fix on a beacon (H undefined), or a slant range without depth.
@@ -792,7 +793,8 @@ def common_bias_shift_ne(
     position = np.array([fix.north_m, fix.east_m])
     velocity = np.asarray(velocity_ne, dtype=float).reshape(2)
     _, by_position, _ = data.predict(position, velocity)
-    shift: FloatArray = fix.covariance @ (by_position.T @ (1.0 / data.variance))
+    gain = 1.0 if data.slant else np.array([m.slant_range_m / m.range_m for m in ranges])
+    shift: FloatArray = fix.covariance @ (by_position.T @ (gain / data.variance))
     return shift
 
 

@@ -714,7 +714,7 @@ class TrackSupervisor:
             return None  # restarted from this cycle's ranges
         try:
             if m.round_trip is None:
-                result = ekf.update_range(prior[0], m, self._gates.range_nis)
+                result = ekf.update_range(prior[0], m, self._gates.range_nis, self._layout)
             else:
                 result = ekf.update_slant(prior[0], m, self._layout, self._gates.range_nis)
         except EstimationError as err:

@@ -10,7 +10,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from lbl_estimator import ekf
-from lbl_estimator.config import EstimatorConfig
+from lbl_estimator.config import EstimatorConfig, RangeBias
 from lbl_estimator.ekf import FilterState
 from lbl_estimator.errors import ConfigError, EstimationError
 from lbl_estimator.supervisor import TrackSupervisor
@@ -217,6 +217,37 @@ def test_range_update_equals_joseph_form():
     np.testing.assert_allclose(result.state.P, expected, atol=1e-12)
     np.testing.assert_allclose(result.state.x, state.x + gain * (880.0 - np.hypot(*delta)))
     assert result.innovation == pytest.approx(880.0 - np.hypot(*delta))
+
+
+def test_in_plane_range_update_carries_the_slant_range_bias():
+    """With a range bias state an in-plane range predicts sqrt((R3D + b)² − δz²), δz² from its
+    own slant and in-plane ranges, and H is that prediction's gradient (central differences);
+    without a bias in the layout the update is the plain in-plane one."""
+    rng = np.random.default_rng(6)
+    plain = _random_state(rng, 6)
+    x = np.append(plain.x, 1.5)  # N, E, ψ, Va, Vx, Vy, bias
+    state = FilterState(5.0, x, np.eye(7) + 0.05 * np.ones((7, 7)))
+    depth_difference = 300.0
+    in_plane = 880.0
+    m = RangeMeasurement(5.0, 1, 1000.0, 0.0, in_plane, 10.0, math.hypot(in_plane, 300.0))
+    layout = ekf.StateLayout(MotionModel.REPORT, bias=RangeBias.COMMON)
+
+    def predicted(xs: np.ndarray) -> float:
+        slant = math.hypot(math.hypot(xs[0] - 1000.0, xs[1]), depth_difference) + xs[6]
+        return math.sqrt(slant**2 - depth_difference**2)
+
+    result = ekf.update_range(state, m, layout=layout)
+    assert result.innovation == pytest.approx(in_plane - predicted(x), abs=1e-9)
+    step = 1e-4
+    gradient = [
+        (predicted(x + step * np.eye(7)[k]) - predicted(x - step * np.eye(7)[k])) / (2 * step)
+        for k in range(7)
+    ]
+    np.testing.assert_allclose(result.h_row, gradient, atol=1e-8)
+    assert result.h_row[6] > 1.0  # a slant metre is more than an in-plane metre
+    without = ekf.update_range(state, m, layout=ekf.StateLayout(MotionModel.REPORT))
+    assert without.innovation == pytest.approx(in_plane - np.hypot(x[0] - 1000.0, x[1]))
+    assert without.h_row[6] == 0.0
 
 
 def test_heading_update_equals_joseph_form():

@@ -99,3 +99,33 @@ def test_a_good_track_is_not_worse_than_fixes_moved_by_the_common_bias() -> None
     x[:, StateIndex.EAST] += 2.0
     moved = result.smoothed._replace(x=x)
     assert pipeline._fixes_explained(result.fixes, moved, BIAS_STD_M)["track_worse_than_fixes"]
+
+
+def test_in_plane_ranges_carry_the_common_bias_as_slant_ranges_do() -> None:
+    """``range_model: in_plane`` with ``range_bias: common`` estimates the bias: on the planar
+    Section 5 record (δz = 0, so an in-plane range is its slant range) its smoothed track and
+    bias follow the slant model's to 2 cm (seed 3: 5 mm, both 0.47 m RMSE), and the bias
+    improves the track (0.71 m without it). The in-plane update used to leave the bias state
+    out, a track identical to range_bias none's."""
+    config = Section5Config(duration_s=1200.0, range_variance_m2=0.09, start_north_m=-1500.0)
+    run, pings, realised_m = _biased_run(seed=3, config=config)
+    states = run.truth
+    truth = Truth(run.truth_time_s, states[:, StateIndex.NORTH], states[:, StateIndex.EAST])
+    noise = {
+        "range_variance_m2": 0.09,
+        "range_bias_std_m": BIAS_STD_M,
+        "range_bias_time_s": BIAS_TIME_S,
+    }
+
+    def run_with(model: str, bias: str) -> pipeline.EstimateResult:
+        estimator = {"range_model": model, "range_bias": bias, "noise": noise}
+        return estimate(pings, run.attitude, config_from_mapping(estimator), truth)
+
+    in_plane, slant = run_with("in_plane", "common"), run_with("slant", "common")
+    np.testing.assert_array_equal(in_plane.smoothed.time_s, slant.smoothed.time_s)
+    np.testing.assert_allclose(in_plane.smoothed.x[:, :2], slant.smoothed.x[:, :2], atol=0.02)
+    bias = in_plane.smoothed.x[:, 6]
+    np.testing.assert_allclose(bias, slant.smoothed.x[:, 6], atol=0.02)
+    assert math.sqrt(np.mean(bias**2)) > 0.5 * realised_m
+    unbiased = run_with("in_plane", "none").summary["truth"]["rmse_smoother_m"]
+    assert in_plane.summary["truth"]["rmse_smoother_m"] < 0.8 * unbiased

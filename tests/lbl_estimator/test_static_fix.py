@@ -215,6 +215,31 @@ def test_common_bias_shift_is_how_far_one_bias_on_every_range_moves_the_fix(trut
     assert np.linalg.norm(shift) > 0.5
 
 
+@pytest.mark.parametrize("truth", [(0.0, 300.0), (-1500.0, 2500.0)], ids=str)
+def test_common_bias_shift_of_in_plane_ranges_is_for_a_bias_on_their_slant_ranges(truth):
+    """In-plane ranges projected from slant ranges to nodes 1,300 m below: the shift per metre
+    is the fix's own move when 1 cm is added to every slant range before the projection (each
+    in-plane range moves by R3D/R per metre: 2.93 and 1.17 m per m)."""
+    variances = [1.0, 4.0, 0.25]
+    depth_m = 1300.0
+
+    def cycle(bias_m):
+        ranges = []
+        for i, variance in enumerate(variances):
+            slant = float(np.linalg.norm(np.subtract((*NODES_NE[i], depth_m), (*truth, 0.0))))
+            in_plane, _ = in_plane_range(slant + bias_m, 0.0, depth_m, variance)
+            ranges.append(
+                RangeMeasurement(4.0 * i, i, *NODES_NE[i], in_plane, variance, slant + bias_m)
+            )
+        return ranges
+
+    at, moved = fix_from_ranges(cycle(0.0)), fix_from_ranges(cycle(0.01))
+    shift = common_bias_shift_ne(cycle(0.0), at)
+    measured = np.array([moved.north_m - at.north_m, moved.east_m - at.east_m]) / 0.01
+    np.testing.assert_allclose(shift, measured, rtol=1e-3, atol=1e-4)
+    assert np.linalg.norm(shift) > 1.1
+
+
 def section_3_3_run(seed=33, duration_s=120.0):
     """Report Sec. 3.3: turning descent from (300, 400) m at 200 m depth, ω = 0.05 rad/s,
     V0 = 2 m/s, descending 0.2 m/s (heading north at t = 0), ranges + U(−2, 2) m, 1 s sampling.
