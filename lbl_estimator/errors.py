@@ -198,12 +198,16 @@ def warnings_summarised(prog: str) -> Iterator[None]:
 def exit_status(prog: str, run: Callable[[], object]) -> int:
     """Run a command's body: 0, or 2 after one line on stderr for a project or OS error.
 
-    Warnings logged meanwhile are printed at the end, each once with its count.
+    Warnings logged meanwhile are printed at the end, each once with its count. A closed
+    standard output (BrokenPipeError) is no error of the command's: it goes on to the ``lbl``
+    entry point (:func:`lbl_nodes.cli.main`), which ends the command quietly.
     """
     error: str | None = None
     with warnings_summarised(prog):
         try:
             run()
+        except BrokenPipeError:
+            raise
         except (LblError, OSError) as err:
             error = f"{prog}: error: {one_line(str(err))}"
     if error is None:

@@ -4,15 +4,24 @@ Each subcommand module exposes ``main(argv: list[str] | None) -> int`` with its 
 parser, and is imported only when its subcommand runs, so ``lbl estimate`` never loads ROS.
 Warnings of the library code that no command sends elsewhere are printed on stderr with the
 command's name (``lbl smooth: WARNING: ...``).
+
+A reader that closes the standard output early (``lbl estimate ... | head -1``) ends the command
+quietly with status 141, 128 + SIGPIPE: what the shell reports for a tool the signal ends
+(``yes | head -1``), so a pipeline under ``set -o pipefail`` sees the same as for any Unix tool,
+and a script can tell "the output was cut" from success. The exception unwinds the command's
+cleanup on the way, so an output folder or file staged when the pipe closed is removed, never
+left in place as if complete (they are renamed into place only once written).
 """
 
 from __future__ import annotations
 
 import importlib
 import logging
+import os
+import signal
 import sys
 
-__all__ = ["COMMANDS", "main"]
+__all__ = ["COMMANDS", "EXIT_READER_CLOSED", "main"]
 
 #: subcommand -> (module path, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -36,6 +45,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "smooth": ("lbl_nodes.bagfiles.smooth", "EKF + RTS smoother on a bag: CSV and a smoothed bag"),
 }
 
+#: Exit status when the reader of the standard output closed it before the command was done.
+EXIT_READER_CLOSED = 128 + signal.SIGPIPE
+
 
 def _usage() -> str:
     width = max(len(name) for name in COMMANDS)
@@ -46,8 +58,22 @@ def _usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Dispatch ``lbl COMMAND ...`` to the command's module; returns the exit status."""
-    args = sys.argv[1:] if argv is None else argv
+    """Dispatch ``lbl COMMAND ...`` to the command's module; returns the exit status
+    (:data:`EXIT_READER_CLOSED`, nothing said, when the standard output's reader closed it)."""
+    try:
+        try:
+            return _dispatch(sys.argv[1:] if argv is None else argv)
+        finally:
+            sys.stdout.flush()  # the buffered rest, while a closed reader can still be caught
+    except BrokenPipeError:
+        # what is still buffered goes nowhere, instead of failing again at the interpreter's exit
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_READER_CLOSED
+
+
+def _dispatch(args: list[str]) -> int:
     if not args or args[0] in ("-h", "--help"):
         print(_usage())
         return 0 if args else 2
