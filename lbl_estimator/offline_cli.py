@@ -115,6 +115,8 @@ def _format(value: float | None, unit: str) -> str:
 
 def summary_text(summary: dict[str, Any]) -> str:
     """A few human-readable lines from ``summary.json``'s content."""
+    from lbl_estimator.pipeline import smoothed_by_batch  # noqa: PLC0415 (as in _run)
+
     rejected = {k: v for k, v in summary["ranges_rejected"].items() if v}
     reasons = ", ".join(f"{k} {v}" for k, v in rejected.items()) or "none"
     final = summary["final_smoothed"]
@@ -133,13 +135,13 @@ def summary_text(summary: dict[str, Any]) -> str:
             f"surfacing check: {check['checked']} surfacings held out, median distance "
             f"{_format(check['median_distance_m'], 'm')}"
         )
-    batch = summary.get("smoother", {}).get("method") == "batch"
     truth = summary.get("truth")
     if truth is not None:
         lines.append(
             f"RMSE vs truth: fixes {_format(truth['rmse_fixes_m'], 'm')}, "
             f"EKF {_format(truth['rmse_filter_m'], 'm')}, "
-            f"{'batch' if batch else 'EKF+RTS'} {_format(truth['rmse_smoother_m'], 'm')}"
+            f"{'batch' if smoothed_by_batch(summary) else 'EKF+RTS'} "
+            f"{_format(truth['rmse_smoother_m'], 'm')}"
         )
     return "\n".join(lines)
 

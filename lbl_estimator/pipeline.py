@@ -32,7 +32,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple, cast
 
@@ -90,6 +90,7 @@ __all__ = [
     "estimate",
     "observed_epochs",
     "position_error_m",
+    "smoothed_by_batch",
     "static_fixes",
     "surfacing_check",
     "surfacing_summary",
@@ -637,6 +638,14 @@ def _fixes_explained(
         "share_beyond_99": share,
         "track_worse_than_fixes": bool(share > 0.05),
     }
+
+
+def smoothed_by_batch(summary: Mapping[str, Any]) -> bool:
+    """Whether the smoothed track of ``summary`` (summary.json's content) is the batch
+    smoother's (``smoother.method`` batch, solved); False for the RTS's, also when the batch
+    solve failed and its RTS track was kept."""
+    smoother = summary.get("smoother") or {}
+    return bool(smoother.get("method") == SmootherMethod.BATCH.value)
 
 
 def _common_bias_std_m(config: EstimatorConfig) -> float:

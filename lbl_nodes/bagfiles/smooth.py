@@ -7,9 +7,10 @@ Reads the pings, attitude and (simulated day) truth of the BAGs (:mod:`~lbl_node
 several bags, e.g. one per field laptop, are read as one time-ordered day and refused when they
 do not belong together); with ``--glider`` the attitude comes from the glider's own dive files
 instead (:mod:`~lbl_nodes.bagfiles.glider_files`), as on a real day, when the bags have none. It
-runs :func:`lbl_estimator.pipeline.estimate` (static fixes, EKF, RTS smoother, dead reckoning)
-and writes what ``lbl estimate`` writes (:mod:`lbl_estimator.outputs`: DIR/filter.csv,
-smoothed.csv, fixes.csv, summary.json, atomically) plus a new bag ``DIR/smoothed_bag/``:
+runs :func:`lbl_estimator.pipeline.estimate` (static fixes, EKF, RTS smoother or with
+``smoother.method: batch`` the batch smoother, dead reckoning) and writes what ``lbl estimate``
+writes (:mod:`lbl_estimator.outputs`: DIR/filter.csv, smoothed.csv, fixes.csv, summary.json,
+atomically) plus a new bag ``DIR/smoothed_bag/``:
 
 - ``/lbl/smoothed/pose`` geometry_msgs/PoseWithCovarianceStamped, one per filter epoch;
 - ``/lbl/smoothed/path`` nav_msgs/Path, once, stamped at the last epoch, all the poses;
@@ -47,7 +48,7 @@ import numpy as np
 
 from lbl_estimator.errors import LblError, one_line, warnings_summarised
 from lbl_estimator.outputs import check_output_folder, write_result
-from lbl_estimator.pipeline import EstimateResult, Track
+from lbl_estimator.pipeline import EstimateResult, Track, smoothed_by_batch
 from lbl_estimator.preprocess import AttitudeTrack
 from lbl_estimator.types import AttitudeSample
 from lbl_nodes.bagfiles.configs import estimator_config
@@ -187,7 +188,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     truth = summary.get("truth") or {}
     if truth.get("rmse_filter_m") is not None and truth.get("rmse_smoother_m") is not None:
-        line += f"; RMSE EKF {truth['rmse_filter_m']:.2f} m, RTS {truth['rmse_smoother_m']:.2f} m"
+        smoother = "batch" if smoothed_by_batch(summary) else "RTS"
+        line += f"; RMSE EKF {truth['rmse_filter_m']:.2f} m, {smoother} "
+        line += f"{truth['rmse_smoother_m']:.2f} m"
     check = summary.get("surfacing_check")
     if check is not None:
         median = (

@@ -12,7 +12,7 @@ the report's figures (Techy, Morgansen, Woolsey 2010):
    filter) (Fig. 2);
 2. valid responses and no responses per node, all depths and glider deeper than 20 m (Fig. 10);
 3. glider depth over time (Fig. 11b);
-4. planar track: static LS fixes, EKF, EKF + RTS, dead reckoning, the nodes, the live
+4. planar track: static LS fixes, EKF, the smoother, dead reckoning, the nodes, the live
    estimator's ``/lbl/pose`` and the truth when recorded (Fig. 12a-c);
 5. tr(P) of the EKF and the smoother (Fig. 12d);
 6. flow-relative speed and current estimates (Fig. 12e);
@@ -31,6 +31,9 @@ glider deeper than 20 m, and apart where there are none (never one figure over b
 coasting parts of the track are drawn grey and dotted, the unobserved spans shaded in the
 error and covariance figures. On a day without truth the headline gives the surfacing check
 (when the estimate has one) and the smoother's covariance where ranges exist.
+The smoother is the EKF + RTS, or with ``smoother.method: batch`` the batch MAP smoother: the
+figures and the table name it, and a table row gives its solve (evaluations, convergence,
+ranges down-weighted) or why it failed (the RTS track is shown then).
 If the estimator cannot start (no static fix), the page still shows figures 1-3 and says why.
 The estimator configuration is ``--config`` when given, else the one recorded in the bags
 (:mod:`lbl_nodes.bagfiles.configs`), else the defaults.
@@ -71,7 +74,7 @@ from lbl_estimator.flight_parameters import (
     turn_rate_by_roll,
 )
 from lbl_estimator.outputs import check_apart_from_inputs
-from lbl_estimator.pipeline import EstimateResult, position_error_m
+from lbl_estimator.pipeline import EstimateResult, position_error_m, smoothed_by_batch
 from lbl_estimator.plots import position_errors_m, require_matplotlib
 from lbl_estimator.preprocess import AttitudeTrack, RangePreprocessor
 from lbl_estimator.types import Ping, Rejection, StateIndex
@@ -108,10 +111,20 @@ OBSERVED_WITHIN_S = 3.0 * CYCLE_S
 
 _PROG = "lbl report"
 _EKF = {"color": "tab:blue", "linestyle": "-", "label": "EKF"}
-_RTS = {"color": "tab:red", "linestyle": "-.", "label": "EKF + RTS"}
+_SMOOTHED = {"color": "tab:red", "linestyle": "-."}
 _TRUTH = {"color": "black", "linestyle": "--", "label": "truth"}
 _LIVE = {"color": "tab:purple", "linestyle": ":", "label": "live estimator (bag)"}
 _FIXES = {"color": "tab:green", "marker": "d", "linestyle": "none", "markersize": 3, "label": "LS"}
+
+
+def _smoother_name(result: EstimateResult) -> str:
+    """The smoother whose track the page shows: "batch" (``smoother.method`` batch) or
+    "EKF + RTS" (also when a batch solve failed and the RTS track was kept)."""
+    return "batch" if smoothed_by_batch(result.summary) else "EKF + RTS"
+
+
+def _smoothed_style(result: EstimateResult) -> dict[str, str]:
+    return {**_SMOOTHED, "label": _smoother_name(result)}
 
 
 @dataclass(frozen=True)
@@ -297,7 +310,7 @@ def _track_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     for ax in (overview, zoom):
         if day.truth is not None:
             ax.plot(day.truth.east_m, day.truth.north_m, **_TRUTH)
-        ax.plot(*_split(result.smoothed, seen), **_RTS)
+        ax.plot(*_split(result.smoothed, seen), **_smoothed_style(result))
         if not seen.all():
             unseen = _split(result.smoothed, ~seen)
             ax.plot(*unseen, color="tab:gray", linestyle=":", label="no ranges: coasting")
@@ -334,7 +347,7 @@ def _split(track: Any, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _covariance_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     figure, axes = _figure(height=3.4)
     ax = axes[0, 0]
-    for track, style in ((result.filter, _EKF), (result.smoothed, _RTS)):
+    for track, style in ((result.filter, _EKF), (result.smoothed, _smoothed_style(result))):
         ax.semilogy(_dates(track.time_s), np.trace(track.P, axis1=1, axis2=2), **style)
     _shade_unobserved(ax, day, result.smoothed.time_s)
     ax.set(ylabel="tr(P)", title="Trace of the state covariance")
@@ -358,7 +371,8 @@ def _velocity_figure(day: RecordedDay, result: EstimateResult) -> bytes:
         if live_column is not None and day.current is not None:
             ax.plot(_dates(day.current.time_s), getattr(day.current, live_column), **_LIVE)
         ax.plot(_dates(result.filter.time_s), result.filter.x[:, index], **_EKF)
-        ax.plot(_dates(result.smoothed.time_s), result.smoothed.x[:, index], **_RTS)
+        ax.plot(_dates(result.smoothed.time_s), result.smoothed.x[:, index],
+                **_smoothed_style(result))  # fmt: skip
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
     axes[0, 0].set_title("Glider speed through the water and current")
@@ -403,7 +417,8 @@ def _error_figure(day: RecordedDay, result: EstimateResult) -> bytes:
     ax = axes[0, 0]
     _shade_unobserved(ax, day, result.smoothed.time_s)
     errors = position_errors_m(day.truth, result)
-    for name, style in (("fixes", _FIXES), ("filter", _EKF), ("smoothed", _RTS)):
+    smoothed = _smoothed_style(result)
+    for name, style in (("fixes", _FIXES), ("filter", _EKF), ("smoothed", smoothed)):
         t, error = errors[name]
         ax.plot(_dates(t), error, **style)
     ax.set(ylabel="‖error‖ (m)", title="Planar position error against the truth")
@@ -488,6 +503,17 @@ def _rows_without_truth(day: RecordedDay, result: EstimateResult) -> list[tuple[
     return [row for row in rows if row is not None]
 
 
+def _batch_row(smoother: dict[str, Any]) -> str:
+    """The table's word on ``smoother.method: batch`` (summary.json's ``smoother``)."""
+    if "batch_failed" in smoother:
+        return f"EKF + RTS: the batch solve failed ({smoother['batch_failed']})"
+    state = "converged" if smoother["converged"] else "not converged"
+    return (
+        f"batch MAP, {smoother['evaluations']} evaluations, {state}; "
+        f"{smoother['ranges_down_weighted']} of {smoother['ranges']} ranges down-weighted"
+    )
+
+
 def _table(
     day: RecordedDay, result: EstimateResult | None, config_source: str
 ) -> list[tuple[str, str]]:
@@ -521,16 +547,20 @@ def _table(
                      f"Va {final['speed_mps']:.3f} m/s, current north "
                      f"{final['current_north_mps']:.3f} m/s, east "
                      f"{final['current_east_mps']:.3f} m/s"))  # fmt: skip
+        smoother = summary["smoother"]
+        if smoothed_by_batch(summary) or "batch_failed" in smoother:
+            rows.append(("Smoother", _batch_row(smoother)))
         truth = summary.get("truth")
         errors = smoother_errors(day, result)
+        name = _smoother_name(result)
         if truth is not None and errors is not None:
             rows += [
                 ("RMSE static fixes (where ranges exist by definition)",
                  _metres(truth["rmse_fixes_m"])),
-                ("RMSE EKF + RTS smoother, where ranges exist", _metres(errors.observed)),
-                (f"RMSE EKF + RTS smoother, glider deeper than {SHALLOW_DEPTH_M:.0f} m",
+                (f"RMSE {name} smoother, where ranges exist", _metres(errors.observed)),
+                (f"RMSE {name} smoother, glider deeper than {SHALLOW_DEPTH_M:.0f} m",
                  _metres(errors.deep)),
-                ("RMSE EKF + RTS smoother, no ranges (surface, coasting)",
+                (f"RMSE {name} smoother, no ranges (surface, coasting)",
                  _metres(errors.unobserved)),
                 ("RMSE EKF, all epochs", _metres(truth["rmse_filter_m"])),
             ]  # fmt: skip

@@ -238,3 +238,5 @@ def test_a_failed_batch_solve_keeps_the_rts_track_and_says_why() -> None:
     track, report = pipeline._batch_smoothed([], attitude, config, rts)
     assert track is rts
     assert report == {"method": "rts", "batch_failed": "the record holds no ranges"}
+    assert not pipeline.smoothed_by_batch({"smoother": report})
+    assert pipeline.smoothed_by_batch({"smoother": {"method": "batch"}})

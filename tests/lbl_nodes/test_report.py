@@ -104,3 +104,18 @@ def test_the_page_says_which_estimator_configuration_it_used(tmp_path: Path, day
     (tmp_path / "c.yaml").write_text("tat_s: 0.021\n")
     given = build_report(day_bag, tmp_path / "c.yaml")
     assert dict(given.table)["Estimator configuration"] == str(tmp_path / "c.yaml")
+
+
+def test_the_page_names_the_batch_smoother(tmp_path: Path, day_bag: Path, report: Report) -> None:
+    """``smoother.method: batch``: the table says how the batch solve went and scores the batch
+    track under its name; the default page names the EKF + RTS and has no such row."""
+    (tmp_path / "batch.yaml").write_text("smoother:\n  method: batch\n")
+    batch = build_report(day_bag, tmp_path / "batch.yaml")
+    table = dict(batch.table)
+    assert table["Smoother"].startswith("batch MAP, ") and ", converged; 0 of " in table["Smoother"]
+    observed = float(table["RMSE batch smoother, where ranges exist"].removesuffix(" m"))
+    default = dict(report.table)
+    rts = float(default["RMSE EKF + RTS smoother, where ranges exist"].removesuffix(" m"))
+    assert observed != rts and observed < 1.1 * rts
+    assert not [name for name in table if "RTS" in name]
+    assert "Smoother" not in default

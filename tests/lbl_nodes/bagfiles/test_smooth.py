@@ -164,3 +164,33 @@ def test_degenerate_geometry_is_one_warning_with_a_count(
     assert any("times, the first shown)" in line for line in lines), lines
     if status == 2:
         assert lines[-1].startswith("lbl smooth: ")
+
+
+@pytest.mark.slow
+def test_smooth_with_the_batch_smoother(
+    tmp_path: Path, day_bag: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``smoother.method: batch``: smoothed.csv and the smoothed bag hold the batch's track (not
+    the RTS's; same epochs), filter.csv is the default run's, summary.json's smoother names the
+    batch, and the printout calls the track's RMSE the batch's (seed 3: 0.79 m, RTS 0.77 m)."""
+    default = smooth_bag(day_bag, tmp_path / "rts")
+    (tmp_path / "batch.yaml").write_text("smoother:\n  method: batch\n")
+    out = tmp_path / "batch"
+    assert main([str(day_bag), "--out", str(out), "--config", str(tmp_path / "batch.yaml")]) == 0
+    printed = capsys.readouterr().out
+    assert ", batch " in printed and "RTS" not in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["smoother"]["method"] == "batch" and summary["smoother"]["converged"]
+    assert summary["smoother"]["ranges"] == summary["ranges_used"]
+    assert (out / "filter.csv").read_bytes() == (tmp_path / "rts" / "filter.csv").read_bytes()
+    batch = np.loadtxt(out / "smoothed.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(batch[:, 0], default.smoothed.time_s)
+    moved = np.hypot(*(batch[:, 1:3] - default.smoothed.x[:, :2]).T)
+    assert np.mean(moved > 1e-3) > 0.9
+    assert summary["truth"]["rmse_smoother_m"] < 1.1 * default.summary["truth"]["rmse_smoother_m"]
+    (mcap_file,) = (out / SMOOTHED_BAG).glob("*.mcap")
+    with mcap_file.open("rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        poses = [m for _, c, _, m in reader.iter_decoded_messages() if c.topic.endswith("pose")]
+    east_north = [(p.pose.pose.position.x, p.pose.pose.position.y) for p in poses]
+    np.testing.assert_allclose(east_north, batch[:, [2, 1]], rtol=1e-8)
