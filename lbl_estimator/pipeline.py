@@ -942,7 +942,8 @@ def surfacing_check(
     """For each fix of ``checked`` (e.g. each dive's first fix at its surfacing): the position
     of the smoothed track at its time computed WITHOUT it (and without every fix within
     ``withhold_s`` of it; without any fix when ``position_fixes.use`` is false), against the
-    fix. One filter-and-smoother pass per checked fix, with
+    fix. One filter-and-smoother pass per checked fix (the smoother of ``smoother.method``:
+    with the batch, which uses no position fixes, its track started from that pass's RTS), with
     ``config`` as it is (give it the configuration the full run chose, ``EstimateResult.config``,
     so no noise is re-estimated; ``dive_spans_s`` as given to :func:`estimate`).
 
@@ -964,6 +965,8 @@ def surfacing_check(
         key=lambda m: m.time_s,
     )
     used = position_fixes if config.position_fixes.use else ()
+    variance = config.noise.range_variance_m2
+    batch_ranges = ranges if variance is None else [m.with_variance(variance) for m in ranges]
     results = []
     for target in checked:
         kept = [f for f in used if abs(f.time_s - target.time_s) > withhold_s]
@@ -976,9 +979,11 @@ def surfacing_check(
         k = int(rows[-1])
         smoothed = rts_smooth(history)
         observed = observed_epochs(history, config.health.unobserved_after_s, smoothed=True)
-        results.append(
-            _against_track(target, smoothed.x[k, :2], smoothed.P[k, :2, :2], bool(observed[k]))
-        )
+        held_out = Track(smoothed.time_s, smoothed.x, smoothed.P, observed)
+        if config.smoother.method is SmootherMethod.BATCH:
+            held_out, _ = _batch_smoothed(batch_ranges, attitude, config, held_out)
+        x, P = held_out.x[k], held_out.P[k]
+        results.append(_against_track(target, x[:2], P[:2, :2], bool(observed[k])))
     return tuple(results)
 
 

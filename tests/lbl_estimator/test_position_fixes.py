@@ -91,6 +91,24 @@ def test_surfacing_check_holds_the_fix_out(run) -> None:
     assert 0.0 < check.normalised_distance < 4.0
 
 
+def test_the_surfacing_check_of_the_batch_scores_the_batch_track(run) -> None:
+    """smoother.method batch: the held-out track is the batch's, which uses no position fixes,
+    so it is the full run's batch track at the fix (to 1 cm; the solves start from different
+    RTS tracks: seed 5, 1.4 mm), not the RTS's (8 cm apart at a fix 2 min into the record)."""
+    batch = config_from_mapping({**FAST, "smoother": {"method": "batch"}})
+    times = [float(t) for t in run.truth_time_s[[30, 100]]]
+    fixes = _fixes(run, times)
+    (check,) = surfacing_check(run.pings, run.attitude, fixes, batch, fixes[:1])
+    (rts,) = surfacing_check(run.pings, run.attitude, fixes, config_from_mapping(FAST), fixes[:1])
+    result = estimate(run.pings, run.attitude, batch, position_fixes=fixes)
+    assert result.summary["smoother"]["method"] == "batch"
+    k = np.nonzero(result.smoothed.time_s == times[0])[0][-1]
+    track = result.smoothed.x[k, :2]
+    assert math.hypot(check.north_m - track[0], check.east_m - track[1]) < 0.01
+    assert math.hypot(check.north_m - rts.north_m, check.east_m - rts.east_m) > 0.03
+    assert check.observed
+
+
 def test_a_fix_where_no_track_exists_is_checked_as_nan(run) -> None:
     """A fix before the first ping (the filter has not started) has no track to compare: every
     figure NaN, not observed, and the fix itself kept."""
