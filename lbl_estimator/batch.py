@@ -15,11 +15,17 @@ unless given), e.g. a ship's lever arm from its GNSS antenna rotated by the meas
 p is then the antenna's smooth path, and the transducer's sway with the ship's pitch and roll
 is in the model instead of in the errors. The cost is
 
-    |L0⁻¹ (x_0 − x̄_0)|² + Σ_k |Q_k^{-1/2} (x_{k+1} − f(x_k, Δt_k))|² + Σ ρ(ranges) + Σ headings,
+    |L0⁻¹ (x_0 − x̄_0)|² + Σ_k |Q_k^{-1/2} (x_{k+1} − f(x_k, Δt_k))|² + Σ ρ(ranges) + Σ headings
+        + Σ position fixes + Σ surface speeds,
 
 each measurement residual divided by its standard deviation, Q_k the discretised process noise
-(fixed at the initial guess). ρ is a robust loss on the whitened range residual r: plain
-least squares r² for |r| ≤ c, and beyond c Cauchy's logarithmic tail c² (1 + 2 ln(|r|/c)),
+(fixed at the initial guess). A glider's day adds what the filter takes from its files
+(:meth:`~lbl_estimator.supervisor.TrackSupervisor.add_position` and ``add_surfacing``): each
+surface GPS fix measures (N, E) with its own variance per axis; where a dive starts or ends, Va
+jumps (variance ``speed_release_std_mps``² added to Q on Va of the interval ending there), and
+at each surfacing Va = 0 is measured with σ ``surface_speed_std_mps`` (the glider does not fly
+at the surface, it drifts with the current). ρ is a robust loss on the whitened range residual
+r: plain least squares r² for |r| ≤ c, and beyond c Cauchy's logarithmic tail c² (1 + 2 ln(|r|/c)),
 continuous with its slope at c (c = ``robust_threshold_sigma``; None gives ρ(r) = r²). A
 Gaussian range is untouched (99.7 % lie inside 3σ), while a multipath range k σ long pulls with
 c²/k σ instead of k σ: its influence falls off, where Huber's loss (2c|r| − c² beyond c) would
@@ -52,7 +58,7 @@ from scipy.linalg import cho_solve_banded, cholesky_banded
 from lbl_estimator.constants import HEADING_VARIANCE_RAD2, RANGE_VARIANCE_M2
 from lbl_estimator.ekf import bias_step
 from lbl_estimator.errors import ConfigError, EstimationError
-from lbl_estimator.types import AttitudeSample, RangeMeasurement
+from lbl_estimator.types import AttitudeSample, PositionFix, RangeMeasurement
 
 __all__ = [
     "BIAS_INDEX",
@@ -101,6 +107,8 @@ class BatchConfig:
         range_bias_time_s: Its correlation time τ, s.
         robust_threshold_sigma: Whitened range residual c, in σ, beyond which the robust
             loss's logarithmic tail takes over from least squares; None for plain least squares.
+        speed_release_std_mps: Spread of the jump of Va where a dive starts or ends, m/s.
+        surface_speed_std_mps: σ of the measurement Va = 0 at each surfacing, m/s.
     """
 
     psd: tuple[float, ...] = (1e-4, 1e-4, 1e-8, 1e-8, 1e-8, 1e-8, 1e-10)
@@ -112,6 +120,8 @@ class BatchConfig:
     range_bias_std_m: float = 0.0
     range_bias_time_s: float = 300.0
     robust_threshold_sigma: float | None = 3.0
+    speed_release_std_mps: float = 0.2
+    surface_speed_std_mps: float = 0.02
 
     @property
     def dim(self) -> int:
@@ -140,11 +150,16 @@ def validate_batch_config(config: BatchConfig) -> BatchConfig:
     threshold = config.robust_threshold_sigma
     if threshold is not None and not (math.isfinite(threshold) and threshold > 0.0):
         raise ConfigError("robust_threshold_sigma", "must be finite and positive, or None")
+    if not (math.isfinite(config.speed_release_std_mps) and config.speed_release_std_mps >= 0.0):
+        raise ConfigError("speed_release_std_mps", "must be finite and non-negative")
+    if not (math.isfinite(config.surface_speed_std_mps) and config.surface_speed_std_mps > 0.0):
+        raise ConfigError("surface_speed_std_mps", "must be finite and positive")
     return config
 
 
 class MeasurementRecord(NamedTuple):
-    """Ranges and compass readings sorted onto epochs (strictly increasing times).
+    """Ranges, compass readings, position fixes and a glider's dive ends sorted onto epochs
+    (strictly increasing times).
 
     Attributes:
         time_s: Epoch times, s, shape (n,).
@@ -159,6 +174,11 @@ class MeasurementRecord(NamedTuple):
         heading_epoch: Epoch index of each compass reading, shape (h,).
         heading_rad: Compass headings, rad, shape (h,).
         heading_variance_rad2: Their variances, rad², shape (h,).
+        position_epoch: Epoch index of each position fix, shape (f,).
+        position_ne: The fixes (north, east), m, shape (f, 2).
+        position_variance_m2: Their variances per axis, m², shape (f,).
+        release_epoch: Epoch of each dive's start and end (Va jumps there), shape (e,).
+        surface_epoch: Epoch of each dive's end (Va = 0 measured there), shape (s,).
     """
 
     time_s: np.ndarray
@@ -171,6 +191,11 @@ class MeasurementRecord(NamedTuple):
     heading_epoch: np.ndarray
     heading_rad: np.ndarray
     heading_variance_rad2: np.ndarray
+    position_epoch: np.ndarray
+    position_ne: np.ndarray
+    position_variance_m2: np.ndarray
+    release_epoch: np.ndarray
+    surface_epoch: np.ndarray
 
 
 def build_record(
@@ -178,13 +203,20 @@ def build_record(
     attitude: Sequence[AttitudeSample],
     config: BatchConfig = BatchConfig(),
     transducer_offset_ne: np.ndarray | None = None,
+    *,
+    position_fixes: Sequence[PositionFix] = (),
+    dive_spans_s: Sequence[tuple[float, float]] = (),
 ) -> MeasurementRecord:
-    """Put ranges and compass readings on common epochs (one epoch per distinct time).
+    """Put ranges, compass readings, position fixes and dive ends on common epochs (one epoch
+    per distinct time).
 
     ``transducer_offset_ne`` (r, 2), m: per range, the known horizontal offset (north, east)
     from the point to estimate to the transducer, e.g. a GNSS antenna's lever arm rotated by
     the attitude measured at the range. The smoother then estimates that point's smooth path
     and predicts each range from the point plus its offset. None: no offset.
+    ``position_fixes``: direct (N, E) measurements, e.g. a glider's surface GPS fixes.
+    ``dive_spans_s``: (start, end) of each of a glider's dives, s: outside them it is at the
+    surface (module docstring).
     """
     config = validate_batch_config(config)
     range_t = np.array([m.time_s for m in ranges], dtype=float)
@@ -204,6 +236,10 @@ def build_record(
             raise EstimationError(f"the transducer offsets need shape ({len(ranges)}, 2)")
     heading_t = np.array([a.time_s for a in attitude], dtype=float)
     heading = np.array([a.heading_rad for a in attitude], dtype=float)
+    fix_t = np.array([f.time_s for f in position_fixes], dtype=float)
+    fix_ne = np.array([(f.north_m, f.east_m) for f in position_fixes], dtype=float).reshape(-1, 2)
+    fix_var = np.array([f.variance_m2 for f in position_fixes], dtype=float)
+    spans = np.array(dive_spans_s, dtype=float).reshape(-1, 2)
     for name, values in (
         ("range time", range_t),
         ("range", range_m),
@@ -213,9 +249,13 @@ def build_record(
         ("range variance", range_var),
         ("compass time", heading_t),
         ("heading", heading),
+        ("position fix", np.concatenate([fix_t, fix_ne.reshape(-1), fix_var])),
+        ("dive span", spans),
     ):
         if not np.all(np.isfinite(values)):
             raise EstimationError(f"non-finite {name} in the record")
+    if not np.all(fix_var > 0.0):
+        raise EstimationError("a position fix's variance is not positive")
     if not np.all(range_var > 0.0):
         raise EstimationError("a range variance is not positive")
     if not np.all(range_m > 0.0):
@@ -223,14 +263,16 @@ def build_record(
     if len(ranges) == 0:
         raise EstimationError("the record holds no ranges")
 
-    all_t = np.concatenate([range_t, heading_t])
+    all_t = np.concatenate([range_t, heading_t, fix_t, spans[:, 0], spans[:, 1]])
     order = np.argsort(all_t, kind="stable")
     sorted_t = all_t[order]
     new_epoch = np.concatenate([[True], np.diff(sorted_t) > config.merge_tolerance_s])
     epoch_of_sorted = np.cumsum(new_epoch) - 1
     epoch = np.empty_like(epoch_of_sorted)
     epoch[order] = epoch_of_sorted
-    n_r = len(range_t)
+    n_r, n_h, n_f, n_d = len(range_t), len(heading_t), len(fix_t), len(spans)
+    fix_start = n_r + n_h
+    ends = epoch[fix_start + n_f + n_d :]
     return MeasurementRecord(
         time_s=sorted_t[new_epoch],
         range_epoch=epoch[:n_r],
@@ -239,9 +281,14 @@ def build_record(
         beacon_ne=beacon_ne,
         transducer_offset_ne=offset_ne,
         range_bias_gain=slant_m / range_m,
-        heading_epoch=epoch[n_r:],
+        heading_epoch=epoch[n_r:fix_start],
         heading_rad=heading,
-        heading_variance_rad2=np.full(len(heading_t), config.heading_variance_rad2),
+        heading_variance_rad2=np.full(n_h, config.heading_variance_rad2),
+        position_epoch=epoch[fix_start : fix_start + n_f],
+        position_ne=fix_ne,
+        position_variance_m2=fix_var,
+        release_epoch=epoch[fix_start + n_f :],
+        surface_epoch=ends,
     )
 
 
@@ -401,7 +448,8 @@ class BatchResult(NamedTuple):
             squares.
         cost: The cost at the solution: squared whitened residuals, the robust ρ for ranges.
         n_residuals: Number of residuals (prior + process + measurements).
-        n_measurements: Number of ranges plus compass readings.
+        n_measurements: Number of ranges plus scalar state measurements (compass readings, the
+            fixes' N and E, the surface speeds).
         nfev: Residual evaluations used.
         solve_time_s: Wall time of the optimisation, s.
         message: Solver's termination message.
@@ -421,6 +469,51 @@ class BatchResult(NamedTuple):
     message: str
 
 
+class _DirectMeasurements(NamedTuple):
+    """Measurements of one state component each: the compass headings (wrapped residuals),
+    then each position fix's N and E, then Va = 0 at each surfacing."""
+
+    epoch: np.ndarray
+    component: np.ndarray  # the state component measured
+    value: np.ndarray
+    variance: np.ndarray
+    sigma: np.ndarray
+    wrapped: np.ndarray  # residual wrapped to [-π, π): the headings
+
+    @classmethod
+    def of(cls, record: MeasurementRecord, surface_speed_std_mps: float) -> _DirectMeasurements:
+        n_h, n_f, n_s = (
+            len(record.heading_rad),
+            len(record.position_epoch),
+            len(record.surface_epoch),
+        )
+        variance = np.concatenate(
+            [
+                record.heading_variance_rad2,
+                np.repeat(record.position_variance_m2, 2),
+                np.full(n_s, surface_speed_std_mps**2),
+            ]
+        )
+        return cls(
+            epoch=np.concatenate(
+                [record.heading_epoch, np.repeat(record.position_epoch, 2), record.surface_epoch]
+            ),
+            component=np.concatenate([np.full(n_h, 2), np.tile([0, 1], n_f), np.full(n_s, 3)]),
+            value=np.concatenate(
+                [record.heading_rad, record.position_ne.reshape(-1), np.zeros(n_s)]
+            ),
+            variance=variance,
+            sigma=np.sqrt(variance),
+            wrapped=np.arange(len(variance)) < n_h,
+        )
+
+    def residuals(self, x: np.ndarray) -> np.ndarray:
+        """Whitened residuals at the states ``x`` (n, d)."""
+        difference = x[self.epoch, self.component] - self.value
+        difference[self.wrapped] = wrap_angle(difference[self.wrapped])
+        return difference / self.sigma
+
+
 @dataclass(frozen=True)
 class _Problem:
     """Fixed pieces of the least-squares problem: whitening factors and sparsity pattern.
@@ -436,7 +529,7 @@ class _Problem:
     prior_mean: np.ndarray  # (d,)
     prior_whitening: np.ndarray  # (d, d)
     range_sigma: np.ndarray
-    heading_sigma: np.ndarray
+    direct: _DirectMeasurements
     robust_threshold: float | None
     range_rows: slice  # the range residuals' place in the residual vector
     rows: np.ndarray
@@ -480,9 +573,8 @@ class _Problem:
         predicted, _ = self.transition(x)
         process = np.einsum("kij,kj->ki", self.process_whitening, x[1:] - predicted)
         ranges = (self.range_model(x)[0] - rec.range_m) / self.range_sigma
-        headings = wrap_angle(x[rec.heading_epoch, 2] - rec.heading_rad) / self.heading_sigma
         prior = self.prior_whitening @ (x[0] - self.prior_mean)
-        return np.concatenate([prior, process.reshape(-1), ranges, headings])
+        return np.concatenate([prior, process.reshape(-1), ranges, self.direct.residuals(x)])
 
     def range_weights(self, residuals: np.ndarray) -> np.ndarray:
         """Weights min(1, c²/r²) of the whitened range residuals r in ``residuals``."""
@@ -513,7 +605,7 @@ class _Problem:
                 self.prior_whitening.reshape(-1),
                 np.concatenate([left, right], axis=2).reshape(-1),
                 (slope / self.range_sigma[:, None]).reshape(-1),
-                1.0 / self.heading_sigma,
+                1.0 / self.direct.sigma,
             ]
         )
         return sp.csr_matrix((values, (self.rows, self.cols)), shape=self.shape)
@@ -539,6 +631,8 @@ def _make_problem(
     d = config.dim
     dt = np.diff(record.time_s)
     q = turn_process_noise(guess[:-1, :STATE_DIM], dt, config.psd)
+    released = record.release_epoch[record.release_epoch > 0] - 1  # the intervals ending there
+    np.add.at(q[:, 3, 3], released, config.speed_release_std_mps**2)
     decay, bias_process, bias_prior = _bias_terms(dt, config)
     # Q_k^{-1/2} as the inverse of its Cholesky factor (residual L⁻¹ e has unit covariance).
     whitening = np.zeros((n - 1, d, d))
@@ -549,7 +643,8 @@ def _make_problem(
         prior_std = np.append(prior_std, math.sqrt(bias_prior))
         prior_mean = np.append(prior_mean, 0.0)
     prior_whitening = np.diag(1.0 / prior_std)
-    n_r, n_h = len(record.range_m), len(record.heading_rad)
+    direct = _DirectMeasurements.of(record, config.surface_speed_std_mps)
+    n_r, n_h = len(record.range_m), len(direct.epoch)
     range_columns = 2 if decay is None else 3
 
     prior_rows, prior_cols = np.divmod(np.arange(d * d), d)
@@ -563,10 +658,10 @@ def _make_problem(
     range_rows = np.repeat(base + np.arange(n_r), range_columns)
     local = np.array([0, 1, BIAS_INDEX][:range_columns])
     range_cols = (d * record.range_epoch[:, None] + local[None, :]).reshape(-1)
-    heading_rows = base + n_r + np.arange(n_h)
-    heading_cols = d * record.heading_epoch + 2
-    rows = np.concatenate([prior_rows, proc_rows.reshape(-1), range_rows, heading_rows])
-    cols = np.concatenate([prior_cols, proc_cols.reshape(-1), range_cols, heading_cols])
+    direct_rows = base + n_r + np.arange(n_h)
+    direct_cols = d * direct.epoch + direct.component
+    rows = np.concatenate([prior_rows, proc_rows.reshape(-1), range_rows, direct_rows])
+    cols = np.concatenate([prior_cols, proc_cols.reshape(-1), range_cols, direct_cols])
     return _Problem(
         record=record,
         dt=dt,
@@ -575,7 +670,7 @@ def _make_problem(
         prior_mean=prior_mean,
         prior_whitening=prior_whitening,
         range_sigma=np.sqrt(record.range_variance_m2),
-        heading_sigma=np.sqrt(record.heading_variance_rad2),
+        direct=direct,
         robust_threshold=config.robust_threshold_sigma,
         range_rows=slice(base, base + n_r),
         rows=rows,
@@ -608,7 +703,8 @@ def _information_blocks(
         * (range_weight / rec.range_variance_m2)[:, None, None]
     )
     np.add.at(diag, rec.range_epoch, outer)
-    np.add.at(diag[:, 2, 2], rec.heading_epoch, 1.0 / rec.heading_variance_rad2)
+    direct = problem.direct
+    np.add.at(diag, (direct.epoch, direct.component, direct.component), 1.0 / direct.variance)
     return diag, upper
 
 
@@ -730,7 +826,7 @@ def batch_map_smooth(
         range_weight=range_weight,
         cost=cost,
         n_residuals=problem.shape[0],
-        n_measurements=len(record.range_m) + len(record.heading_rad),
+        n_measurements=len(record.range_m) + len(problem.direct.epoch),
         nfev=n_evaluations,
         solve_time_s=elapsed,
         message=message,

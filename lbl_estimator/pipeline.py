@@ -65,7 +65,7 @@ from lbl_estimator.static_fix import (
     group_into_cycles,
     motion_fix,
 )
-from lbl_estimator.supervisor import Gates, TrackSupervisor
+from lbl_estimator.supervisor import SURFACE_SPEED_STD_MPS, Gates, TrackSupervisor
 from lbl_estimator.types import (
     AttitudeSample,
     MotionModel,
@@ -664,7 +664,9 @@ def _batch_config(config: EstimatorConfig) -> batch.BatchConfig:
     """The batch smoother's noise: the filter's (as it used them, estimated or configured):
     W of (N, E, ψ, Va, Vx, Vy) floored at BATCH_PSD_FLOOR, ``noise.turn_rate_psd`` for ω, each
     range's own variance, the compass variance, and ``range_bias: common`` as its Gauss-Markov
-    bias state of the same σ and τ."""
+    bias state of the same σ and τ; at a glider's dive ends Va's jump of spread
+    ``initial_state.std`` and at its surfacings Va = 0 of σ SURFACE_SPEED_STD_MPS, as the
+    filter's (:meth:`~lbl_estimator.supervisor.TrackSupervisor.add_surfacing`)."""
     from lbl_estimator.batch import BatchConfig  # noqa: PLC0415 (start-up: see _batch_smoothed)
 
     noise = config.noise
@@ -677,6 +679,8 @@ def _batch_config(config: EstimatorConfig) -> batch.BatchConfig:
         range_bias_std_m=_common_bias_std_m(config),
         range_bias_time_s=noise.range_bias_time_s,
         robust_threshold_sigma=config.smoother.robust_threshold_sigma,
+        speed_release_std_mps=config.initial_state.std[StateIndex.SPEED],
+        surface_speed_std_mps=SURFACE_SPEED_STD_MPS,
     )
 
 
@@ -722,15 +726,27 @@ def _batch_ranges(
     return kept, np.array(offsets).reshape(-1, 2), len(ranges) - len(kept)
 
 
+def _accepted_fixes(fixes: Sequence[PositionFix], history: FilterHistory) -> list[PositionFix]:
+    """The position fixes the filter took as updates (the rest its gate refused, or came
+    before it started)."""
+    taken = set(history.time_s[history.kind == "position"].tolist())
+    return [f for f in fixes if f.time_s in taken]
+
+
 def _batch_smoothed(
     ranges: Sequence[RangeMeasurement],
     attitude: Sequence[AttitudeSample],
     config: EstimatorConfig,
     rts: Track,
+    *,
+    position_fixes: Sequence[PositionFix] = (),
+    dive_spans_s: Sequence[tuple[float, float]] = (),
 ) -> tuple[Track, dict[str, Any]]:
     """``smoother.method`` batch: the batch MAP smoother over all ranges and compass readings,
-    started from the RTS track ``rts``, interpolated onto the RTS track's epochs (its observed
-    flags kept), and the report of it for summary.json. On a failed solve: ``rts`` and why."""
+    the position fixes given (those the filter took) and the glider's dive spans as the filter
+    treats them (:func:`lbl_estimator.batch.build_record`), started from the RTS track ``rts``,
+    interpolated onto the RTS track's epochs (its observed flags kept), and the report of it for
+    summary.json. On a failed solve: ``rts`` and why."""
     # start-up: the batch module's scipy.sparse and scipy.linalg take about 0.5 s to import
     from lbl_estimator.batch import (  # noqa: PLC0415
         batch_map_smooth,
@@ -741,7 +757,14 @@ def _batch_smoothed(
     batch_config = _batch_config(config)
     in_plane, offsets, not_projected = _batch_ranges(ranges)
     try:
-        record = build_record(in_plane, attitude, batch_config, offsets)
+        record = build_record(
+            in_plane,
+            attitude,
+            batch_config,
+            offsets,
+            position_fixes=position_fixes,
+            dive_spans_s=dive_spans_s,
+        )
         initial = initial_from_track(record, rts.time_s, rts.x[:, : len(StateIndex)])
         batch = batch_map_smooth(record, initial, batch_config)
     except EstimationError as err:
@@ -768,6 +791,9 @@ def _batch_smoothed(
         "epochs": len(batch.time_s),
         "solve_time_s": batch.solve_time_s,
     }
+    if position_fixes or dive_spans_s:  # a glider's day (the keys only then: as before without)
+        report["position_fixes"] = len(record.position_epoch)
+        report["surfacings"] = len(record.surface_epoch)
     return Track(times, x, P.reshape(len(times), *batch.P.shape[1:]), rts.observed), report
 
 
@@ -833,7 +859,14 @@ def estimate(
     )
     smoother_report: dict[str, Any] = {"method": SmootherMethod.RTS.value}
     if config.smoother.method is SmootherMethod.BATCH:
-        smoothed, smoother_report = _batch_smoothed(ranges, attitude, config, smoothed)
+        smoothed, smoother_report = _batch_smoothed(
+            ranges,
+            attitude,
+            config,
+            smoothed,
+            position_fixes=_accepted_fixes(fixes_in, history),
+            dive_spans_s=dive_spans_s,
+        )
     bias_std_m = _common_bias_std_m(config)
     fixes, inconsistent = static_fixes(
         ranges, config.cycle_s, smoothed, Gates.from_config(config), bias_shifts=bias_std_m > 0.0
@@ -943,7 +976,7 @@ def surfacing_check(
     of the smoothed track at its time computed WITHOUT it (and without every fix within
     ``withhold_s`` of it; without any fix when ``position_fixes.use`` is false), against the
     fix. One filter-and-smoother pass per checked fix (the smoother of ``smoother.method``:
-    with the batch, which uses no position fixes, its track started from that pass's RTS), with
+    with the batch, its track from the fixes that pass's filter took, started from its RTS), with
     ``config`` as it is (give it the configuration the full run chose, ``EstimateResult.config``,
     so no noise is re-estimated; ``dive_spans_s`` as given to :func:`estimate`).
 
@@ -981,7 +1014,14 @@ def surfacing_check(
         observed = observed_epochs(history, config.health.unobserved_after_s, smoothed=True)
         held_out = Track(smoothed.time_s, smoothed.x, smoothed.P, observed)
         if config.smoother.method is SmootherMethod.BATCH:
-            held_out, _ = _batch_smoothed(batch_ranges, attitude, config, held_out)
+            held_out, _ = _batch_smoothed(
+                batch_ranges,
+                attitude,
+                config,
+                held_out,
+                position_fixes=_accepted_fixes(kept, history),
+                dive_spans_s=dive_spans_s,
+            )
         x, P = held_out.x[k], held_out.P[k]
         results.append(_against_track(target, x[:2], P[:2, :2], bool(observed[k])))
     return tuple(results)

@@ -11,6 +11,7 @@ from scipy.stats import chi2
 
 from lbl_estimator.batch import (
     BatchConfig,
+    BatchResult,
     batch_map_smooth,
     block_tridiagonal_marginals,
     build_record,
@@ -22,7 +23,7 @@ from lbl_estimator.batch import (
 from lbl_estimator.bounds import constant_turn_crb, rmse_bound
 from lbl_estimator.errors import ConfigError, EstimationError
 from lbl_estimator.static_fix import fix_from_ranges, group_into_cycles
-from lbl_estimator.types import AttitudeSample, RangeMeasurement
+from lbl_estimator.types import AttitudeSample, PositionFix, RangeMeasurement
 from sim.section5 import Section5Config, simulate, truth_state
 
 
@@ -363,3 +364,78 @@ def test_a_known_transducer_offset_in_the_range_model_gives_the_reference_point_
     without = batch_map_smooth(record, initial_from_fixes(record, *fixes), PLAIN)
     assert math.sqrt(np.mean(_squared_errors(with_offset))) < 1.05 * reference
     assert math.sqrt(np.mean(_squared_errors(without))) > 1.5
+
+
+SURFACE_FIX_SIGMA_M = 3.0
+DIVES_S = ((0.0, 600.0), (900.0, 1500.0))  # at the surface in between
+
+
+def _surfacing_record(seed: int) -> tuple[list, list, list[PositionFix], tuple[np.ndarray, ...]]:
+    """A glider day in miniature: it flies (0.3 m/s, turning slowly) in DIVES_S, ranged by three
+    beacons, and between them drifts at the surface with the current, silent but for four GPS
+    fixes (SURFACE_FIX_SIGMA_M per axis). Ranges, compass, fixes, and (time, position) truth."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 1500.5, 0.5)
+    diving = np.zeros(len(t), dtype=bool)
+    for start, end in DIVES_S:
+        diving |= (t >= start) & (t <= end)
+    psi = 0.4 + 0.002 * t
+    speed = np.where(diving, 0.3, 0.0)
+    velocity = speed[:, None] * np.column_stack([np.cos(psi), np.sin(psi)]) + [0.05, -0.03]
+    position = np.concatenate([[[0.0, 0.0]], np.cumsum(0.5 * (velocity[1:] + velocity[:-1]), 0)])
+    position *= 0.5
+    beacons = np.array([[0.0, 1000.0], [1000.0, 0.0], [-800.0, -600.0]])
+    ranges, attitude = [], []
+    for k, i in enumerate(range(0, len(t), 8)):  # a ping every 4 s, under water only
+        if diving[i]:
+            beacon = beacons[k % 3]
+            measured = float(np.hypot(*(position[i] - beacon))) + rng.standard_normal()
+            ranges.append(RangeMeasurement(t[i], k % 3 + 1, *beacon, measured, 1.0, measured))
+            noisy = psi[i] + math.sqrt(7.6e-5) * rng.standard_normal()
+            attitude.append(AttitudeSample(t[i], 20.0, float(np.angle(np.exp(1j * noisy)))))
+    fixes = []
+    for fix_time in (620.0, 700.0, 800.0, 880.0):
+        i = round(fix_time / 0.5)
+        north, east = position[i] + SURFACE_FIX_SIGMA_M * rng.standard_normal(2)
+        fixes.append(PositionFix(fix_time, float(north), float(east), SURFACE_FIX_SIGMA_M**2))
+    return ranges, attitude, fixes, (t, position)
+
+
+def test_at_the_surface_the_batch_takes_the_gps_fixes_and_does_not_fly() -> None:
+    """As the filter does (supervisor add_position, add_surfacing): the surface GPS fixes
+    measure the position, and between the dives the glider drifts with the current."""
+    ranges, attitude, fixes, (t, position) = _surfacing_record(seed=4)
+    config = BatchConfig(range_variance_m2=None)
+    fix_time = np.array([f.time_s for f in fixes])
+    true_at_fixes = np.column_stack([np.interp(fix_time, t, position[:, i]) for i in (0, 1)])
+
+    def solve(**glider) -> tuple[BatchResult, np.ndarray, np.ndarray]:
+        """The batch's result, its error at the fixes' times and over its epochs, m."""
+        record = build_record(ranges, attitude, config, **glider)
+        result = batch_map_smooth(record, initial_from_fixes(record, *_fixes(ranges)), config)
+        at_fixes = [np.interp(fix_time, result.time_s, result.x[:, i]) for i in (0, 1)]
+        truth = np.column_stack([np.interp(result.time_s, t, position[:, i]) for i in (0, 1)])
+        return (
+            result,
+            np.hypot(*(np.column_stack(at_fixes) - true_at_fixes).T),
+            np.hypot(*(result.x[:, :2] - truth).T),
+        )
+
+    result, at_fixes_m, error_m = solve(position_fixes=fixes, dive_spans_s=DIVES_S)
+    assert np.all(np.isin(fix_time, result.time_s))
+    assert np.all(at_fixes_m < SURFACE_FIX_SIGMA_M)  # within the fixes' noise per axis
+    surface = (result.time_s > DIVES_S[0][1]) & (result.time_s < DIVES_S[1][0])
+    assert np.all(np.abs(result.x[surface, 3]) < 0.05)  # it does not fly there
+    assert np.sqrt(np.mean(error_m**2)) < 1.5
+    _, flying_on_m, flying_on_error_m = solve()  # ranges and compass alone: 8.8-31 m off
+    assert np.all(flying_on_m > SURFACE_FIX_SIGMA_M)
+    assert np.sqrt(np.mean(flying_on_error_m**2)) > 10.0 * np.sqrt(np.mean(error_m**2))
+
+
+@pytest.mark.parametrize(
+    "fix", [PositionFix(5.0, math.nan, 0.0, 9.0), PositionFix(5.0, 0.0, 0.0, 0.0)]
+)
+def test_build_record_rejects_a_bad_position_fix(fix: PositionFix) -> None:
+    ranges = [RangeMeasurement(4.0, 1, 1000.0, 0.0, 950.0, 10.0, 950.0)]
+    with pytest.raises(EstimationError, match="position fix"):
+        build_record(ranges, [AttitudeSample(4.0, 20.0, 0.1)], position_fixes=[fix])

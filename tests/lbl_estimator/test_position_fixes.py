@@ -92,20 +92,33 @@ def test_surfacing_check_holds_the_fix_out(run) -> None:
 
 
 def test_the_surfacing_check_of_the_batch_scores_the_batch_track(run) -> None:
-    """smoother.method batch: the held-out track is the batch's, which uses no position fixes,
-    so it is the full run's batch track at the fix (to 1 cm; the solves start from different
-    RTS tracks: seed 5, 1.4 mm), not the RTS's (8 cm apart at a fix 2 min into the record)."""
+    """smoother.method batch: the held-out track is the batch's without the fix, i.e. the
+    batch of a run given the other fixes only (to 1 cm; the solves start from different RTS
+    tracks), not the RTS's (8 cm apart at a fix 2 min into the record), and not the full
+    run's, which takes the fix as a measurement and is pulled towards it."""
     batch = config_from_mapping({**FAST, "smoother": {"method": "batch"}})
     times = [float(t) for t in run.truth_time_s[[30, 100]]]
     fixes = _fixes(run, times)
     (check,) = surfacing_check(run.pings, run.attitude, fixes, batch, fixes[:1])
     (rts,) = surfacing_check(run.pings, run.attitude, fixes, config_from_mapping(FAST), fixes[:1])
-    result = estimate(run.pings, run.attitude, batch, position_fixes=fixes)
-    assert result.summary["smoother"]["method"] == "batch"
-    k = np.nonzero(result.smoothed.time_s == times[0])[0][-1]
-    track = result.smoothed.x[k, :2]
-    assert math.hypot(check.north_m - track[0], check.east_m - track[1]) < 0.01
+    without = estimate(run.pings, run.attitude, batch, position_fixes=fixes[1:])
+    full = estimate(run.pings, run.attitude, batch, position_fixes=fixes)
+    assert without.summary["smoother"]["method"] == "batch"
+    assert (
+        without.summary["smoother"]["position_fixes"],
+        full.summary["smoother"]["position_fixes"],
+    ) == (1, 2)
+
+    def at_fix(result) -> np.ndarray:
+        return np.array(
+            [np.interp(times[0], result.smoothed.time_s, result.smoothed.x[:, i]) for i in (0, 1)]
+        )
+
+    held_out = np.array([check.north_m, check.east_m])
+    assert np.hypot(*(held_out - at_fix(without))) < 0.01
     assert math.hypot(check.north_m - rts.north_m, check.east_m - rts.east_m) > 0.03
+    fix = np.array([fixes[0].north_m, fixes[0].east_m])
+    assert np.hypot(*(at_fix(full) - fix)) < check.distance_m - 0.05
     assert check.observed
 
 
