@@ -71,6 +71,24 @@ def test_a_fix_far_off_is_gated_not_used(run) -> None:
     assert sum(result.summary["position_fixes"]["rejected"].values()) == 1
 
 
+def test_the_batch_takes_the_fixes_the_filter_took_not_the_gated_one(run) -> None:
+    times = [float(t) for t in run.truth_time_s[[100, 200]]]
+    good, near = _fixes(run, times)
+    bad = PositionFix(near.time_s, near.north_m + 500.0, near.east_m, SIGMA_M**2)
+    batch = config_from_mapping({**FAST, "smoother": {"method": "batch"}})
+    result = estimate(run.pings, run.attitude, batch, position_fixes=[good, bad])
+    assert result.summary["position_fixes"]["used"] == 1
+    assert result.summary["smoother"]["method"] == "batch"
+    assert (
+        result.summary["smoother"]["position_fixes"],
+        result.summary["smoother"]["surfacings"],
+    ) == (1, 0)
+    track = [
+        np.interp(near.time_s, result.smoothed.time_s, result.smoothed.x[:, i]) for i in (0, 1)
+    ]
+    assert math.hypot(track[0] - near.north_m, track[1] - near.east_m) < 3.0 * SIGMA_M  # not pulled
+
+
 def test_surfacing_check_holds_the_fix_out(run) -> None:
     """The check's track never saw the fix: its distance is the track's own error plus the
     fix's noise, not the near-zero of a track pulled onto the fix."""
