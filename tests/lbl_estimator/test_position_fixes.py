@@ -71,6 +71,24 @@ def test_a_fix_far_off_is_gated_not_used(run) -> None:
     assert sum(result.summary["position_fixes"]["rejected"].values()) == 1
 
 
+def test_the_batch_takes_the_fixes_the_filter_took_not_the_gated_one(run) -> None:
+    times = [float(t) for t in run.truth_time_s[[100, 200]]]
+    good, near = _fixes(run, times)
+    bad = PositionFix(near.time_s, near.north_m + 500.0, near.east_m, SIGMA_M**2)
+    batch = config_from_mapping({**FAST, "smoother": {"method": "batch"}})
+    result = estimate(run.pings, run.attitude, batch, position_fixes=[good, bad])
+    assert result.summary["position_fixes"]["used"] == 1
+    assert result.summary["smoother"]["method"] == "batch"
+    assert (
+        result.summary["smoother"]["position_fixes"],
+        result.summary["smoother"]["surfacings"],
+    ) == (1, 0)
+    track = [
+        np.interp(near.time_s, result.smoothed.time_s, result.smoothed.x[:, i]) for i in (0, 1)
+    ]
+    assert math.hypot(track[0] - near.north_m, track[1] - near.east_m) < 3.0 * SIGMA_M  # not pulled
+
+
 def test_surfacing_check_holds_the_fix_out(run) -> None:
     """The check's track never saw the fix: its distance is the track's own error plus the
     fix's noise, not the near-zero of a track pulled onto the fix."""
@@ -89,6 +107,37 @@ def test_surfacing_check_holds_the_fix_out(run) -> None:
     assert check.distance_m > 0.5  # the fix's own noise (3 m per axis) is there, not pulled in
     assert check.observed
     assert 0.0 < check.normalised_distance < 4.0
+
+
+def test_the_surfacing_check_of_the_batch_scores_the_batch_track(run) -> None:
+    """smoother.method batch: the held-out track is the batch's without the fix, i.e. the
+    batch of a run given the other fixes only (to 1 cm; the solves start from different RTS
+    tracks), not the RTS's (8 cm apart at a fix 2 min into the record), and not the full
+    run's, which takes the fix as a measurement and is pulled towards it."""
+    batch = config_from_mapping({**FAST, "smoother": {"method": "batch"}})
+    times = [float(t) for t in run.truth_time_s[[30, 100]]]
+    fixes = _fixes(run, times)
+    (check,) = surfacing_check(run.pings, run.attitude, fixes, batch, fixes[:1])
+    (rts,) = surfacing_check(run.pings, run.attitude, fixes, config_from_mapping(FAST), fixes[:1])
+    without = estimate(run.pings, run.attitude, batch, position_fixes=fixes[1:])
+    full = estimate(run.pings, run.attitude, batch, position_fixes=fixes)
+    assert without.summary["smoother"]["method"] == "batch"
+    assert (
+        without.summary["smoother"]["position_fixes"],
+        full.summary["smoother"]["position_fixes"],
+    ) == (1, 2)
+
+    def at_fix(result) -> np.ndarray:
+        return np.array(
+            [np.interp(times[0], result.smoothed.time_s, result.smoothed.x[:, i]) for i in (0, 1)]
+        )
+
+    held_out = np.array([check.north_m, check.east_m])
+    assert np.hypot(*(held_out - at_fix(without))) < 0.01
+    assert math.hypot(check.north_m - rts.north_m, check.east_m - rts.east_m) > 0.03
+    fix = np.array([fixes[0].north_m, fixes[0].east_m])
+    assert np.hypot(*(at_fix(full) - fix)) < check.distance_m - 0.05
+    assert check.observed
 
 
 def test_a_fix_where_no_track_exists_is_checked_as_nan(run) -> None:
