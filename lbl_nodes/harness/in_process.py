@@ -236,9 +236,7 @@ class InProcessMaster:
         self.drains += 1
         self.set_time(self.time_ns)
         _settle(self.recorded)  # its timer, due now, before the messages
-        held, self.held = self.held, []
-        for publish, message in held:
-            publish(message)
+        self.send_held()
         ran = 0
         while True:
             more = drain_executor(self.drained, self.data_nodes)
@@ -249,6 +247,12 @@ class InProcessMaster:
         self.next_timer_ns = self._next_timer_ns()
         self.wall_s[_DRAINS] += time.perf_counter() - started
         return ran
+
+    def send_held(self) -> None:
+        """Publish what the participants published since the last drain, in that order."""
+        held, self.held = self.held, []
+        for publish, message in held:
+            publish(message)
 
     def _next_timer_ns(self) -> float:
         """When the earliest simulated-time timer falls due (ns; -inf: one is cancelled, as
@@ -578,6 +582,7 @@ def run_graph(
     try:
         with _node_output(out):
             graph = _build_graph(day, settings, out)
+            master: InProcessMaster | None = None
             try:
                 master = InProcessMaster(
                     graph.drained,
@@ -593,6 +598,8 @@ def run_graph(
                     _settle(graph.deferred)  # no deck-box poll timer fires in the stepping
                     steps, wall_s, cpu_s = _step_through(master, graph, day, progress)
             finally:
+                if master is not None:  # what a failed run published still reaches the bag
+                    master.send_held()
                 _close_graph(graph)
         return GraphRun(steps, master.drains, wall_s, dict(master.wall_s), cpu_s)
     finally:
