@@ -17,6 +17,7 @@ Units: m/s, °C, psu (PSS-78), m (depth positive down), degrees of latitude/long
 
 from __future__ import annotations
 
+import bisect
 import enum
 import math
 import warnings
@@ -268,9 +269,12 @@ class SoundSpeedProfile:
             found = f"{speeds.min():.6g} to {speeds.max():.6g}"
             raise ConfigError("speeds_mps", f"must be within {low:g} to {high:g} m/s, got {found}")
         # Cumulative ∫ dz / c from the first depth to each node, s/m · m = s per metre of depth.
-        segment = _segment_slowness_integral(
-            speeds[:-1], (speeds[1:] - speeds[:-1]) / np.diff(depths), np.diff(depths)
-        )
+        steps = np.diff(depths)
+        gradients = (speeds[1:] - speeds[:-1]) / steps
+        segment = [
+            _segment_slowness_integral(*row)
+            for row in zip(speeds[:-1].tolist(), gradients.tolist(), steps.tolist(), strict=True)
+        ]
         cumulative = np.concatenate(([0.0], np.cumsum(segment)))
         for name, values in (
             ("depths_m", depths),
@@ -393,12 +397,12 @@ class SoundSpeedProfile:
             return (depth_m - depths[0]) / speeds[0]
         if depth_m >= depths[-1]:
             return float(self._slowness_integral[-1] + (depth_m - depths[-1]) / speeds[-1])
-        k = int(np.searchsorted(depths, depth_m, side="right")) - 1
+        k = bisect.bisect_right(depths, depth_m) - 1  # depths[k] < depth_m < depths[k + 1]
         gradient = (speeds[k + 1] - speeds[k]) / (depths[k + 1] - depths[k])
         partial = _segment_slowness_integral(
-            np.array([speeds[k]]), np.array([gradient]), np.array([depth_m - depths[k]])
+            float(speeds[k]), float(gradient), float(depth_m - depths[k])
         )
-        return float(self._slowness_integral[k] + partial[0])
+        return float(self._slowness_integral[k] + partial)
 
     def effective_speed_mps(self, depth_a_m: float, depth_b_m: float) -> float:
         """Harmonic mean of c(z) along a straight path between two depths, m/s.
@@ -416,10 +420,14 @@ class SoundSpeedProfile:
 
 
 def _segment_slowness_integral(
-    start_speed: FloatArray, gradient: FloatArray, length: FloatArray
-) -> FloatArray:
-    """∫₀ᴸ dz / (c₀ + g z) = ln(1 + gL/c₀) / g, written stably for g → 0."""
-    u = gradient * length / start_speed
-    safe_u = np.where(u == 0.0, 1.0, u)
-    ratio = np.where(u == 0.0, 1.0, np.log1p(safe_u) / safe_u)
-    return np.asarray(length / start_speed * ratio, dtype=float)
+    start_speed_mps: float, gradient_per_s: float, length_m: float
+) -> float:
+    """∫₀ᴸ dz / (c₀ + g z) = ln(1 + gL/c₀) / g, s, written stably for g → 0.
+
+    For c₀ in m/s, g in 1/s and L in m. Scalar: it runs for every travel time (one partial
+    segment each). The logarithm is numpy's ``log1p``: ``math.log1p`` differs from it in the
+    last bit on some inputs, and every travel time would change with it.
+    """
+    u = gradient_per_s * length_m / start_speed_mps
+    ratio = 1.0 if u == 0.0 else float(np.log1p(u)) / u
+    return length_m / start_speed_mps * ratio
