@@ -31,7 +31,8 @@ __all__ = [
 
 GARMIN_17X_BAUDRATE = 4800  #: factory default of the GPS 17x HVS
 
-#: GPS time t (s since the Unix epoch, UTC) -> (latitude, longitude) in degrees
+#: GPS time t (s since the Unix epoch, UTC) -> (latitude, longitude) in degrees; a function of t
+#: only (the emulator keeps the last second's position for the next second's velocity)
 PositionSource = Callable[[float], tuple[float, float]]
 
 _MPS_TO_KNOTS = 3600.0 / 1852.0
@@ -57,7 +58,7 @@ def _coordinate(value_deg: float, degree_digits: int, hemispheres: str) -> str:
     hemisphere = hemispheres[0] if value_deg >= 0 else hemispheres[1]
     ten_thousandths = round(abs(value_deg) * 60.0 * 10_000)  # minutes, 4 decimals, no 60.0000
     degrees, minutes = divmod(ten_thousandths, 60 * 10_000)
-    return f"{degrees:0{degree_digits}d}{minutes / 10_000:07.4f},{hemisphere}"
+    return f"{str(degrees).zfill(degree_digits)}{minutes / 10_000:07.4f},{hemisphere}"
 
 
 class GpsEmulator:
@@ -98,6 +99,8 @@ class GpsEmulator:
             f"GPGSA,A,3,{','.join(used)},{pdop:.1f},{hdop:.1f},{vdop:.1f}"
         )
         self.bursts_written = 0
+        #: (t, latitude, longitude) of the latest burst with a fix
+        self._last_position: tuple[float, float, float] | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -117,6 +120,7 @@ class GpsEmulator:
             lat, lon = self.position_source(t)
             position = f"{_coordinate(lat, 2, 'NS')},{_coordinate(lon, 3, 'EW')}"
             speed_knots, course_deg = self._velocity(t, lat, lon)
+            self._last_position = (t, lat, lon)
             rmc = (
                 f"GPRMC,{hhmmss},A,{position},{speed_knots:05.1f},{course_deg:05.1f},{ddmmyy},"
                 "015.6,E,A"
@@ -130,8 +134,14 @@ class GpsEmulator:
         return nmea_sentence(rmc) + nmea_sentence(gga) + gsa + pgrmt
 
     def _velocity(self, t: float, lat: float, lon: float) -> tuple[float, float]:
-        """Speed over ground (knots) and course (deg true) from the last second's motion."""
-        north, east = LocalTangentPlane(*self.position_source(t - 1.0)).to_north_east(lat, lon)
+        """Speed over ground (knots) and course (deg true) from the last second's motion (its
+        position kept from its burst when there was one)."""
+        last = self._last_position
+        if last is not None and last[0] == t - 1.0:
+            last_lat, last_lon = last[1:]
+        else:
+            last_lat, last_lon = self.position_source(t - 1.0)
+        north, east = LocalTangentPlane(last_lat, last_lon).to_north_east(lat, lon)
         course_deg = math.degrees(math.atan2(east, north)) % 360.0
         return math.hypot(north, east) * _MPS_TO_KNOTS, course_deg
 
