@@ -162,10 +162,19 @@ def nmea_checksum(body: str) -> int:
     return functools.reduce(operator.xor, body.encode("ascii"), 0)
 
 
-def _raw_fields(sentence_type: str, data: list[str], *names: str) -> list[str]:
-    """The named fields' text as received ('' for a sentence too short for one)."""
-    index = _LAYOUTS[sentence_type]
-    return [data[i] if (i := index[name]) < len(data) else "" for name in names]
+def _field_picker(sentence_type: str, *names: str) -> operator.itemgetter[str]:
+    """Picks the named fields' text, in order, from a sentence's fields padded to its layout."""
+    layout = _LAYOUTS[sentence_type]
+    return operator.itemgetter(*(layout[name] for name in names))
+
+
+#: The fields read, by sentence.
+_TIME_AND_POSITION = {
+    sentence_type: _field_picker(sentence_type, "timestamp", "lat", "lat_dir", "lon", "lon_dir")
+    for sentence_type in _LAYOUTS
+}
+_RMC_STATUS_AND_DATE = _field_picker("RMC", "status", "datestamp")
+_GGA_QUALITY = _field_picker("GGA", "gps_qual", "num_sats", "horizontal_dil")
 
 
 @functools.lru_cache(maxsize=8)
@@ -254,16 +263,16 @@ def _fix_from(  # noqa: PLR0911 (one return per rejected field)
     def bad(detail: str) -> NmeaRejection:
         return NmeaRejection(NmeaFault.BAD_FIELD, raw, f"{sentence_type}: {detail}")
 
-    hhmmss, lat, lat_dir, lon, lon_dir = _raw_fields(
-        sentence_type, data, "timestamp", "lat", "lat_dir", "lon", "lon_dir"
-    )
+    # A field the sentence is too short for reads as empty.
+    fields = data + [""] * (len(_LAYOUTS[sentence_type]) - len(data))
+    hhmmss, lat, lat_dir, lon, lon_dir = _TIME_AND_POSITION[sentence_type](fields)
     time_of_day = _time_of_day(hhmmss)
     if time_of_day is None:
         return bad(f"time {hhmmss!r}")
     num_satellites: int | None = None
     hdop: float | None = None
     if sentence_type == "RMC":
-        status, ddmmyy = _raw_fields(sentence_type, data, "status", "datestamp")
+        status, ddmmyy = _RMC_STATUS_AND_DATE(fields)
         if status not in ("A", "V"):
             return bad(f"status {status!r}")
         fix_valid = status == "A"
@@ -273,9 +282,7 @@ def _fix_from(  # noqa: PLR0911 (one return per rejected field)
     else:
         if date is None:
             return NmeaRejection(NmeaFault.NO_DATE, raw, "GGA before any RMC")
-        gps_qual, num_sats, horizontal_dil = _raw_fields(
-            sentence_type, data, "gps_qual", "num_sats", "horizontal_dil"
-        )
+        gps_qual, num_sats, horizontal_dil = _GGA_QUALITY(fields)
         quality = _optional_number(gps_qual, int, _MAX_QUALITY)
         if not isinstance(quality, int):
             return bad(f"quality {gps_qual!r}")
