@@ -435,12 +435,17 @@ class _Pass(NamedTuple):
     heading_rejections: RejectionCounter
     fixes_used: int
     fix_rejections: RejectionCounter
+    fixes_not_applied: dict[str, int]
 
 
 def _run(record: _Record, config: EstimatorConfig) -> _Pass:
-    """One filter pass over the record; counts used and rejected of each kind."""
+    """One filter pass over the record; counts used and rejected of each kind. A position fix
+    neither refused nor applied as an update is counted by what it did instead (the keys of
+    ``fixes_not_applied``): ``started_the_filter`` (the filter had no state and started at the
+    fix) or ``before_start`` (no state and no compass heading yet: nothing)."""
     filt = TrackSupervisor(config, beacons=record.beacons)
     ranges_used = fixes_used = 0
+    fixes_not_applied = {"started_the_filter": 0, "before_start": 0}
     rejections = {kind: RejectionCounter() for kind in (0, 1, 2)}
     for t, kind, item in record.events:
         if kind == 3:
@@ -452,6 +457,7 @@ def _run(record: _Record, config: EstimatorConfig) -> _Pass:
         if kind == 2:
             reason = filt.add_range(item)  # type: ignore[arg-type]
         elif kind == 1:
+            had_state = filt.state is not None
             reason = filt.add_position(item)  # type: ignore[arg-type]
         else:
             sample: AttitudeSample = item  # type: ignore[assignment]
@@ -460,9 +466,20 @@ def _run(record: _Record, config: EstimatorConfig) -> _Pass:
             rejections[kind] = rejections[kind].add(reason)
         elif kind == 2:
             ranges_used += 1
-        elif kind == 1:
+        elif kind == 1 and had_state:
             fixes_used += 1
-    return _Pass(filt, ranges_used, rejections[2], rejections[0], fixes_used, rejections[1])
+        elif kind == 1:
+            started = filt.state is not None
+            fixes_not_applied["started_the_filter" if started else "before_start"] += 1
+    return _Pass(
+        filt,
+        ranges_used,
+        rejections[2],
+        rejections[0],
+        fixes_used,
+        rejections[1],
+        {k: v for k, v in fixes_not_applied.items() if v},
+    )
 
 
 def _with_range_variance(record: _Record, variance_m2: float | None) -> _Record:
@@ -887,6 +904,7 @@ def estimate(
             "given": len(position_fixes),
             "used": final.fixes_used,
             "rejected": {k: v for k, v in _counts(final.fix_rejections).items() if v},
+            **({"not_applied": final.fixes_not_applied} if final.fixes_not_applied else {}),
         },
         "fixes": len(fixes),
         "fixes_inconsistent": inconsistent,

@@ -62,6 +62,24 @@ def test_fixes_are_used_and_can_be_switched_off(run) -> None:
     assert "position" not in set(off.history.kind)
 
 
+def test_fixes_before_the_filter_started_are_counted_as_what_they_did_not_as_used(run) -> None:
+    """A fix before any compass heading does nothing, the next (a heading known, no state yet)
+    starts the filter; neither is an update, so neither counts as used."""
+    first, starter, *later = _fixes(run, [-1.0, 2.0, *map(float, run.truth_time_s[[100, 200]])])
+    result = estimate(
+        run.pings, run.attitude, config_from_mapping(FAST), position_fixes=[first, starter, *later]
+    )
+    assert result.summary["starts"][0]["method"] == "position_fix"
+    assert result.summary["starts"][0]["time_s"] == starter.time_s
+    assert result.summary["position_fixes"] == {
+        "given": 4,
+        "used": 2,
+        "rejected": {},
+        "not_applied": {"started_the_filter": 1, "before_start": 1},
+    }
+    assert np.count_nonzero(result.history.kind == "position") == 2
+
+
 def test_a_fix_far_off_is_gated_not_used(run) -> None:
     time_s = float(run.truth_time_s[200])
     good = _fixes(run, [time_s])[0]

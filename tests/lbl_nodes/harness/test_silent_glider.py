@@ -259,7 +259,13 @@ def test_three_laptop_bags_and_the_files_give_the_days_post_dive_track(
     assert smooth_main([*map(str, laptops), "--out", str(out), "--glider", files, *config]) == 0
     assert "surfacing check median" in capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    assert summary["position_fixes"] == {"given": 3, "used": 3, "rejected": {}}
+    # GPS1 and GPS2 come before the filter has a compass heading to start with: they do nothing
+    assert summary["position_fixes"] == {
+        "given": 3,
+        "used": 1,
+        "rejected": {},
+        "not_applied": {"before_start": 2},
+    }
     check = summary["surfacing_check"]
     assert (check["surfacings"], check["checked"]) == (2, 1)
     (row,) = check["checks"]
