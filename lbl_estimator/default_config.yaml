@@ -353,7 +353,11 @@ smoother:
   # track, with the noise levels the filter used (estimated ones with noise.estimate); with
   # range_model slant it takes each round trip as an in-plane range from the vehicle's mean
   # transducer position. batch needs range_bias none or common and, with range_model slant,
-  # vehicle.depth attitude.
+  # vehicle.depth attitude. On a glider's day (its dive files given) batch takes, as the filter
+  # does, the surface GPS fixes the filter applied as updates (not those its gate refused or that
+  # came before its start; also lbl estimate --fixes) at their stated accuracy, and each dive's
+  # start and end: the speed through the water freed there (initial_state.std's Va) and held at 0
+  # from each surfacing (0.02 m/s), so the track drifts with the current at the surface.
   # (one of rts | batch)
   method: rts
 

@@ -15,6 +15,7 @@ from lbl_estimator.config import (
     DEFAULT_CONFIG_PATH,
     EstimatorConfig,
     Range,
+    SmootherConfig,
     config_from_mapping,
     config_to_mapping,
     default_config_text,
@@ -33,6 +34,7 @@ from lbl_estimator.errors import MAX_MESSAGE_CHARS, ConfigError, InputError, Lbl
 from lbl_estimator.offline_cli import main as estimate_main
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.sound_speed import ConstantSoundSpeed, SoundSpeedProfile
+from lbl_estimator.supervisor import SURFACE_SPEED_STD_MPS
 from sim.section5 import simulate
 
 
@@ -203,6 +205,13 @@ def test_the_packaged_file_and_print_config_are_the_declarations(
     assert load_config(DEFAULT_CONFIG_PATH) == EstimatorConfig()
     assert yaml.safe_load(text).keys() == config_to_mapping(EstimatorConfig()).keys()
     assert leaf_keys(yaml.safe_load(text)) == leaf_keys(config_to_mapping(EstimatorConfig()))
+
+
+def test_the_smoother_method_says_what_the_batch_takes_on_a_glider_day() -> None:
+    text = describe(SmootherConfig)["method"].description
+    assert "surface GPS fixes the filter applied as updates" in text
+    assert "each dive's start and end" in text
+    assert f"each surfacing ({SURFACE_SPEED_STD_MPS} m/s)" in text  # the filter's, as the batch's
 
 
 def test_every_number_has_a_unit_or_is_dimensionless_and_a_range() -> None:
