@@ -33,7 +33,8 @@ error and covariance figures. On a day without truth the headline gives the surf
 (when the estimate has one) and the smoother's covariance where ranges exist.
 The smoother is the EKF + RTS, or with ``smoother.method: batch`` the batch MAP smoother: the
 figures and the table name it, and a table row gives its solve (evaluations, convergence,
-ranges down-weighted) or why it failed (the RTS track is shown then).
+ranges down-weighted; on a glider's day the GPS fixes and surfacings it took) or why it failed
+(the RTS track is shown then).
 If the estimator cannot start (no static fix), the page still shows figures 1-3 and says why.
 The estimator configuration is ``--config`` when given, else the one recorded in the bags
 (:mod:`lbl_nodes.bagfiles.configs`), else the defaults.
@@ -504,14 +505,20 @@ def _rows_without_truth(day: RecordedDay, result: EstimateResult) -> list[tuple[
 
 
 def _batch_row(smoother: dict[str, Any]) -> str:
-    """The table's word on ``smoother.method: batch`` (summary.json's ``smoother``)."""
+    """The table's word on ``smoother.method: batch`` (summary.json's ``smoother``), with the
+    GPS fixes and surfacings it took on a glider's day."""
     if "batch_failed" in smoother:
         return f"EKF + RTS: the batch solve failed ({smoother['batch_failed']})"
     state = "converged" if smoother["converged"] else "not converged"
-    return (
+    row = (
         f"batch MAP, {smoother['evaluations']} evaluations, {state}; "
         f"{smoother['ranges_down_weighted']} of {smoother['ranges']} ranges down-weighted"
     )
+    if "position_fixes" in smoother:
+        row += (
+            f"; GPS fixes taken: {smoother['position_fixes']}, surfacings: {smoother['surfacings']}"
+        )
+    return row
 
 
 def _table(

@@ -19,6 +19,7 @@ from typing import Any
 import h5py
 import numpy as np
 import pytest
+import yaml
 
 from lbl_estimator.config import load_config
 from lbl_estimator.glider_dives import read_glider_files
@@ -282,6 +283,13 @@ def test_three_laptop_bags_and_the_files_give_the_days_post_dive_track(
         report.headline
     )
     assert "; smoother 1-sigma " in report.headline and "RMS" not in report.headline
+    batch_config = tmp_path / "batch.yaml"
+    day_config = yaml.safe_load(Path(config[1]).read_text(encoding="utf-8"))
+    day_config.setdefault("smoother", {})["method"] = "batch"
+    batch_config.write_text(yaml.safe_dump(day_config), encoding="utf-8")
+    batch = build_report(laptops, batch_config, GliderFiles((files,)))
+    # the fix the filter applied (GPS; GPS1 and GPS2 come before its start), the one surfacing
+    assert dict(batch.table)["Smoother"].endswith("; GPS fixes taken: 1, surfacings: 1")
     laptop_track = np.loadtxt(out / "smoothed.csv", delimiter=",", skiprows=1)
     day_out = tmp_path / "day"
     day_bag = str(day_run["out"] / "bag")
