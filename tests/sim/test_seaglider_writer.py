@@ -25,6 +25,7 @@ EPOCH_S = 1_279_216_800.0  # 2010-07-15 18:00:00 UTC, the report's field day
 ORIGIN = (48.2, -122.4)  # Port Susan
 METRES_PER_DEG = 111_195.0
 SPEC = GliderFileSpec(clock_offset_s=3.7, magnetic_variation_deg=16.43)
+FIX_SEEDS = 150  # dives written, 3 fixes each
 
 
 def to_lat_lon(north: float, east: float) -> tuple[float, float]:
@@ -136,6 +137,26 @@ def test_fixes_are_realistic(tmp_path: Path, dive: SimulatedDive) -> None:
         error = math.hypot(local.north_m - true.north_m, local.east_m - true.east_m)
         assert 0.8 <= fix.hdop <= 2.0
         assert error < 4.0 * fix.drms_m + 2.0  # noise, plus DDMM.mmm's 1.85 m steps
+
+
+def test_fixes_scatter_as_their_stated_accuracy(tmp_path: Path, dive: SimulatedDive) -> None:
+    """Over many seeds the fixes read back (variance DRMS²/2 per axis) are as noisy as stated:
+    the normalised squared error (NEES, χ² with 2 degrees of freedom) has mean 2, and 5 % of
+    fixes lie beyond 2.45σ. Bounds: 4 standard errors (450 fixes: NEES mean ±0.38, share
+    ±4.1 %)."""
+    nees = []
+    for seed in range(FIX_SEEDS):
+        folder = tmp_path / str(seed)
+        _write(folder, dive, seed=seed)
+        record = read_glider_files([folder], clock_offset_s=SPEC.clock_offset_s)
+        for local in fixes_north_east(record.fixes, to_north_east):
+            true = dive.trajectory.state_at(local.time_s - EPOCH_S)
+            error_m2 = (local.north_m - true.north_m) ** 2 + (local.east_m - true.east_m) ** 2
+            nees.append(error_m2 / local.variance_m2)
+    assert len(nees) == 3 * FIX_SEEDS
+    assert abs(np.mean(nees) - 2.0) < 4.0 * 2.0 / math.sqrt(len(nees))
+    beyond = np.mean(np.array(nees) > 2.45**2)
+    assert abs(beyond - 0.05) < 4.0 * math.sqrt(0.05 * 0.95 / len(nees)), beyond
 
 
 def test_files_are_deterministic_for_a_seed(tmp_path: Path, dive: SimulatedDive) -> None:
