@@ -814,6 +814,33 @@ def _batch_smoothed(
     return Track(times, x, P.reshape(len(times), *batch.P.shape[1:]), rts.observed), report
 
 
+def _smoothed(
+    history: FilterHistory,
+    ranges: Sequence[RangeMeasurement],
+    attitude: Sequence[AttitudeSample],
+    config: EstimatorConfig,
+    *,
+    position_fixes: Sequence[PositionFix],
+    dive_spans_s: Sequence[tuple[float, float]],
+) -> tuple[Track, dict[str, Any]]:
+    """The smoothed track of a filter pass (``history``) by ``smoother.method``, with its
+    observed flags, and summary.json's ``smoother`` block: the RTS track, or the batch's
+    started from it (:func:`_batch_smoothed`, from the ``position_fixes`` the pass took)."""
+    rts = rts_smooth(history)
+    observed = observed_epochs(history, config.health.unobserved_after_s, smoothed=True)
+    smoothed = Track(rts.time_s, rts.x, rts.P, observed)
+    if config.smoother.method is not SmootherMethod.BATCH:
+        return smoothed, {"method": SmootherMethod.RTS.value}
+    return _batch_smoothed(
+        ranges,
+        attitude,
+        config,
+        smoothed,
+        position_fixes=_accepted_fixes(position_fixes, history),
+        dive_spans_s=dive_spans_s,
+    )
+
+
 def estimate(
     pings: Sequence[Ping],
     attitude: Sequence[AttitudeSample],
@@ -867,23 +894,9 @@ def estimate(
         )
     span = config.health.unobserved_after_s
     filtered = _track(history, observed_epochs(history, span, smoothed=False))
-    smoothed_track = rts_smooth(history)
-    smoothed = Track(
-        smoothed_track.time_s,
-        smoothed_track.x,
-        smoothed_track.P,
-        observed_epochs(history, span, smoothed=True),
+    smoothed, smoother_report = _smoothed(
+        history, ranges, attitude, config, position_fixes=fixes_in, dive_spans_s=dive_spans_s
     )
-    smoother_report: dict[str, Any] = {"method": SmootherMethod.RTS.value}
-    if config.smoother.method is SmootherMethod.BATCH:
-        smoothed, smoother_report = _batch_smoothed(
-            ranges,
-            attitude,
-            config,
-            smoothed,
-            position_fixes=_accepted_fixes(fixes_in, history),
-            dive_spans_s=dive_spans_s,
-        )
     bias_std_m = _common_bias_std_m(config)
     fixes, inconsistent = static_fixes(
         ranges, config.cycle_s, smoothed, Gates.from_config(config), bias_shifts=bias_std_m > 0.0
@@ -1028,19 +1041,11 @@ def surfacing_check(
             results.append(_against_track(target, np.full(2, math.nan), np.full((2, 2), math.nan)))
             continue
         k = int(rows[-1])
-        smoothed = rts_smooth(history)
-        observed = observed_epochs(history, config.health.unobserved_after_s, smoothed=True)
-        held_out = Track(smoothed.time_s, smoothed.x, smoothed.P, observed)
-        if config.smoother.method is SmootherMethod.BATCH:
-            held_out, _ = _batch_smoothed(
-                batch_ranges,
-                attitude,
-                config,
-                held_out,
-                position_fixes=_accepted_fixes(kept, history),
-                dive_spans_s=dive_spans_s,
-            )
-        x, P = held_out.x[k], held_out.P[k]
+        held_out, _ = _smoothed(
+            history, batch_ranges, attitude, config, position_fixes=kept, dive_spans_s=dive_spans_s
+        )
+        x, P, observed = held_out.x[k], held_out.P[k], held_out.observed
+        assert observed is not None  # _smoothed's tracks carry their observed flags
         results.append(_against_track(target, x[:2], P[:2, :2], bool(observed[k])))
     return tuple(results)
 
