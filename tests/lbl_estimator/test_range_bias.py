@@ -51,6 +51,25 @@ def _biased_run(seed: int, config: Section5Config = TWO_HOURS) -> tuple[Section5
     return run, pings, float(np.sqrt(np.mean(np.square(biases))))
 
 
+#: 20 min started 1.5 km south, outside the beacon triangle, where one bias on every range
+#: moves a fix by more than a metre per metre.
+OUTSIDE_THE_TRIANGLE = Section5Config(
+    duration_s=1200.0, range_variance_m2=0.09, start_north_m=-1500.0
+)
+#: The noise the biased records are simulated with, given to the estimator as known.
+KNOWN_NOISE = {
+    "range_variance_m2": 0.09,
+    "range_bias_std_m": BIAS_STD_M,
+    "range_bias_time_s": BIAS_TIME_S,
+}
+
+
+def _truth_of(run: Section5Run) -> Truth:
+    """The simulated glider's north/east track of ``run``."""
+    states = run.truth
+    return Truth(run.truth_time_s, states[:, StateIndex.NORTH], states[:, StateIndex.EAST])
+
+
 @pytest.mark.slow  # an EM over a 2 h record: 30 s
 def test_the_estimated_bias_matches_the_simulated_one() -> None:
     """EM recovers the bias's spread to 25 % of what the record realised (0.77 m for the
@@ -78,16 +97,9 @@ def test_a_good_track_is_not_worse_than_fixes_moved_by_the_common_bias() -> None
     RMSE against the fixes' 0.83 m, seed 3) was called worse than the fixes (57 % of them
     beyond the 99 % quantile, median excess 12.3); with the bias in the fix's covariance 1 %
     and 0.98. The same track moved 2 m east is worse, and said so."""
-    config = Section5Config(duration_s=1200.0, range_variance_m2=0.09, start_north_m=-1500.0)
-    run, pings, _ = _biased_run(seed=3, config=config)
-    states = run.truth
-    truth = Truth(run.truth_time_s, states[:, StateIndex.NORTH], states[:, StateIndex.EAST])
-    noise = {
-        "range_variance_m2": 0.09,
-        "range_bias_std_m": BIAS_STD_M,
-        "range_bias_time_s": BIAS_TIME_S,
-    }
-    estimator = {"range_model": "slant", "range_bias": "common", "noise": noise}
+    run, pings, _ = _biased_run(seed=3, config=OUTSIDE_THE_TRIANGLE)
+    truth = _truth_of(run)
+    estimator = {"range_model": "slant", "range_bias": "common", "noise": KNOWN_NOISE}
     result = estimate(pings, run.attitude, config_from_mapping(estimator), truth)
     errors = result.summary["truth"]
     assert errors["rmse_smoother_m"] < 0.7 * errors["rmse_fixes_m"]
@@ -107,18 +119,11 @@ def test_in_plane_ranges_carry_the_common_bias_as_slant_ranges_do() -> None:
     bias follow the slant model's to 2 cm (seed 3: 5 mm, both 0.47 m RMSE), and the bias
     improves the track (0.71 m without it). The in-plane update used to leave the bias state
     out, a track identical to range_bias none's."""
-    config = Section5Config(duration_s=1200.0, range_variance_m2=0.09, start_north_m=-1500.0)
-    run, pings, realised_m = _biased_run(seed=3, config=config)
-    states = run.truth
-    truth = Truth(run.truth_time_s, states[:, StateIndex.NORTH], states[:, StateIndex.EAST])
-    noise = {
-        "range_variance_m2": 0.09,
-        "range_bias_std_m": BIAS_STD_M,
-        "range_bias_time_s": BIAS_TIME_S,
-    }
+    run, pings, realised_m = _biased_run(seed=3, config=OUTSIDE_THE_TRIANGLE)
+    truth = _truth_of(run)
 
     def run_with(model: str, bias: str) -> pipeline.EstimateResult:
-        estimator = {"range_model": model, "range_bias": bias, "noise": noise}
+        estimator = {"range_model": model, "range_bias": bias, "noise": KNOWN_NOISE}
         return estimate(pings, run.attitude, config_from_mapping(estimator), truth)
 
     in_plane, slant = run_with("in_plane", "common"), run_with("slant", "common")
