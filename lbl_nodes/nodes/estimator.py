@@ -406,6 +406,9 @@ class EstimatorNode(Node):
         self.nodes_pub.publish(PoseArray(header=header, poses=nodes))
 
     def _publish_diagnostics(self) -> None:
+        """The counts after what is due has been processed (so whichever of the two timers,
+        release and diagnostics, runs first when both fall due, the counts are the same)."""
+        self._release_due()
         rejected: Counter[str] = Counter(self.node_rejections)
         rejected.update({r.value: c for r, c in self.preprocessor.rejections.counts().items() if c})
         rejected.update(self.filter_rejections)

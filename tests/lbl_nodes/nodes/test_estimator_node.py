@@ -9,16 +9,20 @@ import numpy as np
 import pytest
 import rclpy
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from lbl_msgs.msg import GliderAttitude, RangeMeasurement
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time as RosTime
 from std_msgs.msg import Header
 
 from lbl_estimator.config import load_config
 from lbl_estimator.ekf import FilterState
 from lbl_estimator.pipeline import estimate
 from lbl_estimator.types import StateIndex
+from lbl_nodes.diagnostics import values_of
 from lbl_nodes.nodes.estimator import EstimatorNode, _load_state, _save_state, enu_pose
 from lbl_nodes.params import EstimatorNodeConfig
 from lbl_nodes.topics import TOPICS
@@ -113,6 +117,43 @@ def test_shuffled_input_gives_the_offline_track(ros: None) -> None:
     assert last.pose.position.x == pytest.approx(state.x[StateIndex.EAST])
     assert last.pose.position.y == pytest.approx(state.x[StateIndex.NORTH])
     assert list(last.covariance) == pytest.approx(list(expected.covariance))
+
+
+def test_diagnostics_count_what_is_due_whichever_timer_runs_first(ros: None) -> None:
+    """When the release and diagnostics timers fall due together, an executor may run either
+    first (rclpy's EventsExecutor takes them from a hash map): the diagnostics release what is
+    due before they count."""
+    node = EstimatorNode(EstimatorNodeConfig(latency_s=8.0))
+    node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+    clock = node.get_clock()
+    clock.set_ros_time_override(RosTime(seconds=1000))
+    feeder = rclpy.create_node("feeder")
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    range_pub = feeder.create_publisher(RangeMeasurement, TOPICS["ranges"], qos)
+    diagnostics: list[DiagnosticArray] = []
+    feeder.create_subscription(DiagnosticArray, TOPICS["diagnostics"], diagnostics.append, qos)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    executor.add_node(feeder)
+    try:
+        spin_until(executor, lambda: range_pub.get_subscription_count() > 0)
+        for node_id in (1, 2, 3):  # pings the glider did not answer, 4 s apart
+            stamp = _stamp(996.0 + 4.0 * node_id)
+            unanswered = RangeMeasurement(
+                header=stamp, node_id=node_id, valid=False, rejection_reason="no_response"
+            )
+            range_pub.publish(unanswered)
+        spin_until(executor, lambda: len(node.queue) == 3)
+        assert len(node.queue) == 3  # held for the latency
+        clock.set_ros_time_override(RosTime(seconds=1020))  # all three are due
+        node._publish_diagnostics()  # the diagnostics timer before the release timer
+        spin_until(executor, lambda: len(diagnostics) == 1)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        feeder.destroy_node()
+    assert node.queue == []
+    assert values_of(diagnostics[0].status[0])["queued"] == "0"
 
 
 @pytest.mark.parametrize(
