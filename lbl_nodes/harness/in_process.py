@@ -5,14 +5,12 @@ nodes, glider, estimator, recorder) run as real rclpy nodes in this process (DDS
 unless set otherwise), the drivers and the emulators talking over real ptys. Instead of the DDS
 step barrier an in-process master calls each participant's step handler directly, in phase
 order (:func:`lbl_nodes.harness.master.run_steps`, the stepping core ``lbl launch sim`` uses
-too), and jumps from event to event. Three executors run the nodes' callbacks. The estimator
-is on a ``SingleThreadedExecutor`` and the recorder on rclpy's C++ ``EventsExecutor`` (several
-times cheaper a callback); both are drained only after a step in which something was published
-or a simulated-time timer fell due. The estimator stays on the Python executor: the C++ one
-runs the timers of one clock in the order of a hash map, and the estimator's two timers often
-fall due together. The glider and the deck-box emulators, whose deferred pings are the glider's
-service calls, are on a second ``EventsExecutor``. The GPS emulators and the ranging nodes are
-on neither: they are only stepped. Time never waits for the wall clock; the same seed gives the
+too), and jumps from event to event. Three of rclpy's C++ ``EventsExecutor`` (several times
+cheaper a callback than the Python executors) run the nodes' callbacks: one the estimator's and
+one the recorder's, both run only after a step in which something was published or a
+simulated-time timer fell due; the third the glider's and the deck-box emulators', whose
+deferred pings are the glider's service calls. The GPS emulators and the ranging nodes are on
+none: they are only stepped. Time never waits for the wall clock; the same seed gives the
 same measurements and estimates. Once the run starts the nodes have no parameter services,
 type-description services or wall-clock timers (``ros2 param`` could not reach them anyway):
 each would lengthen every executor wait. The master counts the wall time of each component
@@ -47,7 +45,6 @@ import rclpy
 import yaml
 from rclpy.clock_type import ClockType
 from rclpy.event_handler import EventHandler
-from rclpy.executors import SingleThreadedExecutor, TimeoutException
 from rclpy.experimental import EventsExecutor
 from rclpy.time import Time
 
@@ -89,7 +86,6 @@ from sim.scenario import FieldDay
 __all__ = [
     "GraphRun",
     "InProcessMaster",
-    "drain_executor",
     "run_field_day",
     "run_graph",
 ]
@@ -109,31 +105,6 @@ def _component(participant: str) -> str:
     return re.sub(r"_\d+$", "", participant)
 
 
-def drain_executor(executor: Any, nodes: list[Any] | None = None) -> int:
-    """Run ready callbacks (of ``nodes``, default all) until a round of waits finds none;
-    returns the number run.
-
-    One ``wait_for_ready_callbacks(0)`` round yields what a single wait found and then times
-    out, so a round that ran something is followed by another one.
-    """
-
-    total = 0
-    while True:
-        ran = 0
-        while True:
-            try:
-                handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0, nodes=nodes)
-            except TimeoutException:
-                break
-            handler()
-            if handler.exception() is not None:
-                raise handler.exception()
-            ran += 1
-        if ran == 0:
-            return total
-        total += ran
-
-
 class InProcessMaster:
     """Steps participants that live in this process (see the module docstring).
 
@@ -147,15 +118,17 @@ class InProcessMaster:
     write returns; a done future queues its callbacks as tasks). So the pings run the same way
     every time; a reply another deck box's client reads is dropped at its take.
 
-    After the last phase of a step the master drains the estimator (``drained``) and the
-    recorder (``recorded``, an ``EventsExecutor``) if a participant published or a
-    simulated-time timer is due, and the last drain is ``delivery_interval_s`` (simulated) old
-    (a due timer runs that much late at most: the estimator's queue release and its and the
-    recorder's diagnostics). What the participants publish is held and sent at the drain, in the
-    order it was published: so the recorder's timer, which runs when its clock is set, runs
-    before the messages, as a wait-set executor runs a node's timers first and as the Python
-    drain did. Then the estimator is drained (until a round finds no work) and the recorder runs
-    what is queued, until the estimator finds nothing. Delivery later than publication changes
+    After the last phase of a step the master drains the estimator (``estimated``) and the
+    recorder (``recorded``) if a participant published or a simulated-time timer is due, and
+    the last drain is ``delivery_interval_s`` (simulated) old (a due timer runs that much late at
+    most: the estimator's queue release and its and the recorder's diagnostics). Setting their
+    clocks queues a task on each executor that, when run, queues the due timers. Both are run
+    first; what the participants publish is held and sent after that, in the order it was
+    published: so each node's timers run before the messages, as a wait-set executor runs a
+    node's timers first. Then the estimator runs its timers and ranges (its diagnostics release
+    what is due first, so the order of its two timers, which the executor takes from a hash map,
+    does not matter), and the recorder its timer and the messages: the participants', then the
+    estimator's outputs. Delivery later than publication changes
     nothing recorded (log time = stamp) or estimated (the estimator holds its input
     ``latency_s``, 8 s, and sorts it), as long as the interval plus the longest gap between
     steps (1 s) stays below that latency (checked by :class:`FieldDay`).
@@ -163,7 +136,7 @@ class InProcessMaster:
 
     def __init__(
         self,
-        drained: Any,
+        estimated: Any,
         recorded: Any,
         deferred: Any,
         participants: list[SimParticipant],
@@ -172,15 +145,14 @@ class InProcessMaster:
         ack_timeout_s: float = 10.0,
     ) -> None:
 
-        self.drained = drained
+        self.estimated = estimated
         self.recorded = recorded
         self.deferred = deferred
         self.participants = participants
         self.ack_timeout_s = ack_timeout_s
-        self.data_nodes = drained.get_nodes()
         # Only the drained nodes read simulated time (their timers, stamps, latencies): each
         # participant is handed its step's time, its ROS clock is never read.
-        drained_nodes = self.data_nodes + recorded.get_nodes()
+        drained_nodes = estimated.get_nodes() + recorded.get_nodes()
         self.clocks = [node.get_clock() for node in drained_nodes]
         self.sim_timers = [
             timer
@@ -228,25 +200,20 @@ class InProcessMaster:
         for clock in self.clocks:
             clock.set_ros_time_override(now)
 
-    def drain(self) -> int:
+    def drain(self) -> None:
         """Send what the participants published and run the estimator's and the recorder's
-        callbacks until the estimator finds no work (see the class docstring), their clocks at
-        the step's time (they read no other); the number of the estimator's callbacks run."""
+        callbacks (see the class docstring), their clocks at the step's time (they read no
+        other)."""
         started = time.perf_counter()
         self.drains += 1
         self.set_time(self.time_ns)
-        _settle(self.recorded)  # its timer, due now, before the messages
+        for executor in (self.recorded, self.estimated):
+            _settle(executor)  # the clock's jump: its due timers are queued, before the messages
         self.send_held()
-        ran = 0
-        while True:
-            more = drain_executor(self.drained, self.data_nodes)
-            _settle(self.recorded)
-            if more == 0:
-                break
-            ran += more
+        _settle(self.estimated)  # its due timers, then the ranges; its outputs are queued
+        _settle(self.recorded)  # its timer, the participants' messages, the estimator's outputs
         self.next_timer_ns = self._next_timer_ns()
         self.wall_s[_DRAINS] += time.perf_counter() - started
-        return ran
 
     def send_held(self) -> None:
         """Publish what the participants published since the last drain, in that order."""
@@ -279,7 +246,7 @@ class InProcessMaster:
             if time.monotonic() > deadline:
                 late = [p.name for p in self.participants if not p.ready()]
                 raise SimulationError(f"participants never ready: {', '.join(late)}")
-            _spin_once((self.drained, self.recorded, self.deferred), timeout_s=0.05)
+            _spin_once((self.estimated, self.recorded, self.deferred), timeout_s=0.05)
         self.run_phase(StepRequest(start_ns, 0, Phase.HELLO, {}))
 
     def run_phase(self, request: StepRequest) -> dict[str, Ack]:
@@ -329,7 +296,7 @@ def _settle(executor: Any, timeout_s: float = 10.0) -> None:
 
 # -- the run ------------------------------------------------------------------------------------
 class _InProcessGraph(NamedTuple):
-    drained: Any  # SingleThreadedExecutor: the estimator
+    estimated: Any  # EventsExecutor: the estimator
     recorded: Any  # EventsExecutor: the recorder
     deferred: Any  # EventsExecutor: the glider, the deck-box emulators
     nodes: dict[str, Any]
@@ -381,7 +348,7 @@ def _events_executor() -> Any:
 
 def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessGraph:
     """Every node of the day, in this process (call inside an rclpy context)."""
-    drained, recorded, deferred = SingleThreadedExecutor(), _events_executor(), _events_executor()
+    estimated, recorded, deferred = _events_executor(), _events_executor(), _events_executor()
     nodes: dict[str, Any] = {}
 
     def add(name: str, node: Any, executor: Any) -> None:
@@ -396,7 +363,7 @@ def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessG
         _write_config(out, name, configs[name])
     participants: list[SimParticipant] = []
     add("recorder", RecorderNode(configs["recorder"]), recorded)
-    add("estimator", EstimatorNode(configs["estimator"]), drained)
+    add("estimator", EstimatorNode(configs["estimator"]), estimated)
     glider = GliderNode(
         configs["glider"], current=day.tide, sound_speed=day.sound_speed(), in_process=True
     )
@@ -415,13 +382,13 @@ def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessG
         ranging = configs[f"ranging_{node_id}"]
         _write_config(out, f"ranging_{node_id}", ranging)
         stepped = _construct_while_spinning(
-            (drained, recorded, deferred),
+            (estimated, recorded, deferred),
             lambda c=ranging: SteppedRanging(c, SteppedRangingConfig(), in_process=True),
             30.0,
         )
         add(f"ranging_{node_id}", stepped.node, None)
         participants.append(stepped.participant)
-    return _InProcessGraph(drained, recorded, deferred, nodes, participants)
+    return _InProcessGraph(estimated, recorded, deferred, nodes, participants)
 
 
 class _Progress:
@@ -518,15 +485,13 @@ def _node_output(out: Path) -> Iterator[None]:
 
 def _close_graph(graph: _InProcessGraph) -> None:
     """Flush the estimator and the recorder, close the ports, destroy the nodes."""
-    nodes, drained = graph.nodes, graph.drained
-    nodes["estimator"].close(drained)
-    drain_executor(drained)  # its last outputs reach the recorder
+    nodes = graph.nodes
+    nodes["estimator"].close(graph.estimated)
+    _settle(graph.estimated)  # what reached it last (a failed run's held messages)
     nodes["recorder"].close(graph.recorded)
     for name in [n for n in nodes if n not in ("estimator", "recorder")]:
-        nodes[name].close(drained)
-    for node in drained.get_nodes():
-        drained.remove_node(node)
-    for executor in (graph.recorded, graph.deferred):
+        nodes[name].close(graph.estimated)
+    for executor in (graph.estimated, graph.recorded, graph.deferred):
         executor.shutdown()  # lets go of its nodes' entities, which destroy_node then frees
     for node in nodes.values():
         node.destroy_node()
@@ -585,7 +550,7 @@ def run_graph(
             master: InProcessMaster | None = None
             try:
                 master = InProcessMaster(
-                    graph.drained,
+                    graph.estimated,
                     graph.recorded,
                     graph.deferred,
                     graph.participants,
@@ -593,7 +558,7 @@ def run_graph(
                 )
                 master.set_time(start_ns)
                 master.hello(start_ns, timeout_s=30.0)
-                executors = (graph.drained, graph.recorded, graph.deferred)
+                executors = (graph.estimated, graph.recorded, graph.deferred)
                 with _idle_entities_set_aside([n for e in executors for n in e.get_nodes()]):
                     _settle(graph.deferred)  # no deck-box poll timer fires in the stepping
                     steps, wall_s, cpu_s = _step_through(master, graph, day, progress)
