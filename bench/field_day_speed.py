@@ -6,14 +6,15 @@ filter over 8 h, timed in the same run (issue 13; the ratio is what travels betw
 loads); ``lbl smooth`` on that day's bag in at most 5 s. Runs a 1-hour and an 8-hour default day
 (``lbl_nodes.harness.in_process``, no HTML report), prints for each the load average before it
 (the machine is shared: a loaded machine gives a slower figure), the wall time and the CPU time
-of the process (all its threads) of the stepping, the wall time of the whole run (start-up,
-stepping, closing, reading the bag and smoothing for the summary), × real time, and where the
-stepping time went by component (the master's own wall-time counters: each kind of participant,
-deferred pings, executor drains, the rest is the stepping itself); times the Euler reference
-(wall and CPU) before the days and after them and prints each day's ratio to their mean over the
-same simulated time, and
-times ``lbl smooth`` on the last bag. ``--profile H`` also runs an H-hour day under cProfile and
-prints its most expensive functions.
+of the stepping (of both processes, all their threads: the estimator and the recorder run in a
+second one), the wall time of the whole run (start-up, stepping, closing, reading the bag and
+smoothing for the summary), × real time, and where the stepping time went by component (the
+master's own wall-time counters: each kind of participant, deferred pings, drains (handing
+over to the estimator and recorder, and waiting for them), the rest is the stepping itself);
+times the Euler reference (wall and CPU) before the days and after them and prints each day's
+ratio to their mean over the same simulated time, and times ``lbl smooth`` on the last bag.
+``--profile H`` also runs an H-hour day under cProfile (the master's process) and prints its
+most expensive functions.
 
     python bench/field_day_speed.py [--hours 1 8] [--out out/bench_field_day] [--profile 2]
 """

@@ -5,23 +5,25 @@ nodes, glider, estimator, recorder) run as real rclpy nodes in this process (DDS
 unless set otherwise), the drivers and the emulators talking over real ptys. Instead of the DDS
 step barrier an in-process master calls each participant's step handler directly, in phase
 order (:func:`lbl_nodes.harness.master.run_steps`, the stepping core ``lbl launch sim`` uses
-too), and jumps from event to event. Three of rclpy's C++ ``EventsExecutor`` (several times
-cheaper a callback than the Python executors) run the nodes' callbacks: one the estimator's and
-one the recorder's, both run only after a step in which something was published or a
-simulated-time timer fell due; the third the glider's and the deck-box emulators', whose
-deferred pings are the glider's service calls. The GPS emulators and the ranging nodes are on
-none: they are only stepped. Time never waits for the wall clock; the same seed gives the
-same measurements and estimates. Once the run starts the nodes have no parameter services,
-type-description services or wall-clock timers (``ros2 param`` could not reach them anyway):
-each would lengthen every executor wait. The master counts the wall time of each component
-(``component_wall_s`` in ``summary.json``).
+too), and jumps from event to event. The estimator and the recorder, which nothing in the
+stepping waits for, run in a second process (:mod:`lbl_nodes.harness.sinks`), on another core:
+the master hands them what the participants published, after a step in which something was
+published or a simulated-time timer fell due. rclpy's C++ ``EventsExecutor`` (several times
+cheaper a callback than the Python executors) runs the glider's and the deck-box emulators'
+callbacks, whose deferred pings are the glider's service calls. The GPS emulators and the
+ranging nodes are on no executor: they are only stepped. Time never waits for the wall clock;
+the same seed gives the same measurements and estimates. Once the run starts the nodes have no
+parameter services, type-description services or wall-clock timers (``ros2 param`` could not
+reach them anyway): each would lengthen every executor wait. The master counts the wall time
+of each component (``component_wall_s`` in ``summary.json``).
 
 Outputs of :func:`run_field_day` in DIR: ``bag/split_NNNN/`` (rosbag2 MCAP, log time = header
 stamps), ``glider/`` (the glider's dive files, written at each surfacing), ``report/report.html``
 (:func:`lbl_nodes.report.html.write_report`, from the bag and ``glider/``), ``summary.json``
 (:func:`lbl_nodes.report.field_day.evaluate_day` and the run's figures), ``config/`` (every
 node's YAML and the estimator's), ``logs/nodes.log`` (what the nodes print and log),
-``logs/summary.log`` (what the report and the summary's own estimate log, e.g. the EKF's first
+``logs/sinks.log`` (what the estimator and the recorder print and log), ``logs/summary.log``
+(what the report and the summary's own estimate log, e.g. the EKF's first
 rejection of each kind; ``lbl estimate`` prints these on stderr).
 """
 
@@ -33,11 +35,10 @@ import logging
 import math
 import os
 import re
-import sys
 import threading
 import time
 from collections import defaultdict
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple, TextIO
 
@@ -45,8 +46,7 @@ import rclpy
 import yaml
 from rclpy.clock_type import ClockType
 from rclpy.event_handler import EventHandler
-from rclpy.experimental import EventsExecutor
-from rclpy.time import Time
+from rclpy.serialization import serialize_message
 
 from lbl_estimator.config import config_from_mapping as estimator_config_from_mapping
 from lbl_estimator.errors import LblError
@@ -71,9 +71,8 @@ from lbl_nodes.harness.protocol import (
     SimulationError,
     StepRequest,
 )
+from lbl_nodes.harness.sinks import SinkProcess, events_executor, settle
 from lbl_nodes.harness.stepped_ranging import SteppedRanging
-from lbl_nodes.nodes.estimator import EstimatorNode
-from lbl_nodes.nodes.recorder import RecorderNode
 from lbl_nodes.nodes.simulated.deck_box_emulator import DeckBoxEmulatorNode
 from lbl_nodes.nodes.simulated.glider import GliderNode
 from lbl_nodes.nodes.simulated.gps_emulator import GpsEmulatorNode
@@ -95,7 +94,7 @@ _PROG = "lbl field-day"
 _SPIN_TIMEOUT_S = 0.1
 #: Components of :attr:`InProcessMaster.wall_s` besides the participants (by kind).
 _DEFERRED = "deferred pings (glider service)"
-_DRAINS = "executor drains (estimator, recorder)"
+_DRAINS = "drains (handing over to the estimator and recorder)"
 _log = logging.getLogger(__name__)
 
 
@@ -118,58 +117,38 @@ class InProcessMaster:
     write returns; a done future queues its callbacks as tasks). So the pings run the same way
     every time; a reply another deck box's client reads is dropped at its take.
 
-    After the last phase of a step the master drains the estimator (``estimated``) and the
-    recorder (``recorded``) if a participant published or a simulated-time timer is due, and
-    the last drain is ``delivery_interval_s`` (simulated) old (a due timer runs that much late at
-    most: the estimator's queue release and its and the recorder's diagnostics). Setting their
-    clocks queues a task on each executor that, when run, queues the due timers. Both are run
-    first; what the participants publish is held and sent after that, in the order it was
-    published: so each node's timers run before the messages, as a wait-set executor runs a
-    node's timers first. Then the estimator runs its timers and ranges (its diagnostics release
-    what is due first, so the order of its two timers, which the executor takes from a hash map,
-    does not matter), and the recorder its timer and the messages: the participants', then the
-    estimator's outputs. Delivery later than publication changes
-    nothing recorded (log time = stamp) or estimated (the estimator holds its input
-    ``latency_s``, 8 s, and sorts it), as long as the interval plus the longest gap between
-    steps (1 s) stays below that latency (checked by :class:`FieldDay`).
+    After the last phase of a step the master drains (hands the estimator and the recorder,
+    ``sinks``, the step's time and what the participants published since the last drain, in
+    publication order; :func:`lbl_nodes.harness.sinks.drain`) if a participant published or a
+    simulated-time timer is due, and the last drain is ``delivery_interval_s`` (simulated) old
+    (a due timer runs that much late at most: the estimator's queue release and its and the
+    recorder's diagnostics). Delivery later than publication changes nothing recorded (log
+    time = stamp) or estimated (the estimator holds its input ``latency_s``, 8 s, and sorts it),
+    as long as the interval plus the longest gap between steps (1 s) stays below that latency
+    (checked by :class:`FieldDay`).
     """
 
     def __init__(
         self,
-        estimated: Any,
-        recorded: Any,
+        sinks: SinkProcess,
         deferred: Any,
         participants: list[SimParticipant],
+        start_ns: int,
         *,
         delivery_interval_s: float = 0.0,
         ack_timeout_s: float = 10.0,
     ) -> None:
 
-        self.estimated = estimated
-        self.recorded = recorded
+        self.sinks = sinks
         self.deferred = deferred
         self.participants = participants
         self.ack_timeout_s = ack_timeout_s
-        # Only the drained nodes read simulated time (their timers, stamps, latencies): each
-        # participant is handed its step's time, its ROS clock is never read.
-        drained_nodes = estimated.get_nodes() + recorded.get_nodes()
-        self.clocks = [node.get_clock() for node in drained_nodes]
-        self.sim_timers = [
-            timer
-            for node in drained_nodes
-            for timer in node.timers
-            if timer.clock.clock_type == ClockType.ROS_TIME
-        ]
-        #: What the participants published since the last drain: (publish, message); each
-        #: message is built anew for its publish and not touched after. (Serializing it here
-        #: would not do: ``serialize_message`` leaves the CDR padding bytes uninitialised.)
-        self.held: list[tuple[Callable[[Any], None], Any]] = []
+        #: What the participants published since the last drain: (publisher, message); each
+        #: message is built anew for its publish and not touched after.
+        self.held: list[tuple[Any, Any]] = []
         self.delivery_interval_ns = s_to_ns(delivery_interval_s)
         self.last_drain_ns = -math.inf
         self.time_ns = 0  # the step being run (simulated, ns since the epoch)
-        #: When a simulated-time timer falls due next (ns; -inf: now), as of the last drain: a
-        #: timer's next call moves only when it runs, and time only moves forward.
-        self.next_timer_ns = -math.inf
         self.drains = 0
         #: Wall time (s) of each component: participants by kind, deferred pings, drains.
         self.wall_s: dict[str, float] = defaultdict(float)
@@ -182,52 +161,37 @@ class InProcessMaster:
             ]
             for phase in Phase
         }
-        for participant in participants:
-            for publisher in participant.node.publishers:
-                self._watch(publisher)
+        publishers = [(p.node.get_name(), pub) for p in participants for pub in p.node.publishers]
+        for _, publisher in publishers:
+            self._watch(publisher)
+        sinks.stand_in(start_ns, publishers)
 
     def _watch(self, publisher: Any) -> None:
-        publish = publisher.publish
-
         def held(msg: Any) -> None:
-            self.held.append((publish, msg))
+            self.held.append((publisher, msg))
 
         publisher.publish = held
 
-    def set_time(self, time_ns: int) -> None:
-        """The drained nodes' clocks read ``time_ns`` (simulated time, ns since the epoch)."""
-        now = Time(nanoseconds=time_ns)
-        for clock in self.clocks:
-            clock.set_ros_time_override(now)
+    def take_held(self) -> list[tuple[Any, bytes]]:
+        """What the participants published since the last drain, serialized, in that order."""
+        held, self.held = self.held, []
+        return [(publisher, serialize_message(message)) for publisher, message in held]
 
     def drain(self) -> None:
-        """Send what the participants published and run the estimator's and the recorder's
-        callbacks (see the class docstring), their clocks at the step's time (they read no
-        other)."""
+        """Hand the estimator and the recorder the step's time and what the participants
+        published (see the class docstring)."""
         started = time.perf_counter()
         self.drains += 1
-        self.set_time(self.time_ns)
-        for executor in (self.recorded, self.estimated):
-            _settle(executor)  # the clock's jump: its due timers are queued, before the messages
-        self.send_held()
-        _settle(self.estimated)  # its due timers, then the ranges; its outputs are queued
-        _settle(self.recorded)  # its timer, the participants' messages, the estimator's outputs
-        self.next_timer_ns = self._next_timer_ns()
+        self.sinks.drain(self.time_ns, self.take_held())
         self.wall_s[_DRAINS] += time.perf_counter() - started
 
-    def send_held(self) -> None:
-        """Publish what the participants published since the last drain, in that order."""
-        held, self.held = self.held, []
-        for publish, message in held:
-            publish(message)
-
-    def _next_timer_ns(self) -> float:
-        """When the earliest simulated-time timer falls due (ns; -inf: one is cancelled, as
-        such it counts as due at every step)."""
-        untils = [timer.time_until_next_call() for timer in self.sim_timers]
-        if None in untils:
-            return -math.inf
-        return self.time_ns + min(untils, default=math.inf)
+    def _timer_due(self, time_ns: int) -> bool:
+        """Whether a simulated-time timer of the estimator or the recorder is due at
+        ``time_ns`` (waits for them to finish the last drain)."""
+        started = time.perf_counter()
+        due = time_ns >= self.sinks.next_timer_ns()
+        self.wall_s[_DRAINS] += time.perf_counter() - started
+        return due
 
     def spin_until(self, done: Any, what: str) -> None:
         """Run the deferred executor's callbacks until ``done()``; SimulationError after
@@ -240,13 +204,15 @@ class InProcessMaster:
             self.deferred.spin_once(timeout_sec=_SPIN_TIMEOUT_S)
 
     def hello(self, start_ns: int, timeout_s: float) -> None:
-        """Wait (spinning) until every participant is ready, then run the hello phase."""
+        """Wait (spinning) until every participant is ready and the estimator and the recorder
+        hear them, then run the hello phase."""
         deadline = time.monotonic() + timeout_s
         while not all(p.ready() for p in self.participants):
             if time.monotonic() > deadline:
                 late = [p.name for p in self.participants if not p.ready()]
                 raise SimulationError(f"participants never ready: {', '.join(late)}")
-            _spin_once((self.estimated, self.recorded, self.deferred), timeout_s=0.05)
+            self.deferred.spin_once(timeout_sec=0.05)
+        self.sinks.wait_ready()
         self.run_phase(StepRequest(start_ns, 0, Phase.HELLO, {}))
 
     def run_phase(self, request: StepRequest) -> dict[str, Ack]:
@@ -269,35 +235,17 @@ class InProcessMaster:
             acks[participant.name] = answer
         if (
             request.phase == Phase.DECK_BOX_READ
-            and (self.held or request.time_ns >= self.next_timer_ns)
             and request.time_ns - self.last_drain_ns >= self.delivery_interval_ns
+            and (self.held or self._timer_due(request.time_ns))
         ):
             self.last_drain_ns = request.time_ns
             self.drain()
         return acks  # type: ignore[return-value]
 
 
-def _spin_once(executors: tuple[Any, ...], timeout_s: float) -> None:
-    """Spin each of ``executors`` once, waiting up to ``timeout_s`` (wall) in all."""
-    for executor in executors:
-        executor.spin_once(timeout_sec=timeout_s / len(executors))
-
-
-def _settle(executor: Any, timeout_s: float = 10.0) -> None:
-    """Run what ``executor`` (an ``EventsExecutor``) has queued, e.g. the update after a node's
-    timers or services were destroyed, which stops their callbacks: it runs its queue in order,
-    so once a task queued last is done, so is everything queued before it. SimulationError
-    after ``timeout_s`` (wall)."""
-    marker = executor.create_task(lambda: None)
-    executor.spin_until_future_complete(marker, timeout_sec=timeout_s)
-    if not marker.done():
-        raise SimulationError(f"the executor's queue did not run within {timeout_s} s")
-
-
 # -- the run ------------------------------------------------------------------------------------
 class _InProcessGraph(NamedTuple):
-    estimated: Any  # EventsExecutor: the estimator
-    recorded: Any  # EventsExecutor: the recorder
+    sinks: SinkProcess  # the estimator and the recorder, in their process
     deferred: Any  # EventsExecutor: the glider, the deck-box emulators
     nodes: dict[str, Any]
     participants: list[SimParticipant]
@@ -326,7 +274,8 @@ def _construct_while_spinning(executors: tuple[Any, ...], factory: Any, timeout_
     while worker.is_alive():
         if time.monotonic() > deadline:
             raise SimulationError(f"a node did not start within {timeout_s} s")
-        _spin_once(executors, timeout_s=0.01)
+        for executor in executors:
+            executor.spin_once(timeout_sec=0.01 / len(executors))
     if "error" in result:
         raise result["error"]
     return result["node"]
@@ -338,17 +287,26 @@ def graph_configs(configs: DayConfigs, ptys: Mapping[str, str] | None = None) ->
     return configs.named(ptys)
 
 
-def _events_executor() -> Any:
-    """rclpy's ``EventsExecutor``. Making one turns ``faulthandler`` on for ``sys.stderr``, which
-    needs a file descriptor: under a redirect (or pytest's capture) it has none, the process's
-    original stream has."""
-    with contextlib.redirect_stderr(sys.__stderr__):
-        return EventsExecutor()
-
-
 def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessGraph:
-    """Every node of the day, in this process (call inside an rclpy context)."""
-    estimated, recorded, deferred = _events_executor(), _events_executor(), _events_executor()
+    """Every node of the day: the estimator and the recorder in their process (started first:
+    its start-up overlaps the rest's), the others in this one (call inside an rclpy context)."""
+    day_configs = node_configs(day, settings, out)
+    write_day_files(day_configs, out)
+    configs = graph_configs(day_configs)
+    for name in ("recorder", "estimator", "glider"):
+        _write_config(out, name, configs[name])
+    sinks = SinkProcess(out)
+    try:
+        return _build_participants(day, day_configs, out, sinks)
+    except BaseException:
+        sinks.close()
+        raise
+
+
+def _build_participants(
+    day: FieldDay, day_configs: DayConfigs, out: Path, sinks: SinkProcess
+) -> _InProcessGraph:
+    deferred = events_executor()
     nodes: dict[str, Any] = {}
 
     def add(name: str, node: Any, executor: Any) -> None:
@@ -356,14 +314,8 @@ def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessG
         if executor is not None:
             executor.add_node(node)
 
-    day_configs = node_configs(day, settings, out)
-    write_day_files(day_configs, out)
     configs = graph_configs(day_configs)
-    for name in ("recorder", "estimator", "glider"):
-        _write_config(out, name, configs[name])
     participants: list[SimParticipant] = []
-    add("recorder", RecorderNode(configs["recorder"]), recorded)
-    add("estimator", EstimatorNode(configs["estimator"]), estimated)
     glider = GliderNode(
         configs["glider"], current=day.tide, sound_speed=day.sound_speed(), in_process=True
     )
@@ -382,13 +334,13 @@ def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessG
         ranging = configs[f"ranging_{node_id}"]
         _write_config(out, f"ranging_{node_id}", ranging)
         stepped = _construct_while_spinning(
-            (estimated, recorded, deferred),
+            (deferred,),
             lambda c=ranging: SteppedRanging(c, SteppedRangingConfig(), in_process=True),
             30.0,
         )
         add(f"ranging_{node_id}", stepped.node, None)
         participants.append(stepped.participant)
-    return _InProcessGraph(estimated, recorded, deferred, nodes, participants)
+    return _InProcessGraph(sinks, deferred, nodes, participants)
 
 
 class _Progress:
@@ -406,8 +358,8 @@ class _Progress:
         counts = [self.graph.nodes[f"ranging_{i}"].state.counts for i in (1, 2, 3)]
         pings = sum(c.pings for c in counts)
         valid = sum(c.valid_replies for c in counts)
-        state = self.graph.nodes["estimator"].filter.state
-        where = "no fix yet" if state is None else f"N {state.x[0]:7.1f} E {state.x[1]:7.1f} m"
+        estimate = self.graph.sinks.estimate
+        where = "no fix yet" if estimate is None else f"N {estimate[0]:7.1f} E {estimate[1]:7.1f} m"
         wall_s = max(time.monotonic() - self.wall_start, 1e-9)
         return (
             f"{hms(elapsed_s)} / {hms(self.day.duration_s)}  pings {pings} (valid {valid})  "
@@ -484,24 +436,22 @@ def _node_output(out: Path) -> Iterator[None]:
 
 
 def _close_graph(graph: _InProcessGraph) -> None:
-    """Flush the estimator and the recorder, close the ports, destroy the nodes."""
-    nodes = graph.nodes
-    nodes["estimator"].close(graph.estimated)
-    _settle(graph.estimated)  # what reached it last (a failed run's held messages)
-    nodes["recorder"].close(graph.recorded)
-    for name in [n for n in nodes if n not in ("estimator", "recorder")]:
-        nodes[name].close(graph.estimated)
-    for executor in (graph.estimated, graph.recorded, graph.deferred):
-        executor.shutdown()  # lets go of its nodes' entities, which destroy_node then frees
-    for node in nodes.values():
+    """Close the ports, destroy the nodes, stop the estimator's and recorder's process if it
+    still runs."""
+    for node in graph.nodes.values():
+        node.close(graph.deferred)
+    graph.deferred.shutdown()  # lets go of its nodes' entities, which destroy_node then frees
+    for node in graph.nodes.values():
         node.destroy_node()
+    graph.sinks.close()
 
 
 def _step_through(
     master: InProcessMaster, graph: _InProcessGraph, day: FieldDay, progress: TextIO | None
 ) -> tuple[int, float, float]:
-    """Run every step of the day; the steps run, their wall time and the CPU time of this
-    process (every thread: DDS's too) meanwhile, s."""
+    """Run every step of the day, until the estimator and the recorder have taken the last
+    drain; the steps run, their wall time and the CPU time of this process (every thread: DDS's
+    too) and theirs meanwhile, s."""
     start_ns = s_to_ns(day.start_time_s)
     end_ns = start_ns + s_to_ns(day.duration_s)
     bar = _Progress(graph, day, progress) if progress is not None else None
@@ -514,7 +464,8 @@ def _step_through(
     names = [p.name for p in graph.participants]
     steps = run_steps(names, start_ns, end_ns, master.run_phase, before_step)
     master.drain()
-    wall_s, cpu_s = time.monotonic() - started, time.process_time() - started_cpu
+    sinks_cpu_s = graph.sinks.wait_drained()
+    wall_s, cpu_s = time.monotonic() - started, time.process_time() - started_cpu + sinks_cpu_s
     if bar is not None and progress is not None:
         bar.update(end_ns, force=True)
         progress.write("\n")
@@ -524,7 +475,7 @@ def _step_through(
 class GraphRun(NamedTuple):
     """What running the graph took: steps, executor drains, wall time (s) of the stepping and
     of each component (:attr:`InProcessMaster.wall_s`; the rest is the stepping itself), and
-    the CPU time of the process during the stepping (s; on a loaded machine the wall time
+    the CPU time of both processes during the stepping (s; on a loaded machine the wall time
     grows, the CPU time much less)."""
 
     steps: int
@@ -550,21 +501,23 @@ def run_graph(
             master: InProcessMaster | None = None
             try:
                 master = InProcessMaster(
-                    graph.estimated,
-                    graph.recorded,
+                    graph.sinks,
                     graph.deferred,
                     graph.participants,
+                    start_ns,
                     delivery_interval_s=settings.delivery_interval_s,
                 )
-                master.set_time(start_ns)
                 master.hello(start_ns, timeout_s=30.0)
-                executors = (graph.estimated, graph.recorded, graph.deferred)
-                with _idle_entities_set_aside([n for e in executors for n in e.get_nodes()]):
-                    _settle(graph.deferred)  # no deck-box poll timer fires in the stepping
+                with _idle_entities_set_aside(graph.deferred.get_nodes()):
+                    settle(graph.deferred)  # no deck-box poll timer fires in the stepping
                     steps, wall_s, cpu_s = _step_through(master, graph, day, progress)
-            finally:
+                graph.sinks.finish(master.take_held())
+            except BaseException:
                 if master is not None:  # what a failed run published still reaches the bag
-                    master.send_held()
+                    with contextlib.suppress(SimulationError):
+                        graph.sinks.finish(master.take_held())
+                raise
+            finally:
                 _close_graph(graph)
         return GraphRun(steps, master.drains, wall_s, dict(master.wall_s), cpu_s)
     finally:

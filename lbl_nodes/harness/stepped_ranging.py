@@ -50,9 +50,9 @@ class SteppedRanging:
             DECK_BOX: stepped.deck_box_peer or f"deck_box_emulator_{node_id}",
             GPS: stepped.gps_peer or f"gps_emulator_{node_id}",
         }
-        self.ports = SteppedPorts(
-            peers, ready_subscribers=stepped.ready_subscribers, in_process=in_process
-        )
+        # In one process the master holds the ranges until the estimator's process hears them.
+        ready_subscribers = 0 if in_process else stepped.ready_subscribers
+        self.ports = SteppedPorts(peers, ready_subscribers=ready_subscribers, in_process=in_process)
         self.node = RangingNode(config, self.ports)
         self.ports.log = self.node.get_logger().error
         self.participant = SimParticipant(

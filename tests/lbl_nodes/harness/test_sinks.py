@@ -1,0 +1,89 @@
+"""The estimator and the recorder of ``lbl field-day``'s day in their own process: the frames of
+the pipe, and what the master says when that process refuses to start or dies in the run.
+(That the day's bag is the one the graph in a single process recorded is checked on the 1 h and
+8 h days by comparing bags; test_in_process checks two runs of one seed give the same bag.)"""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+from pathlib import Path
+
+import pytest
+
+from lbl_nodes.harness.in_process import run_field_day, run_graph
+from lbl_nodes.harness.protocol import SimulationError
+from lbl_nodes.harness.sinks import _frame, _messages, _parse_messages, _read_frame
+from sim.scenario import FieldDay
+
+
+def _children_serving(out: Path) -> list[int]:
+    """Process ids of the running estimator and recorder processes of the run into ``out``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            command = (entry / "cmdline").read_bytes().split(b"\0")
+            state = (entry / "stat").read_text().split(") ")[-1].split()[0]
+        except OSError:  # the process ended meanwhile
+            continue
+        serving = b"lbl_nodes.harness.sinks" in command and str(out).encode() in command
+        if serving and state != "Z":
+            found.append(int(entry.name))
+    return found
+
+
+def test_frames_read_back_in_order() -> None:
+    held = [(0, b"\x00\x01"), (7, b""), (65535, b"x" * 70_000)]
+    stream = io.BytesIO(_frame(b"D", b"12345678" + _messages(held)) + _frame(b"F", b""))
+    kind, payload = _read_frame(stream)
+    assert kind == b"D" and payload[:8] == b"12345678"
+    assert list(_parse_messages(payload[8:])) == held
+    assert _read_frame(stream) == (b"F", b"")
+
+
+@pytest.mark.parametrize("cut", [0, 3, 5, 9])
+def test_a_pipe_ending_within_a_frame_says_so(cut: int) -> None:
+    frame = _frame(b"D", b"12345678")
+    with pytest.raises(SimulationError, match=r"ended .* bytes short"):
+        _read_frame(io.BytesIO(frame[:cut]))
+
+
+@pytest.mark.graph
+def test_a_recorder_that_cannot_start_stops_the_day_with_its_reason(tmp_path: Path) -> None:
+    out = tmp_path / "day"
+    (out / "bag" / "split_0000").mkdir(parents=True)  # a recording is there already
+    with pytest.raises(SimulationError, match=r"estimator and recorder process: .*recording"):
+        run_field_day(FieldDay(300.0), out, report=False)
+    assert _children_serving(out) == []
+
+
+class _KillsTheChild(io.StringIO):
+    """A progress stream whose first write kills the estimator and recorder process."""
+
+    def __init__(self, out: Path) -> None:
+        super().__init__()
+        self.out = out
+        self.killed: list[int] = []
+
+    def write(self, text: str) -> int:
+        if not self.killed:
+            self.killed = _children_serving(self.out)
+            for pid in self.killed:
+                os.kill(pid, signal.SIGKILL)
+        return super().write(text)
+
+
+@pytest.mark.graph
+def test_a_killed_estimator_and_recorder_process_stops_the_day_with_one_error(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "day"
+    (out / "config").mkdir(parents=True)
+    stream = _KillsTheChild(out)
+    with pytest.raises(SimulationError, match=r"process ended \(status -9; its output: .*sinks"):
+        run_graph(FieldDay(600.0), out, progress=stream)
+    assert len(stream.killed) == 1
+    assert _children_serving(out) == []
