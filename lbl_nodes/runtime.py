@@ -170,20 +170,28 @@ def enu_yaw_quaternion(heading_rad: float) -> tuple[float, float, float, float]:
 
 def enu_pose_covariance(
     x: np.ndarray, P: np.ndarray, depth_m: float | None
-) -> tuple[tuple[float, float, float], tuple[float, float, float, float], list[float]]:
+) -> tuple[tuple[float, float, float], tuple[float, float, float, float], np.ndarray]:
     """A filter state (N, E, ψ, ...) and its covariance as an ENU pose: position (x east,
     y north, z −depth or 0 when unknown), orientation quaternion (x, y, z, w) and the 6×6
-    covariance of (x, y, z, roll, pitch, yaw), row-major (roll, pitch unknown: variance 1e6)."""
+    covariance of (x, y, z, roll, pitch, yaw), row-major, shape (36,) (roll, pitch unknown:
+    variance 1e6)."""
     n, e, h = StateIndex.NORTH, StateIndex.EAST, StateIndex.HEADING
     position = (float(x[e]), float(x[n]), -depth_m if depth_m is not None else 0.0)
-    cov = np.zeros((6, 6))
-    cov[np.ix_([0, 1], [0, 1])] = P[np.ix_([e, n], [e, n])]
-    cov[0, 5] = cov[5, 0] = -P[e, h]  # d(yaw) = −d(heading)
-    cov[1, 5] = cov[5, 1] = -P[n, h]
-    cov[2, 2] = DEPTH_VARIANCE_M2 if depth_m is not None else UNKNOWN_VARIANCE
-    cov[3, 3] = cov[4, 4] = UNKNOWN_VARIANCE
-    cov[5, 5] = P[h, h]
-    return position, enu_yaw_quaternion(float(x[h])), [float(v) for v in cov.ravel()]
+    z_variance = DEPTH_VARIANCE_M2 if depth_m is not None else UNKNOWN_VARIANCE
+    unknown = UNKNOWN_VARIANCE
+    # The heading terms change sign in yaw: d(yaw) = −d(heading).
+    cov = np.array(
+        [
+            [P[e, e], P[e, n], 0.0, 0.0, 0.0, -P[e, h]],
+            [P[n, e], P[n, n], 0.0, 0.0, 0.0, -P[n, h]],
+            [0.0, 0.0, z_variance, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, unknown, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, unknown, 0.0],
+            [-P[e, h], -P[n, h], 0.0, 0.0, 0.0, P[h, h]],
+        ],
+        dtype=float,
+    )
+    return position, enu_yaw_quaternion(float(x[h])), cov.ravel()
 
 
 # -- the coordination channel -------------------------------------------------------------------

@@ -154,10 +154,16 @@ def _ground_velocity_body(state: FilterState) -> tuple[np.ndarray, np.ndarray]:
     return np.array([forward, left]), J @ P @ J.T
 
 
-def _twist_covariance(block: np.ndarray) -> list[float]:
-    cov = np.diag([UNKNOWN_VARIANCE] * 6)
+#: The covariance of a twist before its (x, y) block is set: every variance unknown.
+_UNKNOWN_TWIST_COVARIANCE = np.diag([UNKNOWN_VARIANCE] * 6)
+
+
+def _twist_covariance(block: np.ndarray) -> np.ndarray:
+    """The 6×6 covariance (row-major, shape (36,)) of a twist whose linear x, y have the 2×2
+    covariance ``block`` (the rest unknown)."""
+    cov = _UNKNOWN_TWIST_COVARIANCE.copy()
     cov[:2, :2] = block
-    return [float(v) for v in cov.ravel()]
+    return cov.ravel()
 
 
 class EstimatorNode(Node):
