@@ -52,7 +52,8 @@ def _line_fit(t: np.ndarray, values: np.ndarray) -> np.ndarray:
     ``values``) by its own steps (the Vandermonde matrix [t, 1] scaled to unit columns, lstsq,
     unscaled), without its argument checks: the same numbers at half the cost (the live
     estimator fits at every range)."""
-    lhs = np.stack((t, np.ones_like(t)), axis=1)
+    lhs = np.ones((t.size, 2))
+    lhs[:, 0] = t
     scale = np.sqrt((lhs * lhs).sum(axis=0))
     lhs /= scale
     coefficients = np.linalg.lstsq(lhs, values, t.size * _EPS)[0]
@@ -153,12 +154,14 @@ class RangeDepth:
         keep = np.ones(t.size, dtype=bool)
         for _ in range(2):
             coefficients = _line_fit(t[keep], values[keep])
-            residuals = values - (np.outer(t, coefficients[0]) + coefficients[1])
+            residuals = values - (t[:, np.newaxis] * coefficients[0] + coefficients[1])
             spread = _MAD_TO_STD * _median(np.abs(residuals[keep, 0]))
-            keep = np.abs(residuals[:, 0]) <= max(3.0 * spread, 1e-9)
+            fitted, keep = keep, np.abs(residuals[:, 0]) <= max(3.0 * spread, 1e-9)
             if keep.sum() < 3:
                 return None
-        std = np.sqrt(np.mean(residuals[keep] ** 2, axis=0))
+            if np.array_equal(keep, fitted):
+                break  # a second pass would fit the same cycles again, to the same numbers
+        std = np.sqrt((residuals[keep] ** 2).sum(axis=0) / keep.sum())  # np.mean's own steps
         return coefficients, std
 
     def depth_at(self, time_s: float) -> tuple[float, float] | None:
