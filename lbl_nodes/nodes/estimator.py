@@ -74,10 +74,7 @@ from geometry_msgs.msg import (
     Pose,
     PoseArray,
     PoseStamped,
-    PoseWithCovariance,
     PoseWithCovarianceStamped,
-    Quaternion,
-    TwistWithCovariance,
     TwistWithCovarianceStamped,
 )
 from lbl_msgs.msg import GliderAttitude, RangeMeasurement
@@ -127,14 +124,19 @@ class _Queued(NamedTuple):
     item: Ping | AttitudeSample
 
 
-def enu_pose(state: FilterState, depth_m: float | None) -> PoseWithCovariance:
-    """The filter state as an ENU pose with covariance (x east, y north, z −depth, yaw;
-    :func:`~lbl_nodes.runtime.enu_pose_covariance`)."""
+def enu_pose(
+    state: FilterState, depth_m: float | None, frame_id: str
+) -> tuple[PoseStamped, np.ndarray]:
+    """The filter state as an ENU pose stamped with its time (x east, y north, z −depth, yaw)
+    and the pose's covariance (:func:`~lbl_nodes.runtime.enu_pose_covariance`)."""
     (x, y, z), (qx, qy, qz, qw), covariance = enu_pose_covariance(state.x, state.P, depth_m)
-    return PoseWithCovariance(
-        pose=Pose(position=Point(x=x, y=y, z=z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw)),
-        covariance=covariance,
-    )
+    stamped = PoseStamped()
+    stamped.header.stamp = stamp_of(state.time_s)
+    stamped.header.frame_id = frame_id
+    position, orientation = stamped.pose.position, stamped.pose.orientation
+    position.x, position.y, position.z = x, y, z
+    orientation.x, orientation.y, orientation.z, orientation.w = qx, qy, qz, qw
+    return stamped, covariance
 
 
 def _ground_velocity_body(state: FilterState) -> tuple[np.ndarray, np.ndarray]:
@@ -198,6 +200,12 @@ class EstimatorNode(Node):
         self.inputs_received = 0  # ranges and attitude records taken from DDS
         self.last_pose: PoseStamped | None = None
         self.track: deque[PoseStamped] = deque(maxlen=config.track_length)
+        # The messages of each update, built once: rclpy serialises a message as it publishes
+        # it, so _publish_state sets their fields; the header and the pose in them are new at
+        # each update (the track keeps them).
+        self.pose_msg = PoseWithCovarianceStamped()
+        self.odom_msg = Odometry(child_frame_id=config.child_frame_id, pose=self.pose_msg.pose)
+        self.current_msg = TwistWithCovarianceStamped()
         self.node_positions: dict[int, tuple[float, float, float]] = {}  # id -> n, e, depth m
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(RangeMeasurement, TOPICS["ranges"], self._on_range, qos)
@@ -373,30 +381,29 @@ class EstimatorNode(Node):
         if depth is None:
             estimate = self.range_depth.depth_at(state.time_s)
             depth = None if estimate is None else estimate[0]
-        header = Header(stamp=stamp_of(state.time_s), frame_id=self.config.frame_id)
-        pose = enu_pose(state, depth)
-        self.pose_pub.publish(PoseWithCovarianceStamped(header=header, pose=pose))
+        stamped, covariance = enu_pose(state, depth, self.config.frame_id)
+        pose_msg, odom, current = self.pose_msg, self.odom_msg, self.current_msg
+        pose_msg.header = odom.header = current.header = stamped.header
+        pose_msg.pose.pose = stamped.pose  # odom.pose is pose_msg.pose
+        pose_msg.pose.covariance = covariance
+        self.pose_pub.publish(pose_msg)
         self.poses_published += 1
-        self.last_pose = PoseStamped(header=header, pose=pose.pose)
+        self.last_pose = stamped
         if self.poses_published % self.config.track_every == 0:
             self._publish_track()
         velocity, velocity_cov = _ground_velocity_body(state)
-        twist = TwistWithCovariance(covariance=_twist_covariance(velocity_cov))
-        twist.twist.linear.x, twist.twist.linear.y = float(velocity[0]), float(velocity[1])
-        self.odom_pub.publish(
-            Odometry(
-                header=header, child_frame_id=self.config.child_frame_id, pose=pose, twist=twist
-            )
-        )
+        odom.twist.twist.linear.x = float(velocity[0])
+        odom.twist.twist.linear.y = float(velocity[1])
+        odom.twist.covariance = _twist_covariance(velocity_cov)
+        self.odom_pub.publish(odom)
         cn, ce = StateIndex.CURRENT_NORTH, StateIndex.CURRENT_EAST
-        current = TwistWithCovariance()
-        current.twist.linear.x = float(state.x[ce])
-        current.twist.linear.y = float(state.x[cn])
+        current.twist.twist.linear.x = float(state.x[ce])
+        current.twist.twist.linear.y = float(state.x[cn])
         P = state.P
-        current.covariance = _twist_covariance(
+        current.twist.covariance = _twist_covariance(
             np.array([[P[ce, ce], P[ce, cn]], [P[cn, ce], P[cn, cn]]])
         )
-        self.current_pub.publish(TwistWithCovarianceStamped(header=header, twist=current))
+        self.current_pub.publish(current)
 
     def _publish_track(self) -> None:
         """Add the last pose to the track (once) and publish the track and the node positions."""

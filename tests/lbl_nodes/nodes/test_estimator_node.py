@@ -108,11 +108,11 @@ def test_shuffled_input_gives_the_offline_track(ros: None) -> None:
     assert len(poses) == node.poses_published
     last = poses[-1].pose
     depth_m = run.config.glider_depth_m  # constant in this scenario
-    expected = enu_pose(state, depth_m)
+    _, expected_covariance = enu_pose(state, depth_m, "map")
     assert last.pose.position.z == pytest.approx(-depth_m)
     assert last.pose.position.x == pytest.approx(state.x[StateIndex.EAST])
     assert last.pose.position.y == pytest.approx(state.x[StateIndex.NORTH])
-    assert list(last.covariance) == pytest.approx(list(expected.covariance))
+    assert list(last.covariance) == pytest.approx(list(expected_covariance))
 
 
 @pytest.mark.parametrize(
