@@ -57,11 +57,19 @@ class CountingPort:
         self.peer = peer
         self.bytes_read = 0
         self.bytes_written = 0
+        #: In one process, the peer's byte total announced for the step being acted on (set by
+        #: :class:`SteppedPorts`); None where more can arrive at any time.
+        self.announced: int | None = None
+
+    @property
+    def all_read(self) -> bool:
+        """Every byte announced has been read: nothing more waits (see :class:`SteppedPorts`)."""
+        return self.announced is not None and self.bytes_read >= self.announced
 
     @property
     def in_waiting(self) -> int:
-        """Bytes waiting in the receive buffer."""
-        return int(self._port.in_waiting)
+        """Bytes waiting in the receive buffer (0 without a system call once all are read)."""
+        return 0 if self.all_read else int(self._port.in_waiting)
 
     @property
     def timeout(self) -> float | None:
@@ -156,8 +164,12 @@ class SteppedPorts:
     byte totals the step master sent; :meth:`await_peer` waits for them, :meth:`settled` says
     when nothing more can come (in one process, where every announced byte is readable once
     written; across processes the drivers' short read timeout stays, without it lines were
-    taken a step late). A port opened again for a device (a deck box back) counts on from the
-    last one, and what waits on it is taken as read up to the peer's announced total.
+    taken a step late). In one process a port whose announced bytes have all been read holds
+    nothing, so its ``in_waiting`` is 0 without asking the kernel: the peers write only in
+    their own phases, never while a ranging node acts, and count every byte they write (a
+    partial write too). A port opened again for a device (a deck box back) counts on from the
+    last one, and what waited on it (discarded at the opening) is taken as read up to the
+    peer's announced total.
     ``log``: where a shortfall is reported (the node's logger once it exists).
     """
 
@@ -180,12 +192,17 @@ class SteppedPorts:
         if previous is not None:  # what waits is from before the outage (see SteppedRanging)
             port.bytes_written = previous.bytes_written
             port.bytes_read = self.announced.get(port.peer, 0)
+            if self.in_process:
+                port.announced = port.bytes_read
         self.ports[device] = port
         return port
 
     def announce(self, bytes_written: Mapping[str, int]) -> None:
         """The participants' byte totals of the step being acted on."""
         self.announced = bytes_written
+        if self.in_process:
+            for port in self.ports.values():
+                port.announced = bytes_written.get(port.peer, 0)
 
     def await_peer(self, port: NodePort) -> None:
         """Wait until the peer's announced bytes have arrived on ``port``; if they do not (the
@@ -199,7 +216,7 @@ class SteppedPorts:
     def settled(self, port: NodePort) -> bool:
         """In one process: the peer's announced bytes have all been read."""
         assert isinstance(port, CountingPort), "a port this strategy opened"
-        return self.in_process and port.bytes_read >= self.announced.get(port.peer, 0)
+        return port.all_read
 
     def bytes_written(self) -> int:
         """Total bytes the node wrote to its deck box (it writes nothing to its GPS)."""
