@@ -107,6 +107,10 @@ class PingResult:
         return self.rtt_s is not None
 
 
+#: A listening period without a response or a failure (immutable, so one serves every time).
+_NO_REPLY = PingResult(None)
+
+
 class DeckBoxDriver(ClosedOnExit):
     """Configure the deck box, send interrogations, collect detections."""
 
@@ -216,7 +220,7 @@ class DeckBoxDriver(ClosedOnExit):
                 self._record_failure(parsed, failures)
                 continue
             return PingResult(parsed.rtt_s, parsed.frequency_khz, parsed.raw, tuple(failures))
-        return PingResult(None, failures=tuple(failures))
+        return PingResult(None, failures=tuple(failures)) if failures else _NO_REPLY
 
     # -- port plumbing ------------------------------------------------------------------------
     def _record_failure(
