@@ -94,10 +94,12 @@ class GpsEmulator:
         used = [*_SATELLITES[:num_satellites], *[""] * (len(_SATELLITES) - num_satellites)]
         vdop = 1.4 * hdop
         pdop = math.hypot(hdop, vdop)
-        # The GSA sentence of a fix does not change from second to second: formatted once.
+        # The GSA sentence of a fix and GGA's fields after the position do not change from
+        # second to second: formatted once.
         self._gsa_fix = nmea_sentence(
             f"GPGSA,A,3,{','.join(used)},{pdop:.1f},{hdop:.1f},{vdop:.1f}"
         )
+        self._gga_fix_tail = f"1,{num_satellites:02d},{hdop:.1f},{altitude_m:.1f},M,-18.6,M,,"
         self.bursts_written = 0
         #: (t, latitude, longitude) of the latest burst with a fix
         self._last_position: tuple[float, float, float] | None = None
@@ -109,8 +111,8 @@ class GpsEmulator:
         if t != math.floor(t):
             raise ValueError(f"GPS bursts are sent on whole seconds, got t={t}")
         utc = time.gmtime(t)
-        hhmmss = f"{utc.tm_hour:02d}{utc.tm_min:02d}{utc.tm_sec:02d}"
-        ddmmyy = f"{utc.tm_mday:02d}{utc.tm_mon:02d}{utc.tm_year % 100:02d}"
+        hhmmss = time.strftime("%H%M%S", utc)
+        ddmmyy = time.strftime("%d%m%y", utc)
         lost = self.fix_lost is not None and self.fix_lost(t)
         if lost:
             rmc = f"GPRMC,{hhmmss},V,,,,,,,{ddmmyy},,,N"
@@ -125,10 +127,7 @@ class GpsEmulator:
                 f"GPRMC,{hhmmss},A,{position},{speed_knots:05.1f},{course_deg:05.1f},{ddmmyy},"
                 "015.6,E,A"
             )
-            gga = (
-                f"GPGGA,{hhmmss},{position},1,{self.num_satellites:02d},{self.hdop:.1f},"
-                f"{self.altitude_m:.1f},M,-18.6,M,,"
-            )
+            gga = f"GPGGA,{hhmmss},{position},{self._gga_fix_tail}"
             gsa = self._gsa_fix
         pgrmt = _PGRMT if int(t) % 60 == 0 else b""
         return nmea_sentence(rmc) + nmea_sentence(gga) + gsa + pgrmt
