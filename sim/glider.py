@@ -13,6 +13,7 @@ Units: s, m, m/s, rad; depth positive down; heading from north, clockwise.
 
 from __future__ import annotations
 
+import bisect
 import enum
 import functools
 import itertools
@@ -326,6 +327,11 @@ class GliderTrajectory:
         )
 
     @functools.cached_property
+    def _grid_s(self) -> list[float]:
+        """``time_s`` as a list (for state_at's grid search)."""
+        return self.time_s.tolist()  # type: ignore[no-any-return]
+
+    @functools.cached_property
     def _interpolated_columns(self) -> np.ndarray:
         """The columns state_at interpolates, side by side (grid points x 9)."""
         return np.column_stack(
@@ -349,7 +355,8 @@ class GliderTrajectory:
                 f"t = {t_s} s outside the trajectory [{self.time_s[0]}, {self.time_s[-1]}] s"
             )
         grid = self.time_s
-        index = min(max(int(np.searchsorted(grid, t_s, side="right")) - 1, 0), grid.size - 2)
+        # The grid search on a list of floats: bisect's index is searchsorted's, found cheaper.
+        index = min(max(bisect.bisect_right(self._grid_s, t_s) - 1, 0), grid.size - 2)
         # np.interp's formula on all columns at once (one grid search instead of nine).
         table = self._interpolated_columns
         slope = (table[index + 1] - table[index]) / (grid[index + 1] - grid[index])
