@@ -57,19 +57,16 @@ class CountingPort:
         self.peer = peer
         self.bytes_read = 0
         self.bytes_written = 0
-        #: In one process, the peer's byte total announced for the step being acted on (set by
-        #: :class:`SteppedPorts`); None where more can arrive at any time.
-        self.announced: int | None = None
-
-    @property
-    def all_read(self) -> bool:
-        """Every byte announced has been read: nothing more waits (see :class:`SteppedPorts`)."""
-        return self.announced is not None and self.bytes_read >= self.announced
+        #: In one process, once :class:`SteppedPorts` has seen them arrive: the bytes the peer
+        #: wrote to this port, all of them counted and announced. None: the kernel is asked.
+        self.arrived: int | None = None
 
     @property
     def in_waiting(self) -> int:
-        """Bytes waiting in the receive buffer (0 without a system call once all are read)."""
-        return 0 if self.all_read else int(self._port.in_waiting)
+        """Bytes waiting in the receive buffer (known without a system call once arrived)."""
+        if self.arrived is not None:
+            return self.arrived - self.bytes_read
+        return int(self._port.in_waiting)
 
     @property
     def timeout(self) -> float | None:
@@ -164,12 +161,12 @@ class SteppedPorts:
     byte totals the step master sent; :meth:`await_peer` waits for them, :meth:`settled` says
     when nothing more can come (in one process, where every announced byte is readable once
     written; across processes the drivers' short read timeout stays, without it lines were
-    taken a step late). In one process a port whose announced bytes have all been read holds
-    nothing, so its ``in_waiting`` is 0 without asking the kernel: the peers write only in
-    their own phases, never while a ranging node acts, and count every byte they write (a
-    partial write too). A port opened again for a device (a deck box back) counts on from the
-    last one, and what waited on it (discarded at the opening) is taken as read up to the
-    peer's announced total.
+    taken a step late). In one process, once the announced bytes have arrived, a port holds
+    exactly those not yet read, so its ``in_waiting`` is known without asking the kernel: the
+    peers write only in their own phases, never while a ranging node acts, and count every
+    byte they write (a partial write too). A port opened again for a device (a deck box back)
+    counts on from the last one, and what waits on it is taken as read up to the peer's
+    announced total.
     ``log``: where a shortfall is reported (the node's logger once it exists).
     """
 
@@ -192,31 +189,29 @@ class SteppedPorts:
         if previous is not None:  # what waits is from before the outage (see SteppedRanging)
             port.bytes_written = previous.bytes_written
             port.bytes_read = self.announced.get(port.peer, 0)
-            if self.in_process:
-                port.announced = port.bytes_read
         self.ports[device] = port
         return port
 
     def announce(self, bytes_written: Mapping[str, int]) -> None:
         """The participants' byte totals of the step being acted on."""
         self.announced = bytes_written
-        if self.in_process:
-            for port in self.ports.values():
-                port.announced = bytes_written.get(port.peer, 0)
 
     def await_peer(self, port: NodePort) -> None:
         """Wait until the peer's announced bytes have arrived on ``port``; if they do not (the
         counts out of step, e.g. bytes dropped), say so and take the count over."""
         assert isinstance(port, CountingPort), "a port this strategy opened"
         target = self.announced.get(port.peer, 0)
+        port.arrived = None  # the kernel is asked until they are seen to have arrived
         if not wait_until_received(port.fileno(), port.bytes_read, target, _BYTES_TIMEOUT_S):
             self.log(f"{port.peer}: {target} bytes announced, not received")
             port.bytes_read = target - port.in_waiting
+        elif self.in_process:
+            port.arrived = target
 
     def settled(self, port: NodePort) -> bool:
         """In one process: the peer's announced bytes have all been read."""
         assert isinstance(port, CountingPort), "a port this strategy opened"
-        return port.all_read
+        return self.in_process and port.bytes_read >= self.announced.get(port.peer, 0)
 
     def bytes_written(self) -> int:
         """Total bytes the node wrote to its deck box (it writes nothing to its GPS)."""
