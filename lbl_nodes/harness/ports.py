@@ -57,10 +57,15 @@ class CountingPort:
         self.peer = peer
         self.bytes_read = 0
         self.bytes_written = 0
+        #: In one process, once :class:`SteppedPorts` has seen them arrive: the bytes the peer
+        #: wrote to this port, all of them counted and announced. None: the kernel is asked.
+        self.arrived: int | None = None
 
     @property
     def in_waiting(self) -> int:
-        """Bytes waiting in the receive buffer."""
+        """Bytes waiting in the receive buffer (known without a system call once arrived)."""
+        if self.arrived is not None:
+            return self.arrived - self.bytes_read
         return int(self._port.in_waiting)
 
     @property
@@ -156,8 +161,12 @@ class SteppedPorts:
     byte totals the step master sent; :meth:`await_peer` waits for them, :meth:`settled` says
     when nothing more can come (in one process, where every announced byte is readable once
     written; across processes the drivers' short read timeout stays, without it lines were
-    taken a step late). A port opened again for a device (a deck box back) counts on from the
-    last one, and what waits on it is taken as read up to the peer's announced total.
+    taken a step late). In one process, once the announced bytes have arrived, a port holds
+    exactly those not yet read, so its ``in_waiting`` is known without asking the kernel: the
+    peers write only in their own phases, never while a ranging node acts, and count every
+    byte they write (a partial write too). A port opened again for a device (a deck box back)
+    counts on from the last one, and what waits on it is taken as read up to the peer's
+    announced total.
     ``log``: where a shortfall is reported (the node's logger once it exists).
     """
 
@@ -192,9 +201,12 @@ class SteppedPorts:
         counts out of step, e.g. bytes dropped), say so and take the count over."""
         assert isinstance(port, CountingPort), "a port this strategy opened"
         target = self.announced.get(port.peer, 0)
+        port.arrived = None  # the kernel is asked until they are seen to have arrived
         if not wait_until_received(port.fileno(), port.bytes_read, target, _BYTES_TIMEOUT_S):
             self.log(f"{port.peer}: {target} bytes announced, not received")
             port.bytes_read = target - port.in_waiting
+        elif self.in_process:
+            port.arrived = target
 
     def settled(self, port: NodePort) -> bool:
         """In one process: the peer's announced bytes have all been read."""
