@@ -47,6 +47,7 @@ import yaml
 from rclpy.clock_type import ClockType
 from rclpy.event_handler import EventHandler
 from rclpy.serialization import serialize_message
+from rclpy.signals import SignalHandlerOptions
 
 from lbl_estimator.config import config_from_mapping as estimator_config_from_mapping
 from lbl_estimator.errors import LblError
@@ -493,7 +494,12 @@ def run_graph(
 ) -> GraphRun:
     """Run the day's node graph in this process; the bag lands in ``out/bag``."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
-    rclpy.init(args=[_PROG, "--ros-args", "-p", "use_sim_time:=true"])
+    # No rclpy signal handler: it would end the context at a Ctrl-C, and the nodes could not
+    # close (the bag's last messages, the ports); Python's KeyboardInterrupt lets them.
+    rclpy.init(
+        args=[_PROG, "--ros-args", "-p", "use_sim_time:=true"],
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
     start_ns = s_to_ns(day.start_time_s)
     try:
         with _node_output(out):

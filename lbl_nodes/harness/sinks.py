@@ -32,7 +32,10 @@ frame  payload, and the answer
 =====  ==========================================================================================
 
 A node that cannot start (e.g. the recorder's folder holds a recording) is answered
-``{"error": "..."}`` and the child exits with status 1.
+``{"error": "..."}`` and the child exits with status 1. The child ignores SIGINT (a Ctrl-C
+reaches the whole process group; the master then finishes it); if the master's pipe ends (the
+master killed), it closes the estimator and the recorder, so the bag is closed, and exits with
+status 1.
 
 ``python -m lbl_nodes.harness.sinks OUT`` is the child (``OUT/config/estimator.yaml`` and
 ``recorder.yaml`` configure its nodes).
@@ -46,6 +49,7 @@ import importlib
 import json
 import math
 import os
+import signal
 import struct
 import subprocess
 import sys
@@ -59,6 +63,7 @@ from rclpy.clock_type import ClockType
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 
 from lbl_estimator.errors import LblError, one_line
@@ -157,10 +162,14 @@ def _messages(held: list[tuple[int, bytes]]) -> bytes:
     return b"".join(_MESSAGE.pack(index, len(data)) + data for index, data in held)
 
 
+class _PipeEndedError(SimulationError):
+    """The master's pipe ended (the master is gone, or it ended within a frame)."""
+
+
 def _read_exactly(stream: BinaryIO, size: int) -> bytes:
     data = stream.read(size)
     if len(data) != size:
-        raise SimulationError(f"the master's pipe ended {size - len(data)} bytes short")
+        raise _PipeEndedError(f"the master's pipe ended {size - len(data)} bytes short")
     return data
 
 
@@ -443,7 +452,11 @@ def _serve(out: Path, frames: BinaryIO, answer: Callable[..., None]) -> int:
         ready_cpu_s = time.process_time()
         drains = 0
         while True:
-            kind, payload = _read_frame(frames)
+            try:
+                kind, payload = _read_frame(frames)
+            except _PipeEndedError:
+                sinks.close()  # the master is gone: what was recorded stays, the bag is closed
+                raise
             if kind == b"D":
                 (time_ns,) = _TIME.unpack_from(payload)
                 messages = payload[_TIME.size :]
@@ -465,22 +478,30 @@ def _serve(out: Path, frames: BinaryIO, answer: Callable[..., None]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m lbl_nodes.harness.sinks OUT`` (started by :class:`SinkProcess`)."""
+    # A Ctrl-C reaches the whole process group: the master then finishes this process, which
+    # closes the bag, as it would stop its own nodes.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     args = sys.argv[1:] if argv is None else argv
-    fd = int(os.environ[SINKS_FD_ENV])
-    with os.fdopen(fd, "w", encoding="utf-8") as answers:
+    answers = os.fdopen(int(os.environ[SINKS_FD_ENV]), "w", encoding="utf-8")
 
-        def answer(**items: Any) -> None:
+    def answer(**items: Any) -> None:
+        with contextlib.suppress(BrokenPipeError):  # the master is gone: no one to tell
             answers.write(json.dumps(items) + "\n")
             answers.flush()
 
-        rclpy.init(args=["lbl field-day", "--ros-args", "-p", "use_sim_time:=true"])
-        try:
-            return _serve(Path(args[0]), sys.stdin.buffer, answer)
-        except LblError as err:
-            answer(error=one_line(str(err)))
-            return 1
-        finally:
-            rclpy.try_shutdown()
+    rclpy.init(
+        args=["lbl field-day", "--ros-args", "-p", "use_sim_time:=true"],
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
+    try:
+        return _serve(Path(args[0]), sys.stdin.buffer, answer)
+    except LblError as err:
+        answer(error=one_line(str(err)))
+        return 1
+    finally:
+        rclpy.try_shutdown()
+        with contextlib.suppress(BrokenPipeError):
+            answers.close()
 
 
 if __name__ == "__main__":

@@ -8,9 +8,13 @@ from __future__ import annotations
 import io
 import os
 import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 
 from lbl_nodes.harness.in_process import run_field_day, run_graph
 from lbl_nodes.harness.protocol import SimulationError
@@ -87,3 +91,60 @@ def test_a_killed_estimator_and_recorder_process_stops_the_day_with_one_error(
         run_graph(FieldDay(600.0), out, progress=stream)
     assert len(stream.killed) == 1
     assert _children_serving(out) == []
+
+
+def _start_day(out: Path) -> subprocess.Popen[bytes]:
+    """``lbl field-day`` of an 8 h day into ``out`` in a process group of its own, once its
+    estimator and recorder process has recorded for a few seconds."""
+    command = [sys.executable, "-m", "lbl_nodes.cli", "field-day", "--hours", "8", "--out"]
+    day = subprocess.Popen(
+        [*command, str(out)],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 60.0
+    while not (_children_serving(out) and list(out.glob("bag/split_*/*.mcap"))):
+        assert day.poll() is None and time.monotonic() < deadline, "the day never started"
+        time.sleep(0.2)
+    time.sleep(3.0)
+    return day
+
+
+def _closed_bag_messages(out: Path) -> int:
+    """Messages in the day's bag, every split closed (its MCAP summary written)."""
+    count = 0
+    for path in out.glob("bag/split_*/*.mcap"):
+        with path.open("rb") as stream:
+            reader = make_reader(stream)
+            summary = reader.get_summary()
+            assert summary is not None and summary.statistics is not None, f"{path} not closed"
+            count += summary.statistics.message_count
+    return count
+
+
+@pytest.mark.graph
+def test_ctrl_c_closes_the_bag_in_both_processes(tmp_path: Path) -> None:
+    out = tmp_path / "day"
+    day = _start_day(out)
+    os.killpg(day.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
+    _, stderr = day.communicate(timeout=60.0)
+    assert day.returncode == 130
+    assert b"interrupted; the bag" in stderr and b"Traceback" not in stderr
+    assert _closed_bag_messages(out) > 100
+    assert _children_serving(out) == []
+
+
+@pytest.mark.graph
+def test_the_estimator_and_recorder_close_the_bag_when_the_master_is_killed(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "day"
+    day = _start_day(out)
+    day.kill()  # the master only
+    day.communicate(timeout=30.0)
+    deadline = time.monotonic() + 30.0
+    while _children_serving(out):
+        assert time.monotonic() < deadline, "the estimator and recorder process never ended"
+        time.sleep(0.1)
+    assert _closed_bag_messages(out) > 100
