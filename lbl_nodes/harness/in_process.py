@@ -1,21 +1,22 @@
-"""Room: harness. ``lbl field-day``'s run: the whole node graph of a day in one process.
+"""Room: harness. ``lbl field-day``'s run: the node graph of a day stepped in one process.
 
 The same node classes as ``lbl launch sim`` (3 GPS emulators, 3 deck-box emulators, 3 ranging
-nodes, glider, estimator, recorder) run as real rclpy nodes in this process (DDS discovery OFF
-unless set otherwise), the drivers and the emulators talking over real ptys. Instead of the DDS
-step barrier an in-process master calls each participant's step handler directly, in phase
-order (:func:`lbl_nodes.harness.master.run_steps`, the stepping core ``lbl launch sim`` uses
-too), and jumps from event to event. The estimator and the recorder, which nothing in the
-stepping waits for, run in a second process (:mod:`lbl_nodes.harness.sinks`), on another core:
-the master hands them what the participants published, after a step in which something was
+nodes, glider, estimator, recorder) run as real rclpy nodes, all but the estimator and the
+recorder in this process (DDS discovery OFF unless set otherwise), the drivers and the
+emulators talking over real ptys. Instead of the DDS step barrier an in-process master calls
+each participant's step handler directly, in phase order
+(:func:`lbl_nodes.harness.master.run_steps`, the stepping core ``lbl launch sim`` uses too),
+and jumps from event to event. The estimator and the recorder, which nothing in the stepping
+waits for, run in a second process (:mod:`lbl_nodes.harness.sinks`), on another core: the
+master hands them what the participants published, after a step in which something was
 published or a simulated-time timer fell due. rclpy's C++ ``EventsExecutor`` (several times
 cheaper a callback than the Python executors) runs the glider's and the deck-box emulators'
 callbacks, whose deferred pings are the glider's service calls. The GPS emulators and the
 ranging nodes are on no executor: they are only stepped. Time never waits for the wall clock;
 the same seed gives the same measurements and estimates. Once the run starts the nodes have no
 parameter services, type-description services or wall-clock timers (``ros2 param`` could not
-reach them anyway): each would lengthen every executor wait. The master counts the wall time
-of each component (``component_wall_s`` in ``summary.json``).
+reach them anyway): each would lengthen every executor wait. The master counts the wall time of
+each component (``component_wall_s`` in ``summary.json``).
 
 Outputs of :func:`run_field_day` in DIR: ``bag/split_NNNN/`` (rosbag2 MCAP, log time = header
 stamps), ``glider/`` (the glider's dive files, written at each surfacing), ``report/report.html``
@@ -258,9 +259,9 @@ def _write_config(out: Path, name: str, config: Any) -> None:
     path.write_text(yaml.safe_dump(mapping, sort_keys=False), encoding="utf-8")
 
 
-def _construct_while_spinning(executors: tuple[Any, ...], factory: Any, timeout_s: float) -> Any:
-    """Build a node in a helper thread while this thread spins ``executors`` (its driver's
-    start-up talks to an emulator that answers from one)."""
+def _construct_while_spinning(executor: Any, factory: Any, timeout_s: float) -> Any:
+    """Build a node in a helper thread while this thread spins ``executor`` (its driver's
+    start-up talks to an emulator that answers from it)."""
     result: dict[str, Any] = {}
 
     def build() -> None:
@@ -275,8 +276,7 @@ def _construct_while_spinning(executors: tuple[Any, ...], factory: Any, timeout_
     while worker.is_alive():
         if time.monotonic() > deadline:
             raise SimulationError(f"a node did not start within {timeout_s} s")
-        for executor in executors:
-            executor.spin_once(timeout_sec=0.01 / len(executors))
+        executor.spin_once(timeout_sec=0.01)
     if "error" in result:
         raise result["error"]
     return result["node"]
@@ -307,6 +307,7 @@ def _build_graph(day: FieldDay, settings: RunSettings, out: Path) -> _InProcessG
 def _build_participants(
     day: FieldDay, day_configs: DayConfigs, out: Path, sinks: SinkProcess
 ) -> _InProcessGraph:
+    """The stepped nodes of the day, in this process, and the graph with ``sinks``."""
     deferred = events_executor()
     nodes: dict[str, Any] = {}
 
@@ -335,7 +336,7 @@ def _build_participants(
         ranging = configs[f"ranging_{node_id}"]
         _write_config(out, f"ranging_{node_id}", ranging)
         stepped = _construct_while_spinning(
-            (deferred,),
+            deferred,
             lambda c=ranging: SteppedRanging(c, SteppedRangingConfig(), in_process=True),
             30.0,
         )
