@@ -22,7 +22,7 @@ frame  payload, and the answer
 ``P``  the day's start (ns) and the publishers to stand in for, a JSON object ``{"start_ns": T,
        "publishers": [[node, topic, type, depth, reliability, durability], ...]}``;
        ``{"ready": true}`` once the estimator and the recorder hear them all, their clocks at
-       the start and the timers then due run
+       the start and their timers restarted there
 ``D``  a drain: the time (ns, 8 bytes), then per message its publisher's index (2 bytes), its
        length (4 bytes) and its CDR bytes; ``{"done": N, "next_timer_ns": T, "estimate": [north,
        east] or null, "cpu_s": C}`` (N counts the drains, T is when a timer falls due next, C
@@ -83,8 +83,6 @@ MAX_DRAINS_AHEAD = 4
 #: The child's DDS finds no other process: everything it takes comes through the pipe (and so
 #: another day on the same domain can never reach its bag or its counts).
 _NO_DISCOVERY = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF"}
-#: Rounds of the start-up's queues until no timer is due at the start.
-_START_ROUNDS = 10
 _FRAME = struct.Struct(">cI")
 _TIME = struct.Struct(">q")
 _MESSAGE = struct.Struct(">HI")
@@ -385,10 +383,11 @@ class _Sinks:
             self.publishers.append((node.create_publisher(cls, topic, qos), cls))
 
     def start(self, start_ns: int) -> None:
-        """Wait until the graph is heard, set the clocks to the day's start (ns) and run the
-        timers due then, each as often as rcl lets it (one that missed a period is due again at
-        once), as the master did while it waited for its participants; the same way every time
-        (matching needs no spinning, so nothing runs before the clocks are set)."""
+        """Wait until the graph is heard (matching needs no spinning, so nothing runs before),
+        set the clocks to the day's start (ns) and restart the timers there: each first falls
+        due one period after the start. (Made at clock 0, they would be overdue by decades, and
+        rcl's catch-up lets such a timer fall due again at once: whether one fired once or twice
+        at the start then depended on the order the executor takes timers from a hash map.)"""
         deadline = time.monotonic() + 30.0
         while not self.heard():
             if time.monotonic() > deadline:
@@ -396,12 +395,12 @@ class _Sinks:
             time.sleep(0.01)
         executors = (self.recorded, self.estimated)
         set_clocks(executors, start_ns)
-        for _ in range(_START_ROUNDS):
-            for executor in executors:
-                settle(executor)
-            if next_timer_ns(executors, start_ns) > start_ns:
-                return
-        raise SimulationError(f"timers still due at the start after {_START_ROUNDS} rounds")
+        for node in (self.recorder, self.estimator):
+            for timer in node.timers:
+                if timer.clock.clock_type == ClockType.ROS_TIME:
+                    timer.reset()
+        for executor in executors:
+            settle(executor)
 
     def heard(self) -> bool:
         """The estimator's outputs are heard, and every stand-in publisher on a topic the
