@@ -317,7 +317,8 @@ def _estimated_gps_time(state: ScheduleState, local_time_s: float) -> float:
 def _window_start_at_or_before(config: ScheduleConfig, gps_time_s: float) -> float:
     """Start of this node's latest window starting at or before ``gps_time_s``, s."""
     offset = config.slot_index * config.slot_length_s
-    return math.floor((gps_time_s - offset) / config.cycle_s) * config.cycle_s + offset
+    cycle_s = config.cycle_s
+    return math.floor((gps_time_s - offset) / cycle_s) * cycle_s + offset
 
 
 def _close(
@@ -402,6 +403,8 @@ def _on_time(
     ping = state.open_ping
     if ping is not None and gps_time_s >= ping.window_start_s + config.slot_length_s:
         state, actions = _close(config, state, math.nan, "", degraded)
+    if not actions:
+        return _maybe_ping(config, state, gps_time_s, local_time_s, degraded)
     state, ping_actions = _maybe_ping(config, state, gps_time_s, local_time_s, degraded)
     return Transition(state, actions + ping_actions)
 
@@ -428,14 +431,19 @@ def _on_reply(config: ScheduleConfig, state: ScheduleState, event: DeckBoxReply)
 
 def step(config: ScheduleConfig, state: ScheduleState, event: Event) -> Transition:
     """Advance the machine by one event; pure (returns the new state and the actions)."""
-    if isinstance(event, GpsTime) and _is_time_jump(config, state, event):
-        counts = replace(state.counts, gps_time_jumps=state.counts.gps_time_jumps + 1)
-        return step(config, state._replace(counts=counts), Tick(event.local_time_s))
     if isinstance(event, GpsTime):
-        if time_source(config, state, event.local_time_s) is TimeSource.LOST:
-            state = state._replace(last_window_start_s=-math.inf)  # a new time base
+        source = time_source(config, state, event.local_time_s)
+        if _is_time_jump(config, state, event, source):
+            counts = replace(state.counts, gps_time_jumps=state.counts.gps_time_jumps + 1)
+            return step(config, state._replace(counts=counts), Tick(event.local_time_s))
+        reference = _new_reference(config, state, event)
         position = event.position if event.position is not None else state.position
-        state = state._replace(reference=_new_reference(config, state, event), position=position)
+        if source is TimeSource.LOST:  # a new time base
+            state = state._replace(
+                reference=reference, position=position, last_window_start_s=-math.inf
+            )
+        else:
+            state = state._replace(reference=reference, position=position)
         return _on_time(config, state, event.gps_time_s, event.local_time_s, degraded=False)
     if isinstance(event, DeckBoxReply):
         return _on_reply(config, state, event)
@@ -475,11 +483,14 @@ def _new_reference(config: ScheduleConfig, state: ScheduleState, event: GpsTime)
     return _TimeReference(event.gps_time_s, event.local_time_s, confirmed)
 
 
-def _is_time_jump(config: ScheduleConfig, state: ScheduleState, event: GpsTime) -> bool:
-    """Whether a sentence disagrees with the confirmed time still held (GPS or holdover)."""
+def _is_time_jump(
+    config: ScheduleConfig, state: ScheduleState, event: GpsTime, source: TimeSource
+) -> bool:
+    """Whether a sentence disagrees with the confirmed time still held (GPS or holdover);
+    ``source``: the time source at the sentence's system time."""
     if state.reference is None or not state.reference.confirmed:
         return False
-    if time_source(config, state, event.local_time_s) not in (TimeSource.GPS, TimeSource.HOLDOVER):
+    if source not in (TimeSource.GPS, TimeSource.HOLDOVER):
         return False
     held_s = _estimated_gps_time(state, event.local_time_s)
     return abs(event.gps_time_s - held_s) > config.time_jump_tolerance_s
