@@ -228,6 +228,24 @@ def _optional_number(
     return value if math.isfinite(value) and 0 <= value <= high else f"{text!r} out of range"
 
 
+@functools.lru_cache(maxsize=8)
+def _gga_quality(
+    gps_qual: str, num_sats: str, horizontal_dil: str
+) -> tuple[bool, int | None, float | None] | str:
+    """A GGA's (fix valid, satellites, HDOP) from its quality fields, or what is wrong. Cached
+    (a receiver sends the same ones second after second)."""
+    quality = _optional_number(gps_qual, int, _MAX_QUALITY)
+    if not isinstance(quality, int):
+        return f"quality {gps_qual!r}"
+    satellites = _optional_number(num_sats, int, _MAX_SATELLITES)
+    dilution = _optional_number(horizontal_dil, float, _MAX_HDOP)
+    if isinstance(satellites, str) or isinstance(dilution, str):
+        return f"satellites {num_sats!r} / hdop {horizontal_dil!r}"
+    num_satellites = None if satellites is None else int(satellites)
+    hdop = None if dilution is None else float(dilution)
+    return quality > 0, num_satellites, hdop
+
+
 def parse_nmea_line(
     line: bytes, *, date: dt.date | None = None
 ) -> GpsFix | NmeaIgnored | NmeaRejection:
@@ -282,17 +300,10 @@ def _fix_from(  # noqa: PLR0911 (one return per rejected field)
     else:
         if date is None:
             return NmeaRejection(NmeaFault.NO_DATE, raw, "GGA before any RMC")
-        gps_qual, num_sats, horizontal_dil = _GGA_QUALITY(fields)
-        quality = _optional_number(gps_qual, int, _MAX_QUALITY)
-        if not isinstance(quality, int):
-            return bad(f"quality {gps_qual!r}")
-        fix_valid = quality > 0
-        satellites = _optional_number(num_sats, int, _MAX_SATELLITES)
-        dilution = _optional_number(horizontal_dil, float, _MAX_HDOP)
-        if isinstance(satellites, str) or isinstance(dilution, str):
-            return bad(f"satellites {num_sats!r} / hdop {horizontal_dil!r}")
-        num_satellites = None if satellites is None else int(satellites)
-        hdop = None if dilution is None else float(dilution)
+        quality = _gga_quality(*_GGA_QUALITY(fields))
+        if isinstance(quality, str):
+            return bad(quality)
+        fix_valid, num_satellites, hdop = quality
     position = _position(lat, lat_dir, lon, lon_dir, fix_valid)
     if isinstance(position, str):
         return bad(position)
