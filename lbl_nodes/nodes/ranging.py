@@ -223,7 +223,8 @@ class RangingNode(Node):
             "configured; pinging from the next window"
         )
 
-    def _gps_event(self, fix: GpsFix, local_time_s: float) -> GpsTime:
+    def _gps_event(self, fix: GpsFix, gps_time_s: float, local_time_s: float) -> GpsTime:
+        """The schedule's event for ``fix``, whose ``gps_time_s`` the caller has read."""
         self.last_fix = fix
         position = None
         if fix.fix_valid and fix.latitude_deg is not None and fix.longitude_deg is not None:
@@ -232,7 +233,7 @@ class RangingNode(Node):
                 north, east = self.plane.to_north_east(fix.latitude_deg, fix.longitude_deg)
                 position = NodePosition(fix.latitude_deg, fix.longitude_deg, north, east)
                 self.last_position = position
-        return GpsTime(local_time_s, fix.gps_time_s, position)
+        return GpsTime(local_time_s, gps_time_s, position)
 
     def _drain_ports(self, now: Callable[[], float]) -> None:
         """Feed every complete deck-box line, then every GPS fix, available now.
@@ -255,16 +256,17 @@ class RangingNode(Node):
         except DeviceError as err:
             self._lose_deck_box(err, now())
         while (fix := self.gps.read_fix(timeout_s(self.gps_port))) is not None:
-            if self.ports.stepped and fix.gps_time_s < now() - _STALE_GPS_S:
+            gps_time_s = fix.gps_time_s  # a datetime's timestamp(): read once
+            if self.ports.stepped and gps_time_s < now() - _STALE_GPS_S:
                 # Stepped, the clock is GPS time itself: a sentence stamped before now arrived
                 # late (a backlog on the port, e.g. after a restart), never fresh.
                 self.stale_gps_sentences += 1
                 if self.stale_gps_sentences == 1:
                     self.get_logger().warning(
-                        f"GPS sentence of {fix.gps_time_s:.1f} s read at {now():.1f} s: stale"
+                        f"GPS sentence of {gps_time_s:.1f} s read at {now():.1f} s: stale"
                     )
                 continue
-            self._feed(self._gps_event(fix, now()))
+            self._feed(self._gps_event(fix, gps_time_s, now()))
 
     # -- stepped ----------------------------------------------------------------------------------
     def act(self, now_s: float) -> None:
