@@ -269,10 +269,19 @@ def parse_nmea_line(
         return NmeaRejection(NmeaFault.CHECKSUM, raw, "checksum missing")
     if not _CHECKSUM_DIGITS.fullmatch(checksum) or int(checksum, 16) != nmea_checksum(body):
         return NmeaRejection(NmeaFault.CHECKSUM, raw, f"checksum {checksum[:4]!r} does not match")
-    used = _USED_ADDRESS.fullmatch(sentence["address"])
-    if used is None:
-        return NmeaIgnored(sentence["address"], raw)
-    return _fix_from(used["type"], body.split(",")[1:], raw, date)
+    address = sentence["address"]
+    sentence_type = _used_sentence_type(address)
+    if sentence_type is None:
+        return NmeaIgnored(address, raw)
+    return _fix_from(sentence_type, body.split(",")[1:], raw, date)
+
+
+@functools.lru_cache(maxsize=32)
+def _used_sentence_type(address: str) -> str | None:
+    """``"RMC"`` or ``"GGA"`` for a sentence used (``GPRMC``, ``GNGGA``...), else None. Cached
+    (a receiver sends a handful of addresses)."""
+    used = _USED_ADDRESS.fullmatch(address)
+    return None if used is None else used["type"]
 
 
 def _fix_from(  # noqa: PLR0911 (one return per rejected field)
