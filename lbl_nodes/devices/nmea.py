@@ -28,6 +28,7 @@ import logging
 import math
 import operator
 import re
+import string
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -139,8 +140,10 @@ def _degrees(value: str, hemisphere: str, degree_digits: int, limit: float) -> f
 
 #: ``$``, the body (address, then comma-separated fields) and ``*`` with the checksum.
 _SENTENCE = re.compile(r"\$(?P<body>(?P<address>[A-Z0-9]{1,16})(?:,[^$*]*)?)(?:\*(?P<sum>.*))?")
-#: A checksum as it must be written: two hexadecimal digits.
-_CHECKSUM_DIGITS = re.compile(r"[0-9A-Fa-f]{2}")
+#: A checksum as it must be written (two hexadecimal digits, either case) -> its value.
+_CHECKSUM_VALUES = {
+    high + low: int(high + low, 16) for high in string.hexdigits for low in string.hexdigits
+}
 #: The sentences used: a two-letter talker (GP, GN, ...) and RMC or GGA.
 #: Largest GGA fix quality (NMEA 0183: 0 invalid ... 8 simulation), satellites in use (a
 #: two-digit field) and horizontal dilution of precision (99.99: receivers' "no fix" value).
@@ -267,7 +270,7 @@ def parse_nmea_line(
     body, checksum = sentence["body"], sentence["sum"]
     if checksum is None:
         return NmeaRejection(NmeaFault.CHECKSUM, raw, "checksum missing")
-    if not _CHECKSUM_DIGITS.fullmatch(checksum) or int(checksum, 16) != nmea_checksum(body):
+    if _CHECKSUM_VALUES.get(checksum) != nmea_checksum(body):
         return NmeaRejection(NmeaFault.CHECKSUM, raw, f"checksum {checksum[:4]!r} does not match")
     address = sentence["address"]
     sentence_type = _used_sentence_type(address)
