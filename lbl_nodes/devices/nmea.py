@@ -28,6 +28,7 @@ import logging
 import math
 import operator
 import re
+import string
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -139,8 +140,10 @@ def _degrees(value: str, hemisphere: str, degree_digits: int, limit: float) -> f
 
 #: ``$``, the body (address, then comma-separated fields) and ``*`` with the checksum.
 _SENTENCE = re.compile(r"\$(?P<body>(?P<address>[A-Z0-9]{1,16})(?:,[^$*]*)?)(?:\*(?P<sum>.*))?")
-#: A checksum as it must be written: two hexadecimal digits.
-_CHECKSUM_DIGITS = re.compile(r"[0-9A-Fa-f]{2}")
+#: A checksum as it must be written (two hexadecimal digits, either case) -> its value.
+_CHECKSUM_VALUES = {
+    high + low: int(high + low, 16) for high in string.hexdigits for low in string.hexdigits
+}
 #: The sentences used: a two-letter talker (GP, GN, ...) and RMC or GGA.
 #: Largest GGA fix quality (NMEA 0183: 0 invalid ... 8 simulation), satellites in use (a
 #: two-digit field) and horizontal dilution of precision (99.99: receivers' "no fix" value).
@@ -228,6 +231,24 @@ def _optional_number(
     return value if math.isfinite(value) and 0 <= value <= high else f"{text!r} out of range"
 
 
+@functools.lru_cache(maxsize=8)
+def _gga_quality(
+    gps_qual: str, num_sats: str, horizontal_dil: str
+) -> tuple[bool, int | None, float | None] | str:
+    """A GGA's (fix valid, satellites, HDOP) from its quality fields, or what is wrong. Cached
+    (a receiver sends the same ones second after second)."""
+    quality = _optional_number(gps_qual, int, _MAX_QUALITY)
+    if not isinstance(quality, int):
+        return f"quality {gps_qual!r}"
+    satellites = _optional_number(num_sats, int, _MAX_SATELLITES)
+    dilution = _optional_number(horizontal_dil, float, _MAX_HDOP)
+    if isinstance(satellites, str) or isinstance(dilution, str):
+        return f"satellites {num_sats!r} / hdop {horizontal_dil!r}"
+    num_satellites = None if satellites is None else int(satellites)
+    hdop = None if dilution is None else float(dilution)
+    return quality > 0, num_satellites, hdop
+
+
 def parse_nmea_line(
     line: bytes, *, date: dt.date | None = None
 ) -> GpsFix | NmeaIgnored | NmeaRejection:
@@ -249,12 +270,21 @@ def parse_nmea_line(
     body, checksum = sentence["body"], sentence["sum"]
     if checksum is None:
         return NmeaRejection(NmeaFault.CHECKSUM, raw, "checksum missing")
-    if not _CHECKSUM_DIGITS.fullmatch(checksum) or int(checksum, 16) != nmea_checksum(body):
+    if _CHECKSUM_VALUES.get(checksum) != nmea_checksum(body):
         return NmeaRejection(NmeaFault.CHECKSUM, raw, f"checksum {checksum[:4]!r} does not match")
-    used = _USED_ADDRESS.fullmatch(sentence["address"])
-    if used is None:
-        return NmeaIgnored(sentence["address"], raw)
-    return _fix_from(used["type"], body.split(",")[1:], raw, date)
+    address = sentence["address"]
+    sentence_type = _used_sentence_type(address)
+    if sentence_type is None:
+        return NmeaIgnored(address, raw)
+    return _fix_from(sentence_type, body.split(",")[1:], raw, date)
+
+
+@functools.lru_cache(maxsize=32)
+def _used_sentence_type(address: str) -> str | None:
+    """``"RMC"`` or ``"GGA"`` for a sentence used (``GPRMC``, ``GNGGA``...), else None. Cached
+    (a receiver sends a handful of addresses)."""
+    used = _USED_ADDRESS.fullmatch(address)
+    return None if used is None else used["type"]
 
 
 def _fix_from(  # noqa: PLR0911 (one return per rejected field)
@@ -282,17 +312,10 @@ def _fix_from(  # noqa: PLR0911 (one return per rejected field)
     else:
         if date is None:
             return NmeaRejection(NmeaFault.NO_DATE, raw, "GGA before any RMC")
-        gps_qual, num_sats, horizontal_dil = _GGA_QUALITY(fields)
-        quality = _optional_number(gps_qual, int, _MAX_QUALITY)
-        if not isinstance(quality, int):
-            return bad(f"quality {gps_qual!r}")
-        fix_valid = quality > 0
-        satellites = _optional_number(num_sats, int, _MAX_SATELLITES)
-        dilution = _optional_number(horizontal_dil, float, _MAX_HDOP)
-        if isinstance(satellites, str) or isinstance(dilution, str):
-            return bad(f"satellites {num_sats!r} / hdop {horizontal_dil!r}")
-        num_satellites = None if satellites is None else int(satellites)
-        hdop = None if dilution is None else float(dilution)
+        quality = _gga_quality(*_GGA_QUALITY(fields))
+        if isinstance(quality, str):
+            return bad(quality)
+        fix_valid, num_satellites, hdop = quality
     position = _position(lat, lat_dir, lon, lon_dir, fix_valid)
     if isinstance(position, str):
         return bad(position)
