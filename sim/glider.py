@@ -348,6 +348,26 @@ class GliderTrajectory:
             ]
         )
 
+    @functools.cached_property
+    def _positions(self) -> list[list[float]]:
+        """(north, east, depth) at each grid point as lists (for position_at)."""
+        return self._interpolated_columns[:, :3].tolist()  # type: ignore[no-any-return]
+
+    def position_at(self, t_s: float) -> tuple[float, float, float]:
+        """(north, east, depth) of :meth:`state_at`, the same floats, without the rest."""
+        grid = self._grid_s
+        if not grid[0] <= t_s <= grid[-1]:
+            self.state_at(t_s)  # raises its ValueError
+        index = min(max(bisect.bisect_right(grid, t_s) - 1, 0), len(grid) - 2)
+        start, end = self._positions[index : index + 2]
+        span_s = grid[index + 1] - grid[index]
+        offset_s = t_s - grid[index]
+        return (
+            (end[0] - start[0]) / span_s * offset_s + start[0],
+            (end[1] - start[1]) / span_s * offset_s + start[1],
+            (end[2] - start[2]) / span_s * offset_s + start[2],
+        )
+
     def state_at(self, t_s: float) -> GliderState:
         """True state at t_s (linear interpolation of the grid); ValueError outside the grid."""
         if not self.time_s[0] <= t_s <= self.time_s[-1]:

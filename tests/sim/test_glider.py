@@ -134,10 +134,22 @@ def test_invalid_params_raise_config_error(key: str, value: object) -> None:
     assert info.value.key == key
 
 
+def test_position_at_is_state_at_position_to_the_bit() -> None:
+    params = GliderParams(turn_schedule=((0.0, TURN_RPS),))
+    trajectory = GliderTrajectory.simulate(params, constant_current(0.1, -0.05), params.cycle_s)
+    grid = trajectory.time_s
+    times = [*grid[:3], grid[-1], *np.random.default_rng(4).uniform(grid[0], grid[-1], 500)]
+    for t in map(float, times):
+        state = trajectory.state_at(t)
+        assert trajectory.position_at(t) == (state.north_m, state.east_m, state.depth_m)
+
+
 def test_state_outside_trajectory_raises() -> None:
     trajectory = GliderTrajectory.simulate(GliderParams(), STILL, 60.0)
     with pytest.raises(ValueError, match="outside"):
         trajectory.state_at(61.0)
+    with pytest.raises(ValueError, match="outside"):
+        trajectory.position_at(-0.5)
 
 
 @pytest.mark.parametrize("name", ["p5610004.eng", "p2360003.nc"])

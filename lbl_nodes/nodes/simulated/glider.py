@@ -261,8 +261,7 @@ class GliderNode(Node):
         return ns_to_s(time_ns - self.start_ns)
 
     def _position(self, relative_s: float) -> tuple[float, float, float]:
-        state = self.trajectory.state_at(self.config.trajectory_offset_s + relative_s)
-        return state.north_m, state.east_m, state.depth_m
+        return self.trajectory.position_at(self.config.trajectory_offset_s + relative_s)
 
     def _on_step(self, request: StepRequest) -> int:
         elapsed = request.time_ns - self.start_ns
