@@ -78,4 +78,7 @@ def active_fault(
     faults: Iterable[DeviceFault], kind: FaultKind, time_s: float
 ) -> DeviceFault | None:
     """The fault of ``kind`` in force at ``time_s`` (start inclusive, end exclusive)."""
-    return next((f for f in faults if f.kind is kind and f.start_s <= time_s < f.end_s), None)
+    for fault in faults:  # a plain loop: next() of a generator costs 2-3x more
+        if fault.kind is kind and fault.start_s <= time_s < fault.end_s:
+            return fault
+    return None

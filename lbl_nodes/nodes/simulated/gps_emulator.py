@@ -86,7 +86,11 @@ class GpsEmulatorNode(Node):
         self.emulator = GpsEmulator(
             self,
             buoy_track(config),
-            fix_lost=lambda t: self._active(FaultKind.GPS_FIX_LOST, t) is not None,
+            fix_lost=(
+                (lambda t: self._active(FaultKind.GPS_FIX_LOST, t) is not None)
+                if self.faults
+                else None  # no faults: always a fix
+            ),
         )
         self.in_force: set[FaultKind] = set()
         self.participant = SimParticipant(
@@ -118,6 +122,8 @@ class GpsEmulatorNode(Node):
         return active_fault(self.faults, kind, time_s)
 
     def _trace_faults(self, request: StepRequest) -> set[FaultKind]:
+        if not self.faults:
+            return self.in_force  # empty, as it stays
         now = {f.kind for f in self.faults if f.start_s <= request.time_s < f.end_s}
         for kind in sorted(now ^ self.in_force, key=lambda k: k.value):
             edge = "begin" if kind in now else "end"
