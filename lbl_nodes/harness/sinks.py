@@ -10,7 +10,9 @@ timers, the messages published in order by a stand-in for each of the participan
 publishers (same node name, topic, type and QoS: the recorder counts the publishers it hears),
 then the estimator's callbacks (its outputs queued for the recorder), then the recorder's. So
 the bag is the one the graph in a single process recorded. The child's DDS discovers no other
-process (``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF``): what it takes comes only through the pipe.
+process (``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF``): what it takes comes only through the pipe; its
+BLAS is single-threaded (``OPENBLAS_NUM_THREADS=1``: idle worker threads spinning took a core
+from the master).
 
 The protocol: the master writes frames on the child's stdin, each a kind byte, a payload length
 (4 bytes, big-endian) and the payload; the child answers one JSON object a line on the pipe
@@ -80,9 +82,12 @@ SINKS_FD_ENV = "LBL_SINKS_FD"
 SINKS_LOG = Path("logs") / "sinks.log"
 #: Drains the child may be behind the master (its answers stay far below a pipe's buffer).
 MAX_DRAINS_AHEAD = 4
-#: The child's DDS finds no other process: everything it takes comes through the pipe (and so
-#: another day on the same domain can never reach its bag or its counts).
-_NO_DISCOVERY = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF"}
+#: The child's environment. Its DDS finds no other process: everything it takes comes through
+#: the pipe (and so another day on the same domain can never reach its bag or its counts). Its
+#: BLAS runs in its own thread: the estimator's matrices are 6x6 or 7x7, and OpenBLAS's worker
+#: threads, which spin a while after each call, took a core from the master (the 1 h day's
+#: stepping in bench/field_day_speed.py: 13.4-14.2 s wall with them, 7.0 s without).
+_CHILD_ENV = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF", "OPENBLAS_NUM_THREADS": "1"}
 _FRAME = struct.Struct(">cI")
 _TIME = struct.Struct(">q")
 _MESSAGE = struct.Struct(">HI")
@@ -221,7 +226,7 @@ class SinkProcess:
                 stdout=self.log_file,
                 stderr=subprocess.STDOUT,
                 pass_fds=(write_fd,),
-                env={**os.environ, SINKS_FD_ENV: str(write_fd), **_NO_DISCOVERY},
+                env={**os.environ, SINKS_FD_ENV: str(write_fd), **_CHILD_ENV},
             )
         finally:
             os.close(write_fd)
