@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -36,6 +37,21 @@ def _stamp(time_s: float) -> Header:
     return Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="map")
 
 
+QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _feeder(node: EstimatorNode, heard_type: Any, heard_topic: str) -> tuple[Any, Any, list[Any]]:
+    """A node to feed ``node`` that keeps what it hears on ``heard_topic``, and an executor of
+    both: (feeder, executor, heard)."""
+    feeder = rclpy.create_node("feeder")
+    heard: list[Any] = []
+    feeder.create_subscription(heard_type, heard_topic, heard.append, QOS)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    executor.add_node(feeder)
+    return feeder, executor, heard
+
+
 def spin_until(executor: SingleThreadedExecutor, done, timeout_s: float = 10.0) -> None:
     """Spin until ``done()`` or the timeout (wall)."""
     deadline = time.monotonic() + timeout_s
@@ -48,15 +64,9 @@ def test_shuffled_input_gives_the_offline_track(ros: None) -> None:
     offline = estimate(run.pings, run.attitude, load_config())
     # Hold everything until close(): the node must sort the shuffled input itself.
     node = EstimatorNode(EstimatorNodeConfig(latency_s=1e10))
-    feeder = rclpy.create_node("feeder")
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    range_pub = feeder.create_publisher(RangeMeasurement, TOPICS["ranges"], qos)
-    attitude_pub = feeder.create_publisher(GliderAttitude, TOPICS["attitude"], qos)
-    poses: list[PoseWithCovarianceStamped] = []
-    feeder.create_subscription(PoseWithCovarianceStamped, TOPICS["pose"], poses.append, qos)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    executor.add_node(feeder)
+    feeder, executor, poses = _feeder(node, PoseWithCovarianceStamped, TOPICS["pose"])
+    range_pub = feeder.create_publisher(RangeMeasurement, TOPICS["ranges"], QOS)
+    attitude_pub = feeder.create_publisher(GliderAttitude, TOPICS["attitude"], QOS)
     try:
         spin_until(
             executor,
@@ -127,14 +137,8 @@ def test_diagnostics_count_what_is_due_whichever_timer_runs_first(ros: None) -> 
     node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
     clock = node.get_clock()
     clock.set_ros_time_override(RosTime(seconds=1000))
-    feeder = rclpy.create_node("feeder")
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    range_pub = feeder.create_publisher(RangeMeasurement, TOPICS["ranges"], qos)
-    diagnostics: list[DiagnosticArray] = []
-    feeder.create_subscription(DiagnosticArray, TOPICS["diagnostics"], diagnostics.append, qos)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    executor.add_node(feeder)
+    feeder, executor, diagnostics = _feeder(node, DiagnosticArray, TOPICS["diagnostics"])
+    range_pub = feeder.create_publisher(RangeMeasurement, TOPICS["ranges"], QOS)
     try:
         spin_until(executor, lambda: range_pub.get_subscription_count() > 0)
         for node_id in (1, 2, 3):  # pings the glider did not answer, 4 s apart
