@@ -4,15 +4,16 @@ Nothing in the stepped graph waits for the estimator or the recorder: they only 
 field nodes publish. So the in-process run (:mod:`lbl_nodes.harness.in_process`) gives them a
 process of their own, :class:`SinkProcess`, which runs on another core while the stepping goes
 on. The master holds what its participants publish; at each drain it hands the child the step's
-time and those messages (CDR), in publication order, and steps on. The child runs the drain
-the master used to run (:func:`drain`): the two nodes' clocks set to that time, their due
-timers, the messages published in order by a stand-in for each of the participants'
-publishers (same node name, topic, type and QoS: the recorder counts the publishers it hears),
-then the estimator's callbacks (its outputs queued for the recorder), then the recorder's. So
-the bag is the one the graph in a single process recorded. The child's DDS discovers no other
-process (``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF``): what it takes comes only through the pipe; its
-BLAS is single-threaded (``OPENBLAS_NUM_THREADS=1``: idle worker threads spinning took a core
-from the master).
+time and those messages (CDR), in publication order, and steps on. The child runs the drain the
+master used to run (:func:`drain`): the two nodes' clocks set to that time, their due timers,
+the messages published in order by a stand-in for each of the participants' publishers (same
+node name, topic, type and QoS: the recorder counts the publishers it hears), then the
+estimator's callbacks (its outputs queued for the recorder), then the recorder's. So the bag is
+the one the graph in a single process recorded, but for the start: the two nodes' timers
+restart there (:meth:`_Sinks.start`), so their first statuses come one period in. The child's
+DDS discovers no other process (``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF``): what it takes comes
+only through the pipe; its BLAS is single-threaded (``OPENBLAS_NUM_THREADS=1``: idle worker
+threads spinning took a core from the master).
 
 The protocol: the master writes frames on the child's stdin, each a kind byte, a payload length
 (4 bytes, big-endian) and the payload; the child answers one JSON object a line on the pipe
