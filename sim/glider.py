@@ -328,7 +328,7 @@ class GliderTrajectory:
 
     @functools.cached_property
     def _grid_s(self) -> list[float]:
-        """``time_s`` as a list (for state_at's grid search)."""
+        """``time_s`` as a list (for the grid search)."""
         return self.time_s.tolist()  # type: ignore[no-any-return]
 
     @functools.cached_property
@@ -353,12 +353,20 @@ class GliderTrajectory:
         """(north, east, depth) at each grid point as lists (for position_at)."""
         return self._interpolated_columns[:, :3].tolist()  # type: ignore[no-any-return]
 
+    def _grid_index(self, t_s: float) -> int:
+        """The grid interval holding t_s (the last one for its end); ValueError outside the
+        grid. Searched on a list of floats: bisect's index is searchsorted's, found cheaper."""
+        grid = self._grid_s
+        if not grid[0] <= t_s <= grid[-1]:
+            raise ValueError(
+                f"t = {t_s} s outside the trajectory [{self.time_s[0]}, {self.time_s[-1]}] s"
+            )
+        return min(max(bisect.bisect_right(grid, t_s) - 1, 0), len(grid) - 2)
+
     def position_at(self, t_s: float) -> tuple[float, float, float]:
         """(north, east, depth) of :meth:`state_at`, the same floats, without the rest."""
         grid = self._grid_s
-        if not grid[0] <= t_s <= grid[-1]:
-            self.state_at(t_s)  # raises its ValueError
-        index = min(max(bisect.bisect_right(grid, t_s) - 1, 0), len(grid) - 2)
+        index = self._grid_index(t_s)
         start, end = self._positions[index : index + 2]
         span_s = grid[index + 1] - grid[index]
         offset_s = t_s - grid[index]
@@ -370,13 +378,8 @@ class GliderTrajectory:
 
     def state_at(self, t_s: float) -> GliderState:
         """True state at t_s (linear interpolation of the grid); ValueError outside the grid."""
-        if not self.time_s[0] <= t_s <= self.time_s[-1]:
-            raise ValueError(
-                f"t = {t_s} s outside the trajectory [{self.time_s[0]}, {self.time_s[-1]}] s"
-            )
         grid = self.time_s
-        # The grid search on a list of floats: bisect's index is searchsorted's, found cheaper.
-        index = min(max(bisect.bisect_right(self._grid_s, t_s) - 1, 0), grid.size - 2)
+        index = self._grid_index(t_s)
         # np.interp's formula on all columns at once (one grid search instead of nine).
         table = self._interpolated_columns
         slope = (table[index + 1] - table[index]) / (grid[index + 1] - grid[index])
