@@ -141,17 +141,21 @@ def set_clocks(executors: tuple[Any, ...], time_ns: int) -> None:
             node.get_clock().set_ros_time_override(now)
 
 
-def next_timer_ns(executors: tuple[Any, ...], time_ns: int) -> float:
-    """When the earliest simulated-time timer of the executors' nodes falls due (ns; -inf: one
-    is cancelled, and such counts as due at every step)."""
-
-    untils = [
-        timer.time_until_next_call()
+def _sim_timers(executors: tuple[Any, ...]) -> list[Any]:
+    """The simulated-time timers of the executors' nodes."""
+    return [
+        timer
         for executor in executors
         for node in executor.get_nodes()
         for timer in node.timers
         if timer.clock.clock_type == ClockType.ROS_TIME
     ]
+
+
+def next_timer_ns(executors: tuple[Any, ...], time_ns: int) -> float:
+    """When the earliest simulated-time timer of the executors' nodes falls due (ns; -inf: one
+    is cancelled, and such counts as due at every step)."""
+    untils = [timer.time_until_next_call() for timer in _sim_timers(executors)]
     if None in untils:
         return -math.inf
     return time_ns + min(untils, default=math.inf)
@@ -189,6 +193,11 @@ def _parse_messages(payload: bytes) -> Iterator[tuple[int, bytes]]:
         offset += _MESSAGE.size
         yield index, payload[offset : offset + size]
         offset += size
+
+
+def _child_said(error: str) -> str:
+    """The master's message for an error the child answered."""
+    return f"the estimator and recorder process: {error}"
 
 
 def _type_name(msg_type: Any) -> str:
@@ -275,7 +284,7 @@ class SinkProcess:
         for line in self.answers:
             answer = json.loads(line)
             if "error" in answer:
-                return f"the estimator and recorder process: {answer['error']}"
+                return _child_said(answer["error"])
         return self._failed("ended")
 
     def _answer(self, key: str) -> dict[str, Any]:
@@ -286,7 +295,7 @@ class SinkProcess:
             raise SimulationError(self._failed("ended"))
         answer = json.loads(line)
         if "error" in answer:
-            raise SimulationError(f"the estimator and recorder process: {answer['error']}")
+            raise SimulationError(_child_said(answer["error"]))
         if key not in answer:
             raise SimulationError(f"the estimator and recorder process answered {line.strip()}")
         return dict(answer)
@@ -401,10 +410,8 @@ class _Sinks:
             time.sleep(0.01)
         executors = (self.recorded, self.estimated)
         set_clocks(executors, start_ns)
-        for node in (self.recorder, self.estimator):
-            for timer in node.timers:
-                if timer.clock.clock_type == ClockType.ROS_TIME:
-                    timer.reset()
+        for timer in _sim_timers(executors):
+            timer.reset()
         for executor in executors:
             settle(executor)
 
